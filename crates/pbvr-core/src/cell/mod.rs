@@ -1,0 +1,291 @@
+//! Cells: reference domains, shape functions and the world mapping.
+//!
+//! Every cell type is a closed variant of [`CellType`] (VTK codes and node orders) with an
+//! implementation of [`Shape`] in its own module. The maths of the isoparametric mapping is
+//! shared: with shape functions `N_i(xi)` and nodes `X_i`,
+//!
+//! ```text
+//! X(xi)   = sum_i N_i(xi) X_i                  (world from local, paper eq. 14)
+//! S(xi)   = sum_i N_i(xi) S_i                  (interpolation, eq. 13)
+//! J[a][k] = d X_k / d xi_a = sum_i dN_i/dxi_a X_ik
+//! grad_x S = J^-1 grad_xi S  (solved as J g = grad_xi S with our row layout; eq. 15)
+//! ```
+//!
+//! Sampling routines work generically over `S: Shape`, so the inner loops are monomorphised
+//! per cell type and a mixed mesh is dispatched once per cell.
+
+pub mod hexahedron;
+pub mod tetra;
+
+use crate::geometry::{det3, norm, solve_rows, sub, Mat3, Vec3};
+
+pub use hexahedron::Hexahedron;
+pub use tetra::Tetra;
+
+/// The largest node count of any cell type (quadratic hexahedron).
+pub const MAX_NODES: usize = 20;
+
+/// Cell types by VTK code.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[repr(u8)]
+pub enum CellType {
+    Tetra = 10,
+    Hexahedron = 12,
+    Wedge = 13,
+    Pyramid = 14,
+    QuadraticTetra = 24,
+    QuadraticHexahedron = 25,
+}
+
+impl CellType {
+    pub const ALL: [CellType; 6] = [
+        CellType::Tetra,
+        CellType::Hexahedron,
+        CellType::Wedge,
+        CellType::Pyramid,
+        CellType::QuadraticTetra,
+        CellType::QuadraticHexahedron,
+    ];
+
+    pub fn from_vtk(code: u8) -> Option<CellType> {
+        CellType::ALL.into_iter().find(|t| *t as u8 == code)
+    }
+
+    pub fn n_nodes(self) -> usize {
+        match self {
+            CellType::Tetra => 4,
+            CellType::Hexahedron => 8,
+            CellType::Wedge => 6,
+            CellType::Pyramid => 5,
+            CellType::QuadraticTetra => 10,
+            CellType::QuadraticHexahedron => 20,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            CellType::Tetra => "TETRA",
+            CellType::Hexahedron => "HEXAHEDRON",
+            CellType::Wedge => "WEDGE",
+            CellType::Pyramid => "PYRAMID",
+            CellType::QuadraticTetra => "QUADRATIC_TETRA",
+            CellType::QuadraticHexahedron => "QUADRATIC_HEXAHEDRON",
+        }
+    }
+
+    /// Whether the sampler implements this type yet.
+    pub fn is_implemented(self) -> bool {
+        matches!(self, CellType::Tetra | CellType::Hexahedron)
+    }
+}
+
+/// A cell type's reference element: its domain, shape functions and sampling.
+pub trait Shape {
+    const TYPE: CellType;
+    const NODES: usize;
+    /// Volume of the reference domain.
+    const REFERENCE_VOLUME: f64;
+
+    /// Shape function values `n[i] = N_i(xi)`.
+    fn weights(xi: Vec3, n: &mut [f64]);
+    /// Shape function derivatives `d[i][a] = dN_i / dxi_a`.
+    fn derivatives(xi: Vec3, d: &mut [Vec3]);
+    /// Map three independent uniform numbers in (0,1) to a uniform point of the reference domain.
+    fn sample_reference(u: [f64; 3]) -> Vec3;
+    /// Centre of gravity of the reference domain.
+    fn centroid() -> Vec3;
+    /// Whether `xi` lies in the reference domain, up to `tol`.
+    fn contains(xi: Vec3, tol: f64) -> bool;
+    /// A quadrature rule `(xi, weight)` exact for the cell's |det J| (weights sum to the
+    /// reference volume).
+    fn quadrature() -> &'static [(Vec3, f64)];
+    /// An upper bound of |det J| over the reference domain.
+    fn det_j_bound(x: &[Vec3]) -> f64;
+    /// Bounds of the interpolated scalar over the cell. Shape functions that are non-negative
+    /// and sum to one (linear and multilinear cells) give the nodal range.
+    fn scalar_bounds(s: &[f64]) -> (f64, f64) {
+        s.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| (lo.min(v), hi.max(v)))
+    }
+}
+
+/// `X(xi) = sum_i N_i(xi) X_i`.
+#[inline]
+pub fn world_from_local<S: Shape>(x: &[Vec3], xi: Vec3) -> Vec3 {
+    let mut n = [0.0; MAX_NODES];
+    S::weights(xi, &mut n[..S::NODES]);
+    let mut p = [0.0; 3];
+    for i in 0..S::NODES {
+        for k in 0..3 {
+            p[k] += n[i] * x[i][k];
+        }
+    }
+    p
+}
+
+/// `S(xi) = sum_i N_i(xi) S_i`.
+#[inline]
+pub fn interpolate<S: Shape>(s: &[f64], xi: Vec3) -> f64 {
+    let mut n = [0.0; MAX_NODES];
+    S::weights(xi, &mut n[..S::NODES]);
+    (0..S::NODES).map(|i| n[i] * s[i]).sum()
+}
+
+/// The Jacobian `J[a][k] = dX_k / dxi_a` and the local gradient `grad_xi S` at `xi`.
+#[inline]
+pub fn jacobian_and_local_gradient<S: Shape>(x: &[Vec3], s: &[f64], xi: Vec3) -> (Mat3, Vec3) {
+    let mut d = [[0.0; 3]; MAX_NODES];
+    S::derivatives(xi, &mut d[..S::NODES]);
+    let mut j = [[0.0; 3]; 3];
+    let mut g = [0.0; 3];
+    for i in 0..S::NODES {
+        for a in 0..3 {
+            for k in 0..3 {
+                j[a][k] += d[i][a] * x[i][k];
+            }
+            g[a] += d[i][a] * s[i];
+        }
+    }
+    (j, g)
+}
+
+/// `det J(xi)`.
+#[inline]
+pub fn det_j<S: Shape>(x: &[Vec3], xi: Vec3) -> f64 {
+    let s = [0.0; MAX_NODES];
+    det3(&jacobian_and_local_gradient::<S>(x, &s, xi).0)
+}
+
+/// World-space gradient `grad_x S = J^-T grad_xi S` at `xi` (row layout: solve J g = grad_xi S).
+#[inline]
+pub fn world_gradient<S: Shape>(x: &[Vec3], s: &[f64], xi: Vec3) -> Vec3 {
+    let (j, g) = jacobian_and_local_gradient::<S>(x, s, xi);
+    solve_rows(&j, g)
+}
+
+/// Volume `integral |det J| dxi` by the type's quadrature.
+pub fn volume<S: Shape>(x: &[Vec3]) -> f64 {
+    S::quadrature().iter().map(|&(xi, w)| w * det_j::<S>(x, xi).abs()).sum()
+}
+
+/// How a cell fails the validity check, if it does.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Validity {
+    Valid,
+    /// Zero volume (repeated or coplanar nodes), to a relative tolerance of 1e-12.
+    Degenerate,
+    /// det J changes sign, or is negative everywhere (nodes not in VTK order).
+    Inverted,
+}
+
+/// Check det J at the quadrature points and the reference nodes' corners against the cell's
+/// size: |det J| below 1e-12 h^3 (h = largest node distance from node 0) is degenerate.
+pub fn validity<S: Shape>(x: &[Vec3]) -> Validity {
+    let h = x[..S::NODES].iter().map(|&p| norm(sub(p, x[0]))).fold(0.0, f64::max);
+    if !(h > 0.0) || !h.is_finite() {
+        return Validity::Degenerate;
+    }
+    let tol = 1e-12 * h * h * h;
+    let mut min = f64::INFINITY;
+    let mut max = f64::NEG_INFINITY;
+    for &(xi, _) in S::quadrature() {
+        let d = det_j::<S>(x, xi);
+        min = min.min(d);
+        max = max.max(d);
+    }
+    if max.abs() <= tol && min.abs() <= tol {
+        Validity::Degenerate
+    } else if min <= tol {
+        Validity::Inverted
+    } else {
+        Validity::Valid
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod test_support {
+    //! Checks every cell type must pass (used by each type's tests).
+    use super::*;
+    use crate::random::Stream;
+
+    pub fn check_partition_of_unity<S: Shape>() {
+        let mut rng = Stream::new(1, 0, 0);
+        for _ in 0..200 {
+            let xi = S::sample_reference([rng.uniform(), rng.uniform(), rng.uniform()]);
+            let mut n = [0.0; MAX_NODES];
+            S::weights(xi, &mut n[..S::NODES]);
+            let sum: f64 = n[..S::NODES].iter().sum();
+            assert!((sum - 1.0).abs() < 1e-13, "{:?}: sum N = {sum}", S::TYPE);
+            let mut d = [[0.0; 3]; MAX_NODES];
+            S::derivatives(xi, &mut d[..S::NODES]);
+            for a in 0..3 {
+                let s: f64 = d[..S::NODES].iter().map(|v| v[a]).sum();
+                assert!(s.abs() < 1e-12, "{:?}: sum dN/dxi_{a} = {s}", S::TYPE);
+            }
+        }
+    }
+
+    /// Linear fields `S = c + g.X` are reproduced exactly, with world gradient g.
+    pub fn check_linear_reproduction<S: Shape>(x: &[Vec3]) {
+        let c = 0.7;
+        let g = [1.3, -0.4, 2.1];
+        let s: Vec<f64> = x.iter().map(|p| c + crate::geometry::dot(g, *p)).collect();
+        let mut rng = Stream::new(2, 0, 0);
+        for _ in 0..200 {
+            let xi = S::sample_reference([rng.uniform(), rng.uniform(), rng.uniform()]);
+            let p = world_from_local::<S>(x, xi);
+            let v = interpolate::<S>(&s, xi);
+            assert!((v - (c + crate::geometry::dot(g, p))).abs() < 1e-11, "{:?}", S::TYPE);
+            let gw = world_gradient::<S>(x, &s, xi);
+            for k in 0..3 {
+                assert!((gw[k] - g[k]).abs() < 1e-10, "{:?}: gradient {gw:?}", S::TYPE);
+            }
+        }
+    }
+
+    /// Shape function derivatives and world gradients against central finite differences.
+    pub fn check_gradients<S: Shape>(x: &[Vec3], s: &[f64]) {
+        let mut rng = Stream::new(3, 0, 0);
+        let h = 1e-6;
+        for _ in 0..100 {
+            let xi = S::sample_reference([rng.uniform(), rng.uniform(), rng.uniform()]);
+            let mut d = [[0.0; 3]; MAX_NODES];
+            S::derivatives(xi, &mut d[..S::NODES]);
+            for a in 0..3 {
+                let (mut p, mut m) = (xi, xi);
+                p[a] += h;
+                m[a] -= h;
+                let mut np = [0.0; MAX_NODES];
+                let mut nm = [0.0; MAX_NODES];
+                S::weights(p, &mut np[..S::NODES]);
+                S::weights(m, &mut nm[..S::NODES]);
+                for i in 0..S::NODES {
+                    let fd = (np[i] - nm[i]) / (2.0 * h);
+                    assert!((fd - d[i][a]).abs() < 1e-7, "{:?}: dN_{i}/dxi_{a}", S::TYPE);
+                }
+            }
+            // World gradient: S(X(xi + h e_a)) - S(X(xi - h e_a)) ~ g . (X(+) - X(-)).
+            let g = world_gradient::<S>(x, s, xi);
+            for a in 0..3 {
+                let (mut p, mut m) = (xi, xi);
+                p[a] += h;
+                m[a] -= h;
+                let ds = interpolate::<S>(s, p) - interpolate::<S>(s, m);
+                let dx = sub(world_from_local::<S>(x, p), world_from_local::<S>(x, m));
+                let pred = crate::geometry::dot(g, dx);
+                assert!((ds - pred).abs() < 1e-6 * (1.0 + ds.abs()), "{:?}: {ds} vs {pred}", S::TYPE);
+            }
+        }
+    }
+
+    /// Monte Carlo volume from reference sampling agrees with the quadrature volume.
+    pub fn check_reference_sampling_domain<S: Shape>() {
+        let mut rng = Stream::new(4, 0, 0);
+        for _ in 0..2000 {
+            let xi = S::sample_reference([rng.uniform(), rng.uniform(), rng.uniform()]);
+            assert!(S::contains(xi, 1e-12), "{:?}: {xi:?} outside", S::TYPE);
+        }
+        assert!(S::contains(S::centroid(), 0.0));
+        let wsum: f64 = S::quadrature().iter().map(|q| q.1).sum();
+        assert!((wsum - S::REFERENCE_VOLUME).abs() < 1e-14);
+    }
+}

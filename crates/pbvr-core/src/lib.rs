@@ -1,0 +1,41 @@
+//! pbvr-core: particle-based volume rendering (PBVR) of irregular volume meshes.
+//!
+//! The data flow follows Kawamura, Sakamoto and Koyamada (JCST 2010) and the project's
+//! conventions document (`docs/CONVENTIONS.md`):
+//!
+//! ```text
+//! mesh -> transfer function -> density rho(s) -> per-cell sampling -> particle set (L_R members)
+//!      -> renderer (camera, Z-buffer per member, deferred shading, exact accumulation) -> image
+//! ```
+//!
+//! This crate is pure Rust (no Python); `pbvr-py` is a thin binding over it.
+
+pub mod camera;
+pub mod cell;
+pub mod density;
+pub mod error;
+pub mod geometry;
+pub mod mesh;
+pub mod particles;
+pub mod random;
+pub mod render;
+pub mod sampling;
+
+pub use camera::Camera;
+pub use cell::CellType;
+pub use density::DensityFunction;
+pub use error::{Error, Result};
+pub use mesh::{Field, Mesh};
+pub use particles::ParticleSet;
+pub use render::{render, RenderOptions, Shading};
+pub use sampling::{sample, Sampler, SamplingOptions, SamplingStats};
+
+/// Run `f` on a rayon pool of exactly `threads` threads (0 = all cores). The thread count is
+/// explicit so that several processes per machine do not oversubscribe it.
+pub fn with_threads<R: Send>(threads: usize, f: impl FnOnce() -> R + Send) -> Result<R> {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| Error::Invalid(format!("cannot start {threads} threads: {e}")))?;
+    Ok(pool.install(f))
+}

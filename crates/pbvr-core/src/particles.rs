@@ -1,0 +1,144 @@
+//! The particle set: L_R ensemble members, each an independent set of opaque particles.
+//!
+//! Storage is structure-of-arrays, grouped by member: member `m` owns indices
+//! `member_offsets[m]..member_offsets[m + 1]`. Each particle takes 20 bytes: position
+//! (3 x f32, world units), scalar (f32, the field value, so colour maps change without
+//! resampling) and normal (u32, octahedral encoding of grad S / |grad S|, two 16-bit halves;
+//! 0 means "no normal": zero gradient or a cell field).
+
+use crate::geometry::Vec3;
+
+pub const BYTES_PER_PARTICLE: usize = 12 + 4 + 4;
+
+/// Normal code meaning "no normal" (the shading then uses the unshaded colour).
+pub const NO_NORMAL: u32 = 0;
+
+#[derive(Clone, Debug, Default)]
+pub struct ParticleSet {
+    pub positions: Vec<[f32; 3]>,
+    pub scalars: Vec<f32>,
+    pub normals: Vec<u32>,
+    pub member_offsets: Vec<usize>,
+    /// Particle size sigma in world units.
+    pub sigma: f64,
+}
+
+/// Borrowed particle arrays (e.g. from numpy), what the renderer reads.
+#[derive(Clone, Copy, Debug)]
+pub struct ParticleView<'a> {
+    pub positions: &'a [[f32; 3]],
+    pub scalars: &'a [f32],
+    pub normals: &'a [u32],
+    pub member_offsets: &'a [usize],
+    pub sigma: f64,
+}
+
+impl ParticleSet {
+    pub fn view(&self) -> ParticleView<'_> {
+        ParticleView {
+            positions: &self.positions,
+            scalars: &self.scalars,
+            normals: &self.normals,
+            member_offsets: &self.member_offsets,
+            sigma: self.sigma,
+        }
+    }
+    pub fn len(&self) -> usize {
+        self.positions.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.positions.is_empty()
+    }
+    pub fn repetitions(&self) -> usize {
+        self.member_offsets.len().saturating_sub(1)
+    }
+    pub fn nbytes(&self) -> usize {
+        self.len() * BYTES_PER_PARTICLE
+    }
+}
+
+impl<'a> ParticleView<'a> {
+    pub fn repetitions(&self) -> usize {
+        self.member_offsets.len().saturating_sub(1)
+    }
+    pub fn member(&self, m: usize) -> std::ops::Range<usize> {
+        self.member_offsets[m]..self.member_offsets[m + 1]
+    }
+}
+
+/// Octahedral encoding of the direction of `g` (Meyer et al. 2010) into two 16-bit unorms.
+/// A zero or non-finite gradient gives [`NO_NORMAL`].
+#[inline]
+pub fn encode_normal(g: Vec3) -> u32 {
+    let l1 = g[0].abs() + g[1].abs() + g[2].abs();
+    if !(l1 > 0.0) || !l1.is_finite() {
+        return NO_NORMAL;
+    }
+    let (mut x, mut y) = (g[0] / l1, g[1] / l1);
+    if g[2] < 0.0 {
+        let (ox, oy) = (x, y);
+        x = (1.0 - oy.abs()) * if ox >= 0.0 { 1.0 } else { -1.0 };
+        y = (1.0 - ox.abs()) * if oy >= 0.0 { 1.0 } else { -1.0 };
+    }
+    let q = |v: f64| ((v * 0.5 + 0.5) * 65535.0).round().clamp(0.0, 65535.0) as u32;
+    let code = q(x) | (q(y) << 16);
+    // (0, 0) is the corner (-1, -1), i.e. direction -z, which (1, 1) also encodes.
+    if code == NO_NORMAL {
+        0xFFFF_FFFF
+    } else {
+        code
+    }
+}
+
+/// Inverse of [`encode_normal`]: a unit vector, or `None` for [`NO_NORMAL`].
+#[inline]
+pub fn decode_normal(code: u32) -> Option<[f32; 3]> {
+    if code == NO_NORMAL {
+        return None;
+    }
+    let x = (code & 0xFFFF) as f32 / 65535.0 * 2.0 - 1.0;
+    let y = (code >> 16) as f32 / 65535.0 * 2.0 - 1.0;
+    let z = 1.0 - x.abs() - y.abs();
+    let (x, y) = if z < 0.0 {
+        ((1.0 - y.abs()) * x.signum(), (1.0 - x.abs()) * y.signum())
+    } else {
+        (x, y)
+    };
+    let n = (x * x + y * y + z * z).sqrt();
+    Some([x / n, y / n, z / n])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::random::Stream;
+
+    #[test]
+    fn particles_take_twenty_bytes() {
+        assert_eq!(
+            std::mem::size_of::<[f32; 3]>() + std::mem::size_of::<f32>() + std::mem::size_of::<u32>(),
+            BYTES_PER_PARTICLE
+        );
+        assert!(BYTES_PER_PARTICLE <= 20);
+    }
+
+    #[test]
+    fn normal_round_trip_within_a_thousandth() {
+        let mut rng = Stream::new(5, 5, 5);
+        for _ in 0..20_000 {
+            let g = [rng.uniform() - 0.5, rng.uniform() - 0.5, rng.uniform() - 0.5];
+            let n = crate::geometry::normalize(g);
+            let d = decode_normal(encode_normal(g)).unwrap();
+            let err = ((d[0] as f64 - n[0]).powi(2) + (d[1] as f64 - n[1]).powi(2) + (d[2] as f64 - n[2]).powi(2)).sqrt();
+            assert!(err < 1e-3, "{g:?} -> {d:?}");
+        }
+        for axis in [[0.0, 0.0, -1.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, -1.0, 0.0]] {
+            let d = decode_normal(encode_normal(axis)).unwrap();
+            for k in 0..3 {
+                assert!((d[k] as f64 - axis[k]).abs() < 1e-4);
+            }
+        }
+        assert_eq!(encode_normal([0.0; 3]), NO_NORMAL);
+        assert_eq!(decode_normal(NO_NORMAL), None);
+    }
+}

@@ -1,0 +1,250 @@
+//! Per-cell particle generation for every ensemble member.
+//!
+//! Each cell is sampled independently, in any order, from the random stream keyed by
+//! `(seed, global cell id, member)`. Cells are processed in fixed chunks on the thread pool;
+//! the output of each member is concatenated in chunk order, so the particle set depends on
+//! neither the thread count nor the scheduling.
+//!
+//! Samplers (docs/CONVENTIONS.md, "Sampling"):
+//! - [`Sampler::Poisson`] (default, exact): thinning of a homogeneous Poisson process of bound
+//!   density; an exact inhomogeneous Poisson process of density rho(S(x)) in world space.
+//! - [`Sampler::Metropolis`]: the paper's Algorithms 1 and 2 (count from the centroid density,
+//!   an independent-proposal chain in local coordinates emitting accepted moves only). Biased.
+//! - [`Sampler::Uniform`]: the paper's comparison: same count, uniform local positions.
+
+mod metropolis;
+mod poisson;
+mod uniform;
+
+use rayon::prelude::*;
+
+use crate::cell::{self, CellType, Hexahedron, Shape, Tetra, Validity, MAX_NODES};
+use crate::density::DensityFunction;
+use crate::error::{Error, Result};
+use crate::geometry::Vec3;
+use crate::mesh::Mesh;
+use crate::particles::{encode_normal, ParticleSet};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Sampler {
+    Poisson,
+    Metropolis,
+    Uniform,
+}
+
+impl std::str::FromStr for Sampler {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "poisson" => Ok(Sampler::Poisson),
+            "metropolis" => Ok(Sampler::Metropolis),
+            "uniform" => Ok(Sampler::Uniform),
+            _ => Err(Error::Invalid(format!("unknown sampler {s:?}: use poisson, metropolis or uniform"))),
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug)]
+pub struct SamplingOptions {
+    pub sampler: Sampler,
+    /// Number of ensemble members L_R.
+    pub repetitions: u32,
+    pub seed: u64,
+}
+
+/// What sampling did, for `--stats` and warnings.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SamplingStats {
+    pub cells: u64,
+    pub degenerate: u64,
+    pub inverted: u64,
+    /// Cells of a type the sampler does not implement yet (skipped).
+    pub unsupported: u64,
+    /// Poisson candidates drawn (accepted or not), or Metropolis proposals.
+    pub candidates: u64,
+    pub particles: u64,
+    /// Metropolis chains stopped at their proposal limit before reaching their count.
+    pub truncated_chains: u64,
+}
+
+impl SamplingStats {
+    fn merge(mut self, o: &SamplingStats) -> Self {
+        self.cells += o.cells;
+        self.degenerate += o.degenerate;
+        self.inverted += o.inverted;
+        self.unsupported += o.unsupported;
+        self.candidates += o.candidates;
+        self.particles += o.particles;
+        self.truncated_chains += o.truncated_chains;
+        self
+    }
+}
+
+/// One particle as the samplers emit it (the set stores these fields as separate arrays).
+#[derive(Clone, Copy, Debug)]
+struct Particle {
+    position: [f32; 3],
+    scalar: f32,
+    normal: u32,
+}
+
+/// The gathered nodes of one cell and its sampling context.
+pub(crate) struct CellSample<'a> {
+    pub x: &'a [Vec3],
+    pub s: &'a [f64],
+    pub cell_field: bool,
+    pub id: u64,
+    pub density: &'a DensityFunction,
+    pub opts: &'a SamplingOptions,
+}
+
+/// Where a cell's particles go: one buffer per member.
+pub(crate) struct Sink {
+    members: Vec<Vec<Particle>>,
+    stats: SamplingStats,
+}
+
+impl Sink {
+    fn new(repetitions: usize) -> Self {
+        Sink { members: (0..repetitions).map(|_| Vec::new()).collect(), stats: SamplingStats::default() }
+    }
+
+    /// Emit the particle at local `xi` of the cell for member `m`.
+    #[inline]
+    pub(crate) fn emit<S: Shape>(&mut self, c: &CellSample, m: usize, xi: Vec3, scalar: f64) {
+        let p = cell::world_from_local::<S>(c.x, xi);
+        let normal = if c.cell_field { 0 } else { encode_normal(cell::world_gradient::<S>(c.x, c.s, xi)) };
+        self.push(m, p, scalar, normal);
+    }
+
+    #[inline]
+    pub(crate) fn push(&mut self, m: usize, p: Vec3, scalar: f64, normal: u32) {
+        self.members[m].push(Particle {
+            position: [p[0] as f32, p[1] as f32, p[2] as f32],
+            scalar: scalar as f32,
+            normal,
+        });
+        self.stats.particles += 1;
+    }
+
+    pub(crate) fn count_candidates(&mut self, n: u64) {
+        self.stats.candidates += n;
+    }
+
+    pub(crate) fn count_truncated_chain(&mut self) {
+        self.stats.truncated_chains += 1;
+    }
+}
+
+/// Cells per work item: large enough to amortise scheduling, small enough to balance 2+ cores.
+const CHUNK: usize = 2048;
+
+fn sample_cell<S: Shape>(c: &CellSample, sink: &mut Sink) {
+    match c.opts.sampler {
+        Sampler::Poisson => poisson::sample::<S>(c, sink),
+        Sampler::Metropolis => metropolis::sample::<S>(c, sink),
+        Sampler::Uniform => uniform::sample::<S>(c, sink),
+    }
+}
+
+fn sample_chunk(mesh: &Mesh, cells: std::ops::Range<usize>, density: &DensityFunction, opts: &SamplingOptions) -> Sink {
+    let mut sink = Sink::new(opts.repetitions as usize);
+    let mut x = [[0.0; 3]; MAX_NODES];
+    let mut s = [0.0; MAX_NODES];
+    for c in cells {
+        sink.stats.cells += 1;
+        let ty = mesh.cell_type(c);
+        let n = mesh.gather(c, &mut x, &mut s);
+        let cs = CellSample {
+            x: &x[..n],
+            s: &s[..n],
+            cell_field: mesh.is_cell_field(),
+            id: mesh.cell_ids[c],
+            density,
+            opts,
+        };
+        let validity = match ty {
+            CellType::Tetra => cell::validity::<Tetra>(cs.x),
+            CellType::Hexahedron => cell::validity::<Hexahedron>(cs.x),
+            _ => {
+                sink.stats.unsupported += 1;
+                continue;
+            }
+        };
+        match validity {
+            Validity::Valid => {}
+            Validity::Degenerate => {
+                sink.stats.degenerate += 1;
+                continue;
+            }
+            Validity::Inverted => {
+                sink.stats.inverted += 1;
+                continue;
+            }
+        }
+        match ty {
+            CellType::Tetra => sample_cell::<Tetra>(&cs, &mut sink),
+            CellType::Hexahedron => sample_cell::<Hexahedron>(&cs, &mut sink),
+            _ => unreachable!(),
+        }
+    }
+    sink
+}
+
+/// Sample every cell of `mesh` for `opts.repetitions` members on the current thread pool.
+pub fn sample(mesh: &Mesh, density: &DensityFunction, opts: &SamplingOptions) -> Result<(ParticleSet, SamplingStats)> {
+    if opts.repetitions == 0 {
+        return Err(Error::Invalid("the repetition level must be at least 1".into()));
+    }
+    let n = mesh.n_cells();
+    let chunks: Vec<Sink> = (0..n.div_ceil(CHUNK))
+        .into_par_iter()
+        .map(|k| sample_chunk(mesh, k * CHUNK..((k + 1) * CHUNK).min(n), density, opts))
+        .collect();
+    let stats = chunks.iter().fold(SamplingStats::default(), |a, c| a.merge(&c.stats));
+    let total = stats.particles as usize;
+    let reps = opts.repetitions as usize;
+    let mut set = ParticleSet {
+        positions: Vec::with_capacity(total),
+        scalars: Vec::with_capacity(total),
+        normals: Vec::with_capacity(total),
+        member_offsets: Vec::with_capacity(reps + 1),
+        sigma: density.sigma(),
+    };
+    set.member_offsets.push(0);
+    for m in 0..reps {
+        for chunk in &chunks {
+            for p in &chunk.members[m] {
+                set.positions.push(p.position);
+                set.scalars.push(p.scalar);
+                set.normals.push(p.normal);
+            }
+        }
+        set.member_offsets.push(set.positions.len());
+    }
+    Ok((set, stats))
+}
+
+/// Expected number of particles per member, `sum_cells V rho(S(centroid))`: the count the
+/// metropolis and uniform samplers draw on average, and an estimate for poisson. No sampling.
+pub fn estimate_particles_per_member(mesh: &Mesh, density: &DensityFunction) -> f64 {
+    let n = mesh.n_cells();
+    (0..n.div_ceil(CHUNK))
+        .into_par_iter()
+        .map(|k| {
+            let mut x = [[0.0; 3]; MAX_NODES];
+            let mut s = [0.0; MAX_NODES];
+            let mut sum = 0.0;
+            for c in k * CHUNK..((k + 1) * CHUNK).min(n) {
+                let m = mesh.gather(c, &mut x, &mut s);
+                sum += match mesh.cell_type(c) {
+                    CellType::Tetra => metropolis::expected_count::<Tetra>(&x[..m], &s[..m], density),
+                    CellType::Hexahedron => metropolis::expected_count::<Hexahedron>(&x[..m], &s[..m], density),
+                    _ => 0.0,
+                };
+            }
+            sum
+        })
+        .sum()
+}
+
