@@ -24,6 +24,7 @@ use crate::camera::Camera;
 use crate::error::{Error, Result};
 use crate::geometry::sub;
 use crate::particles::ParticleView;
+use shading::Shader;
 pub use shading::Shading;
 
 #[derive(Clone, Debug)]
@@ -63,7 +64,8 @@ impl ColourMap<'_> {
     #[inline]
     fn colour(&self, s: f32) -> [f32; 3] {
         let n = self.table.len();
-        let t = ((s as f64 - self.smin) / (self.smax - self.smin)).clamp(0.0, 1.0) * (n - 1) as f64;
+        let scale = (n - 1) as f64 / (self.smax - self.smin);
+        let t = ((s as f64 - self.smin) * scale).clamp(0.0, (n - 1) as f64);
         let i = (t as usize).min(n - 2);
         let f = (t - i as f64) as f32;
         let (a, b) = (self.table[i], self.table[i + 1]);
@@ -135,22 +137,41 @@ impl Projector {
     }
 }
 
+/// The Z-buffer entry of one pixel for the member being drawn, packed so that a depth test
+/// touches one cache line.
+#[derive(Clone, Copy, Default)]
+#[repr(C, align(16))]
+struct Pixel {
+    depth: f32,
+    scalar: f32,
+    normal: u32,
+    /// The member (counted per frame) that last wrote this entry; older entries are empty.
+    stamp: u32,
+    /// Members that covered this pixel, and the sum of their quantised colours: kept beside
+    /// the Z-buffer entry so that resolving a member touches one record per pixel.
+    hits: u32,
+    sum: [f64; 3],
+}
+
 /// One thread's buffers: the Z-buffer of the member being drawn and the running sums.
 struct Frame {
     width: usize,
     height: usize,
-    depth: Vec<f32>,
-    scalar: Vec<f32>,
-    normal: Vec<u32>,
-    stamp: Vec<u32>,
+    pixels: Vec<Pixel>,
     current: u32,
     touched: Vec<u32>,
-    sum: Vec<f64>,
-    hits: Vec<u32>,
 }
 
 /// Quantisation step of per-member colours: sums of up to 2^29 members stay exact in f64.
 const QUANTUM: f32 = 16_777_216.0; // 2^24
+
+/// `ceil(v)` clamped to `[lo, hi]`, without a libm call on baseline x86-64.
+#[inline(always)]
+fn ceil_clamped(v: f32, lo: i32, hi: i32) -> i32 {
+    let v = v.clamp(lo as f32, hi as f32);
+    let t = v as i32;
+    t + i32::from((t as f32) < v)
+}
 
 impl Frame {
     fn new(width: usize, height: usize) -> Self {
@@ -158,51 +179,41 @@ impl Frame {
         Frame {
             width,
             height,
-            depth: vec![0.0; n],
-            scalar: vec![0.0; n],
-            normal: vec![0; n],
-            stamp: vec![0; n],
+            pixels: vec![Pixel::default(); n],
             current: 0,
             touched: Vec::new(),
-            sum: vec![0.0; 3 * n],
-            hits: vec![0; n],
         }
     }
 
     #[inline(always)]
     fn splat(&mut self, cx: f32, cy: f32, z: f32, w: f32, s: f32, n: u32) {
         let half = 0.5 * w;
-        let x0 = (cx - half - 0.5).ceil().max(0.0);
-        let x1 = (cx + half - 0.5).ceil().min(self.width as f32);
-        let y0 = (cy - half - 0.5).ceil().max(0.0);
-        let y1 = (cy + half - 0.5).ceil().min(self.height as f32);
-        if !(x0 < x1 && y0 < y1) {
-            return;
-        }
-        let (x0, x1, y0, y1) = (x0 as usize, x1 as usize, y0 as usize, y1 as usize);
+        let (wi, hi) = (self.width as i32, self.height as i32);
+        let x0 = ceil_clamped(cx - half - 0.5, 0, wi);
+        let x1 = ceil_clamped(cx + half - 0.5, 0, wi);
+        let y0 = ceil_clamped(cy - half - 0.5, 0, hi);
+        let y1 = ceil_clamped(cy + half - 0.5, 0, hi);
         for y in y0..y1 {
-            let row = y * self.width;
-            for idx in row + x0..row + x1 {
-                if self.stamp[idx] != self.current {
-                    self.stamp[idx] = self.current;
+            let row = y as usize * self.width;
+            for idx in row + x0 as usize..row + x1 as usize {
+                let px = &mut self.pixels[idx];
+                if px.stamp != self.current {
+                    px.stamp = self.current;
                     self.touched.push(idx as u32);
-                } else {
-                    let (dz, ds, dn) = (self.depth[idx], self.scalar[idx], self.normal[idx]);
-                    if (z, s.to_bits(), n) >= (dz, ds.to_bits(), dn) {
-                        continue;
-                    }
+                } else if (z, s.to_bits(), n) >= (px.depth, px.scalar.to_bits(), px.normal) {
+                    continue;
                 }
-                self.depth[idx] = z;
-                self.scalar[idx] = s;
-                self.normal[idx] = n;
+                px.depth = z;
+                px.scalar = s;
+                px.normal = n;
             }
         }
     }
 
-    fn draw_member(&mut self, particles: &ParticleView, m: usize, proj: &Projector, colours: &ColourMap, shading: &Shading, view_dir: [f32; 3]) {
+    fn draw_member(&mut self, particles: &ParticleView, m: usize, proj: &Projector, colours: &ColourMap, shader: &Shader) {
         self.current = self.current.wrapping_add(1);
         if self.current == 0 {
-            self.stamp.fill(0);
+            self.pixels.iter_mut().for_each(|p| p.stamp = 0);
             self.current = 1;
         }
         let range = particles.member(m);
@@ -215,12 +226,13 @@ impl Frame {
             }
         }
         for &idx in &self.touched {
-            let idx = idx as usize;
-            let c = shading.shade(colours.colour(self.scalar[idx]), self.normal[idx], view_dir);
+            let px = &mut self.pixels[idx as usize];
+            let c = shader.shade(colours.colour(px.scalar), px.normal);
             for k in 0..3 {
-                self.sum[3 * idx + k] += ((c[k].clamp(0.0, 1.0) * QUANTUM).round() / QUANTUM) as f64;
+                // c is in [0, 1]: round to the quantum by truncating c Q + 1/2.
+                px.sum[k] += ((c[k] * QUANTUM + 0.5) as u32) as f64 * (1.0 / QUANTUM as f64);
             }
-            self.hits[idx] += 1;
+            px.hits += 1;
         }
         self.touched.clear();
     }
@@ -252,23 +264,30 @@ pub fn render(particles: &ParticleView, colours: &ColourMap, camera: &Camera, op
     let ls = opts.subpixel as usize;
     let (w, h) = (opts.width as usize * ls, opts.height as usize * ls);
     let proj = Projector::new(camera, w as u32, h as u32, particles.sigma);
-    let view_dir = proj.forward;
-    let frame = (0..members)
+    let shader = Shader::new(&opts.shading, proj.forward);
+    // One frame per thread over a contiguous range of members; the sums are exact, so the
+    // split does not change a bit of the result.
+    let parts = rayon::current_num_threads().clamp(1, members);
+    let frames: Vec<Frame> = (0..parts)
         .into_par_iter()
-        .with_min_len(1)
-        .fold(
-            || Frame::new(w, h),
-            |mut f, m| {
-                f.draw_member(particles, m, &proj, colours, &opts.shading, view_dir);
-                f
-            },
-        )
-        .reduce_with(|mut a, b| {
-            a.sum.iter_mut().zip(&b.sum).for_each(|(x, y)| *x += y);
-            a.hits.iter_mut().zip(&b.hits).for_each(|(x, y)| *x += y);
-            a
+        .map(|k| {
+            let mut f = Frame::new(w, h);
+            for m in k * members / parts..(k + 1) * members / parts {
+                f.draw_member(particles, m, &proj, colours, &shader);
+            }
+            f
         })
-        .expect("at least one member");
+        .collect();
+    let mut frames = frames.into_iter();
+    let mut frame = frames.next().expect("at least one member");
+    for b in frames {
+        for (x, y) in frame.pixels.iter_mut().zip(&b.pixels) {
+            x.hits += y.hits;
+            for k in 0..3 {
+                x.sum[k] += y.sum[k];
+            }
+        }
+    }
     // Average over members, then the L_S x L_S box filter.
     let (ow, oh) = (opts.width as usize, opts.height as usize);
     let total = (members * ls * ls) as f64;
@@ -280,10 +299,11 @@ pub fn render(particles: &ParticleView, colours: &ColourMap, camera: &Camera, op
             for sy in 0..ls {
                 for sx in 0..ls {
                     let idx = (j * ls + sy) * w + i * ls + sx;
+                    let px = &frame.pixels[idx];
                     for k in 0..3 {
-                        acc[k] += frame.sum[3 * idx + k];
+                        acc[k] += px.sum[k];
                     }
-                    hits += frame.hits[idx] as u64;
+                    hits += px.hits as u64;
                 }
             }
             let miss = total - hits as f64;

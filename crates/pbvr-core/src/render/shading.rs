@@ -11,6 +11,9 @@
 
 use crate::particles::decode_normal;
 
+/// Entries of the shading tables over |n.v| in [0, 1].
+const TABLE: usize = 1024;
+
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Shading {
     pub enabled: bool,
@@ -41,5 +44,67 @@ impl Shading {
         let lit = self.ambient + self.diffuse * ndv;
         let spec = self.specular * ndv.powf(self.shininess);
         [c[0] * lit + spec, c[1] * lit + spec, c[2] * lit + spec]
+    }
+}
+
+/// A [`Shading`] prepared for one view: the factors `k_a + k_d x` and `k_s x^shininess` are
+/// tabulated over `x = |n.v|` (linear between 1024 entries; error below 1e-4 for shininess
+/// up to 100), which keeps `powf` out of the per-pixel loop.
+pub(crate) struct Shader {
+    enabled: bool,
+    view_dir: [f32; 3],
+    lit: Vec<f32>,
+    spec: Vec<f32>,
+}
+
+impl Shader {
+    pub(crate) fn new(shading: &Shading, view_dir: [f32; 3]) -> Self {
+        let xs = (0..=TABLE).map(|i| i as f32 / TABLE as f32);
+        Shader {
+            enabled: shading.enabled,
+            view_dir,
+            lit: xs.clone().map(|x| shading.ambient + shading.diffuse * x).collect(),
+            spec: xs.map(|x| shading.specular * x.powf(shading.shininess)).collect(),
+        }
+    }
+
+    /// The shaded colour, clamped to [0, 1].
+    #[inline]
+    pub(crate) fn shade(&self, c: [f32; 3], normal: u32) -> [f32; 3] {
+        let clamp = |c: [f32; 3]| [c[0].clamp(0.0, 1.0), c[1].clamp(0.0, 1.0), c[2].clamp(0.0, 1.0)];
+        if !self.enabled {
+            return clamp(c);
+        }
+        let Some(n) = decode_normal(normal) else { return clamp(c) };
+        let v = self.view_dir;
+        let x = (n[0] * v[0] + n[1] * v[1] + n[2] * v[2]).abs().min(1.0) * TABLE as f32;
+        let i = (x as usize).min(TABLE - 1);
+        let f = x - i as f32;
+        let lit = self.lit[i] + f * (self.lit[i + 1] - self.lit[i]);
+        let spec = self.spec[i] + f * (self.spec[i + 1] - self.spec[i]);
+        clamp([c[0] * lit + spec, c[1] * lit + spec, c[2] * lit + spec])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tabulated_shading_matches_the_formula() {
+        let s = Shading::default();
+        let shader = Shader::new(&s, [0.0, 0.0, 1.0]);
+        let mut rng = crate::random::Stream::new(3, 3, 3);
+        for _ in 0..2000 {
+            let g = [rng.uniform() - 0.5, rng.uniform() - 0.5, rng.uniform() - 0.5];
+            let code = crate::particles::encode_normal(g);
+            let c = [0.2, 0.5, 0.9];
+            let exact = s.shade(c, code, [0.0, 0.0, 1.0]);
+            let got = shader.shade(c, code);
+            for k in 0..3 {
+                assert!((exact[k].clamp(0.0, 1.0) - got[k]).abs() < 2e-4, "{exact:?} {got:?}");
+            }
+        }
+        assert_eq!(Shader::new(&Shading::off(), [0.0, 0.0, 1.0]).shade([0.3, 0.4, 0.5], 77), [0.3, 0.4, 0.5]);
     }
 }

@@ -147,11 +147,12 @@ fn sample_cell<S: Shape>(c: &CellSample, sink: &mut Sink) {
     }
 }
 
-fn sample_chunk(mesh: &Mesh, cells: std::ops::Range<usize>, density: &DensityFunction, opts: &SamplingOptions) -> Sink {
+fn sample_chunk(mesh: &Mesh, cells: &[u32], density: &DensityFunction, opts: &SamplingOptions) -> Sink {
     let mut sink = Sink::new(opts.repetitions as usize);
     let mut x = [[0.0; 3]; MAX_NODES];
     let mut s = [0.0; MAX_NODES];
-    for c in cells {
+    for &c in cells {
+        let c = c as usize;
         sink.stats.cells += 1;
         let ty = mesh.cell_type(c);
         let n = mesh.gather(c, &mut x, &mut s);
@@ -191,16 +192,49 @@ fn sample_chunk(mesh: &Mesh, cells: std::ops::Range<usize>, density: &DensityFun
     sink
 }
 
+/// The cells in Morton (Z-curve) order of their first node's position on a 1024^3 grid over
+/// the mesh bounds, ties broken by global id. Particles are emitted cell by cell, so each
+/// member's particles come out spatially coherent: consecutive particles land near each other
+/// on the screen from any view, which keeps the renderer's Z-buffer accesses in cache. The
+/// order depends only on the geometry and the ids, not on the order the cells were given in.
+fn spatial_order(mesh: &Mesh) -> Vec<u32> {
+    let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+    for p in mesh.points {
+        for k in 0..3 {
+            lo[k] = lo[k].min(p[k]);
+            hi[k] = hi[k].max(p[k]);
+        }
+    }
+    let spread = |v: u32| -> u64 {
+        // Interleave the 10 bits of v with two zero bits each.
+        let mut x = v as u64 & 0x3ff;
+        x = (x | (x << 16)) & 0x0300_00ff;
+        x = (x | (x << 8)) & 0x0300_f00f;
+        x = (x | (x << 4)) & 0x030c_30c3;
+        (x | (x << 2)) & 0x0924_9249
+    };
+    let mut keyed: Vec<(u64, u64, u32)> = (0..mesh.n_cells())
+        .into_par_iter()
+        .map(|c| {
+            let p = mesh.points[mesh.connectivity[mesh.offsets[c] as usize] as usize];
+            let q = |k: usize| {
+                let t = if hi[k] > lo[k] { (p[k] - lo[k]) / (hi[k] - lo[k]) } else { 0.0 };
+                ((t * 1023.0) as u32).min(1023)
+            };
+            (spread(q(0)) | spread(q(1)) << 1 | spread(q(2)) << 2, mesh.cell_ids[c], c as u32)
+        })
+        .collect();
+    keyed.par_sort_unstable();
+    keyed.into_iter().map(|k| k.2).collect()
+}
+
 /// Sample every cell of `mesh` for `opts.repetitions` members on the current thread pool.
 pub fn sample(mesh: &Mesh, density: &DensityFunction, opts: &SamplingOptions) -> Result<(ParticleSet, SamplingStats)> {
     if opts.repetitions == 0 {
         return Err(Error::Invalid("the repetition level must be at least 1".into()));
     }
-    let n = mesh.n_cells();
-    let chunks: Vec<Sink> = (0..n.div_ceil(CHUNK))
-        .into_par_iter()
-        .map(|k| sample_chunk(mesh, k * CHUNK..((k + 1) * CHUNK).min(n), density, opts))
-        .collect();
+    let order = spatial_order(mesh);
+    let chunks: Vec<Sink> = order.par_chunks(CHUNK).map(|cells| sample_chunk(mesh, cells, density, opts)).collect();
     let stats = chunks.iter().fold(SamplingStats::default(), |a, c| a.merge(&c.stats));
     let total = stats.particles as usize;
     let reps = opts.repetitions as usize;

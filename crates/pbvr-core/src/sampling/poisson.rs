@@ -10,10 +10,24 @@
 //!
 //! The kept points form a Poisson process of intensity `rho(S(xi)) |det J(xi)|` in local
 //! coordinates, i.e. `rho(S(x))` in world space: exact for any cell shape, no count rounding.
+//!
+//! Members are drawn in groups of [`MEMBER_GROUP`]: the group's stream, keyed by
+//! `(seed, cell id, GROUP_STREAM | group)`, draws one Poisson process of mean `k lambda` for its
+//! `k` members and assigns each candidate to one of them uniformly. By Poisson splitting the
+//! members are independent Poisson processes of mean `lambda`, exactly as if each had its own
+//! stream, while the per-(cell, member) cost (a stream and a count for every member of every
+//! cell, most of them zero on fine meshes) is paid once per group. A member's particles depend
+//! only on the seed, the cell id and its group's size, so the first `16 floor(L_R / 16)`
+//! members are the same for any larger repetition level.
 
 use super::{CellSample, Sink};
 use crate::cell::{self, Shape};
 use crate::random::Stream;
+
+/// Members sampled together from one stream.
+pub const MEMBER_GROUP: u32 = 16;
+/// Marks group streams apart from the per-member streams of the other samplers.
+const GROUP_STREAM: u32 = 1 << 31;
 
 pub(super) fn sample<S: Shape>(c: &CellSample, sink: &mut Sink) {
     let (lo, hi) = if c.cell_field { (c.s[0], c.s[0]) } else { S::scalar_bounds(c.s) };
@@ -32,11 +46,17 @@ pub(super) fn sample<S: Shape>(c: &CellSample, sink: &mut Sink) {
     } else {
         None
     };
-    for m in 0..c.opts.repetitions {
-        let mut rng = Stream::new(c.opts.seed, c.id, m);
-        let n = rng.poisson(lambda);
+    let reps = c.opts.repetitions;
+    for group in 0..reps.div_ceil(MEMBER_GROUP) {
+        let first = group * MEMBER_GROUP;
+        let k = (reps - first).min(MEMBER_GROUP);
+        let mut rng = Stream::new(c.opts.seed, c.id, GROUP_STREAM | group);
+        let n = rng.poisson(lambda * k as f64);
         sink.count_candidates(n);
         for _ in 0..n {
+            // Poisson splitting: each candidate of the group's process goes to one of its k
+            // members uniformly, which gives k independent Poisson processes of mean lambda.
+            let m = (first + ((rng.next_u32() as u64 * k as u64) >> 32) as u32) as usize;
             let xi = S::sample_reference([rng.uniform(), rng.uniform(), rng.uniform()]);
             let s = if c.cell_field { c.s[0] } else { cell::interpolate::<S>(c.s, xi) };
             let mut keep = c.density.rho(s) / rho_hat;
@@ -45,8 +65,8 @@ pub(super) fn sample<S: Shape>(c: &CellSample, sink: &mut Sink) {
             }
             if rng.uniform() < keep {
                 match constant_normal {
-                    Some(normal) => sink.push(m as usize, cell::world_from_local::<S>(c.x, xi), s, normal),
-                    None => sink.emit::<S>(c, m as usize, xi, s),
+                    Some(normal) => sink.push(m, cell::world_from_local::<S>(c.x, xi), s, normal),
+                    None => sink.emit::<S>(c, m, xi, s),
                 }
             }
         }

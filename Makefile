@@ -1,0 +1,53 @@
+# pbvr: `make demo` builds everything into .venv/ and renders the built-in sample;
+# `make test` runs every test (cargo and pytest). Nothing needs to be installed by hand
+# beyond Python 3.9+ and a Rust toolchain (cargo).
+
+VENV    := .venv
+PY      := $(VENV)/bin/python
+STAMP   := $(VENV)/.deps-installed
+CARGO   ?= cargo
+PYDEPS  := "maturin>=1.9,<2" "numpy>=1.24" "matplotlib>=3.7" "pillow>=9" "pytest>=7"
+SOURCES := $(shell find crates python -name '*.rs' -o -name '*.py' -o -name Cargo.toml 2>/dev/null) Cargo.toml pyproject.toml
+BUILT   := $(VENV)/.built
+
+.PHONY: demo test test-rust test-python build bench clean help
+
+help:
+	@echo "make demo   build into .venv/ and render the built-in sample to pbvr-demo.png"
+	@echo "make test   run the Rust and Python test suites"
+	@echo "make bench  run the benchmarks (bench/README.md)"
+
+$(PY):
+	@command -v python3 >/dev/null || { echo "pbvr: python3 (3.9+) is needed"; exit 1; }
+	python3 -m venv $(VENV)
+
+$(STAMP): $(PY)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q $(PYDEPS)
+	touch $@
+
+$(BUILT): $(STAMP) $(SOURCES)
+	@command -v $(CARGO) >/dev/null || { echo "pbvr: cargo (Rust) is needed: https://rustup.rs"; exit 1; }
+	VIRTUAL_ENV=$(abspath $(VENV)) PATH=$(abspath $(VENV))/bin:$$PATH $(VENV)/bin/maturin develop --release -q
+	touch $@
+
+build: $(BUILT)
+
+demo: $(BUILT)
+	$(VENV)/bin/pbvr render --tetrahedra --field density --azimuth -40 --elevation 30 \
+		--range 0.8:3.5 --opacity 0:0,0.2:0.01,0.5:0.08,1:0.4 --colormap coolwarm --repetitions 144 \
+		--stats pbvr-demo.json -o pbvr-demo.png --force
+
+test-rust:
+	$(CARGO) test -p pbvr-core --release
+
+test-python: $(BUILT)
+	$(PY) -m pytest -q
+
+test: test-rust test-python
+
+bench: $(BUILT)
+	$(PY) bench/foundation.py
+
+clean:
+	rm -rf $(VENV) target pbvr-demo.png pbvr-demo.json

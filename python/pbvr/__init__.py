@@ -1,0 +1,24 @@
+"""pbvr: particle-based volume rendering of large irregular volume meshes.
+
+See docs/CONVENTIONS.md for the optical model, the density, the footprint rule and the
+samplers that every part shares.
+"""
+
+from .api import (DEFAULT_REPETITIONS, DEFAULT_SIZE, PbvrWarning, default_particle_size,
+                  default_unit_distance, estimate_particles, render, sample, sample_mesh,
+                  save_image)
+from .camera import Camera
+from .errors import FieldError, FormatError, MeshError, OptionError, PbvrError
+from .io import read
+from .mesh import CellType, Mesh
+from .particles import ParticleSet
+from .transfer import TransferFunction
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "Camera", "CellType", "DEFAULT_REPETITIONS", "DEFAULT_SIZE", "FieldError", "FormatError",
+    "Mesh", "MeshError", "OptionError", "ParticleSet", "PbvrError", "PbvrWarning",
+    "TransferFunction", "default_particle_size", "default_unit_distance", "estimate_particles",
+    "read", "render", "sample", "sample_mesh", "save_image",
+]

@@ -1,0 +1,236 @@
+"""The Python API: sample a particle set from a mesh, render it with a camera.
+
+    import pbvr
+    mesh = pbvr.sample_mesh()                       # NASA Blunt Fin, tetrahedra
+    tf = pbvr.TransferFunction("viridis", "0:0,1:0.1")
+    particles = pbvr.sample(mesh, "density", tf, repetitions=64)
+    image = pbvr.render(particles, tf, camera=pbvr.Camera.default(mesh).orbit(30, 20))
+
+Defaults (the same in the CLI): the first point field, its full range, ``DEFAULT_REPETITIONS``
+members, opacity unit distance = bounding-box diagonal / 100, particle size = the pixel width
+at the mesh centre in the default view of a ``size`` image (docs/CONVENTIONS.md item 7).
+"""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from . import _core
+from .camera import Camera, bounds_centre
+from .errors import FieldError, OptionError
+from .mesh import Mesh
+from .particles import ParticleSet
+from .transfer import TransferFunction
+
+DEFAULT_REPETITIONS = 64
+DEFAULT_SIZE = (512, 512)
+DEFAULT_SAMPLER = "poisson"
+SAMPLERS = ("poisson", "metropolis", "uniform")
+#: Opacity unit distance as a fraction of the bounding-box diagonal.
+UNIT_DISTANCE_FRACTION = 1.0 / 100.0
+
+
+class PbvrWarning(UserWarning):
+    """Something was skipped (degenerate or unsupported cells); the result is still valid."""
+
+
+def default_field(mesh: Mesh) -> str:
+    names = mesh.field_names()
+    if not names:
+        raise FieldError(f"{mesh.source}: the mesh has no fields to render")
+    return names[0]
+
+
+def default_unit_distance(mesh: Mesh) -> float:
+    lo, hi = mesh.bounds()
+    return float(np.linalg.norm(np.asarray(hi) - np.asarray(lo))) * UNIT_DISTANCE_FRACTION
+
+
+def default_particle_size(mesh: Mesh, size=DEFAULT_SIZE, projection: str = "perspective") -> float:
+    cam = Camera.default(mesh, projection)
+    return cam.pixel_width(bounds_centre(mesh), int(size[1]))
+
+
+def _scalar_and_range(mesh: Mesh, field, scalar_range):
+    name = field or default_field(mesh)
+    scalar, where = mesh.scalar(name)
+    if scalar.size == 0:
+        raise FieldError(f"{mesh.source}: field {name!r} is empty")
+    if scalar_range is None:
+        lo, hi = float(scalar.min()), float(scalar.max())
+        if not hi > lo:
+            raise OptionError(f"{mesh.source}: field {name!r} is constant ({lo:g}); give a range "
+                              f"MIN:MAX to map it")
+    else:
+        lo, hi = map(float, scalar_range)
+        if not (np.isfinite(lo) and np.isfinite(hi) and hi > lo):
+            raise OptionError(f"bad range {lo:g}:{hi:g}: need finite MIN < MAX")
+    return name, scalar, where, (lo, hi)
+
+
+def _check_mesh(mesh: Mesh):
+    if mesh.n_cells == 0:
+        raise OptionError(f"{mesh.source}: the mesh has no cells")
+
+
+def _core_mesh_args(mesh: Mesh, scalar, where):
+    return (mesh.points, mesh.cell_types, mesh.offsets, mesh.connectivity, mesh.cell_ids,
+            np.ascontiguousarray(scalar, dtype=np.float64), where == "cell")
+
+
+def _parameters(mesh, particle_size, unit_distance, size, projection, subpixel):
+    sigma = float(particle_size) if particle_size is not None else \
+        default_particle_size(mesh, size, projection)
+    dt = float(unit_distance) if unit_distance is not None else default_unit_distance(mesh)
+    if not (sigma > 0 and np.isfinite(sigma)):
+        raise OptionError(f"particle size must be positive, got {sigma:g}")
+    if not (dt > 0 and np.isfinite(dt)):
+        raise OptionError(f"opacity unit distance must be positive, got {dt:g}")
+    subpixel = int(subpixel)
+    if not 1 <= subpixel <= 64:
+        raise OptionError(f"sub-pixel level must be in 1..64, got {subpixel}")
+    return sigma, dt, subpixel
+
+
+def sample(mesh: Mesh, field: str | None = None, transfer: TransferFunction | None = None, *,
+           scalar_range=None, repetitions: int = DEFAULT_REPETITIONS, subpixel: int = 1,
+           sampler: str = DEFAULT_SAMPLER, seed: int = 0, particle_size: float | None = None,
+           unit_distance: float | None = None, size=DEFAULT_SIZE,
+           projection: str = "perspective", threads: int = 0) -> ParticleSet:
+    """Generate ``repetitions`` independent particle sets (ensemble members) from ``mesh``.
+
+    ``particle_size`` (sigma) and ``unit_distance`` (dt) are world lengths. With
+    ``subpixel = L_S`` the particles have size sigma / L_S (hence L_S^2 times the density) for
+    the paper's sub-pixel average; render them with the same ``subpixel``.
+    """
+    _check_mesh(mesh)
+    transfer = transfer or TransferFunction()
+    if sampler not in SAMPLERS:
+        raise OptionError(f"unknown sampler {sampler!r}: use one of {', '.join(SAMPLERS)}")
+    repetitions = int(repetitions)
+    if not 1 <= repetitions <= 1 << 20:
+        raise OptionError(f"repetition level must be in 1..{1 << 20}, got {repetitions}")
+    name, scalar, where, (lo, hi) = _scalar_and_range(mesh, field, scalar_range)
+    sigma, dt, subpixel = _parameters(mesh, particle_size, unit_distance, size, projection, subpixel)
+    sigma /= subpixel
+    out = _core.sample(*_core_mesh_args(mesh, scalar, where), transfer.opacity_table, lo, hi,
+                       sigma, dt, repetitions, sampler, int(seed) & (2**64 - 1), int(threads))
+    stats = out["stats"]
+    skipped = {k: stats[k] for k in ("degenerate_cells", "inverted_cells", "unsupported_cells")
+               if stats[k]}
+    if skipped:
+        warnings.warn(f"{mesh.source}: skipped " + ", ".join(
+            f"{n} {k.replace('_cells', '')}" for k, n in skipped.items()) + " cells", PbvrWarning,
+            stacklevel=2)
+    lo_b, hi_b = mesh.bounds()
+    options = {"field": name, "field_location": where, "sampler": sampler, "seed": int(seed),
+               "repetitions": repetitions, "subpixel": subpixel, "particle_size": sigma * subpixel,
+               "unit_distance": dt, "scalar_range": (lo, hi),
+               "bounds": (tuple(map(float, lo_b)), tuple(map(float, hi_b)))}
+    return ParticleSet(out["positions"], out["scalars"], out["normals"], out["member_offsets"],
+                       out["sigma"], (lo, hi), stats, options)
+
+
+def estimate_particles(mesh: Mesh, field: str | None = None,
+                       transfer: TransferFunction | None = None, *, scalar_range=None,
+                       repetitions: int = DEFAULT_REPETITIONS, subpixel: int = 1,
+                       particle_size=None, unit_distance=None, size=DEFAULT_SIZE,
+                       projection: str = "perspective", threads: int = 0) -> float:
+    """Expected number of particles ``sample`` would generate (sum over cells of volume times
+    the density at the centroid, times the members), computed without sampling."""
+    _check_mesh(mesh)
+    transfer = transfer or TransferFunction()
+    _, scalar, where, (lo, hi) = _scalar_and_range(mesh, field, scalar_range)
+    sigma, dt, subpixel = _parameters(mesh, particle_size, unit_distance, size, projection, subpixel)
+    per_member = _core.estimate_particles(*_core_mesh_args(mesh, scalar, where),
+                                          transfer.opacity_table, lo, hi, sigma / subpixel, dt,
+                                          int(threads))
+    return per_member * int(repetitions)
+
+
+def render(particles: ParticleSet, transfer: TransferFunction | None = None, *,
+           camera: Camera | None = None, size=DEFAULT_SIZE, background=(0.0, 0.0, 0.0),
+           shading: bool = True, members: int | None = None, threads: int = 0,
+           projection: str = "perspective") -> np.ndarray:
+    """Render the ensemble average of ``particles``: a (height, width, 3) float32 array in
+    [0, 1], row 0 at the top. ``members = k`` draws only the first k members (level of
+    detail). Without ``camera``, the default view of the sampled mesh's bounds."""
+    transfer = transfer or TransferFunction()
+    width, height = (int(size[0]), int(size[1]))
+    if camera is None:
+        camera = Camera.default(particles.options["bounds"], projection)
+    lo, hi = particles.scalar_range
+    bg = tuple(float(c) for c in background)
+    shade = (bool(shading), 0.3, 0.7, 0.2, 20.0)
+    return _core.render(particles.positions, particles.scalars, particles.normal_codes,
+                        particles.member_offsets, float(particles.sigma), transfer.colour_table,
+                        float(lo), float(hi), camera._tuple(), width, height,
+                        int(particles.options.get("subpixel", 1)), bg, shade, members,
+                        int(threads))
+
+
+def to_uint8(image: np.ndarray) -> np.ndarray:
+    return (np.clip(image, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
+
+
+PNG_SOFTWARE = "pbvr"
+
+
+def save_image(path, image: np.ndarray, *, force: bool = False) -> Path:
+    """Write ``image`` as PNG (8-bit sRGB-encoded values as given) or ``.npy`` (float32).
+
+    An existing file is replaced only if pbvr wrote it (a PNG tagged Software=pbvr, or a .npy)
+    or ``force`` is set, so a user's file is never lost by a typo.
+    """
+    from PIL import Image, PngImagePlugin
+
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in (".png", ".npy"):
+        raise OptionError(f"{path}: output must end in .png or .npy")
+    if path.is_dir():
+        raise OptionError(f"{path}: is a directory")
+    if path.exists() and not force and not _written_by_pbvr(path):
+        raise OptionError(f"{path}: exists and was not written by pbvr; use --force to replace it")
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        raise OptionError(f"{path}: directory {parent} does not exist")
+    try:
+        if suffix == ".npy":
+            np.save(path, np.asarray(image, dtype=np.float32))
+        else:
+            info = PngImagePlugin.PngInfo()
+            info.add_text("Software", PNG_SOFTWARE)
+            Image.fromarray(to_uint8(image), "RGB").save(path, pnginfo=info)
+    except OSError as e:
+        raise OptionError(f"{path}: cannot write ({e.strerror or e})") from None
+    return path
+
+
+def _written_by_pbvr(path: Path) -> bool:
+    if path.suffix.lower() == ".npy":
+        try:
+            np.load(path, allow_pickle=False)
+            return True
+        except (OSError, ValueError):
+            return False
+    from PIL import Image
+    try:
+        with Image.open(path) as im:
+            return im.format == "PNG" and im.info.get("Software") == PNG_SOFTWARE
+    except OSError:
+        return False
+
+
+def sample_mesh(tetrahedra: bool = True) -> Mesh:
+    """The built-in sample: NASA Blunt Fin (40 x 32 x 32 PLOT3D grid). ``tetrahedra=True``
+    splits each of its 37,479 hexahedra into 6 tetrahedra (224,874 tets)."""
+    from .io import read_plot3d
+
+    here = Path(__file__).parent / "data" / "bluntfin"
+    mesh = read_plot3d(here / "bluntfinxyz.bin", here / "bluntfinq.bin", tetrahedra=tetrahedra)
+    mesh.source = "bluntfin (built-in sample)"
+    return mesh

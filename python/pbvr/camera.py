@@ -1,0 +1,104 @@
+"""The camera, with VTK's conventions (so a ParaView/VTK camera means the same here).
+
+Perspective: ``view_angle`` is the vertical field of view in degrees. Orthographic:
+``parallel_scale`` is half the image height in world units. ``Camera.default(mesh)`` looks down
+-z at the mesh centre from where its bounding sphere just fits a 30 degree view;
+:meth:`Camera.orbit` applies VTK's Azimuth, Elevation and Zoom about the focal point.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from . import _core
+from .errors import OptionError
+
+
+@dataclass(frozen=True)
+class Camera:
+    position: tuple
+    focal_point: tuple
+    view_up: tuple = (0.0, 1.0, 0.0)
+    view_angle: float = 30.0
+    parallel_scale: float = 1.0
+    parallel_projection: bool = False
+
+    def _tuple(self):
+        return (tuple(map(float, self.position)), tuple(map(float, self.focal_point)),
+                tuple(map(float, self.view_up)), float(self.view_angle),
+                float(self.parallel_scale), bool(self.parallel_projection))
+
+    @classmethod
+    def _from_tuple(cls, t) -> "Camera":
+        return cls(tuple(t[0]), tuple(t[1]), tuple(t[2]), t[3], t[4], t[5])
+
+    @classmethod
+    def default(cls, mesh, projection: str = "perspective") -> "Camera":
+        """The default view of ``mesh`` (or of a ``(lower, upper)`` bounds pair)."""
+        if projection not in ("perspective", "orthographic"):
+            raise OptionError(f"unknown projection {projection!r}: use perspective or orthographic")
+        lo, hi = mesh.bounds() if hasattr(mesh, "bounds") else mesh
+        t = _core.camera_framing(tuple(map(float, lo)), tuple(map(float, hi)),
+                                 projection == "orthographic")
+        return cls._from_tuple(t)
+
+    def orbit(self, azimuth: float = 0.0, elevation: float = 0.0, zoom: float = 1.0) -> "Camera":
+        """VTK's Azimuth(azimuth), Elevation(elevation), Zoom(zoom), in that order."""
+        return Camera._from_tuple(_core.camera_orbit(self._tuple(), float(azimuth),
+                                                     float(elevation), float(zoom)))
+
+    def with_projection(self, projection: str) -> "Camera":
+        return replace(self, parallel_projection=(projection == "orthographic"))
+
+    def pixel_width(self, point, height: int) -> float:
+        """World size of one pixel at ``point`` in an image ``height`` pixels high."""
+        return _core.pixel_width(self._tuple(), tuple(map(float, point)), int(height))
+
+    @classmethod
+    def from_json(cls, path) -> "Camera":
+        """Read a VTK-style camera: ``position``, ``focal_point``, ``view_up``, and
+        ``view_angle`` or ``parallel_scale`` with ``parallel_projection``. Unknown keys are errors."""
+        path = Path(path)
+        try:
+            data = json.loads(path.read_text())
+        except FileNotFoundError:
+            raise OptionError(f"{path}: no such camera file") from None
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+            raise OptionError(f"{path}: not a JSON camera file ({e})") from None
+        if not isinstance(data, dict):
+            raise OptionError(f"{path}: a camera file holds a JSON object")
+        allowed = {"position", "focal_point", "view_up", "view_angle", "parallel_scale",
+                   "parallel_projection"}
+        unknown = sorted(set(data) - allowed)
+        if unknown:
+            raise OptionError(f"{path}: unknown camera keys {unknown}; allowed: {sorted(allowed)}")
+        for key in ("position", "focal_point"):
+            if key not in data:
+                raise OptionError(f"{path}: camera needs {key!r}")
+        try:
+            vec = {k: tuple(float(v) for v in data[k]) for k in ("position", "focal_point", "view_up")
+                   if k in data}
+            if any(len(v) != 3 for v in vec.values()):
+                raise ValueError("vectors need 3 numbers")
+            cam = cls(vec["position"], vec["focal_point"], vec.get("view_up", (0.0, 1.0, 0.0)),
+                      float(data.get("view_angle", 30.0)), float(data.get("parallel_scale", 1.0)),
+                      bool(data.get("parallel_projection", False)))
+        except (TypeError, ValueError) as e:
+            raise OptionError(f"{path}: bad camera values ({e})") from None
+        cam.orbit()  # validates
+        return cam
+
+    def to_json(self) -> str:
+        return json.dumps({"position": list(self.position), "focal_point": list(self.focal_point),
+                           "view_up": list(self.view_up), "view_angle": self.view_angle,
+                           "parallel_scale": self.parallel_scale,
+                           "parallel_projection": self.parallel_projection}, indent=2)
+
+
+def bounds_centre(mesh) -> np.ndarray:
+    lo, hi = mesh.bounds()
+    return 0.5 * (np.asarray(lo) + np.asarray(hi))

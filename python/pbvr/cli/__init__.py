@@ -1,0 +1,73 @@
+"""The ``pbvr`` command line: ``pbvr render``, ``pbvr info``.
+
+``main(argv)`` is testable without a shell. Every error that bad input can cause prints one
+line, ``pbvr: error: ...``, and exits with status 1 (2 for a malformed command line); nothing
+prints a traceback unless ``PBVR_DEBUG=1`` is set.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import warnings
+
+from ..errors import PbvrError
+from . import info, render
+
+EXIT_ERROR = 1
+EXIT_USAGE = 2
+EXIT_INTERNAL = 70
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors."""
+
+    def error(self, message):  # noqa: D401 - argparse API
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="pbvr", description="Particle-based volume rendering of irregular "
+                     "volume meshes (tetrahedra, hexahedra) without visibility sorting.")
+    from .. import __version__
+    parser.add_argument("--version", action="version", version=f"pbvr {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    render.add_parser(sub)
+    info.add_parser(sub)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return EXIT_USAGE
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            status = args.run(args)
+        for w in caught:
+            print(f"pbvr: warning: {w.message}", file=sys.stderr)
+        return status
+    except PbvrError as e:
+        print(f"pbvr: error: {e}", file=sys.stderr)
+        return EXIT_ERROR
+    except KeyboardInterrupt:
+        print("pbvr: interrupted", file=sys.stderr)
+        return 130
+    except MemoryError:
+        print("pbvr: error: out of memory; lower --repetitions, --size or the opacity",
+              file=sys.stderr)
+        return EXIT_ERROR
+    except Exception as e:  # a bug: say so in one line, keep the traceback for PBVR_DEBUG
+        if os.environ.get("PBVR_DEBUG"):
+            raise
+        print(f"pbvr: internal error: {type(e).__name__}: {e} (set PBVR_DEBUG=1 for details)",
+              file=sys.stderr)
+        return EXIT_INTERNAL
+
+
+if __name__ == "__main__":
+    sys.exit(main())

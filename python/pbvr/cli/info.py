@@ -1,0 +1,54 @@
+"""``pbvr info INPUT``: the mesh summary and the particle count the options would give."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .. import api
+from . import options
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("info", help="print a mesh summary and the expected particle count",
+                       description="Print cell types and counts, points, bounds, fields with "
+                                   "their ranges, and the number of particles `pbvr render` "
+                                   "with the same options would generate (an estimate "
+                                   "computed without sampling).")
+    options.add_input(p)
+    options.add_transfer(p)
+    options.add_sampling(p)
+    p.set_defaults(run=run)
+
+
+def _fmt(v: float) -> str:
+    return f"{v:.6g}"
+
+
+def run(args) -> int:
+    mesh = options.load_mesh(args)
+    lines = [f"{mesh.source}"]
+    lines.append(f"  cells: {mesh.n_cells:,}  (" + ", ".join(
+        f"{name} {n:,}" for name, n in mesh.cell_type_counts().items()) + ")")
+    lines.append(f"  points: {mesh.n_points:,}")
+    lo, hi = mesh.bounds()
+    lines.append("  bounds: " + "  ".join(f"{a}=[{_fmt(l)}, {_fmt(h)}]"
+                                          for a, l, h in zip("xyz", lo, hi)))
+    lines.append("  fields:")
+    for kind, data in (("point", mesh.point_data), ("cell", mesh.cell_data)):
+        for name, arr in data.items():
+            arr = np.asarray(arr)
+            comps = 1 if arr.ndim == 1 else arr.shape[1]
+            values = arr if comps == 1 else np.linalg.norm(arr, axis=1)
+            finite = values[np.isfinite(values)]
+            rng = f"[{_fmt(finite.min())}, {_fmt(finite.max())}]" if finite.size else "(no values)"
+            what = "" if comps == 1 else f" {comps} components, magnitude"
+            bad = values.size - finite.size
+            lines.append(f"    {name} ({kind}{what}): {rng}" + (f", {bad} NaN/Inf" if bad else ""))
+    tf = options.transfer(args)
+    kw = options.sampling_kwargs(args)
+    estimate = api.estimate_particles(mesh, args.field, tf, **kw)
+    field = args.field or api.default_field(mesh)
+    lines.append(f"  particles (estimate, field {field}, {kw['repetitions']} members): "
+                 f"{estimate:,.0f}  ({estimate * api.ParticleSet.BYTES_PER_PARTICLE / 1e6:,.1f} MB)")
+    print("\n".join(lines))
+    return 0

@@ -1,0 +1,127 @@
+"""Options shared by the subcommands, and how they become API objects.
+
+Every default here is the API's default (pbvr.api), so the CLI and Python agree.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+
+from .. import api
+from ..camera import Camera
+from ..errors import OptionError
+from ..transfer import (DEFAULT_COLORMAP, DEFAULT_OPACITY, TransferFunction, parse_range,
+                        parse_rgb, parse_size)
+
+THREADS_ENV = "PBVR_NUM_THREADS"
+
+
+def add_input(p: argparse.ArgumentParser) -> None:
+    p.add_argument("input", nargs="?", metavar="INPUT",
+                   help="mesh file (PLOT3D grid .xyz/.bin/.x/.g/.p3d; its Q file is found "
+                        "beside it or given with --q). Default: the built-in NASA Blunt Fin "
+                        "sample")
+    p.add_argument("--q", metavar="QFILE", help="PLOT3D Q (solution) file for INPUT")
+    p.add_argument("--tetrahedra", action="store_true",
+                   help="split structured hexahedra into 6 tetrahedra each (along the diagonal "
+                        "from local node 0 to 6; conforming between neighbours)")
+
+
+def add_transfer(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("transfer function")
+    g.add_argument("--field", metavar="NAME",
+                   help="scalar field; vector fields as NAME:magnitude or NAME:x|y|z "
+                        "(default: the first point field)")
+    g.add_argument("--colormap", default=None, metavar="NAME",
+                   help=f"viridis, coolwarm, rainbow, grayscale, plasma, inferno, magma, "
+                        f"cividis, turbo, jet, or a ParaView preset FILE.json[:NAME] "
+                        f"(default {DEFAULT_COLORMAP})")
+    g.add_argument("--opacity", default=None, metavar="SPEC",
+                   help=f"piecewise-linear opacity on the normalised scalar, T:ALPHA,... "
+                        f"(default {DEFAULT_OPACITY}, or the preset's opacity points)")
+    g.add_argument("--range", dest="scalar_range", metavar="MIN:MAX",
+                   help="scalar range mapped to [0, 1] (default: the field's range)")
+    g.add_argument("--opacity-unit-distance", type=float, metavar="DT",
+                   help="length over which a segment has the opacity ALPHA, world units "
+                        "(default: bounding-box diagonal / 100)")
+
+
+def add_sampling(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("particles")
+    g.add_argument("--repetitions", type=int, metavar="L_R",
+                   help=f"ensemble members averaged (default {api.DEFAULT_REPETITIONS}; 1 with "
+                        f"--subpixel)")
+    g.add_argument("--subpixel", type=int, default=1, metavar="L_S",
+                   help="the paper's sub-pixel average: particles of size sigma/L_S rendered "
+                        "into an L_S times larger buffer (default 1: off)")
+    g.add_argument("--sampler", choices=api.SAMPLERS, default=api.DEFAULT_SAMPLER,
+                   help="poisson: exact (default); metropolis: the paper's chain (biased); "
+                        "uniform: the paper's comparison")
+    g.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    g.add_argument("--particle-size", type=float, metavar="SIGMA",
+                   help="particle side length, world units (default: one pixel at the mesh "
+                        "centre in the default view)")
+    g.add_argument("--size", default="512x512", metavar="WxH",
+                   help="image size in pixels (default 512x512)")
+    g.add_argument("--projection", choices=("perspective", "orthographic"),
+                   default="perspective", help="default perspective")
+    g.add_argument("--threads", type=int, default=None, metavar="N",
+                   help=f"worker threads (default: ${THREADS_ENV}, else all cores)")
+
+
+def threads(args) -> int:
+    n = args.threads
+    if n is None:
+        env = os.environ.get(THREADS_ENV, "")
+        try:
+            n = int(env) if env else 0
+        except ValueError:
+            raise OptionError(f"{THREADS_ENV}={env!r} is not a number of threads") from None
+    if n < 0 or n > 4096:
+        raise OptionError(f"--threads must be in 0..4096 (0: all cores), got {n}")
+    return n
+
+
+def load_mesh(args):
+    from .. import io
+
+    if args.input is None:
+        if args.q:
+            raise OptionError("--q needs an INPUT grid")
+        return api.sample_mesh(tetrahedra=args.tetrahedra)
+    return io.read(Path(args.input), q=args.q, tetrahedra=args.tetrahedra)
+
+
+def transfer(args) -> TransferFunction:
+    return TransferFunction(args.colormap or DEFAULT_COLORMAP, args.opacity)
+
+
+def size(args):
+    return parse_size(args.size)
+
+
+def repetitions(args) -> int:
+    if args.repetitions is not None:
+        return args.repetitions
+    return 1 if args.subpixel > 1 else api.DEFAULT_REPETITIONS
+
+
+def sampling_kwargs(args) -> dict:
+    return dict(scalar_range=parse_range(args.scalar_range) if args.scalar_range else None,
+                repetitions=repetitions(args), subpixel=args.subpixel,
+                particle_size=args.particle_size, unit_distance=args.opacity_unit_distance,
+                size=size(args), projection=args.projection, threads=threads(args))
+
+
+def camera(args, mesh) -> Camera:
+    if args.camera:
+        cam = Camera.from_json(args.camera)
+    else:
+        cam = Camera.default(mesh, args.projection)
+    return cam.orbit(args.azimuth, args.elevation, args.zoom)
+
+
+def background(args):
+    return parse_rgb(args.background)
