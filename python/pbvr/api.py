@@ -31,6 +31,19 @@ DEFAULT_SAMPLER = "poisson"
 SAMPLERS = ("poisson", "metropolis", "uniform")
 #: Opacity unit distance as a fraction of the bounding-box diagonal.
 UNIT_DISTANCE_FRACTION = 1.0 / 100.0
+#: ``sample`` refuses to generate more particles than this fraction of the physical memory holds.
+MEMORY_FRACTION = 0.5
+
+
+def _max_particles() -> int:
+    """Particles that fit in MEMORY_FRACTION of the physical memory (twice: sampling buffers)."""
+    import os
+
+    try:
+        ram = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        ram = 8 << 30
+    return int(ram * MEMORY_FRACTION / (2 * ParticleSet.BYTES_PER_PARTICLE))
 
 
 class PbvrWarning(UserWarning):
@@ -99,8 +112,12 @@ def sample(mesh: Mesh, field: str | None = None, transfer: TransferFunction | No
            scalar_range=None, repetitions: int = DEFAULT_REPETITIONS, subpixel: int = 1,
            sampler: str = DEFAULT_SAMPLER, seed: int = 0, particle_size: float | None = None,
            unit_distance: float | None = None, size=DEFAULT_SIZE,
-           projection: str = "perspective", threads: int = 0) -> ParticleSet:
+           projection: str = "perspective", threads: int = 0,
+           max_particles: int | None = None) -> ParticleSet:
     """Generate ``repetitions`` independent particle sets (ensemble members) from ``mesh``.
+
+    Refuses (OptionError) when the expected particle count exceeds ``max_particles``
+    (default: what half the physical memory holds), before any sampling.
 
     ``particle_size`` (sigma) and ``unit_distance`` (dt) are world lengths. With
     ``subpixel = L_S`` the particles have size sigma / L_S (hence L_S^2 times the density) for
@@ -116,6 +133,16 @@ def sample(mesh: Mesh, field: str | None = None, transfer: TransferFunction | No
     name, scalar, where, (lo, hi) = _scalar_and_range(mesh, field, scalar_range)
     sigma, dt, subpixel = _parameters(mesh, particle_size, unit_distance, size, projection, subpixel)
     sigma /= subpixel
+    expected = repetitions * _core.estimate_particles(
+        *_core_mesh_args(mesh, scalar, where), transfer.opacity_table, lo, hi, sigma, dt,
+        int(threads))
+    limit = _max_particles() if max_particles is None else int(max_particles)
+    if expected > limit:
+        raise OptionError(
+            f"{mesh.source}: these options would generate about {expected:.3g} particles "
+            f"({expected * ParticleSet.BYTES_PER_PARTICLE / 1e9:.3g} GB), more than the "
+            f"{limit:.3g} that fit in memory; raise the particle size, lower the repetitions, "
+            f"the opacity or the sub-pixel level")
     out = _core.sample(*_core_mesh_args(mesh, scalar, where), transfer.opacity_table, lo, hi,
                        sigma, dt, repetitions, sampler, int(seed) & (2**64 - 1), int(threads))
     stats = out["stats"]

@@ -61,8 +61,8 @@ def main(argv=None) -> int:
         print("pbvr: error: out of memory; lower --repetitions, --size or the opacity",
               file=sys.stderr)
         return EXIT_ERROR
-    except Exception as e:  # a bug: say so in one line, keep the traceback for PBVR_DEBUG
-        if os.environ.get("PBVR_DEBUG"):
+    except BaseException as e:  # a bug (also a Rust panic): say so in one line
+        if os.environ.get("PBVR_DEBUG") or isinstance(e, (SystemExit, GeneratorExit)):
             raise
         print(f"pbvr: internal error: {type(e).__name__}: {e} (set PBVR_DEBUG=1 for details)",
               file=sys.stderr)

@@ -10,20 +10,22 @@
 //!
 //! Each member keeps, per pixel, its nearest particle (smallest depth; ties are broken by the
 //! scalar's and the normal's bits, so the result does not depend on the particle order). The
-//! pixel is then shaded from that particle's scalar and normal. Per-member colours are
-//! quantised to multiples of 2^-24 and summed in f64: every partial sum is exact, so the image
-//! is bit-identical for any thread count and any order of the members. The image is
-//! `(sum + background * (L - hits)) / L` per pixel, with `L = L_R` (times `L_S^2` after the
-//! sub-pixel box filter).
+//! pixel is then shaded from that particle's scalar and normal and added, in f64, to the
+//! pixel's sum; every pixel is summed by one thread in member order (`tiles.rs`), so the image
+//! is bit-identical for any thread count. The image is `(sum + background * (L - hits)) / L`
+//! per pixel, with `L = L_R L_S^2` (the sub-pixel box filter is part of the sum).
 
+mod projection;
 mod shading;
+mod tiles;
 
 use rayon::prelude::*;
 
 use crate::camera::Camera;
 use crate::error::{Error, Result};
-use crate::geometry::sub;
 use crate::particles::ParticleView;
+pub use projection::MAX_FOOTPRINT;
+use projection::Projector;
 use shading::Shader;
 pub use shading::Shading;
 
@@ -83,161 +85,6 @@ pub struct Image {
     pub members: usize,
 }
 
-/// Projection of world points to the screen in f32 (particle positions are f32).
-#[derive(Clone, Copy)]
-struct Projector {
-    origin: [f64; 3],
-    right: [f32; 3],
-    up: [f32; 3],
-    forward: [f32; 3],
-    half_w: f32,
-    half_h: f32,
-    /// Orthographic: pixels per unit; perspective: pixels per unit at depth 1.
-    k: f32,
-    perspective: bool,
-    near: f32,
-    sigma: f32,
-}
-
-impl Projector {
-    fn new(camera: &Camera, width: u32, height: u32, sigma: f64) -> Self {
-        let (r, u, f) = camera.basis();
-        let c = |v: [f64; 3]| [v[0] as f32, v[1] as f32, v[2] as f32];
-        let perspective = !camera.parallel_projection;
-        let distance = crate::geometry::norm(sub(camera.focal_point, camera.position));
-        Projector {
-            origin: camera.position,
-            right: c(r),
-            up: c(u),
-            forward: c(f),
-            half_w: width as f32 * 0.5,
-            half_h: height as f32 * 0.5,
-            k: if perspective { camera.pixels_per_unit(1.0, height) as f32 } else { camera.pixels_per_unit(0.0, height) as f32 },
-            perspective,
-            near: if perspective { (1e-4 * distance) as f32 } else { f32::NEG_INFINITY },
-            sigma: sigma as f32,
-        }
-    }
-
-    /// `(cx, cy, depth, w)` of a particle, or `None` in front of the near plane.
-    #[inline(always)]
-    fn project(&self, p: [f32; 3]) -> Option<(f32, f32, f32, f32)> {
-        let d = [
-            (p[0] as f64 - self.origin[0]) as f32,
-            (p[1] as f64 - self.origin[1]) as f32,
-            (p[2] as f64 - self.origin[2]) as f32,
-        ];
-        let dot = |a: [f32; 3]| a[0] * d[0] + a[1] * d[1] + a[2] * d[2];
-        let z = dot(self.forward);
-        if z <= self.near {
-            return None;
-        }
-        let ppu = if self.perspective { self.k / z } else { self.k };
-        Some((self.half_w + dot(self.right) * ppu, self.half_h - dot(self.up) * ppu, z, self.sigma * ppu))
-    }
-}
-
-/// The Z-buffer entry of one pixel for the member being drawn, packed so that a depth test
-/// touches one cache line.
-#[derive(Clone, Copy, Default)]
-#[repr(C, align(16))]
-struct Pixel {
-    depth: f32,
-    scalar: f32,
-    normal: u32,
-    /// The member (counted per frame) that last wrote this entry; older entries are empty.
-    stamp: u32,
-    /// Members that covered this pixel, and the sum of their quantised colours: kept beside
-    /// the Z-buffer entry so that resolving a member touches one record per pixel.
-    hits: u32,
-    sum: [f64; 3],
-}
-
-/// One thread's buffers: the Z-buffer of the member being drawn and the running sums.
-struct Frame {
-    width: usize,
-    height: usize,
-    pixels: Vec<Pixel>,
-    current: u32,
-    touched: Vec<u32>,
-}
-
-/// Quantisation step of per-member colours: sums of up to 2^29 members stay exact in f64.
-const QUANTUM: f32 = 16_777_216.0; // 2^24
-
-/// `ceil(v)` clamped to `[lo, hi]`, without a libm call on baseline x86-64.
-#[inline(always)]
-fn ceil_clamped(v: f32, lo: i32, hi: i32) -> i32 {
-    let v = v.clamp(lo as f32, hi as f32);
-    let t = v as i32;
-    t + i32::from((t as f32) < v)
-}
-
-impl Frame {
-    fn new(width: usize, height: usize) -> Self {
-        let n = width * height;
-        Frame {
-            width,
-            height,
-            pixels: vec![Pixel::default(); n],
-            current: 0,
-            touched: Vec::new(),
-        }
-    }
-
-    #[inline(always)]
-    fn splat(&mut self, cx: f32, cy: f32, z: f32, w: f32, s: f32, n: u32) {
-        let half = 0.5 * w;
-        let (wi, hi) = (self.width as i32, self.height as i32);
-        let x0 = ceil_clamped(cx - half - 0.5, 0, wi);
-        let x1 = ceil_clamped(cx + half - 0.5, 0, wi);
-        let y0 = ceil_clamped(cy - half - 0.5, 0, hi);
-        let y1 = ceil_clamped(cy + half - 0.5, 0, hi);
-        for y in y0..y1 {
-            let row = y as usize * self.width;
-            for idx in row + x0 as usize..row + x1 as usize {
-                let px = &mut self.pixels[idx];
-                if px.stamp != self.current {
-                    px.stamp = self.current;
-                    self.touched.push(idx as u32);
-                } else if (z, s.to_bits(), n) >= (px.depth, px.scalar.to_bits(), px.normal) {
-                    continue;
-                }
-                px.depth = z;
-                px.scalar = s;
-                px.normal = n;
-            }
-        }
-    }
-
-    fn draw_member(&mut self, particles: &ParticleView, m: usize, proj: &Projector, colours: &ColourMap, shader: &Shader) {
-        self.current = self.current.wrapping_add(1);
-        if self.current == 0 {
-            self.pixels.iter_mut().for_each(|p| p.stamp = 0);
-            self.current = 1;
-        }
-        let range = particles.member(m);
-        let pos = &particles.positions[range.clone()];
-        let sca = &particles.scalars[range.clone()];
-        let nor = &particles.normals[range];
-        for i in 0..pos.len() {
-            if let Some((cx, cy, z, w)) = proj.project(pos[i]) {
-                self.splat(cx, cy, z, w, sca[i], nor[i]);
-            }
-        }
-        for &idx in &self.touched {
-            let px = &mut self.pixels[idx as usize];
-            let c = shader.shade(colours.colour(px.scalar), px.normal);
-            for k in 0..3 {
-                // c is in [0, 1]: round to the quantum by truncating c Q + 1/2.
-                px.sum[k] += ((c[k] * QUANTUM + 0.5) as u32) as f64 * (1.0 / QUANTUM as f64);
-            }
-            px.hits += 1;
-        }
-        self.touched.clear();
-    }
-}
-
 /// Render the ensemble average of `particles` on the current thread pool.
 pub fn render(particles: &ParticleView, colours: &ColourMap, camera: &Camera, opts: &RenderOptions) -> Result<Image> {
     camera.validate()?;
@@ -262,54 +109,27 @@ pub fn render(particles: &ParticleView, colours: &ColourMap, camera: &Camera, op
     }
     let members = opts.members.unwrap_or(reps).clamp(1, reps);
     let ls = opts.subpixel as usize;
-    let (w, h) = (opts.width as usize * ls, opts.height as usize * ls);
-    let proj = Projector::new(camera, w as u32, h as u32, particles.sigma);
-    let shader = Shader::new(&opts.shading, proj.forward);
-    // One frame per thread over a contiguous range of members; the sums are exact, so the
-    // split does not change a bit of the result.
-    let parts = rayon::current_num_threads().clamp(1, members);
-    let frames: Vec<Frame> = (0..parts)
-        .into_par_iter()
-        .map(|k| {
-            let mut f = Frame::new(w, h);
-            for m in k * members / parts..(k + 1) * members / parts {
-                f.draw_member(particles, m, &proj, colours, &shader);
-            }
-            f
-        })
-        .collect();
-    let mut frames = frames.into_iter();
-    let mut frame = frames.next().expect("at least one member");
-    for b in frames {
-        for (x, y) in frame.pixels.iter_mut().zip(&b.pixels) {
-            x.hits += y.hits;
-            for k in 0..3 {
-                x.sum[k] += y.sum[k];
-            }
+    let (ow, oh) = (opts.width as usize, opts.height as usize);
+    let grid = tiles::Grid::new(ow, oh, ls);
+    let proj = Projector::new(camera, (ow * ls) as u32, (oh * ls) as u32, particles.sigma);
+    if camera.parallel_projection {
+        let w = particles.sigma * camera.pixels_per_unit(0.0, (oh * ls) as u32);
+        if w > MAX_FOOTPRINT as f64 {
+            return Err(Error::Invalid(format!(
+                "particles would cover {w:.0} pixels each (at most {MAX_FOOTPRINT}); lower the zoom or the particle size"
+            )));
         }
     }
-    // Average over members, then the L_S x L_S box filter.
-    let (ow, oh) = (opts.width as usize, opts.height as usize);
+    let shader = Shader::new(&opts.shading, proj.forward);
+    let mut sums = tiles::Sums { colour: vec![[0.0; 3]; ow * oh], hits: vec![0; ow * oh] };
+    tiles::draw(particles, 0..members, &grid, &proj, colours, &shader, &mut sums);
+    // Average over the members and the L_S x L_S sub-pixels; uncovered ones show the background.
     let total = (members * ls * ls) as f64;
     let mut rgb = vec![0.0f32; ow * oh * 3];
-    rgb.par_chunks_mut(ow * 3).enumerate().for_each(|(j, row)| {
-        for i in 0..ow {
-            let mut acc = [0.0f64; 3];
-            let mut hits = 0u64;
-            for sy in 0..ls {
-                for sx in 0..ls {
-                    let idx = (j * ls + sy) * w + i * ls + sx;
-                    let px = &frame.pixels[idx];
-                    for k in 0..3 {
-                        acc[k] += px.sum[k];
-                    }
-                    hits += px.hits as u64;
-                }
-            }
-            let miss = total - hits as f64;
-            for k in 0..3 {
-                row[3 * i + k] = ((acc[k] + opts.background[k] as f64 * miss) / total) as f32;
-            }
+    rgb.par_chunks_mut(3).zip(sums.colour.par_iter().zip(&sums.hits)).for_each(|(px, (c, &hits))| {
+        let miss = total - hits as f64;
+        for k in 0..3 {
+            px[k] = ((c[k] + opts.background[k] as f64 * miss) / total) as f32;
         }
     });
     Ok(Image { width: opts.width, height: opts.height, rgb, members })

@@ -1,0 +1,78 @@
+//! World to screen: view depth, projected centre and footprint side (docs/CONVENTIONS.md
+//! item 3). Positions are f32; the camera origin is subtracted in f64 first so that meshes far
+//! from the origin keep their precision.
+
+use crate::camera::Camera;
+use crate::geometry::{norm, sub};
+
+/// The largest footprint side in pixels: perspective views clip particles nearer than the
+/// depth where it is reached (a near plane); orthographic views refuse larger footprints.
+pub const MAX_FOOTPRINT: f32 = 64.0;
+
+/// Projection of world points to the screen in f32 (particle positions are f32).
+#[derive(Clone, Copy)]
+pub(crate) struct Projector {
+    origin: [f64; 3],
+    right: [f32; 3],
+    up: [f32; 3],
+    pub(crate) forward: [f32; 3],
+    half_w: f32,
+    half_h: f32,
+    /// Orthographic: pixels per unit; perspective: pixels per unit at depth 1.
+    k: f32,
+    perspective: bool,
+    near: f32,
+    sigma: f32,
+}
+
+impl Projector {
+    pub(crate) fn new(camera: &Camera, width: u32, height: u32, sigma: f64) -> Self {
+        let (r, u, f) = camera.basis();
+        let c = |v: [f64; 3]| [v[0] as f32, v[1] as f32, v[2] as f32];
+        let perspective = !camera.parallel_projection;
+        let distance = norm(sub(camera.focal_point, camera.position));
+        Projector {
+            origin: camera.position,
+            right: c(r),
+            up: c(u),
+            forward: c(f),
+            half_w: width as f32 * 0.5,
+            half_h: height as f32 * 0.5,
+            k: if perspective { camera.pixels_per_unit(1.0, height) as f32 } else { camera.pixels_per_unit(0.0, height) as f32 },
+            perspective,
+            // Near clipping plane: where footprints would exceed MAX_FOOTPRINT pixels (or at
+            // 1e-4 of the focal distance, whichever is farther).
+            near: if perspective {
+                (1e-4 * distance).max(sigma * camera.pixels_per_unit(1.0, height) / MAX_FOOTPRINT as f64) as f32
+            } else {
+                f32::NEG_INFINITY
+            },
+            sigma: sigma as f32,
+        }
+    }
+
+    /// `(cx, cy, depth, w)` of a particle, or `None` in front of the near plane.
+    #[inline(always)]
+    pub(crate) fn project(&self, p: [f32; 3]) -> Option<(f32, f32, f32, f32)> {
+        let d = [
+            (p[0] as f64 - self.origin[0]) as f32,
+            (p[1] as f64 - self.origin[1]) as f32,
+            (p[2] as f64 - self.origin[2]) as f32,
+        ];
+        let dot = |a: [f32; 3]| a[0] * d[0] + a[1] * d[1] + a[2] * d[2];
+        let z = dot(self.forward);
+        if z <= self.near {
+            return None;
+        }
+        let ppu = if self.perspective { self.k / z } else { self.k };
+        Some((self.half_w + dot(self.right) * ppu, self.half_h - dot(self.up) * ppu, z, self.sigma * ppu))
+    }
+
+    /// Footprint side in pixels of a particle at view depth `z`.
+    #[inline(always)]
+    pub(crate) fn footprint(&self, z: f32) -> f32 {
+        // The same operations as in `project`, so that the side is bit-identical.
+        let ppu = if self.perspective { self.k / z } else { self.k };
+        self.sigma * ppu
+    }
+}

@@ -1,0 +1,487 @@
+"""The Python API: sample, render, estimates, defaults, the camera and the error classes."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+import pbvr
+from pbvr import (Camera, FieldError, FormatError, MeshError, OptionError, ParticleSet,
+                  PbvrError, TransferFunction)
+from pbvr.io.structured import split_hexahedra_to_tetrahedra
+from pbvr.mesh import CellType
+
+from conftest import BOX_LOWER, BOX_UPPER, build_box_mesh
+
+SIZE = (64, 48)
+GRADIENT = np.array([1.0, 2.0, 3.0])
+
+
+def linear(points):
+    return points @ GRADIENT
+
+
+def lin_mesh(kind):
+    mesh = build_box_mesh(point_data={"lin": linear})
+    return mesh if kind == "hexahedra" else split_hexahedra_to_tetrahedra(mesh)
+
+
+def sample(mesh, field="f", **kw):
+    kw.setdefault("repetitions", 4)
+    kw.setdefault("size", SIZE)
+    return pbvr.sample(mesh, field, **kw)
+
+
+# --- sample ---------------------------------------------------------------------------------
+
+def test_sample_arrays(small_mesh):
+    p = sample(small_mesh, repetitions=5, seed=1)
+    assert isinstance(p, ParticleSet)
+    n = len(p)
+    assert n > 1000
+    assert p.positions.shape == (n, 3) and p.positions.dtype == np.float32
+    assert p.scalars.shape == (n,) and p.scalars.dtype == np.float32
+    assert p.normal_codes.shape == (n,) and p.normal_codes.dtype == np.uint32
+    assert p.member_offsets.shape == (6,) and p.member_offsets.dtype == np.int64
+    for a in (p.positions, p.scalars, p.normal_codes, p.member_offsets):
+        assert a.flags.c_contiguous
+    assert p.positions.base is not None or p.positions.flags.owndata
+    assert p.member_offsets[0] == 0 and len(p) == p.member_offsets[-1]
+    assert p.repetitions == 5
+    assert p.nbytes == 20 * n == ParticleSet.BYTES_PER_PARTICLE * n
+    assert p.stats["particles"] == n and p.stats["cells"] == small_mesh.n_cells
+    assert p.options["field"] == "f" and p.options["repetitions"] == 5
+
+
+def test_member_runs(small_mesh):
+    p = sample(small_mesh, repetitions=6)
+    counts = np.diff(p.member_offsets)
+    assert (counts > 0).all()
+    index = p.member_index
+    assert index.shape == (len(p),)
+    assert (np.diff(index) >= 0).all()
+    np.testing.assert_array_equal(np.bincount(index, minlength=6), counts)
+    for m in range(6):
+        assert (index[p.member(m)] == m).all()
+    # Members are independent draws of the same process: similar sizes, different positions.
+    assert counts.max() < 1.2 * counts.min()
+    first, second = p.positions[p.member(0)], p.positions[p.member(1)]
+    assert not np.array_equal(first[:100], second[:100])
+
+
+def test_normals_unit_or_zero(small_mesh):
+    p = sample(small_mesh)
+    normals = p.normals
+    assert normals.shape == (len(p), 3) and normals.dtype == np.float32
+    norms = np.linalg.norm(normals, axis=1)
+    assert np.all((np.abs(norms - 1.0) < 1e-5) | (norms == 0.0))
+    # df/dz = 0.5 everywhere: every particle of the point field has a normal.
+    assert np.all(np.abs(norms - 1.0) < 1e-5)
+
+
+@pytest.mark.parametrize("kind", ["hexahedra", "tetrahedra"])
+def test_normals_follow_the_gradient_and_scalars_interpolate(kind):
+    mesh = lin_mesh(kind)
+    p = sample(mesh, "lin")
+    direction = GRADIENT / np.linalg.norm(GRADIENT)
+    cos = np.abs(p.normals.astype(np.float64) @ direction)
+    assert cos.min() > 0.999
+    expected = linear(p.positions.astype(np.float64))
+    np.testing.assert_allclose(p.scalars, expected, atol=1e-4 * np.abs(expected).max())
+
+
+def test_cell_field_particles_have_no_normals(small_hex_mesh):
+    cell_values = np.arange(small_hex_mesh.n_cells, dtype=np.float64)
+    mesh = pbvr.Mesh(small_hex_mesh.points, small_hex_mesh.cell_types, small_hex_mesh.offsets,
+                     small_hex_mesh.connectivity, cell_data={"c": cell_values})
+    p = sample(mesh, "c", transfer=TransferFunction(opacity="0:0.1"))
+    assert len(p) > 0 and p.options["field_location"] == "cell"
+    assert (p.normal_codes == 0).all() and (p.normals == 0).all()
+    assert set(np.unique(p.scalars)) <= set(cell_values.astype(np.float32))
+
+
+def test_particles_lie_inside_the_mesh(small_mesh):
+    p = sample(small_mesh, repetitions=8)
+    lo, hi = small_mesh.bounds()
+    np.testing.assert_allclose(lo, BOX_LOWER)
+    np.testing.assert_allclose(hi, BOX_UPPER)
+    eps = 1e-5 * np.linalg.norm(hi - lo)
+    assert (p.positions >= lo - eps).all() and (p.positions <= hi + eps).all()
+    f = small_mesh.point_data["f"]
+    assert p.scalars.min() >= f.min() - 1e-5 and p.scalars.max() <= f.max() + 1e-5
+    # They fill the box: each octant holds particles.
+    octant = ((p.positions > 0.5 * (lo + hi)).astype(int) * [1, 2, 4]).sum(axis=1)
+    assert set(np.unique(octant)) == set(range(8))
+
+
+def _expected_per_member(tf, t_of, lo, hi, sigma, dt, n=80):
+    """Midpoint-rule integral over the box of rho(t(x)) = -ln(1 - alpha) / dt / sigma^2 (the
+    density is tabulated at the table entries and interpolated linearly between them), and
+    the share of it where t > 1/2."""
+    axes = [lo[k] + (np.arange(n) + 0.5) * (hi[k] - lo[k]) / n for k in range(3)]
+    x, y, z = np.meshgrid(*axes, indexing="ij")
+    t = t_of(np.stack([x.ravel(), y.ravel(), z.ravel()], axis=1))
+    table = -np.log1p(-tf.opacity_table.astype(np.float64)) / dt / sigma**2
+    rho = np.interp(t, np.linspace(0.0, 1.0, tf.resolution), table)
+    cell = np.prod((hi - lo) / n)
+    return rho.sum() * cell, rho[t > 0.5].sum() / rho.sum()
+
+
+@pytest.mark.parametrize("kind", ["hexahedra", "tetrahedra"])
+def test_poisson_sampler_count_and_distribution(kind):
+    mesh = lin_mesh(kind)
+    tf = TransferFunction("viridis", "0:0.01,1:0.3")
+    p = sample(mesh, "lin", transfer=tf, repetitions=16)
+    lo, hi = (np.asarray(b) for b in mesh.bounds())
+    smin, smax = p.scalar_range
+    lin = mesh.point_data["lin"]
+    assert (smin, smax) == (lin.min(), lin.max())
+    per_member, upper_share = _expected_per_member(
+        tf, lambda q: (linear(q) - smin) / (smax - smin), lo, hi, p.sigma,
+        p.options["unit_distance"])
+    assert len(p) > 20000
+    assert len(p) / 16 == pytest.approx(per_member, rel=0.03)
+    t = (p.scalars - smin) / (smax - smin)
+    assert np.mean(t > 0.5) == pytest.approx(upper_share, abs=0.02)
+
+
+@pytest.mark.parametrize("sampler", ["poisson", "metropolis", "uniform"])
+def test_samplers_give_particles_in_range(small_tet_mesh, sampler):
+    p = sample(small_tet_mesh, sampler=sampler)
+    assert len(p) > 1000 and p.options["sampler"] == sampler
+    lo, hi = p.scalar_range
+    assert p.scalars.min() >= lo - 1e-6 and p.scalars.max() <= hi + 1e-6
+
+
+def test_sample_is_deterministic_across_threads(small_tet_mesh):
+    a = sample(small_tet_mesh, seed=11, threads=1)
+    b = sample(small_tet_mesh, seed=11, threads=2)
+    for name in ("positions", "scalars", "normal_codes", "member_offsets"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    c = sample(small_tet_mesh, seed=12, threads=2)
+    assert len(c) != len(a) or not np.array_equal(c.positions, a.positions)
+
+
+def test_subpixel_particles(small_tet_mesh):
+    plain = sample(small_tet_mesh, repetitions=8)
+    sub = sample(small_tet_mesh, repetitions=8, subpixel=2)
+    assert sub.sigma == pytest.approx(plain.sigma / 2)
+    assert len(sub) / len(plain) == pytest.approx(4.0, rel=0.08)
+
+
+# --- render ---------------------------------------------------------------------------------
+
+def test_render_image(small_mesh):
+    p = sample(small_mesh)
+    image = pbvr.render(p, size=(40, 30))
+    assert image.shape == (30, 40, 3) and image.dtype == np.float32
+    assert image.min() >= 0.0 and image.max() <= 1.0
+    assert image.max() > 0.05
+    assert (image[0, 0] == 0).all() and (image[-1, -1] == 0).all()
+
+
+def test_render_background(small_tet_mesh):
+    p = sample(small_tet_mesh)
+    image = pbvr.render(p, size=SIZE, background=(1.0, 0.5, 0.25))
+    np.testing.assert_array_equal(image[0, 0], np.float32([1.0, 0.5, 0.25]))
+    np.testing.assert_array_equal(image[-1, 0], np.float32([1.0, 0.5, 0.25]))
+
+
+def test_render_members(small_tet_mesh):
+    p = sample(small_tet_mesh, repetitions=6)
+    full = pbvr.render(p, size=SIZE)
+    one = pbvr.render(p, size=SIZE, members=1)
+    assert not np.array_equal(full, one)
+    first = p.member(0)
+    alone = ParticleSet(p.positions[first].copy(), p.scalars[first].copy(),
+                        p.normal_codes[first].copy(), np.array([0, first.stop], np.int64),
+                        p.sigma, p.scalar_range, options=p.options)
+    np.testing.assert_array_equal(one, pbvr.render(alone, size=SIZE))
+
+
+def test_render_is_deterministic(small_tet_mesh):
+    p = sample(small_tet_mesh)
+    a = pbvr.render(p, size=SIZE, threads=1)
+    b = pbvr.render(p, size=SIZE, threads=2)
+    c = pbvr.render(p, size=SIZE)
+    np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(a, c)
+
+
+def test_render_default_camera_is_the_mesh_default(small_tet_mesh):
+    p = sample(small_tet_mesh)
+    np.testing.assert_array_equal(
+        pbvr.render(p, size=SIZE),
+        pbvr.render(p, size=SIZE, camera=Camera.default(small_tet_mesh)))
+    turned = pbvr.render(p, size=SIZE, camera=Camera.default(small_tet_mesh).orbit(90))
+    assert not np.array_equal(turned, pbvr.render(p, size=SIZE))
+
+
+def test_render_shading_and_colour(small_tet_mesh):
+    tf = TransferFunction("grayscale")
+    p = sample(small_tet_mesh, transfer=tf)
+    shaded = pbvr.render(p, tf, size=SIZE)
+    flat = pbvr.render(p, tf, size=SIZE, shading=False)
+    assert not np.array_equal(shaded, flat)
+    np.testing.assert_allclose(flat[..., 0], flat[..., 1], atol=1e-6)
+    np.testing.assert_allclose(flat[..., 0], flat[..., 2], atol=1e-6)
+    red = TransferFunction([(0, 1, 0, 0), (1, 1, 0, 0)])
+    image = pbvr.render(p, red, size=SIZE, shading=False)
+    assert image[..., 0].max() > 0.05 and image[..., 1:].max() == 0.0
+
+
+def test_save_image_round_trip(small_tet_mesh, tmp_path):
+    image = pbvr.render(sample(small_tet_mesh), size=SIZE)
+    npy = pbvr.save_image(tmp_path / "a.npy", image)
+    np.testing.assert_array_equal(np.load(npy), image)
+    from PIL import Image
+    png = pbvr.save_image(tmp_path / "a.png", image)
+    with Image.open(png) as im:
+        assert im.size == SIZE
+        got = np.asarray(im)
+    np.testing.assert_array_equal(got, (np.clip(image, 0, 1) * 255 + 0.5).astype(np.uint8))
+    foreign = tmp_path / "b.png"
+    foreign.write_bytes(b"keep me")
+    with pytest.raises(OptionError, match="--force"):
+        pbvr.save_image(foreign, image)
+    assert foreign.read_bytes() == b"keep me"
+    pbvr.save_image(foreign, image, force=True)
+    assert foreign.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+# --- estimate_particles ---------------------------------------------------------------------
+
+def test_estimate_positive_and_linear_in_repetitions(small_mesh):
+    one = pbvr.estimate_particles(small_mesh, "f", repetitions=1, size=SIZE)
+    assert one > 100
+    for r in (2, 7, 64):
+        assert pbvr.estimate_particles(small_mesh, "f", repetitions=r, size=SIZE) == \
+            pytest.approx(r * one, rel=1e-12)
+    # Smaller particles (a larger image) mean more of them: sigma^-2.
+    big = pbvr.estimate_particles(small_mesh, "f", repetitions=1, size=(128, 96))
+    assert big == pytest.approx(4 * one, rel=1e-9)
+
+
+def test_estimate_matches_the_uniform_sampler_on_tetrahedra(small_tet_mesh):
+    tf = TransferFunction("viridis", "0:0.02,1:0.2")
+    estimate = pbvr.estimate_particles(small_tet_mesh, "f", tf, repetitions=16, size=SIZE)
+    p = sample(small_tet_mesh, transfer=tf, repetitions=16, sampler="uniform")
+    assert estimate > 20000
+    assert len(p) == pytest.approx(estimate, rel=0.02)
+
+
+# --- defaults -------------------------------------------------------------------------------
+
+def test_default_unit_distance(small_mesh):
+    diagonal = float(np.linalg.norm(BOX_UPPER - BOX_LOWER))
+    assert pbvr.default_unit_distance(small_mesh) == pytest.approx(diagonal / 100, rel=1e-12)
+    assert sample(small_mesh).options["unit_distance"] == pytest.approx(diagonal / 100)
+
+
+@pytest.mark.parametrize("projection", ["perspective", "orthographic"])
+def test_default_particle_size(small_mesh, projection):
+    size = (100, 50)
+    centre = 0.5 * (BOX_LOWER + BOX_UPPER)
+    cam = Camera.default(small_mesh, projection)
+    sigma = pbvr.default_particle_size(small_mesh, size, projection)
+    assert sigma == pytest.approx(cam.pixel_width(centre, size[1]), rel=1e-12)
+    # Independently: the pixel width at the focal point of the default view.
+    np.testing.assert_allclose(cam.focal_point, centre)
+    if projection == "perspective":
+        d = np.linalg.norm(np.subtract(cam.position, cam.focal_point))
+        expected = 2 * d * math.tan(math.radians(cam.view_angle) / 2) / size[1]
+    else:
+        expected = 2 * cam.parallel_scale / size[1]
+    assert sigma == pytest.approx(expected, rel=1e-9)
+    p = sample(small_mesh, size=size, projection=projection)
+    assert p.options["particle_size"] == pytest.approx(sigma)
+    assert p.sigma == pytest.approx(sigma)
+
+
+def test_default_camera_frames_the_bounding_sphere(small_mesh):
+    cam = Camera.default(small_mesh)
+    centre = 0.5 * (BOX_LOWER + BOX_UPPER)
+    radius = 0.5 * np.linalg.norm(BOX_UPPER - BOX_LOWER)
+    offset = np.subtract(cam.position, cam.focal_point)
+    assert offset[0] == pytest.approx(0) and offset[1] == pytest.approx(0) and offset[2] > 0
+    assert radius / np.linalg.norm(offset) == pytest.approx(math.sin(math.radians(15)))
+    np.testing.assert_allclose(cam.focal_point, centre)
+    assert cam.view_up == (0.0, 1.0, 0.0) and cam.view_angle == 30.0
+
+
+def test_default_field_is_the_first_point_field(small_mesh):
+    p = pbvr.sample(small_mesh, repetitions=1, size=SIZE)
+    assert p.options["field"] == "f"
+    f = small_mesh.point_data["f"]
+    assert p.scalar_range == (f.min(), f.max())
+
+
+def test_vector_field_components(small_mesh):
+    v = small_mesh.point_data["v"]
+    mag = pbvr.sample(small_mesh, "v:magnitude", repetitions=1, size=SIZE)
+    np.testing.assert_allclose(mag.scalar_range, [np.linalg.norm(v, axis=1).min(),
+                                                  np.linalg.norm(v, axis=1).max()])
+    y = pbvr.sample(small_mesh, "v:y", repetitions=1, size=SIZE)
+    np.testing.assert_allclose(y.scalar_range, [v[:, 1].min(), v[:, 1].max()])
+
+
+# --- camera ---------------------------------------------------------------------------------
+
+def test_orbit_azimuth_90(small_mesh):
+    cam = Camera.default(small_mesh)
+    turned = cam.orbit(azimuth=90)
+    assert turned.focal_point == pytest.approx(cam.focal_point)
+    before = np.subtract(cam.position, cam.focal_point)
+    after = np.subtract(turned.position, turned.focal_point)
+    assert np.linalg.norm(after) == pytest.approx(np.linalg.norm(before))
+    assert np.dot(before, after) == pytest.approx(0.0, abs=1e-9 * np.dot(before, before))
+    up = np.asarray(cam.view_up)
+    assert np.dot(after, up) == pytest.approx(np.dot(before, up), abs=1e-9)
+    # VTK's Azimuth: a right-handed rotation about view-up; +z seen from above goes to +x.
+    np.testing.assert_allclose(after, [np.linalg.norm(before), 0, 0], atol=1e-9)
+    back = cam.orbit(azimuth=360)
+    np.testing.assert_allclose(back.position, cam.position, atol=1e-9)
+
+
+def test_orbit_elevation_and_zoom(small_mesh):
+    cam = Camera.default(small_mesh)
+    up = cam.orbit(elevation=30)
+    before = np.subtract(cam.position, cam.focal_point)
+    after = np.subtract(up.position, up.focal_point)
+    cos = np.dot(before, after) / np.dot(before, before)
+    assert cos == pytest.approx(math.cos(math.radians(30)))
+    assert after[1] > 0 and after[0] == pytest.approx(0, abs=1e-9)
+
+    # Zoom keeps the position and magnifies: the pixel width at the focal point halves.
+    for projection in ("perspective", "orthographic"):
+        cam = Camera.default(small_mesh, projection)
+        zoomed = cam.orbit(zoom=2)
+        assert zoomed.position == pytest.approx(cam.position)
+        assert zoomed.view_angle < cam.view_angle or projection == "orthographic"
+        assert zoomed.pixel_width(cam.focal_point, 100) == \
+            pytest.approx(cam.pixel_width(cam.focal_point, 100) / 2, rel=1e-9)
+    assert Camera.default(small_mesh, "orthographic").orbit(zoom=4).parallel_scale == \
+        pytest.approx(Camera.default(small_mesh, "orthographic").parallel_scale / 4)
+    with pytest.raises(OptionError, match="zoom"):
+        cam.orbit(zoom=0)
+
+
+@pytest.mark.parametrize("projection", ["perspective", "orthographic"])
+def test_camera_json_round_trip(small_mesh, tmp_path, projection):
+    cam = Camera.default(small_mesh, projection).orbit(30, 20, 1.3)
+    text = cam.to_json()
+    assert set(json.loads(text)) == {"position", "focal_point", "view_up", "view_angle",
+                                     "parallel_scale", "parallel_projection"}
+    path = tmp_path / "cam.json"
+    path.write_text(text)
+    back = Camera.from_json(path)
+    assert back == cam
+    assert back.parallel_projection == (projection == "orthographic")
+
+
+def test_camera_json_defaults(tmp_path):
+    path = tmp_path / "cam.json"
+    path.write_text(json.dumps({"position": [0, 0, 5], "focal_point": [0, 0, 0]}))
+    cam = Camera.from_json(path)
+    assert cam.view_up == (0.0, 1.0, 0.0) and cam.view_angle == 30.0
+    assert cam.parallel_projection is False
+
+
+@pytest.mark.parametrize("content, match", [
+    ({"position": [0, 0, 5], "focal_point": [0, 0, 0], "roll": 3}, "roll"),
+    ({"focal_point": [0, 0, 0]}, "position"),
+    ("[1, 2", "JSON"),
+    ({"position": [0, 0, 5], "focal_point": [0, 0, 0], "view_up": [0, 0, 1]}, "parallel"),
+])
+def test_camera_json_errors(tmp_path, content, match):
+    path = tmp_path / "cam.json"
+    path.write_text(content if isinstance(content, str) else json.dumps(content))
+    with pytest.raises(OptionError, match=match):
+        Camera.from_json(path)
+
+
+def test_unknown_projection(small_mesh):
+    with pytest.raises(OptionError, match="projection"):
+        Camera.default(small_mesh, "fisheye")
+
+
+# --- errors ---------------------------------------------------------------------------------
+
+def test_error_hierarchy():
+    for cls, builtin in ((MeshError, ValueError), (FieldError, KeyError),
+                         (FormatError, ValueError), (OptionError, ValueError)):
+        assert issubclass(cls, PbvrError) and issubclass(cls, builtin)
+    assert issubclass(PbvrError, Exception) and not issubclass(PbvrError, ValueError)
+    assert str(FieldError("no field 'x'")) == "no field 'x'"
+
+
+def test_errors_raised_by_the_api(small_mesh, tmp_path):
+    with pytest.raises(KeyError) as e:
+        small_mesh.scalar("nosuch")
+    assert isinstance(e.value, FieldError) and "f, v" in str(e.value)
+    with pytest.raises(ValueError) as e:
+        pbvr.Mesh(np.zeros((3, 3)), [10], [0, 4], [0, 1, 2, 3])
+    assert isinstance(e.value, MeshError)
+    with pytest.raises(ValueError) as e:
+        pbvr.read(tmp_path / "nothing.xyz")
+    assert isinstance(e.value, FormatError) and "nothing.xyz" in str(e.value)
+    with pytest.raises(ValueError) as e:
+        TransferFunction(opacity="0:1")
+    assert isinstance(e.value, OptionError)
+    with pytest.raises(OptionError, match="sampler"):
+        sample(small_mesh, sampler="gibbs")
+    with pytest.raises(OptionError, match="repetition"):
+        sample(small_mesh, repetitions=0)
+    with pytest.raises(OptionError, match="sub-pixel"):
+        sample(small_mesh, subpixel=0)
+    with pytest.raises(OptionError, match="particle size"):
+        sample(small_mesh, particle_size=-1.0)
+    with pytest.raises(OptionError, match="range"):
+        sample(small_mesh, scalar_range=(2.0, 1.0))
+
+
+def test_nan_field_raises_field_error(small_hex_mesh):
+    f = small_hex_mesh.point_data["f"].copy()
+    f[5] = np.nan
+    small_hex_mesh.point_data["bad"] = f
+    with pytest.raises(FieldError, match="NaN"):
+        sample(small_hex_mesh, "bad")
+
+
+def test_constant_field_needs_a_range(small_hex_mesh):
+    small_hex_mesh.point_data["c"] = np.full(small_hex_mesh.n_points, 2.5)
+    with pytest.raises(OptionError, match="range") as e:
+        sample(small_hex_mesh, "c")
+    assert "constant" in str(e.value) and "'c'" in str(e.value)
+    with pytest.raises(OptionError, match="range"):
+        pbvr.estimate_particles(small_hex_mesh, "c")
+    p = sample(small_hex_mesh, "c", scalar_range=(2.0, 3.0))
+    assert len(p) > 0 and p.scalar_range == (2.0, 3.0)
+    assert np.allclose(p.scalars, 2.5)
+
+
+def test_mesh_without_cells():
+    points = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    mesh = pbvr.Mesh.from_blocks(points, [(CellType.TETRA, np.zeros((0, 4), np.int64))],
+                                 point_data={"f": np.array([0.0, 1.0, 2.0])})
+    assert mesh.n_cells == 0
+    with pytest.raises(PbvrError, match="no cells"):
+        pbvr.sample(mesh, "f")
+    with pytest.raises(PbvrError, match="no cells"):
+        pbvr.estimate_particles(mesh, "f")
+
+
+def test_mesh_without_fields(small_hex_mesh):
+    mesh = pbvr.Mesh(small_hex_mesh.points, small_hex_mesh.cell_types, small_hex_mesh.offsets,
+                     small_hex_mesh.connectivity)
+    with pytest.raises(FieldError, match="no fields"):
+        pbvr.sample(mesh)
+
+
+def test_sample_mesh():
+    mesh = pbvr.sample_mesh()
+    assert mesh.cell_type_counts() == {"TETRA": 224874}
+    assert mesh.n_points == 40 * 32 * 32
+    assert mesh.field_names()[0] == "density"
+    assert pbvr.sample_mesh(tetrahedra=False).cell_type_counts() == {"HEXAHEDRON": 37479}
