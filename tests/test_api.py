@@ -441,6 +441,14 @@ def test_errors_raised_by_the_api(small_mesh, tmp_path):
         sample(small_mesh, scalar_range=(2.0, 1.0))
 
 
+def test_particle_count_limit(small_tet_mesh):
+    expected = pbvr.estimate_particles(small_tet_mesh, "f", repetitions=4, size=SIZE)
+    with pytest.raises(OptionError, match="particles"):
+        sample(small_tet_mesh, max_particles=int(expected / 2))
+    p = sample(small_tet_mesh, max_particles=int(expected * 2))
+    assert len(p) == pytest.approx(expected, rel=0.1)
+
+
 def test_nan_field_raises_field_error(small_hex_mesh):
     f = small_hex_mesh.point_data["f"].copy()
     f[5] = np.nan

@@ -1,7 +1,10 @@
 """The command line, through ``pbvr.cli.main(argv)``: outputs, options, determinism, errors."""
 
 import json
+import os
 import re
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -55,7 +58,7 @@ def stats_of(capfd, tmp_path, *args, name="stats.json"):
 
 
 def assert_lit(img):
-    """Some pixels differ from the black background, and the corners are background."""
+    """A visible share of the pixels differs from the black background."""
     assert img.max() > 20
     assert np.count_nonzero(img.max(axis=2)) > 0.02 * img.shape[0] * img.shape[1]
 
@@ -520,6 +523,35 @@ def test_bad_camera_file(capfd, tmp_path, content, needle):
 def test_missing_camera_file(capfd, tmp_path):
     cam = tmp_path / "nocam.json"
     assert_one_line_error(*render_error(capfd, tmp_path, "--camera", cam), cam)
+
+
+def test_degenerate_cells_give_one_warning_line(capfd, tmp_path, plot3d_writer,
+                                                small_plot3d_arrays):
+    arrays = dict(small_plot3d_arrays)
+    z = arrays["z"].copy()
+    z[:, :, 1] = z[:, :, 0]  # the k = 0 layer of cells has no volume
+    arrays["z"] = z
+    grid = plot3d_writer(tmp_path, arrays, name="flat")
+    for extra, skipped in (((), 4 * 3), (("--tetrahedra",), 6 * 4 * 3)):
+        out = tmp_path / "flat.png"
+        stats_path = tmp_path / "flat.json"
+        status, stdout, err = run_cli(capfd, "render", grid, *extra, *FAST, "-q", "-o", out,
+                                      "--stats", stats_path, "--force")
+        assert status == 0 and "Traceback" not in stdout + err
+        assert err.splitlines() == [f"pbvr: warning: {grid}: skipped {skipped} degenerate cells"]
+        assert json.loads(stats_path.read_text())["skipped_cells"]["degenerate_cells"] == skipped
+        assert_lit(pixels(out))
+
+
+def test_absurd_particle_count_is_refused_quickly(tmp_path):
+    # About 1e20 particles: refused from the estimate before any sampling.
+    env = dict(os.environ, PBVR_NUM_THREADS="2")
+    out = tmp_path / "never.png"
+    proc = subprocess.run([sys.executable, "-m", "pbvr.cli", "render", "--particle-size", "1e-9",
+                           *FAST, "-q", "-o", str(out)], capture_output=True, text=True,
+                          timeout=60, env=env)
+    assert_one_line_error(proc.returncode, proc.stdout, proc.stderr, "particles", "memory")
+    assert not out.exists()
 
 
 def test_usage_error_is_one_line(capfd, tmp_path):

@@ -35,15 +35,37 @@ UNIT_DISTANCE_FRACTION = 1.0 / 100.0
 MEMORY_FRACTION = 0.5
 
 
-def _max_particles() -> int:
-    """Particles that fit in MEMORY_FRACTION of the physical memory (twice: sampling buffers)."""
+def _memory_limit() -> int:
+    """The memory this process may use: the smallest of the physical memory, the cgroup limit
+    and the address-space limit (ulimit -v)."""
     import os
+    import resource
 
+    limits = []
     try:
-        ram = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+        limits.append(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
     except (ValueError, OSError, AttributeError):
-        ram = 8 << 30
-    return int(ram * MEMORY_FRACTION / (2 * ParticleSet.BYTES_PER_PARTICLE))
+        pass
+    for path in ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory/memory.limit_in_bytes"):
+        try:
+            text = Path(path).read_text().strip()
+        except OSError:
+            continue
+        if text.isdigit():
+            limits.append(int(text))
+    soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+    if soft not in (resource.RLIM_INFINITY, -1) and soft > 0:
+        try:  # what is left of the address space
+            used = int(Path("/proc/self/statm").read_text().split()[0]) * os.sysconf("SC_PAGE_SIZE")
+        except (OSError, ValueError, IndexError):
+            used = 0
+        limits.append(max(soft - used, 0))
+    return min(limits) if limits else 8 << 30
+
+
+def _max_particles() -> int:
+    """Particles that fit in MEMORY_FRACTION of the usable memory (twice: sampling buffers)."""
+    return int(_memory_limit() * MEMORY_FRACTION / (2 * ParticleSet.BYTES_PER_PARTICLE))
 
 
 class PbvrWarning(UserWarning):

@@ -3,7 +3,8 @@
 Perspective: ``view_angle`` is the vertical field of view in degrees. Orthographic:
 ``parallel_scale`` is half the image height in world units. ``Camera.default(mesh)`` looks down
 -z at the mesh centre from where its bounding sphere just fits a 30 degree view;
-:meth:`Camera.orbit` applies VTK's Azimuth, Elevation and Zoom about the focal point.
+:meth:`Camera.orbit` applies VTK's Azimuth and Elevation about the focal point, then an exact
+magnification (``tan(view_angle / 2)`` or ``parallel_scale`` divided by the zoom factor).
 """
 
 from __future__ import annotations
@@ -47,7 +48,7 @@ class Camera:
         return cls._from_tuple(t)
 
     def orbit(self, azimuth: float = 0.0, elevation: float = 0.0, zoom: float = 1.0) -> "Camera":
-        """VTK's Azimuth(azimuth), Elevation(elevation), Zoom(zoom), in that order."""
+        """VTK's Azimuth(azimuth) and Elevation(elevation), then magnify by ``zoom``."""
         return Camera._from_tuple(_core.camera_orbit(self._tuple(), float(azimuth),
                                                      float(elevation), float(zoom)))
 
@@ -89,7 +90,10 @@ class Camera:
                       bool(data.get("parallel_projection", False)))
         except (TypeError, ValueError) as e:
             raise OptionError(f"{path}: bad camera values ({e})") from None
-        cam.orbit()  # validates
+        try:
+            cam.orbit()  # validates
+        except OptionError as e:
+            raise OptionError(f"{path}: {e}") from None
         return cam
 
     def to_json(self) -> str:

@@ -33,7 +33,9 @@ impl Camera {
     /// `parallel_scale = r`.
     pub fn framing(lo: Vec3, hi: Vec3, parallel: bool) -> Camera {
         let centre = scale(add(lo, hi), 0.5);
-        let r = (0.5 * norm(sub(hi, lo))).max(1e-30);
+        let centre_size = centre.iter().fold(1.0f64, |m, c| m.max(c.abs()));
+        // A bounding sphere of zero radius (one point) still gets a usable view.
+        let r = (0.5 * norm(sub(hi, lo))).max(1e-9 * centre_size);
         let half = (DEFAULT_VIEW_ANGLE * 0.5).to_radians();
         let distance = r / half.sin();
         Camera {
@@ -94,7 +96,8 @@ impl Camera {
         self.view_up = u;
     }
 
-    /// Narrow the view angle (perspective) or the parallel scale (orthographic) by `factor`.
+    /// Magnify by exactly `factor`: `parallel_scale / factor` (orthographic) or
+    /// `tan(view_angle / 2) / factor` (perspective; VTK's Zoom divides the angle itself).
     pub fn zoom(&mut self, factor: f64) {
         if self.parallel_projection {
             self.parallel_scale /= factor;

@@ -96,16 +96,17 @@ pub fn decode_normal(code: u32) -> Option<[f32; 3]> {
     if code == NO_NORMAL {
         return None;
     }
-    let x = (code & 0xFFFF) as f32 / 65535.0 * 2.0 - 1.0;
-    let y = (code >> 16) as f32 / 65535.0 * 2.0 - 1.0;
+    const SCALE: f32 = 2.0 / 65535.0;
+    let x = (code & 0xFFFF) as f32 * SCALE - 1.0;
+    let y = (code >> 16) as f32 * SCALE - 1.0;
     let z = 1.0 - x.abs() - y.abs();
     let (x, y) = if z < 0.0 {
         ((1.0 - y.abs()) * x.signum(), (1.0 - x.abs()) * y.signum())
     } else {
         (x, y)
     };
-    let n = (x * x + y * y + z * z).sqrt();
-    Some([x / n, y / n, z / n])
+    let inv = 1.0 / (x * x + y * y + z * z).sqrt();
+    Some([x * inv, y * inv, z * inv])
 }
 
 #[cfg(test)]

@@ -155,7 +155,7 @@ fn camera_framing(lo: [f64; 3], hi: [f64; 3], parallel: bool) -> CameraTuple {
     camera_to(Camera::framing(lo, hi, parallel))
 }
 
-/// Apply VTK's Azimuth, Elevation and Zoom, in that order.
+/// Apply VTK's Azimuth and Elevation, then magnify by `zoom` (see Camera::zoom).
 #[pyfunction]
 fn camera_orbit(camera: CameraTuple, azimuth: f64, elevation: f64, zoom: f64) -> PyResult<CameraTuple> {
     let mut c = camera_from(camera);

@@ -9,7 +9,7 @@ import time
 from pathlib import Path
 
 from .. import api
-from ..errors import OptionError
+from ..errors import MeshError, OptionError
 from . import options
 
 
@@ -64,6 +64,8 @@ def run(args) -> int:
     tf = options.transfer(args)
     kw = options.sampling_kwargs(args)
     mesh = options.load_mesh(args)
+    if mesh.n_cells == 0:
+        raise MeshError(f"{mesh.source}: the mesh has no cells")
     camera = options.camera(args, mesh)
     counts = ", ".join(f"{name} {n:,}" for name, n in mesh.cell_type_counts().items())
     _say(args, f"{mesh.source}: {mesh.n_cells:,} cells ({counts}), {mesh.n_points:,} points")

@@ -62,18 +62,6 @@ pub struct ColourMap<'a> {
     pub smax: f64,
 }
 
-impl ColourMap<'_> {
-    #[inline]
-    fn colour(&self, s: f32) -> [f32; 3] {
-        let n = self.table.len();
-        let scale = (n - 1) as f64 / (self.smax - self.smin);
-        let t = ((s as f64 - self.smin) * scale).clamp(0.0, (n - 1) as f64);
-        let i = (t as usize).min(n - 2);
-        let f = (t - i as f64) as f32;
-        let (a, b) = (self.table[i], self.table[i + 1]);
-        [a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]), a[2] + f * (b[2] - a[2])]
-    }
-}
 
 /// An RGB float image, row 0 at the top, `rgb[(j * width + i) * 3 + c]`.
 #[derive(Clone, Debug, PartialEq)]
@@ -120,9 +108,9 @@ pub fn render(particles: &ParticleView, colours: &ColourMap, camera: &Camera, op
             )));
         }
     }
-    let shader = Shader::new(&opts.shading, proj.forward);
+    let shader = Shader::new(&opts.shading, proj.forward, colours);
     let mut sums = tiles::Sums { colour: vec![[0.0; 3]; ow * oh], hits: vec![0; ow * oh] };
-    tiles::draw(particles, 0..members, &grid, &proj, colours, &shader, &mut sums);
+    tiles::draw(particles, 0..members, &grid, &proj, &shader, &mut sums);
     // Average over the members and the L_S x L_S sub-pixels; uncovered ones show the background.
     let total = (members * ls * ls) as f64;
     let mut rgb = vec![0.0f32; ow * oh * 3];

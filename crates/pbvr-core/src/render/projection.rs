@@ -1,6 +1,6 @@
 //! World to screen: view depth, projected centre and footprint side (docs/CONVENTIONS.md
-//! item 3). Positions are f32; the camera origin is subtracted in f64 first so that meshes far
-//! from the origin keep their precision.
+//! item 3), in f32 like the particle positions (the subtraction of the camera position loses
+//! no more than the positions' own rounding).
 
 use crate::camera::Camera;
 use crate::geometry::{norm, sub};
@@ -12,7 +12,7 @@ pub const MAX_FOOTPRINT: f32 = 64.0;
 /// Projection of world points to the screen in f32 (particle positions are f32).
 #[derive(Clone, Copy)]
 pub(crate) struct Projector {
-    origin: [f64; 3],
+    origin: [f32; 3],
     right: [f32; 3],
     up: [f32; 3],
     pub(crate) forward: [f32; 3],
@@ -32,7 +32,7 @@ impl Projector {
         let perspective = !camera.parallel_projection;
         let distance = norm(sub(camera.focal_point, camera.position));
         Projector {
-            origin: camera.position,
+            origin: c(camera.position),
             right: c(r),
             up: c(u),
             forward: c(f),
@@ -54,11 +54,7 @@ impl Projector {
     /// `(cx, cy, depth, w)` of a particle, or `None` in front of the near plane.
     #[inline(always)]
     pub(crate) fn project(&self, p: [f32; 3]) -> Option<(f32, f32, f32, f32)> {
-        let d = [
-            (p[0] as f64 - self.origin[0]) as f32,
-            (p[1] as f64 - self.origin[1]) as f32,
-            (p[2] as f64 - self.origin[2]) as f32,
-        ];
+        let d = [p[0] - self.origin[0], p[1] - self.origin[1], p[2] - self.origin[2]];
         let dot = |a: [f32; 3]| a[0] * d[0] + a[1] * d[1] + a[2] * d[2];
         let z = dot(self.forward);
         if z <= self.near {
@@ -66,13 +62,5 @@ impl Projector {
         }
         let ppu = if self.perspective { self.k / z } else { self.k };
         Some((self.half_w + dot(self.right) * ppu, self.half_h - dot(self.up) * ppu, z, self.sigma * ppu))
-    }
-
-    /// Footprint side in pixels of a particle at view depth `z`.
-    #[inline(always)]
-    pub(crate) fn footprint(&self, z: f32) -> f32 {
-        // The same operations as in `project`, so that the side is bit-identical.
-        let ppu = if self.perspective { self.k / z } else { self.k };
-        self.sigma * ppu
     }
 }

@@ -9,6 +9,7 @@
 //!
 //! A particle without a normal (zero gradient, or a cell field) shows its unshaded colour c.
 
+use super::ColourMap;
 use crate::particles::decode_normal;
 
 /// Entries of the shading tables over |n.v| in [0, 1].
@@ -55,17 +56,38 @@ pub(crate) struct Shader {
     view_dir: [f32; 3],
     lit: Vec<f32>,
     spec: Vec<f32>,
+    /// The colour map and `t = (s - smin) (N - 1) / (smax - smin)` as one multiply-add.
+    colours: Vec<[f32; 3]>,
+    offset: f32,
+    scale: f32,
 }
 
 impl Shader {
-    pub(crate) fn new(shading: &Shading, view_dir: [f32; 3]) -> Self {
+    pub(crate) fn new(shading: &Shading, view_dir: [f32; 3], colours: &ColourMap) -> Self {
         let xs = (0..=TABLE).map(|i| i as f32 / TABLE as f32);
+        let scale = (colours.table.len() - 1) as f64 / (colours.smax - colours.smin);
         Shader {
             enabled: shading.enabled,
             view_dir,
+            colours: colours.table.to_vec(),
+            offset: (-colours.smin * scale) as f32,
+            scale: scale as f32,
             lit: xs.clone().map(|x| shading.ambient + shading.diffuse * x).collect(),
             spec: xs.map(|x| shading.specular * x.powf(shading.shininess)).collect(),
         }
+    }
+
+    /// The colour map at scalar `s`, linear between table entries.
+    #[inline]
+    pub(crate) fn colour(&self, s: f32) -> [f32; 3] {
+        let last = (self.colours.len() - 1) as f32;
+        // max/min map NaN to 0, so the unchecked conversion below is in range.
+        let t = (s * self.scale + self.offset).max(0.0).min(last);
+        // SAFETY: t is finite and in [0, N - 1].
+        let i = (unsafe { t.to_int_unchecked::<u32>() } as usize).min(self.colours.len() - 2);
+        let f = t - i as f32;
+        let (a, b) = (self.colours[i], self.colours[i + 1]);
+        [a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]), a[2] + f * (b[2] - a[2])]
     }
 
     /// The shaded colour, clamped to [0, 1].
@@ -77,8 +99,9 @@ impl Shader {
         }
         let Some(n) = decode_normal(normal) else { return clamp(c) };
         let v = self.view_dir;
-        let x = (n[0] * v[0] + n[1] * v[1] + n[2] * v[2]).abs().min(1.0) * TABLE as f32;
-        let i = (x as usize).min(TABLE - 1);
+        let x = (n[0] * v[0] + n[1] * v[1] + n[2] * v[2]).abs().max(0.0).min(1.0) * TABLE as f32;
+        // SAFETY: x is finite and in [0, TABLE].
+        let i = (unsafe { x.to_int_unchecked::<u32>() } as usize).min(TABLE - 1);
         let f = x - i as f32;
         let lit = self.lit[i] + f * (self.lit[i + 1] - self.lit[i]);
         let spec = self.spec[i] + f * (self.spec[i + 1] - self.spec[i]);
@@ -93,7 +116,9 @@ mod tests {
     #[test]
     fn tabulated_shading_matches_the_formula() {
         let s = Shading::default();
-        let shader = Shader::new(&s, [0.0, 0.0, 1.0]);
+        let table = [[0.0f32; 3], [1.0; 3]];
+        let cm = ColourMap { table: &table, smin: 0.0, smax: 1.0 };
+        let shader = Shader::new(&s, [0.0, 0.0, 1.0], &cm);
         let mut rng = crate::random::Stream::new(3, 3, 3);
         for _ in 0..2000 {
             let g = [rng.uniform() - 0.5, rng.uniform() - 0.5, rng.uniform() - 0.5];
@@ -105,6 +130,10 @@ mod tests {
                 assert!((exact[k].clamp(0.0, 1.0) - got[k]).abs() < 2e-4, "{exact:?} {got:?}");
             }
         }
-        assert_eq!(Shader::new(&Shading::off(), [0.0, 0.0, 1.0]).shade([0.3, 0.4, 0.5], 77), [0.3, 0.4, 0.5]);
+        assert_eq!(Shader::new(&Shading::off(), [0.0, 0.0, 1.0], &cm).shade([0.3, 0.4, 0.5], 77), [0.3, 0.4, 0.5]);
+        for s in [-1.0f32, 0.0, 0.25, 0.5, 1.0, 2.0] {
+            let c = shader.colour(s);
+            assert!((c[0] - s.clamp(0.0, 1.0)).abs() < 1e-6, "{s}: {c:?}");
+        }
     }
 }

@@ -18,7 +18,6 @@ use rayon::prelude::*;
 
 use super::projection::Projector;
 use super::shading::Shader;
-use super::ColourMap;
 use crate::particles::ParticleView;
 
 /// Output pixels per tile side at sub-pixel level 1.
@@ -26,15 +25,25 @@ const TILE_OUT: usize = 32;
 /// Most particles binned at once (24 + 20 bytes per record while binning: about 180 MB).
 const BATCH_SPLATS: usize = 4 << 20;
 
-/// A particle projected to the screen.
+/// A particle projected into one tile: the sub-pixels it covers there, `[x0, x1) x [y0, y1)`
+/// relative to the tile's corner (a tile side is at most 64 sub-pixels), its depth as ordered
+/// bits (positive f32 compare like u32) and its payload. 16 bytes.
 #[derive(Clone, Copy, Default)]
 #[repr(C)]
 struct Splat {
-    cx: f32,
-    cy: f32,
-    z: f32,
+    rect: [u8; 4],
+    depth: u32,
     scalar: f32,
     normal: u32,
+}
+
+impl Splat {
+    /// The Z-buffer key: nearer first, ties by the scalar's then the normal's bits (a total
+    /// order, so the nearest particle does not depend on the particle order).
+    #[inline(always)]
+    fn key(&self) -> (u64, u32) {
+        (((self.depth as u64) << 32) | self.scalar.to_bits() as u64, self.normal)
+    }
 }
 
 /// The tile layout of a frame.
@@ -84,44 +93,19 @@ impl Grid {
     fn tiles(&self) -> usize {
         self.tiles_x * self.tiles_y
     }
-
-    /// The sub-pixel columns (or rows) `[a, b)` whose centres lie in `[c - half, c + half)`,
-    /// clipped to `[0, n)`: `a = ceil(c - half - 1/2)`, `b = ceil(c + half - 1/2)`.
-    #[inline(always)]
-    fn span(c: f32, half: f32, n: usize) -> (usize, usize) {
-        let n = n as i32;
-        (ceil_clamped(c - half - 0.5, 0, n) as usize, ceil_clamped(c + half - 0.5, 0, n) as usize)
-    }
-
-    /// Pixel rectangle `(x0, x1, y0, y1)` of a footprint, or `None` if it covers no pixel.
-    #[inline(always)]
-    fn footprint(&self, cx: f32, cy: f32, w: f32) -> Option<(usize, usize, usize, usize)> {
-        let half = 0.5 * w;
-        let (x0, x1) = Self::span(cx, half, self.w);
-        let (y0, y1) = Self::span(cy, half, self.h);
-        (x0 < x1 && y0 < y1).then_some((x0, x1, y0, y1))
-    }
-
 }
 
 impl GridTables {
-    /// Tiles overlapped by a pixel rectangle, as `(tx0..=tx1, ty0..=ty1)`.
-    #[inline(always)]
-    fn tile_span(&self, r: (usize, usize, usize, usize)) -> (usize, usize, usize, usize) {
-        (
-            self.col_tile[r.0] as usize,
-            self.col_tile[r.1 - 1] as usize,
-            self.row_tile[r.2] as usize,
-            self.row_tile[r.3 - 1] as usize,
-        )
-    }
 }
 
-/// `ceil(v)` clamped to `[lo, hi]`, without a libm call on baseline x86-64.
+/// `ceil(v)` clamped to `[lo, hi]` (NaN gives `lo`), without a libm call on baseline x86-64
+/// and without the range checks of a saturating `as` cast.
 #[inline(always)]
 fn ceil_clamped(v: f32, lo: i32, hi: i32) -> i32 {
-    let v = v.clamp(lo as f32, hi as f32);
-    let t = v as i32;
+    // f32::max and min return the other operand for NaN, so v is finite and in range here.
+    let v = v.max(lo as f32).min(hi as f32);
+    // SAFETY: v is finite and within [lo, hi], which i32 represents.
+    let t: i32 = unsafe { v.to_int_unchecked() };
     t + i32::from((t as f32) < v)
 }
 
@@ -137,7 +121,6 @@ pub(crate) fn draw(
     members: std::ops::Range<usize>,
     grid: &Grid,
     proj: &Projector,
-    colours: &ColourMap,
     shader: &Shader,
     sums: &mut Sums,
 ) {
@@ -149,7 +132,7 @@ pub(crate) fn draw(
         while end < members.end && particles.member_offsets[end + 1] - particles.member_offsets[start] <= BATCH_SPLATS {
             end += 1;
         }
-        draw_batch(particles, start..end, grid, &tables, proj, colours, shader, sums);
+        draw_batch(particles, start..end, grid, &tables, proj, shader, sums);
         start = end;
     }
 }
@@ -162,25 +145,67 @@ struct Binned {
 }
 
 /// Pass 1 for one member: project every particle once, one record per tile it overlaps.
+///
+/// Written for the common case of a footprint within one tile without unpredictable
+/// branches: the record is always written and the count advanced by whether it covers a pixel.
 fn project_member(particles: &ParticleView, m: usize, grid: &Grid, tables: &GridTables, proj: &Projector) -> Binned {
     let r = particles.member(m);
     let (pos, sca, nor) = (&particles.positions[r.clone()], &particles.scalars[r.clone()], &particles.normals[r]);
-    let mut b = Binned { splats: Vec::with_capacity(pos.len()), tiles: Vec::with_capacity(pos.len()), counts: vec![0; grid.tiles()] };
+    let mut splats = vec![Splat::default(); pos.len() + 1];
+    let mut tiles = vec![0u32; pos.len() + 1];
+    let mut counts = vec![0u32; grid.tiles()];
+    let mut n = 0usize;
+    let (wi, hi) = (grid.w as i32, grid.h as i32);
     for i in 0..pos.len() {
         let Some((cx, cy, z, w)) = proj.project(pos[i]) else { continue };
-        let Some(rect) = grid.footprint(cx, cy, w) else { continue };
-        let (tx0, tx1, ty0, ty1) = tables.tile_span(rect);
-        let s = Splat { cx, cy, z, scalar: sca[i], normal: nor[i] };
-        for ty in ty0..=ty1 {
-            for tx in tx0..=tx1 {
-                let t = ty * grid.tiles_x + tx;
-                b.splats.push(s);
-                b.tiles.push(t as u32);
-                b.counts[t] += 1;
+        let half = 0.5 * w;
+        let x0 = ceil_clamped(cx - half - 0.5, 0, wi) as usize;
+        let x1 = ceil_clamped(cx + half - 0.5, 0, wi) as usize;
+        let y0 = ceil_clamped(cy - half - 0.5, 0, hi) as usize;
+        let y1 = ceil_clamped(cy + half - 0.5, 0, hi) as usize;
+        let covers = x0 < x1 && y0 < y1;
+        let (tx0, tx1) = (tables.col_tile[x0.min(grid.w - 1)] as usize, tables.col_tile[x1.max(1) - 1] as usize);
+        let (ty0, ty1) = (tables.row_tile[y0.min(grid.h - 1)] as usize, tables.row_tile[y1.max(1) - 1] as usize);
+        // z > 0 (in front of the near plane), so its bits order like the value.
+        let mut s = Splat { rect: [0; 4], depth: z.to_bits(), scalar: sca[i], normal: nor[i] };
+        if tx0 == tx1 && ty0 == ty1 {
+            let (ox, oy) = (tx0 * grid.sub, ty0 * grid.sub);
+            s.rect = [x0.saturating_sub(ox) as u8, x1.saturating_sub(ox) as u8, y0.saturating_sub(oy) as u8, y1.saturating_sub(oy) as u8];
+            let t = ty0 * grid.tiles_x + tx0;
+            splats[n] = s;
+            tiles[n] = t as u32;
+            counts[t] += u32::from(covers);
+            n += usize::from(covers);
+        } else if covers {
+            for ty in ty0..=ty1 {
+                let oy = ty * grid.sub;
+                for tx in tx0..=tx1 {
+                    let ox = tx * grid.sub;
+                    let t = ty * grid.tiles_x + tx;
+                    s.rect = [
+                        (x0.max(ox) - ox) as u8,
+                        (x1.min(ox + grid.sub) - ox) as u8,
+                        (y0.max(oy) - oy) as u8,
+                        (y1.min(oy + grid.sub) - oy) as u8,
+                    ];
+                    // Keep room for one record per remaining particle (the single-tile path
+                    // writes without checking).
+                    let need = n + 1 + (pos.len() - i);
+                    if need > splats.len() {
+                        splats.resize(need.max(2 * splats.len()), Splat::default());
+                        tiles.resize(need.max(2 * tiles.len()), 0);
+                    }
+                    splats[n] = s;
+                    tiles[n] = t as u32;
+                    counts[t] += 1;
+                    n += 1;
+                }
             }
         }
     }
-    b
+    splats.truncate(n);
+    tiles.truncate(n);
+    Binned { splats, tiles, counts }
 }
 
 /// A pointer that several threads write through at disjoint indices.
@@ -196,7 +221,6 @@ fn draw_batch(
     grid: &Grid,
     tables: &GridTables,
     proj: &Projector,
-    colours: &ColourMap,
     shader: &Shader,
     sums: &mut Sums,
 ) {
@@ -236,7 +260,7 @@ fn draw_batch(
         .into_par_iter()
         .map(|t| {
             let slots = &offsets[t * nm..=(t + 1) * nm];
-            let (colour, hits) = draw_tile(t, &splats, slots, grid, tables, proj, colours, shader, sums);
+            let (colour, hits) = draw_tile(t, &splats, slots, grid, tables, shader, sums);
             (t, colour, hits)
         })
         .collect();
@@ -251,15 +275,8 @@ fn draw_batch(
     }
 }
 
-/// The Z-buffer entry of one sub-pixel of a tile.
-#[derive(Clone, Copy)]
-struct Nearest {
-    z: f32,
-    scalar: f32,
-    normal: u32,
-}
-
-const EMPTY: Nearest = Nearest { z: f32::INFINITY, scalar: 0.0, normal: 0 };
+/// An empty Z-buffer entry (farther than any particle).
+const EMPTY: Splat = Splat { rect: [0; 4], depth: u32::MAX, scalar: 0.0, normal: 0 };
 
 /// Draw every member of the batch into tile `t`, starting from the tile's current sums.
 #[allow(clippy::too_many_arguments)]
@@ -269,13 +286,10 @@ fn draw_tile(
     slots: &[usize],
     grid: &Grid,
     tables: &GridTables,
-    proj: &Projector,
-    colours: &ColourMap,
     shader: &Shader,
     sums: &Sums,
 ) -> (Vec<[f64; 3]>, Vec<u32>) {
     let (sx0, sy0) = ((t % grid.tiles_x) * grid.sub, (t / grid.tiles_x) * grid.sub);
-    let (sx1, sy1) = ((sx0 + grid.sub).min(grid.w), (sy0 + grid.sub).min(grid.h));
     let tw = grid.sub;
     let mut zbuf = vec![EMPTY; tw * tw];
     // One spare entry: the branch-free push writes before it knows whether to count.
@@ -294,21 +308,19 @@ fn draw_tile(
     }
     for k in 0..slots.len() - 1 {
         for s in &splats[slots[k]..slots[k + 1]] {
-            let half = 0.5 * proj.footprint(s.z);
-            let (x0, x1) = Grid::span(s.cx, half, grid.w);
-            let (y0, y1) = Grid::span(s.cy, half, grid.h);
-            let (x0, x1, y0, y1) = (x0.max(sx0), x1.min(sx1), y0.max(sy0), y1.min(sy1));
-            for y in y0..y1 {
-                let row = (y - sy0) * tw;
-                for x in x0..x1 {
-                    let i = row + x - sx0;
+            let [x0, x1, y0, y1] = s.rect;
+            let key = s.key();
+            for y in y0 as usize..y1 as usize {
+                let row = y * tw;
+                for x in x0 as usize..x1 as usize {
+                    let i = row + x;
                     let e = zbuf[i];
                     // First touch of this entry by the member: remember it for the resolve
                     // (a branch-free push; `touched` has room for every entry of the tile).
                     touched[n_touched] = i as u32;
-                    n_touched += usize::from(e.z == f32::INFINITY);
-                    let closer = (s.z, s.scalar.to_bits(), s.normal) < (e.z, e.scalar.to_bits(), e.normal);
-                    zbuf[i] = if closer { Nearest { z: s.z, scalar: s.scalar, normal: s.normal } } else { e };
+                    n_touched += usize::from(e.depth == EMPTY.depth);
+                    let closer = key < e.key();
+                    zbuf[i] = if closer { *s } else { e };
                 }
             }
         }
@@ -316,7 +328,7 @@ fn draw_tile(
         for &i in &touched[..n_touched] {
             let i = i as usize;
             let e = zbuf[i];
-            let c = shader.shade(colours.colour(e.scalar), e.normal);
+            let c = shader.shade(shader.colour(e.scalar), e.normal);
             let o = tables.out_of_sub[i] as usize;
             for ch in 0..3 {
                 colour[o][ch] += c[ch] as f64;

@@ -1,8 +1,14 @@
+//! Rendering throughput on synthetic particles (uniform in a unit cube, no spatial coherence:
+//! the renderer's worst case for locality), without Python in the way:
+//!
+//!     cargo run -p pbvr-core --release --example render_synthetic -- THREADS
+//!
+//! `PROBE_N` sets the particle count (default 4,000,000, in 144 members).
 use pbvr_core::particles::ParticleView;
 use pbvr_core::render::{ColourMap, RenderOptions};
 use pbvr_core::{Camera, Shading};
 fn main() {
-    let n = 4_000_000usize;
+    let n: usize = std::env::var("PROBE_N").ok().map(|v| v.parse().unwrap()).unwrap_or(4_000_000);
     let reps = 144;
     let mut s = pbvr_core::random::Stream::new(1, 2, 3);
     let positions: Vec<[f32; 3]> = (0..n).map(|_| [s.uniform() as f32, s.uniform() as f32, s.uniform() as f32]).collect();
@@ -14,7 +20,6 @@ fn main() {
     let view = ParticleView { positions: &positions, scalars: &scalars, normals: &normals, member_offsets: &offsets, sigma };
     let table = vec![[0.2f32, 0.4, 0.6], [0.9, 0.5, 0.1]];
     let cm = ColourMap { table: &table, smin: 0.0, smax: 1.0 };
-    calibrate(&positions);
     let threads: usize = std::env::args().nth(1).map(|a| a.parse().unwrap()).unwrap_or(1);
     for shading in [true, false] {
         let opts = RenderOptions { shading: if shading { Shading::default() } else { Shading::off() }, ..RenderOptions::default() };
@@ -25,15 +30,4 @@ fn main() {
             println!("shading {shading} threads {threads}: {:.4} s, {:.1} M/s (mean {})", dt, n as f64 / dt / 1e6, img.rgb.iter().sum::<f32>() / img.rgb.len() as f32);
         }
     }
-}
-#[allow(dead_code)]
-pub fn calibrate(positions: &[[f32; 3]]) {
-    let t = std::time::Instant::now();
-    let mut acc = 0.0f32;
-    for p in positions {
-        let z = p[0] * 0.3 + p[1] * 0.5 + p[2] * 0.7 + 3.0;
-        let ppu = 400.0 / z;
-        acc += (p[0] * 0.6 - p[1] * 0.2) * ppu + (p[1] * 0.4 + p[2] * 0.1) * ppu;
-    }
-    println!("calibrate: {:.2} ns/particle ({acc})", t.elapsed().as_secs_f64() * 1e9 / positions.len() as f64);
 }
