@@ -27,7 +27,7 @@ pub use density::DensityFunction;
 pub use error::{Error, Result};
 pub use mesh::{Field, Mesh};
 pub use particles::ParticleSet;
-pub use render::{render, RenderOptions, Shading};
+pub use render::{render, Raster, RenderOptions, Shading};
 pub use sampling::{sample, Sampler, SamplingOptions, SamplingStats};
 
 /// Run `f` on a rayon pool of exactly `threads` threads (0 = all cores). The thread count is

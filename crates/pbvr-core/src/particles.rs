@@ -100,11 +100,10 @@ pub fn decode_normal(code: u32) -> Option<[f32; 3]> {
     let x = (code & 0xFFFF) as f32 * SCALE - 1.0;
     let y = (code >> 16) as f32 * SCALE - 1.0;
     let z = 1.0 - x.abs() - y.abs();
-    let (x, y) = if z < 0.0 {
-        ((1.0 - y.abs()) * x.signum(), (1.0 - x.abs()) * y.signum())
-    } else {
-        (x, y)
-    };
+    // Unfold the lower hemisphere (written as selects: the branch would be unpredictable).
+    let fold = z < 0.0;
+    let (fx, fy) = ((1.0 - y.abs()).copysign(x), (1.0 - x.abs()).copysign(y));
+    let (x, y) = (if fold { fx } else { x }, if fold { fy } else { y });
     let inv = 1.0 / (x * x + y * y + z * z).sqrt();
     Some([x * inv, y * inv, z * inv])
 }

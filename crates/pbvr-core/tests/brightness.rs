@@ -139,6 +139,7 @@ fn draw(view: &ParticleView, scene: &Scene, background: [f32; 3]) -> Image {
         background,
         shading: Shading::off(),
         members: None,
+        ..RenderOptions::default()
     };
     render(view, &colours, &scene.camera, &opts).unwrap()
 }

@@ -7,7 +7,7 @@ mod common;
 use common::{box_hexahedra, split_to_tetrahedra, OwnedMesh};
 use pbvr_core::particles::{ParticleSet, ParticleView};
 use pbvr_core::render::{ColourMap, Image};
-use pbvr_core::{render, sample, with_threads, Camera, DensityFunction, RenderOptions, Sampler, SamplingOptions, SamplingStats};
+use pbvr_core::{render, sample, Raster, with_threads, Camera, DensityFunction, RenderOptions, Sampler, SamplingOptions, SamplingStats};
 
 const LO: [f64; 3] = [0.0; 3];
 const HI: [f64; 3] = [2.0, 1.5, 1.2];
@@ -76,6 +76,7 @@ fn options(subpixel: u32, members: Option<usize>) -> RenderOptions {
         background: [0.05, 0.1, 0.15],
         shading: Default::default(),
         members,
+        raster: Raster::Auto,
     }
 }
 
@@ -212,6 +213,24 @@ fn members_option_draws_the_first_members() {
             assert!(image_bits(&lod) != image_bits(&full), "members = {k}: equals the full ensemble");
         } else {
             assert!(image_bits(&lod) == image_bits(&full), "members = 8 of 8 differs from the full ensemble");
+        }
+    }
+}
+
+/// The direct and the tiled rasterisers give the same bits (and each is thread-independent).
+#[test]
+fn both_rasterisers_give_the_same_image() {
+    for (name, mesh) in meshes() {
+        let (set, _) = run_sampler(&mesh, Sampler::Poisson, 8, 31, 2);
+        for members in [None, Some(5)] {
+            let base = options(1, members);
+            let direct = RenderOptions { raster: Raster::Direct, ..base.clone() };
+            let tiled = RenderOptions { raster: Raster::Tiled, ..base.clone() };
+            let a = image_bits(&draw(&set.view(), &direct, 1));
+            assert_eq!(a, image_bits(&draw(&set.view(), &direct, 2)), "{name}: direct, 1 vs 2 threads");
+            assert_eq!(a, image_bits(&draw(&set.view(), &tiled, 1)), "{name}: direct vs tiled");
+            assert_eq!(a, image_bits(&draw(&set.view(), &tiled, 3)), "{name}: direct vs tiled, 3 threads");
+            assert_eq!(a, image_bits(&draw(&set.view(), &base, 2)), "{name}: auto");
         }
     }
 }

@@ -220,6 +220,7 @@ fn render<'py>(
         background,
         shading: Shading { enabled: shading.0, ambient: shading.1, diffuse: shading.2, specular: shading.3, shininess: shading.4 },
         members,
+        raster: pbvr_core::Raster::Auto,
     };
     let cam = camera_from(camera);
     let image = py

@@ -10,11 +10,13 @@
 //!
 //! Each member keeps, per pixel, its nearest particle (smallest depth; ties are broken by the
 //! scalar's and the normal's bits, so the result does not depend on the particle order). The
-//! pixel is then shaded from that particle's scalar and normal and added, in f64, to the
-//! pixel's sum; every pixel is summed by one thread in member order (`tiles.rs`), so the image
-//! is bit-identical for any thread count. The image is `(sum + background * (L - hits)) / L`
-//! per pixel, with `L = L_R L_S^2` (the sub-pixel box filter is part of the sum).
+//! pixel is then shaded from that particle's scalar and normal; the colour is rounded to a
+//! multiple of 2^-24 and added to the pixel's integer sum. Integer sums are exact, so the image
+//! is bit-identical for any thread count and either rasteriser ([`Raster`]). The image is
+//! `(sum + background * (L - hits)) / L` per pixel, with `L = L_R L_S^2` (the sub-pixel box
+//! filter is part of the sum).
 
+mod direct;
 mod projection;
 mod shading;
 mod tiles;
@@ -39,7 +41,28 @@ pub struct RenderOptions {
     pub shading: Shading,
     /// Draw only the first `k` members (level of detail); `None` draws all.
     pub members: Option<usize>,
+    /// Which rasteriser draws the frame; every choice gives the same image, bit for bit.
+    pub raster: Raster,
 }
+
+/// The rasterisers (same image, different costs):
+/// - `Direct`: each thread draws whole members into a frame-sized Z-buffer (`direct.rs`): the
+///   least work per particle, parallel over members; sub-pixel level 1 only.
+/// - `Tiled`: particles are binned into screen tiles and each tile draws every member in cache
+///   (`tiles.rs`): parallel within a member, and the sub-pixel average without a sub-pixel
+///   frame buffer.
+/// - `Auto` (default): `Direct` for `DIRECT_MIN_MEMBERS` members or more at sub-pixel level 1,
+///   else `Tiled`. The rule does not depend on the thread count.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Raster {
+    #[default]
+    Auto,
+    Direct,
+    Tiled,
+}
+
+/// Members from which `Raster::Auto` draws directly (fewer go to tiles, to use every thread).
+pub const DIRECT_MIN_MEMBERS: usize = 4;
 
 impl Default for RenderOptions {
     fn default() -> Self {
@@ -50,6 +73,7 @@ impl Default for RenderOptions {
             background: [0.0; 3],
             shading: Shading::default(),
             members: None,
+            raster: Raster::Auto,
         }
     }
 }
@@ -62,6 +86,43 @@ pub struct ColourMap<'a> {
     pub smax: f64,
 }
 
+
+/// `v` clamped to `[lo, hi]`, NaN mapped to `lo`: two compare-selects (maxss/minss), unlike
+/// `f32::clamp`/`max`/`min`, whose NaN rules cost several instructions in the hot loops.
+#[inline(always)]
+pub(crate) fn clamp(v: f32, lo: f32, hi: f32) -> f32 {
+    let v = if v > lo { v } else { lo };
+    if v < hi { v } else { hi }
+}
+
+/// `ceil(v)` clamped to `[lo, hi]` (NaN gives `lo`), without a libm call on baseline x86-64
+/// and without the range checks of a saturating `as` cast.
+#[inline(always)]
+pub(crate) fn ceil_clamped(v: f32, lo: i32, hi: i32) -> i32 {
+    let v = clamp(v, lo as f32, hi as f32);
+    // SAFETY: v is finite and within [lo, hi], which i32 represents.
+    let t: i32 = unsafe { v.to_int_unchecked() };
+    t + i32::from((t as f32) < v)
+}
+
+/// Per-member colour quantum: every shaded colour is rounded to a multiple of 2^-24 and summed
+/// as an integer (exact for up to 2^40 members), so the sums, and the image, do not depend on
+/// the order of the additions: not on the thread count, nor on the rasteriser.
+pub(crate) const QUANTUM: f32 = 16_777_216.0; // 2^24
+
+/// `c` (in [0, 1]) as a count of quanta.
+#[inline(always)]
+pub(crate) fn quantise(c: f32) -> u64 {
+    let q = clamp(c * QUANTUM + 0.5, 0.0, QUANTUM + 0.5);
+    // SAFETY: q is finite and in [0, 2^24 + 1/2].
+    unsafe { q.to_int_unchecked::<u32>() as u64 }
+}
+
+/// Per output pixel: the summed quantised colours and the number of (member, sub-pixel) hits.
+pub(crate) struct Sums {
+    pub(crate) colour: Vec<[u64; 3]>,
+    pub(crate) hits: Vec<u32>,
+}
 
 /// An RGB float image, row 0 at the top, `rgb[(j * width + i) * 3 + c]`.
 #[derive(Clone, Debug, PartialEq)]
@@ -109,15 +170,24 @@ pub fn render(particles: &ParticleView, colours: &ColourMap, camera: &Camera, op
         }
     }
     let shader = Shader::new(&opts.shading, proj.forward, colours);
-    let mut sums = tiles::Sums { colour: vec![[0.0; 3]; ow * oh], hits: vec![0; ow * oh] };
-    tiles::draw(particles, 0..members, &grid, &proj, &shader, &mut sums);
+    let mut sums = Sums { colour: vec![[0; 3]; ow * oh], hits: vec![0; ow * oh] };
+    let direct = match opts.raster {
+        Raster::Auto => ls == 1 && members >= DIRECT_MIN_MEMBERS,
+        Raster::Direct => ls == 1,
+        Raster::Tiled => false,
+    };
+    if direct {
+        direct::draw(particles, 0..members, ow, oh, &proj, &shader, &mut sums);
+    } else {
+        tiles::draw(particles, 0..members, &grid, &proj, &shader, &mut sums);
+    }
     // Average over the members and the L_S x L_S sub-pixels; uncovered ones show the background.
     let total = (members * ls * ls) as f64;
     let mut rgb = vec![0.0f32; ow * oh * 3];
     rgb.par_chunks_mut(3).zip(sums.colour.par_iter().zip(&sums.hits)).for_each(|(px, (c, &hits))| {
         let miss = total - hits as f64;
         for k in 0..3 {
-            px[k] = ((c[k] + opts.background[k] as f64 * miss) / total) as f32;
+            px[k] = ((c[k] as f64 / QUANTUM as f64 + opts.background[k] as f64 * miss) / total) as f32;
         }
     });
     Ok(Image { width: opts.width, height: opts.height, rgb, members })

@@ -9,7 +9,7 @@
 //!
 //! A particle without a normal (zero gradient, or a cell field) shows its unshaded colour c.
 
-use super::ColourMap;
+use super::{clamp, ColourMap};
 use crate::particles::decode_normal;
 
 /// Entries of the shading tables over |n.v| in [0, 1].
@@ -54,8 +54,8 @@ impl Shading {
 pub(crate) struct Shader {
     enabled: bool,
     view_dir: [f32; 3],
-    lit: Vec<f32>,
-    spec: Vec<f32>,
+    lit: Box<[f32; TABLE + 1]>,
+    spec: Box<[f32; TABLE + 1]>,
     /// The colour map and `t = (s - smin) (N - 1) / (smax - smin)` as one multiply-add.
     colours: Vec<[f32; 3]>,
     offset: f32,
@@ -64,7 +64,6 @@ pub(crate) struct Shader {
 
 impl Shader {
     pub(crate) fn new(shading: &Shading, view_dir: [f32; 3], colours: &ColourMap) -> Self {
-        let xs = (0..=TABLE).map(|i| i as f32 / TABLE as f32);
         let scale = (colours.table.len() - 1) as f64 / (colours.smax - colours.smin);
         Shader {
             enabled: shading.enabled,
@@ -72,8 +71,8 @@ impl Shader {
             colours: colours.table.to_vec(),
             offset: (-colours.smin * scale) as f32,
             scale: scale as f32,
-            lit: xs.clone().map(|x| shading.ambient + shading.diffuse * x).collect(),
-            spec: xs.map(|x| shading.specular * x.powf(shading.shininess)).collect(),
+            lit: Box::new(std::array::from_fn(|i| shading.ambient + shading.diffuse * (i as f32 / TABLE as f32))),
+            spec: Box::new(std::array::from_fn(|i| shading.specular * (i as f32 / TABLE as f32).powf(shading.shininess))),
         }
     }
 
@@ -82,7 +81,7 @@ impl Shader {
     pub(crate) fn colour(&self, s: f32) -> [f32; 3] {
         let last = (self.colours.len() - 1) as f32;
         // max/min map NaN to 0, so the unchecked conversion below is in range.
-        let t = (s * self.scale + self.offset).max(0.0).min(last);
+        let t = clamp(s * self.scale + self.offset, 0.0, last);
         // SAFETY: t is finite and in [0, N - 1].
         let i = (unsafe { t.to_int_unchecked::<u32>() } as usize).min(self.colours.len() - 2);
         let f = t - i as f32;
@@ -93,19 +92,19 @@ impl Shader {
     /// The shaded colour, clamped to [0, 1].
     #[inline]
     pub(crate) fn shade(&self, c: [f32; 3], normal: u32) -> [f32; 3] {
-        let clamp = |c: [f32; 3]| [c[0].clamp(0.0, 1.0), c[1].clamp(0.0, 1.0), c[2].clamp(0.0, 1.0)];
+        let clamp01 = |c: [f32; 3]| [clamp(c[0], 0.0, 1.0), clamp(c[1], 0.0, 1.0), clamp(c[2], 0.0, 1.0)];
         if !self.enabled {
-            return clamp(c);
+            return clamp01(c);
         }
-        let Some(n) = decode_normal(normal) else { return clamp(c) };
+        let Some(n) = decode_normal(normal) else { return clamp01(c) };
         let v = self.view_dir;
-        let x = (n[0] * v[0] + n[1] * v[1] + n[2] * v[2]).abs().max(0.0).min(1.0) * TABLE as f32;
+        let x = clamp((n[0] * v[0] + n[1] * v[1] + n[2] * v[2]).abs(), 0.0, 1.0) * TABLE as f32;
         // SAFETY: x is finite and in [0, TABLE].
         let i = (unsafe { x.to_int_unchecked::<u32>() } as usize).min(TABLE - 1);
         let f = x - i as f32;
         let lit = self.lit[i] + f * (self.lit[i + 1] - self.lit[i]);
         let spec = self.spec[i] + f * (self.spec[i + 1] - self.spec[i]);
-        clamp([c[0] * lit + spec, c[1] * lit + spec, c[2] * lit + spec])
+        clamp01([c[0] * lit + spec, c[1] * lit + spec, c[2] * lit + spec])
     }
 }
 

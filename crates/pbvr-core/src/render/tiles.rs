@@ -10,12 +10,12 @@
 //!
 //! A tile covers `TILE_OUT x TILE_OUT` output pixels, i.e. `TILE_OUT L_S` sub-pixels on a side,
 //! so the sub-pixel box filter happens inside the tile and the sums are kept at output
-//! resolution (the sub-pixel frame buffer is never allocated whole). Each output pixel is summed
-//! by one tile in member order, so the image does not depend on the thread count. Members are
+//! resolution (the sub-pixel frame buffer is never allocated whole). Members are
 //! processed in batches of at most [`BATCH_SPLATS`] particles to bound the binning memory.
 
 use rayon::prelude::*;
 
+use super::{ceil_clamped, quantise, Sums};
 use super::projection::Projector;
 use super::shading::Shader;
 use crate::particles::ParticleView;
@@ -96,23 +96,6 @@ impl Grid {
 }
 
 impl GridTables {
-}
-
-/// `ceil(v)` clamped to `[lo, hi]` (NaN gives `lo`), without a libm call on baseline x86-64
-/// and without the range checks of a saturating `as` cast.
-#[inline(always)]
-fn ceil_clamped(v: f32, lo: i32, hi: i32) -> i32 {
-    // f32::max and min return the other operand for NaN, so v is finite and in range here.
-    let v = v.max(lo as f32).min(hi as f32);
-    // SAFETY: v is finite and within [lo, hi], which i32 represents.
-    let t: i32 = unsafe { v.to_int_unchecked() };
-    t + i32::from((t as f32) < v)
-}
-
-/// Per output pixel: the summed shaded colours and the number of (member, sub-pixel) hits.
-pub(crate) struct Sums {
-    pub(crate) colour: Vec<[f64; 3]>,
-    pub(crate) hits: Vec<u32>,
 }
 
 /// Draw `members` into `sums` (all members in the range, in order).
@@ -256,7 +239,7 @@ fn draw_batch(
     unsafe { splats.set_len(acc) };
     drop(binned);
     // Pass 3: tiles.
-    let results: Vec<(usize, Vec<[f64; 3]>, Vec<u32>)> = (0..nt)
+    let results: Vec<(usize, Vec<[u64; 3]>, Vec<u32>)> = (0..nt)
         .into_par_iter()
         .map(|t| {
             let slots = &offsets[t * nm..=(t + 1) * nm];
@@ -288,7 +271,7 @@ fn draw_tile(
     tables: &GridTables,
     shader: &Shader,
     sums: &Sums,
-) -> (Vec<[f64; 3]>, Vec<u32>) {
+) -> (Vec<[u64; 3]>, Vec<u32>) {
     let (sx0, sy0) = ((t % grid.tiles_x) * grid.sub, (t / grid.tiles_x) * grid.sub);
     let tw = grid.sub;
     let mut zbuf = vec![EMPTY; tw * tw];
@@ -297,7 +280,7 @@ fn draw_tile(
     let mut n_touched = 0usize;
     // The tile's output pixels, loaded from the running sums (earlier batches).
     let (ox, oy) = (sx0 / grid.ls, sy0 / grid.ls);
-    let mut colour = vec![[0.0f64; 3]; grid.out * grid.out];
+    let mut colour = vec![[0u64; 3]; grid.out * grid.out];
     let mut hits = vec![0u32; grid.out * grid.out];
     for row in 0..grid.out.min(grid.out_h - oy) {
         for col in 0..grid.out.min(grid.out_w - ox) {
@@ -331,7 +314,7 @@ fn draw_tile(
             let c = shader.shade(shader.colour(e.scalar), e.normal);
             let o = tables.out_of_sub[i] as usize;
             for ch in 0..3 {
-                colour[o][ch] += c[ch] as f64;
+                colour[o][ch] += quantise(c[ch]);
             }
             hits[o] += 1;
             zbuf[i] = EMPTY;
