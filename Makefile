@@ -6,7 +6,7 @@ VENV    := .venv
 PY      := $(VENV)/bin/python
 STAMP   := $(VENV)/.deps-installed
 CARGO   ?= cargo
-PYDEPS  := "maturin>=1.9,<2" "numpy>=1.24" "matplotlib>=3.7" "pillow>=9" "pytest>=7"
+PYDEPS  := "maturin>=1.9,<2" "numpy>=1.24" "matplotlib>=3.7" "pillow>=9" "meshio>=5.3" "pytest>=7"
 SOURCES := $(shell find crates python -name '*.rs' -o -name '*.py' -o -name Cargo.toml 2>/dev/null) Cargo.toml pyproject.toml
 BUILT   := $(VENV)/.built
 
@@ -21,7 +21,7 @@ $(PY):
 	@command -v python3 >/dev/null || { echo "pbvr: python3 (3.9+) is needed"; exit 1; }
 	python3 -m venv $(VENV)
 
-$(STAMP): $(PY)
+$(STAMP): $(PY) Makefile
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q $(PYDEPS)
 	touch $@
@@ -34,7 +34,7 @@ $(BUILT): $(STAMP) $(SOURCES)
 build: $(BUILT)
 
 demo: $(BUILT)
-	$(VENV)/bin/pbvr render --tetrahedra --field density --azimuth -40 --elevation 30 \
+	$(VENV)/bin/pbvr render --tetrahedra --field density --azimuth -40 --elevation 30 --zoom 1.5 \
 		--range 0.8:3.5 --opacity 0:0,0.2:0.01,0.5:0.08,1:0.4 --colormap coolwarm --repetitions 144 \
 		--stats pbvr-demo.json -o pbvr-demo.png --force
 

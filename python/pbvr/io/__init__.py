@@ -1,14 +1,65 @@
-"""File readers. :func:`read` picks one by the file's extension."""
+"""File readers. :func:`read` picks one by the file's extension.
+
+=====================  ==========================================  =========================
+extension              format                                      reader
+=====================  ==========================================  =========================
+.vtu                   VTK XML unstructured grid                   :mod:`.vtu`
+.vtk                   legacy VTK unstructured grid                :mod:`.vtk_legacy`
+.msh                   gmsh (2.2, 4.x; ASCII or binary)            meshio
+.xdmf .xmf             XDMF                                        meshio
+.e .exo .ex2           Exodus II (needs netCDF4)                   meshio
+.inp .ucd              AVS UCD or Abaqus input, told by content    :mod:`.avs_ucd` / meshio
+.kvsml                 KVSML unstructured volume                   :mod:`.kvsml`
+.xyz .bin .x .g .p3d   PLOT3D grid (+ Q solution)                  :mod:`.plot3d`
+=====================  ==========================================  =========================
+
+Every reader but PLOT3D's returns a mesh with a ``skipped`` attribute (cells of types pbvr does
+not read, by type name); :func:`read` reports them in one :class:`~pbvr.PbvrWarning` line.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from ..errors import FormatError
+from ..errors import FormatError, OptionError
 from ..mesh import Mesh
+from .avs_ucd import read_avs_ucd, sniff
+from .kvsml import read_kvsml
+from .meshio_io import from_meshio, from_pyvista, read_meshio, warn_skipped
 from .plot3d import read_plot3d
+from .vtk_legacy import read_vtk_legacy
+from .vtu import read_vtu
 
 PLOT3D_GRID_EXTENSIONS = (".xyz", ".bin", ".x", ".g", ".p3d")
+
+#: Extension -> format name, for the unstructured formats.
+FORMATS = {
+    ".vtu": "VTK XML", ".vtk": "legacy VTK", ".msh": "gmsh", ".xdmf": "XDMF", ".xmf": "XDMF",
+    ".e": "Exodus II", ".exo": "Exodus II", ".ex2": "Exodus II", ".inp": "AVS UCD / Abaqus",
+    ".ucd": "AVS UCD / Abaqus", ".kvsml": "KVSML",
+}
+
+__all__ = ["FORMATS", "PLOT3D_GRID_EXTENSIONS", "from_meshio", "from_pyvista", "read",
+           "read_avs_ucd", "read_kvsml", "read_meshio", "read_plot3d", "read_vtk_legacy",
+           "read_vtu"]
+
+
+def _supported() -> str:
+    groups: dict = {}
+    for ext, name in FORMATS.items():
+        groups.setdefault(name, []).append(ext)
+    parts = [f"{' '.join(exts)} ({name})" for name, exts in groups.items()]
+    return ", ".join(parts + [" ".join(PLOT3D_GRID_EXTENSIONS) + " (PLOT3D grid)"])
+
+
+def _read_inp(path: Path) -> Mesh:
+    kind = sniff(path)
+    if kind == "avs":
+        return read_avs_ucd(path)
+    if kind == "abaqus":
+        return read_meshio(path, "abaqus")
+    raise FormatError(f"{path}: neither an AVS UCD file (a line of 5 integers after '#' comments) "
+                      f"nor an Abaqus input file ('*' keywords)")
 
 
 def read(path, *, q=None, tetrahedra: bool = False) -> Mesh:
@@ -25,8 +76,26 @@ def read(path, *, q=None, tetrahedra: bool = False) -> Mesh:
         raise FormatError(f"{path}: is a directory, not a mesh file")
     ext = path.suffix.lower()
     if ext not in PLOT3D_GRID_EXTENSIONS:
-        raise FormatError(f"{path}: unknown file type {ext or '(no extension)'!r}; supported: "
-                          + ", ".join(PLOT3D_GRID_EXTENSIONS) + " (PLOT3D grid)")
+        if ext not in FORMATS:
+            raise FormatError(f"{path}: unknown file type {ext or '(no extension)'!r}; "
+                              f"supported: {_supported()}")
+        if q is not None:
+            raise OptionError(f"{path}: a Q solution file applies to PLOT3D grids only")
+        if tetrahedra:
+            raise OptionError(f"{path}: splitting into tetrahedra applies to structured "
+                              f"(PLOT3D) grids only")
+        if ext == ".vtu":
+            mesh = read_vtu(path)
+        elif ext == ".vtk":
+            mesh = read_vtk_legacy(path)
+        elif ext == ".kvsml":
+            mesh = read_kvsml(path)
+        elif ext in (".inp", ".ucd"):
+            mesh = _read_inp(path)
+        else:
+            mesh = read_meshio(path)
+        warn_skipped(mesh)
+        return mesh
     if q is None and "xyz" in path.name:
         sibling = path.with_name(path.name.replace("xyz", "q"))
         if sibling.is_file():
