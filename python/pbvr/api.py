@@ -69,7 +69,8 @@ def _max_particles() -> int:
 
 
 class PbvrWarning(UserWarning):
-    """Something was skipped (degenerate or unsupported cells); the result is still valid."""
+    """Something was skipped (degenerate or inverted cells, unreadable cell types); the result
+    is still valid."""
 
 
 def default_field(mesh: Mesh) -> str:
@@ -168,7 +169,7 @@ def sample(mesh: Mesh, field: str | None = None, transfer: TransferFunction | No
     out = _core.sample(*_core_mesh_args(mesh, scalar, where), transfer.opacity_table, lo, hi,
                        sigma, dt, repetitions, sampler, int(seed) & (2**64 - 1), int(threads))
     stats = out["stats"]
-    skipped = {k: stats[k] for k in ("degenerate_cells", "inverted_cells", "unsupported_cells")
+    skipped = {k: stats[k] for k in ("degenerate_cells", "inverted_cells")
                if stats[k]}
     if skipped:
         warnings.warn(f"{mesh.source}: skipped " + ", ".join(
@@ -181,6 +182,15 @@ def sample(mesh: Mesh, field: str | None = None, transfer: TransferFunction | No
                "bounds": (tuple(map(float, lo_b)), tuple(map(float, hi_b)))}
     return ParticleSet(out["positions"], out["scalars"], out["normals"], out["member_offsets"],
                        out["sigma"], (lo, hi), stats, options)
+
+
+def invalid_cells(mesh: Mesh, threads: int = 0) -> dict:
+    """Counts of the cells sampling skips: ``{"degenerate": n, "inverted": m}`` (zero volume,
+    or det J negative or changing sign; docs/CONVENTIONS.md item 10)."""
+    _check_mesh(mesh)
+    zeros = np.zeros(mesh.n_points, dtype=np.float64)
+    degenerate, inverted = _core.invalid_cells(*_core_mesh_args(mesh, zeros, "point"), int(threads))
+    return {"degenerate": degenerate, "inverted": inverted}
 
 
 def estimate_particles(mesh: Mesh, field: str | None = None,

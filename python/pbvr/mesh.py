@@ -47,8 +47,6 @@ _NODES = {
     CellType.QUADRATIC_HEXAHEDRON: 20,
 }
 
-#: Cell types the sampler implements now; the others are recognised but refused with a message.
-SUPPORTED_CELL_TYPES = (CellType.TETRA, CellType.HEXAHEDRON)
 
 
 @dataclass

@@ -103,7 +103,6 @@ fn sample<'py>(
     st.set_item("cells", stats.cells)?;
     st.set_item("degenerate_cells", stats.degenerate)?;
     st.set_item("inverted_cells", stats.inverted)?;
-    st.set_item("unsupported_cells", stats.unsupported)?;
     st.set_item("candidates", stats.candidates)?;
     st.set_item("particles", stats.particles)?;
     st.set_item("truncated_chains", stats.truncated_chains)?;
@@ -136,6 +135,23 @@ fn estimate_particles<'py>(
     let density = DensityFunction::new(slice(&opacity, "opacity")?, smin, smax, sigma, dt).map_err(core_error)?;
     py.detach(|| pbvr_core::with_threads(threads, || pbvr_core::sampling::estimate_particles_per_member(&mesh, &density)))
         .map_err(core_error)
+}
+
+/// `(degenerate, inverted)` cell counts: the cells sampling skips.
+#[pyfunction]
+fn invalid_cells<'py>(
+    py: Python<'py>,
+    points: PyReadonlyArray2<'py, f64>,
+    cell_types: PyReadonlyArray1<'py, u8>,
+    offsets: PyReadonlyArray1<'py, i64>,
+    connectivity: PyReadonlyArray1<'py, i64>,
+    cell_ids: PyReadonlyArray1<'py, u64>,
+    scalars: PyReadonlyArray1<'py, f64>,
+    cell_field: bool,
+    threads: usize,
+) -> PyResult<(u64, u64)> {
+    let mesh = mesh_view(&points, &cell_types, &offsets, &connectivity, &cell_ids, &scalars, cell_field)?;
+    py.detach(|| pbvr_core::with_threads(threads, || pbvr_core::sampling::invalid_cells(&mesh))).map_err(core_error)
 }
 
 type CameraTuple = ([f64; 3], [f64; 3], [f64; 3], f64, f64, bool);
@@ -235,6 +251,7 @@ fn render<'py>(
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(sample, m)?)?;
     m.add_function(wrap_pyfunction!(estimate_particles, m)?)?;
+    m.add_function(wrap_pyfunction!(invalid_cells, m)?)?;
     m.add_function(wrap_pyfunction!(render, m)?)?;
     m.add_function(wrap_pyfunction!(camera_framing, m)?)?;
     m.add_function(wrap_pyfunction!(camera_orbit, m)?)?;

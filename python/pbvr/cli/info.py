@@ -29,6 +29,14 @@ def run(args) -> int:
     lines = [f"{mesh.source}"]
     lines.append(f"  cells: {mesh.n_cells:,}  (" + ", ".join(
         f"{name} {n:,}" for name, n in mesh.cell_type_counts().items()) + ")")
+    skipped = getattr(mesh, "skipped", None) or {}
+    if skipped:
+        lines.append("  not read (cell types pbvr does not render): " + ", ".join(
+            f"{name} {n:,}" for name, n in skipped.items()))
+    if mesh.n_cells:
+        bad = api.invalid_cells(mesh, options.threads(args))
+        lines.append(f"  invalid cells (skipped when rendering): {bad['degenerate']:,} degenerate, "
+                     f"{bad['inverted']:,} inverted")
     lines.append(f"  points: {mesh.n_points:,}")
     lo, hi = mesh.bounds()
     lines.append("  bounds: " + "  ".join(f"{a}=[{_fmt(l)}, {_fmt(h)}]"

@@ -105,7 +105,7 @@ def run(args) -> int:
             "render_seconds": t_render,
             "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
             "skipped_cells": {k: particles.stats[k] for k in
-                              ("degenerate_cells", "inverted_cells", "unsupported_cells")},
+                              ("degenerate_cells", "inverted_cells")},
         }
         try:
             Path(args.stats).write_text(json.dumps(stats, indent=2) + "\n")

@@ -117,14 +117,6 @@ impl<T: Coef> Tensor<T> {
         i[0] + (self.deg[0] + 1) * (i[1] + (self.deg[1] + 1) * i[2])
     }
 
-    pub fn degree(&self) -> [usize; 3] {
-        self.deg
-    }
-
-    pub fn coefficients(&self) -> &[T] {
-        &self.c
-    }
-
     /// The derivative along `axis` (degree one less in that variable).
     pub fn derivative(&self, axis: usize) -> Tensor<T> {
         let n = self.deg[axis];
@@ -138,7 +130,8 @@ impl<T: Coef> Tensor<T> {
         })
     }
 
-    /// Value at `xi` (de Casteljau-free direct evaluation; for tests).
+    /// Value at `xi` by direct summation (for tests).
+    #[cfg(test)]
     pub fn eval(&self, xi: Vec3) -> T {
         let basis = |n: usize, i: usize, u: f64| BINOMIAL[n][i] * u.powi(i as i32) * (1.0 - u).powi((n - i) as i32);
         let mut v = T::ZERO;
@@ -158,34 +151,54 @@ impl<T: Coef> Tensor<T> {
 /// degree `deg(p) + deg(q)`, coefficients by the product rule of the module documentation.
 pub(crate) fn product<A: Coef, B: Coef, C: Coef>(p: &Tensor<A>, q: &Tensor<B>, f: impl Fn(A, B) -> C) -> Tensor<C> {
     let deg = [p.deg[0] + q.deg[0], p.deg[1] + q.deg[1], p.deg[2] + q.deg[2]];
-    let mut out = Tensor::from_fn(deg, |_| C::ZERO);
     // Work in the scaled basis u^i (1 - u)^(n - i), where a product is a plain convolution.
-    let scaled = |deg: [usize; 3], i: [usize; 3]| BINOMIAL[deg[0]][i[0]] * BINOMIAL[deg[1]][i[1]] * BINOMIAL[deg[2]][i[2]];
+    let a = p.scaled();
+    let b = q.scaled();
+    let mut out = Tensor::from_fn(deg, |_| C::ZERO);
+    let (sj, sk) = (deg[0] + 1, (deg[0] + 1) * (deg[1] + 1));
+    let mut ia = 0;
     for pk in 0..=p.deg[2] {
         for pj in 0..=p.deg[1] {
             for pi in 0..=p.deg[0] {
-                let a = p.c[p.index([pi, pj, pk])].times(scaled(p.deg, [pi, pj, pk]));
+                let ca = a[ia];
+                ia += 1;
+                let mut ib = 0;
                 for qk in 0..=q.deg[2] {
                     for qj in 0..=q.deg[1] {
+                        let row = pi + sj * (pj + qj) + sk * (pk + qk);
                         for qi in 0..=q.deg[0] {
-                            let b = q.c[q.index([qi, qj, qk])].times(scaled(q.deg, [qi, qj, qk]));
-                            let o = out.index([pi + qi, pj + qj, pk + qk]);
-                            out.c[o] = out.c[o].plus(f(a, b));
+                            out.c[row + qi] = out.c[row + qi].plus(f(ca, b[ib]));
+                            ib += 1;
                         }
                     }
                 }
             }
         }
     }
-    for k in 0..=deg[2] {
-        for j in 0..=deg[1] {
-            for i in 0..=deg[0] {
-                let o = out.index([i, j, k]);
-                out.c[o] = out.c[o].times(1.0 / scaled(deg, [i, j, k]));
-            }
-        }
+    let inverse = Tensor::from_fn(deg, |i| 1.0 / scale_factor(deg, i));
+    for (c, w) in out.c.iter_mut().zip(&inverse.c) {
+        *c = c.times(*w);
     }
     out
+}
+
+/// `C(n0, i) C(n1, j) C(n2, k)`: the factor between the Bernstein and the scaled basis.
+#[inline]
+fn scale_factor(deg: [usize; 3], i: [usize; 3]) -> f64 {
+    BINOMIAL[deg[0]][i[0]] * BINOMIAL[deg[1]][i[1]] * BINOMIAL[deg[2]][i[2]]
+}
+
+impl<T: Coef> Tensor<T> {
+    /// Coefficients in the scaled basis `u^i (1 - u)^(n - i)` (storage order).
+    fn scaled(&self) -> Vec<T> {
+        let mut n = 0;
+        Tensor::from_fn(self.deg, |i| {
+            let v = self.c[n].times(scale_factor(self.deg, i));
+            n += 1;
+            v
+        })
+        .c
+    }
 }
 
 impl Tensor<f64> {

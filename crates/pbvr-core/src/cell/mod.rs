@@ -14,13 +14,22 @@
 //! Sampling routines work generically over `S: Shape`, so the inner loops are monomorphised
 //! per cell type and a mixed mesh is dispatched once per cell.
 
+mod bernstein;
 pub mod hexahedron;
+pub mod pyramid;
+pub mod quadratic_hexahedron;
+pub mod quadratic_tetra;
 pub mod tetra;
+pub mod wedge;
 
-use crate::geometry::{det3, norm, solve_rows, sub, Mat3, Vec3};
+use crate::geometry::{add, det3, norm, scale, solve_rows, sub, Mat3, Vec3};
 
 pub use hexahedron::Hexahedron;
+pub use pyramid::Pyramid;
+pub use quadratic_hexahedron::QuadraticHexahedron;
+pub use quadratic_tetra::QuadraticTetra;
 pub use tetra::Tetra;
+pub use wedge::Wedge;
 
 /// The largest node count of any cell type (quadratic hexahedron).
 pub const MAX_NODES: usize = 20;
@@ -73,10 +82,44 @@ impl CellType {
         }
     }
 
-    /// Whether the sampler implements this type yet.
+    /// Whether the sampler implements this type (every recognised type is implemented).
     pub fn is_implemented(self) -> bool {
-        matches!(self, CellType::Tetra | CellType::Hexahedron)
+        true
     }
+}
+
+/// Evaluate `$body` with the type alias `$S` bound to the [`Shape`] of cell type `$ty`: the one
+/// place that maps the closed set of cell types to their implementations.
+#[macro_export]
+macro_rules! with_shape {
+    ($ty:expr, $S:ident => $body:expr) => {
+        match $ty {
+            $crate::cell::CellType::Tetra => {
+                type $S = $crate::cell::Tetra;
+                $body
+            }
+            $crate::cell::CellType::Hexahedron => {
+                type $S = $crate::cell::Hexahedron;
+                $body
+            }
+            $crate::cell::CellType::Wedge => {
+                type $S = $crate::cell::Wedge;
+                $body
+            }
+            $crate::cell::CellType::Pyramid => {
+                type $S = $crate::cell::Pyramid;
+                $body
+            }
+            $crate::cell::CellType::QuadraticTetra => {
+                type $S = $crate::cell::QuadraticTetra;
+                $body
+            }
+            $crate::cell::CellType::QuadraticHexahedron => {
+                type $S = $crate::cell::QuadraticHexahedron;
+                $body
+            }
+        }
+    };
 }
 
 /// A cell type's reference element: its domain, shape functions and sampling.
@@ -99,10 +142,11 @@ pub trait Shape {
     /// A quadrature rule `(xi, weight)` exact for the cell's |det J| (weights sum to the
     /// reference volume).
     fn quadrature() -> &'static [(Vec3, f64)];
-    /// An upper bound of |det J| over the reference domain.
+    /// An upper bound of |det J| over the reference domain (proven, not sampled).
     fn det_j_bound(x: &[Vec3]) -> f64;
     /// Bounds of the interpolated scalar over the cell. Shape functions that are non-negative
-    /// and sum to one (linear and multilinear cells) give the nodal range.
+    /// and sum to one (linear and multilinear cells) give the nodal range; quadratic cells
+    /// override this (their interpolant can leave the nodal range).
     fn scalar_bounds(s: &[f64]) -> (f64, f64) {
         s.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| (lo.min(v), hi.max(v)))
     }
@@ -165,6 +209,73 @@ pub fn world_gradient<S: Shape>(x: &[Vec3], s: &[f64], xi: Vec3) -> Vec3 {
 /// Volume `integral |det J| dxi` by the type's quadrature.
 pub fn volume<S: Shape>(x: &[Vec3]) -> f64 {
     S::quadrature().iter().map(|&(xi, w)| w * det_j::<S>(x, xi).abs()).sum()
+}
+
+/// Relative tolerance of [`local_from_world`]: it stops at `|X(xi) - p| <= NEWTON_TOLERANCE h`.
+pub const NEWTON_TOLERANCE: f64 = 1e-10;
+/// Iteration limit of [`local_from_world`].
+pub const NEWTON_MAX_ITERATIONS: usize = 30;
+
+/// The local coordinates `xi` with `X(xi) = p` (world to local), by Newton's method.
+///
+/// Starts at `S::centroid()` and steps `xi += delta` with `J^T delta = p - X(xi)` (the
+/// Newton step of the row-layout Jacobian, by Cramer's rule) until
+/// `|X(xi) - p| <= 1e-10 h + 1e-14 m`, where `h` is the largest node distance from node 0 (the
+/// cell size of the validity check) and `m` the largest node coordinate magnitude (the rounding
+/// floor of `X`), in at most 30 iterations. A step that does not reduce `|X(xi) - p|` (as when it
+/// leaves the reference domain by a lot, where a curved map folds back) is halved, up to 10
+/// times. Returns `None` when `J` is singular or not finite at an iterate, or when the
+/// iteration does not converge (no decreasing step, or the limit reached).
+///
+/// The result is not clamped: for a point outside the cell it lies outside the reference
+/// domain (test it with `S::contains`). Near a pyramid's apex `r, s` are ill-determined; `X(xi)`
+/// still meets the tolerance.
+pub fn local_from_world<S: Shape>(x: &[Vec3], p: Vec3) -> Option<Vec3> {
+    let x = &x[..S::NODES];
+    let h = x.iter().map(|&q| norm(sub(q, x[0]))).fold(0.0, f64::max);
+    let m = x.iter().flat_map(|q| q.iter()).fold(0.0f64, |m, v| m.max(v.abs()));
+    let tol = NEWTON_TOLERANCE * h + 1e-14 * m;
+    if !tol.is_finite() || tol <= 0.0 {
+        return None;
+    }
+    let mut xi = S::centroid();
+    let mut r = sub(p, world_from_local::<S>(x, xi));
+    let mut rn = norm(r);
+    let zero = [0.0; MAX_NODES];
+    for _ in 0..NEWTON_MAX_ITERATIONS {
+        if rn <= tol {
+            return Some(xi);
+        }
+        let j = jacobian_and_local_gradient::<S>(x, &zero[..S::NODES], xi).0;
+        let det = det3(&j);
+        if det == 0.0 || !det.is_finite() {
+            return None;
+        }
+        // sum_a delta_a J[a] = r: delta_a = det(J with row a replaced by r) / det J.
+        let mut delta = [0.0; 3];
+        for a in 0..3 {
+            let mut ja = j;
+            ja[a] = r;
+            delta[a] = det3(&ja) / det;
+        }
+        let mut lambda = 1.0;
+        let mut accepted = false;
+        for _ in 0..=10 {
+            let cand = add(xi, scale(delta, lambda));
+            let rc = sub(p, world_from_local::<S>(x, cand));
+            let rcn = norm(rc);
+            if rcn < rn {
+                (xi, r, rn) = (cand, rc, rcn);
+                accepted = true;
+                break;
+            }
+            lambda *= 0.5;
+        }
+        if !accepted {
+            return None;
+        }
+    }
+    (rn <= tol).then_some(xi)
 }
 
 /// How a cell fails the validity check, if it does.
@@ -238,6 +349,28 @@ pub(crate) mod test_support {
             let gw = world_gradient::<S>(x, &s, xi);
             for k in 0..3 {
                 assert!((gw[k] - g[k]).abs() < 1e-10, "{:?}: gradient {gw:?}", S::TYPE);
+            }
+        }
+    }
+
+    /// A polynomial `f` of the cell's local space, sampled at the nodes (local coordinates
+    /// `nodes`), is reproduced exactly everywhere, with its local gradient.
+    pub fn check_local_reproduction<S: Shape>(nodes: &[Vec3], f: impl Fn(Vec3) -> f64) {
+        let s: Vec<f64> = nodes.iter().map(|&c| f(c)).collect();
+        let mut rng = Stream::new(5, 0, 0);
+        let h = 1e-6;
+        let x: Vec<Vec3> = nodes.to_vec();
+        for _ in 0..200 {
+            let xi = S::sample_reference([rng.uniform(), rng.uniform(), rng.uniform()]);
+            let v = interpolate::<S>(&s, xi);
+            assert!((v - f(xi)).abs() < 1e-13, "{:?}: {v} vs {} at {xi:?}", S::TYPE, f(xi));
+            let g = jacobian_and_local_gradient::<S>(&x, &s, xi).1;
+            for a in 0..3 {
+                let (mut p, mut m) = (xi, xi);
+                p[a] += h;
+                m[a] -= h;
+                let fd = (f(p) - f(m)) / (2.0 * h);
+                assert!((fd - g[a]).abs() < 1e-7, "{:?}: d/dxi_{a} {} vs {fd}", S::TYPE, g[a]);
             }
         }
     }

@@ -24,9 +24,8 @@
 //! any pyramid with a parallelogram base, where the density of a centroid-count sampler is
 //! meant to be read.
 
-use super::bernstein::{self, Tensor};
 use super::{CellType, Shape};
-use crate::geometry::Vec3;
+use crate::geometry::{det3, sub, Vec3};
 
 pub struct Pyramid;
 
@@ -90,21 +89,37 @@ impl Shape for Pyramid {
         &QUAD
     }
 
-    /// Bernstein bound. `X` is trilinear on the cube with control points the base nodes at
-    /// `t = 0` and the apex (four times) at `t = 1`; the Bernstein coefficients of
-    /// `det J = X_r . (X_s x X_t)` (degree (2, 2, 2), computed exactly by the product rule, see
-    /// [`bernstein`]) bound `|det J|`. Only the `t`-index 0 coefficients are non-zero, and they are
-    /// those of `g(r, s)`; the bound is exact for a pyramid with a parallelogram base and its
-    /// apex anywhere (then `g` is constant).
+    /// Bernstein bound. `det J = (1 - t)^2 g(r, s)` with `g = det(B_r, B_s, X_4 - B)` (rows as
+    /// in `J`), where `B_r = (1 - s) (X_1 - X_0) + s (X_2 - X_3)` is linear in `s`,
+    /// `B_s = (1 - r) (X_3 - X_0) + r (X_2 - X_1)` linear in `r`, and `X_4 - B` bilinear with the
+    /// corner values `X_4 - X_k`. By the product rule of Bernstein forms ([`super::bernstein`])
+    /// `g` has the degree-(2, 2) coefficients
+    /// `g_ij = 1 / (C(2, i) C(2, j)) sum det(B_r[j1], B_s[i2], (X_4 - B)[i3, j3])` over
+    /// `i2 + i3 = i`, `j1 + j3 = j` (an average over the splits), and `0 <= (1 - t)^2 <= 1`, so
+    /// `|det J| <= max |g_ij|` (nine numbers from sixteen determinants). Exact for a pyramid
+    /// with a parallelogram base and its apex anywhere (then `g` is constant).
     fn det_j_bound(x: &[Vec3]) -> f64 {
-        let map = Tensor::from_fn([1, 1, 1], |i| {
-            if i[2] == 1 {
-                x[4]
-            } else {
-                x[[[0, 3], [1, 2]][i[0]][i[1]]]
+        let br = [sub(x[1], x[0]), sub(x[2], x[3])]; // by s-index
+        let bs = [sub(x[3], x[0]), sub(x[2], x[1])]; // by r-index
+        let a = [[sub(x[4], x[0]), sub(x[4], x[3])], [sub(x[4], x[1]), sub(x[4], x[2])]]; // [r][s]
+        let mut g = [[0.0; 3]; 3];
+        for (j1, r_row) in br.iter().enumerate() {
+            for (i2, s_row) in bs.iter().enumerate() {
+                for (i3, a_r) in a.iter().enumerate() {
+                    for (j3, t_row) in a_r.iter().enumerate() {
+                        g[i2 + i3][j1 + j3] += det3(&[*r_row, *s_row, *t_row]);
+                    }
+                }
             }
-        });
-        bernstein::det_j_bound(&map)
+        }
+        const W: [f64; 3] = [1.0, 0.5, 1.0]; // 1 / C(2, i)
+        let mut m: f64 = 0.0;
+        for i in 0..3 {
+            for j in 0..3 {
+                m = m.max((g[i][j] * W[i] * W[j]).abs());
+            }
+        }
+        m * (1.0 + 1e-12)
     }
 }
 
@@ -157,6 +172,25 @@ mod tests {
         let area = 0.5 * norm(cross(sub(x[2], x[0]), sub(x[3], x[1])));
         let v = area * 1.7 / 3.0;
         assert!((volume::<Pyramid>(&x) - v).abs() < 1e-13 * v);
+    }
+
+    /// The direct formula equals the general tensor-product computation of the Bernstein
+    /// coefficients of det J (degree (2, 2, 2), control points the base nodes and the apex).
+    #[test]
+    fn bound_matches_the_tensor_product_bernstein_form() {
+        let mut rng = Stream::new(12, 0, 0);
+        for _ in 0..50 {
+            let x: Vec<Vec3> = (0..5).map(|_| [rng.uniform(), rng.uniform(), 2.0 * rng.uniform() - 0.5]).collect();
+            let map = crate::cell::bernstein::Tensor::from_fn([1, 1, 1], |i| {
+                if i[2] == 1 {
+                    x[4]
+                } else {
+                    x[[[0, 3], [1, 2]][i[0]][i[1]]]
+                }
+            });
+            let (a, b) = (Pyramid::det_j_bound(&x), crate::cell::bernstein::det_j_bound(&map));
+            assert!((a - b).abs() <= 1e-12 * b, "{a} vs {b}");
+        }
     }
 
     #[test]

@@ -1,18 +1,21 @@
 //! Linear wedge, or triangular prism (VTK_WEDGE = 13).
 //!
 //! Reference domain: the triangle `r, s >= 0, r + s <= 1` times `t in [0, 1]` (volume 1/2).
-//! Nodes (VTK order, vtkWedge's parametric coordinates): the bottom triangle 0 = (0,0,0),
-//! 1 = (1,0,0), 2 = (0,1,0) and the top triangle 3 = (0,0,1), 4 = (1,0,1), 5 = (0,1,1).
-//! With the nodes at these positions `det J = +1`; a wedge listed the other way round (its
-//! triangles wound oppositely) has `det J < 0` and is reported as inverted.
+//! Nodes (VTK order): the triangle 0 = (0,0,0), 1 = (0,1,0), 2 = (1,0,0) and the triangle
+//! 3 = (0,0,1), 4 = (0,1,1), 5 = (1,0,1). This is VTK's documented orientation, the one solver
+//! files, meshio, AVS UCD and KVS use: "(0,1,2) ... forms a triangle whose normal points
+//! outward (away from the triangular face (3,4,5))" by the right-hand rule. (vtkWedge's own
+//! parametric coordinates swap nodes 1 and 2, which makes every such wedge's det J negative;
+//! VTK takes absolute values.) So a wedge as files write it has `det J > 0`, and one listed the
+//! other way round is reported as inverted.
 //!
 //! Shape functions: `N_i = L_i(r, s) f_i(t)` with the triangle's barycentrics
-//! `L = (1 - r - s, r, s)` for the node pairs (0, 3), (1, 4), (2, 5) and `f = 1 - t` on the bottom,
+//! `L = (1 - r - s, s, r)` for the node pairs (0, 3), (1, 4), (2, 5) and `f = 1 - t` on the bottom,
 //! `f = t` on the top. They are non-negative and sum to one, so the interpolated scalar stays in
 //! the nodal range. Derivatives: `d[i] = [dN_i/dr, dN_i/ds, dN_i/dt]`.
 //!
 //! With `a_k = X_k - X_0`, `b_k = X_(k+3) - X_3` (k = 1, 2) and `d_i = X_(i+3) - X_i`:
-//! `X_r = (1 - t) a_1 + t b_1`, `X_s = (1 - t) a_2 + t b_2`, `X_t = sum_i L_i d_i`, so `det J` has
+//! `X_r = (1 - t) a_2 + t b_2`, `X_s = (1 - t) a_1 + t b_1`, `X_t = sum_i L_i d_i`, so `det J` has
 //! degree 1 in `(r, s)` and 2 in `t`. Quadrature: the 3-point rule of degree 2 on the triangle
 //! (points (1/6, 1/6), (2/3, 1/6), (1/6, 2/3)) times the 2-point Gauss rule in `t` (degree 3):
 //! 6 points, exact for `det J`.
@@ -24,21 +27,15 @@ pub struct Wedge;
 
 /// Local coordinates of the nodes.
 pub const NODES: [[f64; 3]; 6] =
-    [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 1.0], [0.0, 1.0, 1.0]];
+    [[0.0, 0.0, 0.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 1.0, 1.0], [1.0, 0.0, 1.0]];
 
 const T1: f64 = 1.0 / 6.0;
 const T2: f64 = 2.0 / 3.0;
 const G0: f64 = 0.5 - 0.288_675_134_594_812_9; // 0.5 -+ 0.5 / sqrt(3)
 const G1: f64 = 0.5 + 0.288_675_134_594_812_9;
 const W: f64 = 1.0 / 12.0; // (1/6 triangle weight) x (1/2 Gauss weight)
-const QUAD: [(Vec3, f64); 6] = [
-    ([T1, T1, G0], W),
-    ([T2, T1, G0], W),
-    ([T1, T2, G0], W),
-    ([T1, T1, G1], W),
-    ([T2, T1, G1], W),
-    ([T1, T2, G1], W),
-];
+const QUAD: [(Vec3, f64); 6] =
+    [([T1, T1, G0], W), ([T2, T1, G0], W), ([T1, T2, G0], W), ([T1, T1, G1], W), ([T2, T1, G1], W), ([T1, T2, G1], W)];
 
 impl Shape for Wedge {
     const TYPE: CellType = CellType::Wedge;
@@ -47,7 +44,7 @@ impl Shape for Wedge {
 
     #[inline]
     fn weights(xi: Vec3, n: &mut [f64]) {
-        let l = [1.0 - xi[0] - xi[1], xi[0], xi[1]];
+        let l = [1.0 - xi[0] - xi[1], xi[1], xi[0]];
         let (b, t) = (1.0 - xi[2], xi[2]);
         for i in 0..3 {
             n[i] = l[i] * b;
@@ -57,9 +54,9 @@ impl Shape for Wedge {
 
     #[inline]
     fn derivatives(xi: Vec3, d: &mut [Vec3]) {
-        let l = [1.0 - xi[0] - xi[1], xi[0], xi[1]];
+        let l = [1.0 - xi[0] - xi[1], xi[1], xi[0]];
         // dL_i / d(r, s)
-        const DL: [[f64; 2]; 3] = [[-1.0, -1.0], [1.0, 0.0], [0.0, 1.0]];
+        const DL: [[f64; 2]; 3] = [[-1.0, -1.0], [0.0, 1.0], [1.0, 0.0]];
         let (b, t) = (1.0 - xi[2], xi[2]);
         for i in 0..3 {
             d[i] = [DL[i][0] * b, DL[i][1] * b, -l[i]];
@@ -173,7 +170,9 @@ mod tests {
         let centre = [0.9, 0.5, 0.0];
         let h = 1.3;
         let mut x = bottom.to_vec();
-        x.extend(bottom.iter().map(|p| [centre[0] + 0.5 * (p[0] - centre[0]), centre[1] + 0.5 * (p[1] - centre[1]), h]));
+        x.extend(
+            bottom.iter().map(|p| [centre[0] + 0.5 * (p[0] - centre[0]), centre[1] + 0.5 * (p[1] - centre[1]), h]),
+        );
         let a1 = triangle_area(x[0], x[1], x[2]);
         let a2 = triangle_area(x[3], x[4], x[5]);
         let v = h / 3.0 * (a1 + a2 + (a1 * a2).sqrt());

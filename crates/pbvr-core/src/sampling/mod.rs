@@ -18,7 +18,7 @@ mod uniform;
 
 use rayon::prelude::*;
 
-use crate::cell::{self, CellType, Hexahedron, Shape, Tetra, Validity, MAX_NODES};
+use crate::cell::{self, Shape, Validity, MAX_NODES};
 use crate::density::DensityFunction;
 use crate::error::{Error, Result};
 use crate::geometry::Vec3;
@@ -58,8 +58,6 @@ pub struct SamplingStats {
     pub cells: u64,
     pub degenerate: u64,
     pub inverted: u64,
-    /// Cells of a type the sampler does not implement yet (skipped).
-    pub unsupported: u64,
     /// Poisson candidates drawn (accepted or not), or Metropolis proposals.
     pub candidates: u64,
     pub particles: u64,
@@ -72,7 +70,6 @@ impl SamplingStats {
         self.cells += o.cells;
         self.degenerate += o.degenerate;
         self.inverted += o.inverted;
-        self.unsupported += o.unsupported;
         self.candidates += o.candidates;
         self.particles += o.particles;
         self.truncated_chains += o.truncated_chains;
@@ -164,14 +161,7 @@ fn sample_chunk(mesh: &Mesh, cells: &[u32], density: &DensityFunction, opts: &Sa
             density,
             opts,
         };
-        let validity = match ty {
-            CellType::Tetra => cell::validity::<Tetra>(cs.x),
-            CellType::Hexahedron => cell::validity::<Hexahedron>(cs.x),
-            _ => {
-                sink.stats.unsupported += 1;
-                continue;
-            }
-        };
+        let validity = crate::with_shape!(ty, S => cell::validity::<S>(cs.x));
         match validity {
             Validity::Valid => {}
             Validity::Degenerate => {
@@ -183,11 +173,7 @@ fn sample_chunk(mesh: &Mesh, cells: &[u32], density: &DensityFunction, opts: &Sa
                 continue;
             }
         }
-        match ty {
-            CellType::Tetra => sample_cell::<Tetra>(&cs, &mut sink),
-            CellType::Hexahedron => sample_cell::<Hexahedron>(&cs, &mut sink),
-            _ => unreachable!(),
-        }
+        crate::with_shape!(ty, S => sample_cell::<S>(&cs, &mut sink));
     }
     sink
 }
@@ -263,7 +249,8 @@ pub fn sample(mesh: &Mesh, density: &DensityFunction, opts: &SamplingOptions) ->
 /// metropolis and uniform samplers draw on average, and an estimate for poisson. No sampling.
 pub fn estimate_particles_per_member(mesh: &Mesh, density: &DensityFunction) -> f64 {
     let n = mesh.n_cells();
-    (0..n.div_ceil(CHUNK))
+    // Summed per chunk, then in chunk order: the same value for any thread count.
+    let sums: Vec<f64> = (0..n.div_ceil(CHUNK))
         .into_par_iter()
         .map(|k| {
             let mut x = [[0.0; 3]; MAX_NODES];
@@ -271,14 +258,40 @@ pub fn estimate_particles_per_member(mesh: &Mesh, density: &DensityFunction) -> 
             let mut sum = 0.0;
             for c in k * CHUNK..((k + 1) * CHUNK).min(n) {
                 let m = mesh.gather(c, &mut x, &mut s);
-                sum += match mesh.cell_type(c) {
-                    CellType::Tetra => metropolis::expected_count::<Tetra>(&x[..m], &s[..m], density),
-                    CellType::Hexahedron => metropolis::expected_count::<Hexahedron>(&x[..m], &s[..m], density),
-                    _ => 0.0,
-                };
+                let (x, s) = (&x[..m], &s[..m]);
+                sum += crate::with_shape!(mesh.cell_type(c), S => {
+                    if cell::validity::<S>(x) == Validity::Valid {
+                        metropolis::expected_count::<S>(x, s, density)
+                    } else {
+                        0.0
+                    }
+                });
             }
             sum
         })
-        .sum()
+        .collect();
+    sums.iter().sum()
+}
+
+/// How many cells are degenerate and how many inverted (the cells sampling skips).
+pub fn invalid_cells(mesh: &Mesh) -> (u64, u64) {
+    let n = mesh.n_cells();
+    (0..n.div_ceil(CHUNK))
+        .into_par_iter()
+        .map(|k| {
+            let mut x = [[0.0; 3]; MAX_NODES];
+            let mut s = [0.0; MAX_NODES];
+            let (mut degenerate, mut inverted) = (0u64, 0u64);
+            for c in k * CHUNK..((k + 1) * CHUNK).min(n) {
+                let m = mesh.gather(c, &mut x, &mut s);
+                match crate::with_shape!(mesh.cell_type(c), S => cell::validity::<S>(&x[..m])) {
+                    Validity::Valid => {}
+                    Validity::Degenerate => degenerate += 1,
+                    Validity::Inverted => inverted += 1,
+                }
+            }
+            (degenerate, inverted)
+        })
+        .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1))
 }
 
