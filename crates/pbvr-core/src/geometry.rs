@@ -44,10 +44,12 @@ pub fn det3(m: &Mat3) -> f64 {
     dot(m[0], cross(m[1], m[2]))
 }
 
-/// Solve `m^T g = b` for g, i.e. `g = m^-T b` (Cramer's rule). Returns zeros if singular.
+/// Solve `m g = b` for g (`sum_i m[a][i] g_i = b_a`, Cramer's rule). Returns zeros if singular.
 ///
 /// With `m = J` where `J[a][i] = d x_i / d xi_a` (rows are the derivatives of the world position
-/// along each local axis), `J g = grad_xi S` gives the world gradient `g = grad_x S`.
+/// along each local axis), the chain rule `dS/dxi_a = sum_i J[a][i] dS/dx_i` makes
+/// `J g = grad_xi S`, so this gives the world gradient `g = grad_x S` (the paper's eq. 15; in
+/// the column convention of the paper's J this is `J^-T grad_xi S`).
 #[inline]
 pub fn solve_rows(m: &Mat3, b: Vec3) -> Vec3 {
     // Solve sum_i m[a][i] g_i = b_a for a = 0..3.

@@ -222,26 +222,41 @@ pub fn sample(mesh: &Mesh, density: &DensityFunction, opts: &SamplingOptions) ->
     let order = spatial_order(mesh);
     let chunks: Vec<Sink> = order.par_chunks(CHUNK).map(|cells| sample_chunk(mesh, cells, density, opts)).collect();
     let stats = chunks.iter().fold(SamplingStats::default(), |a, c| a.merge(&c.stats));
-    let total = stats.particles as usize;
     let reps = opts.repetitions as usize;
-    let mut set = ParticleSet {
-        positions: Vec::with_capacity(total),
-        scalars: Vec::with_capacity(total),
-        normals: Vec::with_capacity(total),
-        member_offsets: Vec::with_capacity(reps + 1),
-        sigma: density.sigma(),
-    };
-    set.member_offsets.push(0);
+    // Members in order, each the concatenation of its chunks' particles in chunk order; the
+    // members are copied in parallel into their disjoint ranges of the output arrays.
+    let mut member_offsets = Vec::with_capacity(reps + 1);
+    member_offsets.push(0usize);
     for m in 0..reps {
+        let n: usize = chunks.iter().map(|c| c.members[m].len()).sum();
+        member_offsets.push(member_offsets[m] + n);
+    }
+    let total = member_offsets[reps];
+    let mut positions = vec![[0.0f32; 3]; total];
+    let mut scalars = vec![0.0f32; total];
+    let mut normals = vec![0u32; total];
+    let mut parts = Vec::with_capacity(reps);
+    let (mut pos, mut sca, mut nor) = (&mut positions[..], &mut scalars[..], &mut normals[..]);
+    for m in 0..reps {
+        let n = member_offsets[m + 1] - member_offsets[m];
+        let (p, rest_p) = pos.split_at_mut(n);
+        let (s, rest_s) = sca.split_at_mut(n);
+        let (q, rest_q) = nor.split_at_mut(n);
+        parts.push((m, p, s, q));
+        (pos, sca, nor) = (rest_p, rest_s, rest_q);
+    }
+    parts.into_par_iter().for_each(|(m, p, s, q)| {
+        let mut i = 0;
         for chunk in &chunks {
-            for p in &chunk.members[m] {
-                set.positions.push(p.position);
-                set.scalars.push(p.scalar);
-                set.normals.push(p.normal);
+            for particle in &chunk.members[m] {
+                p[i] = particle.position;
+                s[i] = particle.scalar;
+                q[i] = particle.normal;
+                i += 1;
             }
         }
-        set.member_offsets.push(set.positions.len());
-    }
+    });
+    let set = ParticleSet { positions, scalars, normals, member_offsets, sigma: density.sigma() };
     Ok((set, stats))
 }
 
