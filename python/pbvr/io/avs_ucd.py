@@ -24,9 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import FormatError, PbvrError
+from ..errors import FormatError
 from ..mesh import CellType, Mesh
-from .cells import KVS_TO_VTK, count, mesh_from_vtk, one_line
+from .cells import KVS_TO_VTK, count, mesh_from_vtk, read_guarded
 
 #: AVS UCD cell type -> (pbvr type or None to skip, node count, name for ``skipped``).
 CELL_TYPES = {
@@ -123,17 +123,7 @@ def _numbers(path: Path, lines: list, columns: int | None, what: str, dtype=np.f
 
 def read_avs_ucd(path) -> Mesh:
     """Read an ASCII AVS UCD file."""
-    path = Path(path)
-    try:
-        data = path.read_bytes()
-    except OSError as e:
-        raise FormatError(f"{path}: cannot read ({e.strerror})") from None
-    try:
-        return _read(path, data.decode("latin-1"))
-    except PbvrError:
-        raise
-    except (ValueError, IndexError, KeyError, OverflowError, TypeError) as e:
-        raise FormatError(f"{path}: malformed AVS UCD file ({one_line(e)})") from None
+    return read_guarded(path, lambda path, data: _read(path, data.decode("latin-1")), "AVS UCD")
 
 
 def _data_block(path: Path, lines: list, pos: int, rows: int, ids: _Ids, kind: str):
@@ -228,7 +218,7 @@ def _read(path: Path, text: str) -> Mesh:
 
     skipped: dict = {}
     keep = np.zeros(nc, bool)
-    vtk_types, vtk_conn = [], []
+    vtk_types = []
     groups = [(uniform[0], np.arange(nc), uniform[1])] if uniform else None
     if groups is None:
         groups = []

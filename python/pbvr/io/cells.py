@@ -28,9 +28,12 @@ whose nodes ``c`` are in a format's order, the VTK-ordered cell ``c[perm]``:
 
 from __future__ import annotations
 
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
 import numpy as np
 
-from ..errors import FormatError
+from ..errors import FormatError, PbvrError
 from ..mesh import CellType, Mesh
 
 #: meshio cell-type name -> pbvr cell type.
@@ -206,3 +209,25 @@ def one_line(e: BaseException, limit: int = 200) -> str:
     if len(text) > limit:
         text = text[:limit - 3] + "..."
     return text
+
+
+#: Exceptions a parser raises on malformed input (turned into one-line FormatErrors).
+MALFORMED = (ValueError, IndexError, KeyError, OverflowError, TypeError)
+
+
+def read_guarded(path, parse, kind: str, errors: tuple = ()) -> Mesh:
+    """Read ``path`` and ``parse(path, data)`` it, turning every failure of a malformed or
+    unreadable file into one :class:`FormatError` line that names the file and the format."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as e:
+        raise FormatError(f"{path}: cannot read ({e.strerror})") from None
+    try:
+        return parse(path, data)
+    except PbvrError:
+        raise
+    except ET.ParseError as e:
+        raise FormatError(f"{path}: not well-formed XML ({one_line(e)})") from None
+    except MALFORMED + tuple(errors) as e:
+        raise FormatError(f"{path}: malformed {kind} file ({one_line(e)})") from None

@@ -29,9 +29,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import FormatError, PbvrError
+from ..errors import FormatError
 from ..mesh import CellType, Mesh
-from .cells import KVS_TO_VTK, mesh_from_blocks, one_line
+from .cells import KVS_TO_VTK, mesh_from_blocks, read_guarded
 
 CELL_TYPES = {
     "tetrahedra": CellType.TETRA,
@@ -103,19 +103,7 @@ def _array(path: Path, parent, count: int, what: str) -> np.ndarray:
 
 def read_kvsml(path) -> Mesh:
     """Read a KVSML ``UnstructuredVolumeObject``."""
-    path = Path(path)
-    try:
-        data = path.read_bytes()
-    except OSError as e:
-        raise FormatError(f"{path}: cannot read ({e.strerror})") from None
-    try:
-        return _read(path, data)
-    except PbvrError:
-        raise
-    except ET.ParseError as e:
-        raise FormatError(f"{path}: not well-formed XML ({one_line(e)})") from None
-    except (ValueError, IndexError, KeyError, OverflowError, TypeError) as e:
-        raise FormatError(f"{path}: malformed KVSML file ({one_line(e)})") from None
+    return read_guarded(path, _read, "KVSML")
 
 
 def _read(path: Path, data: bytes) -> Mesh:

@@ -20,9 +20,9 @@ from urllib.parse import unquote
 
 import numpy as np
 
-from ..errors import FormatError, PbvrError
+from ..errors import FormatError
 from ..mesh import Mesh
-from .cells import mesh_from_vtk, one_line
+from .cells import mesh_from_vtk, read_guarded
 
 _DTYPES = {
     "bit": None, "unsigned_char": "u1", "char": "i1", "unsigned_short": "u2", "short": "i2",
@@ -253,17 +253,7 @@ def _cells_v4(cur: _Cursor, n: int, size: int):
 
 def read_vtk_legacy(path) -> Mesh:
     """Read a legacy VTK ``UNSTRUCTURED_GRID`` file."""
-    path = Path(path)
-    try:
-        data = path.read_bytes()
-    except OSError as e:
-        raise FormatError(f"{path}: cannot read ({e.strerror})") from None
-    try:
-        return _read(path, data)
-    except PbvrError:
-        raise
-    except (ValueError, IndexError, KeyError, OverflowError, TypeError) as e:
-        raise FormatError(f"{path}: malformed legacy VTK file ({one_line(e)})") from None
+    return read_guarded(path, _read, "legacy VTK")
 
 
 def _read(path: Path, data: bytes) -> Mesh:

@@ -20,9 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import FormatError, PbvrError
+from ..errors import FormatError
 from ..mesh import Mesh
-from .cells import mesh_from_vtk, one_line
+from .cells import mesh_from_vtk, read_guarded
 
 _TYPES = {"Int8": "i1", "UInt8": "u1", "Int16": "i2", "UInt16": "u2", "Int32": "i4",
           "UInt32": "u4", "Int64": "i8", "UInt64": "u8", "Float32": "f4", "Float64": "f8"}
@@ -220,20 +220,7 @@ def _split_appended(path: Path, data: bytes):
 
 def read_vtu(path) -> Mesh:
     """Read a VTK XML ``UnstructuredGrid`` file."""
-    path = Path(path)
-    try:
-        data = path.read_bytes()
-    except OSError as e:
-        raise FormatError(f"{path}: cannot read ({e.strerror})") from None
-    try:
-        return _read(path, data)
-    except PbvrError:
-        raise
-    except ET.ParseError as e:
-        raise FormatError(f"{path}: not well-formed XML ({one_line(e)})") from None
-    except (ValueError, IndexError, KeyError, OverflowError, TypeError, binascii.Error,
-            zlib.error, lzma.LZMAError, EOFError, UnicodeError) as e:
-        raise FormatError(f"{path}: malformed VTK XML file ({one_line(e)})") from None
+    return read_guarded(path, _read, "VTK XML", errors=(binascii.Error, zlib.error, lzma.LZMAError, EOFError, UnicodeError))
 
 
 def _read(path: Path, data: bytes) -> Mesh:
