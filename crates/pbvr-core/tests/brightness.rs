@@ -18,14 +18,26 @@
 //! sigma = 2r, puts 4/pi times as many particles in the box; the tests check that the images
 //! tell the two conventions apart.
 //!
+//! The same holds for every cell type: the box is also built from wedges, pyramids, 10-node
+//! tetrahedra and 20-node hexahedra, and from all of them at once. The quadratic cells have
+//! their edge nodes slid along their straight edges, so the box keeps its shape but det J varies
+//! inside each cell: only a sampler that weights the local coordinates by |det J| fills the box
+//! uniformly, and the uniform-in-local-coordinates sampler is measurably too dark there.
+//!
 //! Fixed seeds; the statistical checks are 3-standard-error (or 10 %) bands.
 
 mod common;
 
-use common::{box_hexahedra, mean_std, split_to_tetrahedra, OwnedMesh};
+use common::{
+    box_hexahedra, mean_std, mixed_box, split_to_pyramids, split_to_tetrahedra, split_to_wedges,
+    to_quadratic_hexahedra, to_quadratic_tetrahedra, OwnedMesh,
+};
+use pbvr_core::cell::{det_j, QuadraticHexahedron, QuadraticTetra, Shape};
 use pbvr_core::particles::{ParticleSet, ParticleView};
 use pbvr_core::render::{ColourMap, Image};
-use pbvr_core::{render, sample, Camera, DensityFunction, RenderOptions, Sampler, SamplingOptions, Shading};
+use pbvr_core::{
+    render, sample, Camera, CellType, DensityFunction, RenderOptions, Sampler, SamplingOptions, SamplingStats, Shading,
+};
 
 const ALPHA: f32 = 0.05;
 const DT: f64 = 0.1;
@@ -35,6 +47,8 @@ const SIZE: u32 = 96;
 const MEMBERS: u32 = 64;
 const WHITE: [[f32; 3]; 2] = [[1.0; 3]; 2];
 const BLACK: [f32; 3] = [0.0; 3];
+/// How far the quadratic cells' edge nodes are slid from the midpoints, in edge lengths.
+const SLIDE: f64 = 0.15;
 
 /// Brightness of a ray with depth extent `depth` under the square-footprint convention.
 fn square_brightness(depth: f64) -> f64 {
@@ -124,10 +138,32 @@ fn unit_box(n: [usize; 3]) -> OwnedMesh {
     box_hexahedra(n, [1.0, 1.0, L], |_| 0.5)
 }
 
-fn sample_box(mesh: &OwnedMesh, sigma: f64, members: u32, seed: u64) -> ParticleSet {
+fn sample_with(
+    mesh: &OwnedMesh,
+    sigma: f64,
+    members: u32,
+    seed: u64,
+    sampler: Sampler,
+) -> (ParticleSet, SamplingStats) {
     let density = DensityFunction::new(&[ALPHA, ALPHA], 0.0, 1.0, sigma, DT).unwrap();
-    let opts = SamplingOptions { sampler: Sampler::Poisson, repetitions: members, seed };
-    sample(&mesh.view(), &density, &opts).unwrap().0
+    let opts = SamplingOptions { sampler, repetitions: members, seed };
+    sample(&mesh.view(), &density, &opts).unwrap()
+}
+
+fn sample_box(mesh: &OwnedMesh, sigma: f64, members: u32, seed: u64) -> ParticleSet {
+    sample_with(mesh, sigma, members, seed, Sampler::Poisson).0
+}
+
+/// Every cell was sampled (none skipped as degenerate or inverted) and every particle lies in
+/// the box, up to the rounding of its f32 position.
+fn check_sampled(name: &str, mesh: &OwnedMesh, set: &ParticleSet, stats: &SamplingStats) {
+    assert_eq!(stats.cells, mesh.cell_types.len() as u64, "{name}: cells sampled");
+    assert_eq!((stats.degenerate, stats.inverted), (0, 0), "{name}: degenerate and inverted cells");
+    assert_eq!(stats.particles, set.len() as u64);
+    let hi = [1.0, 1.0, L as f32];
+    for p in &set.positions {
+        assert!((0..3).all(|k| p[k] >= -1e-6 && p[k] <= hi[k] + 1e-6), "{name}: particle {p:?} outside the box");
+    }
 }
 
 fn draw(view: &ParticleView, scene: &Scene, background: [f32; 3]) -> Image {
@@ -172,14 +208,13 @@ fn member_means(set: &ParticleSet, scene: &Scene, background: [f32; 3], pixels: 
 /// Sample and render the box; check the interior against the square-footprint brightness and
 /// against the pi r^2 one, and the outside against the (black) background. Returns (mean, SE).
 fn check_brightness(name: &str, mesh: &OwnedMesh, scene: &Scene, seed: u64) -> (f64, f64) {
-    let set = sample_box(mesh, scene.sigma, MEMBERS, seed);
+    let (set, stats) = sample_with(mesh, scene.sigma, MEMBERS, seed, Sampler::Poisson);
+    check_sampled(name, mesh, &set, &stats);
     let interior = scene.interior();
     let outside = scene.outside();
     assert!(interior.len() > 2000 && outside.len() > 1000, "{} interior, {} outside pixels", interior.len(), outside.len());
 
-    let per_member = member_means(&set, scene, BLACK, &interior);
-    let (mean, spread) = mean_std(&per_member[0]);
-    let se = spread / (MEMBERS as f64).sqrt();
+    let (mean, se) = interior_mean(&set, scene, &interior);
     let expected = square_brightness(L);
     let disc = disc_brightness(L);
     eprintln!(
@@ -210,6 +245,56 @@ fn check_brightness(name: &str, mesh: &OwnedMesh, scene: &Scene, seed: u64) -> (
     (mean, se)
 }
 
+/// The mean over the members of their mean brightness over `pixels` (on black), and its
+/// standard error from the spread of the members' means.
+fn interior_mean(set: &ParticleSet, scene: &Scene, pixels: &[usize]) -> (f64, f64) {
+    let per_member = member_means(set, scene, BLACK, pixels);
+    let (mean, spread) = mean_std(&per_member[0]);
+    (mean, spread / (set.repetitions() as f64).sqrt())
+}
+
+/// Over the cells of `mesh` of type `S`: the smallest det J and the smallest ratio
+/// max det J / min det J within one cell, on a lattice of 5^3 points of the reference domain
+/// that includes its corners (where a slid cell's det J is smallest).
+fn det_j_spread<S: Shape>(mesh: &OwnedMesh) -> (f64, f64) {
+    let grid = [0.0, 0.25, 0.5, 0.75, 1.0];
+    let (mut min_det, mut min_ratio) = (f64::INFINITY, f64::INFINITY);
+    let mut cells = 0;
+    for c in 0..mesh.cell_types.len() {
+        if mesh.cell_types[c] != S::TYPE as u8 {
+            continue;
+        }
+        cells += 1;
+        let (a, b) = (mesh.offsets[c] as usize, mesh.offsets[c + 1] as usize);
+        let x: Vec<[f64; 3]> = mesh.connectivity[a..b].iter().map(|&k| mesh.points[k as usize]).collect();
+        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        for u in grid {
+            for v in grid {
+                for w in grid {
+                    let d = det_j::<S>(&x, S::sample_reference([u, v, w]));
+                    lo = lo.min(d);
+                    hi = hi.max(d);
+                }
+            }
+        }
+        min_det = min_det.min(lo);
+        min_ratio = min_ratio.min(hi / lo);
+    }
+    assert!(cells > 0, "no {:?} cells", S::TYPE);
+    (min_det, min_ratio)
+}
+
+/// The slid edge nodes make every quadratic cell's map non-affine (det J varies by more than a
+/// factor 1.5 inside each), still positively oriented; with the nodes at the midpoints the
+/// cells are affine (det J constant), which the measure tells apart.
+fn check_non_affine<S: Shape>(name: &str, slid: &OwnedMesh, straight: &OwnedMesh) {
+    let (min_det, ratio) = det_j_spread::<S>(slid);
+    let (_, straight_ratio) = det_j_spread::<S>(straight);
+    eprintln!("{name}: det J > {min_det:.3e}, max/min det J within a cell >= {ratio:.3} (midpoint nodes: {straight_ratio:.6})");
+    assert!(min_det > 0.0 && ratio > 1.5, "{name}: det J from {min_det}, ratio {ratio}");
+    assert!((straight_ratio - 1.0).abs() < 1e-9, "{name}: midpoint nodes give ratio {straight_ratio}");
+}
+
 #[test]
 fn hexahedral_box_brightness_follows_the_square_footprint() {
     check_brightness("hexahedra, orthographic", &unit_box([4, 4, 4]), &orthographic(), 1);
@@ -218,6 +303,71 @@ fn hexahedral_box_brightness_follows_the_square_footprint() {
 #[test]
 fn tetrahedral_box_brightness_follows_the_square_footprint() {
     check_brightness("tetrahedra, orthographic", &split_to_tetrahedra(&unit_box([4, 4, 4])), &orthographic(), 2);
+}
+
+#[test]
+fn wedge_box_brightness_follows_the_square_footprint() {
+    check_brightness("wedges, orthographic", &split_to_wedges(&unit_box([4, 4, 4])), &orthographic(), 5);
+}
+
+#[test]
+fn pyramid_box_brightness_follows_the_square_footprint() {
+    check_brightness("pyramids, orthographic", &split_to_pyramids(&unit_box([4, 4, 4])), &orthographic(), 6);
+}
+
+#[test]
+fn quadratic_tetrahedral_box_brightness_follows_the_square_footprint() {
+    let hexes = unit_box([4, 4, 4]);
+    let mesh = to_quadratic_tetrahedra(&hexes, SLIDE);
+    check_non_affine::<QuadraticTetra>("quadratic tetrahedra", &mesh, &to_quadratic_tetrahedra(&hexes, 0.0));
+    check_brightness("quadratic tetrahedra (slid edge nodes), orthographic", &mesh, &orthographic(), 7);
+}
+
+#[test]
+fn quadratic_hexahedral_box_brightness_follows_the_square_footprint() {
+    let hexes = unit_box([4, 4, 4]);
+    let mesh = to_quadratic_hexahedra(&hexes, SLIDE);
+    check_non_affine::<QuadraticHexahedron>("quadratic hexahedra", &mesh, &to_quadratic_hexahedra(&hexes, 0.0));
+    check_brightness("quadratic hexahedra (slid edge nodes), orthographic", &mesh, &orthographic(), 8);
+}
+
+#[test]
+fn mixed_box_brightness_follows_the_square_footprint() {
+    let mesh = mixed_box([6, 4, 6], [1.0, 1.0, L], SLIDE, |_| 0.5);
+    for t in CellType::ALL {
+        assert!(mesh.cell_types.contains(&(t as u8)), "no {t:?} in the mixed box");
+    }
+    check_brightness("mixed cell types, orthographic", &mesh, &orthographic(), 9);
+}
+
+/// The uniform sampler draws the right count per cell but spreads it uniformly in local
+/// coordinates: where det J varies, particles crowd where it is small, and the rays through the
+/// crowded parts saturate. Brightness is concave in the count, so the box comes out darker
+/// than the prediction, by many standard errors (about 9 at 64 members over seeds; the test
+/// takes 256 members, about 18), where the exact sampler on the same mesh matches. With the
+/// edge nodes at the midpoints (affine cells) the uniform sampler matches too.
+#[test]
+fn uniform_local_sampling_of_curved_parametrisations_is_biased_dark() {
+    let scene = orthographic();
+    let interior = scene.interior();
+    let expected = square_brightness(L);
+    let hexes = unit_box([4, 4, 4]);
+    let mut z = vec![];
+    for (name, slide, members) in [("midpoint", 0.0, MEMBERS), ("slid", SLIDE, 4 * MEMBERS)] {
+        let mesh = to_quadratic_hexahedra(&hexes, slide);
+        let (set, stats) = sample_with(&mesh, scene.sigma, members, 10, Sampler::Uniform);
+        check_sampled("uniform sampler", &mesh, &set, &stats);
+        let (mean, se) = interior_mean(&set, &scene, &interior);
+        z.push((mean - expected) / se);
+        eprintln!(
+            "uniform sampler, quadratic hexahedra ({name} edge nodes), {members} members: {} particles/member: \
+             mean {mean:.5} +- {se:.5} (SE); square footprint {expected:.5} ({:+.1} SE)",
+            set.len() / members as usize,
+            z[z.len() - 1]
+        );
+    }
+    assert!(z[0].abs() < 3.0, "uniform sampler, affine cells: {:+.1} SE from the prediction", z[0]);
+    assert!(z[1] < -6.0, "uniform sampler, curved parametrisation: {:+.1} SE: no bias to show", z[1]);
 }
 
 #[test]
