@@ -9,8 +9,9 @@ from .api import (DEFAULT_REPETITIONS, DEFAULT_SIZE, PbvrWarning, default_partic
                   save_image)
 from .camera import Camera
 from .errors import FieldError, FormatError, MeshError, OptionError, PbvrError
-from .io import read
+from .io import read, read_pieces
 from .mesh import CellType, Mesh
+from .particle_file import export_ply, load_particles, save_particles
 from .particles import ParticleSet
 from .transfer import TransferFunction
 
@@ -20,5 +21,6 @@ __all__ = [
     "Camera", "CellType", "DEFAULT_REPETITIONS", "DEFAULT_SIZE", "FieldError", "FormatError",
     "Mesh", "MeshError", "OptionError", "ParticleSet", "PbvrError", "PbvrWarning",
     "TransferFunction", "default_particle_size", "default_unit_distance", "estimate_particles",
-    "read", "render", "sample", "sample_mesh", "save_image",
+    "export_ply", "load_particles", "read", "read_pieces", "render", "sample", "sample_mesh",
+    "save_image", "save_particles",
 ]

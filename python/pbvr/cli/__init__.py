@@ -13,7 +13,7 @@ import sys
 import warnings
 
 from ..errors import PbvrError
-from . import info, render
+from . import info, render, sample
 
 EXIT_ERROR = 1
 EXIT_USAGE = 2
@@ -35,6 +35,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     render.add_parser(sub)
     info.add_parser(sub)
+    sample.add_parser(sub)
     return parser
 
 

@@ -11,6 +11,8 @@ extension              format                                      reader
 .inp .ucd              AVS UCD or Abaqus input, told by content    :mod:`.avs_ucd` / meshio
 .kvsml                 KVSML unstructured volume                   :mod:`.kvsml`
 .xyz .bin .x .g .p3d   PLOT3D grid (+ Q solution)                  :mod:`.plot3d`
+.pvtu, a directory,    several pieces, joined into one mesh        :mod:`.pieces`
+a glob pattern
 =====================  ==========================================  =========================
 
 Every reader but PLOT3D's returns a mesh with a ``skipped`` attribute (cells of types pbvr does
@@ -26,6 +28,7 @@ from ..mesh import Mesh
 from .avs_ucd import read_avs_ucd, sniff
 from .kvsml import read_kvsml
 from .meshio_io import from_meshio, from_pyvista, read_meshio, warn_skipped
+from .pieces import is_multi_piece, read_multi, read_pieces
 from .plot3d import read_plot3d
 from .vtk_legacy import read_vtk_legacy
 from .vtu import read_vtu
@@ -36,12 +39,12 @@ PLOT3D_GRID_EXTENSIONS = (".xyz", ".bin", ".x", ".g", ".p3d")
 FORMATS = {
     ".vtu": "VTK XML", ".vtk": "legacy VTK", ".msh": "gmsh", ".xdmf": "XDMF", ".xmf": "XDMF",
     ".e": "Exodus II", ".exo": "Exodus II", ".ex2": "Exodus II", ".inp": "AVS UCD / Abaqus",
-    ".ucd": "AVS UCD / Abaqus", ".kvsml": "KVSML",
+    ".ucd": "AVS UCD / Abaqus", ".kvsml": "KVSML", ".pvtu": "VTK XML pieces",
 }
 
 __all__ = ["FORMATS", "PLOT3D_GRID_EXTENSIONS", "from_meshio", "from_pyvista", "read",
-           "read_avs_ucd", "read_kvsml", "read_meshio", "read_plot3d", "read_vtk_legacy",
-           "read_vtu"]
+           "read_avs_ucd", "read_kvsml", "read_meshio", "read_pieces", "read_plot3d",
+           "read_vtk_legacy", "read_vtu"]
 
 
 def _supported() -> str:
@@ -68,8 +71,16 @@ def read(path, *, q=None, tetrahedra: bool = False) -> Mesh:
     PLOT3D grids (``.xyz .bin .x .g .p3d``) take their Q solution from ``q`` or, when ``q`` is
     not given, from the sibling file named like the grid with ``xyz`` replaced by ``q``
     (``bluntfinxyz.bin`` -> ``bluntfinq.bin``) if it exists.
+
+    A ``.pvtu`` file, a directory of piece files or a glob pattern (``"out_*.vtu"``) gives the
+    pieces joined into one mesh, with their global cell ids (:mod:`.pieces`).
     """
     path = Path(path)
+    if is_multi_piece(path):
+        if q is not None or tetrahedra:
+            raise OptionError(f"{path}: a Q solution file and splitting into tetrahedra apply "
+                              f"to PLOT3D grids only")
+        return read_multi(path)
     if not path.exists():
         raise FormatError(f"{path}: no such file")
     if path.is_dir():

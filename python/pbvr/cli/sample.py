@@ -1,0 +1,77 @@
+"""``pbvr sample [INPUT] -o PARTICLES.pbvr``: sample particles once, render them later.
+
+The particle file (layout in :mod:`pbvr.particle_file`) keeps the particles with the options
+that made them; ``pbvr render PARTICLES.pbvr`` draws them with any camera, colour map and image
+size, and gives the image ``pbvr render INPUT`` gives with the same options.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+from .. import api, particle_file
+from ..errors import MeshError
+from ..transfer import DEFAULT_COLORMAP
+from . import options
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("sample", help="sample particles from a mesh into a .pbvr file",
+                       description="Sample particles from INPUT with the density the transfer "
+                                   "function gives (the same options as `pbvr render`) and "
+                                   "save them to a .pbvr particle file, which `pbvr render "
+                                   "FILE.pbvr` draws with any camera and colour map. --size "
+                                   "and --projection set the default particle size (one pixel "
+                                   "at the mesh centre in the default view). Without INPUT, "
+                                   "samples the built-in NASA Blunt Fin sample.")
+    options.add_input(p)
+    p.add_argument("-o", "--output", default="particles.pbvr", metavar="OUT.pbvr",
+                   help="particle file to write (default particles.pbvr)")
+    p.add_argument("--export-ply", metavar="FILE.ply",
+                   help="also write the particles as a binary PLY point cloud: x y z scalar "
+                        "nx ny nz (float) member (int)")
+    p.add_argument("--force", action="store_true",
+                   help="replace outputs even if they are not files pbvr wrote")
+    options.add_transfer(p)
+    options.add_sampling(p)
+    p.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
+    p.set_defaults(run=run)
+
+
+def _say(args, text: str) -> None:
+    if not args.quiet:
+        print(f"pbvr: {text}", file=sys.stderr, flush=True)
+
+
+def run(args) -> int:
+    # Check the cheap options, and that the outputs may be written, before the expensive work.
+    out = particle_file.check_output(args.output, particle_file.SUFFIX, force=args.force)
+    ply = None
+    if args.export_ply:
+        ply = particle_file.check_output(args.export_ply, particle_file.PLY_SUFFIX,
+                                         force=args.force)
+    tf = options.transfer(args)
+    kw = options.sampling_kwargs(args)
+    mesh = options.load_mesh(args)
+    if mesh.n_cells == 0:
+        raise MeshError(f"{mesh.source}: the mesh has no cells")
+    counts = ", ".join(f"{name} {n:,}" for name, n in mesh.cell_type_counts().items())
+    _say(args, f"{mesh.source}: {mesh.n_cells:,} cells ({counts}), {mesh.n_points:,} points")
+    _say(args, f"sampling {kw['repetitions']} member(s) with {args.sampler} ...")
+    t0 = time.perf_counter()
+    particles = api.sample(mesh, args.field, tf, sampler=args.sampler, seed=args.seed, **kw)
+    t_sample = time.perf_counter() - t0
+    rate = len(particles) / t_sample / 1e6 if t_sample > 0 else 0.0
+    _say(args, f"sampled {len(particles):,} particles ({particles.nbytes / 1e6:,.1f} MB, field "
+               f"{particles.options['field']} in [{particles.scalar_range[0]:.6g}, "
+               f"{particles.scalar_range[1]:.6g}]) in {t_sample:.3f} s ({rate:.1f} M/s)")
+    particles.options["opacity"] = args.opacity if args.opacity is not None else \
+        [list(p) for p in tf.opacity_points]
+    particles.options["colormap"] = args.colormap or DEFAULT_COLORMAP
+    particle_file.save_particles(out, particles, force=args.force)
+    _say(args, f"wrote {out}")
+    if ply is not None:
+        particle_file.export_ply(ply, particles, force=args.force)
+        _say(args, f"wrote {ply}")
+    return 0

@@ -1,0 +1,317 @@
+"""Meshes stored as several pieces: a ``.pvtu`` file, a directory of piece files, a glob pattern.
+
+Three ways to name the pieces:
+
+- a **.pvtu** file (VTK XML ``PUnstructuredGrid``): its ``<Piece Source="...">`` elements, in
+  file order, name ``.vtu`` files relative to the ``.pvtu``'s directory; each is read with the
+  VTK XML reader (:mod:`.vtu`);
+- a **directory**: every mesh file in it (an extension of :data:`pbvr.io.FORMATS` other than
+  ``.pvtu``; hidden files and sub-directories are left out);
+- a **glob pattern** such as ``"out_*.vtu"`` (quote it on a shell command line), when no file
+  has that exact name: the mesh files it matches.
+
+Directory entries and glob matches are read in the order of their names, with runs of digits
+compared as numbers (``out_2.vtu`` before ``out_10.vtu``).
+
+:func:`read_pieces` yields the pieces one at a time, so a caller can hold one piece in memory;
+:func:`read_multi` (what :func:`pbvr.io.read` does with such an input) joins them into one mesh.
+
+Global cell ids (docs/CONVENTIONS.md item 8: the random streams are keyed by them, so a mesh
+split into any pieces renders the image of the whole when the ids are kept). A piece that has a
+cell array named one of :data:`GLOBAL_ID_ARRAYS` takes its ids from it (the array is then not a
+field); otherwise the cells are numbered consecutively across the pieces in piece order, so the
+pieces of a mesh split in its cell order get the cell numbers of the whole. All pieces or none
+must carry ids; ids must be non-negative integers, unique over the pieces.
+
+Ghost cells: cells whose ``vtkGhostType`` cell array has the duplicate-cell bit (1) set are
+copies of cells another piece owns, and are dropped; ``vtkGhostType`` arrays are not fields.
+
+Points are not merged across pieces: a point on the interface of two pieces appears once per
+piece (every cell is sampled on its own, so duplicated points change nothing).
+
+Every piece must have the same fields (names and numbers of components) as the first; a missing
+piece file, a piece that cannot be read, a piece with other fields or a malformed ``.pvtu`` is a
+one-line :class:`~pbvr.errors.FormatError` naming the input and the piece.
+"""
+
+from __future__ import annotations
+
+import glob as _glob
+import re
+import xml.etree.ElementTree as ET
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+
+from ..errors import FormatError, MeshError, OptionError
+from ..mesh import Mesh
+from .cells import one_line
+
+#: Cell arrays that hold global cell ids, in the order they are looked for.
+GLOBAL_ID_ARRAYS = ("GlobalCellIds", "vtkGlobalCellIds", "GlobalElementIds")
+#: VTK's ghost-cell marker array and its duplicate-cell bit.
+GHOST_ARRAY = "vtkGhostType"
+GHOST_DUPLICATE_CELL = 1
+
+_GLOB_CHARACTERS = set("*?[")
+
+
+def is_multi_piece(path) -> bool:
+    """Whether ``path`` names several pieces: a ``.pvtu`` file, a directory, or a glob pattern
+    that is not the name of an existing file."""
+    path = Path(path)
+    if path.suffix.lower() == ".pvtu" or path.is_dir():
+        return True
+    return bool(_GLOB_CHARACTERS & set(str(path))) and not path.exists()
+
+
+def _natural_key(path: Path):
+    parts = re.split(r"(\d+)", str(path))
+    return [int(p) if i % 2 else p for i, p in enumerate(parts)]
+
+
+def _piece_extensions() -> set:
+    from . import FORMATS
+
+    return {ext for ext in FORMATS if ext != ".pvtu"}
+
+
+def _mesh_files(candidates, extensions) -> list:
+    files = [p for p in candidates
+             if p.is_file() and not p.name.startswith(".") and p.suffix.lower() in extensions]
+    return sorted(files, key=_natural_key)
+
+
+def _pvtu_sources(path: Path) -> list:
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        raise FormatError(f"{path}: no such file") from None
+    except OSError as e:
+        raise FormatError(f"{path}: cannot read ({e.strerror or e})") from None
+    try:
+        root = ET.fromstring(data)
+    except ET.ParseError as e:
+        raise FormatError(f"{path}: not well-formed XML ({one_line(e)})") from None
+    if root.tag != "VTKFile":
+        raise FormatError(f"{path}: not a VTK XML file (root element <{root.tag[:40]}>)")
+    if root.get("type") != "PUnstructuredGrid":
+        raise FormatError(f"{path}: VTK XML type {root.get('type')!r} is not supported in a "
+                          f".pvtu (only PUnstructuredGrid)")
+    grid = root.find("PUnstructuredGrid")
+    if grid is None:
+        raise FormatError(f"{path}: no <PUnstructuredGrid> element")
+    pieces = grid.findall("Piece")
+    if not pieces:
+        raise FormatError(f"{path}: no <Piece> element")
+    sources = []
+    for i, piece in enumerate(pieces):
+        source = (piece.get("Source") or "").strip()
+        if not source:
+            raise FormatError(f"{path}: piece {i} has no Source attribute")
+        sources.append(path.parent / source)
+    return sources
+
+
+def piece_files(spec) -> list:
+    """The piece files ``spec`` names (a ``.pvtu``, a directory or a glob pattern), in piece
+    order. A ``.pvtu``'s pieces are listed whether or not they exist (reading reports a missing
+    one); a directory or a pattern that names no mesh file is a :class:`FormatError`."""
+    path = Path(spec)
+    if path.suffix.lower() == ".pvtu" and not path.is_dir():
+        return _pvtu_sources(path)
+    extensions = _piece_extensions()
+    if path.is_dir():
+        files = _mesh_files(path.iterdir(), extensions)
+        if not files:
+            raise FormatError(f"{path}: directory holds no mesh files (extensions "
+                              f"{' '.join(sorted(extensions))}; a .pvtu is read by its own path)")
+        return files
+    matches = [Path(m) for m in _glob.glob(str(path))]
+    files = _mesh_files(matches, extensions)
+    if not files:
+        what = f"matches {len(matches)} entries, none a mesh file" if matches else \
+            "matches no files"
+        raise FormatError(f"{path}: pattern {what}")
+    return files
+
+
+def _read_piece(path: Path) -> Mesh:
+    from . import _read_inp, read_kvsml, read_meshio, read_vtk_legacy, read_vtu
+
+    ext = path.suffix.lower()
+    if ext == ".vtu":
+        return read_vtu(path)
+    if ext == ".vtk":
+        return read_vtk_legacy(path)
+    if ext == ".kvsml":
+        return read_kvsml(path)
+    if ext in (".inp", ".ucd"):
+        return _read_inp(path)
+    return read_meshio(path)
+
+
+def _keep_cells(mesh: Mesh, keep: np.ndarray) -> Mesh:
+    """``mesh`` with only the cells where ``keep`` is true (points unchanged)."""
+    sizes = np.diff(mesh.offsets)[keep]
+    offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+    starts = mesh.offsets[:-1][keep]
+    index = np.repeat(starts - offsets[:-1], sizes) + np.arange(int(offsets[-1]))
+    out = Mesh(mesh.points, mesh.cell_types[keep], offsets, mesh.connectivity[index],
+               dict(mesh.point_data), {k: v[keep] for k, v in mesh.cell_data.items()},
+               source=mesh.source)
+    out.skipped = getattr(mesh, "skipped", {})
+    return out
+
+
+def _global_ids(arr: np.ndarray, what: str) -> np.ndarray:
+    arr = np.asarray(arr)
+    if arr.ndim != 1:
+        raise FormatError(f"{what} has {arr.shape[1]} components, expected 1")
+    if arr.dtype.kind == "f":
+        if not np.all(np.isfinite(arr)) or np.any(arr != np.floor(arr)):
+            raise FormatError(f"{what} holds values that are not integers")
+        if arr.size and (arr.min() < 0 or arr.max() >= 2.0 ** 64):
+            raise FormatError(f"{what} holds ids outside 0..2^64-1")
+    elif arr.dtype.kind == "i":
+        if arr.size and arr.min() < 0:
+            raise FormatError(f"{what} holds negative ids (smallest {int(arr.min())})")
+    elif arr.dtype.kind != "u":
+        raise FormatError(f"{what} is not numeric")
+    return np.ascontiguousarray(arr.astype(np.uint64))
+
+
+def _signature(mesh: Mesh) -> dict:
+    return {(kind, name): np.shape(arr)[1:]
+            for kind, data in (("point", mesh.point_data), ("cell", mesh.cell_data))
+            for name, arr in data.items()}
+
+
+def _describe(kind_name, shape) -> str:
+    kind, name = kind_name
+    comps = f", {shape[0]} components" if shape else ""
+    return f"{kind} field {name!r}{comps}"
+
+
+def _compare_fields(first: dict, this: dict, where: str) -> None:
+    if this == first:
+        return
+    missing = [_describe(k, first[k]) for k in first if k not in this]
+    extra = [_describe(k, this[k]) for k in this if k not in first]
+    changed = [f"{_describe(k, this[k])} (the first piece: {first[k][0] if first[k] else 1})"
+               for k in this if k in first and this[k] != first[k]]
+    parts = ([f"lacks {', '.join(missing)}"] if missing else []) + \
+            ([f"has the extra {', '.join(extra)}"] if extra else []) + \
+            ([f"has {', '.join(changed)}"] if changed else [])
+    raise FormatError(f"{where}: other fields than the first piece: {'; '.join(parts)}")
+
+
+def read_pieces(spec, *, warn: bool = True) -> Iterator[Mesh]:
+    """The pieces of ``spec`` (a ``.pvtu``, a directory or a glob pattern), one at a time.
+
+    Each piece is a :class:`~pbvr.mesh.Mesh` whose ``cell_ids`` are its global cell ids, with
+    ``source`` its file and ``skipped`` the cells its reader left out (reported in one warning
+    per piece unless ``warn`` is false). The list of pieces is checked at the call; each piece
+    is read and checked when the iteration reaches it.
+    """
+    label = str(spec)
+    paths = piece_files(spec)
+    return _iter_pieces(label, paths, Path(spec).suffix.lower() == ".pvtu", warn)
+
+
+def _iter_pieces(label: str, paths: list, from_pvtu: bool, warn: bool) -> Iterator[Mesh]:
+    from .meshio_io import warn_skipped
+
+    first_fields = None
+    id_name = None
+    next_id = 0
+    for i, path in enumerate(paths):
+        where = f"{label}: piece {i} ({path})" if from_pvtu else f"{label}: piece {path}"
+        if not path.is_file():
+            raise FormatError(f"{where}: no such file" if not path.exists() else
+                              f"{where}: not a file")
+        try:
+            mesh = _read_piece(path)
+        except FormatError as e:
+            message = str(e)
+            if message.startswith(f"{path}: "):
+                message = message[len(str(path)) + 2:]
+            raise FormatError(f"{where}: {message}") from None
+        except (MeshError, OptionError) as e:
+            raise FormatError(f"{where}: {e}") from None
+        skipped = getattr(mesh, "skipped", None) or {}
+        mesh.point_data.pop(GHOST_ARRAY, None)
+        ghost = mesh.cell_data.pop(GHOST_ARRAY, None)
+        if ghost is not None:
+            ghost = np.asarray(ghost)
+            duplicate = (ghost.astype(np.int64) & GHOST_DUPLICATE_CELL) != 0 \
+                if ghost.ndim == 1 and ghost.dtype.kind in "iu" else None
+            if duplicate is not None and duplicate.any():
+                mesh = _keep_cells(mesh, ~duplicate)
+        names = [n for n in GLOBAL_ID_ARRAYS if n in mesh.cell_data]
+        ids_array = mesh.cell_data.pop(names[0]) if names else None
+        for other in names[1:]:
+            mesh.cell_data.pop(other)
+        if i == 0:
+            id_name = names[0] if names else None
+        elif (ids_array is None) != (id_name is None):
+            has = f"has no global cell id array ({' / '.join(GLOBAL_ID_ARRAYS)}) but the first " \
+                  f"piece has {id_name!r}" if ids_array is None else \
+                  f"has a global cell id array {names[0]!r} but the first piece has none"
+            raise FormatError(f"{where}: {has}")
+        fields = _signature(mesh)
+        if first_fields is None:
+            first_fields = fields
+        else:
+            _compare_fields(first_fields, fields, where)
+        if ids_array is not None:
+            mesh.cell_ids = _global_ids(ids_array, f"{where}: cell array {names[0]!r}")
+        else:
+            mesh.cell_ids = np.arange(next_id, next_id + mesh.n_cells, dtype=np.uint64)
+        next_id += mesh.n_cells
+        mesh.source = str(path)
+        mesh.skipped = dict(skipped)
+        mesh.piece_index = i
+        if warn:
+            warn_skipped(mesh, stacklevel=4)
+        yield mesh
+
+
+def read_multi(spec) -> Mesh:
+    """All the pieces of ``spec`` joined into one mesh (points not merged; cells, fields and
+    global cell ids in piece order). Its ``skipped`` sums the pieces', reported in one warning.
+    """
+    from .meshio_io import warn_skipped
+
+    label = str(spec)
+    pieces = list(read_pieces(spec, warn=False))
+    n_points = np.cumsum([0] + [p.n_points for p in pieces])
+    n_conn = np.cumsum([0] + [p.connectivity.shape[0] for p in pieces])
+    points = np.concatenate([p.points for p in pieces])
+    cell_types = np.concatenate([p.cell_types for p in pieces])
+    offsets = np.concatenate([[0]] + [p.offsets[1:] + n_conn[k] for k, p in enumerate(pieces)])
+    connectivity = np.concatenate([p.connectivity + n_points[k] for k, p in enumerate(pieces)])
+    first = pieces[0]
+    point_data = {name: np.concatenate([p.point_data[name] for p in pieces])
+                  for name in first.point_data}
+    cell_data = {name: np.concatenate([p.cell_data[name] for p in pieces])
+                 for name in first.cell_data}
+    cell_ids = np.concatenate([p.cell_ids for p in pieces])
+    if cell_ids.size > 1:
+        ordered = np.sort(cell_ids)
+        repeated = ordered[1:] == ordered[:-1]
+        if repeated.any():
+            example = int(ordered[1:][repeated][0])
+            raise FormatError(f"{label}: {int(repeated.sum())} cells repeat the global cell id of "
+                              f"another cell (e.g. id {example}); global cell ids must be unique")
+    skipped: dict = {}
+    for p in pieces:
+        for name, n in p.skipped.items():
+            skipped[name] = skipped.get(name, 0) + n
+    mesh = Mesh(points, cell_types, offsets, connectivity, point_data, cell_data,
+                cell_ids=cell_ids, source=label)
+    mesh.skipped = skipped
+    mesh.pieces = len(pieces)
+    warn_skipped(mesh, stacklevel=4)
+    return mesh

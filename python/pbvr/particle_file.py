@@ -1,0 +1,493 @@
+"""Particle files (``.pbvr``): a sampled :class:`~pbvr.particles.ParticleSet` on disk, and PLY
+export.
+
+A particle set is sampled once (``pbvr sample``, :func:`save_particles`) and rendered any number
+of times with any camera, colour map and image size (``pbvr render FILE.pbvr``,
+:func:`load_particles`): the particles keep their field values, so colours are applied at render
+time, while their density (the opacity, the particle size, the scalar range of the opacity and
+the members) is fixed by the sampling.
+
+Layout, version 1
+-----------------
+
+All numbers little-endian. Offsets are in bytes from the start of the file.
+
+======  ==================  ================================================================
+offset  size                content
+======  ==================  ================================================================
+0       8                   magic ``b"PBVRPART"``
+8       4                   ``uint32`` format version, 1
+12      4                   ``uint32`` header length ``H``
+16      ``H``               header: a UTF-8 JSON object (below)
+16+H    0..7                zero bytes up to the next multiple of 8: the data section starts
+                            at ``D = 8 * ceil((16 + H) / 8)``
+D       8 (L_R + 1)         ``member_offsets``: ``int64``, member ``m`` is particles
+                            ``[member_offsets[m], member_offsets[m+1])``
+..      12 n                ``positions``: ``float32`` ``(n, 3)``, x y z of each particle
+..      4 n                 ``scalars``: ``float32`` ``(n,)``, the field value
+..      4 n                 ``normal_codes``: ``uint32`` ``(n,)``, octahedral normals (0: none)
+======  ==================  ================================================================
+
+Every array starts at a multiple of 8 bytes from the start of the file and is followed by zero
+bytes up to the next multiple of 8 (so the last one too): array ``k`` starts at ``D`` plus its
+``offset`` in the header's ``arrays`` list, and the file is exactly ``D`` plus the padded sizes
+long. ``n`` is the particle count, ``L_R`` the number of ensemble members.
+
+The header object has:
+
+- ``"format": "pbvr particles"``, ``"version": 1``, ``"byte_order": "little"``;
+- ``"count"`` (n), ``"repetitions"`` (L_R), ``"member_offsets_length"`` (L_R + 1);
+- ``"sigma"``: the particles' side length, world units (with sub-pixel sampling, the nominal
+  size divided by the sub-pixel level);
+- ``"scalar_range"``: ``[min, max]`` the transfer function was applied over;
+- ``"field"``: the sampled field's name (or null); ``"bounds"``: ``[[x, y, z], [x, y, z]]``,
+  the sampled mesh's bounds (the default camera frames them);
+- ``"sampling"``: the other sampling options: ``sampler``, ``seed``, ``opacity`` (the opacity
+  spec string or a list of ``[t, alpha]`` points, or null when unknown), ``unit_distance``,
+  ``subpixel``, ``particle_size`` (nominal sigma), ``field_location``, ``colormap`` (when known);
+- ``"stats"``: the sampling statistics;
+- ``"arrays"``: ``[{"name", "dtype", "shape", "offset"}, ...]``, the four arrays in file order,
+  ``dtype`` as numpy spells it (``"<i8"``, ``"<f4"``, ``"<u4"``), ``offset`` from ``D``.
+
+A reader must refuse a version it does not know. :func:`load_particles` maps the arrays from
+the file (``numpy.memmap``, read-only) rather than reading them into memory, and checks the
+magic, the version, the header and that the file size is exactly what the header implies.
+
+PLY export
+----------
+
+:func:`export_ply` writes a binary little-endian PLY point cloud, one vertex per particle, 32
+bytes each::
+
+    ply
+    format binary_little_endian 1.0
+    comment pbvr particles
+    comment field NAME
+    comment scalar_range MIN MAX
+    comment particle_size SIGMA
+    comment members L_R
+    element vertex N
+    property float x
+    property float y
+    property float z
+    property float scalar
+    property float nx
+    property float ny
+    property float nz
+    property int member
+    end_header
+
+``nx ny nz`` is the decoded unit normal (zero for a particle without one), ``member`` the
+ensemble member the particle belongs to.
+
+Outputs replace an existing file only if pbvr wrote it (a ``.pbvr`` with the magic bytes, a
+PLY with the ``comment pbvr particles`` line) or when ``force`` is set.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import struct
+from pathlib import Path
+
+import numpy as np
+
+from .errors import FormatError, OptionError
+from .particles import ParticleSet
+
+MAGIC = b"PBVRPART"
+VERSION = 1
+SUFFIX = ".pbvr"
+PLY_SUFFIX = ".ply"
+PLY_COMMENT = "comment pbvr particles"
+_PREAMBLE = struct.Struct("<8sII")
+_ALIGN = 8
+#: The largest header :func:`load_particles` accepts (far above any real one).
+MAX_HEADER_BYTES = 64 << 20
+#: (name, dtype, per-particle shape); ``member_offsets`` has L_R + 1 entries instead.
+ARRAYS = (("member_offsets", "<i8", None), ("positions", "<f4", (3,)),
+          ("scalars", "<f4", ()), ("normal_codes", "<u4", ()))
+#: Options stored at the top of the header; the others go under "sampling".
+_TOP_OPTIONS = ("field", "repetitions", "scalar_range", "bounds")
+
+PLY_VERTEX = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("scalar", "<f4"),
+                       ("nx", "<f4"), ("ny", "<f4"), ("nz", "<f4"), ("member", "<i4")])
+_PLY_CHUNK = 1 << 20
+
+
+def _align(n: int) -> int:
+    return -(-n // _ALIGN) * _ALIGN
+
+
+def _layout(count: int, repetitions: int) -> tuple:
+    """``[(name, dtype, shape, offset from D), ...]`` and the padded size of the data."""
+    out, offset = [], 0
+    for name, dtype, per in ARRAYS:
+        shape = (repetitions + 1,) if per is None else (count,) + per
+        out.append((name, dtype, shape, offset))
+        offset += _align(int(np.prod(shape, dtype=np.int64)) * np.dtype(dtype).itemsize)
+    return out, offset
+
+
+# --------------------------------------------------------------------------------------------
+# Output files: the overwrite rule
+
+
+def _starts_with(path: Path, prefix: bytes) -> bool:
+    try:
+        with open(path, "rb") as f:
+            return f.read(len(prefix)) == prefix
+    except OSError:
+        return False
+
+
+def _written_by_pbvr(path: Path) -> bool:
+    if path.suffix.lower() == PLY_SUFFIX:
+        try:
+            with open(path, "rb") as f:
+                head = f.read(4096)
+        except OSError:
+            return False
+        return head.startswith(b"ply\n") and (PLY_COMMENT + "\n").encode() in \
+            head.split(b"end_header", 1)[0]
+    return _starts_with(path, MAGIC)
+
+
+def check_output(path, suffix: str, *, force: bool = False) -> Path:
+    """``path`` as an output of type ``suffix`` (``.pbvr`` or ``.ply``): the suffix matches, the
+    directory exists, and an existing file is one pbvr wrote (unless ``force``)."""
+    path = Path(path)
+    if path.suffix.lower() != suffix:
+        kind = "a particle file" if suffix == SUFFIX else "a PLY point cloud"
+        raise OptionError(f"{path}: {kind} must end in {suffix}")
+    if path.is_dir():
+        raise OptionError(f"{path}: is a directory")
+    if path.exists() and not force and not _written_by_pbvr(path):
+        raise OptionError(f"{path}: exists and was not written by pbvr; use --force to replace it")
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        raise OptionError(f"{path}: directory {parent} does not exist")
+    return path
+
+
+def _write_atomically(path: Path, write) -> None:
+    """Write through ``write(file)`` to a temporary file beside ``path``, then rename it over
+    ``path`` (a reader, or a memory map of the old file, never sees a partial file)."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "wb") as f:
+            write(f)
+        os.replace(tmp, path)
+    except OSError as e:
+        try:
+            tmp.unlink()
+        except OSError:
+            pass
+        raise OptionError(f"{path}: cannot write ({e.strerror or e})") from None
+    except BaseException:
+        try:
+            tmp.unlink()
+        except OSError:
+            pass
+        raise
+
+
+def _write_array(f, arr: np.ndarray, dtype: str) -> None:
+    arr = np.ascontiguousarray(arr, dtype=dtype)
+    nbytes = arr.nbytes
+    if nbytes:
+        f.write(arr.reshape(-1).view(np.uint8).data)
+    f.write(b"\0" * (_align(nbytes) - nbytes))
+
+
+# --------------------------------------------------------------------------------------------
+# .pbvr
+
+
+def _plain(value):
+    """``value`` with numpy scalars and arrays, and tuples, as JSON types."""
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _plain(value.tolist())
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def _check_set(particles: ParticleSet) -> tuple:
+    n = len(particles)
+    offsets = np.asarray(particles.member_offsets)
+    if offsets.ndim != 1 or offsets.shape[0] < 2:
+        raise OptionError("a particle set needs member_offsets of at least 2 entries")
+    if offsets[0] != 0 or offsets[-1] != n or np.any(np.diff(offsets) < 0):
+        raise OptionError(f"member_offsets must run non-decreasing from 0 to {n}")
+    if np.shape(particles.positions) != (n, 3) or np.shape(particles.scalars) != (n,) or \
+            np.shape(particles.normal_codes) != (n,):
+        raise OptionError(f"positions, scalars and normal codes must have {n} rows")
+    return n, offsets.shape[0] - 1
+
+
+def _header(particles: ParticleSet, transfer=None) -> dict:
+    n, repetitions = _check_set(particles)
+    options = dict(particles.options)
+    if transfer is not None:
+        if options.get("opacity") is None:
+            options["opacity"] = [list(p) for p in transfer.opacity_points]
+        if options.get("colormap") is None and getattr(transfer, "colormap_name", None):
+            options["colormap"] = transfer.colormap_name
+    options.setdefault("opacity", None)
+    bounds = options.get("bounds")
+    if bounds is None and n:
+        pos = np.asarray(particles.positions)
+        bounds = (pos.min(axis=0).astype(float).tolist(), pos.max(axis=0).astype(float).tolist())
+    lo, hi = (float(v) for v in particles.scalar_range)
+    layout, _ = _layout(n, repetitions)
+    return {
+        "format": "pbvr particles",
+        "version": VERSION,
+        "byte_order": "little",
+        "count": n,
+        "repetitions": repetitions,
+        "member_offsets_length": repetitions + 1,
+        "sigma": float(particles.sigma),
+        "scalar_range": [lo, hi],
+        "field": options.get("field"),
+        "bounds": _plain(bounds),
+        "sampling": _plain({k: v for k, v in options.items() if k not in _TOP_OPTIONS}),
+        "stats": _plain(particles.stats),
+        "arrays": [{"name": name, "dtype": dtype, "shape": list(shape), "offset": offset}
+                   for name, dtype, shape, offset in layout],
+    }
+
+
+def save_particles(path, particles: ParticleSet, transfer=None, *, force: bool = False) -> Path:
+    """Write ``particles`` to ``path`` (``.pbvr``, the layout in this module's docstring).
+
+    The sampling options of ``particles.options`` go into the header; ``transfer`` (the
+    :class:`~pbvr.TransferFunction` it was sampled with), when given, records the opacity points
+    and colour map that the options lack. An existing file is replaced only if it is a pbvr
+    particle file, or with ``force``. Returns the path.
+    """
+    path = check_output(path, SUFFIX, force=force)
+    header = _header(particles, transfer)
+    try:
+        text = json.dumps(header, allow_nan=False).encode("utf-8")
+    except (TypeError, ValueError) as e:
+        raise OptionError(f"{path}: the particle set's options cannot be stored ({e})") from None
+    preamble = _PREAMBLE.pack(MAGIC, VERSION, len(text))
+    data_start = _align(len(preamble) + len(text))
+
+    def write(f):
+        f.write(preamble)
+        f.write(text)
+        f.write(b"\0" * (data_start - len(preamble) - len(text)))
+        for (name, dtype, _), arr in zip(ARRAYS, (particles.member_offsets, particles.positions,
+                                                 particles.scalars, particles.normal_codes)):
+            _write_array(f, arr, dtype)
+
+    _write_atomically(path, write)
+    return path
+
+
+def _fail(path, what: str):
+    raise FormatError(f"{path}: {what}")
+
+
+def _number(value, what: str, path, *, integer=False, positive=False):
+    if isinstance(value, bool) or not isinstance(value, int if integer else (int, float)):
+        _fail(path, f"header {what} is not {'an integer' if integer else 'a number'}")
+    if not integer and not math.isfinite(value):
+        _fail(path, f"header {what} is not finite")
+    if positive and not value > 0:
+        _fail(path, f"header {what} must be positive, got {value}")
+    if integer and value < 0:
+        _fail(path, f"header {what} is negative ({value})")
+    return value
+
+
+def read_header(path) -> tuple:
+    """``(header dict, data offset D, file size)`` of a particle file, checked against the
+    version 1 layout. Raises :class:`FormatError` naming the file."""
+    path = Path(path)
+    try:
+        size = path.stat().st_size
+        with open(path, "rb") as f:
+            pre = f.read(_PREAMBLE.size)
+            if pre[:len(MAGIC)] != MAGIC:
+                _fail(path, f"not a pbvr particle file (it does not start with "
+                            f"{MAGIC.decode()})")
+            if len(pre) < _PREAMBLE.size:
+                _fail(path, f"truncated: {size} bytes, shorter than the {_PREAMBLE.size}-byte "
+                            f"preamble")
+            _, version, length = _PREAMBLE.unpack(pre)
+            if version != VERSION:
+                newer = " (written by a newer pbvr)" if version > VERSION else ""
+                _fail(path, f"particle file version {version}{newer}; this pbvr reads version "
+                            f"{VERSION}")
+            if length == 0 or length > MAX_HEADER_BYTES:
+                _fail(path, f"implausible header length {length}")
+            if length > size - _PREAMBLE.size:
+                _fail(path, f"truncated: the header is {length} bytes, the file holds "
+                            f"{size - _PREAMBLE.size} after the preamble")
+            text = f.read(length)
+    except FileNotFoundError:
+        raise FormatError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise FormatError(f"{path}: is a directory, not a particle file") from None
+    except OSError as e:
+        raise FormatError(f"{path}: cannot read ({e.strerror or e})") from None
+    try:
+        header = json.loads(text.decode("utf-8"))
+    except (UnicodeDecodeError, ValueError, RecursionError) as e:
+        _fail(path, f"the header is not valid JSON ({' '.join(str(e).split())[:120]})")
+    if not isinstance(header, dict):
+        _fail(path, "the header is not a JSON object")
+    if header.get("byte_order", "little") != "little":
+        _fail(path, f"unsupported byte order {header.get('byte_order')!r}")
+    for key in ("count", "repetitions", "member_offsets_length", "sigma", "scalar_range",
+                "arrays"):
+        if key not in header:
+            _fail(path, f"the header has no {key!r}")
+    n = _number(header["count"], "count", path, integer=True)
+    reps = _number(header["repetitions"], "repetitions", path, integer=True, positive=True)
+    if header["member_offsets_length"] != reps + 1:
+        _fail(path, f"header member_offsets_length {header['member_offsets_length']!r} is not "
+                    f"repetitions + 1 = {reps + 1}")
+    _number(header["sigma"], "sigma", path, positive=True)
+    rng = header["scalar_range"]
+    if not isinstance(rng, list) or len(rng) != 2:
+        _fail(path, "header scalar_range is not [min, max]")
+    for v in rng:
+        _number(v, "scalar_range", path)
+    layout, data_size = _layout(n, reps)
+    expected = [{"name": name, "dtype": dtype, "shape": list(shape), "offset": offset}
+                for name, dtype, shape, offset in layout]
+    if header["arrays"] != expected:
+        _fail(path, f"the header's arrays do not follow the version {VERSION} layout for "
+                    f"{n} particles in {reps} members")
+    data_start = _align(_PREAMBLE.size + length)
+    if size != data_start + data_size:
+        what = "truncated" if size < data_start + data_size else "trailing bytes"
+        _fail(path, f"{what}: {size} bytes, the header implies {data_start + data_size} "
+                    f"({n} particles, {reps} members)")
+    return header, data_start, size
+
+
+def _map(path: Path, dtype: str, shape: tuple, offset: int) -> np.ndarray:
+    if int(np.prod(shape, dtype=np.int64)) == 0:
+        return np.zeros(shape, dtype=np.dtype(dtype).newbyteorder("="))
+    arr = np.memmap(path, dtype=dtype, mode="r", offset=offset, shape=shape)
+    if not arr.dtype.isnative:
+        arr = arr.astype(arr.dtype.newbyteorder("="))
+    return arr
+
+
+def load_particles(path) -> ParticleSet:
+    """Read a ``.pbvr`` particle file. The arrays are read-only memory maps of the file (the
+    particles are not copied into memory); ``member_offsets`` is read and checked.
+
+    A file that is not a particle file, of another version, truncated or corrupt gives a
+    one-line :class:`FormatError` naming it.
+    """
+    path = Path(path)
+    header, data_start, _ = read_header(path)
+    arrays = {}
+    try:
+        for name, dtype, shape, offset in _layout(header["count"], header["repetitions"])[0]:
+            arrays[name] = _map(path, dtype, shape, data_start + offset)
+    except (OSError, ValueError) as e:
+        raise FormatError(f"{path}: cannot map the particle arrays ({e})") from None
+    offsets = np.array(arrays["member_offsets"], dtype=np.int64)
+    n = header["count"]
+    if offsets[0] != 0 or offsets[-1] != n or np.any(np.diff(offsets) < 0):
+        _fail(path, f"corrupt member offsets (they must run non-decreasing from 0 to {n})")
+    sampling = header.get("sampling") or {}
+    if not isinstance(sampling, dict):
+        _fail(path, "header sampling is not a JSON object")
+    options = {}
+    if header.get("field") is not None:
+        options["field"] = header["field"]
+    options.update((k, v) for k, v in sampling.items()
+                   if not (k in ("opacity", "colormap") and v is None))
+    options["repetitions"] = header["repetitions"]
+    lo, hi = (float(v) for v in header["scalar_range"])
+    options["scalar_range"] = (lo, hi)
+    bounds = header.get("bounds")
+    if bounds is not None:
+        try:
+            lower, upper = (tuple(float(v) for v in b) for b in bounds)
+            if len(lower) != 3 or len(upper) != 3:
+                raise ValueError
+        except (TypeError, ValueError):
+            _fail(path, "header bounds are not [[x, y, z], [x, y, z]]")
+        options["bounds"] = (lower, upper)
+    stats = header.get("stats") or {}
+    if not isinstance(stats, dict):
+        _fail(path, "header stats is not a JSON object")
+    return ParticleSet(arrays["positions"], arrays["scalars"], arrays["normal_codes"], offsets,
+                       float(header["sigma"]), (lo, hi), stats, options)
+
+
+def is_particle_file(path) -> bool:
+    """Whether ``path`` names a particle file by its suffix (``.pbvr``)."""
+    return Path(path).suffix.lower() == SUFFIX
+
+
+# --------------------------------------------------------------------------------------------
+# PLY
+
+
+def _comment(text) -> str:
+    return " ".join(str(text).split())
+
+
+def ply_header(particles: ParticleSet) -> bytes:
+    """The PLY header :func:`export_ply` writes for ``particles``."""
+    lo, hi = particles.scalar_range
+    lines = ["ply", "format binary_little_endian 1.0", PLY_COMMENT]
+    field = particles.options.get("field")
+    if field is not None:
+        lines.append(f"comment field {_comment(field)}")
+    lines += [f"comment scalar_range {float(lo)!r} {float(hi)!r}",
+              f"comment particle_size {float(particles.sigma)!r}",
+              f"comment members {particles.repetitions}",
+              f"element vertex {len(particles)}"]
+    lines += [f"property {'int' if name == 'member' else 'float'} {name}"
+              for name in PLY_VERTEX.names]
+    lines.append("end_header")
+    return ("\n".join(lines) + "\n").encode("ascii", "replace")
+
+
+def export_ply(path, particles: ParticleSet, *, force: bool = False) -> Path:
+    """Write ``particles`` as a binary little-endian PLY point cloud (x, y, z, scalar, nx, ny,
+    nz float; member int; see this module's docstring), in chunks so that memory stays small.
+    An existing file is replaced only if pbvr wrote it, or with ``force``."""
+    path = check_output(path, PLY_SUFFIX, force=force)
+    _check_set(particles)
+    offsets = np.asarray(particles.member_offsets, dtype=np.int64)
+    n = len(particles)
+
+    def write(f):
+        f.write(ply_header(particles))
+        for a in range(0, n, _PLY_CHUNK):
+            b = min(a + _PLY_CHUNK, n)
+            chunk = ParticleSet(particles.positions[a:b], particles.scalars[a:b],
+                                np.asarray(particles.normal_codes[a:b]),
+                                np.array([0, b - a], dtype=np.int64), particles.sigma,
+                                particles.scalar_range)
+            rec = np.empty(b - a, dtype=PLY_VERTEX)
+            pos = np.asarray(chunk.positions, dtype=np.float32)
+            rec["x"], rec["y"], rec["z"] = pos[:, 0], pos[:, 1], pos[:, 2]
+            rec["scalar"] = chunk.scalars
+            normals = chunk.normals
+            rec["nx"], rec["ny"], rec["nz"] = normals[:, 0], normals[:, 1], normals[:, 2]
+            rec["member"] = np.searchsorted(offsets, np.arange(a, b), side="right") - 1
+            f.write(rec.view(np.uint8).data)
+
+    _write_atomically(path, write)
+    return path
