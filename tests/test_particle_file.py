@@ -393,3 +393,16 @@ def test_sampling_warnings_reach_the_cli(capfd, tmp_path):
                                  tmp_path / "t.pbvr", "-q")
     assert status == 0
     assert "warning" in err and "degenerate" in err
+
+
+def test_info_summarises_a_particle_file(tmp_path, capsys):
+    from pbvr.cli import main
+
+    out = tmp_path / "p.pbvr"
+    assert main(["sample", "--size", "32x32", "--repetitions", "3", "-q", "-o", str(out)]) == 0
+    saved = pbvr.load_particles(out)
+    capsys.readouterr()
+    assert main(["info", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert f"{len(saved):,} particles in 3 members" in text
+    assert "field density" in text

@@ -1,4 +1,5 @@
-"""The ``pbvr`` command line: ``pbvr render``, ``pbvr info``.
+"""The ``pbvr`` command line: ``pbvr render``, ``pbvr sample``, ``pbvr info`` (and the
+reference and comparison commands).
 
 ``main(argv)`` is testable without a shell. Every error that bad input can cause prints one
 line, ``pbvr: error: ...``, and exits with status 1 (2 for a malformed command line); nothing

@@ -24,7 +24,26 @@ def _fmt(v: float) -> str:
     return f"{v:.6g}"
 
 
+def _particle_file(path) -> int:
+    from ..particle_file import load_particles
+
+    p = load_particles(path)
+    lo, hi = p.options.get("bounds", ((float("nan"),) * 3,) * 2)
+    print("\n".join([
+        f"{path}",
+        f"  particle file: {len(p):,} particles in {p.repetitions} members "
+        f"({p.nbytes / 1e6:,.1f} MB), particle size {p.sigma:.6g}",
+        f"  field {p.options.get('field', '?')} in [{p.scalar_range[0]:.6g}, "
+        f"{p.scalar_range[1]:.6g}], sampler {p.options.get('sampler', '?')}, "
+        f"seed {p.options.get('seed', '?')}",
+        "  bounds: " + "  ".join(f"{a}=[{_fmt(l)}, {_fmt(h)}]" for a, l, h in zip("xyz", lo, hi)),
+    ]))
+    return 0
+
+
 def run(args) -> int:
+    if args.input and str(args.input).lower().endswith(".pbvr"):
+        return _particle_file(args.input)
     mesh = options.load_mesh(args)
     lines = [f"{mesh.source}"]
     lines.append(f"  cells: {mesh.n_cells:,}  (" + ", ".join(

@@ -22,8 +22,9 @@ def add_input(p: argparse.ArgumentParser) -> None:
     p.add_argument("input", nargs="?", metavar="INPUT",
                    help="mesh file: VTK .vtu/.vtk, Gmsh .msh, XDMF .xdmf, Exodus .e/.exo, AVS UCD "
                         "or Abaqus .inp, KVSML .kvsml, PLOT3D grid .xyz/.bin/.x/.g/.p3d (its Q "
-                        "file is found beside it or given with --q). Default: the built-in NASA "
-                        "Blunt Fin sample")
+                        "file is found beside it or given with --q); several pieces as a .pvtu, "
+                        "a directory or a quoted glob ('out_*.vtu'); for render, also a .pbvr "
+                        "particle file. Default: the built-in NASA Blunt Fin sample")
     p.add_argument("--q", metavar="QFILE", help="PLOT3D Q (solution) file for INPUT")
     p.add_argument("--tetrahedra", action="store_true",
                    help="split structured hexahedra into 6 tetrahedra each (along the diagonal "

@@ -28,7 +28,7 @@ from ..mesh import Mesh
 from .avs_ucd import read_avs_ucd, sniff
 from .kvsml import read_kvsml
 from .meshio_io import from_meshio, from_pyvista, read_meshio, warn_skipped
-from .pieces import is_multi_piece, read_multi, read_pieces
+from .pieces import adopt_global_ids, is_multi_piece, read_multi, read_pieces
 from .plot3d import read_plot3d
 from .vtk_legacy import read_vtk_legacy
 from .vtu import read_vtu
@@ -106,7 +106,7 @@ def read(path, *, q=None, tetrahedra: bool = False) -> Mesh:
         else:
             mesh = read_meshio(path)
         warn_skipped(mesh)
-        return mesh
+        return adopt_global_ids(mesh)
     if q is None and "xyz" in path.name:
         sibling = path.with_name(path.name.replace("xyz", "q"))
         if sibling.is_file():

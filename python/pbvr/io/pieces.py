@@ -182,6 +182,20 @@ def _global_ids(arr: np.ndarray, what: str) -> np.ndarray:
     return np.ascontiguousarray(arr.astype(np.uint64))
 
 
+def adopt_global_ids(mesh: Mesh) -> Mesh:
+    """Take a single file's global cell ids from its id array (as for pieces), so that a file
+    renders the same whether it is read alone or as one piece of several."""
+    names = [n for n in GLOBAL_ID_ARRAYS if n in mesh.cell_data]
+    if names:
+        ids = _global_ids(mesh.cell_data.pop(names[0]), f"{mesh.source}: cell array {names[0]!r}")
+        for other in names[1:]:
+            mesh.cell_data.pop(other)
+        if np.unique(ids).size != ids.size:
+            raise FormatError(f"{mesh.source}: cell array {names[0]!r} repeats ids")
+        mesh.cell_ids = ids
+    return mesh
+
+
 def _signature(mesh: Mesh) -> dict:
     return {(kind, name): np.shape(arr)[1:]
             for kind, data in (("point", mesh.point_data), ("cell", mesh.cell_data))
