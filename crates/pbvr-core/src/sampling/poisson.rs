@@ -22,6 +22,8 @@
 
 use super::{CellSample, Sink};
 use crate::cell::{self, Shape};
+use crate::geometry::{det3, solve_rows};
+use crate::particles::{encode_normal, NO_NORMAL};
 use crate::random::Stream;
 
 /// Members sampled together from one stream.
@@ -38,13 +40,14 @@ pub(super) fn sample<S: Shape>(c: &CellSample, sink: &mut Sink) {
     let affine = S::TYPE == crate::CellType::Tetra;
     let j_max = S::det_j_bound(c.x);
     let lambda = rho_hat * j_max * S::REFERENCE_VOLUME;
-    // In an affine cell the gradient of a linear field is constant: encode its normal once.
-    let constant_normal = if affine && !c.cell_field {
-        Some(crate::particles::encode_normal(cell::world_gradient::<S>(c.x, c.s, S::centroid())))
-    } else if c.cell_field {
-        Some(crate::particles::NO_NORMAL)
-    } else {
+    // In an affine cell det J is constant (no Jacobian factor in the acceptance) and the
+    // gradient of a linear field is constant: encode its normal once.
+    let constant_normal = if !affine {
         None
+    } else if c.cell_field {
+        Some(NO_NORMAL)
+    } else {
+        Some(encode_normal(cell::world_gradient::<S>(c.x, c.s, S::centroid())))
     };
     let reps = c.opts.repetitions;
     for group in 0..reps.div_ceil(MEMBER_GROUP) {
@@ -59,14 +62,23 @@ pub(super) fn sample<S: Shape>(c: &CellSample, sink: &mut Sink) {
             let m = (first + ((rng.next_u32() as u64 * k as u64) >> 32) as u32) as usize;
             let xi = S::sample_reference([rng.uniform(), rng.uniform(), rng.uniform()]);
             let s = if c.cell_field { c.s[0] } else { cell::interpolate::<S>(c.s, xi) };
-            let mut keep = c.density.rho(s) / rho_hat;
-            if !affine {
-                keep *= cell::det_j::<S>(c.x, xi).abs() / j_max;
+            let u = rng.uniform();
+            // keep = rho / rho_hat (times |det J| / J_max <= 1 in non-affine cells): a candidate
+            // with u >= rho / rho_hat is rejected without computing the Jacobian.
+            let keep = c.density.rho(s) / rho_hat;
+            if u >= keep {
+                continue;
             }
-            if rng.uniform() < keep {
-                match constant_normal {
-                    Some(normal) => sink.push(m, cell::world_from_local::<S>(c.x, xi), s, normal),
-                    None => sink.emit::<S>(c, m, xi, s),
+            match constant_normal {
+                Some(normal) => sink.push(m, cell::world_from_local::<S>(c.x, xi), s, normal),
+                None => {
+                    // One Jacobian serves the acceptance test and the normal.
+                    let (j, g) = cell::jacobian_and_local_gradient::<S>(c.x, c.s, xi);
+                    if !affine && u >= keep * (det3(&j).abs() / j_max) {
+                        continue;
+                    }
+                    let normal = if c.cell_field { NO_NORMAL } else { encode_normal(solve_rows(&j, g)) };
+                    sink.push(m, cell::world_from_local::<S>(c.x, xi), s, normal);
                 }
             }
         }
