@@ -12,7 +12,9 @@ from .errors import FieldError, FormatError, MeshError, OptionError, PbvrError
 from .io import read, read_pieces
 from .mesh import CellType, Mesh
 from .particle_file import export_ply, load_particles, save_particles
+from . import metrics
 from .particles import ParticleSet
+from .reference import reference
 from .transfer import TransferFunction
 
 __version__ = "0.1.0"
@@ -21,6 +23,6 @@ __all__ = [
     "Camera", "CellType", "DEFAULT_REPETITIONS", "DEFAULT_SIZE", "FieldError", "FormatError",
     "Mesh", "MeshError", "OptionError", "ParticleSet", "PbvrError", "PbvrWarning",
     "TransferFunction", "default_particle_size", "default_unit_distance", "estimate_particles",
-    "export_ply", "load_particles", "read", "read_pieces", "render", "sample", "sample_mesh",
-    "save_image", "save_particles",
+    "export_ply", "load_particles", "metrics", "read", "read_pieces", "reference", "render",
+    "sample", "sample_mesh", "save_image", "save_particles",
 ]

@@ -18,6 +18,7 @@ pub mod geometry;
 pub mod mesh;
 pub mod particles;
 pub mod random;
+pub mod reference;
 pub mod render;
 pub mod sampling;
 
@@ -27,6 +28,7 @@ pub use density::DensityFunction;
 pub use error::{Error, Result};
 pub use mesh::{Field, Mesh};
 pub use particles::ParticleSet;
+pub use reference::{reference_render, ReferenceImage, ReferenceOptions};
 pub use render::{render, Raster, RenderOptions, Shading};
 pub use sampling::{sample, Sampler, SamplingOptions, SamplingStats};
 

@@ -247,12 +247,74 @@ fn render<'py>(
     Ok(PyArray1::from_vec(py, image.rgb).reshape([h, w, 3])?)
 }
 
+/// The reference image (the emission-absorption integral PBVR converges to): returns a
+/// (height, width, 3) float32 array and a dict of stats.
+#[pyfunction]
+#[pyo3(signature = (points, cell_types, offsets, connectivity, cell_ids, scalars, cell_field,
+                    opacity, smin, smax, sigma, dt, colour_table, camera, width, height,
+                    background, shading, supersample, step, threads))]
+#[allow(clippy::too_many_arguments)]
+fn reference_render<'py>(
+    py: Python<'py>,
+    points: PyReadonlyArray2<'py, f64>,
+    cell_types: PyReadonlyArray1<'py, u8>,
+    offsets: PyReadonlyArray1<'py, i64>,
+    connectivity: PyReadonlyArray1<'py, i64>,
+    cell_ids: PyReadonlyArray1<'py, u64>,
+    scalars: PyReadonlyArray1<'py, f64>,
+    cell_field: bool,
+    opacity: PyReadonlyArray1<'py, f32>,
+    smin: f64,
+    smax: f64,
+    sigma: f64,
+    dt: f64,
+    colour_table: PyReadonlyArray2<'py, f32>,
+    camera: CameraTuple,
+    width: u32,
+    height: u32,
+    background: [f32; 3],
+    shading: (bool, f32, f32, f32, f32),
+    supersample: u32,
+    step: Option<f64>,
+    threads: usize,
+) -> PyResult<(Bound<'py, numpy::PyArray3<f32>>, Bound<'py, PyDict>)> {
+    let mesh = mesh_view(&points, &cell_types, &offsets, &connectivity, &cell_ids, &scalars, cell_field)?;
+    let density = DensityFunction::new(slice(&opacity, "opacity")?, smin, smax, sigma, dt).map_err(core_error)?;
+    let colours = ColourMap { table: rows3(&colour_table, "colour_table")?, smin, smax };
+    let opts = pbvr_core::ReferenceOptions {
+        width,
+        height,
+        background,
+        shading: Shading { enabled: shading.0, ambient: shading.1, diffuse: shading.2, specular: shading.3, shininess: shading.4 },
+        supersample,
+        step,
+    };
+    let cam = camera_from(camera);
+    let image = py
+        .detach(|| {
+            pbvr_core::with_threads(threads, || pbvr_core::reference_render(&mesh, &density, &colours, &cam, &opts))
+        })
+        .map_err(core_error)?
+        .map_err(core_error)?;
+    let st = PyDict::new(py);
+    st.set_item("cells", image.stats.cells)?;
+    st.set_item("degenerate_cells", image.stats.degenerate)?;
+    st.set_item("inverted_cells", image.stats.inverted)?;
+    st.set_item("step", image.stats.step)?;
+    st.set_item("lines", image.stats.lines)?;
+    st.set_item("intervals", image.stats.intervals)?;
+    st.set_item("samples", image.stats.samples)?;
+    let (w, h) = (image.width as usize, image.height as usize);
+    Ok((PyArray1::from_vec(py, image.rgb).reshape([h, w, 3])?, st))
+}
+
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(sample, m)?)?;
     m.add_function(wrap_pyfunction!(estimate_particles, m)?)?;
     m.add_function(wrap_pyfunction!(invalid_cells, m)?)?;
     m.add_function(wrap_pyfunction!(render, m)?)?;
+    m.add_function(wrap_pyfunction!(reference_render, m)?)?;
     m.add_function(wrap_pyfunction!(camera_framing, m)?)?;
     m.add_function(wrap_pyfunction!(camera_orbit, m)?)?;
     m.add_function(wrap_pyfunction!(pixel_width, m)?)?;

@@ -37,6 +37,9 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_parser(sub)
     info.add_parser(sub)
     sample.add_parser(sub)
+    from . import compare, reference
+    reference.add_parser(sub)
+    compare.add_parser(sub)
     return parser
 
 

@@ -1,0 +1,106 @@
+"""``pbvr reference [INPUT] -o REF.png``: the reference image, the emission-absorption
+integral that ``pbvr render`` with the same options converges to (pbvr.reference)."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+from .. import api
+from ..errors import MeshError, OptionError
+from ..reference import DEFAULT_SUPERSAMPLE, MAX_SUPERSAMPLE, reference
+from . import options
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("reference", help="ray-integrate the image PBVR converges to",
+                       description="Integrate the emission-absorption model along view depth, "
+                                   "averaged over each pixel's particle footprint: the image "
+                                   "that `pbvr render` with the same options converges to as "
+                                   "the repetitions grow. It takes render's options; those "
+                                   "that only choose particles (--repetitions, --subpixel, "
+                                   "--sampler, --seed) are accepted and do not change it.")
+    options.add_input(p)
+    p.add_argument("-o", "--output", default="reference.png", metavar="OUT",
+                   help="output image: .png (8-bit) or .npy (float32 HxWx3); default "
+                        "reference.png")
+    p.add_argument("--force", action="store_true",
+                   help="replace OUT even if it is not an image pbvr wrote")
+    options.add_transfer(p)
+    options.add_sampling(p)
+    g = p.add_argument_group("view")
+    g.add_argument("--camera", metavar="FILE.json",
+                   help="VTK-style camera: position, focal_point, view_up, view_angle or "
+                        "parallel_scale, parallel_projection")
+    g.add_argument("--azimuth", type=float, default=0.0, metavar="DEG",
+                   help="rotate the camera about the view-up axis through the focal point")
+    g.add_argument("--elevation", type=float, default=0.0, metavar="DEG",
+                   help="rotate the camera about the horizontal axis through the focal point")
+    g.add_argument("--zoom", type=float, default=1.0, help="magnify by this factor")
+    g.add_argument("--background", default="0,0,0", metavar="R,G,B",
+                   help="background colour, each in [0, 1] (default 0,0,0)")
+    g.add_argument("--no-shading", action="store_true", help="unlit colours")
+    g = p.add_argument_group("integration")
+    g.add_argument("--supersample", type=int, default=DEFAULT_SUPERSAMPLE, metavar="K",
+                   help=f"sample each pixel's footprint with K x K lines (default "
+                        f"{DEFAULT_SUPERSAMPLE})")
+    g.add_argument("--step", type=float, metavar="DZ",
+                   help="step in view depth, world units (default: opacity unit distance / 4; "
+                        "a quarter of the cell size in smaller cells)")
+    p.add_argument("--stats", metavar="FILE.json",
+                   help="write cells, skipped cells, step, lines, samples and seconds as JSON")
+    p.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
+    p.set_defaults(run=run)
+
+
+def _say(args, text: str) -> None:
+    if not args.quiet:
+        print(f"pbvr: {text}", file=sys.stderr, flush=True)
+
+
+def run(args) -> int:
+    from ..particle_file import is_particle_file
+
+    out = Path(args.output)
+    if out.suffix.lower() not in (".png", ".npy"):
+        raise OptionError(f"{out}: output must end in .png or .npy")
+    if args.stats and Path(args.stats).suffix.lower() != ".json":
+        raise OptionError(f"{args.stats}: --stats must name a .json file")
+    if args.input is not None and is_particle_file(args.input):
+        raise OptionError(f"{args.input}: a particle file; the reference integrates a mesh")
+    if not 1 <= args.supersample <= MAX_SUPERSAMPLE:
+        raise OptionError(f"--supersample must be in 1..{MAX_SUPERSAMPLE}, got {args.supersample}")
+    if args.step is not None and not args.step > 0:
+        raise OptionError(f"--step must be a positive length, got {args.step:g}")
+    size = options.size(args)
+    background = options.background(args)
+    tf = options.transfer(args)
+    kw = options.sampling_kwargs(args)
+    mesh = options.load_mesh(args)
+    if mesh.n_cells == 0:
+        raise MeshError(f"{mesh.source}: the mesh has no cells")
+    camera = options.camera(args, mesh)
+    _say(args, f"{mesh.source}: {mesh.n_cells:,} cells, {mesh.n_points:,} points; integrating "
+               f"{size[0]}x{size[1]} pixels with {args.supersample}x{args.supersample} lines each")
+    t0 = time.perf_counter()
+    image, stats = reference(mesh, args.field, tf, camera=camera, size=size,
+                             background=background, shading=not args.no_shading,
+                             scalar_range=kw["scalar_range"], particle_size=kw["particle_size"],
+                             unit_distance=kw["unit_distance"], projection=kw["projection"],
+                             supersample=args.supersample, step=args.step,
+                             threads=kw["threads"], return_stats=True)
+    seconds = time.perf_counter() - t0
+    _say(args, f"integrated in {seconds:.3f} s (step {stats['step']:.6g}, "
+               f"{stats['samples']:,} samples)")
+    api.save_image(out, image, force=args.force)
+    _say(args, f"wrote {out}")
+    if args.stats:
+        record = {"input": mesh.source, "width": size[0], "height": size[1], "seconds": seconds,
+                  **{k: (list(v) if isinstance(v, tuple) else v) for k, v in stats.items()}}
+        try:
+            Path(args.stats).write_text(json.dumps(record, indent=2) + "\n")
+        except OSError as e:
+            raise OptionError(f"{args.stats}: cannot write ({e.strerror or e})") from None
+    return 0
