@@ -261,7 +261,8 @@ pub fn sample(mesh: &Mesh, density: &DensityFunction, opts: &SamplingOptions) ->
 }
 
 /// Expected number of particles per member, `sum_cells V rho(S(centroid))`: the count the
-/// metropolis and uniform samplers draw on average, and an estimate for poisson. No sampling.
+/// metropolis and uniform samplers draw on average (plus the invalid cells they skip), and an
+/// estimate for poisson. No sampling.
 pub fn estimate_particles_per_member(mesh: &Mesh, density: &DensityFunction) -> f64 {
     let n = mesh.n_cells();
     // Summed per chunk, then in chunk order: the same value for any thread count.
@@ -274,13 +275,9 @@ pub fn estimate_particles_per_member(mesh: &Mesh, density: &DensityFunction) -> 
             for c in k * CHUNK..((k + 1) * CHUNK).min(n) {
                 let m = mesh.gather(c, &mut x, &mut s);
                 let (x, s) = (&x[..m], &s[..m]);
-                sum += crate::with_shape!(mesh.cell_type(c), S => {
-                    if cell::validity::<S>(x) == Validity::Valid {
-                        metropolis::expected_count::<S>(x, s, density)
-                    } else {
-                        0.0
-                    }
-                });
+                // Invalid cells count too (their |det J| volume): checking them would cost more
+                // than the estimate itself, and they are few.
+                sum += crate::with_shape!(mesh.cell_type(c), S => metropolis::expected_count::<S>(x, s, density));
             }
             sum
         })
