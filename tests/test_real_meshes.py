@@ -10,9 +10,9 @@ import pytest
 
 import pbvr
 
+#: The shared datasets beside the repository (../shared/data from its root).
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
-if not DATA.is_dir():  # a checkout beside shared/ (../shared/data from the repository root)
-    DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+needs_data = pytest.mark.skipif(not DATA.is_dir(), reason=f"{DATA} is not here")
 
 CASES = [
     ("plot3d_bluntfin/bluntfinxyz.bin", "density"),
@@ -55,12 +55,14 @@ def test_real_mesh_renders(name, field):
     assert (particles.positions <= np.asarray(hi) + 1e-4 * (np.asarray(hi) - lo).max()).all()
 
 
+@needs_data
 def test_wedges_of_real_files_are_valid():
     mesh = pbvr.read(DATA / "notch_fea" / "notch_stress_fixed.vtk")
     assert mesh.cell_type_counts()["WEDGE"] == 4
     assert pbvr.api.invalid_cells(mesh) == {"degenerate": 0, "inverted": 0}
 
 
+@needs_data
 def test_quadratic_cylinder_looks_like_its_linear_twin():
     quad = pbvr.read(DATA / "cylinder_quadratic_tets" / "CylinderQuadratic.vtk")
     lin = pbvr.read(DATA / "cylinder_quadratic_tets" / "CylinderLinear.vtk")
