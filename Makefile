@@ -7,6 +7,8 @@ PY      := $(VENV)/bin/python
 STAMP   := $(VENV)/.deps-installed
 CARGO   ?= cargo
 PYDEPS  := "maturin>=1.9,<2" "numpy>=1.24" "matplotlib>=3.7" "pillow>=9" "meshio>=5.3" "pytest>=7"
+# Only for the reader tests (XDMF and Exodus through meshio); pbvr itself does not need them.
+TESTDEPS := "h5py>=3" "netCDF4>=1.6"
 SOURCES := $(shell find crates python -name '*.rs' -o -name '*.py' -o -name Cargo.toml 2>/dev/null) Cargo.toml pyproject.toml
 BUILT   := $(VENV)/.built
 
@@ -23,7 +25,7 @@ $(PY):
 
 $(STAMP): $(PY) Makefile
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q $(PYDEPS)
+	$(PY) -m pip install -q $(PYDEPS) $(TESTDEPS)
 	touch $@
 
 $(BUILT): $(STAMP) $(SOURCES)
