@@ -221,3 +221,36 @@ fn edge_nodes_moved_along_straight_edges_keep_the_linear_volume() {
     let got = cell::volume::<QuadraticHexahedron>(&h);
     assert!((got - 3.0).abs() < 1e-12, "{got}");
 }
+
+/// The sampler's combined check (Bernstein positivity first) classifies cells exactly as the
+/// pointwise validity check does, and its bound is a valid |det J| bound, on the fixtures and on
+/// randomly perturbed copies of them, folded ones included.
+#[test]
+fn combined_validity_check_agrees_with_the_pointwise_one() {
+    fn agree<S: Shape>(x: &[Vec3], seed: u64) -> (usize, usize) {
+        let mut rng = Stream::new(seed, 0, 0);
+        let (mut valid, mut invalid) = (0, 0);
+        for k in 0..300 {
+            let amp = 0.02 + 0.6 * k as f64 / 300.0;
+            let y: Vec<Vec3> = x.iter().map(|p| [p[0] + amp * (rng.uniform() - 0.5), p[1] + amp * (rng.uniform() - 0.5), p[2] + amp * (rng.uniform() - 0.5)]).collect();
+            let (v, bound) = cell::validity_and_det_j_bound::<S>(&y);
+            assert_eq!(v, cell::validity::<S>(&y), "{:?} perturbed by {amp}", S::TYPE);
+            if v == Validity::Valid {
+                valid += 1;
+                let (_, hi) = det_j_range::<S>(&y, 2000, seed + k);
+                assert!(hi <= bound, "{:?}: sampled |det J| {hi} above the bound {bound}", S::TYPE);
+            } else {
+                invalid += 1;
+            }
+        }
+        (valid, invalid)
+    }
+    for (name, (valid, invalid)) in [
+        ("quadratic tetra", agree::<QuadraticTetra>(&quadratic_tetra(), 1)),
+        ("quadratic hexahedron", agree::<QuadraticHexahedron>(&quadratic_hexahedron(), 2)),
+        ("tetra", agree::<Tetra>(&tetra(), 3)),
+    ] {
+        // Both outcomes occur, so both branches of the check are exercised.
+        assert!(valid > 20 && invalid > 0 || name == "tetra", "{name}: {valid} valid, {invalid} invalid");
+    }
+}

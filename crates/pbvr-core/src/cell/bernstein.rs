@@ -216,12 +216,17 @@ impl Tensor<f64> {
 /// the Bernstein coefficients of `det J = X_r . (X_s x X_t)`, computed exactly (up to rounding)
 /// from the derivatives of `X` and the product rule, bound its absolute value.
 pub(crate) fn det_j_bound(map: &Tensor<Vec3>) -> f64 {
-    let (xr, xs, xt) = (map.derivative(0), map.derivative(1), map.derivative(2));
-    let st = product(&xs, &xt, crate::geometry::cross);
-    let det = product(&xr, &st, crate::geometry::dot);
     // Rounding: each coefficient is a short sum of products of the control points; a relative
     // margin of 1e-12 covers it for any cell that the validity check accepts.
-    det.max_abs() * (1.0 + 1e-12)
+    det_j(map).max_abs() * (1.0 + 1e-12)
+}
+
+/// The Bernstein coefficients of `det J = X_r . (X_s x X_t)` for a map `X` given by its
+/// Bernstein control points (exact up to rounding: derivatives and the product rule).
+pub(crate) fn det_j(map: &Tensor<Vec3>) -> Tensor<f64> {
+    let (xr, xs, xt) = (map.derivative(0), map.derivative(1), map.derivative(2));
+    let st = product(&xs, &xt, crate::geometry::cross);
+    product(&xr, &st, crate::geometry::dot)
 }
 
 #[cfg(test)]

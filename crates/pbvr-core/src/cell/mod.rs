@@ -144,6 +144,12 @@ pub trait Shape {
     fn quadrature() -> &'static [(Vec3, f64)];
     /// An upper bound of |det J| over the reference domain (proven, not sampled).
     fn det_j_bound(x: &[Vec3]) -> f64;
+    /// Lower and upper bounds `(lo, hi)` of det J over the reference domain (its extreme
+    /// Bernstein coefficients), for the types that compute them: `lo` above the validity
+    /// tolerance proves the cell valid without evaluating det J point by point.
+    fn det_j_range(_x: &[Vec3]) -> Option<(f64, f64)> {
+        None
+    }
     /// Bounds of the interpolated scalar over the cell. Shape functions that are non-negative
     /// and sum to one (linear and multilinear cells) give the nodal range; quadratic cells
     /// override this (their interpolant can leave the nodal range).
@@ -310,6 +316,20 @@ pub fn validity<S: Shape>(x: &[Vec3]) -> Validity {
     } else {
         Validity::Valid
     }
+}
+
+/// [`validity`] and a bound of |det J| together, as the sampler needs them: a cell whose det J
+/// is bounded below by the tolerance through [`Shape::det_j_range`] is valid (det J is then
+/// above the tolerance at the quadrature points too, so [`validity`] would agree), and its
+/// bound comes from the same coefficients; other cells take the pointwise check.
+pub fn validity_and_det_j_bound<S: Shape>(x: &[Vec3]) -> (Validity, f64) {
+    if let Some((lo, hi)) = S::det_j_range(x) {
+        let h = x[..S::NODES].iter().map(|&p| norm(sub(p, x[0]))).fold(0.0, f64::max);
+        if h.is_finite() && lo > 1e-12 * h * h * h {
+            return (Validity::Valid, lo.abs().max(hi.abs()) * (1.0 + 1e-12));
+        }
+    }
+    (validity::<S>(x), S::det_j_bound(x))
 }
 
 #[cfg(test)]

@@ -192,6 +192,10 @@ impl Shape for QuadraticHexahedron {
         bernstein::det_j_bound(&Self::bernstein(|i| x[i], |xi| super::world_from_local::<Self>(x, xi)))
     }
 
+    fn det_j_range(x: &[Vec3]) -> Option<(f64, f64)> {
+        Some(bernstein::det_j(&Self::bernstein(|i| x[i], |xi| super::world_from_local::<Self>(x, xi))).range())
+    }
+
     fn scalar_bounds(s: &[f64]) -> (f64, f64) {
         Self::bernstein(|i| s[i], |xi| super::interpolate::<Self>(s, xi)).range()
     }

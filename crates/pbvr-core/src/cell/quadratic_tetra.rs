@@ -131,7 +131,7 @@ impl Shape for QuadraticTetra {
     /// cubic Bernstein basis `3!/alpha! L^alpha` the coefficient of the multi-index `alpha` is the
     /// mean of `det(c_ru, c_sv, c_tw)` over the ordered triples `(u, v, w)` with that multiset;
     /// the 20 coefficients bound `|det J|`. Exact for straight-sided cells (all equal `6 V`).
-    fn det_j_bound(x: &[Vec3]) -> f64 {
+    fn det_j_range(x: &[Vec3]) -> Option<(f64, f64)> {
         let mut c = [[[0.0; 3]; 4]; 3]; // c[a][v]
         for v in 0..4 {
             let j = super::jacobian_and_local_gradient::<Self>(x, &[0.0; 10], NODES[v]).0;
@@ -152,8 +152,16 @@ impl Shape for QuadraticTetra {
                 }
             }
         }
-        let m = (0..64).filter(|&k| count[k] > 0).fold(0.0f64, |m, k| m.max((sum[k] / count[k] as f64).abs()));
-        m * (1.0 + 1e-12)
+        let (lo, hi) = (0..64)
+            .filter(|&k| count[k] > 0)
+            .map(|k| sum[k] / count[k] as f64)
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), c| (lo.min(c), hi.max(c)));
+        Some((lo, hi))
+    }
+
+    fn det_j_bound(x: &[Vec3]) -> f64 {
+        let (lo, hi) = Self::det_j_range(x).expect("computed for this type");
+        lo.abs().max(hi.abs()) * (1.0 + 1e-12)
     }
 
     fn scalar_bounds(s: &[f64]) -> (f64, f64) {

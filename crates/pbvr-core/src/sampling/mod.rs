@@ -91,6 +91,8 @@ pub(crate) struct CellSample<'a> {
     pub s: &'a [f64],
     pub cell_field: bool,
     pub id: u64,
+    /// An upper bound of |det J| over the cell (computed with its validity check).
+    pub j_max: f64,
     pub density: &'a DensityFunction,
     pub opts: &'a SamplingOptions,
 }
@@ -158,10 +160,12 @@ fn sample_chunk(mesh: &Mesh, cells: &[u32], density: &DensityFunction, opts: &Sa
             s: &s[..n],
             cell_field: mesh.is_cell_field(),
             id: mesh.cell_ids[c],
+            j_max: 0.0,
             density,
             opts,
         };
-        let validity = crate::with_shape!(ty, S => cell::validity::<S>(cs.x));
+        let (validity, j_max) = crate::with_shape!(ty, S => cell::validity_and_det_j_bound::<S>(cs.x));
+        let cs = CellSample { j_max, ..cs };
         match validity {
             Validity::Valid => {}
             Validity::Degenerate => {

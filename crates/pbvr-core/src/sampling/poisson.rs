@@ -38,7 +38,7 @@ pub(super) fn sample<S: Shape>(c: &CellSample, sink: &mut Sink) {
         return;
     }
     let affine = S::TYPE == crate::CellType::Tetra;
-    let j_max = S::det_j_bound(c.x);
+    let j_max = c.j_max;
     let lambda = rho_hat * j_max * S::REFERENCE_VOLUME;
     // In an affine cell det J is constant (no Jacobian factor in the acceptance) and the
     // gradient of a linear field is constant: encode its normal once.
