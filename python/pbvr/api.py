@@ -113,6 +113,7 @@ def _check_mesh(mesh: Mesh):
 
 
 def _core_mesh_args(mesh: Mesh, scalar, where):
+    """The mesh as the core takes it (one tuple; see MeshArrays in crates/pbvr-py)."""
     return (mesh.points, mesh.cell_types, mesh.offsets, mesh.connectivity, mesh.cell_ids,
             np.ascontiguousarray(scalar, dtype=np.float64), where == "cell")
 
@@ -157,7 +158,7 @@ def sample(mesh: Mesh, field: str | None = None, transfer: TransferFunction | No
     sigma, dt, subpixel = _parameters(mesh, particle_size, unit_distance, size, projection, subpixel)
     sigma /= subpixel
     expected = repetitions * _core.estimate_particles(
-        *_core_mesh_args(mesh, scalar, where), transfer.opacity_table, lo, hi, sigma, dt,
+        _core_mesh_args(mesh, scalar, where), (transfer.opacity_table, lo, hi, sigma, dt),
         int(threads))
     limit = _max_particles() if max_particles is None else int(max_particles)
     if expected > limit:
@@ -166,8 +167,9 @@ def sample(mesh: Mesh, field: str | None = None, transfer: TransferFunction | No
             f"({expected * ParticleSet.BYTES_PER_PARTICLE / 1e9:.3g} GB), more than the "
             f"{limit:.3g} that fit in memory; raise the particle size, lower the repetitions, "
             f"the opacity or the sub-pixel level")
-    out = _core.sample(*_core_mesh_args(mesh, scalar, where), transfer.opacity_table, lo, hi,
-                       sigma, dt, repetitions, sampler, int(seed) & (2**64 - 1), int(threads))
+    out = _core.sample(_core_mesh_args(mesh, scalar, where),
+                       (transfer.opacity_table, lo, hi, sigma, dt), repetitions, sampler,
+                       int(seed) & (2**64 - 1), int(threads))
     stats = out["stats"]
     skipped = {k: stats[k] for k in ("degenerate_cells", "inverted_cells")
                if stats[k]}
@@ -189,7 +191,7 @@ def invalid_cells(mesh: Mesh, threads: int = 0) -> dict:
     or det J negative or changing sign; docs/CONVENTIONS.md item 10)."""
     _check_mesh(mesh)
     zeros = np.zeros(mesh.n_points, dtype=np.float64)
-    degenerate, inverted = _core.invalid_cells(*_core_mesh_args(mesh, zeros, "point"), int(threads))
+    degenerate, inverted = _core.invalid_cells(_core_mesh_args(mesh, zeros, "point"), int(threads))
     return {"degenerate": degenerate, "inverted": inverted}
 
 
@@ -204,8 +206,8 @@ def estimate_particles(mesh: Mesh, field: str | None = None,
     transfer = transfer or TransferFunction()
     _, scalar, where, (lo, hi) = _scalar_and_range(mesh, field, scalar_range)
     sigma, dt, subpixel = _parameters(mesh, particle_size, unit_distance, size, projection, subpixel)
-    per_member = _core.estimate_particles(*_core_mesh_args(mesh, scalar, where),
-                                          transfer.opacity_table, lo, hi, sigma / subpixel, dt,
+    per_member = _core.estimate_particles(_core_mesh_args(mesh, scalar, where),
+                                          (transfer.opacity_table, lo, hi, sigma / subpixel, dt),
                                           int(threads))
     return per_member * int(repetitions)
 

@@ -70,7 +70,7 @@ def reference(mesh: Mesh, field: str | None = None, transfer: TransferFunction |
     bg = tuple(float(c) for c in background)
     shade = (bool(shading), 0.3, 0.7, 0.2, 20.0)
     image, stats = _core.reference_render(
-        *_core_mesh_args(mesh, scalar, where), transfer.opacity_table, lo, hi, sigma, dt,
+        _core_mesh_args(mesh, scalar, where), (transfer.opacity_table, lo, hi, sigma, dt),
         transfer.colour_table, camera._tuple(), width, height, bg, shade, supersample, step,
         int(threads))
     skipped = {k: stats[k] for k in ("degenerate_cells", "inverted_cells") if stats[k]}

@@ -28,58 +28,63 @@ fn slice<'a, T: numpy::Element>(a: &'a PyReadonlyArray1<'_, T>, what: &str) -> P
     a.as_slice().map_err(|_| option_error(format!("{what} must be a contiguous 1-D array")))
 }
 
-/// The mesh arrays as the core's borrowed view.
-#[allow(clippy::too_many_arguments)]
-fn mesh_view<'a>(
-    points: &'a PyReadonlyArray2<'_, f64>,
-    cell_types: &'a PyReadonlyArray1<'_, u8>,
-    offsets: &'a PyReadonlyArray1<'_, i64>,
-    connectivity: &'a PyReadonlyArray1<'_, i64>,
-    cell_ids: &'a PyReadonlyArray1<'_, u64>,
-    scalars: &'a PyReadonlyArray1<'_, f64>,
-    cell_field: bool,
-) -> PyResult<Mesh<'a>> {
-    let values = slice(scalars, "scalars")?;
-    let field = if cell_field { Field::Cell(values) } else { Field::Point(values) };
-    Mesh::new(
-        rows3(points, "points")?,
-        slice(cell_types, "cell_types")?,
-        slice(offsets, "offsets")?,
-        slice(connectivity, "connectivity")?,
-        slice(cell_ids, "cell_ids")?,
-        field,
-    )
-    .map_err(core_error)
+/// The mesh as Python passes it: `(points (n, 3) f64, cell_types u8, offsets i64,
+/// connectivity i64, cell_ids u64, scalars f64, scalars_on_cells bool)`.
+#[derive(FromPyObject)]
+struct MeshArrays<'py>(
+    PyReadonlyArray2<'py, f64>,
+    PyReadonlyArray1<'py, u8>,
+    PyReadonlyArray1<'py, i64>,
+    PyReadonlyArray1<'py, i64>,
+    PyReadonlyArray1<'py, u64>,
+    PyReadonlyArray1<'py, f64>,
+    bool,
+);
+
+impl MeshArrays<'_> {
+    /// The core's borrowed view of the arrays (checked once, in Mesh::new).
+    fn view(&self) -> PyResult<Mesh<'_>> {
+        let values = slice(&self.5, "scalars")?;
+        let field = if self.6 { Field::Cell(values) } else { Field::Point(values) };
+        Mesh::new(
+            rows3(&self.0, "points")?,
+            slice(&self.1, "cell_types")?,
+            slice(&self.2, "offsets")?,
+            slice(&self.3, "connectivity")?,
+            slice(&self.4, "cell_ids")?,
+            field,
+        )
+        .map_err(core_error)
+    }
+}
+
+/// The density as Python passes it: `(opacity table f32, smin, smax, sigma, dt)`.
+#[derive(FromPyObject)]
+struct DensityArgs<'py>(PyReadonlyArray1<'py, f32>, f64, f64, f64, f64);
+
+impl DensityArgs<'_> {
+    fn build(&self) -> PyResult<DensityFunction> {
+        DensityFunction::new(slice(&self.0, "opacity")?, self.1, self.2, self.3, self.4).map_err(core_error)
+    }
 }
 
 /// Sample a particle set. Returns a dict of numpy arrays (positions (n,3) float32, scalars
 /// float32, normals uint32 octahedral codes, member_offsets int64) and the sampling stats.
 #[pyfunction]
-#[pyo3(signature = (points, cell_types, offsets, connectivity, cell_ids, scalars, cell_field,
-                    opacity, smin, smax, sigma, dt, repetitions, sampler, seed, threads))]
+#[pyo3(signature = (mesh, density, repetitions, sampler, seed, threads))]
 #[allow(clippy::too_many_arguments)]
 fn sample<'py>(
     py: Python<'py>,
-    points: PyReadonlyArray2<'py, f64>,
-    cell_types: PyReadonlyArray1<'py, u8>,
-    offsets: PyReadonlyArray1<'py, i64>,
-    connectivity: PyReadonlyArray1<'py, i64>,
-    cell_ids: PyReadonlyArray1<'py, u64>,
-    scalars: PyReadonlyArray1<'py, f64>,
-    cell_field: bool,
-    opacity: PyReadonlyArray1<'py, f32>,
-    smin: f64,
-    smax: f64,
-    sigma: f64,
-    dt: f64,
+    mesh: MeshArrays<'py>,
+    density: DensityArgs<'py>,
     repetitions: u32,
     sampler: &str,
     seed: u64,
     threads: usize,
 ) -> PyResult<Bound<'py, PyDict>> {
     let sampler: Sampler = sampler.parse().map_err(core_error)?;
-    let mesh = mesh_view(&points, &cell_types, &offsets, &connectivity, &cell_ids, &scalars, cell_field)?;
-    let density = DensityFunction::new(slice(&opacity, "opacity")?, smin, smax, sigma, dt).map_err(core_error)?;
+    let mesh = mesh.view()?;
+    let density = density.build()?;
     let opts = SamplingOptions { sampler, repetitions, seed };
     let (set, stats) = py
         .detach(|| pbvr_core::with_threads(threads, || pbvr_core::sample(&mesh, &density, &opts)))
@@ -112,27 +117,16 @@ fn sample<'py>(
 
 /// Expected particles per member, `sum_cells V rho(S(centroid))`, without sampling.
 #[pyfunction]
-#[pyo3(signature = (points, cell_types, offsets, connectivity, cell_ids, scalars, cell_field,
-                    opacity, smin, smax, sigma, dt, threads))]
+#[pyo3(signature = (mesh, density, threads))]
 #[allow(clippy::too_many_arguments)]
 fn estimate_particles<'py>(
     py: Python<'py>,
-    points: PyReadonlyArray2<'py, f64>,
-    cell_types: PyReadonlyArray1<'py, u8>,
-    offsets: PyReadonlyArray1<'py, i64>,
-    connectivity: PyReadonlyArray1<'py, i64>,
-    cell_ids: PyReadonlyArray1<'py, u64>,
-    scalars: PyReadonlyArray1<'py, f64>,
-    cell_field: bool,
-    opacity: PyReadonlyArray1<'py, f32>,
-    smin: f64,
-    smax: f64,
-    sigma: f64,
-    dt: f64,
+    mesh: MeshArrays<'py>,
+    density: DensityArgs<'py>,
     threads: usize,
 ) -> PyResult<f64> {
-    let mesh = mesh_view(&points, &cell_types, &offsets, &connectivity, &cell_ids, &scalars, cell_field)?;
-    let density = DensityFunction::new(slice(&opacity, "opacity")?, smin, smax, sigma, dt).map_err(core_error)?;
+    let mesh = mesh.view()?;
+    let density = density.build()?;
     py.detach(|| pbvr_core::with_threads(threads, || pbvr_core::sampling::estimate_particles_per_member(&mesh, &density)))
         .map_err(core_error)
 }
@@ -141,16 +135,10 @@ fn estimate_particles<'py>(
 #[pyfunction]
 fn invalid_cells<'py>(
     py: Python<'py>,
-    points: PyReadonlyArray2<'py, f64>,
-    cell_types: PyReadonlyArray1<'py, u8>,
-    offsets: PyReadonlyArray1<'py, i64>,
-    connectivity: PyReadonlyArray1<'py, i64>,
-    cell_ids: PyReadonlyArray1<'py, u64>,
-    scalars: PyReadonlyArray1<'py, f64>,
-    cell_field: bool,
+    mesh: MeshArrays<'py>,
     threads: usize,
 ) -> PyResult<(u64, u64)> {
-    let mesh = mesh_view(&points, &cell_types, &offsets, &connectivity, &cell_ids, &scalars, cell_field)?;
+    let mesh = mesh.view()?;
     py.detach(|| pbvr_core::with_threads(threads, || pbvr_core::sampling::invalid_cells(&mesh))).map_err(core_error)
 }
 
@@ -250,24 +238,13 @@ fn render<'py>(
 /// The reference image (the emission-absorption integral PBVR converges to): returns a
 /// (height, width, 3) float32 array and a dict of stats.
 #[pyfunction]
-#[pyo3(signature = (points, cell_types, offsets, connectivity, cell_ids, scalars, cell_field,
-                    opacity, smin, smax, sigma, dt, colour_table, camera, width, height,
+#[pyo3(signature = (mesh, density, colour_table, camera, width, height,
                     background, shading, supersample, step, threads))]
 #[allow(clippy::too_many_arguments)]
 fn reference_render<'py>(
     py: Python<'py>,
-    points: PyReadonlyArray2<'py, f64>,
-    cell_types: PyReadonlyArray1<'py, u8>,
-    offsets: PyReadonlyArray1<'py, i64>,
-    connectivity: PyReadonlyArray1<'py, i64>,
-    cell_ids: PyReadonlyArray1<'py, u64>,
-    scalars: PyReadonlyArray1<'py, f64>,
-    cell_field: bool,
-    opacity: PyReadonlyArray1<'py, f32>,
-    smin: f64,
-    smax: f64,
-    sigma: f64,
-    dt: f64,
+    mesh: MeshArrays<'py>,
+    density: DensityArgs<'py>,
     colour_table: PyReadonlyArray2<'py, f32>,
     camera: CameraTuple,
     width: u32,
@@ -278,8 +255,9 @@ fn reference_render<'py>(
     step: Option<f64>,
     threads: usize,
 ) -> PyResult<(Bound<'py, numpy::PyArray3<f32>>, Bound<'py, PyDict>)> {
-    let mesh = mesh_view(&points, &cell_types, &offsets, &connectivity, &cell_ids, &scalars, cell_field)?;
-    let density = DensityFunction::new(slice(&opacity, "opacity")?, smin, smax, sigma, dt).map_err(core_error)?;
+    let mesh = mesh.view()?;
+    let density = density.build()?;
+    let (smin, smax) = density.scalar_range();
     let colours = ColourMap { table: rows3(&colour_table, "colour_table")?, smin, smax };
     let opts = pbvr_core::ReferenceOptions {
         width,
