@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 from pathlib import Path
 
 from .. import api
@@ -71,6 +72,29 @@ def add_sampling(p: argparse.ArgumentParser) -> None:
                    default="perspective", help="default perspective")
     g.add_argument("--threads", type=int, default=None, metavar="N",
                    help=f"worker threads (default: ${THREADS_ENV}, else all cores)")
+
+
+def add_view(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("view")
+    g.add_argument("--camera", metavar="FILE.json",
+                   help="VTK-style camera: position, focal_point, view_up, view_angle or "
+                        "parallel_scale, parallel_projection")
+    g.add_argument("--azimuth", type=float, default=0.0, metavar="DEG",
+                   help="rotate the camera about the view-up axis through the focal point")
+    g.add_argument("--elevation", type=float, default=0.0, metavar="DEG",
+                   help="rotate the camera about the horizontal axis through the focal point")
+    g.add_argument("--zoom", type=float, default=1.0,
+                   help="magnify by this factor (particles keep their size; >1 gives larger "
+                        "footprints)")
+    g.add_argument("--background", default="0,0,0", metavar="R,G,B",
+                   help="background colour, each in [0, 1] (default 0,0,0)")
+    g.add_argument("--no-shading", action="store_true", help="unlit colours")
+
+
+def say(args, text: str) -> None:
+    """Progress on stderr, unless --quiet."""
+    if not args.quiet:
+        print(f"pbvr: {text}", file=sys.stderr, flush=True)
 
 
 def threads(args) -> int:

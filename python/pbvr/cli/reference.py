@@ -4,7 +4,6 @@ integral that ``pbvr render`` with the same options converges to (pbvr.reference
 from __future__ import annotations
 
 import json
-import sys
 import time
 from pathlib import Path
 
@@ -30,18 +29,7 @@ def add_parser(sub) -> None:
                    help="replace OUT even if it is not an image pbvr wrote")
     options.add_transfer(p)
     options.add_sampling(p)
-    g = p.add_argument_group("view")
-    g.add_argument("--camera", metavar="FILE.json",
-                   help="VTK-style camera: position, focal_point, view_up, view_angle or "
-                        "parallel_scale, parallel_projection")
-    g.add_argument("--azimuth", type=float, default=0.0, metavar="DEG",
-                   help="rotate the camera about the view-up axis through the focal point")
-    g.add_argument("--elevation", type=float, default=0.0, metavar="DEG",
-                   help="rotate the camera about the horizontal axis through the focal point")
-    g.add_argument("--zoom", type=float, default=1.0, help="magnify by this factor")
-    g.add_argument("--background", default="0,0,0", metavar="R,G,B",
-                   help="background colour, each in [0, 1] (default 0,0,0)")
-    g.add_argument("--no-shading", action="store_true", help="unlit colours")
+    options.add_view(p)
     g = p.add_argument_group("integration")
     g.add_argument("--supersample", type=int, default=DEFAULT_SUPERSAMPLE, metavar="K",
                    help=f"sample each pixel's footprint with K x K lines (default "
@@ -53,11 +41,6 @@ def add_parser(sub) -> None:
                    help="write cells, skipped cells, step, lines, samples and seconds as JSON")
     p.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(run=run)
-
-
-def _say(args, text: str) -> None:
-    if not args.quiet:
-        print(f"pbvr: {text}", file=sys.stderr, flush=True)
 
 
 def run(args) -> int:
@@ -82,7 +65,7 @@ def run(args) -> int:
     if mesh.n_cells == 0:
         raise MeshError(f"{mesh.source}: the mesh has no cells")
     camera = options.camera(args, mesh)
-    _say(args, f"{mesh.source}: {mesh.n_cells:,} cells, {mesh.n_points:,} points; integrating "
+    options.say(args, f"{mesh.source}: {mesh.n_cells:,} cells, {mesh.n_points:,} points; integrating "
                f"{size[0]}x{size[1]} pixels with {args.supersample}x{args.supersample} lines each")
     t0 = time.perf_counter()
     image, stats = reference(mesh, args.field, tf, camera=camera, size=size,
@@ -92,10 +75,10 @@ def run(args) -> int:
                              supersample=args.supersample, step=args.step,
                              threads=kw["threads"], return_stats=True)
     seconds = time.perf_counter() - t0
-    _say(args, f"integrated in {seconds:.3f} s (step {stats['step']:.6g}, "
+    options.say(args, f"integrated in {seconds:.3f} s (step {stats['step']:.6g}, "
                f"{stats['samples']:,} samples)")
     api.save_image(out, image, force=args.force)
-    _say(args, f"wrote {out}")
+    options.say(args, f"wrote {out}")
     if args.stats:
         record = {"input": mesh.source, "width": size[0], "height": size[1], "seconds": seconds,
                   **{k: (list(v) if isinstance(v, tuple) else v) for k, v in stats.items()}}

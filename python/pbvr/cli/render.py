@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import resource
-import sys
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -50,30 +49,12 @@ def add_parser(sub) -> None:
     options.add_transfer(p)
     options.add_sampling(p)
     p.set_defaults(**{dest: None for dest in _SAMPLING_DEFAULTS})
-    g = p.add_argument_group("view")
-    g.add_argument("--camera", metavar="FILE.json",
-                   help="VTK-style camera: position, focal_point, view_up, view_angle or "
-                        "parallel_scale, parallel_projection")
-    g.add_argument("--azimuth", type=float, default=0.0, metavar="DEG",
-                   help="rotate the camera about the view-up axis through the focal point")
-    g.add_argument("--elevation", type=float, default=0.0, metavar="DEG",
-                   help="rotate the camera about the horizontal axis through the focal point")
-    g.add_argument("--zoom", type=float, default=1.0,
-                   help="magnify by this factor (particles keep their size; >1 gives larger "
-                        "footprints)")
-    g.add_argument("--background", default="0,0,0", metavar="R,G,B",
-                   help="background colour, each in [0, 1] (default 0,0,0)")
-    g.add_argument("--no-shading", action="store_true", help="unlit colours")
+    options.add_view(p)
     p.add_argument("--stats", metavar="FILE.json",
                    help="write cells, particles, particle_bytes, sampling_seconds, "
                         "render_seconds and peak_rss_bytes as JSON")
     p.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(run=run)
-
-
-def _say(args, text: str) -> None:
-    if not args.quiet:
-        print(f"pbvr: {text}", file=sys.stderr, flush=True)
 
 
 def run(args) -> int:
@@ -105,23 +86,23 @@ def run(args) -> int:
         raise MeshError(f"{mesh.source}: the mesh has no cells")
     camera = options.camera(args, mesh)
     counts = ", ".join(f"{name} {n:,}" for name, n in mesh.cell_type_counts().items())
-    _say(args, f"{mesh.source}: {mesh.n_cells:,} cells ({counts}), {mesh.n_points:,} points")
-    _say(args, f"sampling {kw['repetitions']} member(s) with {args.sampler} ...")
+    options.say(args, f"{mesh.source}: {mesh.n_cells:,} cells ({counts}), {mesh.n_points:,} points")
+    options.say(args, f"sampling {kw['repetitions']} member(s) with {args.sampler} ...")
     t0 = time.perf_counter()
     particles = api.sample(mesh, args.field, tf, sampler=args.sampler, seed=args.seed, **kw)
     t_sample = time.perf_counter() - t0
     rate = len(particles) / t_sample / 1e6 if t_sample > 0 else 0.0
-    _say(args, f"sampled {len(particles):,} particles ({particles.nbytes / 1e6:,.1f} MB, field "
+    options.say(args, f"sampled {len(particles):,} particles ({particles.nbytes / 1e6:,.1f} MB, field "
                f"{particles.options['field']} in [{particles.scalar_range[0]:.6g}, "
                f"{particles.scalar_range[1]:.6g}]) in {t_sample:.3f} s ({rate:.1f} M/s)")
     t0 = time.perf_counter()
     image = api.render(particles, tf, camera=camera, size=size, background=background,
                        shading=not args.no_shading, threads=kw["threads"])
     t_render = time.perf_counter() - t0
-    _say(args, f"rendered {size[0]}x{size[1]} in {t_render:.3f} s "
+    options.say(args, f"rendered {size[0]}x{size[1]} in {t_render:.3f} s "
                f"({len(particles) / max(t_render, 1e-9) / 1e6:.1f} M particles/s)")
     api.save_image(out, image, force=args.force)
-    _say(args, f"wrote {out}")
+    options.say(args, f"wrote {out}")
     _export_ply(args, particles)
     if args.stats:
         stats = {
@@ -155,7 +136,7 @@ def run(args) -> int:
 def _export_ply(args, particles) -> None:
     if args.export_ply:
         path = particle_file.export_ply(args.export_ply, particles, force=args.force)
-        _say(args, f"wrote {path}")
+        options.say(args, f"wrote {path}")
 
 
 def _colours(args, particles) -> TransferFunction:
@@ -183,7 +164,7 @@ def _render_particle_file(args, out: Path) -> int:
         raise OptionError(f"{args.input}: the file records no bounds; give --camera")
     camera = options.camera(args, particles.options.get("bounds"))
     o = particles.options
-    _say(args, f"{args.input}: {len(particles):,} particles ({particles.nbytes / 1e6:,.1f} MB), "
+    options.say(args, f"{args.input}: {len(particles):,} particles ({particles.nbytes / 1e6:,.1f} MB), "
                f"{particles.repetitions} member(s), field {o.get('field')} in "
                f"[{particles.scalar_range[0]:.6g}, {particles.scalar_range[1]:.6g}], sampled "
                f"with {o.get('sampler', '?')} (seed {o.get('seed', '?')}); read in "
@@ -194,10 +175,10 @@ def _render_particle_file(args, out: Path) -> int:
     image = api.render(shown, tf, camera=camera, size=size, background=background,
                        shading=not args.no_shading, threads=threads)
     t_render = time.perf_counter() - t0
-    _say(args, f"rendered {size[0]}x{size[1]} in {t_render:.3f} s "
+    options.say(args, f"rendered {size[0]}x{size[1]} in {t_render:.3f} s "
                f"({len(particles) / max(t_render, 1e-9) / 1e6:.1f} M particles/s)")
     api.save_image(out, image, force=args.force)
-    _say(args, f"wrote {out}")
+    options.say(args, f"wrote {out}")
     _export_ply(args, particles)
     if args.stats:
         stats = {

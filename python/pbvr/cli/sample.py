@@ -7,7 +7,6 @@ size, and gives the image ``pbvr render INPUT`` gives with the same options.
 
 from __future__ import annotations
 
-import sys
 import time
 
 from .. import api, particle_file
@@ -39,11 +38,6 @@ def add_parser(sub) -> None:
     p.set_defaults(run=run)
 
 
-def _say(args, text: str) -> None:
-    if not args.quiet:
-        print(f"pbvr: {text}", file=sys.stderr, flush=True)
-
-
 def run(args) -> int:
     # Check the cheap options, and that the outputs may be written, before the expensive work.
     out = particle_file.check_output(args.output, particle_file.SUFFIX, force=args.force)
@@ -57,21 +51,21 @@ def run(args) -> int:
     if mesh.n_cells == 0:
         raise MeshError(f"{mesh.source}: the mesh has no cells")
     counts = ", ".join(f"{name} {n:,}" for name, n in mesh.cell_type_counts().items())
-    _say(args, f"{mesh.source}: {mesh.n_cells:,} cells ({counts}), {mesh.n_points:,} points")
-    _say(args, f"sampling {kw['repetitions']} member(s) with {args.sampler} ...")
+    options.say(args, f"{mesh.source}: {mesh.n_cells:,} cells ({counts}), {mesh.n_points:,} points")
+    options.say(args, f"sampling {kw['repetitions']} member(s) with {args.sampler} ...")
     t0 = time.perf_counter()
     particles = api.sample(mesh, args.field, tf, sampler=args.sampler, seed=args.seed, **kw)
     t_sample = time.perf_counter() - t0
     rate = len(particles) / t_sample / 1e6 if t_sample > 0 else 0.0
-    _say(args, f"sampled {len(particles):,} particles ({particles.nbytes / 1e6:,.1f} MB, field "
+    options.say(args, f"sampled {len(particles):,} particles ({particles.nbytes / 1e6:,.1f} MB, field "
                f"{particles.options['field']} in [{particles.scalar_range[0]:.6g}, "
                f"{particles.scalar_range[1]:.6g}]) in {t_sample:.3f} s ({rate:.1f} M/s)")
     particles.options["opacity"] = args.opacity if args.opacity is not None else \
         [list(p) for p in tf.opacity_points]
     particles.options["colormap"] = args.colormap or DEFAULT_COLORMAP
     particle_file.save_particles(out, particles, force=args.force)
-    _say(args, f"wrote {out}")
+    options.say(args, f"wrote {out}")
     if ply is not None:
         particle_file.export_ply(ply, particles, force=args.force)
-        _say(args, f"wrote {ply}")
+        options.say(args, f"wrote {ply}")
     return 0
