@@ -248,17 +248,10 @@ def save_image(path, image: np.ndarray, *, force: bool = False) -> Path:
     """
     from PIL import Image, PngImagePlugin
 
-    path = Path(path)
+    from .output import check_output
+
+    path = check_output(path, (".png", ".npy"), _written_by_pbvr, what="output", force=force)
     suffix = path.suffix.lower()
-    if suffix not in (".png", ".npy"):
-        raise OptionError(f"{path}: output must end in .png or .npy")
-    if path.is_dir():
-        raise OptionError(f"{path}: is a directory")
-    if path.exists() and not force and not _written_by_pbvr(path):
-        raise OptionError(f"{path}: exists and was not written by pbvr; use --force to replace it")
-    parent = path.parent if str(path.parent) else Path(".")
-    if not parent.is_dir():
-        raise OptionError(f"{path}: directory {parent} does not exist")
     try:
         if suffix == ".npy":
             np.save(path, np.asarray(image, dtype=np.float32))

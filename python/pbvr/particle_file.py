@@ -95,6 +95,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import FormatError, OptionError
+from .output import check_output as check_output_rule
 from .particles import ParticleSet
 
 MAGIC = b"PBVRPART"
@@ -158,17 +159,8 @@ def _written_by_pbvr(path: Path) -> bool:
 def check_output(path, suffix: str, *, force: bool = False) -> Path:
     """``path`` as an output of type ``suffix`` (``.pbvr`` or ``.ply``): the suffix matches, the
     directory exists, and an existing file is one pbvr wrote (unless ``force``)."""
-    path = Path(path)
-    if path.suffix.lower() != suffix:
-        kind = "a particle file" if suffix == SUFFIX else "a PLY point cloud"
-        raise OptionError(f"{path}: {kind} must end in {suffix}")
-    if path.is_dir():
-        raise OptionError(f"{path}: is a directory")
-    if path.exists() and not force and not _written_by_pbvr(path):
-        raise OptionError(f"{path}: exists and was not written by pbvr; use --force to replace it")
-    parent = path.parent if str(path.parent) else Path(".")
-    if not parent.is_dir():
-        raise OptionError(f"{path}: directory {parent} does not exist")
+    kind = "a particle file" if suffix == SUFFIX else "a PLY point cloud"
+    path = check_output_rule(path, (suffix,), _written_by_pbvr, what=kind, force=force)
     return path
 
 
