@@ -8,7 +8,7 @@
 //! exactly.
 
 use super::{CellType, Shape};
-use crate::geometry::{norm, sub, Vec3};
+use crate::geometry::Vec3;
 
 pub struct Hexahedron;
 
@@ -22,13 +22,6 @@ pub const NODES: [[f64; 3]; 8] = [
     [1.0, 0.0, 1.0],
     [1.0, 1.0, 1.0],
     [0.0, 1.0, 1.0],
-];
-
-/// The four edges along each local axis, as (start, end) node pairs.
-const EDGES: [[(usize, usize); 4]; 3] = [
-    [(0, 1), (3, 2), (4, 5), (7, 6)],
-    [(0, 3), (1, 2), (4, 7), (5, 6)],
-    [(0, 4), (1, 5), (2, 6), (3, 7)],
 ];
 
 const G0: f64 = 0.5 - 0.288_675_134_594_812_9; // 0.5 -+ 0.5 / sqrt(3)
@@ -99,14 +92,20 @@ impl Shape for Hexahedron {
         &QUAD
     }
 
-    /// Hadamard's inequality: |det J| <= |dX/dr| |dX/ds| |dX/dt|. Each column `dX/dr` is a
-    /// convex (bilinear) combination of the four edge vectors along r, so its length is at most
-    /// the longest of them. Exact for parallelepipeds with orthogonal edges.
+    /// Bernstein bound: the trilinear map's control points are its nodes, so the Bernstein
+    /// coefficients of `det J` (degree (2, 2, 2)), computed exactly by the product rule, bound
+    /// `|det J|`. Exact for parallelepipeds (det J constant); tighter than Hadamard's
+    /// inequality on the product of the longest edges for sheared cells.
     fn det_j_bound(x: &[Vec3]) -> f64 {
-        EDGES
-            .iter()
-            .map(|axis| axis.iter().map(|&(a, b)| norm(sub(x[b], x[a]))).fold(0.0, f64::max))
-            .product()
+        let (lo, hi) = Self::det_j_range(x).expect("computed for this type");
+        lo.abs().max(hi.abs()) * (1.0 + 1e-12)
+    }
+
+    fn det_j_range(x: &[Vec3]) -> Option<(f64, f64)> {
+        // Node (i, j, k) of the unit cube is VTK node NODE_OF[i + 2 j + 4 k].
+        const NODE_OF: [usize; 8] = [0, 1, 3, 2, 4, 5, 7, 6];
+        let map = super::bernstein::Tensor::from_fn([1, 1, 1], |g| x[NODE_OF[g[0] + 2 * g[1] + 4 * g[2]]]);
+        Some(super::bernstein::det_j(&map).range())
     }
 }
 
@@ -183,6 +182,6 @@ mod tests {
             assert!(det_j::<Hexahedron>(&x, xi).abs() <= bound);
         }
         let cube: Vec<Vec3> = NODES.iter().map(|c| [2.0 * c[0], 3.0 * c[1], 0.5 * c[2]]).collect();
-        assert!((Hexahedron::det_j_bound(&cube) - 3.0).abs() < 1e-14);
+        assert!((Hexahedron::det_j_bound(&cube) - 3.0).abs() < 1e-11);
     }
 }
