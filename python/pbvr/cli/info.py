@@ -57,6 +57,12 @@ def run(args) -> int:
         lines.append(f"  invalid cells (skipped when rendering): {bad['degenerate']:,} degenerate, "
                      f"{bad['inverted']:,} inverted")
     lines.append(f"  points: {mesh.n_points:,}")
+    meta = getattr(mesh, "metadata", None) or {}
+    if meta.get("time_steps"):
+        lines.append(f"  time steps: {meta['time_steps']} (fields of step {meta['time_step']}, "
+                     f"t = {meta['time']:.6g}; choose with --time-step)")
+    if getattr(mesh, "pieces", None):
+        lines.append(f"  pieces: {mesh.pieces}")
     lo, hi = mesh.bounds()
     lines.append("  bounds: " + "  ".join(f"{a}=[{_fmt(l)}, {_fmt(h)}]"
                                           for a, l, h in zip("xyz", lo, hi)))

@@ -27,6 +27,8 @@ def add_input(p: argparse.ArgumentParser) -> None:
                         "a directory or a quoted glob ('out_*.vtu'); for render, also a .pbvr "
                         "particle file. Default: the built-in NASA Blunt Fin sample")
     p.add_argument("--q", metavar="QFILE", help="PLOT3D Q (solution) file for INPUT")
+    p.add_argument("--time-step", type=int, metavar="N",
+                   help="time step of an Exodus II file, from 0 (default: the last; -1 too)")
     p.add_argument("--tetrahedra", action="store_true",
                    help="split structured hexahedra into 6 tetrahedra each (along the diagonal "
                         "from local node 0 to 6; conforming between neighbours)")
@@ -117,7 +119,8 @@ def load_mesh(args):
         if args.q:
             raise OptionError("--q needs an INPUT grid")
         return api.sample_mesh(tetrahedra=args.tetrahedra)
-    return io.read(Path(args.input), q=args.q, tetrahedra=args.tetrahedra)
+    return io.read(Path(args.input), q=args.q, tetrahedra=args.tetrahedra,
+                   time_step=getattr(args, "time_step", None))
 
 
 def transfer(args) -> TransferFunction:

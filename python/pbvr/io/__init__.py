@@ -65,17 +65,21 @@ def _read_inp(path: Path) -> Mesh:
                       f"nor an Abaqus input file ('*' keywords)")
 
 
-def read(path, *, q=None, tetrahedra: bool = False) -> Mesh:
+def read(path, *, q=None, tetrahedra: bool = False, time_step: int | None = None) -> Mesh:
     """Read the mesh in ``path``.
 
     PLOT3D grids (``.xyz .bin .x .g .p3d``) take their Q solution from ``q`` or, when ``q`` is
     not given, from the sibling file named like the grid with ``xyz`` replaced by ``q``
     (``bluntfinxyz.bin`` -> ``bluntfinq.bin``) if it exists.
 
+    ``time_step`` picks a step of an Exodus II file (default: the last; :mod:`.exodus`).
+
     A ``.pvtu`` file, a directory of piece files or a glob pattern (``"out_*.vtu"``) gives the
     pieces joined into one mesh, with their global cell ids (:mod:`.pieces`).
     """
     path = Path(path)
+    if time_step is not None and path.suffix.lower() not in (".e", ".exo", ".ex2"):
+        raise OptionError(f"{path}: a time step applies to Exodus II files only")
     if is_multi_piece(path):
         if q is not None or tetrahedra:
             raise OptionError(f"{path}: a Q solution file and splitting into tetrahedra apply "
@@ -105,6 +109,9 @@ def read(path, *, q=None, tetrahedra: bool = False) -> Mesh:
             mesh = _read_inp(path)
         else:
             mesh = read_meshio(path)
+            if ext in (".e", ".exo", ".ex2"):
+                from .exodus import select_time_step
+                mesh = select_time_step(mesh, path, -1 if time_step is None else int(time_step))
         warn_skipped(mesh)
         return adopt_global_ids(mesh)
     if q is None and "xyz" in path.name:

@@ -149,7 +149,8 @@ def read_meshio(path, file_format: str | None = None) -> Mesh:
         raise FormatError(f"{path}: cannot read as {fmt} ({what}: {one_line(e)})") from None
     for line in captured.getvalue().splitlines():
         line = " ".join(line.split())
-        if line:
+        # Exodus time steps are read by pbvr.io.exodus, not skipped.
+        if line and not (fmt == "exodus" and "Skipping some time data" in line):
             _warn(f"{path}: meshio: {line[:200]}", stacklevel=3)
     orders = dict(MESHIO_TO_VTK)
     if fmt == "exodus":
