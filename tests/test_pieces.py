@@ -365,3 +365,32 @@ def test_cli_missing_piece_is_one_line(capfd, two_pieces):
     lines = err.splitlines()
     assert len(lines) == 1 and lines[0].startswith("pbvr: error: ")
     assert str(pvtu) in lines[0] and "gone.vtu" in lines[0]
+
+
+# --- sampling piece by piece ------------------------------------------------------------------
+
+def test_sampling_piece_by_piece_gives_the_particles_of_the_whole(whole, shuffled):
+    """pbvr.sample_pieces holds one piece at a time and gives, member by member, the same set
+    of particles as sampling the joined mesh, hence the same image, bit for bit."""
+    field = fields(whole)[0]
+    tf = pbvr.TransferFunction("viridis", "0:0.02,1:0.3")
+    kw = dict(repetitions=5, seed=7, size=SIZE)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", pbvr.PbvrWarning)
+        joined = pbvr.sample(whole[1], field, tf, **kw)
+        pieces = pbvr.api.sample_pieces(lambda: pbvr.read_pieces(shuffled), field, tf, **kw)
+    assert pieces.options["pieces"] == N_PIECES
+    np.testing.assert_array_equal(pieces.member_offsets, joined.member_offsets)
+    assert pieces.sigma == joined.sigma and pieces.scalar_range == joined.scalar_range
+
+    def rows(p, m):
+        r = p.member(m)
+        table = np.column_stack([p.positions[r].view(np.uint32), p.scalars[r].view(np.uint32),
+                                 p.normal_codes[r]])
+        return table[np.lexsort(table.T[::-1])]
+
+    for m in range(5):
+        np.testing.assert_array_equal(rows(pieces, m), rows(joined, m))
+    cam = pbvr.Camera.default(whole[1]).orbit(30, 20)
+    np.testing.assert_array_equal(pbvr.render(pieces, tf, camera=cam, size=SIZE),
+                                  pbvr.render(joined, tf, camera=cam, size=SIZE))

@@ -6,7 +6,7 @@ samplers that every part shares.
 
 from .api import (DEFAULT_REPETITIONS, DEFAULT_SIZE, PbvrWarning, default_particle_size,
                   default_unit_distance, estimate_particles, render, sample, sample_mesh,
-                  save_image)
+                  sample_pieces, save_image)
 from .camera import Camera
 from .errors import FieldError, FormatError, MeshError, OptionError, PbvrError
 from .io import read, read_pieces
@@ -24,5 +24,5 @@ __all__ = [
     "Mesh", "MeshError", "OptionError", "ParticleSet", "PbvrError", "PbvrWarning",
     "TransferFunction", "default_particle_size", "default_unit_distance", "estimate_particles",
     "export_ply", "load_particles", "metrics", "read", "read_pieces", "reference", "render",
-    "sample", "sample_mesh", "save_image", "save_particles",
+    "sample", "sample_mesh", "sample_pieces", "save_image", "save_particles",
 ]

@@ -20,7 +20,7 @@ import numpy as np
 
 from . import _core
 from .camera import Camera, bounds_centre
-from .errors import FieldError, OptionError
+from .errors import FieldError, MeshError, OptionError
 from .mesh import Mesh
 from .particles import ParticleSet
 from .transfer import TransferFunction
@@ -288,3 +288,104 @@ def sample_mesh(tetrahedra: bool = True) -> Mesh:
     mesh = read_plot3d(here / "bluntfinxyz.bin", here / "bluntfinq.bin", tetrahedra=tetrahedra)
     mesh.source = "bluntfin (built-in sample)"
     return mesh
+
+
+class PiecesSummary:
+    """One pass over the pieces of a mesh (holding one piece at a time): cell and point counts,
+    bounds and the range of a field, which fix the defaults (particle size, unit distance,
+    scalar range, camera) for sampling the pieces one by one."""
+
+    def __init__(self, pieces, field: str | None = None, source: str = "<pieces>"):
+        self.source = source
+        self.n_cells = self.n_points = self.pieces = 0
+        self._counts: dict = {}
+        self.field = field
+        lo = np.full(3, np.inf)
+        hi = np.full(3, -np.inf)
+        smin, smax = np.inf, -np.inf
+        for piece in pieces:
+            self.pieces += 1
+            self.n_cells += piece.n_cells
+            self.n_points += piece.n_points
+            for name, n in piece.cell_type_counts().items():
+                self._counts[name] = self._counts.get(name, 0) + n
+            if piece.n_cells:
+                a, b = piece.bounds()
+                lo, hi = np.minimum(lo, a), np.maximum(hi, b)
+                if self.field is None:
+                    self.field = default_field(piece)
+                values, _ = piece.scalar(self.field)
+                if values.size:
+                    smin, smax = min(smin, float(values.min())), max(smax, float(values.max()))
+        if self.n_cells == 0:
+            raise MeshError(f"{source}: the pieces hold no cells")
+        self._bounds = (lo, hi)
+        self.scalar_range = (smin, smax)
+
+    def bounds(self):
+        return self._bounds
+
+    def cell_type_counts(self) -> dict:
+        return dict(self._counts)
+
+
+def sample_pieces(pieces, field: str | None = None, transfer: TransferFunction | None = None, *,
+                  summary: PiecesSummary | None = None, scalar_range=None,
+                  repetitions: int = DEFAULT_REPETITIONS, subpixel: int = 1,
+                  sampler: str = DEFAULT_SAMPLER, seed: int = 0, particle_size=None,
+                  unit_distance=None, size=DEFAULT_SIZE, projection: str = "perspective",
+                  threads: int = 0, max_particles: int | None = None) -> ParticleSet:
+    """:func:`sample` for a mesh given as pieces, read and sampled one piece at a time.
+
+    ``pieces()`` returns a fresh iterator over the pieces (each with its global cell ids, as
+    :func:`pbvr.io.read_pieces` gives them). The defaults come from the whole mesh (one pass,
+    or ``summary``), so the members hold the same particles as sampling the joined mesh, and
+    render the same image; only the order of the particles within a member differs.
+    """
+    summary = summary or PiecesSummary(pieces(), field)
+    field = field or summary.field
+    lo, hi = summary.bounds()
+    if scalar_range is None:
+        scalar_range = summary.scalar_range
+        if not scalar_range[1] > scalar_range[0]:
+            raise OptionError(f"{summary.source}: field {field!r} is constant "
+                              f"({scalar_range[0]:g}); give a range MIN:MAX to map it")
+    if particle_size is None:
+        cam = Camera.default((lo, hi), projection)
+        particle_size = cam.pixel_width(0.5 * (np.asarray(lo) + np.asarray(hi)), int(size[1]))
+    if unit_distance is None:
+        unit_distance = float(np.linalg.norm(np.asarray(hi) - np.asarray(lo))) * \
+            UNIT_DISTANCE_FRACTION
+    parts = []
+    for piece in pieces():
+        if piece.n_cells == 0:
+            continue
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", PbvrWarning)
+            parts.append(sample(piece, field, transfer, scalar_range=scalar_range,
+                                repetitions=repetitions, subpixel=subpixel, sampler=sampler,
+                                seed=seed, particle_size=particle_size,
+                                unit_distance=unit_distance, size=size, projection=projection,
+                                threads=threads, max_particles=max_particles))
+    # Member m of the whole: member m of every piece, in piece order.
+    arrays = {}
+    for name in ("positions", "scalars", "normal_codes"):
+        arrays[name] = np.concatenate([getattr(p, name)[p.member(m)] for m in range(repetitions)
+                                       for p in parts])
+    sizes = np.array([[p.member_offsets[m + 1] - p.member_offsets[m] for p in parts]
+                      for m in range(repetitions)]).sum(axis=1)
+    offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+    stats: dict = {}
+    for p in parts:
+        for k, v in p.stats.items():
+            stats[k] = stats.get(k, 0) + v
+    skipped = {k: stats.get(k, 0) for k in ("degenerate_cells", "inverted_cells") if stats.get(k)}
+    if skipped:
+        warnings.warn(f"{summary.source}: skipped " + ", ".join(
+            f"{n} {k.replace('_cells', '')}" for k, n in skipped.items()) + " cells", PbvrWarning,
+            stacklevel=2)
+    options = dict(parts[0].options)
+    options["bounds"] = (tuple(map(float, lo)), tuple(map(float, hi)))
+    options["pieces"] = summary.pieces
+    return ParticleSet(arrays["positions"], arrays["scalars"], arrays["normal_codes"], offsets,
+                       parts[0].sigma, tuple(scalar_range), stats, options)

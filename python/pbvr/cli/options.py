@@ -123,6 +123,19 @@ def load_mesh(args):
                    time_step=getattr(args, "time_step", None))
 
 
+def pieces(args):
+    """For a multi-piece INPUT (.pvtu, directory, glob): a function returning a fresh iterator
+    over its pieces; else None."""
+    from .. import io
+
+    if args.input is None or not io.is_multi_piece(Path(args.input)):
+        return None
+    if args.q or args.tetrahedra or getattr(args, "time_step", None) is not None:
+        raise OptionError(f"{args.input}: --q, --tetrahedra and --time-step do not apply to "
+                          f"a mesh in pieces")
+    return lambda: io.read_pieces(Path(args.input))
+
+
 def transfer(args) -> TransferFunction:
     return TransferFunction(args.colormap or DEFAULT_COLORMAP, args.opacity)
 

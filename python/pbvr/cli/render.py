@@ -81,15 +81,25 @@ def run(args) -> int:
     background = options.background(args)
     tf = options.transfer(args)
     kw = options.sampling_kwargs(args)
-    mesh = options.load_mesh(args)
+    pieces = options.pieces(args)
+    if pieces is None:
+        mesh = options.load_mesh(args)
+    else:  # one piece in memory at a time: a summary pass, then sampling piece by piece
+        mesh = api.PiecesSummary(pieces(), args.field, source=str(args.input))
     if mesh.n_cells == 0:
         raise MeshError(f"{mesh.source}: the mesh has no cells")
     camera = options.camera(args, mesh)
     counts = ", ".join(f"{name} {n:,}" for name, n in mesh.cell_type_counts().items())
-    options.say(args, f"{mesh.source}: {mesh.n_cells:,} cells ({counts}), {mesh.n_points:,} points")
+    in_pieces = f" in {mesh.pieces} pieces" if pieces is not None else ""
+    options.say(args, f"{mesh.source}: {mesh.n_cells:,} cells ({counts}), {mesh.n_points:,} "
+                      f"points{in_pieces}")
     options.say(args, f"sampling {kw['repetitions']} member(s) with {args.sampler} ...")
     t0 = time.perf_counter()
-    particles = api.sample(mesh, args.field, tf, sampler=args.sampler, seed=args.seed, **kw)
+    if pieces is None:
+        particles = api.sample(mesh, args.field, tf, sampler=args.sampler, seed=args.seed, **kw)
+    else:
+        particles = api.sample_pieces(pieces, args.field, tf, summary=mesh, sampler=args.sampler,
+                                      seed=args.seed, **kw)
     t_sample = time.perf_counter() - t0
     rate = len(particles) / t_sample / 1e6 if t_sample > 0 else 0.0
     options.say(args, f"sampled {len(particles):,} particles ({particles.nbytes / 1e6:,.1f} MB, field "
