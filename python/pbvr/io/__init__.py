@@ -4,7 +4,8 @@
 extension              format                                      reader
 =====================  ==========================================  =========================
 .vtu                   VTK XML unstructured grid                   :mod:`.vtu`
-.vtk                   legacy VTK unstructured grid                :mod:`.vtk_legacy`
+.vts                   VTK XML structured grid                     :mod:`.vts`
+.vtk                   legacy VTK unstructured or structured grid  :mod:`.vtk_legacy`
 .msh                   gmsh (2.2, 4.x; ASCII or binary)            meshio
 .xdmf .xmf             XDMF                                        meshio
 .e .exo .ex2           Exodus II (needs netCDF4)                   meshio
@@ -14,6 +15,9 @@ extension              format                                      reader
 .pvtu, a directory,    several pieces, joined into one mesh        :mod:`.pieces`
 a glob pattern
 =====================  ==========================================  =========================
+
+Structured grids (PLOT3D, ``.vts``, legacy ``STRUCTURED_GRID`` / ``RECTILINEAR_GRID`` /
+``STRUCTURED_POINTS``) become hexahedra, or tetrahedra with ``tetrahedra=True``.
 
 Every reader but PLOT3D's returns a mesh with a ``skipped`` attribute (cells of types pbvr does
 not read, by type name); :func:`read` reports them in one :class:`~pbvr.PbvrWarning` line.
@@ -31,20 +35,22 @@ from .meshio_io import from_meshio, from_pyvista, read_meshio, warn_skipped
 from .pieces import adopt_global_ids, is_multi_piece, read_multi, read_pieces
 from .plot3d import read_plot3d
 from .vtk_legacy import read_vtk_legacy
+from .vts import read_vts
 from .vtu import read_vtu
 
 PLOT3D_GRID_EXTENSIONS = (".xyz", ".bin", ".x", ".g", ".p3d")
 
-#: Extension -> format name, for the unstructured formats.
+#: Extension -> format name, for the formats other than PLOT3D.
 FORMATS = {
-    ".vtu": "VTK XML", ".vtk": "legacy VTK", ".msh": "gmsh", ".xdmf": "XDMF", ".xmf": "XDMF",
+    ".vtu": "VTK XML", ".vts": "VTK XML structured grid", ".vtk": "legacy VTK", ".msh": "gmsh",
+    ".xdmf": "XDMF", ".xmf": "XDMF",
     ".e": "Exodus II", ".exo": "Exodus II", ".ex2": "Exodus II", ".inp": "AVS UCD / Abaqus",
     ".ucd": "AVS UCD / Abaqus", ".kvsml": "KVSML", ".pvtu": "VTK XML pieces",
 }
 
 __all__ = ["FORMATS", "PLOT3D_GRID_EXTENSIONS", "from_meshio", "from_pyvista", "read",
            "read_avs_ucd", "read_kvsml", "read_meshio", "read_pieces", "read_plot3d",
-           "read_vtk_legacy", "read_vtu"]
+           "read_vtk_legacy", "read_vts", "read_vtu"]
 
 
 def _supported() -> str:
@@ -65,6 +71,28 @@ def _read_inp(path: Path) -> Mesh:
                       f"nor an Abaqus input file ('*' keywords)")
 
 
+def read_unstructured_format(path: Path, *, tetrahedra: bool = False,
+                             time_step: int | None = None) -> Mesh:
+    """The reader of one file of the formats in :data:`FORMATS`, chosen by its extension (the
+    one dispatch that single files and pieces share)."""
+    ext = path.suffix.lower()
+    if ext == ".vtu":
+        return read_vtu(path)
+    if ext == ".vts":
+        return read_vts(path, tetrahedra=tetrahedra)
+    if ext == ".vtk":
+        return read_vtk_legacy(path, tetrahedra=tetrahedra)
+    if ext == ".kvsml":
+        return read_kvsml(path)
+    if ext in (".inp", ".ucd"):
+        return _read_inp(path)
+    mesh = read_meshio(path)
+    if ext in (".e", ".exo", ".ex2"):
+        from .exodus import select_time_step
+        mesh = select_time_step(mesh, path, -1 if time_step is None else int(time_step))
+    return mesh
+
+
 def read(path, *, q=None, tetrahedra: bool = False, time_step: int | None = None) -> Mesh:
     """Read the mesh in ``path``.
 
@@ -83,7 +111,7 @@ def read(path, *, q=None, tetrahedra: bool = False, time_step: int | None = None
     if is_multi_piece(path):
         if q is not None or tetrahedra:
             raise OptionError(f"{path}: a Q solution file and splitting into tetrahedra apply "
-                              f"to PLOT3D grids only")
+                              f"to single structured grid files only")
         return read_multi(path)
     if not path.exists():
         raise FormatError(f"{path}: no such file")
@@ -96,22 +124,10 @@ def read(path, *, q=None, tetrahedra: bool = False, time_step: int | None = None
                               f"supported: {_supported()}")
         if q is not None:
             raise OptionError(f"{path}: a Q solution file applies to PLOT3D grids only")
-        if tetrahedra:
-            raise OptionError(f"{path}: splitting into tetrahedra applies to structured "
-                              f"(PLOT3D) grids only")
-        if ext == ".vtu":
-            mesh = read_vtu(path)
-        elif ext == ".vtk":
-            mesh = read_vtk_legacy(path)
-        elif ext == ".kvsml":
-            mesh = read_kvsml(path)
-        elif ext in (".inp", ".ucd"):
-            mesh = _read_inp(path)
-        else:
-            mesh = read_meshio(path)
-            if ext in (".e", ".exo", ".ex2"):
-                from .exodus import select_time_step
-                mesh = select_time_step(mesh, path, -1 if time_step is None else int(time_step))
+        if tetrahedra and ext not in (".vts", ".vtk"):
+            raise OptionError(f"{path}: splitting into tetrahedra applies to structured grids "
+                              f"only (PLOT3D, .vts, structured legacy .vtk)")
+        mesh = read_unstructured_format(path, tetrahedra=tetrahedra, time_step=time_step)
         warn_skipped(mesh)
         return adopt_global_ids(mesh)
     if q is None and "xyz" in path.name:

@@ -138,18 +138,9 @@ def piece_files(spec) -> list:
 
 
 def _read_piece(path: Path) -> Mesh:
-    from . import _read_inp, read_kvsml, read_meshio, read_vtk_legacy, read_vtu
+    from . import read_unstructured_format
 
-    ext = path.suffix.lower()
-    if ext == ".vtu":
-        return read_vtu(path)
-    if ext == ".vtk":
-        return read_vtk_legacy(path)
-    if ext == ".kvsml":
-        return read_kvsml(path)
-    if ext in (".inp", ".ucd"):
-        return _read_inp(path)
-    return read_meshio(path)
+    return read_unstructured_format(path)
 
 
 def _keep_cells(mesh: Mesh, keep: np.ndarray) -> Mesh:

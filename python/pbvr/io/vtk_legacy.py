@@ -2,6 +2,12 @@
 file versions up to 4.2 (``CELLS n size`` with a count before each cell) and 5.x (``CELLS``
 followed by ``OFFSETS`` and ``CONNECTIVITY`` arrays).
 
+The structured datasets become hexahedra like a ``.vts`` file's (:mod:`.vts`: points i fastest,
+cell data in VTK's cell order, left-handed grids mirrored, ``tetrahedra=True`` splits them):
+``STRUCTURED_GRID`` (``DIMENSIONS nx ny nz`` and ``POINTS``), ``RECTILINEAR_GRID``
+(``DIMENSIONS`` and ``X_COORDINATES`` / ``Y_COORDINATES`` / ``Z_COORDINATES``) and
+``STRUCTURED_POINTS`` (``DIMENSIONS``, ``ORIGIN`` and ``SPACING`` or ``ASPECT_RATIO``).
+
 Read: ``POINTS``, the cells, ``CELL_TYPES``, and in ``POINT_DATA`` / ``CELL_DATA`` the
 ``SCALARS`` (with their ``LOOKUP_TABLE`` line), ``COLOR_SCALARS``, ``VECTORS``, ``NORMALS``,
 ``TENSORS``, ``TENSORS6``, ``TEXTURE_COORDINATES``, ``GLOBAL_IDS``, ``PEDIGREE_IDS`` and
@@ -20,9 +26,10 @@ from urllib.parse import unquote
 
 import numpy as np
 
-from ..errors import FormatError
+from ..errors import FormatError, OptionError
 from ..mesh import Mesh
 from .cells import mesh_from_vtk, read_guarded
+from .vts import check_dims, structured_mesh
 
 _DTYPES = {
     "bit": None, "unsigned_char": "u1", "char": "i1", "unsigned_short": "u2", "short": "i2",
@@ -251,12 +258,115 @@ def _cells_v4(cur: _Cursor, n: int, size: int):
     return offsets, flat.astype(np.int64)[idx]
 
 
-def read_vtk_legacy(path) -> Mesh:
-    """Read a legacy VTK ``UNSTRUCTURED_GRID`` file."""
-    return read_guarded(path, _read, "legacy VTK")
+_STRUCTURED = ("STRUCTURED_GRID", "RECTILINEAR_GRID", "STRUCTURED_POINTS")
 
 
-def _read(path: Path, data: bytes) -> Mesh:
+def read_vtk_legacy(path, *, tetrahedra: bool = False) -> Mesh:
+    """Read a legacy VTK ``UNSTRUCTURED_GRID`` file, or a structured one (``STRUCTURED_GRID``,
+    ``RECTILINEAR_GRID``, ``STRUCTURED_POINTS``) into hexahedra, or tetrahedra with
+    ``tetrahedra=True`` (an :class:`~pbvr.errors.OptionError` for an unstructured grid)."""
+    return read_guarded(path, lambda p, d: _read(p, d, tetrahedra), "legacy VTK")
+
+
+def _three(cur: _Cursor, words: list, text: str, kind: str) -> list:
+    if len(words) != 4:
+        cur.fail(f"malformed line {text!r}")
+    try:
+        return [kind(w) for w in words[1:]]
+    except ValueError:
+        cur.fail(f"malformed line {text!r}")
+
+
+def _read_structured(cur: _Cursor, dataset: str, tetrahedra: bool) -> Mesh:
+    """The rest of a structured dataset, after its DATASET line."""
+    dims = points = origin = spacing = None
+    coords: dict = {}
+    point_data: dict = {}
+    cell_data: dict = {}
+    text = cur.line(required=False)
+    while text is not None:
+        words = text.split()
+        key = words[0].upper()
+        if key == "DIMENSIONS":
+            dims = check_dims(cur.path, _three(cur, words, text, int))
+        elif key == "POINTS" and dataset == "STRUCTURED_GRID":
+            if len(words) != 3:
+                cur.fail(f"malformed line {text!r}")
+            n = _int(cur, words[1], "POINTS")
+            if dims is not None and n != dims[0] * dims[1] * dims[2]:
+                cur.fail(f"POINTS {n} does not match DIMENSIONS {' '.join(map(str, dims))}")
+            points = cur.values(3 * n, _dtype(cur, words[2], "POINTS"), "POINTS").reshape(n, 3)
+            cur.skip_metadata()
+        elif key in ("X_COORDINATES", "Y_COORDINATES", "Z_COORDINATES") \
+                and dataset == "RECTILINEAR_GRID":
+            if len(words) != 3:
+                cur.fail(f"malformed line {text!r}")
+            n = _int(cur, words[1], key)
+            axis = "XYZ".index(key[0])
+            if dims is not None and n != dims[axis]:
+                cur.fail(f"{key} {n} does not match DIMENSIONS {' '.join(map(str, dims))}")
+            coords[axis] = cur.values(n, _dtype(cur, words[2], key), key).astype(np.float64)
+            cur.skip_metadata()
+        elif key == "ORIGIN" and dataset == "STRUCTURED_POINTS":
+            origin = _three(cur, words, text, float)
+        elif key in ("SPACING", "ASPECT_RATIO") and dataset == "STRUCTURED_POINTS":
+            spacing = _three(cur, words, text, float)
+        elif key in ("POINT_DATA", "CELL_DATA"):
+            if len(words) != 2:
+                cur.fail(f"malformed line {text!r}")
+            if dims is None:
+                cur.fail(f"{key} before DIMENSIONS")
+            rows = _int(cur, words[1], key)
+            expected = dims[0] * dims[1] * dims[2] if key == "POINT_DATA" else \
+                (dims[0] - 1) * (dims[1] - 1) * (dims[2] - 1)
+            if rows != expected:
+                cur.fail(f"{key} {rows} does not match the {expected} "
+                         f"{'points' if key == 'POINT_DATA' else 'cells'} of a "
+                         f"{'x'.join(map(str, dims))} grid")
+            text = _attributes(cur, rows, point_data if key == "POINT_DATA" else cell_data)
+            continue
+        elif key == "FIELD":
+            if len(words) != 3:
+                cur.fail(f"malformed line {text!r}")
+            _fields(cur, _int(cur, words[2], "FIELD"), -1, None)
+        elif key == "METADATA":
+            cur.skip_to_blank_line()
+        else:
+            cur.fail(f"unknown keyword {words[0][:40]!r} in a {dataset} dataset")
+        text = cur.line(required=False)
+
+    if dims is None:
+        cur.fail(f"no DIMENSIONS in a {dataset} dataset")
+    if dataset == "STRUCTURED_GRID":
+        if points is None:
+            cur.fail("no POINTS section")
+        if len(points) != dims[0] * dims[1] * dims[2]:
+            cur.fail(f"POINTS {len(points)} does not match DIMENSIONS "
+                     f"{' '.join(map(str, dims))}")
+    elif dataset == "RECTILINEAR_GRID":
+        missing = [f"{'XYZ'[a]}_COORDINATES" for a in range(3) if a not in coords]
+        if missing:
+            cur.fail(f"no {', '.join(missing)} section")
+        for a in range(3):
+            if len(coords[a]) != dims[a]:
+                cur.fail(f"{'XYZ'[a]}_COORDINATES {len(coords[a])} does not match DIMENSIONS "
+                         f"{' '.join(map(str, dims))}")
+        points = _lattice(coords[0], coords[1], coords[2])
+    else:
+        origin = origin if origin is not None else [0.0, 0.0, 0.0]
+        spacing = spacing if spacing is not None else [1.0, 1.0, 1.0]
+        points = _lattice(*(origin[a] + spacing[a] * np.arange(dims[a]) for a in range(3)))
+    return structured_mesh(cur.path, [(dims, points, point_data, cell_data)],
+                           tetrahedra=tetrahedra)
+
+
+def _lattice(x, y, z) -> np.ndarray:
+    """The points of the tensor-product grid ``x x y x z``, i fastest."""
+    zz, yy, xx = np.meshgrid(z, y, x, indexing="ij")
+    return np.column_stack([xx.reshape(-1), yy.reshape(-1), zz.reshape(-1)])
+
+
+def _read(path: Path, data: bytes, tetrahedra: bool = False) -> Mesh:
     if not data.startswith(b"# vtk DataFile"):
         raise FormatError(f"{path}: not a legacy VTK file (no '# vtk DataFile' header)")
     cur = _Cursor(path, data, False, 0)
@@ -270,8 +380,15 @@ def _read(path: Path, data: bytes) -> Mesh:
     words = cur.line().split()
     if len(words) != 2 or words[0].upper() != "DATASET":
         cur.fail(f"expected 'DATASET UNSTRUCTURED_GRID', got {' '.join(words)[:60]!r}")
-    if words[1].upper() != "UNSTRUCTURED_GRID":
-        cur.fail(f"dataset type {words[1]} is not supported (only UNSTRUCTURED_GRID)")
+    dataset = words[1].upper()
+    if dataset in _STRUCTURED:
+        return _read_structured(cur, dataset, tetrahedra)
+    if dataset != "UNSTRUCTURED_GRID":
+        cur.fail(f"dataset type {words[1][:40]} is not supported (only UNSTRUCTURED_GRID, "
+                 f"{', '.join(_STRUCTURED)})")
+    if tetrahedra:
+        raise OptionError(f"{path}: splitting into tetrahedra applies to structured grids only "
+                          f"(this is an UNSTRUCTURED_GRID)")
 
     points = types = offsets = conn = None
     point_data: dict = {}
