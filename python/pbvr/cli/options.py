@@ -136,6 +136,45 @@ def pieces(args):
     return lambda: io.read_pieces(Path(args.input))
 
 
+def load_input(args):
+    """``(mesh, pieces)``: the mesh read whole, or for a mesh in pieces a summary pass over
+    them (``pieces`` then returns a fresh iterator over the pieces, else it is None)."""
+    from ..errors import MeshError
+
+    pieces_of = pieces(args)
+    if pieces_of is None:
+        mesh = load_mesh(args)
+    else:
+        mesh = api.PiecesSummary(pieces_of(), args.field, source=str(args.input))
+    if mesh.n_cells == 0:
+        raise MeshError(f"{mesh.source}: the mesh has no cells")
+    return mesh, pieces_of
+
+
+def sample_input(args, mesh, pieces_of, tf, kw):
+    """Sample ``mesh`` (or its pieces, one at a time) with the CLI's options, printing what it
+    does; ``(particles, seconds)``."""
+    import time
+
+    counts = ", ".join(f"{name} {n:,}" for name, n in mesh.cell_type_counts().items())
+    in_pieces = f" in {mesh.pieces} pieces" if pieces_of is not None else ""
+    say(args, f"{mesh.source}: {mesh.n_cells:,} cells ({counts}), {mesh.n_points:,} "
+              f"points{in_pieces}")
+    say(args, f"sampling {kw['repetitions']} member(s) with {args.sampler} ...")
+    t0 = time.perf_counter()
+    if pieces_of is None:
+        particles = api.sample(mesh, args.field, tf, sampler=args.sampler, seed=args.seed, **kw)
+    else:
+        particles = api.sample_pieces(pieces_of, args.field, tf, summary=mesh,
+                                      sampler=args.sampler, seed=args.seed, **kw)
+    seconds = time.perf_counter() - t0
+    rate = len(particles) / seconds / 1e6 if seconds > 0 else 0.0
+    say(args, f"sampled {len(particles):,} particles ({particles.nbytes / 1e6:,.1f} MB, field "
+              f"{particles.options['field']} in [{particles.scalar_range[0]:.6g}, "
+              f"{particles.scalar_range[1]:.6g}]) in {seconds:.3f} s ({rate:.1f} M/s)")
+    return particles, seconds
+
+
 def transfer(args) -> TransferFunction:
     return TransferFunction(args.colormap or DEFAULT_COLORMAP, args.opacity)
 

@@ -14,7 +14,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from .. import api, particle_file
-from ..errors import MeshError, OptionError
+from ..errors import OptionError
 from ..transfer import DEFAULT_COLORMAP, TransferFunction, parse_range
 from . import options
 
@@ -81,30 +81,9 @@ def run(args) -> int:
     background = options.background(args)
     tf = options.transfer(args)
     kw = options.sampling_kwargs(args)
-    pieces = options.pieces(args)
-    if pieces is None:
-        mesh = options.load_mesh(args)
-    else:  # one piece in memory at a time: a summary pass, then sampling piece by piece
-        mesh = api.PiecesSummary(pieces(), args.field, source=str(args.input))
-    if mesh.n_cells == 0:
-        raise MeshError(f"{mesh.source}: the mesh has no cells")
+    mesh, pieces = options.load_input(args)
     camera = options.camera(args, mesh)
-    counts = ", ".join(f"{name} {n:,}" for name, n in mesh.cell_type_counts().items())
-    in_pieces = f" in {mesh.pieces} pieces" if pieces is not None else ""
-    options.say(args, f"{mesh.source}: {mesh.n_cells:,} cells ({counts}), {mesh.n_points:,} "
-                      f"points{in_pieces}")
-    options.say(args, f"sampling {kw['repetitions']} member(s) with {args.sampler} ...")
-    t0 = time.perf_counter()
-    if pieces is None:
-        particles = api.sample(mesh, args.field, tf, sampler=args.sampler, seed=args.seed, **kw)
-    else:
-        particles = api.sample_pieces(pieces, args.field, tf, summary=mesh, sampler=args.sampler,
-                                      seed=args.seed, **kw)
-    t_sample = time.perf_counter() - t0
-    rate = len(particles) / t_sample / 1e6 if t_sample > 0 else 0.0
-    options.say(args, f"sampled {len(particles):,} particles ({particles.nbytes / 1e6:,.1f} MB, field "
-               f"{particles.options['field']} in [{particles.scalar_range[0]:.6g}, "
-               f"{particles.scalar_range[1]:.6g}]) in {t_sample:.3f} s ({rate:.1f} M/s)")
+    particles, t_sample = options.sample_input(args, mesh, pieces, tf, kw)
     t0 = time.perf_counter()
     image = api.render(particles, tf, camera=camera, size=size, background=background,
                        shading=not args.no_shading, threads=kw["threads"])

@@ -7,10 +7,7 @@ size, and gives the image ``pbvr render INPUT`` gives with the same options.
 
 from __future__ import annotations
 
-import time
-
-from .. import api, particle_file
-from ..errors import MeshError
+from .. import particle_file
 from ..transfer import DEFAULT_COLORMAP
 from . import options
 
@@ -47,19 +44,8 @@ def run(args) -> int:
                                          force=args.force)
     tf = options.transfer(args)
     kw = options.sampling_kwargs(args)
-    mesh = options.load_mesh(args)
-    if mesh.n_cells == 0:
-        raise MeshError(f"{mesh.source}: the mesh has no cells")
-    counts = ", ".join(f"{name} {n:,}" for name, n in mesh.cell_type_counts().items())
-    options.say(args, f"{mesh.source}: {mesh.n_cells:,} cells ({counts}), {mesh.n_points:,} points")
-    options.say(args, f"sampling {kw['repetitions']} member(s) with {args.sampler} ...")
-    t0 = time.perf_counter()
-    particles = api.sample(mesh, args.field, tf, sampler=args.sampler, seed=args.seed, **kw)
-    t_sample = time.perf_counter() - t0
-    rate = len(particles) / t_sample / 1e6 if t_sample > 0 else 0.0
-    options.say(args, f"sampled {len(particles):,} particles ({particles.nbytes / 1e6:,.1f} MB, field "
-               f"{particles.options['field']} in [{particles.scalar_range[0]:.6g}, "
-               f"{particles.scalar_range[1]:.6g}]) in {t_sample:.3f} s ({rate:.1f} M/s)")
+    mesh, pieces = options.load_input(args)
+    particles, _ = options.sample_input(args, mesh, pieces, tf, kw)
     particles.options["opacity"] = args.opacity if args.opacity is not None else \
         [list(p) for p in tf.opacity_points]
     particles.options["colormap"] = args.colormap or DEFAULT_COLORMAP
