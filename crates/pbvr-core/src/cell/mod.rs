@@ -158,11 +158,17 @@ pub trait Shape {
     }
 }
 
-/// `X(xi) = sum_i N_i(xi) X_i`.
+/// The shape function values `N_i(xi)` (first `S::NODES` entries).
 #[inline]
-pub fn world_from_local<S: Shape>(x: &[Vec3], xi: Vec3) -> Vec3 {
+pub fn shape_weights<S: Shape>(xi: Vec3) -> [f64; MAX_NODES] {
     let mut n = [0.0; MAX_NODES];
     S::weights(xi, &mut n[..S::NODES]);
+    n
+}
+
+/// `sum_i n_i X_i` for shape function values `n`.
+#[inline]
+pub fn combine_points<S: Shape>(n: &[f64; MAX_NODES], x: &[Vec3]) -> Vec3 {
     let mut p = [0.0; 3];
     for i in 0..S::NODES {
         for k in 0..3 {
@@ -172,12 +178,22 @@ pub fn world_from_local<S: Shape>(x: &[Vec3], xi: Vec3) -> Vec3 {
     p
 }
 
+/// `sum_i n_i S_i` for shape function values `n`.
+#[inline]
+pub fn combine_scalars<S: Shape>(n: &[f64; MAX_NODES], s: &[f64]) -> f64 {
+    (0..S::NODES).map(|i| n[i] * s[i]).sum()
+}
+
+/// `X(xi) = sum_i N_i(xi) X_i`.
+#[inline]
+pub fn world_from_local<S: Shape>(x: &[Vec3], xi: Vec3) -> Vec3 {
+    combine_points::<S>(&shape_weights::<S>(xi), x)
+}
+
 /// `S(xi) = sum_i N_i(xi) S_i`.
 #[inline]
 pub fn interpolate<S: Shape>(s: &[f64], xi: Vec3) -> f64 {
-    let mut n = [0.0; MAX_NODES];
-    S::weights(xi, &mut n[..S::NODES]);
-    (0..S::NODES).map(|i| n[i] * s[i]).sum()
+    combine_scalars::<S>(&shape_weights::<S>(xi), s)
 }
 
 /// The Jacobian `J[a][k] = dX_k / dxi_a` and the local gradient `grad_xi S` at `xi`.

@@ -61,7 +61,9 @@ pub(super) fn sample<S: Shape>(c: &CellSample, sink: &mut Sink) {
             // members uniformly, which gives k independent Poisson processes of mean lambda.
             let m = (first + ((rng.next_u32() as u64 * k as u64) >> 32) as u32) as usize;
             let xi = S::sample_reference([rng.uniform(), rng.uniform(), rng.uniform()]);
-            let s = if c.cell_field { c.s[0] } else { cell::interpolate::<S>(c.s, xi) };
+            // The shape functions at xi serve the scalar and, if kept, the position.
+            let w = cell::shape_weights::<S>(xi);
+            let s = if c.cell_field { c.s[0] } else { cell::combine_scalars::<S>(&w, c.s) };
             let u = rng.uniform();
             // keep = rho / rho_hat (times |det J| / J_max <= 1 in non-affine cells): a candidate
             // with u >= rho / rho_hat is rejected without computing the Jacobian.
@@ -70,7 +72,7 @@ pub(super) fn sample<S: Shape>(c: &CellSample, sink: &mut Sink) {
                 continue;
             }
             match constant_normal {
-                Some(normal) => sink.push(m, cell::world_from_local::<S>(c.x, xi), s, normal),
+                Some(normal) => sink.push(m, cell::combine_points::<S>(&w, c.x), s, normal),
                 None => {
                     // One Jacobian serves the acceptance test and the normal.
                     let (j, g) = cell::jacobian_and_local_gradient::<S>(c.x, c.s, xi);
@@ -78,7 +80,7 @@ pub(super) fn sample<S: Shape>(c: &CellSample, sink: &mut Sink) {
                         continue;
                     }
                     let normal = if c.cell_field { NO_NORMAL } else { encode_normal(solve_rows(&j, g)) };
-                    sink.push(m, cell::world_from_local::<S>(c.x, xi), s, normal);
+                    sink.push(m, cell::combine_points::<S>(&w, c.x), s, normal);
                 }
             }
         }
