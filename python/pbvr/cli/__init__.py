@@ -30,7 +30,8 @@ class _Parser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="pbvr", description="Particle-based volume rendering of irregular "
-                     "volume meshes (tetrahedra, hexahedra) without visibility sorting.")
+                     "volume meshes (tetrahedra, hexahedra, wedges, pyramids, quadratic "
+                     "tetrahedra and hexahedra, mixed) without visibility sorting.")
     from .. import __version__
     parser.add_argument("--version", action="version", version=f"pbvr {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
