@@ -31,8 +31,8 @@ struct Frame {
     zbuf: Vec<Entry>,
     stamp: u32,
     touched: Vec<u32>,
-    colour: Vec<[u64; 3]>,
-    hits: Vec<u32>,
+    /// Per pixel: the three colour sums and the hit count, in one 32-byte record.
+    sums: Vec<[u64; 4]>,
 }
 
 impl Frame {
@@ -43,8 +43,7 @@ impl Frame {
             zbuf: vec![Entry::default(); w * h],
             stamp: 0,
             touched: Vec::new(),
-            colour: vec![[0; 3]; w * h],
-            hits: vec![0; w * h],
+            sums: vec![[0; 4]; w * h],
         }
     }
 
@@ -84,11 +83,11 @@ impl Frame {
             let idx = idx as usize;
             let e = self.zbuf[idx];
             let c = shader.shade(shader.colour(f32::from_bits(e.key as u32)), e.normal);
-            let sum = &mut self.colour[idx];
+            let sum = &mut self.sums[idx];
             for k in 0..3 {
                 sum[k] += quantise(c[k]);
             }
-            self.hits[idx] += 1;
+            sum[3] += 1;
         }
         self.touched.clear();
     }
@@ -109,11 +108,11 @@ pub(crate) fn draw(particles: &ParticleView, members: std::ops::Range<usize>, w:
         })
         .collect();
     for f in &frames {
-        for (i, c) in f.colour.iter().enumerate() {
+        for (i, c) in f.sums.iter().enumerate() {
             for k in 0..3 {
                 sums.colour[i][k] += c[k];
             }
-            sums.hits[i] += f.hits[i];
+            sums.hits[i] += c[3] as u32;
         }
     }
 }
