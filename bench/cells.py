@@ -126,16 +126,6 @@ def parse_args(argv=None):
     return args
 
 
-def import_pbvr():
-    try:
-        import pbvr
-        import pbvr.api
-    except ImportError as e:
-        raise SystemExit(f"{NAME}: cannot import pbvr ({e}); run `make build` and use "
-                         f".venv/bin/python") from None
-    return pbvr
-
-
 # --------------------------------------------------------------------------------------------
 # Box meshes
 
@@ -232,7 +222,7 @@ def size_for(pbvr, mesh, field, transfer, repetitions, target, scalar_range, uni
 
 
 def run(args):
-    pbvr = import_pbvr()
+    pbvr = common.import_pbvr(NAME)
     import numpy as np
 
     started = time.perf_counter()

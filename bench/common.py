@@ -259,3 +259,14 @@ def _json_default(obj):
     if isinstance(obj, Path):
         return str(obj)
     raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
+
+
+def import_pbvr(name: str):
+    """``import pbvr`` (with ``pbvr.api``), or exit with one line saying how to build it."""
+    try:
+        import pbvr
+        import pbvr.api  # noqa: F401
+    except ImportError as e:
+        raise SystemExit(f"{name}: cannot import pbvr ({e}); run `make build` and use "
+                         f".venv/bin/python") from None
+    return pbvr

@@ -316,7 +316,7 @@ def plot_fig9(path, name, res, ref, ref_crop, closeups):
 
 def markdown(data) -> str:
     o = data["options"]
-    out = [f"# Image fidelity (Kawamura et al. 2010, Fig. 6, 7, 9)", "",
+    out = ["# Image fidelity (Kawamura et al. 2010, Fig. 6, 7, 9)", "",
            common.machine_markdown(data["machine"]),
            f"- date: {data['date']}; command `{data['command']['line']}`",
            f"- image {o['size'][0]} x {o['size'][1]}, {o['threads']} threads; camera: default "

@@ -108,15 +108,6 @@ def parse_args(argv=None):
     return args
 
 
-def import_pbvr():
-    try:
-        import pbvr
-    except ImportError as e:
-        raise SystemExit(f"foundation: cannot import pbvr ({e}); run `make build` and use "
-                         f".venv/bin/python") from None
-    return pbvr
-
-
 def check(key, value):
     """(target, direction, ratio, passed) for a metric; ratio >= 1 means the target is met."""
     direction, target, _ = TARGETS[key]
@@ -127,7 +118,7 @@ def check(key, value):
 
 
 def run(args):
-    pbvr = import_pbvr()
+    pbvr = common.import_pbvr("foundation")
     import numpy as np
 
     warnings.simplefilter("ignore", pbvr.PbvrWarning)
