@@ -277,6 +277,19 @@ def _three(cur: _Cursor, words: list, text: str, kind: str) -> list:
         cur.fail(f"malformed line {text!r}")
 
 
+def _dataset_keyword(cur, key: str, words: list, text: str, where: str) -> None:
+    """The dataset-level sections every layout shares: a FIELD block outside the attributes
+    (read and dropped), METADATA (skipped); anything else is an error naming ``where``."""
+    if key == "FIELD":
+        if len(words) != 3:
+            cur.fail(f"malformed line {text!r}")
+        _fields(cur, _int(cur, words[2], "FIELD"), -1, None)
+    elif key == "METADATA":
+        cur.skip_to_blank_line()
+    else:
+        cur.fail(f"unknown keyword {words[0][:40]!r}{where}")
+
+
 def _read_structured(cur: _Cursor, dataset: str, tetrahedra: bool) -> Mesh:
     """The rest of a structured dataset, after its DATASET line."""
     dims = points = origin = spacing = None
@@ -325,14 +338,8 @@ def _read_structured(cur: _Cursor, dataset: str, tetrahedra: bool) -> Mesh:
                          f"{'x'.join(map(str, dims))} grid")
             text = _attributes(cur, rows, point_data if key == "POINT_DATA" else cell_data)
             continue
-        elif key == "FIELD":
-            if len(words) != 3:
-                cur.fail(f"malformed line {text!r}")
-            _fields(cur, _int(cur, words[2], "FIELD"), -1, None)
-        elif key == "METADATA":
-            cur.skip_to_blank_line()
         else:
-            cur.fail(f"unknown keyword {words[0][:40]!r} in a {dataset} dataset")
+            _dataset_keyword(cur, key, words, text, f" in a {dataset} dataset")
         text = cur.line(required=False)
 
     if dims is None:
@@ -440,14 +447,8 @@ def _read(path: Path, data: bytes, tetrahedra: bool = False) -> Mesh:
                          f"{'points' if key == 'POINT_DATA' else 'cells'}")
             text = _attributes(cur, rows, point_data if key == "POINT_DATA" else cell_data)
             continue
-        elif key == "FIELD":
-            if len(words) != 3:
-                cur.fail(f"malformed line {text!r}")
-            _fields(cur, _int(cur, words[2], "FIELD"), -1, None)
-        elif key == "METADATA":
-            cur.skip_to_blank_line()
         else:
-            cur.fail(f"unknown keyword {words[0][:40]!r}")
+            _dataset_keyword(cur, key, words, text, "")
         text = cur.line(required=False)
 
     if points is None:
