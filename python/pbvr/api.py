@@ -127,8 +127,8 @@ def _parameters(mesh, particle_size, unit_distance, size, projection, subpixel):
     if not (dt > 0 and np.isfinite(dt)):
         raise OptionError(f"opacity unit distance must be positive, got {dt:g}")
     subpixel = int(subpixel)
-    if not 1 <= subpixel <= 64:
-        raise OptionError(f"sub-pixel level must be in 1..64, got {subpixel}")
+    if not 1 <= subpixel <= 32:
+        raise OptionError(f"sub-pixel level must be in 1..32, got {subpixel}")
     return sigma, dt, subpixel
 
 

@@ -1,38 +1,54 @@
 //! Direct rasterisation: each thread draws whole members into a frame-sized Z-buffer.
 //!
-//! For ensembles (many members, no sub-pixels) this does the least work per particle: one
-//! projection, one depth test per covered pixel, one shading per pixel a member covers. The
-//! particles of a member are spatially coherent (cells are sampled in Morton order), which
-//! keeps the Z-buffer accesses in cache. Threads take contiguous ranges of members and keep
-//! their own sums of quantised colours (mod.rs), which merge exactly.
+//! For ensembles (many members, no sub-pixels) this does the least work per particle. Per
+//! member, two passes:
+//! 1. depth test: each particle is projected once and, for each pixel of its footprint, its
+//!    key `depth bits << 32 | index in the member` replaces the pixel's entry if smaller (one
+//!    64-bit minimum; `z > 0` in front of the near plane, so the bits of `z` order like `z`).
+//!    A pixel seen for the first time in this member is appended to the member's list of
+//!    touched pixels (branch-free: the index is always written, the count advances only for
+//!    an empty entry). Equal depths, which the index must not decide, go to [`tie`], which
+//!    orders them by the scalar's and the normal's bits as the tiled rasteriser does, so the
+//!    winner does not depend on the particle order.
+//! 2. shading: each touched pixel is shaded from its winner, the quantised colour added to
+//!    the pixel's sums, and the entry emptied again (no per-member clear of the frame).
+//!
+//! The particles of a member are spatially coherent (cells are sampled in Morton order),
+//! which keeps the Z-buffer and sum accesses in cache. Threads take contiguous ranges of
+//! members and keep their own sums, which merge exactly. A thread's sums are 32-bit (16
+//! bytes per pixel, half the cache footprint of 64-bit sums) and are folded into 64-bit ones
+//! every [`FOLD`] members, before they could overflow.
 
 use rayon::prelude::*;
 
-use super::{ceil_clamped, quantise, Sums};
 use super::projection::Projector;
-use super::shading::Shader;
+use super::ceil_clamped;
+use super::shading::{unpack, Shader};
+use super::tiles::Grid;
 
 use crate::particles::ParticleView;
 
-/// The Z-buffer entry of one pixel: the ordering key of the nearest particle so far (depth
-/// bits, then scalar bits), its normal, and the member that wrote it (older entries are empty).
-#[derive(Clone, Copy, Default)]
-#[repr(C, align(16))]
-struct Entry {
-    key: u64,
-    normal: u32,
-    stamp: u32,
-}
+/// An empty Z-buffer entry (no finite depth has these bits).
+const EMPTY: u64 = u64::MAX;
+
+/// Members a thread adds into its 32-bit sums before folding them into 64-bit ones: a member
+/// adds at most 2^20 quanta per channel and pixel, and 4095 * 2^20 < 2^32.
+const FOLD: u32 = 4095;
 
 /// One thread's state: its Z-buffer, the pixels its current member touched, its sums.
 struct Frame {
     w: usize,
     h: usize,
-    zbuf: Vec<Entry>,
-    stamp: u32,
+    zbuf: Vec<u64>,
+    /// One slot per pixel and one spare, for the branch-free append.
     touched: Vec<u32>,
-    /// Per pixel: the three colour sums and the hit count, in one 32-byte record.
-    sums: Vec<[u64; 4]>,
+    /// The current member's colour codes (shading.rs), one per particle.
+    codes: Vec<u64>,
+    /// Per pixel: the three colour sums and the hit count of the members since the last fold.
+    sums: Vec<[u32; 4]>,
+    pending: u32,
+    /// Folded sums (allocated at the first fold).
+    wide: Vec<[u64; 4]>,
 }
 
 impl Frame {
@@ -40,61 +56,96 @@ impl Frame {
         Frame {
             w,
             h,
-            zbuf: vec![Entry::default(); w * h],
-            stamp: 0,
-            touched: Vec::new(),
+            zbuf: vec![EMPTY; w * h],
+            touched: vec![0; w * h + 1],
+            codes: Vec::new(),
             sums: vec![[0; 4]; w * h],
+            pending: 0,
+            wide: Vec::new(),
         }
     }
 
     fn draw_member(&mut self, particles: &ParticleView, m: usize, proj: &Projector, shader: &Shader) {
-        self.stamp = self.stamp.wrapping_add(1);
-        if self.stamp == 0 {
-            self.zbuf.iter_mut().for_each(|e| e.stamp = 0);
-            self.stamp = 1;
-        }
-        let stamp = self.stamp;
-        let (wi, hi) = (self.w as i32, self.h as i32);
         let r = particles.member(m);
         let (pos, sca, nor) = (&particles.positions[r.clone()], &particles.scalars[r.clone()], &particles.normals[r]);
-        for i in 0..pos.len() {
-            let Some((cx, cy, z, w)) = proj.project(pos[i]) else { continue };
+        let (wi, hi) = (self.w as i32, self.h as i32);
+        self.codes.clear();
+        self.codes.resize(pos.len(), 0);
+        shader.codes(sca, nor, &mut self.codes);
+        let codes = &self.codes[..];
+        let zbuf = &mut self.zbuf[..];
+        let touched = &mut self.touched[..];
+        let mut count = 0usize;
+        for (i, &p) in pos.iter().enumerate() {
+            let Some((cx, cy, z, w)) = proj.project(p) else { continue };
             let half = 0.5 * w;
             let (x0, x1) = (ceil_clamped(cx - half - 0.5, 0, wi) as usize, ceil_clamped(cx + half - 0.5, 0, wi) as usize);
             let (y0, y1) = (ceil_clamped(cy - half - 0.5, 0, hi) as usize, ceil_clamped(cy + half - 0.5, 0, hi) as usize);
-            // z > 0 in front of the near plane, so its bits order like the value.
-            let key = ((z.to_bits() as u64) << 32) | sca[i].to_bits() as u64;
-            let normal = nor[i];
+            let key = ((z.to_bits() as u64) << 32) | i as u64;
             for y in y0..y1 {
                 let row = y * self.w;
                 for idx in row + x0..row + x1 {
-                    let e = &mut self.zbuf[idx];
-                    if e.stamp != stamp {
-                        self.touched.push(idx as u32);
-                        *e = Entry { key, normal, stamp };
-                    } else if (key, normal) < (e.key, e.normal) {
-                        e.key = key;
-                        e.normal = normal;
+                    // SAFETY: x1 <= w and y1 <= h, so idx < w h = zbuf.len(); count is at most
+                    // the number of distinct pixels touched so far, so count <= w h, and
+                    // touched has w h + 1 slots.
+                    unsafe {
+                        let old = *zbuf.get_unchecked(idx);
+                        *touched.get_unchecked_mut(count) = idx as u32;
+                        count += usize::from(old == EMPTY);
+                        *zbuf.get_unchecked_mut(idx) = if (old ^ key) >> 32 != 0 { old.min(key) } else { tie(old, key, codes) };
                     }
                 }
             }
         }
-        for &idx in &self.touched {
+        let sums = &mut self.sums[..];
+        for &idx in &touched[..count] {
             let idx = idx as usize;
-            let e = self.zbuf[idx];
-            let c = shader.shade(shader.colour(f32::from_bits(e.key as u32)), e.normal);
-            let sum = &mut self.sums[idx];
-            for k in 0..3 {
-                sum[k] += quantise(c[k]);
-            }
-            sum[3] += 1;
+            let j = zbuf[idx] as u32 as usize;
+            zbuf[idx] = EMPTY;
+            let [r, g, b] = unpack(codes[j]);
+            let s = &mut sums[idx];
+            s[0] += r;
+            s[1] += g;
+            s[2] += b;
+            s[3] += 1;
         }
-        self.touched.clear();
+        self.pending += 1;
+        if self.pending == FOLD {
+            self.fold();
+        }
+    }
+
+    /// Add the 32-bit sums into the 64-bit ones and clear them.
+    fn fold(&mut self) {
+        if self.wide.is_empty() {
+            self.wide = vec![[0; 4]; self.w * self.h];
+        }
+        for (w, s) in self.wide.iter_mut().zip(self.sums.iter_mut()) {
+            for k in 0..4 {
+                w[k] += s[k] as u64;
+            }
+            *s = [0; 4];
+        }
+        self.pending = 0;
     }
 }
 
-/// Draw `members` (at sub-pixel level 1) into `sums`.
-pub(crate) fn draw(particles: &ParticleView, members: std::ops::Range<usize>, w: usize, h: usize, proj: &Projector, shader: &Shader, sums: &mut Sums) {
+/// The entry of two equal depths: the smaller colour code, as in the tiled rasteriser
+/// (equal codes show alike, so either may stay).
+#[cold]
+#[inline(never)]
+fn tie(old: u64, key: u64, codes: &[u64]) -> u64 {
+    let order = |e: u64| codes[e as u32 as usize];
+    if order(key) < order(old) {
+        key
+    } else {
+        old
+    }
+}
+
+/// Draw `members` (at sub-pixel level 1) into the tile-major `sums` of `grid`.
+pub(crate) fn draw(particles: &ParticleView, members: std::ops::Range<usize>, grid: &Grid, proj: &Projector, shader: &Shader, sums: &mut [[u64; 4]]) {
+    let (w, h) = (grid.out_w, grid.out_h);
     let n = members.len();
     let parts = rayon::current_num_threads().clamp(1, n.max(1));
     let frames: Vec<Frame> = (0..parts)
@@ -107,12 +158,23 @@ pub(crate) fn draw(particles: &ParticleView, members: std::ops::Range<usize>, w:
             f
         })
         .collect();
-    for f in &frames {
-        for (i, c) in f.sums.iter().enumerate() {
-            for k in 0..3 {
-                sums.colour[i][k] += c[k];
+    // Merge the threads' sums, in parallel over tiles.
+    let out = grid.out;
+    sums.par_chunks_mut(out * out).enumerate().for_each(|(t, tile)| {
+        let (ox, oy) = ((t % grid.tiles_x) * out, (t / grid.tiles_x) * out);
+        for (k, s) in tile.iter_mut().enumerate() {
+            let (x, y) = (ox + k % out, oy + k / out);
+            if x >= w || y >= h {
+                continue;
             }
-            sums.hits[i] += c[3] as u32;
+            let i = y * w + x;
+            for f in &frames {
+                let narrow = f.sums[i];
+                let wide = f.wide.get(i).copied().unwrap_or_default();
+                for c in 0..4 {
+                    s[c] += narrow[c] as u64 + wide[c];
+                }
+            }
         }
-    }
+    });
 }

@@ -61,6 +61,9 @@ pub enum Raster {
     Tiled,
 }
 
+/// The largest sub-pixel level (a tile then covers one output pixel of 32 x 32 sub-pixels).
+pub const MAX_SUBPIXEL: u32 = 32;
+
 /// Members from which `Raster::Auto` draws directly (fewer go to tiles, to use every thread).
 pub const DIRECT_MIN_MEMBERS: usize = 4;
 
@@ -105,23 +108,19 @@ pub(crate) fn ceil_clamped(v: f32, lo: i32, hi: i32) -> i32 {
     t + i32::from((t as f32) < v)
 }
 
-/// Per-member colour quantum: every shaded colour is rounded to a multiple of 2^-24 and summed
-/// as an integer (exact for up to 2^40 members), so the sums, and the image, do not depend on
-/// the order of the additions: not on the thread count, nor on the rasteriser.
-pub(crate) const QUANTUM: f32 = 16_777_216.0; // 2^24
+/// Per-member colour quantum: every shaded colour is rounded to a multiple of 2^-20 (at most
+/// 5e-7 off, far below what 8-bit output shows) and summed as an integer (exact for up to
+/// 2^43 members), so the sums, and the image, do not depend on the order of the additions:
+/// not on the thread count, nor on the rasteriser. The quantum lets a whole colour fit in one
+/// 64-bit code (shading.rs).
+pub(crate) const QUANTUM: f32 = 1_048_576.0; // 2^20
 
-/// `c` (in [0, 1]) as a count of quanta.
+/// `c` (in [0, 1]) as a count of quanta, in [0, 2^20].
 #[inline(always)]
-pub(crate) fn quantise(c: f32) -> u64 {
+pub(crate) fn quantise(c: f32) -> u32 {
     let q = clamp(c * QUANTUM + 0.5, 0.0, QUANTUM + 0.5);
-    // SAFETY: q is finite and in [0, 2^24 + 1/2].
-    unsafe { q.to_int_unchecked::<u32>() as u64 }
-}
-
-/// Per output pixel: the summed quantised colours and the number of (member, sub-pixel) hits.
-pub(crate) struct Sums {
-    pub(crate) colour: Vec<[u64; 3]>,
-    pub(crate) hits: Vec<u32>,
+    // SAFETY: q is finite and in [0, 2^20 + 1/2].
+    unsafe { q.to_int_unchecked::<i32>() as u32 }
 }
 
 /// An RGB float image, row 0 at the top, `rgb[(j * width + i) * 3 + c]`.
@@ -140,8 +139,8 @@ pub fn render(particles: &ParticleView, colours: &ColourMap, camera: &Camera, op
     if opts.width == 0 || opts.height == 0 || opts.width > 16384 || opts.height > 16384 {
         return Err(Error::Invalid(format!("image size {}x{} is outside 1..16384", opts.width, opts.height)));
     }
-    if opts.subpixel == 0 || opts.subpixel > 64 {
-        return Err(Error::Invalid(format!("sub-pixel level {} is outside 1..64", opts.subpixel)));
+    if opts.subpixel == 0 || opts.subpixel > MAX_SUBPIXEL {
+        return Err(Error::Invalid(format!("sub-pixel level {} is outside 1..{MAX_SUBPIXEL}", opts.subpixel)));
     }
     if colours.table.len() < 2 || !(colours.smax > colours.smin) {
         return Err(Error::Invalid("the colour map needs 2+ entries and a non-empty range".into()));
@@ -155,6 +154,9 @@ pub fn render(particles: &ParticleView, colours: &ColourMap, camera: &Camera, op
         || particles.member_offsets.windows(2).any(|w| w[0] > w[1])
     {
         return Err(Error::Invalid("member offsets must run from 0 to the particle count".into()));
+    }
+    if particles.member_offsets.windows(2).any(|w| w[1] - w[0] > u32::MAX as usize) {
+        return Err(Error::Invalid(format!("a member holds more than {} particles; raise the repetition level", u32::MAX)));
     }
     let members = opts.members.unwrap_or(reps).clamp(1, reps);
     let ls = opts.subpixel as usize;
@@ -170,24 +172,29 @@ pub fn render(particles: &ParticleView, colours: &ColourMap, camera: &Camera, op
         }
     }
     let shader = Shader::new(&opts.shading, proj.forward, colours);
-    let mut sums = Sums { colour: vec![[0; 3]; ow * oh], hits: vec![0; ow * oh] };
+    // Per output pixel, tile by tile (tiles.rs): the summed quantised colours and the number
+    // of (member, sub-pixel) hits.
+    let mut sums = vec![[0u64; 4]; grid.sum_len()];
     let direct = match opts.raster {
         Raster::Auto => ls == 1 && members >= DIRECT_MIN_MEMBERS,
         Raster::Direct => ls == 1,
         Raster::Tiled => false,
     };
     if direct {
-        direct::draw(particles, 0..members, ow, oh, &proj, &shader, &mut sums);
+        direct::draw(particles, 0..members, &grid, &proj, &shader, &mut sums);
     } else {
         tiles::draw(particles, 0..members, &grid, &proj, &shader, &mut sums);
     }
     // Average over the members and the L_S x L_S sub-pixels; uncovered ones show the background.
     let total = (members * ls * ls) as f64;
     let mut rgb = vec![0.0f32; ow * oh * 3];
-    rgb.par_chunks_mut(3).zip(sums.colour.par_iter().zip(&sums.hits)).for_each(|(px, (c, &hits))| {
-        let miss = total - hits as f64;
-        for k in 0..3 {
-            px[k] = ((c[k] as f64 / QUANTUM as f64 + opts.background[k] as f64 * miss) / total) as f32;
+    rgb.par_chunks_mut(3 * ow).enumerate().for_each(|(y, row)| {
+        for (x, px) in row.chunks_exact_mut(3).enumerate() {
+            let s = sums[grid.sum_index(x, y)];
+            let miss = total - s[3] as f64;
+            for k in 0..3 {
+                px[k] = ((s[k] as f64 / QUANTUM as f64 + opts.background[k] as f64 * miss) / total) as f32;
+            }
         }
     });
     Ok(Image { width: opts.width, height: opts.height, rgb, members })

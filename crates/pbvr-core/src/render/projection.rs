@@ -54,13 +54,18 @@ impl Projector {
     /// `(cx, cy, depth, w)` of a particle, or `None` in front of the near plane.
     #[inline(always)]
     pub(crate) fn project(&self, p: [f32; 3]) -> Option<(f32, f32, f32, f32)> {
+        let (cx, cy, z, w, visible) = self.project_lanes(p);
+        visible.then_some((cx, cy, z, w))
+    }
+
+    /// [`Projector::project`] without a branch (for SIMD loops): the values are meaningless
+    /// (possibly infinite or NaN) where `visible` is false.
+    #[inline(always)]
+    pub(crate) fn project_lanes(&self, p: [f32; 3]) -> (f32, f32, f32, f32, bool) {
         let d = [p[0] - self.origin[0], p[1] - self.origin[1], p[2] - self.origin[2]];
         let dot = |a: [f32; 3]| a[0] * d[0] + a[1] * d[1] + a[2] * d[2];
         let z = dot(self.forward);
-        if z <= self.near {
-            return None;
-        }
         let ppu = if self.perspective { self.k / z } else { self.k };
-        Some((self.half_w + dot(self.right) * ppu, self.half_h - dot(self.up) * ppu, z, self.sigma * ppu))
+        (self.half_w + dot(self.right) * ppu, self.half_h - dot(self.up) * ppu, z, self.sigma * ppu, z > self.near)
     }
 }

@@ -9,8 +9,8 @@
 //!
 //! A particle without a normal (zero gradient, or a cell field) shows its unshaded colour c.
 
-use super::{clamp, ColourMap};
-use crate::particles::decode_normal;
+use super::{clamp, quantise, ColourMap};
+use crate::particles::{decode_normal, NO_NORMAL};
 
 /// Entries of the shading tables over |n.v| in [0, 1].
 const TABLE: usize = 1024;
@@ -48,13 +48,14 @@ impl Shading {
     }
 }
 
-/// A [`Shading`] prepared for one view: the factors `k_a + k_d x` and `k_s x^shininess` are
-/// tabulated over `x = |n.v|` (linear between 1024 entries; error below 1e-4 for shininess
-/// up to 100), which keeps `powf` out of the per-pixel loop.
+/// A [`Shading`] prepared for one view: the specular factor `k_s x^shininess` is tabulated
+/// over `x = |n.v|` (linear between 1024 entries; error below 1e-4 for shininess up to 100),
+/// which keeps `powf` out of the per-particle loop.
 pub(crate) struct Shader {
     enabled: bool,
     view_dir: [f32; 3],
-    lit: Box<[f32; TABLE + 1]>,
+    ambient: f32,
+    diffuse: f32,
     spec: Box<[f32; TABLE + 1]>,
     /// The colour map and `t = (s - smin) (N - 1) / (smax - smin)` as one multiply-add.
     colours: Vec<[f32; 3]>,
@@ -71,41 +72,121 @@ impl Shader {
             colours: colours.table.to_vec(),
             offset: (-colours.smin * scale) as f32,
             scale: scale as f32,
-            lit: Box::new(std::array::from_fn(|i| shading.ambient + shading.diffuse * (i as f32 / TABLE as f32))),
+            ambient: shading.ambient,
+            diffuse: shading.diffuse,
             spec: Box::new(std::array::from_fn(|i| shading.specular * (i as f32 / TABLE as f32).powf(shading.shininess))),
         }
     }
 
     /// The colour map at scalar `s`, linear between table entries.
-    #[inline]
+    #[inline(always)]
     pub(crate) fn colour(&self, s: f32) -> [f32; 3] {
         let last = (self.colours.len() - 1) as f32;
-        // max/min map NaN to 0, so the unchecked conversion below is in range.
+        // The clamp maps NaN to 0, so the unchecked conversion below is in range.
         let t = clamp(s * self.scale + self.offset, 0.0, last);
         // SAFETY: t is finite and in [0, N - 1].
-        let i = (unsafe { t.to_int_unchecked::<u32>() } as usize).min(self.colours.len() - 2);
+        let i = (unsafe { t.to_int_unchecked::<i32>() } as usize).min(self.colours.len() - 2);
         let f = t - i as f32;
-        let (a, b) = (self.colours[i], self.colours[i + 1]);
+        // SAFETY: i <= N - 2.
+        let (a, b) = unsafe { (*self.colours.get_unchecked(i), *self.colours.get_unchecked(i + 1)) };
         [a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]), a[2] + f * (b[2] - a[2])]
     }
 
-    /// The shaded colour, clamped to [0, 1].
-    #[inline]
-    pub(crate) fn shade(&self, c: [f32; 3], normal: u32) -> [f32; 3] {
-        let clamp01 = |c: [f32; 3]| [clamp(c[0], 0.0, 1.0), clamp(c[1], 0.0, 1.0), clamp(c[2], 0.0, 1.0)];
-        if !self.enabled {
-            return clamp01(c);
-        }
-        let Some(n) = decode_normal(normal) else { return clamp01(c) };
+    /// The factors `(k_a + k_d x, k_s x^shininess)` at `x = |n.v|` for a normal code, or
+    /// `(1, 0)` (unshaded) without shading or without a normal. Branch-free, so that a block
+    /// of particles vectorises.
+    #[inline(always)]
+    fn factors(&self, normal: u32) -> (f32, f32) {
+        // Octahedral decode (particles::decode_normal, written with selects).
+        const SCALE: f32 = 2.0 / 65535.0;
+        let x = (normal & 0xFFFF) as f32 * SCALE - 1.0;
+        let y = (normal >> 16) as f32 * SCALE - 1.0;
+        let z = 1.0 - x.abs() - y.abs();
+        let fold = z < 0.0;
+        let (fx, fy) = ((1.0 - y.abs()).copysign(x), (1.0 - x.abs()).copysign(y));
+        let (x, y) = (if fold { fx } else { x }, if fold { fy } else { y });
+        let inv = 1.0 / (x * x + y * y + z * z).sqrt();
         let v = self.view_dir;
-        let x = clamp((n[0] * v[0] + n[1] * v[1] + n[2] * v[2]).abs(), 0.0, 1.0) * TABLE as f32;
-        // SAFETY: x is finite and in [0, TABLE].
-        let i = (unsafe { x.to_int_unchecked::<u32>() } as usize).min(TABLE - 1);
-        let f = x - i as f32;
-        let lit = self.lit[i] + f * (self.lit[i + 1] - self.lit[i]);
-        let spec = self.spec[i] + f * (self.spec[i + 1] - self.spec[i]);
-        clamp01([c[0] * lit + spec, c[1] * lit + spec, c[2] * lit + spec])
+        let ndv = (x * inv * v[0] + y * inv * v[1] + z * inv * v[2]).abs();
+        let t = clamp(ndv, 0.0, 1.0) * TABLE as f32;
+        // SAFETY: t is finite and in [0, TABLE].
+        let i = (unsafe { t.to_int_unchecked::<i32>() } as usize).min(TABLE - 1);
+        let f = t - i as f32;
+        // SAFETY: i + 1 <= TABLE, and the table has TABLE + 1 entries.
+        let (s0, s1) = unsafe { (*self.spec.get_unchecked(i), *self.spec.get_unchecked(i + 1)) };
+        let lit = self.ambient + self.diffuse * ndv;
+        let spec = s0 + f * (s1 - s0);
+        let shaded = self.enabled & (normal != NO_NORMAL);
+        (if shaded { lit } else { 1.0 }, if shaded { spec } else { 0.0 })
     }
+
+    /// The shaded colour, clamped to [0, 1].
+    #[inline(always)]
+    pub(crate) fn shade(&self, c: [f32; 3], normal: u32) -> [f32; 3] {
+        let (lit, spec) = self.factors(normal);
+        [clamp(c[0] * lit + spec, 0.0, 1.0), clamp(c[1] * lit + spec, 0.0, 1.0), clamp(c[2] * lit + spec, 0.0, 1.0)]
+    }
+
+    /// The shaded colour of a particle as a colour code (see [`pack`]).
+    #[inline(always)]
+    pub(crate) fn code(&self, scalar: f32, normal: u32) -> u64 {
+        let [r, g, b] = self.shade(self.colour(scalar), normal);
+        pack(quantise(r), quantise(g), quantise(b))
+    }
+
+    /// [`Shader::code`] of each particle of a block, with the widest SIMD the CPU has (the
+    /// same bits on every path: only IEEE operations without contraction are used).
+    pub(crate) fn codes(&self, scalars: &[f32], normals: &[u32], out: &mut [u64]) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("avx512dq") {
+                // SAFETY: the CPU has the features the function is compiled for.
+                return unsafe { self.codes_avx512(scalars, normals, out) };
+            }
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: as above.
+                return unsafe { self.codes_avx2(scalars, normals, out) };
+            }
+        }
+        self.codes_portable(scalars, normals, out)
+    }
+
+    #[inline(always)]
+    fn codes_portable(&self, scalars: &[f32], normals: &[u32], out: &mut [u64]) {
+        for ((o, &s), &n) in out.iter_mut().zip(scalars).zip(normals) {
+            *o = self.code(s, n);
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2")]
+    unsafe fn codes_avx512(&self, scalars: &[f32], normals: &[u32], out: &mut [u64]) {
+        self.codes_portable(scalars, normals, out)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn codes_avx2(&self, scalars: &[f32], normals: &[u32], out: &mut [u64]) {
+        self.codes_portable(scalars, normals, out)
+    }
+}
+
+/// Bits per channel of a colour code.
+const CODE_BITS: u32 = 21;
+const CODE_MASK: u64 = (1 << CODE_BITS) - 1;
+
+/// A shaded colour as one integer: three quantised channels (each at most 2^20, in 21 bits),
+/// red in the low bits. Codes order colours totally, which the Z-buffers use to break depth
+/// ties independently of the particle order.
+#[inline(always)]
+pub(crate) fn pack(r: u32, g: u32, b: u32) -> u64 {
+    r as u64 | (g as u64) << CODE_BITS | (b as u64) << (2 * CODE_BITS)
+}
+
+/// The channels of a colour code.
+#[inline(always)]
+pub(crate) fn unpack(code: u64) -> [u32; 3] {
+    [(code & CODE_MASK) as u32, ((code >> CODE_BITS) & CODE_MASK) as u32, (code >> (2 * CODE_BITS)) as u32]
 }
 
 #[cfg(test)]

@@ -1,49 +1,60 @@
-//! Tiled rasterisation: the Z-buffer of a tile stays in cache for every member.
+//! Tiled rasterisation: a tile's Z-buffer and sums stay in the L1 cache for every member.
 //!
-//! A frame is drawn in three passes over the members to draw:
-//! 1. project each particle once into a record ([`Splat`], 20 bytes) per screen tile its
-//!    footprint overlaps, counting the records per member and tile;
-//! 2. bin: scatter the records into slots ordered tile-major, then by member, then by
-//!    particle order;
-//! 3. for each tile (in parallel), for each member in order: Z-buffer the member's splats
-//!    clipped to the tile, shade the touched pixels and add them to the tile's sums.
+//! A frame is drawn in batches of consecutive members (at most [`BATCH_PARTICLES`] particles
+//! and [`BATCH_MEMBERS`] members; a larger member is a batch of its own). Per batch, two
+//! parallel passes:
+//! 1. bin: the batch's particles are cut into chunks of [`CHUNK`]; each chunk projects its
+//!    particles once into [`Splat`] records (one per screen tile a footprint overlaps) and
+//!    sorts them by tile (a counting sort, which keeps the particle order within a tile);
+//! 2. draw: each tile (in parallel) reads its records chunk by chunk. Chunks are in particle
+//!    order and particles are grouped by member, so a tile sees its records member by member:
+//!    it Z-buffers a member's records, then shades the pixels the member touched, adds the
+//!    quantised colours to its sums and clears those entries, and goes on with the next.
 //!
-//! A tile covers `TILE_OUT x TILE_OUT` output pixels, i.e. `TILE_OUT L_S` sub-pixels on a side,
-//! so the sub-pixel box filter happens inside the tile and the sums are kept at output
-//! resolution (the sub-pixel frame buffer is never allocated whole). Members are
-//! processed in batches of at most [`BATCH_SPLATS`] particles to bound the binning memory.
+//! A tile covers `TILE_OUT x TILE_OUT` output pixels, i.e. `TILE_OUT L_S` sub-pixels on a side
+//! (at most 64), so the sub-pixel box filter happens inside the tile and the sums are kept at
+//! output resolution (the sub-pixel frame buffer is never allocated whole). The frame's sums
+//! are stored tile by tile, so each tile owns one contiguous slice of them; within a batch a
+//! tile adds into 32-bit sums in cache (a batch has at most `4095 / L_S^2` members, so they
+//! cannot overflow: a member adds at most `L_S^2 2^20` quanta to an output pixel) and folds
+//! them into the frame's 64-bit sums at the end of the batch.
+//!
+//! The records and the binning scratch are kept between frames (a pool and per-thread
+//! scratch), so that a frame does not pay for fresh pages: about 16 bytes per particle of the
+//! largest batch stay allocated.
+//!
+//! Compared with drawing whole members into a frame-sized Z-buffer (`direct.rs`), a member's
+//! particles are sparse on the screen (a few percent of the pixels), so a frame-sized buffer
+//! is swept from the L3 cache once per member; here the sweep happens once per batch, through
+//! the binned records, which stream.
 
 use rayon::prelude::*;
 
-use super::{ceil_clamped, quantise, Sums};
 use super::projection::Projector;
-use super::shading::Shader;
+use super::ceil_clamped;
+use super::shading::{unpack, Shader};
 use crate::particles::ParticleView;
 
 /// Output pixels per tile side at sub-pixel level 1.
-const TILE_OUT: usize = 32;
-/// Most particles binned at once (24 + 20 bytes per record while binning: about 180 MB).
-const BATCH_SPLATS: usize = 4 << 20;
+pub(crate) const TILE_OUT: usize = 32;
+/// Most particles per batch (16 bytes per record: about 16 MB of records).
+const BATCH_PARTICLES: usize = 1 << 20;
+/// Most members per batch (the member index of a record has 8 bits).
+const BATCH_MEMBERS: usize = 256;
+/// Particles per binning chunk.
+const CHUNK: usize = 1 << 14;
 
-/// A particle projected into one tile: the sub-pixels it covers there, `[x0, x1) x [y0, y1)`
-/// relative to the tile's corner (a tile side is at most 64 sub-pixels), its depth as ordered
-/// bits (positive f32 compare like u32) and its payload. 16 bytes.
+/// A particle projected into one tile, 16 bytes: the sub-pixels it covers there,
+/// `[x0, x1) x [y0, y1)` relative to the tile's corner, packed as `x0 | (x1 - 1) << 6 |
+/// y0 << 12 | (y1 - 1) << 18 | member << 24` (a tile side is at most 64 sub-pixels; member
+/// within the batch), its depth as ordered bits (positive f32 compare like u32) and its shaded
+/// colour code (shading.rs), computed once per particle in the binning pass.
 #[derive(Clone, Copy, Default)]
 #[repr(C)]
 struct Splat {
-    rect: [u8; 4],
+    rect: u32,
     depth: u32,
-    scalar: f32,
-    normal: u32,
-}
-
-impl Splat {
-    /// The Z-buffer key: nearer first, ties by the scalar's then the normal's bits (a total
-    /// order, so the nearest particle does not depend on the particle order).
-    #[inline(always)]
-    fn key(&self) -> (u64, u32) {
-        (((self.depth as u64) << 32) | self.scalar.to_bits() as u64, self.normal)
-    }
+    code: u64,
 }
 
 /// The tile layout of a frame.
@@ -52,24 +63,15 @@ pub(crate) struct Grid {
     /// Sub-pixel level.
     ls: usize,
     /// Tile side in output pixels and in sub-pixels.
-    out: usize,
+    pub(crate) out: usize,
     sub: usize,
     /// Frame size in sub-pixels and output pixels.
     w: usize,
     h: usize,
-    out_w: usize,
-    out_h: usize,
-    tiles_x: usize,
+    pub(crate) out_w: usize,
+    pub(crate) out_h: usize,
+    pub(crate) tiles_x: usize,
     tiles_y: usize,
-}
-
-/// Lookup tables that replace integer divisions in the per-particle loops.
-pub(crate) struct GridTables {
-    /// Tile column of each sub-pixel column, tile row of each sub-pixel row.
-    col_tile: Vec<u32>,
-    row_tile: Vec<u32>,
-    /// Output pixel (within the tile) of each sub-pixel of a tile.
-    out_of_sub: Vec<u32>,
 }
 
 impl Grid {
@@ -80,246 +82,362 @@ impl Grid {
         Grid { ls, out, sub, w, h, out_w, out_h, tiles_x: w.div_ceil(sub), tiles_y: h.div_ceil(sub) }
     }
 
-    pub(crate) fn tables(&self) -> GridTables {
-        GridTables {
-            col_tile: (0..self.w).map(|x| (x / self.sub) as u32).collect(),
-            row_tile: (0..self.h).map(|y| (y / self.sub) as u32).collect(),
-            out_of_sub: (0..self.sub * self.sub)
-                .map(|i| ((i / self.sub) / self.ls * self.out + (i % self.sub) / self.ls) as u32)
-                .collect(),
+    /// Output pixel (within the tile) of each sub-pixel of a tile.
+    fn out_of_sub(&self) -> Vec<u16> {
+        (0..self.sub * self.sub).map(|i| ((i / self.sub) / self.ls * self.out + (i % self.sub) / self.ls) as u16).collect()
+    }
+
+    pub(crate) fn tiles(&self) -> usize {
+        self.tiles_x * self.tiles_y
+    }
+
+    /// Entries of the tile-major sums: `out^2` per tile.
+    pub(crate) fn sum_len(&self) -> usize {
+        self.tiles() * self.out * self.out
+    }
+
+    /// Index in the tile-major sums of output pixel `(x, y)`.
+    #[inline]
+    pub(crate) fn sum_index(&self, x: usize, y: usize) -> usize {
+        let (tx, ty) = (x / self.out, y / self.out);
+        (ty * self.tiles_x + tx) * self.out * self.out + (y % self.out) * self.out + x % self.out
+    }
+}
+
+/// One chunk's records sorted by tile: tile `t` owns `splats[starts[t]..starts[t + 1]]`.
+#[derive(Default)]
+struct Bins {
+    splats: Vec<Splat>,
+    starts: Vec<u32>,
+}
+
+/// Scratch of one binning task, reused across its chunks: per particle of the chunk, its
+/// colour code, its tile (or [`MULTI`], [`NONE`]), its packed rectangle and its depth bits.
+#[derive(Default)]
+struct BinScratch {
+    codes: Vec<u64>,
+    tiles: Vec<u32>,
+    rects: Vec<u32>,
+    depths: Vec<u32>,
+    counts: Vec<u32>,
+    /// Records of footprints over several tiles, in particle order, with their tiles.
+    extra: Vec<(u32, Splat)>,
+}
+
+/// Tile marks of [`BinScratch::tiles`]: a footprint over several tiles, and one that covers
+/// no pixel (off screen, in front of the near plane, or too small to cover a pixel centre).
+const MULTI: u32 = u32::MAX - 1;
+const NONE: u32 = u32::MAX;
+
+/// The screen constants of the per-particle classification.
+#[derive(Clone, Copy)]
+struct Classify {
+    /// Frame size in sub-pixels.
+    w: i32,
+    h: i32,
+    /// Tile side in sub-pixels and `ceil(2^32 / side)`: `(x * recip) >> 32 == x / side` for
+    /// every x below 2^26 (the error `x (recip side - 2^32) / 2^32` stays below 1/side).
+    side: u32,
+    recip: u64,
+    tiles_x: u32,
+}
+
+impl Classify {
+    fn new(grid: &Grid) -> Self {
+        let side = grid.sub as u32;
+        Classify { w: grid.w as i32, h: grid.h as i32, side, recip: (1u64 << 32).div_ceil(side as u64), tiles_x: grid.tiles_x as u32 }
+    }
+
+    #[inline(always)]
+    fn div(&self, x: u32) -> u32 {
+        ((x as u64 * self.recip) >> 32) as u32
+    }
+
+    /// Footprint of a particle in the frame, `[x0, x1) x [y0, y1)` (docs/CONVENTIONS.md
+    /// item 3), empty where it is not visible.
+    #[inline(always)]
+    fn footprint(&self, proj: &Projector, p: [f32; 3]) -> ([u32; 4], u32) {
+        let (cx, cy, z, w, visible) = proj.project_lanes(p);
+        let half = 0.5 * w;
+        let x0 = ceil_clamped(cx - half - 0.5, 0, self.w) as u32;
+        let x1 = ceil_clamped(cx + half - 0.5, 0, self.w) as u32;
+        let y0 = ceil_clamped(cy - half - 0.5, 0, self.h) as u32;
+        let y1 = ceil_clamped(cy + half - 0.5, 0, self.h) as u32;
+        let x1 = if visible { x1 } else { 0 };
+        // z > 0 where visible (in front of the near plane), so its bits order like the value.
+        ([x0, x1, y0, y1], z.to_bits())
+    }
+
+    /// A block of one member's particles: tile, packed rectangle and depth bits of each
+    /// (see [`Splat`]). Branch-free, so that it vectorises.
+    #[inline(always)]
+    fn block(&self, proj: &Projector, positions: &[[f32; 3]], member_bits: u32, tiles: &mut [u32], rects: &mut [u32], depths: &mut [u32]) {
+        for (((p, t), r), d) in positions.iter().zip(tiles.iter_mut()).zip(rects.iter_mut()).zip(depths.iter_mut()) {
+            let ([x0, x1, y0, y1], depth) = self.footprint(proj, *p);
+            let covers = (x0 < x1) & (y0 < y1);
+            let (xl, yl) = (x1.wrapping_sub(1), y1.wrapping_sub(1));
+            let (tx0, tx1, ty0, ty1) = (self.div(x0), self.div(xl), self.div(y0), self.div(yl));
+            let single = (tx0 == tx1) & (ty0 == ty1);
+            let (ox, oy) = (tx0 * self.side, ty0 * self.side);
+            *r = (x0.wrapping_sub(ox) & 63)
+                | (xl.wrapping_sub(ox) & 63) << 6
+                | (y0.wrapping_sub(oy) & 63) << 12
+                | (yl.wrapping_sub(oy) & 63) << 18
+                | member_bits;
+            *t = if !covers { NONE } else if single { ty0 * self.tiles_x + tx0 } else { MULTI };
+            *d = depth;
         }
     }
 
-    fn tiles(&self) -> usize {
-        self.tiles_x * self.tiles_y
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2")]
+    unsafe fn block_avx512(&self, proj: &Projector, positions: &[[f32; 3]], member_bits: u32, tiles: &mut [u32], rects: &mut [u32], depths: &mut [u32]) {
+        self.block(proj, positions, member_bits, tiles, rects, depths)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn block_avx2(&self, proj: &Projector, positions: &[[f32; 3]], member_bits: u32, tiles: &mut [u32], rects: &mut [u32], depths: &mut [u32]) {
+        self.block(proj, positions, member_bits, tiles, rects, depths)
+    }
+
+    /// [`Classify::block`] with the widest SIMD the CPU has (same bits on every path).
+    fn block_dispatch(&self, proj: &Projector, positions: &[[f32; 3]], member_bits: u32, tiles: &mut [u32], rects: &mut [u32], depths: &mut [u32]) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("avx512dq") {
+                // SAFETY: the CPU has the features the function is compiled for.
+                return unsafe { self.block_avx512(proj, positions, member_bits, tiles, rects, depths) };
+            }
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: as above.
+                return unsafe { self.block_avx2(proj, positions, member_bits, tiles, rects, depths) };
+            }
+        }
+        self.block(proj, positions, member_bits, tiles, rects, depths)
     }
 }
 
-impl GridTables {
-}
-
-/// Draw `members` into `sums` (all members in the range, in order).
+/// Draw `members` into the tile-major `sums` (`[r, g, b, hits]` per output pixel).
 pub(crate) fn draw(
     particles: &ParticleView,
     members: std::ops::Range<usize>,
     grid: &Grid,
     proj: &Projector,
     shader: &Shader,
-    sums: &mut Sums,
+    sums: &mut [[u64; 4]],
 ) {
-    let tables = grid.tables();
-    // Batches of consecutive members with at most BATCH_SPLATS particles (at least one member).
+    let classify = Classify::new(grid);
+    let out_of_sub = grid.out_of_sub();
+    let offsets = particles.member_offsets;
+    let batch_members = BATCH_MEMBERS.min(4095 / (grid.ls * grid.ls)).max(1);
+    let mut bins: Vec<Bins> = std::mem::take(&mut *BINS.lock().unwrap_or_else(|e| e.into_inner()));
     let mut start = members.start;
     while start < members.end {
         let mut end = start + 1;
-        while end < members.end && particles.member_offsets[end + 1] - particles.member_offsets[start] <= BATCH_SPLATS {
+        while end < members.end && end - start < batch_members && offsets[end + 1] - offsets[start] <= BATCH_PARTICLES {
             end += 1;
         }
-        draw_batch(particles, start..end, grid, &tables, proj, shader, sums);
+        let (first, last) = (offsets[start], offsets[end]);
+        let chunks = (last - first).div_ceil(CHUNK);
+        bins.resize_with(chunks.max(bins.len()), Bins::default);
+        bins[..chunks].par_iter_mut().enumerate().for_each(|(c, out)| {
+            let range = first + c * CHUNK..(first + (c + 1) * CHUNK).min(last);
+            SCRATCH.with_borrow_mut(|scratch| bin_chunk(particles, start, range, grid, &classify, proj, shader, scratch, out));
+        });
+        let tile_len = grid.out * grid.out;
+        let batch = &bins[..chunks];
+        sums.par_chunks_mut(tile_len).enumerate().for_each(|(t, tile_sums)| {
+            draw_tile(t, batch, grid, &out_of_sub, tile_sums);
+        });
         start = end;
     }
+    *BINS.lock().unwrap_or_else(|e| e.into_inner()) = bins;
 }
 
-/// One member's projected particles, in particle order, with the tile of each record.
-struct Binned {
-    splats: Vec<Splat>,
-    tiles: Vec<u32>,
-    counts: Vec<u32>,
+/// Records kept between frames (taken by a frame, given back at its end; a frame drawn
+/// meanwhile on another thread allocates its own).
+static BINS: std::sync::Mutex<Vec<Bins>> = std::sync::Mutex::new(Vec::new());
+
+thread_local! {
+    /// Binning scratch of each worker thread, kept between chunks and frames.
+    static SCRATCH: std::cell::RefCell<BinScratch> = std::cell::RefCell::new(BinScratch::default());
 }
 
-/// Pass 1 for one member: project every particle once, one record per tile it overlaps.
-///
-/// Written for the common case of a footprint within one tile without unpredictable
-/// branches: the record is always written and the count advanced by whether it covers a pixel.
-fn project_member(particles: &ParticleView, m: usize, grid: &Grid, tables: &GridTables, proj: &Projector) -> Binned {
-    let r = particles.member(m);
-    let (pos, sca, nor) = (&particles.positions[r.clone()], &particles.scalars[r.clone()], &particles.normals[r]);
-    let mut splats = vec![Splat::default(); pos.len() + 1];
-    let mut tiles = vec![0u32; pos.len() + 1];
-    let mut counts = vec![0u32; grid.tiles()];
-    let mut n = 0usize;
-    let (wi, hi) = (grid.w as i32, grid.h as i32);
-    for i in 0..pos.len() {
-        let Some((cx, cy, z, w)) = proj.project(pos[i]) else { continue };
-        let half = 0.5 * w;
-        let x0 = ceil_clamped(cx - half - 0.5, 0, wi) as usize;
-        let x1 = ceil_clamped(cx + half - 0.5, 0, wi) as usize;
-        let y0 = ceil_clamped(cy - half - 0.5, 0, hi) as usize;
-        let y1 = ceil_clamped(cy + half - 0.5, 0, hi) as usize;
-        let covers = x0 < x1 && y0 < y1;
-        let (tx0, tx1) = (tables.col_tile[x0.min(grid.w - 1)] as usize, tables.col_tile[x1.max(1) - 1] as usize);
-        let (ty0, ty1) = (tables.row_tile[y0.min(grid.h - 1)] as usize, tables.row_tile[y1.max(1) - 1] as usize);
-        // z > 0 (in front of the near plane), so its bits order like the value.
-        let mut s = Splat { rect: [0; 4], depth: z.to_bits(), scalar: sca[i], normal: nor[i] };
-        if tx0 == tx1 && ty0 == ty1 {
-            let (ox, oy) = (tx0 * grid.sub, ty0 * grid.sub);
-            s.rect = [x0.saturating_sub(ox) as u8, x1.saturating_sub(ox) as u8, y0.saturating_sub(oy) as u8, y1.saturating_sub(oy) as u8];
-            let t = ty0 * grid.tiles_x + tx0;
-            splats[n] = s;
-            tiles[n] = t as u32;
-            counts[t] += u32::from(covers);
-            n += usize::from(covers);
-        } else if covers {
-            for ty in ty0..=ty1 {
-                let oy = ty * grid.sub;
-                for tx in tx0..=tx1 {
-                    let ox = tx * grid.sub;
-                    let t = ty * grid.tiles_x + tx;
-                    s.rect = [
-                        (x0.max(ox) - ox) as u8,
-                        (x1.min(ox + grid.sub) - ox) as u8,
-                        (y0.max(oy) - oy) as u8,
-                        (y1.min(oy + grid.sub) - oy) as u8,
-                    ];
-                    // Keep room for one record per remaining particle (the single-tile path
-                    // writes without checking).
-                    let need = n + 1 + (pos.len() - i);
-                    if need > splats.len() {
-                        splats.resize(need.max(2 * splats.len()), Splat::default());
-                        tiles.resize(need.max(2 * tiles.len()), 0);
-                    }
-                    splats[n] = s;
-                    tiles[n] = t as u32;
-                    counts[t] += 1;
-                    n += 1;
-                }
-            }
-        }
-    }
-    splats.truncate(n);
-    tiles.truncate(n);
-    Binned { splats, tiles, counts }
-}
-
-/// A pointer that several threads write through at disjoint indices.
-#[derive(Clone, Copy)]
-struct Disjoint(*mut Splat);
-unsafe impl Send for Disjoint {}
-unsafe impl Sync for Disjoint {}
-
+/// Pass 1 for one chunk: project each particle of `range` once, one record per tile it
+/// overlaps, sorted by tile into `out` (a counting sort, stable: particle order within a
+/// tile). `first_member` is the batch's first member.
 #[allow(clippy::too_many_arguments)]
-fn draw_batch(
+fn bin_chunk(
     particles: &ParticleView,
-    members: std::ops::Range<usize>,
+    first_member: usize,
+    range: std::ops::Range<usize>,
     grid: &Grid,
-    tables: &GridTables,
+    classify: &Classify,
     proj: &Projector,
     shader: &Shader,
-    sums: &mut Sums,
+    scratch: &mut BinScratch,
+    out: &mut Bins,
 ) {
     let nt = grid.tiles();
-    let nm = members.len();
-    let binned: Vec<Binned> = members.into_par_iter().map(|m| project_member(particles, m, grid, tables, proj)).collect();
-    // offsets[t * nm + k]: first slot of member k of the batch in tile t (tile-major, then
-    // member, then particle order).
-    let mut offsets = vec![0usize; nt * nm + 1];
-    let mut acc = 0usize;
-    for t in 0..nt {
-        for (k, b) in binned.iter().enumerate() {
-            offsets[t * nm + k] = acc;
-            acc += b.counts[t] as usize;
+    let len = range.len();
+    let BinScratch { codes, tiles, rects, depths, counts, extra } = scratch;
+    for v in [&mut *tiles, &mut *rects, &mut *depths] {
+        v.clear();
+        v.resize(len, 0);
+    }
+    codes.clear();
+    codes.resize(len, 0);
+    shader.codes(&particles.scalars[range.clone()], &particles.normals[range.clone()], codes);
+    // Classify the particles, member by member (the member index is part of the record).
+    let offsets = particles.member_offsets;
+    let mut m = offsets.partition_point(|&o| o <= range.start) - 1;
+    let mut i = range.start;
+    while i < range.end {
+        let stop = offsets[m + 1].min(range.end);
+        let (a, b) = (i - range.start, stop - range.start);
+        let member_bits = ((m - first_member) as u32) << 24;
+        classify.block_dispatch(proj, &particles.positions[i..stop], member_bits, &mut tiles[a..b], &mut rects[a..b], &mut depths[a..b]);
+        i = stop;
+        m += 1;
+    }
+    // Count the records per tile; footprints over several tiles get one record per tile.
+    counts.clear();
+    counts.resize(nt, 0);
+    extra.clear();
+    for (k, &t) in tiles.iter().enumerate() {
+        if t < NONE - 1 {
+            counts[t as usize] += 1;
+        } else if t == MULTI {
+            let j = range.start + k;
+            let ([x0, x1, y0, y1], depth) = classify.footprint(proj, particles.positions[j]);
+            let member_bits = rects[k] & 0xFF00_0000;
+            let (x0, x1, y0, y1) = (x0 as usize, x1 as usize, y0 as usize, y1 as usize);
+            let side = grid.sub;
+            let before = extra.len();
+            for ty in y0 / side..=(y1 - 1) / side {
+                let oy = ty * side;
+                for tx in x0 / side..=(x1 - 1) / side {
+                    let ox = tx * side;
+                    let rect = ((x0.max(ox) - ox) | (x1.min(ox + side) - 1 - ox) << 6 | (y0.max(oy) - oy) << 12 | (y1.min(oy + side) - 1 - oy) << 18) as u32;
+                    let t = ty * grid.tiles_x + tx;
+                    extra.push((t as u32, Splat { rect: rect | member_bits, depth, code: codes[k] }));
+                    counts[t] += 1;
+                }
+            }
+            // The particle's records are the next ones of `extra`: keep their number.
+            rects[k] = (extra.len() - before) as u32;
         }
     }
-    offsets[nt * nm] = acc;
-    // Pass 2: scatter the records into their tiles. Each member writes only its own slots.
-    let mut splats: Vec<Splat> = Vec::with_capacity(acc);
-    let out = Disjoint(splats.as_mut_ptr());
-    binned.par_iter().enumerate().for_each(|(k, b)| {
-        let out = out;
-        let mut next: Vec<usize> = (0..nt).map(|t| offsets[t * nm + k]).collect();
-        for (s, &t) in b.splats.iter().zip(&b.tiles) {
-            let t = t as usize;
-            // SAFETY: slot next[t] lies in member k's range of tile t (counted in pass 1),
-            // which no other member writes; every slot below `acc` is written exactly once.
-            unsafe { out.0.add(next[t]).write(*s) };
-            next[t] += 1;
-        }
-    });
-    // SAFETY: all `acc` slots were initialised above.
-    unsafe { splats.set_len(acc) };
-    drop(binned);
-    // Pass 3: tiles.
-    let results: Vec<(usize, Vec<[u64; 3]>, Vec<u32>)> = (0..nt)
-        .into_par_iter()
-        .map(|t| {
-            let slots = &offsets[t * nm..=(t + 1) * nm];
-            let (colour, hits) = draw_tile(t, &splats, slots, grid, tables, shader, sums);
-            (t, colour, hits)
-        })
-        .collect();
-    for (t, colour, hits) in results {
-        let (ox, oy) = ((t % grid.tiles_x) * grid.out, (t / grid.tiles_x) * grid.out);
-        let ow = grid.out.min(grid.out_w - ox);
-        for (row, y) in (oy..(oy + grid.out).min(grid.out_h)).enumerate() {
-            let dst = y * grid.out_w + ox;
-            sums.colour[dst..dst + ow].copy_from_slice(&colour[row * grid.out..row * grid.out + ow]);
-            sums.hits[dst..dst + ow].copy_from_slice(&hits[row * grid.out..row * grid.out + ow]);
+    out.starts.clear();
+    out.starts.reserve(nt + 1);
+    let mut acc = 0u32;
+    for &c in counts.iter() {
+        out.starts.push(acc);
+        acc += c;
+    }
+    out.starts.push(acc);
+    out.splats.clear();
+    out.splats.resize(acc as usize, Splat::default());
+    // Scatter in particle order; `counts` becomes the next free slot of each tile.
+    counts.copy_from_slice(&out.starts[..nt]);
+    let mut next_extra = 0usize;
+    for k in 0..len {
+        let t = tiles[k];
+        if t < NONE - 1 {
+            let slot = &mut counts[t as usize];
+            out.splats[*slot as usize] = Splat { rect: rects[k], depth: depths[k], code: codes[k] };
+            *slot += 1;
+        } else if t == MULTI {
+            for &(t, s) in &extra[next_extra..next_extra + rects[k] as usize] {
+                let slot = &mut counts[t as usize];
+                out.splats[*slot as usize] = s;
+                *slot += 1;
+            }
+            next_extra += rects[k] as usize;
         }
     }
 }
 
-/// An empty Z-buffer entry (farther than any particle).
-const EMPTY: Splat = Splat { rect: [0; 4], depth: u32::MAX, scalar: 0.0, normal: 0 };
+/// A tile's Z-buffer entry: the depth bits and the colour code of the nearest record so far.
+/// Ties of depth go to the smaller code: a total order on what a record shows, so the pixel
+/// does not depend on the record order.
+#[derive(Clone, Copy)]
+#[repr(C, align(16))]
+struct Entry {
+    code: u64,
+    depth: u32,
+}
 
-/// Draw every member of the batch into tile `t`, starting from the tile's current sums.
-#[allow(clippy::too_many_arguments)]
-fn draw_tile(
-    t: usize,
-    splats: &[Splat],
-    slots: &[usize],
-    grid: &Grid,
-    tables: &GridTables,
-    shader: &Shader,
-    sums: &Sums,
-) -> (Vec<[u64; 3]>, Vec<u32>) {
-    let (sx0, sy0) = ((t % grid.tiles_x) * grid.sub, (t / grid.tiles_x) * grid.sub);
-    let tw = grid.sub;
-    let mut zbuf = vec![EMPTY; tw * tw];
+/// An empty entry (farther than any particle: no finite depth has these bits).
+const EMPTY: Entry = Entry { code: 0, depth: u32::MAX };
+
+/// Pass 2 for tile `t`: every member of the batch, in order, added to the tile's sums.
+fn draw_tile(t: usize, bins: &[Bins], grid: &Grid, out_of_sub: &[u16], sums: &mut [[u64; 4]]) {
+    let side = grid.sub;
+    let mut zbuf = vec![EMPTY; side * side];
     // One spare entry: the branch-free push writes before it knows whether to count.
-    let mut touched = vec![0u32; tw * tw + 1];
+    let mut touched = vec![0u16; side * side + 1];
+    let mut local = vec![[0u32; 4]; sums.len()];
     let mut n_touched = 0usize;
-    // The tile's output pixels, loaded from the running sums (earlier batches).
-    let (ox, oy) = (sx0 / grid.ls, sy0 / grid.ls);
-    let mut colour = vec![[0u64; 3]; grid.out * grid.out];
-    let mut hits = vec![0u32; grid.out * grid.out];
-    for row in 0..grid.out.min(grid.out_h - oy) {
-        for col in 0..grid.out.min(grid.out_w - ox) {
-            let src = (oy + row) * grid.out_w + ox + col;
-            colour[row * grid.out + col] = sums.colour[src];
-            hits[row * grid.out + col] = sums.hits[src];
+    let mut member = u32::MAX;
+    // The depth test of one entry (a branch-free push of first touches).
+    #[inline(always)]
+    fn test(zbuf: &mut [Entry], touched: &mut [u16], n_touched: &mut usize, i: usize, s: &Splat) {
+        // SAFETY: callers pass i < side^2 = zbuf.len(); n_touched counts distinct entries, so
+        // n_touched <= side^2 < touched.len().
+        unsafe {
+            let e = *zbuf.get_unchecked(i);
+            *touched.get_unchecked_mut(*n_touched) = i as u16;
+            *n_touched += usize::from(e.depth == EMPTY.depth);
+            let closer = s.depth < e.depth || (s.depth == e.depth && s.code < e.code);
+            *zbuf.get_unchecked_mut(i) = if closer { Entry { code: s.code, depth: s.depth } } else { e };
         }
     }
-    for k in 0..slots.len() - 1 {
-        for s in &splats[slots[k]..slots[k + 1]] {
-            let [x0, x1, y0, y1] = s.rect;
-            let key = s.key();
-            for y in y0 as usize..y1 as usize {
-                let row = y * tw;
-                for x in x0 as usize..x1 as usize {
-                    let i = row + x;
-                    let e = zbuf[i];
-                    // First touch of this entry by the member: remember it for the resolve
-                    // (a branch-free push; `touched` has room for every entry of the tile).
-                    touched[n_touched] = i as u32;
-                    n_touched += usize::from(e.depth == EMPTY.depth);
-                    let closer = key < e.key();
-                    zbuf[i] = if closer { *s } else { e };
+    for b in bins {
+        let (lo, hi) = (b.starts[t] as usize, b.starts[t + 1] as usize);
+        for s in &b.splats[lo..hi] {
+            let m = s.rect >> 24;
+            if m != member {
+                resolve(&mut zbuf, &touched[..n_touched], out_of_sub, &mut local);
+                n_touched = 0;
+                member = m;
+            }
+            let x0 = (s.rect & 63) as usize;
+            let x1 = ((s.rect >> 6) & 63) as usize + 1;
+            let y0 = ((s.rect >> 12) & 63) as usize;
+            let y1 = ((s.rect >> 18) & 63) as usize + 1;
+            if x1 == x0 + 1 && y1 == y0 + 1 {
+                // One pixel: the common case at the default particle size.
+                test(&mut zbuf, &mut touched, &mut n_touched, y0 * side + x0, s);
+            } else {
+                for y in y0..y1 {
+                    for i in y * side + x0..y * side + x1 {
+                        test(&mut zbuf, &mut touched, &mut n_touched, i, s);
+                    }
                 }
             }
         }
-        // Resolve the member: shade its nearest particles and clear the entries it used.
-        for &i in &touched[..n_touched] {
-            let i = i as usize;
-            let e = zbuf[i];
-            let c = shader.shade(shader.colour(e.scalar), e.normal);
-            let o = tables.out_of_sub[i] as usize;
-            for ch in 0..3 {
-                colour[o][ch] += quantise(c[ch]);
-            }
-            hits[o] += 1;
-            zbuf[i] = EMPTY;
-        }
-        n_touched = 0;
     }
-    (colour, hits)
+    resolve(&mut zbuf, &touched[..n_touched], out_of_sub, &mut local);
+    for (s, l) in sums.iter_mut().zip(&local) {
+        for k in 0..4 {
+            s[k] += l[k] as u64;
+        }
+    }
+}
+
+/// Add a member's nearest records to the sums and clear the entries used.
+#[inline]
+fn resolve(zbuf: &mut [Entry], touched: &[u16], out_of_sub: &[u16], sums: &mut [[u32; 4]]) {
+    for &i in touched {
+        let i = i as usize;
+        let [r, g, b] = unpack(zbuf[i].code);
+        zbuf[i] = EMPTY;
+        let s = &mut sums[out_of_sub[i] as usize];
+        s[0] += r;
+        s[1] += g;
+        s[2] += b;
+        s[3] += 1;
+    }
 }
