@@ -45,14 +45,15 @@ pub struct RenderOptions {
     pub raster: Raster,
 }
 
-/// The rasterisers (same image, different costs):
-/// - `Direct`: each thread draws whole members into a frame-sized Z-buffer (`direct.rs`): the
-///   least work per particle, parallel over members; sub-pixel level 1 only.
-/// - `Tiled`: particles are binned into screen tiles and each tile draws every member in cache
-///   (`tiles.rs`): parallel within a member, and the sub-pixel average without a sub-pixel
-///   frame buffer.
-/// - `Auto` (default): `Direct` for `DIRECT_MIN_MEMBERS` members or more at sub-pixel level 1,
-///   else `Tiled`. The rule does not depend on the thread count.
+/// The rasterisers (same image, bit for bit; two independent implementations of the same
+/// rule, each a check on the other):
+/// - `Tiled`: particles are binned into screen tiles and each tile draws every member with
+///   its Z-buffer and sums in cache (`tiles.rs`): parallel over particles and over tiles, so
+///   a single member uses every thread, and the sub-pixel average needs no sub-pixel frame
+///   buffer. The fastest for every case measured (bench/README.md).
+/// - `Direct`: each thread draws whole members into a frame-sized Z-buffer (`direct.rs`):
+///   the simplest form, parallel over members only; sub-pixel level 1 only.
+/// - `Auto` (default): `Tiled`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Raster {
     #[default]
@@ -64,8 +65,9 @@ pub enum Raster {
 /// The largest sub-pixel level (a tile then covers one output pixel of 32 x 32 sub-pixels).
 pub const MAX_SUBPIXEL: u32 = 32;
 
-/// Members from which `Raster::Auto` draws directly (fewer go to tiles, to use every thread).
-pub const DIRECT_MIN_MEMBERS: usize = 4;
+/// Frame-sized buffers at most this large are kept for the next frame (larger ones, from
+/// one-off huge images, are freed).
+pub(crate) const POOL_BYTES: usize = 64 << 20;
 
 impl Default for RenderOptions {
     fn default() -> Self {
@@ -133,6 +135,10 @@ pub struct Image {
     pub members: usize,
 }
 
+/// The frame's sums, kept zeroed between frames (taken by a frame, given back at its end; a
+/// frame drawn meanwhile on another thread allocates its own).
+static SUMS: std::sync::Mutex<Vec<[u64; 4]>> = std::sync::Mutex::new(Vec::new());
+
 /// Render the ensemble average of `particles` on the current thread pool.
 pub fn render(particles: &ParticleView, colours: &ColourMap, camera: &Camera, opts: &RenderOptions) -> Result<Image> {
     camera.validate()?;
@@ -174,29 +180,43 @@ pub fn render(particles: &ParticleView, colours: &ColourMap, camera: &Camera, op
     let shader = Shader::new(&opts.shading, proj.forward, colours);
     // Per output pixel, tile by tile (tiles.rs): the summed quantised colours and the number
     // of (member, sub-pixel) hits.
-    let mut sums = vec![[0u64; 4]; grid.sum_len()];
+    let mut sums = std::mem::take(&mut *SUMS.lock().unwrap_or_else(|e| e.into_inner()));
+    sums.resize(grid.sum_len(), [0; 4]);
     let direct = match opts.raster {
-        Raster::Auto => ls == 1 && members >= DIRECT_MIN_MEMBERS,
         Raster::Direct => ls == 1,
-        Raster::Tiled => false,
+        Raster::Auto | Raster::Tiled => false,
     };
     if direct {
         direct::draw(particles, 0..members, &grid, &proj, &shader, &mut sums);
     } else {
         tiles::draw(particles, 0..members, &grid, &proj, &shader, &mut sums);
     }
-    // Average over the members and the L_S x L_S sub-pixels; uncovered ones show the background.
+    // Average over the members and the L_S x L_S sub-pixels; uncovered ones show the
+    // background: (sum / 2^20 + background (L - hits)) / L. In bands of one tile row, which
+    // own contiguous runs of both the image and the tile-major sums; the sums are zeroed
+    // on the way for the next frame.
     let total = (members * ls * ls) as f64;
+    let (scale, bg) = (1.0 / (QUANTUM as f64 * total), opts.background.map(|b| b as f64 / total));
+    let out = grid.out;
     let mut rgb = vec![0.0f32; ow * oh * 3];
-    rgb.par_chunks_mut(3 * ow).enumerate().for_each(|(y, row)| {
-        for (x, px) in row.chunks_exact_mut(3).enumerate() {
-            let s = sums[grid.sum_index(x, y)];
-            let miss = total - s[3] as f64;
-            for k in 0..3 {
-                px[k] = ((s[k] as f64 / QUANTUM as f64 + opts.background[k] as f64 * miss) / total) as f32;
+    rgb.par_chunks_mut(3 * ow * out).zip(sums.par_chunks_mut(grid.tiles_x * out * out)).for_each(|(band, band_sums)| {
+        for (row, line) in band.chunks_exact_mut(3 * ow).enumerate() {
+            for (tx, run) in line.chunks_mut(3 * out).enumerate() {
+                let tile = &mut band_sums[tx * out * out + row * out..][..run.len() / 3];
+                for (px, s) in run.chunks_exact_mut(3).zip(tile.iter_mut()) {
+                    // Signed conversions (one instruction each; the sums are below 2^63).
+                    let miss = total - s[3] as i64 as f64;
+                    for k in 0..3 {
+                        px[k] = (s[k] as i64 as f64 * scale + bg[k] * miss) as f32;
+                    }
+                    *s = [0; 4];
+                }
             }
         }
     });
+    if sums.len() * std::mem::size_of::<[u64; 4]>() <= POOL_BYTES {
+        *SUMS.lock().unwrap_or_else(|e| e.into_inner()) = sums;
+    }
     Ok(Image { width: opts.width, height: opts.height, rgb, members })
 }
 

@@ -81,14 +81,18 @@ impl Shader {
     /// The colour map at scalar `s`, linear between table entries.
     #[inline(always)]
     pub(crate) fn colour(&self, s: f32) -> [f32; 3] {
-        let last = (self.colours.len() - 1) as f32;
+        // 32-bit index arithmetic throughout (cheaper SIMD gathers than 64-bit).
+        let last = self.colours.len() as u32 - 1;
         // The clamp maps NaN to 0, so the unchecked conversion below is in range.
-        let t = clamp(s * self.scale + self.offset, 0.0, last);
+        let t = clamp(s * self.scale + self.offset, 0.0, last as f32);
         // SAFETY: t is finite and in [0, N - 1].
-        let i = (unsafe { t.to_int_unchecked::<i32>() } as usize).min(self.colours.len() - 2);
+        let i = unsafe { t.to_int_unchecked::<i32>() }.min(last as i32 - 1);
         let f = t - i as f32;
-        // SAFETY: i <= N - 2.
-        let (a, b) = unsafe { (*self.colours.get_unchecked(i), *self.colours.get_unchecked(i + 1)) };
+        // A signed 32-bit offset, which SIMD gathers take as it is (no widening).
+        let p = self.colours.as_ptr() as *const f32;
+        // SAFETY: 0 <= i <= N - 2, so the six floats of entries i and i + 1 are in the table.
+        let at = |k: i32| unsafe { *p.offset((3 * i + k) as isize) };
+        let (a, b) = ([at(0), at(1), at(2)], [at(3), at(4), at(5)]);
         [a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]), a[2] + f * (b[2] - a[2])]
     }
 
@@ -110,10 +114,10 @@ impl Shader {
         let ndv = (x * inv * v[0] + y * inv * v[1] + z * inv * v[2]).abs();
         let t = clamp(ndv, 0.0, 1.0) * TABLE as f32;
         // SAFETY: t is finite and in [0, TABLE].
-        let i = (unsafe { t.to_int_unchecked::<i32>() } as usize).min(TABLE - 1);
+        let i = (unsafe { t.to_int_unchecked::<i32>() } as u32).min(TABLE as u32 - 1);
         let f = t - i as f32;
         // SAFETY: i + 1 <= TABLE, and the table has TABLE + 1 entries.
-        let (s0, s1) = unsafe { (*self.spec.get_unchecked(i), *self.spec.get_unchecked(i + 1)) };
+        let (s0, s1) = unsafe { (*self.spec.get_unchecked(i as usize), *self.spec.get_unchecked(i as usize + 1)) };
         let lit = self.ambient + self.diffuse * ndv;
         let spec = s0 + f * (s1 - s0);
         let shaded = self.enabled & (normal != NO_NORMAL);
@@ -193,6 +197,33 @@ pub(crate) fn unpack(code: u64) -> [u32; 3] {
 mod tests {
     use super::*;
 
+    /// The SIMD block path gives the bits of the one-particle path, NaN, out-of-range
+    /// scalars and missing normals included, with shading on and off.
+    #[test]
+    fn block_codes_equal_single_codes() {
+        let table: Vec<[f32; 3]> = (0..7).map(|i| [i as f32 / 6.0, 1.0 - i as f32 / 6.0, (i % 3) as f32 / 2.0]).collect();
+        let cm = ColourMap { table: &table, smin: -1.0, smax: 2.0 };
+        let mut rng = crate::random::Stream::new(9, 9, 9);
+        let n = 1000;
+        let mut scalars: Vec<f32> = (0..n).map(|_| (rng.uniform() * 5.0 - 2.0) as f32).collect();
+        let mut normals: Vec<u32> = (0..n).map(|_| rng.next_u32()).collect();
+        scalars[3] = f32::NAN;
+        scalars[4] = f32::INFINITY;
+        scalars[5] = f32::NEG_INFINITY;
+        normals[6] = NO_NORMAL;
+        normals[7] = 0xFFFF_FFFF;
+        for shading in [Shading::default(), Shading::off(), Shading { specular: 0.9, shininess: 3.0, ..Shading::default() }] {
+            let shader = Shader::new(&shading, [0.6, -0.48, 0.64], &cm);
+            let mut codes = vec![0u64; n];
+            shader.codes(&scalars, &normals, &mut codes);
+            for i in 0..n {
+                assert_eq!(codes[i], shader.code(scalars[i], normals[i]), "particle {i}");
+                let [r, g, b] = unpack(codes[i]);
+                assert!(r <= 1 << 20 && g <= 1 << 20 && b <= 1 << 20);
+            }
+        }
+    }
+
     #[test]
     fn tabulated_shading_matches_the_formula() {
         let s = Shading::default();
@@ -211,6 +242,7 @@ mod tests {
             }
         }
         assert_eq!(Shader::new(&Shading::off(), [0.0, 0.0, 1.0], &cm).shade([0.3, 0.4, 0.5], 77), [0.3, 0.4, 0.5]);
+        assert_eq!(shader.shade([0.3, 0.4, 0.5], NO_NORMAL), [0.3, 0.4, 0.5]);
         for s in [-1.0f32, 0.0, 0.25, 0.5, 1.0, 2.0] {
             let c = shader.colour(s);
             assert!((c[0] - s.clamp(0.0, 1.0)).abs() < 1e-6, "{s}: {c:?}");

@@ -42,7 +42,7 @@ const BATCH_PARTICLES: usize = 1 << 20;
 /// Most members per batch (the member index of a record has 8 bits).
 const BATCH_MEMBERS: usize = 256;
 /// Particles per binning chunk.
-const CHUNK: usize = 1 << 14;
+const CHUNK: usize = 1 << 15;
 
 /// A particle projected into one tile, 16 bytes: the sub-pixels it covers there,
 /// `[x0, x1) x [y0, y1)` relative to the tile's corner, packed as `x0 | (x1 - 1) << 6 |
@@ -96,12 +96,6 @@ impl Grid {
         self.tiles() * self.out * self.out
     }
 
-    /// Index in the tile-major sums of output pixel `(x, y)`.
-    #[inline]
-    pub(crate) fn sum_index(&self, x: usize, y: usize) -> usize {
-        let (tx, ty) = (x / self.out, y / self.out);
-        (ty * self.tiles_x + tx) * self.out * self.out + (y % self.out) * self.out + x % self.out
-    }
 }
 
 /// One chunk's records sorted by tile: tile `t` owns `splats[starts[t]..starts[t + 1]]`.
@@ -227,6 +221,21 @@ pub(crate) fn draw(
     shader: &Shader,
     sums: &mut [[u64; 4]],
 ) {
+    draw_in(particles, members, grid, proj, shader, sums, BATCH_PARTICLES, CHUNK)
+}
+
+/// [`draw`] with the batch and chunk sizes as parameters (tests use small ones).
+#[allow(clippy::too_many_arguments)]
+fn draw_in(
+    particles: &ParticleView,
+    members: std::ops::Range<usize>,
+    grid: &Grid,
+    proj: &Projector,
+    shader: &Shader,
+    sums: &mut [[u64; 4]],
+    batch_particles: usize,
+    chunk: usize,
+) {
     let classify = Classify::new(grid);
     let out_of_sub = grid.out_of_sub();
     let offsets = particles.member_offsets;
@@ -235,14 +244,14 @@ pub(crate) fn draw(
     let mut start = members.start;
     while start < members.end {
         let mut end = start + 1;
-        while end < members.end && end - start < batch_members && offsets[end + 1] - offsets[start] <= BATCH_PARTICLES {
+        while end < members.end && end - start < batch_members && offsets[end + 1] - offsets[start] <= batch_particles {
             end += 1;
         }
         let (first, last) = (offsets[start], offsets[end]);
-        let chunks = (last - first).div_ceil(CHUNK);
+        let chunks = (last - first).div_ceil(chunk);
         bins.resize_with(chunks.max(bins.len()), Bins::default);
         bins[..chunks].par_iter_mut().enumerate().for_each(|(c, out)| {
-            let range = first + c * CHUNK..(first + (c + 1) * CHUNK).min(last);
+            let range = first + c * chunk..(first + (c + 1) * chunk).min(last);
             SCRATCH.with_borrow_mut(|scratch| bin_chunk(particles, start, range, grid, &classify, proj, shader, scratch, out));
         });
         let tile_len = grid.out * grid.out;
@@ -252,7 +261,9 @@ pub(crate) fn draw(
         });
         start = end;
     }
-    *BINS.lock().unwrap_or_else(|e| e.into_inner()) = bins;
+    if bins.iter().map(|b| b.splats.capacity()).sum::<usize>() * std::mem::size_of::<Splat>() <= super::POOL_BYTES {
+        *BINS.lock().unwrap_or_else(|e| e.into_inner()) = bins;
+    }
 }
 
 /// Records kept between frames (taken by a frame, given back at its end; a frame drawn
@@ -268,6 +279,7 @@ thread_local! {
 /// overlaps, sorted by tile into `out` (a counting sort, stable: particle order within a
 /// tile). `first_member` is the batch's first member.
 #[allow(clippy::too_many_arguments)]
+#[inline(never)]
 fn bin_chunk(
     particles: &ParticleView,
     first_member: usize,
@@ -282,12 +294,16 @@ fn bin_chunk(
     let nt = grid.tiles();
     let len = range.len();
     let BinScratch { codes, tiles, rects, depths, counts, extra } = scratch;
+    // Every entry below `len` is written before it is read: grow only.
     for v in [&mut *tiles, &mut *rects, &mut *depths] {
-        v.clear();
-        v.resize(len, 0);
+        if v.len() < len {
+            v.resize(len, 0);
+        }
     }
-    codes.clear();
-    codes.resize(len, 0);
+    if codes.len() < len {
+        codes.resize(len, 0);
+    }
+    let (codes, tiles, rects, depths) = (&mut codes[..len], &mut tiles[..len], &mut rects[..len], &mut depths[..len]);
     shader.codes(&particles.scalars[range.clone()], &particles.normals[range.clone()], codes);
     // Classify the particles, member by member (the member index is part of the record).
     let offsets = particles.member_offsets;
@@ -337,26 +353,45 @@ fn bin_chunk(
         acc += c;
     }
     out.starts.push(acc);
-    out.splats.clear();
-    out.splats.resize(acc as usize, Splat::default());
     // Scatter in particle order; `counts` becomes the next free slot of each tile.
     counts.copy_from_slice(&out.starts[..nt]);
+    out.splats.clear();
+    out.splats.reserve(acc as usize);
+    let dst = out.splats.as_mut_ptr();
     let mut next_extra = 0usize;
     for k in 0..len {
         let t = tiles[k];
         if t < NONE - 1 {
             let slot = &mut counts[t as usize];
-            out.splats[*slot as usize] = Splat { rect: rects[k], depth: depths[k], code: codes[k] };
+            // SAFETY: the slots of tile t run from starts[t] to starts[t + 1] <= acc (its
+            // count), so each of the acc slots is written exactly once, within the capacity.
+            unsafe { dst.add(*slot as usize).write(Splat { rect: rects[k], depth: depths[k], code: codes[k] }) };
             *slot += 1;
         } else if t == MULTI {
             for &(t, s) in &extra[next_extra..next_extra + rects[k] as usize] {
                 let slot = &mut counts[t as usize];
-                out.splats[*slot as usize] = s;
+                // SAFETY: as above.
+                unsafe { dst.add(*slot as usize).write(s) };
                 *slot += 1;
             }
             next_extra += rects[k] as usize;
         }
     }
+    // SAFETY: all acc slots were written above.
+    unsafe { out.splats.set_len(acc as usize) };
+}
+
+/// Hint the CPU to fetch the cache line at `p` (no effect on results).
+#[inline(always)]
+fn prefetch(p: *const Splat) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: a prefetch never faults, whatever the address.
+    unsafe {
+        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+        _mm_prefetch::<_MM_HINT_T0>(p as *const i8);
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = p;
 }
 
 /// A tile's Z-buffer entry: the depth bits and the colour code of the nearest record so far.
@@ -374,11 +409,34 @@ const EMPTY: Entry = Entry { code: 0, depth: u32::MAX };
 
 /// Pass 2 for tile `t`: every member of the batch, in order, added to the tile's sums.
 fn draw_tile(t: usize, bins: &[Bins], grid: &Grid, out_of_sub: &[u16], sums: &mut [[u64; 4]]) {
+    TILE.with_borrow_mut(|tile| tile.draw(t, bins, grid, out_of_sub, sums));
+}
+
+/// A tile's working state, kept per thread between tiles: between uses every Z-buffer entry
+/// is empty and every sum zero (each draw clears what it used).
+#[derive(Default)]
+struct TileState {
+    zbuf: Vec<Entry>,
+    /// One spare entry: the branch-free push writes before it knows whether to count.
+    touched: Vec<u16>,
+    local: Vec<[u32; 4]>,
+}
+
+thread_local! {
+    static TILE: std::cell::RefCell<TileState> = std::cell::RefCell::new(TileState::default());
+}
+
+impl TileState {
+#[inline(never)]
+fn draw(&mut self, t: usize, bins: &[Bins], grid: &Grid, out_of_sub: &[u16], sums: &mut [[u64; 4]]) {
+    if bins.iter().all(|b| b.starts[t] == b.starts[t + 1]) {
+        return; // No record in this tile: nothing to add.
+    }
     let side = grid.sub;
-    let mut zbuf = vec![EMPTY; side * side];
-    // One spare entry: the branch-free push writes before it knows whether to count.
-    let mut touched = vec![0u16; side * side + 1];
-    let mut local = vec![[0u32; 4]; sums.len()];
+    if self.zbuf.len() != side * side || self.local.len() != sums.len() {
+        *self = TileState { zbuf: vec![EMPTY; side * side], touched: vec![0; side * side + 1], local: vec![[0; 4]; sums.len()] };
+    }
+    let TileState { zbuf, touched, local } = self;
     let mut n_touched = 0usize;
     let mut member = u32::MAX;
     // The depth test of one entry (a branch-free push of first touches).
@@ -394,50 +452,130 @@ fn draw_tile(t: usize, bins: &[Bins], grid: &Grid, out_of_sub: &[u16], sums: &mu
             *zbuf.get_unchecked_mut(i) = if closer { Entry { code: s.code, depth: s.depth } } else { e };
         }
     }
-    for b in bins {
+    for (c, b) in bins.iter().enumerate() {
         let (lo, hi) = (b.starts[t] as usize, b.starts[t + 1] as usize);
+        // The runs of a tile are short and scattered, too short for the hardware prefetcher
+        // to follow: fetch the next run (up to 2 KB) while this one is drawn.
+        if let Some(next) = bins.get(c + 1) {
+            let (a, z) = (next.starts[t] as usize, next.starts[t + 1] as usize);
+            let base = next.splats.as_ptr().wrapping_add(a);
+            for line in 0..(z - a).div_ceil(4).min(32) {
+                prefetch(base.wrapping_add(4 * line));
+            }
+        }
         for s in &b.splats[lo..hi] {
             let m = s.rect >> 24;
             if m != member {
-                resolve(&mut zbuf, &touched[..n_touched], out_of_sub, &mut local);
+                resolve(zbuf, &touched[..n_touched], out_of_sub, local, grid.ls == 1);
                 n_touched = 0;
                 member = m;
             }
             let x0 = (s.rect & 63) as usize;
-            let x1 = ((s.rect >> 6) & 63) as usize + 1;
             let y0 = ((s.rect >> 12) & 63) as usize;
-            let y1 = ((s.rect >> 18) & 63) as usize + 1;
-            if x1 == x0 + 1 && y1 == y0 + 1 {
-                // One pixel: the common case at the default particle size.
-                test(&mut zbuf, &mut touched, &mut n_touched, y0 * side + x0, s);
+            if (s.rect ^ (s.rect >> 6)) & 0x3F03F == 0 {
+                // One pixel (x1 - 1 == x0, y1 - 1 == y0): the common case at the default
+                // particle size.
+                test(zbuf, touched, &mut n_touched, y0 * side + x0, s);
             } else {
+                let x1 = ((s.rect >> 6) & 63) as usize + 1;
+                let y1 = ((s.rect >> 18) & 63) as usize + 1;
                 for y in y0..y1 {
                     for i in y * side + x0..y * side + x1 {
-                        test(&mut zbuf, &mut touched, &mut n_touched, i, s);
+                        test(zbuf, touched, &mut n_touched, i, s);
                     }
                 }
             }
         }
     }
-    resolve(&mut zbuf, &touched[..n_touched], out_of_sub, &mut local);
-    for (s, l) in sums.iter_mut().zip(&local) {
+    resolve(zbuf, &touched[..n_touched], out_of_sub, local, grid.ls == 1);
+    for (s, l) in sums.iter_mut().zip(local.iter_mut()) {
         for k in 0..4 {
             s[k] += l[k] as u64;
         }
+        *l = [0; 4];
     }
 }
+}
 
-/// Add a member's nearest records to the sums and clear the entries used.
+/// Add a member's nearest records to the sums and clear the entries used (`direct`: the
+/// sub-pixels are the output pixels, sub-pixel level 1).
 #[inline]
-fn resolve(zbuf: &mut [Entry], touched: &[u16], out_of_sub: &[u16], sums: &mut [[u32; 4]]) {
-    for &i in touched {
-        let i = i as usize;
+fn resolve(zbuf: &mut [Entry], touched: &[u16], out_of_sub: &[u16], sums: &mut [[u32; 4]], direct: bool) {
+    #[inline(always)]
+    fn add(zbuf: &mut [Entry], i: usize, o: usize, sums: &mut [[u32; 4]]) {
         let [r, g, b] = unpack(zbuf[i].code);
         zbuf[i] = EMPTY;
-        let s = &mut sums[out_of_sub[i] as usize];
+        let s = &mut sums[o];
         s[0] += r;
         s[1] += g;
         s[2] += b;
         s[3] += 1;
+    }
+    if direct {
+        for &i in touched {
+            add(zbuf, i as usize, i as usize, sums);
+        }
+    } else {
+        for &i in touched {
+            add(zbuf, i as usize, out_of_sub[i as usize] as usize, sums);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::Camera;
+    use crate::random::Stream;
+    use crate::render::{ColourMap, Shading};
+
+    #[test]
+    fn tile_division_by_multiply_is_exact() {
+        for side in 1..=64u32 {
+            let c = Classify { w: 0, h: 0, side, recip: (1u64 << 32).div_ceil(side as u64), tiles_x: 0 };
+            for x in (0..1u32 << 20).chain([(1 << 26) - 1, u32::MAX / 64]) {
+                assert_eq!(c.div(x), x / side, "{x} / {side}");
+            }
+        }
+    }
+
+    /// Random particles of several members, some sizes spanning several tiles, drawn with
+    /// small batches and chunks (members split across chunks and batches) against the direct
+    /// rasteriser, and at several sub-pixel levels against one batch.
+    #[test]
+    fn batches_chunks_and_large_footprints_change_nothing() {
+        let mut rng = Stream::new(7, 7, 7);
+        let n = 30_000;
+        let positions: Vec<[f32; 3]> = (0..n).map(|_| [rng.uniform() as f32, rng.uniform() as f32, rng.uniform() as f32]).collect();
+        // Quantised scalars and a few depths repeated, so that ties happen.
+        let scalars: Vec<f32> = (0..n).map(|_| (rng.uniform() * 8.0).floor() as f32 / 8.0).collect();
+        let normals: Vec<u32> = (0..n).map(|i| if i % 7 == 0 { 0 } else { rng.next_u32() | 1 }).collect();
+        let offsets: Vec<usize> = [0, 1, 5000, 5001, 12_000, 20_000, n].to_vec();
+        let table = [[0.1f32, 0.2, 0.9], [0.9, 0.5, 0.1], [0.3, 1.0, 0.2]];
+        let colours = ColourMap { table: &table, smin: 0.0, smax: 1.0 };
+        let camera = Camera::framing([0.0; 3], [1.0; 3], false);
+        let (w, h) = (70usize, 50usize);
+        for sigma in [0.004, 0.05] {
+            let view = ParticleView { positions: &positions, scalars: &scalars, normals: &normals, member_offsets: &offsets, sigma };
+            for ls in [1usize, 2, 3] {
+                let grid = Grid::new(w, h, ls);
+                let proj = Projector::new(&camera, (w * ls) as u32, (h * ls) as u32, sigma);
+                let shader = Shader::new(&Shading::default(), proj.forward, &colours);
+                let draw_with = |batch: usize, chunk: usize| {
+                    let mut sums = vec![[0u64; 4]; grid.sum_len()];
+                    draw_in(&view, 0..offsets.len() - 1, &grid, &proj, &shader, &mut sums, batch, chunk);
+                    sums
+                };
+                let whole = draw_with(1 << 20, 1 << 15);
+                assert!(whole.iter().any(|s| s[3] > 1), "sigma {sigma}: no pixel hit twice");
+                assert_eq!(whole, draw_with(7000, 1000), "sigma {sigma}, L_S {ls}: small batches and chunks");
+                assert_eq!(whole, draw_with(1, 333), "sigma {sigma}, L_S {ls}: one member per batch");
+                if ls == 1 {
+                    let mut direct = vec![[0u64; 4]; grid.sum_len()];
+                    crate::render::direct::draw(&view, 0..offsets.len() - 1, &grid, &proj, &shader, &mut direct);
+                    assert_eq!(whole, direct, "sigma {sigma}: tiled vs direct");
+                }
+            }
+        }
     }
 }
