@@ -157,10 +157,17 @@ def sample(mesh: Mesh, field: str | None = None, transfer: TransferFunction | No
     name, scalar, where, (lo, hi) = _scalar_and_range(mesh, field, scalar_range)
     sigma, dt, subpixel = _parameters(mesh, particle_size, unit_distance, size, projection, subpixel)
     sigma /= subpixel
-    expected = repetitions * _core.estimate_particles(
+    limit = _max_particles() if max_particles is None else int(max_particles)
+    # A bound without a pass over the cells first: the bounding box full at the densest
+    # opacity (docs/CONVENTIONS.md item 4: rho = -ln(1 - alpha) / (dt sigma^2), capped at
+    # 1/sigma^3). Only when it exceeds the limit is the estimate computed.
+    lo_b, hi_b = mesh.bounds()
+    alpha = float(np.max(transfer.opacity_table))
+    rho_max = 1.0 / sigma**3 if alpha >= 1.0 else min(-np.log1p(-alpha) / (dt * sigma**2), 1.0 / sigma**3)
+    bound = repetitions * float(np.prod(np.asarray(hi_b) - np.asarray(lo_b))) * rho_max
+    expected = bound if bound <= limit else repetitions * _core.estimate_particles(
         _core_mesh_args(mesh, scalar, where), (transfer.opacity_table, lo, hi, sigma, dt),
         int(threads))
-    limit = _max_particles() if max_particles is None else int(max_particles)
     if expected > limit:
         raise OptionError(
             f"{mesh.source}: these options would generate about {expected:.3g} particles "
@@ -177,7 +184,6 @@ def sample(mesh: Mesh, field: str | None = None, transfer: TransferFunction | No
         warnings.warn(f"{mesh.source}: skipped " + ", ".join(
             f"{n} {k.replace('_cells', '')}" for k, n in skipped.items()) + " cells", PbvrWarning,
             stacklevel=2)
-    lo_b, hi_b = mesh.bounds()
     options = {"field": name, "field_location": where, "sampler": sampler, "seed": int(seed),
                "repetitions": repetitions, "subpixel": subpixel, "particle_size": sigma * subpixel,
                "unit_distance": dt, "scalar_range": (lo, hi),

@@ -150,7 +150,12 @@ class Mesh:
         """Axis-aligned bounds (lower, upper) of the points that cells use."""
         if self.n_points == 0:
             raise MeshError(f"{self.source}: the mesh has no points")
-        used = self.points[np.unique(self.connectivity)] if self.connectivity.size else self.points
+        if not self.connectivity.size:
+            return self.points.min(axis=0), self.points.max(axis=0)
+        # A mask, not np.unique: linear in the connectivity, no sort.
+        mask = np.zeros(self.n_points, dtype=bool)
+        mask[self.connectivity] = True
+        used = self.points if mask.all() else self.points[mask]
         return used.min(axis=0), used.max(axis=0)
 
     def cell_type_counts(self) -> dict[str, int]:

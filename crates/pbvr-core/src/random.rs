@@ -20,7 +20,7 @@ fn mulhilo(a: u32, b: u32) -> (u32, u32) {
 }
 
 /// The Philox4x32 bijection with ten rounds.
-#[inline]
+#[inline(always)]
 pub fn philox4x32_10(mut ctr: [u32; 4], mut key: [u32; 2]) -> [u32; 4] {
     for round in 0..10 {
         if round > 0 {
@@ -53,7 +53,7 @@ impl Stream {
         }
     }
 
-    #[inline]
+    #[inline(always)]
     pub fn next_u32(&mut self) -> u32 {
         if self.next == 4 {
             self.buf = philox4x32_10(self.ctr, self.key);
@@ -66,47 +66,192 @@ impl Stream {
     }
 
     /// A uniform number in the open interval (0, 1), on a grid of 2^-32.
-    #[inline]
+    #[inline(always)]
     pub fn uniform(&mut self) -> f64 {
-        (self.next_u32() as f64 + 0.5) * (1.0 / 4_294_967_296.0)
+        unit(self.next_u32())
+    }
+
+    /// The next whole block of four words (the words left of the current block are skipped).
+    #[inline(always)]
+    pub fn block(&mut self) -> [u32; 4] {
+        let b = philox4x32_10(self.ctr, self.key);
+        self.ctr[3] = self.ctr[3].wrapping_add(1);
+        self.next = 4;
+        b
     }
 
     /// A Poisson variate of mean `lambda` (exact up to floating point).
-    ///
-    /// Inversion by sequential search of the cumulative distribution, P(k) = e^-l l^k / k!.
-    /// Means above 256 are split into equal parts whose variates are summed (a sum of
-    /// independent Poisson variates is Poisson with the summed mean), which keeps e^-l far
-    /// from underflow.
     pub fn poisson(&mut self, lambda: f64) -> u64 {
+        self.poisson_with(&Poisson::new(lambda))
+    }
+
+    /// A variate of a prepared [`Poisson`] distribution.
+    pub fn poisson_with(&mut self, d: &Poisson) -> u64 {
+        (0..d.parts).map(|_| d.search(self.uniform())).sum()
+    }
+}
+
+/// Philox blocks of many counters at once, in place: lane `i` holds the counter
+/// `(c[0][i], c[1][i], c[2][i], c[3][i])` and receives its four words, the same as
+/// [`philox4x32_10`] gives (structure of arrays, so that the lanes vectorise; the widest SIMD
+/// the CPU has is used).
+#[derive(Clone, Debug, Default)]
+pub struct Lanes {
+    pub c: [Vec<u32>; 4],
+}
+
+impl Lanes {
+    /// `n` lanes, contents unspecified until written.
+    pub fn resize(&mut self, n: usize) {
+        for v in &mut self.c {
+            v.resize(n, 0);
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.c[0].len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.c[0].is_empty()
+    }
+
+    #[inline(always)]
+    pub fn set(&mut self, i: usize, ctr: [u32; 4]) {
+        for k in 0..4 {
+            self.c[k][i] = ctr[k];
+        }
+    }
+
+    #[inline(always)]
+    pub fn get(&self, i: usize) -> [u32; 4] {
+        [self.c[0][i], self.c[1][i], self.c[2][i], self.c[3][i]]
+    }
+
+    /// Replace each lane's counter by its block under the stream key of `seed`.
+    pub fn philox(&mut self, seed: u64) {
+        let key = [seed as u32, (seed >> 32) as u32];
+        let [a, b, c, d] = &mut self.c;
+        let n = a.len().min(b.len()).min(c.len()).min(d.len());
+        let (a, b, c, d) = (&mut a[..n], &mut b[..n], &mut c[..n], &mut d[..n]);
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("avx512dq") {
+                // SAFETY: the CPU has the features the function is compiled for.
+                return unsafe { philox_lanes_avx512(a, b, c, d, key) };
+            }
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: as above.
+                return unsafe { philox_lanes_avx2(a, b, c, d, key) };
+            }
+        }
+        philox_lanes(a, b, c, d, key)
+    }
+}
+
+#[inline(always)]
+fn philox_lanes(a: &mut [u32], b: &mut [u32], c: &mut [u32], d: &mut [u32], key: [u32; 2]) {
+    for (((a, b), c), d) in a.iter_mut().zip(b.iter_mut()).zip(c.iter_mut()).zip(d.iter_mut()) {
+        [*a, *b, *c, *d] = philox4x32_10([*a, *b, *c, *d], key);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2")]
+unsafe fn philox_lanes_avx512(a: &mut [u32], b: &mut [u32], c: &mut [u32], d: &mut [u32], key: [u32; 2]) {
+    philox_lanes(a, b, c, d, key)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn philox_lanes_avx2(a: &mut [u32], b: &mut [u32], c: &mut [u32], d: &mut [u32], key: [u32; 2]) {
+    philox_lanes(a, b, c, d, key)
+}
+
+/// A word as a uniform number in the open interval (0, 1), on a grid of 2^-32.
+#[inline(always)]
+pub fn unit(word: u32) -> f64 {
+    (word as f64 + 0.5) * (1.0 / 4_294_967_296.0)
+}
+
+/// A Poisson distribution prepared for repeated draws (its `e^-l` computed once).
+///
+/// Inversion by sequential search of the cumulative distribution, P(k) = e^-l l^k / k!.
+/// Means above 256 are split into equal parts whose variates are summed (a sum of
+/// independent Poisson variates is Poisson with the summed mean), which keeps e^-l far
+/// from underflow.
+#[derive(Clone, Copy, Debug)]
+pub struct Poisson {
+    parts: u64,
+    l: f64,
+    p0: f64,
+}
+
+impl Poisson {
+    /// Whether a variate takes one uniform number (a mean of at most 256).
+    pub fn single_part(&self) -> bool {
+        self.parts <= 1
+    }
+
+    /// The variate of one part for the uniform number `u` (inversion).
+    #[inline]
+    pub fn search(&self, u: f64) -> u64 {
+        let mut k = 0u64;
+        let mut p = self.p0;
+        let mut cdf = p;
+        while u > cdf {
+            k += 1;
+            p *= self.l / k as f64;
+            cdf += p;
+            if p < 1e-300 && cdf < u {
+                // Rounding left the cumulative sum short of u in the far tail.
+                break;
+            }
+        }
+        k
+    }
+
+    /// The variate for the uniform number `u`; only for distributions of one part
+    /// ([`Poisson::single_part`]), whose variate takes exactly one uniform number.
+    #[inline]
+    pub fn draw_single(&self, u: f64) -> u64 {
+        if self.parts == 0 {
+            0
+        } else {
+            self.search(u)
+        }
+    }
+
+    pub fn new(lambda: f64) -> Self {
         if !(lambda > 0.0) {
-            return 0;
+            return Poisson { parts: 0, l: 0.0, p0: 1.0 };
         }
         let parts = (lambda / 256.0).ceil().max(1.0);
         let l = lambda / parts;
-        let mut total = 0u64;
-        for _ in 0..parts as u64 {
-            let u = self.uniform();
-            let mut k = 0u64;
-            let mut p = (-l).exp();
-            let mut cdf = p;
-            while u > cdf {
-                k += 1;
-                p *= l / k as f64;
-                cdf += p;
-                if p < 1e-300 && cdf < u {
-                    // Rounding left the cumulative sum short of u in the far tail.
-                    break;
-                }
-            }
-            total += k;
-        }
-        total
+        Poisson { parts: parts as u64, l, p0: (-l).exp() }
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn lanes_give_the_blocks_of_the_streams() {
+        let mut lanes = Lanes::default();
+        lanes.resize(37);
+        for i in 0..37u32 {
+            lanes.set(i as usize, [i * 7919, i, 0x8000_0000 | (i % 5), i % 3]);
+        }
+        lanes.philox(0xDEAD_BEEF_1234);
+        for i in 0..37u32 {
+            let mut s = Stream::new(0xDEAD_BEEF_1234, ((i as u64) << 32) | (i * 7919) as u64, 0x8000_0000 | (i % 5));
+            for _ in 0..i % 3 {
+                s.block();
+            }
+            assert_eq!(lanes.get(i as usize), s.block(), "lane {i}");
+        }
+    }
 
     /// Known-answer vectors of the Random123 distribution (kat_vectors, philox4x32 10).
     #[test]

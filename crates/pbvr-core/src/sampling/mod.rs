@@ -97,15 +97,21 @@ pub(crate) struct CellSample<'a> {
     pub opts: &'a SamplingOptions,
 }
 
-/// Where a cell's particles go: one buffer per member.
+/// Where a chunk's particles go: one buffer in emission order, with each particle's member
+/// and the count per member (the final arrays are grouped by member: see [`sample`]).
 pub(crate) struct Sink {
-    members: Vec<Vec<Particle>>,
+    particles: Vec<Particle>,
+    members: Vec<u32>,
+    counts: Vec<u32>,
     stats: SamplingStats,
+    /// Scratch of the poisson sampler's random blocks.
+    pub(crate) lanes: crate::random::Lanes,
+    pub(crate) group_counts: Vec<u32>,
 }
 
 impl Sink {
     fn new(repetitions: usize) -> Self {
-        Sink { members: (0..repetitions).map(|_| Vec::new()).collect(), stats: SamplingStats::default() }
+        Sink { particles: Vec::new(), members: Vec::new(), counts: vec![0; repetitions], stats: SamplingStats::default(), lanes: Default::default(), group_counts: Vec::new() }
     }
 
     /// Emit the particle at local `xi` of the cell for member `m`.
@@ -118,11 +124,13 @@ impl Sink {
 
     #[inline]
     pub(crate) fn push(&mut self, m: usize, p: Vec3, scalar: f64, normal: u32) {
-        self.members[m].push(Particle {
+        self.particles.push(Particle {
             position: [p[0] as f32, p[1] as f32, p[2] as f32],
             scalar: scalar as f32,
             normal,
         });
+        self.members.push(m as u32);
+        self.counts[m] += 1;
         self.stats.particles += 1;
     }
 
@@ -227,42 +235,54 @@ pub fn sample(mesh: &Mesh, density: &DensityFunction, opts: &SamplingOptions) ->
     let chunks: Vec<Sink> = order.par_chunks(CHUNK).map(|cells| sample_chunk(mesh, cells, density, opts)).collect();
     let stats = chunks.iter().fold(SamplingStats::default(), |a, c| a.merge(&c.stats));
     let reps = opts.repetitions as usize;
-    // Members in order, each the concatenation of its chunks' particles in chunk order; the
-    // members are copied in parallel into their disjoint ranges of the output arrays.
+    // Members in order, each the concatenation of its chunks' particles in chunk order (and
+    // emission order within a chunk). Each chunk scatters its particles, in parallel, to the
+    // slots it owns: for member m, from member_offsets[m] plus the counts of the chunks before.
     let mut member_offsets = Vec::with_capacity(reps + 1);
     member_offsets.push(0usize);
+    let mut starts: Vec<Vec<usize>> = chunks.iter().map(|_| vec![0; reps]).collect();
     for m in 0..reps {
-        let n: usize = chunks.iter().map(|c| c.members[m].len()).sum();
-        member_offsets.push(member_offsets[m] + n);
+        let mut at = member_offsets[m];
+        for (c, chunk) in chunks.iter().enumerate() {
+            starts[c][m] = at;
+            at += chunk.counts[m] as usize;
+        }
+        member_offsets.push(at);
     }
     let total = member_offsets[reps];
-    let mut positions = vec![[0.0f32; 3]; total];
-    let mut scalars = vec![0.0f32; total];
-    let mut normals = vec![0u32; total];
-    let mut parts = Vec::with_capacity(reps);
-    let (mut pos, mut sca, mut nor) = (&mut positions[..], &mut scalars[..], &mut normals[..]);
-    for m in 0..reps {
-        let n = member_offsets[m + 1] - member_offsets[m];
-        let (p, rest_p) = pos.split_at_mut(n);
-        let (s, rest_s) = sca.split_at_mut(n);
-        let (q, rest_q) = nor.split_at_mut(n);
-        parts.push((m, p, s, q));
-        (pos, sca, nor) = (rest_p, rest_s, rest_q);
-    }
-    parts.into_par_iter().for_each(|(m, p, s, q)| {
-        let mut i = 0;
-        for chunk in &chunks {
-            for particle in &chunk.members[m] {
-                p[i] = particle.position;
-                s[i] = particle.scalar;
-                q[i] = particle.normal;
-                i += 1;
+    let mut positions: Vec<[f32; 3]> = Vec::with_capacity(total);
+    let mut scalars: Vec<f32> = Vec::with_capacity(total);
+    let mut normals: Vec<u32> = Vec::with_capacity(total);
+    let out = (Disjoint(positions.as_mut_ptr()), Disjoint(scalars.as_mut_ptr()), Disjoint(normals.as_mut_ptr()));
+    chunks.par_iter().zip(starts.par_iter_mut()).for_each(|(chunk, next)| {
+        let out = &out;
+        for (p, &m) in chunk.particles.iter().zip(&chunk.members) {
+            let slot = &mut next[m as usize];
+            // SAFETY: slot lies in this chunk's range of member m (its count, placed above),
+            // which no other chunk writes; each of the `total` slots is written exactly once.
+            unsafe {
+                out.0 .0.add(*slot).write(p.position);
+                out.1 .0.add(*slot).write(p.scalar);
+                out.2 .0.add(*slot).write(p.normal);
             }
+            *slot += 1;
         }
     });
+    // SAFETY: all `total` slots were written above.
+    unsafe {
+        positions.set_len(total);
+        scalars.set_len(total);
+        normals.set_len(total);
+    }
     let set = ParticleSet { positions, scalars, normals, member_offsets, sigma: density.sigma() };
     Ok((set, stats))
 }
+
+/// A pointer that several threads write through at disjoint indices.
+struct Disjoint<T>(*mut T);
+// SAFETY: the writers never share an index (see the scatter in `sample`).
+unsafe impl<T> Send for Disjoint<T> {}
+unsafe impl<T> Sync for Disjoint<T> {}
 
 /// Expected number of particles per member, `sum_cells V rho(S(centroid))`: the count the
 /// metropolis and uniform samplers draw on average (plus the invalid cells they skip), and an

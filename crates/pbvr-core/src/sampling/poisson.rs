@@ -24,7 +24,7 @@ use super::{CellSample, Sink};
 use crate::cell::{self, Shape};
 use crate::geometry::{det3, solve_rows};
 use crate::particles::{encode_normal, NO_NORMAL};
-use crate::random::Stream;
+use crate::random::{unit, Poisson, Stream};
 
 /// Members sampled together from one stream.
 pub const MEMBER_GROUP: u32 = 16;
@@ -50,39 +50,98 @@ pub(super) fn sample<S: Shape>(c: &CellSample, sink: &mut Sink) {
         Some(encode_normal(cell::world_gradient::<S>(c.x, c.s, S::centroid())))
     };
     let reps = c.opts.repetitions;
-    for group in 0..reps.div_ceil(MEMBER_GROUP) {
-        let first = group * MEMBER_GROUP;
-        let k = (reps - first).min(MEMBER_GROUP);
-        let mut rng = Stream::new(c.opts.seed, c.id, GROUP_STREAM | group);
-        let n = rng.poisson(lambda * k as f64);
-        sink.count_candidates(n);
-        for _ in 0..n {
-            // Poisson splitting: each candidate of the group's process goes to one of its k
-            // members uniformly, which gives k independent Poisson processes of mean lambda.
-            let m = (first + ((rng.next_u32() as u64 * k as u64) >> 32) as u32) as usize;
-            let xi = S::sample_reference([rng.uniform(), rng.uniform(), rng.uniform()]);
-            // The shape functions at xi serve the scalar and, if kept, the position.
-            let w = cell::shape_weights::<S>(xi);
-            let s = if c.cell_field { c.s[0] } else { cell::combine_scalars::<S>(&w, c.s) };
-            let u = rng.uniform();
-            // keep = rho / rho_hat (times |det J| / J_max <= 1 in non-affine cells): a candidate
-            // with u >= rho / rho_hat is rejected without computing the Jacobian.
-            let keep = c.density.rho(s) / rho_hat;
-            if u >= keep {
-                continue;
+    let groups = reps.div_ceil(MEMBER_GROUP);
+    // Every group but the last has MEMBER_GROUP members: two prepared count distributions.
+    let full = Poisson::new(lambda * MEMBER_GROUP as f64);
+    let last_k = reps - (groups - 1) * MEMBER_GROUP;
+    let last = if last_k == MEMBER_GROUP { full } else { Poisson::new(lambda * last_k as f64) };
+    let size = |g: u32| if g + 1 == groups { (last_k, &last) } else { (MEMBER_GROUP, &full) };
+    let ctr = |g: u32, block: u32| [c.id as u32, (c.id >> 32) as u32, GROUP_STREAM | g, block];
+    if !(full.single_part() && last.single_part()) {
+        // Coarse cells (more than 256 candidates per group): one stream per group.
+        for g in 0..groups {
+            let (k, d) = size(g);
+            let mut rng = Stream::new(c.opts.seed, c.id, GROUP_STREAM | g);
+            let n = rng.poisson_with(d);
+            sink.count_candidates(n);
+            for _ in 0..n {
+                candidate::<S>(c, sink, g * MEMBER_GROUP, k, rng.block(), rho_hat, affine, constant_normal);
             }
-            match constant_normal {
-                Some(normal) => sink.push(m, cell::combine_points::<S>(&w, c.x), s, normal),
-                None => {
-                    // One Jacobian serves the acceptance test and the normal.
-                    let (j, g) = cell::jacobian_and_local_gradient::<S>(c.x, c.s, xi);
-                    if !affine && u >= keep * (det3(&j).abs() / j_max) {
-                        continue;
-                    }
-                    let normal = if c.cell_field { NO_NORMAL } else { encode_normal(solve_rows(&j, g)) };
-                    sink.push(m, cell::combine_points::<S>(&w, c.x), s, normal);
-                }
+        }
+        return;
+    }
+    // The same numbers as the streams above, all blocks of the cell at once (SIMD lanes):
+    // block 0 of each group's stream gives its count (word 0), blocks 1..=n its candidates.
+    let mut lanes = std::mem::take(&mut sink.lanes);
+    lanes.resize(groups as usize);
+    for g in 0..groups {
+        lanes.set(g as usize, ctr(g, 0));
+    }
+    lanes.philox(c.opts.seed);
+    let mut counts = std::mem::take(&mut sink.group_counts);
+    counts.resize(groups as usize, 0);
+    let mut total = 0usize;
+    for g in 0..groups {
+        let n = size(g).1.draw_single(unit(lanes.c[0][g as usize]));
+        counts[g as usize] = n as u32;
+        total += n as usize;
+    }
+    sink.count_candidates(total as u64);
+    lanes.resize(total);
+    let mut i = 0;
+    for g in 0..groups {
+        for j in 1..=counts[g as usize] {
+            lanes.set(i, ctr(g, j));
+            i += 1;
+        }
+    }
+    lanes.philox(c.opts.seed);
+    let mut i = 0;
+    for g in 0..groups {
+        let k = size(g).0;
+        for _ in 0..counts[g as usize] {
+            candidate::<S>(c, sink, g * MEMBER_GROUP, k, lanes.get(i), rho_hat, affine, constant_normal);
+            i += 1;
+        }
+    }
+    sink.lanes = lanes;
+    sink.group_counts = counts;
+}
+
+/// One candidate of the group whose first member is `first` (of `k`), from its block.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn candidate<S: Shape>(c: &CellSample, sink: &mut Sink, first: u32, k: u32, block: [u32; 4], rho_hat: f64, affine: bool, constant_normal: Option<u32>) {
+    // Poisson splitting: each candidate of the group's process goes to one of its k members
+    // uniformly (m = floor(a k / 2^32)), which gives k independent Poisson processes of mean
+    // lambda. The fraction of a k / 2^32 is uniform on a grid of k 2^-32 whatever m is: it
+    // serves as the acceptance number u (resolution at most 2^-28).
+    let [a, b0, b1, b2] = block;
+    let ak = a as u64 * k as u64;
+    let m = (first + (ak >> 32) as u32) as usize;
+    let u = unit(ak as u32);
+    let xi = S::sample_reference([unit(b0), unit(b1), unit(b2)]);
+    // The shape functions at xi serve the scalar and, if kept, the position.
+    let w = cell::shape_weights::<S>(xi);
+    let s = if c.cell_field { c.s[0] } else { cell::combine_scalars::<S>(&w, c.s) };
+    // Kept with probability rho / rho_hat (times |det J| / J_max <= 1 in non-affine cells),
+    // compared as u rho_hat < rho (no division): a candidate with u rho_hat >= rho is
+    // rejected without computing the Jacobian.
+    let rho = c.density.rho(s);
+    let bound = u * rho_hat;
+    if bound >= rho {
+        return;
+    }
+    match constant_normal {
+        Some(normal) => sink.push(m, cell::combine_points::<S>(&w, c.x), s, normal),
+        None => {
+            // One Jacobian serves the acceptance test and the normal.
+            let (j, g) = cell::jacobian_and_local_gradient::<S>(c.x, c.s, xi);
+            if !affine && bound * c.j_max >= rho * det3(&j).abs() {
+                return;
             }
+            let normal = if c.cell_field { NO_NORMAL } else { encode_normal(solve_rows(&j, g)) };
+            sink.push(m, cell::combine_points::<S>(&w, c.x), s, normal);
         }
     }
 }
