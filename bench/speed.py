@@ -170,19 +170,16 @@ def run(mapper, label):
     del w2i, rw
 
 
-rc = vtk.vtkUnstructuredGridVolumeRayCastMapper()
-rc.SetAutoAdjustSampleDistances(0)
-rc.SetImageSampleDistance(1.0)
-rc.SetInputData(grid)
-run(rc, "raycast")
-del rc
-try:
-    pt = vtk.vtkProjectedTetrahedraMapper()
-    pt.SetInputData(grid)
-    run(pt, "projected_tetrahedra")
-except Exception as e:
-    out["projected_tetrahedra_error"] = str(e)
-json.dump(out, open(f"{work}/vtk_out.json", "w"), indent=2)
+label = sys.argv[2]
+if label == "raycast":
+    mapper = vtk.vtkUnstructuredGridVolumeRayCastMapper()
+    mapper.SetAutoAdjustSampleDistances(0)
+    mapper.SetImageSampleDistance(1.0)
+else:
+    mapper = vtk.vtkProjectedTetrahedraMapper()
+mapper.SetInputData(grid)
+run(mapper, label)
+json.dump(out, open(f"{work}/vtk_{label}.json", "w"), indent=2)
 '''
 
 
@@ -271,20 +268,27 @@ def vtk_run(args, mesh, tf, cam, lohi, dt, work: Path, timeout: float) -> dict:
                       "parallel_projection": bool(cam.parallel_projection)}}
     (work / "config.json").write_text(json.dumps(cfg))
     (work / "child.py").write_text(VTK_CHILD)
-    t0 = time.perf_counter()
-    try:
-        proc = subprocess.run([args.vtk_python, str(work / "child.py"), str(work)],
-                              capture_output=True, text=True, timeout=timeout)
-    except subprocess.TimeoutExpired:
-        return {"error": f"did not finish within {timeout:.0f} s"}
-    wall = time.perf_counter() - t0
-    if proc.returncode != 0:
-        return {"error": (proc.stderr or proc.stdout).strip().splitlines()[-1:] or "failed",
-                "returncode": proc.returncode}
-    res = json.loads((work / "vtk_out.json").read_text())
-    res["child_wall_s"] = wall
-    for m in res["mappers"].values():
+    res = {"mappers": {}}
+    for label in ("raycast", "projected_tetrahedra"):
+        # One child per mapper, each with its own time limit.
+        t0 = time.perf_counter()
+        try:
+            proc = subprocess.run([args.vtk_python, str(work / "child.py"), str(work), label],
+                                  capture_output=True, text=True, timeout=timeout)
+        except subprocess.TimeoutExpired:
+            res[f"{label}_error"] = f"did not finish within {timeout:.0f} s"
+            continue
+        if proc.returncode != 0:
+            tail = (proc.stderr or proc.stdout).strip().splitlines()[-1:] or ["failed"]
+            res[f"{label}_error"] = f"exit {proc.returncode}: {tail[0]}"
+            continue
+        out = json.loads((work / f"vtk_{label}.json").read_text())
+        m = out["mappers"][label]
         m["frame_median_s"] = float(np.median(m["frame_s"]))
+        m["child_wall_s"] = time.perf_counter() - t0
+        m["build_s"] = out["build_s"]
+        res["mappers"][label] = m
+        res["vtk_version"] = out["vtk_version"]
     return res
 
 
@@ -308,7 +312,7 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--vtk-python", default=DEFAULT_VTK_PYTHON)
-    ap.add_argument("--vtk-timeout", type=float, default=900.0, help="seconds per VTK run")
+    ap.add_argument("--vtk-timeout", type=float, default=900.0, help="seconds per VTK mapper run")
     ap.add_argument("--no-vtk", action="store_true")
     args = ap.parse_args(argv)
     pbvr = common.import_pbvr(NAME)
@@ -337,7 +341,7 @@ def main(argv=None) -> int:
     sets = {}
     for name, mesh in meshes.items():
         cam = camera_for(pbvr, mesh)
-        ts = common.timed(lambda: sample(pbvr, mesh, tf, 144, th), max(2, reps // 2))
+        ts = common.timed(lambda: sample(pbvr, mesh, tf, 144, th), reps)
         p = ts.result
         sets[name] = p
         n = len(p)
@@ -427,8 +431,9 @@ def main(argv=None) -> int:
                     vtk_images[label] = np.load(work / f"{label}.npy")
                 for big in ("points.npy", "tets.npy", "scalar.npy", f"{label}.npy"):
                     (work / big).unlink(missing_ok=True)
-            say(f"  VTK: " + ", ".join(f"{k} {v['frame_median_s']:.2f} s (first {v['first_render_s']:.2f} s)"
-                                       for k, v in res.get("mappers", {}).items()) + (f" {res['error']}" if "error" in res else ""))
+            say("  VTK: " + ", ".join(f"{k} {v['frame_median_s']:.2f} s (first {v['first_render_s']:.2f} s)"
+                                      for k, v in res["mappers"].items())
+                + "".join(f"; {k}: {v}" for k, v in res.items() if k.endswith("_error")))
         data["scaling"].append(row)
     del levels
 
@@ -448,11 +453,21 @@ def main(argv=None) -> int:
             f = frame(pbvr, p, tf, cam, th, max(2, reps // 2), members=L, shading=False)
             entry["pbvr"].append({"L_R": L, "error": float(metrics.mean_rgb_distance(img, ref)),
                                   "frame_s": f.median})
+        images, vt = {}, None
         if name == "LOx post":
+            images = vtk_images
             vt = next((row["vtk"] for row in data["scaling"] if row["refinement"] == 0 and "vtk" in row), None)
-            for label, img in vtk_images.items():
-                entry["vtk"][label] = {"error": float(metrics.mean_rgb_distance(img, ref)),
-                                       "frame_s": vt["mappers"][label]["frame_median_s"] if vt else None}
+        elif vtk_version:
+            work = work_root / "bluntfin"
+            work.mkdir()
+            lohi = mesh.point_data[field_of(mesh)].min(), mesh.point_data[field_of(mesh)].max()
+            vt = vtk_run(args, mesh, tf, cam, (float(lohi[0]), float(lohi[1])),
+                         pbvr.api.default_unit_distance(mesh), work, args.vtk_timeout)
+            entry["vtk_run"] = vt
+            images = {k: np.load(work / f"{k}.npy") for k in vt["mappers"]}
+        for label, img in images.items():
+            entry["vtk"][label] = {"error": float(metrics.mean_rgb_distance(img, ref)),
+                                   "frame_s": vt["mappers"][label]["frame_median_s"] if vt else None}
         data["error"].append(entry)
         say(f"error {name}: " + ", ".join(f"L_R={e['L_R']} {e['error']:.4f}" for e in entry["pbvr"])
             + "".join(f", VTK {k} {v['error']:.4f}" for k, v in entry["vtk"].items()))
@@ -531,7 +546,7 @@ def markdown(data) -> str:
         def vt(label):
             if label in m:
                 return f"{f(m[label]['frame_median_s'])} (first {f(m[label]['first_render_s'])})"
-            return v.get("error", "-") if v else "-"
+            return v.get(f"{label}_error", "-")
         rows.append([r["refinement"], f(r["tets"]), f(r["particles"]), f(r["sampling"]["median_s"]),
                      f(r["frame_4"]["median_s"] * 1e3), f(r["frame_144"]["median_s"] * 1e3),
                      vt("raycast"), vt("projected_tetrahedra")])

@@ -33,11 +33,26 @@ pub use render::{render, Raster, RenderOptions, Shading};
 pub use sampling::{sample, Sampler, SamplingOptions, SamplingStats};
 
 /// Run `f` on a rayon pool of exactly `threads` threads (0 = all cores). The thread count is
-/// explicit so that several processes per machine do not oversubscribe it.
+/// explicit so that several processes per machine do not oversubscribe it. Pools are kept per
+/// thread count for the life of the process: a frame does not pay for starting threads, and
+/// the renderer's per-thread scratch (render/tiles.rs) survives from frame to frame.
 pub fn with_threads<R: Send>(threads: usize, f: impl FnOnce() -> R + Send) -> Result<R> {
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .map_err(|e| Error::Invalid(format!("cannot start {threads} threads: {e}")))?;
+    static POOLS: std::sync::Mutex<Vec<(usize, std::sync::Arc<rayon::ThreadPool>)>> = std::sync::Mutex::new(Vec::new());
+    let pool = {
+        let mut pools = POOLS.lock().unwrap_or_else(|e| e.into_inner());
+        match pools.iter().find(|(n, _)| *n == threads) {
+            Some((_, p)) => p.clone(),
+            None => {
+                let p = rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .thread_name(|i| format!("pbvr-{i}"))
+                    .build()
+                    .map_err(|e| Error::Invalid(format!("cannot start {threads} threads: {e}")))?;
+                let p = std::sync::Arc::new(p);
+                pools.push((threads, p.clone()));
+                p
+            }
+        }
+    };
     Ok(pool.install(f))
 }

@@ -9,7 +9,7 @@
 //!
 //! A particle without a normal (zero gradient, or a cell field) shows its unshaded colour c.
 
-use super::{clamp, quantise, ColourMap};
+use super::{clamp, quantise, ColourMap, QUANTUM};
 use crate::particles::{decode_normal, NO_NORMAL};
 
 /// Entries of the shading tables over |n.v| in [0, 1].
@@ -57,8 +57,10 @@ pub(crate) struct Shader {
     ambient: f32,
     diffuse: f32,
     spec: Box<[f32; TABLE + 1]>,
-    /// The colour map and `t = (s - smin) (N - 1) / (smax - smin)` as one multiply-add.
-    colours: Vec<[f32; 3]>,
+    /// The colour map, each entry packed like a colour code (three channels of 2^-20 in one
+    /// u64: one SIMD gather per entry instead of three), and `t = (s - smin) (N - 1) /
+    /// (smax - smin)` as one multiply-add.
+    colours: Vec<u64>,
     offset: f32,
     scale: f32,
 }
@@ -69,7 +71,7 @@ impl Shader {
         Shader {
             enabled: shading.enabled,
             view_dir,
-            colours: colours.table.to_vec(),
+            colours: colours.table.iter().map(|c| pack(quantise(c[0]), quantise(c[1]), quantise(c[2]))).collect(),
             offset: (-colours.smin * scale) as f32,
             scale: scale as f32,
             ambient: shading.ambient,
@@ -89,10 +91,11 @@ impl Shader {
         let i = unsafe { t.to_int_unchecked::<i32>() }.min(last as i32 - 1);
         let f = t - i as f32;
         // A signed 32-bit offset, which SIMD gathers take as it is (no widening).
-        let p = self.colours.as_ptr() as *const f32;
-        // SAFETY: 0 <= i <= N - 2, so the six floats of entries i and i + 1 are in the table.
-        let at = |k: i32| unsafe { *p.offset((3 * i + k) as isize) };
-        let (a, b) = ([at(0), at(1), at(2)], [at(3), at(4), at(5)]);
+        let p = self.colours.as_ptr();
+        // SAFETY: 0 <= i <= N - 2, so entries i and i + 1 are in the table.
+        let (a, b) = unsafe { (*p.offset(i as isize), *p.offset(i as isize + 1)) };
+        let channel = |e: u64, k: u32| ((e >> (k * CODE_BITS)) & CODE_MASK) as i32 as f32 * (1.0 / QUANTUM);
+        let (a, b) = ([channel(a, 0), channel(a, 1), channel(a, 2)], [channel(b, 0), channel(b, 1), channel(b, 2)]);
         [a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]), a[2] + f * (b[2] - a[2])]
     }
 
