@@ -50,6 +50,7 @@ test: test-rust test-python
 
 bench: $(BUILT)
 	$(PY) bench/foundation.py
+	$(PY) bench/speed.py
 
 clean:
 	rm -rf $(VENV) target pbvr-demo.png pbvr-demo.json

@@ -60,7 +60,7 @@ def add_sampling(p: argparse.ArgumentParser) -> None:
                         f"--subpixel)")
     g.add_argument("--subpixel", type=int, default=1, metavar="L_S",
                    help="the paper's sub-pixel average: particles of size sigma/L_S rendered "
-                        "into an L_S times larger buffer (default 1: off)")
+                        "into an L_S times larger buffer (1..32; default 1: off)")
     g.add_argument("--sampler", choices=api.SAMPLERS, default=api.DEFAULT_SAMPLER,
                    help="poisson: exact (default); metropolis: the paper's chain (biased); "
                         "uniform: the paper's comparison")
