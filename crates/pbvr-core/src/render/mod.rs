@@ -186,10 +186,13 @@ pub fn render(particles: &ParticleView, colours: &ColourMap, camera: &Camera, op
         Raster::Direct => ls == 1,
         Raster::Auto | Raster::Tiled => false,
     };
+    // Tiles that got particles; the others' sums are zero (the image shows the background).
+    let mut drawn = vec![false; grid.tiles()];
     if direct {
         direct::draw(particles, 0..members, &grid, &proj, &shader, &mut sums);
+        drawn.fill(true);
     } else {
-        tiles::draw(particles, 0..members, &grid, &proj, &shader, &mut sums);
+        tiles::draw(particles, 0..members, &grid, &proj, &shader, &mut sums, &mut drawn);
     }
     // Average over the members and the L_S x L_S sub-pixels; uncovered ones show the
     // background: (sum / 2^20 + background (L - hits)) / L. In bands of one tile row, which
@@ -198,22 +201,35 @@ pub fn render(particles: &ParticleView, colours: &ColourMap, camera: &Camera, op
     let total = (members * ls * ls) as f64;
     let (scale, bg) = (1.0 / (QUANTUM as f64 * total), opts.background.map(|b| b as f64 / total));
     let out = grid.out;
-    let mut rgb = vec![0.0f32; ow * oh * 3];
-    rgb.par_chunks_mut(3 * ow * out).zip(sums.par_chunks_mut(grid.tiles_x * out * out)).for_each(|(band, band_sums)| {
+    let mut rgb: Vec<f32> = Vec::with_capacity(ow * oh * 3);
+    let image = rgb.spare_capacity_mut();
+    let band_tiles = grid.tiles_x;
+    image.par_chunks_mut(3 * ow * out).zip(sums.par_chunks_mut(band_tiles * out * out)).enumerate().for_each(|(ty, (band, band_sums))| {
         for (row, line) in band.chunks_exact_mut(3 * ow).enumerate() {
             for (tx, run) in line.chunks_mut(3 * out).enumerate() {
+                if !drawn[ty * band_tiles + tx] {
+                    // The formula below with zero sums and hits (the same bits).
+                    for px in run.chunks_exact_mut(3) {
+                        for k in 0..3 {
+                            px[k].write((bg[k] * total) as f32);
+                        }
+                    }
+                    continue;
+                }
                 let tile = &mut band_sums[tx * out * out + row * out..][..run.len() / 3];
                 for (px, s) in run.chunks_exact_mut(3).zip(tile.iter_mut()) {
                     // Signed conversions (one instruction each; the sums are below 2^63).
                     let miss = total - s[3] as i64 as f64;
                     for k in 0..3 {
-                        px[k] = (s[k] as i64 as f64 * scale + bg[k] * miss) as f32;
+                        px[k].write((s[k] as i64 as f64 * scale + bg[k] * miss) as f32);
                     }
                     *s = [0; 4];
                 }
             }
         }
     });
+    // SAFETY: every pixel of every row was written above (each band covers its rows whole).
+    unsafe { rgb.set_len(ow * oh * 3) };
     if sums.len() * std::mem::size_of::<[u64; 4]>() <= POOL_BYTES {
         *SUMS.lock().unwrap_or_else(|e| e.into_inner()) = sums;
     }

@@ -212,7 +212,8 @@ impl Classify {
     }
 }
 
-/// Draw `members` into the tile-major `sums` (`[r, g, b, hits]` per output pixel).
+/// Draw `members` into the tile-major `sums` (`[r, g, b, hits]` per output pixel); `drawn`
+/// marks the tiles that got records (the others' sums are untouched).
 pub(crate) fn draw(
     particles: &ParticleView,
     members: std::ops::Range<usize>,
@@ -220,8 +221,9 @@ pub(crate) fn draw(
     proj: &Projector,
     shader: &Shader,
     sums: &mut [[u64; 4]],
+    drawn: &mut [bool],
 ) {
-    draw_in(particles, members, grid, proj, shader, sums, BATCH_PARTICLES, CHUNK)
+    draw_in(particles, members, grid, proj, shader, sums, drawn, BATCH_PARTICLES, CHUNK)
 }
 
 /// [`draw`] with the batch and chunk sizes as parameters (tests use small ones).
@@ -233,6 +235,7 @@ fn draw_in(
     proj: &Projector,
     shader: &Shader,
     sums: &mut [[u64; 4]],
+    drawn: &mut [bool],
     batch_particles: usize,
     chunk: usize,
 ) {
@@ -256,8 +259,8 @@ fn draw_in(
         });
         let tile_len = grid.out * grid.out;
         let batch = &bins[..chunks];
-        sums.par_chunks_mut(tile_len).enumerate().for_each(|(t, tile_sums)| {
-            draw_tile(t, batch, grid, &out_of_sub, tile_sums);
+        sums.par_chunks_mut(tile_len).zip(drawn.par_iter_mut()).enumerate().for_each(|(t, (tile_sums, drawn))| {
+            *drawn |= draw_tile(t, batch, grid, &out_of_sub, tile_sums);
         });
         start = end;
     }
@@ -408,8 +411,9 @@ struct Entry {
 const EMPTY: Entry = Entry { code: 0, depth: u32::MAX };
 
 /// Pass 2 for tile `t`: every member of the batch, in order, added to the tile's sums.
-fn draw_tile(t: usize, bins: &[Bins], grid: &Grid, out_of_sub: &[u16], sums: &mut [[u64; 4]]) {
-    TILE.with_borrow_mut(|tile| tile.draw(t, bins, grid, out_of_sub, sums));
+/// Whether the tile had records (else its sums are untouched).
+fn draw_tile(t: usize, bins: &[Bins], grid: &Grid, out_of_sub: &[u16], sums: &mut [[u64; 4]]) -> bool {
+    TILE.with_borrow_mut(|tile| tile.draw(t, bins, grid, out_of_sub, sums))
 }
 
 /// A tile's working state, kept per thread between tiles: between uses every Z-buffer entry
@@ -428,9 +432,9 @@ thread_local! {
 
 impl TileState {
 #[inline(never)]
-fn draw(&mut self, t: usize, bins: &[Bins], grid: &Grid, out_of_sub: &[u16], sums: &mut [[u64; 4]]) {
+fn draw(&mut self, t: usize, bins: &[Bins], grid: &Grid, out_of_sub: &[u16], sums: &mut [[u64; 4]]) -> bool {
     if bins.iter().all(|b| b.starts[t] == b.starts[t + 1]) {
-        return; // No record in this tile: nothing to add.
+        return false; // No record in this tile: nothing to add.
     }
     let side = grid.sub;
     if self.zbuf.len() != side * side || self.local.len() != sums.len() {
@@ -494,6 +498,7 @@ fn draw(&mut self, t: usize, bins: &[Bins], grid: &Grid, out_of_sub: &[u16], sum
         }
         *l = [0; 4];
     }
+    true
 }
 }
 
@@ -563,7 +568,11 @@ mod tests {
                 let shader = Shader::new(&Shading::default(), proj.forward, &colours);
                 let draw_with = |batch: usize, chunk: usize| {
                     let mut sums = vec![[0u64; 4]; grid.sum_len()];
-                    draw_in(&view, 0..offsets.len() - 1, &grid, &proj, &shader, &mut sums, batch, chunk);
+                    let mut drawn = vec![false; grid.tiles()];
+                    draw_in(&view, 0..offsets.len() - 1, &grid, &proj, &shader, &mut sums, &mut drawn, batch, chunk);
+                    for (t, tile) in sums.chunks(grid.out * grid.out).enumerate() {
+                        assert!(drawn[t] || tile.iter().all(|s| *s == [0; 4]), "tile {t} has sums but is not marked");
+                    }
                     sums
                 };
                 let whole = draw_with(1 << 20, 1 << 15);
