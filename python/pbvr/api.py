@@ -159,8 +159,9 @@ def sample(mesh: Mesh, field: str | None = None, transfer: TransferFunction | No
     sigma /= subpixel
     limit = _max_particles() if max_particles is None else int(max_particles)
     # A bound without a pass over the cells first: the bounding box full at the densest
-    # opacity (docs/CONVENTIONS.md item 4: rho = -ln(1 - alpha) / (dt sigma^2), capped at
-    # 1/sigma^3). Only when it exceeds the limit is the estimate computed.
+    # opacity (docs/CONVENTIONS.md item 2: rho = -ln(1 - alpha) / (dt sigma^2), capped at
+    # 1/sigma^3); cells that do not overlap fill at most the box. Only when it exceeds the
+    # limit is the estimate computed.
     lo_b, hi_b = mesh.bounds()
     alpha = float(np.max(transfer.opacity_table))
     rho_max = 1.0 / sigma**3 if alpha >= 1.0 else min(-np.log1p(-alpha) / (dt * sigma**2), 1.0 / sigma**3)
