@@ -369,6 +369,9 @@ fn bin_chunk(
             // SAFETY: the slots of tile t run from starts[t] to starts[t + 1] <= acc (its
             // count), so each of the acc slots is written exactly once, within the capacity.
             unsafe { dst.add(*slot as usize).write(Splat { rect: rects[k], depth: depths[k], code: codes[k] }) };
+            // Fetch the tile's run two lines ahead, so that its next stores do not wait for
+            // the line (four records per line).
+            prefetch(dst.wrapping_add(*slot as usize + 8));
             *slot += 1;
         } else if t == MULTI {
             for &(t, s) in &extra[next_extra..next_extra + rects[k] as usize] {
