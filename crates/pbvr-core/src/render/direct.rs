@@ -1,17 +1,18 @@
 //! Direct rasterisation: each thread draws whole members into a frame-sized Z-buffer.
 //!
-//! For ensembles (many members, no sub-pixels) this does the least work per particle. Per
-//! member, two passes:
+//! The simplest form of the rule, kept as an independent check on the tiled rasteriser (the
+//! default; same bits). Per member, after the member's colour codes are computed (shading.rs),
+//! two passes:
 //! 1. depth test: each particle is projected once and, for each pixel of its footprint, its
 //!    key `depth bits << 32 | index in the member` replaces the pixel's entry if smaller (one
 //!    64-bit minimum; `z > 0` in front of the near plane, so the bits of `z` order like `z`).
 //!    A pixel seen for the first time in this member is appended to the member's list of
 //!    touched pixels (branch-free: the index is always written, the count advances only for
 //!    an empty entry). Equal depths, which the index must not decide, go to [`tie`], which
-//!    orders them by the scalar's and the normal's bits as the tiled rasteriser does, so the
-//!    winner does not depend on the particle order.
-//! 2. shading: each touched pixel is shaded from its winner, the quantised colour added to
-//!    the pixel's sums, and the entry emptied again (no per-member clear of the frame).
+//!    keeps the smaller colour code as the tiled rasteriser does, so the winner does not
+//!    depend on the particle order.
+//! 2. accumulation: each touched pixel adds its winner's code to the pixel's sums, and the
+//!    entry is emptied again (no per-member clear of the frame).
 //!
 //! The particles of a member are spatially coherent (cells are sampled in Morton order),
 //! which keeps the Z-buffer and sum accesses in cache. Threads take contiguous ranges of

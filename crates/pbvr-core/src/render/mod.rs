@@ -8,13 +8,14 @@
 //! `ceil(cx - w/2 - 1/2) .. ceil(cx + w/2 - 1/2)` (end exclusive), so that the expected number
 //! of pixels covered is `w^2` for any `w`, including `w < 1`.
 //!
-//! Each member keeps, per pixel, its nearest particle (smallest depth; ties are broken by the
-//! scalar's and the normal's bits, so the result does not depend on the particle order). The
-//! pixel is then shaded from that particle's scalar and normal; the colour is rounded to a
-//! multiple of 2^-24 and added to the pixel's integer sum. Integer sums are exact, so the image
-//! is bit-identical for any thread count and either rasteriser ([`Raster`]). The image is
-//! `(sum + background * (L - hits)) / L` per pixel, with `L = L_R L_S^2` (the sub-pixel box
-//! filter is part of the sum).
+//! Every particle is shaded once per frame (deferred shading needs only the winner's colour,
+//! and at PBVR densities nearly every particle wins its pixel) into a colour code: the shaded
+//! colour rounded to multiples of 2^-20 per channel, packed in 63 bits (shading.rs). Each
+//! member keeps, per pixel, its nearest particle (smallest depth; ties go to the smaller code,
+//! so the result does not depend on the particle order), and the winner's code is added to the
+//! pixel's integer sums. Integer sums are exact, so the image is bit-identical for any thread
+//! count and either rasteriser ([`Raster`]). The image is `(sum + background * (L - hits)) / L`
+//! per pixel, with `L = L_R L_S^2` (the sub-pixel box filter is part of the sum).
 
 mod direct;
 mod projection;
