@@ -118,8 +118,8 @@ impl Lanes {
 
     #[inline(always)]
     pub fn set(&mut self, i: usize, ctr: [u32; 4]) {
-        for k in 0..4 {
-            self.c[k][i] = ctr[k];
+        for (lane, word) in self.c.iter_mut().zip(ctr) {
+            lane[i] = word;
         }
     }
 
