@@ -11,9 +11,10 @@
 //!    it Z-buffers a member's records, then shades the pixels the member touched, adds the
 //!    quantised colours to its sums and clears those entries, and goes on with the next.
 //!
-//! A tile covers `TILE_OUT x TILE_OUT` output pixels, i.e. `TILE_OUT L_S` sub-pixels on a side
-//! (at most 64), so the sub-pixel box filter happens inside the tile and the sums are kept at
-//! output resolution (the sub-pixel frame buffer is never allocated whole). The frame's sums
+//! A tile covers `TILE_OUT / L_S` output pixels on a side (`2 TILE_OUT / L_S` from `L_S = 8`),
+//! i.e. about 32 (64) sub-pixels and never more than 64, so the sub-pixel box filter happens
+//! inside the tile and the sums are kept at output resolution (the sub-pixel frame buffer is
+//! never allocated whole). The frame's sums
 //! are stored tile by tile, so each tile owns one contiguous slice of them; within a batch a
 //! tile adds into 32-bit sums in cache (a batch has at most `4095 / L_S^2` members, so they
 //! cannot overflow: a member adds at most `L_S^2 2^20` quanta to an output pixel) and folds
@@ -76,7 +77,10 @@ pub(crate) struct Grid {
 
 impl Grid {
     pub(crate) fn new(out_w: usize, out_h: usize, ls: usize) -> Self {
-        let out = (TILE_OUT / ls).max(1);
+        // Tiles of about 32 x 32 sub-pixels; from L_S = 8 on, 32 would leave tiles of a few
+        // output pixels (more records over tile borders, more tiles), so those levels take up
+        // to 64 x 64 sub-pixels (a 64 KB Z-buffer, in L2).
+        let out = if ls < 8 { TILE_OUT / ls } else { (2 * TILE_OUT / ls).max(1) };
         let sub = out * ls;
         let (w, h) = (out_w * ls, out_h * ls);
         Grid { ls, out, sub, w, h, out_w, out_h, tiles_x: w.div_ceil(sub), tiles_y: h.div_ceil(sub) }
@@ -565,7 +569,7 @@ mod tests {
         let (w, h) = (70usize, 50usize);
         for sigma in [0.004, 0.05] {
             let view = ParticleView { positions: &positions, scalars: &scalars, normals: &normals, member_offsets: &offsets, sigma };
-            for ls in [1usize, 2, 3] {
+            for ls in [1usize, 2, 3, 9] {
                 let grid = Grid::new(w, h, ls);
                 let proj = Projector::new(&camera, (w * ls) as u32, (h * ls) as u32, sigma);
                 let shader = Shader::new(&Shading::default(), proj.forward, &colours);
