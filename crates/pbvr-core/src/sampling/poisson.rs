@@ -32,6 +32,11 @@ pub const MEMBER_GROUP: u32 = 16;
 const GROUP_STREAM: u32 = 1 << 31;
 
 pub(super) fn sample<S: Shape>(c: &CellSample, sink: &mut Sink) {
+    sample_in::<S>(c, sink, LANES)
+}
+
+/// [`sample`] with at most `lanes_max` random blocks computed at once (tests use small ones).
+fn sample_in<S: Shape>(c: &CellSample, sink: &mut Sink, lanes_max: usize) {
     let (lo, hi) = if c.cell_field { (c.s[0], c.s[0]) } else { S::scalar_bounds(c.s) };
     let rho_hat = c.density.max_over(lo, hi);
     if !(rho_hat > 0.0) {
@@ -87,26 +92,41 @@ pub(super) fn sample<S: Shape>(c: &CellSample, sink: &mut Sink) {
         total += n as usize;
     }
     sink.count_candidates(total as u64);
-    lanes.resize(total);
-    let mut i = 0;
-    for g in 0..groups {
-        for j in 1..=counts[g as usize] {
-            lanes.set(i, ctr(g, j));
-            i += 1;
+    // The candidates' blocks, group by group, in batches of at most LANES (bounded scratch
+    // whatever the repetition level).
+    let (mut g, mut j) = (0u32, 0u32);
+    while g < groups {
+        lanes.resize(total.min(lanes_max));
+        let mut n = 0;
+        let (g0, j0) = (g, j);
+        while n < lanes_max && g < groups {
+            if j == counts[g as usize] {
+                (g, j) = (g + 1, 0);
+                continue;
+            }
+            j += 1;
+            lanes.set(n, ctr(g, j));
+            n += 1;
         }
-    }
-    lanes.philox(c.opts.seed);
-    let mut i = 0;
-    for g in 0..groups {
-        let k = size(g).0;
-        for _ in 0..counts[g as usize] {
-            candidate::<S>(c, sink, g * MEMBER_GROUP, k, lanes.get(i), rho_hat, affine, constant_normal);
-            i += 1;
+        lanes.resize(n);
+        lanes.philox(c.opts.seed);
+        // Replay the same (group, block) sequence for the candidates.
+        let (mut h, mut b) = (g0, j0);
+        for i in 0..n {
+            while b == counts[h as usize] {
+                (h, b) = (h + 1, 0);
+            }
+            b += 1;
+            candidate::<S>(c, sink, h * MEMBER_GROUP, size(h).0, lanes.get(i), rho_hat, affine, constant_normal);
         }
+        total -= n;
     }
     sink.lanes = lanes;
     sink.group_counts = counts;
 }
+
+/// Most random blocks computed at once for one cell (16 bytes each).
+const LANES: usize = 4096;
 
 /// One candidate of the group whose first member is `first` (of `k`), from its block.
 #[allow(clippy::too_many_arguments)]
@@ -143,5 +163,44 @@ fn candidate<S: Shape>(c: &CellSample, sink: &mut Sink, first: u32, k: u32, bloc
             let normal = if c.cell_field { NO_NORMAL } else { encode_normal(solve_rows(&j, g)) };
             sink.push(m, cell::combine_points::<S>(&w, c.x), s, normal);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::density::DensityFunction;
+    use crate::sampling::{Sampler, SamplingOptions};
+
+    /// Computing a cell's random blocks in small batches gives the same particles (the same
+    /// blocks in the same order), over many member groups and a partial last group.
+    #[test]
+    fn block_batches_change_nothing() {
+        let x = [[0.0, 0.0, 0.0], [1.0, 0.1, 0.0], [0.2, 1.0, 0.1], [0.1, 0.3, 1.2]];
+        let s = [0.0, 1.0, 0.5, 0.8];
+        // About 3 candidates per member: one-part group counts, the batched path.
+        let opacity: Vec<f32> = (0..64).map(|i| 0.01 + 0.04 * i as f32 / 63.0).collect();
+        let density = DensityFunction::new(&opacity, 0.0, 1.0, 0.08, 0.5).unwrap();
+        let opts = SamplingOptions { sampler: Sampler::Poisson, repetitions: 1000, seed: 5 };
+        let (validity, j_max) = crate::cell::validity_and_det_j_bound::<crate::cell::Tetra>(&x);
+        assert_eq!(validity, crate::cell::Validity::Valid);
+        let cs = CellSample { x: &x, s: &s, cell_field: false, id: 77, j_max, density: &density, opts: &opts };
+        let lambda = density.max_over(0.0, 1.0) * j_max * <crate::cell::Tetra as Shape>::REFERENCE_VOLUME;
+        assert!(Poisson::new(lambda * MEMBER_GROUP as f64).single_part(), "lambda {lambda}");
+        let run = |lanes_max: usize| {
+            let mut sink = Sink::new(opts.repetitions as usize);
+            sample_in::<crate::cell::Tetra>(&cs, &mut sink, lanes_max);
+            let bits: Vec<([u32; 3], u32, u32, u32)> = sink
+                .particles
+                .iter()
+                .zip(&sink.members)
+                .map(|(p, &m)| (p.position.map(f32::to_bits), p.scalar.to_bits(), p.normal, m))
+                .collect();
+            (bits, sink.stats.candidates)
+        };
+        let (whole, candidates) = run(LANES);
+        assert!(candidates > 3 * 7 && whole.len() > 100, "{candidates} candidates, {} particles", whole.len());
+        assert_eq!(run(7), (whole.clone(), candidates));
+        assert_eq!(run(1), (whole, candidates));
     }
 }
