@@ -286,6 +286,7 @@ thread_local! {
 /// overlaps, sorted by tile into `out` (a counting sort, stable: particle order within a
 /// tile). `first_member` is the batch's first member.
 #[allow(clippy::too_many_arguments)]
+// Out of line: large, called once per chunk, and it keeps profiles readable.
 #[inline(never)]
 fn bin_chunk(
     particles: &ParticleView,
@@ -438,75 +439,75 @@ thread_local! {
 }
 
 impl TileState {
-#[inline(never)]
-fn draw(&mut self, t: usize, bins: &[Bins], grid: &Grid, out_of_sub: &[u16], sums: &mut [[u64; 4]]) -> bool {
-    if bins.iter().all(|b| b.starts[t] == b.starts[t + 1]) {
-        return false; // No record in this tile: nothing to add.
-    }
-    let side = grid.sub;
-    if self.zbuf.len() != side * side || self.local.len() != sums.len() {
-        *self = TileState { zbuf: vec![EMPTY; side * side], touched: vec![0; side * side + 1], local: vec![[0; 4]; sums.len()] };
-    }
-    let TileState { zbuf, touched, local } = self;
-    let mut n_touched = 0usize;
-    let mut member = u32::MAX;
-    // The depth test of one entry (a branch-free push of first touches).
-    #[inline(always)]
-    fn test(zbuf: &mut [Entry], touched: &mut [u16], n_touched: &mut usize, i: usize, s: &Splat) {
-        // SAFETY: callers pass i < side^2 = zbuf.len(); n_touched counts distinct entries, so
-        // n_touched <= side^2 < touched.len().
-        unsafe {
-            let e = *zbuf.get_unchecked(i);
-            *touched.get_unchecked_mut(*n_touched) = i as u16;
-            *n_touched += usize::from(e.depth == EMPTY.depth);
-            let closer = s.depth < e.depth || (s.depth == e.depth && s.code < e.code);
-            *zbuf.get_unchecked_mut(i) = if closer { Entry { code: s.code, depth: s.depth } } else { e };
+    #[inline(never)]
+    fn draw(&mut self, t: usize, bins: &[Bins], grid: &Grid, out_of_sub: &[u16], sums: &mut [[u64; 4]]) -> bool {
+        if bins.iter().all(|b| b.starts[t] == b.starts[t + 1]) {
+            return false; // No record in this tile: nothing to add.
         }
-    }
-    for (c, b) in bins.iter().enumerate() {
-        let (lo, hi) = (b.starts[t] as usize, b.starts[t + 1] as usize);
-        // The runs of a tile are short and scattered, too short for the hardware prefetcher
-        // to follow: fetch the next run (up to 2 KB) while this one is drawn.
-        if let Some(next) = bins.get(c + 1) {
-            let (a, z) = (next.starts[t] as usize, next.starts[t + 1] as usize);
-            let base = next.splats.as_ptr().wrapping_add(a);
-            for line in 0..(z - a).div_ceil(4).min(32) {
-                prefetch(base.wrapping_add(4 * line));
+        let side = grid.sub;
+        if self.zbuf.len() != side * side || self.local.len() != sums.len() {
+            *self = TileState { zbuf: vec![EMPTY; side * side], touched: vec![0; side * side + 1], local: vec![[0; 4]; sums.len()] };
+        }
+        let TileState { zbuf, touched, local } = self;
+        let mut n_touched = 0usize;
+        let mut member = u32::MAX;
+        // The depth test of one entry (a branch-free push of first touches).
+        #[inline(always)]
+        fn test(zbuf: &mut [Entry], touched: &mut [u16], n_touched: &mut usize, i: usize, s: &Splat) {
+            // SAFETY: callers pass i < side^2 = zbuf.len(); n_touched counts distinct entries, so
+            // n_touched <= side^2 < touched.len().
+            unsafe {
+                let e = *zbuf.get_unchecked(i);
+                *touched.get_unchecked_mut(*n_touched) = i as u16;
+                *n_touched += usize::from(e.depth == EMPTY.depth);
+                let closer = s.depth < e.depth || (s.depth == e.depth && s.code < e.code);
+                *zbuf.get_unchecked_mut(i) = if closer { Entry { code: s.code, depth: s.depth } } else { e };
             }
         }
-        for s in &b.splats[lo..hi] {
-            let m = s.rect >> 24;
-            if m != member {
-                resolve(zbuf, &touched[..n_touched], out_of_sub, local, grid.ls == 1);
-                n_touched = 0;
-                member = m;
+        for (c, b) in bins.iter().enumerate() {
+            let (lo, hi) = (b.starts[t] as usize, b.starts[t + 1] as usize);
+            // The runs of a tile are short and scattered, too short for the hardware prefetcher
+            // to follow: fetch the next run (up to 2 KB) while this one is drawn.
+            if let Some(next) = bins.get(c + 1) {
+                let (a, z) = (next.starts[t] as usize, next.starts[t + 1] as usize);
+                let base = next.splats.as_ptr().wrapping_add(a);
+                for line in 0..(z - a).div_ceil(4).min(32) {
+                    prefetch(base.wrapping_add(4 * line));
+                }
             }
-            let x0 = (s.rect & 63) as usize;
-            let y0 = ((s.rect >> 12) & 63) as usize;
-            if (s.rect ^ (s.rect >> 6)) & 0x3F03F == 0 {
-                // One pixel (x1 - 1 == x0, y1 - 1 == y0): the common case at the default
-                // particle size.
-                test(zbuf, touched, &mut n_touched, y0 * side + x0, s);
-            } else {
-                let x1 = ((s.rect >> 6) & 63) as usize + 1;
-                let y1 = ((s.rect >> 18) & 63) as usize + 1;
-                for y in y0..y1 {
-                    for i in y * side + x0..y * side + x1 {
-                        test(zbuf, touched, &mut n_touched, i, s);
+            for s in &b.splats[lo..hi] {
+                let m = s.rect >> 24;
+                if m != member {
+                    resolve(zbuf, &touched[..n_touched], out_of_sub, local, grid.ls == 1);
+                    n_touched = 0;
+                    member = m;
+                }
+                let x0 = (s.rect & 63) as usize;
+                let y0 = ((s.rect >> 12) & 63) as usize;
+                if (s.rect ^ (s.rect >> 6)) & 0x3F03F == 0 {
+                    // One pixel (x1 - 1 == x0, y1 - 1 == y0): the common case at the default
+                    // particle size.
+                    test(zbuf, touched, &mut n_touched, y0 * side + x0, s);
+                } else {
+                    let x1 = ((s.rect >> 6) & 63) as usize + 1;
+                    let y1 = ((s.rect >> 18) & 63) as usize + 1;
+                    for y in y0..y1 {
+                        for i in y * side + x0..y * side + x1 {
+                            test(zbuf, touched, &mut n_touched, i, s);
+                        }
                     }
                 }
             }
         }
-    }
-    resolve(zbuf, &touched[..n_touched], out_of_sub, local, grid.ls == 1);
-    for (s, l) in sums.iter_mut().zip(local.iter_mut()) {
-        for k in 0..4 {
-            s[k] += l[k] as u64;
+        resolve(zbuf, &touched[..n_touched], out_of_sub, local, grid.ls == 1);
+        for (s, l) in sums.iter_mut().zip(local.iter_mut()) {
+            for k in 0..4 {
+                s[k] += l[k] as u64;
+            }
+            *l = [0; 4];
         }
-        *l = [0; 4];
+        true
     }
-    true
-}
 }
 
 /// Add a member's nearest records to the sums and clear the entries used (`direct`: the
