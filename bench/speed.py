@@ -43,8 +43,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
-import os
 import subprocess
 import sys
 import tempfile
@@ -301,6 +299,38 @@ def have_vtk(args) -> str | None:
     return p.stdout.strip() if p.returncode == 0 else None
 
 
+def tile_frame_bytes(level: int, threads: int) -> int:
+    """pbvr's frame memory at sub-pixel level ``level``: the sums (32 bytes per output pixel)
+    and, per thread, one tile's Z-buffer, touched list and 32-bit sums. The tile size follows
+    ``Grid::new`` in crates/pbvr-core/src/render/tiles.rs."""
+    out = 32 // level if level < 8 else max(1, 64 // level)
+    side = out * level
+    return SIZE[0] * SIZE[1] * 32 + threads * (side * side * (16 + 2) + out * out * 16)
+
+
+def table2(pbvr, mesh, tf, th, reps, quick):
+    """Sub-pixel levels L_S = 2..14 against repetition levels L_R = L_S^2."""
+    cam = camera_for(pbvr, mesh)
+    rows = []
+    for L in range(2, 7 if quick else 15):
+        sub = sample(pbvr, mesh, tf, 1, th, subpixel=L)
+        fs = frame(pbvr, sub, tf, cam, th, max(2, reps // 2))
+        ens = sample(pbvr, mesh, tf, L * L, th)
+        fe = frame(pbvr, ens, tf, cam, th, max(2, reps // 2))
+        w, h = SIZE
+        rows.append({
+            "level": L, "subpixel_particles": len(sub), "ensemble_particles": len(ens),
+            "subpixel_particle_bytes": len(sub) * 20, "ensemble_particle_bytes": len(ens) * 20,
+            "pbvr_frame_bytes": tile_frame_bytes(L, th),
+            "full_subpixel_buffer_bytes": (w * L) * (h * L) * 8,
+            "subpixel_fps": 1 / fs.median, "ensemble_fps": 1 / fe.median,
+            "subpixel_frame": fs.as_dict(), "ensemble_frame": fe.as_dict()})
+        say(f"Table 2 L={L}: sub-pixel {len(sub):,} particles {fs.median*1e3:.1f} ms, "
+            f"L_R={L*L} {len(ens):,} particles {fe.median*1e3:.1f} ms")
+        del sub, ens
+    return rows
+
+
 def say(*a):
     print(*a, flush=True)
 
@@ -314,12 +344,29 @@ def main(argv=None) -> int:
     ap.add_argument("--vtk-python", default=DEFAULT_VTK_PYTHON)
     ap.add_argument("--vtk-timeout", type=float, default=900.0, help="seconds per VTK mapper run")
     ap.add_argument("--no-vtk", action="store_true")
+    ap.add_argument("--table2-only", action="store_true",
+                    help="only Table 2, written to bench/results/speed-table2.json and .md")
     args = ap.parse_args(argv)
     pbvr = common.import_pbvr(NAME)
     from pbvr import metrics
     if args.quick:
         args.refine, args.repeats = 0, 2
     reps, th = args.repeats, args.threads
+    if args.table2_only:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            mesh = pbvr.sample_mesh(tetrahedra=True)
+        t0 = time.perf_counter()
+        data = {"benchmark": f"{NAME}-table2", "date": common.utc_now(), "machine": common.machine(),
+                "command": common.command(), "size": SIZE, "threads": th, "repeats": max(2, reps // 2),
+                "table2": table2(pbvr, mesh, pbvr.TransferFunction(), th, reps, args.quick)}
+        data["wall_s"] = time.perf_counter() - t0
+        md = "\n".join([f"# Speed suite, Table 2 only ({data['date']})", "", common.machine_markdown(data["machine"]),
+                         "", f"Command: `{data['command']['line']}`; {th} threads, 512 x 512, medians of "
+                         f"{data['repeats']} timed calls after a warm-up.", "", table2_markdown(data["table2"])])
+        common.write_results(f"{NAME}-table2", data, md)
+        say(f"wrote bench/results/{NAME}-table2.json and .md")
+        return 0
     vtk_version = None if args.no_vtk else have_vtk(args)
     if not args.no_vtk and vtk_version is None:
         say(f"VTK not found at {args.vtk_python}: VTK columns are skipped "
@@ -378,26 +425,7 @@ def main(argv=None) -> int:
     say(f"one member of {end:,} particles: {f.median*1e3:.2f} ms")
 
     # Table 2: sub-pixel levels against repetition levels (Blunt Fin).
-    mesh = meshes["Blunt Fin"]
-    cam = camera_for(pbvr, mesh)
-    for L in range(2, 7 if args.quick else 15):
-        sub = sample(pbvr, mesh, tf, 1, th, subpixel=L)
-        fs = frame(pbvr, sub, tf, cam, th, max(2, reps // 2))
-        ens = sample(pbvr, mesh, tf, L * L, th)
-        fe = frame(pbvr, ens, tf, cam, th, max(2, reps // 2))
-        w, h = SIZE
-        side = (32 // L) * L if L <= 32 else L
-        tile_state = side * side * (16 + 2) + (32 // L) ** 2 * 16
-        data["table2"].append({
-            "level": L, "subpixel_particles": len(sub), "ensemble_particles": len(ens),
-            "subpixel_particle_bytes": len(sub) * 20, "ensemble_particle_bytes": len(ens) * 20,
-            "pbvr_frame_bytes": w * h * 32 + th * tile_state,
-            "full_subpixel_buffer_bytes": (w * L) * (h * L) * 8,
-            "subpixel_fps": 1 / fs.median, "ensemble_fps": 1 / fe.median,
-            "subpixel_frame": fs.as_dict(), "ensemble_frame": fe.as_dict()})
-        say(f"Table 2 L={L}: sub-pixel {len(sub):,} particles {fs.median*1e3:.1f} ms, "
-            f"L_R={L*L} {len(ens):,} particles {fe.median*1e3:.1f} ms")
-        del sub, ens
+    data["table2"] = table2(pbvr, meshes["Blunt Fin"], tf, th, reps, args.quick)
 
     # Scaling with the mesh, and VTK in the same run.
     work_root = Path(tempfile.mkdtemp(prefix="pbvr-speed-"))
@@ -503,6 +531,23 @@ def evaluate(data) -> dict:
     return out
 
 
+def table2_markdown(table) -> str:
+    f = common.fmt
+    rows = [[r["level"], r["level"] ** 2, f(r["subpixel_particles"]), f(r["ensemble_particles"]),
+             f(r["subpixel_particle_bytes"] / 1e6), f(r["pbvr_frame_bytes"] / 1e6),
+             f(r["full_subpixel_buffer_bytes"] / 1e6), f(r["subpixel_fps"]), f(r["ensemble_fps"])]
+            for r in table]
+    return "\n".join([
+        "## Table 2 (Blunt Fin: sub-pixel level L_S against repetition level L_R = L_S^2)", "",
+        common.markdown_table(["L_S", "L_R", "particles (sub-pixel)", "particles (ensemble)",
+                               "particle MB (sub-pixel)", "pbvr frame MB (both)",
+                               "full sub-pixel buffer MB", "fps sub-pixel", "fps ensemble"], rows), "",
+        "pbvr draws both with the tiled rasteriser: the sub-pixel frame buffer is never allocated "
+        "whole (`pbvr frame MB`: the sums, 32 bytes per output pixel, and per thread one tile's "
+        "Z-buffer); `full sub-pixel buffer MB` is what an L_S-times-larger depth + RGBA8 buffer "
+        "would take."])
+
+
 def markdown(data) -> str:
     f = common.fmt
     lines = [f"# Speed suite ({data['date']})", "", common.machine_markdown(data["machine"]), "",
@@ -527,18 +572,7 @@ def markdown(data) -> str:
     rows = [[r["mesh"], f(r["fps_2"]), f(r["fps_4"]), f(r["fps_100"]),
              f"{f(r['one_member_s'] * 1e3)} ({f(r['one_member_particles'])} particles)"] for r in data["table5"]]
     lines += [common.markdown_table(["mesh", "fps L_R = 2", "fps L_R = 4", "fps L_R = 100", "one member, ms"], rows), "",
-              "## Table 2 (Blunt Fin: sub-pixel level L_S against repetition level L_R = L_S^2)", ""]
-    rows = [[r["level"], r["level"] ** 2, f(r["subpixel_particles"]), f(r["ensemble_particles"]),
-             f(r["subpixel_particle_bytes"] / 1e6), f(r["pbvr_frame_bytes"] / 1e6),
-             f(r["full_subpixel_buffer_bytes"] / 1e6), f(r["subpixel_fps"]), f(r["ensemble_fps"])]
-            for r in data["table2"]]
-    lines += [common.markdown_table(["L_S", "L_R", "particles (sub-pixel)", "particles (ensemble)",
-                                     "particle MB (sub-pixel)", "pbvr frame MB (both)",
-                                     "full sub-pixel buffer MB", "fps sub-pixel", "fps ensemble"], rows), "",
-              "pbvr draws both with the tiled rasteriser: the sub-pixel frame buffer is never allocated "
-              "whole (`pbvr frame MB`: the sums, 32 bytes per output pixel, and per thread one tile's "
-              "Z-buffer); `full sub-pixel buffer MB` is what an L_S-times-larger depth + RGBA8 buffer "
-              "would take.", "", "## Scaling with the mesh (LOx post refined)", ""]
+              table2_markdown(data["table2"]), "", "## Scaling with the mesh (LOx post refined)", ""]
     rows = []
     for r in data["scaling"]:
         v = r.get("vtk", {})
