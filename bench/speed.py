@@ -74,12 +74,15 @@ TARGETS = {
 }
 
 VTK_CHILD = r'''
-import json, math, sys, time
+import json, sys, time
 import numpy as np
 import vtk
 from vtk.util import numpy_support
 
 work = sys.argv[1]
+sys.path.insert(0, sys.argv[3])
+import vtk_scene
+
 cfg = json.load(open(f"{work}/config.json"))
 out = {"vtk_version": vtk.vtkVersion.GetVTKVersion(), "mappers": {}}
 t0 = time.perf_counter()
@@ -102,70 +105,12 @@ grid.GetPointData().SetScalars(arr)
 del points, tets
 out["build_s"] = time.perf_counter() - t0
 out["cells"] = grid.GetNumberOfCells()
-
-lo, hi = cfg["scalar_range"]
-colour = np.asarray(cfg["colour_table"], dtype=np.float64)
-alpha = np.asarray(cfg["opacity_table"], dtype=np.float64)
-m = len(alpha)
-s = lo + (hi - lo) * np.arange(m) / (m - 1)
-ctf = vtk.vtkColorTransferFunction()
-ctf.SetColorSpaceToRGB()
-ctf.SetClamping(1)
-otf = vtk.vtkPiecewiseFunction()
-otf.SetClamping(1)
-for i in range(m):
-    ctf.AddRGBPoint(float(s[i]), *map(float, colour[i]))
-    otf.AddPoint(float(s[i]), float(-math.log1p(-alpha[i])))
-prop = vtk.vtkVolumeProperty()
-prop.SetColor(ctf)
-prop.SetScalarOpacity(otf)
-prop.SetScalarOpacityUnitDistance(cfg["unit_distance"])
-prop.ShadeOff()
-prop.SetInterpolationTypeToLinear()
-W, H = cfg["size"]
-cc = cfg["camera"]
+prop = vtk_scene.volume_property(cfg)
 
 
 def run(mapper, label):
-    rw = vtk.vtkRenderWindow()
-    rw.SetOffScreenRendering(1)
-    rw.SetMultiSamples(0)
-    rw.SetSize(W, H)
-    ren = vtk.vtkRenderer()
-    ren.SetBackground(0.0, 0.0, 0.0)
-    rw.AddRenderer(ren)
-    vol = vtk.vtkVolume()
-    vol.SetMapper(mapper)
-    vol.SetProperty(prop)
-    ren.AddVolume(vol)
-    cam = ren.GetActiveCamera()
-    cam.SetPosition(*cc["position"])
-    cam.SetFocalPoint(*cc["focal_point"])
-    cam.SetViewUp(*cc["view_up"])
-    cam.SetViewAngle(cc["view_angle"])
-    cam.SetParallelProjection(1 if cc["parallel_projection"] else 0)
-    cam.SetParallelScale(cc["parallel_scale"])
-    ren.ResetCameraClippingRange()
-    t = time.perf_counter()
-    rw.Render()
-    first = time.perf_counter() - t
-    w2i = vtk.vtkWindowToImageFilter()
-    w2i.SetInput(rw)
-    w2i.SetInputBufferTypeToRGB()
-    w2i.ReadFrontBufferOff()
-    w2i.Update()
-    img = w2i.GetOutput()
-    w, h, _ = img.GetDimensions()
-    a = numpy_support.vtk_to_numpy(img.GetPointData().GetScalars()).reshape(h, w, -1)[:, :, :3]
-    np.save(f"{work}/{label}.npy", np.flipud(a).astype(np.float32) / 255.0)
-    frames = []
-    for turn in (0.5, -0.5):
-        cam.Azimuth(turn)
-        t = time.perf_counter()
-        rw.Render()
-        frames.append(time.perf_counter() - t)
-    out["mappers"][label] = {"first_render_s": first, "frame_s": frames}
-    del w2i, rw
+    r = vtk_scene.render(mapper, prop, cfg, f"{work}/{label}.npy", turns=(0.5, -0.5))
+    out["mappers"][label] = {"first_render_s": r["first_render_s"], "frame_s": r["frame_s"]}
 
 
 label = sys.argv[2]
@@ -271,7 +216,8 @@ def vtk_run(args, mesh, tf, cam, lohi, dt, work: Path, timeout: float) -> dict:
         # One child per mapper, each with its own time limit.
         t0 = time.perf_counter()
         try:
-            proc = subprocess.run([args.vtk_python, str(work / "child.py"), str(work), label],
+            proc = subprocess.run([args.vtk_python, str(work / "child.py"), str(work), label,
+                                   str(Path(__file__).resolve().parent)],
                                   capture_output=True, text=True, timeout=timeout)
         except subprocess.TimeoutExpired:
             res[f"{label}_error"] = f"did not finish within {timeout:.0f} s"

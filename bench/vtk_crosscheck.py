@@ -86,12 +86,13 @@ FIELD = "density"
 SUPERSAMPLE = 4  # the reference's default K x K footprint lines
 
 CHILD = r'''
-import json, math, sys, time
-import numpy as np
+import json, sys
 import vtk
-from vtk.util import numpy_support
 
 work = sys.argv[1]
+sys.path.insert(0, sys.argv[2])
+import vtk_scene
+
 cfg = json.load(open(f"{work}/config.json"))
 out = {"vtk_version": vtk.vtkVersion.GetVTKVersion(), "images": {}}
 
@@ -102,68 +103,14 @@ grid = reader.GetOutput()
 grid.GetPointData().SetActiveScalars(cfg["field"])
 out["cells"] = grid.GetNumberOfCells()
 out["points"] = grid.GetNumberOfPoints()
-
-lo, hi = cfg["scalar_range"]
-colour = np.asarray(cfg["colour_table"], dtype=np.float64)
-alpha = np.asarray(cfg["opacity_table"], dtype=np.float64)
-n = len(alpha)
-s = lo + (hi - lo) * np.arange(n) / (n - 1)
-ctf = vtk.vtkColorTransferFunction()
-ctf.SetColorSpaceToRGB()
-ctf.SetClamping(1)
-otf = vtk.vtkPiecewiseFunction()
-otf.SetClamping(1)
-for i in range(n):
-    ctf.AddRGBPoint(float(s[i]), *map(float, colour[i]))
-    otf.AddPoint(float(s[i]), float(-math.log1p(-alpha[i])))
-prop = vtk.vtkVolumeProperty()
-prop.SetColor(ctf)
-prop.SetScalarOpacity(otf)
-prop.SetScalarOpacityUnitDistance(cfg["unit_distance"])
-prop.ShadeOff()
-prop.SetInterpolationTypeToLinear()
+prop = vtk_scene.volume_property(cfg)
 out["unit_distance_passed"] = prop.GetScalarOpacityUnitDistance()
-
-W, H = cfg["size"]
-cam_cfg = cfg["camera"]
 
 
 def render(mapper, label):
-    rw = vtk.vtkRenderWindow()
-    rw.SetOffScreenRendering(1)
-    rw.SetMultiSamples(0)
-    rw.SetSize(W, H)
-    ren = vtk.vtkRenderer()
-    ren.SetBackground(0.0, 0.0, 0.0)
-    rw.AddRenderer(ren)
-    vol = vtk.vtkVolume()
-    vol.SetMapper(mapper)
-    vol.SetProperty(prop)
-    ren.AddVolume(vol)
-    cam = ren.GetActiveCamera()
-    cam.SetPosition(*cam_cfg["position"])
-    cam.SetFocalPoint(*cam_cfg["focal_point"])
-    cam.SetViewUp(*cam_cfg["view_up"])
-    cam.SetViewAngle(cam_cfg["view_angle"])
-    cam.SetParallelProjection(1 if cam_cfg["parallel_projection"] else 0)
-    cam.SetParallelScale(cam_cfg["parallel_scale"])
-    ren.ResetCameraClippingRange()
-    t0 = time.perf_counter()
-    rw.Render()
-    seconds = time.perf_counter() - t0
-    w2i = vtk.vtkWindowToImageFilter()
-    w2i.SetInput(rw)
-    w2i.SetInputBufferTypeToRGB()
-    w2i.ReadFrontBufferOff()
-    w2i.Update()
-    img = w2i.GetOutput()
-    w, h, _ = img.GetDimensions()
-    arr = numpy_support.vtk_to_numpy(img.GetPointData().GetScalars()).reshape(h, w, -1)[:, :, :3]
-    arr = np.flipud(arr).astype(np.float32) / 255.0
-    np.save(f"{work}/{label}.npy", arr)
-    out["images"][label] = {"render_s": seconds, "window_class": rw.GetClassName(),
-                            "clipping_range": list(cam.GetClippingRange())}
-    del w2i, rw
+    r = vtk_scene.render(mapper, prop, cfg, f"{work}/{label}.npy")
+    out["images"][label] = {"render_s": r["first_render_s"], "window_class": r["window_class"],
+                            "clipping_range": r["clipping_range"]}
 
 
 rc = vtk.vtkUnstructuredGridVolumeRayCastMapper()
@@ -291,7 +238,7 @@ def main(argv=None) -> int:
         (work / "config.json").write_text(json.dumps(config))
         (work / "child.py").write_text(CHILD)
         t0 = time.perf_counter()
-        proc = subprocess.run([args.vtk_python, str(work / "child.py"), str(work)],
+        proc = subprocess.run([args.vtk_python, str(work / "child.py"), str(work), str(Path(__file__).resolve().parent)],
                               capture_output=True, text=True, timeout=args.timeout)
         timings["vtk_child_s"] = time.perf_counter() - t0
         if proc.returncode != 0 or not (work / "vtk_out.json").exists():
