@@ -21,6 +21,7 @@ pub mod random;
 pub mod reference;
 pub mod render;
 pub mod sampling;
+mod simd;
 
 pub use camera::Camera;
 pub use cell::CellType;

@@ -134,18 +134,14 @@ impl Lanes {
         let [a, b, c, d] = &mut self.c;
         let n = a.len().min(b.len()).min(c.len()).min(d.len());
         let (a, b, c, d) = (&mut a[..n], &mut b[..n], &mut c[..n], &mut d[..n]);
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("avx512dq") {
-                // SAFETY: the CPU has the features the function is compiled for.
-                return unsafe { philox_lanes_avx512(a, b, c, d, key) };
-            }
-            if std::arch::is_x86_feature_detected!("avx2") {
-                // SAFETY: as above.
-                return unsafe { philox_lanes_avx2(a, b, c, d, key) };
-            }
+        match crate::simd::level() {
+            // SAFETY: level() found the features the wrappers are compiled for.
+            #[cfg(target_arch = "x86_64")]
+            crate::simd::Level::Avx512 => unsafe { philox_lanes_avx512(a, b, c, d, key) },
+            #[cfg(target_arch = "x86_64")]
+            crate::simd::Level::Avx2 => unsafe { philox_lanes_avx2(a, b, c, d, key) },
+            _ => philox_lanes(a, b, c, d, key),
         }
-        philox_lanes(a, b, c, d, key)
     }
 }
 
@@ -157,13 +153,13 @@ fn philox_lanes(a: &mut [u32], b: &mut [u32], c: &mut [u32], d: &mut [u32], key:
 }
 
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2")]
+#[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2")] // as simd::level checks
 unsafe fn philox_lanes_avx512(a: &mut [u32], b: &mut [u32], c: &mut [u32], d: &mut [u32], key: [u32; 2]) {
     philox_lanes(a, b, c, d, key)
 }
 
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2")] // as simd::level checks
 unsafe fn philox_lanes_avx2(a: &mut [u32], b: &mut [u32], c: &mut [u32], d: &mut [u32], key: [u32; 2]) {
     philox_lanes(a, b, c, d, key)
 }

@@ -144,18 +144,14 @@ impl Shader {
     /// [`Shader::code`] of each particle of a block, with the widest SIMD the CPU has (the
     /// same bits on every path: only IEEE operations without contraction are used).
     pub(crate) fn codes(&self, scalars: &[f32], normals: &[u32], out: &mut [u64]) {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("avx512dq") {
-                // SAFETY: the CPU has the features the function is compiled for.
-                return unsafe { self.codes_avx512(scalars, normals, out) };
-            }
-            if std::arch::is_x86_feature_detected!("avx2") {
-                // SAFETY: as above.
-                return unsafe { self.codes_avx2(scalars, normals, out) };
-            }
+        match crate::simd::level() {
+            // SAFETY: level() found the features the wrappers are compiled for.
+            #[cfg(target_arch = "x86_64")]
+            crate::simd::Level::Avx512 => unsafe { self.codes_avx512(scalars, normals, out) },
+            #[cfg(target_arch = "x86_64")]
+            crate::simd::Level::Avx2 => unsafe { self.codes_avx2(scalars, normals, out) },
+            _ => self.codes_portable(scalars, normals, out),
         }
-        self.codes_portable(scalars, normals, out)
     }
 
     #[inline(always)]
@@ -166,13 +162,13 @@ impl Shader {
     }
 
     #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2")]
+    #[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2")] // as simd::level checks
     unsafe fn codes_avx512(&self, scalars: &[f32], normals: &[u32], out: &mut [u64]) {
         self.codes_portable(scalars, normals, out)
     }
 
     #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
+    #[target_feature(enable = "avx2")] // as simd::level checks
     unsafe fn codes_avx2(&self, scalars: &[f32], normals: &[u32], out: &mut [u64]) {
         self.codes_portable(scalars, normals, out)
     }

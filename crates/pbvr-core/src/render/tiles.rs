@@ -188,31 +188,27 @@ impl Classify {
     }
 
     #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2")]
+    #[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2")] // as simd::level checks
     unsafe fn block_avx512(&self, proj: &Projector, positions: &[[f32; 3]], member_bits: u32, tiles: &mut [u32], rects: &mut [u32], depths: &mut [u32]) {
         self.block(proj, positions, member_bits, tiles, rects, depths)
     }
 
     #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
+    #[target_feature(enable = "avx2")] // as simd::level checks
     unsafe fn block_avx2(&self, proj: &Projector, positions: &[[f32; 3]], member_bits: u32, tiles: &mut [u32], rects: &mut [u32], depths: &mut [u32]) {
         self.block(proj, positions, member_bits, tiles, rects, depths)
     }
 
     /// [`Classify::block`] with the widest SIMD the CPU has (same bits on every path).
     fn block_dispatch(&self, proj: &Projector, positions: &[[f32; 3]], member_bits: u32, tiles: &mut [u32], rects: &mut [u32], depths: &mut [u32]) {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("avx512dq") {
-                // SAFETY: the CPU has the features the function is compiled for.
-                return unsafe { self.block_avx512(proj, positions, member_bits, tiles, rects, depths) };
-            }
-            if std::arch::is_x86_feature_detected!("avx2") {
-                // SAFETY: as above.
-                return unsafe { self.block_avx2(proj, positions, member_bits, tiles, rects, depths) };
-            }
+        match crate::simd::level() {
+            // SAFETY: level() found the features the wrappers are compiled for.
+            #[cfg(target_arch = "x86_64")]
+            crate::simd::Level::Avx512 => unsafe { self.block_avx512(proj, positions, member_bits, tiles, rects, depths) },
+            #[cfg(target_arch = "x86_64")]
+            crate::simd::Level::Avx2 => unsafe { self.block_avx2(proj, positions, member_bits, tiles, rects, depths) },
+            _ => self.block(proj, positions, member_bits, tiles, rects, depths),
         }
-        self.block(proj, positions, member_bits, tiles, rects, depths)
     }
 }
 
