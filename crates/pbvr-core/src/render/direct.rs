@@ -23,7 +23,6 @@
 use rayon::prelude::*;
 
 use super::projection::Projector;
-use super::ceil_clamped;
 use super::shading::{unpack, Shader};
 use super::tiles::Grid;
 
@@ -78,11 +77,9 @@ impl Frame {
         let touched = &mut self.touched[..];
         let mut count = 0usize;
         for (i, &p) in pos.iter().enumerate() {
-            let Some((cx, cy, z, w)) = proj.project(p) else { continue };
-            let half = 0.5 * w;
-            let (x0, x1) = (ceil_clamped(cx - half - 0.5, 0, wi) as usize, ceil_clamped(cx + half - 0.5, 0, wi) as usize);
-            let (y0, y1) = (ceil_clamped(cy - half - 0.5, 0, hi) as usize, ceil_clamped(cy + half - 0.5, 0, hi) as usize);
-            let key = ((z.to_bits() as u64) << 32) | i as u64;
+            let ([x0, x1, y0, y1], depth) = proj.footprint(p, wi, hi);
+            let (x0, x1, y0, y1) = (x0 as usize, x1 as usize, y0 as usize, y1 as usize);
+            let key = ((depth as u64) << 32) | i as u64;
             for y in y0..y1 {
                 let row = y * self.w;
                 for idx in row + x0..row + x1 {

@@ -2,6 +2,7 @@
 //! item 3), in f32 like the particle positions (the subtraction of the camera position loses
 //! no more than the positions' own rounding).
 
+use super::ceil_clamped;
 use crate::camera::Camera;
 use crate::geometry::{norm, sub};
 
@@ -51,15 +52,25 @@ impl Projector {
         }
     }
 
-    /// `(cx, cy, depth, w)` of a particle, or `None` in front of the near plane.
+    /// The footprint of a particle in a `w x h` frame, `[x0, x1) x [y0, y1)` (docs/CONVENTIONS.md
+    /// item 3: the pixels whose centres lie in `[cx - w/2, cx + w/2)`, i.e. columns
+    /// `ceil(cx - w/2 - 1/2) .. ceil(cx + w/2 - 1/2)`), empty (`x1 = 0`) where the particle is not
+    /// visible, and its depth as bits (`z > 0` where visible, so they order like the value).
+    /// Branch-free, for SIMD loops; both rasterisers use it.
     #[inline(always)]
-    pub(crate) fn project(&self, p: [f32; 3]) -> Option<(f32, f32, f32, f32)> {
-        let (cx, cy, z, w, visible) = self.project_lanes(p);
-        visible.then_some((cx, cy, z, w))
+    pub(crate) fn footprint(&self, p: [f32; 3], w: i32, h: i32) -> ([u32; 4], u32) {
+        let (cx, cy, z, side, visible) = self.project_lanes(p);
+        let half = 0.5 * side;
+        let x0 = ceil_clamped(cx - half - 0.5, 0, w) as u32;
+        let x1 = ceil_clamped(cx + half - 0.5, 0, w) as u32;
+        let y0 = ceil_clamped(cy - half - 0.5, 0, h) as u32;
+        let y1 = ceil_clamped(cy + half - 0.5, 0, h) as u32;
+        ([x0, if visible { x1 } else { 0 }, y0, y1], z.to_bits())
     }
 
-    /// [`Projector::project`] without a branch (for SIMD loops): the values are meaningless
-    /// (possibly infinite or NaN) where `visible` is false.
+    /// `(cx, cy, depth, w, visible)` of a particle (`visible`: in front of the near plane),
+    /// without a branch (for SIMD loops): the values are meaningless (possibly infinite or
+    /// NaN) where `visible` is false.
     #[inline(always)]
     pub(crate) fn project_lanes(&self, p: [f32; 3]) -> (f32, f32, f32, f32, bool) {
         let d = [p[0] - self.origin[0], p[1] - self.origin[1], p[2] - self.origin[2]];

@@ -32,7 +32,6 @@
 use rayon::prelude::*;
 
 use super::projection::Projector;
-use super::ceil_clamped;
 use super::shading::{unpack, Shader};
 use crate::particles::ParticleView;
 
@@ -151,27 +150,12 @@ impl Classify {
         ((x as u64 * self.recip) >> 32) as u32
     }
 
-    /// Footprint of a particle in the frame, `[x0, x1) x [y0, y1)` (docs/CONVENTIONS.md
-    /// item 3), empty where it is not visible.
-    #[inline(always)]
-    fn footprint(&self, proj: &Projector, p: [f32; 3]) -> ([u32; 4], u32) {
-        let (cx, cy, z, w, visible) = proj.project_lanes(p);
-        let half = 0.5 * w;
-        let x0 = ceil_clamped(cx - half - 0.5, 0, self.w) as u32;
-        let x1 = ceil_clamped(cx + half - 0.5, 0, self.w) as u32;
-        let y0 = ceil_clamped(cy - half - 0.5, 0, self.h) as u32;
-        let y1 = ceil_clamped(cy + half - 0.5, 0, self.h) as u32;
-        let x1 = if visible { x1 } else { 0 };
-        // z > 0 where visible (in front of the near plane), so its bits order like the value.
-        ([x0, x1, y0, y1], z.to_bits())
-    }
-
     /// A block of one member's particles: tile, packed rectangle and depth bits of each
     /// (see [`Splat`]). Branch-free, so that it vectorises.
     #[inline(always)]
     fn block(&self, proj: &Projector, positions: &[[f32; 3]], member_bits: u32, tiles: &mut [u32], rects: &mut [u32], depths: &mut [u32]) {
         for (((p, t), r), d) in positions.iter().zip(tiles.iter_mut()).zip(rects.iter_mut()).zip(depths.iter_mut()) {
-            let ([x0, x1, y0, y1], depth) = self.footprint(proj, *p);
+            let ([x0, x1, y0, y1], depth) = proj.footprint(*p, self.w, self.h);
             let covers = (x0 < x1) & (y0 < y1);
             let (xl, yl) = (x1.wrapping_sub(1), y1.wrapping_sub(1));
             let (tx0, tx1, ty0, ty1) = (self.div(x0), self.div(xl), self.div(y0), self.div(yl));
@@ -330,7 +314,7 @@ fn bin_chunk(
             counts[t as usize] += 1;
         } else if t == MULTI {
             let j = range.start + k;
-            let ([x0, x1, y0, y1], depth) = classify.footprint(proj, particles.positions[j]);
+            let ([x0, x1, y0, y1], depth) = proj.footprint(particles.positions[j], classify.w, classify.h);
             let member_bits = rects[k] & 0xFF00_0000;
             let (x0, x1, y0, y1) = (x0 as usize, x1 as usize, y0 as usize, y1 as usize);
             let side = grid.sub;
