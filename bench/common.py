@@ -261,6 +261,17 @@ def _json_default(obj):
     raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
 
 
+def vtk_version(python: str) -> Optional[str]:
+    """The VTK version importable by the interpreter ``python`` (the benchmarks run VTK in a
+    separate environment; it is not a pbvr dependency), or None."""
+    try:
+        p = subprocess.run([python, "-c", "import vtk; print(vtk.vtkVersion.GetVTKVersion())"],
+                           capture_output=True, text=True, timeout=120)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return p.stdout.strip() if p.returncode == 0 else None
+
+
 def import_pbvr(name: str):
     """``import pbvr`` (with ``pbvr.api``), or exit with one line saying how to build it."""
     try:

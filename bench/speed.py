@@ -236,15 +236,6 @@ def vtk_run(args, mesh, tf, cam, lohi, dt, work: Path, timeout: float) -> dict:
     return res
 
 
-def have_vtk(args) -> str | None:
-    try:
-        p = subprocess.run([args.vtk_python, "-c", "import vtk; print(vtk.vtkVersion.GetVTKVersion())"],
-                           capture_output=True, text=True, timeout=120)
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return p.stdout.strip() if p.returncode == 0 else None
-
-
 def tile_frame_bytes(level: int, threads: int) -> int:
     """pbvr's frame memory at sub-pixel level ``level``: the sums (32 bytes per output pixel)
     and, per thread, one tile's Z-buffer, touched list and 32-bit sums. The tile size follows
@@ -313,7 +304,7 @@ def main(argv=None) -> int:
         common.write_results(f"{NAME}-table2", data, md)
         say(f"wrote bench/results/{NAME}-table2.json and .md")
         return 0
-    vtk_version = None if args.no_vtk else have_vtk(args)
+    vtk_version = None if args.no_vtk else common.vtk_version(args.vtk_python)
     if not args.no_vtk and vtk_version is None:
         say(f"VTK not found at {args.vtk_python}: VTK columns are skipped "
             f"(make one with: python3 -m venv /tmp/vtkenv && /tmp/vtkenv/bin/pip install vtk numpy)")

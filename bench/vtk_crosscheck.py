@@ -198,9 +198,7 @@ def main(argv=None) -> int:
            f"`python3 -m venv VENV && VENV/bin/pip install vtk` and pass --vtk-python VENV/bin/python")
     if not Path(args.vtk_python).exists():
         return skipped(args, f"no VTK interpreter at {args.vtk_python}", how)
-    probe = subprocess.run([args.vtk_python, "-c", "import vtk; print(vtk.vtkVersion.GetVTKVersion())"],
-                           capture_output=True, text=True)
-    if probe.returncode != 0:
+    if common.vtk_version(args.vtk_python) is None:
         return skipped(args, f"{args.vtk_python} cannot import vtk", how)
 
     mesh = pbvr.sample_mesh(tetrahedra=True)
