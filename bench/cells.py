@@ -486,7 +486,7 @@ def run(args):
         "within_time_budget": total_s < TIME_BUDGET_S,
     }
     json_path, md_path = common.write_results(NAME, data, md)
-    print(f"wrote {_rel(json_path)} and {_rel(md_path)}")
+    print(f"wrote {common.relative(json_path)} and {common.relative(md_path)}")
     return data
 
 
@@ -499,13 +499,6 @@ def _loadavg():
 
 def _fmt_load(load):
     return "-" if load is None else ", ".join(f"{x:.2f}" for x in load)
-
-
-def _rel(path):
-    try:
-        return str(Path(path).relative_to(Path.cwd()))
-    except ValueError:
-        return str(path)
 
 
 def main(argv=None):

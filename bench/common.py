@@ -245,6 +245,14 @@ def write_results(name: str, data: dict, markdown: str) -> tuple:
     return json_path, md_path
 
 
+def relative(path) -> str:
+    """``path`` relative to the working directory where it lies below it, else as given."""
+    try:
+        return str(Path(path).relative_to(Path.cwd()))
+    except ValueError:
+        return str(path)
+
+
 def _json_default(obj):
     try:
         import numpy as np

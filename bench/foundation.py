@@ -335,7 +335,7 @@ def run(args):
     print(f"total {total_s:.1f} s" + ("" if total_s < TIME_BUDGET_S else
                                       f" (over the {TIME_BUDGET_S:.0f} s budget)"))
     json_path, md_path = common.write_results(NAME, data, md)
-    print(f"wrote {_rel(json_path)} and {_rel(md_path)}")
+    print(f"wrote {common.relative(json_path)} and {common.relative(md_path)}")
     return data
 
 
@@ -372,13 +372,6 @@ def _ratio(m):
 
 def _spread(m):
     return f"{m['spread'] * 100:.0f}%" if "spread" in m else "-"
-
-
-def _rel(path):
-    try:
-        return str(Path(path).relative_to(Path.cwd()))
-    except ValueError:
-        return str(path)
 
 
 def main(argv=None):
