@@ -17,7 +17,7 @@ fn main() {
     let offsets: Vec<usize> = (0..=reps).map(|m| m * n / reps).collect();
     let cam = Camera::framing([0.0; 3], [1.0; 3], false);
     let sigma = cam.pixel_width_at([0.5; 3], 512);
-    let view = ParticleView { positions: &positions, scalars: &scalars, normals: &normals, member_offsets: &offsets, sigma };
+    let view = ParticleView { positions: &positions, scalars: &scalars, normals: &normals, member_offsets: &offsets, sigma, first_member: 0 };
     let table = vec![[0.2f32, 0.4, 0.6], [0.9, 0.5, 0.1]];
     let cm = ColourMap { table: &table, smin: 0.0, smax: 1.0 };
     let threads: usize = std::env::args().nth(1).map(|a| a.parse().unwrap()).unwrap_or(1);

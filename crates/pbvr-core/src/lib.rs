@@ -30,30 +30,30 @@ pub use error::{Error, Result};
 pub use mesh::{Field, Mesh};
 pub use particles::ParticleSet;
 pub use reference::{reference_render, ReferenceImage, ReferenceOptions};
-pub use render::{render, Raster, RenderOptions, Shading};
-pub use sampling::{sample, Sampler, SamplingOptions, SamplingStats};
+pub use render::{render, Film, Raster, RenderOptions, Renderer, Shading};
+pub use sampling::{sample, sample_in_order, spatial_order, MemberRange, Sampler, SamplingOptions, SamplingStats};
 
-/// Run `f` on a rayon pool of exactly `threads` threads (0 = all cores). The thread count is
-/// explicit so that several processes per machine do not oversubscribe it. Pools are kept per
-/// thread count for the life of the process: a frame does not pay for starting threads, and
-/// the renderer's per-thread scratch (render/tiles.rs) survives from frame to frame.
-pub fn with_threads<R: Send>(threads: usize, f: impl FnOnce() -> R + Send) -> Result<R> {
+/// The rayon pool of exactly `threads` threads (0 = all cores). The thread count is explicit
+/// so that several processes per machine do not oversubscribe it. Pools are kept per thread
+/// count for the life of the process and shared (sampling and every [`Renderer`] of that
+/// count): a frame does not pay for starting threads.
+pub fn pool(threads: usize) -> Result<std::sync::Arc<rayon::ThreadPool>> {
     static POOLS: std::sync::Mutex<Vec<(usize, std::sync::Arc<rayon::ThreadPool>)>> = std::sync::Mutex::new(Vec::new());
-    let pool = {
-        let mut pools = POOLS.lock().unwrap_or_else(|e| e.into_inner());
-        match pools.iter().find(|(n, _)| *n == threads) {
-            Some((_, p)) => p.clone(),
-            None => {
-                let p = rayon::ThreadPoolBuilder::new()
-                    .num_threads(threads)
-                    .thread_name(|i| format!("pbvr-{i}"))
-                    .build()
-                    .map_err(|e| Error::Invalid(format!("cannot start {threads} threads: {e}")))?;
-                let p = std::sync::Arc::new(p);
-                pools.push((threads, p.clone()));
-                p
-            }
-        }
-    };
-    Ok(pool.install(f))
+    let mut pools = POOLS.lock().unwrap_or_else(|e| e.into_inner());
+    if let Some((_, p)) = pools.iter().find(|(n, _)| *n == threads) {
+        return Ok(p.clone());
+    }
+    let p = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .thread_name(|i| format!("pbvr-{i}"))
+        .build()
+        .map_err(|e| Error::Invalid(format!("cannot start {threads} threads: {e}")))?;
+    let p = std::sync::Arc::new(p);
+    pools.push((threads, p.clone()));
+    Ok(p)
+}
+
+/// Run `f` on the pool of `threads` threads (see [`pool`]).
+pub fn with_threads<R: Send>(threads: usize, f: impl FnOnce() -> R + Send) -> Result<R> {
+    Ok(pool(threads)?.install(f))
 }

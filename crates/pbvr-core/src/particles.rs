@@ -21,6 +21,9 @@ pub struct ParticleSet {
     pub member_offsets: Vec<usize>,
     /// Particle size sigma in world units.
     pub sigma: f64,
+    /// The ensemble index of member 0 of this set (a set may hold members `a..b` of a larger
+    /// ensemble: member `m` here is member `first_member + m` there).
+    pub first_member: usize,
 }
 
 /// Borrowed particle arrays (e.g. from numpy), what the renderer reads.
@@ -31,6 +34,8 @@ pub struct ParticleView<'a> {
     pub normals: &'a [u32],
     pub member_offsets: &'a [usize],
     pub sigma: f64,
+    /// See [`ParticleSet::first_member`].
+    pub first_member: usize,
 }
 
 impl ParticleSet {
@@ -41,6 +46,7 @@ impl ParticleSet {
             normals: &self.normals,
             member_offsets: &self.member_offsets,
             sigma: self.sigma,
+            first_member: self.first_member,
         }
     }
     pub fn len(&self) -> usize {

@@ -146,7 +146,7 @@ fn sample_with(
     sampler: Sampler,
 ) -> (ParticleSet, SamplingStats) {
     let density = DensityFunction::new(&[ALPHA, ALPHA], 0.0, 1.0, sigma, DT).unwrap();
-    let opts = SamplingOptions { sampler, repetitions: members, seed };
+    let opts = SamplingOptions::new(sampler, members, seed);
     sample(&mesh.view(), &density, &opts).unwrap()
 }
 
@@ -196,6 +196,7 @@ fn member_means(set: &ParticleSet, scene: &Scene, background: [f32; 3], pixels: 
             normals: &set.normals[range],
             member_offsets: &offsets,
             sigma: set.sigma,
+            first_member: 0,
         };
         let img = draw(&view, scene, background);
         for (c, channel) in means.iter_mut().enumerate() {

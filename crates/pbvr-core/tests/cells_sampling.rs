@@ -25,7 +25,7 @@ fn one_cell(ty: CellType, x: &[Vec3], s: &[f64]) -> OwnedMesh {
 }
 
 fn run(mesh: &OwnedMesh, d: &DensityFunction, sampler: Sampler, reps: u32, seed: u64) -> pbvr_core::ParticleSet {
-    sample(&mesh.view(), d, &SamplingOptions { sampler, repetitions: reps, seed }).unwrap().0
+    sample(&mesh.view(), d, &SamplingOptions::new(sampler, reps, seed)).unwrap().0
 }
 
 /// Bins: `NB x NB` over the grown bounding box in world (x, z); each bin is `M x M` strata of
@@ -377,7 +377,7 @@ fn a_mesh_mixing_all_six_types_is_sampled() {
     assert!((estimate - d.rho(0.5) * total_volume).abs() < 1e-9 * estimate);
     let reps = 8;
     for sampler in [Sampler::Poisson, Sampler::Uniform, Sampler::Metropolis] {
-        let (set, stats) = sample(&mesh.view(), &d, &SamplingOptions { sampler, repetitions: reps, seed: 7 }).unwrap();
+        let (set, stats) = sample(&mesh.view(), &d, &SamplingOptions::new(sampler, reps, 7)).unwrap();
         assert_eq!((stats.cells, stats.degenerate, stats.inverted), (6, 0, 0));
         let mean = reps as f64 * estimate;
         let got = set.positions.len() as f64;

@@ -58,7 +58,7 @@ fn colours() -> ColourMap<'static> {
 
 fn run_sampler(mesh: &OwnedMesh, sampler: Sampler, repetitions: u32, seed: u64, threads: usize) -> (ParticleSet, SamplingStats) {
     let density = density();
-    let opts = SamplingOptions { sampler, repetitions, seed };
+    let opts = SamplingOptions::new(sampler, repetitions, seed);
     let view = mesh.view();
     with_threads(threads, || sample(&view, &density, &opts)).unwrap().unwrap()
 }
@@ -203,6 +203,7 @@ fn members_option_draws_the_first_members() {
             normals: &set.normals[..end],
             member_offsets: &set.member_offsets[..=k],
             sigma: set.sigma,
+            first_member: 0,
         };
         let lod = draw(&set.view(), &options(1, Some(k)), 2);
         let cut = draw(&truncated, &options(1, None), 2);
@@ -231,6 +232,30 @@ fn both_rasterisers_give_the_same_image() {
             assert_eq!(a, image_bits(&draw(&set.view(), &tiled, 1)), "{name}: direct vs tiled");
             assert_eq!(a, image_bits(&draw(&set.view(), &tiled, 3)), "{name}: direct vs tiled, 3 threads");
             assert_eq!(a, image_bits(&draw(&set.view(), &base, 2)), "{name}: auto");
+        }
+    }
+}
+
+/// The cells split over 3 parts (as over processes), each part sampled alone with its global
+/// ids: each member's particles over the parts are the member's particles of the whole.
+#[test]
+fn a_partition_of_the_cells_changes_no_member() {
+    for ((name, mesh), sampler) in meshes().into_iter().flat_map(|m| [Sampler::Poisson, Sampler::Metropolis, Sampler::Uniform].map(|s| (m.clone(), s))) {
+        let n = mesh.cell_types.len();
+        let perm = permutation(n, 77);
+        // Uneven parts of shuffled cells.
+        let cuts = [0, n / 5, n / 2, n];
+        let parts: Vec<OwnedMesh> = cuts.windows(2).map(|w| mesh.permuted(&perm[w[0]..w[1]])).collect();
+        let name = format!("{name} {sampler:?}");
+        let (whole, _) = run_sampler(&mesh, sampler, 20, 5, 0);
+        let pieces: Vec<ParticleSet> = parts.iter().map(|p| run_sampler(p, sampler, 20, 5, 0).0).collect();
+        assert!(pieces.iter().all(|p| p.len() > 1000), "{name}: a part holds almost no particles");
+        for m in 0..20 {
+            let mut joined: Vec<Bits> = pieces.iter().flat_map(|p| particle_bits(p, p.member_offsets[m]..p.member_offsets[m + 1])).collect();
+            let mut expected = particle_bits(&whole, whole.member_offsets[m]..whole.member_offsets[m + 1]);
+            joined.sort_unstable();
+            expected.sort_unstable();
+            assert!(joined == expected, "{name}: member {m} differs when the cells are split in 3 parts");
         }
     }
 }

@@ -23,7 +23,7 @@ fn lit(points: &[[f32; 3]], sigma: f64, n: u32, camera: &Camera) -> Vec<(usize, 
     let scalars = vec![0.5f32; points.len()];
     let normals = vec![0u32; points.len()];
     let offsets = [0, points.len()];
-    let view = ParticleView { positions: points, scalars: &scalars, normals: &normals, member_offsets: &offsets, sigma };
+    let view = ParticleView { positions: points, scalars: &scalars, normals: &normals, member_offsets: &offsets, sigma, first_member: 0 };
     let opts = RenderOptions { width: n, height: n, shading: Shading::off(), ..RenderOptions::default() };
     let img = render(&view, &ColourMap { table: &WHITE, smin: 0.0, smax: 1.0 }, camera, &opts).unwrap();
     let mut out = vec![];
@@ -90,7 +90,7 @@ fn a_footprint_may_fill_whole_tiles() {
 #[test]
 fn orthographic_footprints_beyond_the_limit_are_refused() {
     let points = [[0.0f32; 3]];
-    let view = ParticleView { positions: &points, scalars: &[0.5], normals: &[0], member_offsets: &[0, 1], sigma: 0.7 };
+    let view = ParticleView { positions: &points, scalars: &[0.5], normals: &[0], member_offsets: &[0, 1], sigma: 0.7, first_member: 0 };
     let opts = RenderOptions { width: 100, height: 100, ..RenderOptions::default() };
     let err = render(&view, &ColourMap { table: &WHITE, smin: 0.0, smax: 1.0 }, &ortho(1.0), &opts).unwrap_err();
     assert!(err.to_string().contains("pixels each"), "{err}");
@@ -107,7 +107,7 @@ fn perspective_particles_nearer_than_the_clip_plane_are_dropped() {
     let sigma = 0.01;
     let scalars = vec![0.5f32; points.len()];
     let normals = vec![0u32; points.len()];
-    let view = ParticleView { positions: &points, scalars: &scalars, normals: &normals, member_offsets: &[0, points.len()], sigma };
+    let view = ParticleView { positions: &points, scalars: &scalars, normals: &normals, member_offsets: &[0, points.len()], sigma, first_member: 0 };
     let opts = RenderOptions { width: 200, height: 200, shading: Shading::off(), ..RenderOptions::default() };
     let img = render(&view, &ColourMap { table: &WHITE, smin: 0.0, smax: 1.0 }, &cam, &opts).unwrap();
     let lit = img.rgb.iter().filter(|&&v| v > 0.0).count() / 3;

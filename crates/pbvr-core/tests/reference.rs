@@ -224,7 +224,7 @@ fn footprint_average_enters_the_exponent_as_in_pbvr() {
     // PBVR itself: 2000 members, the mean over the column's 25 pixels (standard error 0.0019).
     let members = 2000;
     let set =
-        sample(&mesh.view(), &density, &SamplingOptions { sampler: Sampler::Poisson, repetitions: members, seed: 0 })
+        sample(&mesh.view(), &density, &SamplingOptions::new(Sampler::Poisson, members, 0))
             .unwrap()
             .0;
     let colours = ColourMap { table: &WHITE, smin: 0.0, smax: 1.0 };

@@ -48,7 +48,7 @@ fn expected(density: impl Fn(f64) -> f64, lo: f64, hi: f64, bins: usize, total: 
 }
 
 fn run(mesh: &OwnedMesh, density: &DensityFunction, sampler: Sampler, reps: u32, seed: u64) -> pbvr_core::ParticleSet {
-    let opts = SamplingOptions { sampler, repetitions: reps, seed };
+    let opts = SamplingOptions::new(sampler, reps, seed);
     sample(&mesh.view(), density, &opts).unwrap().0
 }
 

@@ -85,7 +85,7 @@ fn sample<'py>(
     let sampler: Sampler = sampler.parse().map_err(core_error)?;
     let mesh = mesh.view()?;
     let density = density.build()?;
-    let opts = SamplingOptions { sampler, repetitions, seed };
+    let opts = SamplingOptions::new(sampler, repetitions, seed);
     let (set, stats) = py
         .detach(|| pbvr_core::with_threads(threads, || pbvr_core::sample(&mesh, &density, &opts)))
         .map_err(core_error)?

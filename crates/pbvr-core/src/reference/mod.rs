@@ -205,15 +205,11 @@ pub fn reference_render(
     opts: &ReferenceOptions,
 ) -> Result<ReferenceImage> {
     camera.validate()?;
-    if opts.width == 0 || opts.height == 0 || opts.width > 16384 || opts.height > 16384 {
-        return Err(Error::Invalid(format!("image size {}x{} is outside 1..16384", opts.width, opts.height)));
-    }
+    crate::render::check_size(opts.width, opts.height, 1)?;
     if opts.supersample == 0 || opts.supersample > MAX_SUPERSAMPLE {
         return Err(Error::Invalid(format!("supersampling {} is outside 1..{MAX_SUPERSAMPLE}", opts.supersample)));
     }
-    if colours.table.len() < 2 || !(colours.smax > colours.smin) {
-        return Err(Error::Invalid("the colour map needs 2+ entries and a non-empty range".into()));
-    }
+    colours.validate()?;
     let dt = density.unit_distance();
     let step = opts.step.unwrap_or(DEFAULT_STEP_FRACTION * dt);
     if !(step > 0.0 && step.is_finite()) {

@@ -24,7 +24,7 @@ use rayon::prelude::*;
 
 use super::projection::Projector;
 use super::shading::{unpack, Shader};
-use super::tiles::Grid;
+use super::tiles::{Grid, Target};
 
 use crate::particles::ParticleView;
 
@@ -49,10 +49,12 @@ struct Frame {
     pending: u32,
     /// Folded sums (allocated at the first fold).
     wide: Vec<[u64; 4]>,
+    /// Squared sums `|q|^2` per pixel (noise tracking; empty otherwise).
+    squares: Vec<u64>,
 }
 
 impl Frame {
-    fn new(w: usize, h: usize) -> Self {
+    fn new(w: usize, h: usize, track_noise: bool) -> Self {
         Frame {
             w,
             h,
@@ -62,6 +64,7 @@ impl Frame {
             sums: vec![[0; 4]; w * h],
             pending: 0,
             wide: Vec::new(),
+            squares: if track_noise { vec![0; w * h] } else { Vec::new() },
         }
     }
 
@@ -96,6 +99,7 @@ impl Frame {
             }
         }
         let sums = &mut self.sums[..];
+        let squares = &mut self.squares[..];
         for &idx in &touched[..count] {
             let idx = idx as usize;
             let j = zbuf[idx] as u32 as usize;
@@ -106,6 +110,10 @@ impl Frame {
             s[1] += g;
             s[2] += b;
             s[3] += 1;
+            if let Some(q) = squares.get_mut(idx) {
+                let (r, g, b) = (r as u64, g as u64, b as u64);
+                *q += r * r + g * g + b * b;
+            }
         }
         self.pending += 1;
         if self.pending == FOLD {
@@ -141,15 +149,19 @@ fn tie(old: u64, key: u64, codes: &[u64]) -> u64 {
     }
 }
 
-/// Draw `members` (at sub-pixel level 1) into the tile-major `sums` of `grid`.
-pub(crate) fn draw(particles: &ParticleView, members: std::ops::Range<usize>, grid: &Grid, proj: &Projector, shader: &Shader, sums: &mut [[u64; 4]]) {
+/// Draw `members` (at sub-pixel level 1) into the tile-major sums of `grid` (and squared
+/// sums, if the target has them).
+pub(crate) fn draw(particles: &ParticleView, members: std::ops::Range<usize>, grid: &Grid, proj: &Projector, shader: &Shader, target: Target) {
+    let Target { sums, mut squares, drawn } = target;
+    drawn.fill(true);
+    let track_noise = squares.is_some();
     let (w, h) = (grid.out_w, grid.out_h);
     let n = members.len();
     let parts = rayon::current_num_threads().clamp(1, n.max(1));
     let frames: Vec<Frame> = (0..parts)
         .into_par_iter()
         .map(|k| {
-            let mut f = Frame::new(w, h);
+            let mut f = Frame::new(w, h, track_noise);
             for m in members.start + k * n / parts..members.start + (k + 1) * n / parts {
                 f.draw_member(particles, m, proj, shader);
             }
@@ -158,7 +170,11 @@ pub(crate) fn draw(particles: &ParticleView, members: std::ops::Range<usize>, gr
         .collect();
     // Merge the threads' sums, in parallel over tiles.
     let out = grid.out;
-    sums.par_chunks_mut(out * out).enumerate().for_each(|(t, tile)| {
+    let mut tile_sq: Vec<Option<&mut [u64]>> = match squares.as_deref_mut() {
+        Some(q) => q.chunks_mut(out * out).map(Some).collect(),
+        None => (0..grid.tiles()).map(|_| None).collect(),
+    };
+    sums.par_chunks_mut(out * out).zip(tile_sq.par_iter_mut()).enumerate().for_each(|(t, (tile, tile_sq))| {
         let (ox, oy) = ((t % grid.tiles_x) * out, (t / grid.tiles_x) * out);
         for (k, s) in tile.iter_mut().enumerate() {
             let (x, y) = (ox + k % out, oy + k / out);
@@ -167,6 +183,9 @@ pub(crate) fn draw(particles: &ParticleView, members: std::ops::Range<usize>, gr
             }
             let i = y * w + x;
             for f in &frames {
+                if let Some(q) = tile_sq.as_deref_mut() {
+                    q[k] += f.squares[i];
+                }
                 let narrow = f.sums[i];
                 let wide = f.wide.get(i).copied().unwrap_or_default();
                 for c in 0..4 {

@@ -18,18 +18,19 @@
 //! per pixel, with `L = L_R L_S^2` (the sub-pixel box filter is part of the sum).
 
 mod direct;
+mod film;
 mod projection;
+mod renderer;
 mod shading;
 mod tiles;
 
-use rayon::prelude::*;
+pub use film::Film;
+pub use renderer::Renderer;
 
 use crate::camera::Camera;
 use crate::error::{Error, Result};
 use crate::particles::ParticleView;
 pub use projection::MAX_FOOTPRINT;
-use projection::Projector;
-use shading::Shader;
 pub use shading::Shading;
 
 #[derive(Clone, Debug)]
@@ -136,104 +137,63 @@ pub struct Image {
     pub members: usize,
 }
 
-/// The frame's sums, kept zeroed between frames (taken by a frame, given back at its end; a
-/// frame drawn meanwhile on another thread allocates its own).
-static SUMS: std::sync::Mutex<Vec<[u64; 4]>> = std::sync::Mutex::new(Vec::new());
+/// The largest image side.
+pub const MAX_SIZE: u32 = 16384;
 
-/// Render the ensemble average of `particles` on the current thread pool.
-pub fn render(particles: &ParticleView, colours: &ColourMap, camera: &Camera, opts: &RenderOptions) -> Result<Image> {
-    camera.validate()?;
-    if opts.width == 0 || opts.height == 0 || opts.width > 16384 || opts.height > 16384 {
-        return Err(Error::Invalid(format!("image size {}x{} is outside 1..16384", opts.width, opts.height)));
+/// Checks shared by the renderer and the reference: an image of `1..=MAX_SIZE` pixels a side,
+/// a sub-pixel level in `1..=MAX_SUBPIXEL`.
+pub(crate) fn check_size(width: u32, height: u32, subpixel: u32) -> Result<()> {
+    if width == 0 || height == 0 || width > MAX_SIZE || height > MAX_SIZE {
+        return Err(Error::Invalid(format!("image size {width}x{height} is outside 1..{MAX_SIZE}")));
     }
-    if opts.subpixel == 0 || opts.subpixel > MAX_SUBPIXEL {
-        return Err(Error::Invalid(format!("sub-pixel level {} is outside 1..{MAX_SUBPIXEL}", opts.subpixel)));
+    if subpixel == 0 || subpixel > MAX_SUBPIXEL {
+        return Err(Error::Invalid(format!("sub-pixel level {subpixel} is outside 1..{MAX_SUBPIXEL}")));
     }
-    if colours.table.len() < 2 || !(colours.smax > colours.smin) {
-        return Err(Error::Invalid("the colour map needs 2+ entries and a non-empty range".into()));
-    }
-    let n = particles.positions.len();
-    if particles.scalars.len() != n || particles.normals.len() != n {
-        return Err(Error::Invalid("particle arrays differ in length".into()));
-    }
-    let reps = particles.repetitions();
-    if reps == 0 || particles.member_offsets[0] != 0 || particles.member_offsets[reps] != n
-        || particles.member_offsets.windows(2).any(|w| w[0] > w[1])
-    {
-        return Err(Error::Invalid("member offsets must run from 0 to the particle count".into()));
-    }
-    if particles.member_offsets.windows(2).any(|w| w[1] - w[0] > u32::MAX as usize) {
-        return Err(Error::Invalid(format!("a member holds more than {} particles; raise the repetition level", u32::MAX)));
-    }
-    let members = opts.members.unwrap_or(reps).clamp(1, reps);
-    let ls = opts.subpixel as usize;
-    let (ow, oh) = (opts.width as usize, opts.height as usize);
-    let grid = tiles::Grid::new(ow, oh, ls);
-    let proj = Projector::new(camera, (ow * ls) as u32, (oh * ls) as u32, particles.sigma);
-    if camera.parallel_projection {
-        let w = particles.sigma * camera.pixels_per_unit(0.0, (oh * ls) as u32);
-        if w > MAX_FOOTPRINT as f64 {
-            return Err(Error::Invalid(format!(
-                "particles would cover {w:.0} pixels each (at most {MAX_FOOTPRINT}); lower the zoom or the particle size"
-            )));
-        }
-    }
-    let shader = Shader::new(&opts.shading, proj.forward, colours);
-    // Per output pixel, tile by tile (tiles.rs): the summed quantised colours and the number
-    // of (member, sub-pixel) hits.
-    let mut sums = std::mem::take(&mut *SUMS.lock().unwrap_or_else(|e| e.into_inner()));
-    sums.resize(grid.sum_len(), [0; 4]);
-    let direct = match opts.raster {
-        Raster::Direct => ls == 1,
-        Raster::Auto | Raster::Tiled => false,
-    };
-    // Tiles that got particles; the others' sums are zero (the image shows the background).
-    let mut drawn = vec![false; grid.tiles()];
-    if direct {
-        direct::draw(particles, 0..members, &grid, &proj, &shader, &mut sums);
-        drawn.fill(true);
-    } else {
-        tiles::draw(particles, 0..members, &grid, &proj, &shader, &mut sums, &mut drawn);
-    }
-    // Average over the members and the L_S x L_S sub-pixels; uncovered ones show the
-    // background: (sum / 2^20 + background (L - hits)) / L. In bands of one tile row, which
-    // own contiguous runs of both the image and the tile-major sums; the sums are zeroed
-    // on the way for the next frame.
-    let total = (members * ls * ls) as f64;
-    let (scale, bg) = (1.0 / (QUANTUM as f64 * total), opts.background.map(|b| b as f64 / total));
-    let out = grid.out;
-    let mut rgb: Vec<f32> = Vec::with_capacity(ow * oh * 3);
-    let image = rgb.spare_capacity_mut();
-    let band_tiles = grid.tiles_x;
-    image.par_chunks_mut(3 * ow * out).zip(sums.par_chunks_mut(band_tiles * out * out)).enumerate().for_each(|(ty, (band, band_sums))| {
-        for (row, line) in band.chunks_exact_mut(3 * ow).enumerate() {
-            for (tx, run) in line.chunks_mut(3 * out).enumerate() {
-                if !drawn[ty * band_tiles + tx] {
-                    // The formula below with zero sums and hits (the same bits).
-                    for px in run.chunks_exact_mut(3) {
-                        for k in 0..3 {
-                            px[k].write((bg[k] * total) as f32);
-                        }
-                    }
-                    continue;
-                }
-                let tile = &mut band_sums[tx * out * out + row * out..][..run.len() / 3];
-                for (px, s) in run.chunks_exact_mut(3).zip(tile.iter_mut()) {
-                    // Signed conversions (one instruction each; the sums are below 2^63).
-                    let miss = total - s[3] as i64 as f64;
-                    for k in 0..3 {
-                        px[k].write((s[k] as i64 as f64 * scale + bg[k] * miss) as f32);
-                    }
-                    *s = [0; 4];
-                }
-            }
-        }
-    });
-    // SAFETY: every pixel of every row was written above (each band covers its rows whole).
-    unsafe { rgb.set_len(ow * oh * 3) };
-    if sums.len() * std::mem::size_of::<[u64; 4]>() <= POOL_BYTES {
-        *SUMS.lock().unwrap_or_else(|e| e.into_inner()) = sums;
-    }
-    Ok(Image { width: opts.width, height: opts.height, rgb, members })
+    Ok(())
 }
 
+impl ColourMap<'_> {
+    /// At least two entries over a non-empty, finite scalar range.
+    pub(crate) fn validate(&self) -> Result<()> {
+        if self.table.len() < 2 || !(self.smax > self.smin) || !self.smin.is_finite() || !self.smax.is_finite() {
+            return Err(Error::Invalid("the colour map needs 2+ entries and a non-empty range".into()));
+        }
+        Ok(())
+    }
+
+    /// A 64-bit digest of the entries and the range (FNV-1a over their bits), which tells
+    /// films of different colour maps apart.
+    pub(crate) fn digest(&self) -> u64 {
+        let mut h = 0xcbf2_9ce4_8422_2325u64;
+        let mut eat = |v: u64| {
+            h ^= v;
+            h = h.wrapping_mul(0x0100_0000_01b3);
+        };
+        for c in self.table {
+            for v in c {
+                eat(v.to_bits() as u64);
+            }
+        }
+        eat(self.smin.to_bits());
+        eat(self.smax.to_bits());
+        h
+    }
+}
+
+/// Render the ensemble average of `particles` (its first `opts.members` members, or all) on
+/// the current thread pool: a [`Renderer`] used once.
+pub fn render(particles: &ParticleView, colours: &ColourMap, camera: &Camera, opts: &RenderOptions) -> Result<Image> {
+    let mut renderer = Renderer::new(
+        rayon::current_num_threads(),
+        camera,
+        (opts.width, opts.height, opts.subpixel),
+        colours,
+        opts.shading,
+        false,
+    )?;
+    renderer.raster = opts.raster;
+    let reps = particles.repetitions();
+    let members = opts.members.unwrap_or(reps).clamp(1, reps.max(1));
+    renderer.add(particles, 0..members)?;
+    Ok(renderer.image(opts.background))
+}

@@ -58,7 +58,7 @@ struct Splat {
 }
 
 /// The tile layout of a frame.
-#[derive(Clone, Copy)]
+#[derive(Clone, Copy, Debug)]
 pub(crate) struct Grid {
     /// Sub-pixel level.
     ls: usize,
@@ -196,18 +196,52 @@ impl Classify {
     }
 }
 
-/// Draw `members` into the tile-major `sums` (`[r, g, b, hits]` per output pixel); `drawn`
-/// marks the tiles that got records (the others' sums are untouched).
+/// The renderer's working memory, kept between frames so that a frame does not pay for
+/// fresh pages: the binned records and, per worker thread of the renderer's pool, the
+/// binning scratch and a tile's Z-buffer and sums.
+pub(crate) struct Workspace {
+    bins: Vec<Bins>,
+    workers: Vec<std::sync::Mutex<Worker>>,
+}
+
+#[derive(Default)]
+struct Worker {
+    bin: BinScratch,
+    tile: TileState,
+}
+
+impl Workspace {
+    pub(crate) fn new(threads: usize) -> Self {
+        Workspace { bins: Vec::new(), workers: (0..threads.max(1)).map(|_| Default::default()).collect() }
+    }
+
+}
+
+/// The calling worker's scratch (uncontended: each worker of the pool has its own).
+fn worker(workers: &[std::sync::Mutex<Worker>]) -> std::sync::MutexGuard<'_, Worker> {
+    let i = rayon::current_thread_index().unwrap_or(0) % workers.len();
+    workers[i].lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// Where a frame's members go: the film's tile-major sums (`[r, g, b, hits]` per output
+/// pixel), its squared sums when it tracks noise, and its marks of the tiles with records.
+pub(crate) struct Target<'a> {
+    pub(crate) sums: &'a mut [[u64; 4]],
+    pub(crate) squares: Option<&'a mut [u64]>,
+    pub(crate) drawn: &'a mut [bool],
+}
+
+/// Draw `members` into `target` (tiles without records are untouched).
 pub(crate) fn draw(
     particles: &ParticleView,
     members: std::ops::Range<usize>,
     grid: &Grid,
     proj: &Projector,
     shader: &Shader,
-    sums: &mut [[u64; 4]],
-    drawn: &mut [bool],
+    target: Target,
+    ws: &mut Workspace,
 ) {
-    draw_in(particles, members, grid, proj, shader, sums, drawn, BATCH_PARTICLES, CHUNK)
+    draw_in(particles, members, grid, proj, shader, target, ws, BATCH_PARTICLES, CHUNK)
 }
 
 /// [`draw`] with the batch and chunk sizes as parameters (tests use small ones).
@@ -218,8 +252,8 @@ fn draw_in(
     grid: &Grid,
     proj: &Projector,
     shader: &Shader,
-    sums: &mut [[u64; 4]],
-    drawn: &mut [bool],
+    target: Target,
+    ws: &mut Workspace,
     batch_particles: usize,
     chunk: usize,
 ) {
@@ -227,7 +261,10 @@ fn draw_in(
     let out_of_sub = grid.out_of_sub();
     let offsets = particles.member_offsets;
     let batch_members = BATCH_MEMBERS.min(4095 / (grid.ls * grid.ls)).max(1);
-    let mut bins: Vec<Bins> = std::mem::take(&mut *BINS.lock().unwrap_or_else(|e| e.into_inner()));
+    let Target { sums, mut squares, drawn } = target;
+    let Workspace { bins: kept, workers } = ws;
+    let workers = &workers[..];
+    let mut bins = std::mem::take(kept);
     let mut start = members.start;
     while start < members.end {
         let mut end = start + 1;
@@ -239,27 +276,26 @@ fn draw_in(
         bins.resize_with(chunks.max(bins.len()), Bins::default);
         bins[..chunks].par_iter_mut().enumerate().for_each(|(c, out)| {
             let range = first + c * chunk..(first + (c + 1) * chunk).min(last);
-            SCRATCH.with_borrow_mut(|scratch| bin_chunk(particles, start, range, grid, &classify, proj, shader, scratch, out));
+            bin_chunk(particles, start, range, grid, &classify, proj, shader, &mut worker(workers).bin, out);
         });
         let tile_len = grid.out * grid.out;
         let batch = &bins[..chunks];
-        sums.par_chunks_mut(tile_len).zip(drawn.par_iter_mut()).enumerate().for_each(|(t, (tile_sums, drawn))| {
-            *drawn |= draw_tile(t, batch, grid, &out_of_sub, tile_sums);
-        });
+        match squares.as_deref_mut() {
+            Some(sq) => sums.par_chunks_mut(tile_len).zip(sq.par_chunks_mut(tile_len)).zip(drawn.par_iter_mut()).enumerate().for_each(
+                |(t, ((tile_sums, tile_sq), drawn))| {
+                    *drawn |= worker(workers).tile.draw::<true>(t, batch, grid, &out_of_sub, tile_sums, tile_sq);
+                },
+            ),
+            None => sums.par_chunks_mut(tile_len).zip(drawn.par_iter_mut()).enumerate().for_each(|(t, (tile_sums, drawn))| {
+                *drawn |= worker(workers).tile.draw::<false>(t, batch, grid, &out_of_sub, tile_sums, &mut []);
+            }),
+        }
         start = end;
     }
+    // Records of a one-off huge frame are freed; the usual ones are kept for the next.
     if bins.iter().map(|b| b.splats.capacity()).sum::<usize>() * std::mem::size_of::<Splat>() <= super::POOL_BYTES {
-        *BINS.lock().unwrap_or_else(|e| e.into_inner()) = bins;
+        *kept = bins;
     }
-}
-
-/// Records kept between frames (taken by a frame, given back at its end; a frame drawn
-/// meanwhile on another thread allocates its own).
-static BINS: std::sync::Mutex<Vec<Bins>> = std::sync::Mutex::new(Vec::new());
-
-thread_local! {
-    /// Binning scratch of each worker thread, kept between chunks and frames.
-    static SCRATCH: std::cell::RefCell<BinScratch> = std::cell::RefCell::new(BinScratch::default());
 }
 
 /// Pass 1 for one chunk: project each particle of `range` once, one record per tile it
@@ -398,12 +434,6 @@ struct Entry {
 /// An empty entry (farther than any particle: no finite depth has these bits).
 const EMPTY: Entry = Entry { code: 0, depth: u32::MAX };
 
-/// Pass 2 for tile `t`: every member of the batch, in order, added to the tile's sums.
-/// Whether the tile had records (else its sums are untouched).
-fn draw_tile(t: usize, bins: &[Bins], grid: &Grid, out_of_sub: &[u16], sums: &mut [[u64; 4]]) -> bool {
-    TILE.with_borrow_mut(|tile| tile.draw(t, bins, grid, out_of_sub, sums))
-}
-
 /// A tile's working state, kept per thread between tiles: between uses every Z-buffer entry
 /// is empty and every sum zero (each draw clears what it used).
 #[derive(Default)]
@@ -412,23 +442,33 @@ struct TileState {
     /// One spare entry: the branch-free push writes before it knows whether to count.
     touched: Vec<u16>,
     local: Vec<[u32; 4]>,
-}
-
-thread_local! {
-    static TILE: std::cell::RefCell<TileState> = std::cell::RefCell::new(TileState::default());
+    /// The squared sums of the batch (noise tracking): `|q|^2` per member and pixel is below
+    /// 3 2^40, so 4095 members stay below 2^54.
+    local_sq: Vec<u64>,
 }
 
 impl TileState {
+    /// Pass 2 for tile `t`: every member of the batch, in order, added to the tile's sums
+    /// (and, with `SQ`, the squared sums; sub-pixel level 1). Whether the tile had records
+    /// (else its sums are untouched).
     #[inline(never)]
-    fn draw(&mut self, t: usize, bins: &[Bins], grid: &Grid, out_of_sub: &[u16], sums: &mut [[u64; 4]]) -> bool {
+    fn draw<const SQ: bool>(&mut self, t: usize, bins: &[Bins], grid: &Grid, out_of_sub: &[u16], sums: &mut [[u64; 4]], squares: &mut [u64]) -> bool {
         if bins.iter().all(|b| b.starts[t] == b.starts[t + 1]) {
             return false; // No record in this tile: nothing to add.
         }
         let side = grid.sub;
         if self.zbuf.len() != side * side || self.local.len() != sums.len() {
-            *self = TileState { zbuf: vec![EMPTY; side * side], touched: vec![0; side * side + 1], local: vec![[0; 4]; sums.len()] };
+            *self = TileState {
+                zbuf: vec![EMPTY; side * side],
+                touched: vec![0; side * side + 1],
+                local: vec![[0; 4]; sums.len()],
+                local_sq: Vec::new(),
+            };
         }
-        let TileState { zbuf, touched, local } = self;
+        if SQ && self.local_sq.len() != sums.len() {
+            self.local_sq = vec![0; sums.len()];
+        }
+        let TileState { zbuf, touched, local, local_sq } = self;
         let mut n_touched = 0usize;
         let mut member = u32::MAX;
         // The depth test of one entry (a branch-free push of first touches).
@@ -458,7 +498,7 @@ impl TileState {
             for s in &b.splats[lo..hi] {
                 let m = s.rect >> 24;
                 if m != member {
-                    resolve(zbuf, &touched[..n_touched], out_of_sub, local, grid.ls == 1);
+                    resolve::<SQ>(zbuf, &touched[..n_touched], out_of_sub, local, local_sq, grid.ls == 1);
                     n_touched = 0;
                     member = m;
                 }
@@ -479,12 +519,18 @@ impl TileState {
                 }
             }
         }
-        resolve(zbuf, &touched[..n_touched], out_of_sub, local, grid.ls == 1);
+        resolve::<SQ>(zbuf, &touched[..n_touched], out_of_sub, local, local_sq, grid.ls == 1);
         for (s, l) in sums.iter_mut().zip(local.iter_mut()) {
             for k in 0..4 {
                 s[k] += l[k] as u64;
             }
             *l = [0; 4];
+        }
+        if SQ {
+            for (s, l) in squares.iter_mut().zip(local_sq.iter_mut()) {
+                *s += *l;
+                *l = 0;
+            }
         }
         true
     }
@@ -493,9 +539,9 @@ impl TileState {
 /// Add a member's nearest records to the sums and clear the entries used (`direct`: the
 /// sub-pixels are the output pixels, sub-pixel level 1).
 #[inline]
-fn resolve(zbuf: &mut [Entry], touched: &[u16], out_of_sub: &[u16], sums: &mut [[u32; 4]], direct: bool) {
+fn resolve<const SQ: bool>(zbuf: &mut [Entry], touched: &[u16], out_of_sub: &[u16], sums: &mut [[u32; 4]], squares: &mut [u64], direct: bool) {
     #[inline(always)]
-    fn add(zbuf: &mut [Entry], i: usize, o: usize, sums: &mut [[u32; 4]]) {
+    fn add<const SQ: bool>(zbuf: &mut [Entry], i: usize, o: usize, sums: &mut [[u32; 4]], squares: &mut [u64]) {
         let [r, g, b] = unpack(zbuf[i].code);
         zbuf[i] = EMPTY;
         let s = &mut sums[o];
@@ -503,14 +549,18 @@ fn resolve(zbuf: &mut [Entry], touched: &[u16], out_of_sub: &[u16], sums: &mut [
         s[1] += g;
         s[2] += b;
         s[3] += 1;
+        if SQ {
+            let (r, g, b) = (r as u64, g as u64, b as u64);
+            squares[o] += r * r + g * g + b * b;
+        }
     }
     if direct {
         for &i in touched {
-            add(zbuf, i as usize, i as usize, sums);
+            add::<SQ>(zbuf, i as usize, i as usize, sums, squares);
         }
     } else {
         for &i in touched {
-            add(zbuf, i as usize, out_of_sub[i as usize] as usize, sums);
+            add::<SQ>(zbuf, i as usize, out_of_sub[i as usize] as usize, sums, squares);
         }
     }
 }
@@ -549,7 +599,7 @@ mod tests {
         let camera = Camera::framing([0.0; 3], [1.0; 3], false);
         let (w, h) = (70usize, 50usize);
         for sigma in [0.004, 0.05] {
-            let view = ParticleView { positions: &positions, scalars: &scalars, normals: &normals, member_offsets: &offsets, sigma };
+            let view = ParticleView { positions: &positions, scalars: &scalars, normals: &normals, member_offsets: &offsets, sigma, first_member: 0 };
             for ls in [1usize, 2, 3, 9] {
                 let grid = Grid::new(w, h, ls);
                 let proj = Projector::new(&camera, (w * ls) as u32, (h * ls) as u32, sigma);
@@ -557,7 +607,9 @@ mod tests {
                 let draw_with = |batch: usize, chunk: usize| {
                     let mut sums = vec![[0u64; 4]; grid.sum_len()];
                     let mut drawn = vec![false; grid.tiles()];
-                    draw_in(&view, 0..offsets.len() - 1, &grid, &proj, &shader, &mut sums, &mut drawn, batch, chunk);
+                    let mut ws = Workspace::new(rayon::current_num_threads());
+                    let target = Target { sums: &mut sums, squares: None, drawn: &mut drawn };
+                    draw_in(&view, 0..offsets.len() - 1, &grid, &proj, &shader, target, &mut ws, batch, chunk);
                     for (t, tile) in sums.chunks(grid.out * grid.out).enumerate() {
                         assert!(drawn[t] || tile.iter().all(|s| *s == [0; 4]), "tile {t} has sums but is not marked");
                     }
@@ -569,7 +621,9 @@ mod tests {
                 assert_eq!(whole, draw_with(1, 333), "sigma {sigma}, L_S {ls}: one member per batch");
                 if ls == 1 {
                     let mut direct = vec![[0u64; 4]; grid.sum_len()];
-                    crate::render::direct::draw(&view, 0..offsets.len() - 1, &grid, &proj, &shader, &mut direct);
+                    let mut drawn = vec![false; grid.tiles()];
+                    let target = Target { sums: &mut direct, squares: None, drawn: &mut drawn };
+                    crate::render::direct::draw(&view, 0..offsets.len() - 1, &grid, &proj, &shader, target);
                     assert_eq!(whole, direct, "sigma {sigma}: tiled vs direct");
                 }
             }

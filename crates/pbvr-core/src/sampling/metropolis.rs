@@ -37,13 +37,14 @@ pub(super) fn sample<S: Shape>(c: &CellSample, sink: &mut Sink) {
         return;
     }
     let scalar = |xi: Vec3| if c.cell_field { c.s[0] } else { cell::interpolate::<S>(c.s, xi) };
-    for m in 0..c.opts.repetitions {
+    for m in c.opts.members.start..c.opts.members.end {
         let mut rng = Stream::new(c.opts.seed, c.id, m);
         let n = random_round(r, &mut rng);
         if n == 0 {
             continue;
         }
-        let mut x0 = S::sample_reference([rng.uniform(), rng.uniform(), rng.uniform()]);
+        // The proposals are independent of the state, so the chain's state is its density.
+        let x0 = S::sample_reference([rng.uniform(), rng.uniform(), rng.uniform()]);
         let mut rho0 = c.density.rho(scalar(x0));
         let limit = 100 * n + 1000;
         let (mut emitted, mut proposals) = (0u64, 0u64);
@@ -55,12 +56,10 @@ pub(super) fn sample<S: Shape>(c: &CellSample, sink: &mut Sink) {
             let w = if rho0 > 0.0 { rhop / rho0 } else if rhop > 0.0 { f64::INFINITY } else { 0.0 };
             if w >= 1.0 || w >= rng.uniform() {
                 sink.emit::<S>(c, m as usize, xp, sp);
-                x0 = xp;
                 rho0 = rhop;
                 emitted += 1;
             }
         }
-        let _ = x0;
         sink.count_candidates(proposals);
         if emitted < n {
             sink.count_truncated_chain();

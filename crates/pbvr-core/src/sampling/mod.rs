@@ -50,6 +50,40 @@ pub struct SamplingOptions {
     /// Number of ensemble members L_R.
     pub repetitions: u32,
     pub seed: u64,
+    /// The members to generate, `start..end` of the `repetitions`-member ensemble: exactly
+    /// the particles those members have in the whole ensemble, in the same order.
+    pub members: MemberRange,
+}
+
+/// Members `start..end` (half open) of an ensemble.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct MemberRange {
+    pub start: u32,
+    pub end: u32,
+}
+
+impl MemberRange {
+    pub fn len(&self) -> usize {
+        (self.end - self.start) as usize
+    }
+    pub fn is_empty(&self) -> bool {
+        self.end <= self.start
+    }
+    pub fn contains(&self, m: u32) -> bool {
+        self.start <= m && m < self.end
+    }
+}
+
+impl SamplingOptions {
+    /// Every member of an ensemble of `repetitions`.
+    pub fn new(sampler: Sampler, repetitions: u32, seed: u64) -> Self {
+        SamplingOptions { sampler, repetitions, seed, members: MemberRange { start: 0, end: repetitions } }
+    }
+
+    /// Only members `members` of the ensemble.
+    pub fn with_members(self, members: std::ops::Range<u32>) -> Self {
+        SamplingOptions { members: MemberRange { start: members.start, end: members.end }, ..self }
+    }
 }
 
 /// What sampling did, for `--stats` and warnings.
@@ -98,11 +132,13 @@ pub(crate) struct CellSample<'a> {
 }
 
 /// Where a chunk's particles go: one buffer in emission order, with each particle's member
-/// and the count per member (the final arrays are grouped by member: see [`sample`]).
+/// (relative to the first member sampled) and the count per member (the final arrays are
+/// grouped by member: see [`sample`]).
 pub(crate) struct Sink {
     particles: Vec<Particle>,
     members: Vec<u32>,
     counts: Vec<u32>,
+    first: usize,
     stats: SamplingStats,
     /// Scratch of the poisson sampler's random blocks.
     pub(crate) lanes: crate::random::Lanes,
@@ -110,8 +146,16 @@ pub(crate) struct Sink {
 }
 
 impl Sink {
-    fn new(repetitions: usize) -> Self {
-        Sink { particles: Vec::new(), members: Vec::new(), counts: vec![0; repetitions], stats: SamplingStats::default(), lanes: Default::default(), group_counts: Vec::new() }
+    fn new(members: MemberRange) -> Self {
+        Sink {
+            particles: Vec::new(),
+            members: Vec::new(),
+            counts: vec![0; members.len()],
+            first: members.start as usize,
+            stats: SamplingStats::default(),
+            lanes: Default::default(),
+            group_counts: Vec::new(),
+        }
     }
 
     /// Emit the particle at local `xi` of the cell for member `m`.
@@ -122,8 +166,10 @@ impl Sink {
         self.push(m, p, scalar, normal);
     }
 
+    /// Emit a particle of member `m` (an ensemble index within the sampled range).
     #[inline]
     pub(crate) fn push(&mut self, m: usize, p: Vec3, scalar: f64, normal: u32) {
+        let m = m - self.first;
         self.particles.push(Particle {
             position: [p[0] as f32, p[1] as f32, p[2] as f32],
             scalar: scalar as f32,
@@ -155,7 +201,7 @@ fn sample_cell<S: Shape>(c: &CellSample, sink: &mut Sink) {
 }
 
 fn sample_chunk(mesh: &Mesh, cells: &[u32], density: &DensityFunction, opts: &SamplingOptions) -> Sink {
-    let mut sink = Sink::new(opts.repetitions as usize);
+    let mut sink = Sink::new(opts.members);
     let mut x = [[0.0; 3]; MAX_NODES];
     let mut s = [0.0; MAX_NODES];
     for &c in cells {
@@ -195,7 +241,7 @@ fn sample_chunk(mesh: &Mesh, cells: &[u32], density: &DensityFunction, opts: &Sa
 /// member's particles come out spatially coherent: consecutive particles land near each other
 /// on the screen from any view, which keeps the renderer's Z-buffer accesses in cache. The
 /// order depends only on the geometry and the ids, not on the order the cells were given in.
-fn spatial_order(mesh: &Mesh) -> Vec<u32> {
+pub fn spatial_order(mesh: &Mesh) -> Vec<u32> {
     let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
     for p in mesh.points {
         for k in 0..3 {
@@ -228,13 +274,28 @@ fn spatial_order(mesh: &Mesh) -> Vec<u32> {
 
 /// Sample every cell of `mesh` for `opts.repetitions` members on the current thread pool.
 pub fn sample(mesh: &Mesh, density: &DensityFunction, opts: &SamplingOptions) -> Result<(ParticleSet, SamplingStats)> {
+    sample_in_order(mesh, &spatial_order(mesh), density, opts)
+}
+
+/// [`sample`] with the cells' [`spatial_order`] computed beforehand (it depends only on the
+/// mesh, so a caller sampling the same mesh several times computes it once).
+pub fn sample_in_order(mesh: &Mesh, order: &[u32], density: &DensityFunction, opts: &SamplingOptions) -> Result<(ParticleSet, SamplingStats)> {
     if opts.repetitions == 0 {
         return Err(Error::Invalid("the repetition level must be at least 1".into()));
     }
-    let order = spatial_order(mesh);
+    let MemberRange { start, end } = opts.members;
+    if !(start < end && end <= opts.repetitions) {
+        return Err(Error::Invalid(format!("members {start}..{end} are not a non-empty part of 0..{}", opts.repetitions)));
+    }
+    if order.len() != mesh.n_cells() {
+        return Err(Error::Invalid(format!("the cell order has {} cells, the mesh {}", order.len(), mesh.n_cells())));
+    }
+    if let Some(&c) = order.iter().find(|&&c| c as usize >= mesh.n_cells()) {
+        return Err(Error::Invalid(format!("the cell order names cell {c} of {}", mesh.n_cells())));
+    }
     let chunks: Vec<Sink> = order.par_chunks(CHUNK).map(|cells| sample_chunk(mesh, cells, density, opts)).collect();
     let stats = chunks.iter().fold(SamplingStats::default(), |a, c| a.merge(&c.stats));
-    let reps = opts.repetitions as usize;
+    let reps = opts.members.len();
     // Members in order, each the concatenation of its chunks' particles in chunk order (and
     // emission order within a chunk). Each chunk scatters its particles, in parallel, to the
     // slots it owns: for member m, from member_offsets[m] plus the counts of the chunks before.
@@ -274,7 +335,7 @@ pub fn sample(mesh: &Mesh, density: &DensityFunction, opts: &SamplingOptions) ->
         scalars.set_len(total);
         normals.set_len(total);
     }
-    let set = ParticleSet { positions, scalars, normals, member_offsets, sigma: density.sigma() };
+    let set = ParticleSet { positions, scalars, normals, member_offsets, sigma: density.sigma(), first_member: start as usize };
     Ok((set, stats))
 }
 

@@ -18,7 +18,9 @@
 //! stream, while the per-(cell, member) cost (a stream and a count for every member of every
 //! cell, most of them zero on fine meshes) is paid once per group. A member's particles depend
 //! only on the seed, the cell id and its group's size, so the first `16 floor(L_R / 16)`
-//! members are the same for any larger repetition level.
+//! members are the same for any larger repetition level. A range of members `a..b` draws
+//! only the groups that hold them, with the same numbers, and keeps the candidates of its
+//! members: exactly those members' particles of the whole ensemble, in the same order.
 
 use super::{CellSample, Sink};
 use crate::cell::{self, Shape};
@@ -56,6 +58,10 @@ fn sample_in<S: Shape>(c: &CellSample, sink: &mut Sink, lanes_max: usize) {
     };
     let reps = c.opts.repetitions;
     let groups = reps.div_ceil(MEMBER_GROUP);
+    // Only the groups of the members asked for are drawn; a candidate of another member of
+    // such a group is dropped before its position is computed (member ranges).
+    let wanted = c.opts.members;
+    let (g_lo, g_hi) = (wanted.start / MEMBER_GROUP, wanted.end.div_ceil(MEMBER_GROUP));
     // Every group but the last has MEMBER_GROUP members: two prepared count distributions.
     let full = Poisson::new(lambda * MEMBER_GROUP as f64);
     let last_k = reps - (groups - 1) * MEMBER_GROUP;
@@ -64,43 +70,47 @@ fn sample_in<S: Shape>(c: &CellSample, sink: &mut Sink, lanes_max: usize) {
     let ctr = |g: u32, block: u32| [c.id as u32, (c.id >> 32) as u32, GROUP_STREAM | g, block];
     if !(full.single_part() && last.single_part()) {
         // Coarse cells (more than 256 candidates per group): one stream per group.
-        for g in 0..groups {
+        for g in g_lo..g_hi {
             let (k, d) = size(g);
             let mut rng = Stream::new(c.opts.seed, c.id, GROUP_STREAM | g);
             let n = rng.poisson_with(d);
             sink.count_candidates(n);
             for _ in 0..n {
-                candidate::<S>(c, sink, g * MEMBER_GROUP, k, rng.block(), rho_hat, affine, constant_normal);
+                candidate::<S>(c, sink, wanted, g * MEMBER_GROUP, k, rng.block(), rho_hat, affine, constant_normal);
             }
         }
         return;
     }
     // The same numbers as the streams above, all blocks of the cell at once (SIMD lanes):
     // block 0 of each group's stream gives its count (word 0), blocks 1..=n its candidates.
+    let n_groups = (g_hi - g_lo) as usize;
     let mut lanes = std::mem::take(&mut sink.lanes);
-    lanes.resize(groups as usize);
-    for g in 0..groups {
-        lanes.set(g as usize, ctr(g, 0));
+    lanes.resize(n_groups);
+    for g in g_lo..g_hi {
+        lanes.set((g - g_lo) as usize, ctr(g, 0));
     }
     lanes.philox(c.opts.seed);
+    // counts[g] for g in g_lo..g_hi (the vector is indexed from g_lo).
     let mut counts = std::mem::take(&mut sink.group_counts);
-    counts.resize(groups as usize, 0);
+    counts.resize(n_groups, 0);
     let mut total = 0usize;
-    for g in 0..groups {
-        let n = size(g).1.draw_single(unit(lanes.c[0][g as usize]));
-        counts[g as usize] = n as u32;
+    for g in g_lo..g_hi {
+        let i = (g - g_lo) as usize;
+        let n = size(g).1.draw_single(unit(lanes.c[0][i]));
+        counts[i] = n as u32;
         total += n as usize;
     }
     sink.count_candidates(total as u64);
     // The candidates' blocks, group by group, in batches of at most LANES (bounded scratch
     // whatever the repetition level).
-    let (mut g, mut j) = (0u32, 0u32);
-    while g < groups {
+    let count = |g: u32| counts[(g - g_lo) as usize];
+    let (mut g, mut j) = (g_lo, 0u32);
+    while g < g_hi {
         lanes.resize(total.min(lanes_max));
         let mut n = 0;
         let (g0, j0) = (g, j);
-        while n < lanes_max && g < groups {
-            if j == counts[g as usize] {
+        while n < lanes_max && g < g_hi {
+            if j == count(g) {
                 (g, j) = (g + 1, 0);
                 continue;
             }
@@ -113,11 +123,11 @@ fn sample_in<S: Shape>(c: &CellSample, sink: &mut Sink, lanes_max: usize) {
         // Replay the same (group, block) sequence for the candidates.
         let (mut h, mut b) = (g0, j0);
         for i in 0..n {
-            while b == counts[h as usize] {
+            while b == count(h) {
                 (h, b) = (h + 1, 0);
             }
             b += 1;
-            candidate::<S>(c, sink, h * MEMBER_GROUP, size(h).0, lanes.get(i), rho_hat, affine, constant_normal);
+            candidate::<S>(c, sink, wanted, h * MEMBER_GROUP, size(h).0, lanes.get(i), rho_hat, affine, constant_normal);
         }
         total -= n;
     }
@@ -128,17 +138,32 @@ fn sample_in<S: Shape>(c: &CellSample, sink: &mut Sink, lanes_max: usize) {
 /// Most random blocks computed at once for one cell (16 bytes each).
 const LANES: usize = 4096;
 
-/// One candidate of the group whose first member is `first` (of `k`), from its block.
+/// One candidate of the group whose first member is `first` (of `k`), from its block; kept
+/// only for a member of `wanted`.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn candidate<S: Shape>(c: &CellSample, sink: &mut Sink, first: u32, k: u32, block: [u32; 4], rho_hat: f64, affine: bool, constant_normal: Option<u32>) {
+fn candidate<S: Shape>(
+    c: &CellSample,
+    sink: &mut Sink,
+    wanted: super::MemberRange,
+    first: u32,
+    k: u32,
+    block: [u32; 4],
+    rho_hat: f64,
+    affine: bool,
+    constant_normal: Option<u32>,
+) {
     // Poisson splitting: each candidate of the group's process goes to one of its k members
     // uniformly (m = floor(a k / 2^32)), which gives k independent Poisson processes of mean
     // lambda. The fraction of a k / 2^32 is uniform on a grid of k 2^-32 whatever m is: it
     // serves as the acceptance number u (resolution at most 2^-28).
     let [a, b0, b1, b2] = block;
     let ak = a as u64 * k as u64;
-    let m = (first + (ak >> 32) as u32) as usize;
+    let m = first + (ak >> 32) as u32;
+    if !wanted.contains(m) {
+        return;
+    }
+    let m = m as usize;
     let u = unit(ak as u32);
     let xi = S::sample_reference([unit(b0), unit(b1), unit(b2)]);
     // The shape functions at xi serve the scalar and, if kept, the position.
@@ -181,14 +206,14 @@ mod tests {
         // About 3 candidates per member: one-part group counts, the batched path.
         let opacity: Vec<f32> = (0..64).map(|i| 0.01 + 0.04 * i as f32 / 63.0).collect();
         let density = DensityFunction::new(&opacity, 0.0, 1.0, 0.08, 0.5).unwrap();
-        let opts = SamplingOptions { sampler: Sampler::Poisson, repetitions: 1000, seed: 5 };
+        let opts = SamplingOptions::new(Sampler::Poisson, 1000, 5);
         let (validity, j_max) = crate::cell::validity_and_det_j_bound::<crate::cell::Tetra>(&x);
         assert_eq!(validity, crate::cell::Validity::Valid);
         let cs = CellSample { x: &x, s: &s, cell_field: false, id: 77, j_max, density: &density, opts: &opts };
         let lambda = density.max_over(0.0, 1.0) * j_max * <crate::cell::Tetra as Shape>::REFERENCE_VOLUME;
         assert!(Poisson::new(lambda * MEMBER_GROUP as f64).single_part(), "lambda {lambda}");
         let run = |lanes_max: usize| {
-            let mut sink = Sink::new(opts.repetitions as usize);
+            let mut sink = Sink::new(opts.members);
             sample_in::<crate::cell::Tetra>(&cs, &mut sink, lanes_max);
             let bits: Vec<([u32; 3], u32, u32, u32)> = sink
                 .particles

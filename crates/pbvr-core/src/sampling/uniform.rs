@@ -11,7 +11,7 @@ pub(super) fn sample<S: Shape>(c: &CellSample, sink: &mut Sink) {
     if !(r > 0.0) {
         return;
     }
-    for m in 0..c.opts.repetitions {
+    for m in c.opts.members.start..c.opts.members.end {
         let mut rng = Stream::new(c.opts.seed, c.id, m);
         let n = random_round(r, &mut rng);
         sink.count_candidates(n);

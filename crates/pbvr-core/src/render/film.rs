@@ -1,0 +1,307 @@
+//! The film: the exact integer sums of the ensemble members drawn so far.
+//!
+//! Per output pixel the film holds `S_c = sum over (member, sub-pixel) of q_c`, the quantised
+//! colour (multiples of 2^-20) of the nearest particle, and `h`, the number of
+//! (member, sub-pixel) pairs that had a particle. It normalises only when read
+//! ([`Film::resolve`]):
+//!
+//! ```text
+//! B = (S / 2^20 + background (L - h)) / L,     L = (members held) L_S^2
+//! ```
+//!
+//! so the background is chosen at read time and two films add up exactly. With noise
+//! tracking (sub-pixel level 1) it also holds `Q = sum over members of |q|^2` (the three
+//! channels together), from which [`Film::noise_estimate`] computes the standard error of
+//! the ensemble mean (docs/CONVENTIONS.md item 15).
+//!
+//! Films merge only when they hold *disjoint members* of the same view: a member's pixel
+//! shows its nearest particle over all cells, a minimum, and minima of disjoint cell sets do
+//! not add up. Members are independent draws, so their sums do. The film records which
+//! (global) members it holds and refuses to take one twice.
+
+use rayon::prelude::*;
+
+use super::tiles::Grid;
+use super::{Image, QUANTUM};
+use crate::camera::Camera;
+use crate::error::{Error, Result};
+
+/// What a film's sums depend on besides the particles: camera, particle size, shading and
+/// colour map (as bits). Two films merge only if these are equal.
+#[derive(Clone, Debug, PartialEq)]
+pub(crate) struct ViewKey {
+    pub(crate) camera: [u64; 11],
+    pub(crate) parallel: bool,
+    pub(crate) sigma: u64,
+    pub(crate) colours: u64,
+}
+
+impl ViewKey {
+    pub(crate) fn new(camera: &Camera, sigma: f64, colours: u64) -> Self {
+        let c = camera;
+        let v = [
+            c.position[0], c.position[1], c.position[2], c.focal_point[0], c.focal_point[1], c.focal_point[2],
+            c.view_up[0], c.view_up[1], c.view_up[2], c.view_angle, c.parallel_scale,
+        ];
+        ViewKey { camera: v.map(f64::to_bits), parallel: c.parallel_projection, sigma: sigma.to_bits(), colours }
+    }
+}
+
+#[derive(Clone, Debug)]
+pub struct Film {
+    pub(crate) grid: Grid,
+    width: u32,
+    height: u32,
+    subpixel: u32,
+    /// `[S_r, S_g, S_b, h]` per output pixel, tile-major (each tile a contiguous run).
+    pub(crate) sums: Vec<[u64; 4]>,
+    /// `Q` per output pixel (same layout), when noise is tracked.
+    pub(crate) squares: Option<Vec<u64>>,
+    /// Tiles that got particles (the others' sums are zero).
+    pub(crate) drawn: Vec<bool>,
+    /// Global member ids held: sorted, disjoint, non-adjacent half-open ranges.
+    held: Vec<(u64, u64)>,
+    /// Fixed by the first member drawn; `None` while the film is empty.
+    pub(crate) view: Option<ViewKey>,
+}
+
+impl Film {
+    /// An empty film of `width x height` output pixels at sub-pixel level `subpixel`;
+    /// `track_noise` keeps the squared sums (sub-pixel level 1 only).
+    pub fn new(width: u32, height: u32, subpixel: u32, track_noise: bool) -> Result<Self> {
+        super::check_size(width, height, subpixel)?;
+        if track_noise && subpixel != 1 {
+            return Err(Error::Invalid("the noise estimate needs sub-pixel level 1 (ensemble averaging)".into()));
+        }
+        let grid = Grid::new(width as usize, height as usize, subpixel as usize);
+        Ok(Film {
+            grid,
+            width,
+            height,
+            subpixel,
+            sums: vec![[0; 4]; grid.sum_len()],
+            squares: track_noise.then(|| vec![0; grid.sum_len()]),
+            drawn: vec![false; grid.tiles()],
+            held: Vec::new(),
+            view: None,
+        })
+    }
+
+    pub fn width(&self) -> u32 {
+        self.width
+    }
+
+    pub fn height(&self) -> u32 {
+        self.height
+    }
+
+    pub fn subpixel(&self) -> u32 {
+        self.subpixel
+    }
+
+    pub fn tracks_noise(&self) -> bool {
+        self.squares.is_some()
+    }
+
+    /// The number of members held.
+    pub fn members(&self) -> u64 {
+        self.held.iter().map(|(a, b)| b - a).sum()
+    }
+
+    /// The global member ids held, as sorted disjoint ranges.
+    pub fn member_ranges(&self) -> Vec<std::ops::Range<u64>> {
+        self.held.iter().map(|&(a, b)| a..b).collect()
+    }
+
+    /// Forget every member (the buffers stay allocated).
+    pub fn clear(&mut self) {
+        let drawn = &self.drawn;
+        let tile = self.grid.out * self.grid.out;
+        self.sums.par_chunks_mut(tile).zip(drawn.par_iter()).for_each(|(s, &d)| {
+            if d {
+                s.fill([0; 4]);
+            }
+        });
+        if let Some(q) = &mut self.squares {
+            q.par_chunks_mut(tile).zip(drawn.par_iter()).for_each(|(s, &d)| {
+                if d {
+                    s.fill(0);
+                }
+            });
+        }
+        self.drawn.fill(false);
+        self.held.clear();
+        self.view = None;
+    }
+
+    /// Record that members `ids` are about to be added; refuses ones already held.
+    pub(crate) fn hold(&mut self, ids: std::ops::Range<u64>) -> Result<()> {
+        if ids.is_empty() {
+            return Ok(());
+        }
+        if let Some(&(a, b)) = self.held.iter().find(|&&(a, b)| ids.start < b && a < ids.end) {
+            return Err(Error::Invalid(format!(
+                "members {}..{} overlap the members {a}..{b} the film already holds (a member counted twice would bias the image)",
+                ids.start, ids.end
+            )));
+        }
+        self.held.push((ids.start, ids.end));
+        self.held.sort_unstable();
+        let mut merged: Vec<(u64, u64)> = Vec::with_capacity(self.held.len());
+        for &(a, b) in &self.held {
+            match merged.last_mut() {
+                Some(last) if last.1 == a => last.1 = b,
+                _ => merged.push((a, b)),
+            }
+        }
+        self.held = merged;
+        Ok(())
+    }
+
+    /// Add `other`, a film of the same view and size holding other members: exact, and the
+    /// result does not depend on the order of merges.
+    pub fn merge(&mut self, other: &Film) -> Result<()> {
+        if (self.width, self.height, self.subpixel) != (other.width, other.height, other.subpixel) {
+            return Err(Error::Invalid(format!(
+                "cannot merge a {}x{} film (sub-pixel level {}) into a {}x{} one (level {})",
+                other.width, other.height, other.subpixel, self.width, self.height, self.subpixel
+            )));
+        }
+        if self.squares.is_some() != other.squares.is_some() {
+            return Err(Error::Invalid("cannot merge a film that tracks noise with one that does not".into()));
+        }
+        if other.held.is_empty() {
+            return Ok(());
+        }
+        if let (Some(a), Some(b)) = (&self.view, &other.view) {
+            if a != b {
+                return Err(Error::Invalid("cannot merge films of different views (camera, particle size, colour map or shading)".into()));
+            }
+        }
+        let before = self.held.clone();
+        for &(a, b) in &other.held {
+            if let Err(e) = self.hold(a..b) {
+                self.held = before;
+                return Err(e);
+            }
+        }
+        self.view = other.view.clone();
+        let tile = self.grid.out * self.grid.out;
+        self.sums.par_chunks_mut(tile).zip(other.sums.par_chunks(tile)).zip(other.drawn.par_iter()).for_each(|((s, o), &d)| {
+            if d {
+                for (s, o) in s.iter_mut().zip(o) {
+                    for k in 0..4 {
+                        s[k] += o[k];
+                    }
+                }
+            }
+        });
+        if let (Some(q), Some(oq)) = (&mut self.squares, &other.squares) {
+            q.par_chunks_mut(tile).zip(oq.par_chunks(tile)).zip(other.drawn.par_iter()).for_each(|((s, o), &d)| {
+                if d {
+                    for (s, o) in s.iter_mut().zip(o) {
+                        *s += o;
+                    }
+                }
+            });
+        }
+        for (d, o) in self.drawn.iter_mut().zip(&other.drawn) {
+            *d |= o;
+        }
+        Ok(())
+    }
+
+    /// The image: the mean over the members and the `L_S x L_S` sub-pixels, with uncovered
+    /// ones showing `background`. An empty film shows the background.
+    pub fn resolve(&self, background: [f32; 3]) -> Image {
+        let grid = &self.grid;
+        let (ow, oh) = (grid.out_w, grid.out_h);
+        let ls = self.subpixel as usize;
+        let members = self.members() as usize;
+        // (sum / 2^20 + background (L - hits)) / L, in bands of one tile row, which own
+        // contiguous runs of both the image and the tile-major sums.
+        let total = (members.max(1) * ls * ls) as f64;
+        let (scale, bg) = (1.0 / (QUANTUM as f64 * total), background.map(|b| b as f64 / total));
+        let out = grid.out;
+        let mut rgb: Vec<f32> = Vec::with_capacity(ow * oh * 3);
+        let image = rgb.spare_capacity_mut();
+        let band_tiles = grid.tiles_x;
+        let drawn = &self.drawn;
+        image.par_chunks_mut(3 * ow * out).zip(self.sums.par_chunks(band_tiles * out * out)).enumerate().for_each(|(ty, (band, band_sums))| {
+            for (row, line) in band.chunks_exact_mut(3 * ow).enumerate() {
+                for (tx, run) in line.chunks_mut(3 * out).enumerate() {
+                    if !drawn[ty * band_tiles + tx] {
+                        // The formula below with zero sums and hits (the same bits).
+                        for px in run.chunks_exact_mut(3) {
+                            for k in 0..3 {
+                                px[k].write((bg[k] * total) as f32);
+                            }
+                        }
+                        continue;
+                    }
+                    let tile = &band_sums[tx * out * out + row * out..][..run.len() / 3];
+                    for (px, s) in run.chunks_exact_mut(3).zip(tile) {
+                        // Signed conversions (one instruction each; the sums are below 2^63).
+                        let miss = total - s[3] as i64 as f64;
+                        for k in 0..3 {
+                            px[k].write((s[k] as i64 as f64 * scale + bg[k] * miss) as f32);
+                        }
+                    }
+                }
+            }
+        });
+        // SAFETY: every pixel of every row was written above (each band covers its rows whole).
+        unsafe { rgb.set_len(ow * oh * 3) };
+        Image { width: self.width, height: self.height, rgb, members }
+    }
+
+    /// The estimated standard error of the image against its expectation: the root mean
+    /// square, over the pixels some member covers, of the per-pixel standard error of the
+    /// ensemble mean (channels averaged), from the members held. With `L` members and member
+    /// values `x_m` (the winner's colour, or the background) per pixel and channel:
+    ///
+    /// ```text
+    /// s^2 = (sum_m |x_m|^2 - |sum_m x_m|^2 / L) / (L - 1)      unbiased, summed over channels
+    /// E   = sqrt( mean over covered pixels of s^2 / (3 L) )
+    /// ```
+    ///
+    /// `None` without noise tracking, with fewer than 2 members, or when no pixel is covered.
+    pub fn noise_estimate(&self, background: [f32; 3]) -> Option<f64> {
+        let squares = self.squares.as_ref()?;
+        let l = self.members();
+        if l < 2 {
+            return None;
+        }
+        let lf = l as f64;
+        let q = QUANTUM as f64;
+        let bg = background.map(|b| b as f64);
+        let bg2 = bg[0] * bg[0] + bg[1] * bg[1] + bg[2] * bg[2];
+        let tile = self.grid.out * self.grid.out;
+        let (sum, covered) = self
+            .sums
+            .par_chunks(tile)
+            .zip(squares.par_chunks(tile))
+            .zip(self.drawn.par_iter())
+            .filter(|(_, &d)| d)
+            .map(|((s, sq), _)| {
+                let (mut acc, mut n) = (0.0f64, 0u64);
+                for (s, &sq) in s.iter().zip(sq) {
+                    if s[3] == 0 {
+                        continue;
+                    }
+                    let miss = (l - s[3]) as f64;
+                    let mut mean2 = 0.0;
+                    for k in 0..3 {
+                        let x = s[k] as f64 / q + bg[k] * miss;
+                        mean2 += x * x;
+                    }
+                    let x2 = sq as f64 / (q * q) + bg2 * miss;
+                    acc += ((x2 - mean2 / lf) / (lf - 1.0)).max(0.0);
+                    n += 1;
+                }
+                (acc, n)
+            })
+            .reduce(|| (0.0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
+        (covered > 0).then(|| (sum / covered as f64 / (3.0 * lf)).sqrt())
+    }
+}
