@@ -4,25 +4,30 @@ See docs/CONVENTIONS.md for the optical model, the density, the footprint rule a
 samplers that every part shares.
 """
 
-from .api import (DEFAULT_REPETITIONS, DEFAULT_SIZE, PbvrWarning, default_particle_size,
-                  default_unit_distance, estimate_particles, render, sample, sample_mesh,
-                  sample_pieces, save_image)
+from .api import estimate_particles, invalid_cells, render, sample, sample_mesh
 from .camera import Camera
-from .errors import FieldError, FormatError, MeshError, OptionError, PbvrError
+from .defaults import (DEFAULT_REPETITIONS, DEFAULT_SIZE, default_particle_size,
+                       default_unit_distance)
+from .errors import FieldError, FormatError, MeshError, OptionError, PbvrError, PbvrWarning
 from .io import read, read_pieces
 from .mesh import CellType, Mesh
+from .output import save_image
 from .particle_file import export_ply, load_particles, save_particles
 from . import metrics
 from .particles import ParticleSet
+from .pipeline import PiecesSummary, sample_pieces
+from .progressive import Frame, progressive
 from .reference import reference
+from .renderer import Renderer
 from .transfer import TransferFunction
 
 __version__ = "0.1.0"
 
 __all__ = [
     "Camera", "CellType", "DEFAULT_REPETITIONS", "DEFAULT_SIZE", "FieldError", "FormatError",
-    "Mesh", "MeshError", "OptionError", "ParticleSet", "PbvrError", "PbvrWarning",
-    "TransferFunction", "default_particle_size", "default_unit_distance", "estimate_particles",
-    "export_ply", "load_particles", "metrics", "read", "read_pieces", "reference", "render",
+    "Frame", "Mesh", "MeshError", "OptionError", "ParticleSet", "PbvrError", "PbvrWarning",
+    "PiecesSummary", "Renderer", "TransferFunction", "default_particle_size",
+    "default_unit_distance", "estimate_particles", "export_ply", "invalid_cells",
+    "load_particles", "metrics", "progressive", "read", "read_pieces", "reference", "render",
     "sample", "sample_mesh", "sample_pieces", "save_image", "save_particles",
 ]

@@ -28,14 +28,12 @@ class Camera:
     parallel_scale: float = 1.0
     parallel_projection: bool = False
 
-    def _tuple(self):
-        return (tuple(map(float, self.position)), tuple(map(float, self.focal_point)),
-                tuple(map(float, self.view_up)), float(self.view_angle),
-                float(self.parallel_scale), bool(self.parallel_projection))
-
     @classmethod
-    def _from_tuple(cls, t) -> "Camera":
-        return cls(tuple(t[0]), tuple(t[1]), tuple(t[2]), t[3], t[4], t[5])
+    def _from_core(cls, d: dict) -> "Camera":
+        """From the core's named fields (vectors as tuples)."""
+        return cls(tuple(d["position"]), tuple(d["focal_point"]), tuple(d["view_up"]),
+                   float(d["view_angle"]), float(d["parallel_scale"]),
+                   bool(d["parallel_projection"]))
 
     @classmethod
     def default(cls, mesh, projection: str = "perspective") -> "Camera":
@@ -43,21 +41,20 @@ class Camera:
         if projection not in ("perspective", "orthographic"):
             raise OptionError(f"unknown projection {projection!r}: use perspective or orthographic")
         lo, hi = mesh.bounds() if hasattr(mesh, "bounds") else mesh
-        t = _core.camera_framing(tuple(map(float, lo)), tuple(map(float, hi)),
-                                 projection == "orthographic")
-        return cls._from_tuple(t)
+        return cls._from_core(_core.camera_framing(tuple(map(float, lo)), tuple(map(float, hi)),
+                                                   parallel=projection == "orthographic"))
 
     def orbit(self, azimuth: float = 0.0, elevation: float = 0.0, zoom: float = 1.0) -> "Camera":
         """VTK's Azimuth(azimuth) and Elevation(elevation), then magnify by ``zoom``."""
-        return Camera._from_tuple(_core.camera_orbit(self._tuple(), float(azimuth),
-                                                     float(elevation), float(zoom)))
+        return Camera._from_core(_core.camera_orbit(self, azimuth=float(azimuth),
+                                                    elevation=float(elevation), zoom=float(zoom)))
 
     def with_projection(self, projection: str) -> "Camera":
         return replace(self, parallel_projection=(projection == "orthographic"))
 
     def pixel_width(self, point, height: int) -> float:
         """World size of one pixel at ``point`` in an image ``height`` pixels high."""
-        return _core.pixel_width(self._tuple(), tuple(map(float, point)), int(height))
+        return _core.pixel_width(self, tuple(map(float, point)), height=int(height))
 
     @classmethod
     def from_json(cls, path) -> "Camera":

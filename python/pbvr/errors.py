@@ -27,3 +27,20 @@ class FormatError(PbvrError, ValueError):
 
 class OptionError(PbvrError, ValueError):
     """An option value is malformed (opacity spec, size, range, colour map, camera)."""
+
+
+class PbvrWarning(UserWarning):
+    """Something was skipped (degenerate or inverted cells, unreadable cell types); the result
+    is still valid."""
+
+
+def warn_invalid_cells(source: str, stats: dict, stacklevel: int = 3) -> None:
+    """One warning for the degenerate and inverted cells that sampling (or the reference)
+    skipped, from the core's stats, if any."""
+    import warnings
+
+    skipped = {k: stats.get(k, 0) for k in ("degenerate_cells", "inverted_cells") if stats.get(k)}
+    if skipped:
+        warnings.warn(f"{source}: skipped " + ", ".join(
+            f"{n} {k.replace('_cells', '')}" for k, n in skipped.items()) + " cells", PbvrWarning,
+            stacklevel=stacklevel)

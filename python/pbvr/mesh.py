@@ -138,6 +138,40 @@ class Mesh:
         return cls(points, cell_types, offsets, connectivity, dict(point_data or {}),
                    dict(cell_data or {}), source=source)
 
+    def core(self, field: str | None = None):
+        """The mesh as the core keeps it: one handle, made (and its geometry checked) once,
+        with the scalar fields asked for so far (each converted and checked once) and the
+        cells' spatial order (computed at the first sampling). ``field`` is a field spec as
+        :meth:`scalar` takes it; ``core(field)`` returns ``(name in the handle, where)``.
+
+        The arrays the handle holds become read-only (the geometry, and a field array the
+        core takes as it is): assign new arrays to change a mesh or a field, and the handle
+        follows.
+        """
+        from . import _core
+
+        arrays = (self.points, self.cell_types, self.offsets, self.connectivity, self.cell_ids)
+        key = tuple(id(a) for a in arrays)
+        cached = self.__dict__.get("_core_handle")
+        if cached is None or cached[0] != key:
+            for a in arrays:
+                a.flags.writeable = False
+            cached = (key, _core.MeshHandle(*arrays), {})
+            self.__dict__["_core_handle"] = cached
+        _, handle, fields = cached
+        if field is None:
+            return handle
+        name = field.partition(":")[0]
+        source = self.point_data.get(name, self.cell_data.get(name))
+        key = (field, id(source))
+        if key not in fields:
+            values, where = self.scalar(field)
+            values = np.ascontiguousarray(values, dtype=np.float64)
+            values.flags.writeable = False
+            handle.add_field(f"{field}#{len(fields)}", values, where == "cell")
+            fields[key] = (f"{field}#{len(fields)}", where)
+        return fields[key]
+
     @property
     def n_points(self) -> int:
         return int(self.points.shape[0])
@@ -147,9 +181,19 @@ class Mesh:
         return int(self.cell_types.shape[0])
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """Axis-aligned bounds (lower, upper) of the points that cells use."""
+        """Axis-aligned bounds (lower, upper) of the points that cells use (computed once per
+        set of arrays)."""
         if self.n_points == 0:
             raise MeshError(f"{self.source}: the mesh has no points")
+        key = (id(self.points), id(self.connectivity))
+        cached = self.__dict__.get("_bounds")
+        if cached is None or cached[0] != key:
+            cached = (key, self._bounds())
+            self.__dict__["_bounds"] = cached
+        lo, hi = cached[1]
+        return lo.copy(), hi.copy()
+
+    def _bounds(self) -> tuple[np.ndarray, np.ndarray]:
         if not self.connectivity.size:
             return self.points.min(axis=0), self.points.max(axis=0)
         # A mask, not np.unique: linear in the connectivity, no sort.

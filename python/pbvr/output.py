@@ -9,7 +9,12 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Callable
 
+import numpy as np
+
 from .errors import OptionError
+
+#: The Software tag of the PNG files pbvr writes (how it knows it may replace them).
+PNG_SOFTWARE = "pbvr"
 
 
 def check_output(path, suffixes: tuple, written_by_pbvr: Callable[[Path], bool], *,
@@ -26,3 +31,44 @@ def check_output(path, suffixes: tuple, written_by_pbvr: Callable[[Path], bool],
     if not parent.is_dir():
         raise OptionError(f"{path}: directory {parent} does not exist")
     return path
+
+
+def to_uint8(image: np.ndarray) -> np.ndarray:
+    return (np.clip(image, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
+
+
+def save_image(path, image: np.ndarray, *, force: bool = False) -> Path:
+    """Write ``image`` as PNG (8-bit sRGB-encoded values as given) or ``.npy`` (float32).
+
+    An existing file is replaced only if pbvr wrote it (a PNG tagged Software=pbvr, or a .npy)
+    or ``force`` is set, so a user's file is never lost by a typo.
+    """
+    from PIL import Image, PngImagePlugin
+
+    path = check_output(path, (".png", ".npy"), _image_written_by_pbvr, what="output", force=force)
+    suffix = path.suffix.lower()
+    try:
+        if suffix == ".npy":
+            np.save(path, np.asarray(image, dtype=np.float32))
+        else:
+            info = PngImagePlugin.PngInfo()
+            info.add_text("Software", PNG_SOFTWARE)
+            Image.fromarray(to_uint8(image), "RGB").save(path, pnginfo=info)
+    except OSError as e:
+        raise OptionError(f"{path}: cannot write ({e.strerror or e})") from None
+    return path
+
+
+def _image_written_by_pbvr(path: Path) -> bool:
+    if path.suffix.lower() == ".npy":
+        try:
+            np.load(path, allow_pickle=False)
+            return True
+        except (OSError, ValueError):
+            return False
+    from PIL import Image
+    try:
+        with Image.open(path) as im:
+            return im.format == "PNG" and im.info.get("Software") == PNG_SOFTWARE
+    except OSError:
+        return False

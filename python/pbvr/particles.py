@@ -3,8 +3,8 @@
 Arrays (numpy, owned by the set, never copied on the way out of the core):
 ``positions`` (n, 3) float32 world coordinates, ``scalars`` (n,) float32 field values,
 ``normal_codes`` (n,) uint32 octahedral normals (0 = none), ``member_offsets`` (L_R + 1,) int64:
-member ``m`` is ``[member_offsets[m], member_offsets[m+1])``. ``normals`` and ``member_index``
-are derived on demand.
+member ``m`` is ``[member_offsets[m], member_offsets[m+1])``, member ``first_member + m`` of
+its ensemble. ``normals`` and ``member_index`` are derived on demand.
 """
 
 from __future__ import annotations
@@ -29,6 +29,9 @@ class ParticleSet:
     #: Sampling statistics and the options that made the set.
     stats: dict = field(default_factory=dict)
     options: dict = field(default_factory=dict)
+    #: The ensemble index of member 0 here: a set may hold members ``a..b-1`` of a larger
+    #: ensemble (``pbvr.sample(..., members=range(a, b))``).
+    first_member: int = 0
 
     BYTES_PER_PARTICLE = _core.BYTES_PER_PARTICLE
 
@@ -37,7 +40,13 @@ class ParticleSet:
 
     @property
     def repetitions(self) -> int:
+        """The number of members held."""
         return int(self.member_offsets.shape[0] - 1)
+
+    @property
+    def members(self) -> range:
+        """The ensemble indices of the members held."""
+        return range(self.first_member, self.first_member + self.repetitions)
 
     @property
     def nbytes(self) -> int:
@@ -48,20 +57,13 @@ class ParticleSet:
 
     @property
     def member_index(self) -> np.ndarray:
-        """The member of each particle (computed: members are stored as contiguous runs)."""
-        return np.repeat(np.arange(self.repetitions, dtype=np.int32), np.diff(self.member_offsets))
+        """The ensemble member of each particle (computed: members are stored as contiguous
+        runs)."""
+        return np.repeat(np.arange(self.first_member, self.first_member + self.repetitions,
+                                   dtype=np.int32), np.diff(self.member_offsets))
 
     @property
     def normals(self) -> np.ndarray:
-        """Unit normals (n, 3) float32 decoded from the codes; zero rows where there is none."""
-        c = self.normal_codes
-        x = (c & 0xFFFF).astype(np.float32) / 65535.0 * 2.0 - 1.0
-        y = (c >> 16).astype(np.float32) / 65535.0 * 2.0 - 1.0
-        z = 1.0 - np.abs(x) - np.abs(y)
-        fold = z < 0
-        xf = np.where(fold, (1.0 - np.abs(y)) * np.sign(x), x)
-        yf = np.where(fold, (1.0 - np.abs(x)) * np.sign(y), y)
-        n = np.stack([xf, yf, z], axis=1)
-        n /= np.linalg.norm(n, axis=1, keepdims=True)
-        n[c == 0] = 0.0
-        return n.astype(np.float32)
+        """Unit normals (n, 3) float32 decoded from the codes (the core's decoder); zero rows
+        where there is none."""
+        return _core.decode_normals(self.normal_codes)

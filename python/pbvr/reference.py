@@ -20,15 +20,12 @@ quarter of the cell size in cells smaller than ``dt``); see ``docs/CONVENTIONS.m
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
 
 from . import _core
-from .api import (DEFAULT_SIZE, PbvrWarning, _check_mesh, _core_mesh_args, _parameters,
-                  _scalar_and_range)
 from .camera import Camera
-from .errors import OptionError
+from .defaults import DEFAULT_SIZE, check_mesh, check_size, parameters, scalar_and_range
+from .errors import OptionError, warn_invalid_cells
 from .mesh import Mesh
 from .transfer import TransferFunction
 
@@ -53,11 +50,11 @@ def reference(mesh: Mesh, field: str | None = None, transfer: TransferFunction |
     ``step`` is the step in view depth in world units (default dt / 4). Degenerate and inverted
     cells are skipped, with a :class:`pbvr.PbvrWarning`, as sampling skips them.
     """
-    _check_mesh(mesh)
+    check_mesh(mesh)
     transfer = transfer or TransferFunction()
-    _, scalar, where, (lo, hi) = _scalar_and_range(mesh, field, scalar_range)
-    sigma, dt, _ = _parameters(mesh, particle_size, unit_distance, size, projection, 1)
-    width, height = int(size[0]), int(size[1])
+    name, _, _, (lo, hi) = scalar_and_range(mesh, field, scalar_range)
+    sigma, dt, _ = parameters(mesh, particle_size, unit_distance, size, projection, 1)
+    width, height = check_size(size)
     if camera is None:
         camera = Camera.default(mesh, projection)
     supersample = int(supersample)
@@ -68,16 +65,13 @@ def reference(mesh: Mesh, field: str | None = None, transfer: TransferFunction |
         if not (step > 0 and np.isfinite(step)):
             raise OptionError(f"the reference step must be a positive length, got {step:g}")
     bg = tuple(float(c) for c in background)
-    shade = (bool(shading), 0.3, 0.7, 0.2, 20.0)
+    key, _ = mesh.core(name)
     image, stats = _core.reference_render(
-        _core_mesh_args(mesh, scalar, where), (transfer.opacity_table, lo, hi, sigma, dt),
-        transfer.colour_table, camera._tuple(), width, height, bg, shade, supersample, step,
-        int(threads))
-    skipped = {k: stats[k] for k in ("degenerate_cells", "inverted_cells") if stats[k]}
-    if skipped:
-        warnings.warn(f"{mesh.source}: skipped " + ", ".join(
-            f"{n} {k.replace('_cells', '')}" for k, n in skipped.items()) + " cells", PbvrWarning,
-            stacklevel=2)
+        mesh.core(), field=key, density=transfer.core_density((lo, hi), sigma, dt),
+        colour_table=transfer.colour_table, camera=camera, width=width, height=height,
+        background=bg, shading=bool(shading), supersample=supersample, step=step,
+        threads=int(threads))
+    warn_invalid_cells(mesh.source, stats)
     if return_stats:
         stats.update(particle_size=sigma, unit_distance=dt, scalar_range=(lo, hi),
                      supersample=supersample)

@@ -417,6 +417,12 @@ class TransferFunction:
             np.minimum(alpha.astype(np.float32), _ALPHA_CEIL32), dtype=np.float32
         )
 
+    def core_density(self, scalar_range, sigma: float, unit_distance: float) -> dict:
+        """The density of this opacity as the core takes it (docs/CONVENTIONS.md item 2):
+        the opacity table over ``scalar_range``, particle size sigma, unit distance dt."""
+        return {"opacity": self.opacity_table, "range": tuple(map(float, scalar_range)),
+                "sigma": float(sigma), "unit_distance": float(unit_distance)}
+
     @classmethod
     def from_tables(cls, colour_table, opacity_table) -> "TransferFunction":
         """A transfer function given directly by its tables: ``colour_table`` ``(N, 3)`` with

@@ -36,6 +36,14 @@ impl<'a> Mesh<'a> {
         cell_ids: &'a [u64],
         field: Field<'a>,
     ) -> Result<Self> {
+        Self::check_geometry(points, cell_types, offsets, connectivity, cell_ids)?;
+        Self::with_checked_geometry(points, cell_types, offsets, connectivity, cell_ids, field)
+    }
+
+    /// The checks of [`Mesh::new`] on the geometry alone: cell types, node counts, offsets,
+    /// connectivity indices, finite points. A caller that keeps the arrays unchanged (a mesh
+    /// handle) checks them once and then builds views with [`Mesh::with_checked_geometry`].
+    pub fn check_geometry(points: &[Vec3], cell_types: &[u8], offsets: &[i64], connectivity: &[i64], cell_ids: &[u64]) -> Result<()> {
         let n_cells = cell_types.len();
         if n_cells == 0 {
             return Err(Error::Mesh("the mesh has no cells".into()));
@@ -70,6 +78,21 @@ impl<'a> Mesh<'a> {
         if points.iter().any(|p| !p.iter().all(|v| v.is_finite())) {
             return Err(Error::Mesh("points hold NaN or Inf coordinates".into()));
         }
+        Ok(())
+    }
+
+    /// A view of arrays that passed [`Mesh::check_geometry`]; only the field is checked. Every
+    /// access stays bounds-checked, so arrays changed since their check give a panic, never
+    /// undefined behaviour.
+    pub fn with_checked_geometry(
+        points: &'a [Vec3],
+        cell_types: &'a [u8],
+        offsets: &'a [i64],
+        connectivity: &'a [i64],
+        cell_ids: &'a [u64],
+        field: Field<'a>,
+    ) -> Result<Self> {
+        let n_cells = cell_types.len();
         let (values, rows, kind) = match field {
             Field::Point(v) => (v, points.len(), "point"),
             Field::Cell(v) => (v, n_cells, "cell"),

@@ -1,17 +1,21 @@
 //! `pbvr._core`: the thin binding of pbvr-core. It converts arrays (borrowing numpy buffers,
 //! moving result vectors into numpy without copies), releases the GIL around core calls, and
 //! maps core errors to the exceptions of `pbvr.errors` (in `errors.rs`). No rendering logic
-//! lives here.
+//! lives here. Arguments are named: keyword arguments, and objects read by attribute (the
+//! camera) or by key (the density).
 
 mod errors;
 
-use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
+use std::collections::HashMap;
+use std::sync::{Mutex, OnceLock};
+
+use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use pbvr_core::particles::ParticleView;
 use pbvr_core::render::ColourMap;
-use pbvr_core::{Camera, DensityFunction, Field, Mesh, RenderOptions, Sampler, SamplingOptions, Shading};
+use pbvr_core::{Camera, DensityFunction, Field, Mesh, Raster, Sampler, SamplingOptions, Shading};
 
 use errors::{core_error, option_error};
 
@@ -28,66 +32,194 @@ fn slice<'a, T: numpy::Element>(a: &'a PyReadonlyArray1<'_, T>, what: &str) -> P
     a.as_slice().map_err(|_| option_error(format!("{what} must be a contiguous 1-D array")))
 }
 
-/// The mesh as Python passes it: `(points (n, 3) f64, cell_types u8, offsets i64,
-/// connectivity i64, cell_ids u64, scalars f64, scalars_on_cells bool)`.
-#[derive(FromPyObject)]
-struct MeshArrays<'py>(
-    PyReadonlyArray2<'py, f64>,
-    PyReadonlyArray1<'py, u8>,
-    PyReadonlyArray1<'py, i64>,
-    PyReadonlyArray1<'py, i64>,
-    PyReadonlyArray1<'py, u64>,
-    PyReadonlyArray1<'py, f64>,
-    bool,
-);
+fn shading(enabled: bool) -> Shading {
+    if enabled {
+        Shading::default()
+    } else {
+        Shading::off()
+    }
+}
 
-impl MeshArrays<'_> {
-    /// The core's borrowed view of the arrays (checked once, in Mesh::new).
-    fn view(&self) -> PyResult<Mesh<'_>> {
-        let values = slice(&self.5, "scalars")?;
-        let field = if self.6 { Field::Cell(values) } else { Field::Point(values) };
-        Mesh::new(
-            rows3(&self.0, "points")?,
-            slice(&self.1, "cell_types")?,
-            slice(&self.2, "offsets")?,
-            slice(&self.3, "connectivity")?,
-            slice(&self.4, "cell_ids")?,
+/// A mesh checked once and kept on the core's side of the package: the geometry arrays
+/// (numpy's, never copied), the scalar fields added to it (each checked once) and the cells'
+/// spatial order (computed at the first sampling, then kept). Python's `Mesh` makes one and
+/// hands it to every sample, estimate and reference call. The package marks the arrays
+/// read-only; the core's accesses stay bounds-checked regardless.
+#[pyclass(frozen, module = "pbvr._core")]
+struct MeshHandle {
+    points: Py<PyArray2<f64>>,
+    cell_types: Py<PyArray1<u8>>,
+    offsets: Py<PyArray1<i64>>,
+    connectivity: Py<PyArray1<i64>>,
+    cell_ids: Py<PyArray1<u64>>,
+    /// name -> (values, on cells), each checked when added.
+    fields: Mutex<HashMap<String, (Py<PyArray1<f64>>, bool)>>,
+    order: OnceLock<Vec<u32>>,
+}
+
+/// The arrays of a handle, borrowed for one call.
+struct Borrowed<'py> {
+    points: PyReadonlyArray2<'py, f64>,
+    cell_types: PyReadonlyArray1<'py, u8>,
+    offsets: PyReadonlyArray1<'py, i64>,
+    connectivity: PyReadonlyArray1<'py, i64>,
+    cell_ids: PyReadonlyArray1<'py, u64>,
+    values: PyReadonlyArray1<'py, f64>,
+    on_cells: bool,
+}
+
+impl Borrowed<'_> {
+    /// The core's view (the geometry was checked when the handle was made, the field when it
+    /// was added).
+    fn mesh(&self) -> PyResult<Mesh<'_>> {
+        let values = slice(&self.values, "scalars")?;
+        let field = if self.on_cells { Field::Cell(values) } else { Field::Point(values) };
+        Mesh::with_checked_geometry(
+            rows3(&self.points, "points")?,
+            slice(&self.cell_types, "cell_types")?,
+            slice(&self.offsets, "offsets")?,
+            slice(&self.connectivity, "connectivity")?,
+            slice(&self.cell_ids, "cell_ids")?,
             field,
         )
         .map_err(core_error)
     }
 }
 
-/// The density as Python passes it: `(opacity table f32, smin, smax, sigma, dt)`.
-#[derive(FromPyObject)]
-struct DensityArgs<'py>(PyReadonlyArray1<'py, f32>, f64, f64, f64, f64);
+#[pymethods]
+impl MeshHandle {
+    #[new]
+    fn new(
+        py: Python<'_>,
+        points: Bound<'_, PyArray2<f64>>,
+        cell_types: Bound<'_, PyArray1<u8>>,
+        offsets: Bound<'_, PyArray1<i64>>,
+        connectivity: Bound<'_, PyArray1<i64>>,
+        cell_ids: Bound<'_, PyArray1<u64>>,
+    ) -> PyResult<Self> {
+        {
+            let (p, t, o, c, i) = (points.readonly(), cell_types.readonly(), offsets.readonly(), connectivity.readonly(), cell_ids.readonly());
+            let (p, t, o, c, i) =
+                (rows3(&p, "points")?, slice(&t, "cell_types")?, slice(&o, "offsets")?, slice(&c, "connectivity")?, slice(&i, "cell_ids")?);
+            py.detach(|| Mesh::check_geometry(p, t, o, c, i)).map_err(core_error)?;
+        }
+        Ok(MeshHandle {
+            points: points.unbind(),
+            cell_types: cell_types.unbind(),
+            offsets: offsets.unbind(),
+            connectivity: connectivity.unbind(),
+            cell_ids: cell_ids.unbind(),
+            fields: Mutex::new(HashMap::new()),
+            order: OnceLock::new(),
+        })
+    }
 
-impl DensityArgs<'_> {
-    fn build(&self) -> PyResult<DensityFunction> {
-        DensityFunction::new(slice(&self.0, "opacity")?, self.1, self.2, self.3, self.4).map_err(core_error)
+    /// Check the field `values` (one per point, or per cell with `on_cells`) once and keep it
+    /// under `name`.
+    fn add_field(&self, py: Python<'_>, name: String, values: Bound<'_, PyArray1<f64>>, on_cells: bool) -> PyResult<()> {
+        {
+            let b = self.borrow_with(py, values.clone(), on_cells)?;
+            b.mesh()?;
+        }
+        self.fields.lock().unwrap_or_else(|e| e.into_inner()).insert(name, (values.unbind(), on_cells));
+        Ok(())
+    }
+
+    fn has_field(&self, name: &str) -> bool {
+        self.fields.lock().unwrap_or_else(|e| e.into_inner()).contains_key(name)
+    }
+
+    #[getter]
+    fn n_cells(&self, py: Python<'_>) -> usize {
+        self.cell_types.bind(py).len()
+    }
+
+    /// Whether the cells' spatial order has been computed (it is, at the first sampling).
+    #[getter]
+    fn has_order(&self) -> bool {
+        self.order.get().is_some()
     }
 }
 
-/// Sample a particle set. Returns a dict of numpy arrays (positions (n,3) float32, scalars
-/// float32, normals uint32 octahedral codes, member_offsets int64) and the sampling stats.
+impl MeshHandle {
+    fn borrow_with<'py>(&self, py: Python<'py>, values: Bound<'py, PyArray1<f64>>, on_cells: bool) -> PyResult<Borrowed<'py>> {
+        Ok(Borrowed {
+            points: self.points.bind(py).readonly(),
+            cell_types: self.cell_types.bind(py).readonly(),
+            offsets: self.offsets.bind(py).readonly(),
+            connectivity: self.connectivity.bind(py).readonly(),
+            cell_ids: self.cell_ids.bind(py).readonly(),
+            values: values.readonly(),
+            on_cells,
+        })
+    }
+
+    /// The arrays with the field `name` (added before).
+    fn borrow<'py>(&self, py: Python<'py>, name: &str) -> PyResult<Borrowed<'py>> {
+        let (values, on_cells) = {
+            let fields = self.fields.lock().unwrap_or_else(|e| e.into_inner());
+            let (v, c) = fields.get(name).ok_or_else(|| option_error(format!("no field {name:?} was added to the mesh handle")))?;
+            (v.clone_ref(py), *c)
+        };
+        self.borrow_with(py, values.into_bound(py), on_cells)
+    }
+
+    /// The arrays with a zero point field (for the geometry-only calls).
+    fn borrow_geometry<'py>(&self, py: Python<'py>) -> PyResult<Borrowed<'py>> {
+        let n = self.points.bind(py).shape()[0];
+        self.borrow_with(py, PyArray1::from_vec(py, vec![0.0; n]), false)
+    }
+}
+
+/// The density as Python passes it: a dict with `opacity` (float32 table), `range` (smin,
+/// smax), `sigma` (particle size) and `unit_distance` (dt).
+#[derive(FromPyObject)]
+#[pyo3(from_item_all)]
+struct DensityArgs<'py> {
+    opacity: PyReadonlyArray1<'py, f32>,
+    range: (f64, f64),
+    sigma: f64,
+    unit_distance: f64,
+}
+
+impl DensityArgs<'_> {
+    fn build(&self) -> PyResult<DensityFunction> {
+        DensityFunction::new(slice(&self.opacity, "opacity")?, self.range.0, self.range.1, self.sigma, self.unit_distance).map_err(core_error)
+    }
+}
+
+/// Sample members `members = (a, b)` (default: all) of a `repetitions`-member ensemble of
+/// the mesh's field `field`. Returns a dict of numpy arrays (positions (n,3) float32,
+/// scalars float32, normals uint32 octahedral codes, member_offsets int64), sigma,
+/// first_member and the sampling stats.
 #[pyfunction]
-#[pyo3(signature = (mesh, density, repetitions, sampler, seed, threads))]
+#[pyo3(signature = (mesh, *, field, density, repetitions, sampler, seed, threads, members=None))]
 #[allow(clippy::too_many_arguments)]
 fn sample<'py>(
     py: Python<'py>,
-    mesh: MeshArrays<'py>,
+    mesh: PyRef<'py, MeshHandle>,
+    field: &str,
     density: DensityArgs<'py>,
     repetitions: u32,
     sampler: &str,
     seed: u64,
     threads: usize,
+    members: Option<(u32, u32)>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let sampler: Sampler = sampler.parse().map_err(core_error)?;
-    let mesh = mesh.view()?;
+    let arrays = mesh.borrow(py, field)?;
+    let view = arrays.mesh()?;
     let density = density.build()?;
-    let opts = SamplingOptions::new(sampler, repetitions, seed);
+    let (a, b) = members.unwrap_or((0, repetitions));
+    let opts = SamplingOptions::new(sampler, repetitions, seed).with_members(a..b);
+    let handle = &*mesh;
     let (set, stats) = py
-        .detach(|| pbvr_core::with_threads(threads, || pbvr_core::sample(&mesh, &density, &opts)))
+        .detach(|| {
+            pbvr_core::with_threads(threads, || {
+                let order = handle.order.get_or_init(|| pbvr_core::spatial_order(&view));
+                pbvr_core::sample_in_order(&view, order, &density, &opts)
+            })
+        })
         .map_err(core_error)?
         .map_err(core_error)?;
     let n = set.len();
@@ -104,6 +236,7 @@ fn sample<'py>(
     let offsets: Vec<i64> = set.member_offsets.iter().map(|&o| o as i64).collect();
     out.set_item("member_offsets", PyArray1::from_vec(py, offsets))?;
     out.set_item("sigma", set.sigma)?;
+    out.set_item("first_member", set.first_member)?;
     let st = PyDict::new(py);
     st.set_item("cells", stats.cells)?;
     st.set_item("degenerate_cells", stats.degenerate)?;
@@ -117,52 +250,78 @@ fn sample<'py>(
 
 /// Expected particles per member, `sum_cells V rho(S(centroid))`, without sampling.
 #[pyfunction]
-#[pyo3(signature = (mesh, density, threads))]
-#[allow(clippy::too_many_arguments)]
-fn estimate_particles<'py>(
-    py: Python<'py>,
-    mesh: MeshArrays<'py>,
-    density: DensityArgs<'py>,
-    threads: usize,
-) -> PyResult<f64> {
-    let mesh = mesh.view()?;
+#[pyo3(signature = (mesh, *, field, density, threads))]
+fn estimate_particles<'py>(py: Python<'py>, mesh: PyRef<'py, MeshHandle>, field: &str, density: DensityArgs<'py>, threads: usize) -> PyResult<f64> {
+    let arrays = mesh.borrow(py, field)?;
+    let view = arrays.mesh()?;
     let density = density.build()?;
-    py.detach(|| pbvr_core::with_threads(threads, || pbvr_core::sampling::estimate_particles_per_member(&mesh, &density)))
+    py.detach(|| pbvr_core::with_threads(threads, || pbvr_core::sampling::estimate_particles_per_member(&view, &density)))
         .map_err(core_error)
 }
 
 /// `(degenerate, inverted)` cell counts: the cells sampling skips.
 #[pyfunction]
-fn invalid_cells<'py>(
-    py: Python<'py>,
-    mesh: MeshArrays<'py>,
-    threads: usize,
-) -> PyResult<(u64, u64)> {
-    let mesh = mesh.view()?;
-    py.detach(|| pbvr_core::with_threads(threads, || pbvr_core::sampling::invalid_cells(&mesh))).map_err(core_error)
+#[pyo3(signature = (mesh, *, threads))]
+fn invalid_cells<'py>(py: Python<'py>, mesh: PyRef<'py, MeshHandle>, threads: usize) -> PyResult<(u64, u64)> {
+    let arrays = mesh.borrow_geometry(py)?;
+    let view = arrays.mesh()?;
+    py.detach(|| pbvr_core::with_threads(threads, || pbvr_core::sampling::invalid_cells(&view))).map_err(core_error)
 }
 
-type CameraTuple = ([f64; 3], [f64; 3], [f64; 3], f64, f64, bool);
-
-fn camera_from(t: CameraTuple) -> Camera {
-    Camera { position: t.0, focal_point: t.1, view_up: t.2, view_angle: t.3, parallel_scale: t.4, parallel_projection: t.5 }
+/// A camera read from a Python object by attribute (`pbvr.Camera`).
+#[derive(FromPyObject)]
+struct CameraArg {
+    #[pyo3(attribute)]
+    position: [f64; 3],
+    #[pyo3(attribute)]
+    focal_point: [f64; 3],
+    #[pyo3(attribute)]
+    view_up: [f64; 3],
+    #[pyo3(attribute)]
+    view_angle: f64,
+    #[pyo3(attribute)]
+    parallel_scale: f64,
+    #[pyo3(attribute)]
+    parallel_projection: bool,
 }
 
-fn camera_to(c: Camera) -> CameraTuple {
-    (c.position, c.focal_point, c.view_up, c.view_angle, c.parallel_scale, c.parallel_projection)
+impl From<CameraArg> for Camera {
+    fn from(c: CameraArg) -> Camera {
+        Camera {
+            position: c.position,
+            focal_point: c.focal_point,
+            view_up: c.view_up,
+            view_angle: c.view_angle,
+            parallel_scale: c.parallel_scale,
+            parallel_projection: c.parallel_projection,
+        }
+    }
 }
 
-/// The default camera of a bounding box, as (position, focal_point, view_up, view_angle,
-/// parallel_scale, parallel_projection).
+/// A camera as a dict of its named fields (`pbvr.Camera(**d)`).
+fn camera_dict<'py>(py: Python<'py>, c: &Camera) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("position", c.position)?;
+    d.set_item("focal_point", c.focal_point)?;
+    d.set_item("view_up", c.view_up)?;
+    d.set_item("view_angle", c.view_angle)?;
+    d.set_item("parallel_scale", c.parallel_scale)?;
+    d.set_item("parallel_projection", c.parallel_projection)?;
+    Ok(d)
+}
+
+/// The default camera of a bounding box.
 #[pyfunction]
-fn camera_framing(lo: [f64; 3], hi: [f64; 3], parallel: bool) -> CameraTuple {
-    camera_to(Camera::framing(lo, hi, parallel))
+#[pyo3(signature = (lo, hi, *, parallel))]
+fn camera_framing(py: Python<'_>, lo: [f64; 3], hi: [f64; 3], parallel: bool) -> PyResult<Bound<'_, PyDict>> {
+    camera_dict(py, &Camera::framing(lo, hi, parallel))
 }
 
 /// Apply VTK's Azimuth and Elevation, then magnify by `zoom` (see Camera::zoom).
 #[pyfunction]
-fn camera_orbit(camera: CameraTuple, azimuth: f64, elevation: f64, zoom: f64) -> PyResult<CameraTuple> {
-    let mut c = camera_from(camera);
+#[pyo3(signature = (camera, *, azimuth, elevation, zoom))]
+fn camera_orbit(py: Python<'_>, camera: CameraArg, azimuth: f64, elevation: f64, zoom: f64) -> PyResult<Bound<'_, PyDict>> {
+    let mut c = Camera::from(camera);
     c.validate().map_err(core_error)?;
     if !(zoom > 0.0 && zoom.is_finite()) {
         return Err(option_error(format!("zoom must be positive, got {zoom}")));
@@ -170,108 +329,191 @@ fn camera_orbit(camera: CameraTuple, azimuth: f64, elevation: f64, zoom: f64) ->
     c.azimuth(azimuth);
     c.elevation(elevation);
     c.zoom(zoom);
-    Ok(camera_to(c))
+    camera_dict(py, &c)
 }
 
 /// World size of one pixel at `point` for an image `height` pixels high.
 #[pyfunction]
-fn pixel_width(camera: CameraTuple, point: [f64; 3], height: u32) -> PyResult<f64> {
-    let c = camera_from(camera);
+#[pyo3(signature = (camera, point, *, height))]
+fn pixel_width(camera: CameraArg, point: [f64; 3], height: u32) -> PyResult<f64> {
+    let c = Camera::from(camera);
     c.validate().map_err(core_error)?;
     Ok(c.pixel_width_at(point, height))
 }
 
-/// Render the ensemble average; returns a (height, width, 3) float32 array.
-#[pyfunction]
-#[pyo3(signature = (positions, scalars, normals, member_offsets, sigma, colour_table, smin, smax,
-                    camera, width, height, subpixel, background, shading, members, threads))]
-#[allow(clippy::too_many_arguments)]
-fn render<'py>(
-    py: Python<'py>,
-    positions: PyReadonlyArray2<'py, f32>,
-    scalars: PyReadonlyArray1<'py, f32>,
-    normals: PyReadonlyArray1<'py, u32>,
-    member_offsets: PyReadonlyArray1<'py, i64>,
-    sigma: f64,
-    colour_table: PyReadonlyArray2<'py, f32>,
-    smin: f64,
-    smax: f64,
-    camera: CameraTuple,
-    width: u32,
-    height: u32,
-    subpixel: u32,
-    background: [f32; 3],
-    shading: (bool, f32, f32, f32, f32),
-    members: Option<usize>,
-    threads: usize,
-) -> PyResult<Bound<'py, numpy::PyArray3<f32>>> {
-    let offsets: Vec<usize> = slice(&member_offsets, "member_offsets")?
-        .iter()
-        .map(|&o| usize::try_from(o).map_err(|_| option_error("member offsets must be non-negative".into())))
-        .collect::<PyResult<_>>()?;
-    let view = ParticleView {
-        positions: rows3(&positions, "positions")?,
-        scalars: slice(&scalars, "scalars")?,
-        normals: slice(&normals, "normals")?,
-        member_offsets: &offsets,
-        sigma,
-    };
-    let colours = ColourMap { table: rows3(&colour_table, "colour_table")?, smin, smax };
-    let opts = RenderOptions {
-        width,
-        height,
-        subpixel,
-        background,
-        shading: Shading { enabled: shading.0, ambient: shading.1, diffuse: shading.2, specular: shading.3, shininess: shading.4 },
-        members,
-        raster: pbvr_core::Raster::Auto,
-    };
-    let cam = camera_from(camera);
-    let image = py
-        .detach(|| pbvr_core::with_threads(threads, || pbvr_core::render(&view, &colours, &cam, &opts)))
-        .map_err(core_error)?
-        .map_err(core_error)?;
-    let (w, h) = (image.width as usize, image.height as usize);
-    Ok(PyArray1::from_vec(py, image.rgb).reshape([h, w, 3])?)
+/// The core's renderer (`pbvr.Renderer` wraps it): its pool, buffers and film live from
+/// call to call. Methods that draw release the GIL.
+#[pyclass(module = "pbvr._core", name = "Renderer")]
+struct PyRenderer {
+    inner: pbvr_core::Renderer,
+}
+
+#[pymethods]
+impl PyRenderer {
+    #[new]
+    #[pyo3(signature = (*, camera, width, height, subpixel, colour_table, scalar_range, shading, track_noise, threads))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        py: Python<'_>,
+        camera: CameraArg,
+        width: u32,
+        height: u32,
+        subpixel: u32,
+        colour_table: PyReadonlyArray2<'_, f32>,
+        scalar_range: (f64, f64),
+        shading: bool,
+        track_noise: bool,
+        threads: usize,
+    ) -> PyResult<Self> {
+        let colours = ColourMap { table: rows3(&colour_table, "colour_table")?, smin: scalar_range.0, smax: scalar_range.1 };
+        let cam = Camera::from(camera);
+        let inner = py
+            .detach(|| pbvr_core::Renderer::new(threads, &cam, (width, height, subpixel), &colours, self::shading(shading), track_noise))
+            .map_err(core_error)?;
+        Ok(PyRenderer { inner })
+    }
+
+    fn set_camera(&mut self, py: Python<'_>, camera: CameraArg) -> PyResult<()> {
+        let cam = Camera::from(camera);
+        let inner = &mut self.inner;
+        py.detach(|| inner.set_camera(&cam)).map_err(core_error)
+    }
+
+    #[pyo3(signature = (width, height, subpixel))]
+    fn set_size(&mut self, width: u32, height: u32, subpixel: u32) -> PyResult<()> {
+        self.inner.set_size(width, height, subpixel).map_err(core_error)
+    }
+
+    #[pyo3(signature = (colour_table, scalar_range))]
+    fn set_colours(&mut self, py: Python<'_>, colour_table: PyReadonlyArray2<'_, f32>, scalar_range: (f64, f64)) -> PyResult<()> {
+        let table = rows3(&colour_table, "colour_table")?;
+        let colours = ColourMap { table, smin: scalar_range.0, smax: scalar_range.1 };
+        let inner = &mut self.inner;
+        py.detach(|| inner.set_colours(&colours)).map_err(core_error)
+    }
+
+    fn set_shading(&mut self, py: Python<'_>, enabled: bool) {
+        let inner = &mut self.inner;
+        py.detach(|| inner.set_shading(shading(enabled)))
+    }
+
+    fn set_noise_tracking(&mut self, on: bool) -> PyResult<()> {
+        self.inner.set_noise_tracking(on).map_err(core_error)
+    }
+
+    /// `auto`, `tiled` or `direct` (the same bits).
+    fn set_raster(&mut self, raster: &str) -> PyResult<()> {
+        self.inner.raster = match raster {
+            "auto" => Raster::Auto,
+            "tiled" => Raster::Tiled,
+            "direct" => Raster::Direct,
+            _ => return Err(option_error(format!("unknown rasteriser {raster:?}: use auto, tiled or direct"))),
+        };
+        Ok(())
+    }
+
+    /// Draw members `start..end` of the particle arrays (indices into `member_offsets`;
+    /// global ids from `first_member`) into the film.
+    #[pyo3(signature = (*, positions, scalars, normals, member_offsets, sigma, first_member, start, end))]
+    #[allow(clippy::too_many_arguments)]
+    fn add(
+        &mut self,
+        py: Python<'_>,
+        positions: PyReadonlyArray2<'_, f32>,
+        scalars: PyReadonlyArray1<'_, f32>,
+        normals: PyReadonlyArray1<'_, u32>,
+        member_offsets: PyReadonlyArray1<'_, i64>,
+        sigma: f64,
+        first_member: usize,
+        start: usize,
+        end: usize,
+    ) -> PyResult<()> {
+        let offsets: Vec<usize> = slice(&member_offsets, "member_offsets")?
+            .iter()
+            .map(|&o| usize::try_from(o).map_err(|_| option_error("member offsets must be non-negative".into())))
+            .collect::<PyResult<_>>()?;
+        let view = ParticleView {
+            positions: rows3(&positions, "positions")?,
+            scalars: slice(&scalars, "scalars")?,
+            normals: slice(&normals, "normals")?,
+            member_offsets: &offsets,
+            sigma,
+            first_member,
+        };
+        let inner = &mut self.inner;
+        py.detach(|| inner.add(&view, start..end)).map_err(core_error)
+    }
+
+    /// Add the film of `other` (same view and size, other members).
+    fn merge(&mut self, py: Python<'_>, other: PyRef<'_, PyRenderer>) -> PyResult<()> {
+        let film = other.inner.film();
+        let inner = &mut self.inner;
+        py.detach(|| inner.merge(film)).map_err(core_error)
+    }
+
+    fn clear(&mut self, py: Python<'_>) {
+        let inner = &mut self.inner;
+        py.detach(|| inner.clear())
+    }
+
+    /// The image of the members held: a (height, width, 3) float32 array.
+    fn image<'py>(&self, py: Python<'py>, background: [f32; 3]) -> PyResult<Bound<'py, PyArray3<f32>>> {
+        let inner = &self.inner;
+        let image = py.detach(|| inner.image(background));
+        let (w, h) = (image.width as usize, image.height as usize);
+        PyArray1::from_vec(py, image.rgb).reshape([h, w, 3])
+    }
+
+    fn noise_estimate(&self, py: Python<'_>, background: [f32; 3]) -> Option<f64> {
+        let inner = &self.inner;
+        py.detach(|| inner.noise_estimate(background))
+    }
+
+    #[getter]
+    fn members(&self) -> u64 {
+        self.inner.members()
+    }
+
+    #[getter]
+    fn member_ranges(&self) -> Vec<(u64, u64)> {
+        self.inner.film().member_ranges().into_iter().map(|r| (r.start, r.end)).collect()
+    }
+
+    #[getter]
+    fn tracks_noise(&self) -> bool {
+        self.inner.film().tracks_noise()
+    }
 }
 
 /// The reference image (the emission-absorption integral PBVR converges to): returns a
 /// (height, width, 3) float32 array and a dict of stats.
 #[pyfunction]
-#[pyo3(signature = (mesh, density, colour_table, camera, width, height,
-                    background, shading, supersample, step, threads))]
+#[pyo3(signature = (mesh, *, field, density, colour_table, camera, width, height, background, shading, supersample, step, threads))]
 #[allow(clippy::too_many_arguments)]
 fn reference_render<'py>(
     py: Python<'py>,
-    mesh: MeshArrays<'py>,
+    mesh: PyRef<'py, MeshHandle>,
+    field: &str,
     density: DensityArgs<'py>,
     colour_table: PyReadonlyArray2<'py, f32>,
-    camera: CameraTuple,
+    camera: CameraArg,
     width: u32,
     height: u32,
     background: [f32; 3],
-    shading: (bool, f32, f32, f32, f32),
+    shading: bool,
     supersample: u32,
     step: Option<f64>,
     threads: usize,
-) -> PyResult<(Bound<'py, numpy::PyArray3<f32>>, Bound<'py, PyDict>)> {
-    let mesh = mesh.view()?;
+) -> PyResult<(Bound<'py, PyArray3<f32>>, Bound<'py, PyDict>)> {
+    let arrays = mesh.borrow(py, field)?;
+    let view = arrays.mesh()?;
     let density = density.build()?;
     let (smin, smax) = density.scalar_range();
     let colours = ColourMap { table: rows3(&colour_table, "colour_table")?, smin, smax };
-    let opts = pbvr_core::ReferenceOptions {
-        width,
-        height,
-        background,
-        shading: Shading { enabled: shading.0, ambient: shading.1, diffuse: shading.2, specular: shading.3, shininess: shading.4 },
-        supersample,
-        step,
-    };
-    let cam = camera_from(camera);
+    let opts = pbvr_core::ReferenceOptions { width, height, background, shading: self::shading(shading), supersample, step };
+    let cam = Camera::from(camera);
     let image = py
-        .detach(|| {
-            pbvr_core::with_threads(threads, || pbvr_core::reference_render(&mesh, &density, &colours, &cam, &opts))
-        })
+        .detach(|| pbvr_core::with_threads(threads, || pbvr_core::reference_render(&view, &density, &colours, &cam, &opts)))
         .map_err(core_error)?
         .map_err(core_error)?;
     let st = PyDict::new(py);
@@ -286,16 +528,27 @@ fn reference_render<'py>(
     Ok((PyArray1::from_vec(py, image.rgb).reshape([h, w, 3])?, st))
 }
 
+/// Unit normals (n, 3) float32 of octahedral codes (zero rows for code 0: no normal).
+#[pyfunction]
+fn decode_normals<'py>(py: Python<'py>, codes: PyReadonlyArray1<'py, u32>) -> PyResult<Bound<'py, PyArray2<f32>>> {
+    let codes = slice(&codes, "normal codes")?;
+    let flat: Vec<f32> = codes.iter().flat_map(|&c| pbvr_core::particles::decode_normal(c).unwrap_or([0.0; 3])).collect();
+    PyArray1::from_vec(py, flat).reshape([codes.len(), 3])
+}
+
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<MeshHandle>()?;
+    m.add_class::<PyRenderer>()?;
     m.add_function(wrap_pyfunction!(sample, m)?)?;
     m.add_function(wrap_pyfunction!(estimate_particles, m)?)?;
     m.add_function(wrap_pyfunction!(invalid_cells, m)?)?;
-    m.add_function(wrap_pyfunction!(render, m)?)?;
     m.add_function(wrap_pyfunction!(reference_render, m)?)?;
     m.add_function(wrap_pyfunction!(camera_framing, m)?)?;
     m.add_function(wrap_pyfunction!(camera_orbit, m)?)?;
     m.add_function(wrap_pyfunction!(pixel_width, m)?)?;
+    m.add_function(wrap_pyfunction!(decode_normals, m)?)?;
     m.add("BYTES_PER_PARTICLE", pbvr_core::particles::BYTES_PER_PARTICLE)?;
+    m.add("MAX_SUBPIXEL", pbvr_core::render::MAX_SUBPIXEL)?;
     Ok(())
 }

@@ -10,7 +10,7 @@ import os
 import sys
 from pathlib import Path
 
-from .. import api
+from .. import api, pipeline
 from ..camera import Camera
 from ..errors import OptionError
 from ..transfer import (DEFAULT_COLORMAP, DEFAULT_OPACITY, TransferFunction, parse_range,
@@ -145,7 +145,7 @@ def load_input(args):
     if pieces_of is None:
         mesh = load_mesh(args)
     else:
-        mesh = api.PiecesSummary(pieces_of(), args.field, source=str(args.input))
+        mesh = pipeline.PiecesSummary(pieces_of(), args.field, source=str(args.input))
     if mesh.n_cells == 0:
         raise MeshError(f"{mesh.source}: the mesh has no cells")
     return mesh, pieces_of
@@ -165,7 +165,7 @@ def sample_input(args, mesh, pieces_of, tf, kw):
     if pieces_of is None:
         particles = api.sample(mesh, args.field, tf, sampler=args.sampler, seed=args.seed, **kw)
     else:
-        particles = api.sample_pieces(pieces_of, args.field, tf, summary=mesh,
+        particles = pipeline.sample_pieces(pieces_of, args.field, tf, summary=mesh,
                                       sampler=args.sampler, seed=args.seed, **kw)
     seconds = time.perf_counter() - t0
     rate = len(particles) / seconds / 1e6 if seconds > 0 else 0.0

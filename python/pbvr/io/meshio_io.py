@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import FormatError, PbvrError
+from ..errors import PbvrWarning, FormatError, PbvrError
 from ..mesh import Mesh
 from .cells import (EXODUS_TO_VTK, MESHIO_TO_VTK, MESHIO_TYPES, count, mesh_from_blocks,
                     mesh_from_vtk, one_line)
@@ -38,8 +38,6 @@ _OPTIONAL = {"netCDF4": "Exodus II files", "h5py": "XDMF files with HDF5 data"}
 
 
 def _warn(message: str, stacklevel: int = 3) -> None:
-    from ..api import PbvrWarning
-
     warnings.warn(message, PbvrWarning, stacklevel=stacklevel)
 
 

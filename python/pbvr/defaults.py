@@ -1,0 +1,151 @@
+"""The defaults every part of pbvr shares (docs/CONVENTIONS.md item 6): the API, the pieces
+pipeline, the reference renderer and the command line take them from here.
+
+- field: the first point field (else the first cell field);
+- scalar range: the field's range;
+- ``DEFAULT_REPETITIONS`` members, ``DEFAULT_SIZE`` images, the ``poisson`` sampler;
+- opacity unit distance dt: the bounding-box diagonal times ``UNIT_DISTANCE_FRACTION``;
+- particle size sigma: the pixel width at the mesh centre in the default view of the image;
+- the memory guard: sampling refuses more particles than ``MEMORY_FRACTION`` of the usable
+  memory holds.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from . import _core
+from .errors import FieldError, MeshError, OptionError
+
+DEFAULT_REPETITIONS = 64
+DEFAULT_SIZE = (512, 512)
+DEFAULT_SAMPLER = "poisson"
+SAMPLERS = ("poisson", "metropolis", "uniform")
+PROJECTIONS = ("perspective", "orthographic")
+#: Opacity unit distance as a fraction of the bounding-box diagonal.
+UNIT_DISTANCE_FRACTION = 1.0 / 100.0
+#: Sampling refuses to generate more particles than this fraction of the memory holds.
+MEMORY_FRACTION = 0.5
+#: The largest repetition level.
+MAX_REPETITIONS = 1 << 20
+#: The largest sub-pixel level.
+MAX_SUBPIXEL = int(_core.MAX_SUBPIXEL)
+#: Bytes per particle (docs/CONVENTIONS.md item 9).
+BYTES_PER_PARTICLE = int(_core.BYTES_PER_PARTICLE)
+
+
+def memory_limit() -> int:
+    """The memory this process may use: the smallest of the physical memory, the cgroup limit
+    and the address-space limit (ulimit -v)."""
+    import resource
+
+    limits = []
+    try:
+        limits.append(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):
+        pass
+    for path in ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory/memory.limit_in_bytes"):
+        try:
+            text = Path(path).read_text().strip()
+        except OSError:
+            continue
+        if text.isdigit():
+            limits.append(int(text))
+    soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+    if soft not in (resource.RLIM_INFINITY, -1) and soft > 0:
+        try:  # what is left of the address space
+            used = int(Path("/proc/self/statm").read_text().split()[0]) * os.sysconf("SC_PAGE_SIZE")
+        except (OSError, ValueError, IndexError):
+            used = 0
+        limits.append(max(soft - used, 0))
+    return min(limits) if limits else 8 << 30
+
+
+def max_particles() -> int:
+    """Particles that fit in MEMORY_FRACTION of the usable memory (twice: sampling buffers)."""
+    return int(memory_limit() * MEMORY_FRACTION / (2 * BYTES_PER_PARTICLE))
+
+
+def bounds_of(mesh_or_bounds):
+    """``(lower, upper)`` of a mesh (anything with ``bounds()``) or of a bounds pair."""
+    lo, hi = mesh_or_bounds.bounds() if hasattr(mesh_or_bounds, "bounds") else mesh_or_bounds
+    return np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
+
+
+def default_field(mesh) -> str:
+    names = mesh.field_names()
+    if not names:
+        raise FieldError(f"{mesh.source}: the mesh has no fields to render")
+    return names[0]
+
+
+def default_unit_distance(mesh_or_bounds) -> float:
+    lo, hi = bounds_of(mesh_or_bounds)
+    return float(np.linalg.norm(hi - lo)) * UNIT_DISTANCE_FRACTION
+
+
+def default_particle_size(mesh_or_bounds, size=DEFAULT_SIZE, projection: str = "perspective") -> float:
+    from .camera import Camera
+
+    lo, hi = bounds_of(mesh_or_bounds)
+    cam = Camera.default((lo, hi), projection)
+    return cam.pixel_width(0.5 * (lo + hi), int(size[1]))
+
+
+def check_range(scalar_range) -> tuple:
+    lo, hi = map(float, scalar_range)
+    if not (np.isfinite(lo) and np.isfinite(hi) and hi > lo):
+        raise OptionError(f"bad range {lo:g}:{hi:g}: need finite MIN < MAX")
+    return lo, hi
+
+
+def scalar_and_range(mesh, field, scalar_range):
+    """``(name, values, where, (lo, hi))``: the field (default: the first), its values, where
+    it lives, and the range (default: the field's)."""
+    name = field or default_field(mesh)
+    scalar, where = mesh.scalar(name)
+    if scalar.size == 0:
+        raise FieldError(f"{mesh.source}: field {name!r} is empty")
+    if scalar_range is None:
+        lo, hi = float(scalar.min()), float(scalar.max())
+        if not hi > lo:
+            raise OptionError(f"{mesh.source}: field {name!r} is constant ({lo:g}); give a range "
+                              f"MIN:MAX to map it")
+    else:
+        lo, hi = check_range(scalar_range)
+    return name, scalar, where, (lo, hi)
+
+
+def check_mesh(mesh) -> None:
+    if mesh.n_cells == 0:
+        raise MeshError(f"{mesh.source}: the mesh has no cells")
+
+
+def parameters(mesh_or_bounds, particle_size, unit_distance, size, projection, subpixel):
+    """``(sigma, dt, subpixel)`` with their defaults, checked."""
+    if projection not in PROJECTIONS:
+        raise OptionError(f"unknown projection {projection!r}: use perspective or orthographic")
+    sigma = float(particle_size) if particle_size is not None else \
+        default_particle_size(mesh_or_bounds, size, projection)
+    dt = float(unit_distance) if unit_distance is not None else default_unit_distance(mesh_or_bounds)
+    if not (sigma > 0 and np.isfinite(sigma)):
+        raise OptionError(f"particle size must be positive, got {sigma:g}")
+    if not (dt > 0 and np.isfinite(dt)):
+        raise OptionError(f"opacity unit distance must be positive, got {dt:g}")
+    subpixel = int(subpixel)
+    if not 1 <= subpixel <= MAX_SUBPIXEL:
+        raise OptionError(f"sub-pixel level must be in 1..{MAX_SUBPIXEL}, got {subpixel}")
+    return sigma, dt, subpixel
+
+
+def check_size(size) -> tuple:
+    try:
+        width, height = (int(size[0]), int(size[1]))
+    except (TypeError, ValueError, IndexError):
+        raise OptionError(f"image size must be (width, height), got {size!r}") from None
+    if not (1 <= width <= 16384 and 1 <= height <= 16384):
+        raise OptionError(f"image size {width}x{height} is outside 1..16384")
+    return width, height

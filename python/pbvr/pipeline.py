@@ -1,0 +1,131 @@
+"""Sampling streamed by piece: a mesh in pieces is read and sampled one piece at a time.
+
+A first pass over the pieces (:class:`PiecesSummary`, holding one piece at a time) fixes
+what the whole mesh decides: bounds (hence the default particle size, unit distance and
+camera) and the field's range. Each piece is then sampled with those values and its global
+cell ids, so its particles are exactly the whole mesh's particles in its cells
+(docs/CONVENTIONS.md item 8). :func:`sample_pieces` either joins them into one set (member
+``m`` of the whole = member ``m`` of every piece, in piece order) or hands each piece's set
+to a ``sink`` and keeps nothing, so memory holds one piece and its particles.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import defaults
+from .api import sample
+from .defaults import DEFAULT_REPETITIONS, DEFAULT_SAMPLER, DEFAULT_SIZE, default_field
+from .errors import MeshError, OptionError, warn_invalid_cells
+from .particles import ParticleSet
+from .transfer import TransferFunction
+
+
+class PiecesSummary:
+    """One pass over the pieces of a mesh (holding one piece at a time): cell and point counts,
+    bounds and the range of a field, which fix the defaults (particle size, unit distance,
+    scalar range, camera) for sampling the pieces one by one."""
+
+    def __init__(self, pieces, field: str | None = None, source: str = "<pieces>"):
+        self.source = source
+        self.n_cells = self.n_points = self.pieces = 0
+        self._counts: dict = {}
+        self.field = field
+        lo = np.full(3, np.inf)
+        hi = np.full(3, -np.inf)
+        smin, smax = np.inf, -np.inf
+        for piece in pieces:
+            self.pieces += 1
+            self.n_cells += piece.n_cells
+            self.n_points += piece.n_points
+            for name, n in piece.cell_type_counts().items():
+                self._counts[name] = self._counts.get(name, 0) + n
+            if piece.n_cells:
+                a, b = piece.bounds()
+                lo, hi = np.minimum(lo, a), np.maximum(hi, b)
+                if self.field is None:
+                    self.field = default_field(piece)
+                values, _ = piece.scalar(self.field)
+                if values.size:
+                    smin, smax = min(smin, float(values.min())), max(smax, float(values.max()))
+        if self.n_cells == 0:
+            raise MeshError(f"{source}: the pieces hold no cells")
+        self._bounds = (lo, hi)
+        self.scalar_range = (smin, smax)
+
+    def bounds(self):
+        return self._bounds
+
+    def cell_type_counts(self) -> dict:
+        return dict(self._counts)
+
+
+def sample_pieces(pieces, field: str | None = None, transfer: TransferFunction | None = None, *,
+                  summary: PiecesSummary | None = None, scalar_range=None,
+                  repetitions: int = DEFAULT_REPETITIONS, members=None, subpixel: int = 1,
+                  sampler: str = DEFAULT_SAMPLER, seed: int = 0, particle_size=None,
+                  unit_distance=None, size=DEFAULT_SIZE, projection: str = "perspective",
+                  threads: int = 0, max_particles: int | None = None,
+                  sink=None) -> ParticleSet | dict:
+    """:func:`pbvr.sample` for a mesh given as pieces, read and sampled one piece at a time.
+
+    ``pieces()`` returns a fresh iterator over the pieces (each with its global cell ids, as
+    :func:`pbvr.io.read_pieces` gives them). The defaults come from the whole mesh (one pass,
+    or ``summary``), so the members hold the same particles as sampling the joined mesh, and
+    render the same image; only the order of the particles within a member differs.
+
+    Without ``sink`` the pieces' sets are joined into one; the memory guard
+    (``max_particles``) counts the whole set, so a run that would not fit stops at the piece
+    that passes the limit. With ``sink``, each piece's set is passed to ``sink(particles)``
+    as soon as it is sampled and dropped: the guard then counts one piece, and the return
+    value is the summed sampling stats.
+    """
+    summary = summary or PiecesSummary(pieces(), field)
+    field = field or summary.field
+    bounds = summary.bounds()
+    if scalar_range is None:
+        scalar_range = summary.scalar_range
+        if not scalar_range[1] > scalar_range[0]:
+            raise OptionError(f"{summary.source}: field {field!r} is constant "
+                              f"({scalar_range[0]:g}); give a range MIN:MAX to map it")
+    # The whole mesh's defaults, fixed for every piece.
+    sigma, dt, _ = defaults.parameters(bounds, particle_size, unit_distance, size, projection,
+                                       subpixel)
+    limit = defaults.max_particles() if max_particles is None else int(max_particles)
+    kept = 0
+    parts = []
+    stats: dict = {}
+    for piece in pieces():
+        if piece.n_cells == 0:
+            continue
+        part = sample(piece, field, transfer, scalar_range=scalar_range,
+                      repetitions=repetitions, members=members, subpixel=subpixel,
+                      sampler=sampler, seed=seed, particle_size=sigma, unit_distance=dt,
+                      size=size, projection=projection, threads=threads,
+                      max_particles=limit if sink is not None else limit - kept,
+                      warn_skipped=False)
+        for k, v in part.stats.items():
+            stats[k] = stats.get(k, 0) + v
+        part.options["bounds"] = (tuple(map(float, bounds[0])), tuple(map(float, bounds[1])))
+        if sink is not None:
+            sink(part)
+        else:
+            kept += len(part)
+            parts.append(part)
+    warn_invalid_cells(summary.source, stats)
+    if sink is not None:
+        return stats
+    held = parts[0].repetitions
+    # Member m of the whole: member m of every piece, in piece order.
+    arrays = {}
+    for name in ("positions", "scalars", "normal_codes"):
+        arrays[name] = np.concatenate([getattr(p, name)[p.member(m)] for m in range(held)
+                                       for p in parts])
+    sizes = np.array([[p.member_offsets[m + 1] - p.member_offsets[m] for p in parts]
+                      for m in range(held)]).sum(axis=1)
+    offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+    options = dict(parts[0].options)
+    options["pieces"] = summary.pieces
+    return ParticleSet(arrays["positions"], arrays["scalars"], arrays["normal_codes"], offsets,
+                       parts[0].sigma, tuple(scalar_range), stats, options,
+                       first_member=parts[0].first_member)

@@ -1,0 +1,263 @@
+"""The renderer the caller owns: a film that grows member by member.
+
+    renderer = pbvr.Renderer(tf, camera=camera, size=(512, 512))
+    renderer.add(coarse)            # members 0..1: an image at once
+    first = renderer.image()
+    renderer.add(rest)              # the other members: the image refines
+    final = renderer.image()        # the same bits as pbvr.render(all of them)
+
+It keeps the core's thread pool, binned records, per-thread scratch and the film (the exact
+integer sums of the members drawn; docs/CONVENTIONS.md item 4) between calls. A new camera,
+size, transfer function or shading drops the members drawn, nothing else; the background is
+applied when the image is read. Two renderers of the same view holding disjoint members merge
+exactly (:meth:`Renderer.merge`): the sums of independent members add up, while a member's
+pixel, the nearest particle over all cells, does not split over cells.
+
+The colour map is applied over the particles' scalar range (the one they were sampled with),
+and the sub-pixel level is theirs: both are fixed by the first particles added and must agree
+for the ones added after them.
+"""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+
+from . import _core
+from .camera import Camera
+from .defaults import DEFAULT_SIZE, PROJECTIONS, check_size
+from .errors import OptionError
+from .particles import ParticleSet
+from .transfer import TransferFunction
+
+_SHARED = threading.local()
+
+
+class Renderer:
+    """A persistent renderer: ``add`` members, read the ``image``, ``merge`` another
+    renderer's film.
+
+    ``camera`` defaults to the default view (``projection``) of the first particles' bounds;
+    ``estimate_noise`` keeps the squared sums that :meth:`noise_estimate` needs (a few percent
+    slower; sub-pixel level 1). ``threads``: 0 = all cores.
+    """
+
+    def __init__(self, transfer: TransferFunction | None = None, *, camera: Camera | None = None,
+                 size=DEFAULT_SIZE, background=(0.0, 0.0, 0.0), shading: bool = True,
+                 projection: str = "perspective", estimate_noise: bool = False,
+                 threads: int = 0):
+        if projection not in PROJECTIONS:
+            raise OptionError(f"unknown projection {projection!r}: use perspective or orthographic")
+        threads = int(threads)
+        if not 0 <= threads <= 4096:
+            raise OptionError(f"threads must be in 0..4096 (0: all cores), got {threads}")
+        self._transfer = transfer or TransferFunction()
+        self._camera = camera
+        self._size = check_size(size)
+        self.background = background
+        self._shading = bool(shading)
+        self._projection = projection
+        self._estimate_noise = bool(estimate_noise)
+        self._threads = threads
+        self._core = None
+        self._scalar_range = None
+        self._subpixel = 1
+        self._view_camera = None
+
+    @classmethod
+    def shared(cls, threads: int = 0) -> "Renderer":
+        """A renderer kept per thread and thread count (what :func:`pbvr.render` uses), so
+        that one-shot renders reuse its buffers and pool."""
+        cache = getattr(_SHARED, "renderers", None)
+        if cache is None:
+            cache = _SHARED.renderers = {}
+        r = cache.get(int(threads))
+        if r is None:
+            r = cache[int(threads)] = cls(threads=int(threads))
+        return r
+
+    def reset(self, transfer: TransferFunction, *, camera, size, background, shading: bool,
+              projection: str) -> None:
+        """Set every view setting at once and drop the members drawn."""
+        if projection not in PROJECTIONS:
+            raise OptionError(f"unknown projection {projection!r}: use perspective or orthographic")
+        self._size = check_size(size)
+        self._transfer = transfer
+        self._camera = camera
+        self._shading = bool(shading)
+        self._projection = projection
+        self.background = background
+        self._scalar_range = None
+        if self._core is not None:
+            self._core.clear()
+
+    # The view. Setting any of these drops the members drawn when it changes.
+
+    @property
+    def camera(self) -> Camera | None:
+        return self._camera if self._camera is not None else self._view_camera
+
+    @camera.setter
+    def camera(self, camera: Camera) -> None:
+        self._camera = camera
+        if self._core is not None:
+            self._view_camera = camera
+            self._core.set_camera(camera)
+
+    @property
+    def size(self) -> tuple:
+        return self._size
+
+    @size.setter
+    def size(self, size) -> None:
+        self._size = check_size(size)
+        if self._core is not None:
+            self._core.set_size(*self._size, self._subpixel)
+
+    @property
+    def transfer(self) -> TransferFunction:
+        return self._transfer
+
+    @transfer.setter
+    def transfer(self, transfer: TransferFunction) -> None:
+        self._transfer = transfer
+        if self._core is not None:
+            self._core.set_colours(transfer.colour_table, self._scalar_range)
+
+    @property
+    def shading(self) -> bool:
+        return self._shading
+
+    @shading.setter
+    def shading(self, on: bool) -> None:
+        self._shading = bool(on)
+        if self._core is not None:
+            self._core.set_shading(self._shading)
+
+    @property
+    def background(self) -> tuple:
+        return self._background
+
+    @background.setter
+    def background(self, rgb) -> None:
+        bg = tuple(float(c) for c in rgb)
+        if len(bg) != 3 or not all(np.isfinite(bg)):
+            raise OptionError(f"background must be three finite numbers, got {rgb!r}")
+        self._background = bg
+
+    @property
+    def estimate_noise(self) -> bool:
+        return self._estimate_noise
+
+    @estimate_noise.setter
+    def estimate_noise(self, on: bool) -> None:
+        self._estimate_noise = bool(on)
+        if self._core is not None:
+            self._core.set_noise_tracking(self._estimate_noise)
+
+    # The film.
+
+    @property
+    def members(self) -> int:
+        """The number of members drawn so far."""
+        return 0 if self._core is None else int(self._core.members)
+
+    @property
+    def member_ranges(self) -> list:
+        """The ensemble members held, as ``range`` objects."""
+        return [] if self._core is None else [range(a, b) for a, b in self._core.member_ranges]
+
+    def _prepare(self, scalar_range, subpixel: int, bounds) -> None:
+        """Make the core renderer for particles of ``scalar_range`` and ``subpixel``, or check
+        that they match the members drawn (an empty film adopts them)."""
+        scalar_range = tuple(map(float, scalar_range))
+        if self._core is not None and self._core.members and \
+                (scalar_range != self._scalar_range or subpixel != self._subpixel):
+            raise OptionError(
+                f"these particles were sampled with scalar range {scalar_range} and sub-pixel "
+                f"level {subpixel}, the members drawn so far with {self._scalar_range} and "
+                f"{self._subpixel}; clear() the renderer first")
+        camera = self._camera
+        if camera is None:
+            # The default view of the particles' bounds, fixed while members are held.
+            camera = self._view_camera
+            empty = self._core is None or not self._core.members
+            if bounds is not None and (camera is None or empty):
+                camera = Camera.default(bounds, self._projection)
+            if camera is None:
+                raise OptionError("the particles record no bounds for a default view; "
+                                  "give the renderer a camera")
+        self._view_camera = camera
+        if self._core is None:
+            self._core = _core.Renderer(
+                camera=camera, width=self._size[0], height=self._size[1], subpixel=subpixel,
+                colour_table=self._transfer.colour_table, scalar_range=scalar_range,
+                shading=self._shading, track_noise=self._estimate_noise, threads=self._threads)
+        else:
+            self._core.set_camera(camera)
+            self._core.set_size(self._size[0], self._size[1], subpixel)
+            self._core.set_colours(self._transfer.colour_table, scalar_range)
+            self._core.set_shading(self._shading)
+            self._core.set_noise_tracking(self._estimate_noise)
+        self._scalar_range, self._subpixel = scalar_range, subpixel
+
+    def add(self, particles: ParticleSet, members=None) -> "Renderer":
+        """Draw members of ``particles`` into the film: ``members`` is a range of ensemble
+        indices within ``particles.members`` (default: all of them). Members the film already
+        holds are refused (counted twice they would bias the image)."""
+        held = particles.members
+        if members is None:
+            members = held
+        if not isinstance(members, range) or members.step != 1:
+            raise OptionError(f"members must be a range with step 1, got {members!r}")
+        if len(members) == 0:
+            return self
+        if members.start < held.start or members.stop > held.stop:
+            raise OptionError(f"members {members.start}..{members.stop - 1} are not in this "
+                              f"set, which holds {held.start}..{held.stop - 1}")
+        self._prepare(particles.scalar_range, int(particles.options.get("subpixel", 1)),
+                      particles.options.get("bounds"))
+        self._core.add(positions=particles.positions, scalars=particles.scalars,
+                       normals=particles.normal_codes, member_offsets=particles.member_offsets,
+                       sigma=float(particles.sigma), first_member=int(particles.first_member),
+                       start=members.start - held.start, end=members.stop - held.start)
+        return self
+
+    def merge(self, other: "Renderer") -> "Renderer":
+        """Add the film of ``other`` (same view, size and colour map; other members): exact,
+        in any order."""
+        if not isinstance(other, Renderer):
+            raise OptionError(f"can merge a pbvr.Renderer, not {type(other).__name__}")
+        if other is self:
+            raise OptionError("a renderer cannot merge its own film (its members would count twice)")
+        if other._core is None or not other.members:
+            return self
+        if self._camera is None and not self.members:
+            self._view_camera = other.camera
+        self._prepare(other._scalar_range, other._subpixel, None)
+        self._core.merge(other._core)
+        return self
+
+    def clear(self) -> None:
+        """Drop the members drawn (buffers and pool stay)."""
+        if self._core is not None:
+            self._core.clear()
+
+    def image(self) -> np.ndarray:
+        """The mean over the members drawn: a (height, width, 3) float32 array in [0, 1], row 0
+        at the top; the background where no member has a particle (all of it, before any
+        member)."""
+        if self._core is None:
+            w, h = self._size
+            return np.broadcast_to(np.asarray(self._background, np.float32), (h, w, 3)).copy()
+        return self._core.image(self._background)
+
+    def noise_estimate(self) -> float | None:
+        """The estimated standard error of :meth:`image` against the image of infinitely many
+        members: the root mean square over covered pixels of the per-pixel standard error of
+        the ensemble mean (channels averaged), from the members drawn (docs/CONVENTIONS.md
+        item 15). None before two members, or without ``estimate_noise``."""
+        if self._core is None:
+            return None
+        return self._core.noise_estimate(self._background)
