@@ -67,16 +67,22 @@ class Camera:
             raise OptionError(f"{path}: no such camera file") from None
         except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
             raise OptionError(f"{path}: not a JSON camera file ({e})") from None
+        return cls.from_dict(data, str(path))
+
+    @classmethod
+    def from_dict(cls, data, source: str = "camera") -> "Camera":
+        """A camera from its VTK-style fields (as :meth:`from_json` reads them); ``source``
+        names it in errors. Unknown keys are errors."""
         if not isinstance(data, dict):
-            raise OptionError(f"{path}: a camera file holds a JSON object")
+            raise OptionError(f"{source}: a camera is a JSON object")
         allowed = {"position", "focal_point", "view_up", "view_angle", "parallel_scale",
                    "parallel_projection"}
         unknown = sorted(set(data) - allowed)
         if unknown:
-            raise OptionError(f"{path}: unknown camera keys {unknown}; allowed: {sorted(allowed)}")
+            raise OptionError(f"{source}: unknown camera keys {unknown}; allowed: {sorted(allowed)}")
         for key in ("position", "focal_point"):
             if key not in data:
-                raise OptionError(f"{path}: camera needs {key!r}")
+                raise OptionError(f"{source}: camera needs {key!r}")
         try:
             vec = {k: tuple(float(v) for v in data[k]) for k in ("position", "focal_point", "view_up")
                    if k in data}
@@ -86,11 +92,11 @@ class Camera:
                       float(data.get("view_angle", 30.0)), float(data.get("parallel_scale", 1.0)),
                       bool(data.get("parallel_projection", False)))
         except (TypeError, ValueError) as e:
-            raise OptionError(f"{path}: bad camera values ({e})") from None
+            raise OptionError(f"{source}: bad camera values ({e})") from None
         try:
             cam.orbit()  # validates
         except OptionError as e:
-            raise OptionError(f"{path}: {e}") from None
+            raise OptionError(f"{source}: {e}") from None
         return cam
 
     def to_json(self) -> str:

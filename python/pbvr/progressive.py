@@ -58,6 +58,10 @@ class Frame:
     render_seconds: float
     #: The particles drawn so far.
     particles: int
+    #: The options the particles were sampled with (field, range, sizes, seed; as
+    #: ``ParticleSet.options``) and the sampling stats summed over the batches.
+    options: dict
+    sampling_stats: dict
 
 
 def doubling_schedule(repetitions: int) -> list:
@@ -142,6 +146,7 @@ def _run(source, is_set, field, transfer, cap, counts, target_noise, renderer, t
     t_sample = t_render = 0.0
     n_particles = 0
     fixed = dict(sampling)
+    stats = {} if not is_set else dict(source.stats)
 
     def draw_members(a: int, b: int):
         """Particles of members a..b-1: a slice of the set, or sampled."""
@@ -182,10 +187,13 @@ def _run(source, is_set, field, transfer, cap, counts, target_noise, renderer, t
             t_render += time.perf_counter() - t0
             n_particles += int(part.member_offsets[members.stop - part.first_member]
                                - part.member_offsets[members.start - part.first_member])
+            if not is_set:
+                for k, v in part.stats.items():
+                    stats[k] = stats.get(k, 0) + v
             done = end
             estimate = renderer.noise_estimate()
             yield Frame(image, done, estimate, time.perf_counter() - start, t_sample, t_render,
-                        n_particles)
+                        n_particles, dict(part.options), dict(stats))
             if done >= cap:
                 return
             if counts is not None:

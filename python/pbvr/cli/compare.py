@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from .. import metrics
 from ..errors import OptionError
-from . import options
+from ..transfer import parse_rgb
+
 
 
 def add_parser(sub) -> None:
@@ -21,7 +22,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    background = options.background(args)
+    background = parse_rgb(args.background)
     a = metrics.load_image(args.first)
     b = metrics.load_image(args.second)
     if a.shape != b.shape:

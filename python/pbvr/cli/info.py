@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import api
+from ..particles import ParticleSet
 from . import options
 
 
@@ -44,7 +45,8 @@ def _particle_file(path) -> int:
 def run(args) -> int:
     if args.input and str(args.input).lower().endswith(".pbvr"):
         return _particle_file(args.input)
-    mesh = options.load_mesh(args)
+    scene = options.scene(args)
+    mesh = scene.load_mesh()
     lines = [f"{mesh.source}"]
     lines.append(f"  cells: {mesh.n_cells:,}  (" + ", ".join(
         f"{name} {n:,}" for name, n in mesh.cell_type_counts().items()) + ")")
@@ -53,7 +55,7 @@ def run(args) -> int:
         lines.append("  not read (cell types pbvr does not render): " + ", ".join(
             f"{name} {n:,}" for name, n in skipped.items()))
     if mesh.n_cells:
-        bad = api.invalid_cells(mesh, options.threads(args))
+        bad = api.invalid_cells(mesh, scene.threads)
         lines.append(f"  invalid cells (skipped when rendering): {bad['degenerate']:,} degenerate, "
                      f"{bad['inverted']:,} inverted")
     lines.append(f"  points: {mesh.n_points:,}")
@@ -77,11 +79,12 @@ def run(args) -> int:
             what = "" if comps == 1 else f" {comps} components, magnitude"
             bad = values.size - finite.size
             lines.append(f"    {name} ({kind}{what}): {rng}" + (f", {bad} NaN/Inf" if bad else ""))
-    tf = options.transfer(args)
-    kw = options.sampling_kwargs(args)
-    estimate = api.estimate_particles(mesh, args.field, tf, **kw)
-    field = args.field or api.default_field(mesh)
-    lines.append(f"  particles (estimate, field {field}, {kw['repetitions']} members): "
-                 f"{estimate:,.0f}  ({estimate * api.ParticleSet.BYTES_PER_PARTICLE / 1e6:,.1f} MB)")
+    kw = scene.sampling_kwargs()
+    for k in ("sampler", "seed"):
+        kw.pop(k)
+    estimate = api.estimate_particles(mesh, scene.field, scene.transfer, **kw)
+    field = scene.field or api.default_field(mesh)
+    lines.append(f"  particles (estimate, field {field}, {scene.members} members): "
+                 f"{estimate:,.0f}  ({estimate * ParticleSet.BYTES_PER_PARTICLE / 1e6:,.1f} MB)")
     print("\n".join(lines))
     return 0

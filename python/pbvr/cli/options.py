@@ -1,22 +1,16 @@
-"""Options shared by the subcommands, and how they become API objects.
+"""Options shared by the subcommands; they become one :class:`pbvr.scene.Scene`.
 
-Every default here is the API's default (pbvr.api), so the CLI and Python agree.
+Every default here is the API's default (pbvr.defaults), so the CLI and Python agree.
 """
 
 from __future__ import annotations
 
 import argparse
-import os
 import sys
-from pathlib import Path
 
-from .. import api, pipeline
-from ..camera import Camera
-from ..errors import OptionError
-from ..transfer import (DEFAULT_COLORMAP, DEFAULT_OPACITY, TransferFunction, parse_range,
-                        parse_rgb, parse_size)
-
-THREADS_ENV = "PBVR_NUM_THREADS"
+from .. import defaults
+from ..scene import THREADS_ENV, Scene
+from ..transfer import DEFAULT_COLORMAP, DEFAULT_OPACITY
 
 
 def add_input(p: argparse.ArgumentParser) -> None:
@@ -56,12 +50,12 @@ def add_transfer(p: argparse.ArgumentParser) -> None:
 def add_sampling(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("particles")
     g.add_argument("--repetitions", type=int, metavar="L_R",
-                   help=f"ensemble members averaged (default {api.DEFAULT_REPETITIONS}; 1 with "
+                   help=f"ensemble members averaged (default {defaults.DEFAULT_REPETITIONS}; 1 with "
                         f"--subpixel)")
     g.add_argument("--subpixel", type=int, default=1, metavar="L_S",
                    help="the paper's sub-pixel average: particles of size sigma/L_S rendered "
                         "into an L_S times larger buffer (1..32; default 1: off)")
-    g.add_argument("--sampler", choices=api.SAMPLERS, default=api.DEFAULT_SAMPLER,
+    g.add_argument("--sampler", choices=defaults.SAMPLERS, default=defaults.DEFAULT_SAMPLER,
                    help="poisson: exact (default); metropolis: the paper's chain (biased); "
                         "uniform: the paper's comparison")
     g.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
@@ -99,60 +93,13 @@ def say(args, text: str) -> None:
         print(f"pbvr: {text}", file=sys.stderr, flush=True)
 
 
-def threads(args) -> int:
-    n = args.threads
-    if n is None:
-        env = os.environ.get(THREADS_ENV, "")
-        try:
-            n = int(env) if env else 0
-        except ValueError:
-            raise OptionError(f"{THREADS_ENV}={env!r} is not a number of threads") from None
-    if n < 0 or n > 4096:
-        raise OptionError(f"--threads must be in 0..4096 (0: all cores), got {n}")
-    return n
+def scene(args) -> Scene:
+    """The one scene description of the command's arguments (pbvr.scene)."""
+    return Scene.from_args(args)
 
 
-def load_mesh(args):
-    from .. import io
-
-    if args.input is None:
-        if args.q:
-            raise OptionError("--q needs an INPUT grid")
-        return api.sample_mesh(tetrahedra=args.tetrahedra)
-    return io.read(Path(args.input), q=args.q, tetrahedra=args.tetrahedra,
-                   time_step=getattr(args, "time_step", None))
-
-
-def pieces(args):
-    """For a multi-piece INPUT (.pvtu, directory, glob): a function returning a fresh iterator
-    over its pieces; else None."""
-    from .. import io
-
-    if args.input is None or not io.is_multi_piece(Path(args.input)):
-        return None
-    if args.q or args.tetrahedra or getattr(args, "time_step", None) is not None:
-        raise OptionError(f"{args.input}: --q, --tetrahedra and --time-step do not apply to "
-                          f"a mesh in pieces")
-    return lambda: io.read_pieces(Path(args.input))
-
-
-def load_input(args):
-    """``(mesh, pieces)``: the mesh read whole, or for a mesh in pieces a summary pass over
-    them (``pieces`` then returns a fresh iterator over the pieces, else it is None)."""
-    from ..errors import MeshError
-
-    pieces_of = pieces(args)
-    if pieces_of is None:
-        mesh = load_mesh(args)
-    else:
-        mesh = pipeline.PiecesSummary(pieces_of(), args.field, source=str(args.input))
-    if mesh.n_cells == 0:
-        raise MeshError(f"{mesh.source}: the mesh has no cells")
-    return mesh, pieces_of
-
-
-def sample_input(args, mesh, pieces_of, tf, kw):
-    """Sample ``mesh`` (or its pieces, one at a time) with the CLI's options, printing what it
+def sample_input(args, scene: Scene, mesh, pieces_of):
+    """Sample ``mesh`` (or its pieces, one at a time) as ``scene`` says, printing what it
     does; ``(particles, seconds)``."""
     import time
 
@@ -160,49 +107,12 @@ def sample_input(args, mesh, pieces_of, tf, kw):
     in_pieces = f" in {mesh.pieces} pieces" if pieces_of is not None else ""
     say(args, f"{mesh.source}: {mesh.n_cells:,} cells ({counts}), {mesh.n_points:,} "
               f"points{in_pieces}")
-    say(args, f"sampling {kw['repetitions']} member(s) with {args.sampler} ...")
+    say(args, f"sampling {scene.members} member(s) with {scene.sampler} ...")
     t0 = time.perf_counter()
-    if pieces_of is None:
-        particles = api.sample(mesh, args.field, tf, sampler=args.sampler, seed=args.seed, **kw)
-    else:
-        particles = pipeline.sample_pieces(pieces_of, args.field, tf, summary=mesh,
-                                      sampler=args.sampler, seed=args.seed, **kw)
+    particles = scene.sample(mesh, pieces_of)
     seconds = time.perf_counter() - t0
     rate = len(particles) / seconds / 1e6 if seconds > 0 else 0.0
     say(args, f"sampled {len(particles):,} particles ({particles.nbytes / 1e6:,.1f} MB, field "
               f"{particles.options['field']} in [{particles.scalar_range[0]:.6g}, "
               f"{particles.scalar_range[1]:.6g}]) in {seconds:.3f} s ({rate:.1f} M/s)")
     return particles, seconds
-
-
-def transfer(args) -> TransferFunction:
-    return TransferFunction(args.colormap or DEFAULT_COLORMAP, args.opacity)
-
-
-def size(args):
-    return parse_size(args.size)
-
-
-def repetitions(args) -> int:
-    if args.repetitions is not None:
-        return args.repetitions
-    return 1 if args.subpixel > 1 else api.DEFAULT_REPETITIONS
-
-
-def sampling_kwargs(args) -> dict:
-    return dict(scalar_range=parse_range(args.scalar_range) if args.scalar_range else None,
-                repetitions=repetitions(args), subpixel=args.subpixel,
-                particle_size=args.particle_size, unit_distance=args.opacity_unit_distance,
-                size=size(args), projection=args.projection, threads=threads(args))
-
-
-def camera(args, mesh) -> Camera:
-    if args.camera:
-        cam = Camera.from_json(args.camera)
-    else:
-        cam = Camera.default(mesh, args.projection)
-    return cam.orbit(args.azimuth, args.elevation, args.zoom)
-
-
-def background(args):
-    return parse_rgb(args.background)

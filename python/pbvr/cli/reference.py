@@ -7,7 +7,7 @@ import json
 import time
 from pathlib import Path
 
-from .. import api
+from ..output import save_image
 from ..errors import MeshError, OptionError
 from ..reference import DEFAULT_SUPERSAMPLE, MAX_SUPERSAMPLE, reference
 from . import options
@@ -57,27 +57,22 @@ def run(args) -> int:
         raise OptionError(f"--supersample must be in 1..{MAX_SUPERSAMPLE}, got {args.supersample}")
     if args.step is not None and not args.step > 0:
         raise OptionError(f"--step must be a positive length, got {args.step:g}")
-    size = options.size(args)
-    background = options.background(args)
-    tf = options.transfer(args)
-    kw = options.sampling_kwargs(args)
-    mesh = options.load_mesh(args)
+    scene = options.scene(args)
+    mesh = scene.load_mesh()
     if mesh.n_cells == 0:
         raise MeshError(f"{mesh.source}: the mesh has no cells")
-    camera = options.camera(args, mesh)
+    size = scene.size
     options.say(args, f"{mesh.source}: {mesh.n_cells:,} cells, {mesh.n_points:,} points; integrating "
                f"{size[0]}x{size[1]} pixels with {args.supersample}x{args.supersample} lines each")
     t0 = time.perf_counter()
-    image, stats = reference(mesh, args.field, tf, camera=camera, size=size,
-                             background=background, shading=not args.no_shading,
-                             scalar_range=kw["scalar_range"], particle_size=kw["particle_size"],
-                             unit_distance=kw["unit_distance"], projection=kw["projection"],
-                             supersample=args.supersample, step=args.step,
-                             threads=kw["threads"], return_stats=True)
+    image, stats = reference(mesh, scene.field, scene.transfer, **scene.view_kwargs(mesh),
+                             scalar_range=scene.scalar_range, particle_size=scene.particle_size,
+                             unit_distance=scene.unit_distance, projection=scene.projection,
+                             supersample=args.supersample, step=args.step, return_stats=True)
     seconds = time.perf_counter() - t0
     options.say(args, f"integrated in {seconds:.3f} s (step {stats['step']:.6g}, "
                f"{stats['samples']:,} samples)")
-    api.save_image(out, image, force=args.force)
+    save_image(out, image, force=args.force)
     options.say(args, f"wrote {out}")
     if args.stats:
         record = {"input": mesh.source, "width": size[0], "height": size[1], "seconds": seconds,

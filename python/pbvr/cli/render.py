@@ -13,10 +13,19 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+import warnings
+
 from .. import api, particle_file
-from ..errors import OptionError
-from ..transfer import DEFAULT_COLORMAP, TransferFunction, parse_range
+from ..defaults import DEFAULT_SAMPLER
+from ..errors import OptionError, PbvrWarning
+from ..output import save_image
+from ..particles import ParticleSet
+from ..progressive import progressive
+from ..transfer import DEFAULT_COLORMAP, TransferFunction
 from . import options
+
+#: The repetition cap of --target-noise when --repetitions is not given.
+TARGET_NOISE_CAP = 1024
 
 #: Options that apply when sampling, refused for a .pbvr INPUT (its particles are made).
 SAMPLING_ONLY = (("field", "--field"), ("opacity", "--opacity"),
@@ -24,9 +33,9 @@ SAMPLING_ONLY = (("field", "--field"), ("opacity", "--opacity"),
                  ("repetitions", "--repetitions"), ("subpixel", "--subpixel"),
                  ("sampler", "--sampler"), ("seed", "--seed"),
                  ("particle_size", "--particle-size"), ("q", "--q"),
-                 ("tetrahedra", "--tetrahedra"))
+                 ("tetrahedra", "--tetrahedra"), ("target_noise", "--target-noise"))
 #: Their defaults where the parser's default is None (to tell a given value from none).
-_SAMPLING_DEFAULTS = {"sampler": api.DEFAULT_SAMPLER, "seed": 0, "subpixel": 1}
+_SAMPLING_DEFAULTS = {"sampler": DEFAULT_SAMPLER, "seed": 0, "subpixel": 1}
 
 
 def add_parser(sub) -> None:
@@ -50,6 +59,12 @@ def add_parser(sub) -> None:
     options.add_sampling(p)
     p.set_defaults(**{dest: None for dest in _SAMPLING_DEFAULTS})
     options.add_view(p)
+    p.add_argument("--target-noise", type=float, metavar="E",
+                   help="add members until the estimated standard error of the image (root "
+                        "mean square over covered pixels of the per-pixel standard error of "
+                        "the ensemble mean) is at most E; --repetitions caps them (default "
+                        f"cap {TARGET_NOISE_CAP}); --stats reports repetitions and "
+                        "noise_estimate")
     p.add_argument("--stats", metavar="FILE.json",
                    help="write cells, particles, particle_bytes, sampling_seconds, "
                         "render_seconds and peak_rss_bytes as JSON")
@@ -69,6 +84,9 @@ def run(args) -> int:
     if args.stats and Path(args.stats).suffix.lower() != ".json":
         raise OptionError(f"{args.stats}: --stats must name a .json file")
     if args.export_ply:
+        if args.target_noise is not None:
+            raise OptionError("--export-ply writes a fixed particle set; with --target-noise "
+                              "the members are chosen as it goes: give --repetitions instead")
         particle_file.check_output(args.export_ply, particle_file.PLY_SUFFIX, force=args.force)
     if args.input is not None and particle_file.is_particle_file(args.input):
         if given:
@@ -76,21 +94,27 @@ def run(args) -> int:
                               f"{'ies' if len(given) == 1 else 'y'} when sampling; a .pbvr "
                               f"file carries its particles (sample again with pbvr sample)")
         return _render_particle_file(args, out)
-    # Check the cheap options before the expensive work.
-    size = options.size(args)
-    background = options.background(args)
-    tf = options.transfer(args)
-    kw = options.sampling_kwargs(args)
-    mesh, pieces = options.load_input(args)
-    camera = options.camera(args, mesh)
-    particles, t_sample = options.sample_input(args, mesh, pieces, tf, kw)
-    t0 = time.perf_counter()
-    image = api.render(particles, tf, camera=camera, size=size, background=background,
-                       shading=not args.no_shading, threads=kw["threads"])
-    t_render = time.perf_counter() - t0
-    options.say(args, f"rendered {size[0]}x{size[1]} in {t_render:.3f} s "
+    # Check the cheap options (one scene description of them all) before the expensive work.
+    scene = options.scene(args)
+    if scene.target_noise is not None and args.repetitions is None:
+        # The cap of a noise target: the largest default rather than the usual 64.
+        scene = scene.replace(repetitions=TARGET_NOISE_CAP)
+    mesh, pieces = scene.load()
+    view = scene.view_kwargs(mesh)
+    noise = None
+    if scene.target_noise is not None:
+        if pieces is not None:
+            raise OptionError(f"{args.input}: --target-noise samples member by member; it takes a "
+                              f"mesh read whole, not one in pieces")
+        particles, t_sample, t_render, image, noise = _render_to_noise(args, scene, mesh, view)
+    else:
+        particles, t_sample = options.sample_input(args, scene, mesh, pieces)
+        t0 = time.perf_counter()
+        image = api.render(particles, scene.transfer, **view)
+        t_render = time.perf_counter() - t0
+    options.say(args, f"rendered {scene.size[0]}x{scene.size[1]} in {t_render:.3f} s "
                f"({len(particles) / max(t_render, 1e-9) / 1e6:.1f} M particles/s)")
-    api.save_image(out, image, force=args.force)
+    save_image(out, image, force=args.force)
     options.say(args, f"wrote {out}")
     _export_ply(args, particles)
     if args.stats:
@@ -102,24 +126,72 @@ def run(args) -> int:
             "particle_bytes": particles.nbytes,
             "bytes_per_particle": particles.BYTES_PER_PARTICLE,
             "repetitions": particles.repetitions,
-            "subpixel": args.subpixel,
-            "sampler": args.sampler,
+            "subpixel": scene.subpixel,
+            "sampler": scene.sampler,
             "particle_size": particles.options["particle_size"],
             "unit_distance": particles.options["unit_distance"],
             "scalar_range": list(particles.scalar_range),
-            "width": size[0],
-            "height": size[1],
+            "width": scene.size[0],
+            "height": scene.size[1],
             "sampling_seconds": t_sample,
             "render_seconds": t_render,
             "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
             "skipped_cells": {k: particles.stats[k] for k in
                               ("degenerate_cells", "inverted_cells")},
         }
-        try:
-            Path(args.stats).write_text(json.dumps(stats, indent=2) + "\n")
-        except OSError as e:
-            raise OptionError(f"{args.stats}: cannot write ({e.strerror or e})") from None
+        if scene.target_noise is not None:
+            stats.update(target_noise=scene.target_noise, noise_estimate=noise,
+                         repetitions_cap=scene.members)
+        _write_stats(args.stats, stats)
     return 0
+
+
+def _render_to_noise(args, scene, mesh, view):
+    """Members added batch by batch until the noise estimate reaches --target-noise (capped
+    at --repetitions): ``(summary of the particles drawn, sampling s, render s, image,
+    estimate)``."""
+    options.say(args, f"{mesh.source}: {mesh.n_cells:,} cells, {mesh.n_points:,} points; "
+               f"adding members until the noise estimate is at most {scene.target_noise:g} "
+               f"(at most {scene.members})")
+    kw = scene.sampling_kwargs()
+    for k in ("repetitions", "size", "projection", "threads"):
+        kw.pop(k)
+    last = None
+    for last in progressive(mesh, scene.field, scene.transfer, repetitions=scene.members,
+                            target_noise=scene.target_noise, projection=scene.projection,
+                            **view, **kw):
+        estimate = "-" if last.noise_estimate is None else f"{last.noise_estimate:.5f}"
+        options.say(args, f"  {last.members} member(s), {last.particles:,} particles: noise "
+                   f"estimate {estimate} ({last.seconds:.2f} s)")
+    if last.noise_estimate is None or last.noise_estimate > scene.target_noise:
+        warnings.warn(f"the noise target {scene.target_noise:g} was not reached with "
+                      f"{last.members} members (estimate {last.noise_estimate}); raise "
+                      f"--repetitions", PbvrWarning, stacklevel=2)
+    drawn = _Drawn(last)
+    return drawn, last.sampling_seconds, last.render_seconds, last.image, last.noise_estimate
+
+
+class _Drawn:
+    """What the stats report of the particles a progressive run drew (it keeps none)."""
+    BYTES_PER_PARTICLE = ParticleSet.BYTES_PER_PARTICLE
+
+    def __init__(self, frame):
+        self._n = frame.particles
+        self.repetitions = frame.members
+        self.options = frame.options
+        self.scalar_range = frame.options["scalar_range"]
+        self.stats = frame.sampling_stats
+        self.nbytes = self._n * self.BYTES_PER_PARTICLE
+
+    def __len__(self) -> int:
+        return self._n
+
+
+def _write_stats(path, stats: dict) -> None:
+    try:
+        Path(path).write_text(json.dumps(stats, indent=2) + "\n")
+    except OSError as e:
+        raise OptionError(f"{path}: cannot write ({e.strerror or e})") from None
 
 
 def _export_ply(args, particles) -> None:
@@ -141,36 +213,32 @@ def _colours(args, particles) -> TransferFunction:
 
 
 def _render_particle_file(args, out: Path) -> int:
-    size = options.size(args)
-    background = options.background(args)
-    threads = options.threads(args)
-    scalar_range = parse_range(args.scalar_range) if args.scalar_range else None
+    scene = options.scene(args)
     t0 = time.perf_counter()
     particles = particle_file.load_particles(args.input)
     t_load = time.perf_counter() - t0
     tf = _colours(args, particles)
-    if "bounds" not in particles.options and not args.camera:
+    if "bounds" not in particles.options and scene.camera is None:
         raise OptionError(f"{args.input}: the file records no bounds; give --camera")
-    camera = options.camera(args, particles.options.get("bounds"))
+    view = scene.view_kwargs(particles.options.get("bounds"))
     o = particles.options
     options.say(args, f"{args.input}: {len(particles):,} particles ({particles.nbytes / 1e6:,.1f} MB), "
                f"{particles.repetitions} member(s), field {o.get('field')} in "
                f"[{particles.scalar_range[0]:.6g}, {particles.scalar_range[1]:.6g}], sampled "
                f"with {o.get('sampler', '?')} (seed {o.get('seed', '?')}); read in "
                f"{t_load:.3f} s")
-    shown = particles if scalar_range is None else \
-        replace(particles, scalar_range=scalar_range)  # colours only: the density is fixed
+    shown = particles if scene.scalar_range is None else \
+        replace(particles, scalar_range=scene.scalar_range)  # colours only: the density is fixed
     t0 = time.perf_counter()
-    image = api.render(shown, tf, camera=camera, size=size, background=background,
-                       shading=not args.no_shading, threads=threads)
+    image = api.render(shown, tf, **view)
     t_render = time.perf_counter() - t0
-    options.say(args, f"rendered {size[0]}x{size[1]} in {t_render:.3f} s "
+    options.say(args, f"rendered {scene.size[0]}x{scene.size[1]} in {t_render:.3f} s "
                f"({len(particles) / max(t_render, 1e-9) / 1e6:.1f} M particles/s)")
-    api.save_image(out, image, force=args.force)
+    save_image(out, image, force=args.force)
     options.say(args, f"wrote {out}")
     _export_ply(args, particles)
     if args.stats:
-        stats = {
+        _write_stats(args.stats, {
             "input": str(args.input),
             "cells": particles.stats.get("cells"),
             "particles": len(particles),
@@ -182,14 +250,10 @@ def _render_particle_file(args, out: Path) -> int:
             "particle_size": o.get("particle_size", particles.sigma),
             "unit_distance": o.get("unit_distance"),
             "scalar_range": list(shown.scalar_range),
-            "width": size[0],
-            "height": size[1],
+            "width": scene.size[0],
+            "height": scene.size[1],
             "load_seconds": t_load,
             "render_seconds": t_render,
             "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
-        }
-        try:
-            Path(args.stats).write_text(json.dumps(stats, indent=2) + "\n")
-        except OSError as e:
-            raise OptionError(f"{args.stats}: cannot write ({e.strerror or e})") from None
+        })
     return 0

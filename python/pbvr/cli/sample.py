@@ -8,7 +8,6 @@ size, and gives the image ``pbvr render INPUT`` gives with the same options.
 from __future__ import annotations
 
 from .. import particle_file
-from ..transfer import DEFAULT_COLORMAP
 from . import options
 
 
@@ -42,13 +41,12 @@ def run(args) -> int:
     if args.export_ply:
         ply = particle_file.check_output(args.export_ply, particle_file.PLY_SUFFIX,
                                          force=args.force)
-    tf = options.transfer(args)
-    kw = options.sampling_kwargs(args)
-    mesh, pieces = options.load_input(args)
-    particles, _ = options.sample_input(args, mesh, pieces, tf, kw)
-    particles.options["opacity"] = args.opacity if args.opacity is not None else \
-        [list(p) for p in tf.opacity_points]
-    particles.options["colormap"] = args.colormap or DEFAULT_COLORMAP
+    scene = options.scene(args)
+    mesh, pieces = scene.load()
+    particles, _ = options.sample_input(args, scene, mesh, pieces)
+    particles.options["opacity"] = scene.opacity if scene.opacity is not None else \
+        [list(p) for p in scene.transfer.opacity_points]
+    particles.options["colormap"] = scene.colormap
     particle_file.save_particles(out, particles, force=args.force)
     options.say(args, f"wrote {out}")
     if ply is not None:

@@ -1,0 +1,277 @@
+"""The scene: one description of what to render, built once and consumed by everything.
+
+A :class:`Scene` holds the input (a path, or the built-in sample), the field and the transfer
+function, the sampling options and the view. The command line builds one from its arguments
+(:meth:`Scene.from_args`), a program or a saved state from a dict or JSON
+(:meth:`Scene.from_dict`, :meth:`Scene.from_json`; unknown keys are errors), and the CLI, the
+benchmarks and later the viewer and the ranks of a distributed run take what they need from
+it: the transfer function, the mesh, the camera, the sampling and view arguments of the API.
+
+Every default is the API's (:mod:`pbvr.defaults`): a scene with nothing set renders what
+``pbvr render`` with no options renders.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, fields, replace
+from dataclasses import field as dataclass_field
+from pathlib import Path
+
+from .camera import Camera
+from .defaults import (DEFAULT_REPETITIONS, DEFAULT_SAMPLER, DEFAULT_SIZE, MAX_REPETITIONS,
+                       MAX_SUBPIXEL, PROJECTIONS, SAMPLERS, check_range, check_size)
+from .errors import OptionError
+from .transfer import DEFAULT_COLORMAP, TransferFunction
+
+#: The version of the JSON form (``"pbvr_scene"`` key).
+SCENE_VERSION = 1
+
+
+@dataclass(frozen=True)
+class Scene:
+    # The input: a mesh file, a directory/glob/.pvtu of pieces, or None (built-in sample).
+    input: str | None = None
+    q: str | None = None
+    time_step: int | None = None
+    tetrahedra: bool = False
+    # The transfer function.
+    field: str | None = None
+    colormap: str = DEFAULT_COLORMAP
+    opacity: str | None = None
+    scalar_range: tuple | None = None
+    unit_distance: float | None = None
+    # The particles.
+    repetitions: int | None = None
+    subpixel: int = 1
+    sampler: str = DEFAULT_SAMPLER
+    seed: int = 0
+    particle_size: float | None = None
+    # The view.
+    size: tuple = DEFAULT_SIZE
+    projection: str = "perspective"
+    camera: Camera | None = None
+    azimuth: float = 0.0
+    elevation: float = 0.0
+    zoom: float = 1.0
+    background: tuple = (0.0, 0.0, 0.0)
+    shading: bool = True
+    # How to run.
+    threads: int = 0
+    target_noise: float | None = None
+    _transfer: TransferFunction | None = dataclass_field(default=None, init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        set_(self, "size", check_size(self.size))
+        if self.projection not in PROJECTIONS:
+            raise OptionError(f"unknown projection {self.projection!r}: use perspective or orthographic")
+        if self.sampler not in SAMPLERS:
+            raise OptionError(f"unknown sampler {self.sampler!r}: use one of {', '.join(SAMPLERS)}")
+        if not 1 <= int(self.subpixel) <= MAX_SUBPIXEL:
+            raise OptionError(f"sub-pixel level must be in 1..{MAX_SUBPIXEL}, got {self.subpixel}")
+        if self.repetitions is not None and not 1 <= int(self.repetitions) <= MAX_REPETITIONS:
+            raise OptionError(f"repetition level must be in 1..{MAX_REPETITIONS}, got {self.repetitions}")
+        if not 0 <= int(self.threads) <= 4096:
+            raise OptionError(f"threads must be in 0..4096 (0: all cores), got {self.threads}")
+        if self.scalar_range is not None:
+            set_(self, "scalar_range", check_range(self.scalar_range))
+        bg = tuple(float(c) for c in self.background)
+        if len(bg) != 3 or not all(math.isfinite(c) and 0.0 <= c <= 1.0 for c in bg):
+            raise OptionError(f"background must be three numbers in [0, 1], got {self.background!r}")
+        set_(self, "background", bg)
+        for name in ("azimuth", "elevation", "zoom"):
+            if not math.isfinite(float(getattr(self, name))):
+                raise OptionError(f"{name} must be finite, got {getattr(self, name)!r}")
+        if not self.zoom > 0:
+            raise OptionError(f"zoom must be positive, got {self.zoom:g}")
+        for name in ("unit_distance", "particle_size", "target_noise"):
+            v = getattr(self, name)
+            if v is not None and not (float(v) > 0 and math.isfinite(float(v))):
+                raise OptionError(f"{name.replace('_', ' ')} must be positive, got {float(v):g}")
+        if self.target_noise is not None and self.subpixel != 1:
+            raise OptionError("a noise target needs ensemble averaging (sub-pixel level 1)")
+        if self.camera is not None and not isinstance(self.camera, Camera):
+            set_(self, "camera", Camera.from_dict(self.camera, "scene camera"))
+        # The transfer function is parsed once (and its errors raised here).
+        set_(self, "_transfer", TransferFunction(self.colormap, self.opacity))
+
+    # --- what the parts consume --------------------------------------------------------
+
+    @property
+    def transfer(self) -> TransferFunction:
+        return self._transfer
+
+    @property
+    def members(self) -> int:
+        """The repetition level: as given, else the default (1 with a sub-pixel level)."""
+        if self.repetitions is not None:
+            return int(self.repetitions)
+        return 1 if self.subpixel > 1 else DEFAULT_REPETITIONS
+
+    def sampling_kwargs(self) -> dict:
+        """The keyword arguments of :func:`pbvr.sample` (and ``sample_pieces``) but the mesh,
+        the field and the transfer function."""
+        return dict(scalar_range=self.scalar_range, repetitions=self.members,
+                    subpixel=self.subpixel, sampler=self.sampler, seed=self.seed,
+                    particle_size=self.particle_size, unit_distance=self.unit_distance,
+                    size=self.size, projection=self.projection, threads=self.threads)
+
+    def view_camera(self, mesh_or_bounds) -> Camera:
+        """The camera: the scene's, or the default view of the mesh (or bounds), then the
+        orbit and zoom."""
+        cam = self.camera if self.camera is not None else \
+            Camera.default(mesh_or_bounds, self.projection)
+        return cam.orbit(self.azimuth, self.elevation, self.zoom)
+
+    def view_kwargs(self, mesh_or_bounds) -> dict:
+        """The keyword arguments of :func:`pbvr.render` and :class:`pbvr.Renderer` but the
+        transfer function."""
+        return dict(camera=self.view_camera(mesh_or_bounds), size=self.size,
+                    background=self.background, shading=self.shading, threads=self.threads)
+
+    def pieces(self):
+        """For a multi-piece input (.pvtu, directory, glob): a function returning a fresh
+        iterator over its pieces; else None."""
+        from . import io
+
+        if self.input is None or not io.is_multi_piece(Path(self.input)):
+            return None
+        if self.q or self.tetrahedra or self.time_step is not None:
+            raise OptionError(f"{self.input}: --q, --tetrahedra and --time-step do not apply to "
+                              f"a mesh in pieces")
+        path = Path(self.input)
+        return lambda: io.read_pieces(path)
+
+    def load_mesh(self):
+        """The mesh read whole (the built-in sample without an input)."""
+        from . import io
+        from .api import sample_mesh
+
+        if self.input is None:
+            if self.q:
+                raise OptionError("--q needs an INPUT grid")
+            return sample_mesh(tetrahedra=self.tetrahedra)
+        return io.read(Path(self.input), q=self.q, tetrahedra=self.tetrahedra,
+                       time_step=self.time_step)
+
+    def load(self):
+        """``(mesh, pieces)``: the mesh read whole, or for a mesh in pieces a summary pass over
+        them (``pieces`` then returns a fresh iterator over the pieces, else it is None)."""
+        from .errors import MeshError
+        from .pipeline import PiecesSummary
+
+        pieces_of = self.pieces()
+        mesh = self.load_mesh() if pieces_of is None else \
+            PiecesSummary(pieces_of(), self.field, source=str(self.input))
+        if mesh.n_cells == 0:
+            raise MeshError(f"{mesh.source}: the mesh has no cells")
+        return mesh, pieces_of
+
+    def sample(self, mesh, pieces_of=None):
+        """The particles of the scene: ``pbvr.sample`` of the mesh, or ``sample_pieces`` of
+        its pieces."""
+        from .api import sample
+        from .pipeline import sample_pieces
+
+        if pieces_of is None:
+            return sample(mesh, self.field, self.transfer, **self.sampling_kwargs())
+        return sample_pieces(pieces_of, self.field, self.transfer, summary=mesh,
+                             **self.sampling_kwargs())
+
+    # --- construction -----------------------------------------------------------------
+
+    @classmethod
+    def from_args(cls, args) -> "Scene":
+        """The scene of parsed command-line arguments (the options of ``pbvr render``; a
+        subcommand without some of them gets their defaults)."""
+        from .transfer import parse_range, parse_rgb, parse_size
+
+        get = lambda name, default=None: getattr(args, name, default)  # noqa: E731
+        camera = Camera.from_json(args.camera) if get("camera") else None
+        return cls(
+            input=None if get("input") is None else str(args.input), q=get("q"),
+            time_step=get("time_step"), tetrahedra=bool(get("tetrahedra", False)),
+            field=get("field"), colormap=get("colormap") or DEFAULT_COLORMAP,
+            opacity=get("opacity"),
+            scalar_range=parse_range(args.scalar_range) if get("scalar_range") else None,
+            unit_distance=get("opacity_unit_distance"), repetitions=get("repetitions"),
+            subpixel=get("subpixel") or 1, sampler=get("sampler") or DEFAULT_SAMPLER,
+            seed=get("seed") or 0, particle_size=get("particle_size"),
+            size=parse_size(get("size") or "512x512"), projection=get("projection") or "perspective",
+            camera=camera, azimuth=get("azimuth", 0.0), elevation=get("elevation", 0.0),
+            zoom=get("zoom", 1.0), background=parse_rgb(get("background") or "0,0,0"),
+            shading=not get("no_shading", False), threads=_threads(get("threads")),
+            target_noise=get("target_noise"))
+
+    def to_dict(self) -> dict:
+        d = {f.name: getattr(self, f.name) for f in fields(self) if not f.name.startswith("_")}
+        if self.camera is not None:
+            d["camera"] = json.loads(self.camera.to_json())
+        for k in ("size", "scalar_range", "background"):
+            if d[k] is not None:
+                d[k] = list(d[k])
+        return {"pbvr_scene": SCENE_VERSION, **d}
+
+    @classmethod
+    def from_dict(cls, data: dict, source: str = "scene") -> "Scene":
+        if not isinstance(data, dict):
+            raise OptionError(f"{source}: a scene is a JSON object")
+        data = dict(data)
+        version = data.pop("pbvr_scene", SCENE_VERSION)
+        if version != SCENE_VERSION:
+            raise OptionError(f"{source}: scene version {version!r}; this pbvr reads {SCENE_VERSION}")
+        allowed = {f.name for f in fields(cls) if not f.name.startswith("_")}
+        unknown = sorted(set(data) - allowed)
+        if unknown:
+            raise OptionError(f"{source}: unknown scene keys {unknown}; allowed: {sorted(allowed)}")
+        if data.get("camera") is not None:
+            data["camera"] = Camera.from_dict(data["camera"], f"{source}: camera")
+        for k in ("size", "scalar_range", "background"):
+            if isinstance(data.get(k), list):
+                data[k] = tuple(data[k])
+        try:
+            return cls(**data)
+        except (TypeError, ValueError) as e:
+            if isinstance(e, OptionError):
+                raise OptionError(f"{source}: {e}") from None
+            raise OptionError(f"{source}: bad scene values ({e})") from None
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2)
+
+    @classmethod
+    def from_json(cls, path) -> "Scene":
+        path = Path(path)
+        try:
+            data = json.loads(path.read_text())
+        except FileNotFoundError:
+            raise OptionError(f"{path}: no such scene file") from None
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+            raise OptionError(f"{path}: not a JSON scene file ({e})") from None
+        return cls.from_dict(data, str(path))
+
+    def replace(self, **changes) -> "Scene":
+        return replace(self, **changes)
+
+
+#: The environment variable that sets the default thread count.
+THREADS_ENV = "PBVR_NUM_THREADS"
+
+
+def _threads(n) -> int:
+    import os
+
+    if n is None:
+        env = os.environ.get(THREADS_ENV, "")
+        try:
+            n = int(env) if env else 0
+        except ValueError:
+            raise OptionError(f"{THREADS_ENV}={env!r} is not a number of threads") from None
+    if n < 0 or n > 4096:
+        raise OptionError(f"--threads must be in 0..4096 (0: all cores), got {n}")
+    return int(n)
+
+
+__all__ = ["Scene", "SCENE_VERSION", "THREADS_ENV"]
