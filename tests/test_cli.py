@@ -57,6 +57,20 @@ def stats_of(capfd, tmp_path, *args, name="stats.json"):
     return json.loads(stats_path.read_text()), pixels(image)
 
 
+def api_pixels(*, sampler="poisson", seed=0, projection="perspective", camera=None,
+               shading=True, colormap="viridis"):
+    """What ``pbvr render`` with the FAST options and these should write, computed through
+    the Python API: the CLI's options must reach the same calls."""
+    mesh = pbvr.sample_mesh(tetrahedra=False)
+    tf = pbvr.TransferFunction(colormap)
+    size = (64, 48)
+    particles = pbvr.sample(mesh, None, tf, repetitions=4, sampler=sampler, seed=seed,
+                            size=size, projection=projection)
+    cam = camera or pbvr.Camera.default(mesh, projection)
+    image = pbvr.render(particles, tf, camera=cam, size=size, shading=shading)
+    return pbvr.output.to_uint8(image)
+
+
 def assert_lit(img):
     """A visible share of the pixels differs from the black background."""
     assert img.max() > 20
@@ -153,6 +167,8 @@ def test_colormaps_differ_and_grayscale_is_gray(capfd, tmp_path):
         assert_lit(img)
     assert not np.array_equal(images["coolwarm"], images["rainbow"])
     assert not np.array_equal(images["coolwarm"], images["grayscale"])
+    for name in ("coolwarm", "grayscale"):
+        np.testing.assert_array_equal(images[name], api_pixels(colormap=name))
     gray = images["grayscale"].astype(int)
     assert np.abs(gray[..., 0] - gray[..., 1]).max() <= 1
     assert np.abs(gray[..., 0] - gray[..., 2]).max() <= 1
@@ -185,6 +201,7 @@ def test_orthographic_projection(capfd, tmp_path):
     ortho = pixels(render(capfd, tmp_path, "--projection", "orthographic", output="ortho.png"))
     assert_lit(ortho)
     assert not np.array_equal(persp, ortho)
+    np.testing.assert_array_equal(ortho, api_pixels(projection="orthographic"))
 
 
 def test_camera_file_with_default_view_matches_default(capfd, tmp_path):
@@ -203,6 +220,7 @@ def test_camera_file_changes_the_view(capfd, tmp_path):
     moved = pixels(render(capfd, tmp_path, "--camera", path, output="moved.png"))
     assert_lit(moved)
     assert not np.array_equal(default, moved)
+    np.testing.assert_array_equal(moved, api_pixels(camera=cam))
 
 
 def test_camera_looking_away_sees_only_background(capfd, tmp_path):
@@ -244,6 +262,7 @@ def test_samplers(capfd, tmp_path, sampler):
     assert stats["sampler"] == sampler and stats["particles"] > 100
     assert_lit(img)
     assert not np.array_equal(img, poisson)
+    np.testing.assert_array_equal(img, api_pixels(sampler=sampler))
 
 
 def test_no_shading(capfd, tmp_path):
@@ -251,6 +270,8 @@ def test_no_shading(capfd, tmp_path):
     flat = pixels(render(capfd, tmp_path, "--no-shading", output="flat.png"))
     assert_lit(flat)
     assert not np.array_equal(shaded, flat)
+    np.testing.assert_array_equal(flat, api_pixels(shading=False))
+    np.testing.assert_array_equal(shaded, api_pixels())
 
 
 def test_background_colour(capfd, tmp_path):
@@ -270,6 +291,7 @@ def test_same_seed_same_bytes_across_thread_counts(capfd, tmp_path):
     assert one.read_bytes() == two.read_bytes()
     other = render(capfd, tmp_path, "--seed", "8", "--threads", "2", output="s8.png")
     assert not np.array_equal(pixels(other), pixels(one))
+    np.testing.assert_array_equal(pixels(other), api_pixels(seed=8))
 
 
 def test_threads_environment_variable(capfd, tmp_path, monkeypatch):

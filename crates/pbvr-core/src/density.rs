@@ -157,8 +157,10 @@ mod tests {
             let m = d.max_over(a, b);
             let brute = (0..=200).map(|k| d.rho(a + (b - a) * k as f64 / 200.0)).fold(0.0, f64::max);
             assert!(m >= brute, "bound {m} below {brute}");
-            // Tight: no larger than the largest touched entry.
-            assert!(m <= d.rho.iter().cloned().fold(0.0, f64::max));
+            // Tight: no larger than the largest entry of the table cells [a, b] touches.
+            let (i0, i1) = (d.position(a).floor() as usize, (d.position(b).ceil() as usize).min(d.rho.len() - 1));
+            let touched = d.rho[i0..=i1].iter().cloned().fold(0.0, f64::max);
+            assert!(m <= touched, "bound {m} above the entries {i0}..={i1} it covers ({touched})");
         }
     }
 

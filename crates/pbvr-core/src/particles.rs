@@ -119,13 +119,22 @@ mod tests {
     use super::*;
     use crate::random::Stream;
 
+    /// The arrays of a set take BYTES_PER_PARTICLE (20) bytes per particle, as `nbytes`
+    /// reports: a change of a field's type shows here.
     #[test]
     fn particles_take_twenty_bytes() {
-        assert_eq!(
-            std::mem::size_of::<[f32; 3]>() + std::mem::size_of::<f32>() + std::mem::size_of::<u32>(),
-            BYTES_PER_PARTICLE
-        );
-        assert!(BYTES_PER_PARTICLE <= 20);
+        let n = 1000;
+        let set = ParticleSet {
+            positions: vec![[0.0; 3]; n],
+            scalars: vec![0.0; n],
+            normals: vec![0; n],
+            member_offsets: vec![0, n],
+            sigma: 1.0,
+            first_member: 0,
+        };
+        let held = std::mem::size_of_val(&set.positions[..]) + std::mem::size_of_val(&set.scalars[..]) + std::mem::size_of_val(&set.normals[..]);
+        assert_eq!(held, set.nbytes());
+        assert_eq!(set.nbytes(), 20 * n);
     }
 
     #[test]

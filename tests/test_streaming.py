@@ -1,0 +1,316 @@
+"""The streaming engine from Python: member ranges, the persistent Renderer and its film,
+progressive rendering, the noise estimate and --target-noise, the mesh handle, the scene, and
+pieces streamed into a sink. Every comparison with the one-shot path is bit for bit."""
+
+import json
+import warnings
+
+import numpy as np
+import pytest
+
+import pbvr
+from pbvr.cli import main
+from pbvr.scene import Scene
+
+SIZE = (96, 72)
+TF = pbvr.TransferFunction("coolwarm", "0:0,0.3:0.05,1:0.3")
+
+
+@pytest.fixture(scope="module")
+def mesh():
+    """The Blunt Fin as hexahedra (37,479 cells)."""
+    return pbvr.sample_mesh(tetrahedra=False)
+
+
+@pytest.fixture(scope="module")
+def full(mesh):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", pbvr.PbvrWarning)
+        return pbvr.sample(mesh, "density", TF, repetitions=144, seed=3, size=SIZE)
+
+
+def quiet_sample(mesh, **kw):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", pbvr.PbvrWarning)
+        return pbvr.sample(mesh, "density", TF, size=SIZE, **kw)
+
+
+def camera(mesh):
+    return pbvr.Camera.default(mesh).orbit(-40, 25)
+
+
+# --- member ranges --------------------------------------------------------------------------
+
+@pytest.mark.parametrize("a, b", [(16, 48), (5, 23), (0, 1), (143, 144), (31, 33)])
+def test_member_range_is_that_slice_of_the_full_set(mesh, full, a, b):
+    part = quiet_sample(mesh, repetitions=144, seed=3, members=range(a, b))
+    assert part.first_member == a and part.repetitions == b - a
+    assert list(part.members) == list(range(a, b))
+    lo, hi = full.member_offsets[a], full.member_offsets[b]
+    np.testing.assert_array_equal(part.member_offsets, full.member_offsets[a:b + 1] - lo)
+    for name in ("positions", "scalars", "normal_codes"):
+        np.testing.assert_array_equal(getattr(part, name), getattr(full, name)[lo:hi])
+    np.testing.assert_array_equal(part.member_index, full.member_index[lo:hi])
+
+
+@pytest.mark.parametrize("members", [range(3, 3), range(0, 145), range(-1, 4), range(0, 10, 2),
+                                     "all"])
+def test_bad_member_ranges_are_refused(mesh, members):
+    with pytest.raises(pbvr.OptionError):
+        quiet_sample(mesh, repetitions=144, members=members)
+
+
+# --- the renderer ---------------------------------------------------------------------------
+
+def test_batches_and_merged_films_give_the_one_shot_bits(mesh, full):
+    cam = camera(mesh)
+    bg = (0.1, 0.1, 0.2)
+    expected = pbvr.render(full, TF, camera=cam, size=SIZE, background=bg)
+    r = pbvr.Renderer(TF, camera=cam, size=SIZE, background=bg)
+    for batch in (range(0, 2), range(2, 40), range(40, 144)):
+        r.add(full, batch)
+    assert r.members == 144 and r.member_ranges == [range(0, 144)]
+    np.testing.assert_array_equal(r.image(), expected)
+    low = pbvr.Renderer(TF, camera=cam, size=SIZE, background=bg).add(full, range(0, 64))
+    high = pbvr.Renderer(TF, camera=cam, size=SIZE, background=bg).add(full, range(64, 144))
+    assert not np.array_equal(low.image(), expected)
+    np.testing.assert_array_equal(pbvr.Renderer(TF, camera=cam, size=SIZE, background=bg)
+                                  .merge(high).merge(low).image(), expected)
+    np.testing.assert_array_equal(low.merge(high).image(), expected)
+    # Members sampled apart add up as well.
+    r = pbvr.Renderer(TF, camera=cam, size=SIZE, background=bg)
+    for a, b in ((0, 10), (10, 144)):
+        r.add(quiet_sample(mesh, repetitions=144, seed=3, members=range(a, b)))
+    np.testing.assert_array_equal(r.image(), expected)
+
+
+def test_renderer_refuses_members_twice_and_foreign_films(mesh, full):
+    cam = camera(mesh)
+    r = pbvr.Renderer(TF, camera=cam, size=SIZE).add(full, range(0, 8))
+    with pytest.raises(pbvr.OptionError, match="overlap"):
+        r.add(full, range(4, 12))
+    with pytest.raises(pbvr.OptionError):
+        r.merge(r)
+    other = pbvr.Renderer(TF, camera=cam.orbit(10, 0), size=SIZE).add(full, range(8, 16))
+    with pytest.raises(pbvr.OptionError, match="views"):
+        r.merge(other)
+    with pytest.raises(pbvr.OptionError):
+        r.add(full, range(140, 150))
+    assert r.members == 8
+
+
+def test_view_changes_drop_members_and_background_does_not(mesh, full):
+    r = pbvr.Renderer(TF, camera=camera(mesh), size=SIZE).add(full, range(0, 16))
+    before = r.image()
+    r.background = (1.0, 1.0, 1.0)
+    assert r.members == 16 and not np.array_equal(r.image(), before)
+    r.background = (0.0, 0.0, 0.0)
+    np.testing.assert_array_equal(r.image(), before)
+    r.camera = camera(mesh)  # the same camera: nothing dropped
+    assert r.members == 16
+    r.camera = camera(mesh).orbit(5, 0)
+    assert r.members == 0
+    assert (r.image() == 0).all()
+    r.add(full, range(0, 16))
+    r.transfer = pbvr.TransferFunction("viridis", "0:0,0.3:0.05,1:0.3")
+    assert r.members == 0
+    r.add(full, range(0, 16))
+    r.size = (64, 64)
+    assert r.members == 0 and r.image().shape == (64, 64, 3)
+
+
+def test_render_members_option_is_the_renderer_with_the_first_members(mesh, full):
+    cam = camera(mesh)
+    lod = pbvr.render(full, TF, camera=cam, size=SIZE, members=2)
+    np.testing.assert_array_equal(
+        lod, pbvr.Renderer(TF, camera=cam, size=SIZE).add(full, range(0, 2)).image())
+
+
+# --- progressive rendering ------------------------------------------------------------------
+
+def test_progressive_frames_are_the_images_of_their_members(mesh, full):
+    cam = camera(mesh)
+    frames = list(pbvr.progressive(mesh, "density", TF, camera=cam, size=SIZE, repetitions=144,
+                                   seed=3))
+    assert [f.members for f in frames] == [1, 2, 4, 8, 16, 32, 64, 128, 144]
+    for f in (frames[0], frames[3], frames[-1]):
+        np.testing.assert_array_equal(
+            f.image, pbvr.render(full, TF, camera=cam, size=SIZE, members=f.members))
+    assert frames[-1].particles == len(full)
+    assert all(b.seconds >= a.seconds for a, b in zip(frames, frames[1:]))
+    # A particle set, with a schedule of the caller's.
+    frames = list(pbvr.progressive(full, None, TF, camera=cam, size=SIZE, schedule=[3, 10, 144]))
+    assert [f.members for f in frames] == [3, 10, 144]
+    np.testing.assert_array_equal(frames[1].image,
+                                  pbvr.render(full, TF, camera=cam, size=SIZE, members=10))
+
+
+@pytest.mark.parametrize("schedule", [[], [0, 4], [4, 4], [8, 2], [1, 200]])
+def test_bad_schedules_are_refused(full, schedule):
+    with pytest.raises(pbvr.OptionError):
+        pbvr.progressive(full, None, TF, size=SIZE, schedule=schedule)
+
+
+# --- the noise estimate ---------------------------------------------------------------------
+
+def test_noise_estimate_matches_the_deviation_over_20_seeds(mesh):
+    """The estimate from one run's 16 members against the standard deviation of the image
+    over 20 seeds (per pixel and channel, root mean square over covered pixels): within
+    15%."""
+    cam = camera(mesh)
+    images, estimates = [], []
+    for seed in range(20):
+        p = quiet_sample(mesh, repetitions=16, seed=100 + seed)
+        r = pbvr.Renderer(TF, camera=cam, size=SIZE, estimate_noise=True).add(p)
+        images.append(r.image())
+        estimates.append(r.noise_estimate())
+    stack = np.stack(images).astype(np.float64)
+    covered = (stack.max(axis=(0, 3)) > 0)
+    assert covered.sum() > 0.2 * covered.size
+    var = stack.var(axis=0, ddof=1).mean(axis=2)
+    measured = float(np.sqrt(var[covered].mean()))
+    assert np.mean(estimates) == pytest.approx(measured, rel=0.15)
+    assert estimates[0] == pytest.approx(measured, rel=0.15)
+    # Without estimate_noise, or before two members, there is none.
+    p = quiet_sample(mesh, repetitions=2, seed=1)
+    assert pbvr.Renderer(TF, camera=cam, size=SIZE).add(p).noise_estimate() is None
+    assert pbvr.Renderer(TF, camera=cam, size=SIZE, estimate_noise=True).add(
+        p, range(0, 1)).noise_estimate() is None
+
+
+def run_cli(capfd, *argv):
+    status = main([str(a) for a in argv])
+    out, err = capfd.readouterr()
+    return status, out, err
+
+
+def test_target_noise_halved_quadruples_the_members(capfd, tmp_path):
+    members = []
+    for target in (0.02, 0.01):
+        stats = tmp_path / f"{target}.json"
+        status, _, err = run_cli(capfd, "render", "--size", "128x96", "--target-noise", target,
+                                 "--stats", stats, "-o", tmp_path / f"{target}.png", "-q")
+        assert status == 0, err
+        s = json.loads(stats.read_text())
+        assert s["noise_estimate"] <= target and s["target_noise"] == target
+        members.append(s["repetitions"])
+    assert 3.0 <= members[1] / members[0] <= 5.5, members
+
+
+def test_target_noise_stops_at_the_cap_with_a_warning(capfd, tmp_path):
+    stats = tmp_path / "s.json"
+    status, _, err = run_cli(capfd, "render", "--size", "64x48", "--target-noise", "1e-6",
+                             "--repetitions", "6", "--stats", stats, "-o", tmp_path / "x.png")
+    assert status == 0
+    assert "not reached with 6 members" in err
+    assert json.loads(stats.read_text())["repetitions"] == 6
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["--target-noise", "0"], "positive"),
+    (["--target-noise", "0.01", "--subpixel", "2"], "sub-pixel"),
+    (["--target-noise", "0.01", "--export-ply", "x.ply"], "--export-ply"),
+])
+def test_target_noise_errors_are_one_line(capfd, tmp_path, argv, needle):
+    status, _, err = run_cli(capfd, "render", *argv, "-o", tmp_path / "x.png")
+    assert status == 1 and len(err.splitlines()) == 1 and needle in err
+
+
+# --- the mesh handle ------------------------------------------------------------------------
+
+def test_mesh_handle_is_made_once_and_follows_new_arrays(small_hex_mesh):
+    m = small_hex_mesh
+    handle = m.core()
+    assert m.core() is handle and not handle.has_order
+    pbvr.sample(m, "f", repetitions=2, size=(32, 32))
+    assert handle.has_order  # the spatial order is kept for the next sampling
+    assert m.core("f") == m.core("f")
+    with pytest.raises(ValueError):
+        m.points[0, 0] = 5.0  # the core holds the arrays: read-only
+    with pytest.raises(ValueError):
+        m.point_data["f"][0] = 1.0  # the field as the core took it: read-only too
+    m.points = m.points + 1.0
+    assert m.core() is not handle
+
+
+# --- the scene ------------------------------------------------------------------------------
+
+def test_scene_json_round_trip_and_unknown_keys(tmp_path):
+    cam = pbvr.Camera.default(((0, 0, 0), (1, 1, 1))).orbit(10, 20)
+    scene = Scene(field="density", opacity="0:0,1:0.2", repetitions=32, size=(64, 48),
+                  camera=cam, background=(0.1, 0.2, 0.3), target_noise=0.01, scalar_range=(1, 2))
+    path = tmp_path / "scene.json"
+    path.write_text(scene.to_json())
+    back = Scene.from_json(path)
+    assert back == scene and back.camera == cam and back.size == (64, 48)
+    data = json.loads(path.read_text())
+    data["zoom_factor"] = 2
+    path.write_text(json.dumps(data))
+    with pytest.raises(pbvr.OptionError, match="zoom_factor"):
+        Scene.from_json(path)
+    with pytest.raises(pbvr.OptionError):
+        Scene(sampler="gibbs")
+    with pytest.raises(pbvr.OptionError):
+        Scene(opacity="0:2")
+
+
+def test_scene_from_the_command_line_renders_the_cli_image(capfd, tmp_path):
+    from pbvr.cli import build_parser
+
+    argv = ["render", "--size", "64x48", "--repetitions", "4", "--azimuth", "30",
+            "--opacity", "0:0,1:0.2", "--colormap", "coolwarm", "--seed", "2"]
+    scene = Scene.from_args(build_parser().parse_args(argv))
+    assert scene.members == 4 and scene.size == (64, 48) and scene.colormap == "coolwarm"
+    mesh, pieces = scene.load()
+    assert pieces is None
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", pbvr.PbvrWarning)
+        image = pbvr.render(scene.sample(mesh), scene.transfer, **scene.view_kwargs(mesh))
+    out = tmp_path / "cli.npy"
+    status, _, err = run_cli(capfd, *argv, "-o", out, "-q")
+    assert status == 0, err
+    np.testing.assert_array_equal(np.load(out), image)
+
+
+# --- pieces into a sink ---------------------------------------------------------------------
+
+def test_sample_pieces_into_a_sink_keeps_nothing_and_renders_the_whole(mesh, full):
+    # Three pieces of cells drawn at random (each with its global ids), of about equal weight.
+    cells = np.random.default_rng(5).permutation(mesh.n_cells)
+    parts = [np.sort(p) for p in np.array_split(cells, 3)]
+
+    def pieces():
+        for p in parts:
+            sub = pbvr.Mesh(mesh.points, mesh.cell_types[p],
+                            np.concatenate([[0], np.cumsum(np.diff(mesh.offsets)[p])]),
+                            np.concatenate([mesh.connectivity[mesh.offsets[c]:mesh.offsets[c + 1]]
+                                            for c in p]),
+                            point_data=mesh.point_data, cell_ids=mesh.cell_ids[p])
+            yield sub
+
+    cam = camera(mesh)
+    r = pbvr.Renderer(TF, camera=cam, size=SIZE)
+    got = []
+    stats = pbvr.sample_pieces(pieces, "density", TF, repetitions=144, seed=3, size=SIZE,
+                               sink=got.append)
+    assert isinstance(stats, dict) and stats["particles"] == len(full)
+    assert len(got) == 3 and sum(len(p) for p in got) == len(full)
+    # Joined member by member they are the whole set's members (as multisets).
+    joined = pbvr.sample_pieces(pieces, "density", TF, repetitions=144, seed=3, size=SIZE)
+    np.testing.assert_array_equal(joined.member_offsets, full.member_offsets)
+    r.add(joined)
+    np.testing.assert_array_equal(r.image(), pbvr.render(full, TF, camera=cam, size=SIZE))
+    # The guard counts the whole joined set: a limit each piece passes (the largest piece's
+    # estimate) but the pieces together do not stops the run; into a sink it passes.
+    o = joined.options
+    estimates = [pbvr.estimate_particles(p, "density", TF, repetitions=144,
+                                         scalar_range=o["scalar_range"],
+                                         particle_size=o["particle_size"],
+                                         unit_distance=o["unit_distance"]) for p in pieces()]
+    limit = int(1.01 * max(estimates))
+    assert sum(estimates) > 1.5 * limit and len(full) > 1.2 * limit
+    with pytest.raises(pbvr.OptionError):
+        pbvr.sample_pieces(pieces, "density", TF, repetitions=144, seed=3, size=SIZE,
+                           max_particles=limit)
+    assert pbvr.sample_pieces(pieces, "density", TF, repetitions=144, seed=3, size=SIZE,
+                              max_particles=limit, sink=lambda p: None)["particles"] == len(full)
