@@ -134,6 +134,11 @@ impl Lanes {
         let [a, b, c, d] = &mut self.c;
         let n = a.len().min(b.len()).min(c.len()).min(d.len());
         let (a, b, c, d) = (&mut a[..n], &mut b[..n], &mut c[..n], &mut d[..n]);
+        if n < SIMD_LANES_FROM {
+            // A few lanes (a cell's group counts, a sparse cell's candidates): the SIMD
+            // dispatch would cost more than it saves.
+            return philox_lanes(a, b, c, d, key);
+        }
         match crate::simd::level() {
             // SAFETY: level() found the features the wrappers are compiled for.
             #[cfg(target_arch = "x86_64")]
@@ -144,6 +149,9 @@ impl Lanes {
         }
     }
 }
+
+/// Lanes below this count are computed one by one (the same numbers).
+const SIMD_LANES_FROM: usize = 8;
 
 #[inline(always)]
 fn philox_lanes(a: &mut [u32], b: &mut [u32], c: &mut [u32], d: &mut [u32], key: [u32; 2]) {
@@ -232,20 +240,23 @@ impl Poisson {
 mod tests {
     use super::*;
 
+    /// Every lane count, below and above the SIMD threshold, gives the streams' blocks.
     #[test]
     fn lanes_give_the_blocks_of_the_streams() {
-        let mut lanes = Lanes::default();
-        lanes.resize(37);
-        for i in 0..37u32 {
-            lanes.set(i as usize, [i * 7919, i, 0x8000_0000 | (i % 5), i % 3]);
-        }
-        lanes.philox(0xDEAD_BEEF_1234);
-        for i in 0..37u32 {
-            let mut s = Stream::new(0xDEAD_BEEF_1234, ((i as u64) << 32) | (i * 7919) as u64, 0x8000_0000 | (i % 5));
-            for _ in 0..i % 3 {
-                s.block();
+        for n in [1u32, 2, 7, 8, 9, 37] {
+            let mut lanes = Lanes::default();
+            lanes.resize(n as usize);
+            for i in 0..n {
+                lanes.set(i as usize, [i * 7919, i, 0x8000_0000 | (i % 5), i % 3]);
             }
-            assert_eq!(lanes.get(i as usize), s.block(), "lane {i}");
+            lanes.philox(0xDEAD_BEEF_1234);
+            for i in 0..n {
+                let mut s = Stream::new(0xDEAD_BEEF_1234, ((i as u64) << 32) | (i * 7919) as u64, 0x8000_0000 | (i % 5));
+                for _ in 0..i % 3 {
+                    s.block();
+                }
+                assert_eq!(lanes.get(i as usize), s.block(), "lane {i} of {n}");
+            }
         }
     }
 

@@ -313,14 +313,17 @@ pub enum Validity {
 /// Check det J at the quadrature points and the reference nodes' corners against the cell's
 /// size: |det J| below 1e-12 h^3 (h = largest node distance from node 0) is degenerate.
 pub fn validity<S: Shape>(x: &[Vec3]) -> Validity {
-    let h = x[..S::NODES].iter().map(|&p| norm(sub(p, x[0]))).fold(0.0, f64::max);
+    let h = cell_size::<S>(x);
     if !(h > 0.0) || !h.is_finite() {
         return Validity::Degenerate;
     }
     let tol = 1e-12 * h * h * h;
     let mut min = f64::INFINITY;
     let mut max = f64::NEG_INFINITY;
-    for &(xi, _) in S::quadrature() {
+    // An affine cell's det J is the same number at every point (the same arithmetic on the
+    // same constant derivatives): one evaluation gives what the quadrature points give.
+    let points = if S::TYPE == CellType::Tetra { &S::quadrature()[..1] } else { S::quadrature() };
+    for &(xi, _) in points {
         let d = det_j::<S>(x, xi);
         min = min.min(d);
         max = max.max(d);
@@ -334,13 +337,21 @@ pub fn validity<S: Shape>(x: &[Vec3]) -> Validity {
     }
 }
 
+/// The largest distance from node 0 to another node (the size the validity tolerance scales
+/// with): one square root of the largest squared distance, the same number as the largest
+/// of the distances since the square root is monotone and correctly rounded.
+#[inline]
+fn cell_size<S: Shape>(x: &[Vec3]) -> f64 {
+    x[..S::NODES].iter().map(|&p| crate::geometry::dot(sub(p, x[0]), sub(p, x[0]))).fold(0.0, f64::max).sqrt()
+}
+
 /// [`validity`] and a bound of |det J| together, as the sampler needs them: a cell whose det J
 /// is bounded below by the tolerance through [`Shape::det_j_range`] is valid (det J is then
 /// above the tolerance at the quadrature points too, so [`validity`] would agree), and its
 /// bound comes from the same coefficients; other cells take the pointwise check.
 pub fn validity_and_det_j_bound<S: Shape>(x: &[Vec3]) -> (Validity, f64) {
     if let Some((lo, hi)) = S::det_j_range(x) {
-        let h = x[..S::NODES].iter().map(|&p| norm(sub(p, x[0]))).fold(0.0, f64::max);
+        let h = cell_size::<S>(x);
         if h.is_finite() && lo > 1e-12 * h * h * h {
             return (Validity::Valid, lo.abs().max(hi.abs()) * (1.0 + 1e-12));
         }

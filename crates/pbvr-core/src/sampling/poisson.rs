@@ -48,13 +48,14 @@ fn sample_in<S: Shape>(c: &CellSample, sink: &mut Sink, lanes_max: usize) {
     let j_max = c.j_max;
     let lambda = rho_hat * j_max * S::REFERENCE_VOLUME;
     // In an affine cell det J is constant (no Jacobian factor in the acceptance) and the
-    // gradient of a linear field is constant: encode its normal once.
-    let constant_normal = if !affine {
-        None
+    // gradient of a linear field is constant: its normal is encoded once, at the first
+    // particle kept (most cells of a fine mesh keep none for a given member range).
+    let mut normal = if !affine {
+        Normal::PerParticle
     } else if c.cell_field {
-        Some(NO_NORMAL)
+        Normal::Constant(NO_NORMAL)
     } else {
-        Some(encode_normal(cell::world_gradient::<S>(c.x, c.s, S::centroid())))
+        Normal::Lazy
     };
     let reps = c.opts.repetitions;
     let groups = reps.div_ceil(MEMBER_GROUP);
@@ -65,7 +66,8 @@ fn sample_in<S: Shape>(c: &CellSample, sink: &mut Sink, lanes_max: usize) {
     // Every group but the last has MEMBER_GROUP members: two prepared count distributions.
     let full = Poisson::new(lambda * MEMBER_GROUP as f64);
     let last_k = reps - (groups - 1) * MEMBER_GROUP;
-    let last = if last_k == MEMBER_GROUP { full } else { Poisson::new(lambda * last_k as f64) };
+    // The last group's distribution only if it is drawn.
+    let last = if last_k == MEMBER_GROUP || g_hi < groups { full } else { Poisson::new(lambda * last_k as f64) };
     let size = |g: u32| if g + 1 == groups { (last_k, &last) } else { (MEMBER_GROUP, &full) };
     let ctr = |g: u32, block: u32| [c.id as u32, (c.id >> 32) as u32, GROUP_STREAM | g, block];
     if !(full.single_part() && last.single_part()) {
@@ -76,7 +78,7 @@ fn sample_in<S: Shape>(c: &CellSample, sink: &mut Sink, lanes_max: usize) {
             let n = rng.poisson_with(d);
             sink.count_candidates(n);
             for _ in 0..n {
-                candidate::<S>(c, sink, wanted, g * MEMBER_GROUP, k, rng.block(), rho_hat, affine, constant_normal);
+                candidate::<S>(c, sink, wanted, g * MEMBER_GROUP, k, rng.block(), rho_hat, affine, &mut normal);
             }
         }
         return;
@@ -127,7 +129,7 @@ fn sample_in<S: Shape>(c: &CellSample, sink: &mut Sink, lanes_max: usize) {
                 (h, b) = (h + 1, 0);
             }
             b += 1;
-            candidate::<S>(c, sink, wanted, h * MEMBER_GROUP, size(h).0, lanes.get(i), rho_hat, affine, constant_normal);
+            candidate::<S>(c, sink, wanted, h * MEMBER_GROUP, size(h).0, lanes.get(i), rho_hat, affine, &mut normal);
         }
         total -= n;
     }
@@ -151,7 +153,7 @@ fn candidate<S: Shape>(
     block: [u32; 4],
     rho_hat: f64,
     affine: bool,
-    constant_normal: Option<u32>,
+    normal: &mut Normal,
 ) {
     // Poisson splitting: each candidate of the group's process goes to one of its k members
     // uniformly (m = floor(a k / 2^32)), which gives k independent Poisson processes of mean
@@ -177,18 +179,36 @@ fn candidate<S: Shape>(
     if bound >= rho {
         return;
     }
-    match constant_normal {
-        Some(normal) => sink.push(m, cell::combine_points::<S>(&w, c.x), s, normal),
+    let constant = match *normal {
+        Normal::Constant(code) => Some(code),
+        Normal::Lazy => {
+            let code = encode_normal(cell::world_gradient::<S>(c.x, c.s, S::centroid()));
+            *normal = Normal::Constant(code);
+            Some(code)
+        }
+        Normal::PerParticle => None,
+    };
+    match constant {
+        Some(code) => sink.push(m, cell::combine_points::<S>(&w, c.x), s, code),
         None => {
             // One Jacobian serves the acceptance test and the normal.
             let (j, g) = cell::jacobian_and_local_gradient::<S>(c.x, c.s, xi);
             if !affine && bound * c.j_max >= rho * det3(&j).abs() {
                 return;
             }
-            let normal = if c.cell_field { NO_NORMAL } else { encode_normal(solve_rows(&j, g)) };
-            sink.push(m, cell::combine_points::<S>(&w, c.x), s, normal);
+            let code = if c.cell_field { NO_NORMAL } else { encode_normal(solve_rows(&j, g)) };
+            sink.push(m, cell::combine_points::<S>(&w, c.x), s, code);
         }
     }
+}
+
+/// A cell's normal code: per particle (non-affine cells), or one for the whole cell (affine
+/// cells, whose linear field has a constant gradient; cell fields have none), computed at
+/// the first particle kept.
+enum Normal {
+    PerParticle,
+    Constant(u32),
+    Lazy,
 }
 
 #[cfg(test)]
