@@ -221,9 +221,9 @@ def test_target_noise_errors_are_one_line(capfd, tmp_path, argv, needle):
 def test_mesh_handle_is_made_once_and_follows_new_arrays(small_hex_mesh):
     m = small_hex_mesh
     handle = m.core()
-    assert m.core() is handle and not handle.has_order
+    assert m.core() is handle and not handle.has_table
     pbvr.sample(m, "f", repetitions=2, size=(32, 32))
-    assert handle.has_order  # the spatial order is kept for the next sampling
+    assert handle.has_table and handle.table_bytes == 37 * m.n_cells  # kept for the next sampling
     assert m.core("f") == m.core("f")
     with pytest.raises(ValueError):
         m.points[0, 0] = 5.0  # the core holds the arrays: read-only

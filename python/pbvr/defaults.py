@@ -33,6 +33,8 @@ MEMORY_FRACTION = 0.5
 MAX_REPETITIONS = 1 << 20
 #: The largest sub-pixel level.
 MAX_SUBPIXEL = int(_core.MAX_SUBPIXEL)
+#: Members the exact sampler draws from one random stream (docs/CONVENTIONS.md item 8).
+MEMBER_GROUP = int(_core.MEMBER_GROUP)
 #: Bytes per particle (docs/CONVENTIONS.md item 9).
 BYTES_PER_PARTICLE = int(_core.BYTES_PER_PARTICLE)
 

@@ -5,9 +5,12 @@ watches, and rendering to a noise target.
         show(frame.image)            # after 1, 2, 4, 8, ... 144 members
 
 Every frame comes from the same film (:class:`pbvr.Renderer`): the image after ``k`` members
-has the same bits as :func:`pbvr.render` of those ``k`` members. From a mesh, the members of
-the next batch are sampled (``pbvr.sample(..., members=range(a, b))``) on a worker thread while
-the current batch is drawn; from a particle set, its members are drawn batch by batch.
+has the same bits as :func:`pbvr.render` of those ``k`` members. From a mesh, members are
+sampled (``pbvr.sample(..., members=range(a, b))``) in chunks aligned to the exact sampler's
+groups of 16 members (:func:`sampling_chunks`: 16, then 32, 64, 128, ... more): a sampling
+pass over the cells costs nearly as much for one member as for its group, so the first
+image waits for one group, and the next chunk is sampled on a worker thread while the frames
+of the current one are drawn. From a particle set, its members are drawn frame by frame.
 
 With ``target_noise = E`` members are added until the film's noise estimate (the root mean
 square over covered pixels of the per-pixel standard error of the ensemble mean,
@@ -28,6 +31,7 @@ from typing import Iterator
 import numpy as np
 
 from .api import sample
+from .defaults import MEMBER_GROUP
 from .defaults import DEFAULT_REPETITIONS, DEFAULT_SIZE, MAX_REPETITIONS
 from .errors import OptionError
 from .particles import ParticleSet
@@ -140,70 +144,147 @@ def progressive(source, field: str | None = None, transfer: TransferFunction | N
                 size, projection, sampling)
 
 
+def sampling_chunks(repetitions: int) -> list:
+    """Member counts at which a progressive run's sampling passes end: one group of the
+    exact sampler first (16 members; a pass costs nearly the same for 1 member as for its
+    whole group, whose random numbers it draws anyway), then chunks of 2, 4, 8, ... groups,
+    capped at ``repetitions``."""
+    out, end, groups = [], min(MEMBER_GROUP, repetitions), 1
+    while True:
+        out.append(end)
+        if end >= repetitions:
+            return out
+        groups *= 2
+        end = min(end + groups * MEMBER_GROUP, repetitions)
+
+
+class _Members:
+    """The members of a progressive run, sampled (or sliced from a set) in chunks ahead of
+    the frames that draw them: ``take(a, b)`` gives ``[(particles, range), ...]`` covering
+    members ``a..b-1``, waiting for the chunks still being sampled."""
+
+    def __init__(self, source, is_set, field, transfer, cap, sample_kw, prefetch, pool):
+        self.source, self.is_set, self.field, self.transfer = source, is_set, field, transfer
+        self.cap, self.kw, self.prefetch, self.pool = cap, dict(sample_kw), prefetch, pool
+        self.ends = sampling_chunks(cap)
+        self.parts = []        # (particles, members) of the chunks sampled, in order
+        self.pending = None    # the chunk being sampled: (future, end)
+        self.sampled = 0       # members sampled (or in flight) so far
+        self.seconds = 0.0
+        self.stats: dict = {} if not is_set else dict(source.stats)
+        self.options = dict(source.options) if is_set else None
+
+    def _sample(self, a: int, b: int):
+        t0 = time.perf_counter()
+        # Skipped cells are reported once, by the first chunk.
+        part = sample(self.source, self.field, self.transfer, repetitions=self.cap,
+                      members=range(a, b), warn_skipped=a == 0, **self.kw)
+        self.seconds += time.perf_counter() - t0
+        return part
+
+    def _start_next(self) -> None:
+        if self.pending is not None or self.sampled >= self.cap:
+            return
+        end = next(e for e in self.ends if e > self.sampled)
+        a, self.sampled = self.sampled, end
+        if self.is_set:
+            offset = self.source.first_member
+            self._add(self.source, range(offset + a, offset + end))
+            return
+        if not self.parts:
+            # The first chunk, here: it fixes what the others reuse (range, sizes).
+            part = self._sample(a, end)
+            o = part.options
+            self.kw.update(scalar_range=o["scalar_range"], particle_size=o["particle_size"],
+                           unit_distance=o["unit_distance"])
+            self.field, self.options = o["field"], dict(o)
+            self._add(part, part.members)
+            return
+        self.pending = (self.pool.submit(self._sample, a, end), end)
+
+    def _add(self, part, members) -> None:
+        self.parts.append((part, members))
+        if not self.is_set:
+            for k, v in part.stats.items():
+                self.stats[k] = self.stats.get(k, 0) + v
+
+    def _have(self) -> int:
+        return self.parts[-1][1].stop - self._first() if self.parts else 0
+
+    def _first(self) -> int:
+        return self.source.first_member if self.is_set else 0
+
+    def take(self, a: int, b: int) -> list:
+        """The particle sets and member ranges of members ``a..b-1`` (relative indices)."""
+        while self._have() < b:
+            if self.pending is None:
+                self._start_next()
+                continue
+            future, _ = self.pending
+            self.pending = None
+            part = future.result()
+            self._add(part, part.members)
+        first = self._first()
+        out = []
+        for part, members in self.parts:
+            lo, hi = max(members.start, first + a), min(members.stop, first + b)
+            if lo < hi:
+                out.append((part, range(lo, hi)))
+        # Chunks wholly drawn are dropped (memory holds the chunks still needed).
+        self.parts = [(p, m) for p, m in self.parts if m.stop > first + b]
+        return out
+
+    def prefetch_next(self) -> None:
+        """Start sampling the next chunk on the worker (with a fixed schedule): it runs while
+        the caller looks at the frame and the next frames are drawn."""
+        if self.prefetch:
+            self._start_next()
+
+    def wait(self) -> None:
+        if self.pending is not None:
+            self.pending[0].result()
+            self.pending = None
+
+
 def _run(source, is_set, field, transfer, cap, counts, target_noise, renderer, threads, size,
          projection, sampling) -> Iterator[Frame]:
     start = time.perf_counter()
-    t_sample = t_render = 0.0
+    t_render = 0.0
     n_particles = 0
-    fixed = dict(sampling)
-    stats = {} if not is_set else dict(source.stats)
-
-    def draw_members(a: int, b: int):
-        """Particles of members a..b-1: a slice of the set, or sampled."""
-        nonlocal t_sample
-        if is_set:
-            offset = source.first_member
-            return source, range(offset + a, offset + b)
-        t0 = time.perf_counter()
-        # Skipped cells are reported once, by the first batch.
-        part = sample(source, field, transfer, repetitions=cap, members=range(a, b),
-                      size=size, projection=projection, threads=threads,
-                      warn_skipped=a == 0, **fixed)
-        t_sample += time.perf_counter() - t0
-        return part, part.members
-
-    def first_batch_end() -> int:
-        return counts[0] if counts is not None else _next_target(0, None, target_noise, cap)
-
+    sample_kw = dict(sampling, size=size, projection=projection, threads=threads)
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="pbvr-sample") as pool:
-        done, end = 0, first_batch_end()
-        # The first batch fixes what the later ones reuse (range, sizes): no re-derivation.
-        part, members = draw_members(done, end)
-        if not is_set:
-            o = part.options
-            fixed.update(scalar_range=o["scalar_range"], particle_size=o["particle_size"],
-                         unit_distance=o["unit_distance"])
-            field = o["field"]
-        step = 0
-        while True:
-            # Sample the next batch (scheduled ahead) while this one is drawn; a noise target
-            # decides the next batch only after this one, so it samples after drawing.
-            nxt = None
-            if counts is not None and step + 1 < len(counts):
-                nxt = pool.submit(draw_members, end, counts[step + 1])
-            t0 = time.perf_counter()
-            renderer.add(part, members)
-            image = renderer.image()
-            t_render += time.perf_counter() - t0
-            n_particles += int(part.member_offsets[members.stop - part.first_member]
-                               - part.member_offsets[members.start - part.first_member])
-            if not is_set:
-                for k, v in part.stats.items():
-                    stats[k] = stats.get(k, 0) + v
-            done = end
-            estimate = renderer.noise_estimate()
-            yield Frame(image, done, estimate, time.perf_counter() - start, t_sample, t_render,
-                        n_particles, dict(part.options), dict(stats))
-            if done >= cap:
-                return
-            if counts is not None:
-                step += 1
-                if step >= len(counts):
+        # With a fixed schedule the next chunk is sampled while the current frames are drawn;
+        # with a noise target only what the next frame needs is sampled.
+        members = _Members(source, is_set, field, transfer, cap, sample_kw,
+                           prefetch=counts is not None, pool=pool)
+        try:
+            done, step = 0, 0
+            end = counts[0] if counts is not None else _next_target(0, None, target_noise, cap)
+            while True:
+                batches = members.take(done, end)
+                t0 = time.perf_counter()
+                for part, rng in batches:
+                    renderer.add(part, rng)
+                    n_particles += int(part.member_offsets[rng.stop - part.first_member]
+                                       - part.member_offsets[rng.start - part.first_member])
+                image = renderer.image()
+                t_render += time.perf_counter() - t0
+                members.prefetch_next()
+                done = end
+                estimate = renderer.noise_estimate()
+                yield Frame(image, done, estimate, time.perf_counter() - start, members.seconds,
+                            t_render, n_particles, dict(members.options or {}),
+                            dict(members.stats))
+                if done >= cap:
                     return
-                end = counts[step]
-                part, members = nxt.result()
-            else:
-                if estimate is not None and estimate <= target_noise:
-                    return
-                end = _next_target(done, estimate, target_noise, cap)
-                part, members = draw_members(done, end)
+                if counts is not None:
+                    step += 1
+                    if step >= len(counts):
+                        return
+                    end = counts[step]
+                else:
+                    if estimate is not None and estimate <= target_noise:
+                        return
+                    end = _next_target(done, estimate, target_noise, cap)
+        finally:
+            members.wait()

@@ -31,7 +31,7 @@ pub use mesh::{Field, Mesh};
 pub use particles::ParticleSet;
 pub use reference::{reference_render, ReferenceImage, ReferenceOptions};
 pub use render::{render, Film, Raster, RenderOptions, Renderer, Shading};
-pub use sampling::{sample, sample_in_order, spatial_order, MemberRange, Sampler, SamplingOptions, SamplingStats};
+pub use sampling::{sample, sample_with, spatial_order, CellTable, MemberRange, Sampler, SamplingOptions, SamplingStats, ScalarBounds};
 
 /// The rayon pool of exactly `threads` threads (0 = all cores). The thread count is explicit
 /// so that several processes per machine do not oversubscribe it. Pools are kept per thread

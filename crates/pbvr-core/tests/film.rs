@@ -273,3 +273,44 @@ fn bad_additions_are_refused() {
     assert_eq!(r.members(), 6);
     assert_eq!(r.film().member_ranges(), vec![0..2, 4..8]);
 }
+
+/// The poisson sampler's batched path (cells' random blocks in shared SIMD lanes) gives the
+/// particles of the cell-by-cell path, for member ranges, every cell type, and cells dense
+/// enough to leave the batch (more than 256 candidates per group; more than a quarter of the
+/// lanes in all).
+#[test]
+fn batched_and_cell_by_cell_sampling_give_the_same_particles() {
+    let hex = hexahedra();
+    let coarse = box_hexahedra([3, 3, 2], HI, field);
+    let cases = [
+        ("hexahedra", hex.clone(), density(1.0)),
+        ("tetrahedra", split_to_tetrahedra(&hex), density(1.0)),
+        ("mixed", common::mixed_box([5, 4, 3], HI, 0.1, field), density(1.0)),
+        // 18 cells of volume 0.2 at rho = 1/sigma^3: 400 candidates per group (one stream
+        // per group), and 205 per group but 1,800 in all (alone for its many groups).
+        ("dense groups", coarse.clone(), DensityFunction::new(&[0.3f32; 8], -1.0, 1.5, 0.2, 0.05).unwrap()),
+        ("dense cells", coarse, DensityFunction::new(&[0.3f32; 8], -1.0, 1.5, 0.25, 0.05).unwrap()),
+    ];
+    for (name, mesh, d) in &cases {
+        for (reps, range) in [(144u32, 0..144u32), (144, 17..18), (144, 3..40), (20, 16..20), (7, 0..7)] {
+            let batched = SamplingOptions::new(Sampler::Poisson, reps, 11).with_members(range.clone());
+            let unbatched = SamplingOptions { unbatched: true, ..batched };
+            let (a, sa) = with_threads(2, || sample(&mesh.view(), d, &batched)).unwrap().unwrap();
+            let (b, sb) = with_threads(2, || sample(&mesh.view(), d, &unbatched)).unwrap().unwrap();
+            assert!(!a.is_empty(), "{name}: no particles");
+            assert_eq!(a.member_offsets, b.member_offsets, "{name} {reps} {range:?}");
+            assert!(bits(&a, 0..a.len()) == bits(&b, 0..b.len()), "{name} {reps} {range:?}");
+            assert_eq!(sa, sb, "{name} {reps} {range:?}: stats");
+            if reps == 144 && range == (0..144) {
+                // The dense cases leave the batch as described (candidates per cell and group).
+                let per_group = sa.candidates as f64 / (sa.cells * 9) as f64;
+                match *name {
+                    "dense groups" => assert!(per_group > 300.0, "{per_group}"),
+                    "dense cells" => assert!(per_group < 240.0 && per_group * 9.0 > 1300.0, "{per_group}"),
+                    "hexahedra" | "tetrahedra" => assert!(per_group < 256.0, "{name}: {per_group}"),
+                    _ => {}
+                }
+            }
+        }
+    }
+}

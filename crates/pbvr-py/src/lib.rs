@@ -7,7 +7,7 @@
 mod errors;
 
 use std::collections::HashMap;
-use std::sync::{Mutex, OnceLock};
+use std::sync::{Arc, Mutex, OnceLock};
 
 use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::prelude::*;
@@ -15,7 +15,7 @@ use pyo3::types::PyDict;
 
 use pbvr_core::particles::ParticleView;
 use pbvr_core::render::ColourMap;
-use pbvr_core::{Camera, DensityFunction, Field, Mesh, Raster, Sampler, SamplingOptions, Shading};
+use pbvr_core::{Camera, CellTable, DensityFunction, Field, Mesh, Raster, Sampler, SamplingOptions, ScalarBounds, Shading};
 
 use errors::{core_error, option_error};
 
@@ -41,10 +41,12 @@ fn shading(enabled: bool) -> Shading {
 }
 
 /// A mesh checked once and kept on the core's side of the package: the geometry arrays
-/// (numpy's, never copied), the scalar fields added to it (each checked once) and the cells'
-/// spatial order (computed at the first sampling, then kept). Python's `Mesh` makes one and
-/// hands it to every sample, estimate and reference call. The package marks the arrays
-/// read-only; the core's accesses stay bounds-checked regardless.
+/// (numpy's, never copied), the scalar fields added to it (each checked once), and the cell
+/// tables of sampling (pbvr_core::CellTable: spatial order, validity and |det J| bounds; and
+/// per field the scalar bounds), computed at the first sampling and then kept (37 bytes per
+/// cell). Python's `Mesh` makes one and hands it to every sample, estimate and reference
+/// call. The package marks the arrays read-only; the core's accesses stay bounds-checked
+/// regardless.
 #[pyclass(frozen, module = "pbvr._core")]
 struct MeshHandle {
     points: Py<PyArray2<f64>>,
@@ -52,9 +54,15 @@ struct MeshHandle {
     offsets: Py<PyArray1<i64>>,
     connectivity: Py<PyArray1<i64>>,
     cell_ids: Py<PyArray1<u64>>,
-    /// name -> (values, on cells), each checked when added.
-    fields: Mutex<HashMap<String, (Py<PyArray1<f64>>, bool)>>,
-    order: OnceLock<Vec<u32>>,
+    /// name -> (values, on cells, scalar bounds once sampled), each checked when added.
+    fields: Mutex<HashMap<String, FieldEntry>>,
+    table: OnceLock<CellTable>,
+}
+
+struct FieldEntry {
+    values: Py<PyArray1<f64>>,
+    on_cells: bool,
+    bounds: Arc<OnceLock<ScalarBounds>>,
 }
 
 /// The arrays of a handle, borrowed for one call.
@@ -110,7 +118,7 @@ impl MeshHandle {
             connectivity: connectivity.unbind(),
             cell_ids: cell_ids.unbind(),
             fields: Mutex::new(HashMap::new()),
-            order: OnceLock::new(),
+            table: OnceLock::new(),
         })
     }
 
@@ -121,7 +129,8 @@ impl MeshHandle {
             let b = self.borrow_with(py, values.clone(), on_cells)?;
             b.mesh()?;
         }
-        self.fields.lock().unwrap_or_else(|e| e.into_inner()).insert(name, (values.unbind(), on_cells));
+        let entry = FieldEntry { values: values.unbind(), on_cells, bounds: Arc::new(OnceLock::new()) };
+        self.fields.lock().unwrap_or_else(|e| e.into_inner()).insert(name, entry);
         Ok(())
     }
 
@@ -134,10 +143,17 @@ impl MeshHandle {
         self.cell_types.bind(py).len()
     }
 
-    /// Whether the cells' spatial order has been computed (it is, at the first sampling).
+    /// Whether the cell table has been computed (it is, at the first sampling).
     #[getter]
-    fn has_order(&self) -> bool {
-        self.order.get().is_some()
+    fn has_table(&self) -> bool {
+        self.table.get().is_some()
+    }
+
+    /// Bytes held by the cell tables (the geometry's and every sampled field's bounds).
+    #[getter]
+    fn table_bytes(&self) -> usize {
+        let fields = self.fields.lock().unwrap_or_else(|e| e.into_inner());
+        self.table.get().map_or(0, |t| t.nbytes()) + fields.values().filter_map(|f| f.bounds.get()).map(|b| b.nbytes()).sum::<usize>()
     }
 }
 
@@ -154,14 +170,16 @@ impl MeshHandle {
         })
     }
 
+    fn field(&self, py: Python<'_>, name: &str) -> PyResult<FieldEntry> {
+        let fields = self.fields.lock().unwrap_or_else(|e| e.into_inner());
+        let f = fields.get(name).ok_or_else(|| option_error(format!("no field {name:?} was added to the mesh handle")))?;
+        Ok(FieldEntry { values: f.values.clone_ref(py), on_cells: f.on_cells, bounds: f.bounds.clone() })
+    }
+
     /// The arrays with the field `name` (added before).
     fn borrow<'py>(&self, py: Python<'py>, name: &str) -> PyResult<Borrowed<'py>> {
-        let (values, on_cells) = {
-            let fields = self.fields.lock().unwrap_or_else(|e| e.into_inner());
-            let (v, c) = fields.get(name).ok_or_else(|| option_error(format!("no field {name:?} was added to the mesh handle")))?;
-            (v.clone_ref(py), *c)
-        };
-        self.borrow_with(py, values.into_bound(py), on_cells)
+        let f = self.field(py, name)?;
+        self.borrow_with(py, f.values.into_bound(py), f.on_cells)
     }
 
     /// The arrays with a zero point field (for the geometry-only calls).
@@ -213,11 +231,19 @@ fn sample<'py>(
     let (a, b) = members.unwrap_or((0, repetitions));
     let opts = SamplingOptions::new(sampler, repetitions, seed).with_members(a..b);
     let handle = &*mesh;
+    let bounds = handle.field(py, field)?.bounds;
     let (set, stats) = py
         .detach(|| {
             pbvr_core::with_threads(threads, || {
-                let order = handle.order.get_or_init(|| pbvr_core::spatial_order(&view));
-                pbvr_core::sample_in_order(&view, order, &density, &opts)
+                let table = handle.table.get_or_init(|| CellTable::new(&view));
+                let bounds = match bounds.get() {
+                    Some(b) => b,
+                    None => {
+                        let b = table.scalar_bounds(&view)?;
+                        bounds.get_or_init(|| b)
+                    }
+                };
+                pbvr_core::sample_with(&view, table, bounds, &density, &opts)
             })
         })
         .map_err(core_error)?
@@ -550,5 +576,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(decode_normals, m)?)?;
     m.add("BYTES_PER_PARTICLE", pbvr_core::particles::BYTES_PER_PARTICLE)?;
     m.add("MAX_SUBPIXEL", pbvr_core::render::MAX_SUBPIXEL)?;
+    m.add("MEMBER_GROUP", pbvr_core::sampling::MEMBER_GROUP)?;
     Ok(())
 }

@@ -14,7 +14,12 @@
 
 mod metropolis;
 mod poisson;
+mod table;
 mod uniform;
+
+pub use poisson::MEMBER_GROUP;
+pub use table::{CellTable, ScalarBounds};
+use table::{DEGENERATE, INVERTED};
 
 use rayon::prelude::*;
 
@@ -53,6 +58,9 @@ pub struct SamplingOptions {
     /// The members to generate, `start..end` of the `repetitions`-member ensemble: exactly
     /// the particles those members have in the whole ensemble, in the same order.
     pub members: MemberRange,
+    /// Sample `poisson` cell by cell instead of in batches of cells (the same particles; the
+    /// simpler form, kept as a check on the batched one).
+    pub unbatched: bool,
 }
 
 /// Members `start..end` (half open) of an ensemble.
@@ -77,7 +85,7 @@ impl MemberRange {
 impl SamplingOptions {
     /// Every member of an ensemble of `repetitions`.
     pub fn new(sampler: Sampler, repetitions: u32, seed: u64) -> Self {
-        SamplingOptions { sampler, repetitions, seed, members: MemberRange { start: 0, end: repetitions } }
+        SamplingOptions { sampler, repetitions, seed, members: MemberRange { start: 0, end: repetitions }, unbatched: false }
     }
 
     /// Only members `members` of the ensemble.
@@ -131,6 +139,49 @@ pub(crate) struct CellSample<'a> {
     pub opts: &'a SamplingOptions,
 }
 
+/// A cell as the samplers first see it: its id, validity bound and scalar bounds (from the
+/// cell table), its nodes not yet read.
+pub(crate) struct CellRef<'a> {
+    pub id: u64,
+    pub j_max: f64,
+    pub lo: f64,
+    pub hi: f64,
+    pub cell_field: bool,
+    pub density: &'a DensityFunction,
+    pub opts: &'a SamplingOptions,
+}
+
+/// The nodes of the current cell, gathered from the mesh at the first need (a cell without a
+/// candidate of a member being sampled is never read).
+pub(crate) struct Nodes<'m> {
+    mesh: &'m Mesh<'m>,
+    cell: usize,
+    /// Nodes gathered (0: not yet).
+    n: usize,
+    x: [Vec3; MAX_NODES],
+    s: [f64; MAX_NODES],
+}
+
+impl<'m> Nodes<'m> {
+    fn new(mesh: &'m Mesh<'m>) -> Self {
+        Nodes { mesh, cell: 0, n: 0, x: [[0.0; 3]; MAX_NODES], s: [0.0; MAX_NODES] }
+    }
+
+    fn reset(&mut self, cell: usize) {
+        self.cell = cell;
+        self.n = 0;
+    }
+
+    /// The cell with its nodes (gathered now if not yet).
+    #[inline]
+    pub(crate) fn sample<'a>(&'a mut self, c: &CellRef<'a>) -> CellSample<'a> {
+        if self.n == 0 {
+            self.n = self.mesh.gather(self.cell, &mut self.x, &mut self.s);
+        }
+        CellSample { x: &self.x[..self.n], s: &self.s[..self.n], cell_field: c.cell_field, id: c.id, j_max: c.j_max, density: c.density, opts: c.opts }
+    }
+}
+
 /// Where a chunk's particles go: one buffer in emission order, with each particle's member
 /// (relative to the first member sampled) and the count per member (the final arrays are
 /// grouped by member: see [`sample`]).
@@ -143,6 +194,8 @@ pub(crate) struct Sink {
     /// Scratch of the poisson sampler's random blocks.
     pub(crate) lanes: crate::random::Lanes,
     pub(crate) group_counts: Vec<u32>,
+    /// Scratch of the poisson sampler's batches of cells.
+    pub(crate) batch: poisson::Batch,
 }
 
 impl Sink {
@@ -155,6 +208,7 @@ impl Sink {
             stats: SamplingStats::default(),
             lanes: Default::default(),
             group_counts: Vec::new(),
+            batch: Default::default(),
         }
     }
 
@@ -192,46 +246,39 @@ impl Sink {
 /// Cells per work item: large enough to amortise scheduling, small enough to balance 2+ cores.
 const CHUNK: usize = 2048;
 
-fn sample_cell<S: Shape>(c: &CellSample, sink: &mut Sink) {
+fn sample_cell<S: Shape>(c: &CellRef, nodes: &mut Nodes, sink: &mut Sink) {
     match c.opts.sampler {
-        Sampler::Poisson => poisson::sample::<S>(c, sink),
-        Sampler::Metropolis => metropolis::sample::<S>(c, sink),
-        Sampler::Uniform => uniform::sample::<S>(c, sink),
+        Sampler::Poisson => poisson::sample::<S>(c, nodes, sink),
+        Sampler::Metropolis => metropolis::sample::<S>(&nodes.sample(c), sink),
+        Sampler::Uniform => uniform::sample::<S>(&nodes.sample(c), sink),
     }
 }
 
-fn sample_chunk(mesh: &Mesh, cells: &[u32], density: &DensityFunction, opts: &SamplingOptions) -> Sink {
+/// Sample the cells at positions `range` of the table's order.
+fn sample_chunk(mesh: &Mesh, table: &CellTable, bounds: &ScalarBounds, range: std::ops::Range<usize>, density: &DensityFunction, opts: &SamplingOptions) -> Sink {
     let mut sink = Sink::new(opts.members);
-    let mut x = [[0.0; 3]; MAX_NODES];
-    let mut s = [0.0; MAX_NODES];
-    for &c in cells {
-        let c = c as usize;
+    let mut nodes = Nodes::new(mesh);
+    if opts.sampler == Sampler::Poisson && !opts.unbatched {
+        poisson::sample_cells(mesh, table, bounds, range, density, opts, &mut nodes, &mut sink);
+        return sink;
+    }
+    let cell_field = mesh.is_cell_field();
+    for k in range {
+        let c = table.order[k] as usize;
         sink.stats.cells += 1;
-        let ty = mesh.cell_type(c);
-        let n = mesh.gather(c, &mut x, &mut s);
-        let cs = CellSample {
-            x: &x[..n],
-            s: &s[..n],
-            cell_field: mesh.is_cell_field(),
-            id: mesh.cell_ids[c],
-            j_max: 0.0,
-            density,
-            opts,
-        };
-        let (validity, j_max) = crate::with_shape!(ty, S => cell::validity_and_det_j_bound::<S>(cs.x));
-        let cs = CellSample { j_max, ..cs };
-        match validity {
-            Validity::Valid => {}
-            Validity::Degenerate => {
-                sink.stats.degenerate += 1;
-                continue;
-            }
-            Validity::Inverted => {
-                sink.stats.inverted += 1;
-                continue;
-            }
+        let j_max = table.j_max[k];
+        if j_max == DEGENERATE {
+            sink.stats.degenerate += 1;
+            continue;
         }
-        crate::with_shape!(ty, S => sample_cell::<S>(&cs, &mut sink));
+        if j_max == INVERTED {
+            sink.stats.inverted += 1;
+            continue;
+        }
+        let [lo, hi] = bounds.bounds[k];
+        let cr = CellRef { id: table.ids[k], j_max, lo, hi, cell_field, density, opts };
+        nodes.reset(c);
+        crate::with_shape!(table.types[k], S => sample_cell::<S>(&cr, &mut nodes, &mut sink));
     }
     sink
 }
@@ -272,14 +319,17 @@ pub fn spatial_order(mesh: &Mesh) -> Vec<u32> {
     keyed.into_iter().map(|k| k.2).collect()
 }
 
-/// Sample every cell of `mesh` for `opts.repetitions` members on the current thread pool.
+/// Sample every cell of `mesh` for the members `opts.members` of an `opts.repetitions`-member
+/// ensemble, on the current thread pool.
 pub fn sample(mesh: &Mesh, density: &DensityFunction, opts: &SamplingOptions) -> Result<(ParticleSet, SamplingStats)> {
-    sample_in_order(mesh, &spatial_order(mesh), density, opts)
+    let table = CellTable::new(mesh);
+    let bounds = table.scalar_bounds(mesh)?;
+    sample_with(mesh, &table, &bounds, density, opts)
 }
 
-/// [`sample`] with the cells' [`spatial_order`] computed beforehand (it depends only on the
-/// mesh, so a caller sampling the same mesh several times computes it once).
-pub fn sample_in_order(mesh: &Mesh, order: &[u32], density: &DensityFunction, opts: &SamplingOptions) -> Result<(ParticleSet, SamplingStats)> {
+/// [`sample`] with the mesh's [`CellTable`] and its field's [`ScalarBounds`] computed
+/// beforehand (a caller that samples the same mesh several times computes them once).
+pub fn sample_with(mesh: &Mesh, table: &CellTable, bounds: &ScalarBounds, density: &DensityFunction, opts: &SamplingOptions) -> Result<(ParticleSet, SamplingStats)> {
     if opts.repetitions == 0 {
         return Err(Error::Invalid("the repetition level must be at least 1".into()));
     }
@@ -287,13 +337,15 @@ pub fn sample_in_order(mesh: &Mesh, order: &[u32], density: &DensityFunction, op
     if !(start < end && end <= opts.repetitions) {
         return Err(Error::Invalid(format!("members {start}..{end} are not a non-empty part of 0..{}", opts.repetitions)));
     }
-    if order.len() != mesh.n_cells() {
-        return Err(Error::Invalid(format!("the cell order has {} cells, the mesh {}", order.len(), mesh.n_cells())));
+    table.check(mesh)?;
+    if bounds.bounds.len() != table.n_cells() {
+        return Err(Error::Invalid(format!("the scalar bounds have {} cells, the mesh {}", bounds.bounds.len(), mesh.n_cells())));
     }
-    if let Some(&c) = order.iter().find(|&&c| c as usize >= mesh.n_cells()) {
-        return Err(Error::Invalid(format!("the cell order names cell {c} of {}", mesh.n_cells())));
-    }
-    let chunks: Vec<Sink> = order.par_chunks(CHUNK).map(|cells| sample_chunk(mesh, cells, density, opts)).collect();
+    let n = table.n_cells();
+    let chunks: Vec<Sink> = (0..n.div_ceil(CHUNK))
+        .into_par_iter()
+        .map(|k| sample_chunk(mesh, table, bounds, k * CHUNK..((k + 1) * CHUNK).min(n), density, opts))
+        .collect();
     let stats = chunks.iter().fold(SamplingStats::default(), |a, c| a.merge(&c.stats));
     let reps = opts.members.len();
     // Members in order, each the concatenation of its chunks' particles in chunk order (and

@@ -22,25 +22,257 @@
 //! only the groups that hold them, with the same numbers, and keeps the candidates of its
 //! members: exactly those members' particles of the whole ensemble, in the same order.
 
-use super::{CellSample, Sink};
+use super::{CellRef, CellSample, Nodes, Sink};
 use crate::cell::{self, Shape};
 use crate::geometry::{det3, solve_rows};
 use crate::particles::{encode_normal, NO_NORMAL};
-use crate::random::{unit, Poisson, Stream};
+use crate::random::{philox4x32_10, unit, Poisson, Stream};
 
 /// Members sampled together from one stream.
 pub const MEMBER_GROUP: u32 = 16;
 /// Marks group streams apart from the per-member streams of the other samplers.
 const GROUP_STREAM: u32 = 1 << 31;
 
-pub(super) fn sample<S: Shape>(c: &CellSample, sink: &mut Sink) {
-    sample_in::<S>(c, sink, LANES)
+pub(super) fn sample<S: Shape>(c: &CellRef, nodes: &mut Nodes, sink: &mut Sink) {
+    sample_in::<S>(c, nodes, sink, LANES)
+}
+
+/// Cells sampled together by [`sample_cells`].
+const BATCH_CELLS: usize = 512;
+
+/// The plan of one cell of a batch.
+#[derive(Clone, Copy)]
+struct Plan {
+    /// Mesh index of the cell and its sampling context.
+    cell: usize,
+    ty: crate::cell::CellType,
+    id: u64,
+    j_max: f64,
+    lo: f64,
+    hi: f64,
+    rho_hat: f64,
+    full: Poisson,
+    last: Poisson,
+    /// First count lane (one per group drawn) and, once counted, the candidate lanes.
+    counts_at: u32,
+    candidates: u32,
+    kind: Kind,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Kind {
+    /// Counts in lanes, candidates in the shared lanes.
+    Fine,
+    /// Sampled on its own (more than 256 candidates per group, or more candidates than the
+    /// lanes hold): [`sample_in`], the same numbers.
+    Alone,
+}
+
+/// Scratch of [`sample_cells`], kept in the sink between batches.
+#[derive(Default)]
+pub(crate) struct Batch {
+    plans: Vec<Plan>,
+    counts: crate::random::Lanes,
+    blocks: crate::random::Lanes,
+    /// The group of each candidate lane.
+    groups: Vec<u32>,
+    /// The candidate count of each count lane.
+    drawn: Vec<u32>,
+}
+
+/// Sample the cells at positions `range` of the table's order, batched: the count blocks of
+/// [`BATCH_CELLS`] cells, then the candidate blocks of as many cells as [`LANES`] holds, are
+/// computed together in SIMD lanes (the same numbers as each cell's streams, used in the same
+/// order: each cell's candidates group by group, block by block, cells in order). A cell's
+/// nodes are gathered only when one of its candidates belongs to a member being sampled.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn sample_cells(
+    mesh: &crate::Mesh,
+    table: &super::CellTable,
+    bounds: &super::ScalarBounds,
+    range: std::ops::Range<usize>,
+    density: &crate::DensityFunction,
+    opts: &super::SamplingOptions,
+    nodes: &mut Nodes,
+    sink: &mut Sink,
+) {
+    let mut batch = std::mem::take(&mut sink.batch);
+    let mut start = range.start;
+    while start < range.end {
+        let end = (start + BATCH_CELLS).min(range.end);
+        sample_batch(mesh, table, bounds, start..end, density, opts, nodes, sink, &mut batch);
+        start = end;
+    }
+    sink.batch = batch;
+}
+
+#[allow(clippy::too_many_arguments)]
+fn sample_batch(
+    mesh: &crate::Mesh,
+    table: &super::CellTable,
+    bounds: &super::ScalarBounds,
+    range: std::ops::Range<usize>,
+    density: &crate::DensityFunction,
+    opts: &super::SamplingOptions,
+    nodes: &mut Nodes,
+    sink: &mut Sink,
+    batch: &mut Batch,
+) {
+    use super::table::{DEGENERATE, INVERTED};
+    let reps = opts.repetitions;
+    let groups = reps.div_ceil(MEMBER_GROUP);
+    let last_k = reps - (groups - 1) * MEMBER_GROUP;
+    let wanted = opts.members;
+    let (g_lo, g_hi) = (wanted.start / MEMBER_GROUP, wanted.end.div_ceil(MEMBER_GROUP));
+    let per_cell = (g_hi - g_lo) as usize;
+    let Batch { plans, counts, blocks, groups: lane_groups, drawn } = batch;
+    // 1. Each cell's density bound and count distributions; the count blocks of the cells
+    //    whose groups take one uniform number each.
+    plans.clear();
+    counts.resize(range.len() * per_cell);
+    let mut n_counts = 0usize;
+    for k in range {
+        sink.stats.cells += 1;
+        let j_max = table.j_max[k];
+        if j_max == DEGENERATE {
+            sink.stats.degenerate += 1;
+            continue;
+        }
+        if j_max == INVERTED {
+            sink.stats.inverted += 1;
+            continue;
+        }
+        let [lo, hi] = bounds.bounds[k];
+        let rho_hat = density.max_over(lo, hi);
+        if !(rho_hat > 0.0) {
+            continue;
+        }
+        let (cell, ty) = (table.order[k] as usize, table.types[k]);
+        let volume = crate::with_shape!(ty, S => S::REFERENCE_VOLUME);
+        let lambda = rho_hat * j_max * volume;
+        let full = Poisson::new(lambda * MEMBER_GROUP as f64);
+        let last = if last_k == MEMBER_GROUP || g_hi < groups { full } else { Poisson::new(lambda * last_k as f64) };
+        let id = table.ids[k];
+        let kind = if full.single_part() && last.single_part() { Kind::Fine } else { Kind::Alone };
+        let counts_at = n_counts as u32;
+        if kind == Kind::Fine {
+            for g in g_lo..g_hi {
+                counts.set(n_counts, [id as u32, (id >> 32) as u32, GROUP_STREAM | g, 0]);
+                n_counts += 1;
+            }
+        }
+        plans.push(Plan { cell, ty, id, j_max, lo, hi, rho_hat, full, last, counts_at, candidates: 0, kind });
+    }
+    counts.resize(n_counts);
+    counts.philox(opts.seed);
+    // 2. The counts; cells with more candidates than a quarter of the lanes go alone.
+    drawn.clear();
+    drawn.resize(n_counts, 0);
+    for p in plans.iter_mut().filter(|p| p.kind == Kind::Fine) {
+        let mut total = 0u32;
+        for (i, g) in (g_lo..g_hi).enumerate() {
+            let d = if g + 1 == groups { &p.last } else { &p.full };
+            let n = d.draw_single(unit(counts.c[0][p.counts_at as usize + i])) as u32;
+            drawn[p.counts_at as usize + i] = n;
+            total += n;
+        }
+        p.candidates = total;
+        if total as usize > LANES / 4 {
+            p.kind = Kind::Alone;
+        } else {
+            sink.count_candidates(total as u64);
+        }
+    }
+    // 3. Candidate blocks of consecutive cells in windows of at most LANES, then each cell's
+    //    candidates in order.
+    let mut first = 0usize;
+    while first < plans.len() {
+        if plans[first].kind == Kind::Alone {
+            let p = &plans[first];
+            let cell = CellRef { id: p.id, j_max: p.j_max, lo: p.lo, hi: p.hi, cell_field: mesh.is_cell_field(), density, opts };
+            nodes.reset(p.cell);
+            crate::with_shape!(p.ty, S => sample_in::<S>(&cell, nodes, sink, LANES));
+            first += 1;
+            continue;
+        }
+        // The window: Fine cells from `first` whose candidates fit.
+        let mut end = first;
+        let mut n = 0usize;
+        while end < plans.len() && plans[end].kind == Kind::Fine && n + plans[end].candidates as usize <= LANES {
+            n += plans[end].candidates as usize;
+            end += 1;
+        }
+        blocks.resize(n);
+        lane_groups.clear();
+        let mut at = 0usize;
+        for p in &plans[first..end] {
+            for (i, g) in (g_lo..g_hi).enumerate() {
+                for j in 1..=drawn[p.counts_at as usize + i] {
+                    blocks.set(at, [p.id as u32, (p.id >> 32) as u32, GROUP_STREAM | g, j]);
+                    lane_groups.push(g);
+                    at += 1;
+                }
+            }
+        }
+        blocks.philox(opts.seed);
+        let mut at = 0usize;
+        for p in &plans[first..end] {
+            let n = p.candidates as usize;
+            if (at..at + n).any(|i| member(blocks.get(i), lane_groups[i] * MEMBER_GROUP, k_of(lane_groups[i], groups, last_k), wanted).is_some()) {
+                let cell = CellRef { id: p.id, j_max: p.j_max, lo: p.lo, hi: p.hi, cell_field: mesh.is_cell_field(), density, opts };
+                nodes.reset(p.cell);
+                crate::with_shape!(p.ty, S => emit::<S>(&cell, nodes, sink, p.rho_hat, blocks, &lane_groups[..], at..at + n, groups, last_k));
+            }
+            at += n;
+        }
+        first = end;
+    }
+}
+
+/// Members in group `g` of `groups` (the last has `last_k`).
+#[inline(always)]
+fn k_of(g: u32, groups: u32, last_k: u32) -> u32 {
+    if g + 1 == groups {
+        last_k
+    } else {
+        MEMBER_GROUP
+    }
+}
+
+/// The particles of one cell from its candidate blocks `lanes[range]` (groups in `groups_of`).
+#[allow(clippy::too_many_arguments)]
+fn emit<S: Shape>(
+    c: &CellRef,
+    nodes: &mut Nodes,
+    sink: &mut Sink,
+    rho_hat: f64,
+    lanes: &crate::random::Lanes,
+    groups_of: &[u32],
+    range: std::ops::Range<usize>,
+    groups: u32,
+    last_k: u32,
+) {
+    let affine = S::TYPE == crate::CellType::Tetra;
+    let mut normal = if !affine {
+        Normal::PerParticle
+    } else if c.cell_field {
+        Normal::Constant(NO_NORMAL)
+    } else {
+        Normal::Lazy
+    };
+    for i in range {
+        let (block, g) = (lanes.get(i), groups_of[i]);
+        let k = k_of(g, groups, last_k);
+        if let Some(m) = member(block, g * MEMBER_GROUP, k, c.opts.members) {
+            candidate::<S>(&nodes.sample(c), sink, m, block, k, rho_hat, affine, &mut normal);
+        }
+    }
 }
 
 /// [`sample`] with at most `lanes_max` random blocks computed at once (tests use small ones).
-fn sample_in<S: Shape>(c: &CellSample, sink: &mut Sink, lanes_max: usize) {
-    let (lo, hi) = if c.cell_field { (c.s[0], c.s[0]) } else { S::scalar_bounds(c.s) };
-    let rho_hat = c.density.max_over(lo, hi);
+/// The cell's nodes are gathered only when a candidate of a wanted member comes up.
+fn sample_in<S: Shape>(c: &CellRef, nodes: &mut Nodes, sink: &mut Sink, lanes_max: usize) {
+    let rho_hat = c.density.max_over(c.lo, c.hi);
     if !(rho_hat > 0.0) {
         return;
     }
@@ -78,33 +310,100 @@ fn sample_in<S: Shape>(c: &CellSample, sink: &mut Sink, lanes_max: usize) {
             let n = rng.poisson_with(d);
             sink.count_candidates(n);
             for _ in 0..n {
-                candidate::<S>(c, sink, wanted, g * MEMBER_GROUP, k, rng.block(), rho_hat, affine, &mut normal);
+                let block = rng.block();
+                if let Some(m) = member(block, g * MEMBER_GROUP, k, wanted) {
+                    candidate::<S>(&nodes.sample(c), sink, m, block, k, rho_hat, affine, &mut normal);
+                }
             }
         }
         return;
     }
-    // The same numbers as the streams above, all blocks of the cell at once (SIMD lanes):
-    // block 0 of each group's stream gives its count (word 0), blocks 1..=n its candidates.
+    // The same numbers as the streams above: block 0 of each group's stream gives its count
+    // (word 0), blocks 1..=n its candidates.
     let n_groups = (g_hi - g_lo) as usize;
+    let key = [c.opts.seed as u32, (c.opts.seed >> 32) as u32];
+    if n_groups <= SCALAR_GROUPS {
+        // A range of members in one or two groups (progressive batches): a few blocks per
+        // cell, computed one by one.
+        let mut counts = [0u32; SCALAR_GROUPS];
+        let mut total = 0usize;
+        for g in g_lo..g_hi {
+            let n = size(g).1.draw_single(unit(philox4x32_10(ctr(g, 0), key)[0]));
+            counts[(g - g_lo) as usize] = n as u32;
+            total += n as usize;
+        }
+        sink.count_candidates(total as u64);
+        if total < SCALAR_CANDIDATES {
+            for g in g_lo..g_hi {
+                let k = size(g).0;
+                for j in 1..=counts[(g - g_lo) as usize] {
+                    let block = philox4x32_10(ctr(g, j), key);
+                    if let Some(m) = member(block, g * MEMBER_GROUP, k, wanted) {
+                        candidate::<S>(&nodes.sample(c), sink, m, block, k, rho_hat, affine, &mut normal);
+                    }
+                }
+            }
+            return;
+        }
+        let mut all = std::mem::take(&mut sink.group_counts);
+        all.clear();
+        all.extend_from_slice(&counts[..n_groups]);
+        candidates_in_lanes::<S>(c, nodes, sink, &all, total, g_lo, g_hi, lanes_max, rho_hat, affine, &mut normal);
+        sink.group_counts = all;
+        return;
+    }
+    // Many groups: all blocks of the cell at once (SIMD lanes).
     let mut lanes = std::mem::take(&mut sink.lanes);
     lanes.resize(n_groups);
     for g in g_lo..g_hi {
         lanes.set((g - g_lo) as usize, ctr(g, 0));
     }
     lanes.philox(c.opts.seed);
+    sink.lanes = lanes;
     // counts[g] for g in g_lo..g_hi (the vector is indexed from g_lo).
     let mut counts = std::mem::take(&mut sink.group_counts);
     counts.resize(n_groups, 0);
     let mut total = 0usize;
     for g in g_lo..g_hi {
         let i = (g - g_lo) as usize;
-        let n = size(g).1.draw_single(unit(lanes.c[0][i]));
+        let n = size(g).1.draw_single(unit(sink.lanes.c[0][i]));
         counts[i] = n as u32;
         total += n as usize;
     }
     sink.count_candidates(total as u64);
-    // The candidates' blocks, group by group, in batches of at most LANES (bounded scratch
-    // whatever the repetition level).
+    candidates_in_lanes::<S>(c, nodes, sink, &counts, total, g_lo, g_hi, lanes_max, rho_hat, affine, &mut normal);
+    sink.group_counts = counts;
+}
+
+/// Groups drawn with scalar Philox (their counts), and candidates below which their blocks
+/// are too (the SIMD lanes pay off from about 8 blocks).
+const SCALAR_GROUPS: usize = 2;
+const SCALAR_CANDIDATES: usize = 8;
+
+/// The candidates of groups `g_lo..g_hi` (`counts` each, `total` in all), their blocks
+/// computed in SIMD lanes, at most `lanes_max` at a time (bounded scratch whatever the
+/// repetition level).
+#[allow(clippy::too_many_arguments)]
+fn candidates_in_lanes<S: Shape>(
+    c: &CellRef,
+    nodes: &mut Nodes,
+    sink: &mut Sink,
+    counts: &[u32],
+    mut total: usize,
+    g_lo: u32,
+    g_hi: u32,
+    lanes_max: usize,
+    rho_hat: f64,
+    affine: bool,
+    normal: &mut Normal,
+) {
+    let reps = c.opts.repetitions;
+    let groups = reps.div_ceil(MEMBER_GROUP);
+    let last_k = reps - (groups - 1) * MEMBER_GROUP;
+    let k_of = |g: u32| if g + 1 == groups { last_k } else { MEMBER_GROUP };
+    let wanted = c.opts.members;
+    let ctr = |g: u32, block: u32| [c.id as u32, (c.id >> 32) as u32, GROUP_STREAM | g, block];
+    let mut lanes = std::mem::take(&mut sink.lanes);
     let count = |g: u32| counts[(g - g_lo) as usize];
     let (mut g, mut j) = (g_lo, 0u32);
     while g < g_hi {
@@ -129,43 +428,37 @@ fn sample_in<S: Shape>(c: &CellSample, sink: &mut Sink, lanes_max: usize) {
                 (h, b) = (h + 1, 0);
             }
             b += 1;
-            candidate::<S>(c, sink, wanted, h * MEMBER_GROUP, size(h).0, lanes.get(i), rho_hat, affine, &mut normal);
+            let (block, k) = (lanes.get(i), k_of(h));
+            if let Some(m) = member(block, h * MEMBER_GROUP, k, wanted) {
+                candidate::<S>(&nodes.sample(c), sink, m, block, k, rho_hat, affine, normal);
+            }
         }
         total -= n;
     }
     sink.lanes = lanes;
-    sink.group_counts = counts;
 }
 
 /// Most random blocks computed at once for one cell (16 bytes each).
 const LANES: usize = 4096;
 
-/// One candidate of the group whose first member is `first` (of `k`), from its block; kept
-/// only for a member of `wanted`.
+/// The member of a candidate of the group whose first member is `first` (of `k`), if it is
+/// one of `wanted`. Poisson splitting: each candidate of the group's process goes to one of
+/// its k members uniformly (m = floor(a k / 2^32) of the block's word a), which gives k
+/// independent Poisson processes of mean lambda.
+#[inline(always)]
+fn member(block: [u32; 4], first: u32, k: u32, wanted: super::MemberRange) -> Option<usize> {
+    let m = first + ((block[0] as u64 * k as u64) >> 32) as u32;
+    wanted.contains(m).then_some(m as usize)
+}
+
+/// One candidate of member `m` of a group of `k`, from its block.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn candidate<S: Shape>(
-    c: &CellSample,
-    sink: &mut Sink,
-    wanted: super::MemberRange,
-    first: u32,
-    k: u32,
-    block: [u32; 4],
-    rho_hat: f64,
-    affine: bool,
-    normal: &mut Normal,
-) {
-    // Poisson splitting: each candidate of the group's process goes to one of its k members
-    // uniformly (m = floor(a k / 2^32)), which gives k independent Poisson processes of mean
-    // lambda. The fraction of a k / 2^32 is uniform on a grid of k 2^-32 whatever m is: it
-    // serves as the acceptance number u (resolution at most 2^-28).
+fn candidate<S: Shape>(c: &CellSample, sink: &mut Sink, m: usize, block: [u32; 4], k: u32, rho_hat: f64, affine: bool, normal: &mut Normal) {
+    // The fraction of a k / 2^32 (see `member`) is uniform on a grid of k 2^-32 whatever
+    // the member is: it serves as the acceptance number u (resolution at most 2^-28).
     let [a, b0, b1, b2] = block;
     let ak = a as u64 * k as u64;
-    let m = first + (ak >> 32) as u32;
-    if !wanted.contains(m) {
-        return;
-    }
-    let m = m as usize;
     let u = unit(ak as u32);
     let xi = S::sample_reference([unit(b0), unit(b1), unit(b2)]);
     // The shape functions at xi serve the scalar and, if kept, the position.
@@ -229,12 +522,16 @@ mod tests {
         let opts = SamplingOptions::new(Sampler::Poisson, 1000, 5);
         let (validity, j_max) = crate::cell::validity_and_det_j_bound::<crate::cell::Tetra>(&x);
         assert_eq!(validity, crate::cell::Validity::Valid);
-        let cs = CellSample { x: &x, s: &s, cell_field: false, id: 77, j_max, density: &density, opts: &opts };
+        let mesh = crate::Mesh::new(&x, &[10], &[0, 4], &[0, 1, 2, 3], &[77], crate::Field::Point(&s)).unwrap();
+        let (lo, hi) = <crate::cell::Tetra as Shape>::scalar_bounds(&s);
+        let cell = CellRef { id: 77, j_max, lo, hi, cell_field: false, density: &density, opts: &opts };
         let lambda = density.max_over(0.0, 1.0) * j_max * <crate::cell::Tetra as Shape>::REFERENCE_VOLUME;
         assert!(Poisson::new(lambda * MEMBER_GROUP as f64).single_part(), "lambda {lambda}");
         let run = |lanes_max: usize| {
             let mut sink = Sink::new(opts.members);
-            sample_in::<crate::cell::Tetra>(&cs, &mut sink, lanes_max);
+            let mut nodes = Nodes::new(&mesh);
+            nodes.reset(0);
+            sample_in::<crate::cell::Tetra>(&cell, &mut nodes, &mut sink, lanes_max);
             let bits: Vec<([u32; 3], u32, u32, u32)> = sink
                 .particles
                 .iter()
