@@ -7,10 +7,11 @@ watches, and rendering to a noise target.
 Every frame comes from the same film (:class:`pbvr.Renderer`): the image after ``k`` members
 has the same bits as :func:`pbvr.render` of those ``k`` members. From a mesh, members are
 sampled (``pbvr.sample(..., members=range(a, b))``) in chunks aligned to the exact sampler's
-groups of 16 members (:func:`sampling_chunks`: 16, then 32, 64, 128, ... more): a sampling
-pass over the cells costs nearly as much for one member as for its group, so the first
-image waits for one group, and the next chunk is sampled on a worker thread while the frames
-of the current one are drawn. From a particle set, its members are drawn frame by frame.
+groups of 16 members (:func:`sampling_chunks`: 16, 64, 256, ... members): a sampling pass
+over the cells costs nearly as much for one member as for its group, so the first image
+waits for one group, and the next chunk is sampled on a worker thread while the frames of the
+current one are drawn (the renderer has its own thread pool, so a frame shares the cores with
+the sampling instead of waiting for it). From a particle set, its members are drawn frame by frame.
 
 With ``target_noise = E`` members are added until the film's noise estimate (the root mean
 square over covered pixels of the per-pixel standard error of the ensemble mean,
@@ -144,18 +145,22 @@ def progressive(source, field: str | None = None, transfer: TransferFunction | N
                 size, projection, sampling)
 
 
+#: Each sampling chunk of a progressive run ends at this many times the members before it.
+CHUNK_GROWTH = 4
+
+
 def sampling_chunks(repetitions: int) -> list:
     """Member counts at which a progressive run's sampling passes end: one group of the
-    exact sampler first (16 members; a pass costs nearly the same for 1 member as for its
-    whole group, whose random numbers it draws anyway), then chunks of 2, 4, 8, ... groups,
-    capped at ``repetitions``."""
-    out, end, groups = [], min(MEMBER_GROUP, repetitions), 1
+    exact sampler first (16 members: a pass over the cells costs nearly as much for 1 member
+    as for its whole group, whose random numbers it draws anyway), then four times as many
+    members each time (64, 256, ...), capped at ``repetitions``: few passes (each pays the
+    per-cell cost once), frames sampled ahead of need."""
+    out, end = [], min(MEMBER_GROUP, repetitions)
     while True:
         out.append(end)
         if end >= repetitions:
             return out
-        groups *= 2
-        end = min(end + groups * MEMBER_GROUP, repetitions)
+        end = min(end * CHUNK_GROWTH, repetitions)
 
 
 class _Members:

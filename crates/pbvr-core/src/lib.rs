@@ -33,19 +33,33 @@ pub use reference::{reference_render, ReferenceImage, ReferenceOptions};
 pub use render::{render, Film, Raster, RenderOptions, Renderer, Shading};
 pub use sampling::{sample, sample_with, spatial_order, CellTable, MemberRange, Sampler, SamplingOptions, SamplingStats, ScalarBounds};
 
-/// The rayon pool of exactly `threads` threads (0 = all cores). The thread count is explicit
-/// so that several processes per machine do not oversubscribe it. Pools are kept per thread
-/// count for the life of the process and shared (sampling and every [`Renderer`] of that
-/// count): a frame does not pay for starting threads.
+/// The rayon pool of exactly `threads` threads (0 = all cores) for sampling and the
+/// reference. The thread count is explicit so that several processes per machine do not
+/// oversubscribe it. Pools are kept per thread count for the life of the process: a call does
+/// not pay for starting threads.
 pub fn pool(threads: usize) -> Result<std::sync::Arc<rayon::ThreadPool>> {
-    static POOLS: std::sync::Mutex<Vec<(usize, std::sync::Arc<rayon::ThreadPool>)>> = std::sync::Mutex::new(Vec::new());
-    let mut pools = POOLS.lock().unwrap_or_else(|e| e.into_inner());
+    static POOLS: Pools = std::sync::Mutex::new(Vec::new());
+    pool_in(&POOLS, threads, "pbvr")
+}
+
+/// The pool of [`Renderer`]s of `threads` threads: apart from the sampling pool, so that a
+/// frame drawn while the next members are sampled (progressive rendering) shares the cores
+/// with the sampling instead of waiting behind all of its tasks.
+pub(crate) fn render_pool(threads: usize) -> Result<std::sync::Arc<rayon::ThreadPool>> {
+    static POOLS: Pools = std::sync::Mutex::new(Vec::new());
+    pool_in(&POOLS, threads, "pbvr-render")
+}
+
+type Pools = std::sync::Mutex<Vec<(usize, std::sync::Arc<rayon::ThreadPool>)>>;
+
+fn pool_in(pools: &Pools, threads: usize, name: &'static str) -> Result<std::sync::Arc<rayon::ThreadPool>> {
+    let mut pools = pools.lock().unwrap_or_else(|e| e.into_inner());
     if let Some((_, p)) = pools.iter().find(|(n, _)| *n == threads) {
         return Ok(p.clone());
     }
     let p = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
-        .thread_name(|i| format!("pbvr-{i}"))
+        .thread_name(move |i| format!("{name}-{i}"))
         .build()
         .map_err(|e| Error::Invalid(format!("cannot start {threads} threads: {e}")))?;
     let p = std::sync::Arc::new(p);

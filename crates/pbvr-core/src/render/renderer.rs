@@ -32,13 +32,13 @@ pub struct Renderer {
 }
 
 impl Renderer {
-    /// A renderer on a pool of `threads` threads (0 = all cores) for `size = (width, height,
+    /// A renderer on the render pool of `threads` threads (0 = all cores) for `size = (width, height,
     /// sub-pixel level)`; `track_noise` keeps the squared sums for
     /// [`Renderer::noise_estimate`] (sub-pixel level 1).
     pub fn new(threads: usize, camera: &Camera, size: (u32, u32, u32), colours: &ColourMap, shading: Shading, track_noise: bool) -> Result<Self> {
         camera.validate()?;
         colours.validate()?;
-        let pool = crate::pool(threads)?;
+        let pool = crate::render_pool(threads)?;
         let workers = pool.current_num_threads();
         Ok(Renderer {
             pool,
