@@ -99,19 +99,23 @@ pub fn encode_normal(g: Vec3) -> u32 {
 /// Inverse of [`encode_normal`]: a unit vector, or `None` for [`NO_NORMAL`].
 #[inline]
 pub fn decode_normal(code: u32) -> Option<[f32; 3]> {
-    if code == NO_NORMAL {
-        return None;
-    }
+    (code != NO_NORMAL).then(|| octahedral_unit(code))
+}
+
+/// The unit vector of an octahedral code (any code; [`NO_NORMAL`] decodes to a direction too,
+/// which callers must set apart). Branch-free (the lower hemisphere is unfolded with selects),
+/// so that the renderer's shading loop vectorises; the one decoder of the crate.
+#[inline(always)]
+pub(crate) fn octahedral_unit(code: u32) -> [f32; 3] {
     const SCALE: f32 = 2.0 / 65535.0;
     let x = (code & 0xFFFF) as f32 * SCALE - 1.0;
     let y = (code >> 16) as f32 * SCALE - 1.0;
     let z = 1.0 - x.abs() - y.abs();
-    // Unfold the lower hemisphere (written as selects: the branch would be unpredictable).
     let fold = z < 0.0;
     let (fx, fy) = ((1.0 - y.abs()).copysign(x), (1.0 - x.abs()).copysign(y));
     let (x, y) = (if fold { fx } else { x }, if fold { fy } else { y });
     let inv = 1.0 / (x * x + y * y + z * z).sqrt();
-    Some([x * inv, y * inv, z * inv])
+    [x * inv, y * inv, z * inv]
 }
 
 #[cfg(test)]

@@ -356,7 +356,6 @@ fn a_mesh_mixing_all_six_types_is_sampled() {
     let mut conn = vec![];
     let mut total_volume = 0.0;
     for (k, (ty, x)) in cells.iter().enumerate() {
-        assert!(ty.is_implemented());
         let offset = [3.0 * k as f64, 0.0, 0.0];
         let first = points.len() as i64;
         points.extend(x.iter().map(|p| add(*p, offset)));

@@ -47,6 +47,8 @@ import numpy as np
 from ..errors import FormatError, MeshError, OptionError
 from ..mesh import Mesh
 from .cells import one_line
+from .formats import FORMATS, read_unstructured_format
+from .meshio_io import warn_skipped
 
 #: Cell arrays that hold global cell ids, in the order they are looked for.
 GLOBAL_ID_ARRAYS = ("GlobalCellIds", "vtkGlobalCellIds", "GlobalElementIds")
@@ -72,8 +74,6 @@ def _natural_key(path: Path):
 
 
 def _piece_extensions() -> set:
-    from . import FORMATS
-
     return {ext for ext in FORMATS if ext != ".pvtu"}
 
 
@@ -138,7 +138,6 @@ def piece_files(spec) -> list:
 
 
 def _read_piece(path: Path) -> Mesh:
-    from . import read_unstructured_format
 
     return read_unstructured_format(path)
 
@@ -226,7 +225,6 @@ def read_pieces(spec, *, warn: bool = True) -> Iterator[Mesh]:
 
 
 def _iter_pieces(label: str, paths: list, from_pvtu: bool, warn: bool) -> Iterator[Mesh]:
-    from .meshio_io import warn_skipped
 
     first_fields = None
     id_name = None
@@ -287,7 +285,6 @@ def read_multi(spec) -> Mesh:
     """All the pieces of ``spec`` joined into one mesh (points not merged; cells, fields and
     global cell ids in piece order). Its ``skipped`` sums the pieces', reported in one warning.
     """
-    from .meshio_io import warn_skipped
 
     label = str(spec)
     pieces = list(read_pieces(spec, warn=False))

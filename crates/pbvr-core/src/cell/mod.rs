@@ -81,11 +81,6 @@ impl CellType {
             CellType::QuadraticHexahedron => "QUADRATIC_HEXAHEDRON",
         }
     }
-
-    /// Whether the sampler implements this type (every recognised type is implemented).
-    pub fn is_implemented(self) -> bool {
-        true
-    }
 }
 
 /// Evaluate `$body` with the type alias `$S` bound to the [`Shape`] of cell type `$ty`: the one

@@ -10,7 +10,7 @@
 //! A particle without a normal (zero gradient, or a cell field) shows its unshaded colour c.
 
 use super::{clamp, quantise, ColourMap, QUANTUM};
-use crate::particles::{decode_normal, NO_NORMAL};
+use crate::particles::{decode_normal, octahedral_unit, NO_NORMAL};
 
 /// Entries of the shading tables over |n.v| in [0, 1].
 const TABLE: usize = 1024;
@@ -104,17 +104,9 @@ impl Shader {
     /// of particles vectorises.
     #[inline(always)]
     fn factors(&self, normal: u32) -> (f32, f32) {
-        // Octahedral decode (particles::decode_normal, written with selects).
-        const SCALE: f32 = 2.0 / 65535.0;
-        let x = (normal & 0xFFFF) as f32 * SCALE - 1.0;
-        let y = (normal >> 16) as f32 * SCALE - 1.0;
-        let z = 1.0 - x.abs() - y.abs();
-        let fold = z < 0.0;
-        let (fx, fy) = ((1.0 - y.abs()).copysign(x), (1.0 - x.abs()).copysign(y));
-        let (x, y) = (if fold { fx } else { x }, if fold { fy } else { y });
-        let inv = 1.0 / (x * x + y * y + z * z).sqrt();
+        let n = octahedral_unit(normal);
         let v = self.view_dir;
-        let ndv = (x * inv * v[0] + y * inv * v[1] + z * inv * v[2]).abs();
+        let ndv = (n[0] * v[0] + n[1] * v[1] + n[2] * v[2]).abs();
         let t = clamp(ndv, 0.0, 1.0) * TABLE as f32;
         // SAFETY: t is finite and in [0, TABLE].
         let i = (unsafe { t.to_int_unchecked::<i32>() } as u32).min(TABLE as u32 - 1);
