@@ -7,11 +7,10 @@ watches, and rendering to a noise target.
 Every frame comes from the same film (:class:`pbvr.Renderer`): the image after ``k`` members
 has the same bits as :func:`pbvr.render` of those ``k`` members. From a mesh, members are
 sampled (``pbvr.sample(..., members=range(a, b))``) in chunks aligned to the exact sampler's
-groups of 16 members (:func:`sampling_chunks`: 16, 64, 256, ... members): a sampling pass
-over the cells costs nearly as much for one member as for its group, so the first image
-waits for one group, and the next chunk is sampled on a worker thread while the frames of the
-current one are drawn (the renderer has its own thread pool, so a frame shares the cores with
-the sampling instead of waiting for it). From a particle set, its members are drawn frame by frame.
+groups of 16 members (:func:`sampling_chunks`: 16, then eight times as many, ...): a sampling
+pass over the cells costs nearly as much for one member as for its group, so the first image
+waits for one group. When the next frame needs the next chunk, that chunk is sampled on a
+worker thread while the caller handles the frame just drawn (shows, encodes or sends it). From a particle set, its members are drawn frame by frame.
 
 With ``target_noise = E`` members are added until the film's noise estimate (the root mean
 square over covered pixels of the per-pixel standard error of the ensemble mean,
@@ -145,23 +144,26 @@ def progressive(source, field: str | None = None, transfer: TransferFunction | N
                 size, projection, sampling)
 
 
-#: Each sampling chunk of a progressive run ends at this many times the members before it.
-CHUNK_GROWTH = 4
+#: Each sampling chunk of a progressive run ends at up to this many times the members before it.
+CHUNK_GROWTH = 8
 
 
 def sampling_chunks(repetitions: int) -> list:
     """Member counts at which a progressive run's sampling passes end: one group of the
     exact sampler first (16 members: a pass over the cells costs nearly as much for 1 member
-    as for its whole group, whose random numbers it draws anyway), then four times as many
-    members each time (64, 256, ...), capped at ``repetitions``: few passes (each pays the
-    per-cell cost once), frames sampled ahead of need."""
+    as for its whole group, whose random numbers it draws anyway), then up to eight times as
+    many members each time, a chunk that would leave less than its own size to the last one
+    taking the rest (16, 144 for 144 members; 16, 128, 1024 for 1024). Each pass pays the
+    per-cell cost once (about 7% of a 144-member pass on the LOx post,
+    bench/results/streaming.md), so there are few."""
     out, end = [], min(MEMBER_GROUP, repetitions)
     while True:
         out.append(end)
         if end >= repetitions:
             return out
         end = min(end * CHUNK_GROWTH, repetitions)
-
+        if 2 * end > repetitions:
+            end = repetitions
 
 class _Members:
     """The members of a progressive run, sampled (or sliced from a set) in chunks ahead of
@@ -239,10 +241,12 @@ class _Members:
         self.parts = [(p, m) for p, m in self.parts if m.stop > first + b]
         return out
 
-    def prefetch_next(self) -> None:
-        """Start sampling the next chunk on the worker (with a fixed schedule): it runs while
-        the caller looks at the frame and the next frames are drawn."""
-        if self.prefetch:
+    def prefetch_for(self, end: int) -> None:
+        """With a fixed schedule, start sampling the next chunk on the worker if the next
+        frame (members ``0..end-1``) needs it: it runs while the caller handles the frame just
+        drawn (shows it, encodes it, sends it), and not while this run's own frames are drawn,
+        which would only share the cores."""
+        if self.prefetch and self._have() < end:
             self._start_next()
 
     def wait(self) -> None:
@@ -274,8 +278,9 @@ def _run(source, is_set, field, transfer, cap, counts, target_noise, renderer, t
                                        - part.member_offsets[rng.start - part.first_member])
                 image = renderer.image()
                 t_render += time.perf_counter() - t0
-                members.prefetch_next()
                 done = end
+                if counts is not None and step + 1 < len(counts):
+                    members.prefetch_for(counts[step + 1])
                 estimate = renderer.noise_estimate()
                 yield Frame(image, done, estimate, time.perf_counter() - start, members.seconds,
                             t_render, n_particles, dict(members.options or {}),

@@ -258,7 +258,11 @@ fn sample_cell<S: Shape>(c: &CellRef, nodes: &mut Nodes, sink: &mut Sink) {
 fn sample_chunk(mesh: &Mesh, table: &CellTable, bounds: &ScalarBounds, range: std::ops::Range<usize>, density: &DensityFunction, opts: &SamplingOptions) -> Sink {
     let mut sink = Sink::new(opts.members);
     let mut nodes = Nodes::new(mesh);
-    if opts.sampler == Sampler::Poisson && !opts.unbatched {
+    // A range within one or two groups of the exact sampler draws a few blocks per cell: the
+    // cell-by-cell path keeps them in registers and is the faster one there (measured with
+    // examples/sample_pass.rs); more groups share SIMD lanes across cells.
+    let groups = opts.members.end.div_ceil(poisson::MEMBER_GROUP) - opts.members.start / poisson::MEMBER_GROUP;
+    if opts.sampler == Sampler::Poisson && !opts.unbatched && groups as usize > poisson::SCALAR_GROUPS {
         poisson::sample_cells(mesh, table, bounds, range, density, opts, &mut nodes, &mut sink);
         return sink;
     }

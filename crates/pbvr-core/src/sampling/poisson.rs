@@ -377,7 +377,7 @@ fn sample_in<S: Shape>(c: &CellRef, nodes: &mut Nodes, sink: &mut Sink, lanes_ma
 
 /// Groups drawn with scalar Philox (their counts), and candidates below which their blocks
 /// are too (the SIMD lanes pay off from about 8 blocks).
-const SCALAR_GROUPS: usize = 2;
+pub(super) const SCALAR_GROUPS: usize = 2;
 const SCALAR_CANDIDATES: usize = 8;
 
 /// The candidates of groups `g_lo..g_hi` (`counts` each, `total` in all), their blocks
