@@ -55,12 +55,18 @@ def main(argv=None) -> int:
         say(f"{POST_GRID} is missing; nothing measured")
         return 1
     th, reps = args.threads, args.repeats
+    from pbvr.scene import Scene
+
+    # The run as one scene description (what `pbvr render` with these options builds).
+    scene = Scene(input=POST_GRID, tetrahedra=True, field=FIELD, repetitions=REPETITIONS,
+                  size=SIZE, projection="orthographic", azimuth=AZIMUTH, elevation=ELEVATION,
+                  threads=th)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        mesh = pbvr.read(POST_GRID, tetrahedra=True)
-    tf = pbvr.TransferFunction()
-    cam = pbvr.Camera.default(mesh, "orthographic").orbit(AZIMUTH, ELEVATION)
-    kw = dict(size=SIZE, projection="orthographic", threads=th)
+        mesh = scene.load_mesh()
+    tf = scene.transfer
+    cam = scene.view_camera(mesh)
+    kw = dict(size=SIZE, projection=scene.projection, threads=th)
 
     def one_shot():
         t0 = time.perf_counter()
@@ -130,6 +136,7 @@ def main(argv=None) -> int:
     data = {"benchmark": NAME, "date": common.utc_now(), "machine": common.machine(),
             "command": common.command(), "size": SIZE, "threads": th, "repeats": reps,
             "mesh": {"source": mesh.source, "cells": mesh.n_cells, "points": mesh.n_points},
+            "scene": scene.to_dict(),
             "repetitions": REPETITIONS, "particles": len(p), "cold_one_shot_s": cold,
             "runs": runs, "one_shot": one, "progressive": prog, "ratios": ratios,
             "frame_plain": t_plain.as_dict(), "frame_noise_tracking": t_noisy.as_dict(),
