@@ -7,12 +7,15 @@ PY      := $(VENV)/bin/python
 STAMP   := $(VENV)/.deps-installed
 CARGO   ?= cargo
 PYDEPS  := "maturin>=1.9,<2" "numpy>=1.24" "matplotlib>=3.7" "pillow>=9" "meshio>=5.3" "pytest>=7"
-# Only for the reader tests (XDMF and Exodus through meshio); pbvr itself does not need them.
-TESTDEPS := "h5py>=3" "netCDF4>=1.6"
+# The viewer (`pbvr view`, pip install pbvr[view]).
+VIEWDEPS := "trame>=4,<5" "trame-rca>=2.11,<3" "trame-vuetify>=3.3,<4"
+# Only for the tests: the reader tests (XDMF and Exodus through meshio) and the browser tests
+# (Playwright drives the system's Chromium, installed with apt-get where it is missing).
+TESTDEPS := "h5py>=3" "netCDF4>=1.6" "playwright>=1.40"
 SOURCES := $(shell find crates python -name '*.rs' -o -name '*.py' -o -name Cargo.toml 2>/dev/null) Cargo.toml pyproject.toml
 BUILT   := $(VENV)/.built
 
-.PHONY: demo test test-rust test-python build bench clean help
+.PHONY: demo test test-rust test-python build bench clean help browser
 
 help:
 	@echo "make demo   build into .venv/ and render the built-in sample to pbvr-demo.png"
@@ -25,7 +28,7 @@ $(PY):
 
 $(STAMP): $(PY) Makefile
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q $(PYDEPS) $(TESTDEPS)
+	$(PY) -m pip install -q $(PYDEPS) $(VIEWDEPS) $(TESTDEPS)
 	touch $@
 
 $(BUILT): $(STAMP) $(SOURCES)
@@ -43,7 +46,16 @@ demo: $(BUILT)
 test-rust:
 	$(CARGO) test -p pbvr-core --release
 
-test-python: $(BUILT)
+# Chromium for the browser tests: Debian's package, where it is missing and apt-get may run;
+# elsewhere the browser tests are skipped and say why.
+browser:
+	@command -v chromium >/dev/null 2>&1 || command -v chromium-browser >/dev/null 2>&1 || \
+	  { [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1 && \
+	    { apt-get install -y -q chromium >/dev/null 2>&1 || \
+	      { apt-get update -q >/dev/null 2>&1 && apt-get install -y -q chromium >/dev/null 2>&1; }; } ; } || \
+	  echo "pbvr: no Chromium (apt-get install chromium): the browser tests will be skipped"
+
+test-python: $(BUILT) browser
 	$(PY) -m pytest -q
 
 test: test-rust test-python

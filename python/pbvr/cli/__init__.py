@@ -38,9 +38,10 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_parser(sub)
     info.add_parser(sub)
     sample.add_parser(sub)
-    from . import compare, reference
+    from . import compare, reference, view
     reference.add_parser(sub)
     compare.add_parser(sub)
+    view.add_parser(sub)
     return parser
 
 

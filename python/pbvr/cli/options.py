@@ -94,7 +94,11 @@ def say(args, text: str) -> None:
 
 
 def scene(args) -> Scene:
-    """The one scene description of the command's arguments (pbvr.scene)."""
+    """The one scene description of the command's arguments (pbvr.scene), or of the state
+    file that ``--state`` names (the viewer's Save; its input, transfer function, sampling,
+    camera and size replace the options)."""
+    if getattr(args, "state", None):
+        return Scene.from_json(args.state)
     return Scene.from_args(args)
 
 

@@ -59,6 +59,10 @@ def add_parser(sub) -> None:
     options.add_sampling(p)
     p.set_defaults(**{dest: None for dest in _SAMPLING_DEFAULTS})
     options.add_view(p)
+    p.add_argument("--state", metavar="FILE.json",
+                   help="render a viewer state (pbvr view's Save, or a scene JSON): its input, "
+                        "field, transfer function, sampling, camera and size; INPUT and those "
+                        "options are then not given")
     p.add_argument("--target-noise", type=float, metavar="E",
                    help="add members until the estimated standard error of the image (root "
                         "mean square over covered pixels of the per-pixel standard error of "
@@ -78,6 +82,9 @@ def run(args) -> int:
     for dest, value in _SAMPLING_DEFAULTS.items():
         if getattr(args, dest) is None:
             setattr(args, dest, value)
+    if args.state and (given or args.input is not None):
+        raise OptionError(f"{args.state}: a state file names the input and the sampling; give "
+                          f"it without INPUT and without {', '.join(given) or 'them'}")
     out = Path(args.output)
     if out.suffix.lower() not in (".png", ".npy"):
         raise OptionError(f"{out}: output must end in .png or .npy")

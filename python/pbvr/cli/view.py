@@ -1,0 +1,63 @@
+"""``pbvr view [INPUT]``: the interactive level-of-detail viewer in the browser."""
+
+from __future__ import annotations
+
+import sys
+
+from ..errors import OptionError
+from . import options
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("view", help="explore a mesh in the browser (level of detail)",
+                       description="Serve an interactive viewer of INPUT on this machine and "
+                                   "open it in the browser: coarse images from a few members "
+                                   "while the camera moves, refined member by member when it "
+                                   "stops. Prints one line with the URL; its random token is "
+                                   "required for every request. Binds to 127.0.0.1 unless "
+                                   "--host says otherwise (over SSH: ssh -L PORT:127.0.0.1:PORT). "
+                                   "Stop it with Ctrl-C.")
+    options.add_input(p)
+    options.add_transfer(p)
+    options.add_sampling(p)
+    options.add_view(p)
+    p.add_argument("--state", metavar="FILE.json",
+                   help="start from a saved viewer state (the other options are then ignored)")
+    p.add_argument("--target-noise", type=float, metavar="E",
+                   help="refine until the estimated standard error is at most E (capped by "
+                        "--repetitions)")
+    p.add_argument("--interactive-members", type=int, metavar="K",
+                   help="members drawn while the camera moves (default: as many as keep 20 "
+                        "frames per second, measured)")
+    p.add_argument("--host", default="127.0.0.1",
+                   help="address to bind (default 127.0.0.1: this machine only)")
+    p.add_argument("--port", type=int, default=0, help="port (default: a free one)")
+    p.add_argument("--no-browser", action="store_true", help="do not open a browser")
+    p.add_argument("-q", "--quiet", action="store_true", help="print only the URL and errors")
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    try:
+        from ..viewer import serve
+    except ImportError as e:  # trame is an optional dependency
+        raise OptionError(f"the viewer needs trame ({e.name} is missing): "
+                          f"pip install 'pbvr[view]'") from None
+    from ..scene import Scene
+
+    scene = Scene.from_json(args.state) if args.state else options.scene(args)
+    if args.interactive_members is not None and args.interactive_members < 1:
+        raise OptionError(f"--interactive-members must be at least 1, got {args.interactive_members}")
+    if not 0 <= args.port <= 65535:
+        raise OptionError(f"--port must be in 0..65535, got {args.port}")
+    if args.host not in ("127.0.0.1", "localhost", "::1"):
+        print(f"pbvr: warning: serving on {args.host}: anyone who can reach it and has the URL's "
+              f"token can see the data", file=sys.stderr)
+    options.say(args, f"loading {scene.input or 'the built-in sample'} ...")
+    mesh, pieces = scene.load()
+    if pieces is not None:
+        raise OptionError(f"{scene.input}: the viewer reads a mesh whole; give one file")
+    serve(scene, mesh, host=args.host, port=args.port, open_browser=not args.no_browser,
+          on_url=lambda url: print(f"pbvr: viewer at {url}", flush=True),
+          interactive_members=args.interactive_members)
+    return 0

@@ -1,0 +1,318 @@
+"""`pbvr view`: the level-of-detail viewer in the browser, on trame (a server-rendered image
+area, trame-rca, with mouse events; trame-vuetify controls).
+
+The particles and the renderer stay in this process (:class:`.engine.ViewEngine`); frames go
+to the page as images. Security: the server binds to 127.0.0.1 unless told otherwise; every
+request (the page, its assets, its websocket, the API) needs the random token of the printed
+URL, as a query parameter (``token=`` or trame's ``secret=``) or as the cookie the page sets;
+the websocket is also authenticated by trame with the same token. The browser never names a
+file on the server: the input is chosen at launch and saves are downloads.
+
+API (for automation and tests; ``token=T``): ``GET /api/state`` (JSON: frame, members,
+repetitions, particles, interacting, camera, ...), ``GET /api/frame.png`` (the current frame,
+lossless), ``GET /api/scene`` (the state file ``pbvr render --state`` reads).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import io
+import json
+import secrets
+import sys
+import threading
+
+from ..errors import PbvrError
+from ..scene import Scene
+from ..transfer import BUILTIN_COLORMAPS, parse_range, parse_rgb
+from .engine import ViewEngine, axis_view, dolly, orbit, pan
+
+COOKIE = "pbvr_token"
+
+
+class _Window:
+    """The RCA window (duck-typed): the engine's last frame, and the page's events."""
+
+    def __init__(self, app: "ViewerApp"):
+        self.app = app
+        self._drag = None   # (kind, x, y, camera at press)
+
+    @property
+    def img_cols_rows(self):
+        frame = self.app.engine.published
+        if frame is None:
+            import numpy as np
+            w, h = self.app.engine.size
+            image = np.zeros((h, w, 3), np.uint8)
+        else:
+            image = frame.image
+        return image, image.shape[1], image.shape[0]
+
+    def process_resize_event(self, width: int, height: int) -> None:
+        if (int(width), int(height)) != tuple(self.app.engine.size):
+            self.app.engine.set_size(width, height)
+
+    def process_interaction_event(self, event: dict) -> None:
+        kind = event.get("type", "")
+        engine = self.app.engine
+        h = max(1, engine.size[1])
+        x, y = float(event.get("x", 0.0)), float(event.get("y", 0.0))
+        if kind in ("LeftButtonPress", "RightButtonPress", "MiddleButtonPress"):
+            mode = "orbit" if kind == "LeftButtonPress" and not event.get("shiftKey") else "pan"
+            self._drag = (mode, x, y, engine.camera)
+            engine.set_camera(engine.camera, interacting=True)
+        elif kind == "MouseMove" and self._drag is not None:
+            mode, x0, y0, cam = self._drag
+            dx, dy = (x - x0) / h, (y - y0) / h
+            moved = orbit(cam, dx, dy) if mode == "orbit" else pan(cam, dx, dy)
+            engine.set_camera(moved, interacting=True)
+        elif kind.endswith("ButtonRelease"):
+            if self._drag is not None:
+                self._drag = None
+                engine.request(interacting=False)
+        elif kind == "MouseWheel":
+            spin = float(event.get("spinY", 0.0))
+            engine.set_camera(dolly(engine.camera, 1.1 ** (-spin)), interacting=True)
+        elif kind == "EndMouseWheel":
+            engine.request(interacting=False)
+
+
+class ViewerApp:
+    """The trame app of one scene."""
+
+    def __init__(self, scene: Scene, mesh=None, *, token: str | None = None, name="pbvr",
+                 interactive_members: int | None = None):
+        from trame.app import get_server
+
+        self.token = token or secrets.token_urlsafe(24)
+        self.server = get_server(name, client_type="vue3")
+        self.scene = scene
+        self.loop = None
+        self.adapter = None
+        self.window = _Window(self)
+        self.engine = ViewEngine(scene, mesh, on_frame=self._on_frame,
+                                 interactive_members=interactive_members)
+        self._build_state()
+        self._build_ui()
+        self.server.controller.on_server_bind.add(self._bind)
+        self.server.controller.on_server_ready.add(self._ready)
+
+    # --- frames from the engine's thread ---------------------------------------------------
+
+    def _on_frame(self, frame) -> None:
+        loop = self.loop
+        if loop is not None and self.adapter is not None:
+            loop.call_soon_threadsafe(self._push)
+
+    def _push(self) -> None:
+        self.adapter.schedule_render()
+        e = self.engine
+        f = e.published
+        with self.server.state as s:
+            s.frame = f.number if f else 0
+            s.members = f.members if f else 0
+            s.particles = e.particles
+            s.noise = "-" if f is None or f.noise_estimate is None else f"{f.noise_estimate:.4f}"
+            s.frame_ms = round(f.seconds * 1e3, 1) if f else 0
+            s.sampling_ms = round(e.sampling_seconds * 1e3, 1)
+            s.error = e.error or ""
+
+    # --- state and controls ----------------------------------------------------------------
+
+    def _build_state(self) -> None:
+        s, sc = self.server.state, self.scene
+        names = self.engine.mesh.field_names()
+        s.fields = names
+        s.field = sc.field or (names[0] if names else None)
+        s.colormaps = list(BUILTIN_COLORMAPS)
+        s.colormap = sc.colormap
+        s.opacity = sc.opacity or ",".join(f"{t:g}:{a:g}" for t, a in sc.transfer.opacity_points)
+        s.scalar_range = "" if sc.scalar_range is None else f"{sc.scalar_range[0]:g}:{sc.scalar_range[1]:g}"
+        s.repetitions = sc.members
+        s.target_noise = "" if sc.target_noise is None else f"{sc.target_noise:g}"
+        s.sampler = sc.sampler
+        s.seed = sc.seed
+        s.shading = sc.shading
+        s.background = ",".join(f"{c:g}" for c in sc.background)
+        s.projection = sc.projection
+        s.frame = s.members = s.particles = 0
+        s.noise, s.frame_ms, s.sampling_ms, s.error = "-", 0, 0, ""
+        s.token = self.token
+        for key in ("field", "colormap", "opacity", "scalar_range", "repetitions", "target_noise",
+                    "sampler", "seed", "shading", "background", "projection"):
+            s.change(key)(self._on_control)
+
+    def _on_control(self, **_) -> None:
+        s = self.server.state
+        try:
+            scene = self.scene.replace(
+                field=s.field, colormap=s.colormap, opacity=s.opacity or None,
+                scalar_range=parse_range(s.scalar_range) if s.scalar_range else None,
+                repetitions=int(s.repetitions), sampler=s.sampler, seed=int(s.seed),
+                target_noise=float(s.target_noise) if s.target_noise not in ("", None) else None,
+                shading=bool(s.shading), background=parse_rgb(s.background),
+                projection=s.projection)
+        except (PbvrError, ValueError, TypeError) as e:
+            s.error = str(e)
+            return
+        s.error = ""
+        if scene.projection != self.scene.projection:
+            self.engine.camera = self.engine.camera.with_projection(scene.projection)
+        self.scene = scene
+        self.engine.set_scene(scene)
+
+    def camera_action(self, action: str) -> None:
+        e = self.engine
+        if action == "reset":
+            e.reset_camera()
+        else:
+            e.set_camera(axis_view(e.camera, action))
+
+    def _build_ui(self) -> None:
+        from trame.ui.vuetify3 import SinglePageWithDrawerLayout
+        from trame.widgets import html, rca
+        from trame.widgets import vuetify3 as v
+
+        with SinglePageWithDrawerLayout(self.server, full_height=True) as layout:
+            layout.title.set_text("pbvr")
+            with layout.toolbar:
+                v.VSpacer()
+                for action in ("reset", "+x", "-x", "+y", "-y", "+z", "-z"):
+                    v.VBtn(action, click=(self.camera_action, f"['{action}']"), variant="text",
+                           density="compact")
+                v.VBtn("PNG", href=("`/api/frame.png?token=${token}`",), variant="text",
+                       density="compact", download="pbvr.png")
+                v.VBtn("state", href=("`/api/scene?token=${token}`",), variant="text",
+                       density="compact", download="pbvr-state.json")
+            with layout.drawer:
+                with v.VContainer(classes="pa-2"):
+                    v.VSelect(label="field", v_model=("field",), items=("fields",), density="compact")
+                    v.VSelect(label="colour map", v_model=("colormap",), items=("colormaps",),
+                              density="compact")
+                    v.VTextField(label="opacity T:ALPHA,...", v_model=("opacity",), density="compact",
+                                 id="pbvr-opacity")
+                    v.VTextField(label="range MIN:MAX", v_model=("scalar_range",), density="compact")
+                    v.VTextField(label="repetitions", v_model=("repetitions",), density="compact")
+                    v.VTextField(label="noise target", v_model=("target_noise",), density="compact")
+                    v.VSelect(label="sampler", v_model=("sampler",),
+                              items=("['poisson', 'metropolis', 'uniform']",), density="compact")
+                    v.VTextField(label="seed", v_model=("seed",), density="compact")
+                    v.VSelect(label="projection", v_model=("projection",),
+                              items=("['perspective', 'orthographic']",), density="compact")
+                    v.VSwitch(label="shading", v_model=("shading",), density="compact")
+                    v.VTextField(label="background R,G,B", v_model=("background",), density="compact")
+                    html.Div("{{ error }}", style="color: #c33; font-size: 12px;")
+            with layout.content:
+                with html.Div(style="position: relative; width: 100%; height: 100%;"):
+                    area = rca.RemoteControlledArea(name="view", display="image", id="pbvr-view",
+                                                    style="width: 100%; height: 100%;")
+                    html.Div("{{ members }} / {{ repetitions }} members, {{ particles }} particles, "
+                             "frame {{ frame_ms }} ms, sampling {{ sampling_ms }} ms, noise {{ noise }}",
+                             id="pbvr-overlay",
+                             style="position: absolute; left: 8px; bottom: 8px; color: #ddd; "
+                                   "font: 12px monospace; background: rgba(0,0,0,0.4); padding: 2px 6px;")
+        self._area = area
+        self._scheduler_args = dict(target_fps=60.0, interactive_quality=85, still_quality=85,
+                                    rca_encoder="jpeg")
+
+    # --- server hooks ----------------------------------------------------------------------
+
+    def _bind(self, wslink_server) -> None:
+        """Before the web server starts: the token check on every request, and the API."""
+        from aiohttp import web
+
+        token = self.token
+
+        @web.middleware
+        async def check_token(request, handler):
+            given = request.query.get("token") or request.query.get("secret") or \
+                request.cookies.get(COOKIE)
+            if not given or not secrets.compare_digest(given, token):
+                return web.Response(status=403, text="pbvr: a valid token is required\n")
+            response = await handler(request)
+            if request.cookies.get(COOKIE) != token:
+                response.set_cookie(COOKIE, token, httponly=True, samesite="Strict")
+            return response
+
+        app = wslink_server.app
+        app.middlewares.append(check_token)
+        app.router.add_get("/api/state", self._api_state)
+        app.router.add_get("/api/frame.png", self._api_frame)
+        app.router.add_get("/api/scene", self._api_scene)
+
+    def _ready(self, **_) -> None:
+        from trame_rca.schedulers import RcaImageRenderScheduler
+        from trame_rca.utils import RcaViewAdapter
+
+        self.loop = asyncio.get_event_loop()
+        scheduler = RcaImageRenderScheduler(self.window, **self._scheduler_args)
+        self.adapter = RcaViewAdapter(self.window, "view", scheduler=scheduler,
+                                      do_schedule_render_on_interaction=False)
+        self._area.add_view_handler(self.adapter)
+        self.engine.request(False)
+
+    def state_scene(self) -> Scene:
+        """The scene of what the page shows (its camera, its size): what Save writes."""
+        e = self.engine
+        scene = self.scene.replace(camera=e.camera, azimuth=0.0, elevation=0.0, zoom=1.0,
+                                   size=tuple(e.size))
+        sampled = e.sampled_options()
+        if sampled:
+            # What the particles were sampled with (their size follows the view size at the
+            # start, not the window's now), so that the state renders the same particles.
+            scene = scene.replace(field=sampled["field"], scalar_range=sampled["scalar_range"],
+                                  particle_size=sampled["particle_size"],
+                                  unit_distance=sampled["unit_distance"])
+        return scene
+
+    async def _api_state(self, request):
+        from aiohttp import web
+
+        e = self.engine
+        f = e.published
+        cam = json.loads(e.camera.to_json())
+        body = {"frame": f.number if f else 0, "members": f.members if f else 0,
+                "repetitions": self.scene.members, "particles": e.particles,
+                "interacting": e.interacting, "camera": cam, "size": list(e.size),
+                "noise_estimate": None if f is None else f.noise_estimate,
+                "coarse": e.coarse, "error": e.error}
+        return web.json_response(body)
+
+    async def _api_frame(self, request):
+        from aiohttp import web
+        from PIL import Image
+
+        frame = self.engine.published
+        if frame is None:
+            return web.Response(status=503, text="no frame yet\n")
+        buf = io.BytesIO()
+        Image.fromarray(frame.image, "RGB").save(buf, format="PNG")
+        return web.Response(body=buf.getvalue(), content_type="image/png")
+
+    async def _api_scene(self, request):
+        from aiohttp import web
+
+        return web.Response(text=self.state_scene().to_json() + "\n", content_type="application/json")
+
+    # --- running -----------------------------------------------------------------------------
+
+    def start(self, *, host: str = "127.0.0.1", port: int = 0, open_browser: bool = True,
+              on_url=None) -> None:
+        """Serve until interrupted; ``on_url(url)`` is called once the server listens."""
+        def announce(**_):
+            url = f"http://{host}:{self.server.port}/?token={self.token}&secret={self.token}"
+            (on_url or print)(url)
+            if open_browser:
+                import webbrowser
+                threading.Thread(target=webbrowser.open, args=(url,), daemon=True).start()
+
+        self.server.controller.on_server_ready.add(announce)
+        # trame reads its options from the command line: give it only the token (its
+        # websocket secret), never pbvr's own arguments.
+        argv, sys.argv = sys.argv, [sys.argv[0], "--authKey", self.token]
+        try:
+            self.server.start(host=host, port=port, open_browser=False, show_connection_info=False,
+                              timeout=0, disable_logging=True)
+        finally:
+            sys.argv = argv
+            self.engine.close()

@@ -1,0 +1,275 @@
+"""The viewer's engine: the particles, the renderer and the level of detail, apart from any web
+framework (the app in :mod:`.app` drives it; tests drive it directly).
+
+The paper's level of detail (its Table 5): while the user moves the camera, frames are drawn
+from a few members (``coarse``, chosen from the measured cost per member so that a frame takes
+at most ``1 / MIN_FPS`` s, at least 1 and at most L_R); when the user stops, the image refines
+in place, 1, 2, 4, ... members up to L_R (or until the noise target is met), every step pushed.
+Every change of view bumps a generation number; refinement work for an older generation
+stops at its next step. Particles are sampled once per transfer function (in two chunks, the
+first 16 members at once), so a new camera costs frames, not sampling.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import api
+from ..camera import Camera
+from ..errors import PbvrError
+from ..output import to_uint8
+from ..progressive import sampling_chunks
+from ..renderer import Renderer
+from ..scene import Scene
+
+#: The frame rate the coarse level of detail keeps while the camera moves.
+MIN_FPS = 20.0
+
+
+@dataclass
+class Published:
+    """The frame the page shows."""
+    image: np.ndarray      # (h, w, 3) uint8
+    members: int
+    generation: int
+    number: int            # frames published so far
+    noise_estimate: float | None
+    seconds: float         # drawing time of this frame
+
+
+def orbit(camera: Camera, dx: float, dy: float) -> Camera:
+    """A trackball drag of ``(dx, dy)`` in units of the view's height: about 180 degrees across
+    the view."""
+    return camera.orbit(azimuth=-180.0 * dx, elevation=180.0 * dy)
+
+
+def dolly(camera: Camera, factor: float) -> Camera:
+    return camera.orbit(zoom=factor)
+
+
+def pan(camera: Camera, dx: float, dy: float) -> Camera:
+    """Move the camera and its focal point across the view by ``(dx, dy)`` view heights."""
+    pos, foc, up = (np.asarray(v, dtype=np.float64) for v in (camera.position, camera.focal_point, camera.view_up))
+    forward = foc - pos
+    distance = float(np.linalg.norm(forward))
+    forward /= distance
+    right = np.cross(forward, up)
+    right /= np.linalg.norm(right)
+    true_up = np.cross(right, forward)
+    if camera.parallel_projection:
+        height = 2.0 * camera.parallel_scale
+    else:
+        height = 2.0 * distance * np.tan(np.radians(camera.view_angle) / 2.0)
+    shift = (-dx * right + dy * true_up) * height
+    return Camera(tuple(pos + shift), tuple(foc + shift), tuple(true_up), camera.view_angle,
+                  camera.parallel_scale, camera.parallel_projection)
+
+
+AXES = {"+x": ((1, 0, 0), (0, 0, 1)), "-x": ((-1, 0, 0), (0, 0, 1)), "+y": ((0, 1, 0), (0, 0, 1)),
+        "-y": ((0, -1, 0), (0, 0, 1)), "+z": ((0, 0, 1), (0, 1, 0)), "-z": ((0, 0, -1), (0, 1, 0))}
+
+
+def axis_view(camera: Camera, axis: str) -> Camera:
+    """Look along ``axis`` (from that side of the focal point) at the same distance."""
+    direction, up = AXES[axis]
+    foc = np.asarray(camera.focal_point, dtype=np.float64)
+    distance = float(np.linalg.norm(foc - np.asarray(camera.position, dtype=np.float64)))
+    return Camera(tuple(foc + distance * np.asarray(direction, float)), tuple(foc), up,
+                  camera.view_angle, camera.parallel_scale, camera.parallel_projection)
+
+
+class ViewEngine:
+    """Particles, renderer and level of detail for one scene.
+
+    ``request(interacting=...)`` asks for a frame of the current view; a worker thread draws it
+    and calls ``on_frame(published)``. Scene changes (``set_scene``) resample when they change
+    the particles (field, opacity, range, unit distance, repetitions, sampler, seed, particle
+    size) and only redraw otherwise.
+    """
+
+    def __init__(self, scene: Scene, mesh=None, *, on_frame=None, interactive_members=None):
+        self.scene = scene
+        self.mesh = mesh if mesh is not None else scene.load_mesh()
+        self.on_frame = on_frame or (lambda frame: None)
+        self.camera = scene.view_camera(self.mesh)
+        self.home = self.camera
+        self.size = tuple(scene.size)
+        self._lock = threading.Condition()
+        self._generation = 0
+        self._interacting = False
+        self._wanted = False
+        self._sets: list = []            # particle sets held, members in order
+        self._sampled_for = None         # the sampling key of the sets
+        self._sampling_seconds = 0.0
+        #: Members drawn while the camera moves: fixed, or (None) chosen from the measured cost
+        #: per member so that frames keep MIN_FPS.
+        self.interactive_members = interactive_members
+        self.coarse = interactive_members or 2
+        self._seconds_per_member = None
+        self.published: Published | None = None
+        self._frames = 0
+        self.renderer = Renderer(scene.transfer, camera=self.camera, size=self.size,
+                                 background=scene.background, shading=scene.shading,
+                                 estimate_noise=True, threads=scene.threads)
+        self._stop = False
+        self._thread = threading.Thread(target=self._run, name="pbvr-view", daemon=True)
+        self._thread.start()
+
+    # --- requests from the page (any thread) ---------------------------------------------
+
+    def request(self, interacting: bool = False) -> int:
+        """A new frame of the current view (a new generation); returns its generation."""
+        with self._lock:
+            self._generation += 1
+            self._interacting = bool(interacting)
+            self._wanted = True
+            self._lock.notify_all()
+            return self._generation
+
+    def set_camera(self, camera: Camera, interacting: bool = False) -> None:
+        with self._lock:
+            self.camera = camera
+        self.request(interacting)
+
+    def set_size(self, width: int, height: int) -> None:
+        with self._lock:
+            self.size = (max(16, int(width)), max(16, int(height)))
+        self.request(False)
+
+    def set_scene(self, scene: Scene) -> None:
+        with self._lock:
+            self.scene = scene
+        self.request(False)
+
+    def reset_camera(self) -> None:
+        self.set_camera(self.home)
+
+    def close(self) -> None:
+        with self._lock:
+            self._stop = True
+            self._lock.notify_all()
+        self._thread.join(timeout=10)
+
+    @property
+    def interacting(self) -> bool:
+        return self._interacting
+
+    def wait_idle(self, timeout: float = 30.0) -> bool:
+        """Wait until the current generation is drawn in full (for tests and the still image)."""
+        deadline = time.monotonic() + timeout
+        with self._lock:
+            while self._wanted or self._busy:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return False
+                self._lock.wait(left)
+        return True
+
+    _busy = False
+    #: The last error of a frame (a bad option from the page), shown in the overlay.
+    error: str | None = None
+
+    # --- the worker ----------------------------------------------------------------------
+
+    def _sampling_key(self, scene: Scene):
+        return (scene.field, scene.opacity, scene.scalar_range,
+                scene.unit_distance, scene.members, scene.sampler, scene.seed, scene.particle_size,
+                scene.subpixel)
+
+    def _run(self) -> None:
+        while True:
+            with self._lock:
+                while not self._wanted and not self._stop:
+                    self._lock.wait()
+                if self._stop:
+                    return
+                self._wanted = False
+                self._busy = True
+                generation, interacting = self._generation, self._interacting
+                scene, camera, size = self.scene, self.camera, self.size
+            try:
+                self._draw(generation, interacting, scene, camera, size)
+                self.error = None
+            except PbvrError as e:  # a bad option from the page: shown there, the view stays
+                self.error = str(e)
+            finally:
+                with self._lock:
+                    self._busy = False
+                    self._lock.notify_all()
+
+    def _stale(self, generation: int) -> bool:
+        return generation != self._generation or self._stop
+
+    def _draw(self, generation, interacting, scene: Scene, camera, size) -> None:
+        r = self.renderer
+        r.reset(scene.transfer, camera=camera, size=size, background=scene.background,
+                shading=scene.shading, projection=scene.projection)
+        total = scene.members
+        key = self._sampling_key(scene)
+        if key != self._sampled_for:
+            self._sets, self._sampled_for = [], key
+        chunks = sampling_chunks(total)
+        if interacting:
+            schedule = [min(self.coarse, total)]
+        else:
+            schedule = [k for k in (1, 2, 4, 8, 16, 32, 64, 128, 256, 512, 1024, 2048) if k < total] + [total]
+        done = 0
+        for end in schedule:
+            # Sample the chunks this frame needs (once per transfer function).
+            while self._held() < end:
+                a = self._held()
+                b = next(c for c in chunks if c > a)
+                t0 = time.perf_counter()
+                part = api.sample(self.mesh, scene.field, scene.transfer, repetitions=total,
+                                  members=range(a, b), **{k: v for k, v in scene.sampling_kwargs().items()
+                                                          if k != "repetitions"},
+                                  warn_skipped=False)
+                self._sampling_seconds = time.perf_counter() - t0
+                self._sets.append(part)
+                if self._stale(generation):
+                    return
+            t0 = time.perf_counter()
+            for part in self._sets:
+                lo, hi = max(part.first_member, done), min(part.members.stop, end)
+                if lo < hi:
+                    r.add(part, range(lo, hi))
+            image = r.image()
+            seconds = time.perf_counter() - t0
+            if end - done > 0:
+                per = seconds / (end - done)
+                self._seconds_per_member = per if self._seconds_per_member is None else \
+                    0.5 * (self._seconds_per_member + per)
+                self.coarse = self.interactive_members or \
+                    int(max(1, min(total, (1.0 / MIN_FPS) / max(self._seconds_per_member, 1e-6))))
+            done = end
+            if self._stale(generation):
+                return
+            self._frames += 1
+            self.published = Published(to_uint8(image), done, generation, self._frames,
+                                       r.noise_estimate(), seconds)
+            self.on_frame(self.published)
+            target = scene.target_noise
+            if not interacting and target is not None:
+                estimate = r.noise_estimate()
+                if estimate is not None and estimate <= target:
+                    return
+
+    def sampled_options(self) -> dict | None:
+        """The options of the particles held (field, range, particle size, unit distance)."""
+        sets = self._sets
+        return dict(sets[0].options) if sets else None
+
+    def _held(self) -> int:
+        return self._sets[-1].members.stop if self._sets else 0
+
+    @property
+    def particles(self) -> int:
+        return sum(len(p) for p in self._sets)
+
+    @property
+    def sampling_seconds(self) -> float:
+        return self._sampling_seconds

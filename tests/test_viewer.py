@@ -1,0 +1,189 @@
+"""`pbvr view` in a real headless Chromium (Playwright): first frame, a drag (coarse frames while
+it lasts, the full member count after it), an opacity edit, the saved state rendered by
+`pbvr render --state` to the same pixels, and the token that guards every request.
+
+The server runs as `pbvr view` in a subprocess. Without trame, Playwright or a Chromium the
+tests are skipped and say why."""
+
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import time
+import urllib.error
+import urllib.request
+from io import BytesIO
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+pytest.importorskip("trame", reason="the viewer needs trame (pip install 'pbvr[view]')")
+pytest.importorskip("trame_rca", reason="the viewer needs trame-rca")
+
+REPETITIONS = 16
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+def get(url: str, timeout: float = 10.0) -> tuple:
+    try:
+        with urllib.request.urlopen(url, timeout=timeout) as r:
+            return r.status, r.read()
+    except urllib.error.HTTPError as e:
+        return e.code, e.read()
+
+
+@pytest.fixture(scope="module")
+def viewer():
+    """A running `pbvr view` of the built-in sample: (base URL, token, process)."""
+    pbvr_cli = Path(sys.executable).with_name("pbvr")
+    proc = subprocess.Popen([str(pbvr_cli), "view", "--no-browser", "--port", "0", "-q",
+                             "--repetitions", str(REPETITIONS), "--tetrahedra",
+                             "--interactive-members", "2"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    url = None
+    deadline = time.monotonic() + 120
+    lines = []
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if not line:
+            break
+        lines.append(line)
+        m = re.search(r"(http://\S+)", line)
+        if m:
+            url = m.group(1)
+            break
+    if url is None:
+        proc.kill()
+        pytest.fail("pbvr view printed no URL:\n" + "".join(lines))
+    token = re.search(r"token=([^&\s]+)", url).group(1)
+    base = url.split("/?")[0]
+    yield base, token, url
+    proc.terminate()
+    try:
+        proc.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+
+
+def state(viewer) -> dict:
+    base, token, _ = viewer
+    status, body = get(f"{base}/api/state?token={token}")
+    assert status == 200, body
+    return json.loads(body)
+
+
+def frame(viewer) -> np.ndarray:
+    base, token, _ = viewer
+    status, body = get(f"{base}/api/frame.png?token={token}")
+    assert status == 200
+    return np.asarray(Image.open(BytesIO(body)).convert("RGB"))
+
+
+def wait_for(cond, timeout=30.0, what="condition"):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = cond()
+        if value:
+            return value
+        time.sleep(0.05)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def test_token_is_required_for_the_page_and_the_api(viewer):
+    base, token, url = viewer
+    for path in ("/", "/index.html", "/api/state", "/api/frame.png", "/api/scene"):
+        assert get(base + path)[0] == 403, path
+        assert get(f"{base}{path}?token=wrong{token}")[0] == 403, path
+    assert get(f"{base}/api/state?token={token}")[0] == 200
+    status, body = get(url)
+    assert status == 200 and b"<html" in body.lower()
+
+
+@pytest.fixture(scope="module")
+def page(viewer):
+    if CHROMIUM is None:
+        pytest.skip("no Chromium on this machine (apt-get install chromium)")
+    sync_api = pytest.importorskip("playwright.sync_api", reason="Playwright is missing")
+    with sync_api.sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, headless=True,
+                                     args=["--no-sandbox", "--disable-gpu"])
+        pg = browser.new_page(viewport={"width": 1100, "height": 700})
+        pg.goto(viewer[2])
+        pg.wait_for_selector("#pbvr-view", timeout=30000)
+        yield pg
+        browser.close()
+
+
+def full(viewer):
+    s = state(viewer)
+    return s if s["members"] == REPETITIONS and not s["interacting"] else None
+
+
+def test_first_frame_shows_the_sample(viewer, page):
+    s = wait_for(lambda: full(viewer), what="the first full frame")
+    assert s["frame"] >= 1 and s["particles"] > 0
+    img = frame(viewer)
+    assert img.shape[:2] == (s["size"][1], s["size"][0])
+    lit = (img.max(axis=2) > 20).mean()
+    assert lit > 0.05, f"only {lit:.1%} of the frame is lit"
+    # The page shows an image in the view element.
+    box = page.locator("#pbvr-view").bounding_box()
+    assert box and box["width"] > 100 and box["height"] > 100
+
+
+def test_drag_changes_the_camera_coarse_then_full(viewer, page):
+    wait_for(lambda: full(viewer), what="a still frame")
+    before = state(viewer)
+    image_before = frame(viewer)
+    box = page.locator("#pbvr-view").bounding_box()
+    cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+    page.mouse.move(cx, cy)
+    page.mouse.down()
+    seen = []
+    for i in range(1, 25):
+        page.mouse.move(cx + 6 * i, cy + 2 * i)
+        time.sleep(0.03)
+        s = state(viewer)
+        if s["interacting"]:
+            seen.append(s["members"])
+    page.mouse.up()
+    assert seen, "no frame state seen during the drag"
+    assert min(seen) < REPETITIONS, f"frames during the drag had {seen} members"
+    after = wait_for(lambda: full(viewer), what="the still frame after the drag")
+    assert after["camera"] != before["camera"]
+    assert after["frame"] > before["frame"]
+    assert not np.array_equal(frame(viewer), image_before)
+
+
+def test_opacity_edit_changes_the_image(viewer, page):
+    wait_for(lambda: full(viewer), what="a still frame")
+    before = state(viewer)
+    image_before = frame(viewer)
+    field = page.locator("#pbvr-opacity")
+    field.fill("0:0,0.5:0.02,1:0.4")
+    field.press("Enter")
+    after = wait_for(lambda: (lambda s: s if s["frame"] > before["frame"] and s["members"] == REPETITIONS
+                              else None)(state(viewer)), what="a frame of the new opacity")
+    assert after["particles"] != before["particles"]
+    assert not np.array_equal(frame(viewer), image_before)
+
+
+def test_saved_state_renders_to_the_same_pixels(viewer, page, tmp_path):
+    base, token, _ = viewer
+    wait_for(lambda: full(viewer), what="a still frame")
+    status, body = get(f"{base}/api/scene?token={token}")
+    assert status == 200
+    path = tmp_path / "state.json"
+    path.write_bytes(body)
+    shown = frame(viewer)
+    out = tmp_path / "again.png"
+    pbvr_cli = Path(sys.executable).with_name("pbvr")
+    done = subprocess.run([str(pbvr_cli), "render", "--state", str(path), "-o", str(out), "-q"],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    again = np.asarray(Image.open(out).convert("RGB"))
+    np.testing.assert_array_equal(again, shown)
