@@ -8,6 +8,19 @@ from ..errors import OptionError
 from . import options
 
 
+#: The opening view and transfer function of the built-in sample (those of `make demo`).
+SAMPLE_VIEW = dict(tetrahedra=True, field="density", azimuth=-40.0, elevation=30.0, zoom=1.5,
+                   scalar_range=(0.8, 3.5), opacity="0:0,0.2:0.01,0.5:0.08,1:0.4",
+                   colormap="coolwarm")
+
+
+def _untouched(args) -> bool:
+    """No option of the view or the transfer function was given."""
+    return all(getattr(args, k) in (None, False) for k in ("field", "colormap", "opacity",
+                                                           "scalar_range", "camera")) and \
+        (args.azimuth, args.elevation, args.zoom) == (0.0, 0.0, 1.0)
+
+
 def add_parser(sub) -> None:
     p = sub.add_parser("view", help="explore a mesh in the browser (level of detail)",
                        description="Serve an interactive viewer of INPUT on this machine and "
@@ -46,6 +59,10 @@ def run(args) -> int:
     from ..scene import Scene
 
     scene = Scene.from_json(args.state) if args.state else options.scene(args)
+    if not args.state and args.input is None and _untouched(args):
+        # The built-in sample opens on a view that shows its features (the bow shock ahead
+        # of the fin and the wake behind it), as `make demo` renders it.
+        scene = scene.replace(**SAMPLE_VIEW)
     if args.interactive_members is not None and args.interactive_members < 1:
         raise OptionError(f"--interactive-members must be at least 1, got {args.interactive_members}")
     if not 0 <= args.port <= 65535:

@@ -135,11 +135,14 @@ class ViewerApp:
         s.shading = sc.shading
         s.background = ",".join(f"{c:g}" for c in sc.background)
         s.projection = sc.projection
+        s.unit_distance = "" if sc.unit_distance is None else f"{sc.unit_distance:g}"
+        s.particle_size = "" if sc.particle_size is None else f"{sc.particle_size:g}"
         s.frame = s.members = s.particles = 0
         s.noise, s.frame_ms, s.sampling_ms, s.error = "-", 0, 0, ""
         s.token = self.token
         for key in ("field", "colormap", "opacity", "scalar_range", "repetitions", "target_noise",
-                    "sampler", "seed", "shading", "background", "projection"):
+                    "sampler", "seed", "shading", "background", "projection", "unit_distance",
+                    "particle_size"):
             s.change(key)(self._on_control)
 
     def _on_control(self, **_) -> None:
@@ -151,7 +154,9 @@ class ViewerApp:
                 repetitions=int(s.repetitions), sampler=s.sampler, seed=int(s.seed),
                 target_noise=float(s.target_noise) if s.target_noise not in ("", None) else None,
                 shading=bool(s.shading), background=parse_rgb(s.background),
-                projection=s.projection)
+                projection=s.projection,
+                unit_distance=float(s.unit_distance) if s.unit_distance not in ("", None) else None,
+                particle_size=float(s.particle_size) if s.particle_size not in ("", None) else None)
         except (PbvrError, ValueError, TypeError) as e:
             s.error = str(e)
             return
@@ -197,6 +202,10 @@ class ViewerApp:
                     v.VSelect(label="sampler", v_model=("sampler",),
                               items=("['poisson', 'metropolis', 'uniform']",), density="compact")
                     v.VTextField(label="seed", v_model=("seed",), density="compact")
+                    v.VTextField(label="opacity unit distance", v_model=("unit_distance",),
+                                 density="compact", placeholder="diagonal / 100")
+                    v.VTextField(label="particle size", v_model=("particle_size",), density="compact",
+                                 placeholder="one pixel at the centre")
                     v.VSelect(label="projection", v_model=("projection",),
                               items=("['perspective', 'orthographic']",), density="compact")
                     v.VSwitch(label="shading", v_model=("shading",), density="compact")

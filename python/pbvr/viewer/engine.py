@@ -2,11 +2,12 @@
 framework (the app in :mod:`.app` drives it; tests drive it directly).
 
 The paper's level of detail (its Table 5): while the user moves the camera, frames are drawn
-from a few members (``coarse``, chosen from the measured cost per member so that a frame takes
-at most ``1 / MIN_FPS`` s, at least 1 and at most L_R); when the user stops, the image refines
+from a few members (``coarse``, chosen from the measured cost per member so that drawing takes
+at most ``DRAW_SHARE / MIN_FPS`` s of each frame's period, at least 1 and at most L_R); when the user stops, the image refines
 in place, 1, 2, 4, ... members up to L_R (or until the noise target is met), every step pushed.
 Every change of view bumps a generation number; refinement work for an older generation
-stops at its next step. Particles are sampled once per transfer function (in two chunks, the
+stops at its next step (a frame of a moving camera is shown even when the camera has moved on
+while it was drawn: the next frame takes the newest camera). Particles are sampled once per transfer function (in two chunks, the
 first 16 members at once), so a new camera costs frames, not sampling.
 """
 
@@ -28,6 +29,8 @@ from ..scene import Scene
 
 #: The frame rate the coarse level of detail keeps while the camera moves.
 MIN_FPS = 20.0
+#: The share of a frame's period left to drawing (the rest: encoding, sending, events).
+DRAW_SHARE = 0.6
 
 
 @dataclass
@@ -244,9 +247,12 @@ class ViewEngine:
                 self._seconds_per_member = per if self._seconds_per_member is None else \
                     0.5 * (self._seconds_per_member + per)
                 self.coarse = self.interactive_members or \
-                    int(max(1, min(total, (1.0 / MIN_FPS) / max(self._seconds_per_member, 1e-6))))
+                    int(max(1, min(total, DRAW_SHARE / MIN_FPS / max(self._seconds_per_member, 1e-6))))
             done = end
-            if self._stale(generation):
+            # A frame of a moving camera is shown even if the camera has moved on meanwhile
+            # (the next frame takes the newest camera); a refinement step of a view that is
+            # gone is dropped, and the refinement stops.
+            if self._stop or (not interacting and self._stale(generation)):
                 return
             self._frames += 1
             self.published = Published(to_uint8(image), done, generation, self._frames,
