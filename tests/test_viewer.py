@@ -187,3 +187,21 @@ def test_saved_state_renders_to_the_same_pixels(viewer, page, tmp_path):
     assert done.returncode == 0, done.stderr
     again = np.asarray(Image.open(out).convert("RGB"))
     np.testing.assert_array_equal(again, shown)
+
+
+def test_show_serves_the_viewer_from_this_process():
+    """`pbvr.show` (the notebook's entry) serves the viewer on a thread of this process."""
+    import pbvr
+
+    url = pbvr.show(pbvr.sample_mesh(tetrahedra=False), "density", repetitions=4, size=(96, 64))
+    url = getattr(url, "src", url)  # an IFrame where IPython is there
+    try:
+        base, token = url.split("/?")[0], re.search(r"token=([^&\s]+)", url).group(1)
+        assert get(base + "/api/state")[0] == 403
+        s = wait_for(lambda: (lambda s: s if s["members"] == 4 else None)(
+            json.loads(get(f"{base}/api/state?token={token}")[1])), what="a full frame")
+        assert s["particles"] > 0 and s["frame"] >= 1
+    finally:
+        from pbvr.viewer import _SHOWN
+        while _SHOWN:
+            _SHOWN.pop().stop()

@@ -21,6 +21,13 @@ from .reference import reference
 from .renderer import Renderer
 from .transfer import TransferFunction
 
+def show(source=None, field=None, **options):
+    """The viewer inline in a Jupyter notebook (:func:`pbvr.viewer.show`; needs pbvr[view])."""
+    from .viewer import show as _show
+
+    return _show(source, field, **options)
+
+
 __version__ = "0.1.0"
 
 __all__ = [
@@ -29,5 +36,5 @@ __all__ = [
     "PiecesSummary", "Renderer", "TransferFunction", "default_particle_size",
     "default_unit_distance", "estimate_particles", "export_ply", "invalid_cells",
     "load_particles", "metrics", "progressive", "read", "read_pieces", "reference", "render",
-    "sample", "sample_mesh", "sample_pieces", "save_image", "save_particles",
+    "sample", "sample_mesh", "sample_pieces", "save_image", "save_particles", "show",
 ]

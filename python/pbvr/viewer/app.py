@@ -22,7 +22,7 @@ import secrets
 import sys
 import threading
 
-from ..errors import PbvrError
+from ..errors import OptionError, PbvrError
 from ..scene import Scene
 from ..transfer import BUILTIN_COLORMAPS, parse_range, parse_rgb
 from .engine import ViewEngine, axis_view, dolly, orbit, pan
@@ -124,7 +124,9 @@ class ViewerApp:
         names = self.engine.mesh.field_names()
         s.fields = names
         s.field = sc.field or (names[0] if names else None)
-        s.colormaps = list(BUILTIN_COLORMAPS)
+        # The browser chooses among these only (a preset file is named at launch, never by
+        # the page).
+        s.colormaps = list(BUILTIN_COLORMAPS) + ([sc.colormap] if sc.colormap not in BUILTIN_COLORMAPS else [])
         s.colormap = sc.colormap
         s.opacity = sc.opacity or ",".join(f"{t:g}:{a:g}" for t, a in sc.transfer.opacity_points)
         s.scalar_range = "" if sc.scalar_range is None else f"{sc.scalar_range[0]:g}:{sc.scalar_range[1]:g}"
@@ -147,6 +149,9 @@ class ViewerApp:
 
     def _on_control(self, **_) -> None:
         s = self.server.state
+        if s.colormap not in s.colormaps:
+            s.error = f"unknown colour map {s.colormap!r}"
+            return
         try:
             scene = self.scene.replace(
                 field=s.field, colormap=s.colormap, opacity=s.opacity or None,
@@ -305,8 +310,37 @@ class ViewerApp:
 
     # --- running -----------------------------------------------------------------------------
 
+    def start_in_thread(self, *, host: str = "127.0.0.1", port: int = 0, timeout: float = 120.0) -> str:
+        """Serve on a thread of its own (with its own event loop), as a notebook needs; returns
+        the URL once the server listens. :meth:`stop` ends it."""
+        ready = threading.Event()
+        box = {}
+
+        def run():
+            self._thread_loop = asyncio.new_event_loop()
+            asyncio.set_event_loop(self._thread_loop)
+            try:
+                self.start(host=host, port=port, open_browser=False,
+                           on_url=lambda url: (box.setdefault("url", url), ready.set()), thread=True)
+            except BaseException as e:  # reported to the caller below
+                box["error"] = e
+                ready.set()
+
+        self._serving = threading.Thread(target=run, name="pbvr-viewer", daemon=True)
+        self._serving.start()
+        if not ready.wait(timeout) or "error" in box:
+            raise OptionError(f"the viewer did not start: {box.get('error', 'timed out')}")
+        return box["url"]
+
+    def stop(self) -> None:
+        """End a server started with :meth:`start_in_thread`."""
+        loop = getattr(self, "_thread_loop", None)
+        if loop is not None and loop.is_running():
+            asyncio.run_coroutine_threadsafe(self.server.stop(), loop).result(timeout=30)
+        self._serving.join(timeout=30)
+
     def start(self, *, host: str = "127.0.0.1", port: int = 0, open_browser: bool = True,
-              on_url=None) -> None:
+              on_url=None, thread: bool = False) -> None:
         """Serve until interrupted; ``on_url(url)`` is called once the server listens."""
         def announce(**_):
             url = f"http://{host}:{self.server.port}/?token={self.token}&secret={self.token}"
@@ -321,7 +355,7 @@ class ViewerApp:
         argv, sys.argv = sys.argv, [sys.argv[0], "--authKey", self.token]
         try:
             self.server.start(host=host, port=port, open_browser=False, show_connection_info=False,
-                              timeout=0, disable_logging=True)
+                              timeout=0, disable_logging=True, thread=thread)
         finally:
             sys.argv = argv
             self.engine.close()
