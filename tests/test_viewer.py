@@ -205,3 +205,19 @@ def test_show_serves_the_viewer_from_this_process():
         from pbvr.viewer import _SHOWN
         while _SHOWN:
             _SHOWN.pop().stop()
+
+
+def test_png_at_twice_the_size_is_rendered_not_scaled(viewer, page):
+    base, token, _ = viewer
+    wait_for(lambda: full(viewer), what="a still frame")
+    shown = frame(viewer)
+    status, body = get(f"{base}/api/frame.png?token={token}&scale=2", timeout=60)
+    assert status == 200
+    big = np.asarray(Image.open(BytesIO(body)).convert("RGB")).astype(np.float64)
+    assert big.shape[:2] == (2 * shown.shape[0], 2 * shown.shape[1])
+    # The same expected image on a finer grid: its 2 x 2 means are close to the frame, and
+    # it is not the frame with its pixels repeated.
+    means = big.reshape(shown.shape[0], 2, shown.shape[1], 2, 3).mean(axis=(1, 3))
+    assert np.abs(means - shown).mean() < 6.0
+    assert not np.array_equal(big[::2, ::2], shown)
+    assert get(f"{base}/api/frame.png?token={token}&scale=99")[0] == 400

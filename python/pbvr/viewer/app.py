@@ -192,6 +192,8 @@ class ViewerApp:
                            density="compact")
                 v.VBtn("PNG", href=("`/api/frame.png?token=${token}`",), variant="text",
                        density="compact", download="pbvr.png")
+                v.VBtn("PNG x2", href=("`/api/frame.png?token=${token}&scale=2`",), variant="text",
+                       density="compact", download="pbvr-x2.png")
                 v.VBtn("state", href=("`/api/scene?token=${token}`",), variant="text",
                        density="compact", download="pbvr-state.json")
             with layout.drawer:
@@ -299,8 +301,23 @@ class ViewerApp:
         frame = self.engine.published
         if frame is None:
             return web.Response(status=503, text="no frame yet\n")
+        try:
+            scale = int(request.query.get("scale", "1"))
+        except ValueError:
+            scale = 0
+        if not 1 <= scale <= 8:
+            return web.Response(status=400, text="scale must be 1..8\n")
+        if scale == 1:
+            image = frame.image
+        else:
+            # Re-rendered at the larger size with every member held (off the event loop).
+            loop = asyncio.get_running_loop()
+            try:
+                image = await loop.run_in_executor(None, self.engine.still_image, scale)
+            except PbvrError as e:
+                return web.Response(status=503, text=f"{e}\n")
         buf = io.BytesIO()
-        Image.fromarray(frame.image, "RGB").save(buf, format="PNG")
+        Image.fromarray(image, "RGB").save(buf, format="PNG")
         return web.Response(body=buf.getvalue(), content_type="image/png")
 
     async def _api_scene(self, request):

@@ -264,6 +264,21 @@ class ViewEngine:
                 if estimate is not None and estimate <= target:
                     return
 
+    def still_image(self, scale: int = 1) -> np.ndarray:
+        """The current view with all the members held, at ``scale`` times the view size,
+        re-rendered (not scaled): (h, w, 3) uint8. The particles keep their world size, so the
+        larger image has the same expected image at a finer grid."""
+        with self._lock:
+            scene, camera, size = self.scene, self.camera, self.size
+            sets = list(self._sets)
+        if not sets:
+            raise PbvrError("no particles yet")
+        r = Renderer(scene.transfer, camera=camera, size=(size[0] * scale, size[1] * scale),
+                     background=scene.background, shading=scene.shading, threads=scene.threads)
+        for part in sets:
+            r.add(part)
+        return to_uint8(r.image())
+
     def sampled_options(self) -> dict | None:
         """The options of the particles held (field, range, particle size, unit distance)."""
         sets = self._sets
