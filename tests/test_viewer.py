@@ -221,3 +221,29 @@ def test_png_at_twice_the_size_is_rendered_not_scaled(viewer, page):
     assert np.abs(means - shown).mean() < 6.0
     assert not np.array_equal(big[::2, ::2], shown)
     assert get(f"{base}/api/frame.png?token={token}&scale=99")[0] == 400
+
+
+def test_engine_reads_another_time_step(tmp_path):
+    """A time step chosen in the viewer reads that step of the file and redraws."""
+    pytest.importorskip("netCDF4")
+    from test_exodus_steps import write_exodus
+
+    from pbvr.scene import Scene
+    from pbvr.viewer.engine import ViewEngine
+
+    path = tmp_path / "steps.e"
+    write_exodus(path, steps=3)
+    scene = Scene(input=str(path), field="temp", time_step=0, repetitions=4,
+                  size=(64, 48), scalar_range=(0.0, 3.0), opacity="0:0.05,1:0.5")
+    engine = ViewEngine(scene)
+    try:
+        engine.request()
+        assert engine.wait_idle() and engine.error is None, engine.error
+        assert engine.published.members == 4
+        first = engine.published.image
+        engine.set_scene(scene.replace(time_step=2))
+        assert engine.wait_idle()
+        assert engine.mesh.metadata["time_step"] == 2 and engine.published.members == 4
+        assert not np.array_equal(engine.published.image, first)
+    finally:
+        engine.close()

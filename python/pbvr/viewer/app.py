@@ -141,10 +141,13 @@ class ViewerApp:
         s.particle_size = "" if sc.particle_size is None else f"{sc.particle_size:g}"
         s.frame = s.members = s.particles = 0
         s.noise, s.frame_ms, s.sampling_ms, s.error = "-", 0, 0, ""
+        meta = getattr(self.engine.mesh, "metadata", None) or {}
+        s.time_steps = int(meta.get("time_steps", 1) or 1)
+        s.time_step = int(meta.get("time_step", 0) or 0)
         s.token = self.token
         for key in ("field", "colormap", "opacity", "scalar_range", "repetitions", "target_noise",
                     "sampler", "seed", "shading", "background", "projection", "unit_distance",
-                    "particle_size"):
+                    "particle_size", "time_step"):
             s.change(key)(self._on_control)
 
     def _on_control(self, **_) -> None:
@@ -161,7 +164,8 @@ class ViewerApp:
                 shading=bool(s.shading), background=parse_rgb(s.background),
                 projection=s.projection,
                 unit_distance=float(s.unit_distance) if s.unit_distance not in ("", None) else None,
-                particle_size=float(s.particle_size) if s.particle_size not in ("", None) else None)
+                particle_size=float(s.particle_size) if s.particle_size not in ("", None) else None,
+                time_step=int(s.time_step) if s.time_steps > 1 else self.scene.time_step)
         except (PbvrError, ValueError, TypeError) as e:
             s.error = str(e)
             return
@@ -215,6 +219,9 @@ class ViewerApp:
                                  placeholder="one pixel at the centre")
                     v.VSelect(label="projection", v_model=("projection",),
                               items=("['perspective', 'orthographic']",), density="compact")
+                    v.VSlider(v_if=("time_steps > 1",), label="time step", v_model=("time_step",),
+                              min=0, max=("time_steps - 1",), step=1, thumb_label=True,
+                              id="pbvr-time-step", density="compact")
                     v.VSwitch(label="shading", v_model=("shading",), density="compact")
                     v.VTextField(label="background R,G,B", v_model=("background",), density="compact")
                     html.Div("{{ error }}", style="color: #c33; font-size: 12px;")

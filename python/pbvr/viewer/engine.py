@@ -97,6 +97,7 @@ class ViewEngine:
     def __init__(self, scene: Scene, mesh=None, *, on_frame=None, interactive_members=None):
         self.scene = scene
         self.mesh = mesh if mesh is not None else scene.load_mesh()
+        self._loaded = self._mesh_key(scene)
         self.on_frame = on_frame or (lambda frame: None)
         self.camera = scene.view_camera(self.mesh)
         self.home = self.camera
@@ -178,6 +179,11 @@ class ViewEngine:
 
     # --- the worker ----------------------------------------------------------------------
 
+    @staticmethod
+    def _mesh_key(scene: Scene):
+        """What the mesh read depends on (another time step reads the file again)."""
+        return (scene.input, scene.q, scene.tetrahedra, scene.time_step)
+
     def _sampling_key(self, scene: Scene):
         return (scene.field, scene.opacity, scene.scalar_range,
                 scene.unit_distance, scene.members, scene.sampler, scene.seed, scene.particle_size,
@@ -208,6 +214,10 @@ class ViewEngine:
         return generation != self._generation or self._stop
 
     def _draw(self, generation, interacting, scene: Scene, camera, size) -> None:
+        if self._mesh_key(scene) != self._loaded:
+            self.mesh = scene.load_mesh()
+            self._loaded = self._mesh_key(scene)
+            self._sets, self._sampled_for = [], None
         r = self.renderer
         r.reset(scene.transfer, camera=camera, size=size, background=scene.background,
                 shading=scene.shading, projection=scene.projection)
