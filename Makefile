@@ -39,8 +39,8 @@ $(BUILT): $(STAMP) $(SOURCES)
 build: $(BUILT)
 
 demo: $(BUILT)
-	$(VENV)/bin/pbvr render --tetrahedra --field density --azimuth -40 --elevation 30 --zoom 1.5 \
-		--range 0.8:3.5 --opacity 0:0,0.2:0.01,0.5:0.08,1:0.4 --colormap coolwarm --repetitions 144 \
+	$(VENV)/bin/pbvr render --tetrahedra --field density --azimuth -50 --elevation 35 --zoom 1.1 \
+		--range 0.9:3.0 --opacity 0:0,0.06:0,0.12:0.05,0.4:0.15,1:0.6 --colormap turbo --repetitions 144 \
 		--stats pbvr-demo.json -o pbvr-demo.png --force
 
 test-rust:

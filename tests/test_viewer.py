@@ -247,3 +247,29 @@ def test_engine_reads_another_time_step(tmp_path):
         assert not np.array_equal(engine.published.image, first)
     finally:
         engine.close()
+
+
+def test_dragging_an_opacity_point_changes_the_image(viewer, page):
+    wait_for(lambda: full(viewer), what="a still frame")
+    before = state(viewer)
+    image_before = frame(viewer)
+    editor = page.locator("#pbvr-opacity-editor")
+    box = editor.bounding_box()
+    assert box and box["width"] > 50
+    # The last point (t = 1) sits at the right edge: drag it up to a higher opacity.
+    opacity_before = page.locator("#pbvr-opacity").input_value()
+    x, y0 = box["x"] + box["width"] - 2, box["y"] + box["height"] * 0.6
+    points = page.evaluate("() => Array.from(document.querySelectorAll('#pbvr-opacity-editor circle'))"
+                           ".map(c => [c.getAttribute('cx'), c.getAttribute('cy')])")
+    last_y = float(points[-1][1])
+    page.mouse.move(x, box["y"] + box["height"] * last_y)
+    page.mouse.down()
+    for k in range(1, 6):
+        page.mouse.move(x, box["y"] + box["height"] * (last_y * (1 - k / 6)))
+        time.sleep(0.02)
+    page.mouse.up()
+    after = wait_for(lambda: (lambda s: s if s["frame"] > before["frame"] and s["members"] == REPETITIONS
+                              else None)(state(viewer)), what="a frame of the dragged opacity")
+    assert page.locator("#pbvr-opacity").input_value() != opacity_before
+    assert after["particles"] != before["particles"]
+    assert not np.array_equal(frame(viewer), image_before)

@@ -9,9 +9,9 @@ from . import options
 
 
 #: The opening view and transfer function of the built-in sample (those of `make demo`).
-SAMPLE_VIEW = dict(tetrahedra=True, field="density", azimuth=-40.0, elevation=30.0, zoom=1.5,
-                   scalar_range=(0.8, 3.5), opacity="0:0,0.2:0.01,0.5:0.08,1:0.4",
-                   colormap="coolwarm")
+SAMPLE_VIEW = dict(tetrahedra=True, field="density", azimuth=-50.0, elevation=35.0, zoom=1.1,
+                   scalar_range=(0.9, 3.0), opacity="0:0,0.06:0,0.12:0.05,0.4:0.15,1:0.6",
+                   colormap="turbo")
 
 
 def _untouched(args) -> bool:
@@ -60,8 +60,9 @@ def run(args) -> int:
 
     scene = Scene.from_json(args.state) if args.state else options.scene(args)
     if not args.state and args.input is None and _untouched(args):
-        # The built-in sample opens on a view that shows its features (the bow shock ahead
-        # of the fin and the wake behind it), as `make demo` renders it.
+        # The built-in sample opens on a view that shows its features (the compressed layer
+        # behind the bow shock ahead of the fin, and the wake along it; the free stream,
+        # density below 1.06, is transparent), as `make demo` renders it.
         scene = scene.replace(**SAMPLE_VIEW)
     if args.interactive_members is not None and args.interactive_members < 1:
         raise OptionError(f"--interactive-members must be at least 1, got {args.interactive_members}")

@@ -26,6 +26,8 @@ from ..errors import OptionError, PbvrError
 from ..scene import Scene
 from ..transfer import BUILTIN_COLORMAPS, parse_range, parse_rgb
 from .engine import ViewEngine, axis_view, dolly, orbit, pan
+from .opacity_editor import OpacityEditor, histogram_path
+from .opacity_editor import spec as opacity_spec
 
 COOKIE = "pbvr_token"
 
@@ -75,6 +77,26 @@ class _Window:
             engine.set_camera(dolly(engine.camera, 1.1 ** (-spin)), interacting=True)
         elif kind == "EndMouseWheel":
             engine.request(interacting=False)
+
+
+#: The pointer's position in the element's box, as the page sends it: [x, y] in [0, 1].
+_POINTER = ("[($event.clientX - $event.currentTarget.getBoundingClientRect().left)"
+            " / $event.currentTarget.getBoundingClientRect().width,"
+            " ($event.clientY - $event.currentTarget.getBoundingClientRect().top)"
+            " / $event.currentTarget.getBoundingClientRect().height]")
+
+
+def _element(tag, children=None, props=(), events=(), **kwargs):
+    """An HTML/SVG element with the attributes and events named (trame's generic element)."""
+    from trame_client.widgets.core import AbstractElement
+
+    class _Element(AbstractElement):
+        def __init__(self):
+            super().__init__(tag, children, **kwargs)
+            self._attr_names += list(props)
+            self._event_names += list(events)
+
+    return _Element()
 
 
 class ViewerApp:
@@ -144,6 +166,9 @@ class ViewerApp:
         meta = getattr(self.engine.mesh, "metadata", None) or {}
         s.time_steps = int(meta.get("time_steps", 1) or 1)
         s.time_step = int(meta.get("time_step", 0) or 0)
+        self.editor = OpacityEditor(sc.transfer.opacity_points)
+        s.opacity_points = self.editor.screen()
+        s.histogram = self._histogram(sc)
         s.token = self.token
         for key in ("field", "colormap", "opacity", "scalar_range", "repetitions", "target_noise",
                     "sampler", "seed", "shading", "background", "projection", "unit_distance",
@@ -170,10 +195,43 @@ class ViewerApp:
             s.error = str(e)
             return
         s.error = ""
+        if (scene.field, scene.scalar_range) != (self.scene.field, self.scene.scalar_range):
+            s.histogram = self._histogram(scene)
+        if scene.opacity != self.scene.opacity:
+            self.editor = OpacityEditor(scene.transfer.opacity_points)
+            s.opacity_points = self.editor.screen()
         if scene.projection != self.scene.projection:
             self.engine.camera = self.engine.camera.with_projection(scene.projection)
         self.scene = scene
         self.engine.set_scene(scene)
+
+    def _histogram(self, scene: Scene) -> str:
+        """The outline of the field's log histogram over the scalar range."""
+        try:
+            values, _ = self.engine.mesh.scalar(scene.field or self.engine.mesh.field_names()[0])
+        except (PbvrError, IndexError):
+            return "M0,1 Z"
+        lo, hi = scene.scalar_range or (float(values.min()), float(values.max()))
+        return histogram_path(values, lo, hi) if hi > lo else "M0,1 Z"
+
+    # The opacity editor's events (the pointer in the editor's unit box).
+
+    def editor_press(self, x, y) -> None:
+        self.editor.press(float(x), float(y))
+        self.server.state.opacity_points = self.editor.screen()
+
+    def editor_move(self, x, y) -> None:
+        if self.editor.move(float(x), float(y)):
+            self.server.state.opacity_points = self.editor.screen()
+
+    def editor_release(self, *_) -> None:
+        if self.editor.release():
+            self.server.state.opacity = opacity_spec(self.editor.points)
+
+    def editor_remove(self, x, y) -> None:
+        if self.editor.remove(float(x), float(y)):
+            self.server.state.opacity_points = self.editor.screen()
+            self.server.state.opacity = opacity_spec(self.editor.points)
 
     def camera_action(self, action: str) -> None:
         e = self.engine
@@ -205,6 +263,28 @@ class ViewerApp:
                     v.VSelect(label="field", v_model=("field",), items=("fields",), density="compact")
                     v.VSelect(label="colour map", v_model=("colormap",), items=("colormaps",),
                               density="compact")
+                    html.Div("opacity (drag the points; click to add, double-click to remove)",
+                             style="font-size: 12px; color: #888;")
+                    with _element("svg", props=[("view_box", "viewBox"),
+                                                ("preserve_aspect_ratio", "preserveAspectRatio"),
+                                                "width", "height", "id", "style"],
+                                  events=["mousedown", "mousemove", "mouseup", "mouseleave", "dblclick"],
+                                  view_box="0 0 1 1", preserve_aspect_ratio="none", width="100%",
+                                  height="90", id="pbvr-opacity-editor",
+                                  style="background: #222; cursor: crosshair; user-select: none;",
+                                  mousedown=(self.editor_press, _POINTER),
+                                  mousemove=(self.editor_move, _POINTER),
+                                  mouseup=(self.editor_release,), mouseleave=(self.editor_release,),
+                                  dblclick=(self.editor_remove, _POINTER)):
+                        _element("path", props=["d", "fill"], d=("histogram",), fill="#555")
+                        _element("polyline", props=["points", "fill", "stroke", ("stroke_width", "stroke-width"),
+                                                    ("vector_effect", "vector-effect")],
+                                 points=("opacity_points.map(p => p[0] + ',' + p[1]).join(' ')",),
+                                 fill="none", stroke="#fc6", stroke_width="2",
+                                 vector_effect="non-scaling-stroke")
+                        _element("circle", props=["cx", "cy", "r", "fill"],
+                                 v_for="(p, i) in opacity_points", key=("i",), cx=("p[0]",),
+                                 cy=("p[1]",), r="0.02", fill="#fc6")
                     v.VTextField(label="opacity T:ALPHA,...", v_model=("opacity",), density="compact",
                                  id="pbvr-opacity")
                     v.VTextField(label="range MIN:MAX", v_model=("scalar_range",), density="compact")
@@ -235,7 +315,8 @@ class ViewerApp:
                              style="position: absolute; left: 8px; bottom: 8px; color: #ddd; "
                                    "font: 12px monospace; background: rgba(0,0,0,0.4); padding: 2px 6px;")
         self._area = area
-        self._scheduler_args = dict(target_fps=60.0, interactive_quality=85, still_quality=85,
+        # JPEG at 70 while frames follow each other, re-sent at 92 once the view rests.
+        self._scheduler_args = dict(target_fps=60.0, interactive_quality=70, still_quality=92,
                                     rca_encoder="jpeg")
 
     # --- server hooks ----------------------------------------------------------------------

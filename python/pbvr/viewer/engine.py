@@ -29,8 +29,9 @@ from ..scene import Scene
 
 #: The frame rate the coarse level of detail keeps while the camera moves.
 MIN_FPS = 20.0
-#: The share of a frame's period left to drawing (the rest: encoding, sending, events).
-DRAW_SHARE = 0.6
+#: The share of a frame's period given to drawing (the rest: encoding, sending, events, and
+#: the browser, which shares the cores when it runs on the same machine).
+DRAW_SHARE = 0.5
 
 
 @dataclass
