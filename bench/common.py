@@ -235,6 +235,18 @@ def machine_markdown(info: dict) -> str:
     ])
 
 
+def evaluate_targets(targets: dict, got: dict) -> dict:
+    """``{key: {direction, target, what, measured, met}}`` for ``targets`` (key ->
+    (direction "<=" or ">=", value, what)) and the measured ``got`` (a missing key: not
+    measured, ``met`` None)."""
+    out = {}
+    for k, (d, v, w) in targets.items():
+        m = got.get(k)
+        out[k] = {"direction": d, "target": v, "what": w, "measured": m,
+                  "met": None if m is None else (m <= v if d == "<=" else m >= v)}
+    return out
+
+
 def write_results(name: str, data: dict, markdown: str) -> tuple:
     """Write ``bench/results/NAME.json`` and ``NAME.md``; return their paths."""
     RESULTS_DIR.mkdir(parents=True, exist_ok=True)

@@ -143,9 +143,7 @@ def main(argv=None) -> int:
             "frame_pbvr_render": t_render.as_dict(), "noise_estimate_s": t_estimate.as_dict(),
             "noise_estimate": noisy.noise_estimate()}
     got = {"progressive_over_one_shot": ratio}
-    data["targets"] = {k: {"direction": d, "target": v, "what": w, "measured": got[k],
-                           "met": got[k] <= v if d == "<=" else got[k] >= v}
-                       for k, (d, v, w) in TARGETS.items()}
+    data["targets"] = common.evaluate_targets(TARGETS, got)
     data["wall_s"] = time.perf_counter() - t_start
     md = markdown(data)
     common.write_results(NAME, data, md)

@@ -178,9 +178,7 @@ def main(argv=None) -> int:
         got["drag_fps_post"] = by["LOx post"]["drag_fps"]
     data = {"benchmark": NAME, "date": common.utc_now(), "machine": common.machine(),
             "command": common.command(), "repetitions": REPETITIONS, "cases": results,
-            "targets": {k: {"direction": d, "target": v, "what": w, "measured": got.get(k),
-                            "met": None if k not in got else (got[k] <= v if d == "<=" else got[k] >= v)}
-                        for k, (d, v, w) in TARGETS.items()}}
+            "targets": common.evaluate_targets(TARGETS, got)}
     md = markdown(data)
     common.write_results(NAME, data, md)
     print(md)

@@ -60,14 +60,7 @@ class Camera:
     def from_json(cls, path) -> "Camera":
         """Read a VTK-style camera: ``position``, ``focal_point``, ``view_up``, and
         ``view_angle`` or ``parallel_scale`` with ``parallel_projection``. Unknown keys are errors."""
-        path = Path(path)
-        try:
-            data = json.loads(path.read_text())
-        except FileNotFoundError:
-            raise OptionError(f"{path}: no such camera file") from None
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-            raise OptionError(f"{path}: not a JSON camera file ({e})") from None
-        return cls.from_dict(data, str(path))
+        return cls.from_dict(read_json(path, "camera"), str(path))
 
     @classmethod
     def from_dict(cls, data, source: str = "camera") -> "Camera":
@@ -104,6 +97,18 @@ class Camera:
                            "view_up": list(self.view_up), "view_angle": self.view_angle,
                            "parallel_scale": self.parallel_scale,
                            "parallel_projection": self.parallel_projection}, indent=2)
+
+
+def read_json(path, what: str):
+    """The JSON content of the file ``path``; a missing or malformed file is an OptionError
+    naming it (``what``: "camera", "scene", ...)."""
+    path = Path(path)
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        raise OptionError(f"{path}: no such {what} file") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise OptionError(f"{path}: not a JSON {what} file ({e})") from None
 
 
 def bounds_centre(mesh) -> np.ndarray:

@@ -19,7 +19,7 @@ from dataclasses import dataclass, fields, replace
 from dataclasses import field as dataclass_field
 from pathlib import Path
 
-from .camera import Camera
+from .camera import Camera, read_json
 from .defaults import (DEFAULT_REPETITIONS, DEFAULT_SAMPLER, DEFAULT_SIZE, MAX_REPETITIONS,
                        MAX_SUBPIXEL, PROJECTIONS, SAMPLERS, check_range, check_size)
 from .errors import OptionError
@@ -243,14 +243,7 @@ class Scene:
 
     @classmethod
     def from_json(cls, path) -> "Scene":
-        path = Path(path)
-        try:
-            data = json.loads(path.read_text())
-        except FileNotFoundError:
-            raise OptionError(f"{path}: no such scene file") from None
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-            raise OptionError(f"{path}: not a JSON scene file ({e})") from None
-        return cls.from_dict(data, str(path))
+        return cls.from_dict(read_json(path, "scene"), str(path))
 
     def replace(self, **changes) -> "Scene":
         return replace(self, **changes)

@@ -19,7 +19,6 @@ mod uniform;
 
 pub use poisson::MEMBER_GROUP;
 pub use table::{CellTable, ScalarBounds};
-use table::{DEGENERATE, INVERTED};
 
 use rayon::prelude::*;
 
@@ -271,12 +270,7 @@ fn sample_chunk(mesh: &Mesh, table: &CellTable, bounds: &ScalarBounds, range: st
         let c = table.order[k] as usize;
         sink.stats.cells += 1;
         let j_max = table.j_max[k];
-        if j_max == DEGENERATE {
-            sink.stats.degenerate += 1;
-            continue;
-        }
-        if j_max == INVERTED {
-            sink.stats.inverted += 1;
+        if !table::valid(j_max, &mut sink.stats) {
             continue;
         }
         let [lo, hi] = bounds.bounds[k];

@@ -118,7 +118,6 @@ fn sample_batch(
     sink: &mut Sink,
     batch: &mut Batch,
 ) {
-    use super::table::{DEGENERATE, INVERTED};
     let reps = opts.repetitions;
     let groups = reps.div_ceil(MEMBER_GROUP);
     let last_k = reps - (groups - 1) * MEMBER_GROUP;
@@ -134,12 +133,7 @@ fn sample_batch(
     for k in range {
         sink.stats.cells += 1;
         let j_max = table.j_max[k];
-        if j_max == DEGENERATE {
-            sink.stats.degenerate += 1;
-            continue;
-        }
-        if j_max == INVERTED {
-            sink.stats.inverted += 1;
+        if !super::table::valid(j_max, &mut sink.stats) {
             continue;
         }
         let [lo, hi] = bounds.bounds[k];

@@ -27,6 +27,21 @@ use crate::mesh::Mesh;
 pub(crate) const DEGENERATE: f64 = 0.0;
 pub(crate) const INVERTED: f64 = -1.0;
 
+/// Whether a cell of table entry `j_max` is valid; an invalid one is counted in `stats` (as
+/// every sampler skips it).
+#[inline]
+pub(crate) fn valid(j_max: f64, stats: &mut super::SamplingStats) -> bool {
+    if j_max == DEGENERATE {
+        stats.degenerate += 1;
+        false
+    } else if j_max == INVERTED {
+        stats.inverted += 1;
+        false
+    } else {
+        true
+    }
+}
+
 /// Cells per work item of the table passes.
 const CHUNK: usize = 4096;
 
@@ -47,23 +62,14 @@ impl CellTable {
     /// The table of `mesh` (its field is not read).
     pub fn new(mesh: &Mesh) -> Self {
         let order = spatial_order(mesh);
-        let j_max = order
-            .par_chunks(CHUNK)
-            .flat_map_iter(|cells| {
-                let mut x = [[0.0; 3]; MAX_NODES];
-                let mut s = [0.0; MAX_NODES];
-                cells.iter().map(move |&c| {
-                    let c = c as usize;
-                    let n = mesh.gather(c, &mut x, &mut s);
-                    let (validity, j) = crate::with_shape!(mesh.cell_type(c), S => cell::validity_and_det_j_bound::<S>(&x[..n]));
-                    match validity {
-                        Validity::Valid => j,
-                        Validity::Degenerate => DEGENERATE,
-                        Validity::Inverted => INVERTED,
-                    }
-                })
-            })
-            .collect();
+        let j_max = map_gathered(mesh, &order, |c, x, _| {
+            let (validity, j) = crate::with_shape!(mesh.cell_type(c), S => cell::validity_and_det_j_bound::<S>(x));
+            match validity {
+                Validity::Valid => j,
+                Validity::Degenerate => DEGENERATE,
+                Validity::Inverted => INVERTED,
+            }
+        });
         let ids = order.par_iter().map(|&c| mesh.cell_ids[c as usize]).collect();
         let types = order.par_iter().map(|&c| mesh.cell_type(c as usize)).collect();
         CellTable { order, j_max, ids, types }
@@ -81,24 +87,14 @@ impl CellTable {
     /// The scalar bounds of `mesh`'s field over each cell, in this table's order.
     pub fn scalar_bounds(&self, mesh: &Mesh) -> Result<ScalarBounds> {
         self.check(mesh)?;
-        let bounds = self
-            .order
-            .par_chunks(CHUNK)
-            .flat_map_iter(|cells| {
-                let mut x = [[0.0; 3]; MAX_NODES];
-                let mut s = [0.0; MAX_NODES];
-                cells.iter().map(move |&c| {
-                    let c = c as usize;
-                    let n = mesh.gather(c, &mut x, &mut s);
-                    if mesh.is_cell_field() {
-                        [s[0], s[0]]
-                    } else {
-                        let (lo, hi) = crate::with_shape!(mesh.cell_type(c), S => S::scalar_bounds(&s[..n]));
-                        [lo, hi]
-                    }
-                })
-            })
-            .collect();
+        let bounds = map_gathered(mesh, &self.order, |c, _, s| {
+            if mesh.is_cell_field() {
+                [s[0], s[0]]
+            } else {
+                let (lo, hi) = crate::with_shape!(mesh.cell_type(c), S => S::scalar_bounds(s));
+                [lo, hi]
+            }
+        });
         Ok(ScalarBounds { bounds })
     }
 
@@ -109,6 +105,23 @@ impl CellTable {
         }
         Ok(())
     }
+}
+
+/// `f(cell, nodes, scalars)` of every cell of `order`, in that order, in parallel.
+fn map_gathered<T: Send>(mesh: &Mesh, order: &[u32], f: impl Fn(usize, &[crate::geometry::Vec3], &[f64]) -> T + Sync) -> Vec<T> {
+    order
+        .par_chunks(CHUNK)
+        .flat_map_iter(|cells| {
+            let mut x = [[0.0; 3]; MAX_NODES];
+            let mut s = [0.0; MAX_NODES];
+            let f = &f;
+            cells.iter().map(move |&c| {
+                let c = c as usize;
+                let n = mesh.gather(c, &mut x, &mut s);
+                f(c, &x[..n], &s[..n])
+            })
+        })
+        .collect()
 }
 
 impl ScalarBounds {
