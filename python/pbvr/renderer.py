@@ -211,13 +211,13 @@ class Renderer:
             members = held
         if not isinstance(members, range) or members.step != 1:
             raise OptionError(f"members must be a range with step 1, got {members!r}")
-        if len(members) == 0:
-            return self
-        if members.start < held.start or members.stop > held.stop:
+        if len(members) and (members.start < held.start or members.stop > held.stop):
             raise OptionError(f"members {members.start}..{members.stop - 1} are not in this "
                               f"set, which holds {held.start}..{held.stop - 1}")
         self._prepare(particles.scalar_range, int(particles.options.get("subpixel", 1)),
                       particles.options.get("bounds"))
+        if len(members) == 0:
+            return self  # the view is set up; nothing to draw
         self._core.add(positions=particles.positions, scalars=particles.scalars,
                        normals=particles.normal_codes, member_offsets=particles.member_offsets,
                        sigma=float(particles.sigma), first_member=int(particles.first_member),
@@ -238,6 +238,25 @@ class Renderer:
         self._prepare(other._scalar_range, other._subpixel, None)
         self._core.merge(other._core)
         return self
+
+    def film_arrays(self):
+        """``(sums, squares, ranges)``: the film's exact integer sums ((pixels, 4) uint64, its
+        own tile-major layout), its squared sums (or None) and the member ranges it holds.
+        Element-wise sums of the arrays of renderers of the same view holding disjoint members
+        are the film of all of them (what a distributed run reduces)."""
+        if self._core is None:
+            raise OptionError("the renderer has drawn nothing yet")
+        sums, squares = self._core.film_sums()
+        return sums, squares, [(r.start, r.stop) for r in self.member_ranges]
+
+    def set_film_arrays(self, sums, squares, ranges) -> None:
+        """Replace the film by ``film_arrays``-style arrays (e.g. a reduction of several);
+        the view stays."""
+        if self._core is None:
+            raise OptionError("the renderer has drawn nothing yet: add particles first")
+        self._core.set_film(np.ascontiguousarray(sums, dtype=np.uint64),
+                            None if squares is None else np.ascontiguousarray(squares, dtype=np.uint64),
+                            [(int(a), int(b)) for a, b in ranges])
 
     def clear(self) -> None:
         """Drop the members drawn (buffers and pool stay)."""

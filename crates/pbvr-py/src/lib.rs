@@ -495,6 +495,31 @@ impl PyRenderer {
         py.detach(|| inner.noise_estimate(background))
     }
 
+    /// The film's sums as a (pixels, 4) uint64 array (tile-major; a copy) and the squared
+    /// sums (or None): what a distributed run reduces.
+    #[allow(clippy::type_complexity)]
+    fn film_sums<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyArray2<u64>>, Option<Bound<'py, PyArray1<u64>>>)> {
+        let (sums, squares) = self.inner.film().raw();
+        let flat: Vec<u64> = sums.iter().flatten().copied().collect();
+        let sums = PyArray1::from_vec(py, flat).reshape([sums.len(), 4])?;
+        Ok((sums, squares.map(|q| PyArray1::from_slice(py, q))))
+    }
+
+    /// Replace the film's members (global ranges) and sums (see `film_sums`).
+    #[pyo3(signature = (sums, squares, ranges))]
+    fn set_film(&mut self, sums: PyReadonlyArray2<'_, u64>, squares: Option<PyReadonlyArray1<'_, u64>>, ranges: Vec<(u64, u64)>) -> PyResult<()> {
+        if sums.shape()[1] != 4 {
+            return Err(option_error("film sums must have shape (pixels, 4)".into()));
+        }
+        let flat = sums.as_slice().map_err(|_| option_error("film sums must be C-contiguous".into()))?;
+        let rows = flat.as_chunks::<4>().0;
+        let sq = match &squares {
+            Some(q) => Some(slice(q, "squared sums")?),
+            None => None,
+        };
+        self.inner.set_film_raw(rows, sq, &ranges).map_err(core_error)
+    }
+
     #[getter]
     fn members(&self) -> u64 {
         self.inner.members()

@@ -8,12 +8,14 @@ refused for it.
 from __future__ import annotations
 
 import json
+import os
 import resource
 import time
+import warnings
 from dataclasses import replace
 from pathlib import Path
 
-import warnings
+import numpy as np
 
 from .. import api, particle_file
 from ..defaults import DEFAULT_SAMPLER
@@ -69,6 +71,10 @@ def add_parser(sub) -> None:
                         "the ensemble mean) is at most E; --repetitions caps them (default "
                         f"cap {TARGET_NOISE_CAP}); --stats reports repetitions and "
                         "noise_estimate")
+    p.add_argument("--distribution", choices=("members", "gather"), default="members",
+                   help="under mpiexec: members (default: particles move to the rank of their "
+                        "member, films are reduced) or gather (every particle to rank 0, the "
+                        "baseline)")
     p.add_argument("--stats", metavar="FILE.json",
                    help="write cells, particles, particle_bytes, sampling_seconds, "
                         "render_seconds and peak_rss_bytes as JSON")
@@ -77,6 +83,11 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    from .. import distributed
+
+    comm = distributed.world()
+    if comm is not None:
+        return _run_distributed(args, comm)
     given = [flag for dest, flag in SAMPLING_ONLY
              if getattr(args, dest) is not None and getattr(args, dest) is not False]
     for dest, value in _SAMPLING_DEFAULTS.items():
@@ -264,3 +275,105 @@ def _render_particle_file(args, out: Path) -> int:
             "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
         })
     return 0
+
+
+def _run_distributed(args, comm) -> int:
+    """`mpiexec -n N pbvr render ...`: every rank samples its share of the cells, the
+    particles move to the rank of their member, the films are reduced to rank 0, which writes
+    the image (pbvr.distributed). An error on any rank ends every rank."""
+    import sys
+
+    from .. import distributed
+    from ..errors import PbvrError
+
+    rank, size = comm.Get_rank(), comm.Get_size()
+    try:
+        for dest, value in _SAMPLING_DEFAULTS.items():
+            if getattr(args, dest) is None:
+                setattr(args, dest, value)
+        if args.export_ply or args.target_noise is not None or args.subpixel > 1:
+            raise OptionError("under MPI, --export-ply, --target-noise and --subpixel are not "
+                              "supported yet: run them in one process")
+        out = Path(args.output)
+        if out.suffix.lower() not in (".png", ".npy"):
+            raise OptionError(f"{out}: output must end in .png or .npy")
+        if args.input is not None and particle_file.is_particle_file(args.input):
+            raise OptionError(f"{args.input}: a particle file renders in one process")
+        scene = options.scene(args)
+        if scene.threads == 0:
+            scene = scene.replace(threads=max(1, (os.cpu_count() or 1) // size))
+        t0 = time.perf_counter()
+        parts, source = _rank_parts(scene, comm)
+        t_read = time.perf_counter() - t0
+        if rank == 0:
+            options.say(args, f"{source}: {size} ranks, {args.distribution} distribution")
+        kw = scene.sampling_kwargs()
+        kw.pop("size")
+        kw.pop("projection")
+        kw.pop("threads")
+        bounds = _global_bounds(parts, comm)
+        view = scene.view_kwargs(bounds)
+        result = distributed.render(parts, scene.field, scene.transfer, comm=comm,
+                                    distribution=args.distribution, projection=scene.projection,
+                                    **view, **kw)
+        result["seconds"]["read"] = t_read
+        stats = comm.gather({k: result[k] for k in ("particles", "drawn_particles", "sent_bytes",
+                                                    "film_bytes", "seconds")}, root=0)
+        if rank == 0:
+            save_image(out, result["image"], force=args.force)
+            options.say(args, f"wrote {out}")
+            if args.stats:
+                _write_stats(args.stats, {
+                    "input": source, "ranks": size, "distribution": args.distribution,
+                    "particles": sum(s["particles"] for s in stats),
+                    "repetitions": scene.members, "width": scene.size[0],
+                    "height": scene.size[1], "field": result["field"],
+                    "particle_size": result["particle_size"], "per_rank": stats,
+                    "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024})
+        return 0
+    except (PbvrError, OSError) as e:
+        print(f"pbvr: error: rank {rank}: {e}", file=sys.stderr, flush=True)
+        comm.Abort(1)
+        return 1
+
+
+def _rank_parts(scene, comm):
+    """This rank's meshes: its block of pieces of a mesh in pieces (cells numbered across the
+    ranks in piece order where the pieces carry no global ids), or its range of the cells of a
+    single mesh."""
+    from mpi4py import MPI
+
+    from .. import distributed
+    from ..io.pieces import piece_files, read_piece_block
+
+    rank, size = comm.Get_rank(), comm.Get_size()
+    pieces = scene.pieces()
+    if pieces is not None:
+        n = len(piece_files(scene.input))
+        block = distributed.member_range(n, rank, size)
+        parts = read_piece_block(scene.input, block)
+        cells = np.array([sum(p.n_cells for p in parts)], dtype=np.int64)
+        first = np.zeros(1, dtype=np.int64)
+        comm.Exscan(cells, first, op=MPI.SUM)
+        if rank == 0:
+            first[0] = 0
+        for p in parts:
+            if getattr(p, "numbered", False):
+                p.cell_ids = p.cell_ids + np.uint64(first[0])
+        return parts, str(scene.input)
+    mesh = scene.load_mesh()
+    part = distributed.mesh_part(mesh, distributed.cell_range(mesh.n_cells, rank, size))
+    return [part], mesh.source
+
+
+def _global_bounds(parts, comm):
+    from mpi4py import MPI
+
+    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+    for p in parts:
+        if p.n_cells:
+            a, b = p.bounds()
+            lo, hi = np.minimum(lo, a), np.maximum(hi, b)
+    comm.Allreduce(MPI.IN_PLACE, lo, op=MPI.MIN)
+    comm.Allreduce(MPI.IN_PLACE, hi, op=MPI.MAX)
+    return lo, hi

@@ -224,13 +224,25 @@ def read_pieces(spec, *, warn: bool = True) -> Iterator[Mesh]:
     return _iter_pieces(label, paths, Path(spec).suffix.lower() == ".pvtu", warn)
 
 
-def _iter_pieces(label: str, paths: list, from_pvtu: bool, warn: bool) -> Iterator[Mesh]:
+def read_piece_block(spec, block: range, *, warn: bool = False) -> list:
+    """Pieces ``block`` (indices in the order of :func:`piece_files`) of ``spec``, read now:
+    the share of one process of a distributed run. Cells without global id arrays are
+    numbered from 0 in piece order within the block and marked ``numbered`` (the caller adds
+    the cells of the pieces before the block)."""
+    label = str(spec)
+    paths = piece_files(spec)
+    return list(_iter_pieces(label, paths[block.start:block.stop], Path(spec).suffix.lower() == ".pvtu",
+                             warn, first_index=block.start))
+
+
+def _iter_pieces(label: str, paths: list, from_pvtu: bool, warn: bool,
+                 first_index: int = 0) -> Iterator[Mesh]:
 
     first_fields = None
     id_name = None
     next_id = 0
     for i, path in enumerate(paths):
-        where = f"{label}: piece {i} ({path})" if from_pvtu else f"{label}: piece {path}"
+        where = f"{label}: piece {first_index + i} ({path})" if from_pvtu else f"{label}: piece {path}"
         if not path.is_file():
             raise FormatError(f"{where}: no such file" if not path.exists() else
                               f"{where}: not a file")
@@ -272,6 +284,7 @@ def _iter_pieces(label: str, paths: list, from_pvtu: bool, warn: bool) -> Iterat
             mesh.cell_ids = _global_ids(ids_array, f"{where}: cell array {names[0]!r}")
         else:
             mesh.cell_ids = np.arange(next_id, next_id + mesh.n_cells, dtype=np.uint64)
+            mesh.numbered = True
         next_id += mesh.n_cells
         mesh.source = str(path)
         mesh.skipped = dict(skipped)

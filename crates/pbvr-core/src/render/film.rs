@@ -304,4 +304,38 @@ impl Film {
             .reduce(|| (0.0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
         (covered > 0).then(|| (sum / covered as f64 / (3.0 * lf)).sqrt())
     }
+
+    /// The sums as they are stored (tile-major `[S_r, S_g, S_b, h]`), and the squared sums if
+    /// tracked: what a distributed run reduces (element-wise integer sums of films of disjoint
+    /// members, the same view and size, are the film of all their members).
+    pub fn raw(&self) -> (&[[u64; 4]], Option<&[u64]>) {
+        (&self.sums, self.squares.as_deref())
+    }
+
+    /// Replace the members held by `held` (global member ranges) and the sums by `sums` (and
+    /// `squares`), e.g. the reduction of the films of several processes that drew disjoint
+    /// members of this film's view. Refuses overlapping ranges and arrays of another layout.
+    pub fn set_raw(&mut self, sums: &[[u64; 4]], squares: Option<&[u64]>, held: &[(u64, u64)]) -> Result<()> {
+        if sums.len() != self.sums.len() || squares.map(<[u64]>::len) != self.squares.as_ref().map(Vec::len) {
+            return Err(Error::Invalid("the sums do not have this film's layout (size, sub-pixel level, noise tracking)".into()));
+        }
+        let mut ranges = held.to_vec();
+        ranges.sort_unstable();
+        if ranges.iter().any(|&(a, b)| a >= b) || ranges.windows(2).any(|w| w[0].1 > w[1].0) {
+            return Err(Error::Invalid("the member ranges overlap (a member counted twice would bias the image)".into()));
+        }
+        self.held.clear();
+        for (a, b) in ranges {
+            self.hold(a..b)?;
+        }
+        self.sums.copy_from_slice(sums);
+        if let (Some(q), Some(src)) = (&mut self.squares, squares) {
+            q.copy_from_slice(src);
+        }
+        let tile = self.grid.out * self.grid.out;
+        for (d, t) in self.drawn.iter_mut().zip(self.sums.chunks(tile)) {
+            *d = t.iter().any(|s| s[3] != 0);
+        }
+        Ok(())
+    }
 }

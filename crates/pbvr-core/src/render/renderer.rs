@@ -185,6 +185,11 @@ impl Renderer {
         self.pool.install(|| film.merge(other))
     }
 
+    /// Replace the film's members and sums (see [`Film::set_raw`]); the view stays.
+    pub fn set_film_raw(&mut self, sums: &[[u64; 4]], squares: Option<&[u64]>, held: &[(u64, u64)]) -> Result<()> {
+        self.film.set_raw(sums, squares, held)
+    }
+
     /// The image of the members held, uncovered pixels showing `background`.
     pub fn image(&self, background: [f32; 3]) -> Image {
         self.pool.install(|| self.film.resolve(background))

@@ -1,0 +1,307 @@
+"""Distributed runs over MPI (mpi4py): cell-parallel sampling, member-parallel rendering.
+
+A member's image needs all of that member's particles and no other member's, and films of
+disjoint members add up exactly (docs/CONVENTIONS.md item 14). So:
+
+1. each rank holds a share of the cells (pieces ``r, r + N, ...`` of a mesh in pieces, or a
+   range of the cells of a single mesh) and the summary (bounds, field range, hence the
+   defaults) is an ``allreduce``, not a read of everything on rank 0;
+2. each rank samples its cells for every member (global cell ids key the random streams, so
+   the particles do not depend on ``N``);
+3. the particles move once, to the rank that owns their member (members ``r L / N .. (r + 1)
+   L / N`` on rank ``r``): one ``Alltoallv`` per particle array;
+4. each rank draws its members into its film, and the films are reduced (an ``MPI.SUM`` of
+   their integer sums, tree-reduced by MPI) to rank 0, which resolves the image. A new view
+   costs a film reduction (W x H x 32 bytes), not a particle transfer.
+
+``distribution="gather"`` is the baseline (JAEA's in-situ PBVR): every particle to rank 0,
+which draws them all. Both give the bits of a single-process ``pbvr render``. Functions take a
+``comm`` (default ``MPI.COMM_WORLD``), so they run serially with ``COMM_SELF``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import defaults
+from .api import sample
+from .errors import OptionError
+from .mesh import Mesh
+from .particles import ParticleSet
+from .renderer import Renderer
+
+DISTRIBUTIONS = ("members", "gather")
+
+
+def world():
+    """``MPI.COMM_WORLD`` when this process runs under ``mpiexec`` with more than one rank
+    (and mpi4py is there), else None."""
+    import os
+
+    if not any(k in os.environ for k in ("PMI_RANK", "PMI_SIZE", "OMPI_COMM_WORLD_SIZE",
+                                         "PMIX_RANK", "HYDRA_CONTROL_FD")):
+        return None
+    try:
+        from mpi4py import MPI
+    except ImportError:
+        return None
+    comm = MPI.COMM_WORLD
+    return comm if comm.Get_size() > 1 else None
+
+
+def _comm(comm):
+    if comm is None:
+        from mpi4py import MPI
+        comm = MPI.COMM_WORLD
+    return comm
+
+
+def cell_range(n_cells: int, rank: int, size: int) -> range:
+    """The cells of ``rank`` of ``size`` when a single mesh is split by cell ranges."""
+    return range(rank * n_cells // size, (rank + 1) * n_cells // size)
+
+
+def member_range(repetitions: int, rank: int, size: int) -> range:
+    """The members ``rank`` of ``size`` owns and draws."""
+    return range(rank * repetitions // size, (rank + 1) * repetitions // size)
+
+
+def mesh_part(mesh: Mesh, cells: range) -> Mesh:
+    """The cells ``cells`` of ``mesh`` as a mesh of their own (the points they use, their
+    global ids and fields)."""
+    lo, hi = cells.start, cells.stop
+    a, b = int(mesh.offsets[lo]), int(mesh.offsets[hi])
+    conn = mesh.connectivity[a:b]
+    used, inverse = np.unique(conn, return_inverse=True)
+    point_data = {k: np.asarray(v)[used] for k, v in mesh.point_data.items()}
+    cell_data = {k: np.asarray(v)[lo:hi] for k, v in mesh.cell_data.items()}
+    part = Mesh(mesh.points[used], mesh.cell_types[lo:hi], mesh.offsets[lo:hi + 1] - a,
+                inverse.astype(np.int64), point_data, cell_data, cell_ids=mesh.cell_ids[lo:hi],
+                source=f"{mesh.source} (cells {lo}..{hi - 1})")
+    return part
+
+
+def summary(parts, field, comm) -> tuple:
+    """``(field, (lower, upper), (smin, smax))`` over every rank's parts: one allreduce."""
+    from mpi4py import MPI
+
+    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+    smin, smax = np.inf, -np.inf
+    names = None
+    for p in parts:
+        if p.n_cells == 0:
+            continue
+        a, b = p.bounds()
+        lo, hi = np.minimum(lo, a), np.maximum(hi, b)
+        names = names or p.field_names()
+    # The default field: the first field of the first rank that has cells.
+    if field is None:
+        gathered = comm.allgather(names[0] if names else None)
+        field = next((f for f in gathered if f is not None), None)
+        if field is None:
+            raise OptionError("the mesh has no fields to render")
+    for p in parts:
+        if p.n_cells:
+            values, _ = p.scalar(field)
+            if values.size:
+                smin, smax = min(smin, float(values.min())), max(smax, float(values.max()))
+    low = np.concatenate([lo, [smin]])
+    high = np.concatenate([hi, [smax]])
+    comm.Allreduce(MPI.IN_PLACE, low, op=MPI.MIN)
+    comm.Allreduce(MPI.IN_PLACE, high, op=MPI.MAX)
+    return field, (low[:3], high[:3]), (float(low[3]), float(high[3]))
+
+
+def sample_parts(parts, field, transfer, *, comm=None, repetitions=defaults.DEFAULT_REPETITIONS,
+                 scalar_range=None, particle_size=None, unit_distance=None,
+                 size=defaults.DEFAULT_SIZE, projection="perspective", sampler="poisson",
+                 seed=0, subpixel=1, threads=0) -> tuple:
+    """Every member of this rank's cells (``parts``: its meshes), with the defaults of the
+    whole mesh: ``(particle sets, field, bounds)``."""
+    comm = _comm(comm)
+    field, bounds, data_range = summary(parts, field, comm)
+    if scalar_range is None:
+        if not data_range[1] > data_range[0]:
+            raise OptionError(f"field {field!r} is constant ({data_range[0]:g}); give a range MIN:MAX")
+        scalar_range = data_range
+    sigma, dt, _ = defaults.parameters(bounds, particle_size, unit_distance, size, projection,
+                                       subpixel)
+    sets = [sample(p, field, transfer, repetitions=repetitions, scalar_range=scalar_range,
+                   particle_size=sigma, unit_distance=dt, size=size, projection=projection,
+                   sampler=sampler, seed=seed, subpixel=subpixel, threads=threads,
+                   warn_skipped=False)
+            for p in parts if p.n_cells]
+    for s in sets:
+        s.options["bounds"] = (tuple(map(float, bounds[0])), tuple(map(float, bounds[1])))
+    return sets, field, bounds
+
+
+def _counts(sets, repetitions: int) -> np.ndarray:
+    """Particles per member over this rank's sets."""
+    c = np.zeros(repetitions, dtype=np.int64)
+    for s in sets:
+        c += np.diff(s.member_offsets)
+    return c
+
+
+def exchange(sets, repetitions: int, comm, template: ParticleSet | None) -> tuple:
+    """Move every particle to the rank that owns its member (one Alltoallv per array): this
+    rank's members as one ParticleSet, and the bytes it sent."""
+    from mpi4py import MPI
+
+    size, rank = comm.Get_size(), comm.Get_rank()
+    owned = [member_range(repetitions, r, size) for r in range(size)]
+    counts = _counts(sets, repetitions)
+    # Per destination: this rank's particles of its members, member by member, set by set.
+    order = []
+    for r in range(size):
+        for m in owned[r]:
+            for s in sets:
+                order.append((s, m))
+    send_n = np.array([sum(int(counts[m]) for m in owned[r]) for r in range(size)], dtype=np.int64)
+    recv_n = np.empty(size, dtype=np.int64)
+    comm.Alltoall(send_n, recv_n)
+    all_counts = np.empty((size, repetitions), dtype=np.int64)
+    comm.Allgather(counts, all_counts)
+
+    def pack(name, dtype, width):
+        parts = [getattr(s, name)[s.member(m)] for s, m in order]
+        flat = np.concatenate(parts) if parts else np.zeros((0, width) if width > 1 else 0, dtype)
+        return np.ascontiguousarray(flat, dtype=dtype).reshape(-1)
+
+    out = {}
+    sent = 0
+    mine = owned[rank]
+    total = int(recv_n.sum())
+    for name, dtype, width in (("positions", np.float32, 3), ("scalars", np.float32, 1),
+                               ("normal_codes", np.uint32, 1)):
+        buf = pack(name, dtype, width)
+        recv = np.empty(total * width, dtype=dtype)
+        comm.Alltoallv([buf, send_n * width, MPI._typedict[np.dtype(dtype).char]],
+                       [recv, recv_n * width, MPI._typedict[np.dtype(dtype).char]])
+        sent += buf.nbytes
+        out[name] = recv.reshape(-1, 3) if width == 3 else recv
+    # Received: from each source rank, its particles of my members, member by member. Member
+    # m of mine: the source ranks' parts of m, in rank order.
+    src_start = np.concatenate([[0], np.cumsum(recv_n)])[:-1]
+    pieces = {name: [] for name in out}
+    sizes = []
+    for m in mine:
+        n_m = 0
+        for r in range(size):
+            before = int(all_counts[r, mine.start:m].sum())
+            a = int(src_start[r]) + before
+            k = int(all_counts[r, m])
+            for name in out:
+                pieces[name].append(out[name][a:a + k])
+            n_m += k
+        sizes.append(n_m)
+    arrays = {name: (np.concatenate(v) if v else out[name][:0]) for name, v in pieces.items()}
+    offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64) if mine else np.zeros(1, np.int64)
+    t = template
+    options = dict(t.options) if t is not None else {}
+    sigma = t.sigma if t is not None else 1.0
+    scalar_range = t.scalar_range if t is not None else (0.0, 1.0)
+    member = ParticleSet(np.ascontiguousarray(arrays["positions"]).reshape(-1, 3),
+                         arrays["scalars"], arrays["normal_codes"], offsets, sigma, scalar_range,
+                         {}, options, first_member=mine.start)
+    return member, sent
+
+
+def render(parts, field, transfer, *, comm=None, distribution="members", camera=None,
+           size=defaults.DEFAULT_SIZE, background=(0.0, 0.0, 0.0), shading=True,
+           projection="perspective", threads=0, **sampling) -> dict:
+    """Sample and render a mesh held in parts by the ranks of ``comm``: the image on rank 0
+    (None on the others) and what it cost, per rank: ``{"image", "particles", "sent_bytes",
+    "film_bytes", "members", "seconds": {...}}``."""
+    import time
+
+    from mpi4py import MPI
+
+    comm = _comm(comm)
+    if distribution not in DISTRIBUTIONS:
+        raise OptionError(f"unknown distribution {distribution!r}: use members or gather")
+    rank, nranks = comm.Get_rank(), comm.Get_size()
+    repetitions = int(sampling.pop("repetitions", defaults.DEFAULT_REPETITIONS))
+    t0 = time.perf_counter()
+    sets, field, bounds = sample_parts(parts, field, transfer, comm=comm, repetitions=repetitions,
+                                       size=size, projection=projection, threads=threads,
+                                       **sampling)
+    t1 = time.perf_counter()
+    # Every rank needs the set-level options (sigma, range) even without cells of its own.
+    template = sets[0] if sets else None
+    info = comm.allgather((template.sigma, template.scalar_range, template.options) if template else None)
+    sigma, scalar_range, options = next(i for i in info if i is not None)
+    if template is None:
+        template = ParticleSet(np.zeros((0, 3), np.float32), np.zeros(0, np.float32),
+                               np.zeros(0, np.uint32), np.zeros(repetitions + 1, np.int64), sigma,
+                               scalar_range, {}, dict(options))
+        sets = [template]
+    if distribution == "gather":
+        target = 0
+        mine, sent = _gather(sets, repetitions, comm, template)
+    else:
+        mine, sent = exchange(sets, repetitions, comm, template)
+    t2 = time.perf_counter()
+    if camera is None:
+        from .camera import Camera
+        camera = Camera.default(bounds, projection)
+    r = Renderer(transfer, camera=camera, size=size, background=background, shading=shading,
+                 projection=projection, threads=threads)
+    r.add(mine)
+    sums, squares, ranges = r.film_arrays()
+    image = None
+    film_bytes = 0
+    if distribution == "members" and nranks > 1:
+        total = np.empty_like(sums) if rank == 0 else None
+        comm.Reduce(sums, total, op=MPI.SUM, root=0)
+        film_bytes = sums.nbytes
+        all_ranges = comm.gather(ranges, root=0)
+        if rank == 0:
+            r.set_film_arrays(total, None, [rg for rs in all_ranges for rg in rs])
+    if rank == 0:
+        image = r.image()
+    t3 = time.perf_counter()
+    return {"image": image, "particles": sum(len(s) for s in sets), "members": list(mine.members),
+            "drawn_particles": len(mine), "sent_bytes": sent, "film_bytes": film_bytes,
+            "seconds": {"sample": t1 - t0, "exchange": t2 - t1, "render": t3 - t2},
+            "field": field, "particle_size": sigma}
+
+
+def _gather(sets, repetitions, comm, template) -> tuple:
+    """The baseline: every particle to rank 0 (members in order), nothing elsewhere."""
+    size, rank = comm.Get_size(), comm.Get_rank()
+    if size == 1:
+        return exchange(sets, repetitions, comm, template)
+    # Rank 0 owns every member: an exchange where the other ranks own none.
+    counts = _counts(sets, repetitions)
+    local = []
+    for m in range(repetitions):
+        for s in sets:
+            local.append((m, s))
+    arrays = {}
+    sent = 0
+    for name in ("positions", "scalars", "normal_codes"):
+        parts = [getattr(s, name)[s.member(m)] for m, s in local]
+        buf = np.concatenate(parts) if parts else getattr(sets[0], name)[:0]
+        sent += buf.nbytes if rank else 0
+        arrays[name] = comm.gather(buf, root=0)
+    all_counts = comm.gather(counts, root=0)
+    if rank != 0:
+        empty = ParticleSet(template.positions[:0], template.scalars[:0], template.normal_codes[:0],
+                            np.zeros(1, np.int64), template.sigma, template.scalar_range, {},
+                            dict(template.options), first_member=0)
+        return empty, sent
+    starts = [np.concatenate([[0], np.cumsum(c)]) for c in all_counts]
+    pieces = {name: [] for name in arrays}
+    sizes = []
+    for m in range(repetitions):
+        for r in range(size):
+            a, b = int(starts[r][m]), int(starts[r][m + 1])
+            for name in arrays:
+                pieces[name].append(arrays[name][r][a:b])
+        sizes.append(sum(int(c[m]) for c in all_counts))
+    cat = {name: np.concatenate(v) for name, v in pieces.items()}
+    return ParticleSet(cat["positions"].reshape(-1, 3), cat["scalars"], cat["normal_codes"],
+                       np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64), template.sigma,
+                       template.scalar_range, {}, dict(template.options), first_member=0), sent

@@ -1,0 +1,61 @@
+"""`mpiexec -n N pbvr render`: cell-parallel sampling, member-parallel rendering (and the
+gather baseline) give the bits of the single-process image, for a mesh split by cell ranges
+and for a mesh in 16 pieces, for the poisson and metropolis samplers; an error on the ranks
+ends them all with a line naming the rank."""
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("mpi4py", reason="mpi4py is missing (pip install 'pbvr[mpi]')")
+BIN = Path(sys.executable).parent
+MPIEXEC = shutil.which("mpiexec", path=str(BIN)) or shutil.which("mpiexec")
+if MPIEXEC is None:
+    pytest.skip("no mpiexec (pip install mpich)", allow_module_level=True)
+PBVR = str(BIN / "pbvr")
+FAST = ["--size", "96x72", "--repetitions", "20", "-q", "--force"]
+
+
+def render(tmp_path, name, ranks, *args):
+    out = tmp_path / f"{name}.npy"
+    argv = ([MPIEXEC, "-n", str(ranks)] if ranks else []) + [PBVR, "render", *args, *FAST, "-o", str(out)]
+    done = subprocess.run(argv, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    return np.load(out)
+
+
+@pytest.mark.parametrize("sampler", ["poisson", "metropolis"])
+def test_cell_ranges_give_the_single_process_image(tmp_path, sampler):
+    opts = ["--tetrahedra", "--sampler", sampler, "--seed", "4", "--opacity", "0:0,1:0.2"]
+    serial = render(tmp_path, "serial", 0, *opts)
+    assert (serial.max(axis=2) > 0.05).mean() > 0.05
+    for n in (1, 2, 3):
+        np.testing.assert_array_equal(render(tmp_path, f"n{n}", n, *opts), serial, err_msg=f"{n} ranks")
+    np.testing.assert_array_equal(render(tmp_path, "gather", 3, *opts, "--distribution", "gather"),
+                                  serial)
+
+
+def test_pieces_give_the_single_process_image(tmp_path):
+    from test_pieces import N_PIECES, split
+
+    import pbvr
+
+    mesh = pbvr.sample_mesh(tetrahedra=True)
+    pvtu = split(mesh, tmp_path / "pieces")
+    assert len(list((tmp_path / "pieces").glob("*.vtu"))) == N_PIECES == 16
+    serial = render(tmp_path, "serial", 0, str(pvtu))
+    for n in (2, 3):
+        np.testing.assert_array_equal(render(tmp_path, f"n{n}", n, str(pvtu)), serial,
+                                      err_msg=f"{n} ranks")
+
+
+def test_an_error_ends_every_rank(tmp_path):
+    argv = [MPIEXEC, "-n", "2", PBVR, "render", "--field", "nope", *FAST, "-o", str(tmp_path / "x.npy")]
+    done = subprocess.run(argv, capture_output=True, text=True, timeout=120)
+    assert done.returncode != 0
+    lines = [l for l in done.stderr.splitlines() if l.startswith("pbvr: error:")]
+    assert lines and all("rank " in l and "no field 'nope'" in l for l in lines)
