@@ -150,14 +150,13 @@ def exchange(sets, repetitions: int, comm, template: ParticleSet | None) -> tupl
     from mpi4py import MPI
 
     size, rank = comm.Get_size(), comm.Get_rank()
+    if size == 1 and len(sets) == 1:
+        return sets[0], 0  # one process holds every member already
     owned = [member_range(repetitions, r, size) for r in range(size)]
     counts = _counts(sets, repetitions)
-    # Per destination: this rank's particles of its members, member by member, set by set.
-    order = []
-    for r in range(size):
-        for m in owned[r]:
-            for s in sets:
-                order.append((s, m))
+    # Per destination, set by set: the particles of its members, a contiguous run of each set
+    # (members are stored in order); each member's particles come set after set from here,
+    # so member m's particles from this rank are the runs of m of every set, in set order.
     send_n = np.array([sum(int(counts[m]) for m in owned[r]) for r in range(size)], dtype=np.int64)
     recv_n = np.empty(size, dtype=np.int64)
     comm.Alltoall(send_n, recv_n)
@@ -165,7 +164,11 @@ def exchange(sets, repetitions: int, comm, template: ParticleSet | None) -> tupl
     comm.Allgather(counts, all_counts)
 
     def pack(name, dtype, width):
-        parts = [getattr(s, name)[s.member(m)] for s, m in order]
+        parts = []
+        for r in range(size):
+            for m in owned[r]:
+                for st in sets:
+                    parts.append(getattr(st, name)[st.member(m)])
         flat = np.concatenate(parts) if parts else np.zeros((0, width) if width > 1 else 0, dtype)
         return np.ascontiguousarray(flat, dtype=dtype).reshape(-1)
 
@@ -208,64 +211,99 @@ def exchange(sets, repetitions: int, comm, template: ParticleSet | None) -> tupl
     return member, sent
 
 
+class Session:
+    """A distributed run that keeps its particles: sampled and exchanged once, then any
+    number of views, each a film reduction and no particle transfer.
+
+        session = Session(parts, "density", tf, comm=comm, repetitions=144)
+        image = session.frame(camera)          # rank 0: the image; others: None
+        image = session.frame(other_camera)    # moves W x H x 32 bytes, no particle
+    """
+
+    def __init__(self, parts, field, transfer, *, comm=None, distribution="members",
+                 size=defaults.DEFAULT_SIZE, projection="perspective", threads=0, **sampling):
+        import time
+
+        self.comm = comm = _comm(comm)
+        if distribution not in DISTRIBUTIONS:
+            raise OptionError(f"unknown distribution {distribution!r}: use members or gather")
+        self.distribution, self.transfer, self.size = distribution, transfer, size
+        self.projection, self.threads = projection, threads
+        self.repetitions = repetitions = int(sampling.pop("repetitions", defaults.DEFAULT_REPETITIONS))
+        self.seconds = {}
+        t0 = time.perf_counter()
+        sets, self.field, self.bounds = sample_parts(parts, field, transfer, comm=comm,
+                                                     repetitions=repetitions, size=size,
+                                                     projection=projection, threads=threads,
+                                                     **sampling)
+        self.seconds["sample"] = time.perf_counter() - t0
+        self.sampled_particles = sum(len(s) for s in sets)
+        # Every rank needs the set-level options (sigma, range) even without cells of its own.
+        template = sets[0] if sets else None
+        info = comm.allgather((template.sigma, template.scalar_range, template.options)
+                              if template else None)
+        self.particle_size, scalar_range, options = next(i for i in info if i is not None)
+        if template is None:
+            template = ParticleSet(np.zeros((0, 3), np.float32), np.zeros(0, np.float32),
+                                   np.zeros(0, np.uint32), np.zeros(repetitions + 1, np.int64),
+                                   self.particle_size, scalar_range, {}, dict(options))
+            sets = [template]
+        t0 = time.perf_counter()
+        if distribution == "gather":
+            self.mine, self.sent_bytes = _gather(sets, repetitions, comm, template)
+        else:
+            self.mine, self.sent_bytes = exchange(sets, repetitions, comm, template)
+        self.seconds["exchange"] = time.perf_counter() - t0
+        self.film_bytes = 0
+        self._renderer = None
+
+    def frame(self, camera=None, *, background=(0.0, 0.0, 0.0), shading=True):
+        """The image of ``camera`` on rank 0 (None on the others): each rank draws its
+        members, the films are summed to rank 0 (``MPI.SUM`` of integers: exact)."""
+        import time
+
+        from mpi4py import MPI
+
+        t0 = time.perf_counter()
+        comm, rank = self.comm, self.comm.Get_rank()
+        if camera is None:
+            from .camera import Camera
+            camera = Camera.default(self.bounds, self.projection)
+        if self._renderer is None:
+            self._renderer = Renderer(self.transfer, camera=camera, size=self.size,
+                                      background=background, shading=shading,
+                                      projection=self.projection, threads=self.threads)
+        r = self._renderer
+        r.reset(self.transfer, camera=camera, size=self.size, background=background,
+                shading=shading, projection=self.projection)
+        r.add(self.mine)
+        image = None
+        if self.distribution == "members" and comm.Get_size() > 1:
+            sums, squares, ranges = r.film_arrays()
+            total = np.empty_like(sums) if rank == 0 else None
+            comm.Reduce(sums, total, op=MPI.SUM, root=0)
+            self.film_bytes += sums.nbytes
+            all_ranges = comm.gather(ranges, root=0)
+            if rank == 0:
+                r.set_film_arrays(total, None, [rg for rs in all_ranges for rg in rs])
+        if rank == 0:
+            image = r.image()
+        self.seconds["frame"] = time.perf_counter() - t0
+        return image
+
+
 def render(parts, field, transfer, *, comm=None, distribution="members", camera=None,
            size=defaults.DEFAULT_SIZE, background=(0.0, 0.0, 0.0), shading=True,
            projection="perspective", threads=0, **sampling) -> dict:
     """Sample and render a mesh held in parts by the ranks of ``comm``: the image on rank 0
-    (None on the others) and what it cost, per rank: ``{"image", "particles", "sent_bytes",
-    "film_bytes", "members", "seconds": {...}}``."""
-    import time
-
-    from mpi4py import MPI
-
-    comm = _comm(comm)
-    if distribution not in DISTRIBUTIONS:
-        raise OptionError(f"unknown distribution {distribution!r}: use members or gather")
-    rank, nranks = comm.Get_rank(), comm.Get_size()
-    repetitions = int(sampling.pop("repetitions", defaults.DEFAULT_REPETITIONS))
-    t0 = time.perf_counter()
-    sets, field, bounds = sample_parts(parts, field, transfer, comm=comm, repetitions=repetitions,
-                                       size=size, projection=projection, threads=threads,
-                                       **sampling)
-    t1 = time.perf_counter()
-    # Every rank needs the set-level options (sigma, range) even without cells of its own.
-    template = sets[0] if sets else None
-    info = comm.allgather((template.sigma, template.scalar_range, template.options) if template else None)
-    sigma, scalar_range, options = next(i for i in info if i is not None)
-    if template is None:
-        template = ParticleSet(np.zeros((0, 3), np.float32), np.zeros(0, np.float32),
-                               np.zeros(0, np.uint32), np.zeros(repetitions + 1, np.int64), sigma,
-                               scalar_range, {}, dict(options))
-        sets = [template]
-    if distribution == "gather":
-        target = 0
-        mine, sent = _gather(sets, repetitions, comm, template)
-    else:
-        mine, sent = exchange(sets, repetitions, comm, template)
-    t2 = time.perf_counter()
-    if camera is None:
-        from .camera import Camera
-        camera = Camera.default(bounds, projection)
-    r = Renderer(transfer, camera=camera, size=size, background=background, shading=shading,
-                 projection=projection, threads=threads)
-    r.add(mine)
-    sums, squares, ranges = r.film_arrays()
-    image = None
-    film_bytes = 0
-    if distribution == "members" and nranks > 1:
-        total = np.empty_like(sums) if rank == 0 else None
-        comm.Reduce(sums, total, op=MPI.SUM, root=0)
-        film_bytes = sums.nbytes
-        all_ranges = comm.gather(ranges, root=0)
-        if rank == 0:
-            r.set_film_arrays(total, None, [rg for rs in all_ranges for rg in rs])
-    if rank == 0:
-        image = r.image()
-    t3 = time.perf_counter()
-    return {"image": image, "particles": sum(len(s) for s in sets), "members": list(mine.members),
-            "drawn_particles": len(mine), "sent_bytes": sent, "film_bytes": film_bytes,
-            "seconds": {"sample": t1 - t0, "exchange": t2 - t1, "render": t3 - t2},
-            "field": field, "particle_size": sigma}
+    (None on the others) and what it cost on this rank: ``{"image", "particles" (sampled),
+    "drawn_particles", "members", "sent_bytes", "film_bytes", "seconds": {...}}``."""
+    s = Session(parts, field, transfer, comm=comm, distribution=distribution, size=size,
+                projection=projection, threads=threads, **sampling)
+    image = s.frame(camera, background=background, shading=shading)
+    return {"image": image, "particles": s.sampled_particles, "members": list(s.mine.members),
+            "drawn_particles": len(s.mine), "sent_bytes": s.sent_bytes, "film_bytes": s.film_bytes,
+            "seconds": dict(s.seconds), "field": s.field, "particle_size": s.particle_size}
 
 
 def _gather(sets, repetitions, comm, template) -> tuple:
