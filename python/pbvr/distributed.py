@@ -56,9 +56,20 @@ def _comm(comm):
     return comm
 
 
-def cell_range(n_cells: int, rank: int, size: int) -> range:
-    """The cells of ``rank`` of ``size`` when a single mesh is split by cell ranges."""
-    return range(rank * n_cells // size, (rank + 1) * n_cells // size)
+#: A single mesh is cut into this many cell ranges per rank, dealt out in turn.
+RANGES_PER_RANK = 32
+
+
+def cell_range(n_cells: int, rank: int, size: int) -> np.ndarray:
+    """The cells of ``rank`` of ``size`` when a single mesh is split by cell ranges: the mesh
+    is cut into ``RANGES_PER_RANK x size`` contiguous ranges dealt out in turn, so that each
+    rank holds ranges from all over the mesh (the work follows the particles, which a
+    transfer function gathers in some regions: one range per rank left one rank with 3/4 of
+    the work on the LOx post) and every part is still a set of contiguous ranges."""
+    k = RANGES_PER_RANK * size
+    edges = [i * n_cells // k for i in range(k + 1)]
+    mine = [np.arange(edges[i], edges[i + 1]) for i in range(rank, k, size)]
+    return np.concatenate(mine) if mine else np.zeros(0, dtype=np.int64)
 
 
 def member_range(repetitions: int, rank: int, size: int) -> range:
@@ -66,19 +77,23 @@ def member_range(repetitions: int, rank: int, size: int) -> range:
     return range(rank * repetitions // size, (rank + 1) * repetitions // size)
 
 
-def mesh_part(mesh: Mesh, cells: range) -> Mesh:
-    """The cells ``cells`` of ``mesh`` as a mesh of their own (the points they use, their
-    global ids and fields)."""
-    lo, hi = cells.start, cells.stop
-    a, b = int(mesh.offsets[lo]), int(mesh.offsets[hi])
-    conn = mesh.connectivity[a:b]
+def mesh_part(mesh: Mesh, cells) -> Mesh:
+    """The cells ``cells`` (increasing indices) of ``mesh`` as a mesh of their own: the points
+    they use, their global ids and fields."""
+    cells = np.asarray(cells, dtype=np.int64)
+    starts, ends = mesh.offsets[cells], mesh.offsets[cells + 1]
+    lengths = ends - starts
+    # The connectivity of the cells, in order.
+    index = np.repeat(starts - np.concatenate([[0], np.cumsum(lengths)[:-1]]), lengths) + \
+        np.arange(int(lengths.sum()))
+    conn = mesh.connectivity[index]
     used, inverse = np.unique(conn, return_inverse=True)
     point_data = {k: np.asarray(v)[used] for k, v in mesh.point_data.items()}
-    cell_data = {k: np.asarray(v)[lo:hi] for k, v in mesh.cell_data.items()}
-    part = Mesh(mesh.points[used], mesh.cell_types[lo:hi], mesh.offsets[lo:hi + 1] - a,
-                inverse.astype(np.int64), point_data, cell_data, cell_ids=mesh.cell_ids[lo:hi],
-                source=f"{mesh.source} (cells {lo}..{hi - 1})")
-    return part
+    cell_data = {k: np.asarray(v)[cells] for k, v in mesh.cell_data.items()}
+    offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+    return Mesh(mesh.points[used], mesh.cell_types[cells], offsets, inverse.astype(np.int64),
+                point_data, cell_data, cell_ids=mesh.cell_ids[cells],
+                source=f"{mesh.source} ({len(cells):,} of its cells)")
 
 
 def summary(parts, field, comm) -> tuple:
