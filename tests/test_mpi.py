@@ -59,3 +59,26 @@ def test_an_error_ends_every_rank(tmp_path):
     assert done.returncode != 0
     lines = [l for l in done.stderr.splitlines() if l.startswith("pbvr: error:")]
     assert lines and all("rank " in l and "no field 'nope'" in l for l in lines)
+
+
+def test_sample_writes_one_file_with_the_serial_particles(tmp_path):
+    import pbvr
+
+    args = ["sample", "--tetrahedra", "--size", "96x72", "--repetitions", "20", "-q", "--force"]
+    serial, parallel = tmp_path / "serial.pbvr", tmp_path / "parallel.pbvr"
+    for argv, out in (([], serial), ([MPIEXEC, "-n", "3"], parallel)):
+        done = subprocess.run(argv + [PBVR, *args, "-o", str(out)], capture_output=True, text=True,
+                              timeout=300)
+        assert done.returncode == 0, done.stderr
+    a, b = pbvr.load_particles(serial), pbvr.load_particles(parallel)
+    np.testing.assert_array_equal(a.member_offsets, b.member_offsets)
+
+    def rows(p, m):
+        r = p.member(m)
+        t = np.column_stack([p.positions[r].view(np.uint32), p.scalars[r].view(np.uint32),
+                             p.normal_codes[r]])
+        return t[np.lexsort(t.T[::-1])]
+
+    for m in range(20):
+        np.testing.assert_array_equal(rows(b, m), rows(a, m), err_msg=f"member {m}")
+    assert b.sigma == a.sigma and b.scalar_range == a.scalar_range

@@ -358,3 +358,71 @@ def _gather(sets, repetitions, comm, template) -> tuple:
     return ParticleSet(cat["positions"].reshape(-1, 3), cat["scalars"], cat["normal_codes"],
                        np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64), template.sigma,
                        template.scalar_range, {}, dict(template.options), first_member=0), sent
+
+
+def scene_parts(scene, comm) -> tuple:
+    """This rank's meshes for a :class:`pbvr.scene.Scene`: its block of the pieces of a mesh
+    in pieces (cells without global ids numbered across the ranks in piece order), or its
+    ranges of the cells of a single mesh (read whole, then cut: see the notes). Returns
+    ``(parts, source)``."""
+    from mpi4py import MPI
+
+    from .io.pieces import piece_files, read_piece_block
+
+    rank, size = comm.Get_rank(), comm.Get_size()
+    if scene.pieces() is not None:
+        block = member_range(len(piece_files(scene.input)), rank, size)
+        parts = read_piece_block(scene.input, block)
+        cells = np.array([sum(p.n_cells for p in parts)], dtype=np.int64)
+        first = np.zeros(1, dtype=np.int64)
+        comm.Exscan(cells, first, op=MPI.SUM)
+        if rank == 0:
+            first[0] = 0  # Exscan leaves rank 0's buffer undefined
+        for p in parts:
+            if getattr(p, "numbered", False):
+                p.cell_ids = p.cell_ids + np.uint64(first[0])
+        return parts, str(scene.input)
+    mesh = scene.load_mesh()
+    return [mesh_part(mesh, cell_range(mesh.n_cells, rank, size))], mesh.source
+
+
+def global_bounds(parts, comm) -> tuple:
+    """The bounds of every rank's parts (an Allreduce)."""
+    from mpi4py import MPI
+
+    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+    for p in parts:
+        if p.n_cells:
+            a, b = p.bounds()
+            lo, hi = np.minimum(lo, a), np.maximum(hi, b)
+    comm.Allreduce(MPI.IN_PLACE, lo, op=MPI.MIN)
+    comm.Allreduce(MPI.IN_PLACE, hi, op=MPI.MAX)
+    return lo, hi
+
+
+def gather_particles(parts, field, transfer, *, comm=None, **sampling):
+    """Every member of the whole mesh sampled by the ranks (each its cells) and gathered on
+    rank 0, member by member: the set ``pbvr sample`` writes (None on the other ranks)."""
+    comm = _comm(comm)
+    repetitions = int(sampling.get("repetitions", defaults.DEFAULT_REPETITIONS))
+    sets, _, _ = sample_parts(parts, field, transfer, comm=comm, **sampling)
+    info = comm.allgather((sets[0].sigma, sets[0].scalar_range, sets[0].options) if sets else None)
+    sigma, scalar_range, options = next(i for i in info if i is not None)
+    template = sets[0] if sets else ParticleSet(
+        np.zeros((0, 3), np.float32), np.zeros(0, np.float32), np.zeros(0, np.uint32),
+        np.zeros(repetitions + 1, np.int64), sigma, scalar_range, {}, dict(options))
+    if not sets:
+        sets = [template]
+    stats = {}
+    for st in sets:
+        for k, v in st.stats.items():
+            stats[k] = stats.get(k, 0) + v
+    all_stats = comm.gather(stats, root=0)
+    whole, _ = _gather(sets, repetitions, comm, template)
+    if comm.Get_rank() != 0:
+        return None
+    for st in all_stats:
+        for k, v in st.items():
+            whole.stats[k] = whole.stats.get(k, 0) + v
+    return whole
+

@@ -15,7 +15,6 @@ import warnings
 from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
 
 from .. import api, particle_file
 from ..defaults import DEFAULT_SAMPLER
@@ -303,7 +302,7 @@ def _run_distributed(args, comm) -> int:
         if scene.threads == 0:
             scene = scene.replace(threads=max(1, (os.cpu_count() or 1) // size))
         t0 = time.perf_counter()
-        parts, source = _rank_parts(scene, comm)
+        parts, source = distributed.scene_parts(scene, comm)
         t_read = time.perf_counter() - t0
         if rank == 0:
             options.say(args, f"{source}: {size} ranks, {args.distribution} distribution")
@@ -311,7 +310,7 @@ def _run_distributed(args, comm) -> int:
         kw.pop("size")
         kw.pop("projection")
         kw.pop("threads")
-        bounds = _global_bounds(parts, comm)
+        bounds = distributed.global_bounds(parts, comm)
         view = scene.view_kwargs(bounds)
         result = distributed.render(parts, scene.field, scene.transfer, comm=comm,
                                     distribution=args.distribution, projection=scene.projection,
@@ -335,45 +334,3 @@ def _run_distributed(args, comm) -> int:
         print(f"pbvr: error: rank {rank}: {e}", file=sys.stderr, flush=True)
         comm.Abort(1)
         return 1
-
-
-def _rank_parts(scene, comm):
-    """This rank's meshes: its block of pieces of a mesh in pieces (cells numbered across the
-    ranks in piece order where the pieces carry no global ids), or its range of the cells of a
-    single mesh."""
-    from mpi4py import MPI
-
-    from .. import distributed
-    from ..io.pieces import piece_files, read_piece_block
-
-    rank, size = comm.Get_rank(), comm.Get_size()
-    pieces = scene.pieces()
-    if pieces is not None:
-        n = len(piece_files(scene.input))
-        block = distributed.member_range(n, rank, size)
-        parts = read_piece_block(scene.input, block)
-        cells = np.array([sum(p.n_cells for p in parts)], dtype=np.int64)
-        first = np.zeros(1, dtype=np.int64)
-        comm.Exscan(cells, first, op=MPI.SUM)
-        if rank == 0:
-            first[0] = 0
-        for p in parts:
-            if getattr(p, "numbered", False):
-                p.cell_ids = p.cell_ids + np.uint64(first[0])
-        return parts, str(scene.input)
-    mesh = scene.load_mesh()
-    part = distributed.mesh_part(mesh, distributed.cell_range(mesh.n_cells, rank, size))
-    return [part], mesh.source
-
-
-def _global_bounds(parts, comm):
-    from mpi4py import MPI
-
-    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
-    for p in parts:
-        if p.n_cells:
-            a, b = p.bounds()
-            lo, hi = np.minimum(lo, a), np.maximum(hi, b)
-    comm.Allreduce(MPI.IN_PLACE, lo, op=MPI.MIN)
-    comm.Allreduce(MPI.IN_PLACE, hi, op=MPI.MAX)
-    return lo, hi

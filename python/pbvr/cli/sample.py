@@ -35,6 +35,11 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    from .. import distributed
+
+    comm = distributed.world()
+    if comm is not None:
+        return _run_distributed(args, comm)
     # Check the cheap options, and that the outputs may be written, before the expensive work.
     out = particle_file.check_output(args.output, particle_file.SUFFIX, force=args.force)
     ply = None
@@ -53,3 +58,38 @@ def run(args) -> int:
         particle_file.export_ply(ply, particles, force=args.force)
         options.say(args, f"wrote {ply}")
     return 0
+
+
+def _run_distributed(args, comm) -> int:
+    """`mpiexec -n N pbvr sample ...`: each rank samples its cells; the particles are gathered
+    on rank 0, which writes the one .pbvr file (readable by a single process)."""
+    import os
+    import sys
+
+    from .. import distributed
+    from ..errors import OptionError, PbvrError
+
+    rank, size = comm.Get_rank(), comm.Get_size()
+    try:
+        if args.export_ply:
+            raise OptionError("under MPI, --export-ply is not supported yet: run it in one process")
+        out = particle_file.check_output(args.output, particle_file.SUFFIX, force=args.force) \
+            if rank == 0 else None
+        scene = options.scene(args)
+        if scene.threads == 0:
+            scene = scene.replace(threads=max(1, (os.cpu_count() or 1) // size))
+        parts, source = distributed.scene_parts(scene, comm)
+        kw = scene.sampling_kwargs()
+        particles = distributed.gather_particles(parts, scene.field, scene.transfer, comm=comm, **kw)
+        if rank == 0:
+            particles.options["opacity"] = scene.opacity if scene.opacity is not None else \
+                [list(p) for p in scene.transfer.opacity_points]
+            particles.options["colormap"] = scene.colormap
+            particle_file.save_particles(out, particles, force=args.force)
+            options.say(args, f"{source}: {size} ranks; wrote {out} ({len(particles):,} particles)")
+        return 0
+    except (PbvrError, OSError) as e:
+        print(f"pbvr: error: rank {rank}: {e}", file=sys.stderr, flush=True)
+        comm.Abort(1)
+        return 1
+
