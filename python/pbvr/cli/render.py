@@ -15,7 +15,6 @@ import warnings
 from dataclasses import replace
 from pathlib import Path
 
-
 from .. import api, particle_file
 from ..defaults import DEFAULT_SAMPLER
 from ..errors import OptionError, PbvrWarning
