@@ -82,3 +82,37 @@ def test_sample_writes_one_file_with_the_serial_particles(tmp_path):
     for m in range(20):
         np.testing.assert_array_equal(rows(b, m), rows(a, m), err_msg=f"member {m}")
     assert b.sigma == a.sigma and b.scalar_range == a.scalar_range
+
+
+SESSION = r'''
+import sys, warnings, numpy as np, pbvr
+from mpi4py import MPI
+from pbvr import distributed
+warnings.simplefilter("ignore")
+comm = MPI.COMM_WORLD
+mesh = pbvr.sample_mesh(tetrahedra=True)
+part = distributed.mesh_part(mesh, distributed.cell_range(mesh.n_cells, comm.rank, comm.size))
+tf = pbvr.TransferFunction("viridis", "0:0,1:0.2")
+s = distributed.Session([part], "density", tf, comm=comm, size=(96, 72), repetitions=12, seed=2,
+                        threads=1)
+sent = s.sent_bytes
+cams = [pbvr.Camera.default(s.bounds).orbit(a, 15) for a in (0, 70)]
+images = [s.frame(c) for c in cams]
+moved = comm.allreduce(s.sent_bytes - sent)
+if comm.rank == 0:
+    p = pbvr.sample(mesh, "density", tf, size=(96, 72), repetitions=12, seed=2, threads=1)
+    for c, im in zip(cams, images):
+        assert np.array_equal(im, pbvr.render(p, tf, camera=c, size=(96, 72), threads=1))
+    film = s._renderer.film_arrays()[0].nbytes  # tile-padded: 96 x 96 x 32 bytes
+    assert moved == 0 and film == 96 * 96 * 32 and s.film_bytes == 2 * film, (moved, s.film_bytes)
+    print("ok", comm.size)
+'''
+
+
+def test_a_new_view_moves_a_film_not_particles(tmp_path):
+    script = tmp_path / "session.py"
+    script.write_text(SESSION)
+    done = subprocess.run([MPIEXEC, "-n", "2", sys.executable, str(script)], capture_output=True,
+                          text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert "ok 2" in done.stdout

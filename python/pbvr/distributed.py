@@ -12,7 +12,7 @@ disjoint members add up exactly (docs/CONVENTIONS.md item 14). So:
    L / N`` on rank ``r``): one ``Alltoallv`` per particle array;
 4. each rank draws its members into its film, and the films are reduced (an ``MPI.SUM`` of
    their integer sums, tree-reduced by MPI) to rank 0, which resolves the image. A new view
-   costs a film reduction (W x H x 32 bytes), not a particle transfer.
+   costs a film reduction (32 bytes a pixel, padded to whole tiles), not a particle transfer.
 
 ``distribution="gather"`` is the baseline (JAEA's in-situ PBVR): every particle to rank 0,
 which draws them all. Both give the bits of a single-process ``pbvr render``. Functions take a
@@ -232,7 +232,7 @@ class Session:
 
         session = Session(parts, "density", tf, comm=comm, repetitions=144)
         image = session.frame(camera)          # rank 0: the image; others: None
-        image = session.frame(other_camera)    # moves W x H x 32 bytes, no particle
+        image = session.frame(other_camera)    # moves the film (32 B a pixel), no particle
     """
 
     def __init__(self, parts, field, transfer, *, comm=None, distribution="members",
