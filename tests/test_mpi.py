@@ -116,3 +116,52 @@ def test_a_new_view_moves_a_film_not_particles(tmp_path):
                           text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     assert "ok 2" in done.stdout
+
+
+def test_viewer_under_mpi_shows_the_single_process_image(tmp_path):
+    """`mpiexec -n 2 pbvr view`: rank 0 serves, both ranks draw their members; the still frame
+    is the image `pbvr render --state` of its saved state renders in one process."""
+    pytest.importorskip("trame")
+    import json
+    import re
+    import time
+    import urllib.request
+    from io import BytesIO
+
+    from PIL import Image
+
+    proc = subprocess.Popen([MPIEXEC, "-n", "2", PBVR, "view", "--no-browser", "--port", "0", "-q",
+                             "--repetitions", "16", "--size", "128x96"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)
+    try:
+        url = None
+        deadline = time.monotonic() + 120
+        while url is None and time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            assert line, "pbvr view ended without a URL"
+            m = re.search(r"(http://\S+)", line)
+            url = m.group(1) if m else None
+        token = re.search(r"token=([^&\s]+)", url).group(1)
+        base = url.split("/?")[0]
+        get = lambda path: urllib.request.urlopen(f"{base}{path}?token={token}", timeout=30).read()  # noqa: E731
+        while True:
+            s = json.loads(get("/api/state"))
+            if s["members"] == 16 and not s["interacting"]:
+                break
+            assert time.monotonic() < deadline, s
+            time.sleep(0.1)
+        frame = np.asarray(Image.open(BytesIO(get("/api/frame.png"))).convert("RGB"))
+        state = tmp_path / "state.json"
+        state.write_bytes(get("/api/scene"))
+    finally:
+        import os
+        import signal
+        os.killpg(proc.pid, signal.SIGTERM)
+        proc.wait(timeout=30)
+    out = tmp_path / "again.png"
+    done = subprocess.run([PBVR, "render", "--state", str(state), "-o", str(out), "-q"],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    np.testing.assert_array_equal(np.asarray(Image.open(out).convert("RGB")), frame)
+    assert (frame.max(axis=2) > 20).mean() > 0.02

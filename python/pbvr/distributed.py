@@ -159,23 +159,34 @@ def _counts(sets, repetitions: int) -> np.ndarray:
     return c
 
 
-def exchange(sets, repetitions: int, comm, template: ParticleSet | None) -> tuple:
+def exchange(sets, repetitions: int, comm, template: ParticleSet | None,
+             window: range | None = None) -> tuple:
     """Move every particle to the rank that owns its member (one Alltoallv per array): this
-    rank's members as one ParticleSet, and the bytes it sent."""
+    rank's members as one ParticleSet, and the bytes it sent. The sets hold members ``window``
+    (default: all ``repetitions``) of the ensemble."""
     from mpi4py import MPI
 
     size, rank = comm.Get_size(), comm.Get_rank()
+    window = window if window is not None else range(repetitions)
     if size == 1 and len(sets) == 1:
         return sets[0], 0  # one process holds every member already
-    owned = [member_range(repetitions, r, size) for r in range(size)]
-    counts = _counts(sets, repetitions)
+    w0 = window.start
+
+    def clip(r):
+        own = member_range(repetitions, r, size)
+        return range(max(own.start, window.start), max(min(own.stop, window.stop), max(own.start, window.start)))
+
+    owned = [clip(r) for r in range(size)]
+    counts = np.zeros(len(window), dtype=np.int64)
+    for st in sets:
+        counts += np.diff(st.member_offsets)
     # Per destination, set by set: the particles of its members, a contiguous run of each set
     # (members are stored in order); each member's particles come set after set from here,
     # so member m's particles from this rank are the runs of m of every set, in set order.
-    send_n = np.array([sum(int(counts[m]) for m in owned[r]) for r in range(size)], dtype=np.int64)
+    send_n = np.array([sum(int(counts[m - w0]) for m in owned[r]) for r in range(size)], dtype=np.int64)
     recv_n = np.empty(size, dtype=np.int64)
     comm.Alltoall(send_n, recv_n)
-    all_counts = np.empty((size, repetitions), dtype=np.int64)
+    all_counts = np.empty((size, len(window)), dtype=np.int64)
     comm.Allgather(counts, all_counts)
 
     def pack(name, dtype, width):
@@ -183,7 +194,7 @@ def exchange(sets, repetitions: int, comm, template: ParticleSet | None) -> tupl
         for r in range(size):
             for m in owned[r]:
                 for st in sets:
-                    parts.append(getattr(st, name)[st.member(m)])
+                    parts.append(getattr(st, name)[st.member(m - w0)])
         flat = np.concatenate(parts) if parts else np.zeros((0, width) if width > 1 else 0, dtype)
         return np.ascontiguousarray(flat, dtype=dtype).reshape(-1)
 
@@ -207,9 +218,9 @@ def exchange(sets, repetitions: int, comm, template: ParticleSet | None) -> tupl
     for m in mine:
         n_m = 0
         for r in range(size):
-            before = int(all_counts[r, mine.start:m].sum())
+            before = int(all_counts[r, mine.start - w0:m - w0].sum())
             a = int(src_start[r]) + before
-            k = int(all_counts[r, m])
+            k = int(all_counts[r, m - w0])
             for name in out:
                 pieces[name].append(out[name][a:a + k])
             n_m += k
@@ -426,3 +437,143 @@ def gather_particles(parts, field, transfer, *, comm=None, **sampling):
             whole.stats[k] = whole.stats.get(k, 0) + v
     return whole
 
+
+
+# --- the viewer over MPI: rank 0 serves the page, every rank draws its members --------------
+
+class _RankState:
+    """What each rank keeps for the viewer: its parts of the mesh, its members' particles and
+    a renderer of its own members."""
+
+    def __init__(self, parts, comm):
+        self.parts, self.comm = parts, comm
+        self.sets: list = []
+        self.local = None
+        self.view = None
+
+    def sample(self, scene_dict: dict, total: int, a: int, b: int) -> int:
+        """Collective: members ``a..b-1`` sampled by every rank in its cells and moved to their
+        owners; returns the particles the ranks hold in all."""
+        from .scene import Scene
+
+        scene = Scene.from_dict(scene_dict)
+        comm = self.comm
+        if a == 0:
+            self.sets = []
+        field, bounds, data_range = summary(self.parts, scene.field, comm)
+        scalar_range = scene.scalar_range or data_range
+        sigma, dt, _ = defaults.parameters(bounds, scene.particle_size, scene.unit_distance,
+                                           scene.size, scene.projection, scene.subpixel)
+        sets = [sample(p, field, scene.transfer, repetitions=total, members=range(a, b),
+                       scalar_range=scalar_range, particle_size=sigma, unit_distance=dt,
+                       size=scene.size, projection=scene.projection, sampler=scene.sampler,
+                       seed=scene.seed, subpixel=scene.subpixel, threads=scene.threads,
+                       warn_skipped=False)
+                for p in self.parts if p.n_cells]
+        for st in sets:
+            st.options["bounds"] = (tuple(map(float, bounds[0])), tuple(map(float, bounds[1])))
+        info = comm.allgather((sets[0].sigma, sets[0].scalar_range, sets[0].options) if sets else None)
+        s0, r0, o0 = next(i for i in info if i is not None)
+        template = sets[0] if sets else ParticleSet(
+            np.zeros((0, 3), np.float32), np.zeros(0, np.float32), np.zeros(0, np.uint32),
+            np.zeros(b - a + 1, np.int64), s0, r0, {}, dict(o0), first_member=a)
+        mine, _ = exchange(sets or [template], total, comm, template, window=range(a, b))
+        self.sets.append(mine)
+        return comm.allreduce(len(mine))
+
+    def draw(self, view: dict, done: int, end: int, target=None):
+        """Collective: each rank adds its members ``done..end-1`` to its film; the films are
+        summed into ``target`` (rank 0's display renderer)."""
+        from mpi4py import MPI
+
+        from .camera import Camera
+        from .scene import Scene
+
+        scene = Scene.from_dict(view["scene"])
+        camera = Camera.from_dict(view["camera"])
+        if self.local is None:
+            self.local = Renderer(scene.transfer, camera=camera, size=tuple(view["size"]),
+                                  threads=scene.threads)
+        if done == 0:
+            self.local.reset(scene.transfer, camera=camera, size=tuple(view["size"]),
+                             background=scene.background, shading=scene.shading,
+                             projection=scene.projection)
+        for part in self.sets:
+            lo, hi = max(part.first_member, done), min(part.members.stop, end)
+            self.local.add(part, range(lo, max(lo, hi)))
+        sums, _, ranges = self.local.film_arrays()
+        total = np.empty_like(sums) if self.comm.Get_rank() == 0 else None
+        self.comm.Reduce(sums, total, op=MPI.SUM, root=0)
+        all_ranges = self.comm.gather(ranges, root=0)
+        if target is not None:
+            target.set_film_arrays(total, None, [rg for rs in all_ranges for rg in rs])
+
+
+def serve_worker(parts, comm) -> None:
+    """The loop of the ranks other than 0 under `mpiexec pbvr view`: do what rank 0 asks."""
+    state = _RankState(parts, comm)
+    while True:
+        cmd = comm.bcast(None, root=0)
+        if cmd[0] == "stop":
+            return
+        if cmd[0] == "sample":
+            state.sample(*cmd[1:])
+        elif cmd[0] == "draw":
+            state.draw(*cmd[1:])
+
+
+def distributed_engine(scene, parts, mesh, comm, **engine_options):
+    """Rank 0's viewer engine whose sampling and drawing run on every rank of ``comm``."""
+    import json
+
+    from .viewer.engine import ViewEngine
+
+    class DistributedEngine(ViewEngine):
+        def __init__(self):
+            self._rank = _RankState(parts, comm)
+            self._held_upto = 0
+            self._particles = 0
+            self._view = None
+            super().__init__(scene, mesh, **engine_options)
+            # The films are reduced without their squared sums: no noise estimate under MPI.
+            self.renderer.estimate_noise = False
+
+        def still_image(self, scale=1):
+            from .errors import PbvrError
+            raise PbvrError("a PNG larger than the view is not available under MPI yet")
+
+        def _begin_view(self, scene, camera, size):
+            super()._begin_view(scene, camera, size)
+            self._view = {"scene": scene.to_dict(), "camera": json.loads(camera.to_json()),
+                          "size": list(size)}
+
+        def _drop_members(self):
+            self._held_upto = 0
+
+        def _sample_chunk(self, scene, total, a, b):
+            comm.bcast(("sample", scene.to_dict(), total, a, b), root=0)
+            self._particles = self._rank.sample(scene.to_dict(), total, a, b)
+            self._sets = self._rank.sets
+            self._held_upto = b
+
+        def _held(self):
+            return self._held_upto
+
+        def _draw_members(self, done, end):
+            comm.bcast(("draw", self._view, done, end), root=0)
+            r = self.renderer
+            if r._core is None:  # the display renderer's view, from the first chunk
+                r.add(self._rank.sets[0], range(self._rank.sets[0].first_member,
+                                                self._rank.sets[0].first_member))
+            self._rank.draw(self._view, done, end, target=r)
+            return r.image()
+
+        @property
+        def particles(self):
+            return self._particles
+
+        def close(self):
+            super().close()
+            comm.bcast(("stop",), root=0)
+
+    return DistributedEngine()

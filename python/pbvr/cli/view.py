@@ -71,6 +71,11 @@ def run(args) -> int:
     if args.host not in ("127.0.0.1", "localhost", "::1"):
         print(f"pbvr: warning: serving on {args.host}: anyone who can reach it and has the URL's "
               f"token can see the data", file=sys.stderr)
+    from .. import distributed
+
+    comm = distributed.world()
+    if comm is not None:
+        return _view_distributed(args, scene, comm, serve)
     options.say(args, f"loading {scene.input or 'the built-in sample'} ...")
     mesh, pieces = scene.load()
     if pieces is not None:
@@ -79,3 +84,30 @@ def run(args) -> int:
           on_url=lambda url: print(f"pbvr: viewer at {url}", flush=True),
           interactive_members=args.interactive_members)
     return 0
+
+
+def _view_distributed(args, scene, comm, serve) -> int:
+    """`mpiexec -n N pbvr view`: rank 0 serves the page; every rank samples its cells and
+    draws its members for each frame (pbvr.distributed)."""
+    from .. import distributed
+    from ..errors import PbvrError
+
+    rank = comm.Get_rank()
+    try:
+        parts, source = distributed.scene_parts(scene, comm)
+    except PbvrError as e:
+        print(f"pbvr: error: rank {rank}: {e}", file=sys.stderr, flush=True)
+        comm.Abort(1)
+        return 1
+    if rank != 0:
+        distributed.serve_worker(parts, comm)
+        return 0
+    if scene.time_step is not None:
+        raise OptionError("time steps are not available in the viewer under MPI yet")
+    ui_mesh = next((p for p in parts if p.n_cells), parts[0])  # field names and histogram
+    factory = lambda sc, mesh, **kw: distributed.distributed_engine(sc, parts, mesh, comm, **kw)  # noqa: E731
+    serve(scene, ui_mesh, host=args.host, port=args.port, open_browser=not args.no_browser,
+          on_url=lambda url: print(f"pbvr: viewer at {url} ({comm.Get_size()} ranks)", flush=True),
+          interactive_members=args.interactive_members, engine_factory=factory)
+    return 0
+

@@ -9,11 +9,13 @@ from __future__ import annotations
 
 
 def serve(scene, mesh=None, *, host: str = "127.0.0.1", port: int = 0, open_browser: bool = True,
-          token: str | None = None, on_url=None, interactive_members: int | None = None) -> None:
+          token: str | None = None, on_url=None, interactive_members: int | None = None,
+          engine_factory=None) -> None:
     """Serve ``scene`` (a :class:`pbvr.scene.Scene`) until interrupted."""
     from .app import ViewerApp
 
-    ViewerApp(scene, mesh, token=token, interactive_members=interactive_members).start(host=host, port=port, open_browser=open_browser,
+    ViewerApp(scene, mesh, token=token, interactive_members=interactive_members,
+              engine_factory=engine_factory).start(host=host, port=port, open_browser=open_browser,
                                               on_url=on_url)
 
 

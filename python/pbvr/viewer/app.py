@@ -103,7 +103,7 @@ class ViewerApp:
     """The trame app of one scene."""
 
     def __init__(self, scene: Scene, mesh=None, *, token: str | None = None, name="pbvr",
-                 interactive_members: int | None = None):
+                 interactive_members: int | None = None, engine_factory=None):
         from trame.app import get_server
 
         self.token = token or secrets.token_urlsafe(24)
@@ -112,8 +112,9 @@ class ViewerApp:
         self.loop = None
         self.adapter = None
         self.window = _Window(self)
-        self.engine = ViewEngine(scene, mesh, on_frame=self._on_frame,
-                                 interactive_members=interactive_members)
+        # The engine (a distributed one under MPI: pbvr.distributed.distributed_engine).
+        self.engine = (engine_factory or ViewEngine)(scene, mesh, on_frame=self._on_frame,
+                                                     interactive_members=interactive_members)
         self._build_state()
         self._build_ui()
         self.server.controller.on_server_bind.add(self._bind)

@@ -220,12 +220,12 @@ class ViewEngine:
             self._loaded = self._mesh_key(scene)
             self._sets, self._sampled_for = [], None
         r = self.renderer
-        r.reset(scene.transfer, camera=camera, size=size, background=scene.background,
-                shading=scene.shading, projection=scene.projection)
+        self._begin_view(scene, camera, size)
         total = scene.members
         key = self._sampling_key(scene)
         if key != self._sampled_for:
             self._sets, self._sampled_for = [], key
+            self._drop_members()
         chunks = sampling_chunks(total)
         if interacting:
             schedule = [min(self.coarse, total)]
@@ -238,20 +238,12 @@ class ViewEngine:
                 a = self._held()
                 b = next(c for c in chunks if c > a)
                 t0 = time.perf_counter()
-                part = api.sample(self.mesh, scene.field, scene.transfer, repetitions=total,
-                                  members=range(a, b), **{k: v for k, v in scene.sampling_kwargs().items()
-                                                          if k != "repetitions"},
-                                  warn_skipped=False)
+                self._sample_chunk(scene, total, a, b)
                 self._sampling_seconds = time.perf_counter() - t0
-                self._sets.append(part)
                 if self._stale(generation):
                     return
             t0 = time.perf_counter()
-            for part in self._sets:
-                lo, hi = max(part.first_member, done), min(part.members.stop, end)
-                if lo < hi:
-                    r.add(part, range(lo, hi))
-            image = r.image()
+            image = self._draw_members(done, end)
             seconds = time.perf_counter() - t0
             if end - done > 0:
                 per = seconds / (end - done)
@@ -274,6 +266,31 @@ class ViewEngine:
                 estimate = r.noise_estimate()
                 if estimate is not None and estimate <= target:
                     return
+
+    # The steps of a frame, apart so that a distributed engine (pbvr.distributed) can spread
+    # them over ranks: set the view, sample a chunk of members, draw members into the film.
+
+    def _begin_view(self, scene: Scene, camera, size) -> None:
+        self.renderer.reset(scene.transfer, camera=camera, size=size, background=scene.background,
+                            shading=scene.shading, projection=scene.projection)
+
+    def _drop_members(self) -> None:
+        """The particles are for another transfer function: forget them (``_sets`` is empty)."""
+
+    def _sample_chunk(self, scene: Scene, total: int, a: int, b: int) -> None:
+        """Sample members ``a..b-1`` of ``total`` (they join ``_sets``)."""
+        kw = {k: v for k, v in scene.sampling_kwargs().items() if k != "repetitions"}
+        self._sets.append(api.sample(self.mesh, scene.field, scene.transfer, repetitions=total,
+                                     members=range(a, b), warn_skipped=False, **kw))
+
+    def _draw_members(self, done: int, end: int) -> np.ndarray:
+        """Add members ``done..end-1`` to the film; the image of all drawn so far."""
+        r = self.renderer
+        for part in self._sets:
+            lo, hi = max(part.first_member, done), min(part.members.stop, end)
+            if lo < hi:
+                r.add(part, range(lo, hi))
+        return r.image()
 
     def still_image(self, scale: int = 1) -> np.ndarray:
         """The current view with all the members held, at ``scale`` times the view size,
