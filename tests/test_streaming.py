@@ -77,6 +77,11 @@ def test_batches_and_merged_films_give_the_one_shot_bits(mesh, full):
     np.testing.assert_array_equal(pbvr.Renderer(TF, camera=cam, size=SIZE, background=bg)
                                   .merge(high).merge(low).image(), expected)
     np.testing.assert_array_equal(low.merge(high).image(), expected)
+    # pbvr.render of a member range draws that range (its first k with members=k).
+    part = quiet_sample(mesh, repetitions=144, seed=3, members=range(40, 60))
+    np.testing.assert_array_equal(
+        pbvr.render(part, TF, camera=cam, size=SIZE, background=bg, members=5),
+        pbvr.Renderer(TF, camera=cam, size=SIZE, background=bg).add(full, range(40, 45)).image())
     # Members sampled apart add up as well.
     r = pbvr.Renderer(TF, camera=cam, size=SIZE, background=bg)
     for a, b in ((0, 10), (10, 144)):

@@ -152,7 +152,8 @@ def render(particles: ParticleSet, transfer: TransferFunction | None = None, *,
            projection: str = "perspective") -> np.ndarray:
     """Render the ensemble average of ``particles``: a (height, width, 3) float32 array in
     [0, 1], row 0 at the top. ``members = k`` draws only the first k members (level of
-    detail). Without ``camera``, the default view of the sampled mesh's bounds.
+    detail; of a set holding members ``a..b-1``, its first k). Without ``camera``, the default
+    view of the sampled mesh's bounds.
 
     A one-shot use of :class:`pbvr.Renderer` (one kept per thread and thread count, so that
     repeated calls reuse its buffers and pool)."""
@@ -163,7 +164,7 @@ def render(particles: ParticleSet, transfer: TransferFunction | None = None, *,
     renderer = Renderer.shared(threads)
     renderer.reset(transfer or TransferFunction(), camera=camera, size=size,
                    background=background, shading=shading, projection=projection)
-    renderer.add(particles, range(k))
+    renderer.add(particles, particles.members[:k])
     return renderer.image()
 
 
