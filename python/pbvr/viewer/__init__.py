@@ -19,7 +19,10 @@ def serve(scene, mesh=None, *, host: str = "127.0.0.1", port: int = 0, open_brow
                                               on_url=on_url)
 
 
+import itertools
+
 _SHOWN = []
+_COUNTER = itertools.count()
 
 
 def show(source=None, field: str | None = None, *, width: int = 960, height: int = 600,
@@ -43,7 +46,9 @@ def show(source=None, field: str | None = None, *, width: int = 960, height: int
         scene = Scene(input=path, field=field, **options)
     while _SHOWN:
         _SHOWN.pop().stop()
-    app = ViewerApp(scene, mesh if mesh is not None else scene.load_mesh())
+    # A trame server of its own name each time (trame keeps servers by name).
+    app = ViewerApp(scene, mesh if mesh is not None else scene.load_mesh(),
+                    name=f"pbvr-show-{next(_COUNTER)}")
     url = app.start_in_thread()
     _SHOWN.append(app)
     try:
