@@ -411,9 +411,10 @@ def global_bounds(parts, comm) -> tuple:
     return lo, hi
 
 
-def gather_particles(parts, field, transfer, *, comm=None, **sampling):
-    """Every member of the whole mesh sampled by the ranks (each its cells) and gathered on
-    rank 0, member by member: the set ``pbvr sample`` writes (None on the other ranks)."""
+def member_block(parts, field, transfer, *, comm=None, **sampling) -> tuple:
+    """This rank's block of members of the whole mesh (sampled by every rank in its cells and
+    exchanged), and the sampling stats summed over the ranks: what `pbvr sample` under MPI
+    writes, each rank its part."""
     comm = _comm(comm)
     repetitions = int(sampling.get("repetitions", defaults.DEFAULT_REPETITIONS))
     sets, _, _ = sample_parts(parts, field, transfer, comm=comm, **sampling)
@@ -422,21 +423,17 @@ def gather_particles(parts, field, transfer, *, comm=None, **sampling):
     template = sets[0] if sets else ParticleSet(
         np.zeros((0, 3), np.float32), np.zeros(0, np.float32), np.zeros(0, np.uint32),
         np.zeros(repetitions + 1, np.int64), sigma, scalar_range, {}, dict(options))
-    if not sets:
-        sets = [template]
-    stats = {}
+    stats: dict = {}
     for st in sets:
         for k, v in st.stats.items():
             stats[k] = stats.get(k, 0) + v
-    all_stats = comm.gather(stats, root=0)
-    whole, _ = _gather(sets, repetitions, comm, template)
-    if comm.Get_rank() != 0:
-        return None
-    for st in all_stats:
+    total: dict = {}
+    for st in comm.allgather(stats):
         for k, v in st.items():
-            whole.stats[k] = whole.stats.get(k, 0) + v
-    return whole
-
+            total[k] = total.get(k, 0) + v
+    mine, _ = exchange(sets or [template], repetitions, comm, template)
+    mine.options = dict(options)
+    return mine, total
 
 
 # --- the viewer over MPI: rank 0 serves the page, every rank draws its members --------------

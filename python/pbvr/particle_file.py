@@ -483,3 +483,63 @@ def export_ply(path, particles: ParticleSet, *, force: bool = False) -> Path:
 
     _write_atomically(path, write)
     return path
+
+
+def save_particles_parallel(path, local: ParticleSet, comm, *, repetitions: int, stats: dict,
+                            transfer=None, force: bool = False) -> Path:
+    """One ``.pbvr`` file written by every rank of ``comm``: rank ``r`` holds a contiguous block
+    of members (``local``: members ``local.first_member ..``, the blocks in rank order cover
+    all ``repetitions``) and writes its particles where they go in the file; rank 0 writes the
+    header (with ``stats``, summed over the ranks) and the member offsets. The file appears
+    whole (written beside, then renamed) once every rank is done."""
+    rank = comm.Get_rank()
+    sizes = np.concatenate(comm.allgather(np.diff(np.asarray(local.member_offsets, dtype=np.int64))))
+    if sizes.shape[0] != repetitions:
+        raise OptionError(f"the ranks hold {sizes.shape[0]} members of {repetitions}")
+    counts = comm.allgather(len(local))
+    n, before = int(sum(counts)), int(sum(counts[:rank]))
+    offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+    layout, data_size = _layout(n, repetitions)
+    result = None
+    if rank == 0:
+        try:
+            path = check_output(path, SUFFIX, force=force)
+            # A set of the whole's shape (no arrays behind it) for the header.
+            shell = ParticleSet(np.broadcast_to(np.zeros(3, np.float32), (n, 3)),
+                                np.broadcast_to(np.float32(0), (n,)), np.broadcast_to(np.uint32(0), (n,)),
+                                offsets, local.sigma, local.scalar_range, stats, local.options)
+            text = json.dumps(_header(shell, transfer), allow_nan=False).encode("utf-8")
+            preamble = _PREAMBLE.pack(MAGIC, VERSION, len(text))
+            start = _align(len(preamble) + len(text))
+            tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+            with open(tmp, "wb") as f:
+                f.write(preamble)
+                f.write(text)
+                f.write(b"\0" * (start - len(preamble) - len(text)))
+                _write_array(f, offsets, "<i8")
+                f.truncate(start + data_size)
+            result = (str(path), str(tmp), start, None)
+        except (OptionError, OSError, TypeError, ValueError) as e:
+            result = (None, None, 0, str(e))
+    path_s, tmp_s, start, error = comm.bcast(result, root=0)
+    if error is not None:
+        raise OptionError(error)
+    where = {name: start + offset for name, _, _, offset in layout}
+    try:
+        with open(tmp_s, "r+b") as f:
+            for name, arr, width in (("positions", local.positions, 12), ("scalars", local.scalars, 4),
+                                     ("normal_codes", local.normal_codes, 4)):
+                f.seek(where[name] + before * width)
+                f.write(np.ascontiguousarray(arr).reshape(-1).view(np.uint8).data)
+        failed = None
+    except OSError as e:
+        failed = f"{tmp_s}: cannot write ({e.strerror or e})"
+    failures = [f for f in comm.allgather(failed) if f]
+    if rank == 0:
+        if failures:
+            os.unlink(tmp_s)
+        else:
+            os.replace(tmp_s, path_s)
+    if failures:
+        raise OptionError(failures[0])
+    return Path(path_s)

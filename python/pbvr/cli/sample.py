@@ -61,8 +61,9 @@ def run(args) -> int:
 
 
 def _run_distributed(args, comm) -> int:
-    """`mpiexec -n N pbvr sample ...`: each rank samples its cells; the particles are gathered
-    on rank 0, which writes the one .pbvr file (readable by a single process)."""
+    """`mpiexec -n N pbvr sample ...`: each rank samples its cells, the particles move to the
+    ranks of their members, and each rank writes its members' particles into the one .pbvr
+    file (readable by a single process; rank 0 writes the header)."""
     import os
     import sys
 
@@ -79,14 +80,16 @@ def _run_distributed(args, comm) -> int:
         if scene.threads == 0:
             scene = scene.replace(threads=max(1, (os.cpu_count() or 1) // size))
         parts, source = distributed.scene_parts(scene, comm)
-        kw = scene.sampling_kwargs()
-        particles = distributed.gather_particles(parts, scene.field, scene.transfer, comm=comm, **kw)
+        local, stats = distributed.member_block(parts, scene.field, scene.transfer, comm=comm,
+                                                **scene.sampling_kwargs())
+        local.options["opacity"] = scene.opacity if scene.opacity is not None else \
+            [list(p) for p in scene.transfer.opacity_points]
+        local.options["colormap"] = scene.colormap
+        written = particle_file.save_particles_parallel(out if rank == 0 else args.output, local, comm,
+                                                        repetitions=scene.members, stats=stats,
+                                                        force=args.force)
         if rank == 0:
-            particles.options["opacity"] = scene.opacity if scene.opacity is not None else \
-                [list(p) for p in scene.transfer.opacity_points]
-            particles.options["colormap"] = scene.colormap
-            particle_file.save_particles(out, particles, force=args.force)
-            options.say(args, f"{source}: {size} ranks; wrote {out} ({len(particles):,} particles)")
+            options.say(args, f"{source}: {size} ranks, each writing its members; wrote {written}")
         return 0
     except (PbvrError, OSError) as e:
         print(f"pbvr: error: rank {rank}: {e}", file=sys.stderr, flush=True)
