@@ -319,3 +319,14 @@ def test_sample_pieces_into_a_sink_keeps_nothing_and_renders_the_whole(mesh, ful
                            max_particles=limit)
     assert pbvr.sample_pieces(pieces, "density", TF, repetitions=144, seed=3, size=SIZE,
                               max_particles=limit, sink=lambda p: None)["particles"] == len(full)
+
+
+def test_one_shot_render_of_a_huge_image_does_not_keep_its_film(mesh):
+    p = quiet_sample(mesh, repetitions=2, seed=1)
+    pbvr.render(p, TF, size=(64, 64))
+    shared = pbvr.Renderer.shared(0)
+    assert shared._core is not None          # a small film stays for the next call
+    pbvr.render(p, TF, size=(1600, 1600))    # 82 MB of film
+    assert shared._core is None
+    small = pbvr.render(p, TF, size=(64, 64))
+    np.testing.assert_array_equal(small, pbvr.render(p, TF, size=(64, 64)))

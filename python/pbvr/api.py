@@ -165,7 +165,16 @@ def render(particles: ParticleSet, transfer: TransferFunction | None = None, *,
     renderer.reset(transfer or TransferFunction(), camera=camera, size=size,
                    background=background, shading=shading, projection=projection)
     renderer.add(particles, particles.members[:k])
-    return renderer.image()
+    image = renderer.image()
+    if image.shape[0] * image.shape[1] * _FILM_BYTES_PER_PIXEL > _KEEP_FILM_BYTES:
+        renderer.release()  # a one-off huge image: do not keep its film for the next call
+    return image
+
+
+#: The film's bytes per pixel (item 14: four 64-bit sums), and the largest film a one-shot
+#: render keeps for the next call.
+_FILM_BYTES_PER_PIXEL = 32
+_KEEP_FILM_BYTES = 64 << 20
 
 
 def sample_mesh(tetrahedra: bool = True) -> Mesh:

@@ -258,6 +258,11 @@ class Renderer:
                             None if squares is None else np.ascontiguousarray(squares, dtype=np.uint64),
                             [(int(a), int(b)) for a, b in ranges])
 
+    def release(self) -> None:
+        """Drop the members drawn and the film's memory (the next ``add`` makes a new one)."""
+        self._core = None
+        self._scalar_range = None
+
     def clear(self) -> None:
         """Drop the members drawn (buffers and pool stay)."""
         if self._core is not None:

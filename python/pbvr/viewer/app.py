@@ -462,6 +462,8 @@ class ViewerApp:
         try:
             self.server.start(host=host, port=port, open_browser=False, show_connection_info=False,
                               timeout=0, disable_logging=True, thread=thread)
+        except OSError as e:  # the port is taken, the address is not this machine's, ...
+            raise OptionError(f"cannot serve on {host}:{port}: {e.strerror or e}") from None
         finally:
             sys.argv = argv
             self.engine.close()
