@@ -6,7 +6,6 @@ The server runs as `pbvr view` in a subprocess. Without trame, Playwright or a C
 tests are skipped and say why."""
 
 import json
-import os
 import re
 import shutil
 import subprocess
@@ -258,7 +257,7 @@ def test_dragging_an_opacity_point_changes_the_image(viewer, page):
     assert box and box["width"] > 50
     # The last point (t = 1) sits at the right edge: drag it up to a higher opacity.
     opacity_before = page.locator("#pbvr-opacity").input_value()
-    x, y0 = box["x"] + box["width"] - 2, box["y"] + box["height"] * 0.6
+    x = box["x"] + box["width"] - 2
     points = page.evaluate("() => Array.from(document.querySelectorAll('#pbvr-opacity-editor circle'))"
                            ".map(c => [c.getAttribute('cx'), c.getAttribute('cy')])")
     last_y = float(points[-1][1])
