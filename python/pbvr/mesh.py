@@ -161,16 +161,16 @@ class Mesh:
         _, handle, fields = cached
         if field is None:
             return handle
-        name = field.partition(":")[0]
-        source = self.point_data.get(name, self.cell_data.get(name))
-        key = (field, id(source))
-        if key not in fields:
-            values, where = self.scalar(field)
-            values = np.ascontiguousarray(values, dtype=np.float64)
+        values, where = self.scalar(field)
+        held = fields.get(field)
+        if held is None or held[0] is not values:
+            # The field as the scalar cache holds it (the same object while its source array
+            # is the same), added to the handle under a name of its own.
             values.flags.writeable = False
-            handle.add_field(f"{field}#{len(fields)}", values, where == "cell")
-            fields[key] = (f"{field}#{len(fields)}", where)
-        return fields[key]
+            key = f"{field}#{len(fields)}"
+            handle.add_field(key, np.ascontiguousarray(values, dtype=np.float64), where == "cell")
+            held = fields[field] = (values, key, where)
+        return held[1], held[2]
 
     @property
     def n_points(self) -> int:
@@ -214,7 +214,19 @@ class Mesh:
 
         ``spec`` is a field name, or for a vector field ``NAME:magnitude`` or ``NAME:x|y|z``
         (a bare vector name means its magnitude).
+
+        Converted and checked once per field array (sampling a mesh chunk by chunk asks for
+        it each time): assign a new array to a field to change it.
         """
+        name = spec.partition(":")[0]
+        source = self.point_data.get(name, self.cell_data.get(name))
+        cache = self.__dict__.setdefault("_scalars", {})
+        held = cache.get(spec)
+        if held is None or held[0] is not source:  # the array itself: ids can be reused
+            held = cache[spec] = (source, self._scalar(spec))
+        return held[1]
+
+    def _scalar(self, spec: str) -> tuple[np.ndarray, str]:
         name, _, comp = spec.partition(":")
         if name in self.point_data:
             arr, where = self.point_data[name], "point"
