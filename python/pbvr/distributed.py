@@ -558,10 +558,7 @@ def distributed_engine(scene, parts, mesh, comm, **engine_options):
 
         def _draw_members(self, done, end):
             comm.bcast(("draw", self._view, done, end), root=0)
-            r = self.renderer
-            if r._core is None:  # the display renderer's view, from the first chunk
-                r.add(self._rank.sets[0], range(self._rank.sets[0].first_member,
-                                                self._rank.sets[0].first_member))
+            r = self.renderer.prepare(self._rank.sets[0])
             self._rank.draw(self._view, done, end, target=r)
             return r.image()
 

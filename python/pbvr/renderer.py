@@ -202,6 +202,14 @@ class Renderer:
             self._core.set_noise_tracking(self._estimate_noise)
         self._scalar_range, self._subpixel = scalar_range, subpixel
 
+    def prepare(self, particles: ParticleSet) -> "Renderer":
+        """Set the film up for particles like ``particles`` (their scalar range and sub-pixel
+        level; without a camera, the default view of their bounds), drawing nothing: what
+        :meth:`set_film_arrays` needs before it takes another film's sums."""
+        self._prepare(particles.scalar_range, int(particles.options.get("subpixel", 1)),
+                      particles.options.get("bounds"))
+        return self
+
     def add(self, particles: ParticleSet, members=None) -> "Renderer":
         """Draw members of ``particles`` into the film: ``members`` is a range of ensemble
         indices within ``particles.members`` (default: all of them). Members the film already
@@ -214,10 +222,9 @@ class Renderer:
         if len(members) and (members.start < held.start or members.stop > held.stop):
             raise OptionError(f"members {members.start}..{members.stop - 1} are not in this "
                               f"set, which holds {held.start}..{held.stop - 1}")
-        self._prepare(particles.scalar_range, int(particles.options.get("subpixel", 1)),
-                      particles.options.get("bounds"))
+        self.prepare(particles)
         if len(members) == 0:
-            return self  # the view is set up; nothing to draw
+            return self
         self._core.add(positions=particles.positions, scalars=particles.scalars,
                        normals=particles.normal_codes, member_offsets=particles.member_offsets,
                        sigma=float(particles.sigma), first_member=int(particles.first_member),
@@ -253,7 +260,7 @@ class Renderer:
         """Replace the film by ``film_arrays``-style arrays (e.g. a reduction of several);
         the view stays."""
         if self._core is None:
-            raise OptionError("the renderer has drawn nothing yet: add particles first")
+            raise OptionError("the renderer is not set up: prepare() it for the particles first")
         self._core.set_film(np.ascontiguousarray(sums, dtype=np.uint64),
                             None if squares is None else np.ascontiguousarray(squares, dtype=np.uint64),
                             [(int(a), int(b)) for a, b in ranges])
