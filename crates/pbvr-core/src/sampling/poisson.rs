@@ -118,11 +118,8 @@ fn sample_batch(
     sink: &mut Sink,
     batch: &mut Batch,
 ) {
-    let reps = opts.repetitions;
-    let groups = reps.div_ceil(MEMBER_GROUP);
-    let last_k = reps - (groups - 1) * MEMBER_GROUP;
-    let wanted = opts.members;
-    let (g_lo, g_hi) = (wanted.start / MEMBER_GROUP, wanted.end.div_ceil(MEMBER_GROUP));
+    let gr = Groups::new(opts);
+    let (g_lo, g_hi, wanted) = (gr.lo, gr.hi, opts.members);
     let per_cell = (g_hi - g_lo) as usize;
     let Batch { plans, counts, blocks, groups: lane_groups, drawn } = batch;
     // 1. Each cell's density bound and count distributions; the count blocks of the cells
@@ -143,9 +140,7 @@ fn sample_batch(
         }
         let (cell, ty) = (table.order[k] as usize, table.types[k]);
         let volume = crate::with_shape!(ty, S => S::REFERENCE_VOLUME);
-        let lambda = rho_hat * j_max * volume;
-        let full = Poisson::new(lambda * MEMBER_GROUP as f64);
-        let last = if last_k == MEMBER_GROUP || g_hi < groups { full } else { Poisson::new(lambda * last_k as f64) };
+        let (full, last) = gr.distributions(rho_hat * j_max * volume);
         let id = table.ids[k];
         let kind = if full.single_part() && last.single_part() { Kind::Fine } else { Kind::Alone };
         let counts_at = n_counts as u32;
@@ -165,7 +160,7 @@ fn sample_batch(
     for p in plans.iter_mut().filter(|p| p.kind == Kind::Fine) {
         let mut total = 0u32;
         for (i, g) in (g_lo..g_hi).enumerate() {
-            let d = if g + 1 == groups { &p.last } else { &p.full };
+            let d = if gr.is_last(g) { &p.last } else { &p.full };
             let n = d.draw_single(unit(counts.c[0][p.counts_at as usize + i])) as u32;
             drawn[p.counts_at as usize + i] = n;
             total += n;
@@ -212,10 +207,10 @@ fn sample_batch(
         let mut at = 0usize;
         for p in &plans[first..end] {
             let n = p.candidates as usize;
-            if (at..at + n).any(|i| member(blocks.get(i), lane_groups[i] * MEMBER_GROUP, k_of(lane_groups[i], groups, last_k), wanted).is_some()) {
+            if (at..at + n).any(|i| member(blocks.get(i), lane_groups[i] * MEMBER_GROUP, gr.k(lane_groups[i]), wanted).is_some()) {
                 let cell = CellRef { id: p.id, j_max: p.j_max, lo: p.lo, hi: p.hi, cell_field: mesh.is_cell_field(), density, opts };
                 nodes.reset(p.cell);
-                crate::with_shape!(p.ty, S => emit::<S>(&cell, nodes, sink, p.rho_hat, blocks, &lane_groups[..], at..at + n, groups, last_k));
+                crate::with_shape!(p.ty, S => emit::<S>(&cell, nodes, sink, p.rho_hat, blocks, &lane_groups[..], at..at + n, gr));
             }
             at += n;
         }
@@ -223,13 +218,49 @@ fn sample_batch(
     }
 }
 
-/// Members in group `g` of `groups` (the last has `last_k`).
-#[inline(always)]
-fn k_of(g: u32, groups: u32, last_k: u32) -> u32 {
-    if g + 1 == groups {
-        last_k
-    } else {
-        MEMBER_GROUP
+/// The member groups of an ensemble (all of `MEMBER_GROUP` members but the last, of
+/// `last_k`) and the ones a member range touches, `lo..hi`.
+#[derive(Clone, Copy)]
+struct Groups {
+    count: u32,
+    last_k: u32,
+    lo: u32,
+    hi: u32,
+}
+
+impl Groups {
+    fn new(opts: &super::SamplingOptions) -> Self {
+        let count = opts.repetitions.div_ceil(MEMBER_GROUP);
+        let wanted = opts.members;
+        Groups {
+            count,
+            last_k: opts.repetitions - (count - 1) * MEMBER_GROUP,
+            lo: wanted.start / MEMBER_GROUP,
+            hi: wanted.end.div_ceil(MEMBER_GROUP),
+        }
+    }
+
+    #[inline(always)]
+    fn is_last(&self, g: u32) -> bool {
+        g + 1 == self.count
+    }
+
+    /// Members in group `g`.
+    #[inline(always)]
+    fn k(&self, g: u32) -> u32 {
+        if self.is_last(g) {
+            self.last_k
+        } else {
+            MEMBER_GROUP
+        }
+    }
+
+    /// The count distributions of a cell of `lambda` candidates a member: of a full group, and
+    /// of the last group (computed only if that group is drawn; else the full group's).
+    fn distributions(&self, lambda: f64) -> (Poisson, Poisson) {
+        let full = Poisson::new(lambda * MEMBER_GROUP as f64);
+        let last = if self.last_k == MEMBER_GROUP || self.hi < self.count { full } else { Poisson::new(lambda * self.last_k as f64) };
+        (full, last)
     }
 }
 
@@ -243,20 +274,13 @@ fn emit<S: Shape>(
     lanes: &crate::random::Lanes,
     groups_of: &[u32],
     range: std::ops::Range<usize>,
-    groups: u32,
-    last_k: u32,
+    groups: Groups,
 ) {
     let affine = S::TYPE == crate::CellType::Tetra;
-    let mut normal = if !affine {
-        Normal::PerParticle
-    } else if c.cell_field {
-        Normal::Constant(NO_NORMAL)
-    } else {
-        Normal::Lazy
-    };
+    let mut normal = Normal::of::<S>(c.cell_field);
     for i in range {
         let (block, g) = (lanes.get(i), groups_of[i]);
-        let k = k_of(g, groups, last_k);
+        let k = groups.k(g);
         if let Some(m) = member(block, g * MEMBER_GROUP, k, c.opts.members) {
             candidate::<S>(&nodes.sample(c), sink, m, block, k, rho_hat, affine, &mut normal);
         }
@@ -273,28 +297,14 @@ fn sample_in<S: Shape>(c: &CellRef, nodes: &mut Nodes, sink: &mut Sink, lanes_ma
     let affine = S::TYPE == crate::CellType::Tetra;
     let j_max = c.j_max;
     let lambda = rho_hat * j_max * S::REFERENCE_VOLUME;
-    // In an affine cell det J is constant (no Jacobian factor in the acceptance) and the
-    // gradient of a linear field is constant: its normal is encoded once, at the first
-    // particle kept (most cells of a fine mesh keep none for a given member range).
-    let mut normal = if !affine {
-        Normal::PerParticle
-    } else if c.cell_field {
-        Normal::Constant(NO_NORMAL)
-    } else {
-        Normal::Lazy
-    };
-    let reps = c.opts.repetitions;
-    let groups = reps.div_ceil(MEMBER_GROUP);
+    let mut normal = Normal::of::<S>(c.cell_field);
     // Only the groups of the members asked for are drawn; a candidate of another member of
     // such a group is dropped before its position is computed (member ranges).
-    let wanted = c.opts.members;
-    let (g_lo, g_hi) = (wanted.start / MEMBER_GROUP, wanted.end.div_ceil(MEMBER_GROUP));
+    let gr = Groups::new(c.opts);
+    let (g_lo, g_hi, wanted) = (gr.lo, gr.hi, c.opts.members);
     // Every group but the last has MEMBER_GROUP members: two prepared count distributions.
-    let full = Poisson::new(lambda * MEMBER_GROUP as f64);
-    let last_k = reps - (groups - 1) * MEMBER_GROUP;
-    // The last group's distribution only if it is drawn.
-    let last = if last_k == MEMBER_GROUP || g_hi < groups { full } else { Poisson::new(lambda * last_k as f64) };
-    let size = |g: u32| if g + 1 == groups { (last_k, &last) } else { (MEMBER_GROUP, &full) };
+    let (full, last) = gr.distributions(lambda);
+    let size = |g: u32| (gr.k(g), if gr.is_last(g) { &last } else { &full });
     let ctr = |g: u32, block: u32| [c.id as u32, (c.id >> 32) as u32, GROUP_STREAM | g, block];
     if !(full.single_part() && last.single_part()) {
         // Coarse cells (more than 256 candidates per group): one stream per group.
@@ -391,10 +401,7 @@ fn candidates_in_lanes<S: Shape>(
     affine: bool,
     normal: &mut Normal,
 ) {
-    let reps = c.opts.repetitions;
-    let groups = reps.div_ceil(MEMBER_GROUP);
-    let last_k = reps - (groups - 1) * MEMBER_GROUP;
-    let k_of = |g: u32| if g + 1 == groups { last_k } else { MEMBER_GROUP };
+    let gr = Groups::new(c.opts);
     let wanted = c.opts.members;
     let ctr = |g: u32, block: u32| [c.id as u32, (c.id >> 32) as u32, GROUP_STREAM | g, block];
     let mut lanes = std::mem::take(&mut sink.lanes);
@@ -422,7 +429,7 @@ fn candidates_in_lanes<S: Shape>(
                 (h, b) = (h + 1, 0);
             }
             b += 1;
-            let (block, k) = (lanes.get(i), k_of(h));
+            let (block, k) = (lanes.get(i), gr.k(h));
             if let Some(m) = member(block, h * MEMBER_GROUP, k, wanted) {
                 candidate::<S>(&nodes.sample(c), sink, m, block, k, rho_hat, affine, normal);
             }
@@ -496,6 +503,21 @@ enum Normal {
     PerParticle,
     Constant(u32),
     Lazy,
+}
+
+impl Normal {
+    /// In an affine cell det J is constant (no Jacobian factor in the acceptance) and the
+    /// gradient of a linear field is constant: its normal is encoded once, at the first
+    /// particle kept (most cells of a fine mesh keep none for a given member range).
+    fn of<S: Shape>(cell_field: bool) -> Self {
+        if S::TYPE != crate::CellType::Tetra {
+            Normal::PerParticle
+        } else if cell_field {
+            Normal::Constant(NO_NORMAL)
+        } else {
+            Normal::Lazy
+        }
+    }
 }
 
 #[cfg(test)]
