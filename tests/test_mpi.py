@@ -53,6 +53,25 @@ def test_pieces_give_the_single_process_image(tmp_path):
                                       err_msg=f"{n} ranks")
 
 
+def test_ranks_reading_their_ranges_of_one_file_give_the_single_process_image(tmp_path):
+    """A single .vtu of raw appended arrays: each rank maps it and reads only its cell ranges
+    (tests/test_streamed_input.py checks what each rank holds); the image is the serial one,
+    read whole or in ranges of cells."""
+    import pbvr
+    from pbvr.io.vtu import write_vtu
+
+    path = tmp_path / "bluntfin.vtu"
+    write_vtu(path, pbvr.sample_mesh(tetrahedra=True))
+    opts = [str(path), "--opacity", "0:0,1:0.2", "--seed", "2"]
+    serial = render(tmp_path, "serial", 0, *opts, "--chunk-cells", "0")
+    assert (serial.max(axis=2) > 0.05).mean() > 0.05
+    np.testing.assert_array_equal(render(tmp_path, "chunked", 0, *opts, "--chunk-cells", "60000"),
+                                  serial)
+    for n in (2, 3):
+        np.testing.assert_array_equal(render(tmp_path, f"n{n}", n, *opts), serial,
+                                      err_msg=f"{n} ranks")
+
+
 def test_an_error_ends_every_rank(tmp_path):
     argv = [MPIEXEC, "-n", "2", PBVR, "render", "--field", "nope", *FAST, "-o", str(tmp_path / "x.npy")]
     done = subprocess.run(argv, capture_output=True, text=True, timeout=120)

@@ -151,3 +151,10 @@ def check_size(size) -> tuple:
     if not (1 <= width <= 16384 and 1 <= height <= 16384):
         raise OptionError(f"image size {width}x{height} is outside 1..16384")
     return width, height
+
+
+#: A single .vtu of more cells than this (one piece of raw appended arrays) is read and sampled
+#: in consecutive ranges of about this many cells, so memory holds one range (the particles are
+#: the same: docs/CONVENTIONS.md item 8); ``--chunk-cells`` / ``Scene.chunk_cells`` change it.
+CHUNK_CELLS = 4_000_000
+

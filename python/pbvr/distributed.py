@@ -21,6 +21,8 @@ which draws them all. Both give the bits of a single-process ``pbvr render``. Fu
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from . import defaults
@@ -374,7 +376,8 @@ def _gather(sets, repetitions, comm, template) -> tuple:
 def scene_parts(scene, comm) -> tuple:
     """This rank's meshes for a :class:`pbvr.scene.Scene`: its block of the pieces of a mesh
     in pieces (cells without global ids numbered across the ranks in piece order), or its
-    ranges of the cells of a single mesh (read whole, then cut: see the notes). Returns
+    ranges of the cells of a single mesh: read alone from a .vtu of raw appended arrays
+    (the file memory-mapped; no rank holds the whole), else read whole and cut. Returns
     ``(parts, source)``."""
     from mpi4py import MPI
 
@@ -393,8 +396,38 @@ def scene_parts(scene, comm) -> tuple:
             if getattr(p, "numbered", False):
                 p.cell_ids = p.cell_ids + np.uint64(first[0])
         return parts, str(scene.input)
+    ranged = _ranged_vtu(scene)
+    if ranged is not None:
+        # Each rank maps the file and reads only its ranges of cells and the points they use.
+        from .io.pieces import GLOBAL_ID_ARRAYS, adopt_global_ids
+
+        k = RANGES_PER_RANK * size
+        n = ranged.n_cells
+        edges = [i * n // k for i in range(k + 1)]
+        mine = [(edges[i], edges[i + 1]) for i in range(rank, k, size) if edges[i + 1] > edges[i]]
+        if not mine:
+            return [], str(ranged.path)
+        part = ranged.read_cells(mine)
+        if any(e.get("Name") in GLOBAL_ID_ARRAYS for e in ranged.pieces[0].iter("DataArray")):
+            part = adopt_global_ids(part)
+        part.source = f"{ranged.path} ({part.n_cells:,} of its cells)"
+        return [part], str(ranged.path)
     mesh = scene.load_mesh()
     return [mesh_part(mesh, cell_range(mesh.n_cells, rank, size))], mesh.source
+
+
+def _ranged_vtu(scene):
+    """The input's :class:`~pbvr.io.vtu.VtuFile` when it is a single .vtu that can be read
+    by cell ranges (one piece of raw appended arrays), else None."""
+    from .io.vtu import open_vtu
+
+    if scene.input is None or scene.q or scene.tetrahedra or scene.time_step is not None:
+        return None
+    path = Path(scene.input)
+    if path.suffix.lower() != ".vtu" or not path.is_file():
+        return None
+    vtu = open_vtu(path)
+    return vtu if vtu.ranged() else None
 
 
 def global_bounds(parts, comm) -> tuple:

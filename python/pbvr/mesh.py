@@ -227,7 +227,7 @@ class Mesh:
         return held[1]
 
     def _scalar(self, spec: str) -> tuple[np.ndarray, str]:
-        name, _, comp = spec.partition(":")
+        name = spec.partition(":")[0]
         if name in self.point_data:
             arr, where = self.point_data[name], "point"
         elif name in self.cell_data:
@@ -235,22 +235,34 @@ class Mesh:
         else:
             known = ", ".join(self.field_names()) or "none"
             raise FieldError(f"{self.source}: no field {name!r} (fields: {known})")
-        arr = np.asarray(arr, dtype=np.float64)
-        if arr.ndim == 2:
-            n_comp = arr.shape[1]
-            axes = {"x": 0, "y": 1, "z": 2}
-            if comp in ("", "magnitude"):
-                arr = np.linalg.norm(arr, axis=1)
-            elif comp in axes and axes[comp] < n_comp:
-                arr = arr[:, axes[comp]]
-            elif comp.isdigit() and int(comp) < n_comp:
-                arr = arr[:, int(comp)]
-            else:
-                raise FieldError(f"{self.source}: field {name!r} has {n_comp} components; use "
-                                 f"{name}:magnitude or {name}:x|y|z, not {spec!r}")
-        elif comp not in ("",):
-            raise FieldError(f"{self.source}: field {name!r} is a scalar; drop ':{comp}'")
-        bad = ~np.isfinite(arr)
-        if bad.any():
-            raise FieldError(f"{self.source}: field {spec!r} has {int(bad.sum())} NaN/Inf values")
+        arr, bad = scalar_values(arr, spec, self.source)
+        if bad:
+            raise FieldError(f"{self.source}: field {spec!r} has {bad} NaN/Inf values")
         return np.ascontiguousarray(arr), where
+
+    def field_range(self, spec: str) -> tuple[float, float]:
+        """``(min, max)`` of the scalar field ``spec`` (:meth:`scalar`)."""
+        values, _ = self.scalar(spec)
+        return (float(values.min()), float(values.max())) if values.size else (np.inf, -np.inf)
+
+
+def scalar_values(arr, spec: str, source: str) -> tuple[np.ndarray, int]:
+    """The scalar that ``spec`` (``NAME``, ``NAME:magnitude``, ``NAME:x|y|z`` or
+    ``NAME:K``) names of the field array ``arr`` (float64), and its count of NaN/Inf values."""
+    name, _, comp = spec.partition(":")
+    arr = np.asarray(arr, dtype=np.float64)
+    if arr.ndim == 2:
+        n_comp = arr.shape[1]
+        axes = {"x": 0, "y": 1, "z": 2}
+        if comp in ("", "magnitude"):
+            arr = np.linalg.norm(arr, axis=1)
+        elif comp in axes and axes[comp] < n_comp:
+            arr = arr[:, axes[comp]]
+        elif comp.isdigit() and int(comp) < n_comp:
+            arr = arr[:, int(comp)]
+        else:
+            raise FieldError(f"{source}: field {name!r} has {n_comp} components; use "
+                             f"{name}:magnitude or {name}:x|y|z, not {spec!r}")
+    elif comp not in ("",):
+        raise FieldError(f"{source}: field {name!r} is a scalar; drop ':{comp}'")
+    return arr, int(np.count_nonzero(~np.isfinite(arr)))

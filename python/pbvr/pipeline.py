@@ -11,6 +11,8 @@ to a ``sink`` and keeps nothing, so memory holds one piece and its particles.
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from . import defaults
@@ -26,16 +28,26 @@ class PiecesSummary:
     bounds and the range of a field, which fix the defaults (particle size, unit distance,
     scalar range, camera) for sampling the pieces one by one."""
 
-    def __init__(self, pieces, field: str | None = None, source: str = "<pieces>"):
+    def __init__(self, pieces, field: str | None = None, source: str = "<pieces>",
+                 all_fields: bool = False):
         self.source = source
         self.n_cells = self.n_points = self.pieces = 0
         self._counts: dict = {}
         self.field = field
+        #: ``[(kind, name, components)]`` of the first piece with cells.
+        self.fields: list | None = None
+        #: With ``all_fields``: name -> (min, max) of every field (vectors: the magnitude),
+        #: or None where it holds NaN/Inf.
+        self.field_ranges: dict = {}
         lo = np.full(3, np.inf)
         hi = np.full(3, -np.inf)
         smin, smax = np.inf, -np.inf
+        #: Cells of types pbvr does not read, by type name (summed over the pieces).
+        self.skipped: dict = {}
         for piece in pieces:
             self.pieces += 1
+            for name, n in (getattr(piece, "skipped", None) or {}).items():
+                self.skipped[name] = self.skipped.get(name, 0) + n
             self.n_cells += piece.n_cells
             self.n_points += piece.n_points
             for name, n in piece.cell_type_counts().items():
@@ -45,13 +57,33 @@ class PiecesSummary:
                 lo, hi = np.minimum(lo, a), np.maximum(hi, b)
                 if self.field is None:
                     self.field = default_field(piece)
-                values, _ = piece.scalar(self.field)
-                if values.size:
-                    smin, smax = min(smin, float(values.min())), max(smax, float(values.max()))
+                if self.fields is None:
+                    self.fields = [(kind, name, 1 if np.ndim(arr) == 1 else np.shape(arr)[1])
+                                   for kind, data in (("point", piece.point_data),
+                                                      ("cell", piece.cell_data))
+                                   for name, arr in data.items()]
+                if all_fields:
+                    self._all_ranges(piece)
+                a, b = piece.field_range(self.field)
+                smin, smax = min(smin, a), max(smax, b)
         if self.n_cells == 0:
             raise MeshError(f"{source}: the pieces hold no cells")
         self._bounds = (lo, hi)
         self.scalar_range = (smin, smax)
+
+    def _all_ranges(self, piece) -> None:
+        from .errors import FieldError
+
+        for _, name, _ in self.fields:
+            if name in self.field_ranges and self.field_ranges[name] is None:
+                continue
+            try:
+                a, b = piece.field_range(name)
+            except FieldError:
+                self.field_ranges[name] = None
+                continue
+            old = self.field_ranges.get(name, (np.inf, -np.inf))
+            self.field_ranges[name] = (min(old[0], a), max(old[1], b))
 
     def bounds(self):
         return self._bounds
@@ -66,7 +98,7 @@ def sample_pieces(pieces, field: str | None = None, transfer: TransferFunction |
                   sampler: str = DEFAULT_SAMPLER, seed: int = 0, particle_size=None,
                   unit_distance=None, size=DEFAULT_SIZE, projection: str = "perspective",
                   threads: int = 0, max_particles: int | None = None,
-                  sink=None) -> ParticleSet | dict:
+                  sink=None, progress=None) -> ParticleSet | dict:
     """:func:`pbvr.sample` for a mesh given as pieces, read and sampled one piece at a time.
 
     ``pieces()`` returns a fresh iterator over the pieces (each with its global cell ids, as
@@ -79,6 +111,9 @@ def sample_pieces(pieces, field: str | None = None, transfer: TransferFunction |
     that passes the limit. With ``sink``, each piece's set is passed to ``sink(particles)``
     as soon as it is sampled and dropped: the guard then counts one piece, and the return
     value is the summed sampling stats.
+
+    ``progress(text)``, when given, is told of each piece: its cells, the seconds to read and
+    to sample it, and the rates.
     """
     summary = summary or PiecesSummary(pieces(), field)
     field = field or summary.field
@@ -95,8 +130,12 @@ def sample_pieces(pieces, field: str | None = None, transfer: TransferFunction |
     kept = 0
     parts = []
     stats: dict = {}
-    for piece in pieces():
+    count = summary.pieces
+    t_read = time.perf_counter()
+    for k, piece in enumerate(pieces()):
+        t_sample = time.perf_counter()
         if piece.n_cells == 0:
+            t_read = time.perf_counter()
             continue
         part = sample(piece, field, transfer, scalar_range=scalar_range,
                       repetitions=repetitions, members=members, subpixel=subpixel,
@@ -104,14 +143,22 @@ def sample_pieces(pieces, field: str | None = None, transfer: TransferFunction |
                       size=size, projection=projection, threads=threads,
                       max_particles=limit if sink is not None else limit - kept,
                       warn_skipped=False)
-        for k, v in part.stats.items():
-            stats[k] = stats.get(k, 0) + v
+        for key, v in part.stats.items():
+            stats[key] = stats.get(key, 0) + v
+        if progress is not None:
+            now = time.perf_counter()
+            read_s, sample_s = t_sample - t_read, now - t_sample
+            progress(f"piece {k + 1}/{count}: {piece.n_cells / 1e6:,.2f} M cells read in "
+                     f"{read_s:.2f} s ({piece.n_cells / max(read_s, 1e-9) / 1e6:,.1f} M cells/s), "
+                     f"{len(part) / 1e6:,.2f} M particles sampled in {sample_s:.2f} s "
+                     f"({len(part) / max(sample_s, 1e-9) / 1e6:,.1f} M/s)")
         part.options["bounds"] = (tuple(map(float, bounds[0])), tuple(map(float, bounds[1])))
         if sink is not None:
             sink(part)
         else:
             kept += len(part)
             parts.append(part)
+        t_read = time.perf_counter()
     warn_invalid_cells(summary.source, stats)
     if sink is not None:
         return stats

@@ -60,6 +60,9 @@ class Scene:
     # How to run.
     threads: int = 0
     target_noise: float | None = None
+    #: A single .vtu of more cells than this (raw appended arrays) is read and sampled in
+    #: ranges of about this many cells (None: :data:`pbvr.defaults.CHUNK_CELLS`; 0: whole).
+    chunk_cells: int | None = None
     _transfer: TransferFunction | None = dataclass_field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -90,6 +93,9 @@ class Scene:
             v = getattr(self, name)
             if v is not None and not (float(v) > 0 and math.isfinite(float(v))):
                 raise OptionError(f"{name.replace('_', ' ')} must be positive, got {float(v):g}")
+        if self.chunk_cells is not None and not 0 <= int(self.chunk_cells) <= 2**40:
+            raise OptionError(f"cells per chunk must be >= 0 (0: read whole), got "
+                              f"{self.chunk_cells}")
         if self.target_noise is not None and self.subpixel != 1:
             raise OptionError("a noise target needs ensemble averaging (sub-pixel level 1)")
         if self.camera is not None and not isinstance(self.camera, Camera):
@@ -131,17 +137,26 @@ class Scene:
         return dict(camera=self.view_camera(mesh_or_bounds), size=self.size,
                     background=self.background, shading=self.shading, threads=self.threads)
 
-    def pieces(self):
+    def pieces(self, chunked: bool = True):
         """For a multi-piece input (.pvtu, directory, glob): a function returning a fresh
-        iterator over its pieces; else None."""
+        iterator over its pieces; with ``chunked``, for a single .vtu of more than
+        :attr:`chunk_cells` cells, one over ranges of its cells (:func:`pbvr.io.pieces.chunked_vtu`);
+        else None."""
         from . import io
+        from .defaults import CHUNK_CELLS
+        from .io.pieces import chunked_vtu
 
-        if self.input is None or not io.is_multi_piece(Path(self.input)):
+        if self.input is None:
             return None
+        path = Path(self.input)
+        if not io.is_multi_piece(path):
+            if not chunked or self.q or self.tetrahedra or self.time_step is not None:
+                return None
+            return chunked_vtu(path, CHUNK_CELLS if self.chunk_cells is None
+                               else int(self.chunk_cells))
         if self.q or self.tetrahedra or self.time_step is not None:
             raise OptionError(f"{self.input}: --q, --tetrahedra and --time-step do not apply to "
                               f"a mesh in pieces")
-        path = Path(self.input)
         return lambda: io.read_pieces(path)
 
     def load_mesh(self):
@@ -156,29 +171,38 @@ class Scene:
         return io.read(Path(self.input), q=self.q, tetrahedra=self.tetrahedra,
                        time_step=self.time_step)
 
-    def load(self):
-        """``(mesh, pieces)``: the mesh read whole, or for a mesh in pieces a summary pass over
-        them (``pieces`` then returns a fresh iterator over the pieces, else it is None)."""
+    def load(self, chunked: bool = True, all_fields: bool = False):
+        """``(mesh, pieces)``: the mesh read whole, or for a mesh in pieces (or a large .vtu
+        read in ranges of cells, with ``chunked``) a summary pass over them (``pieces`` then
+        returns a fresh iterator over the pieces, else it is None)."""
         from .errors import MeshError
+        from .io.pieces import summarize_pieces
         from .pipeline import PiecesSummary
 
-        pieces_of = self.pieces()
-        mesh = self.load_mesh() if pieces_of is None else \
-            PiecesSummary(pieces_of(), self.field, source=str(self.input))
+        pieces_of = self.pieces(chunked)
+        if pieces_of is None:
+            mesh = self.load_mesh()
+        elif hasattr(pieces_of, "summary"):  # a single file read in ranges of cells
+            mesh = PiecesSummary([pieces_of.summary()], self.field, source=str(self.input),
+                                 all_fields=all_fields)
+            mesh.pieces, mesh.chunked = pieces_of.count, True
+        else:
+            mesh = PiecesSummary(summarize_pieces(self.input), self.field,
+                                 source=str(self.input), all_fields=all_fields)
         if mesh.n_cells == 0:
             raise MeshError(f"{mesh.source}: the mesh has no cells")
         return mesh, pieces_of
 
-    def sample(self, mesh, pieces_of=None):
+    def sample(self, mesh, pieces_of=None, progress=None):
         """The particles of the scene: ``pbvr.sample`` of the mesh, or ``sample_pieces`` of
-        its pieces."""
+        its pieces (``progress(text)`` told of each piece)."""
         from .api import sample
         from .pipeline import sample_pieces
 
         if pieces_of is None:
             return sample(mesh, self.field, self.transfer, **self.sampling_kwargs())
         return sample_pieces(pieces_of, self.field, self.transfer, summary=mesh,
-                             **self.sampling_kwargs())
+                             progress=progress, **self.sampling_kwargs())
 
     # --- construction -----------------------------------------------------------------
 
@@ -203,7 +227,7 @@ class Scene:
             camera=camera, azimuth=get("azimuth", 0.0), elevation=get("elevation", 0.0),
             zoom=get("zoom", 1.0), background=parse_rgb(get("background") or "0,0,0"),
             shading=not get("no_shading", False), threads=_threads(get("threads")),
-            target_noise=get("target_noise"))
+            target_noise=get("target_noise"), chunk_cells=get("chunk_cells"))
 
     def to_dict(self) -> dict:
         d = {f.name: getattr(self, f.name) for f in fields(self) if not f.name.startswith("_")}

@@ -18,6 +18,8 @@ def add_parser(sub) -> None:
     options.add_input(p)
     options.add_transfer(p)
     options.add_sampling(p)
+    p.add_argument("-q", "--quiet", action="store_true",
+                   help="no progress lines (a mesh in pieces is summarised piece by piece)")
     p.set_defaults(run=run)
 
 
@@ -42,10 +44,95 @@ def _particle_file(path) -> int:
     return 0
 
 
+def _field_lines(fields, range_of) -> list:
+    """One line per field ``(kind, name, components)``: its range (of the magnitude for
+    vectors), from ``range_of(name) -> (lo, hi, nonfinite count)``."""
+    lines = ["  fields:"]
+    for kind, name, comps in fields:
+        lo, hi, bad = range_of(name)
+        rng = f"[{_fmt(lo)}, {_fmt(hi)}]" if lo <= hi else "(no values)"
+        what = "" if comps == 1 else f" {comps} components, magnitude"
+        lines.append(f"    {name} ({kind}{what}): {rng}" + (f", {bad} NaN/Inf" if bad else ""))
+    return lines
+
+
+def _in_memory(mesh):
+    def range_of(name):
+        arr = np.asarray(mesh.point_data.get(name, mesh.cell_data.get(name)))
+        values = arr if arr.ndim == 1 else np.linalg.norm(arr, axis=1)
+        finite = values[np.isfinite(values)]
+        lo, hi = (finite.min(), finite.max()) if finite.size else (np.inf, -np.inf)
+        return lo, hi, values.size - finite.size
+    return range_of
+
+
+def _streamed(args, scene, pieces_of) -> int:
+    """The summary of a mesh in pieces (or a large .vtu read in ranges): counts, bounds and
+    field ranges from the summary pass (no mesh built where the files allow), then one pass
+    reading a piece at a time for the invalid cells and the particle estimate, with the whole
+    mesh's defaults."""
+    import time
+
+    from ..defaults import parameters
+    t0 = time.perf_counter()
+    summary, _ = scene.load(all_fields=True)
+    field = scene.field or summary.field
+    chunked = getattr(summary, "chunked", False)
+    options.say(args, f"summary pass over {summary.pieces} "
+                      f"{'ranges of cells' if chunked else 'pieces'} in "
+                      f"{time.perf_counter() - t0:.2f} s")
+    kw = scene.sampling_kwargs()
+    for k in ("sampler", "seed"):
+        kw.pop(k)
+    lo, hi = summary.bounds()
+    sigma, dt, _ = parameters((lo, hi), kw.pop("particle_size"), kw.pop("unit_distance"),
+                              kw["size"], kw["projection"], kw["subpixel"])
+    if kw.get("scalar_range") is None:
+        kw["scalar_range"] = summary.scalar_range
+    bad = {"degenerate": 0, "inverted": 0}
+    estimate = 0.0
+    t1 = time.perf_counter()
+    for k, piece in enumerate(pieces_of()):
+        if not piece.n_cells:
+            continue
+        for key, n in api.invalid_cells(piece, scene.threads).items():
+            bad[key] += n
+        estimate += api.estimate_particles(piece, field, scene.transfer, particle_size=sigma,
+                                           unit_distance=dt, **kw)
+        elapsed = time.perf_counter() - t1
+        options.say(args, f"{'range' if chunked else 'piece'} {k + 1}/{summary.pieces}: "
+                          f"{piece.n_cells:,} cells ({elapsed:.1f} s so far)")
+    lines = [f"{summary.source}"]
+    lines.append(f"  cells: {summary.n_cells:,}  (" + ", ".join(
+        f"{name} {n:,}" for name, n in summary.cell_type_counts().items()) + ")")
+    if summary.skipped:
+        lines.append("  not read (cell types pbvr does not render): " + ", ".join(
+            f"{name} {n:,}" for name, n in summary.skipped.items()))
+    lines.append(f"  invalid cells (skipped when rendering): {bad['degenerate']:,} degenerate, "
+                 f"{bad['inverted']:,} inverted")
+    lines.append(f"  points: {summary.n_points:,}")
+    lines.append(f"  {'read in ranges of cells' if chunked else 'pieces'}: {summary.pieces}")
+    lines.append("  bounds: " + "  ".join(f"{a}=[{_fmt(l)}, {_fmt(h)}]"
+                                          for a, l, h in zip("xyz", lo, hi)))
+
+    def streamed_range(name):
+        rng = summary.field_ranges.get(name)
+        return (np.inf, -np.inf, "some") if rng is None else (rng[0], rng[1], 0)
+
+    lines += _field_lines(summary.fields or [], streamed_range)
+    lines.append(f"  particles (estimate, field {field}, {scene.members} members): "
+                 f"{estimate:,.0f}  ({estimate * ParticleSet.BYTES_PER_PARTICLE / 1e6:,.1f} MB)")
+    print("\n".join(lines))
+    return 0
+
+
 def run(args) -> int:
     if args.input and str(args.input).lower().endswith(".pbvr"):
         return _particle_file(args.input)
     scene = options.scene(args)
+    pieces_of = scene.pieces()
+    if pieces_of is not None:
+        return _streamed(args, scene, pieces_of)
     mesh = scene.load_mesh()
     lines = [f"{mesh.source}"]
     lines.append(f"  cells: {mesh.n_cells:,}  (" + ", ".join(
@@ -68,17 +155,10 @@ def run(args) -> int:
     lo, hi = mesh.bounds()
     lines.append("  bounds: " + "  ".join(f"{a}=[{_fmt(l)}, {_fmt(h)}]"
                                           for a, l, h in zip("xyz", lo, hi)))
-    lines.append("  fields:")
-    for kind, data in (("point", mesh.point_data), ("cell", mesh.cell_data)):
-        for name, arr in data.items():
-            arr = np.asarray(arr)
-            comps = 1 if arr.ndim == 1 else arr.shape[1]
-            values = arr if comps == 1 else np.linalg.norm(arr, axis=1)
-            finite = values[np.isfinite(values)]
-            rng = f"[{_fmt(finite.min())}, {_fmt(finite.max())}]" if finite.size else "(no values)"
-            what = "" if comps == 1 else f" {comps} components, magnitude"
-            bad = values.size - finite.size
-            lines.append(f"    {name} ({kind}{what}): {rng}" + (f", {bad} NaN/Inf" if bad else ""))
+    fields = [(kind, name, 1 if np.ndim(arr) == 1 else np.shape(arr)[1])
+              for kind, data in (("point", mesh.point_data), ("cell", mesh.cell_data))
+              for name, arr in data.items()]
+    lines += _field_lines(fields, _in_memory(mesh))
     kw = scene.sampling_kwargs()
     for k in ("sampler", "seed"):
         kw.pop(k)

@@ -23,6 +23,10 @@ def add_input(p: argparse.ArgumentParser) -> None:
     p.add_argument("--q", metavar="QFILE", help="PLOT3D Q (solution) file for INPUT")
     p.add_argument("--time-step", type=int, metavar="N",
                    help="time step of an Exodus II file, from 0 (default: the last; -1 too)")
+    p.add_argument("--chunk-cells", type=int, default=None, metavar="N",
+                   help=f"read and sample a single .vtu of more than N cells (raw appended "
+                        f"arrays) in ranges of about N cells, holding one range in memory "
+                        f"(default {defaults.CHUNK_CELLS:,}; 0: read it whole)")
     p.add_argument("--tetrahedra", action="store_true",
                    help="split structured hexahedra into 6 tetrahedra each (along the diagonal "
                         "from local node 0 to 6; conforming between neighbours)")
@@ -108,12 +112,14 @@ def sample_input(args, scene: Scene, mesh, pieces_of):
     import time
 
     counts = ", ".join(f"{name} {n:,}" for name, n in mesh.cell_type_counts().items())
-    in_pieces = f" in {mesh.pieces} pieces" if pieces_of is not None else ""
+    in_pieces = "" if pieces_of is None else \
+        f" read in {mesh.pieces} ranges of cells" if getattr(mesh, "chunked", False) else \
+        f" in {mesh.pieces} pieces"
     say(args, f"{mesh.source}: {mesh.n_cells:,} cells ({counts}), {mesh.n_points:,} "
               f"points{in_pieces}")
     say(args, f"sampling {scene.members} member(s) with {scene.sampler} ...")
     t0 = time.perf_counter()
-    particles = scene.sample(mesh, pieces_of)
+    particles = scene.sample(mesh, pieces_of, progress=lambda text: say(args, text))
     seconds = time.perf_counter() - t0
     rate = len(particles) / seconds / 1e6 if seconds > 0 else 0.0
     say(args, f"sampled {len(particles):,} particles ({particles.nbytes / 1e6:,.1f} MB, field "

@@ -28,6 +28,8 @@ whose nodes ``c`` are in a format's order, the VTK-ordered cell ``c[perm]``:
 
 from __future__ import annotations
 
+import os
+
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -167,10 +169,15 @@ def mesh_from_vtk(points, types, offsets, connectivity, point_data=None, cell_da
         name = CellType(int(new_types[i])).name
         raise FormatError(f"{source}: cell {i} ({name}) has {int(sizes[i])} nodes, expected "
                           f"{expected[new_types[i]]} ({int(wrong.sum())} such cells)")
-    new_offsets = np.concatenate([[0], np.cumsum(kept_sizes)]).astype(np.int64)
-    new_conn = np.empty(int(new_offsets[-1]), dtype=np.int64)
-    starts = offsets[:-1][keep]
-    for code in np.unique(types[keep]):
+    if keep.all() and offsets[-1] == len(connectivity) and not np.any(types == VTK_VOXEL):
+        # Every cell kept as it is (the usual case): the arrays as given, no gather.
+        new_offsets, new_conn, codes = offsets, connectivity, ()
+    else:
+        new_offsets = np.concatenate([[0], np.cumsum(kept_sizes)]).astype(np.int64)
+        new_conn = np.empty(int(new_offsets[-1]), dtype=np.int64)
+        codes = np.unique(types[keep])
+    starts = offsets[:-1][keep] if len(codes) else None
+    for code in codes:
         sel = np.flatnonzero(types[keep] == code)
         k = int(expected[new_types[keep][sel[0]]])
         block = connectivity[starts[sel][:, None] + np.arange(k)]
@@ -215,12 +222,25 @@ def one_line(e: BaseException, limit: int = 200) -> str:
 MALFORMED = (ValueError, IndexError, KeyError, OverflowError, TypeError)
 
 
-def read_guarded(path, parse, kind: str, errors: tuple = ()) -> Mesh:
+def map_file(path: Path):
+    """The bytes of ``path`` memory-mapped read-only (``b""`` for an empty file): a reader
+    that takes views of them copies only the arrays it keeps, and the pages it never touches
+    are never read."""
+    import mmap
+
+    with open(path, "rb") as f:
+        if os.fstat(f.fileno()).st_size == 0:
+            return b""
+        return mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+
+
+def read_guarded(path, parse, kind: str, errors: tuple = (), *, mapped: bool = False):
     """Read ``path`` and ``parse(path, data)`` it, turning every failure of a malformed or
-    unreadable file into one :class:`FormatError` line that names the file and the format."""
+    unreadable file into one :class:`FormatError` line that names the file and the format.
+    With ``mapped``, ``data`` is the file memory-mapped (:func:`map_file`), not read."""
     path = Path(path)
     try:
-        data = path.read_bytes()
+        data = map_file(path) if mapped else path.read_bytes()
     except OSError as e:
         raise FormatError(f"{path}: cannot read ({e.strerror})") from None
     try:

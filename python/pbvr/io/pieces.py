@@ -294,6 +294,79 @@ def _iter_pieces(label: str, paths: list, from_pvtu: bool, warn: bool,
         yield mesh
 
 
+def summarize_pieces(spec) -> Iterator:
+    """Per piece of ``spec``, what a summary pass needs (counts, cell types, bounds, field
+    names and ranges: the methods :class:`pbvr.pipeline.PiecesSummary` calls): for a ``.vtu``
+    piece of raw appended arrays without ghost cells, computed from the mapped file without
+    building the mesh (:class:`~pbvr.io.vtu.VtuSummary`); else the piece read."""
+    from .vtu import open_vtu
+
+    label = str(spec)
+    paths = piece_files(spec)
+    from_pvtu = Path(spec).suffix.lower() == ".pvtu"
+    for i, path in enumerate(paths):
+        if path.suffix.lower() == ".vtu" and path.is_file():
+            try:
+                vtu = open_vtu(path)
+                light = vtu.ranged() and not any(
+                    e.get("Name") == GHOST_ARRAY for e in vtu.pieces[0].iter("DataArray"))
+                if light:
+                    yield vtu.summary()
+                    continue
+            except (FormatError, MeshError) as e:
+                message = str(e)
+                if message.startswith(f"{path}: "):
+                    message = message[len(str(path)) + 2:]
+                where = f"{label}: piece {i} ({path})" if from_pvtu else f"{label}: piece {path}"
+                raise FormatError(f"{where}: {message}") from None
+        yield from _iter_pieces(label, [path], from_pvtu, False, first_index=i)
+
+
+def chunked_vtu(path, cells_per_chunk: int):
+    """For a single ``.vtu`` of one piece of raw appended arrays with more than
+    ``cells_per_chunk`` cells: a function giving a fresh iterator over consecutive cell ranges
+    of it, each read as a mesh of its own with the global ids of a whole read (memory: one
+    range); else None."""
+    from .meshio_io import warn_skipped
+    from .vtu import open_vtu
+
+    path = Path(path)
+    if path.suffix.lower() != ".vtu" or not path.is_file() or cells_per_chunk <= 0:
+        return None
+    vtu = open_vtu(path)
+    if not vtu.ranged() or vtu.n_cells <= cells_per_chunk:
+        return None
+    ranges = vtu.chunks(cells_per_chunk)
+
+    def chunks():
+        with_ids = [n for n in GLOBAL_ID_ARRAYS
+                    if any(e.get("Name") == n for e in vtu.pieces[0].iter("DataArray"))]
+        keep = vtu.kept()
+        if not keep.all():
+            types = vtu._cells(0, connectivity=False)[2]
+            codes, counts = np.unique(np.asarray(types)[~keep], return_counts=True)
+            from .cells import vtk_type_name
+            probe = Mesh(np.zeros((0, 3)), np.zeros(0, np.uint8), np.zeros(1, np.int64),
+                         np.zeros(0, np.int64), source=str(path))
+            probe.skipped = {vtk_type_name(int(c)): int(k) for c, k in zip(codes, counts)}
+            warn_skipped(probe, stacklevel=4)
+        for k, (a, b) in enumerate(ranges):
+            try:
+                mesh = vtu.read_cells([(a, b)])
+            except FormatError:
+                raise
+            except (ValueError, IndexError, TypeError, OverflowError) as e:
+                raise FormatError(f"{path}: malformed VTK XML file ({e})") from None
+            if with_ids:
+                mesh = adopt_global_ids(mesh)
+            mesh.piece_index = k
+            yield mesh
+
+    chunks.summary = vtu.summary
+    chunks.count = len(ranges)
+    return chunks
+
+
 def read_multi(spec) -> Mesh:
     """All the pieces of ``spec`` joined into one mesh (points not merged; cells, fields and
     global cell ids in piece order). Its ``skipped`` sums the pieces', reported in one warning.

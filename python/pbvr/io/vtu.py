@@ -22,7 +22,8 @@ import numpy as np
 
 from ..errors import FormatError
 from ..mesh import Mesh
-from .cells import mesh_from_vtk, read_guarded
+from ..mesh import CellType
+from .cells import VTK_KEPT, VTK_VOXEL, mesh_from_vtk, read_guarded
 
 _TYPES = {"Int8": "i1", "UInt8": "u1", "Int16": "i2", "UInt16": "u2", "Int32": "i4",
           "UInt32": "u4", "Int64": "i8", "UInt64": "u8", "Float32": "f4", "Float64": "f8"}
@@ -130,27 +131,14 @@ class _Arrays:
             raw = base64.b64decode(text[:chars(hb + csum)])
         return self._from_raw(raw, 0, nbytes, what)
 
-    def read(self, elem, count: int, what: str) -> np.ndarray | None:
-        """The ``count`` values of a DataArray; None for a type pbvr does not use."""
-        code = _TYPES.get(elem.get("type", ""))
-        if code is None:
-            return None
-        dt = np.dtype(self.order + code)
+    def _payload(self, elem, nbytes: int, what: str):
+        """The bytes of a binary or appended DataArray: a view of the file for raw appended
+        data, else the decoded bytes."""
         fmt = elem.get("format", "ascii")
-        if fmt == "ascii":
-            words = (elem.text or "").split()
-            if len(words) != count:
-                self.fail(f"{what}: {len(words)} ASCII values, expected {count}")
-            try:
-                values = np.array(words, dtype=np.float64 if dt.kind == "f" else np.int64)
-            except (ValueError, OverflowError):
-                self.fail(f"{what}: non-numeric ASCII value")
-            return values.astype(dt.newbyteorder("="))
-        nbytes = count * dt.itemsize
         if fmt == "binary":
-            payload = self._from_base64(b"".join((elem.text or "").encode("ascii").split()),
-                                        nbytes, what)
-        elif fmt == "appended":
+            return self._from_base64(b"".join((elem.text or "").encode("ascii").split()),
+                                     nbytes, what)
+        if fmt == "appended":
             if self.appended is None:
                 self.fail(f"{what}: appended data but no AppendedData section")
             try:
@@ -160,12 +148,34 @@ class _Arrays:
             if not 0 <= offset < len(self.appended):
                 self.fail(f"{what}: offset {offset} outside the appended data")
             if self.appended_base64:
-                payload = self._from_base64(self.appended[offset:], nbytes, what)
-            else:
-                payload = self._from_raw(self.appended, offset, nbytes, what)
-        else:
-            self.fail(f"{what}: unknown format {fmt!r}")
-        return np.frombuffer(payload, dt, count).astype(dt.newbyteorder("="))
+                return self._from_base64(bytes(self.appended[offset:]), nbytes, what)
+            return self._from_raw(self.appended, offset, nbytes, what)
+        self.fail(f"{what}: unknown format {fmt!r}")
+
+    def read(self, elem, count: int, what: str) -> np.ndarray | None:
+        """The ``count`` values of a DataArray in its file type, or None for a type pbvr does
+        not use. Raw appended data is returned as a read-only view of the mapped file (no
+        copy): callers copy what they keep (a view must not outlive the reading, since the
+        file may change under it)."""
+        code = _TYPES.get(elem.get("type", ""))
+        if code is None:
+            return None
+        dt = np.dtype(self.order + code)
+        if elem.get("format", "ascii") == "ascii":
+            words = (elem.text or "").split()
+            if len(words) != count:
+                self.fail(f"{what}: {len(words)} ASCII values, expected {count}")
+            try:
+                values = np.array(words, dtype=np.float64 if dt.kind == "f" else np.int64)
+            except (ValueError, OverflowError):
+                self.fail(f"{what}: non-numeric ASCII value")
+            return values.astype(dt.newbyteorder("="))
+        return np.frombuffer(self._payload(elem, count * dt.itemsize, what), dt, count)
+
+    def is_view(self, elem) -> bool:
+        """Whether :meth:`read` gives ``elem`` as a view of the file (raw appended data)."""
+        return (elem.get("format", "ascii") == "appended" and not self.compressor
+                and not self.appended_base64 and self.appended is not None)
 
 
 def _components(arrays: _Arrays, elem, what: str) -> int:
@@ -204,7 +214,7 @@ def _split_appended(path: Path, data: bytes):
     """The XML without its AppendedData payload, the payload, and whether it is base64."""
     tag = data.find(b"<AppendedData")
     if tag < 0:
-        return data, None, False
+        return bytes(data), None, False
     close = data.find(b">", tag)
     if close < 0:
         raise FormatError(f"{path}: unterminated <AppendedData> tag")
@@ -214,85 +224,423 @@ def _split_appended(path: Path, data: bytes):
     if under < 0:
         raise FormatError(f"{path}: AppendedData without its '_' marker")
     end = data.rfind(b"</AppendedData>")
-    payload = data[under + 1:end if end > under else len(data)]
+    # A view of the payload, not a copy (``data`` may be a mapped file of many gigabytes).
+    payload = memoryview(data)[under + 1:end if end > under else len(data)]
     return data[:tag] + b"</VTKFile>", payload, base64_encoded
 
 
+_ERRORS = (binascii.Error, zlib.error, lzma.LZMAError, EOFError, UnicodeError)
+
+
 def read_vtu(path) -> Mesh:
-    """Read a VTK XML ``UnstructuredGrid`` file."""
-    return read_guarded(path, _read, "VTK XML", errors=(binascii.Error, zlib.error, lzma.LZMAError, EOFError, UnicodeError))
+    """Read a VTK XML ``UnstructuredGrid`` file (memory-mapped: raw appended arrays are
+    copied once, into the mesh's arrays)."""
+    return read_guarded(path, lambda p, data: VtuFile(p, data).read(), "VTK XML",
+                        errors=_ERRORS, mapped=True)
 
 
-def _read(path: Path, data: bytes) -> Mesh:
-    xml, appended, appended_base64 = _split_appended(path, data)
-    root = ET.fromstring(xml)
-    if root.tag != "VTKFile":
-        raise FormatError(f"{path}: not a VTK XML file (root element <{root.tag[:40]}>)")
-    if root.get("type") != "UnstructuredGrid":
-        raise FormatError(f"{path}: VTK XML type {root.get('type')!r} is not supported (only "
-                          f"UnstructuredGrid)")
-    arrays = _Arrays(path, root, appended, appended_base64)
-    grid = root.find("UnstructuredGrid")
-    if grid is None:
-        raise FormatError(f"{path}: no <UnstructuredGrid> element")
-    pieces = grid.findall("Piece")
-    if not pieces:
-        raise FormatError(f"{path}: no <Piece> element")
-    all_points, all_types, all_offsets, all_conn = [], [], [], []
-    point_fields, cell_fields = [], []
-    n_points = n_conn = 0
-    for p, piece in enumerate(pieces):
+def open_vtu(path) -> "VtuFile":
+    """A ``.vtu`` file opened for reading in parts (:class:`VtuFile`)."""
+    return read_guarded(path, VtuFile, "VTK XML", errors=_ERRORS, mapped=True)
+
+
+class VtuFile:
+    """A VTK XML ``UnstructuredGrid`` file, its XML parsed and its data memory-mapped.
+
+    :meth:`read` gives the whole mesh; :meth:`read_cells` the cells of some ranges with the
+    points they use, and :meth:`summary` the counts, bounds and field ranges, both touching
+    only the pages they need when the arrays are raw appended data (what VTK and pbvr's
+    generators write for large meshes; other encodings are decoded whole, so they work but
+    do not bound memory). Global cell ids are the kept cells' numbers in file order, as a
+    whole read gives them.
+    """
+
+    def __init__(self, path, data):
+        self.path = Path(path)
+        self.size = len(data)
+        xml, appended, appended_base64 = _split_appended(self.path, data)
+        root = ET.fromstring(xml)
+        if root.tag != "VTKFile":
+            raise FormatError(f"{path}: not a VTK XML file (root element <{root.tag[:40]}>)")
+        if root.get("type") != "UnstructuredGrid":
+            raise FormatError(f"{path}: VTK XML type {root.get('type')!r} is not supported "
+                              f"(only UnstructuredGrid)")
+        self.arrays = _Arrays(self.path, root, appended, appended_base64)
+        grid = root.find("UnstructuredGrid")
+        if grid is None:
+            raise FormatError(f"{path}: no <UnstructuredGrid> element")
+        self.pieces = grid.findall("Piece")
+        if not self.pieces:
+            raise FormatError(f"{path}: no <Piece> element")
+        self._sizes = [self._piece_sizes(p, piece) for p, piece in enumerate(self.pieces)]
+        self._keep = None
+
+    def _piece_sizes(self, p: int, piece) -> tuple:
         try:
             npts = int(piece.get("NumberOfPoints", ""))
             ncells = int(piece.get("NumberOfCells", "0"))
         except ValueError:
-            raise FormatError(f"{path}: piece {p}: bad NumberOfPoints / NumberOfCells") from None
-        if npts < 0 or ncells < 0 or (not arrays.compressor and npts + ncells > len(data)):
-            raise FormatError(f"{path}: piece {p}: implausible sizes {npts} points, {ncells} "
-                              f"cells for a {len(data)}-byte file")
+            raise FormatError(f"{self.path}: piece {p}: bad NumberOfPoints / NumberOfCells") \
+                from None
+        if npts < 0 or ncells < 0 or (not self.arrays.compressor and npts + ncells > self.size):
+            raise FormatError(f"{self.path}: piece {p}: implausible sizes {npts} points, "
+                              f"{ncells} cells for a {self.size}-byte file")
+        return npts, ncells
+
+    @property
+    def n_cells(self) -> int:
+        """Cells in the file (of every type, kept or not)."""
+        return sum(c for _, c in self._sizes)
+
+    @property
+    def n_points(self) -> int:
+        return sum(n for n, _ in self._sizes)
+
+    def fail(self, what: str):
+        raise FormatError(f"{self.path}: {what}")
+
+    # --- the arrays of one piece ----------------------------------------------------------
+
+    def _points(self, p: int) -> np.ndarray:
+        piece, (npts, _) = self.pieces[p], self._sizes[p]
         pts_elem = piece.find("Points")
         if pts_elem is None or pts_elem.find("DataArray") is None:
             if npts:
-                raise FormatError(f"{path}: piece {p} has no <Points>")
-            pts = np.zeros((0, 3))
-        else:
-            elem = pts_elem.find("DataArray")
-            comps = _components(arrays, elem, "Points")
-            if comps != 3:
-                raise FormatError(f"{path}: points have {comps} components, expected 3")
-            pts = arrays.read(elem, 3 * npts, "Points")
-            if pts is None:
-                raise FormatError(f"{path}: points of type {elem.get('type')!r}")
-            pts = pts.reshape(npts, 3)
+                self.fail(f"piece {p} has no <Points>")
+            return np.zeros((0, 3))
+        elem = pts_elem.find("DataArray")
+        comps = _components(self.arrays, elem, "Points")
+        if comps != 3:
+            self.fail(f"points have {comps} components, expected 3")
+        pts = self.arrays.read(elem, 3 * npts, "Points")
+        if pts is None:
+            self.fail(f"points of type {elem.get('type')!r}")
+        return pts.reshape(npts, 3)
+
+    def _cells(self, p: int, *, connectivity: bool = True) -> tuple:
+        """``(ends, connectivity, types)`` of piece ``p`` as the file holds them (VTK XML
+        offsets are the cells' ends)."""
+        piece, (_, ncells) = self.pieces[p], self._sizes[p]
+        if not ncells:
+            empty = np.zeros(0, np.int64)
+            return empty, empty, empty
         cells = piece.find("Cells")
-        if ncells:
-            if cells is None:
-                raise FormatError(f"{path}: piece {p} has {ncells} cells but no <Cells>")
-            ends = _named(arrays, cells, "offsets", ncells, "cell offsets").astype(np.int64)
-            if np.any(np.diff(ends) < 0) or ends[0] < 0 or (not arrays.compressor
-                                                             and ends[-1] > len(data)):
-                raise FormatError(f"{path}: piece {p}: cell offsets are not non-decreasing")
-            conn = _named(arrays, cells, "connectivity", int(ends[-1]), "connectivity")
-            types = _named(arrays, cells, "types", ncells, "cell types")
-        else:
-            ends, conn, types = np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64)
+        if cells is None:
+            self.fail(f"piece {p} has {ncells} cells but no <Cells>")
+        ends = _named(self.arrays, cells, "offsets", ncells, "cell offsets")
+        if ends[0] < 0 or (not self.arrays.compressor and ends[-1] > self.size):
+            self.fail(f"piece {p}: cell offsets are not non-decreasing")
+        conn = _named(self.arrays, cells, "connectivity", int(ends[-1]), "connectivity") \
+            if connectivity else None
+        types = _named(self.arrays, cells, "types", ncells, "cell types")
+        return ends, conn, types
+
+    def _attributes(self, p: int) -> tuple:
+        piece, (npts, ncells) = self.pieces[p], self._sizes[p]
         pf, cf = [], []
-        _attributes(arrays, piece.find("PointData"), npts, "point", pf)
-        _attributes(arrays, piece.find("CellData"), ncells, "cell", cf)
-        all_points.append(pts)
-        all_types.append(types.astype(np.int64))
-        all_offsets.append(ends + n_conn)
-        all_conn.append(conn.astype(np.int64) + n_points)
-        point_fields.append(dict(pf))
-        cell_fields.append(dict(cf))
-        n_points += npts
-        n_conn += len(conn)
-    point_data = {k: np.concatenate([f[k] for f in point_fields]) for k in point_fields[0]
-                  if all(k in f and f[k].shape[1:] == point_fields[0][k].shape[1:]
-                         for f in point_fields)}
-    cell_data = {k: np.concatenate([f[k] for f in cell_fields]) for k in cell_fields[0]
-                 if all(k in f and f[k].shape[1:] == cell_fields[0][k].shape[1:]
-                        for f in cell_fields)}
-    offsets = np.concatenate([[0]] + all_offsets).astype(np.int64)
-    return mesh_from_vtk(np.concatenate(all_points), np.concatenate(all_types), offsets,
-                         np.concatenate(all_conn), point_data, cell_data, source=str(path))
+        _attributes(self.arrays, piece.find("PointData"), npts, "point", pf)
+        _attributes(self.arrays, piece.find("CellData"), ncells, "cell", cf)
+        return dict(pf), dict(cf)
+
+    # --- the whole mesh -------------------------------------------------------------------
+
+    def read(self) -> Mesh:
+        """The whole mesh; its pieces joined."""
+        all_points, all_types, all_offsets, all_conn = [], [], [], []
+        point_fields, cell_fields = [], []
+        n_points = n_conn = 0
+        for p in range(len(self.pieces)):
+            pts = self._points(p)
+            ends, conn, types = self._cells(p)
+            ends = ends.astype(np.int64)
+            if np.any(np.diff(ends) < 0):
+                self.fail(f"piece {p}: cell offsets are not non-decreasing")
+            pf, cf = self._attributes(p)
+            all_points.append(pts)
+            all_types.append(types.astype(np.int64))
+            all_offsets.append(ends + n_conn)
+            all_conn.append(np.add(conn, n_points, dtype=np.int64))
+            point_fields.append(pf)
+            cell_fields.append(cf)
+            n_points += len(pts)
+            n_conn += len(conn)
+        point_data = _joined(point_fields)
+        cell_data = _joined(cell_fields)
+        offsets = np.concatenate([[0]] + all_offsets).astype(np.int64)
+        return mesh_from_vtk(np.concatenate(all_points, dtype=np.float64),
+                             np.concatenate(all_types), offsets, np.concatenate(all_conn),
+                             point_data, cell_data, source=str(self.path))
+
+    # --- cell ranges ----------------------------------------------------------------------
+
+    def _one_piece(self, what: str) -> None:
+        if len(self.pieces) != 1:
+            self.fail(f"{what} needs a file of one <Piece> (this one has {len(self.pieces)})")
+
+    def ranged(self) -> bool:
+        """Whether cell ranges and summaries read only what they need: one piece whose
+        arrays are raw appended data."""
+        if len(self.pieces) != 1:
+            return False
+        piece = self.pieces[0]
+        elems = list(piece.iter("DataArray"))
+        return bool(elems) and all(self.arrays.is_view(e) for e in elems)
+
+    def kept(self) -> np.ndarray:
+        """Per cell of the file: whether pbvr reads it (its type is one pbvr has; voxels are
+        read as hexahedra)."""
+        if self._keep is None:
+            self._one_piece("reading by cell ranges")
+            types = self._cells(0, connectivity=False)[2]
+            table = np.zeros(256, dtype=bool)
+            table[list(VTK_KEPT)] = True
+            table[VTK_VOXEL] = True
+            self._keep = table[np.asarray(types, dtype=np.uint8)] if \
+                types.size and 0 <= int(types.min()) and int(types.max()) < 256 else \
+                np.isin(types, list(VTK_KEPT) + [VTK_VOXEL])
+        return self._keep
+
+    def read_cells(self, ranges) -> Mesh:
+        """The cells of ``ranges`` (increasing, disjoint ``(start, stop)`` file cell indices)
+        as one mesh: the points they use (renumbered in file order), their fields and global
+        ids (the kept cells' numbers in the whole file)."""
+        self._one_piece("reading by cell ranges")
+        npts, ncells = self._sizes[0]
+        ranges = [(int(a), int(b)) for a, b in ranges if b > a]
+        if any(not 0 <= a < b <= ncells for a, b in ranges) or \
+                any(b > c for (_, b), (c, _) in zip(ranges, ranges[1:])):
+            raise ValueError(f"cell ranges must be increasing and within 0..{ncells}")
+        ends, conn, types = self._cells(0)
+        pts = self._points(0)
+        pf, cf = self._attributes(0)
+        keep = self.kept()
+        sel_types, sel_sizes, sel_conn, cell_rows, ids = [], [], [], [], []
+        before, counted = 0, 0
+        for a, b in ranges:
+            start = int(ends[a - 1]) if a else 0
+            e = ends[a:b].astype(np.int64)
+            sizes = np.diff(e, prepend=start)
+            if np.any(sizes < 0) or e[-1] > len(conn):
+                self.fail(f"cell offsets are not non-decreasing within the connectivity "
+                          f"(cells {a}..{b - 1})")
+            kept = keep[a:b]
+            if kept.all():
+                sel_types.append(types[a:b])
+                sel_sizes.append(sizes)
+                sel_conn.append(conn[start:int(e[-1])])
+                cell_rows.append(slice(a, b))
+            else:
+                # Only the kept cells, so that points only skipped cells use are not read.
+                starts = (np.concatenate([[start], e[:-1]]) - start)[kept]
+                ks = sizes[kept]
+                first = np.concatenate([[0], np.cumsum(ks)[:-1]]).astype(np.int64)
+                index = np.repeat(starts - first, ks) + np.arange(int(ks.sum()))
+                sel_types.append(types[a:b][kept])
+                sel_sizes.append(ks)
+                sel_conn.append(np.asarray(conn[start:int(e[-1])])[index])
+                cell_rows.append(np.flatnonzero(kept) + a)
+            before += int(np.count_nonzero(keep[counted:a]))
+            k = int(np.count_nonzero(kept))
+            ids.append(np.arange(before, before + k, dtype=np.uint64))
+            before += k
+            counted = b
+        if not ranges:
+            self.fail("no cells in the ranges asked for")
+        flat = np.concatenate(sel_conn)
+        lo, hi = (int(flat.min()), int(flat.max())) if flat.size else (0, -1)
+        if lo < 0 or hi >= npts:
+            self.fail(f"connectivity index out of range [{lo}, {hi}] for {npts} points")
+        # The points the cells use, in file order: a mask over the span of their indices
+        # (linear, no sort; a contiguous block of cells uses a narrow span).
+        used = np.zeros(hi - lo + 1, dtype=bool)
+        used[flat - lo] = True
+        index = np.flatnonzero(used)
+        renumber = np.cumsum(used, dtype=np.int64) - 1
+        local = renumber[flat - lo]
+        del renumber, used
+        index += lo
+        offsets = np.concatenate([[0], np.cumsum(np.concatenate(sel_sizes))]).astype(np.int64)
+        point_data = {k: v[index] for k, v in pf.items()}
+        cell_data = {k: np.concatenate([v[r] for r in cell_rows]) for k, v in cf.items()}
+        n = sum(b - a for a, b in ranges)
+        mesh = mesh_from_vtk(np.asarray(pts[index], dtype=np.float64),
+                             np.concatenate(sel_types).astype(np.int64), offsets, local,
+                             point_data, cell_data,
+                             source=f"{self.path} (cells {ranges[0][0]:,}..{ranges[-1][1] - 1:,}"
+                                    f"{', in parts' if len(ranges) > 1 else ''}: {n:,})")
+        mesh.cell_ids = np.concatenate(ids)
+        return mesh
+
+    def chunks(self, cells_per_chunk: int):
+        """Consecutive cell ranges of about ``cells_per_chunk`` cells, covering the file."""
+        n = self.n_cells
+        k = max(1, -(-n // max(1, int(cells_per_chunk))))
+        edges = [i * n // k for i in range(k + 1)]
+        return [(edges[i], edges[i + 1]) for i in range(k) if edges[i + 1] > edges[i]]
+
+    # --- summary --------------------------------------------------------------------------
+
+    def summary(self) -> "VtuSummary":
+        """Counts, bounds and field ranges of the whole file, read in blocks."""
+        return VtuSummary(self)
+
+
+#: Rows per block of the summary's passes.
+_BLOCK = 1 << 22
+
+
+class VtuSummary:
+    """What a summary pass needs of a mesh (the methods of :class:`~pbvr.mesh.Mesh` that
+    :class:`pbvr.pipeline.PiecesSummary` calls), computed from a mapped ``.vtu`` in blocks
+    without building the mesh: cell and point counts, cell types, the bounds of the points
+    cells use, field names and the range of a field. The same numbers as the read mesh's."""
+
+    def __init__(self, vtu: VtuFile):
+        from .pieces import GHOST_ARRAY, GLOBAL_ID_ARRAYS
+
+        vtu._one_piece("a summary")
+        self.vtu, self.source = vtu, str(vtu.path)
+        npts, ncells = vtu._sizes[0]
+        keep = vtu.kept() if ncells else np.zeros(0, bool)
+        self.n_cells, self.n_points = int(np.count_nonzero(keep)), npts
+        self.skipped: dict = {}
+        ends, conn, types = vtu._cells(0)
+        self._pf, self._cf = vtu._attributes(0)
+        for name in GLOBAL_ID_ARRAYS + (GHOST_ARRAY,):
+            self._pf.pop(name, None)
+            self._cf.pop(name, None)
+        if not keep.all():
+            from .cells import count, vtk_type_name
+            codes, counts = np.unique(np.asarray(types[~keep], dtype=np.int64),
+                                      return_counts=True)
+            for code, k in zip(codes.tolist(), counts.tolist()):
+                count(self.skipped, vtk_type_name(code), k)
+        codes, counts = np.unique(np.asarray(types[keep], dtype=np.int64), return_counts=True)
+        self._counts: dict = {}
+        for code, k in zip(codes.tolist(), counts.tolist()):
+            name = CellType(int(CellType.HEXAHEDRON) if code == VTK_VOXEL else code).name
+            self._counts[name] = self._counts.get(name, 0) + k
+        # The points kept cells use (blocks of the connectivity).
+        self._used = np.zeros(npts, dtype=bool)
+        whole = bool(keep.all())
+        if whole:
+            for a in range(0, len(conn), _BLOCK * 8):
+                block = np.asarray(conn[a:a + _BLOCK * 8])
+                if block.size and (block.min() < 0 or block.max() >= npts):
+                    vtu.fail(f"connectivity index out of range for {npts} points")
+                self._used[block] = True
+        else:
+            ends = np.asarray(ends, dtype=np.int64)
+            starts = np.concatenate([[0], ends[:-1]])[keep]
+            sizes = ends[keep] - starts
+            first = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+            index = np.repeat(starts - first, sizes) + np.arange(int(sizes.sum()))
+            self._used[np.asarray(conn)[index]] = True
+        self._pts = vtu._points(0)
+
+    def cell_type_counts(self) -> dict:
+        return dict(self._counts)
+
+    @property
+    def point_data(self) -> dict:
+        """The point arrays (views of the file: for their names and shapes)."""
+        return dict(self._pf)
+
+    @property
+    def cell_data(self) -> dict:
+        return dict(self._cf)
+
+    def field_names(self) -> list:
+        return list(self._pf) + [n for n in self._cf if n not in self._pf]
+
+    def bounds(self):
+        lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+        if self.n_cells == 0:
+            raise FormatError(f"{self.source}: the mesh has no cells")
+        for a in range(0, self.n_points, _BLOCK):
+            mask = self._used[a:a + _BLOCK]
+            block = np.asarray(self._pts[a:a + _BLOCK][mask], dtype=np.float64)
+            if block.size:
+                lo, hi = np.minimum(lo, block.min(axis=0)), np.maximum(hi, block.max(axis=0))
+        return lo, hi
+
+    def field_range(self, spec: str) -> tuple:
+        """``(min, max)`` of the scalar ``spec`` (as :meth:`Mesh.scalar` gives it) over the
+        points, or the kept cells of a cell field."""
+        from ..mesh import scalar_values
+
+        name = spec.partition(":")[0]
+        if name in self._pf:
+            arr, keep = self._pf[name], None
+        elif name in self._cf:
+            arr, keep = self._cf[name], self.vtu.kept()
+        else:
+            from ..errors import FieldError
+            known = ", ".join(self.field_names()) or "none"
+            raise FieldError(f"{self.source}: no field {name!r} (fields: {known})")
+        smin, smax, bad = np.inf, -np.inf, 0
+        for a in range(0, len(arr), _BLOCK):
+            block = arr[a:a + _BLOCK] if keep is None else arr[a:a + _BLOCK][keep[a:a + _BLOCK]]
+            values, nonfinite = scalar_values(block, spec, self.source)
+            bad += nonfinite
+            if values.size and not nonfinite:
+                smin, smax = min(smin, float(values.min())), max(smax, float(values.max()))
+        if bad:
+            from ..errors import FieldError
+            raise FieldError(f"{self.source}: field {spec!r} has {bad} NaN/Inf values")
+        return smin, smax
+
+
+def _joined(fields: list) -> dict:
+    """Fields of several pieces joined (those every piece has, with the same components)."""
+    first = fields[0]
+    return {k: np.concatenate([f[k] for f in fields]) for k in first
+            if all(k in f and f[k].shape[1:] == first[k].shape[1:] for f in fields)}
+
+
+def write_vtu(path, mesh: Mesh, *, point_fields=None, cell_fields=None) -> None:
+    """Write ``mesh`` as a VTK XML ``UnstructuredGrid`` of one piece, every array raw appended
+    data (``header_type="UInt64"``; points Float64, connectivity Int32 where the indices fit,
+    offsets Int64, types UInt8, fields in their own types), the layout :class:`VtuFile` reads
+    by cell ranges. Written to a temporary name and renamed when complete. The mesh's cell ids
+    go in a ``GlobalCellIds`` array when they are not ``0..n-1``."""
+    path = Path(path)
+    point_fields = dict(mesh.point_data if point_fields is None else point_fields)
+    cell_fields = dict(mesh.cell_data if cell_fields is None else cell_fields)
+    if not np.array_equal(mesh.cell_ids, np.arange(mesh.n_cells, dtype=np.uint64)):
+        cell_fields["GlobalCellIds"] = mesh.cell_ids.astype(np.int64)
+    conn = mesh.connectivity
+    conn = conn.astype(np.int32) if mesh.n_points < 2 ** 31 else conn.astype(np.int64)
+    names = {v: k for k, v in _TYPES.items()}
+    blocks, offset = [], 0
+
+    def array(name, arr, comps=None):
+        nonlocal offset
+        arr = np.ascontiguousarray(arr)
+        arr = arr.astype(arr.dtype.newbyteorder("<"))
+        comps = comps or (1 if arr.ndim == 1 else arr.shape[1])
+        tag = (f'<DataArray type="{names[arr.dtype.str[1:]]}" Name="{name}" '
+               f'NumberOfComponents="{comps}" format="appended" offset="{offset}"/>')
+        blocks.append(arr)
+        offset += 8 + arr.nbytes
+        return tag
+
+    pts = array("Points", mesh.points)
+    cells = [array("connectivity", conn), array("offsets", mesh.offsets[1:]),
+             array("types", mesh.cell_types)]
+    pdata = [array(n, v) for n, v in point_fields.items()]
+    cdata = [array(n, v) for n, v in cell_fields.items()]
+    head = (f'<?xml version="1.0"?>\n<VTKFile type="UnstructuredGrid" version="1.0" '
+            f'byte_order="LittleEndian" header_type="UInt64">\n<UnstructuredGrid>\n'
+            f'<Piece NumberOfPoints="{mesh.n_points}" NumberOfCells="{mesh.n_cells}">\n'
+            f'<PointData>{"".join(pdata)}</PointData>\n<CellData>{"".join(cdata)}</CellData>\n'
+            f'<Points>{pts}</Points>\n<Cells>{"".join(cells)}</Cells>\n</Piece>\n'
+            f'</UnstructuredGrid>\n<AppendedData encoding="raw">\n_')
+    tmp = path.with_name(f".{path.name}.part")
+    with open(tmp, "wb") as f:
+        f.write(head.encode())
+        for arr in blocks:
+            f.write(np.uint64(arr.nbytes).tobytes())
+            f.write(arr.tobytes())
+        f.write(b"\n</AppendedData>\n</VTKFile>\n")
+    tmp.replace(path)

@@ -1,0 +1,210 @@
+"""Large inputs read in parts: a .vtu of raw appended arrays read memory-mapped, by cell
+ranges (:meth:`VtuFile.read_cells`) and summarised without building the mesh
+(:class:`VtuSummary`); a single file sampled in ranges of cells gives the image of the whole
+read; ``pbvr info`` streams; a distributed run's ranks read only their ranges."""
+
+from __future__ import annotations
+
+import types as _types
+import warnings
+
+import numpy as np
+import pytest
+
+import pbvr
+from pbvr.cli import main
+from pbvr.distributed import RANGES_PER_RANK, mesh_part, scene_parts
+from pbvr.errors import FormatError
+from pbvr.io.pieces import chunked_vtu, read_pieces, summarize_pieces
+from pbvr.io.vtu import open_vtu, write_vtu
+from pbvr.pipeline import PiecesSummary
+from pbvr.scene import Scene
+
+
+def quiet(fn, *a, **kw):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", pbvr.PbvrWarning)
+        return fn(*a, **kw)
+
+
+def mixed_file(path):
+    """The built-in sample as tetrahedra with, between them, cells pbvr skips (triangles using
+    a point far outside the mesh) and a few voxels; and a vector point field and a cell
+    field. Returns the path."""
+    mesh = pbvr.sample_mesh(tetrahedra=True)
+    rng = np.random.default_rng(2)
+    n = mesh.n_cells
+    conn = mesh.connectivity.reshape(-1, 4)
+    far = mesh.n_points  # one extra point, used only by the skipped triangles
+    points = np.vstack([mesh.points, [[1e3, 1e3, 1e3]]])
+    tri_at = np.sort(rng.choice(n, 50, replace=False))
+    cells, kinds = [], []
+    j = 0
+    for i in range(n):
+        while j < len(tri_at) and tri_at[j] == i:
+            cells.append([int(conn[i, 0]), int(conn[i, 1]), far])
+            kinds.append(5)
+            j += 1
+        cells.append(list(conn[i]))
+        kinds.append(10)
+    # Voxels at the end: unit cubes with their own points (VTK voxel node order).
+    base = len(points)
+    cube = np.array([[x, y, z] for z in (0, 1) for y in (0, 1) for x in (0, 1)], float)
+    for v in range(3):
+        points = np.vstack([points, cube * 0.1 + 0.5 * v])
+        cells.append(list(range(base + 8 * v, base + 8 * v + 8)))
+        kinds.append(11)
+    sizes = np.array([len(c) for c in cells])
+    fake = _types.SimpleNamespace(
+        points=points, connectivity=np.concatenate([np.asarray(c, np.int64) for c in cells]),
+        offsets=np.concatenate([[0], np.cumsum(sizes)]), cell_types=np.array(kinds, np.uint8),
+        n_points=len(points), n_cells=len(cells), cell_ids=np.arange(len(cells), dtype=np.uint64),
+        point_data={"density": np.append(mesh.point_data["density"], [1.0] + [2.0] * 24),
+                    "momentum": np.vstack([mesh.point_data["momentum"], np.ones((25, 3))])},
+        cell_data={"rank": np.arange(len(cells), dtype=np.float32)})
+    write_vtu(path, fake)
+    return path
+
+
+@pytest.fixture(scope="module")
+def mixed(tmp_path_factory):
+    path = mixed_file(tmp_path_factory.mktemp("mixed") / "mixed.vtu")
+    return path, quiet(pbvr.io.read, path)
+
+
+def assert_same_mesh(a, b):
+    np.testing.assert_array_equal(a.points, b.points)
+    np.testing.assert_array_equal(a.cell_types, b.cell_types)
+    np.testing.assert_array_equal(a.offsets, b.offsets)
+    np.testing.assert_array_equal(a.connectivity, b.connectivity)
+    np.testing.assert_array_equal(a.cell_ids, b.cell_ids)
+    assert a.point_data.keys() == b.point_data.keys() and a.cell_data.keys() == b.cell_data.keys()
+    for k in a.point_data:
+        np.testing.assert_array_equal(a.point_data[k], b.point_data[k])
+    for k in a.cell_data:
+        np.testing.assert_array_equal(a.cell_data[k], b.cell_data[k])
+
+
+def test_cell_ranges_are_the_whole_reads_cells(mixed):
+    path, whole = mixed
+    vtu = open_vtu(path)
+    assert vtu.ranged() and vtu.n_cells == whole.n_cells + 50  # the triangles are not kept
+    kept = np.flatnonzero(vtu.kept())
+    rng = np.random.default_rng(7)
+    for _ in range(5):
+        edges = np.unique(np.concatenate([[0, vtu.n_cells], rng.integers(0, vtu.n_cells, 12)]))
+        ranges = [(int(a), int(b)) for a, b in zip(edges[:-1:2], edges[1::2])]
+        part = quiet(vtu.read_cells, ranges)
+        file_cells = np.concatenate([np.arange(a, b) for a, b in ranges])
+        # The kept cells among them, as whole-read cell numbers.
+        cells = np.searchsorted(kept, file_cells[np.isin(file_cells, kept)])
+        assert_same_mesh(part, mesh_part(whole, cells))
+        # The source names the cells read.
+        assert f"cells {ranges[0][0]:,}" in part.source
+
+
+def test_summary_is_the_read_meshs(mixed):
+    path, whole = mixed
+    s = open_vtu(path).summary()
+    assert (s.n_cells, s.n_points) == (whole.n_cells, whole.n_points)
+    assert s.cell_type_counts() == whole.cell_type_counts()
+    # The far point only the skipped triangles use is not in the bounds.
+    for got, want in zip(s.bounds(), whole.bounds()):
+        np.testing.assert_array_equal(got, want)
+    assert s.bounds()[1].max() < 100
+    assert s.field_names() == whole.field_names()
+    for spec in ("density", "momentum", "momentum:y", "rank"):
+        assert s.field_range(spec) == whole.field_range(spec), spec
+
+
+def test_summary_pass_over_pieces_reads_no_mesh_and_agrees(tmp_path):
+    mesh = pbvr.sample_mesh(tetrahedra=True)
+    edges = np.linspace(0, mesh.n_cells, 5).astype(int)
+    names = []
+    for i in range(4):
+        part = mesh_part(mesh, np.arange(edges[i], edges[i + 1]))
+        part.cell_ids = np.arange(part.n_cells, dtype=np.uint64)  # numbered across pieces
+        write_vtu(tmp_path / f"p{i}.vtu", part)
+        names.append(f"p{i}.vtu")
+    from test_pieces import write_pvtu
+
+    pvtu = write_pvtu(tmp_path / "all.pvtu", names)
+    light = list(summarize_pieces(pvtu))
+    assert all(type(p).__name__ == "VtuSummary" for p in light)
+    a = PiecesSummary(light, None, all_fields=True)
+    b = PiecesSummary(read_pieces(pvtu), None, all_fields=True)
+    assert (a.n_cells, a.n_points, a.pieces, a.field, a.scalar_range) == \
+        (b.n_cells, b.n_points, b.pieces, b.field, b.scalar_range)
+    assert a.field_ranges == b.field_ranges and a.fields == b.fields
+    for x, y in zip(a.bounds(), b.bounds()):
+        np.testing.assert_array_equal(x, y)
+
+
+def test_chunked_single_file_renders_the_whole_reads_image(tmp_path, mixed):
+    path, _ = mixed
+    chunks = chunked_vtu(path, 40_000)
+    assert chunks is not None and chunks.count == 6
+    assert chunked_vtu(path, 0) is None and chunked_vtu(path, 10 ** 9) is None
+    ids = np.concatenate([m.cell_ids for m in quiet(lambda: list(chunks()))])
+    np.testing.assert_array_equal(ids, np.arange(len(ids)))
+    common = ["render", str(path), "--field", "density", "--size", "96x72", "--repetitions", "8",
+              "--opacity", "0:0,1:0.3", "-q", "--force"]
+    images = {}
+    for n in (0, 40_000, 77_777):
+        out = tmp_path / f"c{n}.npy"
+        assert quiet(main, common + ["--chunk-cells", str(n), "-o", str(out)]) == 0
+        images[n] = np.load(out)
+    assert (images[0].max(axis=2) > 0.05).mean() > 0.05
+    for n in (40_000, 77_777):
+        np.testing.assert_array_equal(images[n], images[0], err_msg=f"{n} cells per range")
+
+
+def test_info_streams_with_the_same_summary(tmp_path, mixed, capsys):
+    path, _ = mixed
+    outs = []
+    for n in (0, 50_000):
+        assert quiet(main, ["info", str(path), "--chunk-cells", str(n), "-q"]) == 0
+        outs.append(capsys.readouterr().out.splitlines())
+    whole, streamed = outs
+    assert [l for l in streamed if "ranges of cells" not in l] == whole
+    assert any("read in ranges of cells: 5" in l for l in streamed)
+
+
+class FakeComm:
+    """The two calls of the ranged branch of ``scene_parts``."""
+
+    def __init__(self, rank, size):
+        self.rank, self.size = rank, size
+
+    def Get_rank(self):
+        return self.rank
+
+    def Get_size(self):
+        return self.size
+
+
+def test_ranks_read_only_their_ranges(mixed):
+    path, whole = mixed
+    scene = Scene(input=str(path))
+    parts = [quiet(scene_parts, scene, FakeComm(r, 3))[0] for r in range(3)]
+    assert all(len(p) == 1 for p in parts)
+    parts = [p[0] for p in parts]
+    ids = np.sort(np.concatenate([p.cell_ids for p in parts]))
+    np.testing.assert_array_equal(ids, whole.cell_ids)
+    for p in parts:
+        assert p.n_cells < 0.4 * whole.n_cells and p.n_points < whole.n_points
+        order = np.searchsorted(whole.cell_ids, p.cell_ids)
+        ref = mesh_part(whole, order)
+        assert_same_mesh(p, ref)
+    assert RANGES_PER_RANK >= 2
+
+
+def test_a_truncated_file_is_one_line_error(tmp_path, mixed):
+    path, _ = mixed
+    data = path.read_bytes()
+    bad = tmp_path / "cut.vtu"
+    bad.write_bytes(data[:len(data) // 2])
+    with pytest.raises(FormatError, match="cut.vtu"):
+        vtu = open_vtu(bad)
+        vtu.read_cells([(0, 10)])
+    assert main(["info", str(bad), "-q"]) != 0
