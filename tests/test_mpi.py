@@ -72,6 +72,28 @@ def test_ranks_reading_their_ranges_of_one_file_give_the_single_process_image(tm
                                       err_msg=f"{n} ranks")
 
 
+def test_info_under_mpi_sums_the_ranks_shares(tmp_path):
+    """`mpiexec -n 2 pbvr info`: each rank counts its share; the lines are the single
+    process's (but the points, which ranks sharing them count once each)."""
+    import pbvr
+    from pbvr.io.vtu import write_vtu
+
+    path = tmp_path / "bluntfin.vtu"
+    write_vtu(path, pbvr.sample_mesh(tetrahedra=True))
+    for source in (str(path), None):
+        args = [source] if source else []
+        serial = subprocess.run([PBVR, "info", *args, "-q"], capture_output=True, text=True,
+                                timeout=120)
+        assert serial.returncode == 0, serial.stderr
+        done = subprocess.run([MPIEXEC, "-n", "2", PBVR, "info", *args], capture_output=True,
+                              text=True, timeout=120)
+        assert done.returncode == 0, done.stderr
+        keep = lambda text: [l for l in text.splitlines()  # noqa: E731
+                             if not l.lstrip().startswith(("points:", "ranks:"))]
+        assert keep(done.stdout) == keep(serial.stdout)
+        assert "ranks: 2" in done.stdout and "particles (estimate" in done.stdout
+
+
 def test_an_error_ends_every_rank(tmp_path):
     argv = [MPIEXEC, "-n", "2", PBVR, "render", "--field", "nope", *FAST, "-o", str(tmp_path / "x.npy")]
     done = subprocess.run(argv, capture_output=True, text=True, timeout=120)

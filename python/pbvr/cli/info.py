@@ -126,9 +126,116 @@ def _streamed(args, scene, pieces_of) -> int:
     return 0
 
 
+def _distributed(args, comm) -> int:
+    """``mpiexec -n N pbvr info``: each rank reads its share (its pieces, or its ranges of a
+    single file) and counts its cells, invalid cells and expected particles with the whole
+    mesh's defaults; sums, bounds and field ranges are reductions; rank 0 prints. The same
+    lines as one process, but the fields' ranges (each an Allreduce) and a ranks line."""
+    import sys
+
+    from mpi4py import MPI
+
+    from .. import distributed
+    from ..defaults import parameters
+    from ..errors import FieldError, PbvrError
+
+    rank, size = comm.Get_rank(), comm.Get_size()
+    try:
+        scene = options.scene(args)
+        if scene.threads == 0:
+            import os
+            scene = scene.replace(threads=max(1, (os.cpu_count() or 1) // size))
+        parts, source = distributed.scene_parts(scene, comm)
+        field, (lo, hi), srange = distributed.summary(parts, scene.field, comm)
+        kw = scene.sampling_kwargs()
+        for k in ("sampler", "seed"):
+            kw.pop(k)
+        sigma, dt, _ = parameters((lo, hi), kw.pop("particle_size"), kw.pop("unit_distance"),
+                                  kw["size"], kw["projection"], kw["subpixel"])
+        if kw.get("scalar_range") is None:
+            kw["scalar_range"] = srange
+        counts: dict = {}
+        skipped: dict = {}
+        mine = np.zeros(4)  # cells, points, degenerate, inverted
+        estimate = 0.0
+        names = None
+        for p in parts:
+            for name, n in p.cell_type_counts().items():
+                counts[name] = counts.get(name, 0) + n
+            for name, n in (getattr(p, "skipped", None) or {}).items():
+                skipped[name] = skipped.get(name, 0) + n
+            mine[:2] += (p.n_cells, p.n_points)
+            if p.n_cells:
+                bad = api.invalid_cells(p, scene.threads)
+                mine[2:] += (bad["degenerate"], bad["inverted"])
+                estimate += api.estimate_particles(p, field, scene.transfer, particle_size=sigma,
+                                                   unit_distance=dt, **kw)
+                names = names or [(kind, name, 1 if np.ndim(a) == 1 else np.shape(a)[1])
+                                  for kind, data in (("point", p.point_data),
+                                                     ("cell", p.cell_data))
+                                  for name, a in data.items()]
+        comm.Allreduce(MPI.IN_PLACE, mine, op=MPI.SUM)
+        total = comm.allreduce(estimate, op=MPI.SUM)
+        all_counts = comm.gather((counts, skipped), root=0)
+        names = next((n for n in comm.allgather(names) if n), [])
+        ranges = {}
+        for _, name, _ in names:
+            r = np.array([np.inf, -np.inf, 0.0])
+            for p in parts:
+                if p.n_cells:
+                    try:
+                        a, b = p.field_range(name)
+                        r[0], r[1] = min(r[0], a), max(r[1], b)
+                    except FieldError:
+                        r[2] = 1
+            low = np.array([r[0], -r[1], r[2]])
+            comm.Allreduce(MPI.IN_PLACE, low, op=MPI.MIN)
+            flag = comm.allreduce(r[2], op=MPI.MAX)
+            ranges[name] = None if flag else (low[0], -low[1])
+        if rank == 0:
+            types: dict = {}
+            not_read: dict = {}
+            for c, k in all_counts:
+                for name, n in c.items():
+                    types[name] = types.get(name, 0) + n
+                for name, n in k.items():
+                    not_read[name] = not_read.get(name, 0) + n
+            lines = [source, f"  cells: {int(mine[0]):,}  (" + ", ".join(
+                f"{name} {n:,}" for name, n in types.items()) + ")"]
+            if not_read:
+                lines.append("  not read (cell types pbvr does not render): " + ", ".join(
+                    f"{name} {n:,}" for name, n in not_read.items()))
+            lines.append(f"  invalid cells (skipped when rendering): {int(mine[2]):,} "
+                         f"degenerate, {int(mine[3]):,} inverted")
+            lines.append(f"  points: {int(mine[1]):,} held by the ranks (a point of cells of "
+                         f"several ranks counts once per rank)")
+            lines.append(f"  ranks: {size} (each read its share)")
+            lines.append("  bounds: " + "  ".join(f"{a}=[{_fmt(l)}, {_fmt(h)}]"
+                                                  for a, l, h in zip("xyz", lo, hi)))
+
+            def range_of(name):
+                r = ranges[name]
+                return (np.inf, -np.inf, "some") if r is None else (r[0], r[1], 0)
+
+            lines += _field_lines(names, range_of)
+            lines.append(f"  particles (estimate, field {field}, {scene.members} members): "
+                         f"{total:,.0f}  ({total * ParticleSet.BYTES_PER_PARTICLE / 1e6:,.1f} MB)")
+            print("\n".join(lines), flush=True)
+        return 0
+    except (PbvrError, OSError) as e:
+        print(f"pbvr: error: rank {rank}: {e}", file=sys.stderr, flush=True)
+        comm.Abort(1)
+        return 1
+
+
 def run(args) -> int:
     if args.input and str(args.input).lower().endswith(".pbvr"):
         return _particle_file(args.input)
+    from .. import distributed
+
+    comm = distributed.world()
+    if comm is not None:
+        return _distributed(args, comm)
     scene = options.scene(args)
     pieces_of = scene.pieces()
     if pieces_of is not None:
