@@ -208,3 +208,44 @@ def test_a_truncated_file_is_one_line_error(tmp_path, mixed):
         vtu = open_vtu(bad)
         vtu.read_cells([(0, 10)])
     assert main(["info", str(bad), "-q"]) != 0
+
+
+def test_streamed_rendering_gives_the_stored_paths_bits(tmp_path):
+    """pipeline.render_streamed (members opened a group at a time, each piece's particles
+    drawn at once and dropped) against sample_pieces + render with every particle held."""
+    from pbvr.pipeline import render_streamed, sample_pieces
+
+    mesh = pbvr.sample_mesh(tetrahedra=True)
+    edges = np.linspace(0, mesh.n_cells, 4).astype(int)
+    pieces = [mesh_part(mesh, np.arange(edges[i], edges[i + 1])) for i in range(3)]
+    tf = pbvr.TransferFunction("viridis", "0:0,0.3:0.05,1:0.3")
+    summary = PiecesSummary(pieces, "density")
+    cam = pbvr.Camera.default(summary.bounds()).orbit(40, 15)
+    kw = dict(repetitions=12, seed=5, size=(80, 64))
+    held = quiet(sample_pieces, lambda: iter(pieces), "density", tf, summary=summary, **kw)
+    assert len(held) > 5_000
+    reference = pbvr.render(held, tf, camera=cam, size=(80, 64))
+    for group in (12, 5, 1):
+        image, info = quiet(render_streamed, lambda: iter(pieces), "density", tf,
+                            summary=summary, camera=cam, group=group, **kw)
+        np.testing.assert_array_equal(image, reference, err_msg=f"groups of {group}")
+        assert info["particles"] == len(held) and info["passes"] == -(-12 // group)
+        assert info["buffer_bytes"] == 12 * 80 * 64 * group
+    with pytest.raises(pbvr.errors.OptionError, match="sub-pixel"):
+        render_streamed(lambda: iter(pieces), "density", tf, summary=summary, subpixel=2)
+
+
+def test_render_stream_cli_matches_and_refuses_what_it_cannot_do(tmp_path, mixed):
+    path, _ = mixed
+    common = ["render", str(path), "--field", "density", "--size", "64x48", "--repetitions",
+              "6", "-q", "--force"]
+    out_a, out_b = tmp_path / "a.npy", tmp_path / "b.npy"
+    assert quiet(main, common + ["-o", str(out_a)]) == 0
+    assert quiet(main, common + ["--stream", "--stream-members", "4", "--chunk-cells", "50000",
+                                 "-o", str(out_b), "--stats", str(tmp_path / "s.json")]) == 0
+    np.testing.assert_array_equal(np.load(out_a), np.load(out_b))
+    import json
+    stats = json.loads((tmp_path / "s.json").read_text())
+    assert stats["stream"] and stats["passes"] == 2 and stats["group"] == 4
+    assert main(common + ["--stream", "--subpixel", "2", "-o", str(out_b)]) != 0
+    assert main(common + ["--stream-members", "2", "-o", str(out_b)]) != 0

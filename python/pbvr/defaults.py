@@ -158,3 +158,8 @@ def check_size(size) -> tuple:
 #: the same: docs/CONVENTIONS.md item 8); ``--chunk-cells`` / ``Scene.chunk_cells`` change it.
 CHUNK_CELLS = 4_000_000
 
+#: Z-buffer memory of a streamed render (``pbvr render --stream``): members are opened as many
+#: at a time as fit in this many bytes (12 per pixel and member), so that a 512 x 512 frame of
+#: up to 340 members takes one pass over the mesh.
+STREAM_BUFFER_BYTES = 1 << 30
+

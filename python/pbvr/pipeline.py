@@ -1,4 +1,5 @@
-"""Sampling streamed by piece: a mesh in pieces is read and sampled one piece at a time.
+"""Sampling streamed by piece: a mesh in pieces is read and sampled one piece at a time;
+rendering streamed too (:func:`render_streamed`), so that no particle set is held.
 
 A first pass over the pieces (:class:`PiecesSummary`, holding one piece at a time) fixes
 what the whole mesh decides: bounds (hence the default particle size, unit distance and
@@ -98,7 +99,7 @@ def sample_pieces(pieces, field: str | None = None, transfer: TransferFunction |
                   sampler: str = DEFAULT_SAMPLER, seed: int = 0, particle_size=None,
                   unit_distance=None, size=DEFAULT_SIZE, projection: str = "perspective",
                   threads: int = 0, max_particles: int | None = None,
-                  sink=None, progress=None) -> ParticleSet | dict:
+                  sink=None, progress=None, warn_invalid: bool = True) -> ParticleSet | dict:
     """:func:`pbvr.sample` for a mesh given as pieces, read and sampled one piece at a time.
 
     ``pieces()`` returns a fresh iterator over the pieces (each with its global cell ids, as
@@ -159,7 +160,8 @@ def sample_pieces(pieces, field: str | None = None, transfer: TransferFunction |
             kept += len(part)
             parts.append(part)
         t_read = time.perf_counter()
-    warn_invalid_cells(summary.source, stats)
+    if warn_invalid:
+        warn_invalid_cells(summary.source, stats)
     if sink is not None:
         return stats
     held = parts[0].repetitions
@@ -176,3 +178,93 @@ def sample_pieces(pieces, field: str | None = None, transfer: TransferFunction |
     return ParticleSet(arrays["positions"], arrays["scalars"], arrays["normal_codes"], offsets,
                        parts[0].sigma, tuple(scalar_range), stats, options,
                        first_member=parts[0].first_member)
+
+
+def stream_group(repetitions: int, size, budget: int | None = None) -> int:
+    """Members drawn per pass of :func:`render_streamed`: as many as fit in ``budget`` bytes of
+    Z-buffers (12 bytes per pixel and member; default :data:`defaults.STREAM_BUFFER_BYTES`),
+    at least one."""
+    budget = defaults.STREAM_BUFFER_BYTES if budget is None else int(budget)
+    per_member = 12 * int(size[0]) * int(size[1])
+    return int(max(1, min(repetitions, budget // per_member)))
+
+
+def render_streamed(pieces, field: str | None = None, transfer: TransferFunction | None = None,
+                    *, summary: PiecesSummary | None = None, scalar_range=None,
+                    repetitions: int = DEFAULT_REPETITIONS, group: int | None = None,
+                    sampler: str = DEFAULT_SAMPLER, seed: int = 0, particle_size=None,
+                    unit_distance=None, size=DEFAULT_SIZE, projection: str = "perspective",
+                    camera=None, background=(0.0, 0.0, 0.0), shading: bool = True,
+                    threads: int = 0, progress=None, subpixel: int = 1) -> tuple:
+    """The image of a mesh given as pieces (``pieces()`` a fresh iterator, as for
+    :func:`sample_pieces`), rendered without ever holding its particle set: members are
+    opened ``group`` at a time (default :func:`stream_group`), every piece is sampled for
+    them and its particles drawn at once into their Z-buffers and dropped, and the group is
+    closed into the film; a new group reads the pieces again. The image is the one
+    :func:`sample_pieces` then :func:`pbvr.render` give, bit for bit (docs/CONVENTIONS.md
+    item 19). Memory: one piece, its particles for one group, and 12 bytes per pixel and
+    member of the group. Returns ``(image, info)`` with the sampling stats, particle count,
+    passes, group and seconds."""
+    from .renderer import Renderer
+
+    if int(subpixel) != 1:
+        raise OptionError("streamed rendering draws at sub-pixel level 1 (ensemble averaging)")
+    summary = summary or PiecesSummary(pieces(), field)
+    field = field or summary.field
+    if scalar_range is None:
+        scalar_range = summary.scalar_range
+        if not scalar_range[1] > scalar_range[0]:
+            raise OptionError(f"{summary.source}: field {field!r} is constant "
+                              f"({scalar_range[0]:g}); give a range MIN:MAX to map it")
+    repetitions = int(repetitions)
+    group = stream_group(repetitions, size) if group is None else int(group)
+    if not 1 <= group:
+        raise OptionError(f"a streamed group needs at least one member, got {group}")
+    renderer = Renderer(transfer, camera=camera, size=size, background=background,
+                        shading=shading, projection=projection, threads=threads)
+    stats: dict = {}
+    particles = 0
+    t_sample = t_draw = t_close = 0.0
+    peak = 0
+    passes = 0
+
+    def sink(part):
+        nonlocal particles, t_draw, peak
+        t0 = time.perf_counter()
+        renderer.stream_add(part)
+        t_draw += time.perf_counter() - t0
+        particles += len(part)
+        peak = max(peak, part.nbytes)
+
+    t_start = time.perf_counter()
+    for a in range(0, repetitions, group):
+        b = min(repetitions, a + group)
+        renderer.begin_stream(range(a, b), scalar_range=scalar_range, bounds=summary.bounds())
+        buffers = renderer.stream_bytes
+        t0 = time.perf_counter()
+        got = sample_pieces(pieces, field, transfer, summary=summary, scalar_range=scalar_range,
+                            repetitions=repetitions, members=range(a, b), sampler=sampler,
+                            seed=seed, particle_size=particle_size, unit_distance=unit_distance,
+                            size=size, projection=projection, threads=threads, sink=sink,
+                            progress=progress, warn_invalid=a == 0)
+        t_sample += time.perf_counter() - t0
+        for key, v in got.items():
+            stats[key] = stats.get(key, 0) + v
+        t0 = time.perf_counter()
+        renderer.end_stream()
+        t_close += time.perf_counter() - t0
+        passes += 1
+        if progress is not None:
+            progress(f"members {a}..{b - 1} of {repetitions}: {particles:,} particles so far, "
+                     f"{buffers / 1e6:,.0f} MB of Z-buffers ({time.perf_counter() - t_start:.1f} s)")
+    image = renderer.image()
+    sigma, dt, _ = defaults.parameters(summary.bounds(), particle_size, unit_distance, size,
+                                       projection, 1)
+    return image, {"stats": stats, "particles": particles, "passes": passes, "group": group,
+                   "buffer_bytes": 12 * int(size[0]) * int(size[1]) * group,
+                   "largest_part_bytes": peak, "particle_size": sigma, "unit_distance": dt,
+                   "scalar_range": tuple(scalar_range), "field": field,
+                   # the drawing of each part happens inside the sampling pass: apart here
+                   "sampling_seconds": t_sample - t_draw, "render_seconds": t_draw + t_close,
+                   "seconds": time.perf_counter() - t_start}
+

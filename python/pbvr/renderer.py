@@ -231,6 +231,46 @@ class Renderer:
                        start=members.start - held.start, end=members.stop - held.start)
         return self
 
+    # --- streaming: members drawn part by part (docs/CONVENTIONS.md item 19) -----------
+
+    def begin_stream(self, members: range, *, scalar_range, bounds=None) -> None:
+        """Open ensemble members ``members`` for streaming: their particles then come in any
+        number of parts (:meth:`stream_add`, e.g. the cells of a mesh piece by piece) and
+        :meth:`end_stream` adds them to the film, with the bits :meth:`add` gives with all
+        their particles at once. Each open member holds a Z-buffer of 12 bytes per pixel
+        (:attr:`stream_bytes`). ``scalar_range`` is the particles' (colours), ``bounds``
+        those of the mesh for the default view. Sub-pixel level 1 only."""
+        if not isinstance(members, range) or members.step != 1 or not len(members):
+            raise OptionError(f"members must be a non-empty range with step 1, got {members!r}")
+        self._prepare(scalar_range, 1, bounds)
+        self._core.begin_stream(members.start, members.stop)
+
+    def stream_add(self, particles: ParticleSet) -> None:
+        """Draw a part of the open members' particles (``particles.members`` within them)."""
+        if self._core is None:
+            raise OptionError("no streamed group is open (begin_stream)")
+        if tuple(map(float, particles.scalar_range)) != self._scalar_range or \
+                int(particles.options.get("subpixel", 1)) != 1:
+            raise OptionError(f"these particles were sampled with scalar range "
+                              f"{particles.scalar_range}, the open members with "
+                              f"{self._scalar_range} (sub-pixel level 1)")
+        self._core.stream_add(positions=particles.positions, scalars=particles.scalars,
+                              normals=particles.normal_codes,
+                              member_offsets=particles.member_offsets,
+                              sigma=float(particles.sigma),
+                              first_member=int(particles.first_member))
+
+    def end_stream(self) -> None:
+        """Close the open members: their images go into the film."""
+        if self._core is None:
+            raise OptionError("no streamed group is open (begin_stream)")
+        self._core.end_stream()
+
+    @property
+    def stream_bytes(self) -> int:
+        """Bytes held by the open members' Z-buffers."""
+        return 0 if self._core is None else int(self._core.stream_bytes)
+
     def merge(self, other: "Renderer") -> "Renderer":
         """Add the film of ``other`` (same view, size and colour map; other members): exact,
         in any order."""

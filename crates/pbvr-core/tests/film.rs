@@ -314,3 +314,74 @@ fn batched_and_cell_by_cell_sampling_give_the_same_particles() {
         }
     }
 }
+
+/// Members `members` of `set`, their particles cut into `parts` parts: part `j` holds, for
+/// every member, the particles `i` of that member with `hash(i) % parts == j` (so parts mix
+/// particles from all over the member, as cell chunks of a mesh do).
+fn cut(set: &ParticleSet, members: std::ops::Range<usize>, parts: usize) -> Vec<ParticleSet> {
+    (0..parts)
+        .map(|j| {
+            let mut out = ParticleSet {
+                positions: vec![],
+                scalars: vec![],
+                normals: vec![],
+                member_offsets: vec![0],
+                sigma: set.sigma,
+                first_member: set.first_member + members.start,
+            };
+            for m in members.clone() {
+                for i in set.member_offsets[m]..set.member_offsets[m + 1] {
+                    let h = (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 40;
+                    if h as usize % parts == j {
+                        out.positions.push(set.positions[i]);
+                        out.scalars.push(set.scalars[i]);
+                        out.normals.push(set.normals[i]);
+                    }
+                }
+                out.member_offsets.push(out.positions.len());
+            }
+            out
+        })
+        .collect()
+}
+
+/// Streaming rendering: members drawn part by part into their open Z-buffers give the film of
+/// drawing them whole, bit for bit (sums, squared sums, image), for any cut and part order;
+/// open members the film holds, sub-pixel levels above 1 and parts outside the group are
+/// refused.
+#[test]
+fn streamed_groups_give_the_bits_of_whole_members() {
+    let tet = split_to_tetrahedra(&hexahedra());
+    let set = run(&tet, SamplingOptions::new(Sampler::Poisson, 24, 9));
+    let mut whole = renderer(true);
+    whole.add(&set.view(), 0..24).unwrap();
+    for (groups, parts) in [(vec![0..24], 1), (vec![0..10, 10..24], 5), (vec![0..1, 1..7, 7..24], 17)] {
+        let mut streamed = renderer(true);
+        for g in &groups {
+            streamed.begin_stream(g.start as u64..g.end as u64).unwrap();
+            assert_eq!(streamed.stream_bytes(), g.len() * (WIDTH * HEIGHT) as usize * 12);
+            let mut pieces = cut(&set, g.clone(), parts);
+            pieces.reverse();
+            for p in &pieces {
+                streamed.stream_add(&p.view()).unwrap();
+            }
+            streamed.end_stream().unwrap();
+        }
+        assert_eq!(streamed.members(), 24);
+        let (a, b) = (whole.film().raw(), streamed.film().raw());
+        assert!(a.0 == b.0, "{groups:?} in {parts} parts: sums differ");
+        assert!(a.1 == b.1, "{groups:?} in {parts} parts: squared sums differ");
+        assert_eq!(image_bits(&whole.image(BACKGROUND)), image_bits(&streamed.image(BACKGROUND)));
+        assert_eq!(whole.noise_estimate(BACKGROUND).map(f64::to_bits), streamed.noise_estimate(BACKGROUND).map(f64::to_bits));
+    }
+    // Refusals.
+    let mut r = renderer(false);
+    r.add(&set.view(), 0..4).unwrap();
+    assert!(r.begin_stream(2..6).is_err(), "members the film holds");
+    r.begin_stream(4..8).unwrap();
+    let outside = cut(&set, 6..10, 1);
+    assert!(r.stream_add(&outside[0].view()).is_err(), "members outside the group");
+    assert!(r.end_stream().is_ok() && r.end_stream().is_err(), "no group open");
+    let mut fine = Renderer::new(2, &camera(), (WIDTH, HEIGHT, 2), &colours(), Shading::default(), false).unwrap();
+    assert!(fine.begin_stream(0..2).is_err(), "sub-pixel level 2");
+}

@@ -470,6 +470,53 @@ impl PyRenderer {
         py.detach(|| inner.add(&view, start..end)).map_err(core_error)
     }
 
+    /// Open members `start..end` (global ids) for streaming (see the core's
+    /// `Renderer::begin_stream`).
+    fn begin_stream(&mut self, start: u64, end: u64) -> PyResult<()> {
+        self.inner.begin_stream(start..end).map_err(core_error)
+    }
+
+    /// Draw a part of the open members' particles (members `first_member..` of the arrays).
+    #[pyo3(signature = (*, positions, scalars, normals, member_offsets, sigma, first_member))]
+    #[allow(clippy::too_many_arguments)]
+    fn stream_add(
+        &mut self,
+        py: Python<'_>,
+        positions: PyReadonlyArray2<'_, f32>,
+        scalars: PyReadonlyArray1<'_, f32>,
+        normals: PyReadonlyArray1<'_, u32>,
+        member_offsets: PyReadonlyArray1<'_, i64>,
+        sigma: f64,
+        first_member: usize,
+    ) -> PyResult<()> {
+        let offsets: Vec<usize> = slice(&member_offsets, "member_offsets")?
+            .iter()
+            .map(|&o| usize::try_from(o).map_err(|_| option_error("member offsets must be non-negative".into())))
+            .collect::<PyResult<_>>()?;
+        let view = ParticleView {
+            positions: rows3(&positions, "positions")?,
+            scalars: slice(&scalars, "scalars")?,
+            normals: slice(&normals, "normals")?,
+            member_offsets: &offsets,
+            sigma,
+            first_member,
+        };
+        let inner = &mut self.inner;
+        py.detach(|| inner.stream_add(&view)).map_err(core_error)
+    }
+
+    /// Close the open group: its members go into the film.
+    fn end_stream(&mut self, py: Python<'_>) -> PyResult<()> {
+        let inner = &mut self.inner;
+        py.detach(|| inner.end_stream()).map_err(core_error)
+    }
+
+    /// Bytes held by the open group's Z-buffers.
+    #[getter]
+    fn stream_bytes(&self) -> usize {
+        self.inner.stream_bytes()
+    }
+
     /// Add the film of `other` (same view and size, other members).
     fn merge(&mut self, py: Python<'_>, other: PyRef<'_, PyRenderer>) -> PyResult<()> {
         let film = other.inner.film();

@@ -15,7 +15,7 @@ import warnings
 from dataclasses import replace
 from pathlib import Path
 
-from .. import api, particle_file
+from .. import api, defaults, particle_file
 from ..defaults import DEFAULT_SAMPLER
 from ..errors import OptionError, PbvrWarning
 from ..output import save_image
@@ -73,6 +73,14 @@ def add_parser(sub) -> None:
                    help="under mpiexec: members (default: particles move to the rank of their "
                         "member, films are reduced) or gather (every particle to rank 0, the "
                         "baseline)")
+    p.add_argument("--stream", action="store_true",
+                   help="never hold the particle set: sample the mesh piece by piece (or range "
+                        "by range of cells) and draw each piece's particles at once into the "
+                        "Z-buffers of a group of members, 12 bytes per pixel and member; the "
+                        "same image. For particle counts beyond memory")
+    p.add_argument("--stream-members", type=int, metavar="G",
+                   help="members per pass over the mesh with --stream (default: as many as "
+                        f"{defaults.STREAM_BUFFER_BYTES >> 20} MiB of Z-buffers hold)")
     p.add_argument("--stats", metavar="FILE.json",
                    help="write cells, particles, particle_bytes, sampling_seconds, "
                         "render_seconds and peak_rss_bytes as JSON")
@@ -115,6 +123,10 @@ def run(args) -> int:
     if scene.target_noise is not None and args.repetitions is None:
         # The cap of a noise target: the largest default rather than the usual 64.
         scene = scene.replace(repetitions=TARGET_NOISE_CAP)
+    if args.stream:
+        return _render_streamed(args, scene, out)
+    if args.stream_members is not None:
+        raise OptionError("--stream-members applies with --stream")
     mesh, pieces = scene.load()
     view = scene.view_kwargs(mesh)
     noise = None
@@ -159,6 +171,50 @@ def run(args) -> int:
             stats.update(target_noise=scene.target_noise, noise_estimate=noise,
                          repetitions_cap=scene.members)
         _write_stats(args.stats, stats)
+    return 0
+
+
+def _render_streamed(args, scene, out) -> int:
+    """``--stream``: the image without holding the particle set (pipeline.render_streamed)."""
+    from ..pipeline import PiecesSummary, render_streamed
+
+    if args.export_ply or scene.target_noise is not None or scene.subpixel != 1:
+        raise OptionError("--stream draws members part by part: it does not go with "
+                          "--export-ply, --target-noise or --subpixel")
+    if args.stream_members is not None and args.stream_members < 1:
+        raise OptionError(f"--stream-members must be at least 1, got {args.stream_members}")
+    mesh, pieces = scene.load()
+    if pieces is None:  # a mesh read whole: one piece
+        pieces = lambda: iter([mesh])  # noqa: E731
+        mesh = PiecesSummary([mesh], scene.field, source=mesh.source)
+    counts = ", ".join(f"{name} {n:,}" for name, n in mesh.cell_type_counts().items())
+    options.say(args, f"{mesh.source}: {mesh.n_cells:,} cells ({counts}), {mesh.n_points:,} "
+                      f"points; streamed rendering of {scene.members} member(s)")
+    view = scene.view_kwargs(mesh)
+    kw = scene.sampling_kwargs()
+    for k in ("subpixel", "size", "threads"):
+        kw.pop(k)
+    image, info = render_streamed(pieces, scene.field, scene.transfer, summary=mesh,
+                                  group=args.stream_members,
+                                  progress=lambda text: options.say(args, text), **kw, **view)
+    options.say(args, f"{info['particles']:,} particles in {info['passes']} pass(es) of "
+                      f"{info['group']} member(s): sampling {info['sampling_seconds']:.2f} s, "
+                      f"drawing {info['render_seconds']:.2f} s")
+    save_image(out, image, force=args.force)
+    options.say(args, f"wrote {out}")
+    if args.stats:
+        _write_stats(args.stats, {
+            "input": mesh.source, "cells": mesh.n_cells, "points": mesh.n_points,
+            "particles": info["particles"], "repetitions": scene.members, "stream": True,
+            "passes": info["passes"], "group": info["group"],
+            "buffer_bytes": info["buffer_bytes"], "largest_part_bytes": info["largest_part_bytes"],
+            "sampler": scene.sampler, "particle_size": info["particle_size"],
+            "unit_distance": info["unit_distance"], "scalar_range": list(info["scalar_range"]),
+            "width": scene.size[0], "height": scene.size[1],
+            "sampling_seconds": info["sampling_seconds"], "render_seconds": info["render_seconds"],
+            "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
+            "skipped_cells": {k: info["stats"].get(k, 0) for k in
+                              ("degenerate_cells", "inverted_cells")}})
     return 0
 
 
@@ -289,9 +345,9 @@ def _run_distributed(args, comm) -> int:
         for dest, value in _SAMPLING_DEFAULTS.items():
             if getattr(args, dest) is None:
                 setattr(args, dest, value)
-        if args.export_ply or args.target_noise is not None or args.subpixel > 1:
-            raise OptionError("under MPI, --export-ply, --target-noise and --subpixel are not "
-                              "supported yet: run them in one process")
+        if args.export_ply or args.target_noise is not None or args.subpixel > 1 or args.stream:
+            raise OptionError("under MPI, --export-ply, --target-noise, --subpixel and --stream "
+                              "are not supported yet: run them in one process")
         out = Path(args.output)
         if out.suffix.lower() not in (".png", ".npy"):
             raise OptionError(f"{out}: output must end in .png or .npy")

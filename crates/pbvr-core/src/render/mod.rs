@@ -22,6 +22,7 @@ mod film;
 mod projection;
 mod renderer;
 mod shading;
+mod stream;
 mod tiles;
 
 pub use film::Film;

@@ -12,6 +12,7 @@ use std::sync::Arc;
 use super::film::{Film, ViewKey};
 use super::projection::Projector;
 use super::shading::Shader;
+use super::stream::Group;
 use super::tiles::{self, Target, Workspace};
 use super::{ColourMap, Image, Raster, Shading, MAX_FOOTPRINT};
 use crate::camera::Camera;
@@ -29,6 +30,9 @@ pub struct Renderer {
     pub raster: Raster,
     film: Film,
     workspace: Workspace,
+    /// The open members of a streamed frame (stream.rs), between [`Renderer::begin_stream`]
+    /// and [`Renderer::end_stream`].
+    stream: Option<Group>,
 }
 
 impl Renderer {
@@ -50,6 +54,7 @@ impl Renderer {
             raster: Raster::Auto,
             film: Film::new(size.0, size.1, size.2, track_noise)?,
             workspace: Workspace::new(workers),
+            stream: None,
         })
     }
 
@@ -83,6 +88,7 @@ impl Renderer {
     /// A new image size and sub-pixel level (a new film, if they differ).
     pub fn set_size(&mut self, width: u32, height: u32, subpixel: u32) -> Result<()> {
         if (width, height, subpixel) != (self.film.width(), self.film.height(), self.film.subpixel()) {
+            self.stream = None;
             self.film = Film::new(width, height, subpixel, self.film.tracks_noise())?;
         }
         Ok(())
@@ -92,6 +98,7 @@ impl Renderer {
     /// if it changes.
     pub fn set_noise_tracking(&mut self, on: bool) -> Result<()> {
         if on != self.film.tracks_noise() {
+            self.stream = None;
             self.film = Film::new(self.film.width(), self.film.height(), self.film.subpixel(), on)?;
         }
         Ok(())
@@ -118,6 +125,7 @@ impl Renderer {
 
     /// Forget the members drawn (buffers and pool stay).
     pub fn clear(&mut self) {
+        self.stream = None;
         let film = &mut self.film;
         self.pool.install(|| film.clear());
     }
@@ -176,6 +184,91 @@ impl Renderer {
                 tiles::draw(particles, members, &grid, &proj, &shader, target, workspace);
             }
         });
+        Ok(())
+    }
+
+    /// Open members `members` (global ids) for streaming: their particles then come in any
+    /// number of parts ([`Renderer::stream_add`]) and [`Renderer::end_stream`] adds them to
+    /// the film, with the bits [`Renderer::add`] gives with all their particles at once
+    /// (stream.rs). Refuses members the film holds and sub-pixel levels above 1; a group
+    /// already open is dropped. The camera, size, colours and shading must not change
+    /// until the group ends (a change drops it).
+    pub fn begin_stream(&mut self, members: std::ops::Range<u64>) -> Result<()> {
+        self.stream = None;
+        if self.film.subpixel() != 1 {
+            return Err(Error::Invalid("streaming rendering draws at sub-pixel level 1".into()));
+        }
+        if members.is_empty() {
+            return Err(Error::Invalid("a streamed group needs at least one member".into()));
+        }
+        if let Some(r) = self.film.member_ranges().iter().find(|r| members.start < r.end && r.start < members.end) {
+            return Err(Error::Invalid(format!("members {}..{} overlap the members {}..{} the film already holds", members.start, members.end, r.start, r.end)));
+        }
+        let (w, h) = (self.film.width() as usize, self.film.height() as usize);
+        self.stream = Some(Group::new(members, w, h));
+        Ok(())
+    }
+
+    /// Bytes held by the open group's Z-buffers (0 when none is open).
+    pub fn stream_bytes(&self) -> usize {
+        self.stream.as_ref().map_or(0, |g| g.nbytes())
+    }
+
+    /// Draw a part of the open members' particles: `particles` holds members
+    /// `first_member..first_member + repetitions`, all open.
+    pub fn stream_add(&mut self, particles: &ParticleView) -> Result<()> {
+        check_particles(particles)?;
+        let Some(group) = self.stream.as_ref() else {
+            return Err(Error::Invalid("no streamed group is open (begin_stream)".into()));
+        };
+        let ids = particles.first_member as u64..(particles.first_member + particles.repetitions()) as u64;
+        if ids.start < group.members.start || ids.end > group.members.end {
+            return Err(Error::Invalid(format!("members {}..{} are not all in the open group {}..{}", ids.start, ids.end, group.members.start, group.members.end)));
+        }
+        if !(particles.sigma > 0.0 && particles.sigma.is_finite()) {
+            return Err(Error::Invalid(format!("particle size must be positive, got {}", particles.sigma)));
+        }
+        if group.sigma.is_some_and(|s| s != particles.sigma) {
+            return Err(Error::Invalid("these particles have another size than the parts drawn so far".into()));
+        }
+        let (w, h) = (self.film.width() as usize, self.film.height() as usize);
+        if self.camera.parallel_projection {
+            let px = particles.sigma * self.camera.pixels_per_unit(0.0, h as u32);
+            if px > MAX_FOOTPRINT as f64 {
+                return Err(Error::Invalid(format!(
+                    "particles would cover {px:.0} pixels each (at most {MAX_FOOTPRINT}); lower the zoom or the particle size"
+                )));
+            }
+        }
+        if let Some(held) = &self.film.view {
+            if *held != self.view_key(particles.sigma) {
+                return Err(Error::Invalid("these particles have another size than the members drawn so far".into()));
+            }
+        }
+        let proj = Projector::new(&self.camera, w as u32, h as u32, particles.sigma);
+        let colours = ColourMap { table: &self.table, smin: self.smin, smax: self.smax };
+        let shader = Shader::new(&self.shading, proj.forward, &colours);
+        let group = self.stream.as_mut().expect("checked above");
+        group.sigma = Some(particles.sigma);
+        self.pool.install(|| group.draw(particles, &proj, &shader));
+        Ok(())
+    }
+
+    /// Close the open group: its members' winners go into the film, which then holds them.
+    /// A group that got no part adds members with no particles (they show the background).
+    pub fn end_stream(&mut self) -> Result<()> {
+        let Some(group) = self.stream.take() else {
+            return Err(Error::Invalid("no streamed group is open (begin_stream)".into()));
+        };
+        self.film.hold(group.members.clone())?;
+        if self.film.view.is_none() {
+            if let Some(sigma) = group.sigma {
+                self.film.view = Some(self.view_key(sigma));
+            }
+        }
+        let Renderer { pool, film, .. } = self;
+        let grid = film.grid;
+        pool.install(|| group.resolve(&grid, &mut film.sums, film.squares.as_deref_mut(), &mut film.drawn));
         Ok(())
     }
 
