@@ -2,10 +2,14 @@
 and a model of N = 2..1024 ranks fitted to the measured costs.
 
 The LOx post as 616,050 tetrahedra (`energy`, default transfer function, 512 x 512, L_R = 144)
-split by cell ranges; per rank: read, sampling, exchange, a first frame and a new view (a second
-camera: a film reduction, no particle transfer), bytes moved, peak RSS.
+split by cell ranges, or with ``--input`` a mesh in pieces (each rank reads its block of
+pieces) or a single .vtu (each rank reads its cell ranges); per rank: read, sampling,
+exchange, a first frame and a new view (a second camera: a film reduction, no particle
+transfer), bytes moved, peak RSS.
 
     .venv/bin/python bench/distributed.py        # runs mpiexec itself; writes bench/results/distributed.{json,md}
+    .venv/bin/python bench/make_large.py post /work/large
+    .venv/bin/python bench/distributed.py --input /work/large/post.pvtu --name distributed-post39m
 """
 
 from __future__ import annotations
@@ -43,16 +47,22 @@ def child(args) -> int:
 
     comm = MPI.COMM_WORLD
     rank, size = comm.Get_rank(), comm.Get_size()
+    from pbvr.scene import Scene
+
     t0 = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        mesh = pbvr.read(POST_GRID, tetrahedra=True)
-    part = distributed.mesh_part(mesh, distributed.cell_range(mesh.n_cells, rank, size))
-    del mesh
+        if args.input == POST_GRID:
+            mesh = pbvr.read(POST_GRID, tetrahedra=True)
+            parts = [distributed.mesh_part(mesh, distributed.cell_range(mesh.n_cells, rank, size))]
+            del mesh
+        else:
+            parts, _ = distributed.scene_parts(Scene(input=args.input), comm)
     t_read = time.perf_counter() - t0
+    cells = comm.allreduce(sum(p.n_cells for p in parts))
     tf = pbvr.TransferFunction()
     comm.Barrier()
-    s = distributed.Session([part], "energy", tf, comm=comm, distribution=args.distribution,
+    s = distributed.Session(parts, "energy", tf, comm=comm, distribution=args.distribution,
                             size=SIZE, projection="orthographic", threads=args.threads,
                             repetitions=REPETITIONS)
     cam = pbvr.Camera.default(s.bounds, "orthographic")
@@ -71,6 +81,7 @@ def child(args) -> int:
            "particles_sampled": s.sampled_particles, "particles_drawn": len(s.mine),
            "sent_bytes": sent_before, "new_view_particle_bytes": s.sent_bytes - sent_before,
            "new_view_film_bytes": s.film_bytes - film_first,
+           "cells": cells, "cells_held": sum(p.n_cells for p in parts),
            "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}
     rows = comm.gather(row, root=0)
     if rank == 0:
@@ -84,13 +95,17 @@ def main(argv=None) -> int:
     ap.add_argument("--distribution", default="members")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--out")
+    ap.add_argument("--input", default=POST_GRID,
+                    help="the mesh (default: the LOx post as tetrahedra, split by cell ranges); "
+                         "a .pvtu / directory of pieces or a single .vtu")
+    ap.add_argument("--name", default=NAME, help=f"results name (default {NAME})")
     args = ap.parse_args(argv)
     if args.child:
         return child(args)
     common.import_pbvr(NAME)
     mpiexec = shutil.which("mpiexec", path=str(Path(sys.executable).parent)) or shutil.which("mpiexec")
-    if mpiexec is None or not Path(POST_GRID).is_file():
-        print("distributed: needs mpiexec and the LOx post", file=sys.stderr)
+    if mpiexec is None or not Path(args.input).exists():
+        print(f"distributed: needs mpiexec and {args.input}", file=sys.stderr)
         return 1
     runs = []
     cases = [(1, "members", 1), (1, "members", 2), (2, "members", 1), (2, "gather", 1)]
@@ -98,7 +113,8 @@ def main(argv=None) -> int:
         with tempfile.TemporaryDirectory() as tmp:
             out = Path(tmp) / "rows.json"
             cmd = [mpiexec, "-n", str(ranks), sys.executable, __file__, "--child",
-                   "--distribution", dist, "--threads", str(threads), "--out", str(out)]
+                   "--distribution", dist, "--threads", str(threads), "--out", str(out),
+                   "--input", args.input]
             subprocess.run(cmd, check=True, timeout=900)
             rows = json.loads(out.read_text())
         runs.append({"ranks": ranks, "distribution": dist, "threads_per_rank": threads, "rows": rows})
@@ -107,7 +123,8 @@ def main(argv=None) -> int:
               f"first frame {max(r['first_frame_s'] for r in rows):.3f} s, new view "
               f"{max(r['new_view_s'] for r in rows):.3f} s", file=sys.stderr)
     data = {"benchmark": NAME, "date": common.utc_now(), "machine": common.machine(),
-            "command": common.command(), "size": SIZE, "repetitions": REPETITIONS, "runs": runs}
+            "command": common.command(), "size": SIZE, "repetitions": REPETITIONS,
+            "input": args.input, "cells": runs[0]["rows"][0]["cells"], "runs": runs}
     data["model"] = model(runs)
     by = {(r["ranks"], r["distribution"], r["threads_per_rank"]): r for r in runs}
     one = max(x["sample_s"] for x in by[(1, "members", 1)]["rows"])
@@ -118,7 +135,7 @@ def main(argv=None) -> int:
          "new_view_particle_bytes": ("<=", 0, "particle bytes moved by a new view (members)")},
         {"sampling_speedup_2_ranks": one / two, "new_view_particle_bytes": new_view_particles})
     md = markdown(data)
-    common.write_results(NAME, data, md)
+    common.write_results(args.name, data, md)
     print(md)
     return 0
 
@@ -153,6 +170,15 @@ def model(runs) -> dict:
             "rows": rows}
 
 
+def _input_words(d) -> str:
+    cells = d.get("cells", 616050)
+    if d.get("input", POST_GRID) == POST_GRID:
+        return f"the LOx post ({cells:,} tets) split by cell ranges"
+    how = "a single file read by cell ranges" if str(d["input"]).endswith(".vtu") else \
+        "in pieces, a block of pieces per rank"
+    return f"`{d['input']}` ({cells:,} cells, {how})"
+
+
 def markdown(d) -> str:
     f = common.fmt
     rows = []
@@ -171,7 +197,7 @@ def markdown(d) -> str:
     a = d["model"]["assumptions"]
     return "\n".join([
         f"# Distributed runs ({d['date']})", "", common.machine_markdown(d["machine"]), "",
-        f"Command: `{d['command']['line']}`; the LOx post (616,050 tets) split by cell ranges, "
+        f"Command: `{d['command']['line']}`; {_input_words(d)}, "
         f"`energy`, {d['size'][0]} x {d['size'][1]}, L_R = {d['repetitions']}; seconds, MB, MiB.", "",
         common.markdown_table(["ranks x threads", "distribution", "rank", "read", "sampling",
                                "exchange", "first frame", "new view", "particles drawn",

@@ -132,6 +132,7 @@ def sample_pieces(pieces, field: str | None = None, transfer: TransferFunction |
     parts = []
     stats: dict = {}
     count = summary.pieces
+    timings: list = []
     t_read = time.perf_counter()
     for k, piece in enumerate(pieces()):
         t_sample = time.perf_counter()
@@ -146,9 +147,10 @@ def sample_pieces(pieces, field: str | None = None, transfer: TransferFunction |
                       warn_skipped=False)
         for key, v in part.stats.items():
             stats[key] = stats.get(key, 0) + v
+        now = time.perf_counter()
+        read_s, sample_s = t_sample - t_read, now - t_sample
+        timings.append((read_s, sample_s))
         if progress is not None:
-            now = time.perf_counter()
-            read_s, sample_s = t_sample - t_read, now - t_sample
             progress(f"piece {k + 1}/{count}: {piece.n_cells / 1e6:,.2f} M cells read in "
                      f"{read_s:.2f} s ({piece.n_cells / max(read_s, 1e-9) / 1e6:,.1f} M cells/s), "
                      f"{len(part) / 1e6:,.2f} M particles sampled in {sample_s:.2f} s "
@@ -163,6 +165,8 @@ def sample_pieces(pieces, field: str | None = None, transfer: TransferFunction |
     if warn_invalid:
         warn_invalid_cells(summary.source, stats)
     if sink is not None:
+        stats["read_seconds"] = sum(r for r, _ in timings)
+        stats["sample_seconds"] = sum(s for _, s in timings)
         return stats
     held = parts[0].repetitions
     # Member m of the whole: member m of every piece, in piece order.
@@ -175,6 +179,9 @@ def sample_pieces(pieces, field: str | None = None, transfer: TransferFunction |
     offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
     options = dict(parts[0].options)
     options["pieces"] = summary.pieces
+    # Seconds spent reading and sampling, summed over the pieces.
+    options["read_seconds"] = sum(r for r, _ in timings)
+    options["sample_seconds"] = sum(s for _, s in timings)
     return ParticleSet(arrays["positions"], arrays["scalars"], arrays["normal_codes"], offsets,
                        parts[0].sigma, tuple(scalar_range), stats, options,
                        first_member=parts[0].first_member)

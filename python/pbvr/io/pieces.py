@@ -337,32 +337,43 @@ def chunked_vtu(path, cells_per_chunk: int):
     if not vtu.ranged() or vtu.n_cells <= cells_per_chunk:
         return None
     ranges = vtu.chunks(cells_per_chunk)
+    with_ids = [n for n in GLOBAL_ID_ARRAYS
+                if any(e.get("Name") == n for e in vtu.pieces[0].iter("DataArray"))]
+    keep = vtu.kept()
+    skipped = {}
+    if not keep.all():
+        from .cells import vtk_type_name
+        types = vtu._cells(0, connectivity=False)[2]
+        codes, counts = np.unique(np.asarray(types)[~keep], return_counts=True)
+        skipped = {vtk_type_name(int(c)): int(k) for c, k in zip(codes, counts)}
+    # Nothing of the mapping is kept (its resident pages would stay with it): every pass
+    # maps the file anew.
+    del vtu
 
     def chunks():
-        with_ids = [n for n in GLOBAL_ID_ARRAYS
-                    if any(e.get("Name") == n for e in vtu.pieces[0].iter("DataArray"))]
-        keep = vtu.kept()
-        if not keep.all():
-            types = vtu._cells(0, connectivity=False)[2]
-            codes, counts = np.unique(np.asarray(types)[~keep], return_counts=True)
-            from .cells import vtk_type_name
+        if skipped:
             probe = Mesh(np.zeros((0, 3)), np.zeros(0, np.uint8), np.zeros(1, np.int64),
                          np.zeros(0, np.int64), source=str(path))
-            probe.skipped = {vtk_type_name(int(c)): int(k) for c, k in zip(codes, counts)}
+            probe.skipped = dict(skipped)
             warn_skipped(probe, stacklevel=4)
         for k, (a, b) in enumerate(ranges):
+            # A fresh mapping per range: the pages read for one range are released with it,
+            # so the resident set stays about one range, not the whole file.
+            part = open_vtu(path)
+            part._keep = keep
             try:
-                mesh = vtu.read_cells([(a, b)])
+                mesh = part.read_cells([(a, b)])
             except FormatError:
                 raise
             except (ValueError, IndexError, TypeError, OverflowError) as e:
                 raise FormatError(f"{path}: malformed VTK XML file ({e})") from None
+            del part
             if with_ids:
                 mesh = adopt_global_ids(mesh)
             mesh.piece_index = k
             yield mesh
 
-    chunks.summary = vtu.summary
+    chunks.summary = lambda: open_vtu(path).summary()
     chunks.count = len(ranges)
     return chunks
 
