@@ -55,7 +55,10 @@ CASES = {
 
 def child(args) -> int:
     import pbvr
+    from pbvr.memory import keep_freed_memory
     from pbvr.scene import Scene
+
+    keep_freed_memory()  # as the command line does
 
     case = CASES[args.case]
     path = Path(args.data) / case["input"]

@@ -46,6 +46,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    from ..memory import keep_freed_memory
+
+    keep_freed_memory()  # the process's own choice (pbvr.memory)
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command is None:
