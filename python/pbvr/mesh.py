@@ -48,6 +48,11 @@ _NODES = {
 }
 
 
+#: Node count by VTK code (uint8 index), 0 for codes pbvr does not have.
+_EXPECTED_NODES = np.zeros(256, dtype=np.int64)
+for _t, _k in _NODES.items():
+    _EXPECTED_NODES[int(_t)] = _k
+
 
 @dataclass
 class Mesh:
@@ -78,22 +83,20 @@ class Mesh:
                         or np.any(np.diff(self.offsets) < 0)):
             raise MeshError(f"{self.source}: offsets are not a non-decreasing run from 0 to "
                             f"len(connectivity) = {self.connectivity.shape[0]}")
-        known = np.array(sorted(int(t) for t in CellType), dtype=np.uint8)
-        unknown = ~np.isin(self.cell_types, known)
+        # One lookup per cell: its node count by type code (0: a type pbvr does not have).
+        expected = _EXPECTED_NODES[self.cell_types]
+        unknown = expected == 0
         if unknown.any():
             codes = sorted(set(int(c) for c in self.cell_types[unknown]))
             raise MeshError(f"{self.source}: {int(unknown.sum())} cells of unsupported VTK types "
                             f"{codes}")
         if n_cells:
-            expected = np.zeros(256, dtype=np.int64)
-            for t, k in _NODES.items():
-                expected[int(t)] = k
-            wrong = np.diff(self.offsets) != expected[self.cell_types]
+            wrong = np.diff(self.offsets) != expected
             if wrong.any():
                 i = int(np.argmax(wrong))
                 raise MeshError(f"{self.source}: cell {i} ({CellType(self.cell_types[i]).name}) has "
                                 f"{int(self.offsets[i + 1] - self.offsets[i])} nodes, expected "
-                                f"{expected[self.cell_types[i]]} ({int(wrong.sum())} such cells)")
+                                f"{expected[i]} ({int(wrong.sum())} such cells)")
         if self.connectivity.size:
             lo, hi = int(self.connectivity.min()), int(self.connectivity.max())
             if lo < 0 or hi >= self.points.shape[0]:

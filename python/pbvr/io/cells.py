@@ -70,6 +70,12 @@ VTK_KEPT = {int(t): t for t in CellType}
 VTK_VOXEL = 11
 VOXEL_TO_HEXAHEDRON = np.array([0, 1, 3, 2, 4, 5, 7, 6])
 
+#: VTK code -> the code pbvr reads the cell as (voxels as hexahedra), 0 for the types it skips.
+_READ_AS = np.zeros(256, dtype=np.uint8)
+for _code in VTK_KEPT:
+    _READ_AS[_code] = _code
+_READ_AS[VTK_VOXEL] = int(CellType.HEXAHEDRON)
+
 #: Names (meshio's where it has one) of the VTK codes pbvr skips.
 VTK_NAMES = {
     0: "empty", 1: "vertex", 2: "poly_vertex", 3: "line", 4: "poly_line", 5: "triangle",
@@ -151,25 +157,31 @@ def mesh_from_vtk(points, types, offsets, connectivity, point_data=None, cell_da
         raise FormatError(f"{source}: cell offsets are not a non-decreasing run from 0 within the "
                           f"{len(connectivity)} connectivity entries")
     sizes = np.diff(offsets)
-    new_types = np.where(types == VTK_VOXEL, int(CellType.HEXAHEDRON), types)
-    keep = np.isin(new_types, list(VTK_KEPT))
+    # One lookup per cell: the type pbvr reads it as (voxels as hexahedra), 0 if none.
+    if n and 0 <= int(types.min()) and int(types.max()) < 256:
+        new_types = _READ_AS[types].astype(np.int64)
+    else:
+        new_types = np.where(np.isin(types, list(VTK_KEPT) + [VTK_VOXEL]), types, 0)
+        new_types[types == VTK_VOXEL] = int(CellType.HEXAHEDRON)
+    keep = new_types != 0
     skipped: dict = {}
     if not keep.all():
         codes, counts = np.unique(types[~keep], return_counts=True)
         for code, k in zip(codes, counts):
             count(skipped, vtk_type_name(code), k)
-    kept_types = new_types[keep]
+    all_kept = bool(keep.all())
+    kept_types = new_types if all_kept else new_types[keep]
     expected = np.zeros(256, dtype=np.int64)
     for t in CellType:
         expected[int(t)] = t.n_nodes
-    kept_sizes = sizes[keep]
+    kept_sizes = sizes if all_kept else sizes[keep]
     wrong = kept_sizes != expected[kept_types]
     if wrong.any():
         i = int(np.flatnonzero(keep)[np.argmax(wrong)])
         name = CellType(int(new_types[i])).name
         raise FormatError(f"{source}: cell {i} ({name}) has {int(sizes[i])} nodes, expected "
                           f"{expected[new_types[i]]} ({int(wrong.sum())} such cells)")
-    if keep.all() and offsets[-1] == len(connectivity) and not np.any(types == VTK_VOXEL):
+    if all_kept and offsets[-1] == len(connectivity) and not np.any(types == VTK_VOXEL):
         # Every cell kept as it is (the usual case): the arrays as given, no gather.
         new_offsets, new_conn, codes = offsets, connectivity, ()
     else:
@@ -186,7 +198,7 @@ def mesh_from_vtk(points, types, offsets, connectivity, point_data=None, cell_da
         new_conn[new_offsets[sel][:, None] + np.arange(k)] = block
     point_data = clean_fields(point_data or {}, points.shape[0], source, "point")
     cell_data = clean_fields(cell_data or {}, n, source, "cell")
-    cell_data = {k: np.ascontiguousarray(v[keep]) for k, v in cell_data.items()}
+    cell_data = {k: np.ascontiguousarray(v if all_kept else v[keep]) for k, v in cell_data.items()}
     mesh = Mesh(points, kept_types.astype(np.uint8), new_offsets, new_conn, point_data, cell_data,
                 source=source)
     mesh.skipped = skipped
