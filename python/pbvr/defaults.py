@@ -1,7 +1,8 @@
 """The defaults every part of pbvr shares (docs/CONVENTIONS.md item 6): the API, the pieces
 pipeline, the reference renderer and the command line take them from here.
 
-- field: the first point field (else the first cell field);
+- field: the first varying point (else cell) field that is not an id or tag array
+  (:func:`choose_field`);
 - scalar range: the field's range;
 - ``DEFAULT_REPETITIONS`` members, ``DEFAULT_SIZE`` images, the ``poisson`` sampler;
 - opacity unit distance dt: the bounding-box diagonal times ``UNIT_DISTANCE_FRACTION``;
@@ -13,6 +14,7 @@ pipeline, the reference renderer and the command line take them from here.
 from __future__ import annotations
 
 import os
+import re
 from pathlib import Path
 
 import numpy as np
@@ -77,11 +79,111 @@ def bounds_of(mesh_or_bounds):
     return np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
 
 
-def default_field(mesh) -> str:
+#: Arrays that number points or cells (never the default field).
+ID_ARRAYS = frozenset(n.lower() for n in (
+    "GlobalNodeId", "GlobalNodeIds", "GlobalCellId", "GlobalCellIds", "GlobalElementId",
+    "GlobalElementIds", "PedigreeNodeId", "PedigreeNodeIds", "PedigreeCellId",
+    "PedigreeCellIds", "PedigreeElementId", "PedigreeElementIds", "vtkOriginalPointIds",
+    "vtkOriginalCellIds", "vtkGhostType", "vtkValidPointMask", "ObjectId", "BlockId",
+    "ElementBlockIds", "node_num_map", "elem_num_map", "node_id", "node_ids", "cell_id",
+    "cell_ids", "element_id", "element_ids", "elem_id", "point_id", "point_ids", "ids", "id"))
+
+#: Names of material, region and tag arrays, matched whole and case-insensitively
+#: (``gmsh:*``, ``medit:*`` and the like by their prefix; ``*_id``, ``*_ids``) ...
+TAG_NAMES = re.compile(
+    r"(?i)((gmsh|medit|tetgen|flac3d|abaqus|avs|cgns|foam|exodus):.*|materials?|"
+    r"material_?ids?|mat(_?ids?)?|regions?|region_?ids?|zones?|zone_?ids?|blocks?|"
+    r"block_?ids?|parts?|part_?ids?|cell_?tags?|entity_?ids?|physical(_?ids?)?|"
+    r"geometrical|tags?|(element|elem|cell|node|point)_?(ids?|numbers?|tags?|types?)|"
+    r".+_ids?)")
+#: ... and camel-case id arrays (``MaterialIds``, ``CellEntityIds``), case-sensitively.
+CAMEL_IDS = re.compile(r"[A-Za-z0-9]*[a-z0-9]Ids?")
+
+
+def is_tag_name(name: str) -> bool:
+    """Whether ``name`` is that of an id, material, region or tag array."""
+    return name.lower() in ID_ARRAYS or bool(TAG_NAMES.fullmatch(name)) or \
+        bool(CAMEL_IDS.fullmatch(name))
+
+
+#: An integer field with at most this many distinct values is taken for a tag array.
+TAG_DISTINCT = 32
+#: Rows looked at to tell an integer id or tag array by its values.
+_TAG_SAMPLE = 1 << 20
+
+
+def field_role(mesh, name: str) -> str:
+    """What a field is for the default choice: ``"id"`` (numbers points or cells: a known id
+    array, or integers all distinct), ``"tag"`` (a material, region or gmsh tag array, or
+    integers of at most :data:`TAG_DISTINCT` values), ``"constant"`` (one value; vectors by
+    their magnitude), ``"empty"`` or ``"data"`` (a field with NaN/Inf values too: choosing
+    it gives the error that names them)."""
+    arr = mesh.point_data.get(name)
+    if arr is None:
+        arr = mesh.cell_data.get(name)
+    arr = np.asarray(arr)
+    if name.lower() in ID_ARRAYS:
+        return "id"
+    if is_tag_name(name):
+        return "tag"
+    if arr.shape[0] == 0:
+        return "empty"
+    if arr.dtype.kind in "iub" and arr.ndim == 1:
+        head = arr[:_TAG_SAMPLE]
+        distinct = np.unique(head)
+        if distinct.size == head.size and head.size > 1:
+            return "id"
+        if distinct.size <= TAG_DISTINCT and distinct.size > 1:
+            return "tag"
+    try:
+        lo, hi = mesh.field_range(name)
+    except FieldError:
+        return "data"  # NaN/Inf values: chosen all the same, and refused with its reason
+    if not hi > lo:
+        return "constant"
+    return "data"
+
+
+def choose_field(mesh) -> tuple:
+    """``(name, why, passed)``: the default field of ``mesh`` (docs/CONVENTIONS.md item 6) and
+    why, with the fields passed over for it (``{role: [names]}``).
+
+    The first point field, then cell field, that varies and is not an id or tag array
+    (:func:`field_role`); without one, the first tag array that varies (a region colouring),
+    then the first field that can be read (a constant one is drawn with one colour). ``name``
+    is None for a mesh without fields."""
     names = mesh.field_names()
-    if not names:
-        raise FieldError(f"{mesh.source}: the mesh has no fields to render")
-    return names[0]
+    roles = {name: field_role(mesh, name) for name in names}
+    passed: dict = {}
+    for name, role in roles.items():
+        if role != "data":
+            passed.setdefault(role, []).append(name)
+    for name, role in roles.items():
+        if role == "data":
+            return name, "the first varying field that is not an id or tag array", passed
+    for name, role in roles.items():
+        if role == "tag" and _varies(mesh, name):
+            return name, "no varying data field: the first varying tag array", passed
+    for name, role in roles.items():
+        if role in ("constant", "tag", "id"):
+            return name, "no varying field: every cell gets one colour", passed
+    return None, "the mesh has no fields" if not names else "no field can be read", passed
+
+
+def _varies(mesh, name: str) -> bool:
+    try:
+        lo, hi = mesh.field_range(name)
+    except FieldError:
+        return False
+    return hi > lo
+
+
+def default_field(mesh) -> str:
+    """The name of :func:`choose_field`'s field (FieldError for a mesh without one)."""
+    name, why, _ = choose_field(mesh)
+    if name is None:
+        raise FieldError(f"{mesh.source}: nothing to render: {why} (it has only geometry)")
+    return name
 
 
 def default_unit_distance(mesh_or_bounds) -> float:
@@ -114,11 +216,21 @@ def scalar_and_range(mesh, field, scalar_range):
     if scalar_range is None:
         lo, hi = float(scalar.min()), float(scalar.max())
         if not hi > lo:
-            raise OptionError(f"{mesh.source}: field {name!r} is constant ({lo:g}); give a range "
-                              f"MIN:MAX to map it")
+            if field is not None:
+                raise OptionError(f"{mesh.source}: field {name!r} is constant ({lo:g}); give a "
+                                  f"range MIN:MAX to map it")
+            # The default field of a mesh without a varying one (a plain gmsh mesh's tags):
+            # the value in the middle of a unit range, one colour and opacity everywhere.
+            lo, hi = constant_range(lo)
     else:
         lo, hi = check_range(scalar_range)
     return name, scalar, where, (lo, hi)
+
+
+def constant_range(value: float) -> tuple:
+    """The scalar range of a constant default field: ``value`` in the middle of a unit range
+    (so the mesh shows its shape in the colour map's middle colour)."""
+    return float(value) - 0.5, float(value) + 0.5
 
 
 def check_mesh(mesh) -> None:

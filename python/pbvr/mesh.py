@@ -215,13 +215,14 @@ class Mesh:
     def scalar(self, spec: str) -> tuple[np.ndarray, str]:
         """The scalar field named by ``spec`` and where it lives (``"point"`` or ``"cell"``).
 
-        ``spec`` is a field name, or for a vector field ``NAME:magnitude`` or ``NAME:x|y|z``
-        (a bare vector name means its magnitude).
+        ``spec`` is a field name (any name, ``gmsh:physical`` included), or for a vector
+        field ``NAME:magnitude``, ``NAME:x|y|z`` or ``NAME:K`` (a bare vector name means its
+        magnitude): :func:`split_field_spec`.
 
         Converted and checked once per field array (sampling a mesh chunk by chunk asks for
         it each time): assign a new array to a field to change it.
         """
-        name = spec.partition(":")[0]
+        name, _ = split_field_spec(spec, self._field_arrays())
         source = self.point_data.get(name, self.cell_data.get(name))
         cache = self.__dict__.setdefault("_scalars", {})
         held = cache.get(spec)
@@ -229,16 +230,19 @@ class Mesh:
             held = cache[spec] = (source, self._scalar(spec))
         return held[1]
 
+    def _field_arrays(self) -> dict:
+        """Name -> array of every field (a point field hides a cell field of its name)."""
+        return {**self.cell_data, **self.point_data}
+
     def _scalar(self, spec: str) -> tuple[np.ndarray, str]:
-        name = spec.partition(":")[0]
+        name, comp = split_field_spec(spec, self._field_arrays())
         if name in self.point_data:
             arr, where = self.point_data[name], "point"
         elif name in self.cell_data:
             arr, where = self.cell_data[name], "cell"
         else:
-            known = ", ".join(self.field_names()) or "none"
-            raise FieldError(f"{self.source}: no field {name!r} (fields: {known})")
-        arr, bad = scalar_values(arr, spec, self.source)
+            raise FieldError(f"{self.source}: {missing_field(spec, self._field_arrays())}")
+        arr, bad = scalar_values(arr, spec, self.source, name=name, component=comp)
         if bad:
             raise FieldError(f"{self.source}: field {spec!r} has {bad} NaN/Inf values")
         return np.ascontiguousarray(arr), where
@@ -249,23 +253,84 @@ class Mesh:
         return (float(values.min()), float(values.max())) if values.size else (np.inf, -np.inf)
 
 
-def scalar_values(arr, spec: str, source: str) -> tuple[np.ndarray, int]:
-    """The scalar that ``spec`` (``NAME``, ``NAME:magnitude``, ``NAME:x|y|z`` or
-    ``NAME:K``) names of the field array ``arr`` (float64), and its count of NaN/Inf values."""
-    name, _, comp = spec.partition(":")
+#: The suffixes that name a part of a vector field (besides a component index).
+FIELD_COMPONENTS = ("magnitude", "x", "y", "z")
+
+
+def _is_component(suffix: str) -> bool:
+    return suffix in FIELD_COMPONENTS or suffix.isdigit()
+
+
+def split_field_spec(spec: str, fields) -> tuple[str, str]:
+    """``(name, component)`` of a field spec over ``fields`` (a mapping name -> array, or
+    name -> number of components).
+
+    A field's whole name always wins (``gmsh:physical``, ``a:b``). Otherwise a ``:`` suffix
+    names a component only when the name before the last ``:`` is a vector field (more than
+    one component) and the suffix is ``magnitude``, ``x``, ``y``, ``z`` or an index; any
+    other spec is a name as it stands (``component`` is then ``""``).
+    """
+    spec = str(spec)
+    if spec in fields:
+        return spec, ""
+    base, sep, suffix = spec.rpartition(":")
+    if sep and base in fields and _components(fields[base]) > 1 and _is_component(suffix):
+        return base, suffix
+    return spec, ""
+
+
+def _components(arr) -> int:
+    if isinstance(arr, (int, np.integer)):
+        return int(arr)
+    shape = np.shape(arr)
+    return 1 if len(shape) < 2 else int(shape[1])
+
+
+def missing_field(spec: str, fields) -> str:
+    """The message for a spec that names no field of ``fields`` (without the source)."""
+    base, sep, suffix = str(spec).rpartition(":")
+    if sep and base in fields and _is_component(suffix):
+        n = _components(fields[base])
+        if n == 1:
+            return f"field {base!r} is a scalar; drop ':{suffix}'"
+        return (f"field {base!r} has {n} components; use {base}:magnitude, {base}:x|y|z or "
+                f"{base}:0..{n - 1}, not {spec!r}")
+    known = ", ".join(fields) or "none"
+    text = f"no field {spec!r} (fields: {known})"
+    if sep and base in fields and _components(fields[base]) > 1:
+        n = _components(fields[base])
+        text += (f"; {base!r} has {n} components: {base}:magnitude, {base}:x|y|z or "
+                 f"{base}:0..{n - 1}")
+    return text
+
+
+def scalar_values(arr, spec: str, source: str, *, name: str | None = None,
+                  component: str | None = None) -> tuple[np.ndarray, int]:
+    """The scalar of the field array ``arr`` that ``spec`` names (float64), and its count of
+    NaN/Inf values: the whole array for a scalar field, the magnitude of a vector field (or
+    its ``component``: ``magnitude``, ``x|y|z`` or an index). Without ``name``, the spec is
+    split as :func:`split_field_spec` would for a field of ``arr``'s shape."""
     arr = np.asarray(arr, dtype=np.float64)
+    if name is None:
+        base, sep, suffix = spec.rpartition(":")
+        if sep and arr.ndim == 2 and arr.shape[1] > 1 and _is_component(suffix):
+            name, component = base, suffix
+        else:
+            name, component = spec, ""
+    comp = component or ""
     if arr.ndim == 2:
         n_comp = arr.shape[1]
         axes = {"x": 0, "y": 1, "z": 2}
         if comp in ("", "magnitude"):
-            arr = np.linalg.norm(arr, axis=1)
+            arr = np.linalg.norm(arr, axis=1) if n_comp > 1 else arr[:, 0]
         elif comp in axes and axes[comp] < n_comp:
             arr = arr[:, axes[comp]]
         elif comp.isdigit() and int(comp) < n_comp:
             arr = arr[:, int(comp)]
         else:
             raise FieldError(f"{source}: field {name!r} has {n_comp} components; use "
-                             f"{name}:magnitude or {name}:x|y|z, not {spec!r}")
-    elif comp not in ("",):
+                             f"{name}:magnitude, {name}:x|y|z or {name}:0..{n_comp - 1}, "
+                             f"not {spec!r}")
+    elif comp:
         raise FieldError(f"{source}: field {name!r} is a scalar; drop ':{comp}'")
     return arr, int(np.count_nonzero(~np.isfinite(arr)))

@@ -51,6 +51,8 @@ def _field_lines(fields, range_of) -> list:
     for kind, name, comps in fields:
         lo, hi, bad = range_of(name)
         rng = f"[{_fmt(lo)}, {_fmt(hi)}]" if lo <= hi else "(no values)"
+        if lo == hi:
+            rng += " (constant)"
         what = "" if comps == 1 else f" {comps} components, magnitude"
         lines.append(f"    {name} ({kind}{what}): {rng}" + (f", {bad} NaN/Inf" if bad else ""))
     return lines
@@ -89,19 +91,27 @@ def _streamed(args, scene, pieces_of) -> int:
                               kw["size"], kw["projection"], kw["subpixel"])
     if kw.get("scalar_range") is None:
         kw["scalar_range"] = summary.scalar_range
+        if not summary.scalar_range[1] > summary.scalar_range[0]:
+            from ..defaults import constant_range
+            kw["scalar_range"] = constant_range(summary.scalar_range[0])
     bad = {"degenerate": 0, "inverted": 0}
     estimate = 0.0
     t1 = time.perf_counter()
     for k, piece in enumerate(pieces_of()):
         if not piece.n_cells:
             continue
-        for key, n in api.invalid_cells(piece, scene.threads).items():
+        n_cells = piece.n_cells
+        counts = api.invalid_cells(piece, scene.threads)
+        for key, n in counts.items():
             bad[key] += n
-        estimate += api.estimate_particles(piece, field, scene.transfer, particle_size=sigma,
-                                           unit_distance=dt, **kw)
+        if any(counts.values()):  # the estimate counts only the cells that render
+            piece = _cells_of(piece, rendering_cells(piece, scene.threads))
+        if piece.n_cells:
+            estimate += api.estimate_particles(piece, field, scene.transfer, particle_size=sigma,
+                                               unit_distance=dt, **kw)
         elapsed = time.perf_counter() - t1
         options.say(args, f"{'range' if chunked else 'piece'} {k + 1}/{summary.pieces}: "
-                          f"{piece.n_cells:,} cells ({elapsed:.1f} s so far)")
+                          f"{n_cells:,} cells ({elapsed:.1f} s so far)")
     lines = [f"{summary.source}"]
     lines.append(f"  cells: {summary.n_cells:,}  (" + ", ".join(
         f"{name} {n:,}" for name, n in summary.cell_type_counts().items()) + ")")
@@ -120,6 +130,11 @@ def _streamed(args, scene, pieces_of) -> int:
         return (np.inf, -np.inf, "some") if rng is None else (rng[0], rng[1], 0)
 
     lines += _field_lines(summary.fields or [], streamed_range)
+    if scene.field is None:
+        from ..defaults import choose_field
+        from ..io.pieces import summarize_pieces
+        first = pieces_of.summary() if chunked else next(iter(summarize_pieces(scene.input)))
+        lines.append(_default_field_line(*choose_field(first)))
     lines.append(f"  particles (estimate, field {field}, {scene.members} members): "
                  f"{estimate:,.0f}  ({estimate * ParticleSet.BYTES_PER_PARTICLE / 1e6:,.1f} MB)")
     print("\n".join(lines))
@@ -242,36 +257,185 @@ def run(args) -> int:
         return _streamed(args, scene, pieces_of)
     mesh = scene.load_mesh()
     lines = [f"{mesh.source}"]
-    lines.append(f"  cells: {mesh.n_cells:,}  (" + ", ".join(
-        f"{name} {n:,}" for name, n in mesh.cell_type_counts().items()) + ")")
+    lines.append(f"  cells: {mesh.n_cells:,}" + ("  (" + ", ".join(
+        f"{name} {n:,}" for name, n in mesh.cell_type_counts().items()) + ")"
+        if mesh.n_cells else ""))
     skipped = getattr(mesh, "skipped", None) or {}
     if skipped:
         lines.append("  not read (cell types pbvr does not render): " + ", ".join(
             f"{name} {n:,}" for name, n in skipped.items()))
+    valid = None
     if mesh.n_cells:
         bad = api.invalid_cells(mesh, scene.threads)
         lines.append(f"  invalid cells (skipped when rendering): {bad['degenerate']:,} degenerate, "
                      f"{bad['inverted']:,} inverted")
+        if bad["degenerate"] or bad["inverted"]:
+            valid = rendering_cells(mesh, scene.threads)
     lines.append(f"  points: {mesh.n_points:,}")
     meta = getattr(mesh, "metadata", None) or {}
-    if meta.get("time_steps"):
-        lines.append(f"  time steps: {meta['time_steps']} (fields of step {meta['time_step']}, "
-                     f"t = {meta['time']:.6g}; choose with --time-step)")
+    lines += _structure_lines(mesh, meta)
     if getattr(mesh, "pieces", None):
         lines.append(f"  pieces: {mesh.pieces}")
-    lo, hi = mesh.bounds()
-    lines.append("  bounds: " + "  ".join(f"{a}=[{_fmt(l)}, {_fmt(h)}]"
-                                          for a, l, h in zip("xyz", lo, hi)))
+    if mesh.n_points:
+        lo, hi = mesh.bounds()
+        lines.append("  bounds: " + "  ".join(f"{a}=[{_fmt(l)}, {_fmt(h)}]"
+                                              for a, l, h in zip("xyz", lo, hi)))
     fields = [(kind, name, 1 if np.ndim(arr) == 1 else np.shape(arr)[1])
               for kind, data in (("point", mesh.point_data), ("cell", mesh.cell_data))
               for name, arr in data.items()]
-    lines += _field_lines(fields, _in_memory(mesh))
+    if fields:
+        lines += _field_lines(fields, _in_memory(mesh))
+    else:
+        lines.append("  fields: none")
+    lines += _estimate_lines(args, scene, mesh, valid, lines)
+    print("\n".join(lines), flush=True)
+    if not mesh.n_cells:
+        from ..errors import MeshError
+        raise MeshError(f"{mesh.source}: the mesh has no cells that pbvr renders")
+    return 0
+
+
+def _structure_lines(mesh, meta: dict) -> list:
+    """Time steps, blocks, zones, patches, node and side sets a reader recorded in
+    ``mesh.metadata``."""
+    lines = []
+    if meta.get("time_steps"):
+        times = meta.get("times") or []
+        span = f", t = {_fmt(times[0])} .. {_fmt(times[-1])}" if len(times) > 1 else ""
+        lines.append(f"  time steps: {meta['time_steps']}{span} (fields of step "
+                     f"{meta['time_step']}, t = {meta['time']:.6g}; choose with --time-step)")
+    for key, title in (("blocks", "blocks"), ("zones", "zones")):
+        items = meta.get(key) or []
+        if items:
+            lines.append(f"  {title}: {len(items)}")
+            for b in items:
+                what = f"{b.get('type') or '?'}, {b.get('cells', 0):,} cells"
+                lines.append(f"    {b.get('name')}: {what}" +
+                             ("" if b.get("read", True) else f" (not read: {b.get('why') or 'a type pbvr does not render'})"))
+    if meta.get("pieces_per_step"):
+        lines.append(f"  pieces of this step: {meta['pieces_per_step']}")
+    for key, title, unit in (("patches", "boundary patches", "faces"),
+                             ("node_sets", "node sets", "nodes"),
+                             ("side_sets", "side sets", "sides"),
+                             ("boundaries", "boundary conditions", "faces")):
+        items = meta.get(key) or []
+        if items:
+            lines.append(f"  {title}: {len(items)}")
+            for item in items:
+                name, n = item[0], item[-1]
+                kind = f" ({item[1]})" if len(item) > 2 and item[1] else ""
+                lines.append(f"    {name}{kind}: {n:,} {unit}")
+    if meta.get("partial_fields"):
+        lines.append("  not read (element variables missing on some kept blocks): " +
+                     ", ".join(meta["partial_fields"]))
+    if meta.get("split_cells"):
+        n, parts = meta["split_cells"]
+        lines.append(f"  polyhedra split: {n:,} cells into {parts:,} tetrahedra and pyramids")
+    return lines
+
+
+def _estimate_lines(args, scene, mesh, valid, head: list) -> list:
+    """The default-field line and the particle estimate over the cells that render
+    (``valid``: their mask, None for all); one line saying why where there is none."""
+    from ..defaults import choose_field, constant_range
+    from ..errors import FieldError, MeshError, OptionError
+
+    lines = []
+    field = scene.field
+    if field is None:
+        field, why, passed = choose_field(mesh)
+        if field is None:
+            lines.append(f"  particles: none to estimate ({why})")
+            return lines
+        lines.append(_default_field_line(field, why, passed))
+    if not mesh.n_cells:
+        return lines
     kw = scene.sampling_kwargs()
     for k in ("sampler", "seed"):
         kw.pop(k)
-    estimate = api.estimate_particles(mesh, scene.field, scene.transfer, **kw)
-    field = scene.field or api.default_field(mesh)
+    try:
+        values, _ = mesh.scalar(field)
+        if kw.get("scalar_range") is None and values.size:
+            lo, hi = float(values.min()), float(values.max())
+            if not hi > lo:
+                if scene.field is not None:
+                    lines.append(f"  particles: field {field} is constant ({lo:.6g}); give "
+                                 f"--range MIN:MAX for an estimate")
+                    return lines
+                kw["scalar_range"] = constant_range(lo)
+            else:
+                kw["scalar_range"] = (lo, hi)
+        target = mesh
+        if valid is not None:
+            # The whole mesh's defaults, over the cells that render.
+            from ..defaults import parameters
+            sigma, dt, _ = parameters(mesh, kw.pop("particle_size"), kw.pop("unit_distance"),
+                                      kw["size"], kw["projection"], kw["subpixel"])
+            kw.update(particle_size=sigma, unit_distance=dt)
+            target = _cells_of(mesh, valid)
+        estimate = api.estimate_particles(target, field, scene.transfer, **kw) \
+            if target.n_cells else 0.0
+    except (FieldError, OptionError, MeshError):
+        print("\n".join(head + lines), flush=True)  # the description, then the error line
+        raise
     lines.append(f"  particles (estimate, field {field}, {scene.members} members): "
                  f"{estimate:,.0f}  ({estimate * ParticleSet.BYTES_PER_PARTICLE / 1e6:,.1f} MB)")
-    print("\n".join(lines))
-    return 0
+    return lines
+
+
+def _default_field_line(field, why, passed) -> str:
+    words = {"id": "ids", "tag": "tags", "constant": "constant", "empty": "empty"}
+    skipped = "; ".join(f"{words.get(role, role)} {', '.join(n for n in names if n != field)}"
+                        for role, names in passed.items() if set(names) - {field})
+    return f"  default field: {field} ({why}" + (f"; passed over: {skipped}" if skipped
+                                                 else "") + ")"
+
+
+def _sub_handle(mesh, a: int, b: int):
+    from .. import _core
+
+    o = mesh.offsets
+    return _core.MeshHandle(mesh.points, mesh.cell_types[a:b],
+                            np.ascontiguousarray(o[a:b + 1] - o[a]),
+                            mesh.connectivity[o[a]:o[b]], mesh.cell_ids[a:b])
+
+
+def rendering_cells(mesh, threads: int = 0) -> np.ndarray:
+    """The mask of the cells sampling keeps (not degenerate, not inverted: the core's own
+    test, docs/CONVENTIONS.md item 10), found by bisecting the cell ranges that hold invalid
+    cells with the core's counts."""
+    from .. import _core
+
+    def invalid(a, b):
+        d, i = _core.invalid_cells(_sub_handle(mesh, a, b), threads=int(threads))
+        return d + i
+
+    n = mesh.n_cells
+    valid = np.ones(n, dtype=bool)
+    total = invalid(0, n)
+    stack = [(0, n, total)] if total else []
+    while stack:
+        a, b, k = stack.pop()
+        if k == b - a:
+            valid[a:b] = False
+            continue
+        mid = (a + b) // 2
+        left = invalid(a, mid)
+        for lo, hi, m in ((a, mid, left), (mid, b, k - left)):
+            if m:
+                stack.append((lo, hi, m))
+    return valid
+
+
+def _cells_of(mesh, keep: np.ndarray):
+    """The mesh of the cells where ``keep`` is true (points, point fields and cell ids
+    kept)."""
+    from ..mesh import Mesh
+
+    sizes = np.diff(mesh.offsets)[keep]
+    offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+    starts = mesh.offsets[:-1][keep]
+    index = np.repeat(starts - offsets[:-1], sizes) + np.arange(int(offsets[-1]))
+    return Mesh(mesh.points, mesh.cell_types[keep], offsets, mesh.connectivity[index],
+                dict(mesh.point_data), {k: v[keep] for k, v in mesh.cell_data.items()},
+                cell_ids=mesh.cell_ids[keep], source=mesh.source)

@@ -567,21 +567,22 @@ class VtuSummary:
     def field_range(self, spec: str) -> tuple:
         """``(min, max)`` of the scalar ``spec`` (as :meth:`Mesh.scalar` gives it) over the
         points, or the kept cells of a cell field."""
-        from ..mesh import scalar_values
+        from ..mesh import missing_field, scalar_values, split_field_spec
 
-        name = spec.partition(":")[0]
+        fields = {**self._cf, **self._pf}
+        name, comp = split_field_spec(spec, fields)
         if name in self._pf:
             arr, keep = self._pf[name], None
         elif name in self._cf:
             arr, keep = self._cf[name], self.vtu.kept()
         else:
             from ..errors import FieldError
-            known = ", ".join(self.field_names()) or "none"
-            raise FieldError(f"{self.source}: no field {name!r} (fields: {known})")
+            raise FieldError(f"{self.source}: {missing_field(spec, fields)}")
         smin, smax, bad = np.inf, -np.inf, 0
         for a in range(0, len(arr), _BLOCK):
             block = arr[a:a + _BLOCK] if keep is None else arr[a:a + _BLOCK][keep[a:a + _BLOCK]]
-            values, nonfinite = scalar_values(block, spec, self.source)
+            values, nonfinite = scalar_values(block, spec, self.source, name=name,
+                                              component=comp)
             bad += nonfinite
             if values.size and not nonfinite:
                 smin, smax = min(smin, float(values.min())), max(smax, float(values.max()))
