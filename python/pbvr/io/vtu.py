@@ -515,7 +515,13 @@ class VtuSummary:
                                       return_counts=True)
             for code, k in zip(codes.tolist(), counts.tolist()):
                 count(self.skipped, vtk_type_name(code), k)
-        codes, counts = np.unique(np.asarray(types[keep], dtype=np.int64), return_counts=True)
+        if keep.all() and types.dtype.itemsize == 1:
+            # A count per code (linear; np.unique would sort the cells).
+            per_code = np.bincount(np.asarray(types).view(np.uint8), minlength=256)
+            codes = np.flatnonzero(per_code)
+            counts = per_code[codes]
+        else:
+            codes, counts = np.unique(np.asarray(types[keep], dtype=np.int64), return_counts=True)
         self._counts: dict = {}
         for code, k in zip(codes.tolist(), counts.tolist()):
             name = CellType(int(CellType.HEXAHEDRON) if code == VTK_VOXEL else code).name
@@ -559,9 +565,12 @@ class VtuSummary:
             raise FormatError(f"{self.source}: the mesh has no cells")
         for a in range(0, self.n_points, _BLOCK):
             mask = self._used[a:a + _BLOCK]
-            block = np.asarray(self._pts[a:a + _BLOCK][mask], dtype=np.float64)
+            # Min and max in the file's type (exact: the conversion to float64 keeps order),
+            # without copying a block whose points are all used.
+            block = self._pts[a:a + _BLOCK] if mask.all() else self._pts[a:a + _BLOCK][mask]
             if block.size:
-                lo, hi = np.minimum(lo, block.min(axis=0)), np.maximum(hi, block.max(axis=0))
+                lo = np.minimum(lo, block.min(axis=0).astype(np.float64))
+                hi = np.maximum(hi, block.max(axis=0).astype(np.float64))
         return lo, hi
 
     def field_range(self, spec: str) -> tuple:
