@@ -13,11 +13,13 @@ by :mod:`pbvr.pipeline`; an image that grows member by member comes from
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
 
 from . import _core, defaults
+from . import reuse as _reuse
 from .camera import Camera
 from .defaults import (DEFAULT_REPETITIONS, DEFAULT_SAMPLER, DEFAULT_SIZE, MAX_REPETITIONS,
                        SAMPLERS, check_mesh, default_field, default_particle_size,
@@ -55,14 +57,29 @@ def member_range(members, repetitions: int) -> tuple:
 
 
 def sample(mesh: Mesh, field: str | None = None, transfer: TransferFunction | None = None, *,
-           scalar_range=None, repetitions: int = DEFAULT_REPETITIONS, members=None,
-           subpixel: int = 1, sampler: str = DEFAULT_SAMPLER, seed: int = 0,
+           scalar_range=None, repetitions: int | None = None, members=None,
+           subpixel: int = 1, sampler: str | None = None, seed: int | None = None,
            particle_size: float | None = None, unit_distance: float | None = None,
            size=DEFAULT_SIZE, projection: str = "perspective", threads: int = 0,
-           max_particles: int | None = None, warn_skipped: bool = True) -> ParticleSet:
-    """Generate the ensemble members of ``mesh``: all ``repetitions`` of them, or with
-    ``members=range(a, b)`` exactly members ``a..b-1`` of that ensemble (the same particles,
-    in the same order, as that slice of the full set; the set's ``first_member`` is ``a``).
+           max_particles: int | None = None, warn_skipped: bool = True,
+           reuse: ParticleSet | None = None, in_place: bool = False) -> ParticleSet:
+    """Generate the ensemble members of ``mesh``: all ``repetitions`` (default 64) of them,
+    or with ``members=range(a, b)`` exactly members ``a..b-1`` of that ensemble (the same
+    particles, in the same order, as that slice of the full set; the set's ``first_member``
+    is ``a``). ``sampler`` defaults to ``poisson``, ``seed`` to 0.
+
+    ``reuse=old`` makes the set of ``transfer`` from the particles of ``old``, a set of the
+    same members sampled by ``poisson`` with another opacity and otherwise the same options
+    (field, scalar range, particle size, unit distance, sub-pixel level, seed, repetitions):
+    old particles are kept with probability ``min(rho', rho) / rho`` and the density
+    ``(rho' - rho)+`` is sampled where it is positive and added (:mod:`pbvr.reuse`; exact:
+    docs/CONVENTIONS.md item 18). ``repetitions``, ``sampler`` and ``seed`` default to
+    ``old``'s, and so do ``members`` when the repetitions are ``old``'s. A set that cannot be
+    edited so (another sampler, another option) is resampled instead, with a
+    :class:`pbvr.PbvrWarning` naming the reason. The result's
+    ``stats["reuse"]`` counts the particles kept, dropped and added and times the steps.
+    With ``in_place=True`` the edit may write into ``old``'s arrays (a pure thinning then
+    needs no new memory: the new set's arrays are views of them) and ``old`` is left empty.
 
     Refuses (OptionError) when the expected particle count exceeds ``max_particles``
     (default: what half the physical memory holds), before any sampling.
@@ -76,6 +93,17 @@ def sample(mesh: Mesh, field: str | None = None, transfer: TransferFunction | No
     """
     check_mesh(mesh)
     transfer = transfer or TransferFunction()
+    if reuse is not None and not isinstance(reuse, ParticleSet):
+        raise OptionError(f"reuse must be a ParticleSet, got {type(reuse).__name__}")
+    held = reuse.options if reuse is not None else {}
+    if sampler is None:
+        sampler = held.get("sampler", DEFAULT_SAMPLER)
+    if seed is None:
+        seed = held.get("seed", 0)
+    if repetitions is None:
+        repetitions = held.get("repetitions", DEFAULT_REPETITIONS)
+    if members is None and reuse is not None and repetitions == held.get("repetitions"):
+        members = range(reuse.first_member, reuse.first_member + reuse.repetitions)
     if sampler not in SAMPLERS:
         raise OptionError(f"unknown sampler {sampler!r}: use one of {', '.join(SAMPLERS)}")
     repetitions = int(repetitions)
@@ -106,16 +134,29 @@ def sample(mesh: Mesh, field: str | None = None, transfer: TransferFunction | No
             f"({expected * ParticleSet.BYTES_PER_PARTICLE / 1e9:.3g} GB), more than the "
             f"{limit:.3g} that fit in memory; raise the particle size, lower the repetitions, "
             f"the opacity or the sub-pixel level")
+    options = {"field": name, "field_location": where, "sampler": sampler, "seed": int(seed),
+               "repetitions": repetitions, "subpixel": subpixel, "particle_size": sigma * subpixel,
+               "unit_distance": dt, "scalar_range": (lo, hi),
+               "bounds": (tuple(map(float, lo_b)), tuple(map(float, hi_b))),
+               "n_cells": int(mesh.n_cells), "edit": 0,
+               "opacity_table": _reuse.table_text(transfer.opacity_table)}
+    if reuse is not None:
+        reason = _reuse.refusal(reuse, sampler, options, sigma, (first, end))
+        if reason is None:
+            old_density = dict(density, opacity=_reuse.table_from(reuse.options["opacity_table"]))
+            edited = _reuse.edit(handle, key, reuse, options, density, old_density, threads,
+                                 in_place=bool(in_place))
+            if warn_skipped:
+                warn_invalid_cells(mesh.source, edited.stats)
+            return edited
+        warnings.warn(f"{mesh.source}: resampling instead of editing the particles given: "
+                      f"{reason}", PbvrWarning, stacklevel=2)
     out = _core.sample(handle, field=key, density=density, repetitions=repetitions,
                        sampler=sampler, seed=int(seed) & (2**64 - 1), threads=int(threads),
                        members=(first, end))
     stats = out["stats"]
     if warn_skipped:
         warn_invalid_cells(mesh.source, stats)
-    options = {"field": name, "field_location": where, "sampler": sampler, "seed": int(seed),
-               "repetitions": repetitions, "subpixel": subpixel, "particle_size": sigma * subpixel,
-               "unit_distance": dt, "scalar_range": (lo, hi),
-               "bounds": (tuple(map(float, lo_b)), tuple(map(float, hi_b)))}
     return ParticleSet(out["positions"], out["scalars"], out["normals"], out["member_offsets"],
                        out["sigma"], (lo, hi), stats, options, first_member=int(out["first_member"]))
 

@@ -14,6 +14,15 @@
 //! extinction `tau = rho sigma^2`. A sparse table answers range-maximum queries in O(1): the
 //! maximum of a piecewise-linear function over an interval is at most the largest entry of the
 //! table cells the interval touches, which is the bound the exact sampler needs.
+//!
+//! A density can also be given by its table directly ([`DensityFunction::from_table`]): any
+//! finite entries, negative ones included, with `rho(s) = max(0, linear interpolation)`. That
+//! is how a transfer-function edit samples the density it adds, `(rho' - rho)+`
+//! ([`DensityFunction::excess`]): the difference of two piecewise-linear tables on the same
+//! entries is piecewise linear on them, so interpolating the signed differences and then
+//! clamping is exactly `max(0, rho'(s) - rho(s))`, also inside a table cell where the sign
+//! changes (clamping the entries first would not be). Its bound over an interval is the
+//! largest clamped entry the interval touches, exact as for an opacity table.
 
 use crate::error::{Error, Result};
 
@@ -23,9 +32,10 @@ pub struct DensityFunction {
     smax: f64,
     sigma: f64,
     dt: f64,
-    /// rho at the table entries.
+    /// rho at the table entries (a table given directly may hold negative entries: rho is
+    /// the positive part of their interpolation).
     rho: Vec<f64>,
-    /// `levels[k][i] = max(rho[i .. i + 2^k])`.
+    /// `levels[k][i] = max(0, rho[i .. i + 2^k])`.
     levels: Vec<Vec<f64>>,
     /// `(N - 1) / (smax - smin)`.
     entries_per_unit: f64,
@@ -38,6 +48,55 @@ impl DensityFunction {
         if opacity.len() < 2 {
             return Err(Error::Invalid("the opacity table needs at least 2 entries".into()));
         }
+        Self::check(opacity.len(), smin, smax, sigma, dt)?;
+        let rho_max = 1.0 / (sigma * sigma * sigma);
+        let mut rho = Vec::with_capacity(opacity.len());
+        for &a in opacity {
+            if !(0.0..=1.0).contains(&a) {
+                return Err(Error::Invalid(format!("opacity {a} is outside [0, 1]")));
+            }
+            let a = a as f64;
+            let tau = if a >= 1.0 { f64::INFINITY } else { -(1.0 - a).ln() / dt };
+            rho.push((tau / (sigma * sigma)).min(rho_max));
+        }
+        Ok(Self::with_entries(rho, smin, smax, sigma, dt))
+    }
+
+    /// A density given by its entries `rho[i]` at `t_i = i / (N - 1)` over `[smin, smax]`:
+    /// `rho(s) = max(0, rho[i] + f (rho[i + 1] - rho[i]))`. Entries must be finite; they may
+    /// be negative (see the module notes). `sigma` and `dt` are recorded, not used.
+    pub fn from_table(rho: &[f64], smin: f64, smax: f64, sigma: f64, dt: f64) -> Result<Self> {
+        Self::check(rho.len(), smin, smax, sigma, dt)?;
+        if let Some(r) = rho.iter().find(|r| !r.is_finite()) {
+            return Err(Error::Invalid(format!("density table entry {r} is not finite")));
+        }
+        Ok(Self::with_entries(rho.to_vec(), smin, smax, sigma, dt))
+    }
+
+    /// `(new - old)+`: the density a set sampled with `old` lacks to be one of `new`. Both must
+    /// share the scalar range, particle size, unit distance and table size.
+    pub fn excess(new: &DensityFunction, old: &DensityFunction) -> Result<Self> {
+        new.check_compatible(old)?;
+        let d: Vec<f64> = new.rho.iter().zip(&old.rho).map(|(a, b)| a - b).collect();
+        Ok(Self::with_entries(d, new.smin, new.smax, new.sigma, new.dt))
+    }
+
+    /// Whether `other` is on the same table: scalar range, particle size, unit distance and
+    /// table size (the edits of [`crate::sampling::reuse`] need it).
+    pub fn check_compatible(&self, other: &DensityFunction) -> Result<()> {
+        if self.rho.len() != other.rho.len() || self.smin != other.smin || self.smax != other.smax || self.sigma != other.sigma || self.dt != other.dt {
+            return Err(Error::Invalid(format!(
+                "the densities differ in table size, scalar range, particle size or unit distance ({} entries over [{}, {}], sigma {}, dt {} against {} over [{}, {}], sigma {}, dt {})",
+                self.rho.len(), self.smin, self.smax, self.sigma, self.dt, other.rho.len(), other.smin, other.smax, other.sigma, other.dt
+            )));
+        }
+        Ok(())
+    }
+
+    fn check(n: usize, smin: f64, smax: f64, sigma: f64, dt: f64) -> Result<()> {
+        if n < 2 {
+            return Err(Error::Invalid("the density table needs at least 2 entries".into()));
+        }
         if !(smin.is_finite() && smax.is_finite() && smax > smin) {
             return Err(Error::Invalid(format!(
                 "the scalar range [{smin}, {smax}] is empty; give a range with MIN < MAX"
@@ -49,17 +108,11 @@ impl DensityFunction {
         if !(dt > 0.0 && dt.is_finite()) {
             return Err(Error::Invalid(format!("opacity unit distance must be positive, got {dt}")));
         }
-        let rho_max = 1.0 / (sigma * sigma * sigma);
-        let mut rho = Vec::with_capacity(opacity.len());
-        for &a in opacity {
-            if !(0.0..=1.0).contains(&a) {
-                return Err(Error::Invalid(format!("opacity {a} is outside [0, 1]")));
-            }
-            let a = a as f64;
-            let tau = if a >= 1.0 { f64::INFINITY } else { -(1.0 - a).ln() / dt };
-            rho.push((tau / (sigma * sigma)).min(rho_max));
-        }
-        let mut levels = vec![rho.clone()];
+        Ok(())
+    }
+
+    fn with_entries(rho: Vec<f64>, smin: f64, smax: f64, sigma: f64, dt: f64) -> Self {
+        let mut levels = vec![rho.iter().map(|&r| r.max(0.0)).collect::<Vec<f64>>()];
         let mut width = 1;
         while 2 * width <= rho.len() {
             let prev = levels.last().unwrap();
@@ -69,15 +122,7 @@ impl DensityFunction {
             levels.push(next);
             width *= 2;
         }
-        Ok(DensityFunction {
-            smin,
-            smax,
-            sigma,
-            dt,
-            entries_per_unit: (rho.len() - 1) as f64 / (smax - smin),
-            rho,
-            levels,
-        })
+        DensityFunction { smin, smax, sigma, dt, entries_per_unit: (rho.len() - 1) as f64 / (smax - smin), rho, levels }
     }
 
     pub fn sigma(&self) -> f64 {
@@ -100,13 +145,29 @@ impl DensityFunction {
         ((s - self.smin) * self.entries_per_unit).clamp(0.0, (self.rho.len() - 1) as f64)
     }
 
-    /// `rho(s)`, linear between table entries.
+    /// `rho(s)`, linear between table entries (and never negative: the clamp changes no
+    /// value of a table of non-negative entries).
     #[inline]
     pub fn rho(&self, s: f64) -> f64 {
         let p = self.position(s);
         let i = (p as usize).min(self.rho.len() - 2);
         let f = p - i as f64;
-        self.rho[i] + f * (self.rho[i + 1] - self.rho[i])
+        (self.rho[i] + f * (self.rho[i + 1] - self.rho[i])).max(0.0)
+    }
+
+    /// The table entries (`N` of them, at `t_i = i / (N - 1)`).
+    pub fn entries(&self) -> &[f64] {
+        &self.rho
+    }
+
+    /// The width of a table cell in scalar units, `(smax - smin) / (N - 1)`.
+    pub fn entry_width(&self) -> f64 {
+        (self.smax - self.smin) / (self.rho.len() - 1) as f64
+    }
+
+    /// The largest value rho takes anywhere (0 for a density that is zero everywhere).
+    pub fn max(&self) -> f64 {
+        self.levels[0].iter().cloned().fold(0.0, f64::max)
     }
 
     /// Extinction `tau(s) = rho(s) sigma^2` (per unit length), as the sampler realises it.

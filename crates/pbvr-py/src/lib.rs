@@ -44,7 +44,7 @@ fn shading(enabled: bool) -> Shading {
 /// (numpy's, never copied), the scalar fields added to it (each checked once), and the cell
 /// tables of sampling (pbvr_core::CellTable: spatial order, validity and |det J| bounds; and
 /// per field the scalar bounds), computed at the first sampling and then kept (37 bytes per
-/// cell). Python's `Mesh` makes one and hands it to every sample, estimate and reference
+/// cell, and 4 for each field's interval index). Python's `Mesh` makes one and hands it to every sample, estimate and reference
 /// call. The package marks the arrays read-only; the core's accesses stay bounds-checked
 /// regardless.
 #[pyclass(frozen, module = "pbvr._core")]
@@ -155,9 +155,30 @@ impl MeshHandle {
         let fields = self.fields.lock().unwrap_or_else(|e| e.into_inner());
         self.table.get().map_or(0, |t| t.nbytes()) + fields.values().filter_map(|f| f.bounds.get()).map(|b| b.nbytes()).sum::<usize>()
     }
+
+    /// Bytes held by the interval indexes of the sampled fields (about 4 per cell each).
+    #[getter]
+    fn index_bytes(&self) -> usize {
+        let fields = self.fields.lock().unwrap_or_else(|e| e.into_inner());
+        fields.values().filter_map(|f| f.bounds.get()).map(|b| b.index.nbytes()).sum::<usize>()
+    }
 }
 
 impl MeshHandle {
+    /// The cell table and the field's scalar bounds (with their interval index), computed at
+    /// the first need and kept. Call on the sampling pool (the passes are parallel).
+    fn tables<'a>(&'a self, view: &Mesh, bounds: &'a OnceLock<ScalarBounds>) -> pbvr_core::Result<(&'a CellTable, &'a ScalarBounds)> {
+        let table = self.table.get_or_init(|| CellTable::new(view));
+        let bounds = match bounds.get() {
+            Some(b) => b,
+            None => {
+                let b = table.scalar_bounds(view)?;
+                bounds.get_or_init(|| b)
+            }
+        };
+        Ok((table, bounds))
+    }
+
     fn borrow_with<'py>(&self, py: Python<'py>, values: Bound<'py, PyArray1<f64>>, on_cells: bool) -> PyResult<Borrowed<'py>> {
         Ok(Borrowed {
             points: self.points.bind(py).readonly(),
@@ -209,9 +230,10 @@ impl DensityArgs<'_> {
 /// Sample members `members = (a, b)` (default: all) of a `repetitions`-member ensemble of
 /// the mesh's field `field`. Returns a dict of numpy arrays (positions (n,3) float32,
 /// scalars float32, normals uint32 octahedral codes, member_offsets int64), sigma,
-/// first_member and the sampling stats.
+/// first_member and the sampling stats. `indexed=False` visits every cell instead of those
+/// the interval index selects (the same particles: a check on the index).
 #[pyfunction]
-#[pyo3(signature = (mesh, *, field, density, repetitions, sampler, seed, threads, members=None))]
+#[pyo3(signature = (mesh, *, field, density, repetitions, sampler, seed, threads, members=None, indexed=true))]
 #[allow(clippy::too_many_arguments)]
 fn sample<'py>(
     py: Python<'py>,
@@ -223,31 +245,32 @@ fn sample<'py>(
     seed: u64,
     threads: usize,
     members: Option<(u32, u32)>,
+    indexed: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
     let sampler: Sampler = sampler.parse().map_err(core_error)?;
     let arrays = mesh.borrow(py, field)?;
     let view = arrays.mesh()?;
     let density = density.build()?;
     let (a, b) = members.unwrap_or((0, repetitions));
-    let opts = SamplingOptions::new(sampler, repetitions, seed).with_members(a..b);
+    let opts = SamplingOptions { unindexed: !indexed, ..SamplingOptions::new(sampler, repetitions, seed).with_members(a..b) };
     let handle = &*mesh;
     let bounds = handle.field(py, field)?.bounds;
     let (set, stats) = py
         .detach(|| {
             pbvr_core::with_threads(threads, || {
-                let table = handle.table.get_or_init(|| CellTable::new(&view));
-                let bounds = match bounds.get() {
-                    Some(b) => b,
-                    None => {
-                        let b = table.scalar_bounds(&view)?;
-                        bounds.get_or_init(|| b)
-                    }
-                };
+                let (table, bounds) = handle.tables(&view, &bounds)?;
                 pbvr_core::sample_with(&view, table, bounds, &density, &opts)
             })
         })
         .map_err(core_error)?
         .map_err(core_error)?;
+    let out = particle_dict(py, set)?;
+    out.set_item("stats", stats_dict(py, &stats)?)?;
+    Ok(out)
+}
+
+/// A particle set as the dict `sample` returns (its arrays moved into numpy, not copied).
+fn particle_dict(py: Python<'_>, set: pbvr_core::ParticleSet) -> PyResult<Bound<'_, PyDict>> {
     let n = set.len();
     // [f32; 3] has the layout of three f32: hand the buffer to numpy without copying.
     let positions = {
@@ -263,6 +286,10 @@ fn sample<'py>(
     out.set_item("member_offsets", PyArray1::from_vec(py, offsets))?;
     out.set_item("sigma", set.sigma)?;
     out.set_item("first_member", set.first_member)?;
+    Ok(out)
+}
+
+fn stats_dict<'py>(py: Python<'py>, stats: &pbvr_core::SamplingStats) -> PyResult<Bound<'py, PyDict>> {
     let st = PyDict::new(py);
     st.set_item("cells", stats.cells)?;
     st.set_item("degenerate_cells", stats.degenerate)?;
@@ -270,8 +297,174 @@ fn sample<'py>(
     st.set_item("candidates", stats.candidates)?;
     st.set_item("particles", stats.particles)?;
     st.set_item("truncated_chains", stats.truncated_chains)?;
-    out.set_item("stats", st)?;
+    st.set_item("visited_cells", stats.visited)?;
+    Ok(st)
+}
+
+/// Borrowed particle arrays (as `Renderer.add` takes them), their offsets converted.
+fn offsets_of(member_offsets: &PyReadonlyArray1<'_, i64>) -> PyResult<Vec<usize>> {
+    slice(member_offsets, "member_offsets")?
+        .iter()
+        .map(|&o| usize::try_from(o).map_err(|_| option_error("member offsets must be non-negative".into())))
+        .collect()
+}
+
+/// The set of density `density` made from a poisson set of density `old_density` (members
+/// `members` of `repetitions`, seed `seed`, of the mesh's field `field`): each particle kept
+/// with probability min(rho', rho) / rho, and (rho' - rho)+ sampled in the cells the interval
+/// index selects and added to each member (pbvr_core::sampling::reuse; docs/CONVENTIONS.md
+/// item 18). `edit` is the 64-bit digest naming the edit. Returns the dict of `sample`, with
+/// `reuse` stats (kept, dropped, added, seconds of each step) and the top-up's sampling stats.
+/// With `in_place` a pure thinning (no density added) moves the kept particles to the front
+/// of the arrays given (which must be writable) instead of making new ones: the dict then
+/// holds only `member_offsets` and the stats, and the caller keeps the first
+/// `member_offsets[-1]` entries of its arrays.
+#[pyfunction]
+#[pyo3(signature = (mesh, *, field, positions, scalars, normals, member_offsets, sigma, first_member, old_density, density, repetitions, seed, edit, threads, in_place=false))]
+#[allow(clippy::too_many_arguments)]
+fn reuse<'py>(
+    py: Python<'py>,
+    mesh: PyRef<'py, MeshHandle>,
+    field: &str,
+    positions: Bound<'py, PyArray2<f32>>,
+    scalars: Bound<'py, PyArray1<f32>>,
+    normals: Bound<'py, PyArray1<u32>>,
+    member_offsets: PyReadonlyArray1<'py, i64>,
+    sigma: f64,
+    first_member: usize,
+    old_density: DensityArgs<'py>,
+    density: DensityArgs<'py>,
+    repetitions: u32,
+    seed: u64,
+    edit: u64,
+    threads: usize,
+    in_place: bool,
+) -> PyResult<Bound<'py, PyDict>> {
+    let (old, new) = (old_density.build()?, density.build()?);
+    if in_place && !pbvr_core::sampling::reuse::adds(&old, &new).map_err(core_error)? {
+        return thin_in_place(py, positions, scalars, normals, member_offsets, first_member, &old, &new, seed, edit, threads);
+    }
+    let arrays = mesh.borrow(py, field)?;
+    let view = arrays.mesh()?;
+    let offsets = offsets_of(&member_offsets)?;
+    let (positions, scalars, normals) = (positions.readonly(), scalars.readonly(), normals.readonly());
+    let particles = ParticleView {
+        positions: rows3(&positions, "positions")?,
+        scalars: slice(&scalars, "scalars")?,
+        normals: slice(&normals, "normals")?,
+        member_offsets: &offsets,
+        sigma,
+        first_member,
+    };
+    let n = particles.positions.len();
+    if particles.scalars.len() != n || particles.normals.len() != n || offsets.first() != Some(&0) || offsets.last() != Some(&n) || offsets.windows(2).any(|w| w[0] > w[1]) {
+        return Err(option_error("the particle arrays and member offsets do not agree".into()));
+    }
+    let members = u32::try_from(first_member).ok().and_then(|a| Some(a..a.checked_add(u32::try_from(particles.repetitions()).ok()?)?));
+    let members = members.filter(|m| m.start < m.end && m.end <= repetitions).ok_or_else(|| option_error(format!("the set's members are not within the {repetitions} of the ensemble")))?;
+    let opts = SamplingOptions::new(Sampler::Poisson, repetitions, seed).with_members(members);
+    let handle = &*mesh;
+    let bounds = handle.field(py, field)?.bounds;
+    let (set, stats) = py
+        .detach(|| {
+            pbvr_core::with_threads(threads, || {
+                let (table, bounds) = handle.tables(&view, &bounds)?;
+                pbvr_core::sampling::reuse::reuse(&view, table, bounds, &particles, &old, &new, &opts, edit)
+            })
+        })
+        .map_err(core_error)?
+        .map_err(core_error)?;
+    let out = particle_dict(py, set)?;
+    let st = PyDict::new(py);
+    st.set_item("kept", stats.kept)?;
+    st.set_item("dropped", stats.dropped)?;
+    st.set_item("added", stats.added)?;
+    st.set_item("thin_seconds", stats.thin_seconds)?;
+    st.set_item("top_up_seconds", stats.top_up_seconds)?;
+    st.set_item("assemble_seconds", stats.assemble_seconds)?;
+    out.set_item("reuse", st)?;
+    out.set_item("top_up", stats_dict(py, &stats.top_up)?)?;
     Ok(out)
+}
+
+/// `reuse` of a pure thinning, in place (see there).
+#[allow(clippy::too_many_arguments)]
+fn thin_in_place<'py>(
+    py: Python<'py>,
+    positions: Bound<'py, PyArray2<f32>>,
+    scalars: Bound<'py, PyArray1<f32>>,
+    normals: Bound<'py, PyArray1<u32>>,
+    member_offsets: PyReadonlyArray1<'py, i64>,
+    first_member: usize,
+    old: &DensityFunction,
+    new: &DensityFunction,
+    seed: u64,
+    edit: u64,
+    threads: usize,
+) -> PyResult<Bound<'py, PyDict>> {
+    let offsets = offsets_of(&member_offsets)?;
+    let busy = |_| option_error("the particle arrays must be writable, and not in use elsewhere, to be thinned in place".into());
+    let (mut p, mut s, mut q) = (positions.try_readwrite().map_err(busy)?, scalars.try_readwrite().map_err(busy)?, normals.try_readwrite().map_err(busy)?);
+    if p.shape()[1] != 3 {
+        return Err(option_error("positions must have shape (n, 3)".into()));
+    }
+    let contiguous = |_| option_error("the particle arrays must be C-contiguous".into());
+    let (p, s, q) = (p.as_slice_mut().map_err(contiguous)?, s.as_slice_mut().map_err(contiguous)?, q.as_slice_mut().map_err(contiguous)?);
+    let p = p.as_chunks_mut::<3>().0;
+    let n_before = p.len() as u64;
+    let t0 = std::time::Instant::now();
+    let set = pbvr_core::sampling::reuse::ArraysMut { positions: p, scalars: s, normals: q, member_offsets: &offsets, first_member };
+    let (offsets, kept) = py
+        .detach(|| pbvr_core::with_threads(threads, || pbvr_core::sampling::reuse::thin_in_place(set, old, new, seed, edit)))
+        .map_err(core_error)?
+        .map_err(core_error)?;
+    let seconds = t0.elapsed().as_secs_f64();
+    let out = PyDict::new(py);
+    let offsets: Vec<i64> = offsets.iter().map(|&o| o as i64).collect();
+    out.set_item("member_offsets", PyArray1::from_vec(py, offsets))?;
+    let st = PyDict::new(py);
+    st.set_item("kept", kept)?;
+    st.set_item("dropped", n_before - kept)?;
+    st.set_item("added", 0)?;
+    st.set_item("thin_seconds", seconds)?;
+    st.set_item("top_up_seconds", 0.0)?;
+    st.set_item("assemble_seconds", 0.0)?;
+    out.set_item("reuse", st)?;
+    out.set_item("top_up", stats_dict(py, &pbvr_core::SamplingStats::default())?)?;
+    Ok(out)
+}
+
+/// The interval index of the mesh's field (computed with its scalar bounds if not yet): the
+/// table positions it selects for `density` (int64), and per table position the cell's
+/// interval `lo`, `hi` (float64) and validity (bool): what a test needs to check the
+/// selection against an independent computation.
+#[pyfunction]
+#[pyo3(signature = (mesh, *, field, density, threads))]
+#[allow(clippy::type_complexity)]
+fn interval_selection<'py>(
+    py: Python<'py>,
+    mesh: PyRef<'py, MeshHandle>,
+    field: &str,
+    density: DensityArgs<'py>,
+    threads: usize,
+) -> PyResult<(Bound<'py, PyArray1<i64>>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<bool>>)> {
+    let arrays = mesh.borrow(py, field)?;
+    let view = arrays.mesh()?;
+    let density = density.build()?;
+    let handle = &*mesh;
+    let bounds = handle.field(py, field)?.bounds;
+    let (selected, lo, hi, valid) = py
+        .detach(|| {
+            pbvr_core::with_threads(threads, || {
+                let (table, bounds) = handle.tables(&view, &bounds)?;
+                let selected: Vec<i64> = bounds.index.select(&density).into_iter().flat_map(|r| (r.start as i64)..(r.end as i64)).collect();
+                let (lo, hi) = bounds.intervals().iter().map(|b| (b[0], b[1])).unzip();
+                Ok::<_, pbvr_core::Error>((selected, lo, hi, table.valid_cells()))
+            })
+        })
+        .map_err(core_error)?
+        .map_err(core_error)?;
+    Ok((PyArray1::from_vec(py, selected), PyArray1::from_vec(py, lo), PyArray1::from_vec(py, hi), PyArray1::from_vec(py, valid)))
 }
 
 /// Expected particles per member, `sum_cells V rho(S(centroid))`, without sampling.
@@ -639,6 +832,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<MeshHandle>()?;
     m.add_class::<PyRenderer>()?;
     m.add_function(wrap_pyfunction!(sample, m)?)?;
+    m.add_function(wrap_pyfunction!(reuse, m)?)?;
+    m.add_function(wrap_pyfunction!(interval_selection, m)?)?;
     m.add_function(wrap_pyfunction!(estimate_particles, m)?)?;
     m.add_function(wrap_pyfunction!(invalid_cells, m)?)?;
     m.add_function(wrap_pyfunction!(reference_render, m)?)?;

@@ -10,7 +10,8 @@ file on the server: the input is chosen at launch and saves are downloads.
 
 API (for automation and tests; ``token=T``): ``GET /api/state`` (JSON: frame, members,
 repetitions, particles, interacting, camera, ...), ``GET /api/frame.png`` (the current frame,
-lossless), ``GET /api/scene`` (the state file ``pbvr render --state`` reads).
+lossless), ``GET /api/scene`` (the state file ``pbvr render --state`` reads; particles made
+by opacity edits are sampled afresh first, so that it renders the page).
 """
 
 from __future__ import annotations
@@ -412,6 +413,9 @@ class ViewerApp:
     async def _api_scene(self, request):
         from aiohttp import web
 
+        # Particles edited from another opacity are not what `pbvr render --state` samples:
+        # sample them afresh first (off the event loop), so that the state renders the page.
+        await asyncio.get_running_loop().run_in_executor(None, self.engine.fresh)
         return web.Response(text=self.state_scene().to_json() + "\n", content_type="application/json")
 
     # --- running -----------------------------------------------------------------------------

@@ -8,7 +8,10 @@ in place, 1, 2, 4, ... members up to L_R (or until the noise target is met), eve
 Every change of view bumps a generation number; refinement work for an older generation
 stops at its next step (a frame of a moving camera is shown even when the camera has moved on
 while it was drawn: the next frame takes the newest camera). Particles are sampled once per transfer function (in two chunks, the
-first 16 members at once), so a new camera costs frames, not sampling.
+first 16 members at once), so a new camera costs frames, not sampling. An opacity edit keeps
+the particles: each chunk held is edited into the new opacity's (thinned where the opacity
+fell, topped up where it rose: :mod:`pbvr.reuse`, exact), chunk by chunk as the frames need
+them, instead of being sampled again.
 """
 
 from __future__ import annotations
@@ -109,6 +112,13 @@ class ViewEngine:
         self._wanted = False
         self._sets: list = []            # particle sets held, members in order
         self._sampled_for = None         # the sampling key of the sets
+        #: Sets of an earlier opacity, by member range, to be edited into the current one
+        #: when their chunk is needed; and the lock that an edit in place and a still image
+        #: take (the edit overwrites the old set's arrays).
+        self._reusable: dict = {}
+        self._particles_lock = threading.Lock()
+        #: Set by :meth:`fresh`: the next frame samples every chunk anew.
+        self._fresh_wanted = False
         self._sampling_seconds = 0.0
         #: Members drawn while the camera moves: fixed, or (None) chosen from the measured cost
         #: per member so that frames keep MIN_FPS.
@@ -149,6 +159,20 @@ class ViewEngine:
         with self._lock:
             self.scene = scene
         self.request(False)
+
+    def fresh(self, timeout: float = 120.0) -> bool:
+        """Replace particles made by opacity edits with freshly sampled ones and wait until
+        the view is drawn from them (nothing to do when none is an edit). A saved state is
+        sampled afresh by ``pbvr render --state``; after this the page shows those very
+        particles. Returns whether it finished within ``timeout`` seconds."""
+        if not self.wait_idle(timeout):
+            return False
+        with self._lock:
+            if not any("reuse" in p.stats for p in self._sets):
+                return True
+            self._fresh_wanted = True
+        self.request(False)
+        return self.wait_idle(timeout)
 
     def reset_camera(self) -> None:
         self.set_camera(self.home)
@@ -218,12 +242,16 @@ class ViewEngine:
         if self._mesh_key(scene) != self._loaded:
             self.mesh = scene.load_mesh()
             self._loaded = self._mesh_key(scene)
-            self._sets, self._sampled_for = [], None
+            self._sets, self._sampled_for, self._reusable = [], None, {}
+        if self._fresh_wanted:
+            self._fresh_wanted = False
+            self._sets, self._sampled_for, self._reusable = [], None, {}
         r = self.renderer
         self._begin_view(scene, camera, size)
         total = scene.members
         key = self._sampling_key(scene)
         if key != self._sampled_for:
+            self._keep_for_edit(self._sampled_for, key)
             self._sets, self._sampled_for = [], key
             self._drop_members()
         chunks = sampling_chunks(total)
@@ -277,11 +305,37 @@ class ViewEngine:
     def _drop_members(self) -> None:
         """The particles are for another transfer function: forget them (``_sets`` is empty)."""
 
+    #: The position of the opacity in the sampling key.
+    _OPACITY = 1
+
+    def _keep_for_edit(self, old_key, key) -> None:
+        """The sets held are for ``old_key``: keep them (and those kept before and not yet
+        edited) for ``_sample_chunk`` to edit when only the opacity changed, else let them
+        go. Only this class's own sampling edits them (a subclass that samples otherwise,
+        as the distributed engine, keeps none)."""
+        same = old_key is not None and all(
+            x == y for k, (x, y) in enumerate(zip(old_key, key)) if k != self._OPACITY)
+        if not same or type(self)._sample_chunk is not ViewEngine._sample_chunk:
+            self._reusable = {}
+            return
+        for part in self._sets:
+            self._reusable[(part.first_member, part.members.stop)] = part
+
     def _sample_chunk(self, scene: Scene, total: int, a: int, b: int) -> None:
-        """Sample members ``a..b-1`` of ``total`` (they join ``_sets``)."""
+        """Sample members ``a..b-1`` of ``total`` (they join ``_sets``); from the set of
+        those members kept from an earlier opacity, if any (edited in place: it is not used
+        again)."""
         kw = {k: v for k, v in scene.sampling_kwargs().items() if k != "repetitions"}
-        self._sets.append(api.sample(self.mesh, scene.field, scene.transfer, repetitions=total,
-                                     members=range(a, b), warn_skipped=False, **kw))
+        old = self._reusable.pop((a, b), None)
+        if old is not None and scene.sampler == "poisson":
+            with self._particles_lock:
+                part = api.sample(self.mesh, scene.field, scene.transfer, repetitions=total,
+                                  members=range(a, b), warn_skipped=False, reuse=old,
+                                  in_place=True, **kw)
+        else:
+            part = api.sample(self.mesh, scene.field, scene.transfer, repetitions=total,
+                              members=range(a, b), warn_skipped=False, **kw)
+        self._sets.append(part)
 
     def _draw_members(self, done: int, end: int) -> np.ndarray:
         """Add members ``done..end-1`` to the film; the image of all drawn so far."""
@@ -296,15 +350,16 @@ class ViewEngine:
         """The current view with all the members held, at ``scale`` times the view size,
         re-rendered (not scaled): (h, w, 3) uint8. The particles keep their world size, so the
         larger image has the same expected image at a finer grid."""
-        with self._lock:
-            scene, camera, size = self.scene, self.camera, self.size
-            sets = list(self._sets)
-        if not sets:
-            raise PbvrError("no particles yet")
-        r = Renderer(scene.transfer, camera=camera, size=(size[0] * scale, size[1] * scale),
-                     background=scene.background, shading=scene.shading, threads=scene.threads)
-        for part in sets:
-            r.add(part)
+        with self._particles_lock:  # no set is edited in place while this one reads them
+            with self._lock:
+                scene, camera, size = self.scene, self.camera, self.size
+                sets = list(self._sets)
+            if not sets:
+                raise PbvrError("no particles yet")
+            r = Renderer(scene.transfer, camera=camera, size=(size[0] * scale, size[1] * scale),
+                         background=scene.background, shading=scene.shading, threads=scene.threads)
+            for part in sets:
+                r.add(part)
         return to_uint8(r.image())
 
     def sampled_options(self) -> dict | None:

@@ -12,11 +12,14 @@
 //!   an independent-proposal chain in local coordinates emitting accepted moves only). Biased.
 //! - [`Sampler::Uniform`]: the paper's comparison: same count, uniform local positions.
 
+pub mod index;
 mod metropolis;
 mod poisson;
+pub mod reuse;
 mod table;
 mod uniform;
 
+pub use index::IntervalIndex;
 pub use poisson::MEMBER_GROUP;
 pub use table::{CellTable, ScalarBounds};
 
@@ -60,6 +63,9 @@ pub struct SamplingOptions {
     /// Sample `poisson` cell by cell instead of in batches of cells (the same particles; the
     /// simpler form, kept as a check on the batched one).
     pub unbatched: bool,
+    /// Visit every cell instead of the cells the interval index selects (the same particles;
+    /// kept as a check on the index).
+    pub unindexed: bool,
 }
 
 /// Members `start..end` (half open) of an ensemble.
@@ -84,7 +90,7 @@ impl MemberRange {
 impl SamplingOptions {
     /// Every member of an ensemble of `repetitions`.
     pub fn new(sampler: Sampler, repetitions: u32, seed: u64) -> Self {
-        SamplingOptions { sampler, repetitions, seed, members: MemberRange { start: 0, end: repetitions }, unbatched: false }
+        SamplingOptions { sampler, repetitions, seed, members: MemberRange { start: 0, end: repetitions }, unbatched: false, unindexed: false }
     }
 
     /// Only members `members` of the ensemble.
@@ -104,6 +110,8 @@ pub struct SamplingStats {
     pub particles: u64,
     /// Metropolis chains stopped at their proposal limit before reaching their count.
     pub truncated_chains: u64,
+    /// Cells the pass visited: those the interval index selected (or every cell).
+    pub visited: u64,
 }
 
 impl SamplingStats {
@@ -114,6 +122,7 @@ impl SamplingStats {
         self.candidates += o.candidates;
         self.particles += o.particles;
         self.truncated_chains += o.truncated_chains;
+        self.visited += o.visited;
         self
     }
 }
@@ -253,8 +262,8 @@ fn sample_cell<S: Shape>(c: &CellRef, nodes: &mut Nodes, sink: &mut Sink) {
     }
 }
 
-/// Sample the cells at positions `range` of the table's order.
-fn sample_chunk(mesh: &Mesh, table: &CellTable, bounds: &ScalarBounds, range: std::ops::Range<usize>, density: &DensityFunction, opts: &SamplingOptions) -> Sink {
+/// Sample the cells at the table positions `cells` (runs, in order).
+fn sample_chunk(mesh: &Mesh, table: &CellTable, bounds: &ScalarBounds, cells: &[index::Run], density: &DensityFunction, opts: &SamplingOptions) -> Sink {
     let mut sink = Sink::new(opts.members);
     let mut nodes = Nodes::new(mesh);
     // A range within one or two groups of the exact sampler draws a few blocks per cell: the
@@ -262,11 +271,11 @@ fn sample_chunk(mesh: &Mesh, table: &CellTable, bounds: &ScalarBounds, range: st
     // examples/sample_pass.rs); more groups share SIMD lanes across cells.
     let groups = opts.members.end.div_ceil(poisson::MEMBER_GROUP) - opts.members.start / poisson::MEMBER_GROUP;
     if opts.sampler == Sampler::Poisson && !opts.unbatched && groups as usize > poisson::SCALAR_GROUPS {
-        poisson::sample_cells(mesh, table, bounds, range, density, opts, &mut nodes, &mut sink);
+        poisson::sample_cells(mesh, table, bounds, cells, density, opts, &mut nodes, &mut sink);
         return sink;
     }
     let cell_field = mesh.is_cell_field();
-    for k in range {
+    for k in cells.iter().flat_map(|r| r.start as usize..r.end as usize) {
         let c = table.order[k] as usize;
         sink.stats.cells += 1;
         let j_max = table.j_max[k];
@@ -336,16 +345,38 @@ pub fn sample_with(mesh: &Mesh, table: &CellTable, bounds: &ScalarBounds, densit
         return Err(Error::Invalid(format!("members {start}..{end} are not a non-empty part of 0..{}", opts.repetitions)));
     }
     table.check(mesh)?;
-    if bounds.bounds.len() != table.n_cells() {
+    if bounds.bounds.len() != table.n_cells() || bounds.index.n_cells() != table.n_cells() {
         return Err(Error::Invalid(format!("the scalar bounds have {} cells, the mesh {}", bounds.bounds.len(), mesh.n_cells())));
     }
     let n = table.n_cells();
-    let chunks: Vec<Sink> = (0..n.div_ceil(CHUNK))
-        .into_par_iter()
-        .map(|k| sample_chunk(mesh, table, bounds, k * CHUNK..((k + 1) * CHUNK).min(n), density, opts))
-        .collect();
-    let stats = chunks.iter().fold(SamplingStats::default(), |a, c| a.merge(&c.stats));
-    let reps = opts.members.len();
+    let chunks: Vec<Sink> = if opts.unindexed {
+        (0..n.div_ceil(CHUNK))
+            .into_par_iter()
+            .map(|k| sample_chunk(mesh, table, bounds, std::slice::from_ref(&((k * CHUNK) as u32..((k + 1) * CHUNK).min(n) as u32)), density, opts))
+            .collect()
+    } else {
+        // Only the cells that can hold a particle (the index's selection, in table order):
+        // the cells left out would draw nothing.
+        let items = index::work_items(&bounds.index.select(density), CHUNK);
+        items.par_iter().map(|cells| sample_chunk(mesh, table, bounds, cells, density, opts)).collect()
+    };
+    let mut stats = chunks.iter().fold(SamplingStats::default(), |a, c| a.merge(&c.stats));
+    stats.visited = stats.cells;
+    if !opts.unindexed {
+        // Every cell counts as visited, the invalid ones as skipped (the selection holds none).
+        stats.cells = n as u64;
+        stats.degenerate = bounds.index.degenerate;
+        stats.inverted = bounds.index.inverted;
+    }
+    let set = gather(chunks, opts.members, density.sigma());
+    Ok((set, stats))
+}
+
+/// The particle set of the chunks' sinks (members in order, each the concatenation of its
+/// chunks' particles in chunk order).
+fn gather(chunks: Vec<Sink>, members: MemberRange, sigma: f64) -> ParticleSet {
+    let start = members.start;
+    let reps = members.len();
     // Members in order, each the concatenation of its chunks' particles in chunk order (and
     // emission order within a chunk). Each chunk scatters its particles, in parallel, to the
     // slots it owns: for member m, from member_offsets[m] plus the counts of the chunks before.
@@ -385,8 +416,7 @@ pub fn sample_with(mesh: &Mesh, table: &CellTable, bounds: &ScalarBounds, densit
         scalars.set_len(total);
         normals.set_len(total);
     }
-    let set = ParticleSet { positions, scalars, normals, member_offsets, sigma: density.sigma(), first_member: start as usize };
-    Ok((set, stats))
+    ParticleSet { positions, scalars, normals, member_offsets, sigma, first_member: start as usize }
 }
 
 /// A pointer that several threads write through at disjoint indices.

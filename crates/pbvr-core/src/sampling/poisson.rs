@@ -78,9 +78,11 @@ pub(crate) struct Batch {
     groups: Vec<u32>,
     /// The candidate count of each count lane.
     drawn: Vec<u32>,
+    /// The table positions of the batch.
+    positions: Vec<u32>,
 }
 
-/// Sample the cells at positions `range` of the table's order, batched: the count blocks of
+/// Sample the cells at the table positions `cells` (runs, in order), batched: the count blocks of
 /// [`BATCH_CELLS`] cells, then the candidate blocks of as many cells as [`LANES`] holds, are
 /// computed together in SIMD lanes (the same numbers as each cell's streams, used in the same
 /// order: each cell's candidates group by group, block by block, cells in order). A cell's
@@ -90,19 +92,24 @@ pub(super) fn sample_cells(
     mesh: &crate::Mesh,
     table: &super::CellTable,
     bounds: &super::ScalarBounds,
-    range: std::ops::Range<usize>,
+    cells: &[super::index::Run],
     density: &crate::DensityFunction,
     opts: &super::SamplingOptions,
     nodes: &mut Nodes,
     sink: &mut Sink,
 ) {
     let mut batch = std::mem::take(&mut sink.batch);
-    let mut start = range.start;
-    while start < range.end {
-        let end = (start + BATCH_CELLS).min(range.end);
-        sample_batch(mesh, table, bounds, start..end, density, opts, nodes, sink, &mut batch);
-        start = end;
+    let mut positions = std::mem::take(&mut batch.positions);
+    let mut all = cells.iter().flat_map(|r| r.clone());
+    loop {
+        positions.clear();
+        positions.extend(all.by_ref().take(BATCH_CELLS));
+        if positions.is_empty() {
+            break;
+        }
+        sample_batch(mesh, table, bounds, &positions, density, opts, nodes, sink, &mut batch);
     }
+    batch.positions = positions;
     sink.batch = batch;
 }
 
@@ -111,7 +118,7 @@ fn sample_batch(
     mesh: &crate::Mesh,
     table: &super::CellTable,
     bounds: &super::ScalarBounds,
-    range: std::ops::Range<usize>,
+    positions: &[u32],
     density: &crate::DensityFunction,
     opts: &super::SamplingOptions,
     nodes: &mut Nodes,
@@ -121,13 +128,13 @@ fn sample_batch(
     let gr = Groups::new(opts);
     let (g_lo, g_hi, wanted) = (gr.lo, gr.hi, opts.members);
     let per_cell = (g_hi - g_lo) as usize;
-    let Batch { plans, counts, blocks, groups: lane_groups, drawn } = batch;
+    let Batch { plans, counts, blocks, groups: lane_groups, drawn, .. } = batch;
     // 1. Each cell's density bound and count distributions; the count blocks of the cells
     //    whose groups take one uniform number each.
     plans.clear();
-    counts.resize(range.len() * per_cell);
+    counts.resize(positions.len() * per_cell);
     let mut n_counts = 0usize;
-    for k in range {
+    for k in positions.iter().map(|&k| k as usize) {
         sink.stats.cells += 1;
         let j_max = table.j_max[k];
         if !super::table::valid(j_max, &mut sink.stats) {

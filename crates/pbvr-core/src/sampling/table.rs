@@ -8,7 +8,8 @@
 //!   reads them in sequence (the order jumps about the mesh's own arrays): 21 bytes per cell.
 //! - [`ScalarBounds`] (field): per position, the bounds `[lo, hi]` of the interpolated scalar
 //!   over the cell (`Shape::scalar_bounds`; the value itself for a cell field): 16 bytes per
-//!   cell.
+//!   cell; and their [`IntervalIndex`] (4 bytes per cell), which gives for a density the
+//!   positions of the cells that can hold a particle, so that a pass visits only those.
 //!
 //! With them a sampling pass reads a cell's density bound `rho_hat = max rho over [lo, hi]`
 //! and its candidate rate `rho_hat J_max |D|` without touching its nodes; the nodes are
@@ -18,6 +19,7 @@
 
 use rayon::prelude::*;
 
+use super::index::IntervalIndex;
 use super::spatial_order;
 use crate::cell::{self, Shape, Validity, MAX_NODES};
 use crate::error::{Error, Result};
@@ -53,9 +55,11 @@ pub struct CellTable {
     pub(crate) types: Vec<crate::cell::CellType>,
 }
 
-/// The field part: scalar bounds of every cell, in the order of a [`CellTable`].
+/// The field part: scalar bounds of every cell, in the order of a [`CellTable`], and their
+/// interval index.
 pub struct ScalarBounds {
     pub(crate) bounds: Vec<[f64; 2]>,
+    pub index: IntervalIndex,
 }
 
 impl CellTable {
@@ -79,12 +83,19 @@ impl CellTable {
         self.order.len()
     }
 
+    /// Whether the cell at each position is valid (sampled; the others are degenerate or
+    /// inverted).
+    pub fn valid_cells(&self) -> Vec<bool> {
+        self.j_max.iter().map(|&j| j != DEGENERATE && j != INVERTED).collect()
+    }
+
     /// Bytes held (21 per cell).
     pub fn nbytes(&self) -> usize {
         self.order.len() * 4 + self.j_max.len() * 8 + self.ids.len() * 8 + self.types.len() * std::mem::size_of::<crate::cell::CellType>()
     }
 
-    /// The scalar bounds of `mesh`'s field over each cell, in this table's order.
+    /// The scalar bounds of `mesh`'s field over each cell, in this table's order, with their
+    /// interval index.
     pub fn scalar_bounds(&self, mesh: &Mesh) -> Result<ScalarBounds> {
         self.check(mesh)?;
         let bounds = map_gathered(mesh, &self.order, |c, _, s| {
@@ -95,7 +106,8 @@ impl CellTable {
                 [lo, hi]
             }
         });
-        Ok(ScalarBounds { bounds })
+        let index = IntervalIndex::new(self, &bounds);
+        Ok(ScalarBounds { bounds, index })
     }
 
     /// The table is `mesh`'s: as many cells, every position naming one of them.
@@ -125,6 +137,12 @@ fn map_gathered<T: Send>(mesh: &Mesh, order: &[u32], f: impl Fn(usize, &[crate::
 }
 
 impl ScalarBounds {
+    /// The bounds `[lo, hi]` per position of the table.
+    pub fn intervals(&self) -> &[[f64; 2]] {
+        &self.bounds
+    }
+
+    /// Bytes of the bounds (16 per cell; the index's are [`IntervalIndex::nbytes`]).
     pub fn nbytes(&self) -> usize {
         self.bounds.len() * 16
     }
