@@ -6,15 +6,17 @@ VENV    := .venv
 PY      := $(VENV)/bin/python
 STAMP   := $(VENV)/.deps-installed
 CARGO   ?= cargo
-PYDEPS  := "maturin>=1.9,<2" "numpy>=1.24" "matplotlib>=3.7" "pillow>=9" "meshio>=5.3" "pytest>=7"
+PYDEPS  := "maturin>=1.9,<2" "numpy>=1.24" "matplotlib>=3.7" "pillow>=9" "meshio>=5.3" "netCDF4>=1.6" "pytest>=7"
+# CGNS and XDMF-with-HDF5 files (pip install pbvr[cgns]).
+CGNSDEPS := "h5py>=3"
 # The viewer (`pbvr view`, pip install pbvr[view]).
 VIEWDEPS := "trame>=4,<5" "trame-rca>=2.11,<3" "trame-vuetify>=3.3,<4"
 # Distributed runs (`mpiexec -n N pbvr render`, pip install pbvr[mpi]): mpi4py and MPICH's
 # wheel, which brings mpiexec.
 MPIDEPS := "mpi4py>=4" "mpich>=4"
-# Only for the tests: the reader tests (XDMF and Exodus through meshio) and the browser tests
-# (Playwright drives the system's Chromium, installed with apt-get where it is missing).
-TESTDEPS := "h5py>=3" "netCDF4>=1.6" "playwright>=1.40"
+# Only for the tests: the browser tests (Playwright drives the system's Chromium, installed
+# with apt-get where it is missing).
+TESTDEPS := "playwright>=1.40"
 SOURCES := $(shell find crates python -name '*.rs' -o -name '*.py' -o -name Cargo.toml 2>/dev/null) Cargo.toml pyproject.toml
 BUILT   := $(VENV)/.built
 
@@ -31,7 +33,7 @@ $(PY):
 
 $(STAMP): $(PY) Makefile
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q $(PYDEPS) $(VIEWDEPS) $(MPIDEPS) $(TESTDEPS)
+	$(PY) -m pip install -q $(PYDEPS) $(CGNSDEPS) $(VIEWDEPS) $(MPIDEPS) $(TESTDEPS)
 	touch $@
 
 $(BUILT): $(STAMP) $(SOURCES)

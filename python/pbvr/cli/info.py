@@ -301,9 +301,9 @@ def _structure_lines(mesh, meta: dict) -> list:
     lines = []
     if meta.get("time_steps"):
         times = meta.get("times") or []
-        span = f", t = {_fmt(times[0])} .. {_fmt(times[-1])}" if len(times) > 1 else ""
-        lines.append(f"  time steps: {meta['time_steps']}{span} (fields of step "
-                     f"{meta['time_step']}, t = {meta['time']:.6g}; choose with --time-step)")
+        span = f": t = {_fmt(times[0])} .. {_fmt(times[-1])}" if len(times) > 1 else ""
+        lines.append(f"  time steps: {meta['time_steps']} (fields of step {meta['time_step']}, "
+                     f"t = {meta['time']:.6g}; choose with --time-step){span}")
     for key, title in (("blocks", "blocks"), ("zones", "zones")):
         items = meta.get(key) or []
         if items:

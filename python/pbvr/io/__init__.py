@@ -6,9 +6,15 @@ extension              format                                      reader
 .vtu                   VTK XML unstructured grid                   :mod:`.vtu`
 .vts                   VTK XML structured grid                     :mod:`.vts`
 .vtk                   legacy VTK unstructured or structured grid  :mod:`.vtk_legacy`
+.pvd                   ParaView collection (time steps, parts)     :mod:`.paraview`
+.vtm                   VTK multiblock (nested blocks, joined)      :mod:`.paraview`
 .msh                   gmsh (2.2, 4.x; ASCII or binary)            meshio
 .xdmf .xmf             XDMF                                        meshio
-.e .exo .ex2           Exodus II (needs netCDF4)                   meshio
+.e .exo .ex2 .exii     Exodus II (netCDF classic, 64-bit offset,   :mod:`.exodus`
+.gen                   netCDF-4; needs netCDF4)
+.cgns                  CGNS, HDF5 flavour (needs h5py)             :mod:`.cgns`
+.foam, a case          OpenFOAM case (polyMesh, time directories)  :mod:`.openfoam`
+directory
 .inp .ucd              AVS UCD or Abaqus input, told by content    :mod:`.avs_ucd` / meshio
 .kvsml                 KVSML unstructured volume                   :mod:`.kvsml`
 .xyz .bin .x .g .p3d   PLOT3D grid (+ Q solution)                  :mod:`.plot3d`
@@ -17,7 +23,16 @@ a glob pattern
 =====================  ==========================================  =========================
 
 Structured grids (PLOT3D, ``.vts``, legacy ``STRUCTURED_GRID`` / ``RECTILINEAR_GRID`` /
-``STRUCTURED_POINTS``) become hexahedra, or tetrahedra with ``tetrahedra=True``.
+``STRUCTURED_POINTS``, structured blocks of ``.vtm`` and CGNS files) become hexahedra, or
+tetrahedra with ``tetrahedra=True``.
+
+Time steps: Exodus II files, ``.pvd`` collections, CGNS files with iterative data and OpenFOAM
+cases; :func:`time_steps` lists their times and ``read(..., time_step=k)`` reads step ``k``
+(default: the last). The readers record what they found in ``mesh.metadata``: ``time_steps``,
+``time_step``, ``time``, ``times``, and where the format has them ``blocks`` (Exodus element
+blocks, ``.vtm`` blocks), ``zones`` and ``boundaries`` (CGNS), ``patches`` (OpenFOAM),
+``node_sets`` and ``side_sets`` (Exodus; their members in ``mesh.sets``); ``pbvr info`` lists
+them.
 
 Every reader but PLOT3D's returns a mesh with a ``skipped`` attribute (cells of types pbvr does
 not read, by type name); :func:`read` reports them in one :class:`~pbvr.PbvrWarning` line.
@@ -30,7 +45,8 @@ from pathlib import Path
 from ..errors import FormatError, OptionError
 from ..mesh import Mesh
 from .avs_ucd import read_avs_ucd
-from .formats import FORMATS, PLOT3D_GRID_EXTENSIONS, read_unstructured_format, supported
+from .formats import (FORMATS, PLOT3D_GRID_EXTENSIONS, STRUCTURED_EXTENSIONS, is_openfoam_case,
+                      read_unstructured_format, supported, takes_time_step, time_steps)
 from .kvsml import read_kvsml
 from .meshio_io import from_meshio, from_pyvista, read_meshio, warn_skipped
 from .pieces import adopt_global_ids, is_multi_piece, read_multi, read_pieces
@@ -41,7 +57,7 @@ from .vtu import read_vtu
 
 __all__ = ["FORMATS", "PLOT3D_GRID_EXTENSIONS", "from_meshio", "from_pyvista", "read",
            "read_avs_ucd", "read_kvsml", "read_meshio", "read_pieces", "read_plot3d",
-           "read_vtk_legacy", "read_vts", "read_vtu"]
+           "read_vtk_legacy", "read_vts", "read_vtu", "time_steps"]
 
 
 def read(path, *, q=None, tetrahedra: bool = False, time_step: int | None = None) -> Mesh:
@@ -51,14 +67,24 @@ def read(path, *, q=None, tetrahedra: bool = False, time_step: int | None = None
     not given, from the sibling file named like the grid with ``xyz`` replaced by ``q``
     (``bluntfinxyz.bin`` -> ``bluntfinq.bin``) if it exists.
 
-    ``time_step`` picks a step of an Exodus II file (default: the last; :mod:`.exodus`).
+    ``time_step`` picks a step of an Exodus II file, a ``.pvd`` collection, a CGNS file or an
+    OpenFOAM case (default: the last; :func:`time_steps` lists them).
 
     A ``.pvtu`` file, a directory of piece files or a glob pattern (``"out_*.vtu"``) gives the
     pieces joined into one mesh, with their global cell ids (:mod:`.pieces`).
     """
     path = Path(path)
-    if time_step is not None and path.suffix.lower() not in (".e", ".exo", ".ex2"):
-        raise OptionError(f"{path}: a time step applies to Exodus II files only")
+    if time_step is not None and not takes_time_step(path):
+        raise OptionError(f"{path}: a time step applies to Exodus II files, .pvd collections, "
+                          f"CGNS files and OpenFOAM cases only")
+    if is_openfoam_case(path) and path.is_dir():
+        if q is not None or tetrahedra:
+            raise OptionError(f"{path}: a Q solution file and splitting into tetrahedra apply "
+                              f"to single structured grid files only")
+        from .openfoam import read_openfoam
+        mesh = read_openfoam(path, time_step)
+        warn_skipped(mesh)
+        return adopt_global_ids(mesh)
     if is_multi_piece(path):
         if q is not None or tetrahedra:
             raise OptionError(f"{path}: a Q solution file and splitting into tetrahedra apply "
@@ -75,9 +101,10 @@ def read(path, *, q=None, tetrahedra: bool = False, time_step: int | None = None
                               f"supported: {supported()}")
         if q is not None:
             raise OptionError(f"{path}: a Q solution file applies to PLOT3D grids only")
-        if tetrahedra and ext not in (".vts", ".vtk"):
+        if tetrahedra and ext not in STRUCTURED_EXTENSIONS:
             raise OptionError(f"{path}: splitting into tetrahedra applies to structured grids "
-                              f"only (PLOT3D, .vts, structured legacy .vtk)")
+                              f"only (PLOT3D, .vts, structured legacy .vtk, structured blocks "
+                              f"of .vtm and CGNS files)")
         mesh = read_unstructured_format(path, tetrahedra=tetrahedra, time_step=time_step)
         warn_skipped(mesh)
         return adopt_global_ids(mesh)

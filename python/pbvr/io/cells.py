@@ -230,6 +230,13 @@ def one_line(e: BaseException, limit: int = 200) -> str:
     return text
 
 
+def printable(text: str, limit: int = 200) -> str:
+    """``text`` stripped, characters that are not printable as ``?``, at most ``limit``
+    characters: names read from files go on one line of a message."""
+    text = "".join(c if c.isprintable() else "?" for c in str(text).strip())
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
 #: Exceptions a parser raises on malformed input (turned into one-line FormatErrors).
 MALFORMED = (ValueError, IndexError, KeyError, OverflowError, TypeError)
 

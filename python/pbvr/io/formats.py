@@ -20,9 +20,59 @@ PLOT3D_GRID_EXTENSIONS = (".xyz", ".bin", ".x", ".g", ".p3d")
 FORMATS = {
     ".vtu": "VTK XML", ".vts": "VTK XML structured grid", ".vtk": "legacy VTK", ".msh": "gmsh",
     ".xdmf": "XDMF", ".xmf": "XDMF",
-    ".e": "Exodus II", ".exo": "Exodus II", ".ex2": "Exodus II", ".inp": "AVS UCD / Abaqus",
+    ".e": "Exodus II", ".exo": "Exodus II", ".ex2": "Exodus II", ".exii": "Exodus II",
+    ".gen": "Exodus II", ".inp": "AVS UCD / Abaqus",
     ".ucd": "AVS UCD / Abaqus", ".kvsml": "KVSML", ".pvtu": "VTK XML pieces",
+    ".pvd": "ParaView collection", ".vtm": "VTK multiblock", ".cgns": "CGNS (HDF5)",
+    ".foam": "OpenFOAM case",
 }
+
+#: Exodus II extensions.
+EXODUS_EXTENSIONS = (".e", ".exo", ".ex2", ".exii", ".gen")
+
+#: Formats that store time steps (``time_step`` picks one; an OpenFOAM case directory too).
+TIME_STEP_EXTENSIONS = EXODUS_EXTENSIONS + (".pvd", ".foam", ".cgns")
+
+#: Files that name other files or a case (not pieces of a directory of mesh files).
+COLLECTION_EXTENSIONS = (".pvtu", ".pvd", ".vtm", ".foam")
+
+#: Formats whose structured grids ``tetrahedra=True`` splits.
+STRUCTURED_EXTENSIONS = (".vts", ".vtk", ".vtm", ".cgns")
+
+
+def is_openfoam_case(path) -> bool:
+    """Whether ``path`` is an OpenFOAM case: a ``.foam`` file, or a directory holding
+    ``constant/polyMesh``."""
+    path = Path(path)
+    if path.suffix.lower() == ".foam":
+        return True
+    return path.is_dir() and (path / "constant" / "polyMesh").is_dir()
+
+
+def takes_time_step(path) -> bool:
+    """Whether ``path`` is of a format with time steps."""
+    return Path(path).suffix.lower() in TIME_STEP_EXTENSIONS or is_openfoam_case(path)
+
+
+def time_steps(path) -> list:
+    """The times of the steps stored in ``path`` (a format of :func:`takes_time_step`; an
+    empty list for a file without steps or of another format)."""
+    path = Path(path)
+    ext = path.suffix.lower()
+    if is_openfoam_case(path):
+        from .openfoam import foam_times
+        return [t for t, _ in foam_times(path)]
+    if ext in EXODUS_EXTENSIONS:
+        from .exodus import time_steps as exodus_times
+        return [float(t) for t in exodus_times(path)]
+    if ext == ".pvd":
+        from .paraview import pvd_times
+        return pvd_times(path)
+    if ext == ".cgns":
+        from .cgns import cgns_times
+        return cgns_times(path)
+    return []
+
 
 def supported() -> str:
     """The extensions pbvr reads, grouped by format (for error messages)."""
@@ -58,8 +108,22 @@ def read_unstructured_format(path: Path, *, tetrahedra: bool = False,
         return read_kvsml(path)
     if ext in (".inp", ".ucd"):
         return _read_inp(path)
-    mesh = read_meshio(path)
-    if ext in (".e", ".exo", ".ex2"):
-        from .exodus import select_time_step
-        mesh = select_time_step(mesh, path, -1 if time_step is None else int(time_step))
-    return mesh
+    if ext in EXODUS_EXTENSIONS:
+        from .exodus import read_exodus
+        return read_exodus(path, time_step)
+    if ext == ".pvd":
+        from .paraview import read_pvd
+        return read_pvd(path, time_step, tetrahedra=tetrahedra)
+    if ext == ".vtm":
+        from .paraview import read_vtm
+        return read_vtm(path, tetrahedra=tetrahedra)
+    if ext == ".cgns":
+        from .cgns import read_cgns
+        return read_cgns(path, time_step, tetrahedra=tetrahedra)
+    if ext == ".foam":
+        from .openfoam import read_openfoam
+        return read_openfoam(path, time_step)
+    if ext == ".pvtu":
+        from .pieces import read_multi
+        return read_multi(path)
+    return read_meshio(path)

@@ -1,9 +1,10 @@
 """Meshes from meshio and pyvista objects, and the formats pbvr reads through meshio.
 
-:func:`read_meshio` reads gmsh ``.msh``, XDMF ``.xdmf``/``.xmf``, Abaqus ``.inp`` and Exodus II
-``.e``/``.exo``/``.ex2`` (Exodus needs the optional ``netCDF4`` package, XDMF with HDF5 data the
-optional ``h5py``). Any failure of meshio on a bad file becomes a one-line
-:class:`~pbvr.errors.FormatError`; meshio's own warnings become :class:`~pbvr.PbvrWarning` lines.
+:func:`read_meshio` reads gmsh ``.msh``, XDMF ``.xdmf``/``.xmf`` and Abaqus ``.inp`` files for
+:func:`pbvr.io.read` (XDMF with HDF5 data needs ``h5py``: ``pip install pbvr[cgns]``), and Exodus
+II when asked by name (``pbvr.io.read`` reads Exodus with its own :mod:`.exodus`). Any failure
+of meshio on a bad file becomes a one-line :class:`~pbvr.errors.FormatError`; meshio's own
+warnings become :class:`~pbvr.PbvrWarning` lines.
 
 :func:`from_meshio` keeps the cell blocks of the types pbvr has (tetra, hexahedron, wedge,
 pyramid, tetra10, hexahedron20), converts meshio's wedge order to VTK's, pads 2-D points with

@@ -6,7 +6,8 @@ Three ways to name the pieces:
   file order, name ``.vtu`` files relative to the ``.pvtu``'s directory; each is read with the
   VTK XML reader (:mod:`.vtu`);
 - a **directory**: every mesh file in it (an extension of :data:`pbvr.io.FORMATS` other than
-  ``.pvtu``; hidden files and sub-directories are left out);
+  those of files that name other files, ``.pvtu .pvd .vtm .foam``; hidden files and
+  sub-directories are left out; an OpenFOAM case directory is one mesh, not pieces);
 - a **glob pattern** such as ``"out_*.vtu"`` (quote it on a shell command line), when no file
   has that exact name: the mesh files it matches.
 
@@ -62,9 +63,13 @@ _GLOB_CHARACTERS = set("*?[")
 def is_multi_piece(path) -> bool:
     """Whether ``path`` names several pieces: a ``.pvtu`` file, a directory, or a glob pattern
     that is not the name of an existing file."""
+    from .formats import is_openfoam_case
+
     path = Path(path)
-    if path.suffix.lower() == ".pvtu" or path.is_dir():
+    if path.suffix.lower() == ".pvtu" and not path.is_dir():
         return True
+    if path.is_dir():
+        return not is_openfoam_case(path)  # a case directory is one mesh
     return bool(_GLOB_CHARACTERS & set(str(path))) and not path.exists()
 
 
@@ -74,7 +79,8 @@ def _natural_key(path: Path):
 
 
 def _piece_extensions() -> set:
-    return {ext for ext in FORMATS if ext != ".pvtu"}
+    from .formats import COLLECTION_EXTENSIONS
+    return {ext for ext in FORMATS if ext not in COLLECTION_EXTENSIONS}
 
 
 def _mesh_files(candidates, extensions) -> list:
@@ -137,9 +143,9 @@ def piece_files(spec) -> list:
     return files
 
 
-def _read_piece(path: Path) -> Mesh:
+def _read_piece(path: Path, tetrahedra: bool = False) -> Mesh:
 
-    return read_unstructured_format(path)
+    return read_unstructured_format(path, tetrahedra=tetrahedra)
 
 
 def _keep_cells(mesh: Mesh, keep: np.ndarray) -> Mesh:
@@ -236,18 +242,22 @@ def read_piece_block(spec, block: range, *, warn: bool = False) -> list:
 
 
 def _iter_pieces(label: str, paths: list, from_pvtu: bool, warn: bool,
-                 first_index: int = 0) -> Iterator[Mesh]:
-
+                 first_index: int = 0, *, tetrahedra: bool = False,
+                 same_fields: bool = True, labels=None) -> Iterator[Mesh]:
+    """The pieces ``paths`` read in turn (ghost cells dropped, global ids given); with
+    ``same_fields`` every piece must have the first's fields. ``labels``, when given, name
+    the pieces in messages instead of their indices."""
     first_fields = None
     id_name = None
     next_id = 0
     for i, path in enumerate(paths):
-        where = f"{label}: piece {first_index + i} ({path})" if from_pvtu else f"{label}: piece {path}"
+        where = f"{label}: {labels[i]} ({path})" if labels is not None else \
+            f"{label}: piece {first_index + i} ({path})" if from_pvtu else f"{label}: piece {path}"
         if not path.is_file():
             raise FormatError(f"{where}: no such file" if not path.exists() else
                               f"{where}: not a file")
         try:
-            mesh = _read_piece(path)
+            mesh = _read_piece(path, tetrahedra)
         except FormatError as e:
             message = str(e)
             if message.startswith(f"{path}: "):
@@ -278,7 +288,7 @@ def _iter_pieces(label: str, paths: list, from_pvtu: bool, warn: bool,
         fields = _signature(mesh)
         if first_fields is None:
             first_fields = fields
-        else:
+        elif same_fields:
             _compare_fields(first_fields, fields, where)
         if ids_array is not None:
             mesh.cell_ids = _global_ids(ids_array, f"{where}: cell array {names[0]!r}")
@@ -384,7 +394,33 @@ def read_multi(spec) -> Mesh:
     """
 
     label = str(spec)
-    pieces = list(read_pieces(spec, warn=False))
+    mesh = join_pieces(list(read_pieces(spec, warn=False)), label)
+    warn_skipped(mesh, stacklevel=4)
+    return mesh
+
+
+def read_piece_files(label: str, paths: list, *, names=None, tetrahedra: bool = False,
+                     same_fields: bool = True) -> Mesh:
+    """The files ``paths`` read as the pieces of one mesh (as a ``.pvtu``'s are) and joined
+    (:func:`join_pieces`); ``names`` name them in messages. Without ``same_fields`` the pieces
+    may have other fields: the fields they all have are kept (with a warning for the
+    others)."""
+    pieces = list(_iter_pieces(label, list(paths), True, False, tetrahedra=tetrahedra,
+                               same_fields=same_fields, labels=names))
+    return join_pieces(pieces, label, common_fields=not same_fields)
+
+
+def join_pieces(pieces: list, label: str, *, common_fields: bool = False) -> Mesh:
+    """Pieces (meshes with their global cell ids) joined into one mesh: points not merged,
+    cells, fields and global cell ids in piece order, ``skipped`` summed. With
+    ``common_fields`` only the fields every piece has (with the same components) are kept, and
+    a warning names the others; else every piece must have the first's."""
+    import warnings
+
+    from ..errors import PbvrWarning
+
+    if not pieces:
+        raise FormatError(f"{label}: no pieces")
     n_points = np.cumsum([0] + [p.n_points for p in pieces])
     n_conn = np.cumsum([0] + [p.connectivity.shape[0] for p in pieces])
     points = np.concatenate([p.points for p in pieces])
@@ -392,10 +428,27 @@ def read_multi(spec) -> Mesh:
     offsets = np.concatenate([[0]] + [p.offsets[1:] + n_conn[k] for k, p in enumerate(pieces)])
     connectivity = np.concatenate([p.connectivity + n_points[k] for k, p in enumerate(pieces)])
     first = pieces[0]
+    dropped = set()
+
+    def common(kind):
+        names = {}
+        for name, arr in getattr(first, kind).items():
+            if all(name in getattr(p, kind) and
+                   np.shape(getattr(p, kind)[name])[1:] == np.shape(arr)[1:] for p in pieces):
+                names[name] = None
+        for p in pieces:
+            dropped.update(n for n in getattr(p, kind) if n not in names)
+        return names
+
+    point_names = common("point_data") if common_fields else first.point_data
+    cell_names = common("cell_data") if common_fields else first.cell_data
+    if dropped:
+        warnings.warn(f"{label}: fields not on every piece, left out: "
+                      f"{', '.join(sorted(dropped))}", PbvrWarning, stacklevel=3)
     point_data = {name: np.concatenate([p.point_data[name] for p in pieces])
-                  for name in first.point_data}
+                  for name in point_names}
     cell_data = {name: np.concatenate([p.cell_data[name] for p in pieces])
-                 for name in first.cell_data}
+                 for name in cell_names}
     cell_ids = np.concatenate([p.cell_ids for p in pieces])
     if cell_ids.size > 1:
         ordered = np.sort(cell_ids)
@@ -412,5 +465,5 @@ def read_multi(spec) -> Mesh:
                 cell_ids=cell_ids, source=label)
     mesh.skipped = skipped
     mesh.pieces = len(pieces)
-    warn_skipped(mesh, stacklevel=4)
+    mesh.piece_cells = [p.n_cells for p in pieces]
     return mesh

@@ -1,0 +1,741 @@
+"""OpenFOAM cases: a case directory (holding ``constant/polyMesh``) or its ``.foam`` file (the
+empty file ParaView opens; the case is its directory).
+
+**Mesh** (``constant/polyMesh``, or ``TIME/polyMesh`` of the step read where the mesh moves):
+``points`` (vectorField), ``faces`` (faceList, or faceCompactList: offsets then labels),
+``owner`` and ``neighbour`` (labelList) and ``boundary`` (the patches: name, type, nFaces,
+startFace). ASCII and binary files (``arch "LSB;label=32|64;scalar=64|32"`` of the header),
+each possibly gzip-compressed (``points.gz``). A face's points run counter-clockwise seen
+from outside its owner cell, so its right-hand normal points out of the owner and into the
+neighbour.
+
+**Cells** from their faces: hexahedra (6 quadrilaterals, 8 points), prisms (2 triangles and
+3 quadrilaterals), pyramids (1 quadrilateral and 4 triangles) and tetrahedra (4 triangles) are
+recognised, checked and kept as such, in VTK's node order (for a hexahedron: a face turned
+inwards as its bottom, each bottom point's neighbour off that face above it; pbvr's wedge has
+its triangle (0, 1, 2) facing outwards). Every other cell is split on a point at its centre
+(the mean of its points): a triangular face into a tetrahedron, a quadrilateral into a
+pyramid, a larger polygon, on a point at its centre (the mean of its points), into one
+tetrahedron per edge; the pieces carry the cell's fields. ``mesh.original_cells`` gives the
+case's cell of every mesh cell.
+
+**Fields**: the ``volScalarField``, ``volVectorField`` (and symmetric tensor / tensor) files of
+a time directory, their ``internalField`` ``uniform`` or ``nonuniform List<...>`` (ASCII or
+binary), as cell fields.
+
+**Time steps**: the directories whose names are numbers (``0``, ``0.5``, ``1e-05``), in
+increasing time; ``time_step`` picks one (default: the last, ``-1`` too). ``mesh.metadata``:
+``time_steps``, ``time_step``, ``time``, ``times``, ``patches`` (name, type, faces) and
+``split_cells`` (polyhedra split, pieces). A malformed or missing file is a one-line
+:class:`~pbvr.errors.FormatError` naming it.
+"""
+
+from __future__ import annotations
+
+import gzip
+import re
+import zlib
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import FormatError, OptionError, PbvrError
+from ..mesh import CellType, Mesh
+from .cells import MALFORMED, one_line, printable
+
+_PUNCT = b"(){}[];"
+_SPACE = b" \t\r\n\f\v"
+#: Field classes read, and their components.
+FIELD_CLASSES = {"volScalarField": 1, "volVectorField": 3, "volSymmTensorField": 6,
+                 "volTensorField": 9, "volSphericalTensorField": 1}
+#: Bytes a compressed file may expand to per byte on disk before it is refused as damaged.
+_GZIP_LIMIT = 2000
+
+
+def case_directory(path) -> Path:
+    """The case directory of ``path`` (a ``.foam`` file's directory, or ``path``)."""
+    path = Path(path)
+    return path.parent if path.suffix.lower() == ".foam" else path
+
+
+def foam_times(path) -> list:
+    """``[(time, directory), ...]``: the time directories of a case, in increasing time."""
+    case = case_directory(path)
+    out = []
+    try:
+        entries = list(case.iterdir())
+    except OSError as e:
+        raise FormatError(f"{path}: cannot list the case directory {case} "
+                          f"({e.strerror or e})") from None
+    for entry in entries:
+        name = entry.name
+        if not re.fullmatch(r"[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?", name):
+            continue
+        if entry.is_dir():
+            out.append((float(name), entry))
+    out.sort(key=lambda te: te[0])
+    return out
+
+
+# --- FoamFile parsing -----------------------------------------------------------------------
+
+def _file(path: Path) -> Path:
+    """``path`` or ``path.gz``."""
+    if path.is_file():
+        return path
+    gz = path.with_name(path.name + ".gz")
+    if gz.is_file():
+        return gz
+    raise FormatError(f"{path}: no such file")
+
+
+def _bytes(path: Path) -> bytes:
+    try:
+        data = path.read_bytes()
+    except OSError as e:
+        raise FormatError(f"{path}: cannot read ({e.strerror or e})") from None
+    if data[:2] == b"\x1f\x8b":
+        try:
+            d = zlib.decompressobj(16 + zlib.MAX_WBITS)
+            out = d.decompress(data, max(len(data), 1) * _GZIP_LIMIT)
+            if d.unconsumed_tail:
+                raise FormatError(f"{path}: gzip data expands beyond {_GZIP_LIMIT} times its size")
+            return out
+        except (zlib.error, EOFError, gzip.BadGzipFile) as e:
+            raise FormatError(f"{path}: corrupt gzip data ({one_line(e)})") from None
+    return data
+
+
+class FoamFile:
+    """One OpenFOAM file: its header and a cursor over its body."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.data = _bytes(path)
+        self.pos = 0
+        self.header = {}
+        self._header()
+        self.binary = self.header.get("format", "ascii") == "binary"
+        arch = self.header.get("arch", "")
+        label = re.search(r"label\s*=\s*(\d+)", arch)
+        scalar = re.search(r"scalar\s*=\s*(\d+)", arch)
+        order = ">" if "MSB" in arch else "<"
+        self.label = np.dtype(f"{order}i{int(label.group(1)) // 8 if label else 4}")
+        self.scalar = np.dtype(f"{order}f{int(scalar.group(1)) // 8 if scalar else 8}")
+        if self.label.itemsize not in (4, 8) or self.scalar.itemsize not in (4, 8):
+            self.fail(f"arch {arch!r}: labels and scalars must be 32 or 64 bits")
+
+    @property
+    def cls(self) -> str:
+        return self.header.get("class", "")
+
+    def fail(self, message: str):
+        raise FormatError(f"{self.path}: {message}")
+
+    # tokens
+    def skip(self) -> None:
+        data, n = self.data, len(self.data)
+        pos = self.pos
+        while pos < n:
+            c = data[pos]
+            if c in _SPACE:
+                pos += 1
+            elif data.startswith(b"//", pos):
+                end = data.find(b"\n", pos)
+                pos = n if end < 0 else end + 1
+            elif data.startswith(b"/*", pos):
+                end = data.find(b"*/", pos + 2)
+                pos = n if end < 0 else end + 2
+            else:
+                break
+        self.pos = pos
+
+    def token(self) -> bytes:
+        self.skip()
+        data, pos = self.data, self.pos
+        if pos >= len(data):
+            return b""
+        c = data[pos:pos + 1]
+        if c in (b"(", b")", b"{", b"}", b"[", b"]", b";"):
+            self.pos = pos + 1
+            return c
+        if c == b'"':
+            end = data.find(b'"', pos + 1)
+            if end < 0:
+                self.fail("unterminated string")
+            self.pos = end + 1
+            return data[pos:end + 1]
+        end = pos
+        n = len(data)
+        while end < n and data[end] not in _SPACE and data[end] not in _PUNCT:
+            if data.startswith(b"//", end) or data.startswith(b"/*", end):
+                break
+            end += 1
+        self.pos = end
+        return data[pos:end]
+
+    def peek(self) -> bytes:
+        pos = self.pos
+        t = self.token()
+        self.pos = pos
+        return t
+
+    def expect(self, want: bytes) -> None:
+        t = self.token()
+        if t != want:
+            self.fail(f"expected {want.decode()!r}, found {_show(t)}")
+
+    def _header(self) -> None:
+        pos = self.pos
+        if self.token() != b"FoamFile":
+            self.pos = pos  # no header: ascii
+            return
+        self.expect(b"{")
+        for _ in range(1000):
+            key = self.token()
+            if key == b"}":
+                return
+            if not key:
+                self.fail("the FoamFile header does not end")
+            value = []
+            while True:
+                t = self.token()
+                if t in (b";", b""):
+                    break
+                if t == b"}":
+                    self.fail("an entry of the FoamFile header does not end with ';'")
+                value.append(t.strip(b'"'))
+            self.header[_text(key)] = _text(b" ".join(value))
+        self.fail("the FoamFile header does not end")
+
+    def skip_entry(self) -> None:
+        """Skip the value of a dictionary entry, up to its ';' or its '{...}' block."""
+        depth = 0
+        for _ in range(len(self.data)):
+            t = self.token()
+            if not t:
+                return
+            if t in (b"{", b"(", b"["):
+                depth += 1
+            elif t in (b"}", b")", b"]"):
+                depth -= 1
+                if depth <= 0 and t == b"}":
+                    return
+            elif t == b";" and depth == 0:
+                return
+
+    # lists
+    def count(self) -> int:
+        t = self.token()
+        if not t.isdigit():
+            self.fail(f"expected a list size, found {_show(t)}")
+        n = int(t)
+        if n > len(self.data) * 64 + 1024:
+            self.fail(f"list of {n:,} entries is larger than the file")
+        return n
+
+    def _binary(self, n: int, width: int, dtype) -> np.ndarray:
+        nbytes = n * width * dtype.itemsize
+        start = self.pos
+        if start + nbytes > len(self.data):
+            self.fail(f"binary list of {n:,} entries runs past the end of the file")
+        arr = np.frombuffer(self.data, dtype=dtype, count=n * width, offset=start)
+        self.pos = start + nbytes
+        self.expect(b")")
+        return arr.astype(dtype.newbyteorder("="))
+
+    def _close(self) -> int:
+        """The position of the ')' closing the list whose '(' was just read."""
+        arr = np.frombuffer(self.data, np.uint8, offset=self.pos)
+        depth = np.cumsum((arr == 40).astype(np.int64) - (arr == 41))
+        below = np.flatnonzero(depth < 0)
+        if not below.size:
+            self.fail("a list does not end")
+        return self.pos + int(below[0])
+
+    def numbers(self, width: int, integer: bool) -> np.ndarray:
+        """A list of scalars (``width`` 1), vectors or tensors (``width`` > 1) or labels."""
+        dtype = self.label if integer else self.scalar
+        if self.peek() == b"(":  # no size given
+            self.token()
+            n = None
+        else:
+            n = self.count()
+            t = self.token()
+            if t == b"{":  # uniform list: N{value}
+                value = self._value(width, integer, b"}")
+                return np.tile(value, (n, 1)).reshape(n, width) if width > 1 else \
+                    np.full(n, value[0], dtype=np.int64 if integer else np.float64)
+            if t != b"(":
+                self.fail(f"expected '(' after the list size, found {_show(t)}")
+            if self.binary and n:
+                arr = self._binary(n, width, dtype)
+                arr = arr.astype(np.int64 if integer else np.float64)
+                return arr.reshape(n, width) if width > 1 else arr
+        end = self._close()
+        body = self.data[self.pos:end]
+        self.pos = end + 1
+        if width > 1:
+            body = body.replace(b"(", b" ").replace(b")", b" ")
+        try:
+            arr = np.array(body.split(), dtype=np.int64 if integer else np.float64)
+        except (ValueError, OverflowError):
+            self.fail("a list holds entries that are not numbers")
+        if n is None:
+            n = arr.size // width
+        if arr.size != n * width:
+            self.fail(f"a list of {n:,} entries holds {arr.size:,} numbers, expected "
+                      f"{n * width:,}")
+        return arr.reshape(n, width) if width > 1 else arr
+
+    def _value(self, width: int, integer: bool, end: bytes) -> np.ndarray:
+        values = []
+        for _ in range(width + 4):
+            t = self.token()
+            if t in (end, b""):
+                break
+            if t not in (b"(", b")"):
+                values.append(t)
+        try:
+            arr = np.array(values, dtype=np.int64 if integer else np.float64)
+        except (ValueError, OverflowError):
+            self.fail(f"uniform value {_show(b' '.join(values))} is not {width} number(s)")
+        if arr.size != width:
+            self.fail(f"uniform value has {arr.size} components, expected {width}")
+        return arr
+
+    def faces(self) -> tuple:
+        """``(offsets, labels)`` of a faceList (``n(a b c ...)`` entries) or a
+        faceCompactList (two label lists)."""
+        if self.cls == "faceCompactList" or (self.binary and self.cls != "faceList"):
+            offsets = self.numbers(1, True)
+            labels = self.numbers(1, True)
+            if offsets.size == 0:
+                return np.zeros(1, np.int64), labels
+            if offsets[0] != 0 or offsets[-1] != labels.size or np.any(np.diff(offsets) < 0):
+                self.fail("face offsets do not run from 0 to the number of face labels")
+            return offsets.astype(np.int64), labels
+        if self.binary:
+            self.fail("binary faceList files of this form are not read (write the case "
+                      "as ascii, or with faceCompactList)")
+        n = self.count()
+        t = self.token()
+        if t != b"(":
+            self.fail(f"expected '(' after the face count, found {_show(t)}")
+        end = self._close()
+        body = self.data[self.pos:end]
+        self.pos = end + 1
+        found = re.findall(rb"(\d+)\s*\(([^()]*)\)", body)
+        if len(found) != n:
+            self.fail(f"{len(found):,} faces for the face count {n:,}")
+        counts = np.array([int(c) for c, _ in found], dtype=np.int64)
+        try:
+            labels = np.array(b" ".join(b for _, b in found).split(), dtype=np.int64)
+        except (ValueError, OverflowError):
+            self.fail("a face holds entries that are not point labels")
+        if labels.size != counts.sum():
+            self.fail("a face's point count does not match its points")
+        return np.concatenate([[0], np.cumsum(counts)]).astype(np.int64), labels
+
+    def find(self, key: bytes) -> bool:
+        """Move past the top-level entry ``key`` (False if the file has none)."""
+        for _ in range(100000):
+            t = self.token()
+            if not t:
+                return False
+            if t == key:
+                return True
+            if t in (b"{", b"(", b"["):
+                self.pos -= 1
+                self.skip_entry()
+            else:
+                self.skip_entry()
+        return False
+
+
+def _text(b: bytes) -> str:
+    return printable(b.decode("utf-8", "replace"), 120)
+
+
+def _show(t: bytes) -> str:
+    return repr(_text(t[:40])) if t else "the end of the file"
+
+
+def _read_foam(path: Path, work):
+    """``work(FoamFile(path))`` with any failure as one FormatError naming the file."""
+    try:
+        return work(FoamFile(path))
+    except PbvrError:
+        raise
+    except MemoryError:
+        raise FormatError(f"{path}: malformed OpenFOAM file (sizes beyond memory)") from None
+    except MALFORMED + (RecursionError,) as e:
+        raise FormatError(f"{path}: malformed OpenFOAM file ({one_line(e)})") from None
+
+
+# --- the mesh -------------------------------------------------------------------------------
+
+def _poly_mesh(case: Path, time_dir: Path | None):
+    """``(points, face offsets, face labels, owner, neighbour, patches)``."""
+    mesh_dir = case / "constant" / "polyMesh"
+    if time_dir is not None and ((time_dir / "polyMesh" / "points").is_file() or
+                                 (time_dir / "polyMesh" / "points.gz").is_file()):
+        points_file = _file(time_dir / "polyMesh" / "points")
+    else:
+        points_file = _file(mesh_dir / "points")
+    points = _read_foam(points_file, lambda f: f.numbers(3, False))
+    faces_file = _file(mesh_dir / "faces")
+    offsets, labels = _read_foam(faces_file, lambda f: f.faces())
+    owner_file = _file(mesh_dir / "owner")
+    owner = _read_foam(owner_file, lambda f: f.numbers(1, True))
+    try:
+        neighbour_file = _file(mesh_dir / "neighbour")
+        neighbour = _read_foam(neighbour_file, lambda f: f.numbers(1, True))
+    except FormatError:
+        if (mesh_dir / "neighbour").exists() or (mesh_dir / "neighbour.gz").exists():
+            raise
+        neighbour = np.zeros(0, np.int64)
+    n_faces = offsets.size - 1
+    if labels.size and (labels.min() < 0 or labels.max() >= len(points)):
+        raise FormatError(f"{faces_file}: point labels outside 0..{len(points) - 1}")
+    if owner.size != n_faces:
+        raise FormatError(f"{owner_file}: {owner.size:,} owners for {n_faces:,} faces")
+    if neighbour.size > n_faces:
+        raise FormatError(f"{mesh_dir / 'neighbour'}: {neighbour.size:,} neighbours for "
+                          f"{n_faces:,} faces")
+    if np.any(np.diff(offsets) < 3):
+        raise FormatError(f"{faces_file}: a face has fewer than 3 points")
+    patches = []
+    boundary = mesh_dir / "boundary"
+    if boundary.is_file() or (mesh_dir / "boundary.gz").is_file():
+        patches = _read_foam(_file(boundary), _patches)
+    return points, offsets, labels, owner, neighbour, patches
+
+
+def _patches(f: FoamFile) -> list:
+    """``[(name, type, nFaces), ...]`` of a boundary file."""
+    out = []
+    if f.peek() != b"(":
+        f.count()
+    f.expect(b"(")
+    for _ in range(100000):
+        name = f.token()
+        if name == b")" or not name:
+            break
+        f.expect(b"{")
+        entries = {}
+        depth = 1
+        key, value = None, []
+        while depth:
+            t = f.token()
+            if not t:
+                f.fail(f"patch {_text(name)} does not end")
+            if t == b"{":
+                depth += 1
+            elif t == b"}":
+                depth -= 1
+            elif depth == 1:
+                if t == b";":
+                    if key is not None:
+                        entries[key] = b" ".join(value)
+                    key, value = None, []
+                elif key is None:
+                    key = _text(t)
+                else:
+                    value.append(t)
+        n = entries.get("nFaces", b"0")
+        out.append((_text(name.strip(b'"')), _text(entries.get("type", b"")),
+                    int(n) if n.isdigit() else 0))
+    return out
+
+
+def _cells_of_faces(owner, neighbour, n_cells):
+    """For each cell its faces and whether it owns them: ``(order, cell_start)``, ``order``
+    the (face, owned) pairs sorted by cell."""
+    faces = np.concatenate([np.arange(owner.size), np.arange(neighbour.size)])
+    cells = np.concatenate([owner, neighbour])
+    owned = np.concatenate([np.ones(owner.size, bool), np.zeros(neighbour.size, bool)])
+    order = np.argsort(cells, kind="stable")
+    counts = np.bincount(cells, minlength=n_cells)
+    start = np.concatenate([[0], np.cumsum(counts)])
+    return faces[order], owned[order], start, counts
+
+
+def _outward(face_pts: list, owned: bool) -> list:
+    return face_pts if owned else face_pts[::-1]
+
+
+def _shape(faces: list):
+    """The VTK cell of one cell's outward faces (lists of point labels), or None."""
+    sizes = sorted(len(f) for f in faces)
+    pts = {p for f in faces for p in f}
+    if sizes == [3, 3, 3, 3] and len(pts) == 4:
+        a, b, c = faces[0]
+        apex = (pts - {a, b, c}).pop()
+        return CellType.TETRA, [a, c, b, apex]
+    if sizes == [3, 3, 3, 3, 4] and len(pts) == 5:
+        base = next(f for f in faces if len(f) == 4)
+        apex = (pts - set(base)).pop()
+        return CellType.PYRAMID, [base[0], base[3], base[2], base[1], apex]
+    if sizes == [3, 3, 4, 4, 4] and len(pts) == 6:
+        tris = [f for f in faces if len(f) == 3]
+        bottom = list(tris[0])  # outward: pbvr's wedge has (0, 1, 2) facing out
+        top = _above(bottom, faces, set(tris[1]))
+        return (CellType.WEDGE, bottom + top) if top is not None else None
+    if sizes == [4] * 6 and len(pts) == 8:
+        bottom = list(faces[0][::-1])  # turned inwards: VTK's bottom face
+        rest = [set(f) for f in faces[1:]]
+        opposite = next((f for f in faces[1:] if not set(f) & set(bottom)), None)
+        if opposite is None or sum(1 for f in rest if len(f & set(bottom)) == 2) != 4:
+            return None
+        top = _above(bottom, faces, set(opposite))
+        return (CellType.HEXAHEDRON, bottom + top) if top is not None else None
+    return None
+
+
+def _above(bottom: list, faces: list, top_set: set):
+    """The points joined to each point of ``bottom`` by an edge into ``top_set``."""
+    edges = set()
+    for f in faces:
+        for i in range(len(f)):
+            edges.add((f[i], f[(i + 1) % len(f)]))
+            edges.add((f[(i + 1) % len(f)], f[i]))
+    top = []
+    for p in bottom:
+        ends = [q for q in top_set if (p, q) in edges]
+        if len(ends) != 1:
+            return None
+        top.append(ends[0])
+    return top if len(set(top)) == len(top) else None
+
+
+def _build(points, offsets, labels, owner, neighbour, where: str):
+    """The cells of a polyMesh: ``(points, types, cell offsets, connectivity, original
+    cell of each mesh cell, (polyhedra split, pieces))``."""
+    n_cells = int(max(owner.max() if owner.size else -1,
+                      neighbour.max() if neighbour.size else -1)) + 1
+    if owner.size and owner.min() < 0 or neighbour.size and neighbour.min() < 0:
+        raise FormatError(f"{where}: negative cell labels in owner or neighbour")
+    if n_cells > owner.size + neighbour.size:
+        raise FormatError(f"{where}: {n_cells:,} cells for {owner.size:,} faces")
+    face_of, owned, start, counts = _cells_of_faces(owner, neighbour, n_cells)
+    if np.any(counts < 4):
+        c = int(np.flatnonzero(counts < 4)[0])
+        raise FormatError(f"{where}: cell {c} has {int(counts[c])} faces (at least 4 needed)")
+    sizes = np.diff(offsets)
+    new_points = []
+    next_point = len(points)
+    split = pieces = 0
+    # Hexahedra in bulk: cells of 6 quadrilaterals.
+    quads = np.zeros(n_cells, np.int64)
+    np.add.at(quads, np.repeat(np.arange(n_cells), counts), sizes[face_of] == 4)
+    hexlike = (counts == 6) & (quads == 6)
+    done = np.zeros(n_cells, bool)
+    if hexlike.any():
+        cells_h = np.flatnonzero(hexlike)
+        conn, ok = _hexahedra(cells_h, face_of, owned, start, offsets, labels)
+        done[cells_h[ok]] = True
+        hex_cells, hex_conn = cells_h[ok], conn[ok]
+    else:
+        hex_cells, hex_conn = np.zeros(0, np.int64), np.zeros((0, 8), np.int64)
+    cell_types = np.zeros(n_cells, np.uint8)
+    cell_conn = [None] * n_cells
+    for c in np.flatnonzero(~done):
+        fs = [labels[offsets[f]:offsets[f + 1]].tolist() for f in
+              face_of[start[c]:start[c + 1]]]
+        own = owned[start[c]:start[c + 1]]
+        faces = [_outward(f, o) for f, o in zip(fs, own)]
+        shape = _shape(faces)
+        if shape is not None:
+            cell_types[c] = int(shape[0])
+            cell_conn[c] = shape[1]
+            continue
+        # A polyhedron: pieces on its centre (and the centres of its larger faces).
+        pts = sorted({p for f in faces for p in f})
+        centre = next_point
+        new_points.append(points[pts].mean(axis=0))
+        next_point += 1
+        pieces_here = []
+        for f in faces:
+            if len(f) == 3:
+                pieces_here.append((CellType.TETRA, [f[0], f[2], f[1], centre]))
+            elif len(f) == 4:
+                pieces_here.append((CellType.PYRAMID, [f[0], f[3], f[2], f[1], centre]))
+            else:
+                fc = next_point
+                new_points.append(points[f].mean(axis=0))
+                next_point += 1
+                for i in range(len(f)):
+                    a, b = f[i], f[(i + 1) % len(f)]
+                    pieces_here.append((CellType.TETRA, [fc, b, a, centre]))
+        cell_types[c] = 255  # split
+        cell_conn[c] = pieces_here
+        split += 1
+        pieces += len(pieces_here)
+    # Assemble in cell order: the bulk hexahedra and the others, by their case cell.
+    o_types, o_conn, o_origin = [], [], []
+    for c in np.flatnonzero(~done):
+        if cell_types[c] == 255:
+            for t, nodes in cell_conn[c]:
+                o_types.append(int(t))
+                o_conn.append(nodes)
+                o_origin.append(c)
+        else:
+            o_types.append(int(cell_types[c]))
+            o_conn.append(cell_conn[c])
+            o_origin.append(c)
+    origin = np.concatenate([hex_cells, np.array(o_origin, np.int64)])
+    types = np.concatenate([np.full(hex_cells.size, int(CellType.HEXAHEDRON), np.uint8),
+                            np.array(o_types, np.uint8)])
+    lengths = np.concatenate([np.full(hex_cells.size, 8, np.int64),
+                              np.array([len(c) for c in o_conn], np.int64)])
+    flat = np.concatenate([hex_conn.reshape(-1)] + [np.asarray(c, np.int64) for c in o_conn])
+    order = np.argsort(origin, kind="stable")
+    starts = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)[order]
+    lengths, types, origin = lengths[order], types[order], origin[order]
+    cell_offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+    connectivity = flat[np.repeat(starts - cell_offsets[:-1], lengths) +
+                        np.arange(int(cell_offsets[-1]))]
+    all_points = np.vstack([points, np.asarray(new_points).reshape(-1, 3)]) if new_points \
+        else points
+    return all_points, types, cell_offsets, connectivity, origin, (split, pieces)
+
+
+def _hexahedra(cells, face_of, owned, start, offsets, labels):
+    """VTK hexahedra of cells of 6 quadrilateral faces, in bulk: ``(conn (m, 8), ok)``; ``ok``
+    is false where the faces do not close a hexahedron (those cells are taken one by one)."""
+    m = cells.size
+    idx = start[cells][:, None] + np.arange(6)
+    f = face_of[idx]                                            # (m, 6)
+    quads = labels[offsets[f][..., None] + np.arange(4)]        # (m, 6, 4)
+    own = owned[idx]
+    quads = np.where(own[..., None], quads, quads[..., ::-1])   # outward
+    bottom = quads[:, 0, ::-1]                                  # inwards: VTK's bottom
+    # Edges of the other faces, both directions.
+    other = quads[:, 1:]                                        # (m, 5, 4)
+    a = other.reshape(m, 20)
+    b = np.roll(other, -1, axis=2).reshape(m, 20)
+    src = np.concatenate([a, b], axis=1)                        # (m, 40)
+    dst = np.concatenate([b, a], axis=1)
+    in_bottom = (dst[..., None] == bottom[:, None, :]).any(-1)
+    top = np.empty((m, 4), np.int64)
+    ok = np.ones(m, bool)
+    for i in range(4):
+        hit = (src == bottom[:, i:i + 1]) & ~in_bottom
+        first = np.argmax(hit, axis=1)
+        ok &= hit.any(axis=1)
+        ends = np.where(hit, dst, -1)
+        # Exactly one distinct point above.
+        ok &= (ends.max(axis=1) == np.where(hit, dst, np.iinfo(np.int64).max).min(axis=1))
+        top[:, i] = dst[np.arange(m), first]
+    conn = np.concatenate([bottom, top], axis=1)
+    srt = np.sort(conn, axis=1)
+    ok &= np.all(srt[:, 1:] != srt[:, :-1], axis=1)
+    # The six faces hold exactly the eight points.
+    allp = np.sort(quads.reshape(m, 24), axis=1)
+    distinct = 1 + np.count_nonzero(allp[:, 1:] != allp[:, :-1], axis=1)
+    ok &= distinct == 8
+    return conn, ok
+
+
+# --- fields ---------------------------------------------------------------------------------
+
+def _field(path: Path, n_cells: int):
+    """``(name, values)`` of a volume field file, or None for another kind of file."""
+    def work(f: FoamFile):
+        width = FIELD_CLASSES.get(f.cls)
+        if width is None:
+            return None
+        name = f.header.get("object") or path.name.removesuffix(".gz")
+        if not f.find(b"internalField"):
+            f.fail("no internalField")
+        kind = f.token()
+        if kind == b"uniform":
+            value = f._value(width, False, b";")
+            arr = np.tile(value, (n_cells, 1)) if width > 1 else np.full(n_cells, value[0])
+        elif kind == b"nonuniform":
+            f.token()  # List<scalar>, List<vector>, ...
+            arr = f.numbers(width, False)
+        else:
+            f.fail(f"internalField is {_show(kind)}, expected uniform or nonuniform")
+        if arr.shape[0] != n_cells:
+            f.fail(f"internalField has {arr.shape[0]:,} values for {n_cells:,} cells")
+        return printable(name, 80), np.asarray(arr, dtype=np.float64)
+    return _read_foam(path, work)
+
+
+def _fields(time_dir: Path, n_cells: int) -> dict:
+    out = {}
+    try:
+        entries = sorted(time_dir.iterdir(), key=lambda e: (e.name.lower(), e.name))
+    except OSError as e:
+        raise FormatError(f"{time_dir}: cannot list ({e.strerror or e})") from None
+    for entry in entries:
+        if not entry.is_file() or entry.name.startswith("."):
+            continue
+        head = _head(entry)
+        cls = re.search(rb"class\s+(\w+)\s*;", head)
+        if not cls or cls.group(1).decode() not in FIELD_CLASSES:
+            continue
+        got = _field(entry, n_cells)
+        if got is not None:
+            name, arr = got
+            out[name] = arr
+    return out
+
+
+def _head(path: Path) -> bytes:
+    try:
+        with open(path, "rb") as fh:
+            start = fh.read(4096)
+        if start[:2] == b"\x1f\x8b":
+            d = zlib.decompressobj(16 + zlib.MAX_WBITS)
+            return d.decompress(path.read_bytes(), 4096)
+        return start
+    except (OSError, zlib.error):
+        return b""
+
+
+# --- the case -------------------------------------------------------------------------------
+
+def read_openfoam(path, time_step: int | None = None) -> Mesh:
+    """The mesh of an OpenFOAM case (a directory or its ``.foam`` file) with the cell fields
+    of ``time_step`` (default: the last time directory)."""
+    from .cells import mesh_from_vtk
+
+    path = Path(path)
+    case = case_directory(path)
+    if not (case / "constant" / "polyMesh").is_dir():
+        if any(case.glob("processor*")):
+            raise FormatError(f"{path}: a decomposed case without constant/polyMesh "
+                              f"(run reconstructPar first)")
+        raise FormatError(f"{path}: not an OpenFOAM case (no constant/polyMesh in {case})")
+    times = foam_times(case)
+    meta = {"format": "OpenFOAM", "time_steps": len(times), "times": [t for t, _ in times]}
+    time_dir = None
+    if times:
+        n = len(times)
+        s = -1 if time_step is None else int(time_step)
+        if not -n <= s < n:
+            raise OptionError(f"{path}: time step {s} out of range; the case has {n} "
+                              f"(0..{n - 1}, or -1 for the last)")
+        k = s % n
+        time_dir = times[k][1]
+        meta.update(time_step=k, time=times[k][0])
+    elif time_step not in (None, 0, -1):
+        raise OptionError(f"{path}: time step {time_step} out of range; the case has no time "
+                          f"directories")
+    points, offsets, labels, owner, neighbour, patches = _poly_mesh(case, time_dir)
+    where = str(case / "constant" / "polyMesh")
+    pts, types, cell_offsets, conn, origin, (split, pieces) = \
+        _build(points, offsets, labels, owner, neighbour, where)
+    n_cells = int(origin.max()) + 1 if origin.size else 0
+    fields = _fields(time_dir, n_cells) if time_dir is not None else {}
+    cell_data = {name: arr[origin] for name, arr in fields.items()}
+    mesh = mesh_from_vtk(pts, types, cell_offsets, conn, {}, cell_data, source=str(path))
+    mesh.original_cells = origin
+    meta["patches"] = patches
+    if split:
+        meta["split_cells"] = (split, pieces)
+    mesh.metadata = meta
+    return mesh
