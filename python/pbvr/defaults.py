@@ -135,32 +135,51 @@ def field_role(mesh, name: str) -> str:
             return "id"
         if distinct.size <= TAG_DISTINCT and distinct.size > 1:
             return "tag"
-    try:
-        lo, hi = mesh.field_range(name)
-    except FieldError:
+    lo, hi = _value_range(arr)
+    if not (np.isfinite(lo) and np.isfinite(hi)):
         return "data"  # NaN/Inf values: chosen all the same, and refused with its reason
     if not hi > lo:
         return "constant"
     return "data"
 
 
-def choose_field(mesh) -> tuple:
+def _value_range(arr) -> tuple:
+    """``(min, max)`` of a field's values (of the magnitude of a vector), in blocks of rows and
+    without keeping a converted copy; NaN where a value is NaN."""
+    arr = np.asarray(arr)
+    if arr.shape[0] == 0:
+        return np.inf, -np.inf
+    if arr.ndim == 1:
+        return float(arr.min()), float(arr.max())
+    lo, hi = np.inf, -np.inf
+    for a in range(0, arr.shape[0], 1 << 20):
+        block = np.asarray(arr[a:a + (1 << 20)], dtype=np.float64)
+        norm = np.sqrt(np.einsum("ij,ij->i", block, block)) if block.shape[1] > 1 else block[:, 0]
+        lo, hi = min(lo, float(norm.min())), max(hi, float(norm.max()))
+    return lo, hi
+
+
+def choose_field(mesh, passed_over: bool = True) -> tuple:
     """``(name, why, passed)``: the default field of ``mesh`` (docs/CONVENTIONS.md item 6) and
-    why, with the fields passed over for it (``{role: [names]}``).
+    why, with the fields passed over for it (``{role: [names]}``; with ``passed_over`` false,
+    only those looked at before the choice).
 
     The first point field, then cell field, that varies and is not an id or tag array
     (:func:`field_role`); without one, the first tag array that varies (a region colouring),
     then the first field that can be read (a constant one is drawn with one colour). ``name``
     is None for a mesh without fields."""
     names = mesh.field_names()
-    roles = {name: field_role(mesh, name) for name in names}
-    passed: dict = {}
-    for name, role in roles.items():
+    roles, passed, chosen = {}, {}, None
+    for name in names:
+        roles[name] = role = field_role(mesh, name)
         if role != "data":
             passed.setdefault(role, []).append(name)
-    for name, role in roles.items():
-        if role == "data":
-            return name, "the first varying field that is not an id or tag array", passed
+        elif chosen is None:
+            chosen = name
+            if not passed_over:
+                break
+    if chosen is not None:
+        return chosen, "the first varying field that is not an id or tag array", passed
     for name, role in roles.items():
         if role == "tag" and _varies(mesh, name):
             return name, "no varying data field: the first varying tag array", passed
@@ -171,16 +190,14 @@ def choose_field(mesh) -> tuple:
 
 
 def _varies(mesh, name: str) -> bool:
-    try:
-        lo, hi = mesh.field_range(name)
-    except FieldError:
-        return False
-    return hi > lo
+    arr = mesh.point_data.get(name)
+    lo, hi = _value_range(arr if arr is not None else mesh.cell_data.get(name))
+    return bool(hi > lo)
 
 
 def default_field(mesh) -> str:
     """The name of :func:`choose_field`'s field (FieldError for a mesh without one)."""
-    name, why, _ = choose_field(mesh)
+    name, why, _ = choose_field(mesh, passed_over=False)
     if name is None:
         raise FieldError(f"{mesh.source}: nothing to render: {why} (it has only geometry)")
     return name

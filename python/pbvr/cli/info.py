@@ -183,14 +183,25 @@ def _distributed(args, comm) -> int:
             if p.n_cells:
                 bad = api.invalid_cells(p, scene.threads)
                 mine[2:] += (bad["degenerate"], bad["inverted"])
-                estimate += api.estimate_particles(p, field, scene.transfer, particle_size=sigma,
-                                                   unit_distance=dt, **kw)
+                # The estimate counts only the cells that render.
+                valid = _cells_of(p, rendering_cells(p, scene.threads)) \
+                    if bad["degenerate"] or bad["inverted"] else p
+                if valid.n_cells:
+                    estimate += api.estimate_particles(valid, field, scene.transfer,
+                                                       particle_size=sigma, unit_distance=dt,
+                                                       **kw)
                 names = names or [(kind, name, 1 if np.ndim(a) == 1 else np.shape(a)[1])
                                   for kind, data in (("point", p.point_data),
                                                      ("cell", p.cell_data))
                                   for name, a in data.items()]
         comm.Allreduce(MPI.IN_PLACE, mine, op=MPI.SUM)
         total = comm.allreduce(estimate, op=MPI.SUM)
+        default_line = None
+        if scene.field is None and rank == 0:
+            from ..defaults import choose_field
+            first = next((p for p in parts if p.n_cells), None)
+            if first is not None:
+                default_line = _default_field_line(*choose_field(first))
         all_counts = comm.gather((counts, skipped), root=0)
         names = next((n for n in comm.allgather(names) if n), [])
         ranges = {}
@@ -233,6 +244,8 @@ def _distributed(args, comm) -> int:
                 return (np.inf, -np.inf, "some") if r is None else (r[0], r[1], 0)
 
             lines += _field_lines(names, range_of)
+            if default_line:
+                lines.append(default_line)
             lines.append(f"  particles (estimate, field {field}, {scene.members} members): "
                          f"{total:,.0f}  ({total * ParticleSet.BYTES_PER_PARTICLE / 1e6:,.1f} MB)")
             print("\n".join(lines), flush=True)

@@ -15,14 +15,17 @@ from ..transfer import DEFAULT_COLORMAP, DEFAULT_OPACITY
 
 def add_input(p: argparse.ArgumentParser) -> None:
     p.add_argument("input", nargs="?", metavar="INPUT",
-                   help="mesh file: VTK .vtu/.vtk, Gmsh .msh, XDMF .xdmf, Exodus .e/.exo, AVS UCD "
-                        "or Abaqus .inp, KVSML .kvsml, PLOT3D grid .xyz/.bin/.x/.g/.p3d (its Q "
+                   help="mesh file: VTK .vtu/.vts/.vtk, ParaView .pvd/.vtm, Gmsh .msh, XDMF "
+                        ".xdmf, Exodus .e/.exo/.ex2, CGNS .cgns, an OpenFOAM case (directory or "
+                        ".foam), AVS UCD or Abaqus .inp, KVSML .kvsml, PLOT3D grid "
+                        ".xyz/.bin/.x/.g/.p3d (its Q "
                         "file is found beside it or given with --q); several pieces as a .pvtu, "
                         "a directory or a quoted glob ('out_*.vtu'); for render, also a .pbvr "
                         "particle file. Default: the built-in NASA Blunt Fin sample")
     p.add_argument("--q", metavar="QFILE", help="PLOT3D Q (solution) file for INPUT")
     p.add_argument("--time-step", type=int, metavar="N",
-                   help="time step of an Exodus II file, from 0 (default: the last; -1 too)")
+                   help="time step of an Exodus II file, a .pvd collection, a CGNS file or an "
+                        "OpenFOAM case, from 0 (default: the last; -1 too)")
     p.add_argument("--chunk-cells", type=int, default=None, metavar="N",
                    help=f"read and sample a single .vtu of more than N cells (raw appended "
                         f"arrays) in ranges of about N cells, holding one range in memory "
@@ -32,11 +35,27 @@ def add_input(p: argparse.ArgumentParser) -> None:
                         "from local node 0 to 6; conforming between neighbours)")
 
 
+def add_time_series(p: argparse.ArgumentParser) -> None:
+    """``pbvr render``'s options for a series of time steps (:mod:`pbvr.cli.series`)."""
+    g = p.add_argument_group("time series")
+    g.add_argument("--time-steps", metavar="all|A:B[:S]",
+                   help="render several time steps of INPUT (all, or steps A to B, B included, "
+                        "every S-th) with one camera, scalar range, particle size and unit "
+                        "distance over all of them; -o names the directory of the frames "
+                        "(DIR/, written as DIR/step_NNNN.png)")
+    g.add_argument("--movie", metavar="OUT.gif",
+                   help="with --time-steps, also write the frames as an animated GIF (without "
+                        "-o DIR/, only the GIF)")
+    g.add_argument("--fps", type=float, metavar="F", help="frames per second of --movie "
+                                                          "(default 10)")
+
+
 def add_transfer(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("transfer function")
     g.add_argument("--field", metavar="NAME",
-                   help="scalar field; vector fields as NAME:magnitude or NAME:x|y|z "
-                        "(default: the first point field)")
+                   help="scalar field (any name, gmsh:physical too); vector fields as "
+                        "NAME:magnitude, NAME:x|y|z or NAME:K (default: the first varying "
+                        "field that is not an id or tag array)")
     g.add_argument("--colormap", default=None, metavar="NAME",
                    help=f"viridis, coolwarm, rainbow, grayscale, plasma, inferno, magma, "
                         f"cividis, turbo, jet, or a ParaView preset FILE.json[:NAME] "

@@ -84,6 +84,7 @@ def add_parser(sub) -> None:
     p.add_argument("--stats", metavar="FILE.json",
                    help="write cells, particles, particle_bytes, sampling_seconds, "
                         "render_seconds and peak_rss_bytes as JSON")
+    options.add_time_series(p)
     p.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(run=run)
 
@@ -92,6 +93,9 @@ def run(args) -> int:
     from .. import distributed
 
     comm = distributed.world()
+    series = args.time_steps is not None or args.movie is not None
+    if comm is not None and series:
+        raise OptionError("--time-steps and --movie run in one process (not under mpiexec)")
     if comm is not None:
         return _run_distributed(args, comm)
     given = [flag for dest, flag in SAMPLING_ONLY
@@ -99,6 +103,11 @@ def run(args) -> int:
     for dest, value in _SAMPLING_DEFAULTS.items():
         if getattr(args, dest) is None:
             setattr(args, dest, value)
+    if series:
+        from .series import render_series
+        if args.time_steps is None:
+            raise OptionError("--movie writes the frames of --time-steps; give --time-steps")
+        return render_series(args)
     if args.state and (given or args.input is not None):
         raise OptionError(f"{args.state}: a state file names the input and the sampling; give "
                           f"it without INPUT and without {', '.join(given) or 'them'}")

@@ -48,6 +48,8 @@ _SPACE = b" \t\r\n\f\v"
 #: Field classes read, and their components.
 FIELD_CLASSES = {"volScalarField": 1, "volVectorField": 3, "volSymmTensorField": 6,
                  "volTensorField": 9, "volSphericalTensorField": 1}
+#: Cells of six quadrilaterals matched as hexahedra at a time (about 200 bytes each).
+_HEX_CHUNK = 1 << 17
 #: Bytes a compressed file may expand to per byte on disk before it is refused as damaged.
 _GZIP_LIMIT = 2000
 
@@ -533,7 +535,10 @@ def _build(points, offsets, labels, owner, neighbour, where: str):
     done = np.zeros(n_cells, bool)
     if hexlike.any():
         cells_h = np.flatnonzero(hexlike)
-        conn, ok = _hexahedra(cells_h, face_of, owned, start, offsets, labels)
+        parts = [_hexahedra(cells_h[a:a + _HEX_CHUNK], face_of, owned, start, offsets, labels)
+                 for a in range(0, cells_h.size, _HEX_CHUNK)]  # bounded scratch memory
+        conn = np.concatenate([c for c, _ in parts])
+        ok = np.concatenate([k for _, k in parts])
         done[cells_h[ok]] = True
         hex_cells, hex_conn = cells_h[ok], conn[ok]
     else:

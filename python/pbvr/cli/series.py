@@ -1,0 +1,207 @@
+"""``pbvr render INPUT --time-steps all|A:B[:S] -o DIR/ [--movie OUT.gif]``: one image per time
+step of an input with steps (Exodus II, ``.pvd``, CGNS, OpenFOAM), all with one camera, one
+scalar range, one particle size and one opacity unit distance, so that the frames compare.
+
+A first pass reads every chosen step (one at a time) for the bounds of their union (hence the
+default camera, particle size and unit distance) and the range of the field over all of them
+(the field: ``--field``, else the default field of the first step). The second pass reads,
+samples and renders each step with those values and writes ``DIR/step_NNNN.png`` (``NNNN`` the
+step's index in the input); ``--movie OUT.gif`` also writes the frames as an animated GIF
+(Pillow; ``--fps``, default 10).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import OptionError
+
+#: The name of a step's image in the output directory.
+FRAME_NAME = "step_{:04d}.png"
+#: The comment pbvr writes into its GIF files (how it knows it may replace them).
+GIF_COMMENT = b"pbvr"
+
+
+def parse_steps(spec: str, n: int) -> list:
+    """The step indices ``spec`` names among ``n`` steps: ``all``, or ``A:B[:S]`` (steps A,
+    A+S, ... up to B, B included; A and B may be negative, counted from the end; A defaults
+    to 0, B to the last, S to 1)."""
+    spec = str(spec).strip()
+    if spec == "all":
+        return list(range(n))
+    m = re.fullmatch(r"(-?\d*):(-?\d*)(?::(\d+))?", spec)
+    if not m:
+        raise OptionError(f"bad --time-steps {spec!r}: use all or A:B[:S] (steps A to B, every "
+                          f"S-th)")
+    a, b, s = m.groups()
+    step = int(s) if s else 1
+    if step < 1:
+        raise OptionError(f"bad --time-steps {spec!r}: the stride S must be at least 1")
+    first = int(a) if a else 0
+    last = int(b) if b else n - 1
+    for v in (first, last):
+        if not -n <= v < n:
+            raise OptionError(f"--time-steps {spec!r}: step {v} out of range; the input has "
+                              f"{n} (0..{n - 1}, or negative from the end)")
+    first, last = first % n, last % n
+    if last < first:
+        raise OptionError(f"--time-steps {spec!r}: the last step {last} comes before the "
+                          f"first {first}")
+    return list(range(first, last + 1, step))
+
+
+def _gif_written_by_pbvr(path: Path) -> bool:
+    from PIL import Image
+    try:
+        with Image.open(path) as im:
+            return im.format == "GIF" and im.info.get("comment") == GIF_COMMENT
+    except (OSError, ValueError):
+        return False
+
+
+def _outputs(args):
+    """``(frames directory or None, movie path or None)``, checked before any work."""
+    from ..output import check_output
+
+    movie = None
+    if args.movie:
+        movie = check_output(args.movie, (".gif",), _gif_written_by_pbvr, what="--movie",
+                             force=args.force)
+    out = str(args.output)
+    directory = None
+    if out.endswith(("/", "\\")) or Path(out).is_dir():
+        directory = Path(out)
+        if directory.exists() and not directory.is_dir():
+            raise OptionError(f"{out}: not a directory")
+        if not directory.exists() and not directory.parent.is_dir():
+            raise OptionError(f"{out}: directory {directory.parent} does not exist")
+    elif movie is None or out != "pbvr.png":
+        raise OptionError(f"{out}: with --time-steps, -o names the directory of the frames "
+                          f"(end it with '/'); --movie OUT.gif alone writes only the movie")
+    return directory, movie
+
+
+def render_series(args) -> int:
+    """The frames of ``args.time_steps`` (and the movie)."""
+    from .. import api, io
+    from ..defaults import choose_field, constant_range, parameters
+    from ..output import save_image, to_uint8
+    from . import options
+
+    if args.input is None:
+        raise OptionError("--time-steps needs an INPUT with time steps (Exodus II, .pvd, CGNS, "
+                          "OpenFOAM)")
+    if args.time_step is not None:
+        raise OptionError("--time-step picks one step, --time-steps several: give one of them")
+    for flag, given in (("--state", args.state), ("--stream", args.stream),
+                        ("--target-noise", args.target_noise is not None),
+                        ("--export-ply", args.export_ply)):
+        if given:
+            raise OptionError(f"--time-steps renders each step on its own; it does not go with "
+                              f"{flag}")
+    if args.fps is not None and not 0 < args.fps <= 100:
+        raise OptionError(f"--fps must be in (0, 100], got {args.fps:g}")
+    if args.stats and Path(args.stats).suffix.lower() != ".json":
+        raise OptionError(f"{args.stats}: --stats must name a .json file")
+    directory, movie = _outputs(args)
+    path = Path(args.input)
+    if not io.takes_time_step(path):
+        raise OptionError(f"{path}: --time-steps applies to inputs with time steps (Exodus II, "
+                          f".pvd, CGNS, OpenFOAM)")
+    times = io.time_steps(path)
+    if not times:
+        raise OptionError(f"{path}: the input stores no time steps")
+    steps = parse_steps(args.time_steps, len(times))
+    scene = options.scene(args)
+
+    # Pass 1: bounds and the field's range over the steps.
+    t0 = time.perf_counter()
+    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+    field = scene.field
+    smin, smax = np.inf, -np.inf
+    for k in steps:
+        mesh = scene.replace(time_step=k).load_mesh()
+        if mesh.n_cells == 0:
+            raise OptionError(f"{path}: time step {k} has no cells")
+        a, b = mesh.bounds()
+        lo, hi = np.minimum(lo, a), np.maximum(hi, b)
+        if field is None:
+            field, why, _ = choose_field(mesh)
+            if field is None:
+                raise OptionError(f"{path}: nothing to render at step {k}: {why}")
+            options.say(args, f"field {field} ({why}; choose with --field)")
+        a, b = mesh.field_range(field)
+        smin, smax = min(smin, a), max(smax, b)
+        del mesh
+    scalar_range = scene.scalar_range
+    if scalar_range is None:
+        if not smax > smin:
+            if scene.field is not None:
+                raise OptionError(f"{path}: field {field!r} is constant ({smin:g}) over the "
+                                  f"steps; give a range MIN:MAX to map it")
+            scalar_range = constant_range(smin)
+        else:
+            scalar_range = (smin, smax)
+    sigma, dt, _ = parameters((lo, hi), scene.particle_size, scene.unit_distance, scene.size,
+                              scene.projection, scene.subpixel)
+    view = scene.view_kwargs((lo, hi))
+    options.say(args, f"{path}: {len(steps)} of {len(times)} time step(s); field {field} in "
+                      f"[{scalar_range[0]:.6g}, {scalar_range[1]:.6g}] and one camera over all "
+                      f"({time.perf_counter() - t0:.2f} s)")
+
+    # Pass 2: each step with the same values.
+    kw = scene.sampling_kwargs()
+    kw.update(scalar_range=scalar_range, particle_size=sigma, unit_distance=dt)
+    if directory is not None:
+        directory.mkdir(exist_ok=True)
+    frames, per_step = [], []
+    for n, k in enumerate(steps):
+        t1 = time.perf_counter()
+        mesh = scene.replace(time_step=k).load_mesh()
+        particles = api.sample(mesh, field, scene.transfer, **kw)
+        t2 = time.perf_counter()
+        image = api.render(particles, scene.transfer, **view)
+        t3 = time.perf_counter()
+        written = None
+        if directory is not None:
+            written = save_image(directory / FRAME_NAME.format(k), image, force=args.force)
+        if movie is not None:
+            frames.append(to_uint8(image))
+        per_step.append({"step": k, "time": float(times[k]), "cells": mesh.n_cells,
+                         "particles": len(particles), "sampling_seconds": t2 - t1,
+                         "render_seconds": t3 - t2, "image": str(written) if written else None})
+        options.say(args, f"step {k} (t = {times[k]:.6g}, {n + 1}/{len(steps)}): "
+                          f"{len(particles):,} particles, {t3 - t1:.2f} s" +
+                          (f" -> {written}" if written else ""))
+        del mesh, particles
+    if movie is not None:
+        _write_gif(movie, frames, args.fps or 10.0)
+        options.say(args, f"wrote {movie} ({len(frames)} frames)")
+    if args.stats:
+        try:
+            Path(args.stats).write_text(json.dumps({
+                "input": str(path), "field": field, "scalar_range": list(scalar_range),
+                "particle_size": sigma, "unit_distance": dt,
+                "bounds": [lo.tolist(), hi.tolist()], "width": scene.size[0],
+                "height": scene.size[1], "repetitions": scene.members, "steps": per_step},
+                indent=2) + "\n")
+        except OSError as e:
+            raise OptionError(f"{args.stats}: cannot write ({e.strerror or e})") from None
+    return 0
+
+
+def _write_gif(path: Path, frames: list, fps: float) -> None:
+    from PIL import Image
+
+    images = [Image.fromarray(f, "RGB").quantize(colors=256, method=Image.Quantize.MEDIANCUT)
+              for f in frames]
+    try:
+        images[0].save(path, save_all=True, append_images=images[1:], loop=0,
+                       duration=max(int(round(1000.0 / fps)), 10), comment=GIF_COMMENT)
+    except OSError as e:
+        raise OptionError(f"{path}: cannot write ({e.strerror or e})") from None
