@@ -48,6 +48,8 @@ _SPACE = b" \t\r\n\f\v"
 #: Field classes read, and their components.
 FIELD_CLASSES = {"volScalarField": 1, "volVectorField": 3, "volSymmTensorField": 6,
                  "volTensorField": 9, "volSphericalTensorField": 1}
+#: The longest list read (a uniform list N{value} takes no room in the file).
+_MAX_ENTRIES = 1 << 28
 #: Cells of six quadrilaterals matched as hexahedra at a time (about 200 bytes each).
 _HEX_CHUNK = 1 << 17
 #: Bytes a compressed file may expand to per byte on disk before it is refused as damaged.
@@ -232,8 +234,8 @@ class FoamFile:
         if not t.isdigit():
             self.fail(f"expected a list size, found {_show(t)}")
         n = int(t)
-        if n > len(self.data) * 64 + 1024:
-            self.fail(f"list of {n:,} entries is larger than the file")
+        if n > _MAX_ENTRIES:
+            self.fail(f"list of {n:,} entries (more than {_MAX_ENTRIES:,})")
         return n
 
     def _binary(self, n: int, width: int, dtype) -> np.ndarray:
@@ -274,6 +276,8 @@ class FoamFile:
                 arr = self._binary(n, width, dtype)
                 arr = arr.astype(np.int64 if integer else np.float64)
                 return arr.reshape(n, width) if width > 1 else arr
+        if n is not None and n * width * 2 > len(self.data) - self.pos + 2:
+            self.fail(f"a list of {n:,} entries is longer than the rest of the file")
         end = self._close()
         body = self.data[self.pos:end]
         self.pos = end + 1
