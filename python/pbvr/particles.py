@@ -26,7 +26,9 @@ class ParticleSet:
     sigma: float
     #: The transfer function's scalar range (colour maps are applied over it).
     scalar_range: tuple
-    #: Sampling statistics and the options that made the set.
+    #: Sampling statistics and the options that made the set (with the opacity table, the
+    #: digest of its edits and the cell count that an edit of its opacity checks:
+    #: :mod:`pbvr.reuse`).
     stats: dict = field(default_factory=dict)
     options: dict = field(default_factory=dict)
     #: The ensemble index of member 0 here: a set may hold members ``a..b-1`` of a larger

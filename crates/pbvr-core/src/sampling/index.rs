@@ -12,13 +12,14 @@
 //!   `[fmin, fmax]` over the valid cells cut into [`BINS`] equal bins; per table position the
 //!   pair of bins `(first, last)` that `[lo, hi]` falls in (4 bytes a cell; invalid cells get
 //!   an empty pair, so that no density selects them), and per block of [`BLOCK`] positions the
-//!   smallest first and the largest last bin of its cells;
+//!   smallest first and the largest last bin of its cells and whether all its cells are valid;
 //! - per density (each pass): a flag per bin, set when rho can be non-zero within the bin
 //!   widened on either side by a margin far above rounding ([`IntervalIndex::margin`]:
 //!   `1e-9` of the largest magnitude among the field's and the density's range ends), and the
 //!   prefix sums of the flags;
 //!   a cell is selected when its pair of bins holds a flagged bin (two lookups), a block is
-//!   skipped whole when its pair holds none. The selection is a list of runs of consecutive
+//!   skipped whole when its pair holds none and taken whole when every bin of its pair is
+//!   flagged and it holds no invalid cell. The selection is a list of runs of consecutive
 //!   positions, in table (spatial) order.
 //!
 //! The widening makes the selection a superset of the cells any sampler would sample: a value
@@ -50,6 +51,8 @@ pub struct IntervalIndex {
     width: f64,
     codes: Vec<[u16; 2]>,
     blocks: Vec<[u16; 2]>,
+    /// Whether a block holds no invalid cell (it may then be taken whole).
+    clean: Vec<bool>,
     /// Invalid cells of the table (never selected; counted in every pass's stats).
     pub(crate) degenerate: u64,
     pub(crate) inverted: u64,
@@ -94,18 +97,19 @@ impl IntervalIndex {
             .par_chunks(BLOCK)
             .map(|c| c.iter().fold(NEVER, |[a, b], &[lo, hi]| if lo > hi { [a, b] } else { [a.min(lo), b.max(hi)] }))
             .collect();
+        let clean = codes.par_chunks(BLOCK).map(|c| c.iter().all(|&[lo, hi]| lo <= hi)).collect();
         let degenerate = table.j_max.par_iter().filter(|&&j| j == DEGENERATE).count() as u64;
         let inverted = table.j_max.par_iter().filter(|&&j| j == INVERTED).count() as u64;
-        IntervalIndex { base, width, codes, blocks, degenerate, inverted }
+        IntervalIndex { base, width, codes, blocks, clean, degenerate, inverted }
     }
 
     pub fn n_cells(&self) -> usize {
         self.codes.len()
     }
 
-    /// Bytes held (4 per cell and 4 per block).
+    /// Bytes held (4 per cell and 5 per block).
     pub fn nbytes(&self) -> usize {
-        (self.codes.len() + self.blocks.len()) * 4
+        (self.codes.len() + self.blocks.len()) * 4 + self.clean.len()
     }
 
     /// The widening of the bins: `1e-9` of the largest magnitude among the ends of the
@@ -140,23 +144,32 @@ impl IntervalIndex {
             return Vec::new();
         }
         let meets = |[lo, hi]: [u16; 2]| lo <= hi && counts[hi as usize + 1] > counts[lo as usize];
+        // Every bin of the pair flagged: every cell of a block so summarised is selected.
+        let within = |[lo, hi]: [u16; 2]| lo <= hi && counts[hi as usize + 1] - counts[lo as usize] == (hi - lo) as u32 + 1;
         let n = self.codes.len();
         let parts: Vec<Vec<Run>> = (0..n.div_ceil(TASK))
             .into_par_iter()
             .map(|t| {
                 let mut runs: Vec<Run> = Vec::new();
-                let mut push = |k: usize| match runs.last_mut() {
-                    Some(r) if r.end as usize == k => r.end += 1,
-                    _ => runs.push(k as u32..k as u32 + 1),
-                };
                 let end = ((t + 1) * TASK).min(n);
                 for b in t * TASK / BLOCK..end.div_ceil(BLOCK) {
                     if !meets(self.blocks[b]) {
                         continue;
                     }
-                    for k in b * BLOCK..((b + 1) * BLOCK).min(n) {
+                    let (first, last) = (b * BLOCK, ((b + 1) * BLOCK).min(n));
+                    if self.clean[b] && within(self.blocks[b]) {
+                        match runs.last_mut() {
+                            Some(r) if r.end as usize == first => r.end = last as u32,
+                            _ => runs.push(first as u32..last as u32),
+                        }
+                        continue;
+                    }
+                    for k in first..last {
                         if meets(self.codes[k]) {
-                            push(k);
+                            match runs.last_mut() {
+                                Some(r) if r.end as usize == k => r.end += 1,
+                                _ => runs.push(k as u32..k as u32 + 1),
+                            }
                         }
                     }
                 }

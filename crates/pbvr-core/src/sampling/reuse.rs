@@ -23,7 +23,8 @@
 //! K_top        = words 0, 1 of philox([edit lo, edit hi, TOP_UP, 0], key = seed)
 //! K_m          = words 0, 1 of philox([m, 0, MEMBER, 0], key = K_thin)     per member m
 //! u(particle)  = (word 0 of philox([bits x, bits y, bits z, bits s], key = K_m) + 1/2) 2^-32
-//!              kept if rho'(s) >= rho(s), else if u rho(s) < rho'(s)
+//!              kept if rho' >= rho at both entries of its table cell (then on all of it),
+//!              else if u rho(s) < rho'(s)
 //! top-up       the poisson sampler with seed K_top (streams (K_top, cell id, 2^31 | group))
 //! ```
 //!
@@ -43,8 +44,8 @@ use crate::mesh::Mesh;
 use crate::particles::{ParticleSet, ParticleView};
 use crate::random::{philox4x32_10, unit, Lanes};
 
-/// Stream words of the derived keys (apart from the samplers' member and group words, which
-/// are all below `2^31` or have bit 31 set and bit 30 clear).
+/// Stream words of the derived keys (no sampler's: member words stay below the repetition
+/// cap, group words have bit 31 set).
 const THIN: u32 = 0x7448_494E; // "tHIN"
 const TOP_UP: u32 = 0x7455_5021; // "tUP!"
 const MEMBER: u32 = 0x744D_4252; // "tMBR"
@@ -103,6 +104,9 @@ struct Rates {
     lowering: Vec<u32>,
     /// The first and the last lowering cell (none: nothing is dropped).
     hull: Option<(u32, u32)>,
+    /// Scalars outside `[lo, hi]` (half a table cell beyond the hull, rounded outwards) are
+    /// in cells that do not lower the density.
+    near: (f32, f32),
     smin: f64,
     per_unit: f64,
     top: f64,
@@ -122,14 +126,15 @@ impl Rates {
         let first = lowering.iter().position(|&l| l != 0);
         let last = lowering.iter().rposition(|&l| l != 0);
         let (smin, smax) = old.scalar_range();
-        Rates {
-            cols,
-            lowering,
-            hull: first.zip(last).map(|(f, l)| (f as u32, l as u32)),
-            smin,
-            per_unit: cells as f64 / (smax - smin),
-            top: cells as f64,
-        }
+        let per_unit = cells as f64 / (smax - smin);
+        let hull = first.zip(last).map(|(f, l)| (f as u32, l as u32));
+        // Below cell 0 and above the last cell the scalars clamp into them.
+        let near = hull.map_or((0.0, 0.0), |(f, l)| {
+            let lo = if f == 0 { f32::NEG_INFINITY } else { ((smin + (f as f64 - 0.5) / per_unit) as f32).next_down() };
+            let hi = if l as usize == cells - 1 { f32::INFINITY } else { ((smin + (l as f64 + 1.5) / per_unit) as f32).next_up() };
+            (lo, hi)
+        });
+        Rates { cols, lowering, hull, near, smin, per_unit, top: cells as f64 }
     }
 
     /// The table cell of `s` and the fraction within it (as [`DensityFunction::rho`] finds
@@ -170,36 +175,44 @@ fn marks(rates: &Rates, key: u64, positions: &[[f32; 3]], scalars: &[f32], s: &m
     let n = scalars.len();
     mask.clear();
     mask.resize(n.div_ceil(64), 0);
-    let Some(hull) = rates.hull else {
+    if rates.hull.is_none() {
         fill_ones(mask, n);
         return n;
-    };
-    s.cell.resize(n, 0);
-    s.new.resize(n, 0.0);
-    s.old.resize(n, 0.0);
+    }
     let level = crate::simd::level();
     // SAFETY (all the wrappers below): level() found the features they are compiled for.
-    let inside = match level {
+    let near = match level {
         #[cfg(target_arch = "x86_64")]
-        crate::simd::Level::Avx512 => unsafe { cells_avx512(rates, scalars, hull, &mut s.cell, &mut s.new) },
+        crate::simd::Level::Avx512 => unsafe { count_near_avx512(scalars, rates.near) },
         #[cfg(target_arch = "x86_64")]
-        crate::simd::Level::Avx2 => unsafe { cells_avx2(rates, scalars, hull, &mut s.cell, &mut s.new) },
-        _ => cells(rates, scalars, hull, &mut s.cell, &mut s.new),
+        crate::simd::Level::Avx2 => unsafe { count_near_avx2(scalars, rates.near) },
+        _ => count_near(scalars, rates.near),
     };
-    if inside == 0 {
+    if near == 0 {
         fill_ones(mask, n);
         return n;
     }
     let Scratch { cell, old, new, lanes, idx } = s;
-    if 4 * inside >= n {
-        // Many in lowering cells: every particle's densities and number, in lanes.
+    if 4 * near >= n {
+        // Many near lowering cells: every particle's densities and number, in lanes.
+        cell.resize(n, 0);
+        new.resize(n, 0.0);
+        old.resize(n, 0.0);
         match level {
             #[cfg(target_arch = "x86_64")]
             crate::simd::Level::Avx512 => unsafe {
+                cells_avx512(rates, scalars, cell, new);
                 lookups_avx512(rates, cell, old, new);
                 counters_avx512(positions, scalars, lanes);
             },
+            #[cfg(target_arch = "x86_64")]
+            crate::simd::Level::Avx2 => unsafe {
+                cells_avx2(rates, scalars, cell, new);
+                lookups(rates, cell, old, new);
+                counters(positions, scalars, lanes);
+            },
             _ => {
+                cells(rates, scalars, cell, new);
                 lookups(rates, cell, old, new);
                 counters(positions, scalars, lanes);
             }
@@ -214,12 +227,20 @@ fn marks(rates: &Rates, key: u64, positions: &[[f32; 3]], scalars: &[f32], s: &m
             _ => keep_bits(rates, cell, old, new, words, mask),
         }
     } else {
-        // A few: theirs only.
+        // A few: theirs only (those in lowering cells).
         fill_ones(mask, n);
         idx.clear();
-        for (i, &c) in cell.iter().enumerate() {
-            if rates.lowering[c as usize] != 0 {
-                idx.push(i as u32);
+        cell.clear();
+        new.clear();
+        let (lo, hi) = rates.near;
+        for (i, &v) in scalars.iter().enumerate() {
+            if v >= lo && v <= hi {
+                let (c, f) = rates.cell(v);
+                if rates.lowering[c as usize] != 0 {
+                    idx.push(i as u32);
+                    cell.push(c);
+                    new.push(f);
+                }
             }
         }
         lanes.resize(idx.len());
@@ -230,7 +251,7 @@ fn marks(rates: &Rates, key: u64, positions: &[[f32; 3]], scalars: &[f32], s: &m
         lanes.philox(key);
         for (j, &i) in idx.iter().enumerate() {
             let i = i as usize;
-            let (o, w) = rates.at(cell[i], new[i]);
+            let (o, w) = rates.at(cell[j], new[j]);
             if unit(lanes.c[0][j]) * o >= w {
                 mask[i / 64] &= !(1u64 << (i % 64));
             }
@@ -246,18 +267,33 @@ fn fill_ones(mask: &mut [u64], n: usize) {
     }
 }
 
-/// The table cell and fraction of every scalar (the fraction into `frac`); the count of
-/// cells within `hull`. Written for the vectoriser.
+/// The table cell and fraction of every scalar (the fraction into `frac`). Written for the
+/// vectoriser.
 #[inline(always)]
-fn cells(rates: &Rates, scalars: &[f32], hull: (u32, u32), cell: &mut [u32], frac: &mut [f64]) -> usize {
-    let mut inside = 0u32;
+fn cells(rates: &Rates, scalars: &[f32], cell: &mut [u32], frac: &mut [f64]) {
     for ((&v, c), f) in scalars.iter().zip(cell.iter_mut()).zip(frac.iter_mut()) {
         let (i, x) = rates.cell(v);
         *c = i;
         *f = x;
-        inside += u32::from(i >= hull.0 && i <= hull.1);
     }
-    inside as usize
+}
+
+/// How many scalars lie in `[lo, hi]`.
+#[inline(always)]
+fn count_near(scalars: &[f32], (lo, hi): (f32, f32)) -> usize {
+    scalars.iter().map(|&v| u32::from(v >= lo && v <= hi)).sum::<u32>() as usize
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2")] // as simd::level checks
+unsafe fn count_near_avx512(scalars: &[f32], near: (f32, f32)) -> usize {
+    count_near(scalars, near)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")] // as simd::level checks
+unsafe fn count_near_avx2(scalars: &[f32], near: (f32, f32)) -> usize {
+    count_near(scalars, near)
 }
 
 /// Both densities of every particle from its cell and fraction (`new` holds the fractions
@@ -303,14 +339,14 @@ fn counters(positions: &[[f32; 3]], scalars: &[f32], lanes: &mut Lanes) {
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2")] // as simd::level checks
-unsafe fn cells_avx512(rates: &Rates, scalars: &[f32], hull: (u32, u32), cell: &mut [u32], frac: &mut [f64]) -> usize {
-    cells(rates, scalars, hull, cell, frac)
+unsafe fn cells_avx512(rates: &Rates, scalars: &[f32], cell: &mut [u32], frac: &mut [f64]) {
+    cells(rates, scalars, cell, frac)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")] // as simd::level checks
-unsafe fn cells_avx2(rates: &Rates, scalars: &[f32], hull: (u32, u32), cell: &mut [u32], frac: &mut [f64]) -> usize {
-    cells(rates, scalars, hull, cell, frac)
+unsafe fn cells_avx2(rates: &Rates, scalars: &[f32], cell: &mut [u32], frac: &mut [f64]) {
+    cells(rates, scalars, cell, frac)
 }
 
 /// [`lookups`] as AVX-512 gathers, 8 lanes at a time (multiplications and additions apart, as
@@ -670,9 +706,6 @@ fn assemble(view: &ParticleView, kept: &Kept, extra: Option<&ParticleSet>) -> Pa
     let mut positions: Vec<[f32; 3]> = Vec::with_capacity(total);
     let mut scalars: Vec<f32> = Vec::with_capacity(total);
     let mut normals: Vec<u32> = Vec::with_capacity(total);
-    huge_pages(&mut positions);
-    huge_pages(&mut scalars);
-    huge_pages(&mut normals);
     let out = (Out(positions.as_mut_ptr()), Out(scalars.as_mut_ptr()), Out(normals.as_mut_ptr()));
     (0..kept.items.len()).into_par_iter().for_each(|it| {
         let out = &out;
@@ -725,29 +758,6 @@ fn assemble(view: &ParticleView, kept: &Kept, extra: Option<&ParticleSet>) -> Pa
         normals.set_len(total);
     }
     ParticleSet { positions, scalars, normals, member_offsets, sigma: view.sigma, first_member: view.first_member }
-}
-
-/// Ask for transparent huge pages under a new, untouched buffer (Linux, where it is
-/// `madvise`-only): its first writes then fault a 2 MiB page at a time instead of 4 KiB. On
-/// the 2-core test machine this halves the time to fill 200 MB of fresh memory (96 ms
-/// against 45 ms); elsewhere, or if refused, nothing changes.
-fn huge_pages<T>(v: &mut Vec<T>) {
-    #[cfg(target_os = "linux")]
-    {
-        const HUGE: usize = 2 << 20;
-        const MADV_HUGEPAGE: i32 = 14;
-        extern "C" {
-            fn madvise(addr: *mut std::ffi::c_void, len: usize, advice: i32) -> i32;
-        }
-        let (start, len) = (v.as_mut_ptr() as usize, v.capacity() * std::mem::size_of::<T>());
-        let (a, b) = (start.next_multiple_of(HUGE), (start + len) / HUGE * HUGE);
-        if b > a {
-            // SAFETY: [a, b) lies inside the vector's allocation; the advice changes no data.
-            unsafe { madvise(a as *mut std::ffi::c_void, b - a, MADV_HUGEPAGE) };
-        }
-    }
-    #[cfg(not(target_os = "linux"))]
-    let _ = v;
 }
 
 /// A pointer that several threads write through at disjoint indices.
@@ -957,7 +967,7 @@ mod tests {
         s.cell.resize(scalars.len(), 0);
         s.new.resize(scalars.len(), 0.0);
         s.old.resize(scalars.len(), 0.0);
-        cells(&rates, &scalars, (0, 254), &mut s.cell, &mut s.new);
+        cells(&rates, &scalars, &mut s.cell, &mut s.new);
         match crate::simd::level() {
             #[cfg(target_arch = "x86_64")]
             crate::simd::Level::Avx512 => unsafe { lookups_avx512(&rates, &s.cell, &mut s.old, &mut s.new) },
