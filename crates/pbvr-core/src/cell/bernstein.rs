@@ -130,6 +130,12 @@ impl<T: Coef> Tensor<T> {
         })
     }
 
+    /// Coefficient `(i, j, k)` (for tests).
+    #[cfg(test)]
+    pub fn coefficient(&self, i: [usize; 3]) -> T {
+        self.c[self.index(i)]
+    }
+
     /// Value at `xi` by direct summation (for tests).
     #[cfg(test)]
     pub fn eval(&self, xi: Vec3) -> T {

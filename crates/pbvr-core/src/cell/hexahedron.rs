@@ -102,16 +102,93 @@ impl Shape for Hexahedron {
     }
 
     fn det_j_range(x: &[Vec3]) -> Option<(f64, f64)> {
-        // Node (i, j, k) of the unit cube is VTK node NODE_OF[i + 2 j + 4 k].
-        const NODE_OF: [usize; 8] = [0, 1, 3, 2, 4, 5, 7, 6];
-        let map = super::bernstein::Tensor::from_fn([1, 1, 1], |g| x[NODE_OF[g[0] + 2 * g[1] + 4 * g[2]]]);
-        Some(super::bernstein::det_j(&map).range())
+        let c = det_j_coefficients(x);
+        Some(c.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| (lo.min(v), hi.max(v))))
     }
+}
+
+/// Node (i, j, k) of the unit cube is VTK node `NODE_OF[i + 2 j + 4 k]`.
+const NODE_OF: [usize; 8] = [0, 1, 3, 2, 4, 5, 7, 6];
+
+/// The 27 Bernstein coefficients of `det J` (degree (2, 2, 2)) of the trilinear map with control
+/// points `x`, index `I + 3 J + 9 K`: the product rule of `bernstein.rs` written out for this
+/// one case (the cell tables compute it for every hexahedron; the general form allocates and
+/// goes through closures). With `P_ijk` the node at corner (i, j, k), the derivatives are the
+/// bilinear forms of the edge vectors `R_jk = P_1jk - P_0jk`, `S_ik = P_i1k - P_i0k`,
+/// `T_ij = P_ij1 - P_ij0`, and
+///
+/// ```text
+/// b_IJK = w_I w_J w_K  sum over i + i' = I, j + j' = J, k + k' = K of  R_jk . (S_ik' x T_i'j')
+/// ```
+///
+/// with `w_0 = w_2 = 1, w_1 = 1/2` (the factor `C(1, a) C(1, b) / C(2, a + b)` of a product of
+/// two linear Bernstein polynomials). Tested against the general form.
+pub(crate) fn det_j_coefficients(x: &[Vec3]) -> [f64; 27] {
+    use crate::geometry::{cross, dot, sub};
+    let p = |i: usize, j: usize, k: usize| x[NODE_OF[i + 2 * j + 4 * k]];
+    let mut r = [[[0.0; 3]; 2]; 2];
+    let mut s = [[[0.0; 3]; 2]; 2];
+    let mut t = [[[0.0; 3]; 2]; 2];
+    for a in 0..2 {
+        for b in 0..2 {
+            r[a][b] = sub(p(1, a, b), p(0, a, b)); // R_jk: [j][k]
+            s[a][b] = sub(p(a, 1, b), p(a, 0, b)); // S_ik: [i][k]
+            t[a][b] = sub(p(a, b, 1), p(a, b, 0)); // T_ij: [i][j]
+        }
+    }
+    const W: [f64; 3] = [1.0, 0.5, 1.0];
+    let mut c = [0.0; 27];
+    for i in 0..2 {
+        for i2 in 0..2 {
+            for j in 0..2 {
+                for j2 in 0..2 {
+                    let st = [cross(s[i][0], t[i2][j2]), cross(s[i][1], t[i2][j2])];
+                    for k in 0..2 {
+                        for k2 in 0..2 {
+                            // R_jk . (S_ik2 x T_i2j2)
+                            c[(i + i2) + 3 * (j + j2) + 9 * (k + k2)] += dot(r[j][k], st[k2]);
+                        }
+                    }
+                }
+            }
+        }
+    }
+    for kk in 0..3 {
+        for jj in 0..3 {
+            for ii in 0..3 {
+                c[ii + 3 * jj + 9 * kk] *= W[ii] * W[jj] * W[kk];
+            }
+        }
+    }
+    c
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The written-out coefficients are the general product rule's (bernstein.rs), for
+    /// random, sheared and inverted hexahedra.
+    #[test]
+    fn det_j_coefficients_are_the_general_forms() {
+        let mut rng = Stream::new(31, 0, 0);
+        for case in 0..300 {
+            let mut x = frustum();
+            for p in x.iter_mut() {
+                for v in p.iter_mut() {
+                    *v += (rng.uniform() - 0.5) * if case % 3 == 0 { 1.5 } else { 0.4 };
+                }
+            }
+            let map = crate::cell::bernstein::Tensor::from_fn([1, 1, 1], |g| x[NODE_OF[g[0] + 2 * g[1] + 4 * g[2]]]);
+            let general = crate::cell::bernstein::det_j(&map);
+            let fast = det_j_coefficients(&x);
+            let scale = general.max_abs().max(1e-300);
+            for (n, &v) in fast.iter().enumerate() {
+                let g = general.coefficient([n % 3, (n / 3) % 3, n / 9]);
+                assert!((v - g).abs() <= 1e-13 * scale, "case {case}, coefficient {n}: {v} vs {g}");
+            }
+        }
+    }
     use crate::cell::{det_j, test_support::*, volume};
     use crate::random::Stream;
 
