@@ -47,8 +47,10 @@ def child(args) -> int:
 
     comm = MPI.COMM_WORLD
     rank, size = comm.Get_rank(), comm.Get_size()
+    from pbvr.memory import keep_freed_memory
     from pbvr.scene import Scene
 
+    keep_freed_memory()  # as the command line does
     t0 = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -107,6 +109,16 @@ def main(argv=None) -> int:
     if mpiexec is None or not Path(args.input).exists():
         print(f"distributed: needs mpiexec and {args.input}", file=sys.stderr)
         return 1
+    # The files in the page cache before any case is timed (else the first case reads the
+    # disk and the others memory).
+    inputs = [Path(args.input)]
+    if Path(args.input).suffix.lower() == ".pvtu":
+        from pbvr.io.pieces import piece_files
+        inputs += piece_files(args.input)
+    for path in inputs:
+        with open(path, "rb") as f:
+            while f.read(1 << 26):
+                pass
     runs = []
     cases = [(1, "members", 1), (1, "members", 2), (2, "members", 1), (2, "gather", 1)]
     for ranks, dist, threads in cases:
