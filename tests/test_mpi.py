@@ -48,7 +48,7 @@ def test_pieces_give_the_single_process_image(tmp_path):
     pvtu = split(mesh, tmp_path / "pieces")
     assert len(list((tmp_path / "pieces").glob("*.vtu"))) == N_PIECES == 16
     serial = render(tmp_path, "serial", 0, str(pvtu))
-    for n in (2, 3):
+    for n in (1, 2, 3):
         np.testing.assert_array_equal(render(tmp_path, f"n{n}", n, str(pvtu)), serial,
                                       err_msg=f"{n} ranks")
 

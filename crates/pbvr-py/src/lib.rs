@@ -302,6 +302,25 @@ fn stats_dict<'py>(py: Python<'py>, stats: &pbvr_core::SamplingStats) -> PyResul
 }
 
 /// Borrowed particle arrays (as `Renderer.add` takes them), their offsets converted.
+/// The core's view of particle arrays as the renderer's methods take them.
+fn particle_view<'a>(
+    positions: &'a PyReadonlyArray2<'_, f32>,
+    scalars: &'a PyReadonlyArray1<'_, f32>,
+    normals: &'a PyReadonlyArray1<'_, u32>,
+    member_offsets: &'a [usize],
+    sigma: f64,
+    first_member: usize,
+) -> PyResult<ParticleView<'a>> {
+    Ok(ParticleView {
+        positions: rows3(positions, "positions")?,
+        scalars: slice(scalars, "scalars")?,
+        normals: slice(normals, "normals")?,
+        member_offsets,
+        sigma,
+        first_member,
+    })
+}
+
 fn offsets_of(member_offsets: &PyReadonlyArray1<'_, i64>) -> PyResult<Vec<usize>> {
     slice(member_offsets, "member_offsets")?
         .iter()
@@ -647,18 +666,8 @@ impl PyRenderer {
         start: usize,
         end: usize,
     ) -> PyResult<()> {
-        let offsets: Vec<usize> = slice(&member_offsets, "member_offsets")?
-            .iter()
-            .map(|&o| usize::try_from(o).map_err(|_| option_error("member offsets must be non-negative".into())))
-            .collect::<PyResult<_>>()?;
-        let view = ParticleView {
-            positions: rows3(&positions, "positions")?,
-            scalars: slice(&scalars, "scalars")?,
-            normals: slice(&normals, "normals")?,
-            member_offsets: &offsets,
-            sigma,
-            first_member,
-        };
+        let offsets = offsets_of(&member_offsets)?;
+        let view = particle_view(&positions, &scalars, &normals, &offsets, sigma, first_member)?;
         let inner = &mut self.inner;
         py.detach(|| inner.add(&view, start..end)).map_err(core_error)
     }
@@ -682,18 +691,8 @@ impl PyRenderer {
         sigma: f64,
         first_member: usize,
     ) -> PyResult<()> {
-        let offsets: Vec<usize> = slice(&member_offsets, "member_offsets")?
-            .iter()
-            .map(|&o| usize::try_from(o).map_err(|_| option_error("member offsets must be non-negative".into())))
-            .collect::<PyResult<_>>()?;
-        let view = ParticleView {
-            positions: rows3(&positions, "positions")?,
-            scalars: slice(&scalars, "scalars")?,
-            normals: slice(&normals, "normals")?,
-            member_offsets: &offsets,
-            sigma,
-            first_member,
-        };
+        let offsets = offsets_of(&member_offsets)?;
+        let view = particle_view(&positions, &scalars, &normals, &offsets, sigma, first_member)?;
         let inner = &mut self.inner;
         py.detach(|| inner.stream_add(&view)).map_err(core_error)
     }
