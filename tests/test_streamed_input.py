@@ -249,3 +249,32 @@ def test_render_stream_cli_matches_and_refuses_what_it_cannot_do(tmp_path, mixed
     assert stats["stream"] and stats["passes"] == 2 and stats["group"] == 4
     assert main(common + ["--stream", "--subpixel", "2", "-o", str(out_b)]) != 0
     assert main(common + ["--stream-members", "2", "-o", str(out_b)]) != 0
+
+
+def test_pieces_with_a_constant_default_field_render_like_the_whole_mesh(tmp_path):
+    """A mesh whose only field is constant: read whole, its default field maps to the middle
+    of a unit range; in pieces (and under the chunked reader) the same, not an error."""
+    from test_pieces import write_pvtu
+
+    mesh = pbvr.sample_mesh(tetrahedra=True)
+    flat = pbvr.Mesh(mesh.points, mesh.cell_types, mesh.offsets, mesh.connectivity,
+                     {"c": np.full(mesh.n_points, 2.5)})
+    write_vtu(tmp_path / "whole.vtu", flat)
+    edges = np.linspace(0, flat.n_cells, 3).astype(int)
+    for i in range(2):
+        part = mesh_part(flat, np.arange(edges[i], edges[i + 1]))
+        part.cell_ids = np.arange(part.n_cells, dtype=np.uint64)
+        write_vtu(tmp_path / f"p{i}.vtu", part)
+    pvtu = write_pvtu(tmp_path / "all.pvtu", ["p0.vtu", "p1.vtu"])
+    common = ["render", "--size", "64x48", "--repetitions", "4", "-q", "--force"]
+    images = []
+    for args in ([str(tmp_path / "whole.vtu"), "--chunk-cells", "0"], [str(pvtu)],
+                 [str(tmp_path / "whole.vtu"), "--chunk-cells", "100000"]):
+        out = tmp_path / f"i{len(images)}.npy"
+        assert quiet(main, common + args + ["-o", str(out)]) == 0, args
+        images.append(np.load(out))
+    assert images[0].max() > 0.05
+    for other in images[1:]:
+        np.testing.assert_array_equal(other, images[0])
+    # A constant field named by the user still needs a range.
+    assert main(common + [str(pvtu), "--field", "c", "-o", str(tmp_path / "x.npy")]) != 0

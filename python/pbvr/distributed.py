@@ -136,11 +136,14 @@ def sample_parts(parts, field, transfer, *, comm=None, repetitions=defaults.DEFA
     """Every member of this rank's cells (``parts``: its meshes), with the defaults of the
     whole mesh: ``(particle sets, field, bounds)``."""
     comm = _comm(comm)
+    from types import SimpleNamespace
+
+    from .pipeline import summary_range
+
+    given = field
     field, bounds, data_range = summary(parts, field, comm)
-    if scalar_range is None:
-        if not data_range[1] > data_range[0]:
-            raise OptionError(f"field {field!r} is constant ({data_range[0]:g}); give a range MIN:MAX")
-        scalar_range = data_range
+    scalar_range = summary_range(SimpleNamespace(scalar_range=data_range, field=field, source="the mesh"),
+                                 given, scalar_range)
     sigma, dt, _ = defaults.parameters(bounds, particle_size, unit_distance, size, projection,
                                        subpixel)
     sets = [sample(p, field, transfer, repetitions=repetitions, scalar_range=scalar_range,

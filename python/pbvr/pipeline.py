@@ -93,6 +93,23 @@ class PiecesSummary:
         return dict(self._counts)
 
 
+def summary_range(summary, field, scalar_range, source=None) -> tuple:
+    """The scalar range of sampling the pieces: ``scalar_range`` if given, else the field's
+    over the pieces; a constant field named by the caller needs a range, a constant default
+    field (a mesh without a varying one) takes the middle of a unit range, as for a mesh read
+    whole (:func:`pbvr.defaults.scalar_and_range`)."""
+    if scalar_range is not None:
+        return defaults.check_range(scalar_range)
+    lo, hi = summary.scalar_range
+    if hi > lo:
+        return lo, hi
+    name = field or summary.field
+    if field is not None:
+        raise OptionError(f"{source or summary.source}: field {name!r} is constant ({lo:g}); "
+                          f"give a range MIN:MAX to map it")
+    return defaults.constant_range(lo)
+
+
 def sample_pieces(pieces, field: str | None = None, transfer: TransferFunction | None = None, *,
                   summary: PiecesSummary | None = None, scalar_range=None,
                   repetitions: int = DEFAULT_REPETITIONS, members=None, subpixel: int = 1,
@@ -117,13 +134,9 @@ def sample_pieces(pieces, field: str | None = None, transfer: TransferFunction |
     to sample it, and the rates.
     """
     summary = summary or PiecesSummary(pieces(), field)
+    scalar_range = summary_range(summary, field, scalar_range)
     field = field or summary.field
     bounds = summary.bounds()
-    if scalar_range is None:
-        scalar_range = summary.scalar_range
-        if not scalar_range[1] > scalar_range[0]:
-            raise OptionError(f"{summary.source}: field {field!r} is constant "
-                              f"({scalar_range[0]:g}); give a range MIN:MAX to map it")
     # The whole mesh's defaults, fixed for every piece.
     sigma, dt, _ = defaults.parameters(bounds, particle_size, unit_distance, size, projection,
                                        subpixel)
@@ -217,12 +230,8 @@ def render_streamed(pieces, field: str | None = None, transfer: TransferFunction
     if int(subpixel) != 1:
         raise OptionError("streamed rendering draws at sub-pixel level 1 (ensemble averaging)")
     summary = summary or PiecesSummary(pieces(), field)
+    scalar_range = summary_range(summary, field, scalar_range)
     field = field or summary.field
-    if scalar_range is None:
-        scalar_range = summary.scalar_range
-        if not scalar_range[1] > scalar_range[0]:
-            raise OptionError(f"{summary.source}: field {field!r} is constant "
-                              f"({scalar_range[0]:g}); give a range MIN:MAX to map it")
     repetitions = int(repetitions)
     group = stream_group(repetitions, size) if group is None else int(group)
     if not 1 <= group:
