@@ -126,6 +126,9 @@ def run(args) -> int:
             raise OptionError(f"{args.input}: {', '.join(given)} appl"
                               f"{'ies' if len(given) == 1 else 'y'} when sampling; a .pbvr "
                               f"file carries its particles (sample again with pbvr sample)")
+        if args.stream or args.stream_members is not None or args.chunk_cells is not None:
+            raise OptionError(f"{args.input}: --stream, --stream-members and --chunk-cells "
+                              f"apply when sampling a mesh; a .pbvr file is drawn whole")
         return _render_particle_file(args, out)
     # Check the cheap options (one scene description of them all) before the expensive work.
     scene = options.scene(args)
