@@ -14,7 +14,7 @@ extension              format                                      reader
 .gen                   netCDF-4; needs netCDF4)
 .cgns                  CGNS, HDF5 flavour (needs h5py)             :mod:`.cgns`
 .foam, a case          OpenFOAM case (polyMesh, time directories)  :mod:`.openfoam`
-directory
+directory              (decomposed: processor0, ... as pieces)
 .inp .ucd              AVS UCD or Abaqus input, told by content    :mod:`.avs_ucd` / meshio
 .kvsml                 KVSML unstructured volume                   :mod:`.kvsml`
 .xyz .bin .x .g .p3d   PLOT3D grid (+ Q solution)                  :mod:`.plot3d`
@@ -89,7 +89,7 @@ def read(path, *, q=None, tetrahedra: bool = False, time_step: int | None = None
         if q is not None or tetrahedra:
             raise OptionError(f"{path}: a Q solution file and splitting into tetrahedra apply "
                               f"to single structured grid files only")
-        return read_multi(path)
+        return read_multi(path, time_step)
     if not path.exists():
         raise FormatError(f"{path}: no such file")
     if path.is_dir():

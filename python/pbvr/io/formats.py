@@ -51,7 +51,9 @@ def is_openfoam_case(path) -> bool:
 
 def takes_time_step(path) -> bool:
     """Whether ``path`` is of a format with time steps."""
-    return Path(path).suffix.lower() in TIME_STEP_EXTENSIONS or is_openfoam_case(path)
+    from .openfoam import processor_directories
+    return Path(path).suffix.lower() in TIME_STEP_EXTENSIONS or is_openfoam_case(path) or \
+        bool(processor_directories(path))
 
 
 def time_steps(path) -> list:
@@ -59,6 +61,9 @@ def time_steps(path) -> list:
     empty list for a file without steps or of another format)."""
     path = Path(path)
     ext = path.suffix.lower()
+    from .openfoam import decomposed_times, processor_directories
+    if processor_directories(path):
+        return decomposed_times(path)
     if is_openfoam_case(path):
         from .openfoam import foam_times
         return [t for t, _ in foam_times(path)]

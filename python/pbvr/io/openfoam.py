@@ -62,6 +62,47 @@ def case_directory(path) -> Path:
     return path.parent if path.suffix.lower() == ".foam" else path
 
 
+def processor_directories(path) -> list:
+    """The processor directories (``processor0``, ``processor1``, ...; in numeric order) of a
+    decomposed case (a directory or its ``.foam`` file) without ``constant/polyMesh`` of its
+    own; an empty list for any other path."""
+    case = case_directory(path)
+    try:
+        if not case.is_dir() or (case / "constant" / "polyMesh").is_dir():
+            return []
+        found = [(int(e.name[len("processor"):]), e) for e in case.iterdir()
+                 if re.fullmatch(r"processor\d+", e.name) and e.is_dir()]
+    except OSError:
+        return []
+    return [e for _, e in sorted(found)]
+
+
+def decomposed_times(path) -> list:
+    """The times of a decomposed case: those of ``processor0``, which every processor
+    directory must have too (so that a time step picks the same time in all); a processor
+    directory without ``constant/polyMesh`` or with other times is a :class:`FormatError`."""
+    procs = processor_directories(path)
+    if not procs:
+        raise FormatError(f"{path}: not a decomposed OpenFOAM case (no processor directories)")
+    first = None
+    for proc in procs:
+        if not (proc / "constant" / "polyMesh").is_dir():
+            raise FormatError(f"{path}: {proc.name} has no constant/polyMesh")
+        times = [t for t, _ in foam_times(proc)]
+        if first is None:
+            first = times
+        elif times != first:
+            raise FormatError(f"{path}: {proc.name} has other time directories than "
+                              f"{procs[0].name} ({_times_text(times)} against "
+                              f"{_times_text(first)})")
+    return first
+
+
+def _times_text(times: list) -> str:
+    return "none" if not times else ", ".join(f"{t:g}" for t in times[:6]) + \
+        (", ..." if len(times) > 6 else "")
+
+
 def foam_times(path) -> list:
     """``[(time, directory), ...]``: the time directories of a case, in increasing time."""
     case = case_directory(path)
@@ -715,9 +756,8 @@ def read_openfoam(path, time_step: int | None = None) -> Mesh:
     path = Path(path)
     case = case_directory(path)
     if not (case / "constant" / "polyMesh").is_dir():
-        if any(case.glob("processor*")):
-            raise FormatError(f"{path}: a decomposed case without constant/polyMesh "
-                              f"(run reconstructPar first)")
+        if processor_directories(case):
+            return read_decomposed(path, time_step)
         raise FormatError(f"{path}: not an OpenFOAM case (no constant/polyMesh in {case})")
     times = foam_times(case)
     meta = {"format": "OpenFOAM", "time_steps": len(times), "times": [t for t, _ in times]}
@@ -746,5 +786,25 @@ def read_openfoam(path, time_step: int | None = None) -> Mesh:
     meta["patches"] = patches
     if split:
         meta["split_cells"] = (split, pieces)
+    mesh.metadata = meta
+    return mesh
+
+
+def read_decomposed(path, time_step: int | None = None) -> Mesh:
+    """A decomposed case (``processor0``, ``processor1``, ... each a case of its own) read as
+    pieces, one per processor directory in numeric order, joined: cells numbered consecutively
+    across the processors, the fields of the same time (``time_step``) in every processor."""
+    from .pieces import join_pieces, read_pieces
+
+    decomposed_times(path)
+    pieces = list(read_pieces(path, warn=False, time_step=time_step))
+    mesh = join_pieces(pieces, str(path))
+    meta = dict(getattr(pieces[0], "metadata", {}) or {})
+    meta.pop("patches", None)
+    splits = [p.metadata["split_cells"] for p in pieces if "split_cells" in p.metadata]
+    meta.pop("split_cells", None)
+    if splits:
+        meta["split_cells"] = (sum(a for a, _ in splits), sum(b for _, b in splits))
+    meta["processors"] = len(pieces)
     mesh.metadata = meta
     return mesh

@@ -65,9 +65,13 @@ def is_multi_piece(path) -> bool:
     that is not the name of an existing file."""
     from .formats import is_openfoam_case
 
+    from .openfoam import processor_directories
+
     path = Path(path)
     if path.suffix.lower() == ".pvtu" and not path.is_dir():
         return True
+    if processor_directories(path):
+        return True  # a decomposed OpenFOAM case: its processor directories
     if path.is_dir():
         return not is_openfoam_case(path)  # a case directory is one mesh
     return bool(_GLOB_CHARACTERS & set(str(path))) and not path.exists()
@@ -124,9 +128,15 @@ def piece_files(spec) -> list:
     """The piece files ``spec`` names (a ``.pvtu``, a directory or a glob pattern), in piece
     order. A ``.pvtu``'s pieces are listed whether or not they exist (reading reports a missing
     one); a directory or a pattern that names no mesh file is a :class:`FormatError`."""
+    from .openfoam import decomposed_times, processor_directories
+
     path = Path(spec)
     if path.suffix.lower() == ".pvtu" and not path.is_dir():
         return _pvtu_sources(path)
+    procs = processor_directories(path)
+    if procs:
+        decomposed_times(path)  # every processor has the same times
+        return procs
     extensions = _piece_extensions()
     if path.is_dir():
         files = _mesh_files(path.iterdir(), extensions)
@@ -143,9 +153,16 @@ def piece_files(spec) -> list:
     return files
 
 
-def _read_piece(path: Path, tetrahedra: bool = False) -> Mesh:
-
+def _read_piece(path: Path, tetrahedra: bool = False, time_step: int | None = None) -> Mesh:
+    if path.is_dir():  # a processor directory of a decomposed OpenFOAM case
+        from .openfoam import read_openfoam
+        return read_openfoam(path, time_step)
     return read_unstructured_format(path, tetrahedra=tetrahedra)
+
+
+def _is_piece(path: Path) -> bool:
+    from .formats import is_openfoam_case
+    return path.is_file() or (path.is_dir() and is_openfoam_case(path))
 
 
 def _keep_cells(mesh: Mesh, keep: np.ndarray) -> Mesh:
@@ -217,20 +234,23 @@ def _compare_fields(first: dict, this: dict, where: str) -> None:
     raise FormatError(f"{where}: other fields than the first piece: {'; '.join(parts)}")
 
 
-def read_pieces(spec, *, warn: bool = True) -> Iterator[Mesh]:
+def read_pieces(spec, *, warn: bool = True, time_step: int | None = None) -> Iterator[Mesh]:
     """The pieces of ``spec`` (a ``.pvtu``, a directory or a glob pattern), one at a time.
 
     Each piece is a :class:`~pbvr.mesh.Mesh` whose ``cell_ids`` are its global cell ids, with
     ``source`` its file and ``skipped`` the cells its reader left out (reported in one warning
     per piece unless ``warn`` is false). The list of pieces is checked at the call; each piece
-    is read and checked when the iteration reaches it.
+    is read and checked when the iteration reaches it. ``time_step`` picks the time of the
+    processor directories of a decomposed OpenFOAM case (the same in all; default: the last).
     """
     label = str(spec)
     paths = piece_files(spec)
-    return _iter_pieces(label, paths, Path(spec).suffix.lower() == ".pvtu", warn)
+    return _iter_pieces(label, paths, Path(spec).suffix.lower() == ".pvtu", warn,
+                        time_step=time_step)
 
 
-def read_piece_block(spec, block: range, *, warn: bool = False) -> list:
+def read_piece_block(spec, block: range, *, warn: bool = False,
+                     time_step: int | None = None) -> list:
     """Pieces ``block`` (indices in the order of :func:`piece_files`) of ``spec``, read now:
     the share of one process of a distributed run. Cells without global id arrays are
     numbered from 0 in piece order within the block and marked ``numbered`` (the caller adds
@@ -238,12 +258,13 @@ def read_piece_block(spec, block: range, *, warn: bool = False) -> list:
     label = str(spec)
     paths = piece_files(spec)
     return list(_iter_pieces(label, paths[block.start:block.stop], Path(spec).suffix.lower() == ".pvtu",
-                             warn, first_index=block.start))
+                             warn, first_index=block.start, time_step=time_step))
 
 
 def _iter_pieces(label: str, paths: list, from_pvtu: bool, warn: bool,
                  first_index: int = 0, *, tetrahedra: bool = False,
-                 same_fields: bool = True, labels=None) -> Iterator[Mesh]:
+                 same_fields: bool = True, labels=None,
+                 time_step: int | None = None) -> Iterator[Mesh]:
     """The pieces ``paths`` read in turn (ghost cells dropped, global ids given); with
     ``same_fields`` every piece must have the first's fields. ``labels``, when given, name
     the pieces in messages instead of their indices."""
@@ -253,11 +274,11 @@ def _iter_pieces(label: str, paths: list, from_pvtu: bool, warn: bool,
     for i, path in enumerate(paths):
         where = f"{label}: {labels[i]} ({path})" if labels is not None else \
             f"{label}: piece {first_index + i} ({path})" if from_pvtu else f"{label}: piece {path}"
-        if not path.is_file():
+        if not _is_piece(path):
             raise FormatError(f"{where}: no such file" if not path.exists() else
                               f"{where}: not a file")
         try:
-            mesh = _read_piece(path, tetrahedra)
+            mesh = _read_piece(path, tetrahedra, time_step)
         except FormatError as e:
             message = str(e)
             if message.startswith(f"{path}: "):
@@ -388,11 +409,17 @@ def chunked_vtu(path, cells_per_chunk: int):
     return chunks
 
 
-def read_multi(spec) -> Mesh:
+def read_multi(spec, time_step: int | None = None) -> Mesh:
     """All the pieces of ``spec`` joined into one mesh (points not merged; cells, fields and
     global cell ids in piece order). Its ``skipped`` sums the pieces', reported in one warning.
     """
 
+    from .openfoam import processor_directories, read_decomposed
+
+    if processor_directories(spec):
+        mesh = read_decomposed(spec, time_step)
+        warn_skipped(mesh, stacklevel=4)
+        return mesh
     label = str(spec)
     mesh = join_pieces(list(read_pieces(spec, warn=False)), label)
     warn_skipped(mesh, stacklevel=4)

@@ -1,0 +1,168 @@
+"""Decomposed OpenFOAM cases: processor0, processor1, ... read as pieces, one per processor
+directory in numeric order, cells numbered consecutively; the render matches the undecomposed
+case holding the same cells in the same order."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import pbvr
+from pbvr.cli import main
+from pbvr.errors import FormatError
+from pbvr.io.pieces import is_multi_piece, piece_files, read_piece_block
+from test_openfoam import (ascii_list, block_cells, header, p_values, poly_mesh, u_values, vec,
+                           write)
+
+TIMES = (0, 0.5, 1)
+
+
+def write_poly(root, points, faces, owner, neighbour, patches, first_cell, n_cells, n_total,
+               times=TIMES):
+    """A case in ``root`` of the polyMesh given (points renumbered to those the faces use),
+    with the fields p and U of global cells ``first_cell``... at ``times``."""
+    used = sorted({v for f in faces for v in f})
+    renumber = {v: i for i, v in enumerate(used)}
+    pts = points[used]
+    faces = [[renumber[v] for v in f] for f in faces]
+    mesh_dir = root / "constant" / "polyMesh"
+    mesh_dir.mkdir(parents=True)
+    loc = "constant/polyMesh"
+    write(mesh_dir / "points", header("ascii", "vectorField", loc, "points")
+          + ascii_list(pts, vec))
+    write(mesh_dir / "faces", header("ascii", "faceList", loc, "faces")
+          + ascii_list(faces, lambda f: f"{len(f)}(" + " ".join(map(str, f)) + ")"))
+    write(mesh_dir / "owner", header("ascii", "labelList", loc, "owner") + ascii_list(owner))
+    write(mesh_dir / "neighbour", header("ascii", "labelList", loc, "neighbour")
+          + ascii_list(neighbour))
+    entries = "".join(f"    {name}\n    {{\n        type {kind};\n        nFaces {n};\n"
+                      f"        startFace {s};\n    }}\n" for name, kind, n, s in patches)
+    write(mesh_dir / "boundary", header("ascii", "polyBoundaryMesh", loc, "boundary")
+          + f"{len(patches)}\n(\n{entries})\n")
+    mine = slice(first_cell, first_cell + n_cells)
+    for t in times:
+        d = root / f"{t:g}"
+        d.mkdir()
+        p = p_values(n_total, t)[mine]
+        u = u_values(n_total, t)[mine]
+        for name, cls, body in (
+                ("p", "volScalarField", "internalField nonuniform List<scalar> "
+                 + ascii_list(list(p), lambda v: repr(float(v))) + ";\n"),
+                ("U", "volVectorField", "internalField nonuniform List<vector> "
+                 + ascii_list(list(u), vec) + ";\n")):
+            write(d / name, header("ascii", cls, f"{t:g}", name) + "dimensions [0 0 0 0 0 0 0];\n"
+                  + body + "boundaryField {}\n")
+
+
+def decompose(faces, owner, neighbour, patches, a, b):
+    """The polyMesh of cells ``a..b-1`` of a case, as decomposePar leaves it: the internal
+    faces between two of them, then the faces to other processors (a ``processor`` patch, each
+    face turned outwards from its cell here), then the case's boundary faces of these cells."""
+    inside = lambda c: a <= c < b  # noqa: E731
+    n_int = len(neighbour)
+    internal = [i for i in range(n_int) if inside(owner[i]) and inside(neighbour[i])]
+    cross = [i for i in range(n_int) if inside(owner[i]) != inside(neighbour[i])]
+    out_faces = [faces[i] for i in internal]
+    out_owner = [owner[i] - a for i in internal]
+    out_neighbour = [neighbour[i] - a for i in internal]
+    for i in cross:
+        mine = owner[i] if inside(owner[i]) else neighbour[i]
+        out_faces.append(faces[i] if inside(owner[i]) else faces[i][::-1])
+        out_owner.append(mine - a)
+    out_patches = [("procBoundary", "processor", len(cross), len(internal))]
+    for name, kind, n, start in patches:
+        rows = [i for i in range(start, start + n) if inside(owner[i])]
+        out_patches.append((name, kind, len(rows), len(out_faces)))
+        out_faces += [faces[i] for i in rows]
+        out_owner += [owner[i] - a for i in rows]
+    return out_faces, out_owner, out_neighbour, out_patches
+
+
+@pytest.fixture
+def cases(tmp_path):
+    """(whole, decomposed): the cells of the test case in one case and split in two
+    processor directories (cells 0..14, 15..30); the decomposed case also has a .foam file."""
+    points, cells = block_cells()
+    n = len(cells)
+    faces, owner, neighbour, patches = poly_mesh(points, cells)
+    whole = tmp_path / "whole"
+    write_poly(whole, points, faces, owner, neighbour, patches, 0, n, n)
+    dec = tmp_path / "decomposed"
+    (dec / "system").mkdir(parents=True)
+    (dec / "case.foam").write_text("")
+    for k, (a, b) in enumerate([(0, 15), (15, n)]):
+        parts = decompose(faces, owner, neighbour, patches, a, b)
+        write_poly(dec / f"processor{k}", points, *parts, a, b - a, n)
+    return whole, dec
+
+
+def test_decomposed_case_is_joined(cases):
+    whole, dec = cases
+    ref = pbvr.read(whole)
+    mesh = pbvr.read(dec)
+    assert is_multi_piece(dec) and is_multi_piece(dec / "case.foam")
+    assert [p.name for p in piece_files(dec)] == ["processor0", "processor1"]
+    assert mesh.n_cells == ref.n_cells == 45  # 31 cells, the polyhedron in 15 pieces
+    assert mesh.pieces == 2
+    np.testing.assert_array_equal(mesh.cell_types, ref.cell_types)
+    np.testing.assert_array_equal(mesh.cell_ids, np.arange(45))
+    np.testing.assert_allclose(mesh.cell_data["p"], ref.cell_data["p"])
+    np.testing.assert_allclose(mesh.cell_data["U"], ref.cell_data["U"])
+    assert mesh.metadata["processors"] == 2 and mesh.metadata["time"] == 1.0
+    assert pbvr.io.time_steps(dec) == [0.0, 0.5, 1.0]
+    mid = pbvr.read(dec / "case.foam", time_step=1)
+    np.testing.assert_allclose(mid.cell_data["p"], pbvr.read(whole, time_step=1).cell_data["p"])
+    assert mid.metadata["time"] == 0.5
+    first = pbvr.read(dec, time_step=0)
+    np.testing.assert_allclose(first.cell_data["p"], 2.5 * 0 + p_values(31, 0)[
+        pbvr.read(whole, time_step=0).original_cells])
+
+
+def test_piece_blocks_are_processors(cases):
+    whole, dec = cases
+    block = read_piece_block(dec, range(1, 2), time_step=1)
+    assert len(block) == 1 and block[0].source.endswith("processor1")
+    assert block[0].numbered and block[0].cell_ids[0] == 0
+    ref = pbvr.read(whole, time_step=1)
+    np.testing.assert_allclose(block[0].cell_data["p"], ref.cell_data["p"][-block[0].n_cells:])
+
+
+def test_render_matches_undecomposed(cases, tmp_path, capfd):
+    whole, dec = cases
+    common = ["--size", "48x40", "--repetitions", "3", "--seed", "5", "-q"]
+    images = {}
+    for name, spec in (("whole", whole), ("dir", dec), ("foam", dec / "case.foam")):
+        out = tmp_path / f"{name}.png"
+        assert main(["render", str(spec), *common, "-o", str(out)]) == 0, capfd.readouterr()
+        images[name] = out.read_bytes()
+    assert images["dir"] == images["whole"]
+    assert images["foam"] == images["whole"]
+
+
+def test_processors_with_other_times(cases):
+    _, dec = cases
+    (dec / "processor1" / "2").mkdir()
+    with pytest.raises(FormatError, match=r"processor1 has other time directories than "
+                                          r"processor0 \(0, 0.5, 1, 2 against 0, 0.5, 1\)"):
+        pbvr.read(dec)
+
+
+def test_processor_without_mesh(cases, capfd):
+    _, dec = cases
+    (dec / "processor2").mkdir()
+    status = main(["info", str(dec)])
+    err = capfd.readouterr().err
+    assert status != 0 and "processor2 has no constant/polyMesh" in err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_processors_in_numeric_order(tmp_path):
+    from pbvr.io.openfoam import processor_directories
+
+    for k in (10, 2, 0, 1):
+        (tmp_path / f"processor{k}").mkdir()
+    (tmp_path / "processorX").mkdir()
+    assert [p.name for p in processor_directories(tmp_path)] == \
+        ["processor0", "processor1", "processor2", "processor10"]
+    (tmp_path / "constant" / "polyMesh").mkdir(parents=True)  # a case of its own
+    assert processor_directories(tmp_path) == []
