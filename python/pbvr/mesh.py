@@ -118,6 +118,19 @@ class Mesh:
                 raise MeshError(f"{self.source}: cell_ids must have {n_cells} entries")
 
     @classmethod
+    def from_vtk(cls, obj, source: str = "<vtk dataset>") -> "Mesh":
+        """A mesh from a VTK dataset (``vtkUnstructuredGrid``, ``vtkStructuredGrid``,
+        ``vtkImageData``, ``vtkRectilinearGrid``, a multiblock, or a PyVista dataset): see
+        :func:`pbvr.io.vtk_io.from_vtk` (needs VTK: ``pip install pbvr[vtk]``). Cells of types
+        pbvr does not read are counted in ``mesh.skipped`` and reported in one warning."""
+        from .io.meshio_io import warn_skipped
+        from .io.vtk_io import from_vtk
+
+        mesh = from_vtk(obj, source)
+        warn_skipped(mesh)
+        return mesh
+
+    @classmethod
     def from_blocks(cls, points, blocks, point_data=None, cell_data=None, source="<mesh>") -> "Mesh":
         """Build a mesh from ``[(CellType, connectivity (m, k)), ...]`` blocks (meshio style).
 

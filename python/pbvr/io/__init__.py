@@ -20,6 +20,8 @@ directory              (decomposed: processor0, ... as pieces)
 .xyz .bin .x .g .p3d   PLOT3D grid (+ Q solution)                  :mod:`.plot3d`
 .pvtu, a directory,    several pieces, joined into one mesh        :mod:`.pieces`
 a glob pattern
+.case .cas .vti .vtr   EnSight, Fluent, VTK XML image data and     :mod:`.vtk_io` (needs
+.pvti .pvtr .pvts      rectilinear grids, through VTK              VTK: pbvr[vtk])
 =====================  ==========================================  =========================
 
 Structured grids (PLOT3D, ``.vts``, legacy ``STRUCTURED_GRID`` / ``RECTILINEAR_GRID`` /
@@ -53,9 +55,11 @@ from .pieces import adopt_global_ids, is_multi_piece, read_multi, read_pieces
 from .plot3d import read_plot3d
 from .vtk_legacy import read_vtk_legacy
 from .vts import read_vts
+from .vtk_io import SURFACE_EXTENSIONS, VTK_READERS, from_vtk
 from .vtu import read_vtu
 
-__all__ = ["FORMATS", "PLOT3D_GRID_EXTENSIONS", "from_meshio", "from_pyvista", "read",
+__all__ = ["FORMATS", "PLOT3D_GRID_EXTENSIONS", "VTK_READERS", "from_meshio", "from_pyvista",
+           "from_vtk", "read",
            "read_avs_ucd", "read_kvsml", "read_meshio", "read_pieces", "read_plot3d",
            "read_vtk_legacy", "read_vts", "read_vtu", "time_steps"]
 
@@ -96,6 +100,17 @@ def read(path, *, q=None, tetrahedra: bool = False, time_step: int | None = None
         raise FormatError(f"{path}: is a directory, not a mesh file")
     ext = path.suffix.lower()
     if ext not in PLOT3D_GRID_EXTENSIONS:
+        if ext not in FORMATS and ext in VTK_READERS:
+            if q is not None or tetrahedra:
+                raise OptionError(f"{path}: a Q solution file and splitting into tetrahedra "
+                                  f"do not apply to files read through VTK")
+            from .vtk_io import read_vtk
+            mesh = read_vtk(path)
+            warn_skipped(mesh)
+            return adopt_global_ids(mesh)
+        if ext in SURFACE_EXTENSIONS:
+            raise FormatError(f"{path}: {ext} holds surfaces, not volume cells; pbvr renders "
+                              f"volume meshes")
         if ext not in FORMATS:
             raise FormatError(f"{path}: unknown file type {ext or '(no extension)'!r}; "
                               f"supported: {supported()}")

@@ -85,7 +85,9 @@ def supported() -> str:
     for ext, name in FORMATS.items():
         groups.setdefault(name, []).append(ext)
     parts = [f"{' '.join(exts)} ({name})" for name, exts in groups.items()]
-    return ", ".join(parts + [" ".join(PLOT3D_GRID_EXTENSIONS) + " (PLOT3D grid)"])
+    from .vtk_io import VTK_READERS
+    return ", ".join(parts + [" ".join(PLOT3D_GRID_EXTENSIONS) + " (PLOT3D grid)",
+                              " ".join(VTK_READERS) + " (through VTK, if installed)"])
 
 
 def _read_inp(path: Path) -> Mesh:

@@ -13,7 +13,8 @@ per block in meshio) is joined over the kept blocks, and a cell field missing fr
 is dropped.
 
 :func:`from_pyvista` converts a ``pyvista.UnstructuredGrid`` (or any pyvista dataset that casts
-to one); pyvista is imported only there.
+to one); pyvista is imported only there. A pyvista dataset is a VTK object, converted by
+:func:`pbvr.io.vtk_io.from_vtk` (polyhedra split, multiblocks appended).
 """
 
 from __future__ import annotations
@@ -172,6 +173,16 @@ def from_pyvista(grid, source: str = "<pyvista grid>") -> Mesh:
         import pyvista
     except ImportError:
         raise FormatError("from_pyvista needs pyvista (pip install pyvista)") from None
+    try:
+        import vtk
+    except ImportError:
+        vtk = None
+    if vtk is not None and isinstance(grid, vtk.vtkDataObject):
+        # A pyvista dataset is a VTK object: read as one (polyhedra split, multiblocks).
+        from .vtk_io import from_vtk
+        mesh = from_vtk(grid, source)
+        warn_skipped(mesh)
+        return mesh
     if not isinstance(grid, pyvista.UnstructuredGrid):
         if not hasattr(grid, "cast_to_unstructured_grid"):
             raise FormatError(f"{source}: not a pyvista dataset ({type(grid).__name__})")

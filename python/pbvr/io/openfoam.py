@@ -601,23 +601,7 @@ def _build(points, offsets, labels, owner, neighbour, where: str):
             cell_conn[c] = shape[1]
             continue
         # A polyhedron: pieces on its centre (and the centres of its larger faces).
-        pts = sorted({p for f in faces for p in f})
-        centre = next_point
-        new_points.append(points[pts].mean(axis=0))
-        next_point += 1
-        pieces_here = []
-        for f in faces:
-            if len(f) == 3:
-                pieces_here.append((CellType.TETRA, [f[0], f[2], f[1], centre]))
-            elif len(f) == 4:
-                pieces_here.append((CellType.PYRAMID, [f[0], f[3], f[2], f[1], centre]))
-            else:
-                fc = next_point
-                new_points.append(points[f].mean(axis=0))
-                next_point += 1
-                for i in range(len(f)):
-                    a, b = f[i], f[(i + 1) % len(f)]
-                    pieces_here.append((CellType.TETRA, [fc, b, a, centre]))
+        pieces_here, next_point = split_polyhedron(points, faces, new_points, next_point)
         cell_types[c] = 255  # split
         cell_conn[c] = pieces_here
         split += 1
@@ -649,6 +633,32 @@ def _build(points, offsets, labels, owner, neighbour, where: str):
     all_points = np.vstack([points, np.asarray(new_points).reshape(-1, 3)]) if new_points \
         else points
     return all_points, types, cell_offsets, connectivity, origin, (split, pieces)
+
+
+def split_polyhedron(points, faces: list, new_points: list, next_point: int) -> tuple:
+    """A polyhedron of ``faces`` (loops of point indices, each counter-clockwise seen from
+    outside) split on a point at its centre (the mean of its points): a triangular face into a
+    tetrahedron, a quadrilateral into a pyramid, a larger polygon, on a point at its centre,
+    into one tetrahedron per edge. The new points are appended to ``new_points`` and numbered
+    from ``next_point``. Returns ``([(CellType, nodes), ...], next_point)``."""
+    pts = sorted({p for f in faces for p in f})
+    centre = next_point
+    new_points.append(points[pts].mean(axis=0))
+    next_point += 1
+    pieces = []
+    for f in faces:
+        if len(f) == 3:
+            pieces.append((CellType.TETRA, [f[0], f[2], f[1], centre]))
+        elif len(f) == 4:
+            pieces.append((CellType.PYRAMID, [f[0], f[3], f[2], f[1], centre]))
+        else:
+            fc = next_point
+            new_points.append(points[f].mean(axis=0))
+            next_point += 1
+            for i in range(len(f)):
+                a, b = f[i], f[(i + 1) % len(f)]
+                pieces.append((CellType.TETRA, [fc, b, a, centre]))
+    return pieces, next_point
 
 
 def _hexahedra(cells, face_of, owned, start, offsets, labels):

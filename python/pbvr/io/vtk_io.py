@@ -1,0 +1,259 @@
+"""Meshes from VTK objects, and files pbvr does not read itself read through VTK (optional:
+``pip install pbvr[vtk]``, or ``pip install vtk``).
+
+:func:`from_vtk` converts a ``vtkUnstructuredGrid``, ``vtkStructuredGrid``, ``vtkImageData``,
+``vtkRectilinearGrid`` (any ``vtkDataSet``; a PyVista dataset is one) or a
+``vtkMultiBlockDataSet`` (its leaves appended) into a :class:`~pbvr.mesh.Mesh`: VTK cell types
+mapped to pbvr's (voxels as hexahedra), polyhedra (``VTK_POLYHEDRON``) split into tetrahedra and
+pyramids on their cell and face centres as the OpenFOAM reader splits them
+(:func:`pbvr.io.openfoam.split_polyhedron`; the pieces carry the cell's fields,
+``mesh.original_cells`` gives the VTK cell of each mesh cell), other types counted in
+``mesh.skipped``. Numeric point and cell arrays become fields.
+
+:func:`read_vtk` reads the files of :data:`VTK_READERS` (EnSight ``.case``, Fluent ``.cas``, VTK
+XML image data and rectilinear grids and their parallel forms) with the matching VTK reader,
+for :func:`pbvr.io.read`. Surface files (``.vtp``, ``.stl``, ...) are not volumes and are not
+read.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import FormatError
+from ..mesh import Mesh
+from .cells import VTK_KEPT, VTK_VOXEL, mesh_from_vtk
+
+#: Extension -> (format name, VTK reader class, how the reader is given the file).
+VTK_READERS = {
+    ".case": ("EnSight Gold case", "vtkGenericEnSightReader", "SetCaseFileName"),
+    ".cas": ("Fluent case", "vtkFLUENTReader", "SetFileName"),
+    ".vti": ("VTK XML image data", "vtkXMLImageDataReader", "SetFileName"),
+    ".vtr": ("VTK XML rectilinear grid", "vtkXMLRectilinearGridReader", "SetFileName"),
+    ".pvti": ("VTK XML image data pieces", "vtkXMLPImageDataReader", "SetFileName"),
+    ".pvtr": ("VTK XML rectilinear grid pieces", "vtkXMLPRectilinearGridReader",
+              "SetFileName"),
+    ".pvts": ("VTK XML structured grid pieces", "vtkXMLPStructuredGridReader", "SetFileName"),
+}
+
+#: Surface formats: not volumes, so not read.
+SURFACE_EXTENSIONS = (".vtp", ".pvtp", ".stl", ".ply", ".obj")
+
+VTK_POLYHEDRON = 42
+
+
+def _vtk(what: str):
+    try:
+        import vtk  # noqa: F401
+        from vtkmodules.util import numpy_support
+    except ImportError:
+        raise FormatError(f"{what} needs VTK (pip install vtk, or pip install pbvr[vtk])") \
+            from None
+    import vtk
+    return vtk, numpy_support
+
+
+def _arrays(data, n: int, to_numpy) -> dict:
+    out = {}
+    for i in range(data.GetNumberOfArrays()):
+        arr = data.GetArray(i)  # None for string and other non-numeric arrays
+        if arr is None:
+            continue
+        values = np.asarray(to_numpy(arr))
+        if values.shape[0] != n:
+            continue
+        if values.ndim == 2 and values.shape[1] == 1:
+            values = values[:, 0]
+        out[arr.GetName() or f"array{i}"] = values
+    return out
+
+
+def _cell_types(vtk, ug):
+    """The cell types array (``GetCellTypes()`` from VTK 9.6, ``GetCellTypesArray()``
+    before)."""
+    try:
+        arr = ug.GetCellTypes()
+        if isinstance(arr, vtk.vtkDataArray):
+            return arr
+    except TypeError:
+        pass
+    return ug.GetCellTypesArray()
+
+
+def _unstructured(vtk, obj, source: str):
+    """``obj`` as one vtkUnstructuredGrid (a multiblock's leaves appended)."""
+    if isinstance(obj, vtk.vtkUnstructuredGrid):
+        return obj
+    if isinstance(obj, vtk.vtkCompositeDataSet):
+        append = vtk.vtkAppendFilter()
+        it = obj.NewIterator()
+        it.InitTraversal()
+        leaves = 0
+        while not it.IsDoneWithTraversal():
+            leaf = it.GetCurrentDataObject()
+            if isinstance(leaf, vtk.vtkDataSet) and leaf.GetNumberOfCells():
+                append.AddInputData(leaf)
+                leaves += 1
+            it.GoToNextItem()
+        if not leaves:
+            raise FormatError(f"{source}: no cells in any block")
+        append.Update()
+        return append.GetOutput()
+    if isinstance(obj, vtk.vtkDataSet):
+        append = vtk.vtkAppendFilter()
+        append.AddInputData(obj)
+        append.Update()
+        return append.GetOutput()
+    raise FormatError(f"{source}: not a VTK dataset ({type(obj).__name__})")
+
+
+def from_vtk(obj, source: str = "<vtk dataset>") -> Mesh:
+    """A :class:`~pbvr.mesh.Mesh` from a VTK dataset or multiblock (or a PyVista dataset); see
+    the module's description. Skipped cells are in ``mesh.skipped`` (not warned of here:
+    :func:`pbvr.io.read` and :meth:`pbvr.Mesh.from_vtk` report them)."""
+    vtk, ns = _vtk("from_vtk")
+    ug = _unstructured(vtk, obj, source)
+    n_cells = ug.GetNumberOfCells()
+    pts = ug.GetPoints()
+    points = np.asarray(ns.vtk_to_numpy(pts.GetData()), dtype=np.float64) if pts is not None \
+        else np.zeros((0, 3))
+    if n_cells:
+        cells = ug.GetCells()
+        types = np.asarray(ns.vtk_to_numpy(_cell_types(vtk, ug)), np.int64)
+        offsets = np.asarray(ns.vtk_to_numpy(cells.GetOffsetsArray()), np.int64)
+        conn = np.asarray(ns.vtk_to_numpy(cells.GetConnectivityArray()), np.int64)
+    else:
+        types = np.zeros(0, np.int64)
+        offsets = np.zeros(1, np.int64)
+        conn = np.zeros(0, np.int64)
+    point_data = _arrays(ug.GetPointData(), len(points), ns.vtk_to_numpy)
+    cell_data = _arrays(ug.GetCellData(), n_cells, ns.vtk_to_numpy)
+    origin = np.arange(n_cells)
+    split = pieces = 0
+    poly = np.flatnonzero(types == VTK_POLYHEDRON)
+    if poly.size:
+        from .openfoam import split_polyhedron
+
+        new_points: list = []
+        next_point = len(points)
+        out_types, out_conn, out_origin = [], [], []
+        is_poly = np.zeros(n_cells, bool)
+        is_poly[poly] = True
+        ids = vtk.vtkIdList()
+        for c in range(n_cells):
+            if not is_poly[c]:
+                out_types.append(int(types[c]))
+                out_conn.append(conn[offsets[c]:offsets[c + 1]])
+                out_origin.append(c)
+                continue
+            ug.GetFaceStream(c, ids)
+            stream = [ids.GetId(k) for k in range(ids.GetNumberOfIds())]
+            faces, pos = [], 1
+            for _ in range(stream[0] if stream else 0):
+                k = stream[pos]
+                faces.append(stream[pos + 1:pos + 1 + k])
+                pos += k + 1
+            if len(faces) < 4 or any(len(f) < 3 for f in faces):
+                raise FormatError(f"{source}: polyhedron cell {c} has {len(faces)} faces "
+                                  f"(at least 4 of 3 or more points needed)")
+            parts, next_point = split_polyhedron(points, faces, new_points, next_point)
+            for t, nodes in parts:
+                out_types.append(int(t))
+                out_conn.append(np.asarray(nodes, np.int64))
+                out_origin.append(c)
+            split += 1
+            pieces += len(parts)
+        if new_points:
+            points = np.vstack([points, np.asarray(new_points).reshape(-1, 3)])
+        types = np.asarray(out_types, np.int64)
+        offsets = np.concatenate([[0], np.cumsum([len(c) for c in out_conn])]).astype(np.int64)
+        conn = np.concatenate(out_conn).astype(np.int64)
+        origin = np.asarray(out_origin, np.int64)
+        cell_data = {k: v[origin] for k, v in cell_data.items()}
+        # The centre points carry the mean of the polyhedron's point values.
+        if point_data:
+            point_data = _extend_point_data(point_data, ug, poly, len(points), vtk, ns)
+    mesh = mesh_from_vtk(points, types, offsets, conn, point_data, cell_data, source=source)
+    mesh.original_cells = origin[np.isin(types, list(VTK_KEPT) + [VTK_VOXEL])]
+    mesh.metadata = {"format": "VTK"}
+    if split:
+        mesh.metadata["split_cells"] = (split, pieces)
+    return mesh
+
+
+def _extend_point_data(point_data: dict, ug, poly, n_points: int, vtk, ns) -> dict:
+    """Point fields with values at the centre points the split added (in the order
+    :func:`split_polyhedron` numbers them: per polyhedron its centre, then the centres of its
+    faces of more than 4 points): the mean of the points each centre is the mean of."""
+    ids = vtk.vtkIdList()
+    groups = []
+    for c in poly:
+        ug.GetFaceStream(int(c), ids)
+        stream = [ids.GetId(k) for k in range(ids.GetNumberOfIds())]
+        faces, pos = [], 1
+        for _ in range(stream[0] if stream else 0):
+            k = stream[pos]
+            faces.append(stream[pos + 1:pos + 1 + k])
+            pos += k + 1
+        groups.append(sorted({p for f in faces for p in f}))
+        groups += [f for f in faces if len(f) > 4]
+    out = {}
+    for name, v in point_data.items():
+        extra = np.stack([v[g].mean(axis=0) for g in groups]).astype(v.dtype, copy=False) \
+            if groups else v[:0]
+        out[name] = np.concatenate([v, extra])[:n_points]
+    return out
+
+
+def _first_error(text: str) -> str:
+    """The first message VTK logged (``class (0x...): message``), without the class and
+    address, on one line."""
+    import re
+
+    for line in text.splitlines():
+        m = re.match(r"\s*\w+ \(0x[0-9a-fA-F]+\): (.+)", line)
+        if m:
+            return " ".join(m.group(1).split())[:200]
+    return ""
+
+
+def read_vtk(path) -> Mesh:
+    """The volume cells of ``path`` (an extension of :data:`VTK_READERS`) read through VTK."""
+    path = Path(path)
+    ext = path.suffix.lower()
+    name, cls, setter = VTK_READERS[ext]
+    vtk, _ = _vtk(f"{path}: reading {name} files")
+    if not path.is_file():
+        raise FormatError(f"{path}: no such file")
+    reader = getattr(vtk, cls)()
+    errors = vtk.vtkStringOutputWindow()
+    previous = vtk.vtkOutputWindow.GetInstance()
+    vtk.vtkOutputWindow.SetInstance(errors)
+    logger = getattr(vtk, "vtkLogger", None)
+    verbosity = logger.GetCurrentVerbosityCutoff() if logger is not None else None
+    if logger is not None:
+        logger.SetStderrVerbosity(logger.VERBOSITY_OFF)  # errors reach ``errors`` instead
+    try:
+        getattr(reader, setter)(str(path))
+        if hasattr(reader, "ReadAllVariablesOn"):
+            reader.ReadAllVariablesOn()
+        reader.Update()
+    finally:
+        vtk.vtkOutputWindow.SetInstance(previous)
+        if logger is not None:
+            logger.SetStderrVerbosity(verbosity)
+    output = reader.GetOutputDataObject(0)
+    message = _first_error(errors.GetOutput())
+    if output is None or (isinstance(output, vtk.vtkDataSet) and not output.GetNumberOfCells()):
+        why = f" ({message})" if message else ""
+        raise FormatError(f"{path}: VTK's {cls} read no cells{why}")
+    try:
+        mesh = from_vtk(output, str(path))
+    except FormatError as e:
+        if message and "no cells" in str(e):
+            raise FormatError(f"{e} ({message})") from None
+        raise
+    mesh.metadata["format"] = name
+    return mesh
