@@ -56,8 +56,11 @@ def write_poly(root, points, faces, owner, neighbour, patches, first_cell, n_cel
 
 def decompose(faces, owner, neighbour, patches, a, b):
     """The polyMesh of cells ``a..b-1`` of a case, as decomposePar leaves it: the internal
-    faces between two of them, then the faces to other processors (a ``processor`` patch, each
-    face turned outwards from its cell here), then the case's boundary faces of these cells."""
+    faces between two of them, the faces to other processors these cells own (a ``processor``
+    patch), the case's boundary faces of these cells, then the faces to other processors
+    owned there (a second ``processor`` patch, each face turned outwards from its cell here).
+    Every cell then lists its faces in the case's order first, so it is rebuilt with the same
+    node order as in the case."""
     inside = lambda c: a <= c < b  # noqa: E731
     n_int = len(neighbour)
     internal = [i for i in range(n_int) if inside(owner[i]) and inside(neighbour[i])]
@@ -65,16 +68,19 @@ def decompose(faces, owner, neighbour, patches, a, b):
     out_faces = [faces[i] for i in internal]
     out_owner = [owner[i] - a for i in internal]
     out_neighbour = [neighbour[i] - a for i in internal]
-    for i in cross:
-        mine = owner[i] if inside(owner[i]) else neighbour[i]
-        out_faces.append(faces[i] if inside(owner[i]) else faces[i][::-1])
-        out_owner.append(mine - a)
-    out_patches = [("procBoundary", "processor", len(cross), len(internal))]
+    owned = [i for i in cross if inside(owner[i])]
+    out_patches = [("procToHigher", "processor", len(owned), len(out_faces))]
+    out_faces += [faces[i] for i in owned]
+    out_owner += [owner[i] - a for i in owned]
     for name, kind, n, start in patches:
         rows = [i for i in range(start, start + n) if inside(owner[i])]
         out_patches.append((name, kind, len(rows), len(out_faces)))
         out_faces += [faces[i] for i in rows]
         out_owner += [owner[i] - a for i in rows]
+    taken = [i for i in cross if not inside(owner[i])]
+    out_patches.append(("procToLower", "processor", len(taken), len(out_faces)))
+    out_faces += [faces[i][::-1] for i in taken]
+    out_owner += [neighbour[i] - a for i in taken]
     return out_faces, out_owner, out_neighbour, out_patches
 
 
