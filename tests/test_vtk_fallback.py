@@ -224,3 +224,30 @@ def test_without_vtk_one_line_naming_pip(tmp_path, monkeypatch, capfd):
     assert main(["info", str(tmp_path / "y.cas")]) != 0
     err = capfd.readouterr().err
     assert "pip install vtk" in err and len(err.strip().splitlines()) == 1
+
+
+def test_ensight_case_through_vtk(tmp_path):
+    vtk = _vtk()
+    ug = vtk.vtkUnstructuredGrid()
+    ug.SetPoints(_points(vtk, np.vstack([CUBE, [[0, 0, 2]]])))
+    ug.InsertNextCell(vtk.VTK_HEXAHEDRON, 8, [0, 1, 3, 2, 4, 5, 7, 6])
+    ug.InsertNextCell(vtk.VTK_TETRA, 4, [4, 5, 6, 8])
+    ug.GetPointData().AddArray(_array(vtk, "f", np.arange(9) * 0.5))
+    ids = vtk.vtkIntArray()
+    ids.SetName("BlockId")  # the part each cell goes to
+    for _ in range(2):
+        ids.InsertNextValue(1)
+    ug.GetCellData().AddArray(ids)
+    w = vtk.vtkEnSightWriter()
+    w.SetPath(str(tmp_path))
+    w.SetBaseName("grid")
+    w.SetInputData(ug)
+    w.Write()
+    w.WriteCaseFile(1)
+    (case,) = tmp_path.glob("*.case")
+    mesh = pbvr.io.read(case)
+    assert mesh.metadata["format"] == "EnSight Gold case"
+    assert sorted(mesh.cell_types) == [CellType.TETRA, CellType.HEXAHEDRON]
+    assert volume(mesh) == pytest.approx(1 + 1 / 6)
+    (name,) = mesh.point_data  # EnSight's writer names it f_n
+    np.testing.assert_allclose(np.sort(mesh.point_data[name]), np.arange(9) * 0.5)
