@@ -53,6 +53,7 @@ def write_inputs(out) -> dict:
 
 
 @pytest.mark.skipif(not CAN.is_file(), reason="the shared can-crush mesh is not there")
+@pytest.mark.filterwarnings("ignore:.*skipped 3 cells of types:pbvr.PbvrWarning")
 def test_image_inputs_read(tmp_path):
     pytest.importorskip("meshio", reason="meshio writes the Exodus and gmsh inputs")
     pytest.importorskip("h5py", reason="the CGNS input needs h5py")
