@@ -172,3 +172,21 @@ def test_processors_in_numeric_order(tmp_path):
         ["processor0", "processor1", "processor2", "processor10"]
     (tmp_path / "constant" / "polyMesh").mkdir(parents=True)  # a case of its own
     assert processor_directories(tmp_path) == []
+
+
+def test_render_of_a_time_step_matches_undecomposed(cases, tmp_path, capfd):
+    """`pbvr render CASE --time-step K` of the decomposed case: the same step in every
+    processor, the image of the undecomposed case's step."""
+    whole, dec = cases
+    common = ["--field", "p", "--size", "64x48", "--repetitions", "4", "-q", "--force",
+              "--time-step", "1"]
+    images = []
+    for spec in (whole, dec):
+        out = tmp_path / f"{spec.name}-step.npy"
+        assert main(["render", str(spec), *common, "-o", str(out)]) == 0, capfd.readouterr()
+        images.append(np.load(out))
+    np.testing.assert_array_equal(images[0], images[1])
+    last = tmp_path / "last.npy"
+    assert main(["render", str(dec), *common[:-2], "-o", str(last)]) == 0
+    assert not np.array_equal(np.load(last), images[1]), "another step, another image"
+

@@ -389,7 +389,7 @@ def scene_parts(scene, comm) -> tuple:
     rank, size = comm.Get_rank(), comm.Get_size()
     if scene.pieces() is not None:
         block = member_range(len(piece_files(scene.input)), rank, size)
-        parts = read_piece_block(scene.input, block)
+        parts = read_piece_block(scene.input, block, time_step=scene.time_step)
         cells = np.array([sum(p.n_cells for p in parts)], dtype=np.int64)
         first = np.zeros(1, dtype=np.int64)
         comm.Exscan(cells, first, op=MPI.SUM)

@@ -154,10 +154,13 @@ class Scene:
                 return None
             return chunked_vtu(path, CHUNK_CELLS if self.chunk_cells is None
                                else int(self.chunk_cells))
-        if self.q or self.tetrahedra or self.time_step is not None:
+        from .io.formats import takes_time_step
+
+        if self.q or self.tetrahedra or (self.time_step is not None and not takes_time_step(path)):
             raise OptionError(f"{self.input}: --q, --tetrahedra and --time-step do not apply to "
-                              f"a mesh in pieces")
-        return lambda: io.read_pieces(path)
+                              f"a mesh in pieces (--time-step: only to a decomposed OpenFOAM case)")
+        step = self.time_step
+        return lambda: io.read_pieces(path, time_step=step)
 
     def load_mesh(self):
         """The mesh read whole (the built-in sample without an input)."""
@@ -187,7 +190,7 @@ class Scene:
                                  all_fields=all_fields)
             mesh.pieces, mesh.chunked = pieces_of.count, True
         else:
-            mesh = PiecesSummary(summarize_pieces(self.input), self.field,
+            mesh = PiecesSummary(summarize_pieces(self.input, self.time_step), self.field,
                                  source=str(self.input), all_fields=all_fields)
         if mesh.n_cells == 0:
             raise MeshError(f"{mesh.source}: the mesh has no cells")

@@ -325,7 +325,7 @@ def _iter_pieces(label: str, paths: list, from_pvtu: bool, warn: bool,
         yield mesh
 
 
-def summarize_pieces(spec) -> Iterator:
+def summarize_pieces(spec, time_step: int | None = None) -> Iterator:
     """Per piece of ``spec``, what a summary pass needs (counts, cell types, bounds, field
     names and ranges: the methods :class:`pbvr.pipeline.PiecesSummary` calls): for a ``.vtu``
     piece of raw appended arrays without ghost cells, computed from the mapped file without
@@ -350,7 +350,8 @@ def summarize_pieces(spec) -> Iterator:
                     message = message[len(str(path)) + 2:]
                 where = f"{label}: piece {i} ({path})" if from_pvtu else f"{label}: piece {path}"
                 raise FormatError(f"{where}: {message}") from None
-        yield from _iter_pieces(label, [path], from_pvtu, False, first_index=i)
+        yield from _iter_pieces(label, [path], from_pvtu, False, first_index=i,
+                                time_step=time_step)
 
 
 def chunked_vtu(path, cells_per_chunk: int):
