@@ -278,3 +278,17 @@ def test_pieces_with_a_constant_default_field_render_like_the_whole_mesh(tmp_pat
         np.testing.assert_array_equal(other, images[0])
     # A constant field named by the user still needs a range.
     assert main(common + [str(pvtu), "--field", "c", "-o", str(tmp_path / "x.npy")]) != 0
+
+
+def test_noise_target_and_viewer_read_a_large_file_whole(tmp_path, mixed):
+    """Sampling member by member (--target-noise) and the viewer hold the mesh whole: a file
+    above --chunk-cells is not cut into ranges for them."""
+    path, _ = mixed
+    out = tmp_path / "n.npy"
+    assert quiet(main, ["render", str(path), "--field", "density", "--size", "48x36",
+                        "--chunk-cells", "50000", "--target-noise", "0.05", "--repetitions",
+                        "8", "-q", "--force", "-o", str(out)]) == 0
+    scene = Scene(input=str(path), chunk_cells=50_000)
+    mesh, pieces = quiet(scene.load, chunked=False)
+    assert pieces is None and mesh.n_cells == open_vtu(path).kept().sum()
+    assert scene.pieces() is not None

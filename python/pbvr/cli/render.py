@@ -139,7 +139,8 @@ def run(args) -> int:
         return _render_streamed(args, scene, out)
     if args.stream_members is not None:
         raise OptionError("--stream-members applies with --stream")
-    mesh, pieces = scene.load()
+    # A noise target samples member by member: the mesh read whole, even a large single file.
+    mesh, pieces = scene.load(chunked=scene.target_noise is None)
     view = scene.view_kwargs(mesh)
     noise = None
     if scene.target_noise is not None:

@@ -77,7 +77,7 @@ def run(args) -> int:
     if comm is not None:
         return _view_distributed(args, scene, comm, serve)
     options.say(args, f"loading {scene.input or 'the built-in sample'} ...")
-    mesh, pieces = scene.load()
+    mesh, pieces = scene.load(chunked=False)  # the viewer resamples at will: a mesh held whole
     if pieces is not None:
         raise OptionError(f"{scene.input}: the viewer reads a mesh whole; give one file")
     serve(scene, mesh, host=args.host, port=args.port, open_browser=not args.no_browser,
