@@ -270,3 +270,30 @@ def read_guarded(path, parse, kind: str, errors: tuple = (), *, mapped: bool = F
         raise FormatError(f"{path}: not well-formed XML ({one_line(e)})") from None
     except MALFORMED + tuple(errors) as e:
         raise FormatError(f"{path}: malformed {kind} file ({one_line(e)})") from None
+
+
+def vtk_xml_body(path: Path, kinds: tuple):
+    """The element of a small VTK XML file (a ``.pvtu``, ``.pvd``, ``.vtm``) named by its
+    ``type``, which must be one of ``kinds``; a one-line :class:`FormatError` otherwise."""
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        raise FormatError(f"{path}: no such file") from None
+    except OSError as e:
+        raise FormatError(f"{path}: cannot read ({e.strerror or e})") from None
+    try:
+        root = ET.fromstring(data)
+    except ET.ParseError as e:
+        raise FormatError(f"{path}: not well-formed XML ({one_line(e)})") from None
+    except (ValueError, RecursionError) as e:
+        raise FormatError(f"{path}: not readable XML ({one_line(e)})") from None
+    if root.tag != "VTKFile":
+        raise FormatError(f"{path}: not a VTK XML file (root element <{root.tag[:40]}>)")
+    kind = root.get("type")
+    if kind not in kinds:
+        raise FormatError(f"{path}: VTK XML type {str(kind)[:40]!r} is not a "
+                          f"{' / '.join(kinds)} file")
+    body = root.find(kind)
+    if body is None:
+        raise FormatError(f"{path}: no <{kind}> element")
+    return body

@@ -29,12 +29,11 @@ from __future__ import annotations
 
 import math
 import warnings
-import xml.etree.ElementTree as ET
 from pathlib import Path
 
 from ..errors import FormatError, OptionError, PbvrWarning
 from ..mesh import Mesh
-from .cells import one_line, printable
+from .cells import printable, vtk_xml_body
 
 #: Nesting of .vtm files in one another beyond which the reader stops (a file naming itself).
 MAX_DEPTH = 16
@@ -48,31 +47,6 @@ OTHER_TYPES = {".vtp": "polygonal data", ".pvtp": "polygonal data", ".vti": "ima
                ".pvti": "image data", ".vtr": "rectilinear grid", ".pvtr": "rectilinear grid",
                ".pvts": "structured grid pieces", ".vth": "hierarchical box data",
                ".vthb": "hierarchical box data", ".vtt": "table"}
-
-
-def _root(path: Path, kinds: tuple):
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise FormatError(f"{path}: no such file") from None
-    except OSError as e:
-        raise FormatError(f"{path}: cannot read ({e.strerror or e})") from None
-    try:
-        root = ET.fromstring(data)
-    except ET.ParseError as e:
-        raise FormatError(f"{path}: not well-formed XML ({one_line(e)})") from None
-    except (ValueError, RecursionError) as e:
-        raise FormatError(f"{path}: not readable XML ({one_line(e)})") from None
-    if root.tag != "VTKFile":
-        raise FormatError(f"{path}: not a VTK XML file (root element <{root.tag[:40]}>)")
-    kind = root.get("type")
-    if kind not in kinds:
-        raise FormatError(f"{path}: VTK XML type {str(kind)[:40]!r} is not a "
-                          f"{' / '.join(kinds)} file")
-    body = root.find(kind)
-    if body is None:
-        raise FormatError(f"{path}: no <{kind}> element")
-    return body
 
 
 # --- .pvd -----------------------------------------------------------------------------------
@@ -91,7 +65,7 @@ def pvd_steps(path) -> list:
     """``[(time, [(part, file), ...]), ...]`` of a ``.pvd``, steps in increasing time, the
     files of a step by part number (then file order)."""
     path = Path(path)
-    body = _root(path, ("Collection",))
+    body = vtk_xml_body(path, ("Collection",))
     steps: dict = {}
     for i, ds in enumerate(body.iter("DataSet")):
         name = (ds.get("file") or "").strip()
@@ -180,7 +154,7 @@ def vtm_leaves(path, depth: int = 0, prefix: str = "", seen=None) -> list:
         raise FormatError(f"{path}: multiblock files nest more than {MAX_DEPTH} deep or name "
                           f"themselves")
     seen = seen | {key}
-    body = _root(path, MULTIBLOCK_TYPES)
+    body = vtk_xml_body(path, MULTIBLOCK_TYPES)
     out = []
 
     def walk(elem, names):

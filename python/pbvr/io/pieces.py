@@ -39,7 +39,6 @@ from __future__ import annotations
 
 import glob as _glob
 import re
-import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Iterator
 
@@ -47,7 +46,7 @@ import numpy as np
 
 from ..errors import FormatError, MeshError, OptionError
 from ..mesh import Mesh
-from .cells import one_line
+from .cells import vtk_xml_body
 from .formats import FORMATS, read_unstructured_format
 from .meshio_io import warn_skipped
 
@@ -94,24 +93,7 @@ def _mesh_files(candidates, extensions) -> list:
 
 
 def _pvtu_sources(path: Path) -> list:
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise FormatError(f"{path}: no such file") from None
-    except OSError as e:
-        raise FormatError(f"{path}: cannot read ({e.strerror or e})") from None
-    try:
-        root = ET.fromstring(data)
-    except ET.ParseError as e:
-        raise FormatError(f"{path}: not well-formed XML ({one_line(e)})") from None
-    if root.tag != "VTKFile":
-        raise FormatError(f"{path}: not a VTK XML file (root element <{root.tag[:40]}>)")
-    if root.get("type") != "PUnstructuredGrid":
-        raise FormatError(f"{path}: VTK XML type {root.get('type')!r} is not supported in a "
-                          f".pvtu (only PUnstructuredGrid)")
-    grid = root.find("PUnstructuredGrid")
-    if grid is None:
-        raise FormatError(f"{path}: no <PUnstructuredGrid> element")
+    grid = vtk_xml_body(path, ("PUnstructuredGrid",))
     pieces = grid.findall("Piece")
     if not pieces:
         raise FormatError(f"{path}: no <Piece> element")
