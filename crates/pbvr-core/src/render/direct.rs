@@ -152,7 +152,7 @@ fn tie(old: u64, key: u64, codes: &[u64]) -> u64 {
 /// Draw `members` (at sub-pixel level 1) into the tile-major sums of `grid` (and squared
 /// sums, if the target has them).
 pub(crate) fn draw(particles: &ParticleView, members: std::ops::Range<usize>, grid: &Grid, proj: &Projector, shader: &Shader, target: Target) {
-    let Target { sums, mut squares, drawn } = target;
+    let Target { sums, squares, drawn } = target;
     drawn.fill(true);
     let track_noise = squares.is_some();
     let (w, h) = (grid.out_w, grid.out_h);
@@ -169,29 +169,17 @@ pub(crate) fn draw(particles: &ParticleView, members: std::ops::Range<usize>, gr
         })
         .collect();
     // Merge the threads' sums, in parallel over tiles.
-    let out = grid.out;
-    let mut tile_sq: Vec<Option<&mut [u64]>> = match squares.as_deref_mut() {
-        Some(q) => q.chunks_mut(out * out).map(Some).collect(),
-        None => (0..grid.tiles()).map(|_| None).collect(),
-    };
-    sums.par_chunks_mut(out * out).zip(tile_sq.par_iter_mut()).enumerate().for_each(|(t, (tile, tile_sq))| {
-        let (ox, oy) = ((t % grid.tiles_x) * out, (t / grid.tiles_x) * out);
-        for (k, s) in tile.iter_mut().enumerate() {
-            let (x, y) = (ox + k % out, oy + k / out);
-            if x >= w || y >= h {
-                continue;
+    grid.par_pixels(sums, squares, |i, s, mut q| {
+        for f in &frames {
+            if let Some(q) = q.as_deref_mut() {
+                *q += f.squares[i];
             }
-            let i = y * w + x;
-            for f in &frames {
-                if let Some(q) = tile_sq.as_deref_mut() {
-                    q[k] += f.squares[i];
-                }
-                let narrow = f.sums[i];
-                let wide = f.wide.get(i).copied().unwrap_or_default();
-                for c in 0..4 {
-                    s[c] += narrow[c] as u64 + wide[c];
-                }
+            let narrow = f.sums[i];
+            let wide = f.wide.get(i).copied().unwrap_or_default();
+            for c in 0..4 {
+                s[c] += narrow[c] as u64 + wide[c];
             }
         }
+        true
     });
 }

@@ -82,37 +82,29 @@ impl Group {
     /// Add every member's winners into the tile-major `sums` (and `squares`) of `grid`, and
     /// mark the tiles drawn.
     pub(crate) fn resolve(&self, grid: &Grid, sums: &mut [[u64; 4]], squares: Option<&mut [u64]>, drawn: &mut [bool]) {
-        let (w, h, px) = (self.w, self.h, self.w * self.h);
+        let px = self.w * self.h;
         let n = (self.members.end - self.members.start) as usize;
-        let out = grid.out;
-        let mut tile_sq: Vec<Option<&mut [u64]>> = match squares {
-            Some(q) => q.chunks_mut(out * out).map(Some).collect(),
-            None => (0..grid.tiles()).map(|_| None).collect(),
-        };
-        sums.par_chunks_mut(out * out).zip(tile_sq.par_iter_mut()).zip(drawn.par_iter_mut()).enumerate().for_each(|(t, ((tile, tile_sq), drawn))| {
-            let (ox, oy) = ((t % grid.tiles_x) * out, (t / grid.tiles_x) * out);
-            for (k, s) in tile.iter_mut().enumerate() {
-                let (x, y) = (ox + k % out, oy + k / out);
-                if x >= w || y >= h {
+        let hit = grid.par_pixels(sums, squares, |i, s, mut q| {
+            let mut any = false;
+            for m in 0..n {
+                if self.depth[m * px + i] == EMPTY {
                     continue;
                 }
-                let i = y * w + x;
-                for m in 0..n {
-                    if self.depth[m * px + i] == EMPTY {
-                        continue;
-                    }
-                    let [r, g, b] = unpack(self.code[m * px + i]);
-                    s[0] += r as u64;
-                    s[1] += g as u64;
-                    s[2] += b as u64;
-                    s[3] += 1;
-                    if let Some(q) = tile_sq.as_deref_mut() {
-                        let (r, g, b) = (r as u64, g as u64, b as u64);
-                        q[k] += r * r + g * g + b * b;
-                    }
-                    *drawn = true;
+                let [r, g, b] = unpack(self.code[m * px + i]);
+                s[0] += r as u64;
+                s[1] += g as u64;
+                s[2] += b as u64;
+                s[3] += 1;
+                if let Some(q) = q.as_deref_mut() {
+                    let (r, g, b) = (r as u64, g as u64, b as u64);
+                    *q += r * r + g * g + b * b;
                 }
+                any = true;
             }
+            any
         });
+        for (d, h) in drawn.iter_mut().zip(hit) {
+            *d |= h;
+        }
     }
 }

@@ -99,6 +99,36 @@ impl Grid {
         self.tiles() * self.out * self.out
     }
 
+    /// Visit every output pixel of the tile-major `sums` (and `squares`), in parallel over
+    /// tiles: `add(i, sum, square)` with `i = y out_w + x` the pixel's raster index (for
+    /// sources laid out as the image is). Returns per tile whether any call returned true.
+    pub(crate) fn par_pixels(
+        &self,
+        sums: &mut [[u64; 4]],
+        squares: Option<&mut [u64]>,
+        add: impl Fn(usize, &mut [u64; 4], Option<&mut u64>) -> bool + Sync,
+    ) -> Vec<bool> {
+        let (out, w, h) = (self.out, self.out_w, self.out_h);
+        let mut tile_sq: Vec<Option<&mut [u64]>> = match squares {
+            Some(q) => q.chunks_mut(out * out).map(Some).collect(),
+            None => (0..self.tiles()).map(|_| None).collect(),
+        };
+        sums.par_chunks_mut(out * out)
+            .zip(tile_sq.par_iter_mut())
+            .enumerate()
+            .map(|(t, (tile, tile_sq))| {
+                let (ox, oy) = ((t % self.tiles_x) * out, (t / self.tiles_x) * out);
+                let mut any = false;
+                for (k, s) in tile.iter_mut().enumerate() {
+                    let (x, y) = (ox + k % out, oy + k / out);
+                    if x < w && y < h {
+                        any |= add(y * w + x, s, tile_sq.as_deref_mut().map(|q| &mut q[k]));
+                    }
+                }
+                any
+            })
+            .collect()
+    }
 }
 
 /// One chunk's records sorted by tile: tile `t` owns `splats[starts[t]..starts[t + 1]]`.
