@@ -46,12 +46,11 @@ VTK_POLYHEDRON = 42
 
 def _vtk(what: str):
     try:
-        import vtk  # noqa: F401
+        import vtk
         from vtkmodules.util import numpy_support
     except ImportError:
         raise FormatError(f"{what} needs VTK (pip install vtk, or pip install pbvr[vtk])") \
             from None
-    import vtk
     return vtk, numpy_support
 
 
@@ -148,13 +147,7 @@ def from_vtk(obj, source: str = "<vtk dataset>") -> Mesh:
                 out_conn.append(conn[offsets[c]:offsets[c + 1]])
                 out_origin.append(c)
                 continue
-            ug.GetFaceStream(c, ids)
-            stream = [ids.GetId(k) for k in range(ids.GetNumberOfIds())]
-            faces, pos = [], 1
-            for _ in range(stream[0] if stream else 0):
-                k = stream[pos]
-                faces.append(stream[pos + 1:pos + 1 + k])
-                pos += k + 1
+            faces = _faces(ug, c, ids)
             if len(faces) < 4 or any(len(f) < 3 for f in faces):
                 raise FormatError(f"{source}: polyhedron cell {c} has {len(faces)} faces "
                                   f"(at least 4 of 3 or more points needed)")
@@ -183,6 +176,19 @@ def from_vtk(obj, source: str = "<vtk dataset>") -> Mesh:
     return mesh
 
 
+def _faces(ug, c: int, ids) -> list:
+    """The faces of polyhedron cell ``c`` of ``ug`` (point id lists), decoded from VTK's face
+    stream ``[n_faces, n_0, ids..., n_1, ids..., ...]`` (``ids``: a vtkIdList to fill)."""
+    ug.GetFaceStream(c, ids)
+    stream = [ids.GetId(k) for k in range(ids.GetNumberOfIds())]
+    faces, pos = [], 1
+    for _ in range(stream[0] if stream else 0):
+        k = stream[pos]
+        faces.append(stream[pos + 1:pos + 1 + k])
+        pos += k + 1
+    return faces
+
+
 def _extend_point_data(point_data: dict, ug, poly, n_points: int, vtk, ns) -> dict:
     """Point fields with values at the centre points the split added (in the order
     :func:`split_polyhedron` numbers them: per polyhedron its centre, then the centres of its
@@ -190,13 +196,7 @@ def _extend_point_data(point_data: dict, ug, poly, n_points: int, vtk, ns) -> di
     ids = vtk.vtkIdList()
     groups = []
     for c in poly:
-        ug.GetFaceStream(int(c), ids)
-        stream = [ids.GetId(k) for k in range(ids.GetNumberOfIds())]
-        faces, pos = [], 1
-        for _ in range(stream[0] if stream else 0):
-            k = stream[pos]
-            faces.append(stream[pos + 1:pos + 1 + k])
-            pos += k + 1
+        faces = _faces(ug, int(c), ids)
         groups.append(sorted({p for f in faces for p in f}))
         groups += [f for f in faces if len(f) > 4]
     out = {}
