@@ -174,15 +174,17 @@ class Scene:
         return io.read(Path(self.input), q=self.q, tetrahedra=self.tetrahedra,
                        time_step=self.time_step)
 
-    def load(self, chunked: bool = True, all_fields: bool = False):
+    def load(self, chunked: bool = True, all_fields: bool = False, pieces_of=None):
         """``(mesh, pieces)``: the mesh read whole, or for a mesh in pieces (or a large .vtu
         read in ranges of cells, with ``chunked``) a summary pass over them (``pieces`` then
-        returns a fresh iterator over the pieces, else it is None)."""
+        returns a fresh iterator over the pieces, else it is None). ``pieces_of``: what
+        :meth:`pieces` returned, when the caller has asked already."""
         from .errors import MeshError
         from .io.pieces import summarize_pieces
         from .pipeline import PiecesSummary
 
-        pieces_of = self.pieces(chunked)
+        if pieces_of is None:
+            pieces_of = self.pieces(chunked)
         if pieces_of is None:
             mesh = self.load_mesh()
         elif hasattr(pieces_of, "summary"):  # a single file read in ranges of cells

@@ -77,7 +77,7 @@ def _streamed(args, scene, pieces_of) -> int:
 
     from ..defaults import parameters
     t0 = time.perf_counter()
-    summary, _ = scene.load(all_fields=True)
+    summary, _ = scene.load(all_fields=True, pieces_of=pieces_of)
     field = scene.field or summary.field
     chunked = getattr(summary, "chunked", False)
     options.say(args, f"summary pass over {summary.pieces} "
