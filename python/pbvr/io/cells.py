@@ -272,15 +272,17 @@ def read_guarded(path, parse, kind: str, errors: tuple = (), *, mapped: bool = F
         raise FormatError(f"{path}: malformed {kind} file ({one_line(e)})") from None
 
 
-def vtk_xml_body(path: Path, kinds: tuple):
-    """The element of a small VTK XML file (a ``.pvtu``, ``.pvd``, ``.vtm``) named by its
-    ``type``, which must be one of ``kinds``; a one-line :class:`FormatError` otherwise."""
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise FormatError(f"{path}: no such file") from None
-    except OSError as e:
-        raise FormatError(f"{path}: cannot read ({e.strerror or e})") from None
+def vtk_xml_root(path: Path, kinds: tuple, data: bytes | None = None) -> tuple:
+    """``(root, body)`` of a VTK XML file: its ``<VTKFile>`` and the element named by its
+    ``type``, which must be one of ``kinds``; ``data`` is the XML (default: the file read);
+    a one-line :class:`FormatError` otherwise."""
+    if data is None:
+        try:
+            data = path.read_bytes()
+        except FileNotFoundError:
+            raise FormatError(f"{path}: no such file") from None
+        except OSError as e:
+            raise FormatError(f"{path}: cannot read ({e.strerror or e})") from None
     try:
         root = ET.fromstring(data)
     except ET.ParseError as e:
@@ -296,4 +298,10 @@ def vtk_xml_body(path: Path, kinds: tuple):
     body = root.find(kind)
     if body is None:
         raise FormatError(f"{path}: no <{kind}> element")
-    return body
+    return root, body
+
+
+def vtk_xml_body(path: Path, kinds: tuple):
+    """The element of a small VTK XML file (a ``.pvtu``, ``.pvd``, ``.vtm``) named by its
+    ``type``, which must be one of ``kinds`` (:func:`vtk_xml_root`)."""
+    return vtk_xml_root(path, kinds)[1]

@@ -14,7 +14,6 @@ from __future__ import annotations
 import base64
 import binascii
 import lzma
-import xml.etree.ElementTree as ET
 import zlib
 from pathlib import Path
 
@@ -23,7 +22,7 @@ import numpy as np
 from ..errors import FormatError
 from ..mesh import Mesh
 from ..mesh import CellType
-from .cells import VTK_KEPT, VTK_VOXEL, mesh_from_vtk, read_guarded
+from .cells import VTK_KEPT, VTK_VOXEL, mesh_from_vtk, read_guarded, vtk_xml_root
 
 _TYPES = {"Int8": "i1", "UInt8": "u1", "Int16": "i2", "UInt16": "u2", "Int32": "i4",
           "UInt32": "u4", "Int64": "i8", "UInt64": "u8", "Float32": "f4", "Float64": "f8"}
@@ -259,16 +258,8 @@ class VtuFile:
         self.path = Path(path)
         self.size = len(data)
         xml, appended, appended_base64 = _split_appended(self.path, data)
-        root = ET.fromstring(xml)
-        if root.tag != "VTKFile":
-            raise FormatError(f"{path}: not a VTK XML file (root element <{root.tag[:40]}>)")
-        if root.get("type") != "UnstructuredGrid":
-            raise FormatError(f"{path}: VTK XML type {root.get('type')!r} is not supported "
-                              f"(only UnstructuredGrid)")
+        root, grid = vtk_xml_root(self.path, ("UnstructuredGrid",), xml)
         self.arrays = _Arrays(self.path, root, appended, appended_base64)
-        grid = root.find("UnstructuredGrid")
-        if grid is None:
-            raise FormatError(f"{path}: no <UnstructuredGrid> element")
         self.pieces = grid.findall("Piece")
         if not self.pieces:
             raise FormatError(f"{path}: no <Piece> element")
