@@ -4,11 +4,11 @@ A mesh sampled piece by piece (or range by range) allocates the same large array
 again: a piece's connectivity, points and fields, the core's cell tables, the particles. glibc
 serves blocks above its mmap threshold (at most 32 MB) with fresh mappings and unmaps them on
 free, so every piece pays for faulting in and zeroing hundreds of megabytes of fresh pages.
-On the 2-core VM of bench/README.md that was a third of the time: reading an Oral piece
-(4.5 M hexahedra) took 0.97 s and sampling it 5.7 s with fresh pages, 0.32 s and 3.3 s with the
-blocks kept (medians of 5 pieces, 2026-12-15; ``perf`` put 26 % of the time in the kernel's
-``clear_page``). :func:`keep_freed_memory` asks malloc to serve large blocks from its heap
-and to keep up to 2 GB of freed memory there, so the next piece reuses pages already mapped.
+Reading an Oral piece (4.5 M hexahedra) took 0.90 s with fresh pages and 0.45 s with
+freed blocks kept, on the 2-core VM of bench/README.md (``bench/pieces.py``, medians of 10
+pieces, 2026-12-15); sampling it was the same either way. :func:`keep_freed_memory` asks
+malloc to serve large blocks from its heap and to keep up to 2 GB of freed memory there, so
+the next piece reuses pages already mapped.
 
 The cost is that freed memory is not returned to the system while the process runs (the
 resident set stays near its peak): the command line turns it on for its own process
