@@ -12,6 +12,7 @@
 
 pub mod camera;
 pub mod cell;
+pub mod clip;
 pub mod density;
 pub mod error;
 pub mod geometry;
@@ -21,16 +22,19 @@ pub mod random;
 pub mod reference;
 pub mod render;
 pub mod sampling;
+pub mod surface;
 mod simd;
 
 pub use camera::Camera;
 pub use cell::CellType;
+pub use clip::{ClipRegion, Plane};
 pub use density::DensityFunction;
 pub use error::{Error, Result};
 pub use mesh::{Field, Mesh};
 pub use particles::ParticleSet;
 pub use reference::{reference_render, ReferenceImage, ReferenceOptions};
 pub use render::{render, Film, Raster, RenderOptions, Renderer, Shading};
+pub use surface::{Surface, SurfaceColour, SurfaceMesh};
 pub use sampling::{sample, sample_with, spatial_order, CellTable, MemberRange, Sampler, SamplingOptions, SamplingStats, ScalarBounds};
 
 /// The rayon pool of exactly `threads` threads (0 = all cores) for sampling and the

@@ -24,6 +24,9 @@ pub struct Mesh<'a> {
     pub connectivity: &'a [i64],
     pub cell_ids: &'a [u64],
     pub field: Field<'a>,
+    /// A second field that colours the particles (`--color-field`) while `field` sets their
+    /// density; `None`: `field` does both.
+    pub colour: Option<Field<'a>>,
 }
 
 impl<'a> Mesh<'a> {
@@ -104,7 +107,7 @@ impl<'a> Mesh<'a> {
         if bad > 0 {
             return Err(Error::Field(format!("the scalar field has {bad} NaN/Inf values")));
         }
-        Ok(Mesh { points, cell_types, offsets, connectivity, cell_ids, field })
+        Ok(Mesh { points, cell_types, offsets, connectivity, cell_ids, field, colour: None })
     }
 
     pub fn n_cells(&self) -> usize {
@@ -123,6 +126,28 @@ impl<'a> Mesh<'a> {
         for (k, &p) in self.connectivity[a..b].iter().enumerate() {
             x[k] = self.points[p as usize];
             s[k] = match self.field {
+                Field::Point(v) => v[p as usize],
+                Field::Cell(v) => v[c],
+            };
+        }
+        b - a
+    }
+
+    /// This view with `colour` as its colour field (checked as the field is).
+    pub fn with_colour(self, colour: Field<'a>) -> Result<Self> {
+        let m = Self::with_checked_geometry(self.points, self.cell_types, self.offsets, self.connectivity, self.cell_ids, colour)
+            .map_err(|e| Error::Field(format!("colour field: {e}")))?;
+        Ok(Mesh { colour: Some(m.field), ..self })
+    }
+
+    /// The colour field's values at the nodes of cell `c` (as [`Mesh::gather`] gives the
+    /// field's), or the field's own when there is no colour field.
+    #[inline]
+    pub fn gather_colour(&self, c: usize, s: &mut [f64]) -> usize {
+        let field = self.colour.unwrap_or(self.field);
+        let (a, b) = (self.offsets[c] as usize, self.offsets[c + 1] as usize);
+        for (k, &p) in self.connectivity[a..b].iter().enumerate() {
+            s[k] = match field {
                 Field::Point(v) => v[p as usize],
                 Field::Cell(v) => v[c],
             };
