@@ -24,6 +24,7 @@ use rayon::prelude::*;
 
 use super::projection::Projector;
 use super::shading::{unpack, Shader};
+use super::surfaces::Layers;
 use super::tiles::{Grid, Target};
 
 use crate::particles::ParticleView;
@@ -68,7 +69,7 @@ impl Frame {
         }
     }
 
-    fn draw_member(&mut self, particles: &ParticleView, m: usize, proj: &Projector, shader: &Shader) {
+    fn draw_member(&mut self, particles: &ParticleView, m: usize, proj: &Projector, shader: &Shader, layers: Option<&Layers>) {
         let r = particles.member(m);
         let (pos, sca, nor) = (&particles.positions[r.clone()], &particles.scalars[r.clone()], &particles.normals[r]);
         let (wi, hi) = (self.w as i32, self.h as i32);
@@ -103,8 +104,13 @@ impl Frame {
         for &idx in &touched[..count] {
             let idx = idx as usize;
             let j = zbuf[idx] as u32 as usize;
+            let depth = (zbuf[idx] >> 32) as u32;
             zbuf[idx] = EMPTY;
-            let [r, g, b] = unpack(codes[j]);
+            let mut rgb = unpack(codes[j]);
+            if let Some(l) = layers {
+                rgb = l.composite(idx, depth, rgb);
+            }
+            let [r, g, b] = rgb;
             let s = &mut sums[idx];
             s[0] += r;
             s[1] += g;
@@ -152,7 +158,7 @@ fn tie(old: u64, key: u64, codes: &[u64]) -> u64 {
 /// Draw `members` (at sub-pixel level 1) into the tile-major sums of `grid` (and squared
 /// sums, if the target has them).
 pub(crate) fn draw(particles: &ParticleView, members: std::ops::Range<usize>, grid: &Grid, proj: &Projector, shader: &Shader, target: Target) {
-    let Target { sums, squares, drawn } = target;
+    let Target { sums, squares, drawn, layers } = target;
     drawn.fill(true);
     let track_noise = squares.is_some();
     let (w, h) = (grid.out_w, grid.out_h);
@@ -163,7 +169,7 @@ pub(crate) fn draw(particles: &ParticleView, members: std::ops::Range<usize>, gr
         .map(|k| {
             let mut f = Frame::new(w, h, track_noise);
             for m in members.start + k * n / parts..members.start + (k + 1) * n / parts {
-                f.draw_member(particles, m, proj, shader);
+                f.draw_member(particles, m, proj, shader, layers);
             }
             f
         })

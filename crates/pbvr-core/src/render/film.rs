@@ -21,6 +21,7 @@
 
 use rayon::prelude::*;
 
+use super::surfaces::Layers;
 use super::tiles::Grid;
 use super::{Image, QUANTUM};
 use crate::camera::Camera;
@@ -212,8 +213,13 @@ impl Film {
     }
 
     /// The image: the mean over the members and the `L_S x L_S` sub-pixels, with uncovered
-    /// ones showing `background`. An empty film shows the background.
-    pub fn resolve(&self, background: [f32; 3]) -> Image {
+    /// ones showing `background`, seen through the surfaces' steps when there are `layers`
+    /// (what a member without a particle at a pixel shows: `P_n + T_n background`). An empty
+    /// film shows the background (through the surfaces).
+    pub fn resolve(&self, background: [f32; 3], layers: Option<&Layers>) -> Image {
+        if let Some(l) = layers.filter(|l| !l.is_empty()) {
+            return self.resolve_layers(background, l);
+        }
         let grid = &self.grid;
         let (ow, oh) = (grid.out_w, grid.out_h);
         let ls = self.subpixel as usize;
@@ -255,6 +261,32 @@ impl Film {
         Image { width: self.width, height: self.height, rgb, members }
     }
 
+    /// [`Film::resolve`] with surfaces (sub-pixel level 1): per pixel
+    /// `(S / 2^20 + (L - h) (P_n + T_n background)) / L`.
+    fn resolve_layers(&self, background: [f32; 3], layers: &Layers) -> Image {
+        let grid = &self.grid;
+        let (ow, oh) = (grid.out_w, grid.out_h);
+        let members = self.members();
+        let total = members.max(1) as f64;
+        let q = QUANTUM as f64;
+        let out = grid.out;
+        let bg = background.map(|b| b as f64);
+        let mut rgb = vec![0f32; ow * oh * 3];
+        rgb.par_chunks_mut(3 * ow).enumerate().for_each(|(y, row)| {
+            let (ty, r) = (y / out, y % out);
+            for (x, px) in row.chunks_exact_mut(3).enumerate() {
+                let t = ty * grid.tiles_x + x / out;
+                let s = if self.drawn[t] { self.sums[t * out * out + r * out + x % out] } else { [0; 4] };
+                let (p, tr) = layers.behind(y * ow + x);
+                let miss = if members == 0 { 1.0 } else { (members - s[3]) as f64 };
+                for k in 0..3 {
+                    px[k] = ((s[k] as f64 / q + miss * (p[k] + tr * bg[k])) / total) as f32;
+                }
+            }
+        });
+        Image { width: self.width, height: self.height, rgb, members: members as usize }
+    }
+
     /// The estimated standard error of the image against its expectation: the root mean
     /// square, over the pixels some member covers, of the per-pixel standard error of the
     /// ensemble mean (channels averaged), from the members held. With `L` members and member
@@ -266,8 +298,9 @@ impl Film {
     /// ```
     ///
     /// `None` without noise tracking, with fewer than 2 members, or when no pixel is covered.
-    pub fn noise_estimate(&self, background: [f32; 3]) -> Option<f64> {
+    pub fn noise_estimate(&self, background: [f32; 3], layers: Option<&Layers>) -> Option<f64> {
         let squares = self.squares.as_ref()?;
+        let layers = layers.filter(|l| !l.is_empty());
         let l = self.members();
         if l < 2 {
             return None;
@@ -282,20 +315,33 @@ impl Film {
             .par_chunks(tile)
             .zip(squares.par_chunks(tile))
             .zip(self.drawn.par_iter())
-            .filter(|(_, &d)| d)
-            .map(|((s, sq), _)| {
+            .enumerate()
+            .filter(|(_, (_, &d))| d)
+            .map(|(t, ((s, sq), _))| {
                 let (mut acc, mut n) = (0.0f64, 0u64);
-                for (s, &sq) in s.iter().zip(sq) {
+                let out = self.grid.out;
+                let (ox, oy) = ((t % self.grid.tiles_x) * out, (t / self.grid.tiles_x) * out);
+                for (k, (s, &sq)) in s.iter().zip(sq).enumerate() {
                     if s[3] == 0 {
                         continue;
                     }
+                    // What a member without a particle shows: the background, through the
+                    // surfaces when there are any.
+                    let (v, v2) = match layers {
+                        None => (bg, bg2),
+                        Some(lay) => {
+                            let (p, tr) = lay.behind((oy + k / out) * self.grid.out_w + ox + k % out);
+                            let v = [0, 1, 2].map(|c| p[c] + tr * bg[c]);
+                            (v, v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+                        }
+                    };
                     let miss = (l - s[3]) as f64;
                     let mut mean2 = 0.0;
                     for k in 0..3 {
-                        let x = s[k] as f64 / q + bg[k] * miss;
+                        let x = s[k] as f64 / q + v[k] * miss;
                         mean2 += x * x;
                     }
-                    let x2 = sq as f64 / (q * q) + bg2 * miss;
+                    let x2 = sq as f64 / (q * q) + v2 * miss;
                     acc += ((x2 - mean2 / lf) / (lf - 1.0)).max(0.0);
                     n += 1;
                 }

@@ -23,10 +23,12 @@ mod projection;
 mod renderer;
 mod shading;
 mod stream;
+mod surfaces;
 mod tiles;
 
 pub use film::Film;
 pub use renderer::Renderer;
+pub use surfaces::Layers;
 
 use crate::camera::Camera;
 use crate::error::{Error, Result};

@@ -10,6 +10,17 @@ use crate::geometry::{norm, sub};
 /// depth where it is reached (a near plane); orthographic views refuse larger footprints.
 pub const MAX_FOOTPRINT: f32 = 64.0;
 
+/// The view depth below which nothing is drawn: for perspective views, where footprints of
+/// size `sigma` would exceed [`MAX_FOOTPRINT`] pixels, or 1e-4 of the focal distance,
+/// whichever is farther; `-inf` for orthographic views.
+pub(crate) fn near_plane(camera: &Camera, height: u32, sigma: f64) -> f64 {
+    if camera.parallel_projection {
+        return f64::NEG_INFINITY;
+    }
+    let distance = norm(sub(camera.focal_point, camera.position));
+    (1e-4 * distance).max(sigma * camera.pixels_per_unit(1.0, height) / MAX_FOOTPRINT as f64)
+}
+
 /// Projection of world points to the screen in f32 (particle positions are f32).
 #[derive(Clone, Copy)]
 pub(crate) struct Projector {
@@ -31,7 +42,6 @@ impl Projector {
         let (r, u, f) = camera.basis();
         let c = |v: [f64; 3]| [v[0] as f32, v[1] as f32, v[2] as f32];
         let perspective = !camera.parallel_projection;
-        let distance = norm(sub(camera.focal_point, camera.position));
         Projector {
             origin: c(camera.position),
             right: c(r),
@@ -43,11 +53,7 @@ impl Projector {
             perspective,
             // Near clipping plane: where footprints would exceed MAX_FOOTPRINT pixels (or at
             // 1e-4 of the focal distance, whichever is farther).
-            near: if perspective {
-                (1e-4 * distance).max(sigma * camera.pixels_per_unit(1.0, height) / MAX_FOOTPRINT as f64) as f32
-            } else {
-                f32::NEG_INFINITY
-            },
+            near: near_plane(camera, height, sigma) as f32,
             sigma: sigma as f32,
         }
     }

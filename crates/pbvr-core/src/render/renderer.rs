@@ -10,14 +10,16 @@
 use std::sync::Arc;
 
 use super::film::{Film, ViewKey};
-use super::projection::Projector;
+use super::projection::{near_plane, Projector};
 use super::shading::Shader;
 use super::stream::Group;
+use super::surfaces::Layers;
 use super::tiles::{self, Target, Workspace};
 use super::{ColourMap, Image, Raster, Shading, MAX_FOOTPRINT};
 use crate::camera::Camera;
 use crate::error::{Error, Result};
 use crate::particles::ParticleView;
+use crate::surface::Surface;
 
 pub struct Renderer {
     pool: Arc<rayon::ThreadPool>,
@@ -33,6 +35,11 @@ pub struct Renderer {
     /// The open members of a streamed frame (stream.rs), between [`Renderer::begin_stream`]
     /// and [`Renderer::end_stream`].
     stream: Option<Group>,
+    /// Surfaces drawn into every member (surfaces.rs), their digest, and their steps for the
+    /// current view and particle size (built on first use, dropped with the members).
+    surfaces: Arc<Vec<Surface>>,
+    surfaces_digest: u64,
+    layers: Option<(u64, Arc<Layers>)>,
 }
 
 impl Renderer {
@@ -55,6 +62,9 @@ impl Renderer {
             film: Film::new(size.0, size.1, size.2, track_noise)?,
             workspace: Workspace::new(workers),
             stream: None,
+            surfaces: Arc::new(Vec::new()),
+            surfaces_digest: 0,
+            layers: None,
         })
     }
 
@@ -89,6 +99,7 @@ impl Renderer {
     pub fn set_size(&mut self, width: u32, height: u32, subpixel: u32) -> Result<()> {
         if (width, height, subpixel) != (self.film.width(), self.film.height(), self.film.subpixel()) {
             self.stream = None;
+            self.layers = None;
             self.film = Film::new(width, height, subpixel, self.film.tracks_noise())?;
         }
         Ok(())
@@ -123,8 +134,73 @@ impl Renderer {
         }
     }
 
+    /// Surfaces to draw with the particles (drops the members drawn, if they differ).
+    /// Surfaces are drawn at sub-pixel level 1 (the ensemble average).
+    pub fn set_surfaces(&mut self, surfaces: Vec<Surface>) -> Result<()> {
+        for s in &surfaces {
+            s.check()?;
+        }
+        let digest = surfaces.iter().fold(surfaces.len() as u64, |h, s| h.rotate_left(17) ^ s.digest());
+        if digest != self.surfaces_digest || surfaces.len() != self.surfaces.len() {
+            self.surfaces = Arc::new(surfaces);
+            self.surfaces_digest = digest;
+            self.clear();
+        }
+        Ok(())
+    }
+
+    /// The surfaces drawn with the particles.
+    pub fn surfaces(&self) -> &[Surface] {
+        &self.surfaces
+    }
+
+    /// The surfaces' steps for particles of size `sigma` (`None` without surfaces), built
+    /// once per view.
+    fn layers_for(&mut self, sigma: f64) -> Result<Option<Arc<Layers>>> {
+        if self.surfaces.is_empty() {
+            return Ok(None);
+        }
+        if self.film.subpixel() != 1 {
+            return Err(Error::Invalid("surfaces are drawn with the ensemble average (sub-pixel level 1); drop --subpixel".into()));
+        }
+        if let Some((s, l)) = &self.layers {
+            if *s == sigma.to_bits() {
+                return Ok(Some(l.clone()));
+            }
+        }
+        let l = Arc::new(self.build_layers(sigma));
+        self.layers = Some((sigma.to_bits(), l.clone()));
+        Ok(Some(l))
+    }
+
+    fn build_layers(&self, sigma: f64) -> Layers {
+        let (w, h) = (self.film.width() as usize, self.film.height() as usize);
+        let near = near_plane(&self.camera, h as u32, sigma);
+        self.pool.install(|| Layers::build(&self.surfaces, &self.camera, w, h, &self.shading, &self.colours(), near))
+    }
+
+    /// The steps the film is read with: those of the members' particle size, or (an empty
+    /// film) those of the view alone.
+    fn read_layers(&self) -> Option<Arc<Layers>> {
+        if self.surfaces.is_empty() || self.film.subpixel() != 1 {
+            return None;
+        }
+        match (&self.layers, &self.film.view) {
+            (Some((s, l)), Some(v)) if *s == v.sigma => Some(l.clone()),
+            (_, Some(v)) => Some(Arc::new(self.build_layers(f64::from_bits(v.sigma)))),
+            (_, None) => Some(Arc::new(self.build_layers(0.0))),
+        }
+    }
+
+    /// The surfaces' steps of the current view, as [`Renderer::image`] reads them (for
+    /// statistics: triangles and pixel steps).
+    pub fn layers(&self) -> Option<Arc<Layers>> {
+        self.read_layers()
+    }
+
     /// Forget the members drawn (buffers and pool stay).
     pub fn clear(&mut self) {
+        self.layers = None;
         self.stream = None;
         let film = &mut self.film;
         self.pool.install(|| film.clear());
@@ -134,7 +210,7 @@ impl Renderer {
         let colours = self.colours().digest() ^ (self.shading.enabled as u64) << 1;
         let s = self.shading;
         let shading = [s.ambient, s.diffuse, s.specular, s.shininess].iter().fold(colours, |h, v| h.rotate_left(13) ^ v.to_bits() as u64);
-        ViewKey::new(&self.camera, sigma, shading)
+        ViewKey::new(&self.camera, sigma, shading.rotate_left(29) ^ self.surfaces_digest)
     }
 
     /// Draw members `members` of `particles` (indices into its member offsets) into the film.
@@ -167,6 +243,7 @@ impl Renderer {
                 return Err(Error::Invalid("these particles have another size than the members drawn so far".into()));
             }
         }
+        let layers = self.layers_for(particles.sigma)?;
         let first = particles.first_member as u64;
         self.film.hold(first + members.start as u64..first + members.end as u64)?;
         self.film.view = Some(key);
@@ -176,7 +253,7 @@ impl Renderer {
         let direct = self.raster == Raster::Direct && ls == 1;
         let Renderer { pool, film, workspace, .. } = self;
         let grid = film.grid;
-        let target = Target { sums: &mut film.sums, squares: film.squares.as_deref_mut(), drawn: &mut film.drawn };
+        let target = Target { sums: &mut film.sums, squares: film.squares.as_deref_mut(), drawn: &mut film.drawn, layers: layers.as_deref() };
         pool.install(|| {
             if direct {
                 super::direct::draw(particles, members, &grid, &proj, &shader, target);
@@ -260,6 +337,10 @@ impl Renderer {
         let Some(group) = self.stream.take() else {
             return Err(Error::Invalid("no streamed group is open (begin_stream)".into()));
         };
+        let layers = match group.sigma {
+            Some(sigma) => self.layers_for(sigma)?,
+            None => None,
+        };
         self.film.hold(group.members.clone())?;
         if self.film.view.is_none() {
             if let Some(sigma) = group.sigma {
@@ -268,7 +349,7 @@ impl Renderer {
         }
         let Renderer { pool, film, .. } = self;
         let grid = film.grid;
-        pool.install(|| group.resolve(&grid, &mut film.sums, film.squares.as_deref_mut(), &mut film.drawn));
+        pool.install(|| group.resolve(&grid, &mut film.sums, film.squares.as_deref_mut(), &mut film.drawn, layers.as_deref()));
         Ok(())
     }
 
@@ -285,12 +366,14 @@ impl Renderer {
 
     /// The image of the members held, uncovered pixels showing `background`.
     pub fn image(&self, background: [f32; 3]) -> Image {
-        self.pool.install(|| self.film.resolve(background))
+        let layers = self.read_layers();
+        self.pool.install(|| self.film.resolve(background, layers.as_deref()))
     }
 
     /// The film's estimated standard error (see [`Film::noise_estimate`]).
     pub fn noise_estimate(&self, background: [f32; 3]) -> Option<f64> {
-        self.pool.install(|| self.film.noise_estimate(background))
+        let layers = self.read_layers();
+        self.pool.install(|| self.film.noise_estimate(background, layers.as_deref()))
     }
 }
 

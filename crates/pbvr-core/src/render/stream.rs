@@ -19,6 +19,7 @@ use rayon::prelude::*;
 
 use super::projection::Projector;
 use super::shading::{unpack, Shader};
+use super::surfaces::Layers;
 use super::tiles::Grid;
 use crate::particles::ParticleView;
 
@@ -81,7 +82,7 @@ impl Group {
 
     /// Add every member's winners into the tile-major `sums` (and `squares`) of `grid`, and
     /// mark the tiles drawn.
-    pub(crate) fn resolve(&self, grid: &Grid, sums: &mut [[u64; 4]], squares: Option<&mut [u64]>, drawn: &mut [bool]) {
+    pub(crate) fn resolve(&self, grid: &Grid, sums: &mut [[u64; 4]], squares: Option<&mut [u64]>, drawn: &mut [bool], layers: Option<&Layers>) {
         let px = self.w * self.h;
         let n = (self.members.end - self.members.start) as usize;
         let hit = grid.par_pixels(sums, squares, |i, s, mut q| {
@@ -90,7 +91,11 @@ impl Group {
                 if self.depth[m * px + i] == EMPTY {
                     continue;
                 }
-                let [r, g, b] = unpack(self.code[m * px + i]);
+                let mut rgb = unpack(self.code[m * px + i]);
+                if let Some(l) = layers {
+                    rgb = l.composite(i, self.depth[m * px + i], rgb);
+                }
+                let [r, g, b] = rgb;
                 s[0] += r as u64;
                 s[1] += g as u64;
                 s[2] += b as u64;

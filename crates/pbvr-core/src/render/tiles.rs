@@ -33,6 +33,7 @@ use rayon::prelude::*;
 
 use super::projection::Projector;
 use super::shading::{unpack, Shader};
+use super::surfaces::Layers;
 use crate::particles::ParticleView;
 
 /// Output pixels per tile side at sub-pixel level 1.
@@ -259,6 +260,8 @@ pub(crate) struct Target<'a> {
     pub(crate) sums: &'a mut [[u64; 4]],
     pub(crate) squares: Option<&'a mut [u64]>,
     pub(crate) drawn: &'a mut [bool],
+    /// The surfaces' steps per pixel (sub-pixel level 1), composited with each member's winner.
+    pub(crate) layers: Option<&'a Layers>,
 }
 
 /// Draw `members` into `target` (tiles without records are untouched).
@@ -291,7 +294,7 @@ fn draw_in(
     let out_of_sub = grid.out_of_sub();
     let offsets = particles.member_offsets;
     let batch_members = BATCH_MEMBERS.min(4095 / (grid.ls * grid.ls)).max(1);
-    let Target { sums, mut squares, drawn } = target;
+    let Target { sums, mut squares, drawn, layers } = target;
     let Workspace { bins: kept, workers } = ws;
     let workers = &workers[..];
     let mut bins = std::mem::take(kept);
@@ -313,11 +316,11 @@ fn draw_in(
         match squares.as_deref_mut() {
             Some(sq) => sums.par_chunks_mut(tile_len).zip(sq.par_chunks_mut(tile_len)).zip(drawn.par_iter_mut()).enumerate().for_each(
                 |(t, ((tile_sums, tile_sq), drawn))| {
-                    *drawn |= worker(workers).tile.draw::<true>(t, batch, grid, &out_of_sub, tile_sums, tile_sq);
+                    *drawn |= worker(workers).tile.draw::<true>(t, batch, grid, &out_of_sub, tile_sums, tile_sq, layers);
                 },
             ),
             None => sums.par_chunks_mut(tile_len).zip(drawn.par_iter_mut()).enumerate().for_each(|(t, (tile_sums, drawn))| {
-                *drawn |= worker(workers).tile.draw::<false>(t, batch, grid, &out_of_sub, tile_sums, &mut []);
+                *drawn |= worker(workers).tile.draw::<false>(t, batch, grid, &out_of_sub, tile_sums, &mut [], layers);
             }),
         }
         start = end;
@@ -482,7 +485,17 @@ impl TileState {
     /// (and, with `SQ`, the squared sums; sub-pixel level 1). Whether the tile had records
     /// (else its sums are untouched).
     #[inline(never)]
-    fn draw<const SQ: bool>(&mut self, t: usize, bins: &[Bins], grid: &Grid, out_of_sub: &[u16], sums: &mut [[u64; 4]], squares: &mut [u64]) -> bool {
+    #[allow(clippy::too_many_arguments)]
+    fn draw<const SQ: bool>(
+        &mut self,
+        t: usize,
+        bins: &[Bins],
+        grid: &Grid,
+        out_of_sub: &[u16],
+        sums: &mut [[u64; 4]],
+        squares: &mut [u64],
+        layers: Option<&Layers>,
+    ) -> bool {
         if bins.iter().all(|b| b.starts[t] == b.starts[t + 1]) {
             return false; // No record in this tile: nothing to add.
         }
@@ -499,6 +512,8 @@ impl TileState {
             self.local_sq = vec![0; sums.len()];
         }
         let TileState { zbuf, touched, local, local_sq } = self;
+        // The surfaces of this tile: its corner in the frame (sub-pixel level 1).
+        let layers = layers.map(|l| (l, (t % grid.tiles_x) * side, (t / grid.tiles_x) * side, side));
         let mut n_touched = 0usize;
         let mut member = u32::MAX;
         // The depth test of one entry (a branch-free push of first touches).
@@ -528,7 +543,7 @@ impl TileState {
             for s in &b.splats[lo..hi] {
                 let m = s.rect >> 24;
                 if m != member {
-                    resolve::<SQ>(zbuf, &touched[..n_touched], out_of_sub, local, local_sq, grid.ls == 1);
+                    resolve::<SQ>(zbuf, &touched[..n_touched], out_of_sub, local, local_sq, grid.ls == 1, layers);
                     n_touched = 0;
                     member = m;
                 }
@@ -549,7 +564,7 @@ impl TileState {
                 }
             }
         }
-        resolve::<SQ>(zbuf, &touched[..n_touched], out_of_sub, local, local_sq, grid.ls == 1);
+        resolve::<SQ>(zbuf, &touched[..n_touched], out_of_sub, local, local_sq, grid.ls == 1, layers);
         for (s, l) in sums.iter_mut().zip(local.iter_mut()) {
             for k in 0..4 {
                 s[k] += l[k] as u64;
@@ -566,13 +581,29 @@ impl TileState {
     }
 }
 
+/// A tile's surfaces: the frame's steps, the tile's corner `(x, y)` and its side.
+type TileLayers<'a> = (&'a Layers, usize, usize, usize);
+
 /// Add a member's nearest records to the sums and clear the entries used (`direct`: the
-/// sub-pixels are the output pixels, sub-pixel level 1).
+/// sub-pixels are the output pixels, sub-pixel level 1), composited with the surfaces in
+/// front of each (surfaces.rs).
 #[inline]
-fn resolve<const SQ: bool>(zbuf: &mut [Entry], touched: &[u16], out_of_sub: &[u16], sums: &mut [[u32; 4]], squares: &mut [u64], direct: bool) {
+fn resolve<const SQ: bool>(
+    zbuf: &mut [Entry],
+    touched: &[u16],
+    out_of_sub: &[u16],
+    sums: &mut [[u32; 4]],
+    squares: &mut [u64],
+    direct: bool,
+    layers: Option<TileLayers>,
+) {
     #[inline(always)]
-    fn add<const SQ: bool>(zbuf: &mut [Entry], i: usize, o: usize, sums: &mut [[u32; 4]], squares: &mut [u64]) {
-        let [r, g, b] = unpack(zbuf[i].code);
+    fn add<const SQ: bool>(zbuf: &mut [Entry], i: usize, o: usize, sums: &mut [[u32; 4]], squares: &mut [u64], layers: Option<TileLayers>) {
+        let mut rgb = unpack(zbuf[i].code);
+        if let Some((l, x, y, side)) = layers {
+            rgb = l.composite((y + i / side) * l.width + x + i % side, zbuf[i].depth, rgb);
+        }
+        let [r, g, b] = rgb;
         zbuf[i] = EMPTY;
         let s = &mut sums[o];
         s[0] += r;
@@ -586,11 +617,11 @@ fn resolve<const SQ: bool>(zbuf: &mut [Entry], touched: &[u16], out_of_sub: &[u1
     }
     if direct {
         for &i in touched {
-            add::<SQ>(zbuf, i as usize, i as usize, sums, squares);
+            add::<SQ>(zbuf, i as usize, i as usize, sums, squares, layers);
         }
     } else {
         for &i in touched {
-            add::<SQ>(zbuf, i as usize, out_of_sub[i as usize] as usize, sums, squares);
+            add::<SQ>(zbuf, i as usize, out_of_sub[i as usize] as usize, sums, squares, None);
         }
     }
 }
@@ -638,7 +669,7 @@ mod tests {
                     let mut sums = vec![[0u64; 4]; grid.sum_len()];
                     let mut drawn = vec![false; grid.tiles()];
                     let mut ws = Workspace::new(rayon::current_num_threads());
-                    let target = Target { sums: &mut sums, squares: None, drawn: &mut drawn };
+                    let target = Target { sums: &mut sums, squares: None, drawn: &mut drawn, layers: None };
                     draw_in(&view, 0..offsets.len() - 1, &grid, &proj, &shader, target, &mut ws, batch, chunk);
                     for (t, tile) in sums.chunks(grid.out * grid.out).enumerate() {
                         assert!(drawn[t] || tile.iter().all(|s| *s == [0; 4]), "tile {t} has sums but is not marked");
@@ -652,7 +683,7 @@ mod tests {
                 if ls == 1 {
                     let mut direct = vec![[0u64; 4]; grid.sum_len()];
                     let mut drawn = vec![false; grid.tiles()];
-                    let target = Target { sums: &mut direct, squares: None, drawn: &mut drawn };
+                    let target = Target { sums: &mut direct, squares: None, drawn: &mut drawn, layers: None };
                     crate::render::direct::draw(&view, 0..offsets.len() - 1, &grid, &proj, &shader, target);
                     assert_eq!(whole, direct, "sigma {sigma}: tiled vs direct");
                 }

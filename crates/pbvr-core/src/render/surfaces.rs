@@ -1,0 +1,430 @@
+//! Surfaces in the ensemble: per pixel, the opacity steps of the surfaces its central ray
+//! crosses, composited with each member's nearest particle (docs/CONVENTIONS.md item 22).
+//!
+//! A surface of opacity `alpha` and shaded colour `c'` crossed at view depth `z_s` is an
+//! opacity step of the ray: the colour gains `T alpha c'` and the transmittance `T` becomes
+//! `T (1 - alpha)`. With the surfaces of a pixel sorted by depth, `z_0 <= z_1 <= ...`, their
+//! prefix composites are
+//!
+//! ```text
+//! P_0 = 0, T_0 = 1,    P_{k+1} = P_k + T_k alpha_k c'_k,    T_{k+1} = T_k (1 - alpha_k)
+//! ```
+//!
+//! and a member whose nearest particle lies at depth `d` with colour `q` (or which has none:
+//! `d = inf`, `q` = the background) shows
+//!
+//! ```text
+//! x = P_k + T_k q,     k = #{ j : z_j <= d }    (the surfaces in front of the particle)
+//! ```
+//!
+//! This is stochastic transparency (draw each surface into a member with probability
+//! `alpha`, keyed random numbers) with the coin flips integrated out: the coins are
+//! independent of the particles, so `E[x]` over the coins is exactly the formula, and the
+//! expectation over the members is the emission-absorption integral with the steps (the
+//! reference renderer's). It needs no random numbers, adds no noise of its own, and a pixel's
+//! steps are evaluated at its centre, so a surface looks the same at any zoom and any particle
+//! size.
+//!
+//! The steps are computed once per view ([`Layers::build`]): each triangle is rasterised at
+//! pixel centres in fixed point (1/256 pixel, exact integer edge functions with a top-left
+//! rule, so a pixel on an edge two triangles share is drawn once), and each covered pixel
+//! intersects its ray with the triangle in f64 for the depth and barycentric coordinates (the
+//! normal and scalar are interpolated from the vertices; perspective-correct by
+//! construction). `P` is kept in colour quanta (2^-20) and `T` in units of 2^-24, and the
+//! composite is integer arithmetic, so images stay bit-identical for any thread count and
+//! either rasteriser.
+
+use rayon::prelude::*;
+
+use super::shading::Shader;
+use super::{ColourMap, Shading};
+use crate::camera::Camera;
+use crate::geometry::{add, cross, dot, norm, scale, sub, Vec3};
+use crate::surface::{Surface, SurfaceColour};
+
+/// The transmittance unit: `T` is stored as a multiple of 2^-24.
+pub(crate) const T_ONE: u32 = 1 << 24;
+
+/// One step of a pixel: its depth (f32 bits, ordered like the value), and the composite of it
+/// and every step in front: `P_{k+1}` in quanta, `T_{k+1}` in units of 2^-24.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct Step {
+    pub(crate) depth: u32,
+    pub(crate) p: [u32; 3],
+    pub(crate) t: u32,
+}
+
+/// The steps of every pixel of a frame (raster order, row 0 at the top): pixel `i` owns
+/// `steps[starts[i]..starts[i + 1]]`, sorted by depth.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Layers {
+    pub(crate) width: usize,
+    pub(crate) height: usize,
+    starts: Vec<u32>,
+    steps: Vec<Step>,
+    /// Triangles drawn and pixel steps made (for `--stats`).
+    pub triangles: u64,
+    pub fragments: u64,
+}
+
+/// A pixel's step before compositing: depth bits, shaded colour, opacity, and the order of
+/// equal depths (surface, triangle).
+#[derive(Clone, Copy)]
+struct Fragment {
+    pixel: u32,
+    depth: u32,
+    colour: [f32; 3],
+    alpha: f32,
+    order: u64,
+}
+
+/// Screen coordinates are snapped to 1/256 pixel.
+const SUBPIXEL_BITS: u32 = 8;
+
+impl Layers {
+    /// The steps of `surfaces` seen by `camera` in a `width x height` frame, shaded with
+    /// `shading` (colour map `colours` for surfaces coloured by their scalars). Perspective
+    /// crossings nearer than `near` (view depth) are dropped, as particles there are.
+    pub(crate) fn build(surfaces: &[Surface], camera: &Camera, width: usize, height: usize, shading: &Shading, colours: &ColourMap, near: f64) -> Layers {
+        let (right, up, forward) = camera.basis();
+        let view = View {
+            eye: camera.position,
+            right,
+            up,
+            forward,
+            half_w: width as f64 * 0.5,
+            half_h: height as f64 * 0.5,
+            k: if camera.parallel_projection { camera.pixels_per_unit(0.0, height as u32) } else { camera.pixels_per_unit(1.0, height as u32) },
+            perspective: !camera.parallel_projection,
+            near: if camera.parallel_projection { f64::NEG_INFINITY } else { near },
+            width,
+            height,
+        };
+        let shader = Shader::new(shading, [forward[0] as f32, forward[1] as f32, forward[2] as f32], colours);
+        // Every triangle of every surface, in order, in chunks drawn in parallel.
+        let jobs: Vec<(usize, usize)> = surfaces
+            .iter()
+            .enumerate()
+            // A surface of opacity 0 changes no pixel: it makes no step.
+            .filter(|(_, surf)| surf.alpha > 0.0)
+            .flat_map(|(s, surf)| (0..surf.mesh.triangles.len()).step_by(4096).map(move |t| (s, t)))
+            .collect();
+        let parts: Vec<Vec<Fragment>> = jobs
+            .par_iter()
+            .map(|&(s, t0)| {
+                let surf = &surfaces[s];
+                let mut out = Vec::new();
+                for t in t0..(t0 + 4096).min(surf.mesh.triangles.len()) {
+                    view.triangle(surf, s, t, shading, &shader, &mut out);
+                }
+                out
+            })
+            .collect();
+        let fragments: u64 = parts.iter().map(|p| p.len() as u64).sum();
+        // Counting sort by pixel (stable: surface and triangle order within a pixel).
+        let n = width * height;
+        let mut starts = vec![0u32; n + 1];
+        for f in parts.iter().flatten() {
+            starts[f.pixel as usize + 1] += 1;
+        }
+        for i in 0..n {
+            starts[i + 1] += starts[i];
+        }
+        let mut next = starts[..n].to_vec();
+        let empty = Fragment { pixel: 0, depth: 0, colour: [0.0; 3], alpha: 0.0, order: 0 };
+        let mut sorted = vec![empty; fragments as usize];
+        for f in parts.into_iter().flatten() {
+            let slot = &mut next[f.pixel as usize];
+            sorted[*slot as usize] = f;
+            *slot += 1;
+        }
+        // Per pixel: sort by depth (then by the fixed order) and composite front to back. A
+        // chunk of consecutive pixels owns a contiguous run of the steps.
+        let pixels: Vec<usize> = (0..n).step_by(4096).collect();
+        let steps: Vec<Step> = pixels
+            .par_iter()
+            .flat_map_iter(|&i0| {
+                let i1 = (i0 + 4096).min(n);
+                let mut out = Vec::with_capacity((starts[i1] - starts[i0]) as usize);
+                let mut run: Vec<Fragment> = Vec::new();
+                for i in i0..i1 {
+                    run.clear();
+                    run.extend_from_slice(&sorted[starts[i] as usize..starts[i + 1] as usize]);
+                    run.sort_unstable_by_key(|f| (f.depth, f.order));
+                    let (mut p, mut t) = ([0.0f64; 3], 1.0f64);
+                    for f in &run {
+                        let a = f.alpha as f64;
+                        for k in 0..3 {
+                            p[k] += t * a * f.colour[k] as f64;
+                        }
+                        t *= 1.0 - a;
+                        let q = |v: f64| (v * super::QUANTUM as f64 + 0.5).clamp(0.0, super::QUANTUM as f64) as u32;
+                        out.push(Step { depth: f.depth, p: [q(p[0]), q(p[1]), q(p[2])], t: (t * T_ONE as f64).round() as u32 });
+                    }
+                }
+                out
+            })
+            .collect();
+        let triangles = surfaces.iter().map(|s| s.mesh.triangles.len() as u64).sum();
+        Layers { width, height, starts, steps, triangles, fragments }
+    }
+
+    /// Whether no pixel has a step.
+    pub fn is_empty(&self) -> bool {
+        self.steps.is_empty()
+    }
+
+    /// The steps of pixel `i` (raster index).
+    #[inline(always)]
+    pub(crate) fn steps(&self, i: usize) -> &[Step] {
+        let (a, b) = (self.starts[i] as usize, self.starts[i + 1] as usize);
+        &self.steps[a..b]
+    }
+
+    /// What a member shows at pixel `i` whose nearest particle has depth bits `depth` and
+    /// colour `q` (quanta): `P_k + T_k q` over the steps with depth <= the particle's.
+    #[inline(always)]
+    pub(crate) fn composite(&self, i: usize, depth: u32, q: [u32; 3]) -> [u32; 3] {
+        let steps = self.steps(i);
+        if steps.is_empty() || steps[0].depth > depth {
+            return q;
+        }
+        let mut last = steps[0];
+        for s in &steps[1..] {
+            if s.depth > depth {
+                break;
+            }
+            last = *s;
+        }
+        let t = last.t as u64;
+        let half = 1u64 << 23;
+        [
+            last.p[0] + ((t * q[0] as u64 + half) >> 24) as u32,
+            last.p[1] + ((t * q[1] as u64 + half) >> 24) as u32,
+            last.p[2] + ((t * q[2] as u64 + half) >> 24) as u32,
+        ]
+    }
+
+    /// The composite of all of pixel `i`'s steps, `(P_n in colour units, T_n)`: what a member
+    /// without a particle there shows over the background `b` is `P_n + T_n b`.
+    #[inline]
+    pub(crate) fn behind(&self, i: usize) -> ([f64; 3], f64) {
+        match self.steps(i).last() {
+            None => ([0.0; 3], 1.0),
+            Some(s) => (s.p.map(|v| v as f64 / super::QUANTUM as f64), s.t as f64 / T_ONE as f64),
+        }
+    }
+}
+
+/// The camera as the surface rasteriser uses it (f64).
+struct View {
+    eye: Vec3,
+    right: Vec3,
+    up: Vec3,
+    forward: Vec3,
+    half_w: f64,
+    half_h: f64,
+    /// Pixels per unit (orthographic) or per unit at depth 1 (perspective).
+    k: f64,
+    perspective: bool,
+    near: f64,
+    width: usize,
+    height: usize,
+}
+
+impl View {
+    /// View coordinates `(x, y, z)`: along right, up and forward from the eye.
+    fn to_view(&self, p: Vec3) -> Vec3 {
+        let d = sub(p, self.eye);
+        [dot(d, self.right), dot(d, self.up), dot(d, self.forward)]
+    }
+
+    /// Screen coordinates (pixels, row 0 at the top) of a view-space point (z > 0 in
+    /// perspective).
+    fn to_screen(&self, v: Vec3) -> [f64; 2] {
+        let ppu = if self.perspective { self.k / v[2] } else { self.k };
+        [self.half_w + v[0] * ppu, self.half_h - v[1] * ppu]
+    }
+
+    /// The ray of the pixel centre `(px, py)`: origin and direction with `dir . forward = 1`,
+    /// so that its parameter is view depth.
+    fn ray(&self, px: f64, py: f64) -> (Vec3, Vec3) {
+        let (a, b) = ((px - self.half_w) / self.k, (self.half_h - py) / self.k);
+        if self.perspective {
+            (self.eye, add(self.forward, add(scale(self.right, a), scale(self.up, b))))
+        } else {
+            (add(self.eye, add(scale(self.right, a), scale(self.up, b))), self.forward)
+        }
+    }
+
+    /// Rasterise triangle `t` of surface `s` into `out`.
+    fn triangle(&self, surf: &Surface, s: usize, t: usize, shading: &Shading, shader: &Shader, out: &mut Vec<Fragment>) {
+        let mesh = &surf.mesh;
+        let idx = mesh.triangles[t];
+        let w = idx.map(|i| mesh.positions[i as usize]);
+        let plane_n = cross(sub(w[1], w[0]), sub(w[2], w[0]));
+        if norm(plane_n) == 0.0 {
+            return;
+        }
+        let v = w.map(|p| self.to_view(p));
+        // The part in front of the near plane, as a polygon in view space (perspective).
+        let mut poly: Vec<Vec3> = Vec::with_capacity(4);
+        if self.perspective {
+            for e in 0..3 {
+                let (a, b) = (v[e], v[(e + 1) % 3]);
+                let (ina, inb) = (a[2] >= self.near, b[2] >= self.near);
+                if ina {
+                    poly.push(a);
+                }
+                if ina != inb {
+                    // The same point whichever triangle clips this edge: interpolate from the
+                    // lexicographically smaller end.
+                    let (p, q) = if (a[0], a[1], a[2]) < (b[0], b[1], b[2]) { (a, b) } else { (b, a) };
+                    let f = (self.near - p[2]) / (q[2] - p[2]);
+                    poly.push([p[0] + f * (q[0] - p[0]), p[1] + f * (q[1] - p[1]), self.near]);
+                }
+            }
+            if poly.len() < 3 {
+                return;
+            }
+        } else {
+            poly.extend_from_slice(&v);
+        }
+        let screen: Vec<[i64; 2]> = poly
+            .iter()
+            .map(|&p| {
+                let [x, y] = self.to_screen(p);
+                let snap = |c: f64| (c * (1u32 << SUBPIXEL_BITS) as f64).round().clamp(-(1i64 << 40) as f64, (1i64 << 40) as f64) as i64;
+                [snap(x), snap(y)]
+            })
+            .collect();
+        let colour = surf.colour;
+        let normals = mesh.normals.as_ref().map(|n| idx.map(|i| n[i as usize]));
+        let scalars = mesh.scalars.as_ref().map(|sc| idx.map(|i| sc[i as usize]));
+        let order = ((s as u64) << 40) | t as u64;
+        // Fan of the (convex) clipped polygon.
+        for f in 1..screen.len() - 1 {
+            let tri = [screen[0], screen[f], screen[f + 1]];
+            self.cover(tri, |px, py| {
+                let (o, d) = self.ray(px, py);
+                let Some((depth, b)) = intersect(o, d, &w) else { return };
+                if !(depth >= self.near) || !depth.is_finite() {
+                    return;
+                }
+                let base = match colour {
+                    SurfaceColour::Fixed(c) => c,
+                    SurfaceColour::Scalars => {
+                        let sc = scalars.expect("checked: coloured by scalars");
+                        shader.colour((b[0] * sc[0] as f64 + b[1] * sc[1] as f64 + b[2] * sc[2] as f64) as f32)
+                    }
+                };
+                let n = match normals {
+                    Some(n) => {
+                        let m = [0, 1, 2].map(|k| b[0] * n[0][k] as f64 + b[1] * n[1][k] as f64 + b[2] * n[2][k] as f64);
+                        if norm(m) > 0.0 {
+                            m
+                        } else {
+                            plane_n
+                        }
+                    }
+                    None => plane_n,
+                };
+                let c = shade(shading, base, n, self.forward);
+                out.push(Fragment {
+                    pixel: (py as usize * self.width + px as usize) as u32,
+                    depth: (depth as f32).to_bits(),
+                    colour: c,
+                    alpha: surf.alpha,
+                    order,
+                });
+            });
+        }
+    }
+
+    /// Call `f(x + 1/2, y + 1/2)` for every pixel `(x, y)` whose centre the triangle covers
+    /// (fixed-point vertices; top-left rule on edges).
+    fn cover(&self, mut tri: [[i64; 2]; 3], mut f: impl FnMut(f64, f64)) {
+        let area = edge(tri[0], tri[1], tri[2]);
+        if area == 0 {
+            return;
+        }
+        if area < 0 {
+            tri.swap(1, 2);
+        }
+        let one = 1i64 << SUBPIXEL_BITS;
+        let half = one / 2;
+        let lo_x = tri.iter().map(|p| p[0]).min().unwrap();
+        let hi_x = tri.iter().map(|p| p[0]).max().unwrap();
+        let lo_y = tri.iter().map(|p| p[1]).min().unwrap();
+        let hi_y = tri.iter().map(|p| p[1]).max().unwrap();
+        // Pixels x whose centres `x one + half` lie in [lo, hi], on the screen.
+        let first = |lo: i64| (-((half - lo).div_euclid(one))).max(0);
+        let x0 = first(lo_x);
+        let x1 = (hi_x - half).div_euclid(one).min(self.width as i64 - 1);
+        let y0 = first(lo_y);
+        let y1 = (hi_y - half).div_euclid(one).min(self.height as i64 - 1);
+        // An edge a -> b owns the centres on it when it is a "top" or "left" edge of the
+        // positively oriented triangle; the same edge in the neighbour runs b -> a and does not.
+        let owns = |a: [i64; 2], b: [i64; 2]| {
+            let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+            dy < 0 || (dy == 0 && dx > 0)
+        };
+        let bias: [i128; 3] = [owns(tri[1], tri[2]), owns(tri[2], tri[0]), owns(tri[0], tri[1])].map(|o| if o { 0 } else { -1 });
+        for y in y0..=y1 {
+            let cy = y * one + half;
+            for x in x0..=x1 {
+                let c = [x * one + half, cy];
+                let e0 = edge(tri[1], tri[2], c) + bias[0];
+                let e1 = edge(tri[2], tri[0], c) + bias[1];
+                let e2 = edge(tri[0], tri[1], c) + bias[2];
+                if e0 >= 0 && e1 >= 0 && e2 >= 0 {
+                    f(x as f64 + 0.5, y as f64 + 0.5);
+                }
+            }
+        }
+    }
+}
+
+/// Twice the signed area of `(a, b, c)`, exact (coordinates below 2^41 in magnitude, products
+/// in i128).
+#[inline]
+fn edge(a: [i64; 2], b: [i64; 2], c: [i64; 2]) -> i128 {
+    (b[0] - a[0]) as i128 * (c[1] - a[1]) as i128 - (b[1] - a[1]) as i128 * (c[0] - a[0]) as i128
+}
+
+/// The crossing of the line `o + z d` with triangle `w`: its parameter `z` and barycentric
+/// coordinates (clamped to the triangle: the pixel centre is inside up to rounding).
+fn intersect(o: Vec3, d: Vec3, w: &[Vec3; 3]) -> Option<(f64, [f64; 3])> {
+    // Moller-Trumbore.
+    let (e1, e2) = (sub(w[1], w[0]), sub(w[2], w[0]));
+    let p = cross(d, e2);
+    let det = dot(e1, p);
+    if det == 0.0 || !det.is_finite() {
+        return None;
+    }
+    let inv = 1.0 / det;
+    let s = sub(o, w[0]);
+    let u = dot(s, p) * inv;
+    let q = cross(s, e1);
+    let v = dot(d, q) * inv;
+    let z = dot(e2, q) * inv;
+    let (u, v) = (u.clamp(0.0, 1.0), v.clamp(0.0, 1.0));
+    let (u, v) = if u + v > 1.0 { (u / (u + v), v / (u + v)) } else { (u, v) };
+    Some((z, [1.0 - u - v, u, v]))
+}
+
+/// The surface colour `c` shaded with the particles' model (item 7) for normal `n` (any
+/// length) and view direction `v`: `c (k_a + k_d |n.v|) + k_s |n.v|^shininess`, clamped.
+pub(crate) fn shade(shading: &Shading, c: [f32; 3], n: Vec3, v: Vec3) -> [f32; 3] {
+    if !shading.enabled {
+        return c;
+    }
+    let l = norm(n);
+    if !(l > 0.0) {
+        return c;
+    }
+    let ndv = (dot(n, v) / l).abs().min(1.0);
+    let lit = shading.ambient as f64 + shading.diffuse as f64 * ndv;
+    let spec = shading.specular as f64 * ndv.powf(shading.shininess as f64);
+    c.map(|x| ((x as f64 * lit + spec).clamp(0.0, 1.0)) as f32)
+}
