@@ -775,10 +775,42 @@ impl PyRenderer {
     }
 }
 
+/// A surface as Python passes it to the reference: a dict with `positions` ((n, 3) float64),
+/// `triangles` ((m, 3) uint32), `normals` ((n, 3) float32 or None), `scalars` ((n,) float32 or
+/// None), `alpha` and `colour` (RGB, or None: the colour map of the scalars).
+#[derive(FromPyObject)]
+#[pyo3(from_item_all)]
+struct ReferenceSurfaceArgs<'py> {
+    positions: PyReadonlyArray2<'py, f64>,
+    triangles: PyReadonlyArray2<'py, u32>,
+    normals: Option<PyReadonlyArray2<'py, f32>>,
+    scalars: Option<PyReadonlyArray1<'py, f32>>,
+    alpha: f32,
+    colour: Option<[f32; 3]>,
+}
+
+impl ReferenceSurfaceArgs<'_> {
+    fn build(&self) -> PyResult<pbvr_core::Surface> {
+        let mesh = pbvr_core::SurfaceMesh {
+            positions: rows3(&self.positions, "surface positions")?.to_vec(),
+            triangles: rows3(&self.triangles, "surface triangles")?.to_vec(),
+            normals: self.normals.as_ref().map(|n| rows3(n, "surface normals").map(|r| r.to_vec())).transpose()?,
+            scalars: self.scalars.as_ref().map(|s| slice(s, "surface scalars").map(|v| v.to_vec())).transpose()?,
+        };
+        let colour = self.colour.map_or(pbvr_core::SurfaceColour::Scalars, pbvr_core::SurfaceColour::Fixed);
+        let surface = pbvr_core::Surface { mesh, alpha: self.alpha, colour };
+        surface.check().map_err(core_error)?;
+        Ok(surface)
+    }
+}
+
 /// The reference image (the emission-absorption integral PBVR converges to): returns a
-/// (height, width, 3) float32 array and a dict of stats.
+/// (height, width, 3) float32 array and a dict of stats. `clip_planes`: (k, 6) float64 rows
+/// `point, normal` (the normal points into the kept side); `colour_field`: the name of a
+/// field added to the handle that colours the volume, mapped over `colour_range` (default:
+/// the density's range); `surfaces`: dicts as `ReferenceSurfaceArgs` reads them.
 #[pyfunction]
-#[pyo3(signature = (mesh, *, field, density, colour_table, camera, width, height, background, shading, supersample, step, threads))]
+#[pyo3(signature = (mesh, *, field, density, colour_table, camera, width, height, background, shading, supersample, step, threads, clip_planes=None, colour_field=None, colour_range=None, surfaces=None))]
 #[allow(clippy::too_many_arguments)]
 fn reference_render<'py>(
     py: Python<'py>,
@@ -794,13 +826,44 @@ fn reference_render<'py>(
     supersample: u32,
     step: Option<f64>,
     threads: usize,
+    clip_planes: Option<PyReadonlyArray2<'py, f64>>,
+    colour_field: Option<&str>,
+    colour_range: Option<(f64, f64)>,
+    surfaces: Option<Vec<ReferenceSurfaceArgs<'py>>>,
 ) -> PyResult<(Bound<'py, PyArray3<f32>>, Bound<'py, PyDict>)> {
     let arrays = mesh.borrow(py, field)?;
-    let view = arrays.mesh()?;
+    let colour_arrays = colour_field.map(|name| mesh.borrow(py, name)).transpose()?;
+    let view = match &colour_arrays {
+        Some(c) => {
+            let values = slice(&c.values, "colour field")?;
+            arrays.mesh()?.with_colour(if c.on_cells { Field::Cell(values) } else { Field::Point(values) }).map_err(core_error)?
+        }
+        None => arrays.mesh()?,
+    };
     let density = density.build()?;
-    let (smin, smax) = density.scalar_range();
+    let (smin, smax) = colour_range.unwrap_or(density.scalar_range());
     let colours = ColourMap { table: rows3(&colour_table, "colour_table")?, smin, smax };
-    let opts = pbvr_core::ReferenceOptions { width, height, background, shading: self::shading(shading), supersample, step };
+    let mut clip = pbvr_core::ClipRegion::default();
+    if let Some(rows) = &clip_planes {
+        if rows.ndim() != 2 || rows.shape()[1] != 6 {
+            return Err(option_error("clip planes must have shape (k, 6): a point and a normal per row".into()));
+        }
+        let flat = rows.as_slice().map_err(|_| option_error("clip planes must be C-contiguous".into()))?;
+        for r in flat.as_chunks::<6>().0 {
+            clip.planes.push(pbvr_core::Plane::new([r[0], r[1], r[2]], [r[3], r[4], r[5]]).map_err(core_error)?);
+        }
+    }
+    let surfaces = surfaces.unwrap_or_default().iter().map(|s| s.build()).collect::<PyResult<Vec<_>>>()?;
+    let opts = pbvr_core::ReferenceOptions {
+        width,
+        height,
+        background,
+        shading: self::shading(shading),
+        supersample,
+        step,
+        clip,
+        surfaces,
+    };
     let cam = Camera::from(camera);
     let image = py
         .detach(|| pbvr_core::with_threads(threads, || pbvr_core::reference_render(&view, &density, &colours, &cam, &opts)))
@@ -814,6 +877,7 @@ fn reference_render<'py>(
     st.set_item("lines", image.stats.lines)?;
     st.set_item("intervals", image.stats.intervals)?;
     st.set_item("samples", image.stats.samples)?;
+    st.set_item("crossings", image.stats.crossings)?;
     let (w, h) = (image.width as usize, image.height as usize);
     Ok((PyArray1::from_vec(py, image.rgb).reshape([h, w, 3])?, st))
 }

@@ -14,6 +14,11 @@
 //!   convex cells). Each line is assumed to meet a cell in one interval (true for convex
 //!   cells and for the mildly curved cells the validity check admits).
 //!
+//! With a colour field (`Mesh::colour`) the colour scalar is interpolated from its nodal
+//! values with the same shape functions (linear in a tetrahedron: `C(x) = c_centre +
+//! colour_gradient . (x - centre)`), while the density and the shading normal stay those of
+//! the field.
+//!
 //! Shading follows the renderer (docs/CONVENTIONS.md item 7): `c' = c (k_a + k_d |n.v|) +
 //! k_s |n.v|^shininess`, clamped to `[0, 1]`, `n = grad S / |grad S|`, `v` the camera's view
 //! direction; cell fields and zero gradients are unshaded. The renderer reads normals from
@@ -117,8 +122,18 @@ impl Lighting {
 #[derive(Clone, Copy, Debug)]
 pub enum Geometry {
     /// A linear tetrahedron: inward face planes `n.x + d >= 0` as `[n, d]`, the scalar
-    /// `S(x) = s_centre + gradient . (x - centre)`, and its (constant) shading.
-    Tetra { planes: [[f64; 4]; 4], centre: Vec3, s_centre: f64, gradient: Vec3, light: Light },
+    /// `S(x) = s_centre + gradient . (x - centre)`, the colour scalar `C(x) = c_centre +
+    /// colour_gradient . (x - centre)` (`S` itself without a colour field), and its (constant)
+    /// shading.
+    Tetra {
+        planes: [[f64; 4]; 4],
+        centre: Vec3,
+        s_centre: f64,
+        gradient: Vec3,
+        c_centre: f64,
+        colour_gradient: Vec3,
+        light: Light,
+    },
     /// Any other type, read from the mesh when it is crossed.
     General { ty: CellType },
 }
@@ -163,11 +178,28 @@ pub fn prepare(mesh: &Mesh, c: usize, lighting: &Lighting, step: f64, dt: f64) -
             let centre = Tetra::centroid();
             let gradient = cell::world_gradient::<Tetra>(x, s, centre);
             let light = if mesh.is_cell_field() { Light::UNSHADED } else { lighting.of_gradient(gradient) };
+            let s_centre = cell::interpolate::<Tetra>(s, centre);
+            let gradient = if mesh.is_cell_field() { [0.0; 3] } else { gradient };
+            let (c_centre, colour_gradient) = match mesh.colour {
+                Some(colour) => {
+                    let mut cs = [0.0; MAX_NODES];
+                    mesh.gather_colour(c, &mut cs);
+                    let cs = &cs[..n];
+                    let g = match colour {
+                        crate::mesh::Field::Cell(_) => [0.0; 3],
+                        crate::mesh::Field::Point(_) => cell::world_gradient::<Tetra>(x, cs, centre),
+                    };
+                    (cell::interpolate::<Tetra>(cs, centre), g)
+                }
+                None => (s_centre, gradient),
+            };
             Geometry::Tetra {
                 planes,
                 centre: cell::world_from_local::<Tetra>(x, centre),
-                s_centre: cell::interpolate::<Tetra>(s, centre),
-                gradient: if mesh.is_cell_field() { [0.0; 3] } else { gradient },
+                s_centre,
+                gradient,
+                c_centre,
+                colour_gradient,
                 light,
             }
         }
@@ -320,20 +352,23 @@ fn refine(f: &impl Fn(f64) -> f64, mut z_out: f64, mut f_out: f64, mut z_in: f64
     0.5 * (z_out + z_in)
 }
 
-/// The scalar and the shading at world point `p` of a general cell with nodes `x` and nodal
-/// scalars `s`, or `None` where the world-to-local map does not converge.
+/// The scalar, the colour scalar and the shading at world point `p` of a general cell with
+/// nodes `x`, nodal scalars `s` and nodal colour scalars `colour` (`None`: the scalar colours),
+/// or `None` where the world-to-local map does not converge.
 #[inline]
 pub fn evaluate<S: Shape>(
     x: &[Vec3],
     s: &[f64],
+    colour: Option<&[f64]>,
     p: Vec3,
     cell_field: bool,
     lighting: &Lighting,
-) -> Option<(f64, Light)> {
+) -> Option<(f64, f64, Light)> {
     let xi = cell::local_from_world::<S>(x, p)?;
     let scalar = cell::interpolate::<S>(s, xi);
+    let colour = colour.map_or(scalar, |c| cell::interpolate::<S>(c, xi));
     let light = if cell_field { Light::UNSHADED } else { lighting.of_gradient(cell::world_gradient::<S>(x, s, xi)) };
-    Some((scalar, light))
+    Some((scalar, colour, light))
 }
 
 #[cfg(test)]

@@ -48,12 +48,27 @@
 //! - **Perspective near plane**: depths below the renderer's near plane (where footprints
 //!   would exceed [`MAX_FOOTPRINT`] pixels) are not integrated, as the renderer drops the
 //!   particles there.
+//! - **Clipping** ([`ReferenceOptions::clip`], a convex [`ClipRegion`]): `tau = 0` outside the
+//!   region, so each line's depth range is cut to [`ClipRegion::line_interval`] before its
+//!   cells are found. Cell intervals then end exactly at the clip planes, and a piece never
+//!   straddles a plane.
+//! - **Colour field** (`mesh.colour`): `c` is the colour table at the colour field's value
+//!   (interpolated with the cell's shape functions at the sample point), `tau` and the shading
+//!   normal come from the field.
+//! - **Surfaces** ([`ReferenceOptions::surfaces`]): each surface is an opacity step on the
+//!   pixel's central ray, the ray the renderer draws surfaces on (`surfaces.rs`). At a
+//!   crossing at depth `z_s` with opacity `alpha` and shaded colour `c'_s`,
+//!   `C += T(z_s) alpha c'_s`, `T *= 1 - alpha`, where `T(z_s)` is the transmittance of the
+//!   volume and of the surfaces in front. The depth steps are split at the crossings (the
+//!   volume is integrated piecewise between them); crossings are taken in depth order, and
+//!   those in front of the near plane are ignored, as the renderer ignores them.
 //!
 //! Pixels are computed independently, in parallel over rows: the image does not depend on
 //! the thread count.
 
 mod bvh;
 mod cells;
+mod surfaces;
 
 pub use bvh::{Aabb, Bvh, Line};
 
@@ -61,13 +76,16 @@ use rayon::prelude::*;
 
 use crate::camera::Camera;
 use crate::cell::{Validity, MAX_NODES};
+use crate::clip::ClipRegion;
 use crate::density::DensityFunction;
 use crate::error::{Error, Result};
 use crate::geometry::{add, norm, scale, sub};
 use crate::mesh::Mesh;
 use crate::render::{ColourMap, Shading, MAX_FOOTPRINT};
+use crate::surface::Surface;
 
 use cells::{Geometry, Light, Lighting, Prepared};
+use surfaces::{Crossing, Surfaces};
 
 /// The default footprint supersampling: `K x K` lines per pixel.
 pub const DEFAULT_SUPERSAMPLE: u32 = 4;
@@ -91,6 +109,10 @@ pub struct ReferenceOptions {
     /// The step in view depth (world units) where cells are at least `dt` in size;
     /// `None`: `dt / 4`. In a cell of size `h < dt` the step is `step h / dt`.
     pub step: Option<f64>,
+    /// The volume is integrated inside this region only (empty: everywhere).
+    pub clip: ClipRegion,
+    /// Surfaces composited with the volume on each pixel's central ray.
+    pub surfaces: Vec<Surface>,
 }
 
 impl Default for ReferenceOptions {
@@ -102,6 +124,8 @@ impl Default for ReferenceOptions {
             shading: Shading::default(),
             supersample: DEFAULT_SUPERSAMPLE,
             step: None,
+            clip: ClipRegion::default(),
+            surfaces: Vec::new(),
         }
     }
 }
@@ -120,6 +144,8 @@ pub struct ReferenceStats {
     pub intervals: u64,
     /// Midpoint samples evaluated.
     pub samples: u64,
+    /// Surface crossings composited (over all central rays).
+    pub crossings: u64,
 }
 
 /// An RGB float image, row 0 at the top, `rgb[(j * width + i) * 3 + c]`.
@@ -160,7 +186,7 @@ impl Palette {
 }
 
 /// The time a line spends in one cell: view depths `[z0, z1]`; for tetrahedra the scalar
-/// along the line is `s0 + ds z`.
+/// along the line is `s0 + ds z` and the colour scalar `c0 + dc z`.
 #[derive(Clone, Copy, Debug)]
 struct Interval {
     z0: f64,
@@ -169,6 +195,8 @@ struct Interval {
     cell: u32,
     s0: f64,
     ds: f64,
+    c0: f64,
+    dc: f64,
 }
 
 /// Everything the per-pixel work reads.
@@ -180,6 +208,7 @@ struct Scene<'a> {
     cells: Vec<Prepared>,
     bvh: Bvh,
     step: f64,
+    surfaces: Surfaces<'a>,
 }
 
 /// Per-thread scratch space.
@@ -188,12 +217,14 @@ struct Scratch {
     intervals: Vec<Vec<Interval>>,
     cursor: Vec<usize>,
     stack: Vec<u32>,
+    crossings: Vec<Crossing>,
 }
 
 #[derive(Clone, Copy, Default)]
 struct Counts {
     intervals: u64,
     samples: u64,
+    crossings: u64,
 }
 
 /// Render the reference image of `mesh` on the current thread pool.
@@ -239,8 +270,17 @@ pub fn reference_render(
              give a larger step"
         )));
     }
-    let scene =
-        Scene { mesh, density, palette: Palette::new(colours), lighting, bvh: Bvh::build(&boxes), cells: valid, step };
+    let surfaces = Surfaces::new(&opts.surfaces)?;
+    let scene = Scene {
+        mesh,
+        density,
+        palette: Palette::new(colours),
+        lighting,
+        bvh: Bvh::build(&boxes),
+        cells: valid,
+        step,
+        surfaces,
+    };
 
     // The pixel lines: perspective lines share the direction of the pixel centre's ray;
     // orthographic ones run along the view axis from the pixel centre's point.
@@ -273,6 +313,7 @@ pub fn reference_render(
                 intervals: vec![Vec::new(); k * k],
                 cursor: vec![0; k * k],
                 stack: Vec::new(),
+                crossings: Vec::new(),
             },
             |scratch, (j, row)| {
                 let mut counts = Counts::default();
@@ -288,9 +329,17 @@ pub fn reference_render(
                     let mut lines = std::mem::take(&mut scratch.lines);
                     lines.clear();
                     lines.extend(offsets.iter().map(|&(a, b)| {
-                        Line::new(add(base, add(scale(right, a), scale(up, b))), direction, near, f64::INFINITY)
+                        let origin = add(base, add(scale(right, a), scale(up, b)));
+                        match opts.clip.line_interval(origin, direction, near, f64::INFINITY) {
+                            Some((z0, z1)) => Line::new(origin, direction, z0, z1),
+                            None => Line::new(origin, direction, f64::INFINITY, f64::NEG_INFINITY),
+                        }
                     }));
-                    let c = scene.pixel(&lines, background, scratch, &mut counts);
+                    let central = Line::new(base, direction, near, f64::INFINITY);
+                    let mut crossings = std::mem::take(&mut scratch.crossings);
+                    scene.surfaces.crossings(&central, &scene.palette, &scene.lighting, &mut scratch.stack, &mut crossings);
+                    let c = scene.pixel(&lines, &crossings, background, scratch, &mut counts);
+                    scratch.crossings = crossings;
                     scratch.lines = lines;
                     for q in 0..3 {
                         row[3 * i + q] = c[q] as f32;
@@ -302,10 +351,12 @@ pub fn reference_render(
         .reduce(Counts::default, |a, b| Counts {
             intervals: a.intervals + b.intervals,
             samples: a.samples + b.samples,
+            crossings: a.crossings + b.crossings,
         });
     stats.lines = (w * h * k * k) as u64;
     stats.intervals = counts.intervals;
     stats.samples = counts.samples;
+    stats.crossings = counts.crossings;
     Ok(ReferenceImage { width: opts.width, height: opts.height, rgb, stats })
 }
 
@@ -313,25 +364,31 @@ impl Scene<'_> {
     /// The cell intervals of `line`, sorted by entry depth (ties by cell) and disjoint.
     fn intervals(&self, line: &Line, out: &mut Vec<Interval>, stack: &mut Vec<u32>) {
         out.clear();
+        if !(line.z_min <= line.z_max) {
+            return; // clipped away
+        }
         let mut x = [[0.0; 3]; MAX_NODES];
         let mut s = [0.0; MAX_NODES];
         self.bvh.for_each_candidate(line, stack, |item| {
             let cell = &self.cells[item as usize];
             let Some((za, zb)) = line.clip(&cell.bounds) else { return };
             match cell.geometry {
-                Geometry::Tetra { ref planes, centre, s_centre, gradient, .. } => {
+                Geometry::Tetra { ref planes, centre, s_centre, gradient, c_centre, colour_gradient, .. } => {
                     if let Some((z0, z1)) = cells::tetra_interval(planes, line, za, zb) {
-                        // S(z) = s_centre + g . (origin - centre) + z g . d
-                        let s0 = s_centre + crate::geometry::dot(gradient, sub(line.origin, centre));
+                        // S(z) = s_centre + g . (origin - centre) + z g . d, and C(z) alike.
+                        let offset = sub(line.origin, centre);
+                        let s0 = s_centre + crate::geometry::dot(gradient, offset);
                         let ds = crate::geometry::dot(gradient, line.direction);
-                        out.push(Interval { z0, z1, cell: item, s0, ds });
+                        let c0 = c_centre + crate::geometry::dot(colour_gradient, offset);
+                        let dc = crate::geometry::dot(colour_gradient, line.direction);
+                        out.push(Interval { z0, z1, cell: item, s0, ds, c0, dc });
                     }
                 }
                 Geometry::General { ty } => {
                     let n = self.mesh.gather(cell.cell as usize, &mut x, &mut s);
                     let found = crate::with_shape!(ty, S => cells::general_interval::<S>(&x[..n], line, za, zb));
                     if let Some((z0, z1)) = found {
-                        out.push(Interval { z0, z1, cell: item, s0: 0.0, ds: 0.0 });
+                        out.push(Interval { z0, z1, cell: item, s0: 0.0, ds: 0.0, c0: 0.0, dc: 0.0 });
                     }
                 }
             }
@@ -355,10 +412,10 @@ impl Scene<'_> {
         let dz = len / n as f64;
         counts.samples += n as u64;
         let (mut tau_sum, mut e) = (0.0, [0.0; 3]);
-        let mut add_sample = |scalar: f64, light: Light| {
+        let mut add_sample = |scalar: f64, colour: f64, light: Light| {
             let tau = self.density.tau(scalar);
             if tau > 0.0 {
-                let c = light.apply(self.palette.colour(scalar));
+                let c = light.apply(self.palette.colour(colour));
                 tau_sum += tau;
                 for q in 0..3 {
                     e[q] += c[q] * tau;
@@ -369,21 +426,26 @@ impl Scene<'_> {
             Geometry::Tetra { light, .. } => {
                 for m in 0..n {
                     let z = z0 + (m as f64 + 0.5) * dz;
-                    add_sample(iv.s0 + iv.ds * z, light);
+                    add_sample(iv.s0 + iv.ds * z, iv.c0 + iv.dc * z, light);
                 }
             }
             Geometry::General { ty } => {
                 let mut x = [[0.0; 3]; MAX_NODES];
                 let mut s = [0.0; MAX_NODES];
+                let mut cs = [0.0; MAX_NODES];
                 let nodes = self.mesh.gather(cell.cell as usize, &mut x, &mut s);
                 let (x, s) = (&x[..nodes], &s[..nodes]);
+                let colour = self.mesh.colour.map(|_| {
+                    self.mesh.gather_colour(cell.cell as usize, &mut cs);
+                    &cs[..nodes]
+                });
                 let cell_field = self.mesh.is_cell_field();
                 for m in 0..n {
                     let p = line.at(z0 + (m as f64 + 0.5) * dz);
                     let found =
-                        crate::with_shape!(ty, S => cells::evaluate::<S>(x, s, p, cell_field, &self.lighting));
-                    if let Some((scalar, light)) = found {
-                        add_sample(scalar, light);
+                        crate::with_shape!(ty, S => cells::evaluate::<S>(x, s, colour, p, cell_field, &self.lighting));
+                    if let Some((scalar, colour, light)) = found {
+                        add_sample(scalar, colour, light);
                     }
                 }
             }
@@ -391,18 +453,73 @@ impl Scene<'_> {
         (tau_sum * dz, e.map(|v| v * dz))
     }
 
-    /// The expected colour of one pixel, from its `K^2` footprint lines.
-    fn pixel(&self, lines: &[Line], background: [f64; 3], scratch: &mut Scratch, counts: &mut Counts) -> [f64; 3] {
+    /// Optical depth `A` and emission `E` of the `K^2` lines over depths `[lo, hi]` (their
+    /// means), inside one step: the cursors point at each line's first interval ending after
+    /// the step's start.
+    fn segment(&self, lines: &[Line], scratch: &Scratch, lo: f64, hi: f64, counts: &mut Counts) -> (f64, [f64; 3]) {
+        let (mut a, mut e) = (0.0, [0.0; 3]);
+        for (q, line) in lines.iter().enumerate() {
+            let ivs = &scratch.intervals[q];
+            let mut cur = scratch.cursor[q];
+            while cur < ivs.len() && ivs[cur].z0 < hi {
+                let iv = &ivs[cur];
+                let (z0, z1) = (iv.z0.max(lo), iv.z1.min(hi));
+                if z1 > z0 {
+                    let (da, de) = self.piece(iv, line, z0, z1, counts);
+                    a += da;
+                    for r in 0..3 {
+                        e[r] += de[r];
+                    }
+                }
+                if iv.z1 > hi {
+                    break;
+                }
+                cur += 1;
+            }
+        }
+        let inv = 1.0 / lines.len() as f64;
+        (a * inv, e.map(|v| v * inv))
+    }
+
+    /// The expected colour of one pixel, from its `K^2` footprint lines and the surface
+    /// crossings of its central ray (sorted by depth).
+    fn pixel(
+        &self,
+        lines: &[Line],
+        crossings: &[Crossing],
+        background: [f64; 3],
+        scratch: &mut Scratch,
+        counts: &mut Counts,
+    ) -> [f64; 3] {
         let kk = lines.len();
         for (q, line) in lines.iter().enumerate() {
             self.intervals(line, &mut scratch.intervals[q], &mut scratch.stack);
             counts.intervals += scratch.intervals[q].len() as u64;
             scratch.cursor[q] = 0;
         }
-        let inv = 1.0 / kk as f64;
         let (mut t, mut c) = (1.0f64, [0.0f64; 3]);
+        // A homogeneous piece of optical depth A and emission E: C += T E (1 - exp(-A)) / A,
+        // T *= exp(-A) (the exact transmittance of the piece).
+        let volume = |t: &mut f64, c: &mut [f64; 3], (a, e): (f64, [f64; 3])| {
+            if a > 0.0 {
+                let absorbed = -(-a).exp_m1();
+                let f = *t * absorbed / a;
+                for r in 0..3 {
+                    c[r] += f * e[r];
+                }
+                *t *= 1.0 - absorbed;
+            }
+        };
+        // A surface: C += T alpha c'_s, T *= 1 - alpha.
+        let surface = |t: &mut f64, c: &mut [f64; 3], s: &Crossing| {
+            for r in 0..3 {
+                c[r] += *t * s.alpha * s.colour[r];
+            }
+            *t *= 1.0 - s.alpha;
+        };
+        let mut sc = 0; // the next crossing
         let mut k = i64::MIN;
-        loop {
+        'march: loop {
             // The earliest depth any line has left to integrate.
             let lo = if k == i64::MIN { f64::NEG_INFINITY } else { k as f64 * self.step };
             let mut next = f64::INFINITY;
@@ -427,40 +544,45 @@ impl Scene<'_> {
             }
             let lo = k as f64 * self.step;
             let hi = (k + 1) as f64 * self.step;
-            let (mut a, mut e) = (0.0, [0.0; 3]);
-            for q in 0..kk {
-                let ivs = &scratch.intervals[q];
-                let mut cur = scratch.cursor[q];
-                while cur < ivs.len() && ivs[cur].z0 < hi {
-                    let iv = &ivs[cur];
-                    let (z0, z1) = (iv.z0.max(lo), iv.z1.min(hi));
-                    if z1 > z0 {
-                        let (da, de) = self.piece(iv, &lines[q], z0, z1, counts);
-                        a += da;
-                        for r in 0..3 {
-                            e[r] += de[r];
-                        }
-                    }
-                    if iv.z1 > hi {
-                        break;
-                    }
-                    cur += 1;
+            // Crossings in front of this step lie where no line has volume left.
+            while sc < crossings.len() && crossings[sc].z < lo {
+                surface(&mut t, &mut c, &crossings[sc]);
+                sc += 1;
+                counts.crossings += 1;
+                if t < MIN_TRANSMITTANCE {
+                    break 'march;
                 }
             }
-            let a = a * inv;
-            if a > 0.0 {
-                // Exact transmittance of a homogeneous step: emission E/A times 1 - exp(-A).
-                let absorbed = -(-a).exp_m1();
-                let f = t * absorbed / a * inv;
-                for r in 0..3 {
-                    c[r] += f * e[r];
+            // The step, split at the crossings inside it.
+            let mut a = lo;
+            loop {
+                let inside = sc < crossings.len() && crossings[sc].z < hi;
+                let b = if inside { crossings[sc].z } else { hi };
+                if b > a {
+                    volume(&mut t, &mut c, self.segment(lines, scratch, a, b, counts));
                 }
-                t *= 1.0 - absorbed;
-                if t < MIN_TRANSMITTANCE {
+                if !inside {
                     break;
                 }
+                surface(&mut t, &mut c, &crossings[sc]);
+                sc += 1;
+                counts.crossings += 1;
+                a = a.max(b);
+                if t < MIN_TRANSMITTANCE {
+                    break 'march;
+                }
+            }
+            if t < MIN_TRANSMITTANCE {
+                break;
             }
             k += 1;
+        }
+        // Crossings behind the mesh.
+        if t >= MIN_TRANSMITTANCE {
+            for s in &crossings[sc..] {
+                surface(&mut t, &mut c, s);
+                counts.crossings += 1;
+            }
         }
         [c[0] + t * background[0], c[1] + t * background[1], c[2] + t * background[2]]
     }
