@@ -190,11 +190,12 @@ def estimate_particles(mesh: Mesh, field: str | None = None,
 def render(particles: ParticleSet, transfer: TransferFunction | None = None, *,
            camera: Camera | None = None, size=DEFAULT_SIZE, background=(0.0, 0.0, 0.0),
            shading: bool = True, members: int | None = None, threads: int = 0,
-           projection: str = "perspective") -> np.ndarray:
+           projection: str = "perspective", surfaces=()) -> np.ndarray:
     """Render the ensemble average of ``particles``: a (height, width, 3) float32 array in
     [0, 1], row 0 at the top. ``members = k`` draws only the first k members (level of
     detail; of a set holding members ``a..b-1``, its first k). Without ``camera``, the default
-    view of the sampled mesh's bounds.
+    view of the sampled mesh's bounds. ``surfaces``: :class:`pbvr.surfaces.Surface` objects
+    drawn with the volume (docs/CONVENTIONS.md item 22).
 
     A one-shot use of :class:`pbvr.Renderer` (one kept per thread and thread count, so that
     repeated calls reuse its buffers and pool)."""
@@ -204,7 +205,8 @@ def render(particles: ParticleSet, transfer: TransferFunction | None = None, *,
     k = held if members is None else max(1, min(int(members), held))
     renderer = Renderer.shared(threads)
     renderer.reset(transfer or TransferFunction(), camera=camera, size=size,
-                   background=background, shading=shading, projection=projection)
+                   background=background, shading=shading, projection=projection,
+                   surfaces=surfaces)
     renderer.add(particles, particles.members[:k])
     image = renderer.image()
     if image.shape[0] * image.shape[1] * _FILM_BYTES_PER_PIXEL > _KEEP_FILM_BYTES:

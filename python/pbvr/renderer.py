@@ -46,7 +46,7 @@ class Renderer:
     def __init__(self, transfer: TransferFunction | None = None, *, camera: Camera | None = None,
                  size=DEFAULT_SIZE, background=(0.0, 0.0, 0.0), shading: bool = True,
                  projection: str = "perspective", estimate_noise: bool = False,
-                 threads: int = 0):
+                 threads: int = 0, surfaces=()):
         if projection not in PROJECTIONS:
             raise OptionError(f"unknown projection {projection!r}: use perspective or orthographic")
         threads = int(threads)
@@ -64,6 +64,8 @@ class Renderer:
         self._scalar_range = None
         self._subpixel = 1
         self._view_camera = None
+        self._surfaces = _check_surfaces(surfaces)
+        self._surfaces_sent = None
 
     @classmethod
     def shared(cls, threads: int = 0) -> "Renderer":
@@ -78,7 +80,7 @@ class Renderer:
         return r
 
     def reset(self, transfer: TransferFunction, *, camera, size, background, shading: bool,
-              projection: str) -> None:
+              projection: str, surfaces=()) -> None:
         """Set every view setting at once and drop the members drawn."""
         if projection not in PROJECTIONS:
             raise OptionError(f"unknown projection {projection!r}: use perspective or orthographic")
@@ -89,6 +91,7 @@ class Renderer:
         self._projection = projection
         self.background = background
         self._scalar_range = None
+        self._surfaces = _check_surfaces(surfaces)
         if self._core is not None:
             self._core.clear()
 
@@ -156,6 +159,33 @@ class Renderer:
         if self._core is not None:
             self._core.set_noise_tracking(self._estimate_noise)
 
+    @property
+    def surfaces(self) -> list:
+        """The :class:`pbvr.surfaces.Surface` objects drawn into every member (opacity steps
+        at the pixels' centres, docs/CONVENTIONS.md item 22); setting them drops the members
+        drawn when they differ."""
+        return list(self._surfaces)
+
+    @surfaces.setter
+    def surfaces(self, surfaces) -> None:
+        self._surfaces = _check_surfaces(surfaces)
+        if self._core is not None:
+            self._send_surfaces()
+
+    def _send_surfaces(self) -> None:
+        # The objects sent (held, so that their ids stay theirs) and their styles: the core
+        # compares digests of the arrays too, but sending copies them.
+        key = [(id(s), s.alpha, s.colour) for s in self._surfaces]
+        if self._surfaces_sent is None or key != self._surfaces_sent[0]:
+            self._core.set_surfaces(self._surfaces)
+            self._surfaces_sent = (key, list(self._surfaces))
+
+    def surface_stats(self) -> dict | None:
+        """``{"triangles", "surface_pixel_steps"}`` of the surfaces in the current view, or
+        None without surfaces."""
+        st = None if self._core is None else self._core.surface_stats()
+        return None if st is None else {"triangles": int(st[0]), "surface_pixel_steps": int(st[1])}
+
     # The film.
 
     @property
@@ -200,6 +230,7 @@ class Renderer:
             self._core.set_colours(self._transfer.colour_table, scalar_range)
             self._core.set_shading(self._shading)
             self._core.set_noise_tracking(self._estimate_noise)
+        self._send_surfaces()
         self._scalar_range, self._subpixel = scalar_range, subpixel
 
     def prepare(self, particles: ParticleSet) -> "Renderer":
@@ -308,6 +339,7 @@ class Renderer:
     def release(self) -> None:
         """Drop the members drawn and the film's memory (the next ``add`` makes a new one)."""
         self._core = None
+        self._surfaces_sent = None
         self._scalar_range = None
 
     def clear(self) -> None:
@@ -332,3 +364,14 @@ class Renderer:
         if self._core is None:
             return None
         return self._core.noise_estimate(self._background)
+
+
+def _check_surfaces(surfaces) -> list:
+    """``surfaces`` as a list of :class:`pbvr.surfaces.Surface` (None: none)."""
+    from .surfaces import Surface
+
+    out = list(surfaces or ())
+    for s in out:
+        if not isinstance(s, Surface):
+            raise OptionError(f"surfaces must be pbvr.surfaces.Surface objects, got {type(s).__name__}")
+    return out

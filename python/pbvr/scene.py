@@ -63,6 +63,9 @@ class Scene:
     #: A single .vtu of more cells than this (raw appended arrays) is read and sampled in
     #: ranges of about this many cells (None: :data:`pbvr.defaults.CHUNK_CELLS`; 0: whole).
     chunk_cells: int | None = None
+    #: Surfaces drawn with the volume: normalised ``--surface``/``--isosurface`` texts
+    #: (pbvr.surface_spec).
+    surfaces: tuple = ()
     _transfer: TransferFunction | None = dataclass_field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -100,6 +103,9 @@ class Scene:
             raise OptionError("a noise target needs ensemble averaging (sub-pixel level 1)")
         if self.camera is not None and not isinstance(self.camera, Camera):
             set_(self, "camera", Camera.from_dict(self.camera, "scene camera"))
+        from .surface_spec import parse_surface
+
+        set_(self, "surfaces", tuple(parse_surface(str(t)).text for t in self.surfaces))
         # The transfer function is parsed once (and its errors raised here).
         set_(self, "_transfer", TransferFunction(self.colormap, self.opacity))
 
@@ -136,6 +142,17 @@ class Scene:
         transfer function."""
         return dict(camera=self.view_camera(mesh_or_bounds), size=self.size,
                     background=self.background, shading=self.shading, threads=self.threads)
+
+    def surface_objects(self, mesh, field: str, colour_field: str | None = None, clip=None) -> list:
+        """The scene's surfaces (:class:`pbvr.surfaces.Surface`) for ``mesh`` read whole
+        (None: a particle file, which can show only surface files), isosurfaces of
+        ``field``."""
+        from .surface_spec import build, parse_surface
+
+        if self.surfaces and mesh is not None and not hasattr(mesh, "points"):
+            raise OptionError(f"{self.input}: surfaces of a mesh in pieces are not drawn yet; "
+                              f"read it whole (one file), or give surface files")
+        return [build(parse_surface(t), mesh, field, colour_field, clip) for t in self.surfaces]
 
     def pieces(self, chunked: bool = True):
         """For a multi-piece input (.pvtu, directory, glob): a function returning a fresh
@@ -232,13 +249,14 @@ class Scene:
             camera=camera, azimuth=get("azimuth", 0.0), elevation=get("elevation", 0.0),
             zoom=get("zoom", 1.0), background=parse_rgb(get("background") or "0,0,0"),
             shading=not get("no_shading", False), threads=_threads(get("threads")),
-            target_noise=get("target_noise"), chunk_cells=get("chunk_cells"))
+            target_noise=get("target_noise"), chunk_cells=get("chunk_cells"),
+            surfaces=_surface_texts(args))
 
     def to_dict(self) -> dict:
         d = {f.name: getattr(self, f.name) for f in fields(self) if not f.name.startswith("_")}
         if self.camera is not None:
             d["camera"] = json.loads(self.camera.to_json())
-        for k in ("size", "scalar_range", "background"):
+        for k in ("size", "scalar_range", "background", "surfaces"):
             if d[k] is not None:
                 d[k] = list(d[k])
         return {"pbvr_scene": SCENE_VERSION, **d}
@@ -257,7 +275,7 @@ class Scene:
             raise OptionError(f"{source}: unknown scene keys {unknown}; allowed: {sorted(allowed)}")
         if data.get("camera") is not None:
             data["camera"] = Camera.from_dict(data["camera"], f"{source}: camera")
-        for k in ("size", "scalar_range", "background"):
+        for k in ("size", "scalar_range", "background", "surfaces"):
             if isinstance(data.get(k), list):
                 data[k] = tuple(data[k])
         try:
@@ -276,6 +294,14 @@ class Scene:
 
     def replace(self, **changes) -> "Scene":
         return replace(self, **changes)
+
+
+def _surface_texts(args) -> tuple:
+    """The normalised texts of ``--surface`` and ``--isosurface`` (in that order)."""
+    from .surface_spec import parse_isosurface, parse_surface
+
+    return tuple([parse_surface(t).text for t in getattr(args, "surface", None) or []] +
+                 [parse_isosurface(t).text for t in getattr(args, "isosurface", None) or []])
 
 
 #: The environment variable that sets the default thread count.

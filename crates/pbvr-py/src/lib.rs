@@ -5,6 +5,7 @@
 //! camera) or by key (the density).
 
 mod errors;
+mod surface_arg;
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex, OnceLock};
@@ -637,6 +638,20 @@ impl PyRenderer {
 
     fn set_noise_tracking(&mut self, on: bool) -> PyResult<()> {
         self.inner.set_noise_tracking(on).map_err(core_error)
+    }
+
+    /// Surfaces drawn into every member: a list of `pbvr.surfaces.Surface` (drops the members
+    /// drawn if they differ from the ones set).
+    fn set_surfaces(&mut self, py: Python<'_>, surfaces: Bound<'_, PyAny>) -> PyResult<()> {
+        let surfaces = surface_arg::surfaces(&surfaces)?;
+        let inner = &mut self.inner;
+        py.detach(|| inner.set_surfaces(surfaces)).map_err(core_error)
+    }
+
+    /// `(triangles, pixel steps)` of the surfaces in the current view, or None.
+    fn surface_stats(&self, py: Python<'_>) -> Option<(u64, u64)> {
+        let inner = &self.inner;
+        py.detach(|| inner.layers().map(|l| (l.triangles, l.fragments)))
     }
 
     /// `auto`, `tiled` or `direct` (the same bits).

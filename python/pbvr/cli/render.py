@@ -59,6 +59,7 @@ def add_parser(sub) -> None:
     options.add_sampling(p)
     p.set_defaults(**{dest: None for dest in _SAMPLING_DEFAULTS})
     options.add_view(p)
+    options.add_surfaces(p)
     p.add_argument("--state", metavar="FILE.json",
                    help="render a viewer state (pbvr view's Save, or a scene JSON): its input, "
                         "field, transfer function, sampling, camera and size; INPUT and those "
@@ -132,9 +133,15 @@ def run(args) -> int:
         return _render_particle_file(args, out)
     # Check the cheap options (one scene description of them all) before the expensive work.
     scene = options.scene(args)
+    from ..surface_spec import check_files
+    check_files(scene.surfaces)
     if scene.target_noise is not None and args.repetitions is None:
         # The cap of a noise target: the largest default rather than the usual 64.
         scene = scene.replace(repetitions=TARGET_NOISE_CAP)
+    if scene.surfaces and (args.stream or scene.target_noise is not None or scene.subpixel != 1):
+        raise OptionError("surfaces are drawn with whole particle sets at sub-pixel level 1: "
+                          "--surface/--isosurface do not go with --stream, --target-noise or "
+                          "--subpixel yet")
     if args.stream:
         return _render_streamed(args, scene, out)
     if args.stream_members is not None:
@@ -150,8 +157,9 @@ def run(args) -> int:
         particles, t_sample, t_render, image, noise = _render_to_noise(args, scene, mesh, view)
     else:
         particles, t_sample = options.sample_input(args, scene, mesh, pieces)
+        surfaces = _surfaces(args, scene, mesh, particles)
         t0 = time.perf_counter()
-        image = api.render(particles, scene.transfer, **view)
+        image = api.render(particles, scene.transfer, surfaces=surfaces, **view)
         t_render = time.perf_counter() - t0
     options.say(args, f"rendered {scene.size[0]}x{scene.size[1]} in {t_render:.3f} s "
                f"({len(particles) / max(t_render, 1e-9) / 1e6:.1f} M particles/s)")
@@ -183,6 +191,9 @@ def run(args) -> int:
         if scene.target_noise is not None:
             stats.update(target_noise=scene.target_noise, noise_estimate=noise,
                          repetitions_cap=scene.members)
+        if scene.surfaces:
+            stats["surfaces"] = [{"surface": s.name, "triangles": s.n_triangles,
+                                  "alpha": s.alpha} for s in surfaces]
         _write_stats(args.stats, stats)
     return 0
 
@@ -272,6 +283,20 @@ class _Drawn:
         return self._n
 
 
+def _surfaces(args, scene, mesh, particles) -> list:
+    """The scene's surfaces for ``mesh`` (None: a particle file), printing what they are."""
+    if not scene.surfaces:
+        return []
+    t0 = time.perf_counter()
+    o = particles.options
+    surfaces = scene.surface_objects(mesh, o.get("field"), o.get("colour_field"),
+                                     getattr(scene, "clip", None))
+    for s in surfaces:
+        options.say(args, f"surface {s.name}: {s.n_triangles:,} triangles, opacity {s.alpha:g}")
+    options.say(args, f"surfaces made in {time.perf_counter() - t0:.3f} s")
+    return surfaces
+
+
 def _write_stats(path, stats: dict) -> None:
     try:
         Path(path).write_text(json.dumps(stats, indent=2) + "\n")
@@ -298,7 +323,10 @@ def _colours(args, particles) -> TransferFunction:
 
 
 def _render_particle_file(args, out: Path) -> int:
+    from ..surface_spec import check_files
+
     scene = options.scene(args)
+    check_files(scene.surfaces)
     t0 = time.perf_counter()
     particles = particle_file.load_particles(args.input)
     t_load = time.perf_counter() - t0
@@ -314,8 +342,9 @@ def _render_particle_file(args, out: Path) -> int:
                f"{t_load:.3f} s")
     shown = particles if scene.scalar_range is None else \
         replace(particles, scalar_range=scene.scalar_range)  # colours only: the density is fixed
+    surfaces = _surfaces(args, scene, None, particles)
     t0 = time.perf_counter()
-    image = api.render(shown, tf, **view)
+    image = api.render(shown, tf, surfaces=surfaces, **view)
     t_render = time.perf_counter() - t0
     options.say(args, f"rendered {scene.size[0]}x{scene.size[1]} in {t_render:.3f} s "
                f"({len(particles) / max(t_render, 1e-9) / 1e6:.1f} M particles/s)")
@@ -358,9 +387,10 @@ def _run_distributed(args, comm) -> int:
         for dest, value in _SAMPLING_DEFAULTS.items():
             if getattr(args, dest) is None:
                 setattr(args, dest, value)
-        if args.export_ply or args.target_noise is not None or args.subpixel > 1 or args.stream:
-            raise OptionError("under MPI, --export-ply, --target-noise, --subpixel and --stream "
-                              "are not supported yet: run them in one process")
+        if args.export_ply or args.target_noise is not None or args.subpixel > 1 or args.stream \
+                or args.surface or args.isosurface:
+            raise OptionError("under MPI, --export-ply, --target-noise, --subpixel, --stream "
+                              "and surfaces are not supported yet: run them in one process")
         out = Path(args.output)
         if out.suffix.lower() not in (".png", ".npy"):
             raise OptionError(f"{out}: output must end in .png or .npy")

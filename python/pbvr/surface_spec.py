@@ -1,0 +1,231 @@
+"""Surface specifications as the command line and scene files give them.
+
+``--surface SOURCE[:ALPHA[:COLOUR]]`` with SOURCE one of
+
+- ``boundary``: the mesh's external faces (every cell type, quadratic faces curved);
+- ``sideset:NAME``: an Exodus side set;
+- ``clip``: the cut faces of the clip planes and box (the volume's faces where it is cut);
+- a file: STL, OBJ, PLY, VTK polydata (``.vtp``, legacy ``.vtk``);
+
+and ``--isosurface VALUE[:ALPHA[:COLOUR]]``: the surface where the field equals VALUE.
+ALPHA is the opacity in [0, 1]; COLOUR a colour name or ``#rrggbb`` (matplotlib's names),
+``R,G,B`` in [0, 1], or ``field``: the transfer function's colour map of the field (of the
+colour field, with ``--color-field``) on the surface.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from .errors import OptionError
+
+#: Defaults per kind: (opacity, colour; None = coloured by the field).
+DEFAULTS = {
+    "boundary": (0.3, (0.85, 0.85, 0.85)),
+    "sideset": (0.5, (0.85, 0.85, 0.85)),
+    "file": (0.5, (0.85, 0.85, 0.85)),
+    "clip": (1.0, None),
+    "isosurface": (0.5, None),
+}
+
+
+@dataclass(frozen=True)
+class SurfaceSpec:
+    kind: str
+    #: The side set's name, the file's path, the isosurface's value; None otherwise.
+    target: object
+    alpha: float
+    #: RGB, or None: coloured by the field.
+    colour: tuple | None
+
+    @property
+    def text(self) -> str:
+        """The normalised form (what a scene file stores)."""
+        colour = "field" if self.colour is None else ",".join(f"{c:g}" for c in self.colour)
+        head = {"boundary": "boundary", "clip": "clip", "sideset": f"sideset:{self.target}",
+                "file": str(self.target), "isosurface": f"isosurface:{self.target!r}"}[self.kind]
+        return f"{head}:{self.alpha:g}:{colour}"
+
+    @property
+    def label(self) -> str:
+        return {"boundary": "boundary", "clip": "clip faces", "sideset": f"side set {self.target}",
+                "file": str(self.target), "isosurface": f"isosurface {self.target:g}"}[self.kind]
+
+
+def parse_colour(text: str, what: str) -> tuple | None:
+    """A colour: ``field`` (None), ``R,G,B`` in [0, 1], a name or ``#rrggbb``."""
+    t = text.strip()
+    if t.lower() == "field":
+        return None
+    if "," in t:
+        try:
+            rgb = tuple(float(v) for v in t.split(","))
+        except ValueError:
+            rgb = ()
+        if len(rgb) != 3 or not all(0.0 <= c <= 1.0 for c in rgb):
+            raise OptionError(f"{what}: colour {text!r} must be three numbers in [0, 1] (R,G,B)")
+        return rgb
+    from matplotlib.colors import to_rgb
+
+    try:
+        return tuple(float(c) for c in to_rgb(t))
+    except ValueError:
+        raise OptionError(f"{what}: unknown colour {text!r}: use a name (grey, red, ...), "
+                          f"#rrggbb, R,G,B or field") from None
+
+
+def _alpha(text: str, what: str) -> float:
+    try:
+        a = float(text)
+    except ValueError:
+        raise OptionError(f"{what}: opacity {text!r} is not a number in [0, 1]") from None
+    if not 0.0 <= a <= 1.0:
+        raise OptionError(f"{what}: opacity must be in [0, 1], got {a:g}")
+    return a
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+        return True
+    except ValueError:
+        return False
+
+
+def _style(parts: list, kind: str, what: str) -> tuple:
+    """``(alpha, colour)`` from the parts after the source: [], [ALPHA], [ALPHA, COLOUR]."""
+    alpha, colour = DEFAULTS[kind]
+    if len(parts) > 2:
+        raise OptionError(f"{what}: expected SOURCE[:ALPHA[:COLOUR]]")
+    if parts:
+        alpha = _alpha(parts[0], what)
+    if len(parts) == 2:
+        colour = parse_colour(parts[1], what)
+    return alpha, colour
+
+
+def parse_surface(text: str) -> SurfaceSpec:
+    """A ``--surface`` value (or the normalised text of any spec)."""
+    what = f"--surface {text}"
+    parts = text.split(":")
+    head = parts[0]
+    if head == "isosurface":
+        return parse_isosurface(":".join(parts[1:]))
+    if head in ("boundary", "clip"):
+        return SurfaceSpec(head, None, *_style(parts[1:], head, what))
+    if head == "sideset":
+        if len(parts) < 2 or not parts[1]:
+            raise OptionError(f"{what}: name the side set: sideset:NAME[:ALPHA[:COLOUR]]")
+        return SurfaceSpec("sideset", parts[1], *_style(parts[2:], "sideset", what))
+    # A file: the style is what parses at the end (a path may hold ':').
+    style = []
+    while len(parts) > 1 and len(style) < 2:
+        last = parts[-1]
+        if (not style and (_is_number(last) or last.lower() == "field" or "," in last
+                           or _colour_name(last))) or (style and _is_number(last)):
+            style.insert(0, parts.pop())
+        else:
+            break
+    if len(style) == 1 and not _is_number(style[0]):
+        raise OptionError(f"{what}: give the opacity before the colour: FILE:ALPHA:COLOUR")
+    path = ":".join(parts)
+    if not path:
+        raise OptionError(f"{what}: expected boundary, sideset:NAME, clip or a surface file")
+    return SurfaceSpec("file", path, *_style(style, "file", what))
+
+
+def _colour_name(text: str) -> bool:
+    from matplotlib.colors import is_color_like
+
+    return not _is_number(text) and is_color_like(text)
+
+
+def parse_isosurface(text: str) -> SurfaceSpec:
+    """An ``--isosurface VALUE[:ALPHA[:COLOUR]]`` value."""
+    what = f"--isosurface {text}"
+    parts = text.split(":")
+    try:
+        value = float(parts[0])
+    except ValueError:
+        raise OptionError(f"{what}: the value {parts[0]!r} is not a number") from None
+    if not math.isfinite(value):
+        raise OptionError(f"{what}: the value must be finite")
+    return SurfaceSpec("isosurface", value, *_style(parts[1:], "isosurface", what))
+
+
+def check_files(texts) -> None:
+    """Refuse, before any work, a surface file that is not there."""
+    from pathlib import Path
+
+    for t in texts:
+        spec = parse_surface(t)
+        if spec.kind == "file" and not Path(spec.target).is_file():
+            raise OptionError(f"{spec.target}: no such surface file (--surface FILE[:ALPHA[:COLOUR]])")
+
+
+def build(spec: SurfaceSpec, mesh, field: str, colour_field: str | None = None, clip=None):
+    """The :class:`pbvr.surfaces.Surface` of ``spec`` for ``mesh`` (None for file surfaces
+    drawn without a mesh), its isosurfaces of ``field``, coloured by ``colour_field`` (else
+    ``field``) where the spec says ``field``."""
+    from . import surfaces as S
+
+    shown = colour_field or field
+    by_field = spec.colour is None
+    if spec.kind == "file":
+        surf = S.read_surface(spec.target)
+        if by_field and surf.scalars is None:
+            raise OptionError(f"{spec.target}: colour 'field' needs scalars on the surface, and "
+                              f"the file has no point array to use; give a colour")
+    else:
+        if mesh is None:
+            raise OptionError(f"--surface {spec.text}: needs the mesh (a particle file has none)")
+        if spec.kind == "boundary":
+            surf = S.boundary(mesh, shown if by_field else None)
+        elif spec.kind == "sideset":
+            surf = S.side_set(mesh, spec.target, shown if by_field else None)
+        elif spec.kind == "isosurface":
+            surf = S.isosurface(mesh, field, spec.target)
+            if by_field and colour_field:
+                raise OptionError(f"--isosurface {spec.target:g}: colouring an isosurface by "
+                                  f"--color-field is not supported; give it a colour")
+        elif spec.kind == "clip":
+            planes = [] if clip is None else list(clip.planes)
+            if not planes:
+                raise OptionError("--surface clip: there is no --clip-plane or --clip-box to show")
+            parts = [S.plane_section(mesh, p, n, shown) for p, n in planes]
+            surf = _joined([_inside(s, clip, k) for k, s in enumerate(parts)])
+        else:  # pragma: no cover - parse_* make only the kinds above
+            raise OptionError(f"unknown surface kind {spec.kind!r}")
+    return surf.with_style(alpha=spec.alpha, colour=spec.colour, name=spec.label)
+
+
+def _inside(surf, clip, k: int):
+    """The part of plane ``k``'s section kept by the other planes (triangles whose centroid
+    they keep)."""
+    import numpy as np
+
+    others = [pl for j, pl in enumerate(clip.planes) if j != k]
+    if not others or surf.n_triangles == 0:
+        return surf
+    c = surf.positions[surf.triangles].mean(axis=1)
+    keep = np.ones(len(c), bool)
+    for p, n in others:
+        keep &= (c - np.asarray(p)) @ np.asarray(n) >= 0
+    return surf.with_triangles(surf.triangles[keep]) if hasattr(surf, "with_triangles") else \
+        type(surf)(surf.positions, surf.triangles[keep], surf.normals, surf.scalars, surf.alpha,
+                   surf.colour, surf.name)
+
+
+def _joined(parts: list):
+    """One surface of several (vertices renumbered)."""
+    import numpy as np
+
+    from .surfaces import Surface
+
+    offsets = np.cumsum([0] + [len(p.positions) for p in parts])
+    cat = lambda name: None if any(getattr(p, name) is None for p in parts) else \
+        np.concatenate([getattr(p, name) for p in parts])  # noqa: E731
+    return Surface(np.concatenate([p.positions for p in parts]),
+                   np.concatenate([p.triangles + o for p, o in zip(parts, offsets)]),
+                   cat("normals"), cat("scalars"), parts[0].alpha, parts[0].colour, "clip faces")

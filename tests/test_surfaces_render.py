@@ -1,0 +1,125 @@
+"""Surfaces drawn with the volume through the API and the command line (docs/CONVENTIONS.md
+item 22): the renderer's plumbing, the surface specs, scene files, and the errors."""
+
+import json
+
+import numpy as np
+import pytest
+
+import pbvr
+from pbvr.cli import main
+from pbvr.errors import OptionError
+from pbvr.scene import Scene
+from pbvr.surface_spec import parse_isosurface, parse_surface
+from pbvr.surfaces import Surface
+
+
+def run_cli(capfd, *argv):
+    try:
+        status = main([str(a) for a in argv])
+    except SystemExit as e:
+        status = e.code
+    out, err = capfd.readouterr()
+    return status, out, err
+
+
+@pytest.fixture(scope="module")
+def blunt():
+    mesh = pbvr.sample_mesh(tetrahedra=False)
+    return mesh, pbvr.sample(mesh, repetitions=8, size=(64, 48))
+
+
+def _bounds(particles):
+    b = np.asarray(particles.options["bounds"], float).reshape(2, 3)
+    return b[0], b[1]
+
+
+def _square(lo, hi, z, alpha, colour):
+    return Surface([[lo[0], lo[1], z], [hi[0], lo[1], z], [hi[0], hi[1], z], [lo[0], hi[1], z]],
+                   [[0, 1, 2], [0, 2, 3]], alpha=alpha, colour=colour)
+
+
+def test_a_clear_surface_changes_no_bit_and_an_opaque_one_hides_the_volume(blunt):
+    _, particles = blunt
+    lo, hi = _bounds(particles)
+    plain = pbvr.render(particles, size=(64, 48), shading=False)
+    clear = pbvr.render(particles, size=(64, 48), shading=False,
+                        surfaces=[_square(lo, hi, hi[2], 0.0, (1, 0, 0))])
+    assert np.array_equal(plain, clear)
+    # A wall in front of the whole view (far larger than it), opaque: every pixel is its colour.
+    big_lo, big_hi = lo - 100 * (hi - lo), hi + 100 * (hi - lo)
+    camera = pbvr.Camera.default(particles.options["bounds"], "orthographic")
+    wall = _square(big_lo, big_hi, hi[2] + 0.1 * (hi[2] - lo[2]), 1.0, (0.25, 0.5, 0.75))
+    image = pbvr.render(particles, size=(64, 48), shading=False, camera=camera, surfaces=[wall])
+    assert np.allclose(image, [0.25, 0.5, 0.75], atol=1e-6)
+    # Half opacity: halfway between the wall and the volume behind it, pixel for pixel.
+    half = pbvr.render(particles, size=(64, 48), shading=False, camera=camera,
+                       surfaces=[wall.with_style(alpha=0.5)])
+    behind = pbvr.render(particles, size=(64, 48), shading=False, camera=camera)
+    assert np.allclose(half, 0.5 * np.array([0.25, 0.5, 0.75]) + 0.5 * behind, atol=2e-6)
+
+
+def test_a_renderer_keeps_its_surfaces_and_drops_members_when_they_change(blunt):
+    _, particles = blunt
+    lo, hi = _bounds(particles)
+    s = _square(lo, hi, 0.5 * (lo[2] + hi[2]), 0.5, (1, 1, 1))
+    r = pbvr.Renderer(size=(64, 48), surfaces=[s])
+    r.add(particles)
+    assert r.members == 8 and r.surfaces == [s]
+    stats = r.surface_stats()
+    assert stats["triangles"] == 2 and stats["surface_pixel_steps"] > 100
+    r.surfaces = [s]
+    assert r.members == 8
+    r.surfaces = [s.with_style(alpha=0.6)]
+    assert r.members == 0
+    with pytest.raises(OptionError, match="Surface"):
+        pbvr.Renderer(surfaces=["boundary"])
+
+
+def test_surface_specs_parse_with_defaults_names_and_paths():
+    b = parse_surface("boundary")
+    assert (b.kind, b.alpha, b.colour) == ("boundary", 0.3, (0.85, 0.85, 0.85))
+    assert parse_surface("boundary:0.4:red").colour == (1.0, 0.0, 0.0)
+    assert parse_surface("boundary:0.4:field").colour is None
+    assert parse_surface("boundary:1:0.1,0.2,0.3").colour == (0.1, 0.2, 0.3)
+    s = parse_surface("sideset:wall:0.2")
+    assert (s.kind, s.target, s.alpha) == ("sideset", "wall", 0.2)
+    f = parse_surface("/data/case:3/body.stl:0.7:#ff0000")
+    assert (f.kind, f.target, f.alpha, f.colour) == ("file", "/data/case:3/body.stl", 0.7, (1.0, 0.0, 0.0))
+    assert parse_surface("body.stl").alpha == 0.5
+    i = parse_isosurface("2.5:0.25")
+    assert (i.kind, i.target, i.alpha, i.colour) == ("isosurface", 2.5, 0.25, None)
+    # Normalised texts parse back to the same spec.
+    for spec in (b, s, f, i, parse_surface("clip")):
+        assert parse_surface(spec.text) == spec
+    for bad in ("boundary:2", "boundary:x", "boundary:0.5:nocolour", "sideset", "boundary:0.5:1,2",
+                "boundary:0.1:red:extra"):
+        with pytest.raises(OptionError):
+            parse_surface(bad)
+    with pytest.raises(OptionError):
+        parse_isosurface("nan")
+
+
+def test_a_scene_file_keeps_its_surfaces(tmp_path):
+    scene = Scene(surfaces=("boundary:0.25:grey", "isosurface:1.5"))
+    path = tmp_path / "scene.json"
+    path.write_text(scene.to_json())
+    back = Scene.from_json(path)
+    assert back.surfaces == scene.surfaces
+    assert json.loads(path.read_text())["surfaces"][0].startswith("boundary:0.25:")
+    with pytest.raises(OptionError):
+        Scene(surfaces=("boundary:7",))
+
+
+def test_bad_surface_options_give_one_line_before_any_sampling(capfd, tmp_path):
+    out = tmp_path / "o.png"
+    status, _, err = run_cli(capfd, "render", "--surface", str(tmp_path / "missing.stl"), "-o", out)
+    assert status != 0 and "missing.stl" in err and "Traceback" not in err
+    assert "sampl" not in err.lower()
+    status, _, err = run_cli(capfd, "render", "--surface", "boundary:1.5", "-o", out)
+    assert status == 1 and err.strip().count("\n") == 0 and "opacity" in err
+    status, _, err = run_cli(capfd, "render", "--isosurface", "abc", "-o", out)
+    assert status == 1 and "not a number" in err
+    status, _, err = run_cli(capfd, "render", "--surface", "boundary", "--subpixel", "2", "-o", out)
+    assert status == 1 and "sub-pixel" in err
+    assert not out.exists()
