@@ -16,6 +16,11 @@ those of :func:`pbvr.sample` and :func:`pbvr.render` (particle size, opacity uni
 camera), so ``reference(mesh, ...)`` and ``render(sample(mesh, ...), ...)`` with the same
 arguments estimate the same image. The step in view depth defaults to ``dt / 4`` (and a
 quarter of the cell size in cells smaller than ``dt``); see ``docs/CONVENTIONS.md``.
+
+With ``clip`` the volume is integrated inside the clip region only (``tau = 0`` outside);
+with ``colour_field`` the colour map reads that field (over ``colour_range``) while ``field``
+sets the opacity and the shading normal; each of ``surfaces`` (:class:`pbvr.surfaces.Surface`)
+is an opacity step on the pixel's central ray: ``C += T alpha c'``, ``T *= 1 - alpha``.
 """
 
 from __future__ import annotations
@@ -39,7 +44,8 @@ def reference(mesh: Mesh, field: str | None = None, transfer: TransferFunction |
               shading: bool = True, scalar_range=None, particle_size: float | None = None,
               unit_distance: float | None = None, projection: str = "perspective",
               supersample: int = DEFAULT_SUPERSAMPLE, step: float | None = None,
-              threads: int = 0, return_stats: bool = False):
+              threads: int = 0, return_stats: bool = False, clip=None,
+              colour_field: str | None = None, colour_range=None, surfaces=None):
     """The expected PBVR image of ``mesh``: a (height, width, 3) float32 array in [0, 1], row 0
     at the top (with ``return_stats``, also a dict: cells, skipped cells, step, lines, samples).
 
@@ -49,6 +55,11 @@ def reference(mesh: Mesh, field: str | None = None, transfer: TransferFunction |
     ``projection``. ``supersample`` K samples each pixel's footprint with K x K lines;
     ``step`` is the step in view depth in world units (default dt / 4). Degenerate and inverted
     cells are skipped, with a :class:`pbvr.PbvrWarning`, as sampling skips them.
+
+    ``clip`` is a :class:`pbvr.clip.Clip` (any object whose ``.planes`` is a list of
+    ``(point, normal)``, the normal pointing into the kept side); ``colour_field`` names a field
+    that colours the volume, mapped over ``colour_range`` (default: its min..max);
+    ``surfaces`` is a list of :class:`pbvr.surfaces.Surface`.
     """
     check_mesh(mesh)
     transfer = transfer or TransferFunction()
@@ -66,14 +77,64 @@ def reference(mesh: Mesh, field: str | None = None, transfer: TransferFunction |
             raise OptionError(f"the reference step must be a positive length, got {step:g}")
     bg = tuple(float(c) for c in background)
     key, _ = mesh.core(name)
+    colour_key, colour_lohi = None, None
+    if colour_field is not None:
+        colour_name, _, _, colour_lohi = scalar_and_range(mesh, colour_field, colour_range)
+        colour_key, _ = mesh.core(colour_name)
+    elif colour_range is not None:
+        raise OptionError("colour_range maps a colour_field; give colour_field too (the "
+                          "field's own colours follow scalar_range)")
     image, stats = _core.reference_render(
         mesh.core(), field=key, density=transfer.core_density((lo, hi), sigma, dt),
         colour_table=transfer.colour_table, camera=camera, width=width, height=height,
         background=bg, shading=bool(shading), supersample=supersample, step=step,
-        threads=int(threads))
+        threads=int(threads), clip_planes=_clip_planes(clip), colour_field=colour_key,
+        colour_range=colour_lohi, surfaces=[_surface_arg(s) for s in surfaces or ()])
     warn_invalid_cells(mesh.source, stats)
     if return_stats:
         stats.update(particle_size=sigma, unit_distance=dt, scalar_range=(lo, hi),
                      supersample=supersample)
+        if colour_lohi is not None:
+            stats.update(colour_range=colour_lohi)
         return image, stats
     return image
+
+
+def _clip_planes(clip):
+    """The clip region's planes as the core takes them: (k, 6) float64 rows ``point, normal``;
+    None without a clip."""
+    if clip is None:
+        return None
+    planes = getattr(clip, "planes", None)
+    if planes is None:
+        raise OptionError(f"clip must be a pbvr.clip.Clip (an object with .planes), got "
+                          f"{type(clip).__name__}")
+    rows = []
+    for plane in planes:
+        point, normal = plane
+        row = [float(v) for v in point] + [float(v) for v in normal]
+        if len(row) != 6:
+            raise OptionError(f"a clip plane is a 3-D point and a 3-D normal, got {plane!r}")
+        rows.append(row)
+    return np.ascontiguousarray(np.array(rows, dtype=np.float64).reshape(-1, 6))
+
+
+def _surface_arg(surface) -> dict:
+    """A :class:`pbvr.surfaces.Surface` as the core's reference takes it."""
+    try:
+        positions, triangles = surface.positions, surface.triangles
+    except AttributeError:
+        raise OptionError(f"surfaces must be pbvr.surfaces.Surface objects, got "
+                          f"{type(surface).__name__}") from None
+
+    def array(a, dtype, shape):
+        return None if a is None else np.ascontiguousarray(a, dtype=dtype).reshape(shape)
+
+    return {
+        "positions": array(positions, np.float64, (-1, 3)),
+        "triangles": array(triangles, np.uint32, (-1, 3)),
+        "normals": array(surface.normals, np.float32, (-1, 3)),
+        "scalars": array(surface.scalars, np.float32, (-1,)),
+        "alpha": float(surface.alpha),
+        "colour": None if surface.colour is None else tuple(float(c) for c in surface.colour),
+    }
