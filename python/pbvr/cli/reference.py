@@ -30,6 +30,7 @@ def add_parser(sub) -> None:
     options.add_transfer(p)
     options.add_sampling(p)
     options.add_view(p)
+    options.add_surfaces(p)
     g = p.add_argument_group("integration")
     g.add_argument("--supersample", type=int, default=DEFAULT_SUPERSAMPLE, metavar="K",
                    help=f"sample each pixel's footprint with K x K lines (default "
@@ -62,13 +63,20 @@ def run(args) -> int:
     if mesh.n_cells == 0:
         raise MeshError(f"{mesh.source}: the mesh has no cells")
     size = scene.size
+    from ..defaults import default_field
+    from ..surface_spec import check_files
+
+    check_files(scene.surfaces)
+    surfaces = scene.surface_objects(mesh, scene.field or default_field(mesh), None,
+                                     getattr(scene, "clip", None))
     options.say(args, f"{mesh.source}: {mesh.n_cells:,} cells, {mesh.n_points:,} points; integrating "
                f"{size[0]}x{size[1]} pixels with {args.supersample}x{args.supersample} lines each")
     t0 = time.perf_counter()
     image, stats = reference(mesh, scene.field, scene.transfer, **scene.view_kwargs(mesh),
                              scalar_range=scene.scalar_range, particle_size=scene.particle_size,
                              unit_distance=scene.unit_distance, projection=scene.projection,
-                             supersample=args.supersample, step=args.step, return_stats=True)
+                             supersample=args.supersample, step=args.step, return_stats=True,
+                             surfaces=surfaces)
     seconds = time.perf_counter() - t0
     options.say(args, f"integrated in {seconds:.3f} s (step {stats['step']:.6g}, "
                f"{stats['samples']:,} samples)")
