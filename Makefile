@@ -9,6 +9,9 @@ CARGO   ?= cargo
 PYDEPS  := "maturin>=1.9,<2" "numpy>=1.24" "matplotlib>=3.7" "pillow>=9" "meshio>=5.3" "netCDF4>=1.6" "pytest>=7"
 # CGNS and XDMF-with-HDF5 files (pip install pbvr[cgns]).
 CGNSDEPS := "h5py>=3"
+# MP4 movies of time series (`--movie OUT.mp4`, pip install pbvr[movies]): the ffmpeg binary
+# that imageio-ffmpeg ships.
+MOVIEDEPS := "imageio-ffmpeg>=0.4.9"
 # The viewer (`pbvr view`, pip install pbvr[view]).
 VIEWDEPS := "trame>=4,<5" "trame-rca>=2.11,<3" "trame-vuetify>=3.3,<4"
 # Distributed runs (`mpiexec -n N pbvr render`, pip install pbvr[mpi]): mpi4py and MPICH's
@@ -34,7 +37,7 @@ $(PY):
 
 $(STAMP): $(PY) Makefile
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q $(PYDEPS) $(CGNSDEPS) $(VIEWDEPS) $(MPIDEPS) $(TESTDEPS)
+	$(PY) -m pip install -q $(PYDEPS) $(CGNSDEPS) $(MOVIEDEPS) $(VIEWDEPS) $(MPIDEPS) $(TESTDEPS)
 	touch $@
 
 $(BUILT): $(STAMP) $(SOURCES)

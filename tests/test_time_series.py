@@ -101,6 +101,33 @@ def test_a_range_of_steps_and_movie_only(tmp_path, capsys):
     assert "not written by pbvr" in capsys.readouterr().err
 
 
+def test_an_mp4_movie_holds_the_frames(tmp_path, capsys):
+    """The MP4 decodes (with the same ffmpeg) to as many frames as steps, of the image size
+    (odd sizes padded to even), and close to the PNG frames (H.264 is lossy: mean absolute
+    difference below 8 of 255); pbvr replaces its own MP4, never a foreign one."""
+    ffmpeg = pytest.importorskip("imageio_ffmpeg")
+    path = moving_series(tmp_path)
+    movie, frames = tmp_path / "m.mp4", tmp_path / "frames"
+    size = ["--size", "41x33", "--repetitions", "8"]
+    assert main(["render", str(path), "--time-steps", "all", *size, "-o", f"{frames}/",
+                 "--movie", str(movie), "--fps", "5", "-q"]) == 0
+    reader = ffmpeg.read_frames(str(movie))
+    meta = next(reader)
+    assert tuple(meta["size"]) == (42, 34) and abs(meta["fps"] - 5) < 1e-6
+    decoded = [np.frombuffer(f, np.uint8).reshape(34, 42, 3) for f in reader]
+    assert len(decoded) == 4
+    for k, d in enumerate(decoded):
+        png = np.asarray(Image.open(frames / f"step_{k:04d}.png"))
+        assert np.abs(d[:33, :41].astype(int) - png.astype(int)).mean() < 8
+    assert main(["render", str(path), "--time-steps", "0:1", *FAST, "--movie", str(movie),
+                 "-q"]) == 0
+    other = tmp_path / "mine.mp4"
+    other.write_bytes(b"\0\0\0\x18ftypisom" + bytes(100))
+    assert main(["render", str(path), "--time-steps", "0:1", *FAST, "--movie", str(other),
+                 "-q"]) == 1
+    assert "not written by pbvr" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("args,needle", [
     (["--time-steps", "all", "-o", "x.png"], "names the directory"),
     (["--time-steps", "0:9", "-o", "d/"], "out of range"),

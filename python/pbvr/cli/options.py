@@ -43,9 +43,10 @@ def add_time_series(p: argparse.ArgumentParser) -> None:
                         "every S-th) with one camera, scalar range, particle size and unit "
                         "distance over all of them; -o names the directory of the frames "
                         "(DIR/, written as DIR/step_NNNN.png)")
-    g.add_argument("--movie", metavar="OUT.gif",
-                   help="with --time-steps, also write the frames as an animated GIF (without "
-                        "-o DIR/, only the GIF)")
+    g.add_argument("--movie", metavar="OUT.gif|OUT.mp4",
+                   help="with --time-steps, also write the frames as a movie: an animated GIF, "
+                        "or an H.264 MP4 (ffmpeg from the imageio-ffmpeg package) (without "
+                        "-o DIR/, only the movie)")
     g.add_argument("--fps", type=float, metavar="F", help="frames per second of --movie "
                                                           "(default 10)")
 

@@ -6,8 +6,9 @@ A first pass reads every chosen step (one at a time) for the bounds of their uni
 default camera, particle size and unit distance) and the range of the field over all of them
 (the field: ``--field``, else the default field of the first step). The second pass reads,
 samples and renders each step with those values and writes ``DIR/step_NNNN.png`` (``NNNN`` the
-step's index in the input); ``--movie OUT.gif`` also writes the frames as an animated GIF
-(Pillow; ``--fps``, default 10).
+step's index in the input); ``--movie OUT.gif|OUT.mp4`` also writes the frames as a movie:
+an animated GIF (Pillow) or an H.264 MP4 (the ffmpeg that the imageio-ffmpeg package ships;
+``--fps``, default 10).
 """
 
 from __future__ import annotations
@@ -25,6 +26,8 @@ from ..errors import OptionError
 FRAME_NAME = "step_{:04d}.png"
 #: The comment pbvr writes into its GIF files (how it knows it may replace them).
 GIF_COMMENT = b"pbvr"
+#: The comment pbvr writes into its MP4 files' metadata (how it knows it may replace them).
+MP4_COMMENT = "pbvr-movie"
 
 
 def parse_steps(spec: str, n: int) -> list:
@@ -64,14 +67,35 @@ def _gif_written_by_pbvr(path: Path) -> bool:
         return False
 
 
+def _mp4_written_by_pbvr(path: Path) -> bool:
+    """Whether the MP4's metadata holds pbvr's comment (ffmpeg writes it in the moov box,
+    at the end of the file)."""
+    try:
+        size = path.stat().st_size
+        with open(path, "rb") as f:
+            head = f.read(1 << 16)
+            f.seek(max(0, size - (1 << 20)))
+            tail = f.read()
+    except OSError:
+        return False
+    mark = MP4_COMMENT.encode()
+    return head[4:8] == b"ftyp" and (mark in tail or mark in head)
+
+
+def _movie_written_by_pbvr(path: Path) -> bool:
+    return _mp4_written_by_pbvr(path) if path.suffix.lower() == ".mp4" else _gif_written_by_pbvr(path)
+
+
 def _outputs(args):
     """``(frames directory or None, movie path or None)``, checked before any work."""
     from ..output import check_output
 
     movie = None
     if args.movie:
-        movie = check_output(args.movie, (".gif",), _gif_written_by_pbvr, what="--movie",
-                             force=args.force)
+        movie = check_output(args.movie, (".gif", ".mp4"), _movie_written_by_pbvr,
+                             what="--movie", force=args.force)
+        if movie.suffix.lower() == ".mp4":
+            _ffmpeg()  # a missing encoder is said before any work
     out = str(args.output)
     directory = None
     if out.endswith(("/", "\\")) or Path(out).is_dir():
@@ -82,7 +106,7 @@ def _outputs(args):
             raise OptionError(f"{out}: directory {directory.parent} does not exist")
     elif movie is None or out != "pbvr.png":
         raise OptionError(f"{out}: with --time-steps, -o names the directory of the frames "
-                          f"(end it with '/'); --movie OUT.gif alone writes only the movie")
+                          f"(end it with '/'); --movie OUT alone writes only the movie")
     return directory, movie
 
 
@@ -180,7 +204,10 @@ def render_series(args) -> int:
                           (f" -> {written}" if written else ""))
         del mesh, particles
     if movie is not None:
-        _write_gif(movie, frames, args.fps or 10.0)
+        if movie.suffix.lower() == ".mp4":
+            _write_mp4(movie, frames, args.fps or 10.0)
+        else:
+            _write_gif(movie, frames, args.fps or 10.0)
         options.say(args, f"wrote {movie} ({len(frames)} frames)")
     if args.stats:
         try:
@@ -205,3 +232,36 @@ def _write_gif(path: Path, frames: list, fps: float) -> None:
                        duration=max(int(round(1000.0 / fps)), 10), comment=GIF_COMMENT)
     except OSError as e:
         raise OptionError(f"{path}: cannot write ({e.strerror or e})") from None
+
+
+def _ffmpeg():
+    """The ``imageio_ffmpeg`` module (its ffmpeg binary), or a one-line error saying how to get
+    it."""
+    try:
+        import imageio_ffmpeg
+        imageio_ffmpeg.get_ffmpeg_exe()
+    except (ImportError, RuntimeError) as e:
+        raise OptionError(f"--movie OUT.mp4 needs ffmpeg: pip install imageio-ffmpeg "
+                          f"(or write a .gif); {e}") from None
+    return imageio_ffmpeg
+
+
+def _write_mp4(path: Path, frames: list, fps: float) -> None:
+    """H.264 (yuv420p, which players expect) at ``fps``; an odd width or height is padded by
+    one pixel (the edge repeated: yuv420p needs even sizes)."""
+    ffmpeg = _ffmpeg()
+    h, w = frames[0].shape[:2]
+    ph, pw = h + h % 2, w + w % 2
+    try:
+        writer = ffmpeg.write_frames(str(path), (pw, ph), fps=float(fps), codec="libx264",
+                                     quality=8, macro_block_size=2, pix_fmt_out="yuv420p",
+                                     output_params=["-metadata", f"comment={MP4_COMMENT}"],
+                                     ffmpeg_log_level="error")
+        writer.send(None)
+        for f in frames:
+            if (ph, pw) != (h, w):
+                f = np.pad(f, ((0, ph - h), (0, pw - w), (0, 0)), mode="edge")
+            writer.send(np.ascontiguousarray(f))
+        writer.close()
+    except (OSError, RuntimeError) as e:
+        raise OptionError(f"{path}: cannot write the movie ({e})") from None
