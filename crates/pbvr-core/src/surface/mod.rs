@@ -10,6 +10,12 @@
 //! The geometry comes from the mesh (its boundary, `boundary.rs`; isosurfaces of the field,
 //! `isosurface.rs`) or from files (read in Python).
 
+pub mod boundary;
+pub mod isosurface;
+
+pub use boundary::{boundary, external_faces, local_faces, tessellate_faces, FaceTriangles};
+pub use isosurface::{isosurface, plane_section};
+
 use crate::error::{Error, Result};
 use crate::geometry::Vec3;
 
