@@ -5,6 +5,7 @@
 //! camera) or by key (the density).
 
 mod errors;
+mod surfaces;
 mod surface_arg;
 
 use std::collections::HashMap;
@@ -919,6 +920,11 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(camera_orbit, m)?)?;
     m.add_function(wrap_pyfunction!(pixel_width, m)?)?;
     m.add_function(wrap_pyfunction!(decode_normals, m)?)?;
+    m.add_function(wrap_pyfunction!(surfaces::external_faces, m)?)?;
+    m.add_function(wrap_pyfunction!(surfaces::boundary_surface, m)?)?;
+    m.add_function(wrap_pyfunction!(surfaces::face_surface, m)?)?;
+    m.add_function(wrap_pyfunction!(surfaces::isosurface, m)?)?;
+    m.add_function(wrap_pyfunction!(surfaces::plane_section, m)?)?;
     m.add("BYTES_PER_PARTICLE", pbvr_core::particles::BYTES_PER_PARTICLE)?;
     m.add("MAX_SUBPIXEL", pbvr_core::render::MAX_SUBPIXEL)?;
     m.add("MEMBER_GROUP", pbvr_core::sampling::MEMBER_GROUP)?;
