@@ -4,11 +4,15 @@
 //! `member_offsets[m]..member_offsets[m + 1]`. Each particle takes 20 bytes: position
 //! (3 x f32, world units), scalar (f32, the field value, so colour maps change without
 //! resampling) and normal (u32, octahedral encoding of grad S / |grad S|, two 16-bit halves;
-//! 0 means "no normal": zero gradient or a cell field).
+//! 0 means "no normal": zero gradient or a cell field). A set sampled with a colour field
+//! also keeps each particle's colour value (f32, the colour field at the particle): 24 bytes
+//! per particle then.
 
 use crate::geometry::Vec3;
 
 pub const BYTES_PER_PARTICLE: usize = 12 + 4 + 4;
+/// Bytes of a particle's colour value, when the set has them.
+pub const BYTES_PER_COLOUR: usize = 4;
 
 /// Normal code meaning "no normal" (the shading then uses the unshaded colour).
 pub const NO_NORMAL: u32 = 0;
@@ -18,6 +22,9 @@ pub struct ParticleSet {
     pub positions: Vec<[f32; 3]>,
     pub scalars: Vec<f32>,
     pub normals: Vec<u32>,
+    /// The colour field's value at each particle (sampled with a colour field), else `None`:
+    /// the scalars colour the particles.
+    pub colours: Option<Vec<f32>>,
     pub member_offsets: Vec<usize>,
     /// Particle size sigma in world units.
     pub sigma: f64,
@@ -59,7 +66,13 @@ impl ParticleSet {
         self.member_offsets.len().saturating_sub(1)
     }
     pub fn nbytes(&self) -> usize {
-        self.len() * BYTES_PER_PARTICLE
+        self.len() * BYTES_PER_PARTICLE + self.colours.as_ref().map_or(0, |c| c.len() * BYTES_PER_COLOUR)
+    }
+
+    /// The view the renderer reads, coloured by the colour values when the set has them
+    /// (they take the scalars' place: the colour map and range apply to them).
+    pub fn coloured_view(&self) -> ParticleView<'_> {
+        ParticleView { scalars: self.colours.as_deref().unwrap_or(&self.scalars), ..self.view() }
     }
 }
 
@@ -132,6 +145,7 @@ mod tests {
             positions: vec![[0.0; 3]; n],
             scalars: vec![0.0; n],
             normals: vec![0; n],
+            colours: None,
             member_offsets: vec![0, n],
             sigma: 1.0,
             first_member: 0,
@@ -139,6 +153,8 @@ mod tests {
         let held = std::mem::size_of_val(&set.positions[..]) + std::mem::size_of_val(&set.scalars[..]) + std::mem::size_of_val(&set.normals[..]);
         assert_eq!(held, set.nbytes());
         assert_eq!(set.nbytes(), 20 * n);
+        let coloured = ParticleSet { colours: Some(vec![0.0; n]), ..set };
+        assert_eq!(coloured.nbytes(), 24 * n);
     }
 
     #[test]

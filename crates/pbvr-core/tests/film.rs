@@ -325,6 +325,7 @@ fn cut(set: &ParticleSet, members: std::ops::Range<usize>, parts: usize) -> Vec<
                 positions: vec![],
                 scalars: vec![],
                 normals: vec![],
+                colours: None,
                 member_offsets: vec![0],
                 sigma: set.sigma,
                 first_member: set.first_member + members.start,

@@ -229,13 +229,45 @@ impl DensityArgs<'_> {
     }
 }
 
+/// The clip region of `planes`, (point, normal) pairs whose normal points into the kept
+/// half-space (docs/CONVENTIONS.md item 21); none: no clipping.
+fn clip_region(planes: Option<Vec<([f64; 3], [f64; 3])>>) -> PyResult<pbvr_core::ClipRegion> {
+    let mut region = pbvr_core::ClipRegion::default();
+    for (point, normal) in planes.into_iter().flatten() {
+        region.planes.push(pbvr_core::Plane::new(point, normal).map_err(core_error)?);
+    }
+    Ok(region)
+}
+
+/// The values of the handle's field `name` as a colour field, borrowed for one call.
+fn colour_values<'py>(py: Python<'py>, mesh: &MeshHandle, name: Option<&str>) -> PyResult<Option<(PyReadonlyArray1<'py, f64>, bool)>> {
+    name.map(|name| {
+        let f = mesh.field(py, name)?;
+        Ok((f.values.into_bound(py).readonly(), f.on_cells))
+    })
+    .transpose()
+}
+
+/// `view` with the colour field `colour` (from [`colour_values`]), if any.
+fn with_colour<'a>(view: Mesh<'a>, colour: &'a Option<(PyReadonlyArray1<'_, f64>, bool)>) -> PyResult<Mesh<'a>> {
+    match colour {
+        None => Ok(view),
+        Some((values, on_cells)) => {
+            let values = slice(values, "colour field")?;
+            view.with_colour(if *on_cells { Field::Cell(values) } else { Field::Point(values) }).map_err(core_error)
+        }
+    }
+}
+
 /// Sample members `members = (a, b)` (default: all) of a `repetitions`-member ensemble of
 /// the mesh's field `field`. Returns a dict of numpy arrays (positions (n,3) float32,
-/// scalars float32, normals uint32 octahedral codes, member_offsets int64), sigma,
-/// first_member and the sampling stats. `indexed=False` visits every cell instead of those
-/// the interval index selects (the same particles: a check on the index).
+/// scalars float32, normals uint32 octahedral codes, member_offsets int64, and with
+/// `colour_field` colours float32: that field at each particle), sigma, first_member and the
+/// sampling stats. `clip` is a list of (point, normal) planes, the normal pointing into the
+/// kept half-space: particles outside are not emitted. `indexed=False` visits every cell
+/// instead of those the interval index selects (the same particles: a check on the index).
 #[pyfunction]
-#[pyo3(signature = (mesh, *, field, density, repetitions, sampler, seed, threads, members=None, indexed=true))]
+#[pyo3(signature = (mesh, *, field, density, repetitions, sampler, seed, threads, members=None, indexed=true, clip=None, colour_field=None))]
 #[allow(clippy::too_many_arguments)]
 fn sample<'py>(
     py: Python<'py>,
@@ -248,13 +280,17 @@ fn sample<'py>(
     threads: usize,
     members: Option<(u32, u32)>,
     indexed: bool,
+    clip: Option<Vec<([f64; 3], [f64; 3])>>,
+    colour_field: Option<&str>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let sampler: Sampler = sampler.parse().map_err(core_error)?;
     let arrays = mesh.borrow(py, field)?;
-    let view = arrays.mesh()?;
+    let colour = colour_values(py, &mesh, colour_field)?;
+    let view = with_colour(arrays.mesh()?, &colour)?;
     let density = density.build()?;
     let (a, b) = members.unwrap_or((0, repetitions));
     let opts = SamplingOptions { unindexed: !indexed, ..SamplingOptions::new(sampler, repetitions, seed).with_members(a..b) };
+    let opts = opts.with_clip(&clip_region(clip)?).map_err(core_error)?;
     let handle = &*mesh;
     let bounds = handle.field(py, field)?.bounds;
     let (set, stats) = py
@@ -284,6 +320,9 @@ fn particle_dict(py: Python<'_>, set: pbvr_core::ParticleSet) -> PyResult<Bound<
     out.set_item("positions", PyArray1::from_vec(py, positions).reshape([n, 3])?)?;
     out.set_item("scalars", PyArray1::from_vec(py, set.scalars))?;
     out.set_item("normals", PyArray1::from_vec(py, set.normals))?;
+    if let Some(c) = set.colours {
+        out.set_item("colours", PyArray1::from_vec(py, c))?;
+    }
     let offsets: Vec<i64> = set.member_offsets.iter().map(|&o| o as i64).collect();
     out.set_item("member_offsets", PyArray1::from_vec(py, offsets))?;
     out.set_item("sigma", set.sigma)?;
@@ -300,6 +339,8 @@ fn stats_dict<'py>(py: Python<'py>, stats: &pbvr_core::SamplingStats) -> PyResul
     st.set_item("particles", stats.particles)?;
     st.set_item("truncated_chains", stats.truncated_chains)?;
     st.set_item("visited_cells", stats.visited)?;
+    st.set_item("clipped_cells", stats.clipped_cells)?;
+    st.set_item("clipped_particles", stats.clipped_particles)?;
     Ok(st)
 }
 
@@ -339,9 +380,11 @@ fn offsets_of(member_offsets: &PyReadonlyArray1<'_, i64>) -> PyResult<Vec<usize>
 /// With `in_place` a pure thinning (no density added) moves the kept particles to the front
 /// of the arrays given (which must be writable) instead of making new ones: the dict then
 /// holds only `member_offsets` and the stats, and the caller keeps the first
-/// `member_offsets[-1]` entries of its arrays.
+/// `member_offsets[-1]` entries of its arrays. A set sampled with a colour field passes its
+/// `colours` (moved with the particles, in place too) and `colour_field` (the top-up
+/// evaluates it); a clipped set passes its `clip` planes (the top-up honours them).
 #[pyfunction]
-#[pyo3(signature = (mesh, *, field, positions, scalars, normals, member_offsets, sigma, first_member, old_density, density, repetitions, seed, edit, threads, in_place=false))]
+#[pyo3(signature = (mesh, *, field, positions, scalars, normals, member_offsets, sigma, first_member, old_density, density, repetitions, seed, edit, threads, in_place=false, colours=None, clip=None, colour_field=None))]
 #[allow(clippy::too_many_arguments)]
 fn reuse<'py>(
     py: Python<'py>,
@@ -360,13 +403,22 @@ fn reuse<'py>(
     edit: u64,
     threads: usize,
     in_place: bool,
+    colours: Option<Bound<'py, PyArray1<f32>>>,
+    clip: Option<Vec<([f64; 3], [f64; 3])>>,
+    colour_field: Option<&str>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let (old, new) = (old_density.build()?, density.build()?);
+    if colours.is_some() != colour_field.is_some() {
+        return Err(option_error("a set's colour values and its colour field go together: pass both or neither".into()));
+    }
     if in_place && !pbvr_core::sampling::reuse::adds(&old, &new).map_err(core_error)? {
-        return thin_in_place(py, positions, scalars, normals, member_offsets, first_member, &old, &new, seed, edit, threads);
+        return thin_in_place(py, positions, scalars, normals, colours, member_offsets, first_member, &old, &new, seed, edit, threads);
     }
     let arrays = mesh.borrow(py, field)?;
-    let view = arrays.mesh()?;
+    let colour = colour_values(py, &mesh, colour_field)?;
+    let view = with_colour(arrays.mesh()?, &colour)?;
+    let colours = colours.map(|c| c.readonly());
+    let colours = colours.as_ref().map(|c| slice(c, "colours")).transpose()?;
     let offsets = offsets_of(&member_offsets)?;
     let (positions, scalars, normals) = (positions.readonly(), scalars.readonly(), normals.readonly());
     let particles = ParticleView {
@@ -384,13 +436,14 @@ fn reuse<'py>(
     let members = u32::try_from(first_member).ok().and_then(|a| Some(a..a.checked_add(u32::try_from(particles.repetitions()).ok()?)?));
     let members = members.filter(|m| m.start < m.end && m.end <= repetitions).ok_or_else(|| option_error(format!("the set's members are not within the {repetitions} of the ensemble")))?;
     let opts = SamplingOptions::new(Sampler::Poisson, repetitions, seed).with_members(members);
+    let opts = opts.with_clip(&clip_region(clip)?).map_err(core_error)?;
     let handle = &*mesh;
     let bounds = handle.field(py, field)?.bounds;
     let (set, stats) = py
         .detach(|| {
             pbvr_core::with_threads(threads, || {
                 let (table, bounds) = handle.tables(&view, &bounds)?;
-                pbvr_core::sampling::reuse::reuse(&view, table, bounds, &particles, &old, &new, &opts, edit)
+                pbvr_core::sampling::reuse::reuse_coloured(&view, table, bounds, &particles, colours, &old, &new, &opts, edit)
             })
         })
         .map_err(core_error)?
@@ -415,6 +468,7 @@ fn thin_in_place<'py>(
     positions: Bound<'py, PyArray2<f32>>,
     scalars: Bound<'py, PyArray1<f32>>,
     normals: Bound<'py, PyArray1<u32>>,
+    colours: Option<Bound<'py, PyArray1<f32>>>,
     member_offsets: PyReadonlyArray1<'py, i64>,
     first_member: usize,
     old: &DensityFunction,
@@ -432,9 +486,11 @@ fn thin_in_place<'py>(
     let contiguous = |_| option_error("the particle arrays must be C-contiguous".into());
     let (p, s, q) = (p.as_slice_mut().map_err(contiguous)?, s.as_slice_mut().map_err(contiguous)?, q.as_slice_mut().map_err(contiguous)?);
     let p = p.as_chunks_mut::<3>().0;
+    let mut c = colours.as_ref().map(|c| c.try_readwrite().map_err(busy)).transpose()?;
+    let c = c.as_mut().map(|c| c.as_slice_mut().map_err(contiguous)).transpose()?;
     let n_before = p.len() as u64;
     let t0 = std::time::Instant::now();
-    let set = pbvr_core::sampling::reuse::ArraysMut { positions: p, scalars: s, normals: q, member_offsets: &offsets, first_member };
+    let set = pbvr_core::sampling::reuse::ArraysMut { positions: p, scalars: s, normals: q, colours: c, member_offsets: &offsets, first_member };
     let (offsets, kept) = py
         .detach(|| pbvr_core::with_threads(threads, || pbvr_core::sampling::reuse::thin_in_place(set, old, new, seed, edit)))
         .map_err(core_error)?

@@ -11,7 +11,16 @@
 //! - [`Sampler::Metropolis`]: the paper's Algorithms 1 and 2 (count from the centroid density,
 //!   an independent-proposal chain in local coordinates emitting accepted moves only). Biased.
 //! - [`Sampler::Uniform`]: the paper's comparison: same count, uniform local positions.
+//!
+//! Every sampler honours the options' clip region ([`clipping`]: cells wholly outside are
+//! skipped, particles outside dropped; the rest of the set unchanged) and, when the mesh has a
+//! colour field, gives each particle its colour value (the colour field at the particle's
+//! local coordinates: shape functions for a point field, the cell's value for a cell field),
+//! evaluated for the particles kept only. The normals stay those of the density's field: the
+//! particles' density, hence the structures one sees, follow that field, and shading shows
+//! their shape.
 
+pub mod clipping;
 pub mod index;
 mod metropolis;
 mod poisson;
@@ -19,6 +28,7 @@ pub mod reuse;
 mod table;
 mod uniform;
 
+pub use clipping::{ClipPlanes, MAX_CLIP_PLANES};
 pub use index::IntervalIndex;
 pub use poisson::MEMBER_GROUP;
 pub use table::{CellTable, ScalarBounds};
@@ -26,6 +36,8 @@ pub use table::{CellTable, ScalarBounds};
 use rayon::prelude::*;
 
 use crate::cell::{self, Shape, Validity, MAX_NODES};
+use crate::clip::ClipRegion;
+use clipping::CellClip;
 use crate::density::DensityFunction;
 use crate::error::{Error, Result};
 use crate::geometry::Vec3;
@@ -66,6 +78,8 @@ pub struct SamplingOptions {
     /// Visit every cell instead of the cells the interval index selects (the same particles;
     /// kept as a check on the index).
     pub unindexed: bool,
+    /// The clip region (empty: none): particles outside it are not emitted ([`clipping`]).
+    pub clip: ClipPlanes,
 }
 
 /// Members `start..end` (half open) of an ensemble.
@@ -90,7 +104,20 @@ impl MemberRange {
 impl SamplingOptions {
     /// Every member of an ensemble of `repetitions`.
     pub fn new(sampler: Sampler, repetitions: u32, seed: u64) -> Self {
-        SamplingOptions { sampler, repetitions, seed, members: MemberRange { start: 0, end: repetitions }, unbatched: false, unindexed: false }
+        SamplingOptions {
+            sampler,
+            repetitions,
+            seed,
+            members: MemberRange { start: 0, end: repetitions },
+            unbatched: false,
+            unindexed: false,
+            clip: ClipPlanes::default(),
+        }
+    }
+
+    /// These options restricted to `region` (at most [`MAX_CLIP_PLANES`] planes).
+    pub fn with_clip(self, region: &ClipRegion) -> Result<Self> {
+        Ok(SamplingOptions { clip: ClipPlanes::new(region)?, ..self })
     }
 
     /// Only members `members` of the ensemble.
@@ -112,6 +139,10 @@ pub struct SamplingStats {
     pub truncated_chains: u64,
     /// Cells the pass visited: those the interval index selected (or every cell).
     pub visited: u64,
+    /// Valid cells of the pass wholly outside the clip region (skipped before any draw).
+    pub clipped_cells: u64,
+    /// Particles drawn in cells that straddle the clip region and dropped as outside it.
+    pub clipped_particles: u64,
 }
 
 impl SamplingStats {
@@ -123,6 +154,8 @@ impl SamplingStats {
         self.particles += o.particles;
         self.truncated_chains += o.truncated_chains;
         self.visited += o.visited;
+        self.clipped_cells += o.clipped_cells;
+        self.clipped_particles += o.clipped_particles;
         self
     }
 }
@@ -145,6 +178,22 @@ pub(crate) struct CellSample<'a> {
     pub j_max: f64,
     pub density: &'a DensityFunction,
     pub opts: &'a SamplingOptions,
+    /// The cell against the clip region (never `Outside`: those are skipped).
+    pub clip: CellClip,
+    /// The colour field at the nodes, and whether it is a cell field (`None`: no colour).
+    pub colour: Option<(&'a [f64], bool)>,
+}
+
+impl CellSample<'_> {
+    /// The colour value at shape function values `w` (0 without a colour field).
+    #[inline]
+    pub(crate) fn colour<S: Shape>(&self, w: &[f64; MAX_NODES]) -> f64 {
+        match self.colour {
+            None => 0.0,
+            Some((v, true)) => v[0],
+            Some((v, false)) => cell::combine_scalars::<S>(w, v),
+        }
+    }
 }
 
 /// A cell as the samplers first see it: its id, validity bound and scalar bounds (from the
@@ -157,6 +206,7 @@ pub(crate) struct CellRef<'a> {
     pub cell_field: bool,
     pub density: &'a DensityFunction,
     pub opts: &'a SamplingOptions,
+    pub clip: CellClip,
 }
 
 /// The nodes of the current cell, gathered from the mesh at the first need (a cell without a
@@ -168,11 +218,13 @@ pub(crate) struct Nodes<'m> {
     n: usize,
     x: [Vec3; MAX_NODES],
     s: [f64; MAX_NODES],
+    /// The colour field's values at the nodes (gathered with them, if the mesh has one).
+    colour: [f64; MAX_NODES],
 }
 
 impl<'m> Nodes<'m> {
     fn new(mesh: &'m Mesh<'m>) -> Self {
-        Nodes { mesh, cell: 0, n: 0, x: [[0.0; 3]; MAX_NODES], s: [0.0; MAX_NODES] }
+        Nodes { mesh, cell: 0, n: 0, x: [[0.0; 3]; MAX_NODES], s: [0.0; MAX_NODES], colour: [0.0; MAX_NODES] }
     }
 
     fn reset(&mut self, cell: usize) {
@@ -185,8 +237,22 @@ impl<'m> Nodes<'m> {
     pub(crate) fn sample<'a>(&'a mut self, c: &CellRef<'a>) -> CellSample<'a> {
         if self.n == 0 {
             self.n = self.mesh.gather(self.cell, &mut self.x, &mut self.s);
+            if self.mesh.colour.is_some() {
+                self.mesh.gather_colour(self.cell, &mut self.colour);
+            }
         }
-        CellSample { x: &self.x[..self.n], s: &self.s[..self.n], cell_field: c.cell_field, id: c.id, j_max: c.j_max, density: c.density, opts: c.opts }
+        let colour = self.mesh.colour.map(|f| (&self.colour[..self.n], matches!(f, crate::mesh::Field::Cell(_))));
+        CellSample {
+            x: &self.x[..self.n],
+            s: &self.s[..self.n],
+            cell_field: c.cell_field,
+            id: c.id,
+            j_max: c.j_max,
+            density: c.density,
+            opts: c.opts,
+            clip: c.clip,
+            colour,
+        }
     }
 }
 
@@ -195,6 +261,8 @@ impl<'m> Nodes<'m> {
 /// grouped by member: see [`sample`]).
 pub(crate) struct Sink {
     particles: Vec<Particle>,
+    /// The particles' colour values (with a colour field).
+    colours: Option<Vec<f32>>,
     members: Vec<u32>,
     counts: Vec<u32>,
     first: usize,
@@ -207,9 +275,10 @@ pub(crate) struct Sink {
 }
 
 impl Sink {
-    fn new(members: MemberRange) -> Self {
+    fn new(members: MemberRange, colour: bool) -> Self {
         Sink {
             particles: Vec::new(),
+            colours: colour.then(Vec::new),
             members: Vec::new(),
             counts: vec![0; members.len()],
             first: members.start as usize,
@@ -220,17 +289,38 @@ impl Sink {
         }
     }
 
-    /// Emit the particle at local `xi` of the cell for member `m`.
+    /// Emit the particle at local `xi` of the cell for member `m`, unless the clip region
+    /// drops it.
     #[inline]
     pub(crate) fn emit<S: Shape>(&mut self, c: &CellSample, m: usize, xi: Vec3, scalar: f64) {
-        let p = cell::world_from_local::<S>(c.x, xi);
+        let w = cell::shape_weights::<S>(xi);
+        let p = cell::combine_points::<S>(&w, c.x);
+        if self.clipped(c, p) {
+            return;
+        }
         let normal = if c.cell_field { 0 } else { encode_normal(cell::world_gradient::<S>(c.x, c.s, xi)) };
-        self.push(m, p, scalar, normal);
+        self.push(m, p, scalar, normal, c.colour::<S>(&w));
     }
 
-    /// Emit a particle of member `m` (an ensemble index within the sampled range).
+    /// Whether the clip region drops the particle at world position `p` (f64, before
+    /// rounding) of cell `c`; counted if so.
     #[inline]
-    pub(crate) fn push(&mut self, m: usize, p: Vec3, scalar: f64, normal: u32) {
+    pub(crate) fn clipped(&mut self, c: &CellSample, p: Vec3) -> bool {
+        if c.clip == CellClip::Straddles && !c.opts.clip.contains(p) {
+            self.stats.clipped_particles += 1;
+            true
+        } else {
+            false
+        }
+    }
+
+    /// Emit a particle of member `m` (an ensemble index within the sampled range); `colour`
+    /// is kept if the pass has a colour field.
+    #[inline]
+    pub(crate) fn push(&mut self, m: usize, p: Vec3, scalar: f64, normal: u32, colour: f64) {
+        if let Some(c) = &mut self.colours {
+            c.push(colour as f32);
+        }
         let m = m - self.first;
         self.particles.push(Particle {
             position: [p[0] as f32, p[1] as f32, p[2] as f32],
@@ -264,7 +354,7 @@ fn sample_cell<S: Shape>(c: &CellRef, nodes: &mut Nodes, sink: &mut Sink) {
 
 /// Sample the cells at the table positions `cells` (runs, in order).
 fn sample_chunk(mesh: &Mesh, table: &CellTable, bounds: &ScalarBounds, cells: &[index::Run], density: &DensityFunction, opts: &SamplingOptions) -> Sink {
-    let mut sink = Sink::new(opts.members);
+    let mut sink = Sink::new(opts.members, mesh.colour.is_some());
     let mut nodes = Nodes::new(mesh);
     // A range within one or two groups of the exact sampler draws a few blocks per cell: the
     // cell-by-cell path keeps them in registers and is the faster one there (measured with
@@ -282,8 +372,13 @@ fn sample_chunk(mesh: &Mesh, table: &CellTable, bounds: &ScalarBounds, cells: &[
         if !table::valid(j_max, &mut sink.stats) {
             continue;
         }
+        let clip = crate::with_shape!(table.types[k], S => opts.clip.cell::<S>(mesh, c));
+        if clip == CellClip::Outside {
+            sink.stats.clipped_cells += 1;
+            continue;
+        }
         let [lo, hi] = bounds.bounds[k];
-        let cr = CellRef { id: table.ids[k], j_max, lo, hi, cell_field, density, opts };
+        let cr = CellRef { id: table.ids[k], j_max, lo, hi, cell_field, density, opts, clip };
         nodes.reset(c);
         crate::with_shape!(table.types[k], S => sample_cell::<S>(&cr, &mut nodes, &mut sink));
     }
@@ -368,13 +463,13 @@ pub fn sample_with(mesh: &Mesh, table: &CellTable, bounds: &ScalarBounds, densit
         stats.degenerate = bounds.index.degenerate;
         stats.inverted = bounds.index.inverted;
     }
-    let set = gather(chunks, opts.members, density.sigma());
+    let set = gather(chunks, opts.members, density.sigma(), mesh.colour.is_some());
     Ok((set, stats))
 }
 
 /// The particle set of the chunks' sinks (members in order, each the concatenation of its
 /// chunks' particles in chunk order).
-fn gather(chunks: Vec<Sink>, members: MemberRange, sigma: f64) -> ParticleSet {
+fn gather(chunks: Vec<Sink>, members: MemberRange, sigma: f64, colour: bool) -> ParticleSet {
     let start = members.start;
     let reps = members.len();
     // Members in order, each the concatenation of its chunks' particles in chunk order (and
@@ -395,17 +490,24 @@ fn gather(chunks: Vec<Sink>, members: MemberRange, sigma: f64) -> ParticleSet {
     let mut positions: Vec<[f32; 3]> = Vec::with_capacity(total);
     let mut scalars: Vec<f32> = Vec::with_capacity(total);
     let mut normals: Vec<u32> = Vec::with_capacity(total);
+    let mut colours: Option<Vec<f32>> = colour.then(|| Vec::with_capacity(total));
+    let colour_out = Disjoint(colours.as_mut().map_or(std::ptr::null_mut(), |c| c.as_mut_ptr()));
     let out = (Disjoint(positions.as_mut_ptr()), Disjoint(scalars.as_mut_ptr()), Disjoint(normals.as_mut_ptr()));
     chunks.par_iter().zip(starts.par_iter_mut()).for_each(|(chunk, next)| {
         let out = &out;
-        for (p, &m) in chunk.particles.iter().zip(&chunk.members) {
+        let colour_out = &colour_out;
+        for (i, (p, &m)) in chunk.particles.iter().zip(&chunk.members).enumerate() {
             let slot = &mut next[m as usize];
             // SAFETY: slot lies in this chunk's range of member m (its count, placed above),
             // which no other chunk writes; each of the `total` slots is written exactly once.
+            // Every chunk has colours when the pass has (the same mesh).
             unsafe {
                 out.0 .0.add(*slot).write(p.position);
                 out.1 .0.add(*slot).write(p.scalar);
                 out.2 .0.add(*slot).write(p.normal);
+                if let Some(c) = &chunk.colours {
+                    colour_out.0.add(*slot).write(c[i]);
+                }
             }
             *slot += 1;
         }
@@ -415,8 +517,11 @@ fn gather(chunks: Vec<Sink>, members: MemberRange, sigma: f64) -> ParticleSet {
         positions.set_len(total);
         scalars.set_len(total);
         normals.set_len(total);
+        if let Some(c) = &mut colours {
+            c.set_len(total);
+        }
     }
-    ParticleSet { positions, scalars, normals, member_offsets, sigma, first_member: start as usize }
+    ParticleSet { positions, scalars, normals, colours, member_offsets, sigma, first_member: start as usize }
 }
 
 /// A pointer that several threads write through at disjoint indices.

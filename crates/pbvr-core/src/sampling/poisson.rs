@@ -21,6 +21,11 @@
 //! members are the same for any larger repetition level. A range of members `a..b` draws
 //! only the groups that hold them, with the same numbers, and keeps the candidates of its
 //! members: exactly those members' particles of the whole ensemble, in the same order.
+//!
+//! Clipping ([`super::clipping`]): the Poisson process of `rho` restricted to the clip region
+//! is the Poisson process of `rho 1_region`, so dropping the accepted candidates outside the
+//! region (and skipping the cells wholly outside before their counts are drawn) samples the
+//! clipped volume exactly; the other candidates see the same numbers as without the clip.
 
 use super::{CellRef, CellSample, Nodes, Sink};
 use crate::cell::{self, Shape};
@@ -57,6 +62,7 @@ struct Plan {
     counts_at: u32,
     candidates: u32,
     kind: Kind,
+    clip: super::CellClip,
 }
 
 #[derive(Clone, Copy, PartialEq, Eq)]
@@ -140,12 +146,17 @@ fn sample_batch(
         if !super::table::valid(j_max, &mut sink.stats) {
             continue;
         }
+        let (cell, ty) = (table.order[k] as usize, table.types[k]);
+        let clip = crate::with_shape!(ty, S => opts.clip.cell::<S>(mesh, cell));
+        if clip == super::CellClip::Outside {
+            sink.stats.clipped_cells += 1;
+            continue;
+        }
         let [lo, hi] = bounds.bounds[k];
         let rho_hat = density.max_over(lo, hi);
         if !(rho_hat > 0.0) {
             continue;
         }
-        let (cell, ty) = (table.order[k] as usize, table.types[k]);
         let volume = crate::with_shape!(ty, S => S::REFERENCE_VOLUME);
         let (full, last) = gr.distributions(rho_hat * j_max * volume);
         let id = table.ids[k];
@@ -157,7 +168,7 @@ fn sample_batch(
                 n_counts += 1;
             }
         }
-        plans.push(Plan { cell, ty, id, j_max, lo, hi, rho_hat, full, last, counts_at, candidates: 0, kind });
+        plans.push(Plan { cell, ty, id, j_max, lo, hi, rho_hat, full, last, counts_at, candidates: 0, kind, clip });
     }
     counts.resize(n_counts);
     counts.philox(opts.seed);
@@ -185,7 +196,7 @@ fn sample_batch(
     while first < plans.len() {
         if plans[first].kind == Kind::Alone {
             let p = &plans[first];
-            let cell = CellRef { id: p.id, j_max: p.j_max, lo: p.lo, hi: p.hi, cell_field: mesh.is_cell_field(), density, opts };
+            let cell = CellRef { id: p.id, j_max: p.j_max, lo: p.lo, hi: p.hi, cell_field: mesh.is_cell_field(), density, opts, clip: p.clip };
             nodes.reset(p.cell);
             crate::with_shape!(p.ty, S => sample_in::<S>(&cell, nodes, sink, LANES));
             first += 1;
@@ -215,7 +226,7 @@ fn sample_batch(
         for p in &plans[first..end] {
             let n = p.candidates as usize;
             if (at..at + n).any(|i| member(blocks.get(i), lane_groups[i] * MEMBER_GROUP, gr.k(lane_groups[i]), wanted).is_some()) {
-                let cell = CellRef { id: p.id, j_max: p.j_max, lo: p.lo, hi: p.hi, cell_field: mesh.is_cell_field(), density, opts };
+                let cell = CellRef { id: p.id, j_max: p.j_max, lo: p.lo, hi: p.hi, cell_field: mesh.is_cell_field(), density, opts, clip: p.clip };
                 nodes.reset(p.cell);
                 crate::with_shape!(p.ty, S => emit::<S>(&cell, nodes, sink, p.rho_hat, blocks, &lane_groups[..], at..at + n, gr));
             }
@@ -490,15 +501,24 @@ fn candidate<S: Shape>(c: &CellSample, sink: &mut Sink, m: usize, block: [u32; 4
         Normal::PerParticle => None,
     };
     match constant {
-        Some(code) => sink.push(m, cell::combine_points::<S>(&w, c.x), s, code),
+        Some(code) => {
+            let p = cell::combine_points::<S>(&w, c.x);
+            if !sink.clipped(c, p) {
+                sink.push(m, p, s, code, c.colour::<S>(&w));
+            }
+        }
         None => {
             // One Jacobian serves the acceptance test and the normal.
             let (j, g) = cell::jacobian_and_local_gradient::<S>(c.x, c.s, xi);
             if !affine && bound * c.j_max >= rho * det3(&j).abs() {
                 return;
             }
+            let p = cell::combine_points::<S>(&w, c.x);
+            if sink.clipped(c, p) {
+                return;
+            }
             let code = if c.cell_field { NO_NORMAL } else { encode_normal(solve_rows(&j, g)) };
-            sink.push(m, cell::combine_points::<S>(&w, c.x), s, code);
+            sink.push(m, p, s, code, c.colour::<S>(&w));
         }
     }
 }
@@ -547,11 +567,11 @@ mod tests {
         assert_eq!(validity, crate::cell::Validity::Valid);
         let mesh = crate::Mesh::new(&x, &[10], &[0, 4], &[0, 1, 2, 3], &[77], crate::Field::Point(&s)).unwrap();
         let (lo, hi) = <crate::cell::Tetra as Shape>::scalar_bounds(&s);
-        let cell = CellRef { id: 77, j_max, lo, hi, cell_field: false, density: &density, opts: &opts };
+        let cell = CellRef { id: 77, j_max, lo, hi, cell_field: false, density: &density, opts: &opts, clip: crate::sampling::CellClip::Inside };
         let lambda = density.max_over(0.0, 1.0) * j_max * <crate::cell::Tetra as Shape>::REFERENCE_VOLUME;
         assert!(Poisson::new(lambda * MEMBER_GROUP as f64).single_part(), "lambda {lambda}");
         let run = |lanes_max: usize| {
-            let mut sink = Sink::new(opts.members);
+            let mut sink = Sink::new(opts.members, false);
             let mut nodes = Nodes::new(&mesh);
             nodes.reset(0);
             sample_in::<crate::cell::Tetra>(&cell, &mut nodes, &mut sink, lanes_max);

@@ -32,6 +32,12 @@
 //! that placed it (another key), and the same every time the same edit is applied to it. A
 //! second edit of the result must use another `edit` (a chained digest does), or its
 //! thinning would reuse the first one's numbers.
+//!
+//! Clipping and colours: the thinning keeps a subset, so a clipped set stays clipped; the
+//! top-up samples with the set's options, clip region included, so it drops the particles
+//! outside as the set's sampling did. A set's colour values (a colour field) move with their
+//! particles, and the top-up evaluates them for its new particles (the mesh view then carries
+//! the colour field).
 
 use std::time::Instant;
 
@@ -467,9 +473,25 @@ fn thin_marks(view: &ParticleView, old: &DensityFunction, new: &DensityFunction,
 /// Thin `view` (a set of density `old`) to `min(new, old)`: the kept particles, members in
 /// order, each in its order. The keys are those of `edit_keys(seed, edit)`.
 pub fn thin(view: &ParticleView, old: &DensityFunction, new: &DensityFunction, seed: u64, edit: u64) -> Result<ParticleSet> {
+    thin_coloured(view, None, old, new, seed, edit)
+}
+
+/// [`thin`] of a set with colour values `colours` (one per particle), which the kept
+/// particles keep.
+pub fn thin_coloured(view: &ParticleView, colours: Option<&[f32]>, old: &DensityFunction, new: &DensityFunction, seed: u64, edit: u64) -> Result<ParticleSet> {
     old.check_compatible(new)?;
+    check_colours(view, colours)?;
     let kept = thin_marks(view, old, new, edit_keys(seed, edit).0);
-    Ok(assemble(view, &kept, None))
+    Ok(assemble(view, colours, &kept, None))
+}
+
+fn check_colours(view: &ParticleView, colours: Option<&[f32]>) -> Result<()> {
+    match colours {
+        Some(c) if c.len() != view.positions.len() => {
+            Err(Error::Invalid(format!("{} colour values for {} particles", c.len(), view.positions.len())))
+        }
+        _ => Ok(()),
+    }
 }
 
 /// A set's arrays, written in place by [`thin_in_place`].
@@ -477,6 +499,8 @@ pub struct ArraysMut<'a> {
     pub positions: &'a mut [[f32; 3]],
     pub scalars: &'a mut [f32],
     pub normals: &'a mut [u32],
+    /// The colour values, moved with their particles (a set sampled with a colour field).
+    pub colours: Option<&'a mut [f32]>,
     pub member_offsets: &'a [usize],
     pub first_member: usize,
 }
@@ -487,9 +511,9 @@ pub struct ArraysMut<'a> {
 /// particles but a copy of the few that parallel moves would overwrite before they are read.
 pub fn thin_in_place(set: ArraysMut, old: &DensityFunction, new: &DensityFunction, seed: u64, edit: u64) -> Result<(Vec<usize>, u64)> {
     old.check_compatible(new)?;
-    let ArraysMut { positions, scalars, normals, member_offsets, first_member } = set;
+    let ArraysMut { positions, scalars, normals, mut colours, member_offsets, first_member } = set;
     let n = positions.len();
-    if scalars.len() != n || normals.len() != n || member_offsets.first() != Some(&0) || member_offsets.last() != Some(&n) || member_offsets.windows(2).any(|w| w[0] > w[1]) {
+    if scalars.len() != n || normals.len() != n || colours.as_ref().is_some_and(|c| c.len() != n) || member_offsets.first() != Some(&0) || member_offsets.last() != Some(&n) || member_offsets.windows(2).any(|w| w[0] > w[1]) {
         return Err(Error::Invalid("the particle arrays and member offsets do not agree".into()));
     }
     if Rates::new(old, new).hull.is_none() {
@@ -529,14 +553,20 @@ pub fn thin_in_place(set: ArraysMut, old: &DensityFunction, new: &DensityFunctio
         })
         .find(|c| c.2)
         .unwrap_or_default();
-    let out = Out3(positions.as_mut_ptr(), scalars.as_mut_ptr(), normals.as_mut_ptr());
+    let out = Out3(positions.as_mut_ptr(), scalars.as_mut_ptr(), normals.as_mut_ptr(), colours.as_mut().map(|c| c.as_mut_ptr()));
     if parallel {
         // The saved region of group g (g >= 1): sources [D_g, A_g), in group g - 1.
         let saved: Vec<Saved> = (1..groups.len())
             .into_par_iter()
             .map(|g| {
                 let (a, d) = starts[g];
-                Saved { from: d, positions: positions[d..a].to_vec(), scalars: scalars[d..a].to_vec(), normals: normals[d..a].to_vec() }
+                Saved {
+                    from: d,
+                    positions: positions[d..a].to_vec(),
+                    scalars: scalars[d..a].to_vec(),
+                    normals: normals[d..a].to_vec(),
+                    colours: colours.as_ref().map_or(Vec::new(), |c| c[d..a].to_vec()),
+                }
             })
             .collect();
         groups.par_iter().enumerate().for_each(|(g, items)| {
@@ -560,6 +590,9 @@ pub fn thin_in_place(set: ArraysMut, old: &DensityFunction, new: &DensityFunctio
                 positions.copy_within(from..from + len, to);
                 scalars.copy_within(from..from + len, to);
                 normals.copy_within(from..from + len, to);
+                if let Some(c) = &mut colours {
+                    c.copy_within(from..from + len, to);
+                }
             }
         }
     }
@@ -572,10 +605,13 @@ struct Saved {
     positions: Vec<[f32; 3]>,
     scalars: Vec<f32>,
     normals: Vec<u32>,
+    /// Empty without colour values.
+    colours: Vec<f32>,
 }
 
-/// The three arrays as pointers that several threads write through at disjoint indices.
-struct Out3(*mut [f32; 3], *mut f32, *mut u32);
+/// The arrays (and the colour values, if any) as pointers that several threads write
+/// through at disjoint indices.
+struct Out3(*mut [f32; 3], *mut f32, *mut u32, Option<*mut f32>);
 // SAFETY: the writers never share an index, nor read where another writes (see
 // `thin_in_place`).
 unsafe impl Send for Out3 {}
@@ -618,6 +654,9 @@ unsafe fn move_items(out: &Out3, kept: &Kept, dst: &[usize], items: std::ops::Ra
                     out.0.add(to + k).write(out.0.add(src + k).read());
                     out.1.add(to + k).write(out.1.add(src + k).read());
                     out.2.add(to + k).write(out.2.add(src + k).read());
+                    if let Some(c) = out.3 {
+                        c.add(to + k).write(c.add(src + k).read());
+                    }
                 }
                 return;
             }
@@ -625,6 +664,9 @@ unsafe fn move_items(out: &Out3, kept: &Kept, dst: &[usize], items: std::ops::Ra
                 std::ptr::copy(out.0.add(src), out.0.add(to), here);
                 std::ptr::copy(out.1.add(src), out.1.add(to), here);
                 std::ptr::copy(out.2.add(src), out.2.add(to), here);
+                if let Some(c) = out.3 {
+                    std::ptr::copy(c.add(src), c.add(to), here);
+                }
             }
             if here < len {
                 let s = saved.expect("a source past the limit is saved");
@@ -632,6 +674,9 @@ unsafe fn move_items(out: &Out3, kept: &Kept, dst: &[usize], items: std::ops::Ra
                 std::ptr::copy_nonoverlapping(s.positions.as_ptr().add(k), out.0.add(to + here), m);
                 std::ptr::copy_nonoverlapping(s.scalars.as_ptr().add(k), out.1.add(to + here), m);
                 std::ptr::copy_nonoverlapping(s.normals.as_ptr().add(k), out.2.add(to + here), m);
+                if let Some(c) = out.3 {
+                    std::ptr::copy_nonoverlapping(s.colours.as_ptr().add(k), c.add(to + here), m);
+                }
             }
         }
     };
@@ -680,7 +725,7 @@ unsafe fn move_items(out: &Out3, kept: &Kept, dst: &[usize], items: std::ops::Ra
 
 /// The new set: per member, its kept particles, then (if any) the member's particles of
 /// `extra` (a set of the same members).
-fn assemble(view: &ParticleView, kept: &Kept, extra: Option<&ParticleSet>) -> ParticleSet {
+fn assemble(view: &ParticleView, colours: Option<&[f32]>, kept: &Kept, extra: Option<&ParticleSet>) -> ParticleSet {
     let reps = view.repetitions();
     let mut member_offsets = vec![0usize; reps + 1];
     let mut item_at = vec![0usize; kept.items.len()];
@@ -706,9 +751,12 @@ fn assemble(view: &ParticleView, kept: &Kept, extra: Option<&ParticleSet>) -> Pa
     let mut positions: Vec<[f32; 3]> = Vec::with_capacity(total);
     let mut scalars: Vec<f32> = Vec::with_capacity(total);
     let mut normals: Vec<u32> = Vec::with_capacity(total);
+    let mut new_colours: Option<Vec<f32>> = colours.map(|_| Vec::with_capacity(total));
     let out = (Out(positions.as_mut_ptr()), Out(scalars.as_mut_ptr()), Out(normals.as_mut_ptr()));
+    let colour_out = Out(new_colours.as_mut().map_or(std::ptr::null_mut(), |c| c.as_mut_ptr()));
     (0..kept.items.len()).into_par_iter().for_each(|it| {
         let out = &out;
+        let colour_out = &colour_out;
         let (_, a, b) = kept.items[it];
         let mut slot = item_at[it];
         for (w, &word) in kept.masks[it].iter().enumerate() {
@@ -722,6 +770,9 @@ fn assemble(view: &ParticleView, kept: &Kept, extra: Option<&ParticleSet>) -> Pa
                     std::ptr::copy_nonoverlapping(view.positions.as_ptr().add(i), out.0 .0.add(slot), 64);
                     std::ptr::copy_nonoverlapping(view.scalars.as_ptr().add(i), out.1 .0.add(slot), 64);
                     std::ptr::copy_nonoverlapping(view.normals.as_ptr().add(i), out.2 .0.add(slot), 64);
+                    if let Some(c) = colours {
+                        std::ptr::copy_nonoverlapping(c.as_ptr().add(i), colour_out.0.add(slot), 64);
+                    }
                 }
                 slot += 64;
                 continue;
@@ -734,6 +785,9 @@ fn assemble(view: &ParticleView, kept: &Kept, extra: Option<&ParticleSet>) -> Pa
                     out.0 .0.add(slot).write(view.positions[i]);
                     out.1 .0.add(slot).write(view.scalars[i]);
                     out.2 .0.add(slot).write(view.normals[i]);
+                    if let Some(c) = colours {
+                        colour_out.0.add(slot).write(c[i]);
+                    }
                 }
                 slot += 1;
             }
@@ -742,12 +796,17 @@ fn assemble(view: &ParticleView, kept: &Kept, extra: Option<&ParticleSet>) -> Pa
     if let Some(e) = extra {
         (0..reps).into_par_iter().for_each(|m| {
             let out = &out;
+            let colour_out = &colour_out;
             let r = e.member_offsets[m]..e.member_offsets[m + 1];
             // SAFETY: the member's extra slots, placed above after its kept ones.
             unsafe {
                 std::ptr::copy_nonoverlapping(e.positions.as_ptr().add(r.start), out.0 .0.add(extra_at[m]), r.len());
                 std::ptr::copy_nonoverlapping(e.scalars.as_ptr().add(r.start), out.1 .0.add(extra_at[m]), r.len());
                 std::ptr::copy_nonoverlapping(e.normals.as_ptr().add(r.start), out.2 .0.add(extra_at[m]), r.len());
+                // The extra set comes from the same mesh view: colours with the set's.
+                if let (Some(_), Some(c)) = (colours, &e.colours) {
+                    std::ptr::copy_nonoverlapping(c.as_ptr().add(r.start), colour_out.0.add(extra_at[m]), r.len());
+                }
             }
         });
     }
@@ -756,8 +815,11 @@ fn assemble(view: &ParticleView, kept: &Kept, extra: Option<&ParticleSet>) -> Pa
         positions.set_len(total);
         scalars.set_len(total);
         normals.set_len(total);
+        if let Some(c) = &mut new_colours {
+            c.set_len(total);
+        }
     }
-    ParticleSet { positions, scalars, normals, member_offsets, sigma: view.sigma, first_member: view.first_member }
+    ParticleSet { positions, scalars, normals, colours: new_colours, member_offsets, sigma: view.sigma, first_member: view.first_member }
 }
 
 /// A pointer that several threads write through at disjoint indices.
@@ -786,6 +848,31 @@ pub fn reuse(
     opts: &SamplingOptions,
     edit: u64,
 ) -> Result<(ParticleSet, ReuseStats)> {
+    reuse_coloured(mesh, table, bounds, view, None, old, new, opts, edit)
+}
+
+/// [`reuse`] of a set with colour values `colours` (sampled with the colour field of `mesh`,
+/// which the top-up evaluates for its particles). `opts` are the set's, clip region included.
+#[allow(clippy::too_many_arguments)]
+pub fn reuse_coloured(
+    mesh: &Mesh,
+    table: &CellTable,
+    bounds: &ScalarBounds,
+    view: &ParticleView,
+    colours: Option<&[f32]>,
+    old: &DensityFunction,
+    new: &DensityFunction,
+    opts: &SamplingOptions,
+    edit: u64,
+) -> Result<(ParticleSet, ReuseStats)> {
+    check_colours(view, colours)?;
+    if colours.is_some() != mesh.colour.is_some() {
+        return Err(Error::Invalid(if colours.is_some() {
+            "the set has colour values: give the mesh view its colour field, or the top-up has none".into()
+        } else {
+            "the mesh view has a colour field but the set has no colour values: resample it".into()
+        }));
+    }
     if opts.sampler != Sampler::Poisson {
         return Err(Error::Invalid("only a poisson set can be edited without resampling".into()));
     }
@@ -814,7 +901,7 @@ pub fn reuse(
         (None, SamplingStats::default())
     };
     let t2 = Instant::now();
-    let set = assemble(view, &kept, extra.as_ref());
+    let set = assemble(view, colours, &kept, extra.as_ref());
     let t3 = Instant::now();
     let n_kept = kept.counts.iter().sum::<usize>() as u64;
     let stats = ReuseStats {
@@ -853,7 +940,9 @@ mod tests {
         for s in sizes {
             member_offsets.push(member_offsets.last().unwrap() + s);
         }
-        ParticleSet { positions, scalars, normals, member_offsets, sigma: 0.01, first_member: 3 }
+        // Colour values that name their particle.
+        let colours = Some((0..n).map(|i| i as f32 * 0.25).collect());
+        ParticleSet { positions, scalars, normals, colours, member_offsets, sigma: 0.01, first_member: 3 }
     }
 
     fn density(f: impl Fn(f64) -> f64) -> DensityFunction {
@@ -867,7 +956,7 @@ mod tests {
         let (a, b) = (old.entries(), new.entries());
         let (smin, smax) = old.scalar_range();
         let thin_key = edit_keys(seed, edit).0;
-        let mut out = ParticleSet { sigma: set.sigma, first_member: set.first_member, member_offsets: vec![0], ..Default::default() };
+        let mut out = ParticleSet { sigma: set.sigma, first_member: set.first_member, member_offsets: vec![0], colours: set.colours.as_ref().map(|_| vec![]), ..Default::default() };
         for m in 0..set.repetitions() {
             let key = member_key(thin_key, (set.first_member + m) as u32);
             for i in set.member_offsets[m]..set.member_offsets[m + 1] {
@@ -880,6 +969,9 @@ mod tests {
                     out.positions.push(set.positions[i]);
                     out.scalars.push(s);
                     out.normals.push(set.normals[i]);
+                    if let (Some(c), Some(d)) = (&mut out.colours, &set.colours) {
+                        c.push(d[i]);
+                    }
                 }
             }
             out.member_offsets.push(out.positions.len());
@@ -889,7 +981,8 @@ mod tests {
 
     fn same(a: &ParticleSet, b: &ParticleSet) -> bool {
         let bits = |s: &ParticleSet| -> Vec<([u32; 3], u32, u32)> { (0..s.len()).map(|i| (s.positions[i].map(f32::to_bits), s.scalars[i].to_bits(), s.normals[i])).collect() };
-        a.member_offsets == b.member_offsets && a.first_member == b.first_member && bits(a) == bits(b)
+        let colours = |s: &ParticleSet| s.colours.as_ref().map(|c| c.iter().map(|v| v.to_bits()).collect::<Vec<_>>());
+        a.member_offsets == b.member_offsets && a.first_member == b.first_member && bits(a) == bits(b) && colours(a) == colours(b)
     }
 
     /// Thinning, copied or in place, for any thread count, keeps exactly the particles the
@@ -909,13 +1002,30 @@ mod tests {
         for (name, new) in &edits {
             let want = reference(&set, &old, new, 77, 123);
             for threads in [1, 3] {
-                let copied = crate::with_threads(threads, || thin(&set.view(), &old, new, 77, 123)).unwrap().unwrap();
+                let copied = crate::with_threads(threads, || thin_coloured(&set.view(), set.colours.as_deref(), &old, new, 77, 123)).unwrap().unwrap();
                 assert!(same(&copied, &want), "{name}, {threads} threads: copied");
+                // Without colour values: the same particles, none coloured.
+                let plain = crate::with_threads(threads, || thin(&set.view(), &old, new, 77, 123)).unwrap().unwrap();
+                assert!(plain.colours.is_none() && same(&ParticleSet { colours: want.colours.clone(), ..plain }, &want), "{name}, {threads} threads: plain");
                 let mut s = set.clone();
-                let arrays = ArraysMut { positions: &mut s.positions, scalars: &mut s.scalars, normals: &mut s.normals, member_offsets: &set.member_offsets, first_member: set.first_member };
+                let arrays = ArraysMut {
+                    positions: &mut s.positions,
+                    scalars: &mut s.scalars,
+                    normals: &mut s.normals,
+                    colours: s.colours.as_deref_mut(),
+                    member_offsets: &set.member_offsets,
+                    first_member: set.first_member,
+                };
                 let (offsets, kept) = crate::with_threads(threads, || thin_in_place(arrays, &old, new, 77, 123)).unwrap().unwrap();
                 let k = kept as usize;
-                let in_place = ParticleSet { positions: s.positions[..k].to_vec(), scalars: s.scalars[..k].to_vec(), normals: s.normals[..k].to_vec(), member_offsets: offsets, ..want.clone() };
+                let in_place = ParticleSet {
+                    positions: s.positions[..k].to_vec(),
+                    scalars: s.scalars[..k].to_vec(),
+                    normals: s.normals[..k].to_vec(),
+                    colours: s.colours.as_ref().map(|c| c[..k].to_vec()),
+                    member_offsets: offsets,
+                    ..want.clone()
+                };
                 assert!(same(&in_place, &want), "{name}, {threads} threads: in place");
             }
             let dropped = set.len() - want.len();
@@ -945,12 +1055,26 @@ mod tests {
         let want = reference(&s, &old, &new, 5, 6);
         assert_eq!(want.len(), 65_000);
         for threads in [1, 2, 3] {
-            assert!(same(&crate::with_threads(threads, || thin(&s.view(), &old, &new, 5, 6)).unwrap().unwrap(), &want));
+            assert!(same(&crate::with_threads(threads, || thin_coloured(&s.view(), s.colours.as_deref(), &old, &new, 5, 6)).unwrap().unwrap(), &want));
             let mut t = s.clone();
-            let arrays = ArraysMut { positions: &mut t.positions, scalars: &mut t.scalars, normals: &mut t.normals, member_offsets: &s.member_offsets, first_member: s.first_member };
+            let arrays = ArraysMut {
+                positions: &mut t.positions,
+                scalars: &mut t.scalars,
+                normals: &mut t.normals,
+                colours: t.colours.as_deref_mut(),
+                member_offsets: &s.member_offsets,
+                first_member: s.first_member,
+            };
             let (offsets, kept) = crate::with_threads(threads, || thin_in_place(arrays, &old, &new, 5, 6)).unwrap().unwrap();
             let k = kept as usize;
-            let in_place = ParticleSet { positions: t.positions[..k].to_vec(), scalars: t.scalars[..k].to_vec(), normals: t.normals[..k].to_vec(), member_offsets: offsets, ..want.clone() };
+            let in_place = ParticleSet {
+                positions: t.positions[..k].to_vec(),
+                scalars: t.scalars[..k].to_vec(),
+                normals: t.normals[..k].to_vec(),
+                colours: t.colours.as_ref().map(|c| c[..k].to_vec()),
+                member_offsets: offsets,
+                ..want.clone()
+            };
             assert!(same(&in_place, &want), "{threads} threads");
         }
     }
