@@ -4,13 +4,33 @@ A :class:`Surface` is a triangle mesh with an opacity ``alpha`` and a colour: a 
 (``colour=None``) the transfer function's colour map of its per-vertex ``scalars``. It is an
 opacity step on every ray that crosses it (docs/CONVENTIONS.md item 22): the renderer draws
 it per pixel into every member, the reference renderer crosses it on the pixel's ray.
+
+Where surfaces come from:
+
+- :func:`boundary`: the mesh's external faces (faces no other cell shares, matched by their
+  corner nodes), tessellated on the cells' own maps (quadratic and non-planar bilinear faces
+  come out curved; ``subdivisions`` per face edge, default 1 for linear triangles, 2 with
+  bilinear quadrilaterals, 4 with quadratic faces), watertight, with outward normals;
+- :func:`side_set`: the faces of an Exodus side set, tessellated the same way;
+- :func:`isosurface`: ``S = value`` by marching tetrahedra in each cell's reference domain,
+  normals ``grad S / |grad S|``;
+- :func:`plane_section`: the cut face of a clip plane, coloured by the field;
+- :func:`read_surface`: STL, OBJ, PLY, legacy ``.vtk`` POLYDATA (through meshio) and VTK XML
+  ``.vtp`` files.
+
+The geometry is computed by pbvr-core (``crates/pbvr-core/src/surface/boundary.rs`` and
+``isosurface.rs``, where the maths is written out).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
+
+from . import _core
+from .errors import FieldError, FormatError, OptionError
 
 
 @dataclass
@@ -55,3 +75,310 @@ class Surface:
                        self.alpha if alpha is None else alpha,
                        self.colour if colour is ... else colour,
                        self.name if name is None else name)
+
+
+def _from_core(d: dict, name: str) -> Surface:
+    """A :class:`Surface` of a core result, coloured by its scalars when it has them."""
+    scalars = d.get("scalars")
+    return Surface(d["positions"], d["triangles"], d.get("normals"), scalars,
+                   colour=None if scalars is not None else (1.0, 1.0, 1.0), name=name)
+
+
+def _field_key(mesh, field: str | None):
+    return None if field is None else mesh.core(field)[0]
+
+
+def boundary(mesh, field: str | None = None, *, subdivisions: int | None = None,
+             threads: int = 0) -> Surface:
+    """The boundary of ``mesh``: its external faces tessellated on the cells' maps, with
+    outward normals and, when ``field`` is given, the field's values as scalars (coloured by
+    the colour map; white otherwise). ``subdivisions`` per face edge (1 to 64); by default the
+    largest the faces need (1 linear triangles, 2 bilinear quadrilaterals, 4 quadratic faces),
+    one for all faces so that they meet exactly along shared edges."""
+    handle = mesh.core()
+    key = _field_key(mesh, field)
+    d = _core.boundary_surface(handle, field=key, subdivisions=_subdivisions(subdivisions),
+                               threads=int(threads))
+    return _from_core(d, "boundary")
+
+
+def _subdivisions(n):
+    if n is None:
+        return None
+    if isinstance(n, bool) or int(n) != n or not 1 <= int(n) <= 64:
+        raise OptionError(f"face subdivisions must be an integer from 1 to 64, got {n!r}")
+    return int(n)
+
+
+def external_faces(mesh, *, threads: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """``(cells, faces)``: the external faces of ``mesh`` as cell indices and local face
+    numbers (local face ``k`` is the Exodus side ``k + 1`` of the cell's element type)."""
+    return _core.external_faces(mesh.core(), threads=int(threads))
+
+
+def faces_surface(mesh, cells, faces, field: str | None = None, *,
+                  subdivisions: int | None = None, name: str = "faces",
+                  threads: int = 0) -> Surface:
+    """The faces ``(cells[i], faces[i])`` (local face numbers, Exodus side - 1) tessellated as
+    :func:`boundary` tessellates external faces."""
+    cells = np.ascontiguousarray(cells, dtype=np.int64).reshape(-1)
+    faces = np.ascontiguousarray(faces, dtype=np.int64).reshape(-1)
+    d = _core.face_surface(mesh.core(), cells=cells, faces=faces, field=_field_key(mesh, field),
+                           subdivisions=_subdivisions(subdivisions), threads=int(threads))
+    return _from_core(d, name)
+
+
+def side_set(mesh, name: str, field: str | None = None, *, subdivisions: int | None = None,
+             threads: int = 0) -> Surface:
+    """The faces of the Exodus side set ``name`` (``mesh.sets["side_sets"][name] = (cell
+    indices, side numbers 1..)``), tessellated on the cells' maps. Sides of blocks pbvr does
+    not read (cell index -1) are left out."""
+    sets = (getattr(mesh, "sets", None) or {}).get("side_sets", {})
+    if name not in sets:
+        known = ", ".join(repr(n) for n in sets) or "none"
+        raise OptionError(f"{mesh.source}: no side set {name!r} (side sets: {known})")
+    cells, sides = (np.asarray(a, dtype=np.int64).reshape(-1) for a in sets[name])
+    kept = cells >= 0
+    cells, sides = cells[kept], sides[kept]
+    if sides.size and sides.min() < 1:
+        raise FormatError(f"{mesh.source}: side set {name!r} has side numbers below 1")
+    try:
+        return faces_surface(mesh, cells, sides - 1, field, subdivisions=subdivisions,
+                             name=f"side set {name}", threads=threads)
+    except OptionError as e:
+        raise FormatError(f"{mesh.source}: side set {name!r}: {e}") from None
+
+
+def isosurface(mesh, field: str, value: float, *, threads: int = 0) -> Surface:
+    """The isosurface ``S = value`` of the point field ``field`` (a cell field has none: a
+    :class:`~pbvr.errors.FieldError`), coloured by ``value`` through the colour map."""
+    key, where = mesh.core(field)
+    if where == "cell":
+        raise FieldError(f"{mesh.source}: field {field!r} is a cell field, constant in each "
+                         f"cell: it has no isosurface (use a point field)")
+    d = _core.isosurface(mesh.core(), field=key, value=float(value), threads=int(threads))
+    return _from_core(d, f"isosurface {field} = {float(value):g}")
+
+
+def plane_section(mesh, point, normal, field: str | None = None, *,
+                  threads: int = 0) -> Surface:
+    """The cut face of the plane through ``point`` with normal ``normal`` (a clip plane's
+    section), coloured by ``field`` when given."""
+    point = _vector(point, "point")
+    normal = _vector(normal, "normal")
+    d = _core.plane_section(mesh.core(), point=point, normal=normal,
+                            field=_field_key(mesh, field), threads=int(threads))
+    return _from_core(d, "plane section")
+
+
+def _vector(v, what: str) -> list:
+    try:
+        out = [float(c) for c in np.asarray(v, dtype=np.float64).reshape(-1)]
+    except (TypeError, ValueError):
+        raise OptionError(f"a section plane's {what} is three numbers, got {v!r}") from None
+    if len(out) != 3 or not all(np.isfinite(out)):
+        raise OptionError(f"a section plane's {what} is three finite numbers, got {v!r}")
+    return out
+
+
+def surfaces_of(mesh, *, threads: int = 0) -> dict:
+    """What surfaces ``mesh`` has, for ``pbvr info``: ``{"boundary_faces": n,
+    "boundary_triangles": m (what :func:`boundary` makes at the default subdivisions, counted
+    without tessellating), "side_sets": {name: sides}}``."""
+    cells, faces = external_faces(mesh, threads=threads)
+    types = np.asarray(mesh.cell_types)[cells]
+    quads = np.zeros(cells.size, bool)
+    for code, local in _QUAD_FACES.items():
+        sel = types == code
+        quads[sel] = np.isin(faces[sel], local)
+    n = 4 if np.isin(types, (24, 25)).any() else 2 if quads.any() else 1
+    triangles = n * n * (int(cells.size) + int(quads.sum()))
+    sets = (getattr(mesh, "sets", None) or {}).get("side_sets", {})
+    return {"boundary_faces": int(cells.size), "boundary_triangles": int(triangles),
+            "side_sets": {name: int(np.asarray(v[0]).size) for name, v in sets.items()}}
+
+
+#: Local faces that are quadrilaterals, per VTK cell type (the core's face tables).
+_QUAD_FACES = {12: (0, 1, 2, 3, 4, 5), 25: (0, 1, 2, 3, 4, 5), 13: (0, 1, 2), 14: (4,)}
+
+
+def describe_surfaces(info: dict) -> str:
+    """One line of :func:`surfaces_of`'s counts."""
+    text = f"boundary {info['boundary_faces']:,} faces ({info['boundary_triangles']:,} triangles)"
+    if info["side_sets"]:
+        text += "; side sets " + ", ".join(f"{n} ({k:,} sides)" for n, k in info["side_sets"].items())
+    return text
+
+
+# --- surface files ---------------------------------------------------------------------------
+
+_MESHIO_SUFFIXES = (".stl", ".obj", ".ply", ".vtk", ".off")
+
+
+def read_surface(path, field: str | None = None) -> Surface:
+    """A surface file: STL, OBJ, PLY, OFF, legacy ``.vtk`` POLYDATA (read through meshio) or
+    VTK XML ``.vtp`` PolyData (ascii, base64 or appended arrays). Triangles, quadrilaterals
+    and polygons (fan-triangulated; triangle strips of ``.vtp`` too); vertex normals when the
+    file has them; the point array ``field`` as scalars, or the file's only scalar point array.
+    A bad file is a one-line :class:`~pbvr.errors.FormatError` naming it."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix == ".vtp":
+        from .io.vtu import _ERRORS
+        from .io.cells import read_guarded
+
+        points, polys, point_data = read_guarded(path, _read_vtp, "VTK XML PolyData",
+                                                 errors=_ERRORS)
+    elif suffix in _MESHIO_SUFFIXES:
+        points, polys, point_data = _read_meshio(path)
+    else:
+        raise FormatError(f"{path}: not a surface file pbvr reads (.stl .obj .ply .off .vtk "
+                          f".vtp)")
+    return _assemble(path, points, polys, point_data, field)
+
+
+def _read_meshio(path: Path):
+    import meshio
+
+    if not path.is_file():
+        raise FormatError(f"{path}: no such file")
+    try:
+        m = meshio.read(path)
+    except (Exception, SystemExit) as e:  # meshio raises anything (or exits) on bad files
+        from .io.cells import one_line
+
+        raise FormatError(f"{path}: not a readable surface file ({one_line(e)})") from None
+    polys = [np.asarray(b.data, dtype=np.int64) for b in m.cells
+             if b.type in ("triangle", "quad") or b.type.startswith("polygon")]
+    # meshio may hold polygons as lists of rows of different lengths
+    polys = [p if p.ndim == 2 else np.asarray(p) for p in polys]
+    return np.asarray(m.points, dtype=np.float64), polys, dict(m.point_data)
+
+
+def _read_vtp(path: Path, data: bytes):
+    from .io.cells import vtk_xml_root
+    from .io.vtu import _Arrays, _attributes, _components, _named, _split_appended
+
+    xml, appended, appended_base64 = _split_appended(path, data)
+    root, body = vtk_xml_root(path, ("PolyData",), xml)
+    arrays = _Arrays(path, root, appended, appended_base64)
+    pieces = body.findall("Piece")
+    if not pieces:
+        raise FormatError(f"{path}: no <Piece> element")
+    all_points, all_polys, all_data, base = [], [], [], 0
+    for p, piece in enumerate(pieces):
+        try:
+            npts = int(piece.get("NumberOfPoints", "0"))
+        except ValueError:
+            raise FormatError(f"{path}: piece {p}: bad NumberOfPoints") from None
+        if npts < 0 or (not arrays.compressor and npts > len(data)):
+            raise FormatError(f"{path}: piece {p}: implausible {npts} points")
+        pts = piece.find("Points")
+        elem = None if pts is None else pts.find("DataArray")
+        if elem is None:
+            raise FormatError(f"{path}: piece {p} has no <Points>")
+        if _components(arrays, elem, "points") != 3:
+            raise FormatError(f"{path}: piece {p}: points need 3 components")
+        xyz = arrays.read(elem, 3 * npts, "points")
+        if xyz is None:
+            raise FormatError(f"{path}: points of unsupported type {elem.get('type')!r}")
+        all_points.append(np.array(xyz, dtype=np.float64).reshape(npts, 3))
+        for tag, strips in (("Polys", False), ("Strips", True)):
+            section = piece.find(tag)
+            try:
+                n = int(piece.get(f"NumberOf{tag}", "0"))
+            except ValueError:
+                raise FormatError(f"{path}: piece {p}: bad NumberOf{tag}") from None
+            if section is None or n == 0:
+                continue
+            offsets = np.array(_named(arrays, section, "offsets", n, f"{tag} offsets"),
+                               dtype=np.int64)
+            total = int(offsets[-1]) if n else 0
+            conn = np.array(_named(arrays, section, "connectivity", total, f"{tag} connectivity"),
+                            dtype=np.int64)
+            if np.any(np.diff(np.concatenate([[0], offsets])) < 0):
+                raise FormatError(f"{path}: piece {p}: {tag} offsets decrease")
+            if conn.size and (conn.min() < 0 or conn.max() >= npts):
+                raise FormatError(f"{path}: piece {p}: {tag} connectivity outside 0..{npts - 1}")
+            starts = np.concatenate([[0], offsets[:-1]])
+            for a, b in zip(starts, offsets):
+                ids = conn[a:b] + base
+                if b - a < 3:
+                    continue
+                if strips:
+                    tri = np.stack([ids[:-2], ids[1:-1], ids[2:]], axis=1)
+                    tri[1::2] = tri[1::2][:, [1, 0, 2]]
+                    all_polys.append(tri)
+                else:
+                    all_polys.append(ids[None, :])
+        found = []
+        _attributes(arrays, piece.find("PointData"), npts, "point", found)
+        all_data.append(dict((name, np.array(arr)) for name, arr in found))
+        base += npts
+    points = np.concatenate(all_points) if all_points else np.zeros((0, 3))
+    point_data = {}
+    if all_data:
+        for name in all_data[0]:
+            if all(name in d for d in all_data):
+                point_data[name] = np.concatenate([d[name] for d in all_data])
+    return points, all_polys, point_data
+
+
+def _fan(polys: list) -> np.ndarray:
+    """Triangles of polygons (rows of vertex ids), fanned from each polygon's first vertex."""
+    out = []
+    for block in polys:
+        block = np.asarray(block, dtype=np.int64)
+        if block.ndim != 2 or block.shape[1] < 3:
+            continue
+        for k in range(1, block.shape[1] - 1):
+            out.append(np.stack([block[:, 0], block[:, k], block[:, k + 1]], axis=1))
+    return np.concatenate(out) if out else np.zeros((0, 3), np.int64)
+
+
+#: Point-data names of vertex normals.
+_NORMAL_NAMES = ("normals", "normal", "obj:vn", "vn")
+
+
+def _assemble(path: Path, points, polys, point_data: dict, field) -> Surface:
+    points = np.asarray(points, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise FormatError(f"{path}: points must have 3 coordinates, got shape {points.shape}")
+    if not np.all(np.isfinite(points)):
+        raise FormatError(f"{path}: points hold NaN or Inf coordinates")
+    triangles = _fan(polys)
+    if triangles.shape[0] == 0:
+        raise FormatError(f"{path}: no triangles, quadrilaterals or polygons")
+    if triangles.min() < 0 or triangles.max() >= points.shape[0]:
+        raise FormatError(f"{path}: faces index past the {points.shape[0]} points")
+    n = points.shape[0]
+    data = {k: np.asarray(v) for k, v in point_data.items() if np.asarray(v).shape[:1] == (n,)}
+    normals = None
+    for k, v in data.items():
+        if k.lower() in _NORMAL_NAMES and v.ndim == 2 and v.shape[1] == 3:
+            normals = v
+    if normals is None and all(c in data for c in ("nx", "ny", "nz")):
+        normals = np.stack([data["nx"], data["ny"], data["nz"]], axis=1)
+    if normals is not None and not np.all(np.isfinite(normals)):
+        normals = None
+    skip = {k for k in data if k.lower() in _NORMAL_NAMES} | {"nx", "ny", "nz"}
+    scalar_names = [k for k, v in data.items() if k not in skip and v.ndim == 1
+                    and np.issubdtype(v.dtype, np.number)]
+    scalars = None
+    if field is not None:
+        if field not in data:
+            known = ", ".join(repr(k) for k in data) or "none"
+            raise FieldError(f"{path}: no point array {field!r} (point arrays: {known})")
+        scalars = data[field]
+        if scalars.ndim != 1:
+            raise FieldError(f"{path}: point array {field!r} is not scalar (shape "
+                             f"{scalars.shape})")
+    elif len(scalar_names) == 1:
+        scalars = data[scalar_names[0]]
+    if scalars is not None:
+        scalars = np.asarray(scalars, dtype=np.float64)
+        if not np.all(np.isfinite(scalars)):
+            raise FieldError(f"{path}: point array {field or scalar_names[0]!r} holds NaN/Inf")
+    return Surface(points, triangles.astype(np.uint32), normals, scalars,
+                   colour=None if scalars is not None else (1.0, 1.0, 1.0), name=path.name)
+

@@ -287,6 +287,10 @@ def run(args) -> int:
     lines.append(f"  points: {mesh.n_points:,}")
     meta = getattr(mesh, "metadata", None) or {}
     lines += _structure_lines(mesh, meta)
+    if mesh.n_cells:
+        from ..surfaces import describe_surfaces, surfaces_of
+
+        lines.append("  surfaces: " + describe_surfaces(surfaces_of(mesh, threads=scene.threads)))
     if getattr(mesh, "pieces", None):
         lines.append(f"  pieces: {mesh.pieces}")
     if mesh.n_points:
