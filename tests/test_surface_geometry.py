@@ -313,3 +313,64 @@ def test_exodus_side_sets_follow_the_exodus_side_numbering(tmp_path):
             assert np.all(np.einsum("ij,ij->i", s.normals, s.positions - centre) > 0)
             checked += 1
     assert checked == 6 + 4 + 5 + 5
+
+
+def _legacy_polydata(path, binary: bool):
+    """The square pyramid as legacy VTK POLYDATA: its sides as one triangle strip and a
+    triangle, its base a polygon; scalars and normals per point."""
+    points, _, _, expected = _square_pyramid()
+    # The strip (0, 1, 4, 2) is the triangles (0, 1, 4) and (4, 1, 2) (every second one
+    # flipped), wound outward like the rest.
+    strip = [0, 1, 4, 2]
+    polys = [[2, 3, 4], [3, 0, 4], [0, 3, 2, 1]]
+    normals = np.tile([0.0, 0.0, 1.0], (5, 1))
+    head = (b"# vtk DataFile Version 3.0\npyramid\n" + (b"BINARY" if binary else b"ASCII")
+            + b"\nDATASET POLYDATA\n")
+
+    def block(values, dtype):
+        a = np.asarray(values, dtype=dtype)
+        if binary:
+            return a.astype(a.dtype.newbyteorder(">")).tobytes() + b"\n"
+        return (" ".join(str(v) for v in a.ravel()) + "\n").encode()
+
+    body = b"POINTS 5 double\n" + block(points, "f8")
+    body += b"TRIANGLE_STRIPS 1 5\n" + block([4] + strip, "i4")
+    flat = [v for p in polys for v in [len(p)] + p]
+    body += f"POLYGONS {len(polys)} {len(flat)}\n".encode() + block(flat, "i4")
+    body += b"POINT_DATA 5\nSCALARS height double 1\nLOOKUP_TABLE default\n" + block(points[:, 2], "f8")
+    body += b"NORMALS nrm float\n" + block(normals, "f4")
+    Path(path).write_bytes(head + body)
+    return points, normals, expected
+
+
+@pytest.mark.parametrize("binary", [False, True])
+def test_read_legacy_vtk_polydata(tmp_path, binary):
+    path = tmp_path / "p.vtk"
+    points, normals, expected = _legacy_polydata(path, binary)
+    s = surfaces.read_surface(path)
+    assert s.n_triangles == 6
+    assert area(s) == pytest.approx(expected, rel=1e-12)
+    np.testing.assert_allclose(s.normals, normals)
+    np.testing.assert_allclose(s.scalars, points[:, 2])
+    # The strip's triangles keep one winding: the closed surface encloses the pyramid
+    # (measured from a point inside, so that every triangle counts).
+    inside = surfaces.Surface(s.positions - [0.5, 0.5, 0.3], s.triangles)
+    assert enclosed_volume(inside) == pytest.approx(1.0 / 3.0, rel=1e-12)
+    assert open_edges(s) == 0
+    path.write_bytes(path.read_bytes().replace(b"POLYGONS 3", b"POLYGONS 4"))
+    with pytest.raises(FormatError, match="p.vtk"):
+        surfaces.read_surface(path)
+
+
+def test_read_vtp_normals_attribute(tmp_path):
+    points, tris, quad, expected = _square_pyramid()
+    path = tmp_path / "n.vtp"
+    _write_vtp(path, points, [*tris, *quad], {"h": points[:, 2]})
+    text = path.read_text()
+    n = " ".join(["0 0 1"] * 5)
+    text = text.replace("<PointData>", f'<PointData Normals="dir"><DataArray type="Float32" '
+                        f'Name="dir" NumberOfComponents="3" format="ascii">{n}</DataArray>')
+    path.write_text(text)
+    s = surfaces.read_surface(path)
+    np.testing.assert_allclose(s.normals, np.tile([0, 0, 1.0], (5, 1)))
+    np.testing.assert_allclose(s.scalars, points[:, 2])

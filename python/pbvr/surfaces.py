@@ -15,8 +15,8 @@ Where surfaces come from:
 - :func:`isosurface`: ``S = value`` by marching tetrahedra in each cell's reference domain,
   normals ``grad S / |grad S|``;
 - :func:`plane_section`: the cut face of a clip plane, coloured by the field;
-- :func:`read_surface`: STL, OBJ, PLY, legacy ``.vtk`` POLYDATA (through meshio) and VTK XML
-  ``.vtp`` files.
+- :func:`read_surface`: STL, OBJ, PLY, OFF (through meshio), legacy ``.vtk`` POLYDATA and VTK
+  XML ``.vtp`` files.
 
 The geometry is computed by pbvr-core (``crates/pbvr-core/src/surface/boundary.rs`` and
 ``isosurface.rs``, where the maths is written out).
@@ -24,8 +24,10 @@ The geometry is computed by pbvr-core (``crates/pbvr-core/src/surface/boundary.r
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from pathlib import Path
+from urllib.parse import unquote
 
 import numpy as np
 
@@ -216,25 +218,32 @@ _MESHIO_SUFFIXES = (".stl", ".obj", ".ply", ".vtk", ".off")
 
 
 def read_surface(path, field: str | None = None) -> Surface:
-    """A surface file: STL, OBJ, PLY, OFF, legacy ``.vtk`` POLYDATA (read through meshio) or
-    VTK XML ``.vtp`` PolyData (ascii, base64 or appended arrays). Triangles, quadrilaterals
-    and polygons (fan-triangulated; triangle strips of ``.vtp`` too); vertex normals when the
-    file has them; the point array ``field`` as scalars, or the file's only scalar point array.
-    A bad file is a one-line :class:`~pbvr.errors.FormatError` naming it."""
+    """A surface file: STL, OBJ, PLY, OFF (through meshio), legacy ``.vtk`` POLYDATA (ASCII or
+    BINARY, read by pbvr; other legacy datasets of triangles and quadrilaterals through
+    meshio) or VTK XML ``.vtp`` PolyData (ascii, base64 or appended arrays, read by pbvr).
+    Triangles, quadrilaterals and polygons (fan-triangulated) and triangle strips; vertex
+    normals when the file has them (``NORMALS``, a ``Normals`` attribute, ``nx ny nz``, OBJ's
+    ``vn``); the point array ``field`` as scalars, or the file's only scalar point array. A bad
+    file is a one-line :class:`~pbvr.errors.FormatError` naming it."""
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix == ".vtp":
         from .io.vtu import _ERRORS
         from .io.cells import read_guarded
 
-        points, polys, point_data = read_guarded(path, _read_vtp, "VTK XML PolyData",
-                                                 errors=_ERRORS)
+        points, polys, point_data, normals = read_guarded(path, _read_vtp, "VTK XML PolyData",
+                                                          errors=_ERRORS)
+    elif suffix == ".vtk" and _legacy_dataset(path) == "POLYDATA":
+        from .io.cells import read_guarded
+
+        points, polys, point_data, normals = read_guarded(path, _read_vtk_polydata,
+                                                          "legacy VTK")
     elif suffix in _MESHIO_SUFFIXES:
-        points, polys, point_data = _read_meshio(path)
+        points, polys, point_data, normals = _read_meshio(path)
     else:
         raise FormatError(f"{path}: not a surface file pbvr reads (.stl .obj .ply .off .vtk "
                           f".vtp)")
-    return _assemble(path, points, polys, point_data, field)
+    return _assemble(path, points, polys, point_data, field, normals)
 
 
 def _read_meshio(path: Path):
@@ -252,7 +261,111 @@ def _read_meshio(path: Path):
              if b.type in ("triangle", "quad") or b.type.startswith("polygon")]
     # meshio may hold polygons as lists of rows of different lengths
     polys = [p if p.ndim == 2 else np.asarray(p) for p in polys]
-    return np.asarray(m.points, dtype=np.float64), polys, dict(m.point_data)
+    return np.asarray(m.points, dtype=np.float64), polys, dict(m.point_data), []
+
+
+def _legacy_dataset(path: Path) -> str | None:
+    """The ``DATASET`` of a legacy VTK file (from its first lines), None if it has none."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(4096)
+    except OSError:
+        return None
+    for line in head.splitlines()[2:6]:
+        words = line.split()
+        if len(words) == 2 and words[0].upper() == b"DATASET":
+            return words[1].decode("latin-1").upper()
+    return None
+
+
+def _read_vtk_polydata(path: Path, data: bytes):
+    """A legacy VTK ``DATASET POLYDATA`` (ASCII or BINARY; ``POLYGONS``/``TRIANGLE_STRIPS`` in
+    the count-per-cell layout or 5.x's ``OFFSETS``/``CONNECTIVITY``; ``VERTICES`` and
+    ``LINES`` skipped), with the parsing of :mod:`pbvr.io.vtk_legacy`."""
+    from .io.vtk_legacy import _attributes, _cells_v4, _Cursor, _dtype, _int
+
+    cur = _Cursor(path, data, False, 0)
+    cur.line()
+    nl = data.find(b"\n", cur.pos)
+    cur.pos = len(data) if nl < 0 else nl + 1  # the title line, may be blank
+    mode = (cur.line() or "").upper()
+    if mode not in ("ASCII", "BINARY"):
+        cur.fail(f"third line must be ASCII or BINARY, got {mode[:40]!r}")
+    cur.binary = mode == "BINARY"
+    cur.line()  # DATASET POLYDATA (checked by the caller)
+    points, polys, point_data, n_cells = None, [], {}, 0
+    text = cur.line(required=False)
+    while text is not None:
+        words = text.split()
+        key = words[0].upper()
+        if key == "POINTS":
+            if len(words) != 3:
+                cur.fail(f"malformed line {text!r}")
+            n = _int(cur, words[1], "POINTS")
+            points = cur.values(3 * n, _dtype(cur, words[2], "POINTS"), "POINTS").reshape(n, 3)
+            cur.skip_metadata()
+        elif key in ("VERTICES", "LINES", "POLYGONS", "TRIANGLE_STRIPS"):
+            if len(words) != 3:
+                cur.fail(f"malformed line {text!r}")
+            a, b = _int(cur, words[1], key), _int(cur, words[2], key)
+            if cur.peek().upper().startswith("OFFSETS"):
+                head = cur.line().split()
+                offsets = cur.values(a, _dtype(cur, head[1] if len(head) > 1 else "?",
+                                               "OFFSETS"), "OFFSETS").astype(np.int64)
+                head = cur.line().split()
+                if head[0].upper() != "CONNECTIVITY" or len(head) != 2:
+                    cur.fail(f"expected CONNECTIVITY after the OFFSETS of {key}")
+                conn = cur.values(b, _dtype(cur, head[1], "CONNECTIVITY"),
+                                  "CONNECTIVITY").astype(np.int64)
+                offsets = offsets if a else np.zeros(1, np.int64)
+            else:
+                offsets, conn = _cells_v4(cur, a, b)
+            cur.skip_metadata()
+            n_cells += len(offsets) - 1
+            if key in ("POLYGONS", "TRIANGLE_STRIPS"):
+                polys += _polygons(offsets, conn, strips=key == "TRIANGLE_STRIPS")
+        elif key in ("POINT_DATA", "CELL_DATA"):
+            if len(words) != 2:
+                cur.fail(f"malformed line {text!r}")
+            rows = _int(cur, words[1], key)
+            expected = (len(points) if points is not None else -1) if key == "POINT_DATA" \
+                else n_cells
+            if rows != expected:
+                cur.fail(f"{key} {rows} does not match the {expected} "
+                         f"{'points' if key == 'POINT_DATA' else 'cells'}")
+            text = _attributes(cur, rows, point_data if key == "POINT_DATA" else {})
+            continue
+        elif key in ("METADATA", "FIELD"):
+            cur.fail(f"{key} blocks are not read in POLYDATA files") if key == "FIELD" \
+                else cur.skip_to_blank_line()
+        else:
+            cur.fail(f"unknown keyword {words[0][:40]!r} in a POLYDATA file")
+        text = cur.line(required=False)
+    if points is None:
+        cur.fail("no POINTS section")
+    # The arrays the file declares as NORMALS (keyword lines are text, binary files too).
+    declared = re.findall(rb"^[ \t]*NORMALS[ \t]+(\S+)", bytes(data), re.M)
+    return np.asarray(points, dtype=np.float64), polys, point_data, \
+        [unquote(n.decode("latin-1")) for n in declared]
+
+
+def _polygons(offsets, conn, strips: bool) -> list:
+    """Rows of vertex ids of each polygon (triangles of each strip, alternate ones flipped to
+    keep the strip's winding)."""
+    out = []
+    if np.any(np.diff(offsets) < 0) or (offsets.size and offsets[-1] > conn.size):
+        raise FormatError("cell offsets decrease or run past the connectivity")
+    for a, b in zip(offsets[:-1], offsets[1:]):
+        ids = conn[a:b]
+        if b - a < 3:
+            continue
+        if strips:
+            tri = np.stack([ids[:-2], ids[1:-1], ids[2:]], axis=1)
+            tri[1::2] = tri[1::2][:, [1, 0, 2]]
+            out.append(tri)
+        else:
+            out.append(ids[None, :])
+    return out
 
 
 def _read_vtp(path: Path, data: bytes):
@@ -265,7 +378,7 @@ def _read_vtp(path: Path, data: bytes):
     pieces = body.findall("Piece")
     if not pieces:
         raise FormatError(f"{path}: no <Piece> element")
-    all_points, all_polys, all_data, base = [], [], [], 0
+    all_points, all_polys, all_data, normals_names, base = [], [], [], [], 0
     for p, piece in enumerate(pieces):
         try:
             npts = int(piece.get("NumberOfPoints", "0"))
@@ -296,23 +409,17 @@ def _read_vtp(path: Path, data: bytes):
             total = int(offsets[-1]) if n else 0
             conn = np.array(_named(arrays, section, "connectivity", total, f"{tag} connectivity"),
                             dtype=np.int64)
-            if np.any(np.diff(np.concatenate([[0], offsets])) < 0):
-                raise FormatError(f"{path}: piece {p}: {tag} offsets decrease")
             if conn.size and (conn.min() < 0 or conn.max() >= npts):
                 raise FormatError(f"{path}: piece {p}: {tag} connectivity outside 0..{npts - 1}")
-            starts = np.concatenate([[0], offsets[:-1]])
-            for a, b in zip(starts, offsets):
-                ids = conn[a:b] + base
-                if b - a < 3:
-                    continue
-                if strips:
-                    tri = np.stack([ids[:-2], ids[1:-1], ids[2:]], axis=1)
-                    tri[1::2] = tri[1::2][:, [1, 0, 2]]
-                    all_polys.append(tri)
-                else:
-                    all_polys.append(ids[None, :])
+            try:
+                all_polys += _polygons(np.concatenate([[0], offsets]), conn + base, strips)
+            except FormatError as e:
+                raise FormatError(f"{path}: piece {p}: {tag}: {e}") from None
         found = []
-        _attributes(arrays, piece.find("PointData"), npts, "point", found)
+        attributes = piece.find("PointData")
+        _attributes(arrays, attributes, npts, "point", found)
+        if attributes is not None and attributes.get("Normals"):
+            normals_names.append(attributes.get("Normals"))
         all_data.append(dict((name, np.array(arr)) for name, arr in found))
         base += npts
     points = np.concatenate(all_points) if all_points else np.zeros((0, 3))
@@ -321,7 +428,7 @@ def _read_vtp(path: Path, data: bytes):
         for name in all_data[0]:
             if all(name in d for d in all_data):
                 point_data[name] = np.concatenate([d[name] for d in all_data])
-    return points, all_polys, point_data
+    return points, all_polys, point_data, normals_names
 
 
 def _fan(polys: list) -> np.ndarray:
@@ -340,7 +447,9 @@ def _fan(polys: list) -> np.ndarray:
 _NORMAL_NAMES = ("normals", "normal", "obj:vn", "vn")
 
 
-def _assemble(path: Path, points, polys, point_data: dict, field) -> Surface:
+def _assemble(path: Path, points, polys, point_data: dict, field, declared=()) -> Surface:
+    """The surface of what a reader found; ``declared``: names of arrays the file marks as
+    normals."""
     points = np.asarray(points, dtype=np.float64)
     if points.ndim != 2 or points.shape[1] != 3:
         raise FormatError(f"{path}: points must have 3 coordinates, got shape {points.shape}")
@@ -354,14 +463,15 @@ def _assemble(path: Path, points, polys, point_data: dict, field) -> Surface:
     n = points.shape[0]
     data = {k: np.asarray(v) for k, v in point_data.items() if np.asarray(v).shape[:1] == (n,)}
     normals = None
-    for k, v in data.items():
-        if k.lower() in _NORMAL_NAMES and v.ndim == 2 and v.shape[1] == 3:
-            normals = v
+    is_normal = {k for k in data if k.lower() in _NORMAL_NAMES or k in declared}
+    for k in is_normal:
+        if data[k].ndim == 2 and data[k].shape[1] == 3:
+            normals = data[k]
     if normals is None and all(c in data for c in ("nx", "ny", "nz")):
         normals = np.stack([data["nx"], data["ny"], data["nz"]], axis=1)
     if normals is not None and not np.all(np.isfinite(normals)):
         normals = None
-    skip = {k for k in data if k.lower() in _NORMAL_NAMES} | {"nx", "ny", "nz"}
+    skip = is_normal | {"nx", "ny", "nz"}
     scalar_names = [k for k, v in data.items() if k not in skip and v.ndim == 1
                     and np.issubdtype(v.dtype, np.number)]
     scalars = None
