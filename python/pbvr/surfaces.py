@@ -282,7 +282,7 @@ def _read_vtk_polydata(path: Path, data: bytes):
     """A legacy VTK ``DATASET POLYDATA`` (ASCII or BINARY; ``POLYGONS``/``TRIANGLE_STRIPS`` in
     the count-per-cell layout or 5.x's ``OFFSETS``/``CONNECTIVITY``; ``VERTICES`` and
     ``LINES`` skipped), with the parsing of :mod:`pbvr.io.vtk_legacy`."""
-    from .io.vtk_legacy import _attributes, _cells_v4, _Cursor, _dtype, _int
+    from .io.vtk_legacy import _attributes, _cells_v4, _Cursor, _dataset_keyword, _dtype, _int
 
     cur = _Cursor(path, data, False, 0)
     cur.line()
@@ -335,11 +335,8 @@ def _read_vtk_polydata(path: Path, data: bytes):
                          f"{'points' if key == 'POINT_DATA' else 'cells'}")
             text = _attributes(cur, rows, point_data if key == "POINT_DATA" else {})
             continue
-        elif key in ("METADATA", "FIELD"):
-            cur.fail(f"{key} blocks are not read in POLYDATA files") if key == "FIELD" \
-                else cur.skip_to_blank_line()
         else:
-            cur.fail(f"unknown keyword {words[0][:40]!r} in a POLYDATA file")
+            _dataset_keyword(cur, key, words, text, " in a POLYDATA file")
         text = cur.line(required=False)
     if points is None:
         cur.fail("no POINTS section")
