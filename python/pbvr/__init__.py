@@ -6,6 +6,7 @@ samplers that every part shares.
 
 from .api import estimate_particles, invalid_cells, render, sample, sample_mesh
 from .camera import Camera
+from .clip import Clip
 from .defaults import (DEFAULT_REPETITIONS, DEFAULT_SIZE, default_particle_size,
                        default_unit_distance)
 from .errors import FieldError, FormatError, MeshError, OptionError, PbvrError, PbvrWarning
@@ -31,7 +32,7 @@ def show(source=None, field=None, **options):
 __version__ = "0.1.0"
 
 __all__ = [
-    "Camera", "CellType", "DEFAULT_REPETITIONS", "DEFAULT_SIZE", "FieldError", "FormatError",
+    "Camera", "CellType", "Clip", "DEFAULT_REPETITIONS", "DEFAULT_SIZE", "FieldError", "FormatError",
     "Frame", "Mesh", "MeshError", "OptionError", "ParticleSet", "PbvrError", "PbvrWarning",
     "PiecesSummary", "Renderer", "TransferFunction", "default_particle_size",
     "default_unit_distance", "estimate_particles", "export_ply", "invalid_cells",

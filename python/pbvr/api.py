@@ -62,7 +62,8 @@ def sample(mesh: Mesh, field: str | None = None, transfer: TransferFunction | No
            particle_size: float | None = None, unit_distance: float | None = None,
            size=DEFAULT_SIZE, projection: str = "perspective", threads: int = 0,
            max_particles: int | None = None, warn_skipped: bool = True,
-           reuse: ParticleSet | None = None, in_place: bool = False) -> ParticleSet:
+           reuse: ParticleSet | None = None, in_place: bool = False, clip=None,
+           colour_field: str | None = None, colour_range=None) -> ParticleSet:
     """Generate the ensemble members of ``mesh``: all ``repetitions`` (default 64) of them,
     or with ``members=range(a, b)`` exactly members ``a..b-1`` of that ensemble (the same
     particles, in the same order, as that slice of the full set; the set's ``first_member``
@@ -88,10 +89,21 @@ def sample(mesh: Mesh, field: str | None = None, transfer: TransferFunction | No
     ``subpixel = L_S`` the particles have size sigma / L_S (hence L_S^2 times the density) for
     the paper's sub-pixel average; render them with the same ``subpixel``.
 
+    ``clip`` (a :class:`pbvr.Clip`) keeps the particles inside its region only (normals
+    pointing into the kept side; docs/CONVENTIONS.md item 21): exactly the set without it less
+    the particles outside. ``colour_field`` names a second field (on points or cells) that
+    colours the particles: each keeps its value there as ``colour_scalars``, and
+    ``colour_range`` (default: the field's min..max) is what the colour map spans; the density
+    and the normals stay those of ``field`` (item 23). Both are recorded in the set's options
+    and kept by ``reuse`` (an edit with another clip region or colour field resamples).
+
     Degenerate and inverted cells are skipped with a :class:`pbvr.PbvrWarning` (unless
     ``warn_skipped`` is false: callers sampling a mesh in parts warn once for the whole).
     """
     check_mesh(mesh)
+    from .clip import check_clip
+
+    clip = check_clip(clip)
     transfer = transfer or TransferFunction()
     if reuse is not None and not isinstance(reuse, ParticleSet):
         raise OptionError(f"reuse must be a ParticleSet, got {type(reuse).__name__}")
@@ -140,12 +152,23 @@ def sample(mesh: Mesh, field: str | None = None, transfer: TransferFunction | No
                "bounds": (tuple(map(float, lo_b)), tuple(map(float, hi_b))),
                "n_cells": int(mesh.n_cells), "edit": 0,
                "opacity_table": _reuse.table_text(transfer.opacity_table)}
+    colour_key, colour_lohi = None, None
+    if colour_field is not None:
+        colour_name, _, colour_where, colour_lohi = scalar_and_range(mesh, colour_field, colour_range)
+        colour_key, _ = mesh.core(colour_name)
+        options.update(colour_field=colour_name, colour_field_location=colour_where,
+                       colour_range=colour_lohi)
+    elif colour_range is not None:
+        raise OptionError("colour_range maps a colour_field; give colour_field too (the "
+                          "field's own colours follow scalar_range)")
+    if clip is not None:
+        options.update(clip=clip.to_options())
     if reuse is not None:
         reason = _reuse.refusal(reuse, sampler, options, sigma, (first, end))
         if reason is None:
             old_density = dict(density, opacity=_reuse.table_from(reuse.options["opacity_table"]))
             edited = _reuse.edit(handle, key, reuse, options, density, old_density, threads,
-                                 in_place=bool(in_place))
+                                 in_place=bool(in_place), colour_key=colour_key)
             if warn_skipped:
                 warn_invalid_cells(mesh.source, edited.stats)
             return edited
@@ -153,12 +176,14 @@ def sample(mesh: Mesh, field: str | None = None, transfer: TransferFunction | No
                       f"{reason}", PbvrWarning, stacklevel=2)
     out = _core.sample(handle, field=key, density=density, repetitions=repetitions,
                        sampler=sampler, seed=int(seed) & (2**64 - 1), threads=int(threads),
-                       members=(first, end))
+                       members=(first, end), clip=None if clip is None else clip.core_planes(),
+                       colour_field=colour_key)
     stats = out["stats"]
     if warn_skipped:
         warn_invalid_cells(mesh.source, stats)
     return ParticleSet(out["positions"], out["scalars"], out["normals"], out["member_offsets"],
-                       out["sigma"], (lo, hi), stats, options, first_member=int(out["first_member"]))
+                       out["sigma"], (lo, hi), stats, options, first_member=int(out["first_member"]),
+                       colour_scalars=out.get("colours"), colour_range=colour_lohi)
 
 
 def invalid_cells(mesh: Mesh, threads: int = 0) -> dict:

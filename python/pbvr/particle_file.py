@@ -26,7 +26,14 @@ D       8 (L_R + 1)         ``member_offsets``: ``int64``, member ``m`` is parti
 ..      12 n                ``positions``: ``float32`` ``(n, 3)``, x y z of each particle
 ..      4 n                 ``scalars``: ``float32`` ``(n,)``, the field value
 ..      4 n                 ``normal_codes``: ``uint32`` ``(n,)``, octahedral normals (0: none)
+..      4 n                 version 2 only: ``colour_scalars``: ``float32`` ``(n,)``, the colour
+                            field's value at each particle (a set sampled with a colour field)
 ======  ==================  ================================================================
+
+Version 2 is version 1 with the ``colour_scalars`` array last and, in the header,
+``"colour_range"``: ``[min, max]`` that the colour map spans over them (and the colour field's
+name under ``"sampling"``). A set without colour values is written as version 1, so the files
+older readers know stay as they were; this reader reads both.
 
 Every array starts at a multiple of 8 bytes from the start of the file and is followed by zero
 bytes up to the next multiple of 8 (so the last one too): array ``k`` starts at ``D`` plus its
@@ -100,6 +107,8 @@ from .particles import ParticleSet
 
 MAGIC = b"PBVRPART"
 VERSION = 1
+#: The version of a file with colour values (the ``colour_scalars`` array).
+COLOUR_VERSION = 2
 SUFFIX = ".pbvr"
 PLY_SUFFIX = ".ply"
 PLY_COMMENT = "comment pbvr particles"
@@ -111,7 +120,9 @@ MAX_HEADER_BYTES = 64 << 20
 ARRAYS = (("member_offsets", "<i8", None), ("positions", "<f4", (3,)),
           ("scalars", "<f4", ()), ("normal_codes", "<u4", ()))
 #: Options stored at the top of the header; the others go under "sampling".
-_TOP_OPTIONS = ("field", "repetitions", "scalar_range", "bounds")
+_TOP_OPTIONS = ("field", "repetitions", "scalar_range", "bounds", "colour_range")
+#: The array a version 2 file adds.
+COLOUR_ARRAY = ("colour_scalars", "<f4", ())
 
 PLY_VERTEX = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("scalar", "<f4"),
                        ("nx", "<f4"), ("ny", "<f4"), ("nz", "<f4"), ("member", "<i4")])
@@ -122,10 +133,11 @@ def _align(n: int) -> int:
     return -(-n // _ALIGN) * _ALIGN
 
 
-def _layout(count: int, repetitions: int) -> tuple:
-    """``[(name, dtype, shape, offset from D), ...]`` and the padded size of the data."""
+def _layout(count: int, repetitions: int, colours: bool = False) -> tuple:
+    """``[(name, dtype, shape, offset from D), ...]`` and the padded size of the data (with
+    ``colours``, of version 2)."""
     out, offset = [], 0
-    for name, dtype, per in ARRAYS:
+    for name, dtype, per in ARRAYS + ((COLOUR_ARRAY,) if colours else ()):
         shape = (repetitions + 1,) if per is None else (count,) + per
         out.append((name, dtype, shape, offset))
         offset += _align(int(np.prod(shape, dtype=np.int64)) * np.dtype(dtype).itemsize)
@@ -221,6 +233,8 @@ def _check_set(particles: ParticleSet) -> tuple:
     if np.shape(particles.positions) != (n, 3) or np.shape(particles.scalars) != (n,) or \
             np.shape(particles.normal_codes) != (n,):
         raise OptionError(f"positions, scalars and normal codes must have {n} rows")
+    if particles.colour_scalars is not None and np.shape(particles.colour_scalars) != (n,):
+        raise OptionError(f"the colour scalars must have {n} rows")
     return n, offsets.shape[0] - 1
 
 
@@ -238,10 +252,13 @@ def _header(particles: ParticleSet, transfer=None) -> dict:
         pos = np.asarray(particles.positions)
         bounds = (pos.min(axis=0).astype(float).tolist(), pos.max(axis=0).astype(float).tolist())
     lo, hi = (float(v) for v in particles.scalar_range)
-    layout, _ = _layout(n, repetitions)
+    colours = particles.colour_scalars is not None
+    layout, _ = _layout(n, repetitions, colours)
+    extra = {"colour_range": [float(v) for v in particles.display_range]} if colours else {}
     return {
         "format": "pbvr particles",
-        "version": VERSION,
+        "version": COLOUR_VERSION if colours else VERSION,
+        **extra,
         "byte_order": "little",
         "count": n,
         "repetitions": repetitions,
@@ -271,15 +288,20 @@ def save_particles(path, particles: ParticleSet, transfer=None, *, force: bool =
         text = json.dumps(header, allow_nan=False).encode("utf-8")
     except (TypeError, ValueError) as e:
         raise OptionError(f"{path}: the particle set's options cannot be stored ({e})") from None
-    preamble = _PREAMBLE.pack(MAGIC, VERSION, len(text))
+    preamble = _PREAMBLE.pack(MAGIC, header["version"], len(text))
     data_start = _align(len(preamble) + len(text))
+    arrays = [particles.member_offsets, particles.positions, particles.scalars,
+              particles.normal_codes]
+    specs = list(ARRAYS)
+    if particles.colour_scalars is not None:
+        arrays.append(particles.colour_scalars)
+        specs.append(COLOUR_ARRAY)
 
     def write(f):
         f.write(preamble)
         f.write(text)
         f.write(b"\0" * (data_start - len(preamble) - len(text)))
-        for (name, dtype, _), arr in zip(ARRAYS, (particles.member_offsets, particles.positions,
-                                                 particles.scalars, particles.normal_codes)):
+        for (name, dtype, _), arr in zip(specs, arrays):
             _write_array(f, arr, dtype)
 
     _write_atomically(path, write)
@@ -317,10 +339,10 @@ def read_header(path) -> tuple:
                 _fail(path, f"truncated: {size} bytes, shorter than the {_PREAMBLE.size}-byte "
                             f"preamble")
             _, version, length = _PREAMBLE.unpack(pre)
-            if version != VERSION:
-                newer = " (written by a newer pbvr)" if version > VERSION else ""
-                _fail(path, f"particle file version {version}{newer}; this pbvr reads version "
-                            f"{VERSION}")
+            if version not in (VERSION, COLOUR_VERSION):
+                newer = " (written by a newer pbvr)" if version > COLOUR_VERSION else ""
+                _fail(path, f"particle file version {version}{newer}; this pbvr reads versions "
+                            f"{VERSION} and {COLOUR_VERSION}")
             if length == 0 or length > MAX_HEADER_BYTES:
                 _fail(path, f"implausible header length {length}")
             if length > size - _PREAMBLE.size:
@@ -356,11 +378,19 @@ def read_header(path) -> tuple:
         _fail(path, "header scalar_range is not [min, max]")
     for v in rng:
         _number(v, "scalar_range", path)
-    layout, data_size = _layout(n, reps)
+    colours = version == COLOUR_VERSION
+    if colours:
+        crng = header.get("colour_range")
+        if not isinstance(crng, list) or len(crng) != 2:
+            _fail(path, "header colour_range is not [min, max] (a version 2 file has one)")
+        for v in crng:
+            _number(v, "colour_range", path)
+    header["version"] = version
+    layout, data_size = _layout(n, reps, colours)
     expected = [{"name": name, "dtype": dtype, "shape": list(shape), "offset": offset}
                 for name, dtype, shape, offset in layout]
     if header["arrays"] != expected:
-        _fail(path, f"the header's arrays do not follow the version {VERSION} layout for "
+        _fail(path, f"the header's arrays do not follow the version {version} layout for "
                     f"{n} particles in {reps} members")
     data_start = _align(_PREAMBLE.size + length)
     if size != data_start + data_size:
@@ -390,7 +420,8 @@ def load_particles(path) -> ParticleSet:
     header, data_start, _ = read_header(path)
     arrays = {}
     try:
-        for name, dtype, shape, offset in _layout(header["count"], header["repetitions"])[0]:
+        colours = header["version"] == COLOUR_VERSION
+        for name, dtype, shape, offset in _layout(header["count"], header["repetitions"], colours)[0]:
             arrays[name] = _map(path, dtype, shape, data_start + offset)
     except (OSError, ValueError) as e:
         raise FormatError(f"{path}: cannot map the particle arrays ({e})") from None
@@ -421,8 +452,13 @@ def load_particles(path) -> ParticleSet:
     stats = header.get("stats") or {}
     if not isinstance(stats, dict):
         _fail(path, "header stats is not a JSON object")
+    colour_range = None
+    if "colour_scalars" in arrays:
+        colour_range = tuple(float(v) for v in header["colour_range"])
+        options["colour_range"] = colour_range
     return ParticleSet(arrays["positions"], arrays["scalars"], arrays["normal_codes"], offsets,
-                       float(header["sigma"]), (lo, hi), stats, options)
+                       float(header["sigma"]), (lo, hi), stats, options,
+                       colour_scalars=arrays.get("colour_scalars"), colour_range=colour_range)
 
 
 def is_particle_file(path) -> bool:
@@ -492,6 +528,9 @@ def save_particles_parallel(path, local: ParticleSet, comm, *, repetitions: int,
     all ``repetitions``) and writes its particles where they go in the file; rank 0 writes the
     header (with ``stats``, summed over the ranks) and the member offsets. The file appears
     whole (written beside, then renamed) once every rank is done."""
+    if local.colour_scalars is not None:
+        raise OptionError("a set with colour values (--color-field) is not written by several "
+                          "ranks; run pbvr sample in one process")
     rank = comm.Get_rank()
     sizes = np.concatenate(comm.allgather(np.diff(np.asarray(local.member_offsets, dtype=np.int64))))
     if sizes.shape[0] != repetitions:

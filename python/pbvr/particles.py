@@ -5,6 +5,11 @@ Arrays (numpy, owned by the set, never copied on the way out of the core):
 ``normal_codes`` (n,) uint32 octahedral normals (0 = none), ``member_offsets`` (L_R + 1,) int64:
 member ``m`` is ``[member_offsets[m], member_offsets[m+1])``, member ``first_member + m`` of
 its ensemble. ``normals`` and ``member_index`` are derived on demand.
+
+A set sampled with a colour field (``pbvr.sample(..., colour_field=NAME)``) also holds
+``colour_scalars`` (n,) float32, that field at each particle (24 bytes a particle then), and
+``colour_range``, the range its colour map spans: the particles are coloured by them while
+their density (and normals) follow the sampled field (docs/CONVENTIONS.md item 23).
 """
 
 from __future__ import annotations
@@ -34,8 +39,14 @@ class ParticleSet:
     #: The ensemble index of member 0 here: a set may hold members ``a..b-1`` of a larger
     #: ensemble (``pbvr.sample(..., members=range(a, b))``).
     first_member: int = 0
+    #: The colour field's value at each particle, or None (the scalars colour them).
+    colour_scalars: np.ndarray | None = None
+    #: The range the colour map spans over ``colour_scalars`` (None without them).
+    colour_range: tuple | None = None
 
     BYTES_PER_PARTICLE = _core.BYTES_PER_PARTICLE
+    #: Bytes a particle's colour value adds.
+    BYTES_PER_COLOUR = 4
 
     def __len__(self) -> int:
         return int(self.positions.shape[0])
@@ -52,7 +63,21 @@ class ParticleSet:
 
     @property
     def nbytes(self) -> int:
-        return len(self) * self.BYTES_PER_PARTICLE
+        colours = 0 if self.colour_scalars is None else self.BYTES_PER_COLOUR
+        return len(self) * (self.BYTES_PER_PARTICLE + colours)
+
+    @property
+    def display_scalars(self) -> np.ndarray:
+        """What colours the particles: ``colour_scalars`` if the set has them, else
+        ``scalars``."""
+        return self.scalars if self.colour_scalars is None else self.colour_scalars
+
+    @property
+    def display_range(self) -> tuple:
+        """The range the colour map spans over :attr:`display_scalars`."""
+        if self.colour_scalars is None:
+            return self.scalar_range
+        return self.colour_range if self.colour_range is not None else self.scalar_range
 
     def member(self, m: int) -> slice:
         return slice(int(self.member_offsets[m]), int(self.member_offsets[m + 1]))

@@ -237,7 +237,8 @@ class Renderer:
         """Set the film up for particles like ``particles`` (their scalar range and sub-pixel
         level; without a camera, the default view of their bounds), drawing nothing: what
         :meth:`set_film_arrays` needs before it takes another film's sums."""
-        self._prepare(particles.scalar_range, int(particles.options.get("subpixel", 1)),
+        # A set with colour values is coloured by them, over their range (item 23).
+        self._prepare(particles.display_range, int(particles.options.get("subpixel", 1)),
                       particles.options.get("bounds"))
         return self
 
@@ -256,7 +257,7 @@ class Renderer:
         self.prepare(particles)
         if len(members) == 0:
             return self
-        self._core.add(positions=particles.positions, scalars=particles.scalars,
+        self._core.add(positions=particles.positions, scalars=particles.display_scalars,
                        normals=particles.normal_codes, member_offsets=particles.member_offsets,
                        sigma=float(particles.sigma), first_member=int(particles.first_member),
                        start=members.start - held.start, end=members.stop - held.start)
@@ -280,12 +281,12 @@ class Renderer:
         """Draw a part of the open members' particles (``particles.members`` within them)."""
         if self._core is None:
             raise OptionError("no streamed group is open (begin_stream)")
-        if tuple(map(float, particles.scalar_range)) != self._scalar_range or \
+        if tuple(map(float, particles.display_range)) != self._scalar_range or \
                 int(particles.options.get("subpixel", 1)) != 1:
             raise OptionError(f"these particles were sampled with scalar range "
-                              f"{particles.scalar_range}, the open members with "
+                              f"{particles.display_range}, the open members with "
                               f"{self._scalar_range} (sub-pixel level 1)")
-        self._core.stream_add(positions=particles.positions, scalars=particles.scalars,
+        self._core.stream_add(positions=particles.positions, scalars=particles.display_scalars,
                               normals=particles.normal_codes,
                               member_offsets=particles.member_offsets,
                               sigma=float(particles.sigma),

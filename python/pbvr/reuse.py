@@ -12,6 +12,12 @@ set can be edited, names the edit and records it.
 A set records what reuse needs in its ``options``: ``opacity_table`` (the float32 opacity
 table it was sampled with, as base64 text: :func:`table_text`), ``edit`` (the digest of its edits since it was sampled, 0 for a
 fresh set) and ``n_cells``, beside the sampling options every set records.
+
+Clipping and colours (docs/CONVENTIONS.md items 21, 23): a thinning keeps a subset, so a
+clipped set stays clipped, and the top-up is sampled with the set's clip region; a set's
+colour values move with its particles and the top-up evaluates the colour field for its own.
+A request with another clip region or another colour field than the set's is resampled (with
+the warning naming the difference): the kept particles would be those of the old region.
 """
 
 from __future__ import annotations
@@ -71,17 +77,27 @@ def refusal(old: ParticleSet, sampler: str, options: dict, sigma: float, members
                 f", not {members[0]}..{members[1] - 1}")
     if float(old.sigma) != float(sigma):
         return f"its particle size differs ({old.sigma!r} against {sigma!r})"
+    if (o.get("clip") or None) != (options.get("clip") or None):
+        return "its clip region differs"
+    for k in ("colour_field", "colour_field_location"):
+        if o.get(k) != options.get(k):
+            return f"its colour field differs ({o.get(k)!r} against {options.get(k)!r})"
+    if (old.colour_scalars is None) != (options.get("colour_field") is None):
+        return "it holds no colour values" if old.colour_scalars is None else \
+            "it holds colour values but no colour field was asked for"
     return None
 
 
 def edit(handle, key: str, old: ParticleSet, options: dict, density: dict, old_density: dict,
-         threads: int, in_place: bool = False) -> ParticleSet:
+         threads: int, in_place: bool = False, colour_key: str | None = None) -> ParticleSet:
     """The set of ``density`` made from ``old`` (checked by :func:`refusal`); ``options`` are
     the new set's (with its ``opacity_table``), its ``edit`` digest set here. With
     ``in_place`` a pure thinning overwrites ``old``'s arrays and the new set holds their
-    first entries; ``old`` is left empty either way (its members with no particles)."""
+    first entries; ``old`` is left empty either way (its members with no particles).
+    ``colour_key`` names the colour field in the handle (a set with colour values)."""
     digest = edit_digest(old.options["edit"], table_from(options["opacity_table"]))
-    arrays = (old.positions, old.scalars, old.normal_codes)
+    colours = old.colour_scalars
+    arrays = (old.positions, old.scalars, old.normal_codes) + (() if colours is None else (colours,))
     writable = in_place and all(isinstance(a, np.ndarray) and a.flags.writeable
                                 and a.flags.c_contiguous for a in arrays)
     t0 = time.perf_counter()
@@ -91,12 +107,15 @@ def edit(handle, key: str, old: ParticleSet, options: dict, density: dict, old_d
                       old_density=old_density, density=density,
                       repetitions=int(options["repetitions"]),
                       seed=int(options["seed"]) & (2**64 - 1), edit=digest, threads=int(threads),
-                      in_place=writable)
+                      in_place=writable, colours=colours, clip=_clip_planes(options),
+                      colour_field=colour_key if colours is not None else None)
     thinned_in_place = "positions" not in out
     if thinned_in_place:  # the kept particles lead old's arrays
         n = int(out["member_offsets"][-1])
         out.update(positions=old.positions[:n], scalars=old.scalars[:n],
                    normals=old.normal_codes[:n], sigma=old.sigma, first_member=old.first_member)
+        if colours is not None:
+            out.update(colours=colours[:n])
     if in_place:
         empty(old)
     seconds = time.perf_counter() - t0
@@ -113,7 +132,15 @@ def edit(handle, key: str, old: ParticleSet, options: dict, density: dict, old_d
     options = dict(options, edit=digest)
     return ParticleSet(out["positions"], out["scalars"], out["normals"], out["member_offsets"],
                        out["sigma"], tuple(options["scalar_range"]), stats, options,
-                       first_member=int(out["first_member"]))
+                       first_member=int(out["first_member"]), colour_scalars=out.get("colours"),
+                       colour_range=None if out.get("colours") is None
+                       else tuple(options["colour_range"]))
+
+
+def _clip_planes(options: dict):
+    """The (point, normal) planes of a set's recorded clip region (None without one)."""
+    rows = options.get("clip")
+    return [(tuple(r[:3]), tuple(r[3:])) for r in rows] if rows else None
 
 
 def empty(particles: ParticleSet) -> None:
@@ -121,6 +148,8 @@ def empty(particles: ParticleSet) -> None:
     particles.positions = particles.positions[:0]
     particles.scalars = particles.scalars[:0]
     particles.normal_codes = particles.normal_codes[:0]
+    if particles.colour_scalars is not None:
+        particles.colour_scalars = particles.colour_scalars[:0]
     particles.member_offsets = np.zeros_like(particles.member_offsets)
 
 

@@ -66,7 +66,16 @@ class Scene:
     #: Surfaces drawn with the volume: normalised ``--surface``/``--isosurface`` texts
     #: (pbvr.surface_spec).
     surfaces: tuple = ()
+    #: Clipping (docs/CONVENTIONS.md item 21): ``--clip-plane`` texts ``PX,PY,PZ,NX,NY,NZ``
+    #: (the normal points into the kept half-space) and a ``--clip-box`` text.
+    clip_planes: tuple = ()
+    clip_box: str | None = None
+    #: A second field colouring the particles (item 23), and the range its colour map spans
+    #: (None: the field's min..max).
+    colour_field: str | None = None
+    colour_range: tuple | None = None
     _transfer: TransferFunction | None = dataclass_field(default=None, init=False, repr=False, compare=False)
+    _clip: object = dataclass_field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -106,6 +115,14 @@ class Scene:
         from .surface_spec import parse_surface
 
         set_(self, "surfaces", tuple(parse_surface(str(t)).text for t in self.surfaces))
+        from .clip import Clip
+
+        set_(self, "clip_planes", tuple(str(t) for t in self.clip_planes))
+        set_(self, "_clip", Clip.from_text(self.clip_planes, self.clip_box))
+        if self.colour_range is not None:
+            if self.colour_field is None:
+                raise OptionError("--color-range maps a --color-field; give --color-field too")
+            set_(self, "colour_range", check_range(self.colour_range))
         # The transfer function is parsed once (and its errors raised here).
         set_(self, "_transfer", TransferFunction(self.colormap, self.opacity))
 
@@ -114,6 +131,27 @@ class Scene:
     @property
     def transfer(self) -> TransferFunction:
         return self._transfer
+
+    @property
+    def clip(self):
+        """The clip region (:class:`pbvr.Clip`), or None."""
+        return self._clip
+
+    def clip_colour_kwargs(self) -> dict:
+        """The clip and colour-field keyword arguments of :func:`pbvr.sample` (empty when the
+        scene has neither)."""
+        kw = {}
+        if self._clip is not None:
+            kw["clip"] = self._clip
+        if self.colour_field is not None:
+            kw.update(colour_field=self.colour_field, colour_range=self.colour_range)
+        return kw
+
+    def refuse_clip_colour(self, what: str) -> None:
+        """Refuse clipping and a colour field where ``what`` does not take them yet."""
+        if self.clip_colour_kwargs():
+            raise OptionError(f"--clip-plane, --clip-box and --color-field are not supported "
+                              f"{what} yet")
 
     @property
     def members(self) -> int:
@@ -222,7 +260,10 @@ class Scene:
         from .pipeline import sample_pieces
 
         if pieces_of is None:
-            return sample(mesh, self.field, self.transfer, **self.sampling_kwargs())
+            return sample(mesh, self.field, self.transfer, **self.sampling_kwargs(),
+                          **self.clip_colour_kwargs())
+        self.refuse_clip_colour("for a mesh in pieces (or a large .vtu read in ranges): read it "
+                                "whole, e.g. --chunk-cells 0,")
         return sample_pieces(pieces_of, self.field, self.transfer, summary=mesh,
                              progress=progress, **self.sampling_kwargs())
 
@@ -250,13 +291,15 @@ class Scene:
             zoom=get("zoom", 1.0), background=parse_rgb(get("background") or "0,0,0"),
             shading=not get("no_shading", False), threads=_threads(get("threads")),
             target_noise=get("target_noise"), chunk_cells=get("chunk_cells"),
-            surfaces=_surface_texts(args))
+            surfaces=_surface_texts(args), clip_planes=tuple(get("clip_plane") or ()),
+            clip_box=get("clip_box"), colour_field=get("color_field"),
+            colour_range=parse_range(args.color_range) if get("color_range") else None)
 
     def to_dict(self) -> dict:
         d = {f.name: getattr(self, f.name) for f in fields(self) if not f.name.startswith("_")}
         if self.camera is not None:
             d["camera"] = json.loads(self.camera.to_json())
-        for k in ("size", "scalar_range", "background", "surfaces"):
+        for k in ("size", "scalar_range", "background", "surfaces", "clip_planes", "colour_range"):
             if d[k] is not None:
                 d[k] = list(d[k])
         return {"pbvr_scene": SCENE_VERSION, **d}
@@ -275,7 +318,7 @@ class Scene:
             raise OptionError(f"{source}: unknown scene keys {unknown}; allowed: {sorted(allowed)}")
         if data.get("camera") is not None:
             data["camera"] = Camera.from_dict(data["camera"], f"{source}: camera")
-        for k in ("size", "scalar_range", "background", "surfaces"):
+        for k in ("size", "scalar_range", "background", "surfaces", "clip_planes", "colour_range"):
             if isinstance(data.get(k), list):
                 data[k] = tuple(data[k])
         try:

@@ -92,6 +92,47 @@ def add_sampling(p: argparse.ArgumentParser) -> None:
                    default="perspective", help="default perspective")
     g.add_argument("--threads", type=int, default=None, metavar="N",
                    help=f"worker threads (default: ${THREADS_ENV}, else all cores)")
+    add_clip_colour(p)
+
+
+def _checked(parse):
+    """An argparse type that checks a value with ``parse`` (one-line usage errors, exit 2)
+    and keeps its text."""
+    def check(text: str) -> str:
+        from ..errors import OptionError
+
+        try:
+            parse(text)
+        except OptionError as e:
+            raise argparse.ArgumentTypeError(str(e)) from None
+        return text
+
+    check.__name__ = parse.__name__
+    return check
+
+
+def add_clip_colour(p: argparse.ArgumentParser) -> None:
+    """Clipping and the colour field (docs/CONVENTIONS.md items 21, 23)."""
+    from ..clip import Clip
+    from ..transfer import parse_range
+
+    g = p.add_argument_group("clipping and colour field")
+    g.add_argument("--clip-plane", action="append", type=_checked(Clip.parse_plane),
+                   metavar="PX,PY,PZ,NX,NY,NZ",
+                   help="keep the half-space on the side the normal (NX,NY,NZ) points to, of "
+                        "the plane through (PX,PY,PZ): the points x with (x - P) . N >= 0; "
+                        "repeatable (the region kept is on the kept side of every plane). "
+                        "Example: --clip-plane 0,0,0,1,0,0 keeps x >= 0")
+    g.add_argument("--clip-box", type=_checked(Clip.parse_box),
+                   metavar="XMIN:XMAX,YMIN:YMAX,ZMIN:ZMAX",
+                   help="keep the inside of this box (six planes whose normals point inwards); "
+                        "with --clip-plane, the part of the box they keep")
+    g.add_argument("--color-field", metavar="NAME",
+                   help="colour the particles by this field (point or cell; vector fields as "
+                        "for --field) while --field sets their density and normals")
+    g.add_argument("--color-range", type=_checked(parse_range), metavar="A:B",
+                   help="range of --color-field that the colour map spans (default: its "
+                        "min..max)")
 
 
 def add_view(p: argparse.ArgumentParser) -> None:

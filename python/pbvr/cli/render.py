@@ -33,7 +33,9 @@ SAMPLING_ONLY = (("field", "--field"), ("opacity", "--opacity"),
                  ("repetitions", "--repetitions"), ("subpixel", "--subpixel"),
                  ("sampler", "--sampler"), ("seed", "--seed"),
                  ("particle_size", "--particle-size"), ("q", "--q"),
-                 ("tetrahedra", "--tetrahedra"), ("target_noise", "--target-noise"))
+                 ("tetrahedra", "--tetrahedra"), ("target_noise", "--target-noise"),
+                 ("clip_plane", "--clip-plane"), ("clip_box", "--clip-box"),
+                 ("color_field", "--color-field"))
 #: Their defaults where the parser's default is None (to tell a given value from none).
 _SAMPLING_DEFAULTS = {"sampler": DEFAULT_SAMPLER, "seed": 0, "subpixel": 1}
 
@@ -105,6 +107,9 @@ def run(args) -> int:
         if getattr(args, dest) is None:
             setattr(args, dest, value)
     if series:
+        if args.clip_plane or args.clip_box or args.color_field:
+            raise OptionError("--clip-plane, --clip-box and --color-field are not supported "
+                              "with --time-steps yet")
         from .series import render_series
         if args.time_steps is None:
             raise OptionError("--movie writes the frames of --time-steps; give --time-steps")
@@ -142,6 +147,8 @@ def run(args) -> int:
         raise OptionError("surfaces are drawn with whole particle sets at sub-pixel level 1: "
                           "--surface/--isosurface do not go with --stream, --target-noise or "
                           "--subpixel yet")
+    if args.stream or scene.target_noise is not None:
+        scene.refuse_clip_colour("with --stream or --target-noise")
     if args.stream:
         return _render_streamed(args, scene, out)
     if args.stream_members is not None:
@@ -323,9 +330,12 @@ def _colours(args, particles) -> TransferFunction:
 
 
 def _render_particle_file(args, out: Path) -> int:
+    from argparse import Namespace
+
     from ..surface_spec import check_files
 
-    scene = options.scene(args)
+    # --color-range maps the file's colour values (below), not a colour field sampled here.
+    scene = options.scene(Namespace(**{**vars(args), "color_range": None}))
     check_files(scene.surfaces)
     t0 = time.perf_counter()
     particles = particle_file.load_particles(args.input)
@@ -342,6 +352,12 @@ def _render_particle_file(args, out: Path) -> int:
                f"{t_load:.3f} s")
     shown = particles if scene.scalar_range is None else \
         replace(particles, scalar_range=scene.scalar_range)  # colours only: the density is fixed
+    if args.color_range:
+        if particles.colour_scalars is None:
+            raise OptionError(f"{args.input}: --color-range maps colour values; the file has "
+                              f"none (sample with --color-field)")
+        from ..transfer import parse_range
+        shown = replace(shown, colour_range=parse_range(args.color_range))
     surfaces = _surfaces(args, scene, None, particles)
     t0 = time.perf_counter()
     image = api.render(shown, tf, surfaces=surfaces, **view)
@@ -391,6 +407,10 @@ def _run_distributed(args, comm) -> int:
                 or args.surface or args.isosurface:
             raise OptionError("under MPI, --export-ply, --target-noise, --subpixel, --stream "
                               "and surfaces are not supported yet: run them in one process")
+        if args.clip_plane or args.clip_box or args.color_field:
+            raise OptionError("under MPI, --clip-plane, --clip-box and --color-field are not "
+                              "supported yet (the particle exchange carries no colour values): "
+                              "run them in one process")
         out = Path(args.output)
         if out.suffix.lower() not in (".png", ".npy"):
             raise OptionError(f"{out}: output must end in .png or .npy")

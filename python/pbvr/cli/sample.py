@@ -74,6 +74,10 @@ def _run_distributed(args, comm) -> int:
     try:
         if args.export_ply:
             raise OptionError("under MPI, --export-ply is not supported yet: run it in one process")
+        if args.clip_plane or args.clip_box or args.color_field:
+            raise OptionError("under MPI, --clip-plane, --clip-box and --color-field are not "
+                              "supported yet (the particle exchange carries no colour values): "
+                              "run them in one process")
         out = particle_file.check_output(args.output, particle_file.SUFFIX, force=args.force) \
             if rank == 0 else None
         scene = options.scene(args)

@@ -326,6 +326,7 @@ class ViewEngine:
         those members kept from an earlier opacity, if any (edited in place: it is not used
         again)."""
         kw = {k: v for k, v in scene.sampling_kwargs().items() if k != "repetitions"}
+        kw.update(scene.clip_colour_kwargs())  # clipping and the colour field (items 21, 23)
         old = self._reusable.pop((a, b), None)
         if old is not None and scene.sampler == "poisson":
             with self._particles_lock:
