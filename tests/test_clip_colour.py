@@ -349,3 +349,24 @@ def test_the_viewer_engine_samples_clipped_and_coloured(fin_middle):
         assert all(np.all(s.positions[:, 0] >= px - ROUNDING) for s in sets)
     finally:
         engine.close()
+
+
+def test_cli_reference_takes_the_clip_and_the_colour_field(capfd, tmp_path, fin_middle):
+    from PIL import Image
+
+    px, py, pz = fin_middle
+    small = ("--size", "24x20", "--supersample", "1")
+    images = {}
+    for name, extra in [("plain", []), ("clipped", ["--clip-plane", f"{px},{py},{pz},1,0,0"]),
+                        ("coloured", ["--color-field", "energy"])]:
+        out = tmp_path / f"{name}.png"
+        status, _, err = run_cli(capfd, "reference", *small, "--field", "density", *extra,
+                                 "-o", out, "-q")
+        assert status == 0, err
+        with Image.open(out) as im:
+            images[name] = np.asarray(im).copy()
+    assert not np.array_equal(images["plain"], images["clipped"])
+    assert not np.array_equal(images["plain"], images["coloured"])
+    status, _, err = run_cli(capfd, "reference", "--clip-box", "1:0,0:1,0:1", "-o",
+                             tmp_path / "x.png")
+    assert status == 2 and len(err.strip().splitlines()) == 1

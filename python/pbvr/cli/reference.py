@@ -67,8 +67,8 @@ def run(args) -> int:
     from ..surface_spec import check_files
 
     check_files(scene.surfaces)
-    surfaces = scene.surface_objects(mesh, scene.field or default_field(mesh), None,
-                                     getattr(scene, "clip", None))
+    surfaces = scene.surface_objects(mesh, scene.field or default_field(mesh), scene.colour_field,
+                                     scene.clip)
     options.say(args, f"{mesh.source}: {mesh.n_cells:,} cells, {mesh.n_points:,} points; integrating "
                f"{size[0]}x{size[1]} pixels with {args.supersample}x{args.supersample} lines each")
     t0 = time.perf_counter()
@@ -76,7 +76,8 @@ def run(args) -> int:
                              scalar_range=scene.scalar_range, particle_size=scene.particle_size,
                              unit_distance=scene.unit_distance, projection=scene.projection,
                              supersample=args.supersample, step=args.step, return_stats=True,
-                             surfaces=surfaces)
+                             surfaces=surfaces, clip=scene.clip, colour_field=scene.colour_field,
+                             colour_range=scene.colour_range)
     seconds = time.perf_counter() - t0
     options.say(args, f"integrated in {seconds:.3f} s (step {stats['step']:.6g}, "
                f"{stats['samples']:,} samples)")
