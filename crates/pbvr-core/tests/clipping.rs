@@ -105,7 +105,7 @@ fn a_clipped_set_is_the_unclipped_set_less_the_particles_outside() {
                     let (full, fs) = sample_with(&view, &table, &bounds, &d, &opts).unwrap();
                     let (clipped, cs) = sample_with(&view, &table, &bounds, &d, &clipped_opts).unwrap();
                     let dropped = check_subset(&full, &clipped, &region, &what);
-                    assert!(dropped > 0 && clipped.len() > 0, "{what}: {dropped} dropped of {}", full.len());
+                    assert!(dropped > 0 && !clipped.is_empty(), "{what}: {dropped} dropped of {}", full.len());
                     assert_eq!((fs.clipped_cells, fs.clipped_particles), (0, 0), "{what}");
                     assert!(cs.clipped_cells > 0 && cs.clipped_particles > 0, "{what}: {cs:?}");
                     // The particles dropped one by one, plus those of the cells skipped.
