@@ -464,3 +464,36 @@ fn output_does_not_depend_on_the_thread_count() {
     assert_eq!(a, b);
     assert!(!a.1.triangles.is_empty() && !a.2.triangles.is_empty());
 }
+
+#[test]
+fn collapsed_hexahedra_match_their_neighbours_faces() {
+    // A unit cube; a wedge written as a hexahedron with repeated nodes on its face x = 1; a
+    // wedge beside the collapsed cell's quadrilateral (2, 8, 9, 6); a tetrahedron under its
+    // bottom, the quadrilateral (1, 8, 8, 2) that is the triangle (1, 8, 2).
+    let mut points = unit_cube();
+    points.push([1.5, 0.5, 0.0]); // 8
+    points.push([1.5, 0.5, 1.0]); // 9
+    points.push([1.0, 1.5, 0.0]); // 10
+    points.push([1.0, 1.5, 1.0]); // 11
+    points.push([1.2, 0.5, -1.0]); // 12
+    let collapsed = vec![1i64, 8, 8, 2, 5, 9, 9, 6];
+    let wedge = vec![2i64, 10, 8, 6, 11, 9];
+    let tet = vec![1i64, 2, 8, 12];
+    let cells = vec![(12u8, (0..8).collect::<Vec<i64>>()), (12u8, collapsed), (13u8, wedge), (10u8, tet)];
+    let s = points.iter().map(|p| p[0]).collect();
+    let m = OwnedMesh::from_cells(points.clone(), cells, s);
+    let faces = external_faces(&m.view());
+    // Cube 5; collapsed cell: its quadrilateral (1, 8, 9, 5), its top and the face collapsed
+    // to the edge (8, 9); wedge: 2 triangles, 2 quadrilaterals; tetrahedron 3.
+    assert_eq!(faces.len(), 5 + 3 + 4 + 3, "{faces:?}");
+    assert!(!faces.contains(&(1, 4)), "the collapsed bottom is the tetrahedron's face");
+    let b = boundary(&m.view(), None, false).unwrap().mesh;
+    assert_eq!(open_edges(&b), 0);
+    let tri = |a: usize, b: usize, c: usize| 0.5 * norm(cross(sub(points[b], points[a]), sub(points[c], points[a])));
+    let r = 0.5f64.sqrt();
+    // Cube 5; collapsed cell: the quadrilateral over (1)-(8) (length r) and its top (1/4);
+    // wedge: two triangles of 1/8 and the quadrilaterals over (2)-(10) (length 1/2) and
+    // (10)-(8) (length sqrt(5/4)); the tetrahedron's three sides.
+    let expected = 5.0 + r + 0.25 + 0.25 + 0.5 + 1.25f64.sqrt() + tri(1, 2, 12) + tri(2, 8, 12) + tri(8, 1, 12);
+    assert!((area(&b) - expected).abs() < 1e-12, "{} vs {expected}", area(&b));
+}

@@ -3,10 +3,11 @@
 //! **External faces.** Every cell type has a fixed list of faces ([`local_faces`]), numbered as
 //! Exodus II numbers the sides of its element (side `k` is local face `k - 1`, in VTK node
 //! order): a face is external when no other face of the mesh has the same corner nodes. Faces
-//! are matched by their sorted corner node ids (a parallel sort of all faces, then runs of equal
-//! keys). Every cell takes part, degenerate and inverted ones too: their faces still bound the
-//! mesh, and leaving them out would open holes. A face of repeated nodes (a collapsed
-//! hexahedron) is matched by the same rule; its triangles may have zero area.
+//! are matched by their sorted distinct corner node ids (a parallel sort of all faces, then runs
+//! of equal keys). Every cell takes part, degenerate and inverted ones too: their faces still
+//! bound the mesh, and leaving them out would open holes. A face of repeated nodes (a collapsed
+//! hexahedron) is matched by its distinct nodes (a quadrilateral with one repeated node is the
+//! triangle of its neighbour); a face collapsed to an edge gives triangles of zero area.
 //!
 //! **Tessellation.** A face is parametrised in the cell's reference coordinates: a triangular
 //! face with corners `c0, c1, c2` (reference points) as `xi(u, v) = c0 + u (c1 - c0) + v (c2 -
@@ -102,14 +103,24 @@ pub fn default_face_subdivisions(ty: CellType, face: usize) -> usize {
     }
 }
 
-/// The sorted corner node ids of a face (triangles padded with -1): its key for matching.
+/// The distinct corner node ids of a face, sorted and padded with -1: its key for matching.
+/// Repeated nodes count once, so a collapsed quadrilateral (a hexahedron with repeated nodes
+/// standing for a wedge) matches the triangle of the cell beside it.
 fn face_key(mesh: &Mesh, c: usize, corners: &[usize]) -> [i64; 4] {
     let base = mesh.offsets[c] as usize;
-    let mut key = [-1i64; 4];
+    let mut ids = [i64::MAX; 4];
     for (k, &l) in corners.iter().enumerate() {
-        key[k] = mesh.connectivity[base + l];
+        ids[k] = mesh.connectivity[base + l];
     }
-    key.sort_unstable();
+    ids.sort_unstable();
+    let mut key = [-1i64; 4];
+    let mut n = 0;
+    for &id in ids.iter().take(corners.len()) {
+        if n == 0 || key[n - 1] != id {
+            key[n] = id;
+            n += 1;
+        }
+    }
     key
 }
 
