@@ -49,8 +49,10 @@ class SurfaceSpec:
 
     @property
     def label(self) -> str:
+        if self.kind == "isosurface":
+            return f"isosurface {self.target:g}"
         return {"boundary": "boundary", "clip": "clip faces", "sideset": f"side set {self.target}",
-                "file": str(self.target), "isosurface": f"isosurface {self.target:g}"}[self.kind]
+                "file": str(self.target)}[self.kind]
 
 
 def parse_colour(text: str, what: str) -> tuple | None:

@@ -1,0 +1,72 @@
+"""PBVR images with surfaces, clipping and a colour field against the reference renderer on
+the Blunt Fin (docs/CONVENTIONS.md items 13, 21-23): the mean signed difference over active
+pixels (the bias) is below 1% of the reference's brightness and within 4 standard errors,
+and the error to the reference halves with every 4x more members (L_R^-1/2, noise only).
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+import pbvr
+from pbvr import metrics
+
+SIZE = (96, 96)
+
+
+@pytest.fixture(scope="module")
+def bluntfin():
+    return pbvr.sample_mesh(tetrahedra=True)
+
+
+@pytest.fixture(scope="module")
+def transfer():
+    return pbvr.TransferFunction()
+
+
+def _quiet(fn, *a, **kw):
+    with pytest.warns(pbvr.PbvrWarning):
+        return fn(*a, **kw)
+
+
+def _check_against_reference(ref, images: dict):
+    """``images``: members -> image of the same particle set drawn with that many members."""
+    errors = {k: metrics.mean_rgb_distance(img, ref) for k, img in images.items()}
+    ks = sorted(errors)
+    for a, b in zip(ks, ks[1:]):
+        ratio = errors[a] / errors[b]
+        assert 1.6 < ratio < 2.5, errors  # 2 for noise alone (4x the members)
+    image = images[ks[-1]]
+    active = metrics.active_pixels(image, ref)
+    d = (image.astype(np.float64) - ref)[active]
+    bias, se = d.mean(), d.std() / math.sqrt(d.size)
+    assert abs(bias) < 4 * se + 1e-4, (bias, se)
+    assert abs(bias) < 0.01 * ref[active].mean(), (bias, ref[active].mean())
+    return errors
+
+
+def test_the_blunt_fin_with_its_boundary_matches_the_reference(bluntfin, transfer):
+    from pbvr.surfaces import boundary
+
+    surf = boundary(bluntfin).with_style(alpha=0.3, colour=(0.9, 0.9, 0.9))
+    ref = _quiet(pbvr.reference, bluntfin, None, transfer, size=SIZE, surfaces=[surf])
+    plain_ref = _quiet(pbvr.reference, bluntfin, None, transfer, size=SIZE)
+    # The surface shows: the reference with it differs clearly from the one without.
+    assert np.abs(ref - plain_ref).mean() > 0.02
+    particles = _quiet(pbvr.sample, bluntfin, None, transfer, size=SIZE, repetitions=64)
+    images = {k: pbvr.render(particles, transfer, size=SIZE, members=k, surfaces=[surf])
+              for k in (4, 16, 64)}
+    _check_against_reference(ref, images)
+
+
+def test_an_isosurface_inside_the_volume_matches_the_reference(bluntfin, transfer):
+    from pbvr.surfaces import isosurface
+
+    iso = isosurface(bluntfin, "density", 2.5).with_style(alpha=0.5, colour=None)
+    assert iso.n_triangles > 1000
+    ref = _quiet(pbvr.reference, bluntfin, None, transfer, size=SIZE, surfaces=[iso])
+    particles = _quiet(pbvr.sample, bluntfin, None, transfer, size=SIZE, repetitions=64)
+    images = {k: pbvr.render(particles, transfer, size=SIZE, members=k, surfaces=[iso])
+              for k in (4, 16, 64)}
+    _check_against_reference(ref, images)
