@@ -27,6 +27,7 @@ import json
 import math
 import os
 import re
+from pathlib import Path
 from typing import Optional, Sequence, Tuple, Union
 
 import numpy as np
@@ -161,14 +162,24 @@ def _unknown_colormap(name: str) -> OptionError:
     )
 
 
+#: matplotlib's samples of the built-in maps (all but grayscale, in BUILTIN_COLORMAPS
+#: order), ``(maps, _MATPLOTLIB_SAMPLES, 3)`` float64, written from matplotlib 3.11
+#: (``cmap(np.linspace(0, 1, 256))[:, :3]``; tests/test_colormap_tables.py compares them with
+#: the installed matplotlib): reading them takes 5 ms, importing matplotlib about 90 ms of a
+#: one-shot ``pbvr render``.
+_TABLES = Path(__file__).parent / "data" / "colormaps.npy"
+
+
 def _builtin_colormap(name: str) -> list:
     if name == "grayscale":
         return [(0.0, 0.0, 0.0, 0.0), (1.0, 1.0, 1.0, 1.0)]
-    import matplotlib
-
-    cmap = matplotlib.colormaps[name]
     t = np.linspace(0.0, 1.0, _MATPLOTLIB_SAMPLES)
-    rgb = np.asarray(cmap(t), dtype=np.float64)[:, :3]
+    try:
+        rgb = np.load(_TABLES)[BUILTIN_COLORMAPS.index(name)]
+    except (OSError, ValueError, IndexError):
+        import matplotlib
+
+        rgb = np.asarray(matplotlib.colormaps[name](t), dtype=np.float64)[:, :3]
     return [(float(ti), float(r), float(g), float(b)) for ti, (r, g, b) in zip(t, rgb)]
 
 

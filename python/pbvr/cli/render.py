@@ -85,8 +85,9 @@ def add_parser(sub) -> None:
                    help="members per pass over the mesh with --stream (default: as many as "
                         f"{defaults.STREAM_BUFFER_BYTES >> 20} MiB of Z-buffers hold)")
     p.add_argument("--stats", metavar="FILE.json",
-                   help="write cells, particles, particle_bytes, sampling_seconds, "
-                        "render_seconds and peak_rss_bytes as JSON")
+                   help="write cells, particles, particle_bytes, the stage times "
+                        "(setup_seconds, load_seconds, sampling_seconds, render_seconds, "
+                        "png_seconds) and peak_rss_bytes as JSON")
     options.add_time_series(p)
     p.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(run=run)
@@ -137,7 +138,9 @@ def run(args) -> int:
                               f"apply when sampling a mesh; a .pbvr file is drawn whole")
         return _render_particle_file(args, out)
     # Check the cheap options (one scene description of them all) before the expensive work.
+    t_setup = time.perf_counter()
     scene = options.scene(args)
+    t_setup = time.perf_counter() - t_setup
     from ..surface_spec import check_files
     check_files(scene.surfaces)
     if scene.target_noise is not None and args.repetitions is None:
@@ -154,7 +157,9 @@ def run(args) -> int:
     if args.stream_members is not None:
         raise OptionError("--stream-members applies with --stream")
     # A noise target samples member by member: the mesh read whole, even a large single file.
+    t_load = time.perf_counter()
     mesh, pieces = scene.load(chunked=scene.target_noise is None)
+    t_load = time.perf_counter() - t_load
     view = scene.view_kwargs(mesh)
     noise = None
     if scene.target_noise is not None:
@@ -170,7 +175,9 @@ def run(args) -> int:
         t_render = time.perf_counter() - t0
     options.say(args, f"rendered {scene.size[0]}x{scene.size[1]} in {t_render:.3f} s "
                f"({len(particles) / max(t_render, 1e-9) / 1e6:.1f} M particles/s)")
+    t_png = time.perf_counter()
     save_image(out, image, force=args.force)
+    t_png = time.perf_counter() - t_png
     options.say(args, f"wrote {out}")
     _export_ply(args, particles)
     if args.stats:
@@ -189,8 +196,11 @@ def run(args) -> int:
             "scalar_range": list(particles.scalar_range),
             "width": scene.size[0],
             "height": scene.size[1],
+            "setup_seconds": t_setup,
+            "load_seconds": t_load,
             "sampling_seconds": t_sample,
             "render_seconds": t_render,
+            "png_seconds": t_png,
             "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
             "skipped_cells": {k: particles.stats[k] for k in
                               ("degenerate_cells", "inverted_cells")},
@@ -364,7 +374,9 @@ def _render_particle_file(args, out: Path) -> int:
     t_render = time.perf_counter() - t0
     options.say(args, f"rendered {scene.size[0]}x{scene.size[1]} in {t_render:.3f} s "
                f"({len(particles) / max(t_render, 1e-9) / 1e6:.1f} M particles/s)")
+    t_png = time.perf_counter()
     save_image(out, image, force=args.force)
+    t_png = time.perf_counter() - t_png
     options.say(args, f"wrote {out}")
     _export_ply(args, particles)
     if args.stats:
@@ -384,6 +396,7 @@ def _render_particle_file(args, out: Path) -> int:
             "height": scene.size[1],
             "load_seconds": t_load,
             "render_seconds": t_render,
+            "png_seconds": t_png,
             "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
         })
     return 0
