@@ -374,3 +374,18 @@ def test_read_vtp_normals_attribute(tmp_path):
     s = surfaces.read_surface(path)
     np.testing.assert_allclose(s.normals, np.tile([0, 0, 1.0], (5, 1)))
     np.testing.assert_allclose(s.scalars, points[:, 2])
+
+
+@pytest.mark.parametrize("name", ["spx/spx.inp", "cylinder_quadratic_tets/CylinderQuadratic.vtk",
+                                  "can_crush/can.vtu"])
+def test_shared_mesh_boundaries_are_watertight(name):
+    import warnings
+
+    if not (DATA / name).is_file():
+        pytest.skip(f"{DATA / name} is not here")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", pbvr.PbvrWarning)
+        m = pbvr.read(DATA / name)
+    s = surfaces.boundary(m)
+    assert open_edges(s) == 0
+    assert s.n_triangles == surfaces.surfaces_of(m)["boundary_triangles"]
