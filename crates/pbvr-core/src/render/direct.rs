@@ -108,7 +108,7 @@ impl Frame {
             zbuf[idx] = EMPTY;
             let mut rgb = unpack(codes[j]);
             if let Some(l) = layers {
-                rgb = l.composite(idx, depth, rgb);
+                rgb = l.composite(l.index(idx % self.w, idx / self.w), depth, rgb);
             }
             let [r, g, b] = rgb;
             let s = &mut sums[idx];

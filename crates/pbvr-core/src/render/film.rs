@@ -277,7 +277,7 @@ impl Film {
             for (x, px) in row.chunks_exact_mut(3).enumerate() {
                 let t = ty * grid.tiles_x + x / out;
                 let s = if self.drawn[t] { self.sums[t * out * out + r * out + x % out] } else { [0; 4] };
-                let (p, tr) = layers.behind(y * ow + x);
+                let (p, tr) = layers.behind(layers.index(x, y));
                 let miss = if members == 0 { 1.0 } else { (members - s[3]) as f64 };
                 for k in 0..3 {
                     px[k] = ((s[k] as f64 / q + miss * (p[k] + tr * bg[k])) / total) as f32;
@@ -320,7 +320,6 @@ impl Film {
             .map(|(t, ((s, sq), _))| {
                 let (mut acc, mut n) = (0.0f64, 0u64);
                 let out = self.grid.out;
-                let (ox, oy) = ((t % self.grid.tiles_x) * out, (t / self.grid.tiles_x) * out);
                 for (k, (s, &sq)) in s.iter().zip(sq).enumerate() {
                     if s[3] == 0 {
                         continue;
@@ -330,7 +329,7 @@ impl Film {
                     let (v, v2) = match layers {
                         None => (bg, bg2),
                         Some(lay) => {
-                            let (p, tr) = lay.behind((oy + k / out) * self.grid.out_w + ox + k % out);
+                            let (p, tr) = lay.behind(t * out * out + k);
                             let v = [0, 1, 2].map(|c| p[c] + tr * bg[c]);
                             (v, v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
                         }

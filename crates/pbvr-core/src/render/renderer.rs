@@ -90,7 +90,7 @@ impl Renderer {
         camera.validate()?;
         if *camera != self.camera {
             self.camera = *camera;
-            self.clear();
+            self.new_view();
         }
         Ok(())
     }
@@ -121,7 +121,7 @@ impl Renderer {
         if colours.digest() != self.colours().digest() {
             self.table = colours.table.to_vec();
             (self.smin, self.smax) = (colours.smin, colours.smax);
-            self.clear();
+            self.new_view();
         }
         Ok(())
     }
@@ -130,7 +130,7 @@ impl Renderer {
     pub fn set_shading(&mut self, shading: Shading) {
         if shading != self.shading {
             self.shading = shading;
-            self.clear();
+            self.new_view();
         }
     }
 
@@ -144,7 +144,7 @@ impl Renderer {
         if digest != self.surfaces_digest || surfaces.len() != self.surfaces.len() {
             self.surfaces = Arc::new(surfaces);
             self.surfaces_digest = digest;
-            self.clear();
+            self.new_view();
         }
         Ok(())
     }
@@ -174,9 +174,9 @@ impl Renderer {
     }
 
     fn build_layers(&self, sigma: f64) -> Layers {
-        let (w, h) = (self.film.width() as usize, self.film.height() as usize);
-        let near = near_plane(&self.camera, h as u32, sigma);
-        self.pool.install(|| Layers::build(&self.surfaces, &self.camera, w, h, &self.shading, &self.colours(), near))
+        let near = near_plane(&self.camera, self.film.height(), sigma);
+        let grid = self.film.grid;
+        self.pool.install(|| Layers::build(&self.surfaces, &self.camera, &grid, &self.shading, &self.colours(), near))
     }
 
     /// The steps the film is read with: those of the members' particle size, or (an empty
@@ -198,9 +198,15 @@ impl Renderer {
         self.read_layers()
     }
 
-    /// Forget the members drawn (buffers and pool stay).
-    pub fn clear(&mut self) {
+    /// A new view (camera, colours, shading or surfaces): the surfaces' steps and the members
+    /// drawn go.
+    fn new_view(&mut self) {
         self.layers = None;
+        self.clear();
+    }
+
+    /// Forget the members drawn (buffers, pool and the surfaces' steps of the view stay).
+    pub fn clear(&mut self) {
         self.stream = None;
         let film = &mut self.film;
         self.pool.install(|| film.clear());

@@ -93,7 +93,7 @@ impl Group {
                 }
                 let mut rgb = unpack(self.code[m * px + i]);
                 if let Some(l) = layers {
-                    rgb = l.composite(i, self.depth[m * px + i], rgb);
+                    rgb = l.composite(l.index(i % self.w, i / self.w), self.depth[m * px + i], rgb);
                 }
                 let [r, g, b] = rgb;
                 s[0] += r as u64;

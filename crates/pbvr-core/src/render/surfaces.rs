@@ -37,6 +37,7 @@
 use rayon::prelude::*;
 
 use super::shading::Shader;
+use super::tiles::Grid;
 use super::{ColourMap, Shading};
 use crate::camera::Camera;
 use crate::geometry::{add, cross, dot, norm, scale, sub, Vec3};
@@ -54,12 +55,14 @@ pub(crate) struct Step {
     pub(crate) t: u32,
 }
 
-/// The steps of every pixel of a frame (raster order, row 0 at the top): pixel `i` owns
+/// The steps of every pixel of a frame, in the film's tile-major order (tiles.rs: tile by
+/// tile, rows within a tile), so that a tile's draw reads its own run: pixel `i` owns
 /// `steps[starts[i]..starts[i + 1]]`, sorted by depth.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Layers {
-    pub(crate) width: usize,
-    pub(crate) height: usize,
+    /// Tile side (output pixels) and tiles per row of the film.
+    out: usize,
+    tiles_x: usize,
     starts: Vec<u32>,
     steps: Vec<Step>,
     /// Triangles drawn and pixel steps made (for `--stats`).
@@ -85,7 +88,8 @@ impl Layers {
     /// The steps of `surfaces` seen by `camera` in a `width x height` frame, shaded with
     /// `shading` (colour map `colours` for surfaces coloured by their scalars). Perspective
     /// crossings nearer than `near` (view depth) are dropped, as particles there are.
-    pub(crate) fn build(surfaces: &[Surface], camera: &Camera, width: usize, height: usize, shading: &Shading, colours: &ColourMap, near: f64) -> Layers {
+    pub(crate) fn build(surfaces: &[Surface], camera: &Camera, grid: &Grid, shading: &Shading, colours: &ColourMap, near: f64) -> Layers {
+        let (width, height) = (grid.out_w, grid.out_h);
         let (right, up, forward) = camera.basis();
         let view = View {
             eye: camera.position,
@@ -99,6 +103,8 @@ impl Layers {
             near: if camera.parallel_projection { f64::NEG_INFINITY } else { near },
             width,
             height,
+            out: grid.out,
+            tiles_x: grid.tiles_x,
         };
         let shader = Shader::new(shading, [forward[0] as f32, forward[1] as f32, forward[2] as f32], colours);
         // Every triangle of every surface, in order, in chunks drawn in parallel.
@@ -122,7 +128,7 @@ impl Layers {
             .collect();
         let fragments: u64 = parts.iter().map(|p| p.len() as u64).sum();
         // Counting sort by pixel (stable: surface and triangle order within a pixel).
-        let n = width * height;
+        let n = grid.sum_len();
         let mut starts = vec![0u32; n + 1];
         for f in parts.iter().flatten() {
             starts[f.pixel as usize + 1] += 1;
@@ -166,7 +172,7 @@ impl Layers {
             })
             .collect();
         let triangles = surfaces.iter().map(|s| s.mesh.triangles.len() as u64).sum();
-        Layers { width, height, starts, steps, triangles, fragments }
+        Layers { out: grid.out, tiles_x: grid.tiles_x, starts, steps, triangles, fragments }
     }
 
     /// Whether no pixel has a step.
@@ -174,14 +180,28 @@ impl Layers {
         self.steps.is_empty()
     }
 
-    /// The steps of pixel `i` (raster index).
+    /// The tile-major index of output pixel `(x, y)`.
+    #[inline]
+    pub(crate) fn index(&self, x: usize, y: usize) -> usize {
+        let out = self.out;
+        ((y / out) * self.tiles_x + x / out) * out * out + (y % out) * out + x % out
+    }
+
+    /// Whether tile `t` has any step.
+    #[inline]
+    pub(crate) fn tile_has(&self, t: usize) -> bool {
+        let n = self.out * self.out;
+        self.starts[(t + 1) * n] > self.starts[t * n]
+    }
+
+    /// The steps of pixel `i` (tile-major index).
     #[inline(always)]
     pub(crate) fn steps(&self, i: usize) -> &[Step] {
         let (a, b) = (self.starts[i] as usize, self.starts[i + 1] as usize);
         &self.steps[a..b]
     }
 
-    /// What a member shows at pixel `i` whose nearest particle has depth bits `depth` and
+    /// What a member shows at pixel `i` (tile-major) whose nearest particle has depth bits `depth` and
     /// colour `q` (quanta): `P_k + T_k q` over the steps with depth <= the particle's.
     #[inline(always)]
     pub(crate) fn composite(&self, i: usize, depth: u32, q: [u32; 3]) -> [u32; 3] {
@@ -205,7 +225,7 @@ impl Layers {
         ]
     }
 
-    /// The composite of all of pixel `i`'s steps, `(P_n in colour units, T_n)`: what a member
+    /// The composite of all of pixel `i`'s (tile-major) steps, `(P_n in colour units, T_n)`: what a member
     /// without a particle there shows over the background `b` is `P_n + T_n b`.
     #[inline]
     pub(crate) fn behind(&self, i: usize) -> ([f64; 3], f64) {
@@ -230,6 +250,8 @@ struct View {
     near: f64,
     width: usize,
     height: usize,
+    out: usize,
+    tiles_x: usize,
 }
 
 impl View {
@@ -331,7 +353,10 @@ impl View {
                 };
                 let c = shade(shading, base, n, self.forward);
                 out.push(Fragment {
-                    pixel: (py as usize * self.width + px as usize) as u32,
+                    pixel: {
+                        let (x, y, out) = (px as usize, py as usize, self.out);
+                        (((y / out) * self.tiles_x + x / out) * out * out + (y % out) * out + x % out) as u32
+                    },
                     depth: (depth as f32).to_bits(),
                     colour: c,
                     alpha: surf.alpha,

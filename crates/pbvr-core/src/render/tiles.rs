@@ -512,8 +512,9 @@ impl TileState {
             self.local_sq = vec![0; sums.len()];
         }
         let TileState { zbuf, touched, local, local_sq } = self;
-        // The surfaces of this tile: its corner in the frame (sub-pixel level 1).
-        let layers = layers.map(|l| (l, (t % grid.tiles_x) * side, (t / grid.tiles_x) * side, side));
+        // The surfaces of this tile (sub-pixel level 1): its first pixel in their tile-major
+        // order, the film's; a tile without steps composites nothing.
+        let layers = layers.filter(|l| l.tile_has(t)).map(|l| (l, t * side * side));
         let mut n_touched = 0usize;
         let mut member = u32::MAX;
         // The depth test of one entry (a branch-free push of first touches).
@@ -581,8 +582,8 @@ impl TileState {
     }
 }
 
-/// A tile's surfaces: the frame's steps, the tile's corner `(x, y)` and its side.
-type TileLayers<'a> = (&'a Layers, usize, usize, usize);
+/// A tile's surfaces: the frame's steps and the tile's first pixel in their order.
+type TileLayers<'a> = (&'a Layers, usize);
 
 /// Add a member's nearest records to the sums and clear the entries used (`direct`: the
 /// sub-pixels are the output pixels, sub-pixel level 1), composited with the surfaces in
@@ -600,8 +601,8 @@ fn resolve<const SQ: bool>(
     #[inline(always)]
     fn add<const SQ: bool>(zbuf: &mut [Entry], i: usize, o: usize, sums: &mut [[u32; 4]], squares: &mut [u64], layers: Option<TileLayers>) {
         let mut rgb = unpack(zbuf[i].code);
-        if let Some((l, x, y, side)) = layers {
-            rgb = l.composite((y + i / side) * l.width + x + i % side, zbuf[i].depth, rgb);
+        if let Some((l, base)) = layers {
+            rgb = l.composite(base + i, zbuf[i].depth, rgb);
         }
         let [r, g, b] = rgb;
         zbuf[i] = EMPTY;
