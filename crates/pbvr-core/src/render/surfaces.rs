@@ -450,6 +450,10 @@ pub(crate) fn shade(shading: &Shading, c: [f32; 3], n: Vec3, v: Vec3) -> [f32; 3
     }
     let ndv = (dot(n, v) / l).abs().min(1.0);
     let lit = shading.ambient as f64 + shading.diffuse as f64 * ndv;
-    let spec = shading.specular as f64 * ndv.powf(shading.shininess as f64);
+    // An integral shininess (the default 20) by repeated multiplication: within a few ulps of
+    // powf, at a fraction of its cost.
+    let n = shading.shininess as f64;
+    let power = if n.fract() == 0.0 && (0.0..=64.0).contains(&n) { ndv.powi(n as i32) } else { ndv.powf(n) };
+    let spec = shading.specular as f64 * power;
     c.map(|x| ((x as f64 * lit + spec).clamp(0.0, 1.0)) as f32)
 }
