@@ -123,3 +123,39 @@ def test_bad_surface_options_give_one_line_before_any_sampling(capfd, tmp_path):
     status, _, err = run_cli(capfd, "render", "--surface", "boundary", "--subpixel", "2", "-o", out)
     assert status == 1 and "sub-pixel" in err
     assert not out.exists()
+
+
+def test_the_viewer_engine_draws_the_scene_surfaces_and_its_controls_edit_them():
+    """The view engine draws the boundary into its frames (the final frame equals
+    pbvr.render with the same surface) and the viewer's controls turn it into scene texts."""
+    pytest.importorskip("trame")
+    from types import SimpleNamespace
+
+    from pbvr.viewer.app import ViewerApp
+    from pbvr.viewer.engine import ViewEngine
+
+    scene = Scene(repetitions=4, size=(64, 48), surfaces=("boundary:0.4:white",))
+    engine = ViewEngine(scene)
+    try:
+        engine.request()
+        assert engine.wait_idle() and engine.error is None, engine.error
+        (surface,) = engine.surfaces(scene)
+        assert surface.alpha == 0.4 and surface.colour == (1.0, 1.0, 1.0)
+        particles = pbvr.sample(engine.mesh, repetitions=4, size=(64, 48))
+        want = pbvr.render(particles, scene.transfer, camera=engine.camera, size=(64, 48),
+                           surfaces=[surface])
+        from pbvr.output import to_uint8
+        assert np.array_equal(engine.published.image, to_uint8(want))
+        engine.set_scene(scene.replace(surfaces=()))
+        assert engine.wait_idle()
+        assert not np.array_equal(engine.published.image, to_uint8(want))
+    finally:
+        engine.close()
+    # The controls: the boundary switch and opacity, and the isosurfaces field.
+    app = SimpleNamespace(scene=scene)
+    state = SimpleNamespace(boundary=True, boundary_alpha=0.25, isosurfaces="2.5:0.5; 3")
+    texts = ViewerApp._surfaces(app, state)
+    assert texts == ("boundary:0.25:1,1,1", "isosurface:2.5:0.5", "isosurface:3")
+    assert Scene(surfaces=texts).surfaces[0] == "boundary:0.25:1,1,1"
+    state.boundary = False
+    assert ViewerApp._surfaces(app, state) == ("isosurface:2.5:0.5", "isosurface:3")

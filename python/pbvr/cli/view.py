@@ -34,6 +34,7 @@ def add_parser(sub) -> None:
     options.add_transfer(p)
     options.add_sampling(p)
     options.add_view(p)
+    options.add_surfaces(p)
     p.add_argument("--state", metavar="FILE.json",
                    help="start from a saved viewer state (the other options are then ignored)")
     p.add_argument("--target-noise", type=float, metavar="E",

@@ -163,6 +163,11 @@ class ViewerApp:
         s.projection = sc.projection
         s.unit_distance = "" if sc.unit_distance is None else f"{sc.unit_distance:g}"
         s.particle_size = "" if sc.particle_size is None else f"{sc.particle_size:g}"
+        boundary = [t for t in sc.surfaces if t.startswith("boundary:")]
+        s.boundary = bool(boundary)
+        s.boundary_alpha = float(boundary[0].split(":")[1]) if boundary else 0.3
+        s.isosurfaces = "; ".join(t[len("isosurface:"):] for t in sc.surfaces
+                                  if t.startswith("isosurface:"))
         s.frame = s.members = s.particles = 0
         s.noise, s.frame_ms, s.sampling_ms, s.error = "-", 0, 0, ""
         meta = getattr(self.engine.mesh, "metadata", None) or {}
@@ -174,7 +179,7 @@ class ViewerApp:
         s.token = self.token
         for key in ("field", "colormap", "opacity", "scalar_range", "repetitions", "target_noise",
                     "sampler", "seed", "shading", "background", "projection", "unit_distance",
-                    "particle_size", "time_step"):
+                    "particle_size", "time_step", "boundary", "boundary_alpha", "isosurfaces"):
             s.change(key)(self._on_control)
 
     def _on_control(self, **_) -> None:
@@ -192,7 +197,8 @@ class ViewerApp:
                 projection=s.projection,
                 unit_distance=float(s.unit_distance) if s.unit_distance not in ("", None) else None,
                 particle_size=float(s.particle_size) if s.particle_size not in ("", None) else None,
-                time_step=int(s.time_step) if s.time_steps > 1 else self.scene.time_step)
+                time_step=int(s.time_step) if s.time_steps > 1 else self.scene.time_step,
+                surfaces=self._surfaces(s))
         except (PbvrError, ValueError, TypeError) as e:
             s.error = str(e)
             return
@@ -206,6 +212,17 @@ class ViewerApp:
             self.engine.camera = self.engine.camera.with_projection(scene.projection)
         self.scene = scene
         self.engine.set_scene(scene)
+
+    def _surfaces(self, s) -> tuple:
+        """The scene's surfaces from the controls: the boundary switch and opacity, the
+        isosurfaces (``VALUE[:ALPHA[:COLOUR]]; ...``), and the others given at launch."""
+        kept = [t for t in self.scene.surfaces
+                if not t.startswith(("boundary:", "isosurface:"))]
+        old = [t for t in self.scene.surfaces if t.startswith("boundary:")]
+        colour = old[0].split(":", 2)[2] if old else "0.85,0.85,0.85"
+        boundary = [f"boundary:{float(s.boundary_alpha):g}:{colour}"] if s.boundary else []
+        iso = [f"isosurface:{t.strip()}" for t in str(s.isosurfaces or "").split(";") if t.strip()]
+        return tuple(kept + boundary + iso)
 
     def _histogram(self, scene: Scene) -> str:
         """The outline of the field's log histogram over the scalar range."""
@@ -305,6 +322,12 @@ class ViewerApp:
                               min=0, max=("time_steps - 1",), step=1, thumb_label=True,
                               id="pbvr-time-step", density="compact")
                     v.VSwitch(label="shading", v_model=("shading",), density="compact")
+                    v.VSwitch(label="boundary surface", v_model=("boundary",), density="compact")
+                    v.VSlider(v_if=("boundary",), label="boundary opacity",
+                              v_model=("boundary_alpha",), min=0, max=1, step=0.05,
+                              density="compact", thumb_label=True)
+                    v.VTextField(label="isosurfaces VALUE[:ALPHA]; ...", v_model=("isosurfaces",),
+                                 density="compact")
                     v.VTextField(label="background R,G,B", v_model=("background",), density="compact")
                     html.Div("{{ error }}", style="color: #c33; font-size: 12px;")
             with layout.content:

@@ -300,7 +300,27 @@ class ViewEngine:
 
     def _begin_view(self, scene: Scene, camera, size) -> None:
         self.renderer.reset(scene.transfer, camera=camera, size=size, background=scene.background,
-                            shading=scene.shading, projection=scene.projection)
+                            shading=scene.shading, projection=scene.projection,
+                            surfaces=self.surfaces(scene))
+
+    _surface_key = None
+    _surface_objects: list = []
+
+    def surfaces(self, scene: Scene) -> list:
+        """The scene's surfaces for the mesh shown, made once per mesh, field and surface
+        specs (the renderer then draws them into every member)."""
+        if not scene.surfaces:
+            return []
+        from ..defaults import default_field
+
+        field = scene.field or default_field(self.mesh)
+        colour_field = getattr(scene, "colour_field", None)
+        clip = getattr(scene, "clip", None)
+        key = (self._loaded, scene.surfaces, field, colour_field, repr(clip))
+        if key != self._surface_key:
+            self._surface_objects = scene.surface_objects(self.mesh, field, colour_field, clip)
+            self._surface_key = key
+        return self._surface_objects
 
     def _drop_members(self) -> None:
         """The particles are for another transfer function: forget them (``_sets`` is empty)."""
@@ -358,7 +378,8 @@ class ViewEngine:
             if not sets:
                 raise PbvrError("no particles yet")
             r = Renderer(scene.transfer, camera=camera, size=(size[0] * scale, size[1] * scale),
-                         background=scene.background, shading=scene.shading, threads=scene.threads)
+                         background=scene.background, shading=scene.shading, threads=scene.threads,
+                         surfaces=self.surfaces(scene))
             for part in sets:
                 r.add(part)
         return to_uint8(r.image())
