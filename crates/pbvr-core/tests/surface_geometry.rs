@@ -497,3 +497,19 @@ fn collapsed_hexahedra_match_their_neighbours_faces() {
     let expected = 5.0 + r + 0.25 + 0.25 + 0.5 + 1.25f64.sqrt() + tri(1, 2, 12) + tri(2, 8, 12) + tri(8, 1, 12);
     assert!((area(&b) - expected).abs() < 1e-12, "{} vs {expected}", area(&b));
 }
+
+/// Points repeated at the same coordinates are one node for matching faces: two cubes side by
+/// side, each with its own copy of the four shared points (as block meshes and closed O-grids
+/// write them), have the 10 outer faces, not 12.
+#[test]
+fn repeated_points_are_one_node() {
+    let cube = unit_cube();
+    let mut points = cube.clone();
+    points.extend(cube.iter().map(|p| [p[0] + 1.0, p[1], p[2]]));
+    let cells = vec![(12u8, (0..8).collect::<Vec<i64>>()), (12u8, (8..16).collect::<Vec<i64>>())];
+    let n = points.len();
+    let m = OwnedMesh::from_cells(points, cells, vec![0.0; n]);
+    assert_eq!(external_faces(&m.view()).len(), 10);
+    let b = boundary(&m.view(), Some(1), false).unwrap().mesh;
+    assert!((area(&b) - 10.0).abs() < 1e-12);
+}

@@ -106,11 +106,11 @@ pub fn default_face_subdivisions(ty: CellType, face: usize) -> usize {
 /// The distinct corner node ids of a face, sorted and padded with -1: its key for matching.
 /// Repeated nodes count once, so a collapsed quadrilateral (a hexahedron with repeated nodes
 /// standing for a wedge) matches the triangle of the cell beside it.
-fn face_key(mesh: &Mesh, c: usize, corners: &[usize]) -> [i64; 4] {
+fn face_key(mesh: &Mesh, canon: &[i64], c: usize, corners: &[usize]) -> [i64; 4] {
     let base = mesh.offsets[c] as usize;
     let mut ids = [i64::MAX; 4];
     for (k, &l) in corners.iter().enumerate() {
-        ids[k] = mesh.connectivity[base + l];
+        ids[k] = canon[mesh.connectivity[base + l] as usize];
     }
     ids.sort_unstable();
     let mut key = [-1i64; 4];
@@ -124,14 +124,35 @@ fn face_key(mesh: &Mesh, c: usize, corners: &[usize]) -> [i64; 4] {
     key
 }
 
+/// Each point's node as faces are matched: the smallest index of the points with bit-identical
+/// coordinates. Meshes often repeat a node where blocks meet or where a structured O-grid
+/// closes on itself (the LOx post's seam); faces there are interior, not boundary.
+fn canonical_nodes(mesh: &Mesh) -> Vec<i64> {
+    let bits = |p: usize| mesh.points[p].map(|v| (if v == 0.0 { 0.0 } else { v }).to_bits());
+    let mut order: Vec<u32> = (0..mesh.points.len() as u32).collect();
+    order.par_sort_unstable_by_key(|&p| (bits(p as usize), p));
+    let mut canon = vec![0i64; mesh.points.len()];
+    let mut first = 0usize;
+    for (k, &p) in order.iter().enumerate() {
+        if k == 0 || bits(p as usize) != bits(order[k - 1] as usize) {
+            first = p as usize;
+        }
+        canon[p as usize] = first as i64;
+    }
+    canon
+}
+
 /// The external faces `(cell, local face)` of the mesh, in cell order: the faces whose sorted
-/// corner node ids no other face has. All cells count, invalid ones too.
+/// distinct corner nodes (points at the same coordinates being one node) no other face has.
+/// All cells count, invalid ones too.
 pub fn external_faces(mesh: &Mesh) -> Vec<(usize, u8)> {
+    let canon = canonical_nodes(mesh);
+    let canon = &canon[..];
     let mut all: Vec<([i64; 4], u64)> = (0..mesh.n_cells())
         .into_par_iter()
         .flat_map_iter(|c| {
             let faces = local_faces(mesh.cell_type(c));
-            faces.iter().enumerate().map(move |(f, corners)| (face_key(mesh, c, corners), ((c as u64) << 3) | f as u64))
+            faces.iter().enumerate().map(move |(f, corners)| (face_key(mesh, canon, c, corners), ((c as u64) << 3) | f as u64))
         })
         .collect();
     all.par_sort_unstable();
