@@ -70,3 +70,27 @@ def test_an_isosurface_inside_the_volume_matches_the_reference(bluntfin, transfe
     images = {k: pbvr.render(particles, transfer, size=SIZE, members=k, surfaces=[iso])
               for k in (4, 16, 64)}
     _check_against_reference(ref, images)
+
+
+def test_a_clipped_blunt_fin_matches_the_clipped_reference(bluntfin, transfer):
+    """A plane and a box: particles outside are never made, the reference integrates only
+    inside, and the images agree as unclipped ones do (and differ from the unclipped)."""
+    clip = pbvr.Clip(planes=[((4.0, 0.0, 0.0), (1.0, 0.2, 0.0))],
+                     box=((-10.0, 0.0, 0.0), (20.0, 6.0, 10.0)))
+    ref = _quiet(pbvr.reference, bluntfin, None, transfer, size=SIZE, clip=clip)
+    plain_ref = _quiet(pbvr.reference, bluntfin, None, transfer, size=SIZE)
+    assert np.abs(ref - plain_ref).mean() > 0.05 * plain_ref.mean()
+    particles = _quiet(pbvr.sample, bluntfin, None, transfer, size=SIZE, repetitions=64, clip=clip)
+    images = {k: pbvr.render(particles, transfer, size=SIZE, members=k) for k in (4, 16, 64)}
+    _check_against_reference(ref, images)
+
+
+def test_a_colour_field_matches_the_reference(bluntfin, transfer):
+    """Opacity from the density, colour from the energy, in both renderers."""
+    ref = _quiet(pbvr.reference, bluntfin, None, transfer, size=SIZE, colour_field="energy")
+    plain_ref = _quiet(pbvr.reference, bluntfin, None, transfer, size=SIZE)
+    assert np.abs(ref - plain_ref).mean() > 0.05 * plain_ref.mean()
+    particles = _quiet(pbvr.sample, bluntfin, None, transfer, size=SIZE, repetitions=64,
+                       colour_field="energy")
+    images = {k: pbvr.render(particles, transfer, size=SIZE, members=k) for k in (4, 16, 64)}
+    _check_against_reference(ref, images)
