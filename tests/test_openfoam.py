@@ -248,12 +248,12 @@ def test_case_cells_and_fields(tmp_path, variant):
     # Fields of the last time (1), carried to the pieces.
     meta = mesh.metadata
     assert meta["time_steps"] == 3 and meta["time_step"] == 2 and meta["time"] == 1.0
-    np.testing.assert_allclose(mesh.cell_data["p"], p_values(31, 1)[origin])
-    np.testing.assert_allclose(mesh.cell_data["U"], u_values(31, 1)[origin])
-    assert "phi" not in mesh.cell_data
+    np.testing.assert_allclose(mesh.cell_data["p@cells"], p_values(31, 1)[origin])
+    np.testing.assert_allclose(mesh.cell_data["U@cells"], u_values(31, 1)[origin])
+    assert "phi" not in mesh.cell_data and "phi" not in mesh.point_data
     first = pbvr.read(tmp_path, time_step=0)  # the case directory itself
-    np.testing.assert_allclose(first.cell_data["p"], 2.5)
-    np.testing.assert_allclose(first.cell_data["U"], np.tile([1.0, 2.0, 3.0], (45, 1)))
+    np.testing.assert_allclose(first.cell_data["p@cells"], 2.5)
+    np.testing.assert_allclose(first.cell_data["U@cells"], np.tile([1.0, 2.0, 3.0], (45, 1)))
     assert meta["patches"] == [("inlet", "patch", 9), ("walls", "wall", 62)]
 
 
@@ -261,7 +261,7 @@ def test_time_steps_and_cli(tmp_path, capsys):
     write_case(tmp_path)
     assert pbvr.io.time_steps(tmp_path / "case.foam") == [0.0, 0.5, 1.0]
     mid = pbvr.read(tmp_path / "case.foam", time_step=1)
-    np.testing.assert_allclose(mid.cell_data["p"], p_values(31, 0.5)[mid.original_cells])
+    np.testing.assert_allclose(mid.cell_data["p@cells"], p_values(31, 0.5)[mid.original_cells])
     with pytest.raises(OptionError, match="time step 3 out of range; the case has 3"):
         pbvr.read(tmp_path, time_step=3)
     assert main(["info", str(tmp_path), "--time-step", "1", "-q"]) == 0

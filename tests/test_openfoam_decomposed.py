@@ -112,15 +112,15 @@ def test_decomposed_case_is_joined(cases):
     assert mesh.pieces == 2
     np.testing.assert_array_equal(mesh.cell_types, ref.cell_types)
     np.testing.assert_array_equal(mesh.cell_ids, np.arange(45))
-    np.testing.assert_allclose(mesh.cell_data["p"], ref.cell_data["p"])
-    np.testing.assert_allclose(mesh.cell_data["U"], ref.cell_data["U"])
+    np.testing.assert_allclose(mesh.cell_data["p@cells"], ref.cell_data["p@cells"])
+    np.testing.assert_allclose(mesh.cell_data["U@cells"], ref.cell_data["U@cells"])
     assert mesh.metadata["processors"] == 2 and mesh.metadata["time"] == 1.0
     assert pbvr.io.time_steps(dec) == [0.0, 0.5, 1.0]
     mid = pbvr.read(dec / "case.foam", time_step=1)
-    np.testing.assert_allclose(mid.cell_data["p"], pbvr.read(whole, time_step=1).cell_data["p"])
+    np.testing.assert_allclose(mid.cell_data["p@cells"], pbvr.read(whole, time_step=1).cell_data["p@cells"])
     assert mid.metadata["time"] == 0.5
     first = pbvr.read(dec, time_step=0)
-    np.testing.assert_allclose(first.cell_data["p"], 2.5 * 0 + p_values(31, 0)[
+    np.testing.assert_allclose(first.cell_data["p@cells"], 2.5 * 0 + p_values(31, 0)[
         pbvr.read(whole, time_step=0).original_cells])
 
 
@@ -130,7 +130,7 @@ def test_piece_blocks_are_processors(cases):
     assert len(block) == 1 and block[0].source.endswith("processor1")
     assert block[0].numbered and block[0].cell_ids[0] == 0
     ref = pbvr.read(whole, time_step=1)
-    np.testing.assert_allclose(block[0].cell_data["p"], ref.cell_data["p"][-block[0].n_cells:])
+    np.testing.assert_allclose(block[0].cell_data["p@cells"], ref.cell_data["p@cells"][-block[0].n_cells:])
 
 
 def test_render_matches_undecomposed(cases, tmp_path, capfd):

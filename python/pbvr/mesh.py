@@ -265,6 +265,25 @@ class Mesh:
         values, _ = self.scalar(spec)
         return (float(values.min()), float(values.max())) if values.size else (np.inf, -np.inf)
 
+    def cell_to_point(self, name: str) -> np.ndarray:
+        """The cell field ``name`` interpolated to the points by vtkCellDataToPointData's rule:
+        each point takes the plain mean of the values of the cells that use it,
+        ``v_p = sum_{c ni p} v_c / #{c ni p}`` (a cell that lists a point twice counts twice; a
+        point no cell uses takes 0). Float64, ``(n_points,)`` or ``(n_points, components)``;
+        assign it to ``point_data`` to use it (``mesh.point_data[name] =
+        mesh.cell_to_point(name)``: the point field then hides the cell field of its name)."""
+        if name not in self.cell_data:
+            raise FieldError(f"{self.source}: no cell field {name!r} (cell fields: "
+                             f"{', '.join(self.cell_data) or 'none'})")
+        values = np.asarray(self.cell_data[name], dtype=np.float64)
+        cell_of = np.repeat(np.arange(self.n_cells), np.diff(self.offsets))
+        counts = np.maximum(np.bincount(self.connectivity, minlength=self.n_points), 1)
+        columns = values.reshape(self.n_cells, -1)
+        out = np.column_stack([np.bincount(self.connectivity, weights=columns[cell_of, k],
+                                           minlength=self.n_points) / counts
+                               for k in range(columns.shape[1])])
+        return out[:, 0] if values.ndim == 1 else out
+
 
 #: The suffixes that name a part of a vector field (besides a component index).
 FIELD_COMPONENTS = ("magnitude", "x", "y", "z")

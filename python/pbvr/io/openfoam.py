@@ -21,7 +21,13 @@ case's cell of every mesh cell.
 
 **Fields**: the ``volScalarField``, ``volVectorField`` (and symmetric tensor / tensor) files of
 a time directory, their ``internalField`` ``uniform`` or ``nonuniform List<...>`` (ASCII or
-binary), as cell fields.
+binary). Each is kept twice, as ParaView's reader does by default ("Create cell-to-point
+filtered data"): as a point field under its own name (``p``: each point the plain mean of the
+cells that use it, :func:`point_fields`; smooth, and shaded by its gradient), and as the cell
+field under ``NAME@cells`` (``p@cells``: one value per cell, blocky, its gradient zero). Name
+either with ``--field``; the default field is the point one. A decomposed case is interpolated
+over the whole case (the processor boundaries get the values of the undecomposed case). The
+patches' ``boundaryField`` values are not read.
 
 **Time steps**: the directories whose names are numbers (``0``, ``0.5``, ``1e-05``), in
 increasing time; ``time_step`` picks one (default: the last, ``-1`` too). ``mesh.metadata``:
@@ -558,7 +564,8 @@ def _above(bottom: list, faces: list, top_set: set):
 
 def _build(points, offsets, labels, owner, neighbour, where: str):
     """The cells of a polyMesh: ``(points, types, cell offsets, connectivity, original
-    cell of each mesh cell, (polyhedra split, pieces))``."""
+    cell of each mesh cell, (polyhedra split, pieces), sources)``; ``sources[k]``: the case
+    points that added point ``len(points) + k`` is the mean of."""
     n_cells = int(max(owner.max() if owner.size else -1,
                       neighbour.max() if neighbour.size else -1)) + 1
     if owner.size and owner.min() < 0 or neighbour.size and neighbour.min() < 0:
@@ -570,7 +577,7 @@ def _build(points, offsets, labels, owner, neighbour, where: str):
         c = int(np.flatnonzero(counts < 4)[0])
         raise FormatError(f"{where}: cell {c} has {int(counts[c])} faces (at least 4 needed)")
     sizes = np.diff(offsets)
-    new_points = []
+    new_points, sources = [], []
     next_point = len(points)
     split = pieces = 0
     # Hexahedra in bulk: cells of 6 quadrilaterals.
@@ -601,7 +608,8 @@ def _build(points, offsets, labels, owner, neighbour, where: str):
             cell_conn[c] = shape[1]
             continue
         # A polyhedron: pieces on its centre (and the centres of its larger faces).
-        pieces_here, next_point = split_polyhedron(points, faces, new_points, next_point)
+        pieces_here, next_point = split_polyhedron(points, faces, new_points, next_point,
+                                                   sources)
         cell_types[c] = 255  # split
         cell_conn[c] = pieces_here
         split += 1
@@ -632,18 +640,22 @@ def _build(points, offsets, labels, owner, neighbour, where: str):
                         np.arange(int(cell_offsets[-1]))]
     all_points = np.vstack([points, np.asarray(new_points).reshape(-1, 3)]) if new_points \
         else points
-    return all_points, types, cell_offsets, connectivity, origin, (split, pieces)
+    return all_points, types, cell_offsets, connectivity, origin, (split, pieces), sources
 
 
-def split_polyhedron(points, faces: list, new_points: list, next_point: int) -> tuple:
+def split_polyhedron(points, faces: list, new_points: list, next_point: int,
+                     sources: list | None = None) -> tuple:
     """A polyhedron of ``faces`` (loops of point indices, each counter-clockwise seen from
     outside) split on a point at its centre (the mean of its points): a triangular face into a
     tetrahedron, a quadrilateral into a pyramid, a larger polygon, on a point at its centre,
     into one tetrahedron per edge. The new points are appended to ``new_points`` and numbered
-    from ``next_point``. Returns ``([(CellType, nodes), ...], next_point)``."""
+    from ``next_point``; with ``sources``, the points each new point is the mean of are
+    appended to it too. Returns ``([(CellType, nodes), ...], next_point)``."""
     pts = sorted({p for f in faces for p in f})
     centre = next_point
     new_points.append(points[pts].mean(axis=0))
+    if sources is not None:
+        sources.append(pts)
     next_point += 1
     pieces = []
     for f in faces:
@@ -654,6 +666,8 @@ def split_polyhedron(points, faces: list, new_points: list, next_point: int) -> 
         else:
             fc = next_point
             new_points.append(points[f].mean(axis=0))
+            if sources is not None:
+                sources.append(list(f))
             next_point += 1
             for i in range(len(f)):
                 a, b = f[i], f[(i + 1) % len(f)]
@@ -756,6 +770,178 @@ def _head(path: Path) -> bytes:
         return b""
 
 
+# --- point fields ---------------------------------------------------------------------------
+
+#: The suffix of the name under which a case's cell field is kept next to its point field.
+CELL_SUFFIX = "@cells"
+#: Processor-boundary tables kept (one per processor directory and time).
+_TABLE_LIMIT = 4096
+_tables: dict = {}
+
+
+def _incidence(offsets, connectivity, origin, n_case_points: int) -> tuple:
+    """``(point, cell)``: every pair of a case point and a case cell that uses it, once (the
+    pieces of a split polyhedron are one cell; the added points are left out)."""
+    n_cells = int(origin.max()) + 1 if origin.size else 0
+    cell_of = np.repeat(origin, np.diff(offsets))
+    split = (np.bincount(origin, minlength=n_cells) > 1)[cell_of]
+    case_point = connectivity < n_case_points
+    simple = case_point & ~split
+    pts, cells = [connectivity[simple]], [cell_of[simple]]
+    pieces = case_point & split
+    if pieces.any():
+        key = np.unique(connectivity[pieces] * n_cells + cell_of[pieces])
+        pts.append(key // n_cells)
+        cells.append(key % n_cells)
+    return np.concatenate(pts), np.concatenate(cells)
+
+
+def _sums(pts, cells, n: int, fields: dict) -> tuple:
+    """``(counts, {name: sums})`` over the pairs: per point the number of its cells and the
+    sum of their values."""
+    counts = np.bincount(pts, minlength=n).astype(np.float64)
+    sums = {}
+    for name, arr in fields.items():
+        if arr.ndim == 1:
+            sums[name] = np.bincount(pts, weights=arr[cells], minlength=n)
+        else:
+            sums[name] = np.column_stack([np.bincount(pts, weights=arr[cells, k], minlength=n)
+                                          for k in range(arr.shape[1])])
+    return counts, sums
+
+
+def _surface_points(offsets, labels, n_internal: int) -> np.ndarray:
+    """The points on the boundary faces (those after the ``n_internal`` internal faces: every
+    patch, processor patches too), sorted. A point that cells of two processor directories
+    use lies on the surface of each one's region, so on one of its boundary faces (a
+    processor patch, or a case patch where cells touch only at points or edges)."""
+    return np.unique(labels[offsets[n_internal]:])
+
+
+def _coordinate_keys(x: np.ndarray) -> np.ndarray:
+    """One comparable key per row of coordinates (bit patterns; -0.0 as 0.0)."""
+    x = np.ascontiguousarray(x + 0.0, dtype=np.float64)
+    return x.view(np.dtype((np.void, 24))).reshape(-1)
+
+
+def _processor_table(proc: Path, time_name) -> tuple:
+    """``(keys, counts, sums)`` of a processor directory at the points of its boundary faces
+    (:func:`_surface_points`): their coordinate keys, and the number and sum of the values of the cells of this
+    processor that use each (the cells of a point: the owners and neighbours of its faces).
+    Kept per directory, time and file dates."""
+    time_dir = proc / time_name if time_name is not None else None
+    mesh_dir = proc / "constant" / "polyMesh"
+    stamp = []
+    for d in (mesh_dir, time_dir, time_dir / "polyMesh" if time_dir else None):
+        try:
+            stamp += [(e.name, e.stat().st_mtime_ns, e.stat().st_size) for e in d.iterdir()
+                      if e.is_file()] if d is not None and d.is_dir() else []
+        except OSError:
+            pass
+    key = (str(proc.resolve()), time_name, tuple(sorted(stamp)))
+    held = _tables.get(key)
+    if held is not None:
+        return held
+    if time_dir is not None and not time_dir.is_dir():
+        raise FormatError(f"{proc}: no time directory {time_name} (the other processors have it)")
+    points, offsets, labels, owner, neighbour, _ = _poly_mesh(proc, time_dir)
+    shared = _surface_points(offsets, labels, neighbour.size)
+    n_cells = int(max(owner.max() if owner.size else -1,
+                      neighbour.max() if neighbour.size else -1)) + 1
+    fields = _fields(time_dir, n_cells) if time_dir is not None else {}
+    mark = np.zeros(len(points), bool)
+    mark[shared] = True
+    hit = mark[labels]
+    face = np.repeat(np.arange(offsets.size - 1), np.diff(offsets))[hit]
+    pts = labels[hit]
+    inner = face < neighbour.size
+    pair = np.unique(np.concatenate([pts * n_cells + owner[face],
+                                     pts[inner] * n_cells + neighbour[face[inner]]]))
+    where = np.searchsorted(shared, pair // n_cells)
+    counts, sums = _sums(where, pair % n_cells, shared.size, fields)
+    held = (_coordinate_keys(points[shared]), counts, sums)
+    if len(_tables) >= _TABLE_LIMIT:
+        _tables.clear()
+    _tables[key] = held
+    return held
+
+
+def _add_other_processors(case: Path, time_dir, points, offsets, labels, n_internal: int,
+                          counts, sums) -> None:
+    """Add to ``counts`` and ``sums`` (in place) the cells of the other processor directories
+    of the decomposed case that use the points of this one's boundary faces (matched by their
+    coordinates, bit for bit: decomposePar copies them from the case)."""
+    others = [p for p in processor_directories(case.parent) if p.name != case.name]
+    shared = _surface_points(offsets, labels, n_internal)
+    if not others or not shared.size:
+        return
+    time_name = time_dir.name if time_dir is not None else None
+    tables = [_processor_table(p, time_name) for p in others]
+    for p, (_, _, other) in zip(others, tables):
+        missing = [name for name in sums if name not in other]
+        if missing:
+            raise FormatError(f"{p}: no field {missing[0]} at time {time_name} "
+                              f"({case.name} has it)")
+    keys = np.concatenate([_coordinate_keys(points[shared])] + [t[0] for t in tables])
+    _, group = np.unique(keys, return_inverse=True)
+    group = group.reshape(-1)
+    mine, rest = group[:shared.size], group[shared.size:]
+    n = int(group.max()) + 1
+    counts[shared] += np.bincount(rest, weights=np.concatenate([t[1] for t in tables]),
+                                  minlength=n)[mine]
+    for name, total in sums.items():
+        other = np.concatenate([t[2][name] for t in tables])
+        if total.ndim == 1:
+            total[shared] += np.bincount(rest, weights=other, minlength=n)[mine]
+        else:
+            for k in range(total.shape[1]):
+                total[shared, k] += np.bincount(rest, weights=other[:, k], minlength=n)[mine]
+
+
+def point_fields(case: Path, time_dir, mesh: Mesh, origin, n_case_points: int, sources: list,
+                 fields: dict, offsets, labels, n_internal: int) -> dict:
+    """The point fields of a case's cell fields (``fields``: one row per case cell), by
+    vtkCellDataToPointData's rule, which ParaView's OpenFOAM reader applies by default: each
+    case point takes the plain mean of the values of the case cells that use it (each cell
+    once: the pieces of a split polyhedron are one cell), ``v_p = sum_{c ni p} v_c / #{c ni p}``;
+    a point no cell uses takes 0. The points the split of polyhedra adds take the mean of the
+    point values of the points they are the centre of.
+
+    ``offsets``, ``labels``: the case's faces, the first ``n_internal`` internal. In a processor
+    directory of a decomposed case the cells of the other processor directories that use the
+    points of its boundary faces count too, so the points on the
+    processor boundaries take the values of the undecomposed case from both sides (equal up to
+    the rounding of the sums' order). The patches' boundaryField values are not used: a
+    boundary point takes the mean of its cells (ParaView's reader takes the patch values
+    there)."""
+    n = mesh.n_points
+    pts, cells = _incidence(mesh.offsets, mesh.connectivity, origin, n_case_points)
+    counts, sums = _sums(pts, cells, n_case_points, fields)
+    if re.fullmatch(r"processor\d+", case.name):
+        _add_other_processors(case, time_dir, mesh.points, offsets, labels, n_internal, counts,
+                              sums)
+    out = {}
+    divisor = np.maximum(counts, 1.0)
+    flat = np.concatenate([np.asarray(s, np.int64) for s in sources]) if sources else \
+        np.zeros(0, np.int64)
+    lengths = np.array([len(s) for s in sources], np.int64)
+    added = np.repeat(np.arange(len(sources)), lengths)
+    for name, total in sums.items():
+        values = total / (divisor if total.ndim == 1 else divisor[:, None])
+        if n > n_case_points:
+            extra = np.empty((n - n_case_points,) + values.shape[1:])
+            for k in range(1 if values.ndim == 1 else values.shape[1]):
+                col = values if values.ndim == 1 else values[:, k]
+                mean = np.bincount(added, weights=col[flat], minlength=len(sources)) / lengths
+                if values.ndim == 1:
+                    extra[:] = mean
+                else:
+                    extra[:, k] = mean
+            values = np.concatenate([values, extra])
+        out[name] = values
+    return out
+
+
 # --- the case -------------------------------------------------------------------------------
 
 def read_openfoam(path, time_step: int | None = None) -> Mesh:
@@ -786,12 +972,15 @@ def read_openfoam(path, time_step: int | None = None) -> Mesh:
                           f"directories")
     points, offsets, labels, owner, neighbour, patches = _poly_mesh(case, time_dir)
     where = str(case / "constant" / "polyMesh")
-    pts, types, cell_offsets, conn, origin, (split, pieces) = \
+    pts, types, cell_offsets, conn, origin, (split, pieces), sources = \
         _build(points, offsets, labels, owner, neighbour, where)
     n_cells = int(origin.max()) + 1 if origin.size else 0
     fields = _fields(time_dir, n_cells) if time_dir is not None else {}
-    cell_data = {name: arr[origin] for name, arr in fields.items()}
+    cell_data = {name + CELL_SUFFIX: arr[origin] for name, arr in fields.items()}
     mesh = mesh_from_vtk(pts, types, cell_offsets, conn, {}, cell_data, source=str(path))
+    if fields:
+        mesh.point_data.update(point_fields(case, time_dir, mesh, origin, len(points), sources,
+                                            fields, offsets, labels, neighbour.size))
     mesh.original_cells = origin
     meta["patches"] = patches
     if split:
