@@ -89,7 +89,7 @@ def test_info_under_mpi_sums_the_ranks_shares(tmp_path):
                               text=True, timeout=120)
         assert done.returncode == 0, done.stderr
         keep = lambda text: [l for l in text.splitlines()  # noqa: E731
-                             if not l.lstrip().startswith(("points:", "ranks:"))]
+                             if not l.lstrip().startswith(("points:", "ranks:", "surfaces:"))]
         assert keep(done.stdout) == keep(serial.stdout)
         assert "ranks: 2" in done.stdout and "particles (estimate" in done.stdout
 

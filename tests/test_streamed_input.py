@@ -166,6 +166,10 @@ def test_info_streams_with_the_same_summary(tmp_path, mixed, capsys):
         assert quiet(main, ["info", str(path), "--chunk-cells", str(n), "-q"]) == 0
         outs.append(capsys.readouterr().out.splitlines())
     whole, streamed = outs
+    # The boundary faces are counted for a mesh read whole only (faces are matched across the
+    # whole mesh; a file read in ranges is not joined).
+    assert any(l.lstrip().startswith("surfaces: boundary") for l in whole)
+    whole = [l for l in whole if not l.lstrip().startswith("surfaces:")]
     assert [l for l in streamed if "ranges of cells" not in l] == whole
     assert any("read in ranges of cells: 5" in l for l in streamed)
 

@@ -119,22 +119,11 @@ def _clip_planes(clip):
     return np.ascontiguousarray(np.array(rows, dtype=np.float64).reshape(-1, 6))
 
 
-def _surface_arg(surface) -> dict:
-    """A :class:`pbvr.surfaces.Surface` as the core's reference takes it."""
-    try:
-        positions, triangles = surface.positions, surface.triangles
-    except AttributeError:
+def _surface_arg(surface):
+    """``surface`` checked to be a :class:`pbvr.surfaces.Surface` (the core reads its arrays)."""
+    from .surfaces import Surface
+
+    if not isinstance(surface, Surface):
         raise OptionError(f"surfaces must be pbvr.surfaces.Surface objects, got "
-                          f"{type(surface).__name__}") from None
-
-    def array(a, dtype, shape):
-        return None if a is None else np.ascontiguousarray(a, dtype=dtype).reshape(shape)
-
-    return {
-        "positions": array(positions, np.float64, (-1, 3)),
-        "triangles": array(triangles, np.uint32, (-1, 3)),
-        "normals": array(surface.normals, np.float32, (-1, 3)),
-        "scalars": array(surface.scalars, np.float32, (-1,)),
-        "alpha": float(surface.alpha),
-        "colour": None if surface.colour is None else tuple(float(c) for c in surface.colour),
-    }
+                          f"{type(surface).__name__}")
+    return surface

@@ -847,40 +847,11 @@ impl PyRenderer {
     }
 }
 
-/// A surface as Python passes it to the reference: a dict with `positions` ((n, 3) float64),
-/// `triangles` ((m, 3) uint32), `normals` ((n, 3) float32 or None), `scalars` ((n,) float32 or
-/// None), `alpha` and `colour` (RGB, or None: the colour map of the scalars).
-#[derive(FromPyObject)]
-#[pyo3(from_item_all)]
-struct ReferenceSurfaceArgs<'py> {
-    positions: PyReadonlyArray2<'py, f64>,
-    triangles: PyReadonlyArray2<'py, u32>,
-    normals: Option<PyReadonlyArray2<'py, f32>>,
-    scalars: Option<PyReadonlyArray1<'py, f32>>,
-    alpha: f32,
-    colour: Option<[f32; 3]>,
-}
-
-impl ReferenceSurfaceArgs<'_> {
-    fn build(&self) -> PyResult<pbvr_core::Surface> {
-        let mesh = pbvr_core::SurfaceMesh {
-            positions: rows3(&self.positions, "surface positions")?.to_vec(),
-            triangles: rows3(&self.triangles, "surface triangles")?.to_vec(),
-            normals: self.normals.as_ref().map(|n| rows3(n, "surface normals").map(|r| r.to_vec())).transpose()?,
-            scalars: self.scalars.as_ref().map(|s| slice(s, "surface scalars").map(|v| v.to_vec())).transpose()?,
-        };
-        let colour = self.colour.map_or(pbvr_core::SurfaceColour::Scalars, pbvr_core::SurfaceColour::Fixed);
-        let surface = pbvr_core::Surface { mesh, alpha: self.alpha, colour };
-        surface.check().map_err(core_error)?;
-        Ok(surface)
-    }
-}
-
 /// The reference image (the emission-absorption integral PBVR converges to): returns a
 /// (height, width, 3) float32 array and a dict of stats. `clip_planes`: (k, 6) float64 rows
 /// `point, normal` (the normal points into the kept side); `colour_field`: the name of a
 /// field added to the handle that colours the volume, mapped over `colour_range` (default:
-/// the density's range); `surfaces`: dicts as `ReferenceSurfaceArgs` reads them.
+/// the density's range); `surfaces`: `pbvr.surfaces.Surface` objects (`surface_arg.rs`).
 #[pyfunction]
 #[pyo3(signature = (mesh, *, field, density, colour_table, camera, width, height, background, shading, supersample, step, threads, clip_planes=None, colour_field=None, colour_range=None, surfaces=None))]
 #[allow(clippy::too_many_arguments)]
@@ -901,7 +872,7 @@ fn reference_render<'py>(
     clip_planes: Option<PyReadonlyArray2<'py, f64>>,
     colour_field: Option<&str>,
     colour_range: Option<(f64, f64)>,
-    surfaces: Option<Vec<ReferenceSurfaceArgs<'py>>>,
+    surfaces: Option<Bound<'py, PyAny>>,
 ) -> PyResult<(Bound<'py, PyArray3<f32>>, Bound<'py, PyDict>)> {
     let arrays = mesh.borrow(py, field)?;
     let colour_arrays = colour_field.map(|name| mesh.borrow(py, name)).transpose()?;
@@ -925,7 +896,13 @@ fn reference_render<'py>(
             clip.planes.push(pbvr_core::Plane::new([r[0], r[1], r[2]], [r[3], r[4], r[5]]).map_err(core_error)?);
         }
     }
-    let surfaces = surfaces.unwrap_or_default().iter().map(|s| s.build()).collect::<PyResult<Vec<_>>>()?;
+    let surfaces = match &surfaces {
+        Some(list) => surface_arg::surfaces(list)?,
+        None => Vec::new(),
+    };
+    for s in &surfaces {
+        s.check().map_err(core_error)?;
+    }
     let opts = pbvr_core::ReferenceOptions {
         width,
         height,
