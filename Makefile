@@ -18,9 +18,10 @@ VIEWDEPS := "trame>=4,<5" "trame-rca>=2.11,<3" "trame-vuetify>=3.3,<4"
 # wheel, which brings mpiexec.
 MPIDEPS := "mpi4py>=4" "mpich>=4"
 # Only for the tests: the browser tests (Playwright drives the system's Chromium, installed
-# with apt-get where it is missing) and the VTK fallback and cross-checks (VTK's wheel; for
-# users an optional extra, pip install pbvr[vtk]).
-TESTDEPS := "playwright>=1.40" "vtk>=9.3"
+# with apt-get where it is missing), the VTK fallback and cross-checks (VTK's wheel; for
+# users an optional extra, pip install pbvr[vtk]) and the PyVista conversions (for users an
+# optional extra, pip install pbvr[pyvista]).
+TESTDEPS := "playwright>=1.40" "vtk>=9.3" "pyvista>=0.43"
 SOURCES := $(shell find crates python -name '*.rs' -o -name '*.py' -o -name Cargo.toml 2>/dev/null) Cargo.toml pyproject.toml
 BUILT   := $(VENV)/.built
 
