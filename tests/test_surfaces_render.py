@@ -159,3 +159,31 @@ def test_the_viewer_engine_draws_the_scene_surfaces_and_its_controls_edit_them()
     assert Scene(surfaces=texts).surfaces[0] == "boundary:0.25:1,1,1"
     state.boundary = False
     assert ViewerApp._surfaces(app, state) == ("isosurface:2.5:0.5", "isosurface:3")
+
+
+def test_the_viewer_controls_set_the_colour_field_clip_planes_and_surfaces():
+    pytest.importorskip("trame")
+    from pbvr.viewer.app import NO_COLOUR_FIELD, ViewerApp
+
+    app = ViewerApp(Scene(repetitions=2, size=(32, 24)), name="pbvr-controls-test")
+    try:
+        s = app.server.state
+        assert s.colour_field == NO_COLOUR_FIELD and "energy" in s.colour_fields
+        s.colour_field = "energy"
+        s.clip_planes = "3,0,0,1,0,0; 0,0,1,0,0,-1"
+        s.boundary, s.boundary_alpha, s.isosurfaces = True, 0.2, "2.5"
+        app._on_control()
+        assert s.error == "", s.error
+        sc = app.scene
+        assert sc.colour_field == "energy"
+        assert sc.clip_planes == ("3,0,0,1,0,0", "0,0,1,0,0,-1") and len(sc.clip.planes) == 2
+        assert sc.surfaces == ("boundary:0.2:0.85,0.85,0.85", "isosurface:2.5:0.5:field")
+        s.clip_planes = "1,2"
+        app._on_control()
+        assert s.error and app.scene.clip_planes == sc.clip_planes  # a bad plane: said, kept
+        s.colour_field = NO_COLOUR_FIELD
+        s.clip_planes = ""
+        app._on_control()
+        assert app.scene.colour_field is None and app.scene.clip is None
+    finally:
+        app.engine.close()

@@ -100,6 +100,10 @@ def _element(tag, children=None, props=(), events=(), **kwargs):
     return _Element()
 
 
+#: The colour-field choice meaning "colour by the field itself".
+NO_COLOUR_FIELD = "(the field)"
+
+
 class ViewerApp:
     """The trame app of one scene."""
 
@@ -168,6 +172,9 @@ class ViewerApp:
         s.boundary_alpha = float(boundary[0].split(":")[1]) if boundary else 0.3
         s.isosurfaces = "; ".join(t[len("isosurface:"):] for t in sc.surfaces
                                   if t.startswith("isosurface:"))
+        s.colour_fields = [NO_COLOUR_FIELD] + list(names)
+        s.colour_field = sc.colour_field or NO_COLOUR_FIELD
+        s.clip_planes = "; ".join(sc.clip_planes)
         s.frame = s.members = s.particles = 0
         s.noise, s.frame_ms, s.sampling_ms, s.error = "-", 0, 0, ""
         meta = getattr(self.engine.mesh, "metadata", None) or {}
@@ -179,7 +186,8 @@ class ViewerApp:
         s.token = self.token
         for key in ("field", "colormap", "opacity", "scalar_range", "repetitions", "target_noise",
                     "sampler", "seed", "shading", "background", "projection", "unit_distance",
-                    "particle_size", "time_step", "boundary", "boundary_alpha", "isosurfaces"):
+                    "particle_size", "time_step", "boundary", "boundary_alpha", "isosurfaces",
+                    "colour_field", "clip_planes"):
             s.change(key)(self._on_control)
 
     def _on_control(self, **_) -> None:
@@ -198,7 +206,10 @@ class ViewerApp:
                 unit_distance=float(s.unit_distance) if s.unit_distance not in ("", None) else None,
                 particle_size=float(s.particle_size) if s.particle_size not in ("", None) else None,
                 time_step=int(s.time_step) if s.time_steps > 1 else self.scene.time_step,
-                surfaces=self._surfaces(s))
+                surfaces=self._surfaces(s),
+                colour_field=None if s.colour_field in (None, "", NO_COLOUR_FIELD) else s.colour_field,
+                colour_range=self.scene.colour_range if s.colour_field == self.scene.colour_field else None,
+                clip_planes=tuple(t.strip() for t in str(s.clip_planes or "").split(";") if t.strip()))
         except (PbvrError, ValueError, TypeError) as e:
             s.error = str(e)
             return
@@ -322,6 +333,10 @@ class ViewerApp:
                               min=0, max=("time_steps - 1",), step=1, thumb_label=True,
                               id="pbvr-time-step", density="compact")
                     v.VSwitch(label="shading", v_model=("shading",), density="compact")
+                    v.VSelect(label="colour field", v_model=("colour_field",),
+                              items=("colour_fields",), density="compact")
+                    v.VTextField(label="clip planes PX,PY,PZ,NX,NY,NZ; ... (normal: kept side)",
+                                 v_model=("clip_planes",), density="compact")
                     v.VSwitch(label="boundary surface", v_model=("boundary",), density="compact")
                     v.VSlider(v_if=("boundary",), label="boundary opacity",
                               v_model=("boundary_alpha",), min=0, max=1, step=0.05,
