@@ -187,3 +187,45 @@ def test_the_viewer_controls_set_the_colour_field_clip_planes_and_surfaces():
         assert app.scene.colour_field is None and app.scene.clip is None
     finally:
         app.engine.close()
+
+
+def test_the_command_line_draws_side_sets_files_isosurfaces_and_cut_faces(capfd, tmp_path):
+    """Every surface source through pbvr render: an Exodus side set, an STL file written by
+    meshio, an isosurface and the cut face of a clip plane; each changes the image, a
+    surface of opacity 0 does not."""
+    pytest.importorskip("netCDF4")
+    import meshio
+    from test_exodus_reader import write_new_layout
+
+    exo = tmp_path / "mesh.e"
+    write_new_layout(exo)
+    fast = ["--size", "48x40", "--repetitions", "4", "--azimuth", "30", "--elevation", "20", "-q"]
+
+    def render(name, *args, source=exo):
+        out = tmp_path / f"{name}.npy"
+        status, _, err = run_cli(capfd, "render", *([source] if source else []), *fast, *args,
+                                 "-o", out)
+        assert status == 0, err
+        return np.load(out)
+
+    plain = render("plain")
+    assert not np.array_equal(render("wall", "--surface", "sideset:wall:0.8:red"), plain)
+    assert np.array_equal(render("clear", "--surface", "sideset:wall:0:red"), plain)
+    stl = tmp_path / "tri.stl"
+    meshio.write_points_cells(stl, np.array([[-5.0, -5, 0.5], [5, -5, 0.5], [0, 5, 0.5]]),
+                              [("triangle", np.array([[0, 1, 2]]))])
+    assert not np.array_equal(render("stl", "--surface", f"{stl}:0.5:blue"), plain)
+    from pbvr.defaults import default_field
+
+    with pytest.warns(pbvr.PbvrWarning, match="skipped"):
+        mesh = pbvr.read(exo)
+    lo, hi = mesh.field_range(default_field(mesh))
+    middle = f"{(lo + hi) / 2:.6g}"
+    assert not np.array_equal(render("iso", "--isosurface", f"{middle}:0.5"), plain)
+    # The default sample: a cut face of a clip plane, coloured by the field.
+    cut = render("cut", "--clip-plane", "3,0,0,1,0,0", "--surface", "clip", source="")
+    clipped = render("clipped", "--clip-plane", "3,0,0,1,0,0", source="")
+    assert not np.array_equal(cut, clipped)
+    status, _, err = run_cli(capfd, "render", exo, *fast, "--surface", "sideset:nosuch",
+                             "-o", tmp_path / "x.png")
+    assert status == 1 and "nosuch" in err and len(err.strip().splitlines()) == 1
