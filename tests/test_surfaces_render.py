@@ -229,3 +229,25 @@ def test_the_command_line_draws_side_sets_files_isosurfaces_and_cut_faces(capfd,
     status, _, err = run_cli(capfd, "render", exo, *fast, "--surface", "sideset:nosuch",
                              "-o", tmp_path / "x.png")
     assert status == 1 and "nosuch" in err and len(err.strip().splitlines()) == 1
+
+
+def test_streamed_and_noise_target_renders_draw_the_surfaces(capfd, tmp_path):
+    """--stream gives the bits of the stored path with a surface too; --target-noise draws
+    it (an opaque wall in front: the image is the wall wherever it covers)."""
+    fast = ["--size", "48x40", "--repetitions", "8", "--azimuth", "30", "-q"]
+    outs = {}
+    for name, extra in (("stored", []), ("stream", ["--stream", "--stream-members", "3"])):
+        out = tmp_path / f"{name}.npy"
+        status, _, err = run_cli(capfd, "render", *fast, "--surface", "boundary:0.4:red",
+                                 *extra, "-o", out)
+        assert status == 0, err
+        outs[name] = np.load(out)
+    assert np.array_equal(outs["stored"], outs["stream"])
+    out = tmp_path / "noise.npy"
+    status, _, err = run_cli(capfd, "render", "--size", "48x40", "--target-noise", "0.05",
+                             "--repetitions", "16", "--surface", "boundary:1:0,0,1",
+                             "--no-shading", "-q", "-o", out)
+    assert status == 0, err
+    image = np.load(out)
+    covered = image[..., 2] > 0.99
+    assert covered.mean() > 0.2 and np.allclose(image[covered], [0, 0, 1], atol=1e-6)

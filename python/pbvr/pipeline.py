@@ -215,7 +215,7 @@ def render_streamed(pieces, field: str | None = None, transfer: TransferFunction
                     sampler: str = DEFAULT_SAMPLER, seed: int = 0, particle_size=None,
                     unit_distance=None, size=DEFAULT_SIZE, projection: str = "perspective",
                     camera=None, background=(0.0, 0.0, 0.0), shading: bool = True,
-                    threads: int = 0, progress=None, subpixel: int = 1) -> tuple:
+                    threads: int = 0, progress=None, subpixel: int = 1, surfaces=()) -> tuple:
     """The image of a mesh given as pieces (``pieces()`` a fresh iterator, as for
     :func:`sample_pieces`), rendered without ever holding its particle set: members are
     opened ``group`` at a time (default :func:`stream_group`), every piece is sampled for
@@ -223,8 +223,9 @@ def render_streamed(pieces, field: str | None = None, transfer: TransferFunction
     closed into the film; a new group reads the pieces again. The image is the one
     :func:`sample_pieces` then :func:`pbvr.render` give, bit for bit (docs/CONVENTIONS.md
     item 19). Memory: one piece, its particles for one group, and 12 bytes per pixel and
-    member of the group. Returns ``(image, info)`` with the sampling stats, particle count,
-    passes, group and seconds."""
+    member of the group. ``surfaces`` (:class:`pbvr.surfaces.Surface`) are drawn into every
+    member. Returns ``(image, info)`` with the sampling stats, particle count, passes, group
+    and seconds."""
     from .renderer import Renderer
 
     if int(subpixel) != 1:
@@ -237,7 +238,8 @@ def render_streamed(pieces, field: str | None = None, transfer: TransferFunction
     if not 1 <= group:
         raise OptionError(f"a streamed group needs at least one member, got {group}")
     renderer = Renderer(transfer, camera=camera, size=size, background=background,
-                        shading=shading, projection=projection, threads=threads)
+                        shading=shading, projection=projection, threads=threads,
+                        surfaces=surfaces)
     stats: dict = {}
     particles = 0
     t_sample = t_draw = t_close = 0.0

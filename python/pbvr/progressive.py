@@ -100,7 +100,7 @@ def progressive(source, field: str | None = None, transfer: TransferFunction | N
                 camera=None, size=DEFAULT_SIZE, background=(0.0, 0.0, 0.0), shading: bool = True,
                 projection: str = "perspective", repetitions: int | None = None,
                 schedule=None, target_noise: float | None = None,
-                renderer: Renderer | None = None, threads: int = 0,
+                renderer: Renderer | None = None, threads: int = 0, surfaces=(),
                 **sampling) -> Iterator[Frame]:
     """Yield a :class:`Frame` after each batch of members.
 
@@ -111,6 +111,7 @@ def progressive(source, field: str | None = None, transfer: TransferFunction | N
     the ensemble size (default ``DEFAULT_REPETITIONS``, or all the set's members): the cap
     with ``target_noise``. ``schedule`` gives the cumulative member counts (default 1, 2, 4,
     8, ...). ``renderer`` may be given to keep its buffers between runs (it is cleared first).
+    ``surfaces`` (:class:`pbvr.surfaces.Surface`) are drawn into every member.
     """
     transfer = transfer or TransferFunction()
     is_set = isinstance(source, ParticleSet)
@@ -135,10 +136,11 @@ def progressive(source, field: str | None = None, transfer: TransferFunction | N
     if renderer is None:
         renderer = Renderer(transfer, camera=camera, size=size, background=background,
                             shading=shading, projection=projection,
-                            estimate_noise=target_noise is not None, threads=threads)
+                            estimate_noise=target_noise is not None, threads=threads,
+                            surfaces=surfaces)
     else:
         renderer.reset(transfer, camera=camera, size=size, background=background,
-                       shading=shading, projection=projection)
+                       shading=shading, projection=projection, surfaces=surfaces)
         renderer.estimate_noise = renderer.estimate_noise or target_noise is not None
     return _run(source, is_set, field, transfer, cap, counts, target_noise, renderer, threads,
                 size, projection, sampling)

@@ -146,10 +146,9 @@ def run(args) -> int:
     if scene.target_noise is not None and args.repetitions is None:
         # The cap of a noise target: the largest default rather than the usual 64.
         scene = scene.replace(repetitions=TARGET_NOISE_CAP)
-    if scene.surfaces and (args.stream or scene.target_noise is not None or scene.subpixel != 1):
-        raise OptionError("surfaces are drawn with whole particle sets at sub-pixel level 1: "
-                          "--surface/--isosurface do not go with --stream, --target-noise or "
-                          "--subpixel yet")
+    if scene.surfaces and scene.subpixel != 1:
+        raise OptionError("surfaces are drawn with the ensemble average (sub-pixel level 1): "
+                          "--surface/--isosurface do not go with --subpixel")
     if args.stream or scene.target_noise is not None:
         scene.refuse_clip_colour("with --stream or --target-noise")
     if args.stream:
@@ -169,7 +168,8 @@ def run(args) -> int:
         particles, t_sample, t_render, image, noise = _render_to_noise(args, scene, mesh, view)
     else:
         particles, t_sample = options.sample_input(args, scene, mesh, pieces)
-        surfaces = _surfaces(args, scene, mesh, particles)
+        o = particles.options
+        surfaces = _surfaces(args, scene, mesh, o.get("field"), o.get("colour_field"))
         t0 = time.perf_counter()
         image = api.render(particles, scene.transfer, surfaces=surfaces, **view)
         t_render = time.perf_counter() - t0
@@ -225,9 +225,16 @@ def _render_streamed(args, scene, out) -> int:
     if args.stream_members is not None and args.stream_members < 1:
         raise OptionError(f"--stream-members must be at least 1, got {args.stream_members}")
     mesh, pieces = scene.load()
+    surfaces = []
     if pieces is None:  # a mesh read whole: one piece
-        pieces = lambda: iter([mesh])  # noqa: E731
-        mesh = PiecesSummary([mesh], scene.field, source=mesh.source)
+        from ..defaults import default_field
+
+        whole = mesh
+        surfaces = _surfaces(args, scene, whole, scene.field or default_field(whole))
+        pieces = lambda: iter([whole])  # noqa: E731
+        mesh = PiecesSummary([whole], scene.field, source=whole.source)
+    elif scene.surfaces:
+        scene.surface_objects(mesh, scene.field)  # says what is not drawn for pieces
     counts = ", ".join(f"{name} {n:,}" for name, n in mesh.cell_type_counts().items())
     options.say(args, f"{mesh.source}: {mesh.n_cells:,} cells ({counts}), {mesh.n_points:,} "
                       f"points; streamed rendering of {scene.members} member(s)")
@@ -236,7 +243,7 @@ def _render_streamed(args, scene, out) -> int:
     for k in ("subpixel", "size", "threads"):
         kw.pop(k)
     image, info = render_streamed(pieces, scene.field, scene.transfer, summary=mesh,
-                                  group=args.stream_members,
+                                  group=args.stream_members, surfaces=surfaces,
                                   progress=lambda text: options.say(args, text), **kw, **view)
     options.say(args, f"{info['particles']:,} particles in {info['passes']} pass(es) of "
                       f"{info['group']} member(s): sampling {info['sampling_seconds']:.2f} s, "
@@ -269,10 +276,13 @@ def _render_to_noise(args, scene, mesh, view):
     kw = scene.sampling_kwargs()
     for k in ("repetitions", "size", "projection", "threads"):
         kw.pop(k)
+    from ..defaults import default_field
+
+    surfaces = _surfaces(args, scene, mesh, scene.field or default_field(mesh))
     last = None
     for last in progressive(mesh, scene.field, scene.transfer, repetitions=scene.members,
                             target_noise=scene.target_noise, projection=scene.projection,
-                            **view, **kw):
+                            surfaces=surfaces, **view, **kw):
         estimate = "-" if last.noise_estimate is None else f"{last.noise_estimate:.5f}"
         options.say(args, f"  {last.members} member(s), {last.particles:,} particles: noise "
                    f"estimate {estimate} ({last.seconds:.2f} s)")
@@ -300,14 +310,13 @@ class _Drawn:
         return self._n
 
 
-def _surfaces(args, scene, mesh, particles) -> list:
-    """The scene's surfaces for ``mesh`` (None: a particle file), printing what they are."""
+def _surfaces(args, scene, mesh, field, colour_field=None) -> list:
+    """The scene's surfaces for ``mesh`` (None: a particle file), isosurfaces of ``field``,
+    printing what they are."""
     if not scene.surfaces:
         return []
     t0 = time.perf_counter()
-    o = particles.options
-    surfaces = scene.surface_objects(mesh, o.get("field"), o.get("colour_field"),
-                                     getattr(scene, "clip", None))
+    surfaces = scene.surface_objects(mesh, field, colour_field, getattr(scene, "clip", None))
     for s in surfaces:
         options.say(args, f"surface {s.name}: {s.n_triangles:,} triangles, opacity {s.alpha:g}")
     options.say(args, f"surfaces made in {time.perf_counter() - t0:.3f} s")
@@ -368,7 +377,8 @@ def _render_particle_file(args, out: Path) -> int:
                               f"none (sample with --color-field)")
         from ..transfer import parse_range
         shown = replace(shown, colour_range=parse_range(args.color_range))
-    surfaces = _surfaces(args, scene, None, particles)
+    surfaces = _surfaces(args, scene, None, particles.options.get("field"),
+                         particles.options.get("colour_field"))
     t0 = time.perf_counter()
     image = api.render(shown, tf, surfaces=surfaces, **view)
     t_render = time.perf_counter() - t0
