@@ -90,6 +90,7 @@ impl Layers {
     /// crossings nearer than `near` (view depth) are dropped, as particles there are.
     pub(crate) fn build(surfaces: &[Surface], camera: &Camera, grid: &Grid, shading: &Shading, colours: &ColourMap, near: f64) -> Layers {
         let (width, height) = (grid.out_w, grid.out_h);
+        assert!(grid.out.is_power_of_two(), "surfaces are drawn at sub-pixel level 1 (tiles of 32 pixels)");
         let (right, up, forward) = camera.basis();
         let view = View {
             eye: camera.position,
@@ -183,8 +184,7 @@ impl Layers {
     /// The tile-major index of output pixel `(x, y)`.
     #[inline]
     pub(crate) fn index(&self, x: usize, y: usize) -> usize {
-        let out = self.out;
-        ((y / out) * self.tiles_x + x / out) * out * out + (y % out) * out + x % out
+        tile_major(x, y, self.out, self.tiles_x)
     }
 
     /// Whether tile `t` has any step.
@@ -289,125 +289,198 @@ impl View {
             return;
         }
         let v = w.map(|p| self.to_view(p));
-        // The part in front of the near plane, as a polygon in view space (perspective).
-        let mut poly: Vec<Vec3> = Vec::with_capacity(4);
-        if self.perspective {
+        let clipped = self.perspective && v.iter().any(|p| p[2] < self.near);
+        // The part in front of the near plane, as a polygon in view space (perspective; at
+        // most 4 vertices).
+        let mut poly = [[0.0f64; 3]; 4];
+        let mut len = 0usize;
+        if clipped {
             for e in 0..3 {
                 let (a, b) = (v[e], v[(e + 1) % 3]);
                 let (ina, inb) = (a[2] >= self.near, b[2] >= self.near);
                 if ina {
-                    poly.push(a);
+                    poly[len] = a;
+                    len += 1;
                 }
                 if ina != inb {
                     // The same point whichever triangle clips this edge: interpolate from the
                     // lexicographically smaller end.
                     let (p, q) = if (a[0], a[1], a[2]) < (b[0], b[1], b[2]) { (a, b) } else { (b, a) };
                     let f = (self.near - p[2]) / (q[2] - p[2]);
-                    poly.push([p[0] + f * (q[0] - p[0]), p[1] + f * (q[1] - p[1]), self.near]);
+                    poly[len] = [p[0] + f * (q[0] - p[0]), p[1] + f * (q[1] - p[1]), self.near];
+                    len += 1;
                 }
             }
-            if poly.len() < 3 {
+            if len < 3 {
                 return;
             }
         } else {
-            poly.extend_from_slice(&v);
+            poly[..3].copy_from_slice(&v);
+            len = 3;
         }
-        let screen: Vec<[i64; 2]> = poly
-            .iter()
-            .map(|&p| {
-                let [x, y] = self.to_screen(p);
-                let snap = |c: f64| (c * (1u32 << SUBPIXEL_BITS) as f64).round().clamp(-(1i64 << 40) as f64, (1i64 << 40) as f64) as i64;
-                [snap(x), snap(y)]
-            })
-            .collect();
+        let snap = |c: f64| (c * (1u32 << SUBPIXEL_BITS) as f64).round().clamp(-(1i64 << 40) as f64, (1i64 << 40) as f64) as i64;
+        let mut screen = [[0i64; 2]; 4];
+        for k in 0..len {
+            let [x, y] = self.to_screen(poly[k]);
+            screen[k] = [snap(x), snap(y)];
+        }
         let colour = surf.colour;
         let normals = mesh.normals.as_ref().map(|n| idx.map(|i| n[i as usize]));
         let scalars = mesh.scalars.as_ref().map(|sc| idx.map(|i| sc[i as usize]));
         let order = ((s as u64) << 40) | t as u64;
-        // Fan of the (convex) clipped polygon.
-        for f in 1..screen.len() - 1 {
-            let tri = [screen[0], screen[f], screen[f + 1]];
-            self.cover(tri, |px, py| {
-                let (o, d) = self.ray(px, py);
-                let Some((depth, b)) = intersect(o, d, &w) else { return };
-                if !(depth >= self.near) || !depth.is_finite() {
-                    return;
+        let z = [v[0][2], v[1][2], v[2][2]];
+        let mut fragment = |px: f64, py: f64, depth: f64, b: [f64; 3]| {
+            if !(depth >= self.near) || !depth.is_finite() {
+                return;
+            }
+            let base = match colour {
+                SurfaceColour::Fixed(c) => c,
+                SurfaceColour::Scalars => {
+                    let sc = scalars.expect("checked: coloured by scalars");
+                    shader.colour((b[0] * sc[0] as f64 + b[1] * sc[1] as f64 + b[2] * sc[2] as f64) as f32)
                 }
-                let base = match colour {
-                    SurfaceColour::Fixed(c) => c,
-                    SurfaceColour::Scalars => {
-                        let sc = scalars.expect("checked: coloured by scalars");
-                        shader.colour((b[0] * sc[0] as f64 + b[1] * sc[1] as f64 + b[2] * sc[2] as f64) as f32)
+            };
+            let n = match normals {
+                Some(n) => {
+                    let m = [0, 1, 2].map(|k| b[0] * n[0][k] as f64 + b[1] * n[1][k] as f64 + b[2] * n[2][k] as f64);
+                    if norm(m) > 0.0 {
+                        m
+                    } else {
+                        plane_n
                     }
-                };
-                let n = match normals {
-                    Some(n) => {
-                        let m = [0, 1, 2].map(|k| b[0] * n[0][k] as f64 + b[1] * n[1][k] as f64 + b[2] * n[2][k] as f64);
-                        if norm(m) > 0.0 {
-                            m
-                        } else {
-                            plane_n
-                        }
-                    }
-                    None => plane_n,
-                };
-                let c = shade(shading, base, n, self.forward);
-                out.push(Fragment {
-                    pixel: {
-                        let (x, y, out) = (px as usize, py as usize, self.out);
-                        (((y / out) * self.tiles_x + x / out) * out * out + (y % out) * out + x % out) as u32
-                    },
-                    depth: (depth as f32).to_bits(),
-                    colour: c,
-                    alpha: surf.alpha,
-                    order,
-                });
+                }
+                None => plane_n,
+            };
+            let c = shade(shading, base, n, self.forward);
+            out.push(Fragment {
+                pixel: tile_major(px as usize, py as usize, self.out, self.tiles_x) as u32,
+                depth: (depth as f32).to_bits(),
+                colour: c,
+                alpha: surf.alpha,
+                order,
             });
+        };
+        if !clipped {
+            // The triangle itself: depth and perspective-correct barycentric coordinates from
+            // its screen-space weights `l` (1/z is linear on the screen).
+            let tri = [screen[0], screen[1], screen[2]];
+            self.cover(tri, |px, py, l| {
+                if self.perspective {
+                    let inv = l[0] / z[0] + l[1] / z[1] + l[2] / z[2];
+                    let depth = 1.0 / inv;
+                    fragment(px, py, depth, [l[0] / z[0] * depth, l[1] / z[1] * depth, l[2] / z[2] * depth]);
+                } else {
+                    fragment(px, py, l[0] * z[0] + l[1] * z[1] + l[2] * z[2], l);
+                }
+            });
+        } else {
+            // Fan of the clipped polygon; each covered pixel's ray meets the whole triangle.
+            for f in 1..len - 1 {
+                self.cover([screen[0], screen[f], screen[f + 1]], |px, py, _| {
+                    let (o, d) = self.ray(px, py);
+                    if let Some((depth, b)) = intersect(o, d, &w) {
+                        fragment(px, py, depth, b);
+                    }
+                });
+            }
         }
     }
 
-    /// Call `f(x + 1/2, y + 1/2)` for every pixel `(x, y)` whose centre the triangle covers
-    /// (fixed-point vertices; top-left rule on edges).
-    fn cover(&self, mut tri: [[i64; 2]; 3], mut f: impl FnMut(f64, f64)) {
+    /// Call `f(x + 1/2, y + 1/2, l)` for every pixel `(x, y)` whose centre the triangle covers
+    /// (fixed-point vertices; top-left rule on edges), with `l` the centre's screen-space
+    /// barycentric weights of `tri`'s vertices (in the order given). Edge functions are exact
+    /// integers, stepped incrementally in i64 where the coordinates allow (below 2^30 in
+    /// magnitude: products below 2^62), else evaluated in i128.
+    fn cover(&self, tri: [[i64; 2]; 3], f: impl FnMut(f64, f64, [f64; 3])) {
+        let small = tri.iter().all(|p| p[0].abs() < 1 << 30 && p[1].abs() < 1 << 30);
+        self.cover_with(tri, !small, f)
+    }
+
+    /// [`View::cover`], the edge functions stepped in i64 or (`wide`) evaluated in i128.
+    fn cover_with(&self, tri: [[i64; 2]; 3], wide: bool, mut f: impl FnMut(f64, f64, [f64; 3])) {
         let area = edge(tri[0], tri[1], tri[2]);
         if area == 0 {
             return;
         }
-        if area < 0 {
-            tri.swap(1, 2);
-        }
+        // Positively oriented; `perm` maps its vertices back to `tri`'s.
+        let (t, perm) = if area < 0 { ([tri[0], tri[2], tri[1]], [0usize, 2, 1]) } else { (tri, [0, 1, 2]) };
+        let area = area.abs() as f64;
         let one = 1i64 << SUBPIXEL_BITS;
         let half = one / 2;
-        let lo_x = tri.iter().map(|p| p[0]).min().unwrap();
-        let hi_x = tri.iter().map(|p| p[0]).max().unwrap();
-        let lo_y = tri.iter().map(|p| p[1]).min().unwrap();
-        let hi_y = tri.iter().map(|p| p[1]).max().unwrap();
+        let lo_x = t.iter().map(|p| p[0]).min().unwrap();
+        let hi_x = t.iter().map(|p| p[0]).max().unwrap();
+        let lo_y = t.iter().map(|p| p[1]).min().unwrap();
+        let hi_y = t.iter().map(|p| p[1]).max().unwrap();
         // Pixels x whose centres `x one + half` lie in [lo, hi], on the screen.
         let first = |lo: i64| (-((half - lo).div_euclid(one))).max(0);
         let x0 = first(lo_x);
         let x1 = (hi_x - half).div_euclid(one).min(self.width as i64 - 1);
         let y0 = first(lo_y);
         let y1 = (hi_y - half).div_euclid(one).min(self.height as i64 - 1);
+        if x0 > x1 || y0 > y1 {
+            return;
+        }
         // An edge a -> b owns the centres on it when it is a "top" or "left" edge of the
         // positively oriented triangle; the same edge in the neighbour runs b -> a and does not.
         let owns = |a: [i64; 2], b: [i64; 2]| {
             let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
             dy < 0 || (dy == 0 && dx > 0)
         };
-        let bias: [i128; 3] = [owns(tri[1], tri[2]), owns(tri[2], tri[0]), owns(tri[0], tri[1])].map(|o| if o { 0 } else { -1 });
-        for y in y0..=y1 {
-            let cy = y * one + half;
-            for x in x0..=x1 {
-                let c = [x * one + half, cy];
-                let e0 = edge(tri[1], tri[2], c) + bias[0];
-                let e1 = edge(tri[2], tri[0], c) + bias[1];
-                let e2 = edge(tri[0], tri[1], c) + bias[2];
-                if e0 >= 0 && e1 >= 0 && e2 >= 0 {
-                    f(x as f64 + 0.5, y as f64 + 0.5);
+        let bias = [owns(t[1], t[2]), owns(t[2], t[0]), owns(t[0], t[1])].map(|o| if o { 0i64 } else { -1 });
+        if !wide {
+            // e_k(c) = A_k c_x + B_k c_y + C_k for edge (t[k+1], t[k+2]), stepped by one pixel.
+            let coef = |a: [i64; 2], b: [i64; 2]| (-(b[1] - a[1]), b[0] - a[0], (b[1] - a[1]) * a[0] - (b[0] - a[0]) * a[1]);
+            let c = [coef(t[1], t[2]), coef(t[2], t[0]), coef(t[0], t[1])];
+            let (cx0, cy0) = (x0 * one + half, y0 * one + half);
+            let mut row = [0i64; 3];
+            for k in 0..3 {
+                row[k] = c[k].0 * cx0 + c[k].1 * cy0 + c[k].2;
+            }
+            for y in y0..=y1 {
+                let mut e = row;
+                for x in x0..=x1 {
+                    if e[0] + bias[0] >= 0 && e[1] + bias[1] >= 0 && e[2] + bias[2] >= 0 {
+                        let mut l = [0.0; 3];
+                        for k in 0..3 {
+                            l[perm[k]] = e[k] as f64 / area;
+                        }
+                        f(x as f64 + 0.5, y as f64 + 0.5, l);
+                    }
+                    for k in 0..3 {
+                        e[k] += c[k].0 * one;
+                    }
+                }
+                for k in 0..3 {
+                    row[k] += c[k].1 * one;
+                }
+            }
+        } else {
+            for y in y0..=y1 {
+                let cy = y * one + half;
+                for x in x0..=x1 {
+                    let p = [x * one + half, cy];
+                    let e = [edge(t[1], t[2], p), edge(t[2], t[0], p), edge(t[0], t[1], p)];
+                    if (0..3).all(|k| e[k] + bias[k] as i128 >= 0) {
+                        // Weights only: below 2^82, well within f64's range.
+                        let mut l = [0.0; 3];
+                        for k in 0..3 {
+                            l[perm[k]] = e[k] as f64 / area;
+                        }
+                        f(x as f64 + 0.5, y as f64 + 0.5, l);
+                    }
                 }
             }
         }
     }
+}
+
+/// The index of pixel `(x, y)` in the film's tile-major order (tiles of `side` pixels, a
+/// power of two at sub-pixel level 1, so shifts and masks rather than divisions).
+#[inline(always)]
+fn tile_major(x: usize, y: usize, side: usize, tiles_x: usize) -> usize {
+    debug_assert!(side.is_power_of_two());
+    let (shift, mask) = (side.trailing_zeros(), side - 1);
+    (((y >> shift) * tiles_x + (x >> shift)) << (2 * shift)) + ((y & mask) << shift) + (x & mask)
 }
 
 /// Twice the signed area of `(a, b, c)`, exact (coordinates below 2^41 in magnitude, products
@@ -456,4 +529,46 @@ pub(crate) fn shade(shading: &Shading, c: [f32; 3], n: Vec3, v: Vec3) -> [f32; 3
     let power = if n.fract() == 0.0 && (0.0..=64.0).contains(&n) { ndv.powi(n as i32) } else { ndv.powf(n) };
     let spec = shading.specular as f64 * power;
     c.map(|x| ((x as f64 * lit + spec).clamp(0.0, 1.0)) as f32)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::random::Stream;
+
+    /// The two evaluations of the edge functions cover the same pixels with the same weights,
+    /// for triangles inside, across and beyond the screen.
+    #[test]
+    fn stepped_and_wide_edge_functions_agree() {
+        let view = View {
+            eye: [0.0; 3],
+            right: [1.0, 0.0, 0.0],
+            up: [0.0, 1.0, 0.0],
+            forward: [0.0, 0.0, 1.0],
+            half_w: 40.0,
+            half_h: 30.0,
+            k: 1.0,
+            perspective: false,
+            near: f64::NEG_INFINITY,
+            width: 80,
+            height: 60,
+            out: 32,
+            tiles_x: 3,
+        };
+        let mut rng = Stream::new(3, 1, 4);
+        let mut covered = 0;
+        for i in 0..2000 {
+            let spread = if i % 3 == 0 { 400.0 } else { 90.0 };
+            let tri = [0; 3].map(|_| [((rng.uniform() - 0.2) * spread * 256.0) as i64, ((rng.uniform() - 0.2) * spread * 256.0) as i64]);
+            let (mut a, mut b) = (Vec::new(), Vec::new());
+            view.cover_with(tri, false, |x, y, l| a.push((x, y, l)));
+            view.cover_with(tri, true, |x, y, l| b.push((x, y, l)));
+            assert_eq!(a, b, "triangle {tri:?}");
+            for (_, _, l) in &a {
+                assert!((l.iter().sum::<f64>() - 1.0).abs() < 1e-9 && l.iter().all(|&w| w >= -1e-12));
+            }
+            covered += a.len();
+        }
+        assert!(covered > 10_000, "{covered} pixels covered");
+    }
 }
