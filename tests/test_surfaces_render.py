@@ -251,3 +251,41 @@ def test_streamed_and_noise_target_renders_draw_the_surfaces(capfd, tmp_path):
     image = np.load(out)
     covered = image[..., 2] > 0.99
     assert covered.mean() > 0.2 and np.allclose(image[covered], [0, 0, 1], atol=1e-6)
+
+
+def _area(surface) -> float:
+    p = surface.positions[surface.triangles]
+    return float(0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1).sum())
+
+
+def test_openfoam_patches_are_surfaces(capfd, tmp_path):
+    """A case's patches as surfaces: the inlet is the case's 9 faces at z = 0 (8 unit squares
+    and a tetrahedron's half square: area 8.5), the patches together are the mesh's boundary
+    (same area), a patch coloured by a point field carries its values, and pbvr render and
+    pbvr info know them."""
+    from pbvr.surfaces import boundary, patch
+    from test_openfoam import write_case
+
+    write_case(tmp_path)
+    mesh = pbvr.read(tmp_path / "case.foam")
+    inlet, walls = patch(mesh, "inlet"), patch(mesh, "walls")
+    assert inlet.n_triangles == 8 * 2 + 1 and np.all(inlet.positions[:, 2] == 0)
+    assert _area(inlet) == pytest.approx(8.5, abs=1e-12)
+    assert _area(inlet) + _area(walls) == pytest.approx(_area(boundary(mesh, subdivisions=1)), rel=1e-12)
+    coloured = patch(mesh, "inlet", "p")
+    values, _ = mesh.scalar("p")
+    used = np.unique(np.asarray(mesh.sets["patches"]["inlet"][1]))
+    assert np.array_equal(coloured.scalars, values[used].astype(np.float32))
+    with pytest.raises(OptionError, match="no patch 'outlet'"):
+        patch(mesh, "outlet")
+    with pytest.raises(OptionError, match="point field"):
+        patch(mesh, "inlet", "p@cells")
+    out = tmp_path / "p.npy"
+    fast = ["--size", "40x32", "--repetitions", "4", "-q", "--azimuth", "30", "--elevation", "30"]
+    status, _, err = run_cli(capfd, "render", tmp_path / "case.foam", *fast,
+                             "--surface", "patch:walls:0.5:field", "-o", out)
+    assert status == 0, err
+    status, _, err = run_cli(capfd, "render", tmp_path / "case.foam", *fast, "-o", tmp_path / "q.npy")
+    assert not np.array_equal(np.load(out), np.load(tmp_path / "q.npy"))
+    status, text, _ = run_cli(capfd, "info", tmp_path / "case.foam")
+    assert status == 0 and "patches inlet (9 faces), walls (62 faces)" in text

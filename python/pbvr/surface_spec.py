@@ -4,6 +4,7 @@
 
 - ``boundary``: the mesh's external faces (every cell type, quadratic faces curved);
 - ``sideset:NAME``: an Exodus side set;
+- ``patch:NAME``: an OpenFOAM boundary patch;
 - ``clip``: the cut faces of the clip planes and box (the volume's faces where it is cut);
 - a file: STL, OBJ, PLY, VTK polydata (``.vtp``, legacy ``.vtk``);
 
@@ -24,6 +25,7 @@ from .errors import OptionError
 DEFAULTS = {
     "boundary": (0.3, (0.85, 0.85, 0.85)),
     "sideset": (0.5, (0.85, 0.85, 0.85)),
+    "patch": (0.5, (0.85, 0.85, 0.85)),
     "file": (0.5, (0.85, 0.85, 0.85)),
     "clip": (1.0, None),
     "isosurface": (0.5, None),
@@ -44,6 +46,7 @@ class SurfaceSpec:
         """The normalised form (what a scene file stores)."""
         colour = "field" if self.colour is None else ",".join(f"{c:g}" for c in self.colour)
         head = {"boundary": "boundary", "clip": "clip", "sideset": f"sideset:{self.target}",
+                "patch": f"patch:{self.target}",
                 "file": str(self.target), "isosurface": f"isosurface:{self.target!r}"}[self.kind]
         return f"{head}:{self.alpha:g}:{colour}"
 
@@ -52,7 +55,7 @@ class SurfaceSpec:
         if self.kind == "isosurface":
             return f"isosurface {self.target:g}"
         return {"boundary": "boundary", "clip": "clip faces", "sideset": f"side set {self.target}",
-                "file": str(self.target)}[self.kind]
+                "patch": f"patch {self.target}", "file": str(self.target)}[self.kind]
 
 
 def parse_colour(text: str, what: str) -> tuple | None:
@@ -116,10 +119,11 @@ def parse_surface(text: str) -> SurfaceSpec:
         return parse_isosurface(":".join(parts[1:]))
     if head in ("boundary", "clip"):
         return SurfaceSpec(head, None, *_style(parts[1:], head, what))
-    if head == "sideset":
+    if head in ("sideset", "patch"):
         if len(parts) < 2 or not parts[1]:
-            raise OptionError(f"{what}: name the side set: sideset:NAME[:ALPHA[:COLOUR]]")
-        return SurfaceSpec("sideset", parts[1], *_style(parts[2:], "sideset", what))
+            raise OptionError(f"{what}: name the {'side set' if head == 'sideset' else 'patch'}: "
+                              f"{head}:NAME[:ALPHA[:COLOUR]]")
+        return SurfaceSpec(head, parts[1], *_style(parts[2:], head, what))
     # A file: the style is what parses at the end (a path may hold ':').
     style = []
     while len(parts) > 1 and len(style) < 2:
@@ -133,7 +137,7 @@ def parse_surface(text: str) -> SurfaceSpec:
         raise OptionError(f"{what}: give the opacity before the colour: FILE:ALPHA:COLOUR")
     path = ":".join(parts)
     if not path:
-        raise OptionError(f"{what}: expected boundary, sideset:NAME, clip or a surface file")
+        raise OptionError(f"{what}: expected boundary, sideset:NAME, patch:NAME, clip or a surface file")
     return SurfaceSpec("file", path, *_style(style, "file", what))
 
 
@@ -186,6 +190,8 @@ def build(spec: SurfaceSpec, mesh, field: str, colour_field: str | None = None, 
             surf = S.boundary(mesh, shown if by_field else None)
         elif spec.kind == "sideset":
             surf = S.side_set(mesh, spec.target, shown if by_field else None)
+        elif spec.kind == "patch":
+            surf = S.patch(mesh, spec.target, shown if by_field else None)
         elif spec.kind == "isosurface":
             surf = S.isosurface(mesh, field, spec.target)
             if by_field and colour_field:

@@ -151,6 +151,38 @@ def side_set(mesh, name: str, field: str | None = None, *, subdivisions: int | N
         raise FormatError(f"{mesh.source}: side set {name!r}: {e}") from None
 
 
+def patch(mesh, name: str, field: str | None = None) -> Surface:
+    """The faces of the boundary patch ``name`` of an OpenFOAM case
+    (``mesh.sets["patches"][name] = (face offsets, point labels)``), each polygon fanned into
+    triangles from its first point, flat (each triangle shaded with its plane's normal),
+    with the point field ``field`` as scalars when given."""
+    sets = (getattr(mesh, "sets", None) or {}).get("patches", {})
+    if name not in sets:
+        known = ", ".join(repr(n) for n in sets) or "none"
+        raise OptionError(f"{mesh.source}: no patch {name!r} (patches: {known})")
+    offsets, labels = (np.asarray(a, dtype=np.int64) for a in sets[name])
+    sizes = np.diff(offsets)
+    if sizes.size and sizes.min() < 3:
+        raise FormatError(f"{mesh.source}: patch {name!r} has a face of fewer than 3 points")
+    fans = sizes - 2
+    face = np.repeat(np.arange(sizes.size), fans)
+    k = np.arange(int(fans.sum())) - np.repeat(np.cumsum(fans) - fans, fans) + 1
+    start = offsets[:-1][face]
+    tri = np.stack([labels[start], labels[start + k], labels[start + k + 1]], axis=1)
+    if tri.size and (tri.min() < 0 or tri.max() >= len(mesh.points)):
+        raise FormatError(f"{mesh.source}: patch {name!r} names points the mesh does not have")
+    used, local = np.unique(tri, return_inverse=True)
+    scalars = None
+    if field is not None:
+        values, where = mesh.scalar(field)
+        if where != "point":
+            raise OptionError(f"{mesh.source}: patch {name!r} is coloured by a point field; "
+                              f"{field!r} lives on cells (use the point field of that name)")
+        scalars = np.asarray(values, dtype=np.float32)[used]
+    return Surface(np.asarray(mesh.points, dtype=np.float64)[used], local.reshape(-1, 3),
+                   None, scalars, name=f"patch {name}")
+
+
 def isosurface(mesh, field: str, value: float, *, threads: int = 0) -> Surface:
     """The isosurface ``S = value`` of the point field ``field`` (a cell field has none: a
     :class:`~pbvr.errors.FieldError`), coloured by ``value`` through the colour map."""
@@ -195,9 +227,12 @@ def surfaces_of(mesh, *, threads: int = 0) -> dict:
         quads[sel] = np.isin(faces[sel], local)
     n = 4 if np.isin(types, (24, 25)).any() else 2 if quads.any() else 1
     triangles = n * n * (int(cells.size) + int(quads.sum()))
-    sets = (getattr(mesh, "sets", None) or {}).get("side_sets", {})
+    all_sets = getattr(mesh, "sets", None) or {}
+    sets = all_sets.get("side_sets", {})
+    patches = all_sets.get("patches", {})
     return {"boundary_faces": int(cells.size), "boundary_triangles": int(triangles),
-            "side_sets": {name: int(np.asarray(v[0]).size) for name, v in sets.items()}}
+            "side_sets": {name: int(np.asarray(v[0]).size) for name, v in sets.items()},
+            "patches": {name: int(len(v[0]) - 1) for name, v in patches.items()}}
 
 
 #: Local faces that are quadrilaterals, per VTK cell type (the core's face tables).
@@ -209,6 +244,8 @@ def describe_surfaces(info: dict) -> str:
     text = f"boundary {info['boundary_faces']:,} faces ({info['boundary_triangles']:,} triangles)"
     if info["side_sets"]:
         text += "; side sets " + ", ".join(f"{n} ({k:,} sides)" for n, k in info["side_sets"].items())
+    if info.get("patches"):
+        text += "; patches " + ", ".join(f"{n} ({k:,} faces)" for n, k in info["patches"].items())
     return text
 
 

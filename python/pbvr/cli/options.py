@@ -156,9 +156,10 @@ def add_surfaces(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("surfaces (drawn into every member with the volume)")
     g.add_argument("--surface", action="append", metavar="SOURCE[:ALPHA[:COLOUR]]",
                    help="a surface: boundary (the mesh's external faces, quadratic faces "
-                        "curved), sideset:NAME (Exodus), clip (the faces cut by --clip-plane/"
+                        "curved), sideset:NAME (Exodus), patch:NAME (OpenFOAM), clip (the "
+                        "faces cut by --clip-plane/"
                         "--clip-box) or a file (STL, OBJ, PLY, .vtp, .vtk polydata); ALPHA its "
-                        "opacity in [0, 1] (default 0.3 for boundary, 0.5 for side sets and "
+                        "opacity in [0, 1] (default 0.3 for boundary, 0.5 for side sets, patches and "
                         "files, 1 for clip), COLOUR a name, #rrggbb, R,G,B or field (the colour "
                         "map of the field); repeatable. Example: --surface boundary:0.3:grey")
     g.add_argument("--isosurface", action="append", metavar="VALUE[:ALPHA[:COLOUR]]",

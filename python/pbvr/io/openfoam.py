@@ -502,6 +502,25 @@ def _patches(f: FoamFile) -> list:
     return out
 
 
+def patch_faces(patches, offsets, labels, n_internal: int) -> dict:
+    """The faces of each boundary patch as polygons of case points: ``{name: (face offsets,
+    point labels)}``. Boundary faces follow the internal ones, patch after patch in the order
+    of the boundary file (OpenFOAM's layout), so patch ``k`` holds the ``nFaces`` faces after
+    those of the patches before it."""
+    out = {}
+    first = int(n_internal)
+    n_faces = len(offsets) - 1
+    for name, _kind, n in patches:
+        a, b = first, min(first + int(n), n_faces)
+        first += int(n)
+        if b <= a:
+            continue
+        lo, hi = int(offsets[a]), int(offsets[b])
+        out[name] = (np.asarray(offsets[a:b + 1], dtype=np.int64) - lo,
+                     np.asarray(labels[lo:hi], dtype=np.int64))
+    return out
+
+
 def _cells_of_faces(owner, neighbour, n_cells):
     """For each cell its faces and whether it owns them: ``(order, cell_start)``, ``order``
     the (face, owned) pairs sorted by cell."""
@@ -983,6 +1002,7 @@ def read_openfoam(path, time_step: int | None = None) -> Mesh:
                                             fields, offsets, labels, neighbour.size))
     mesh.original_cells = origin
     meta["patches"] = patches
+    mesh.sets = {"patches": patch_faces(patches, offsets, labels, neighbour.size)}
     if split:
         meta["split_cells"] = (split, pieces)
     mesh.metadata = meta
