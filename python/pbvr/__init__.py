@@ -4,6 +4,16 @@ See docs/CONVENTIONS.md for the optical model, the density, the footprint rule a
 samplers that every part shares.
 """
 
+import os as _os
+import sys as _sys
+
+if _os.path.basename(_sys.argv[0] if _sys.argv else "") == "pbvr":
+    # The pbvr command owns its process: numpy's OpenBLAS starts a thread per core that spins
+    # after start-up and after each BLAS call, beside pbvr's own threads (pbvr does not use
+    # BLAS). One BLAS thread, set before numpy is imported (a library embedding pbvr decides
+    # for itself).
+    _os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 from .api import estimate_particles, invalid_cells, render, sample, sample_mesh
 from .camera import Camera
 from .clip import Clip

@@ -17,6 +17,8 @@ import os
 import re
 from pathlib import Path
 
+import math
+
 import numpy as np
 
 from . import _core
@@ -205,7 +207,9 @@ def default_field(mesh) -> str:
 
 def default_unit_distance(mesh_or_bounds) -> float:
     lo, hi = bounds_of(mesh_or_bounds)
-    return float(np.linalg.norm(hi - lo)) * UNIT_DISTANCE_FRACTION
+    # math.hypot, not np.linalg.norm: a vector norm is a BLAS dot, and one BLAS call leaves
+    # OpenBLAS's threads spinning beside sampling and drawing for the rest of the process.
+    return math.hypot(*(float(h) - float(l) for l, h in zip(lo, hi))) * UNIT_DISTANCE_FRACTION
 
 
 def default_particle_size(mesh_or_bounds, size=DEFAULT_SIZE, projection: str = "perspective") -> float:
