@@ -53,6 +53,18 @@ impl Stream {
         }
     }
 
+    /// The stream of [`Stream::new`] whose first block, `first`, was computed elsewhere (in
+    /// SIMD lanes, [`Lanes::philox`]): the same numbers.
+    #[inline]
+    pub fn resume(seed: u64, cell_id: u64, member: u32, first: [u32; 4]) -> Self {
+        Stream {
+            key: [seed as u32, (seed >> 32) as u32],
+            ctr: [cell_id as u32, (cell_id >> 32) as u32, member, 1],
+            buf: first,
+            next: 0,
+        }
+    }
+
     #[inline(always)]
     pub fn next_u32(&mut self) -> u32 {
         if self.next == 4 {
@@ -239,6 +251,26 @@ impl Poisson {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A stream resumed from its first block, computed in lanes, gives the numbers of the
+    /// stream itself, word for word, blocks after the first included.
+    #[test]
+    fn a_resumed_stream_is_the_stream() {
+        let (seed, id) = (0x1234_5678_9abc_def0u64, 0x0000_0042_0000_0007u64);
+        let mut lanes = Lanes::default();
+        lanes.resize(40);
+        for m in 0..40u32 {
+            lanes.set(m as usize, [id as u32, (id >> 32) as u32, m, 0]);
+        }
+        lanes.philox(seed);
+        for m in 0..40u32 {
+            let (mut a, mut b) = (Stream::new(seed, id, m), Stream::resume(seed, id, m, lanes.get(m as usize)));
+            for k in 0..13 {
+                assert_eq!(a.next_u32(), b.next_u32(), "member {m}, word {k}");
+            }
+            assert_eq!(a.block(), b.block());
+        }
+    }
 
     /// Every lane count, below and above the SIMD threshold, gives the streams' blocks.
     #[test]

@@ -17,12 +17,29 @@ use super::{CellSample, Sink};
 use crate::cell::{self, Shape};
 use crate::density::DensityFunction;
 use crate::geometry::Vec3;
-use crate::random::Stream;
+use crate::random::{Lanes, Stream};
 
 /// `V rho(S(centroid))` (Algorithm 2, line 6).
 pub(super) fn expected_count<S: Shape>(x: &[Vec3], s: &[f64], density: &DensityFunction) -> f64 {
     let v = cell::volume::<S>(x);
     v * density.rho(cell::interpolate::<S>(s, S::centroid()))
+}
+
+/// The streams of the members asked for, in order: their first blocks (counters
+/// `(cell id, member, 0)`) computed together in SIMD lanes, the rest block by block as they
+/// are read (the numbers of [`Stream::new`]). Each member's count takes the first word, so
+/// every member costs at least one block: one by one they were most of the time of these
+/// samplers at PBVR densities (a fraction of a particle per cell and member).
+pub(super) fn member_streams<'l>(c: &CellSample, lanes: &'l mut Lanes) -> impl Iterator<Item = (u32, Stream)> + 'l {
+    let members = c.opts.members.start..c.opts.members.end;
+    lanes.resize(members.len());
+    for (i, m) in members.clone().enumerate() {
+        lanes.set(i, [c.id as u32, (c.id >> 32) as u32, m, 0]);
+    }
+    lanes.philox(c.opts.seed);
+    let (seed, id) = (c.opts.seed, c.id);
+    let lanes: &'l Lanes = lanes;
+    members.enumerate().map(move |(i, m)| (m, Stream::resume(seed, id, m, lanes.get(i))))
 }
 
 /// Eq. 11: round `r` up with probability `r - floor(r)`.
@@ -37,8 +54,9 @@ pub(super) fn sample<S: Shape>(c: &CellSample, sink: &mut Sink) {
         return;
     }
     let scalar = |xi: Vec3| if c.cell_field { c.s[0] } else { cell::interpolate::<S>(c.s, xi) };
-    for m in c.opts.members.start..c.opts.members.end {
-        let mut rng = Stream::new(c.opts.seed, c.id, m);
+    let mut lanes = std::mem::take(&mut sink.lanes);
+    let mut normal = None;
+    for (m, mut rng) in member_streams(c, &mut lanes) {
         let n = random_round(r, &mut rng);
         if n == 0 {
             continue;
@@ -55,7 +73,7 @@ pub(super) fn sample<S: Shape>(c: &CellSample, sink: &mut Sink) {
             let rhop = c.density.rho(sp);
             let w = if rho0 > 0.0 { rhop / rho0 } else if rhop > 0.0 { f64::INFINITY } else { 0.0 };
             if w >= 1.0 || w >= rng.uniform() {
-                sink.emit::<S>(c, m as usize, xp, sp);
+                sink.emit_cached::<S>(c, m as usize, xp, sp, &mut normal);
                 rho0 = rhop;
                 emitted += 1;
             }
@@ -65,4 +83,5 @@ pub(super) fn sample<S: Shape>(c: &CellSample, sink: &mut Sink) {
             sink.count_truncated_chain();
         }
     }
+    sink.lanes = lanes;
 }

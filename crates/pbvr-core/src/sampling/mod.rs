@@ -302,6 +302,23 @@ impl Sink {
         self.push(m, p, scalar, normal, c.colour::<S>(&w));
     }
 
+    /// [`Sink::emit`] with the cell's normal code kept in `normal` for affine cells
+    /// (tetrahedra: a linear field's gradient is constant, so it is encoded once, at the
+    /// centroid, as the Poisson sampler does; other types compute it per particle).
+    #[inline]
+    pub(crate) fn emit_cached<S: Shape>(&mut self, c: &CellSample, m: usize, xi: Vec3, scalar: f64, normal: &mut Option<u32>) {
+        if S::TYPE != crate::CellType::Tetra {
+            return self.emit::<S>(c, m, xi, scalar);
+        }
+        let w = cell::shape_weights::<S>(xi);
+        let p = cell::combine_points::<S>(&w, c.x);
+        if self.clipped(c, p) {
+            return;
+        }
+        let code = *normal.get_or_insert_with(|| if c.cell_field { 0 } else { encode_normal(cell::world_gradient::<S>(c.x, c.s, S::centroid())) });
+        self.push(m, p, scalar, code, c.colour::<S>(&w));
+    }
+
     /// Whether the clip region drops the particle at world position `p` (f64, before
     /// rounding) of cell `c`; counted if so.
     #[inline]
