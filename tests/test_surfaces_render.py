@@ -289,3 +289,36 @@ def test_openfoam_patches_are_surfaces(capfd, tmp_path):
     assert not np.array_equal(np.load(out), np.load(tmp_path / "q.npy"))
     status, text, _ = run_cli(capfd, "info", tmp_path / "case.foam")
     assert status == 0 and "patches inlet (9 faces), walls (62 faces)" in text
+
+
+def test_a_mesh_in_pieces_has_the_boundary_of_the_whole(capfd, tmp_path):
+    """The boundary of 16 pieces (faces matched across pieces by their corners) is the whole
+    mesh's: the same area and triangle count, and pbvr render of the .pvtu with the boundary
+    and an isosurface gives the bits of the single file with them."""
+    from pbvr.surfaces import boundary, boundary_of_pieces
+    from test_pieces import quiet_read, split, write_vtu
+
+    mesh = pbvr.sample_mesh(tetrahedra=True)
+    single = tmp_path / "whole.vtu"
+    write_vtu(single, mesh, np.arange(mesh.n_cells))
+    pvtu = split(mesh, tmp_path / "pieces")
+    pieces = [quiet_read(p) for p in sorted((tmp_path / "pieces").glob("piece_*.vtu"))]
+    joined = boundary_of_pieces(lambda: iter(pieces))
+    whole = boundary(mesh)
+    assert joined.n_triangles == whole.n_triangles
+    assert _area(joined) == pytest.approx(_area(whole), rel=1e-12)
+    # Each piece alone has faces inside the whole (those at the cuts): more than the whole.
+    assert sum(boundary(p).n_triangles for p in pieces) > whole.n_triangles
+    fast = ["--size", "48x40", "--repetitions", "4", "--azimuth", "30", "--elevation", "20", "-q",
+            "--surface", "boundary:0.3:white", "--isosurface", "2:0.5"]
+    images = []
+    for source in (single, pvtu):
+        out = tmp_path / f"{source.stem}.npy"
+        status, _, err = run_cli(capfd, "render", source, *fast, "-o", out)
+        assert status == 0, err
+        images.append(np.load(out))
+    assert np.array_equal(images[0], images[1])
+    out = tmp_path / "streamed.npy"
+    status, _, err = run_cli(capfd, "render", pvtu, *fast, "--stream", "-o", out)
+    assert status == 0, err
+    assert np.array_equal(np.load(out), images[0])

@@ -181,16 +181,18 @@ class Scene:
         return dict(camera=self.view_camera(mesh_or_bounds), size=self.size,
                     background=self.background, shading=self.shading, threads=self.threads)
 
-    def surface_objects(self, mesh, field: str, colour_field: str | None = None, clip=None) -> list:
-        """The scene's surfaces (:class:`pbvr.surfaces.Surface`) for ``mesh`` read whole
-        (None: a particle file, which can show only surface files), isosurfaces of
-        ``field``."""
+    def surface_objects(self, mesh, field: str, colour_field: str | None = None, clip=None,
+                        pieces_of=None) -> list:
+        """The scene's surfaces (:class:`pbvr.surfaces.Surface`) for ``mesh`` (None: a
+        particle file, which can show only surface files), isosurfaces of ``field``; a mesh in
+        pieces needs ``pieces_of`` (a fresh iterator of the pieces), read again for them."""
         from .surface_spec import build, parse_surface
 
-        if self.surfaces and mesh is not None and not hasattr(mesh, "points"):
-            raise OptionError(f"{self.input}: surfaces of a mesh in pieces are not drawn yet; "
-                              f"read it whole (one file), or give surface files")
-        return [build(parse_surface(t), mesh, field, colour_field, clip) for t in self.surfaces]
+        in_pieces = mesh is not None and not hasattr(mesh, "points")
+        if self.surfaces and in_pieces and pieces_of is None:
+            raise OptionError(f"{self.input}: surfaces of a mesh in pieces need its pieces")
+        return [build(parse_surface(t), mesh, field, colour_field, clip,
+                      pieces_of if in_pieces else None) for t in self.surfaces]
 
     def pieces(self, chunked: bool = True):
         """For a multi-piece input (.pvtu, directory, glob): a function returning a fresh

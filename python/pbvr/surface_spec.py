@@ -170,14 +170,37 @@ def check_files(texts) -> None:
             raise OptionError(f"{spec.target}: no such surface file (--surface FILE[:ALPHA[:COLOUR]])")
 
 
-def build(spec: SurfaceSpec, mesh, field: str, colour_field: str | None = None, clip=None):
+def build(spec: SurfaceSpec, mesh, field: str, colour_field: str | None = None, clip=None,
+          pieces_of=None):
     """The :class:`pbvr.surfaces.Surface` of ``spec`` for ``mesh`` (None for file surfaces
     drawn without a mesh), its isosurfaces of ``field``, coloured by ``colour_field`` (else
-    ``field``) where the spec says ``field``."""
+    ``field``) where the spec says ``field``. With ``pieces_of`` (the mesh given as pieces,
+    ``pieces_of()`` a fresh iterator) the boundary is matched across the pieces and
+    isosurfaces and cut faces are made piece by piece."""
     from . import surfaces as S
 
     shown = colour_field or field
     by_field = spec.colour is None
+    if pieces_of is not None and spec.kind != "file":
+        if spec.kind == "boundary":
+            surf = S.boundary_of_pieces(pieces_of, shown if by_field else None)
+        elif spec.kind == "isosurface":
+            if by_field and colour_field:
+                raise OptionError(f"--isosurface {spec.target:g}: colouring an isosurface by "
+                                  f"--color-field is not supported; give it a colour")
+            surf = S.join_surfaces([S.isosurface(p, field, spec.target) for p in pieces_of()],
+                                   spec.label)
+        elif spec.kind == "clip":
+            planes = [] if clip is None else list(clip.planes)
+            if not planes:
+                raise OptionError("--surface clip: there is no --clip-plane or --clip-box to show")
+            surf = S.join_surfaces([_inside(S.plane_section(p, pt, n, shown), clip, k)
+                                    for p in pieces_of() for k, (pt, n) in enumerate(planes)],
+                                   spec.label)
+        else:
+            raise OptionError(f"--surface {spec.text}: side sets and patches of a mesh in pieces "
+                              f"are not drawn; read it whole")
+        return surf.with_style(alpha=spec.alpha, colour=spec.colour, name=spec.label)
     if spec.kind == "file":
         surf = S.read_surface(spec.target)
         if by_field and surf.scalars is None:

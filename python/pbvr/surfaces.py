@@ -118,6 +118,60 @@ def external_faces(mesh, *, threads: int = 0) -> tuple[np.ndarray, np.ndarray]:
     return _core.external_faces(mesh.core(), threads=int(threads))
 
 
+def boundary_of_pieces(pieces_of, field: str | None = None, *, subdivisions: int | None = None,
+                       threads: int = 0, progress=None) -> Surface:
+    """The boundary of a mesh given as pieces (``pieces_of()`` a fresh iterator of meshes, as
+    :func:`pbvr.pipeline.sample_pieces` takes): the external faces of the pieces that no other
+    piece has, matched by their corner coordinates (pieces repeat the points they share), then
+    tessellated piece by piece with one subdivision count for all (the largest any kept face
+    needs, as :func:`boundary` chooses it for one mesh). The pieces are read twice; memory is
+    96 bytes per external face of every piece, then the surface."""
+    cells, faces, keys, types = [], [], [], []
+    for k, piece in enumerate(pieces_of()):
+        c, f, key = _core.external_face_keys(piece.core(), threads=int(threads))
+        cells.append(c)
+        faces.append(f)
+        keys.append(key)
+        types.append(np.asarray(piece.cell_types)[c])
+        if progress:
+            progress(f"boundary: piece {k + 1}, {c.size:,} external faces")
+    if not keys:
+        raise OptionError("no pieces to take the boundary of")
+    allkeys = np.ascontiguousarray(np.concatenate(keys))
+    rows = allkeys.view(np.dtype((np.void, allkeys.dtype.itemsize * 12))).reshape(-1)
+    _, inverse, counts = np.unique(rows, return_inverse=True, return_counts=True)
+    once = counts[inverse.reshape(-1)] == 1
+    ends = np.cumsum([0] + [c.size for c in cells])
+    kept = [once[a:b] for a, b in zip(ends[:-1], ends[1:])]
+    if subdivisions is None:
+        sel_types = np.concatenate([t[m] for t, m in zip(types, kept)])
+        sel_faces = np.concatenate([f[m] for f, m in zip(faces, kept)])
+        quads = np.zeros(sel_types.size, bool)
+        for code, local in _QUAD_FACES.items():
+            sel = sel_types == code
+            quads[sel] = np.isin(sel_faces[sel], local)
+        subdivisions = 4 if np.isin(sel_types, (24, 25)).any() else 2 if quads.any() else 1
+    parts = []
+    for k, piece in enumerate(pieces_of()):
+        if kept[k].any():
+            parts.append(faces_surface(piece, cells[k][kept[k]], faces[k][kept[k]], field,
+                                       subdivisions=subdivisions, threads=threads))
+    return join_surfaces(parts, "boundary")
+
+
+def join_surfaces(parts: list, name: str) -> Surface:
+    """One surface of several (vertices renumbered; normals and scalars kept where every part
+    has them)."""
+    if not parts:
+        return Surface(np.zeros((0, 3)), np.zeros((0, 3), np.uint32), name=name)
+    offsets = np.cumsum([0] + [len(p.positions) for p in parts])
+    both = lambda attr: None if any(getattr(p, attr) is None for p in parts) else \
+        np.concatenate([getattr(p, attr) for p in parts])  # noqa: E731
+    return Surface(np.concatenate([p.positions for p in parts]),
+                   np.concatenate([p.triangles.astype(np.int64) + o for p, o in zip(parts, offsets)]),
+                   both("normals"), both("scalars"), parts[0].alpha, parts[0].colour, name)
+
+
 def faces_surface(mesh, cells, faces, field: str | None = None, *,
                   subdivisions: int | None = None, name: str = "faces",
                   threads: int = 0) -> Surface:

@@ -513,3 +513,26 @@ fn repeated_points_are_one_node() {
     let b = boundary(&m.view(), Some(1), false).unwrap().mesh;
     assert!((area(&b) - 10.0).abs() < 1e-12);
 }
+
+/// Corner keys match a face across meshes that repeat its points: the two cubes above as two
+/// separate meshes have one key in common (the shared face), and a face's key does not depend
+/// on the cell's node order.
+#[test]
+fn corner_keys_match_shared_faces_across_meshes() {
+    use pbvr_core::surface::face_corner_keys;
+    let a = single(12, unit_cube());
+    let b = single(12, unit_cube().iter().map(|p| [p[0] + 1.0, p[1], p[2]]).collect());
+    let keys = |m: &OwnedMesh| {
+        let faces = external_faces(&m.view());
+        face_corner_keys(&m.view(), &faces).into_iter().map(|k| k.map(f64::to_bits)).collect::<Vec<_>>()
+    };
+    let (ka, kb) = (keys(&a), keys(&b));
+    let shared = ka.iter().filter(|k| kb.contains(k)).count();
+    assert_eq!(shared, 1);
+    // Quadrilaterals have four corners; a tetrahedron's triangles are padded with +inf.
+    assert!(ka.iter().all(|k| k.iter().all(|&v| f64::from_bits(v).is_finite())));
+    let tet = single(10, vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]);
+    let kt = keys(&tet);
+    assert_eq!(kt.len(), 4);
+    assert!(kt.iter().all(|k| k[9..].iter().all(|&v| v == f64::INFINITY.to_bits()) && k[..9].iter().all(|&v| f64::from_bits(v).is_finite())));
+}

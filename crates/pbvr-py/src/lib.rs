@@ -954,6 +954,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(pixel_width, m)?)?;
     m.add_function(wrap_pyfunction!(decode_normals, m)?)?;
     m.add_function(wrap_pyfunction!(surfaces::external_faces, m)?)?;
+    m.add_function(wrap_pyfunction!(surfaces::external_face_keys, m)?)?;
     m.add_function(wrap_pyfunction!(surfaces::boundary_surface, m)?)?;
     m.add_function(wrap_pyfunction!(surfaces::face_surface, m)?)?;
     m.add_function(wrap_pyfunction!(surfaces::isosurface, m)?)?;

@@ -61,6 +61,34 @@ pub fn external_faces<'py>(
     Ok((PyArray1::from_vec(py, cells), PyArray1::from_vec(py, local)))
 }
 
+/// The external faces `(cells, local faces)` and their corner keys ((n, 12) float64: the
+/// sorted distinct corner coordinates, padded with +inf), for matching faces across pieces.
+#[pyfunction]
+#[pyo3(signature = (mesh, *, threads=0))]
+#[allow(clippy::type_complexity)]
+pub fn external_face_keys<'py>(
+    py: Python<'py>,
+    mesh: PyRef<'py, MeshHandle>,
+    threads: usize,
+) -> PyResult<(Bound<'py, PyArray1<i64>>, Bound<'py, PyArray1<u8>>, Bound<'py, numpy::PyArray2<f64>>)> {
+    let arrays = mesh.borrow_geometry(py)?;
+    let view = arrays.mesh()?;
+    let (faces, keys) = py
+        .detach(|| {
+            pbvr_core::with_threads(threads, || {
+                let faces = surface::external_faces(&view);
+                let keys = surface::face_corner_keys(&view, &faces);
+                (faces, keys)
+            })
+        })
+        .map_err(core_error)?;
+    let n = keys.len();
+    let cells: Vec<i64> = faces.iter().map(|f| f.0 as i64).collect();
+    let local: Vec<u8> = faces.iter().map(|f| f.1).collect();
+    let flat: Vec<f64> = keys.into_iter().flatten().collect();
+    Ok((PyArray1::from_vec(py, cells), PyArray1::from_vec(py, local), PyArray1::from_vec(py, flat).reshape([n, 12])?))
+}
+
 /// The boundary of the mesh (its external faces on the cells' maps, `subdivisions` per face
 /// edge, default the largest the faces need: 1 linear triangles, 2 bilinear quadrilaterals,
 /// 4 quadratic faces), with the field `field`'s values as scalars when given. Also

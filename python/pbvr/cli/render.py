@@ -169,7 +169,7 @@ def run(args) -> int:
     else:
         particles, t_sample = options.sample_input(args, scene, mesh, pieces)
         o = particles.options
-        surfaces = _surfaces(args, scene, mesh, o.get("field"), o.get("colour_field"))
+        surfaces = _surfaces(args, scene, mesh, o.get("field"), o.get("colour_field"), pieces)
         t0 = time.perf_counter()
         image = api.render(particles, scene.transfer, surfaces=surfaces, **view)
         t_render = time.perf_counter() - t0
@@ -234,7 +234,7 @@ def _render_streamed(args, scene, out) -> int:
         pieces = lambda: iter([whole])  # noqa: E731
         mesh = PiecesSummary([whole], scene.field, source=whole.source)
     elif scene.surfaces:
-        scene.surface_objects(mesh, scene.field)  # says what is not drawn for pieces
+        surfaces = _surfaces(args, scene, mesh, scene.field or mesh.field, pieces=pieces)
     counts = ", ".join(f"{name} {n:,}" for name, n in mesh.cell_type_counts().items())
     options.say(args, f"{mesh.source}: {mesh.n_cells:,} cells ({counts}), {mesh.n_points:,} "
                       f"points; streamed rendering of {scene.members} member(s)")
@@ -310,13 +310,14 @@ class _Drawn:
         return self._n
 
 
-def _surfaces(args, scene, mesh, field, colour_field=None) -> list:
-    """The scene's surfaces for ``mesh`` (None: a particle file), isosurfaces of ``field``,
-    printing what they are."""
+def _surfaces(args, scene, mesh, field, colour_field=None, pieces=None) -> list:
+    """The scene's surfaces for ``mesh`` (None: a particle file; with ``pieces``, a mesh in
+    pieces), isosurfaces of ``field``, printing what they are."""
     if not scene.surfaces:
         return []
     t0 = time.perf_counter()
-    surfaces = scene.surface_objects(mesh, field, colour_field, getattr(scene, "clip", None))
+    surfaces = scene.surface_objects(mesh, field, colour_field, getattr(scene, "clip", None),
+                                     pieces_of=pieces)
     for s in surfaces:
         options.say(args, f"surface {s.name}: {s.n_triangles:,} triangles, opacity {s.alpha:g}")
     options.say(args, f"surfaces made in {time.perf_counter() - t0:.3f} s")

@@ -172,6 +172,33 @@ pub fn external_faces(mesh: &Mesh) -> Vec<(usize, u8)> {
     out
 }
 
+/// The corners of faces `(cell, local face)` as keys that match across meshes: each face's
+/// distinct corner coordinates, sorted (lexicographically by their bits, -0 read as 0) and
+/// padded with +inf to four points. Two pieces of one mesh share a face exactly when their
+/// keys are equal (pieces repeat the points they share), so the external faces of the whole
+/// are the external faces of the pieces whose key no other piece's face has.
+pub fn face_corner_keys(mesh: &Mesh, faces: &[(usize, u8)]) -> Vec<[f64; 12]> {
+    faces
+        .par_iter()
+        .map(|&(c, f)| {
+            let corners = local_faces(mesh.cell_type(c))[f as usize];
+            let base = mesh.offsets[c] as usize;
+            let bits = |v: f64| (if v == 0.0 { 0.0 } else { v }).to_bits();
+            let mut pts: Vec<[f64; 3]> = corners
+                .iter()
+                .map(|&l| mesh.points[mesh.connectivity[base + l] as usize].map(|v| if v == 0.0 { 0.0 } else { v }))
+                .collect();
+            pts.sort_by_key(|p| p.map(bits));
+            pts.dedup();
+            let mut key = [f64::INFINITY; 12];
+            for (k, p) in pts.iter().take(4).enumerate() {
+                key[3 * k..3 * k + 3].copy_from_slice(p);
+            }
+            key
+        })
+        .collect()
+}
+
 /// Triangles of faces: the mesh and, per triangle, its cell and local face.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FaceTriangles {

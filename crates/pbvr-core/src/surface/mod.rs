@@ -13,7 +13,7 @@
 pub mod boundary;
 pub mod isosurface;
 
-pub use boundary::{boundary, external_faces, local_faces, tessellate_faces, FaceTriangles};
+pub use boundary::{boundary, external_faces, face_corner_keys, local_faces, tessellate_faces, FaceTriangles};
 pub use isosurface::{isosurface, plane_section};
 
 use crate::error::{Error, Result};
