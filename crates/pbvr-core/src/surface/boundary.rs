@@ -129,12 +129,14 @@ fn face_key(mesh: &Mesh, canon: &[i64], c: usize, corners: &[usize]) -> [i64; 4]
 /// closes on itself (the LOx post's seam); faces there are interior, not boundary.
 fn canonical_nodes(mesh: &Mesh) -> Vec<i64> {
     let bits = |p: usize| mesh.points[p].map(|v| (if v == 0.0 { 0.0 } else { v }).to_bits());
-    let mut order: Vec<u32> = (0..mesh.points.len() as u32).collect();
-    order.par_sort_unstable_by_key(|&p| (bits(p as usize), p));
+    // Sorted by (coordinate bits, index), the keys computed once (a comparator that loads the
+    // points would wait on memory at every comparison).
+    let mut order: Vec<([u64; 3], u32)> = (0..mesh.points.len()).into_par_iter().map(|p| (bits(p), p as u32)).collect();
+    order.par_sort_unstable();
     let mut canon = vec![0i64; mesh.points.len()];
     let mut first = 0usize;
-    for (k, &p) in order.iter().enumerate() {
-        if k == 0 || bits(p as usize) != bits(order[k - 1] as usize) {
+    for (k, &(b, p)) in order.iter().enumerate() {
+        if k == 0 || b != order[k - 1].0 {
             first = p as usize;
         }
         canon[p as usize] = first as i64;
