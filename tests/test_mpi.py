@@ -176,11 +176,12 @@ def test_viewer_under_mpi_shows_the_single_process_image(tmp_path):
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             start_new_session=True)
     try:
-        url = None
+        url, seen = None, []
         deadline = time.monotonic() + 120
         while url is None and time.monotonic() < deadline:
             line = proc.stdout.readline()
-            assert line, "pbvr view ended without a URL"
+            assert line, f"pbvr view ended without a URL (status {proc.poll()}): {''.join(seen)!r}"
+            seen.append(line)
             m = re.search(r"(http://\S+)", line)
             url = m.group(1) if m else None
         token = re.search(r"token=([^&\s]+)", url).group(1)
