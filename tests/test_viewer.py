@@ -6,6 +6,7 @@ The server runs as `pbvr view` in a subprocess. Without trame, Playwright or a C
 tests are skipped and say why."""
 
 import json
+import os
 import re
 import shutil
 import subprocess
@@ -204,6 +205,37 @@ def test_show_serves_the_viewer_from_this_process():
         from pbvr.viewer import _SHOWN
         while _SHOWN:
             _SHOWN.pop().stop()
+
+
+def test_a_token_that_starts_with_a_dash_is_served(tmp_path):
+    """URL-safe tokens may start with '-': `pbvr view` must give it to trame as its websocket
+    secret, not as an option (one token in 64 ended the viewer at start)."""
+    import signal
+    import subprocess
+    import sys
+
+    code = ("import secrets, sys; secrets.token_urlsafe = lambda n: '-dash' + 'x' * 27; "
+            "from pbvr.cli import main; sys.exit(main(sys.argv[1:]))")
+    proc = subprocess.Popen([sys.executable, "-c", code, "view", "--no-browser", "--port", "0",
+                             "--repetitions", "2", "--size", "64x48"], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    try:
+        seen, url = [], None
+        deadline = time.monotonic() + 60
+        while url is None and time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            assert line, f"pbvr view ended (status {proc.poll()}): {''.join(seen)!r}"
+            seen.append(line)
+            m = re.search(r"(http://\S+)", line)
+            url = m.group(1) if m else None
+        base, token = url.split("/?")[0], re.search(r"token=([^&\s]+)", url).group(1)
+        assert token.startswith("-dash")
+        s = wait_for(lambda: (lambda s: s if s["members"] == 2 else None)(
+            json.loads(get(f"{base}/api/state?token={token}")[1])), what="a full frame")
+        assert s["frame"] >= 1
+    finally:
+        os.killpg(proc.pid, signal.SIGTERM)
+        proc.wait(timeout=30)
 
 
 def test_png_at_twice_the_size_is_rendered_not_scaled(viewer, page):

@@ -499,8 +499,9 @@ class ViewerApp:
 
         self.server.controller.on_server_ready.add(announce)
         # trame reads its options from the command line: give it only the token (its
-        # websocket secret), never pbvr's own arguments.
-        argv, sys.argv = sys.argv, [sys.argv[0], "--authKey", self.token]
+        # websocket secret), never pbvr's own arguments; joined by '=', since a URL-safe
+        # token may start with '-' (argparse would take it for an option).
+        argv, sys.argv = sys.argv, [sys.argv[0], f"--authKey={self.token}"]
         try:
             self.server.start(host=host, port=port, open_browser=False, show_connection_info=False,
                               timeout=0, disable_logging=True, thread=thread)
