@@ -150,11 +150,23 @@ fn canonical_nodes(mesh: &Mesh) -> Vec<i64> {
 pub fn external_faces(mesh: &Mesh) -> Vec<(usize, u8)> {
     let canon = canonical_nodes(mesh);
     let canon = &canon[..];
-    let mut all: Vec<([i64; 4], u64)> = (0..mesh.n_cells())
+    if mesh.points.len() < u32::MAX as usize {
+        // Node ids in 32 bits (the padding -1 becomes u32::MAX, above every id): 24-byte
+        // records sort faster than 40-byte ones, to the same order.
+        let narrow = |k: [i64; 4]| k.map(|v| v as u32);
+        return unique_faces(mesh, canon, narrow);
+    }
+    unique_faces(mesh, canon, |k| k)
+}
+
+/// The faces whose key (as `key` maps it, order-preserving) no other face has, in cell order.
+fn unique_faces<K: Ord + Copy + Send + Sync>(mesh: &Mesh, canon: &[i64], key: impl Fn([i64; 4]) -> K + Sync) -> Vec<(usize, u8)> {
+    let key = &key;
+    let mut all: Vec<(K, u64)> = (0..mesh.n_cells())
         .into_par_iter()
         .flat_map_iter(|c| {
             let faces = local_faces(mesh.cell_type(c));
-            faces.iter().enumerate().map(move |(f, corners)| (face_key(mesh, canon, c, corners), ((c as u64) << 3) | f as u64))
+            faces.iter().enumerate().map(move |(f, corners)| (key(face_key(mesh, canon, c, corners)), ((c as u64) << 3) | f as u64))
         })
         .collect();
     all.par_sort_unstable();
