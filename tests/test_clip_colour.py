@@ -7,6 +7,7 @@ reproduced by the shape functions, so colour values match ``x + 2y`` at the floa
 within 1e-5 relative.
 """
 
+import json
 from dataclasses import replace
 
 import numpy as np
@@ -370,3 +371,16 @@ def test_cli_reference_takes_the_clip_and_the_colour_field(capfd, tmp_path, fin_
     status, _, err = run_cli(capfd, "reference", "--clip-box", "1:0,0:1,0:1", "-o",
                              tmp_path / "x.png")
     assert status == 2 and len(err.strip().splitlines()) == 1
+
+
+def test_stats_count_the_colour_values_in_the_bytes_per_particle(capfd, tmp_path):
+    stats = {}
+    for name, extra in (("plain", []), ("coloured", ["--color-field", "energy"])):
+        path = tmp_path / f"{name}.json"
+        status, _, err = run_cli(capfd, "render", "--size", "32x24", "--repetitions", "2", "-q",
+                                 *extra, "--stats", path, "-o", tmp_path / f"{name}.png")
+        assert status == 0, err
+        stats[name] = json.loads(path.read_text())
+    assert stats["plain"]["bytes_per_particle"] == 20
+    assert stats["coloured"]["bytes_per_particle"] == 24
+    assert stats["coloured"]["particle_bytes"] == 24 * stats["coloured"]["particles"]

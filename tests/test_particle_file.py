@@ -278,6 +278,19 @@ def test_export_ply_api(tmp_path, particles):
     assert len(vertices) == len(particles)
 
 
+def test_export_ply_keeps_the_colour_values(tmp_path):
+    """A set sampled with a colour field writes its colour values as a ``colour`` property."""
+    mesh = pbvr.sample_mesh(tetrahedra=False)
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", pbvr.PbvrWarning)
+        coloured = pbvr.sample(mesh, "density", repetitions=2, size=(32, 24), colour_field="energy")
+    header, vertices = parse_ply(export_ply(tmp_path / "c.ply", coloured).read_bytes())
+    assert "property float colour" in header and "comment colour_field energy" in header
+    assert np.array_equal(vertices["colour"], coloured.colour_scalars)
+    assert np.array_equal(vertices["scalar"], coloured.scalars)
+
+
 # --- outputs are never lost by a typo --------------------------------------------------------
 
 def test_overwrite_rules(tmp_path, particles):
@@ -322,7 +335,7 @@ def corrupt(saved, how):
     if how == "magic":
         data[:8] = b"PBVRPARX"
     elif how == "future version":
-        data[8:12] = struct.pack("<I", 2)
+        data[8:12] = struct.pack("<I", 3)
     elif how == "truncated arrays":
         data = data[:len(data) - 100]
     elif how == "trailing bytes":
@@ -351,7 +364,7 @@ def corrupt(saved, how):
     return saved
 
 
-BAD = {"magic": "not a pbvr particle file", "future version": "version 2",
+BAD = {"magic": "not a pbvr particle file", "future version": "version 3",
        "truncated arrays": "truncated", "trailing bytes": "trailing",
        "truncated header": "truncated", "header garbage": "JSON",
        "header not json": "JSON", "header length": "truncated", "wrong count": "",

@@ -126,7 +126,15 @@ COLOUR_ARRAY = ("colour_scalars", "<f4", ())
 
 PLY_VERTEX = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("scalar", "<f4"),
                        ("nx", "<f4"), ("ny", "<f4"), ("nz", "<f4"), ("member", "<i4")])
+#: The vertex of a set with colour values (``--color-field``): ``colour`` after ``scalar``.
+PLY_VERTEX_COLOUR = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("scalar", "<f4"),
+                              ("colour", "<f4"), ("nx", "<f4"), ("ny", "<f4"), ("nz", "<f4"),
+                              ("member", "<i4")])
 _PLY_CHUNK = 1 << 20
+
+
+def _ply_vertex(particles) -> np.dtype:
+    return PLY_VERTEX if getattr(particles, "colour_scalars", None) is None else PLY_VERTEX_COLOUR
 
 
 def _align(n: int) -> int:
@@ -485,16 +493,20 @@ def ply_header(particles: ParticleSet) -> bytes:
               f"comment particle_size {float(particles.sigma)!r}",
               f"comment members {particles.repetitions}",
               f"element vertex {len(particles)}"]
+    colour_field = particles.options.get("colour_field")
+    if colour_field is not None:
+        lines.append(f"comment colour_field {_comment(colour_field)}")
     lines += [f"property {'int' if name == 'member' else 'float'} {name}"
-              for name in PLY_VERTEX.names]
+              for name in _ply_vertex(particles).names]
     lines.append("end_header")
     return ("\n".join(lines) + "\n").encode("ascii", "replace")
 
 
 def export_ply(path, particles: ParticleSet, *, force: bool = False) -> Path:
     """Write ``particles`` as a binary little-endian PLY point cloud (x, y, z, scalar, nx, ny,
-    nz float; member int; see this module's docstring), in chunks so that memory stays small.
-    An existing file is replaced only if pbvr wrote it, or with ``force``."""
+    nz float; member int; a set with colour values also ``colour`` after ``scalar``; see this
+    module's docstring), in chunks so that memory stays small. An existing file is replaced
+    only if pbvr wrote it, or with ``force``."""
     path = check_output(path, PLY_SUFFIX, force=force)
     _check_set(particles)
     offsets = np.asarray(particles.member_offsets, dtype=np.int64)
@@ -508,7 +520,9 @@ def export_ply(path, particles: ParticleSet, *, force: bool = False) -> Path:
                                 np.asarray(particles.normal_codes[a:b]),
                                 np.array([0, b - a], dtype=np.int64), particles.sigma,
                                 particles.scalar_range)
-            rec = np.empty(b - a, dtype=PLY_VERTEX)
+            rec = np.empty(b - a, dtype=_ply_vertex(particles))
+            if particles.colour_scalars is not None:
+                rec["colour"] = particles.colour_scalars[a:b]
             pos = np.asarray(chunk.positions, dtype=np.float32)
             rec["x"], rec["y"], rec["z"] = pos[:, 0], pos[:, 1], pos[:, 2]
             rec["scalar"] = chunk.scalars

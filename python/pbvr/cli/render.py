@@ -187,7 +187,7 @@ def run(args) -> int:
             "points": mesh.n_points,
             "particles": len(particles),
             "particle_bytes": particles.nbytes,
-            "bytes_per_particle": particles.BYTES_PER_PARTICLE,
+            "bytes_per_particle": _bytes_per_particle(particles),
             "repetitions": particles.repetitions,
             "subpixel": scene.subpixel,
             "sampler": scene.sampler,
@@ -324,6 +324,12 @@ def _surfaces(args, scene, mesh, field, colour_field=None, pieces=None) -> list:
     return surfaces
 
 
+def _bytes_per_particle(particles) -> int:
+    """20 bytes, 24 with the colour values of a colour field (docs/CONVENTIONS.md item 9)."""
+    coloured = getattr(particles, "colour_scalars", None) is not None
+    return particles.BYTES_PER_PARTICLE + (4 if coloured else 0)
+
+
 def _write_stats(path, stats: dict) -> None:
     try:
         Path(path).write_text(json.dumps(stats, indent=2) + "\n")
@@ -396,7 +402,7 @@ def _render_particle_file(args, out: Path) -> int:
             "cells": particles.stats.get("cells"),
             "particles": len(particles),
             "particle_bytes": particles.nbytes,
-            "bytes_per_particle": particles.BYTES_PER_PARTICLE,
+            "bytes_per_particle": _bytes_per_particle(particles),
             "repetitions": particles.repetitions,
             "subpixel": o.get("subpixel", 1),
             "sampler": o.get("sampler"),
