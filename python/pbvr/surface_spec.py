@@ -181,53 +181,38 @@ def build(spec: SurfaceSpec, mesh, field: str, colour_field: str | None = None, 
 
     shown = colour_field or field
     by_field = spec.colour is None
-    if pieces_of is not None and spec.kind != "file":
-        if spec.kind == "boundary":
-            surf = S.boundary_of_pieces(pieces_of, shown if by_field else None)
-        elif spec.kind == "isosurface":
-            if by_field and colour_field:
-                raise OptionError(f"--isosurface {spec.target:g}: colouring an isosurface by "
-                                  f"--color-field is not supported; give it a colour")
-            surf = S.join_surfaces([S.isosurface(p, field, spec.target) for p in pieces_of()],
-                                   spec.label)
-        elif spec.kind == "clip":
-            planes = [] if clip is None else list(clip.planes)
-            if not planes:
-                raise OptionError("--surface clip: there is no --clip-plane or --clip-box to show")
-            surf = S.join_surfaces([_inside(S.plane_section(p, pt, n, shown), clip, k)
-                                    for p in pieces_of() for k, (pt, n) in enumerate(planes)],
-                                   spec.label)
-        else:
-            raise OptionError(f"--surface {spec.text}: side sets and patches of a mesh in pieces "
-                              f"are not drawn; read it whole")
-        return surf.with_style(alpha=spec.alpha, colour=spec.colour, name=spec.label)
     if spec.kind == "file":
         surf = S.read_surface(spec.target)
         if by_field and surf.scalars is None:
             raise OptionError(f"{spec.target}: colour 'field' needs scalars on the surface, and "
                               f"the file has no point array to use; give a colour")
-    else:
-        if mesh is None:
-            raise OptionError(f"--surface {spec.text}: needs the mesh (a particle file has none)")
-        if spec.kind == "boundary":
-            surf = S.boundary(mesh, shown if by_field else None)
-        elif spec.kind == "sideset":
-            surf = S.side_set(mesh, spec.target, shown if by_field else None)
-        elif spec.kind == "patch":
-            surf = S.patch(mesh, spec.target, shown if by_field else None)
-        elif spec.kind == "isosurface":
-            surf = S.isosurface(mesh, field, spec.target)
-            if by_field and colour_field:
-                raise OptionError(f"--isosurface {spec.target:g}: colouring an isosurface by "
-                                  f"--color-field is not supported; give it a colour")
-        elif spec.kind == "clip":
-            planes = [] if clip is None else list(clip.planes)
-            if not planes:
-                raise OptionError("--surface clip: there is no --clip-plane or --clip-box to show")
-            parts = [S.plane_section(mesh, p, n, shown) for p, n in planes]
-            surf = _joined([_inside(s, clip, k) for k, s in enumerate(parts)])
-        else:  # pragma: no cover - parse_* make only the kinds above
-            raise OptionError(f"unknown surface kind {spec.kind!r}")
+        return surf.with_style(alpha=spec.alpha, colour=spec.colour, name=spec.label)
+    if mesh is None:
+        raise OptionError(f"--surface {spec.text}: needs the mesh (a particle file has none)")
+    # The meshes surfaces are made of cell by cell: the pieces, or the mesh read whole.
+    parts = pieces_of if pieces_of is not None else (lambda: iter([mesh]))
+    if spec.kind == "boundary":
+        surf = S.boundary_of_pieces(pieces_of, shown if by_field else None) if pieces_of is not None \
+            else S.boundary(mesh, shown if by_field else None)
+    elif spec.kind in ("sideset", "patch"):
+        if pieces_of is not None:
+            raise OptionError(f"--surface {spec.text}: side sets and patches of a mesh in pieces "
+                              f"are not drawn; read it whole")
+        make = S.side_set if spec.kind == "sideset" else S.patch
+        surf = make(mesh, spec.target, shown if by_field else None)
+    elif spec.kind == "isosurface":
+        if by_field and colour_field:
+            raise OptionError(f"--isosurface {spec.target:g}: colouring an isosurface by "
+                              f"--color-field is not supported; give it a colour")
+        surf = S.join_surfaces([S.isosurface(p, field, spec.target) for p in parts()], spec.label)
+    elif spec.kind == "clip":
+        planes = [] if clip is None else list(clip.planes)
+        if not planes:
+            raise OptionError("--surface clip: there is no --clip-plane or --clip-box to show")
+        surf = S.join_surfaces([_inside(S.plane_section(p, pt, n, shown), clip, k)
+                                for p in parts() for k, (pt, n) in enumerate(planes)], spec.label)
+    else:  # pragma: no cover - parse_* make only the kinds above
+        raise OptionError(f"unknown surface kind {spec.kind!r}")
     return surf.with_style(alpha=spec.alpha, colour=spec.colour, name=spec.label)
 
 
@@ -236,6 +221,8 @@ def _inside(surf, clip, k: int):
     they keep)."""
     import numpy as np
 
+    from .surfaces import Surface
+
     others = [pl for j, pl in enumerate(clip.planes) if j != k]
     if not others or surf.n_triangles == 0:
         return surf
@@ -243,20 +230,5 @@ def _inside(surf, clip, k: int):
     keep = np.ones(len(c), bool)
     for p, n in others:
         keep &= (c - np.asarray(p)) @ np.asarray(n) >= 0
-    return surf.with_triangles(surf.triangles[keep]) if hasattr(surf, "with_triangles") else \
-        type(surf)(surf.positions, surf.triangles[keep], surf.normals, surf.scalars, surf.alpha,
+    return Surface(surf.positions, surf.triangles[keep], surf.normals, surf.scalars, surf.alpha,
                    surf.colour, surf.name)
-
-
-def _joined(parts: list):
-    """One surface of several (vertices renumbered)."""
-    import numpy as np
-
-    from .surfaces import Surface
-
-    offsets = np.cumsum([0] + [len(p.positions) for p in parts])
-    cat = lambda name: None if any(getattr(p, name) is None for p in parts) else \
-        np.concatenate([getattr(p, name) for p in parts])  # noqa: E731
-    return Surface(np.concatenate([p.positions for p in parts]),
-                   np.concatenate([p.triangles + o for p, o in zip(parts, offsets)]),
-                   cat("normals"), cat("scalars"), parts[0].alpha, parts[0].colour, "clip faces")

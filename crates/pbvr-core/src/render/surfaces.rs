@@ -427,6 +427,14 @@ impl View {
             dy < 0 || (dy == 0 && dx > 0)
         };
         let bias = [owns(t[1], t[2]), owns(t[2], t[0]), owns(t[0], t[1])].map(|o| if o { 0i64 } else { -1 });
+        // The edge values over the area are the weights of the opposite vertices, in `tri`'s order.
+        let weights = |e: [f64; 3]| {
+            let mut l = [0.0; 3];
+            for k in 0..3 {
+                l[perm[k]] = e[k] / area;
+            }
+            l
+        };
         if !wide {
             // e_k(c) = A_k c_x + B_k c_y + C_k for edge (t[k+1], t[k+2]), stepped by one pixel.
             let coef = |a: [i64; 2], b: [i64; 2]| (-(b[1] - a[1]), b[0] - a[0], (b[1] - a[1]) * a[0] - (b[0] - a[0]) * a[1]);
@@ -440,11 +448,7 @@ impl View {
                 let mut e = row;
                 for x in x0..=x1 {
                     if e[0] + bias[0] >= 0 && e[1] + bias[1] >= 0 && e[2] + bias[2] >= 0 {
-                        let mut l = [0.0; 3];
-                        for k in 0..3 {
-                            l[perm[k]] = e[k] as f64 / area;
-                        }
-                        f(x as f64 + 0.5, y as f64 + 0.5, l);
+                        f(x as f64 + 0.5, y as f64 + 0.5, weights(e.map(|v| v as f64)));
                     }
                     for k in 0..3 {
                         e[k] += c[k].0 * one;
@@ -461,12 +465,8 @@ impl View {
                     let p = [x * one + half, cy];
                     let e = [edge(t[1], t[2], p), edge(t[2], t[0], p), edge(t[0], t[1], p)];
                     if (0..3).all(|k| e[k] + bias[k] as i128 >= 0) {
-                        // Weights only: below 2^82, well within f64's range.
-                        let mut l = [0.0; 3];
-                        for k in 0..3 {
-                            l[perm[k]] = e[k] as f64 / area;
-                        }
-                        f(x as f64 + 0.5, y as f64 + 0.5, l);
+                        // Below 2^82: well within f64's range.
+                        f(x as f64 + 0.5, y as f64 + 0.5, weights(e.map(|v| v as f64)));
                     }
                 }
             }
