@@ -373,7 +373,7 @@ def _read_vtk_polydata(path: Path, data: bytes):
     """A legacy VTK ``DATASET POLYDATA`` (ASCII or BINARY; ``POLYGONS``/``TRIANGLE_STRIPS`` in
     the count-per-cell layout or 5.x's ``OFFSETS``/``CONNECTIVITY``; ``VERTICES`` and
     ``LINES`` skipped), with the parsing of :mod:`pbvr.io.vtk_legacy`."""
-    from .io.vtk_legacy import _attributes, _cells_v4, _Cursor, _dataset_keyword, _dtype, _int
+    from .io.vtk_legacy import _attributes, _Cursor, _dataset_keyword, _int, read_cell_lists, read_points
 
     cur = _Cursor(path, data, False, 0)
     cur.line()
@@ -390,28 +390,9 @@ def _read_vtk_polydata(path: Path, data: bytes):
         words = text.split()
         key = words[0].upper()
         if key == "POINTS":
-            if len(words) != 3:
-                cur.fail(f"malformed line {text!r}")
-            n = _int(cur, words[1], "POINTS")
-            points = cur.values(3 * n, _dtype(cur, words[2], "POINTS"), "POINTS").reshape(n, 3)
-            cur.skip_metadata()
+            points = read_points(cur, text)
         elif key in ("VERTICES", "LINES", "POLYGONS", "TRIANGLE_STRIPS"):
-            if len(words) != 3:
-                cur.fail(f"malformed line {text!r}")
-            a, b = _int(cur, words[1], key), _int(cur, words[2], key)
-            if cur.peek().upper().startswith("OFFSETS"):
-                head = cur.line().split()
-                offsets = cur.values(a, _dtype(cur, head[1] if len(head) > 1 else "?",
-                                               "OFFSETS"), "OFFSETS").astype(np.int64)
-                head = cur.line().split()
-                if head[0].upper() != "CONNECTIVITY" or len(head) != 2:
-                    cur.fail(f"expected CONNECTIVITY after the OFFSETS of {key}")
-                conn = cur.values(b, _dtype(cur, head[1], "CONNECTIVITY"),
-                                  "CONNECTIVITY").astype(np.int64)
-                offsets = offsets if a else np.zeros(1, np.int64)
-            else:
-                offsets, conn = _cells_v4(cur, a, b)
-            cur.skip_metadata()
+            offsets, conn = read_cell_lists(cur, text)
             n_cells += len(offsets) - 1
             if key in ("POLYGONS", "TRIANGLE_STRIPS"):
                 polys += _polygons(offsets, conn, strips=key == "TRIANGLE_STRIPS")

@@ -232,6 +232,44 @@ def _attributes(cur: _Cursor, rows: int, out: dict) -> str | None:
         cur.skip_metadata()
 
 
+def read_points(cur, text: str) -> np.ndarray:
+    """The (n, 3) coordinates after a ``POINTS n type`` line ``text`` (and its metadata)."""
+    words = text.split()
+    if len(words) != 3:
+        cur.fail(f"malformed line {text!r}")
+    n = _int(cur, words[1], "POINTS")
+    points = cur.values(3 * n, _dtype(cur, words[2], "POINTS"), "POINTS").reshape(n, 3)
+    cur.skip_metadata()
+    return points
+
+
+def read_cell_lists(cur, text: str) -> tuple:
+    """``(offsets, connectivity)`` (int64) after a ``KEY a b`` line ``text`` of cell lists
+    (``CELLS``, or POLYDATA's ``POLYGONS``, ``LINES``, ...): the 5.x ``OFFSETS`` /
+    ``CONNECTIVITY`` arrays, or the 4.x counted lists."""
+    words = text.split()
+    key = words[0].upper()
+    if len(words) != 3:
+        cur.fail(f"malformed line {text!r}")
+    a, b = _int(cur, words[1], key), _int(cur, words[2], key)
+    if cur.peek().upper().startswith("OFFSETS"):
+        head = cur.line().split()
+        offsets = cur.values(a, _dtype(cur, head[1] if len(head) > 1 else "?", "OFFSETS"),
+                             "OFFSETS").astype(np.int64)
+        cur.skip_metadata()
+        head = cur.line().split()
+        if head[0].upper() != "CONNECTIVITY" or len(head) != 2:
+            cur.fail(f"expected CONNECTIVITY after the OFFSETS of {key}")
+        conn = cur.values(b, _dtype(cur, head[1], "CONNECTIVITY"),
+                          "CONNECTIVITY").astype(np.int64)
+        if a == 0:
+            offsets = np.zeros(1, np.int64)
+    else:
+        offsets, conn = _cells_v4(cur, a, b)
+    cur.skip_metadata()
+    return offsets, conn
+
+
 def _cells_v4(cur: _Cursor, n: int, size: int):
     flat = cur.values(size, "i4", "CELLS")
     if n == 0:
@@ -405,30 +443,9 @@ def _read(path: Path, data: bytes, tetrahedra: bool = False) -> Mesh:
         words = text.split()
         key = words[0].upper()
         if key == "POINTS":
-            if len(words) != 3:
-                cur.fail(f"malformed line {text!r}")
-            n = _int(cur, words[1], "POINTS")
-            points = cur.values(3 * n, _dtype(cur, words[2], "POINTS"), "POINTS").reshape(n, 3)
-            cur.skip_metadata()
+            points = read_points(cur, text)
         elif key == "CELLS":
-            if len(words) != 3:
-                cur.fail(f"malformed line {text!r}")
-            a, b = _int(cur, words[1], "CELLS"), _int(cur, words[2], "CELLS")
-            if cur.peek().upper().startswith("OFFSETS"):
-                head = cur.line().split()
-                offsets = cur.values(a, _dtype(cur, head[1] if len(head) > 1 else "?", "OFFSETS"),
-                                     "OFFSETS").astype(np.int64)
-                cur.skip_metadata()
-                head = cur.line().split()
-                if head[0].upper() != "CONNECTIVITY" or len(head) != 2:
-                    cur.fail("expected CONNECTIVITY after OFFSETS")
-                conn = cur.values(b, _dtype(cur, head[1], "CONNECTIVITY"),
-                                  "CONNECTIVITY").astype(np.int64)
-                if a == 0:
-                    offsets = np.zeros(1, np.int64)
-            else:
-                offsets, conn = _cells_v4(cur, a, b)
-            cur.skip_metadata()
+            offsets, conn = read_cell_lists(cur, text)
         elif key == "CELL_TYPES":
             if len(words) != 2:
                 cur.fail(f"malformed line {text!r}")
