@@ -8,7 +8,8 @@ ramp) and the LOx post (tetrahedra, field energy), warm renderers, interleaved, 
 - ``boundary``: the same frame with the mesh's boundary at opacity 0.3 (its steps built once
   for the view: what a refining viewer draws member batch after member batch);
 - ``volume, new view`` and ``boundary, new view``: each frame from a camera turned by 1
-  degree, so the boundary's steps are rebuilt every frame (what orbiting costs).
+  degree, so the boundary's steps are rebuilt every frame (what orbiting costs);
+- ``steps built``: the boundary's per-pixel steps built alone for the view.
 
 Target: the boundary frame at most 1.3x the frame without it.
 
@@ -95,6 +96,14 @@ def frame_case(pbvr, label, mesh, field, az, el, threads, repeats):
     with_s.camera = cam
     frame(with_s)
     st = with_s.surface_stats()
+    # The steps alone: a renderer set up for the view holds no member, so each call of
+    # surface_stats() builds them anew.
+    probe = pbvr.Renderer(tf, camera=cam, size=SIZE, threads=threads, surfaces=[surf]).prepare(particles)
+    builds = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        probe.surface_stats()
+        builds.append(time.perf_counter() - t)
     med = {k: statistics.median(v) for k, v in times.items()}
     return {
         "mesh": label, "cells": mesh.n_cells, "field": field, "particles": len(particles),
@@ -102,6 +111,7 @@ def frame_case(pbvr, label, mesh, field, az, el, threads, repeats):
         "surface_pixel_steps": st["surface_pixel_steps"], "times": times, "median_s": med,
         "ratio": med["boundary"] / med["volume"],
         "ratio_new_view": med["boundary, new view"] / med["volume, new view"],
+        "steps_build_s": statistics.median(builds),
     }
 
 
@@ -204,11 +214,11 @@ def markdown(d) -> str:
         rows.append([c["mesh"], f(c["cells"]), f(c["particles"]), f(c["boundary_triangles"]),
                      f(c["surface_pixel_steps"]), f(m["volume"] * 1e3), f(m["boundary"] * 1e3),
                      f(c["ratio"]), f(m["volume, new view"] * 1e3), f(m["boundary, new view"] * 1e3),
-                     f(c["ratio_new_view"]), f(c["boundary_seconds"])])
+                     f(c["ratio_new_view"]), f(c["steps_build_s"] * 1e3), f(c["boundary_seconds"])])
     lines += [common.markdown_table(
         ["mesh", "cells", "particles", "boundary triangles", "pixel steps", "volume ms",
          "boundary ms", "ratio", "volume ms (new view)", "boundary ms (new view)",
-         "ratio (new view)", "boundary made in s"], rows), ""]
+         "ratio (new view)", "steps built in ms", "boundary made in s"], rows), ""]
     lines += ["## Targets", ""]
     rows = [[k, v["direction"] + " " + f(v["target"]), f(v["measured"]),
              "-" if v["met"] is None else "met" if v["met"] else "missed", v["what"]]
