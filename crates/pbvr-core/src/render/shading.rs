@@ -63,20 +63,34 @@ pub(crate) struct Shader {
     colours: Vec<u64>,
     offset: f32,
     scale: f32,
+    /// The same table as f32 planes, `channel[i]` and `channel[i + 1] - channel[i]` per
+    /// channel (the values [`Shader::colour`] computes: exact), and the specular table's
+    /// steps `spec[i + 1] - spec[i]`: the 512-bit path gathers these.
+    planes: [Vec<f32>; 6],
+    spec_steps: Box<[f32; TABLE]>,
 }
 
 impl Shader {
     pub(crate) fn new(shading: &Shading, view_dir: [f32; 3], colours: &ColourMap) -> Self {
         let scale = (colours.table.len() - 1) as f64 / (colours.smax - colours.smin);
+        let codes: Vec<u64> = colours.table.iter().map(|c| pack(quantise(c[0]), quantise(c[1]), quantise(c[2]))).collect();
+        let channel = |k: usize| -> Vec<f32> { codes.iter().map(|&e| code_channel(e, k as u32)).collect() };
+        let steps = |v: &[f32]| -> Vec<f32> { v.windows(2).map(|w| w[1] - w[0]).chain([0.0]).collect() };
+        let (r, g, b) = (channel(0), channel(1), channel(2));
+        let planes = [steps(&r), steps(&g), steps(&b), r, g, b];
+        let spec: Box<[f32; TABLE + 1]> = Box::new(std::array::from_fn(|i| shading.specular * (i as f32 / TABLE as f32).powf(shading.shininess)));
+        let spec_steps = Box::new(std::array::from_fn(|i| spec[i + 1] - spec[i]));
         Shader {
             enabled: shading.enabled,
             view_dir,
-            colours: colours.table.iter().map(|c| pack(quantise(c[0]), quantise(c[1]), quantise(c[2]))).collect(),
+            colours: codes,
             offset: (-colours.smin * scale) as f32,
             scale: scale as f32,
             ambient: shading.ambient,
             diffuse: shading.diffuse,
-            spec: Box::new(std::array::from_fn(|i| shading.specular * (i as f32 / TABLE as f32).powf(shading.shininess))),
+            spec,
+            planes,
+            spec_steps,
         }
     }
 
@@ -94,7 +108,7 @@ impl Shader {
         let p = self.colours.as_ptr();
         // SAFETY: 0 <= i <= N - 2, so entries i and i + 1 are in the table.
         let (a, b) = unsafe { (*p.offset(i as isize), *p.offset(i as isize + 1)) };
-        let channel = |e: u64, k: u32| ((e >> (k * CODE_BITS)) & CODE_MASK) as i32 as f32 * (1.0 / QUANTUM);
+        let channel = code_channel;
         let (a, b) = ([channel(a, 0), channel(a, 1), channel(a, 2)], [channel(b, 0), channel(b, 1), channel(b, 2)]);
         [a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]), a[2] + f * (b[2] - a[2])]
     }
@@ -153,10 +167,88 @@ impl Shader {
         }
     }
 
+    /// [`Shader::codes_portable`] in 16 lanes of 512-bit intrinsics: the same IEEE operations
+    /// in the same order (no fused multiply-add; `max`/`min` as [`clamp`]'s selects, NaN
+    /// included; truncating conversions), so the same bits. LLVM vectorises the portable loop
+    /// only 8 lanes wide (the 64-bit codes and table entries set its width) with twice the
+    /// instructions per particle; here the colour map and the specular table are gathered as
+    /// f32 planes (value and step to the next entry) and the codes packed at the end.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2")] // as simd::level checks
     unsafe fn codes_avx512(&self, scalars: &[f32], normals: &[u32], out: &mut [u64]) {
-        self.codes_portable(scalars, normals, out)
+        use std::arch::x86_64::*;
+        let n = scalars.len().min(normals.len()).min(out.len());
+        let blocks = n / 16;
+        let ps = _mm512_set1_ps;
+        let (zero, one) = (ps(0.0), ps(1.0));
+        let last = self.colours.len() as i32 - 1;
+        let (scale, offset, lastf) = (ps(self.scale), ps(self.offset), ps(last as f32));
+        let last1 = _mm512_set1_epi32(last - 1);
+        let oct = ps(2.0 / 65535.0);
+        let low16 = _mm512_set1_epi32(0xFFFF);
+        let abs_mask = _mm512_set1_epi32(0x7FFF_FFFF);
+        let sign_mask = _mm512_set1_epi32(i32::MIN);
+        let (v0, v1, v2) = (ps(self.view_dir[0]), ps(self.view_dir[1]), ps(self.view_dir[2]));
+        let (table, table1) = (ps(TABLE as f32), _mm512_set1_epi32(TABLE as i32 - 1));
+        let (ambient, diffuse) = (ps(self.ambient), ps(self.diffuse));
+        let (quantum, half, top) = (ps(QUANTUM), ps(0.5), ps(QUANTUM + 0.5));
+        let enabled: __mmask16 = if self.enabled { 0xFFFF } else { 0 };
+        let abs = |v: __m512| _mm512_castsi512_ps(_mm512_and_si512(_mm512_castps_si512(v), abs_mask));
+        // copysign(m, s) for a non-negative m: m with the sign bit of s.
+        let with_sign = |m: __m512, s: __m512| _mm512_castsi512_ps(_mm512_or_si512(_mm512_castps_si512(m), _mm512_and_si512(_mm512_castps_si512(s), sign_mask)));
+        let clamp = |v: __m512, lo: __m512, hi: __m512| _mm512_min_ps(_mm512_max_ps(v, lo), hi);
+        let gather = |i: __m512i, p: &[f32]| _mm512_i32gather_ps::<4>(i, p.as_ptr());
+        for k in 0..blocks {
+            let at = 16 * k;
+            let s = _mm512_loadu_ps(scalars.as_ptr().add(at));
+            let code = _mm512_loadu_si512(normals.as_ptr().add(at) as *const _);
+            // Colour map: t = clamp(s scale + offset, 0, N - 1), entry i = min(t, N - 2), f = t - i.
+            let t = clamp(_mm512_add_ps(_mm512_mul_ps(s, scale), offset), zero, lastf);
+            let i = _mm512_min_epi32(_mm512_cvttps_epi32(t), last1);
+            let f = _mm512_sub_ps(t, _mm512_cvtepi32_ps(i));
+            let [dr, dg, db, r0, g0, b0] = &self.planes;
+            let r = _mm512_add_ps(gather(i, r0), _mm512_mul_ps(f, gather(i, dr)));
+            let g = _mm512_add_ps(gather(i, g0), _mm512_mul_ps(f, gather(i, dg)));
+            let b = _mm512_add_ps(gather(i, b0), _mm512_mul_ps(f, gather(i, db)));
+            // The octahedral normal (particles::octahedral_unit).
+            let x = _mm512_sub_ps(_mm512_mul_ps(_mm512_cvtepi32_ps(_mm512_and_si512(code, low16)), oct), one);
+            let y = _mm512_sub_ps(_mm512_mul_ps(_mm512_cvtepi32_ps(_mm512_srli_epi32::<16>(code)), oct), one);
+            let (ax, ay) = (abs(x), abs(y));
+            let z = _mm512_sub_ps(_mm512_sub_ps(one, ax), ay);
+            let fold = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(z, zero);
+            let x = _mm512_mask_blend_ps(fold, x, with_sign(_mm512_sub_ps(one, ay), x));
+            let y = _mm512_mask_blend_ps(fold, y, with_sign(_mm512_sub_ps(one, ax), y));
+            let len2 = _mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(x, x), _mm512_mul_ps(y, y)), _mm512_mul_ps(z, z));
+            let inv = _mm512_div_ps(one, _mm512_sqrt_ps(len2));
+            let (nx, ny, nz) = (_mm512_mul_ps(x, inv), _mm512_mul_ps(y, inv), _mm512_mul_ps(z, inv));
+            let ndv = abs(_mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(nx, v0), _mm512_mul_ps(ny, v1)), _mm512_mul_ps(nz, v2)));
+            // Shading factors (Shader::factors).
+            let tt = _mm512_mul_ps(clamp(ndv, zero, one), table);
+            let j = _mm512_min_epu32(_mm512_cvttps_epi32(tt), table1);
+            let fj = _mm512_sub_ps(tt, _mm512_cvtepi32_ps(j));
+            let spec = _mm512_add_ps(gather(j, &self.spec[..]), _mm512_mul_ps(fj, gather(j, &self.spec_steps[..])));
+            let lit = _mm512_add_ps(ambient, _mm512_mul_ps(diffuse, ndv));
+            let shaded = enabled & _mm512_test_epi32_mask(code, code);
+            let lit = _mm512_mask_blend_ps(shaded, one, lit);
+            let spec = _mm512_maskz_mov_ps(shaded, spec);
+            // Shade, clamp, quantise (Shader::shade, quantise).
+            let q = |c: __m512| {
+                let c = clamp(_mm512_add_ps(_mm512_mul_ps(c, lit), spec), zero, one);
+                _mm512_cvttps_epi32(clamp(_mm512_add_ps(_mm512_mul_ps(c, quantum), half), zero, top))
+            };
+            let (qr, qg, qb) = (q(r), q(g), q(b));
+            // Pack (pack): r | g << 21 | b << 42, 8 lanes of 64 bits at a time.
+            let wide = |v: __m512i, hi: bool| _mm512_cvtepu32_epi64(if hi { _mm512_extracti64x4_epi64::<1>(v) } else { _mm512_castsi512_si256(v) });
+            for (h, hi) in [false, true].into_iter().enumerate() {
+                let c = _mm512_or_si512(
+                    _mm512_or_si512(wide(qr, hi), _mm512_slli_epi64::<{ CODE_BITS }>(wide(qg, hi))),
+                    _mm512_slli_epi64::<{ 2 * CODE_BITS }>(wide(qb, hi)),
+                );
+                _mm512_storeu_si512(out.as_mut_ptr().add(at + 8 * h) as *mut _, c);
+            }
+        }
+        let rest = 16 * blocks;
+        self.codes_portable(&scalars[rest..n], &normals[rest..n], &mut out[rest..n])
     }
 
     #[cfg(target_arch = "x86_64")]
@@ -164,6 +256,12 @@ impl Shader {
     unsafe fn codes_avx2(&self, scalars: &[f32], normals: &[u32], out: &mut [u64]) {
         self.codes_portable(scalars, normals, out)
     }
+}
+
+/// Channel `k` of a colour code as a colour value (exact: at most 2^20 quanta).
+#[inline(always)]
+fn code_channel(e: u64, k: u32) -> f32 {
+    ((e >> (k * CODE_BITS)) & CODE_MASK) as i32 as f32 * (1.0 / QUANTUM)
 }
 
 /// Bits per channel of a colour code.
@@ -192,9 +290,16 @@ mod tests {
     /// scalars and missing normals included, with shading on and off.
     #[test]
     fn block_codes_equal_single_codes() {
-        let table: Vec<[f32; 3]> = (0..7).map(|i| [i as f32 / 6.0, 1.0 - i as f32 / 6.0, (i % 3) as f32 / 2.0]).collect();
+        for entries in [2usize, 7, 256] {
+            block_codes_equal_single_codes_for(entries);
+        }
+    }
+
+    fn block_codes_equal_single_codes_for(entries: usize) {
+        let d = (entries - 1) as f32;
+        let table: Vec<[f32; 3]> = (0..entries).map(|i| [i as f32 / d, 1.0 - i as f32 / d, (i % 3) as f32 / 2.0]).collect();
         let cm = ColourMap { table: &table, smin: -1.0, smax: 2.0 };
-        let mut rng = crate::random::Stream::new(9, 9, 9);
+        let mut rng = crate::random::Stream::new(9, 9, entries as u32);
         let n = 1000;
         let mut scalars: Vec<f32> = (0..n).map(|_| (rng.uniform() * 5.0 - 2.0) as f32).collect();
         let mut normals: Vec<u32> = (0..n).map(|_| rng.next_u32()).collect();
@@ -208,7 +313,7 @@ mod tests {
             let mut codes = vec![0u64; n];
             shader.codes(&scalars, &normals, &mut codes);
             for i in 0..n {
-                assert_eq!(codes[i], shader.code(scalars[i], normals[i]), "particle {i}");
+                assert_eq!(codes[i], shader.code(scalars[i], normals[i]), "particle {i} of {n}, {entries} entries");
                 let [r, g, b] = unpack(codes[i]);
                 assert!(r <= 1 << 20 && g <= 1 << 20 && b <= 1 << 20);
             }

@@ -375,13 +375,37 @@ fn bin_chunk(
         m += 1;
     }
     // Count the records per tile; footprints over several tiles get one record per tile.
+    // Four interleaved histograms: consecutive particles often share a tile (they come out
+    // of the sampler spatially coherent), and one counter would chain every increment
+    // through a store-to-load forward.
     counts.clear();
-    counts.resize(nt, 0);
+    counts.resize(4 * nt, 0);
+    {
+        let (c0, rest) = counts.split_at_mut(nt);
+        let (c1, rest) = rest.split_at_mut(nt);
+        let (c2, c3) = rest.split_at_mut(nt);
+        let mut quads = tiles.chunks_exact(4);
+        for q in &mut quads {
+            for (c, &t) in [&mut *c0, &mut *c1, &mut *c2, &mut *c3].into_iter().zip(q) {
+                if t < MULTI {
+                    // SAFETY: a single-tile mark is a tile index below nt (Classify::block).
+                    unsafe { *c.get_unchecked_mut(t as usize) += 1 };
+                }
+            }
+        }
+        for &t in quads.remainder() {
+            if t < MULTI {
+                c0[t as usize] += 1;
+            }
+        }
+        for k in 0..nt {
+            c0[k] += c1[k] + c2[k] + c3[k];
+        }
+    }
+    counts.truncate(nt);
     extra.clear();
     for (k, &t) in tiles.iter().enumerate() {
-        if t < NONE - 1 {
-            counts[t as usize] += 1;
-        } else if t == MULTI {
+        if t == MULTI {
             let j = range.start + k;
             let ([x0, x1, y0, y1], depth) = proj.footprint(particles.positions[j], classify.w, classify.h);
             let member_bits = rects[k] & 0xFF00_0000;
@@ -415,26 +439,34 @@ fn bin_chunk(
     out.splats.clear();
     out.splats.reserve(acc as usize);
     let dst = out.splats.as_mut_ptr();
+    let next = counts.as_mut_ptr();
     let mut next_extra = 0usize;
     for k in 0..len {
-        let t = tiles[k];
-        if t < NONE - 1 {
-            let slot = &mut counts[t as usize];
-            // SAFETY: the slots of tile t run from starts[t] to starts[t + 1] <= acc (its
-            // count), so each of the acc slots is written exactly once, within the capacity.
-            unsafe { dst.add(*slot as usize).write(Splat { rect: rects[k], depth: depths[k], code: codes[k] }) };
-            // Fetch the tile's run two lines ahead, so that its next stores do not wait for
-            // the line (four records per line).
-            prefetch(dst.wrapping_add(*slot as usize + 8));
-            *slot += 1;
-        } else if t == MULTI {
-            for &(t, s) in &extra[next_extra..next_extra + rects[k] as usize] {
-                let slot = &mut counts[t as usize];
-                // SAFETY: as above.
-                unsafe { dst.add(*slot as usize).write(s) };
+        // SAFETY: k < len, the length of all four scratch slices.
+        let (t, rect, depth, code) = unsafe { (*tiles.get_unchecked(k), *rects.get_unchecked(k), *depths.get_unchecked(k), *codes.get_unchecked(k)) };
+        if t < MULTI {
+            // SAFETY: t < nt (a single-tile mark); the slots of tile t run from starts[t] to
+            // starts[t + 1] <= acc (its count), so each of the acc slots is written exactly
+            // once, within the capacity.
+            unsafe {
+                let slot = next.add(t as usize);
+                let at = *slot as usize;
+                dst.add(at).write(Splat { rect, depth, code });
+                // Fetch the tile's run two lines ahead, so that its next stores do not wait
+                // for the line (four records per line).
+                prefetch(dst.wrapping_add(at + 8));
                 *slot += 1;
             }
-            next_extra += rects[k] as usize;
+        } else if t == MULTI {
+            for &(t, s) in &extra[next_extra..next_extra + rect as usize] {
+                // SAFETY: as above (t < nt: a tile the footprint overlaps).
+                unsafe {
+                    let slot = next.add(t as usize);
+                    dst.add(*slot as usize).write(s);
+                    *slot += 1;
+                }
+            }
+            next_extra += rect as usize;
         }
     }
     // SAFETY: all acc slots were written above.

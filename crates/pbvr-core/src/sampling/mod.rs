@@ -274,12 +274,42 @@ pub(crate) struct Sink {
     pub(crate) batch: poisson::Batch,
 }
 
+/// The buffers of finished sinks, kept for the next pass: a pass writes every particle into
+/// a sink before the member-ordered arrays, and fresh buffers would cost a page fault and a
+/// page clear per page, plus the copies of their doublings, on every pass (about a tenth of
+/// a warm pass). At most [`SINK_POOL_BYTES`] are kept.
+static SINK_POOL: std::sync::Mutex<Vec<(Vec<Particle>, Vec<u32>)>> = std::sync::Mutex::new(Vec::new());
+const SINK_POOL_BYTES: usize = 512 << 20;
+
+fn pooled_buffers() -> (Vec<Particle>, Vec<u32>) {
+    let mut pool = SINK_POOL.lock().unwrap_or_else(|e| e.into_inner());
+    pool.pop().unwrap_or_default()
+}
+
+/// Return the buffers of `sinks` to the pool, as far as it has room.
+fn recycle(sinks: Vec<Sink>) {
+    let mut pool = SINK_POOL.lock().unwrap_or_else(|e| e.into_inner());
+    let bytes = |p: &(Vec<Particle>, Vec<u32>)| p.0.capacity() * std::mem::size_of::<Particle>() + p.1.capacity() * 4;
+    let mut held: usize = pool.iter().map(bytes).sum();
+    for sink in sinks {
+        let (mut particles, mut members) = (sink.particles, sink.members);
+        particles.clear();
+        members.clear();
+        let pair = (particles, members);
+        if held + bytes(&pair) <= SINK_POOL_BYTES {
+            held += bytes(&pair);
+            pool.push(pair);
+        }
+    }
+}
+
 impl Sink {
     fn new(members: MemberRange, colour: bool) -> Self {
+        let (particles, member_of) = pooled_buffers();
         Sink {
-            particles: Vec::new(),
+            particles,
             colours: colour.then(Vec::new),
-            members: Vec::new(),
+            members: member_of,
             counts: vec![0; members.len()],
             first: members.start as usize,
             stats: SamplingStats::default(),
@@ -336,9 +366,12 @@ impl Sink {
     #[inline]
     pub(crate) fn push(&mut self, m: usize, p: Vec3, scalar: f64, normal: u32, colour: f64) {
         if let Some(c) = &mut self.colours {
+            crate::memory::reserve_one(c);
             c.push(colour as f32);
         }
         let m = m - self.first;
+        crate::memory::reserve_one(&mut self.particles);
+        crate::memory::reserve_one(&mut self.members);
         self.particles.push(Particle {
             position: [p[0] as f32, p[1] as f32, p[2] as f32],
             scalar: scalar as f32,
@@ -504,10 +537,10 @@ fn gather(chunks: Vec<Sink>, members: MemberRange, sigma: f64, colour: bool) -> 
         member_offsets.push(at);
     }
     let total = member_offsets[reps];
-    let mut positions: Vec<[f32; 3]> = Vec::with_capacity(total);
-    let mut scalars: Vec<f32> = Vec::with_capacity(total);
-    let mut normals: Vec<u32> = Vec::with_capacity(total);
-    let mut colours: Option<Vec<f32>> = colour.then(|| Vec::with_capacity(total));
+    let mut positions: Vec<[f32; 3]> = crate::memory::with_capacity(total);
+    let mut scalars: Vec<f32> = crate::memory::with_capacity(total);
+    let mut normals: Vec<u32> = crate::memory::with_capacity(total);
+    let mut colours: Option<Vec<f32>> = colour.then(|| crate::memory::with_capacity(total));
     let colour_out = Disjoint(colours.as_mut().map_or(std::ptr::null_mut(), |c| c.as_mut_ptr()));
     let out = (Disjoint(positions.as_mut_ptr()), Disjoint(scalars.as_mut_ptr()), Disjoint(normals.as_mut_ptr()));
     chunks.par_iter().zip(starts.par_iter_mut()).for_each(|(chunk, next)| {
@@ -529,6 +562,7 @@ fn gather(chunks: Vec<Sink>, members: MemberRange, sigma: f64, colour: bool) -> 
             *slot += 1;
         }
     });
+    recycle(chunks);
     // SAFETY: all `total` slots were written above.
     unsafe {
         positions.set_len(total);
