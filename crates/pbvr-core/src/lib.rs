@@ -16,7 +16,6 @@ pub mod clip;
 pub mod density;
 pub mod error;
 pub mod geometry;
-mod memory;
 pub mod mesh;
 pub mod particles;
 pub mod random;

@@ -75,13 +75,8 @@ impl Film {
             return Err(Error::Invalid("the noise estimate needs sub-pixel level 1 (ensemble averaging)".into()));
         }
         let grid = Grid::new(width as usize, height as usize, subpixel as usize);
-        // Zeroed pages mapped on first touch: on huge pages, a few faults for the first frame.
         let sums = vec![[0; 4]; grid.sum_len()];
-        crate::memory::advise_huge(&sums);
         let squares = track_noise.then(|| vec![0; grid.sum_len()]);
-        if let Some(q) = &squares {
-            crate::memory::advise_huge(q);
-        }
         Ok(Film {
             grid,
             width,

@@ -366,12 +366,9 @@ impl Sink {
     #[inline]
     pub(crate) fn push(&mut self, m: usize, p: Vec3, scalar: f64, normal: u32, colour: f64) {
         if let Some(c) = &mut self.colours {
-            crate::memory::reserve_one(c);
             c.push(colour as f32);
         }
         let m = m - self.first;
-        crate::memory::reserve_one(&mut self.particles);
-        crate::memory::reserve_one(&mut self.members);
         self.particles.push(Particle {
             position: [p[0] as f32, p[1] as f32, p[2] as f32],
             scalar: scalar as f32,
@@ -537,10 +534,10 @@ fn gather(chunks: Vec<Sink>, members: MemberRange, sigma: f64, colour: bool) -> 
         member_offsets.push(at);
     }
     let total = member_offsets[reps];
-    let mut positions: Vec<[f32; 3]> = crate::memory::with_capacity(total);
-    let mut scalars: Vec<f32> = crate::memory::with_capacity(total);
-    let mut normals: Vec<u32> = crate::memory::with_capacity(total);
-    let mut colours: Option<Vec<f32>> = colour.then(|| crate::memory::with_capacity(total));
+    let mut positions: Vec<[f32; 3]> = Vec::with_capacity(total);
+    let mut scalars: Vec<f32> = Vec::with_capacity(total);
+    let mut normals: Vec<u32> = Vec::with_capacity(total);
+    let mut colours: Option<Vec<f32>> = colour.then(|| Vec::with_capacity(total));
     let colour_out = Disjoint(colours.as_mut().map_or(std::ptr::null_mut(), |c| c.as_mut_ptr()));
     let out = (Disjoint(positions.as_mut_ptr()), Disjoint(scalars.as_mut_ptr()), Disjoint(normals.as_mut_ptr()));
     chunks.par_iter().zip(starts.par_iter_mut()).for_each(|(chunk, next)| {
