@@ -155,6 +155,12 @@ impl DensityFunction {
         (self.rho[i] + f * (self.rho[i + 1] - self.rho[i])).max(0.0)
     }
 
+    /// What [`DensityFunction::rho`] reads: the table, `smin` and `(N - 1) / (smax - smin)`
+    /// (for the samplers' SIMD lanes, which compute the same operations).
+    pub(crate) fn table_parts(&self) -> (&[f64], f64, f64) {
+        (&self.rho, self.smin, self.entries_per_unit)
+    }
+
     /// The table entries (`N` of them, at `t_i = i / (N - 1)`).
     pub fn entries(&self) -> &[f64] {
         &self.rho

@@ -295,6 +295,9 @@ fn emit<S: Shape>(
     groups: Groups,
 ) {
     let affine = S::TYPE == crate::CellType::Tetra;
+    if affine && tetra::lanes_available(c.density) {
+        return tetra::emit(c, nodes, sink, rho_hat, lanes, groups_of, range, groups);
+    }
     let mut normal = Normal::of::<S>(c.cell_field);
     for i in range {
         let (block, g) = (lanes.get(i), groups_of[i]);
@@ -523,6 +526,189 @@ fn candidate<S: Shape>(c: &CellSample, sink: &mut Sink, m: usize, block: [u32; 4
     }
 }
 
+/// The candidates of a tetrahedron, eight at a time in SIMD lanes: the acceptance test
+/// ([`candidate`]'s numbers, in the same IEEE operations and order: the same particles) in
+/// 512-bit f64 vectors, then the accepted ones placed and pushed in order. Linear
+/// tetrahedra are the common case of fine meshes, with about 20 particles a cell, and their
+/// candidate is short enough that its scalar evaluation (unit numbers, the sorted
+/// barycentric point, the interpolated scalar, the density table) is most of the cost.
+mod tetra {
+    use super::{Groups, Normal, MEMBER_GROUP};
+    use crate::cell::{self, tetra::Tetra, Shape};
+    use crate::particles::encode_normal;
+    use crate::random::Lanes;
+    use crate::sampling::{CellRef, CellSample, MemberRange, Nodes, Sink};
+
+    /// Lanes per step.
+    const W: usize = 8;
+
+    /// Whether the SIMD lanes serve this density on this CPU.
+    pub(super) fn lanes_available(density: &crate::DensityFunction) -> bool {
+        #[cfg(target_arch = "x86_64")]
+        {
+            crate::simd::level() == crate::simd::Level::Avx512 && density.table_parts().0.len() >= 2
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            let _ = density;
+            false
+        }
+    }
+
+    /// Up to [`W`] candidates: the words of their blocks, their groups' sizes and first
+    /// members.
+    #[derive(Default)]
+    pub(super) struct Step {
+        pub(super) words: [[u32; W]; 4],
+        pub(super) k: [u32; W],
+        pub(super) first: [u32; W],
+    }
+
+    /// What the acceptance test leaves of a step: which lanes are kept (their member
+    /// wanted and the test passed), and per lane the member, the local point and the scalar.
+    #[derive(Default)]
+    pub(super) struct Kept {
+        pub(super) mask: u8,
+        pub(super) member: [u32; W],
+        pub(super) xi: [[f64; W]; 3],
+        pub(super) s: [f64; W],
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    pub(super) fn emit(
+        c: &CellRef,
+        nodes: &mut Nodes,
+        sink: &mut Sink,
+        rho_hat: f64,
+        lanes: &Lanes,
+        groups_of: &[u32],
+        range: std::ops::Range<usize>,
+        groups: Groups,
+    ) {
+        // The caller has found a wanted candidate: the nodes are needed.
+        let cs = nodes.sample(c);
+        let mut normal = Normal::of::<Tetra>(c.cell_field);
+        let (mut step, mut kept) = (Step::default(), Kept::default());
+        let mut at = range.start;
+        while at < range.end {
+            let n = (range.end - at).min(W);
+            for j in 0..W {
+                // A short last step repeats its first lane (its results are masked off).
+                let i = at + if j < n { j } else { 0 };
+                let g = groups_of[i];
+                for w in 0..4 {
+                    step.words[w][j] = lanes.c[w][i];
+                }
+                (step.k[j], step.first[j]) = (groups.k(g), g * MEMBER_GROUP);
+            }
+            // SAFETY: lanes_available() found the CPU features.
+            #[cfg(target_arch = "x86_64")]
+            unsafe {
+                accept_avx512(&cs, rho_hat, c.opts.members, &step, &mut kept)
+            };
+            let mut mask = kept.mask & ((1u16 << n) - 1) as u8;
+            while mask != 0 {
+                let j = mask.trailing_zeros() as usize;
+                mask &= mask - 1;
+                place(&cs, sink, &kept, j, &mut normal);
+            }
+            at += n;
+        }
+    }
+
+    /// The kept candidate of lane `j`: its position, the clip test, the push (as in
+    /// [`super::candidate`]).
+    #[inline(always)]
+    fn place(cs: &CellSample, sink: &mut Sink, kept: &Kept, j: usize, normal: &mut Normal) {
+        let xi = [kept.xi[0][j], kept.xi[1][j], kept.xi[2][j]];
+        let w = cell::shape_weights::<Tetra>(xi);
+        let code = match *normal {
+            Normal::Constant(code) => code,
+            _ => {
+                let code = encode_normal(cell::world_gradient::<Tetra>(cs.x, cs.s, Tetra::centroid()));
+                *normal = Normal::Constant(code);
+                code
+            }
+        };
+        let p = cell::combine_points::<Tetra>(&w, cs.x);
+        if !sink.clipped(cs, p) {
+            sink.push(kept.member[j] as usize, p, kept.s[j], code, cs.colour::<Tetra>(&w));
+        }
+    }
+
+    /// The scalar acceptance test of one lane (the definition the SIMD lanes reproduce; the
+    /// tests compare them).
+    #[cfg(test)]
+    pub(super) fn accept_lane(cs: &CellSample, rho_hat: f64, wanted: MemberRange, step: &Step, j: usize) -> Option<(u32, [f64; 3], f64)> {
+        let ak = step.words[0][j] as u64 * step.k[j] as u64;
+        let m = step.first[j] + (ak >> 32) as u32;
+        let u = crate::random::unit(ak as u32);
+        let unit = crate::random::unit;
+        let xi = Tetra::sample_reference([unit(step.words[1][j]), unit(step.words[2][j]), unit(step.words[3][j])]);
+        let w = cell::shape_weights::<Tetra>(xi);
+        let s = if cs.cell_field { cs.s[0] } else { cell::combine_scalars::<Tetra>(&w, cs.s) };
+        (wanted.contains(m) && u * rho_hat < cs.density.rho(s)).then_some((m, xi, s))
+    }
+
+    /// The acceptance test of a step in eight f64 lanes: `m = first + floor(a k / 2^32)`,
+    /// `u = unit(a k mod 2^32)`, `xi` the sorted barycentric point of the other three unit
+    /// numbers (min/max networks: the swaps of `Tetra::sample_reference`), `s` interpolated
+    /// (the products summed in node order), `rho(s)` from the table (clamped position, NaN at
+    /// entry 0 as the saturating conversion gives), kept where `u rho_hat < rho` and `m` is
+    /// wanted.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2")] // as simd::level checks
+    pub(super) unsafe fn accept_avx512(cs: &CellSample, rho_hat: f64, wanted: MemberRange, step: &Step, out: &mut Kept) {
+        use std::arch::x86_64::*;
+        let load = |v: &[u32; W]| _mm256_loadu_si256(v.as_ptr() as *const __m256i);
+        let pd = _mm512_set1_pd;
+        let unit = |v: __m256i| _mm512_mul_pd(_mm512_add_pd(_mm512_cvtepu32_pd(v), pd(0.5)), pd(1.0 / 4_294_967_296.0));
+        // Member and acceptance number from word a.
+        let ak = _mm512_mul_epu32(_mm512_cvtepu32_epi64(load(&step.words[0])), _mm512_cvtepu32_epi64(load(&step.k)));
+        let m = _mm256_add_epi32(load(&step.first), _mm512_cvtepi64_epi32(_mm512_srli_epi64::<32>(ak)));
+        let u = unit(_mm512_cvtepi64_epi32(ak));
+        // The sorted barycentric point.
+        let (x0, x1, x2) = (unit(load(&step.words[1])), unit(load(&step.words[2])), unit(load(&step.words[3])));
+        let (a1, b1) = (_mm512_min_pd(x0, x1), _mm512_max_pd(x0, x1));
+        let (b2, c2) = (_mm512_min_pd(b1, x2), _mm512_max_pd(b1, x2));
+        let (a3, b3) = (_mm512_min_pd(a1, b2), _mm512_max_pd(a1, b2));
+        let xi = [a3, _mm512_sub_pd(b3, a3), _mm512_sub_pd(c2, b3)];
+        // The scalar at the point.
+        let s = if cs.cell_field {
+            pd(cs.s[0])
+        } else {
+            let w0 = _mm512_sub_pd(_mm512_sub_pd(_mm512_sub_pd(pd(1.0), xi[0]), xi[1]), xi[2]);
+            let mut s = _mm512_mul_pd(w0, pd(cs.s[0]));
+            for (k, x) in xi.iter().enumerate() {
+                s = _mm512_add_pd(s, _mm512_mul_pd(*x, pd(cs.s[k + 1])));
+            }
+            s
+        };
+        // rho(s): the table position clamped to [0, N - 1] (NaN stays NaN), its entry (NaN
+        // converts to 0, as `as usize` does) capped at N - 2, linear, positive part.
+        let (table, smin, per_unit) = cs.density.table_parts();
+        let last = (table.len() - 1) as f64;
+        let mut p = _mm512_mul_pd(_mm512_sub_pd(s, pd(smin)), pd(per_unit));
+        p = _mm512_mask_mov_pd(p, _mm512_cmp_pd_mask::<_CMP_LT_OQ>(p, pd(0.0)), pd(0.0));
+        p = _mm512_mask_mov_pd(p, _mm512_cmp_pd_mask::<_CMP_GT_OQ>(p, pd(last)), pd(last));
+        let ordered = _mm512_cmp_pd_mask::<_CMP_ORD_Q>(p, p);
+        let i = _mm512_min_epu64(_mm512_maskz_mov_epi64(ordered, _mm512_cvttpd_epu64(p)), _mm512_set1_epi64(table.len() as i64 - 2));
+        let f = _mm512_sub_pd(p, _mm512_cvtepu64_pd(i));
+        let r0 = _mm512_i64gather_pd::<8>(i, table.as_ptr());
+        let r1 = _mm512_i64gather_pd::<8>(i, table.as_ptr().add(1));
+        let rho = _mm512_max_pd(_mm512_add_pd(r0, _mm512_mul_pd(f, _mm512_sub_pd(r1, r0))), pd(0.0));
+        let accept = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(_mm512_mul_pd(u, pd(rho_hat)), rho);
+        let lo = _mm256_cmpge_epu32_mask(m, _mm256_set1_epi32(wanted.start as i32));
+        let hi = _mm256_cmplt_epu32_mask(m, _mm256_set1_epi32(wanted.end as i32));
+        out.mask = accept & lo & hi;
+        _mm256_storeu_si256(out.member.as_mut_ptr() as *mut __m256i, m);
+        for (k, x) in xi.iter().enumerate() {
+            _mm512_storeu_pd(out.xi[k].as_mut_ptr(), *x);
+        }
+        _mm512_storeu_pd(out.s.as_mut_ptr(), s);
+    }
+}
+
 /// A cell's normal code: per particle (non-affine cells), or one for the whole cell (affine
 /// cells, whose linear field has a constant gradient; cell fields have none), computed at
 /// the first particle kept.
@@ -587,5 +773,59 @@ mod tests {
         assert!(candidates > 3 * 7 && whole.len() > 100, "{candidates} candidates, {} particles", whole.len());
         assert_eq!(run(7), (whole.clone(), candidates));
         assert_eq!(run(1), (whole, candidates));
+    }
+
+    /// The SIMD acceptance test of tetrahedra keeps exactly the candidates of the scalar
+    /// definition, with the same member, local point and scalar bits: random blocks, full and
+    /// partial groups, member ranges, node scalars inside, outside and at the ends of the
+    /// table's range, infinite and NaN ones, and a cell field.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn tetra_lanes_equal_the_scalar_test() {
+        if crate::simd::level() != crate::simd::Level::Avx512 {
+            return; // the lanes are not used on this CPU
+        }
+        let x = [[0.0, 0.0, 0.0], [1.0, 0.1, 0.0], [0.2, 1.0, 0.1], [0.1, 0.3, 1.2]];
+        let opacity: Vec<f32> = (0..64).map(|i| (0.9 * ((i as f32) * 0.37).sin().abs()).min(0.95)).collect();
+        let density = DensityFunction::new(&opacity, -1.0, 2.0, 0.08, 0.5).unwrap();
+        let mut rng = crate::random::Stream::new(4, 4, 4);
+        let mut checked = [0usize; 2];
+        let special = [f64::NAN, f64::INFINITY, f64::NEG_INFINITY, -1.0, 2.0, -0.0, 0.0, 1e300];
+        for trial in 0..400 {
+            let mut s = [0.0f64; 4];
+            for v in &mut s {
+                *v = if rng.uniform() < 0.15 { special[(rng.uniform() * 8.0) as usize % 8] } else { rng.uniform() * 4.0 - 1.5 };
+            }
+            let cell_field = trial % 5 == 0;
+            let (reps, lo, hi) = [(144u32, 0u32, 144u32), (144, 17, 40), (20, 16, 20), (7, 0, 7)][trial % 4];
+            let opts = SamplingOptions::new(Sampler::Poisson, reps, 5).with_members(lo..hi);
+            let cs = CellSample { x: &x, s: &s, cell_field, id: 1, j_max: 1.0, density: &density, opts: &opts, clip: crate::sampling::CellClip::Inside, colour: None };
+            let groups = Groups::new(&opts);
+            let mut step = tetra::Step::default();
+            for j in 0..8 {
+                for w in 0..4 {
+                    step.words[w][j] = rng.next_u32();
+                }
+                let g = groups.lo + (rng.next_u32() % (groups.hi - groups.lo));
+                (step.k[j], step.first[j]) = (groups.k(g), g * MEMBER_GROUP);
+            }
+            // Some points on the faces and corners of the reference tetrahedron.
+            if trial % 7 == 0 {
+                step.words[1] = [0, u32::MAX, 0, 7, 7, u32::MAX, 1 << 31, 0];
+                step.words[2] = [0, u32::MAX, u32::MAX, 7, 8, 0, 1 << 31, 0];
+            }
+            let rho_hat = density.max_over(-1.0, 2.0) * [1.0, 0.5, 0.05][trial % 3];
+            let mut kept = tetra::Kept::default();
+            // SAFETY: the CPU has the features (checked above).
+            unsafe { tetra::accept_avx512(&cs, rho_hat, opts.members, &step, &mut kept) };
+            for j in 0..8 {
+                let want = tetra::accept_lane(&cs, rho_hat, opts.members, &step, j);
+                let got = (kept.mask >> j & 1 == 1).then(|| (kept.member[j], [kept.xi[0][j], kept.xi[1][j], kept.xi[2][j]], kept.s[j]));
+                let bits = |v: Option<(u32, [f64; 3], f64)>| v.map(|(m, xi, s)| (m, xi.map(f64::to_bits), s.to_bits()));
+                assert_eq!(bits(got), bits(want), "trial {trial} lane {j}: scalars {s:?}");
+                checked[usize::from(want.is_some())] += 1;
+            }
+        }
+        assert!(checked[0] > 200 && checked[1] > 200, "kept / rejected lanes: {checked:?}");
     }
 }
