@@ -270,6 +270,8 @@ pub(crate) struct Sink {
     /// Scratch of the poisson sampler's random blocks.
     pub(crate) lanes: crate::random::Lanes,
     pub(crate) group_counts: Vec<u32>,
+    /// The group of each of those blocks (the SIMD evaluation of tetrahedra).
+    pub(crate) lane_groups: Vec<u32>,
     /// Scratch of the poisson sampler's batches of cells.
     pub(crate) batch: poisson::Batch,
 }
@@ -315,6 +317,7 @@ impl Sink {
             stats: SamplingStats::default(),
             lanes: Default::default(),
             group_counts: Vec::new(),
+            lane_groups: Vec::new(),
             batch: Default::default(),
         }
     }

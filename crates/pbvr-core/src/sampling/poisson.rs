@@ -443,6 +443,25 @@ fn candidates_in_lanes<S: Shape>(
         }
         lanes.resize(n);
         lanes.philox(c.opts.seed);
+        if affine && tetra::lanes_available(c.density) {
+            // The group of each lane (the same replay), then the lanes' evaluation.
+            let mut groups_of = std::mem::take(&mut sink.lane_groups);
+            groups_of.clear();
+            let (mut h, mut b) = (g0, j0);
+            for _ in 0..n {
+                while b == count(h) {
+                    (h, b) = (h + 1, 0);
+                }
+                b += 1;
+                groups_of.push(h);
+            }
+            if (0..n).any(|i| member(lanes.get(i), groups_of[i] * MEMBER_GROUP, gr.k(groups_of[i]), wanted).is_some()) {
+                tetra::emit(c, nodes, sink, rho_hat, &lanes, &groups_of, 0..n, gr);
+            }
+            sink.lane_groups = groups_of;
+            total -= n;
+            continue;
+        }
         // Replay the same (group, block) sequence for the candidates.
         let (mut h, mut b) = (g0, j0);
         for i in 0..n {
@@ -542,8 +561,18 @@ mod tetra {
     /// Lanes per step.
     const W: usize = 8;
 
+    #[cfg(test)]
+    thread_local! {
+        /// Tests turn the lanes off on their thread to compare with the scalar path.
+        pub(super) static SCALAR_ONLY: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+    }
+
     /// Whether the SIMD lanes serve this density on this CPU.
     pub(super) fn lanes_available(density: &crate::DensityFunction) -> bool {
+        #[cfg(test)]
+        if SCALAR_ONLY.with(|f| f.get()) {
+            return false;
+        }
         #[cfg(target_arch = "x86_64")]
         {
             crate::simd::level() == crate::simd::Level::Avx512 && density.table_parts().0.len() >= 2
@@ -772,7 +801,13 @@ mod tests {
         let (whole, candidates) = run(LANES);
         assert!(candidates > 3 * 7 && whole.len() > 100, "{candidates} candidates, {} particles", whole.len());
         assert_eq!(run(7), (whole.clone(), candidates));
-        assert_eq!(run(1), (whole, candidates));
+        assert_eq!(run(1), (whole.clone(), candidates));
+        // The scalar candidates give the same particles as the SIMD lanes of tetrahedra.
+        tetra::SCALAR_ONLY.with(|f| f.set(true));
+        let scalar = (run(LANES), run(7));
+        tetra::SCALAR_ONLY.with(|f| f.set(false));
+        assert_eq!(scalar.0, (whole.clone(), candidates));
+        assert_eq!(scalar.1, (whole, candidates));
     }
 
     /// The SIMD acceptance test of tetrahedra keeps exactly the candidates of the scalar
@@ -827,5 +862,46 @@ mod tests {
             }
         }
         assert!(checked[0] > 200 && checked[1] > 200, "kept / rejected lanes: {checked:?}");
+    }
+
+    /// Whole passes over a mesh of tetrahedra (the batched path of many groups, member
+    /// ranges, a colour field) give the same particles with the SIMD lanes as without.
+    #[test]
+    fn tetra_lanes_change_no_particle_of_a_pass() {
+        let mut rng = crate::random::Stream::new(8, 8, 8);
+        let points: Vec<[f64; 3]> = (0..60).map(|_| [rng.uniform(), rng.uniform(), rng.uniform()]).collect();
+        let s: Vec<f64> = points.iter().map(|p| p[0] + 0.5 * p[1] * p[2]).collect();
+        let n = 300;
+        let mut connectivity = Vec::new();
+        for c in 0..n {
+            let base = (c * 7) % 56;
+            connectivity.extend([base, base + 1, base + 2, base + 3].map(|v| v as i64));
+        }
+        let types = vec![10u8; n];
+        let offsets: Vec<i64> = (0..=n as i64).map(|c| 4 * c).collect();
+        let ids: Vec<u64> = (0..n as u64).map(|c| 1000 + c).collect();
+        let mesh = crate::Mesh::new(&points, &types, &offsets, &connectivity, &ids, crate::Field::Point(&s)).unwrap();
+        let mesh = mesh.with_colour(crate::Field::Point(&s)).unwrap();
+        let table = crate::CellTable::new(&mesh);
+        let bounds = table.scalar_bounds(&mesh).unwrap();
+        let opacity: Vec<f32> = (0..64).map(|i| 0.02 + 0.3 * i as f32 / 63.0).collect();
+        let density = DensityFunction::new(&opacity, 0.0, 1.5, 0.03, 0.05).unwrap();
+        let all = [0..table.n_cells() as u32];
+        let mut compared = 0;
+        for (reps, range) in [(144u32, 0..144u32), (144, 20..70), (50, 0..50)] {
+            let opts = SamplingOptions::new(Sampler::Poisson, reps, 3).with_members(range);
+            let run = |scalar: bool| {
+                tetra::SCALAR_ONLY.with(|f| f.set(scalar));
+                let sink = crate::sampling::sample_chunk(&mesh, &table, &bounds, &all, &density, &opts);
+                tetra::SCALAR_ONLY.with(|f| f.set(false));
+                let bits: Vec<_> = sink.particles.iter().zip(&sink.members).map(|(p, &m)| (p.position.map(f32::to_bits), p.scalar.to_bits(), p.normal, m)).collect();
+                (bits, sink.colours.clone().map(|c| c.iter().map(|v| v.to_bits()).collect::<Vec<_>>()), sink.stats.particles)
+            };
+            let (simd, scalar) = (run(false), run(true));
+            assert!(simd.0.len() > 1000, "{} particles", simd.0.len());
+            assert!(simd == scalar, "members {reps}: the lanes changed the particles");
+            compared += simd.0.len();
+        }
+        assert!(compared > 5000);
     }
 }
