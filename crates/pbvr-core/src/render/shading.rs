@@ -63,23 +63,18 @@ pub(crate) struct Shader {
     colours: Vec<u64>,
     offset: f32,
     scale: f32,
-    /// The same table as f32 planes, `channel[i]` and `channel[i + 1] - channel[i]` per
-    /// channel (the values [`Shader::colour`] computes: exact), and the specular table's
-    /// steps `spec[i + 1] - spec[i]`: the 512-bit path gathers these.
-    planes: [Vec<f32>; 6],
-    spec_steps: Box<[f32; TABLE]>,
+    /// The specular table's entries with their steps, `(spec[i], spec[i + 1] - spec[i])`
+    /// (the values [`Shader::factors`] computes), one 64-bit gather per lane in the 512-bit
+    /// path.
+    spec_pairs: Vec<[f32; 2]>,
 }
 
 impl Shader {
     pub(crate) fn new(shading: &Shading, view_dir: [f32; 3], colours: &ColourMap) -> Self {
         let scale = (colours.table.len() - 1) as f64 / (colours.smax - colours.smin);
         let codes: Vec<u64> = colours.table.iter().map(|c| pack(quantise(c[0]), quantise(c[1]), quantise(c[2]))).collect();
-        let channel = |k: usize| -> Vec<f32> { codes.iter().map(|&e| code_channel(e, k as u32)).collect() };
-        let steps = |v: &[f32]| -> Vec<f32> { v.windows(2).map(|w| w[1] - w[0]).chain([0.0]).collect() };
-        let (r, g, b) = (channel(0), channel(1), channel(2));
-        let planes = [steps(&r), steps(&g), steps(&b), r, g, b];
         let spec: Box<[f32; TABLE + 1]> = Box::new(std::array::from_fn(|i| shading.specular * (i as f32 / TABLE as f32).powf(shading.shininess)));
-        let spec_steps = Box::new(std::array::from_fn(|i| spec[i + 1] - spec[i]));
+        let spec_pairs = spec.windows(2).map(|w| [w[0], w[1] - w[0]]).collect();
         Shader {
             enabled: shading.enabled,
             view_dir,
@@ -89,8 +84,7 @@ impl Shader {
             ambient: shading.ambient,
             diffuse: shading.diffuse,
             spec,
-            planes,
-            spec_steps,
+            spec_pairs,
         }
     }
 
@@ -197,7 +191,7 @@ impl Shader {
         // copysign(m, s) for a non-negative m: m with the sign bit of s.
         let with_sign = |m: __m512, s: __m512| _mm512_castsi512_ps(_mm512_or_si512(_mm512_castps_si512(m), _mm512_and_si512(_mm512_castps_si512(s), sign_mask)));
         let clamp = |v: __m512, lo: __m512, hi: __m512| _mm512_min_ps(_mm512_max_ps(v, lo), hi);
-        let gather = |i: __m512i, p: &[f32]| _mm512_i32gather_ps::<4>(i, p.as_ptr());
+        let code_mask = _mm512_set1_epi64(CODE_MASK as i64);
         for k in 0..blocks {
             let at = 16 * k;
             let s = _mm512_loadu_ps(scalars.as_ptr().add(at));
@@ -206,10 +200,23 @@ impl Shader {
             let t = clamp(_mm512_add_ps(_mm512_mul_ps(s, scale), offset), zero, lastf);
             let i = _mm512_min_epi32(_mm512_cvttps_epi32(t), last1);
             let f = _mm512_sub_ps(t, _mm512_cvtepi32_ps(i));
-            let [dr, dg, db, r0, g0, b0] = &self.planes;
-            let r = _mm512_add_ps(gather(i, r0), _mm512_mul_ps(f, gather(i, dr)));
-            let g = _mm512_add_ps(gather(i, g0), _mm512_mul_ps(f, gather(i, dg)));
-            let b = _mm512_add_ps(gather(i, b0), _mm512_mul_ps(f, gather(i, db)));
+            // Entries i and i + 1 as packed codes (one 64-bit gather per 8 lanes brings all
+            // three channels), unpacked to f32 as `code_channel` does.
+            let (ilo, ihi) = (_mm512_castsi512_si256(i), _mm512_extracti64x4_epi64::<1>(i));
+            let entries = self.colours.as_ptr() as *const i64;
+            let (alo, ahi) = (_mm512_i32gather_epi64::<8>(ilo, entries), _mm512_i32gather_epi64::<8>(ihi, entries));
+            let (blo, bhi) = (_mm512_i32gather_epi64::<8>(ilo, entries.add(1)), _mm512_i32gather_epi64::<8>(ihi, entries.add(1)));
+            let channel = |lo: __m512i, hi: __m512i, k: i64| {
+                let count = _mm_set1_epi64x(k * CODE_BITS as i64);
+                let part = |v: __m512i| _mm512_cvtepi64_epi32(_mm512_and_si512(_mm512_srl_epi64(v, count), code_mask));
+                let joined = _mm512_inserti64x4::<1>(_mm512_castsi256_si512(part(lo)), part(hi));
+                _mm512_mul_ps(_mm512_cvtepi32_ps(joined), ps(1.0 / QUANTUM))
+            };
+            let lerp = |k: i64| {
+                let (a, b) = (channel(alo, ahi, k), channel(blo, bhi, k));
+                _mm512_add_ps(a, _mm512_mul_ps(f, _mm512_sub_ps(b, a)))
+            };
+            let (r, g, b) = (lerp(0), lerp(1), lerp(2));
             // The octahedral normal (particles::octahedral_unit).
             let x = _mm512_sub_ps(_mm512_mul_ps(_mm512_cvtepi32_ps(_mm512_and_si512(code, low16)), oct), one);
             let y = _mm512_sub_ps(_mm512_mul_ps(_mm512_cvtepi32_ps(_mm512_srli_epi32::<16>(code)), oct), one);
@@ -226,7 +233,15 @@ impl Shader {
             let tt = _mm512_mul_ps(clamp(ndv, zero, one), table);
             let j = _mm512_min_epu32(_mm512_cvttps_epi32(tt), table1);
             let fj = _mm512_sub_ps(tt, _mm512_cvtepi32_ps(j));
-            let spec = _mm512_add_ps(gather(j, &self.spec[..]), _mm512_mul_ps(fj, gather(j, &self.spec_steps[..])));
+            // Entry j and its step as one 64-bit pair per lane.
+            let pairs = self.spec_pairs.as_ptr() as *const i64;
+            let (jlo, jhi) = (_mm512_castsi512_si256(j), _mm512_extracti64x4_epi64::<1>(j));
+            let (plo, phi) = (_mm512_i32gather_epi64::<8>(jlo, pairs), _mm512_i32gather_epi64::<8>(jhi, pairs));
+            let half_of = |shift: bool| {
+                let part = |v: __m512i| _mm512_cvtepi64_epi32(if shift { _mm512_srli_epi64::<32>(v) } else { v });
+                _mm512_castsi512_ps(_mm512_inserti64x4::<1>(_mm512_castsi256_si512(part(plo)), part(phi)))
+            };
+            let spec = _mm512_add_ps(half_of(false), _mm512_mul_ps(fj, half_of(true)));
             let lit = _mm512_add_ps(ambient, _mm512_mul_ps(diffuse, ndv));
             let shaded = enabled & _mm512_test_epi32_mask(code, code);
             let lit = _mm512_mask_blend_ps(shaded, one, lit);
