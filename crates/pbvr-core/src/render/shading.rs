@@ -194,6 +194,10 @@ impl Shader {
         let code_mask = _mm512_set1_epi64(CODE_MASK as i64);
         for k in 0..blocks {
             let at = 16 * k;
+            // The inputs stream from memory: fetch their lines 4 KB ahead (a prefetch never
+            // faults, wherever it points).
+            _mm_prefetch::<_MM_HINT_T0>(scalars.as_ptr().wrapping_add(at + 1024) as *const i8);
+            _mm_prefetch::<_MM_HINT_T0>(normals.as_ptr().wrapping_add(at + 1024) as *const i8);
             let s = _mm512_loadu_ps(scalars.as_ptr().add(at));
             let code = _mm512_loadu_si512(normals.as_ptr().add(at) as *const _);
             // Colour map: t = clamp(s scale + offset, 0, N - 1), entry i = min(t, N - 2), f = t - i.

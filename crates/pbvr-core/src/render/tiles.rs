@@ -185,6 +185,25 @@ impl Classify {
     /// (see [`Splat`]). Branch-free, so that it vectorises.
     #[inline(always)]
     fn block(&self, proj: &Projector, positions: &[[f32; 3]], member_bits: u32, tiles: &mut [u32], rects: &mut [u32], depths: &mut [u32]) {
+        // Runs of 64 particles (12 cache lines of positions), each fetching the lines of the
+        // run 4 KB ahead: the positions stream from memory, and the loop would otherwise wait
+        // on them (perf: the loads were the hottest instructions).
+        const RUN: usize = 64;
+        let n = positions.len().min(tiles.len()).min(rects.len()).min(depths.len());
+        let mut at = 0;
+        while at < n {
+            let end = (at + RUN).min(n);
+            let ahead = positions.as_ptr().wrapping_add(at + 5 * RUN) as *const u8;
+            for line in 0..(RUN * 12).div_ceil(64) {
+                prefetch(ahead.wrapping_add(64 * line) as *const Splat);
+            }
+            self.run(proj, &positions[at..end], member_bits, &mut tiles[at..end], &mut rects[at..end], &mut depths[at..end]);
+            at = end;
+        }
+    }
+
+    #[inline(always)]
+    fn run(&self, proj: &Projector, positions: &[[f32; 3]], member_bits: u32, tiles: &mut [u32], rects: &mut [u32], depths: &mut [u32]) {
         for (((p, t), r), d) in positions.iter().zip(tiles.iter_mut()).zip(rects.iter_mut()).zip(depths.iter_mut()) {
             let ([x0, x1, y0, y1], depth) = proj.footprint(*p, self.w, self.h);
             let covers = (x0 < x1) & (y0 < y1);
