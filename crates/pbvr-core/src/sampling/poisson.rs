@@ -295,8 +295,8 @@ fn emit<S: Shape>(
     groups: Groups,
 ) {
     let affine = S::TYPE == crate::CellType::Tetra;
-    if affine && tetra::lanes_available(c.density) {
-        return tetra::emit(c, nodes, sink, rho_hat, lanes, groups_of, range, groups);
+    if lanes::available::<S>(c.density) {
+        return lanes::emit::<S>(c, nodes, sink, rho_hat, lanes, groups_of, range, groups);
     }
     let mut normal = Normal::of::<S>(c.cell_field);
     for i in range {
@@ -443,7 +443,7 @@ fn candidates_in_lanes<S: Shape>(
         }
         lanes.resize(n);
         lanes.philox(c.opts.seed);
-        if affine && tetra::lanes_available(c.density) {
+        if lanes::available::<S>(c.density) {
             // The group of each lane (the same replay), then the lanes' evaluation.
             let mut groups_of = std::mem::take(&mut sink.lane_groups);
             groups_of.clear();
@@ -456,7 +456,7 @@ fn candidates_in_lanes<S: Shape>(
                 groups_of.push(h);
             }
             if (0..n).any(|i| member(lanes.get(i), groups_of[i] * MEMBER_GROUP, gr.k(groups_of[i]), wanted).is_some()) {
-                tetra::emit(c, nodes, sink, rho_hat, &lanes, &groups_of, 0..n, gr);
+                lanes::emit::<S>(c, nodes, sink, rho_hat, &lanes, &groups_of, 0..n, gr);
             }
             sink.lane_groups = groups_of;
             total -= n;
@@ -545,16 +545,18 @@ fn candidate<S: Shape>(c: &CellSample, sink: &mut Sink, m: usize, block: [u32; 4
     }
 }
 
-/// The candidates of a tetrahedron, eight at a time in SIMD lanes: the acceptance test
-/// ([`candidate`]'s numbers, in the same IEEE operations and order: the same particles) in
-/// 512-bit f64 vectors, then the accepted ones placed and pushed in order. Linear
-/// tetrahedra are the common case of fine meshes, with about 20 particles a cell, and their
-/// candidate is short enough that its scalar evaluation (unit numbers, the sorted
-/// barycentric point, the interpolated scalar, the density table) is most of the cost.
-mod tetra {
+/// The candidates of tetrahedra and hexahedra, eight at a time in SIMD lanes: the
+/// acceptance test ([`candidate`]'s numbers, in the same IEEE operations and order: the same
+/// particles) in 512-bit f64 vectors, then the accepted ones placed and pushed in order.
+/// Linear tetrahedra and hexahedra are the cells of most fine meshes (about 20 particles a
+/// cell), and their candidate is short enough that its scalar evaluation (unit numbers, the
+/// local point, the interpolated scalar, the density table and, for a hexahedron, its
+/// Jacobian) is most of the cost.
+mod lanes {
     use super::{Groups, Normal, MEMBER_GROUP};
-    use crate::cell::{self, tetra::Tetra, Shape};
-    use crate::particles::encode_normal;
+    use crate::cell::{self, hexahedron::Hexahedron, tetra::Tetra, CellType, Shape};
+    use crate::geometry::solve_rows;
+    use crate::particles::{encode_normal, NO_NORMAL};
     use crate::random::Lanes;
     use crate::sampling::{CellRef, CellSample, MemberRange, Nodes, Sink};
 
@@ -567,10 +569,13 @@ mod tetra {
         pub(super) static SCALAR_ONLY: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
     }
 
-    /// Whether the SIMD lanes serve this density on this CPU.
-    pub(super) fn lanes_available(density: &crate::DensityFunction) -> bool {
+    /// Whether the SIMD lanes serve cells of shape `S` with this density on this CPU.
+    pub(super) fn available<S: Shape>(density: &crate::DensityFunction) -> bool {
         #[cfg(test)]
         if SCALAR_ONLY.with(|f| f.get()) {
+            return false;
+        }
+        if !matches!(S::TYPE, CellType::Tetra | CellType::Hexahedron) {
             return false;
         }
         #[cfg(target_arch = "x86_64")]
@@ -594,17 +599,20 @@ mod tetra {
     }
 
     /// What the acceptance test leaves of a step: which lanes are kept (their member
-    /// wanted and the test passed), and per lane the member, the local point and the scalar.
+    /// wanted and the test passed), and per lane the member, the local point, the scalar
+    /// and (hexahedra) the Jacobian rows and the local gradient, which the normal needs.
     #[derive(Default)]
     pub(super) struct Kept {
         pub(super) mask: u8,
         pub(super) member: [u32; W],
         pub(super) xi: [[f64; W]; 3],
         pub(super) s: [f64; W],
+        pub(super) j: [[f64; W]; 9],
+        pub(super) g: [[f64; W]; 3],
     }
 
     #[allow(clippy::too_many_arguments)]
-    pub(super) fn emit(
+    pub(super) fn emit<S: Shape>(
         c: &CellRef,
         nodes: &mut Nodes,
         sink: &mut Sink,
@@ -616,7 +624,7 @@ mod tetra {
     ) {
         // The caller has found a wanted candidate: the nodes are needed.
         let cs = nodes.sample(c);
-        let mut normal = Normal::of::<Tetra>(c.cell_field);
+        let mut normal = Normal::of::<S>(c.cell_field);
         let (mut step, mut kept) = (Step::default(), Kept::default());
         let mut at = range.start;
         while at < range.end {
@@ -630,25 +638,33 @@ mod tetra {
                 }
                 (step.k[j], step.first[j]) = (groups.k(g), g * MEMBER_GROUP);
             }
-            // SAFETY: lanes_available() found the CPU features.
+            // SAFETY: available() found the CPU features.
             #[cfg(target_arch = "x86_64")]
             unsafe {
-                accept_avx512(&cs, rho_hat, c.opts.members, &step, &mut kept)
+                if S::TYPE == CellType::Tetra {
+                    accept_tetra_avx512(&cs, rho_hat, c.opts.members, &step, &mut kept)
+                } else {
+                    accept_hexa_avx512(&cs, rho_hat, c.opts.members, &step, &mut kept)
+                }
             };
             let mut mask = kept.mask & ((1u16 << n) - 1) as u8;
             while mask != 0 {
                 let j = mask.trailing_zeros() as usize;
                 mask &= mask - 1;
-                place(&cs, sink, &kept, j, &mut normal);
+                if S::TYPE == CellType::Tetra {
+                    place_tetra(&cs, sink, &kept, j, &mut normal);
+                } else {
+                    place_hexa(&cs, sink, &kept, j);
+                }
             }
             at += n;
         }
     }
 
-    /// The kept candidate of lane `j`: its position, the clip test, the push (as in
-    /// [`super::candidate`]).
+    /// The kept candidate of lane `j` of a tetrahedron: its position, the clip test, the push
+    /// (as in [`super::candidate`]: the cell's normal encoded once).
     #[inline(always)]
-    fn place(cs: &CellSample, sink: &mut Sink, kept: &Kept, j: usize, normal: &mut Normal) {
+    fn place_tetra(cs: &CellSample, sink: &mut Sink, kept: &Kept, j: usize, normal: &mut Normal) {
         let xi = [kept.xi[0][j], kept.xi[1][j], kept.xi[2][j]];
         let w = cell::shape_weights::<Tetra>(xi);
         let code = match *normal {
@@ -665,74 +681,205 @@ mod tetra {
         }
     }
 
+    /// The kept candidate of lane `j` of a hexahedron: position, clip test, the normal from
+    /// the lane's Jacobian and gradient, the push (as in [`super::candidate`]).
+    #[inline(always)]
+    fn place_hexa(cs: &CellSample, sink: &mut Sink, kept: &Kept, j: usize) {
+        let xi = [kept.xi[0][j], kept.xi[1][j], kept.xi[2][j]];
+        let w = cell::shape_weights::<Hexahedron>(xi);
+        let p = cell::combine_points::<Hexahedron>(&w, cs.x);
+        if sink.clipped(cs, p) {
+            return;
+        }
+        let code = if cs.cell_field {
+            NO_NORMAL
+        } else {
+            let jm = [
+                [kept.j[0][j], kept.j[1][j], kept.j[2][j]],
+                [kept.j[3][j], kept.j[4][j], kept.j[5][j]],
+                [kept.j[6][j], kept.j[7][j], kept.j[8][j]],
+            ];
+            encode_normal(solve_rows(&jm, [kept.g[0][j], kept.g[1][j], kept.g[2][j]]))
+        };
+        sink.push(kept.member[j] as usize, p, kept.s[j], code, cs.colour::<Hexahedron>(&w));
+    }
+
     /// The scalar acceptance test of one lane (the definition the SIMD lanes reproduce; the
-    /// tests compare them).
+    /// tests compare them): member, local point, scalar, and for hexahedra the Jacobian and
+    /// local gradient.
     #[cfg(test)]
-    pub(super) fn accept_lane(cs: &CellSample, rho_hat: f64, wanted: MemberRange, step: &Step, j: usize) -> Option<(u32, [f64; 3], f64)> {
+    #[allow(clippy::type_complexity)]
+    pub(super) fn accept_lane<S: Shape>(cs: &CellSample, rho_hat: f64, wanted: MemberRange, step: &Step, j: usize) -> Option<(u32, [f64; 3], f64, Option<(crate::geometry::Mat3, [f64; 3])>)> {
         let ak = step.words[0][j] as u64 * step.k[j] as u64;
         let m = step.first[j] + (ak >> 32) as u32;
         let u = crate::random::unit(ak as u32);
         let unit = crate::random::unit;
-        let xi = Tetra::sample_reference([unit(step.words[1][j]), unit(step.words[2][j]), unit(step.words[3][j])]);
-        let w = cell::shape_weights::<Tetra>(xi);
-        let s = if cs.cell_field { cs.s[0] } else { cell::combine_scalars::<Tetra>(&w, cs.s) };
-        (wanted.contains(m) && u * rho_hat < cs.density.rho(s)).then_some((m, xi, s))
+        let xi = S::sample_reference([unit(step.words[1][j]), unit(step.words[2][j]), unit(step.words[3][j])]);
+        let w = cell::shape_weights::<S>(xi);
+        let s = if cs.cell_field { cs.s[0] } else { cell::combine_scalars::<S>(&w, cs.s) };
+        let rho = cs.density.rho(s);
+        let bound = u * rho_hat;
+        if !(wanted.contains(m) && bound < rho) {
+            return None;
+        }
+        if S::TYPE == CellType::Tetra {
+            return Some((m, xi, s, None));
+        }
+        let (jm, g) = cell::jacobian_and_local_gradient::<S>(cs.x, cs.s, xi);
+        (bound * cs.j_max < rho * crate::geometry::det3(&jm).abs()).then_some((m, xi, s, Some((jm, g))))
     }
 
-    /// The acceptance test of a step in eight f64 lanes: `m = first + floor(a k / 2^32)`,
-    /// `u = unit(a k mod 2^32)`, `xi` the sorted barycentric point of the other three unit
-    /// numbers (min/max networks: the swaps of `Tetra::sample_reference`), `s` interpolated
-    /// (the products summed in node order), `rho(s)` from the table (clamped position, NaN at
-    /// entry 0 as the saturating conversion gives), kept where `u rho_hat < rho` and `m` is
-    /// wanted.
+    #[cfg(target_arch = "x86_64")]
+    mod avx512 {
+        use std::arch::x86_64::*;
+
+        #[inline(always)]
+        pub(super) unsafe fn pd(v: f64) -> __m512d {
+            _mm512_set1_pd(v)
+        }
+
+        #[inline(always)]
+        pub(super) unsafe fn load(v: &[u32; 8]) -> __m256i {
+            _mm256_loadu_si256(v.as_ptr() as *const __m256i)
+        }
+
+        /// `random::unit` in lanes: `(w + 1/2) 2^-32`.
+        #[inline(always)]
+        pub(super) unsafe fn unit(v: __m256i) -> __m512d {
+            _mm512_mul_pd(_mm512_add_pd(_mm512_cvtepu32_pd(v), pd(0.5)), pd(1.0 / 4_294_967_296.0))
+        }
+
+        /// Member `first + floor(a k / 2^32)` and acceptance number `unit(a k mod 2^32)`.
+        #[inline(always)]
+        pub(super) unsafe fn member_and_u(step: &super::Step) -> (__m256i, __m512d) {
+            let ak = _mm512_mul_epu32(_mm512_cvtepu32_epi64(load(&step.words[0])), _mm512_cvtepu32_epi64(load(&step.k)));
+            let m = _mm256_add_epi32(load(&step.first), _mm512_cvtepi64_epi32(_mm512_srli_epi64::<32>(ak)));
+            (m, unit(_mm512_cvtepi64_epi32(ak)))
+        }
+
+        /// `rho(s)` (DensityFunction::rho): the table position clamped to [0, N - 1] (NaN
+        /// stays NaN), its entry (NaN converts to 0, as `as usize` does) capped at N - 2,
+        /// linear, positive part.
+        #[inline(always)]
+        pub(super) unsafe fn rho(density: &crate::DensityFunction, s: __m512d) -> __m512d {
+            let (table, smin, per_unit) = density.table_parts();
+            let last = (table.len() - 1) as f64;
+            let mut p = _mm512_mul_pd(_mm512_sub_pd(s, pd(smin)), pd(per_unit));
+            p = _mm512_mask_mov_pd(p, _mm512_cmp_pd_mask::<_CMP_LT_OQ>(p, pd(0.0)), pd(0.0));
+            p = _mm512_mask_mov_pd(p, _mm512_cmp_pd_mask::<_CMP_GT_OQ>(p, pd(last)), pd(last));
+            let ordered = _mm512_cmp_pd_mask::<_CMP_ORD_Q>(p, p);
+            let i = _mm512_min_epu64(_mm512_maskz_mov_epi64(ordered, _mm512_cvttpd_epu64(p)), _mm512_set1_epi64(table.len() as i64 - 2));
+            let f = _mm512_sub_pd(p, _mm512_cvtepu64_pd(i));
+            let r0 = _mm512_i64gather_pd::<8>(i, table.as_ptr());
+            let r1 = _mm512_i64gather_pd::<8>(i, table.as_ptr().add(1));
+            _mm512_max_pd(_mm512_add_pd(r0, _mm512_mul_pd(f, _mm512_sub_pd(r1, r0))), pd(0.0))
+        }
+
+        /// Lanes whose member is in `wanted`.
+        #[inline(always)]
+        pub(super) unsafe fn wanted_mask(m: __m256i, wanted: crate::sampling::MemberRange) -> __mmask8 {
+            _mm256_cmpge_epu32_mask(m, _mm256_set1_epi32(wanted.start as i32)) & _mm256_cmplt_epu32_mask(m, _mm256_set1_epi32(wanted.end as i32))
+        }
+
+        /// `sum_i w_i v_i` in node order, from the first product (as `Iterator::sum`, whose
+        /// -0.0 start changes no value).
+        #[inline(always)]
+        pub(super) unsafe fn combine(w: &[__m512d], v: &[f64]) -> __m512d {
+            let mut acc = _mm512_mul_pd(w[0], pd(v[0]));
+            for (wi, vi) in w.iter().zip(v).skip(1) {
+                acc = _mm512_add_pd(acc, _mm512_mul_pd(*wi, pd(*vi)));
+            }
+            acc
+        }
+    }
+
+    /// The acceptance test of a tetrahedron's step in eight f64 lanes: `xi` the sorted
+    /// barycentric point of the three unit numbers (min/max networks: the swaps of
+    /// `Tetra::sample_reference`), `s` interpolated, kept where `u rho_hat < rho(s)` and the
+    /// member is wanted.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2")] // as simd::level checks
-    pub(super) unsafe fn accept_avx512(cs: &CellSample, rho_hat: f64, wanted: MemberRange, step: &Step, out: &mut Kept) {
+    pub(super) unsafe fn accept_tetra_avx512(cs: &CellSample, rho_hat: f64, wanted: MemberRange, step: &Step, out: &mut Kept) {
+        use avx512::*;
         use std::arch::x86_64::*;
-        let load = |v: &[u32; W]| _mm256_loadu_si256(v.as_ptr() as *const __m256i);
-        let pd = _mm512_set1_pd;
-        let unit = |v: __m256i| _mm512_mul_pd(_mm512_add_pd(_mm512_cvtepu32_pd(v), pd(0.5)), pd(1.0 / 4_294_967_296.0));
-        // Member and acceptance number from word a.
-        let ak = _mm512_mul_epu32(_mm512_cvtepu32_epi64(load(&step.words[0])), _mm512_cvtepu32_epi64(load(&step.k)));
-        let m = _mm256_add_epi32(load(&step.first), _mm512_cvtepi64_epi32(_mm512_srli_epi64::<32>(ak)));
-        let u = unit(_mm512_cvtepi64_epi32(ak));
-        // The sorted barycentric point.
+        let (m, u) = member_and_u(step);
         let (x0, x1, x2) = (unit(load(&step.words[1])), unit(load(&step.words[2])), unit(load(&step.words[3])));
         let (a1, b1) = (_mm512_min_pd(x0, x1), _mm512_max_pd(x0, x1));
         let (b2, c2) = (_mm512_min_pd(b1, x2), _mm512_max_pd(b1, x2));
         let (a3, b3) = (_mm512_min_pd(a1, b2), _mm512_max_pd(a1, b2));
         let xi = [a3, _mm512_sub_pd(b3, a3), _mm512_sub_pd(c2, b3)];
-        // The scalar at the point.
         let s = if cs.cell_field {
             pd(cs.s[0])
         } else {
             let w0 = _mm512_sub_pd(_mm512_sub_pd(_mm512_sub_pd(pd(1.0), xi[0]), xi[1]), xi[2]);
-            let mut s = _mm512_mul_pd(w0, pd(cs.s[0]));
-            for (k, x) in xi.iter().enumerate() {
-                s = _mm512_add_pd(s, _mm512_mul_pd(*x, pd(cs.s[k + 1])));
-            }
-            s
+            combine(&[w0, xi[0], xi[1], xi[2]], cs.s)
         };
-        // rho(s): the table position clamped to [0, N - 1] (NaN stays NaN), its entry (NaN
-        // converts to 0, as `as usize` does) capped at N - 2, linear, positive part.
-        let (table, smin, per_unit) = cs.density.table_parts();
-        let last = (table.len() - 1) as f64;
-        let mut p = _mm512_mul_pd(_mm512_sub_pd(s, pd(smin)), pd(per_unit));
-        p = _mm512_mask_mov_pd(p, _mm512_cmp_pd_mask::<_CMP_LT_OQ>(p, pd(0.0)), pd(0.0));
-        p = _mm512_mask_mov_pd(p, _mm512_cmp_pd_mask::<_CMP_GT_OQ>(p, pd(last)), pd(last));
-        let ordered = _mm512_cmp_pd_mask::<_CMP_ORD_Q>(p, p);
-        let i = _mm512_min_epu64(_mm512_maskz_mov_epi64(ordered, _mm512_cvttpd_epu64(p)), _mm512_set1_epi64(table.len() as i64 - 2));
-        let f = _mm512_sub_pd(p, _mm512_cvtepu64_pd(i));
-        let r0 = _mm512_i64gather_pd::<8>(i, table.as_ptr());
-        let r1 = _mm512_i64gather_pd::<8>(i, table.as_ptr().add(1));
-        let rho = _mm512_max_pd(_mm512_add_pd(r0, _mm512_mul_pd(f, _mm512_sub_pd(r1, r0))), pd(0.0));
-        let accept = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(_mm512_mul_pd(u, pd(rho_hat)), rho);
-        let lo = _mm256_cmpge_epu32_mask(m, _mm256_set1_epi32(wanted.start as i32));
-        let hi = _mm256_cmplt_epu32_mask(m, _mm256_set1_epi32(wanted.end as i32));
-        out.mask = accept & lo & hi;
+        let accept = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(_mm512_mul_pd(u, pd(rho_hat)), rho(cs.density, s));
+        out.mask = accept & wanted_mask(m, wanted);
         _mm256_storeu_si256(out.member.as_mut_ptr() as *mut __m256i, m);
         for (k, x) in xi.iter().enumerate() {
             _mm512_storeu_pd(out.xi[k].as_mut_ptr(), *x);
+        }
+        _mm512_storeu_pd(out.s.as_mut_ptr(), s);
+    }
+
+    /// The acceptance test of a hexahedron's step in eight f64 lanes: `xi` the three unit
+    /// numbers, the trilinear weights `f(r) f(s) f(t)`, `s` interpolated, the first test
+    /// `u rho_hat < rho(s)`, then the Jacobian rows `J[a][k] = sum_i dN_i/dxi_a x_i[k]` and
+    /// the local gradient (sums from 0.0, as `jacobian_and_local_gradient`), and the second
+    /// test `u rho_hat J_max < rho |det J|`.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2")] // as simd::level checks
+    pub(super) unsafe fn accept_hexa_avx512(cs: &CellSample, rho_hat: f64, wanted: MemberRange, step: &Step, out: &mut Kept) {
+        use avx512::*;
+        use std::arch::x86_64::*;
+        use crate::cell::hexahedron::NODES;
+        let (m, u) = member_and_u(step);
+        let xi = [unit(load(&step.words[1])), unit(load(&step.words[2])), unit(load(&step.words[3]))];
+        // f(u; 0) = 1 - u, f(u; 1) = u per axis.
+        let f = |a: usize, node: f64| if node == 0.0 { _mm512_sub_pd(pd(1.0), xi[a]) } else { xi[a] };
+        let df = |node: f64| pd(if node == 0.0 { -1.0 } else { 1.0 });
+        let mut w = [pd(0.0); 8];
+        for (i, c) in NODES.iter().enumerate() {
+            w[i] = _mm512_mul_pd(_mm512_mul_pd(f(0, c[0]), f(1, c[1])), f(2, c[2]));
+        }
+        let s = if cs.cell_field { pd(cs.s[0]) } else { combine(&w, cs.s) };
+        let rho = rho(cs.density, s);
+        let bound = _mm512_mul_pd(u, pd(rho_hat));
+        let first = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(bound, rho) & wanted_mask(m, wanted);
+        let mut j = [[pd(0.0); 3]; 3];
+        let mut g = [pd(0.0); 3];
+        if first != 0 {
+            for (i, c) in NODES.iter().enumerate() {
+                let (fr, fs, ft) = (f(0, c[0]), f(1, c[1]), f(2, c[2]));
+                let d = [
+                    _mm512_mul_pd(_mm512_mul_pd(df(c[0]), fs), ft),
+                    _mm512_mul_pd(_mm512_mul_pd(fr, df(c[1])), ft),
+                    _mm512_mul_pd(_mm512_mul_pd(fr, fs), df(c[2])),
+                ];
+                for a in 0..3 {
+                    for k in 0..3 {
+                        j[a][k] = _mm512_add_pd(j[a][k], _mm512_mul_pd(d[a], pd(cs.x[i][k])));
+                    }
+                    g[a] = _mm512_add_pd(g[a], _mm512_mul_pd(d[a], pd(cs.s[i])));
+                }
+            }
+        }
+        // det3 = dot(J0, cross(J1, J2)).
+        let (r0, r1, r2) = (j[0], j[1], j[2]);
+        let (sub, mul, add) = (_mm512_sub_pd, _mm512_mul_pd, _mm512_add_pd);
+        let cx = [sub(mul(r1[1], r2[2]), mul(r1[2], r2[1])), sub(mul(r1[2], r2[0]), mul(r1[0], r2[2])), sub(mul(r1[0], r2[1]), mul(r1[1], r2[0]))];
+        let det = add(add(mul(r0[0], cx[0]), mul(r0[1], cx[1])), mul(r0[2], cx[2]));
+        let abs_det = _mm512_castsi512_pd(_mm512_and_si512(_mm512_castpd_si512(det), _mm512_set1_epi64(i64::MAX)));
+        let second = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(mul(bound, pd(cs.j_max)), mul(rho, abs_det));
+        out.mask = first & second;
+        _mm256_storeu_si256(out.member.as_mut_ptr() as *mut __m256i, m);
+        for k in 0..3 {
+            _mm512_storeu_pd(out.xi[k].as_mut_ptr(), xi[k]);
+            _mm512_storeu_pd(out.g[k].as_mut_ptr(), g[k]);
+            for a in 0..3 {
+                _mm512_storeu_pd(out.j[3 * a + k].as_mut_ptr(), j[a][k]);
+            }
         }
         _mm512_storeu_pd(out.s.as_mut_ptr(), s);
     }
@@ -803,40 +950,48 @@ mod tests {
         assert_eq!(run(7), (whole.clone(), candidates));
         assert_eq!(run(1), (whole.clone(), candidates));
         // The scalar candidates give the same particles as the SIMD lanes of tetrahedra.
-        tetra::SCALAR_ONLY.with(|f| f.set(true));
+        lanes::SCALAR_ONLY.with(|f| f.set(true));
         let scalar = (run(LANES), run(7));
-        tetra::SCALAR_ONLY.with(|f| f.set(false));
+        lanes::SCALAR_ONLY.with(|f| f.set(false));
         assert_eq!(scalar.0, (whole.clone(), candidates));
         assert_eq!(scalar.1, (whole, candidates));
     }
 
-    /// The SIMD acceptance test of tetrahedra keeps exactly the candidates of the scalar
-    /// definition, with the same member, local point and scalar bits: random blocks, full and
-    /// partial groups, member ranges, node scalars inside, outside and at the ends of the
-    /// table's range, infinite and NaN ones, and a cell field.
+    /// The SIMD acceptance tests of tetrahedra and hexahedra keep exactly the candidates of
+    /// the scalar definition, with the same member, local point, scalar (and Jacobian and
+    /// gradient) bits: random blocks, full and partial groups, member ranges, node scalars
+    /// inside, outside and at the ends of the table's range, infinite and NaN ones, a cell
+    /// field, and warped and inverted hexahedra (the Jacobian test).
     #[cfg(target_arch = "x86_64")]
     #[test]
-    fn tetra_lanes_equal_the_scalar_test() {
+    fn lanes_equal_the_scalar_test() {
         if crate::simd::level() != crate::simd::Level::Avx512 {
             return; // the lanes are not used on this CPU
         }
-        let x = [[0.0, 0.0, 0.0], [1.0, 0.1, 0.0], [0.2, 1.0, 0.1], [0.1, 0.3, 1.2]];
+        let tet = [[0.0, 0.0, 0.0], [1.0, 0.1, 0.0], [0.2, 1.0, 0.1], [0.1, 0.3, 1.2]];
         let opacity: Vec<f32> = (0..64).map(|i| (0.9 * ((i as f32) * 0.37).sin().abs()).min(0.95)).collect();
         let density = DensityFunction::new(&opacity, -1.0, 2.0, 0.08, 0.5).unwrap();
         let mut rng = crate::random::Stream::new(4, 4, 4);
-        let mut checked = [0usize; 2];
+        let mut checked = [[0usize; 2]; 2];
         let special = [f64::NAN, f64::INFINITY, f64::NEG_INFINITY, -1.0, 2.0, -0.0, 0.0, 1e300];
-        for trial in 0..400 {
-            let mut s = [0.0f64; 4];
-            for v in &mut s {
-                *v = if rng.uniform() < 0.15 { special[(rng.uniform() * 8.0) as usize % 8] } else { rng.uniform() * 4.0 - 1.5 };
+        for trial in 0..800 {
+            let hexa = trial % 2 == 1;
+            let n = if hexa { 8 } else { 4 };
+            // A unit cube with its nodes moved (strongly in some trials: folded cells).
+            let warp = [0.05, 0.3, 0.9][trial % 3];
+            let hex: Vec<[f64; 3]> = crate::cell::hexahedron::NODES.iter().map(|c| [c[0] + warp * (rng.uniform() - 0.5), c[1] + warp * (rng.uniform() - 0.5), c[2] + warp * (rng.uniform() - 0.5)]).collect();
+            let x: &[[f64; 3]] = if hexa { &hex } else { &tet };
+            let mut s = [0.0f64; 8];
+            for v in &mut s[..n] {
+                *v = if rng.uniform() < 0.1 { special[(rng.uniform() * 8.0) as usize % 8] } else { rng.uniform() * 4.0 - 1.5 };
             }
             let cell_field = trial % 5 == 0;
-            let (reps, lo, hi) = [(144u32, 0u32, 144u32), (144, 17, 40), (20, 16, 20), (7, 0, 7)][trial % 4];
+            let (reps, lo, hi) = [(144u32, 0u32, 144u32), (144, 17, 40), (20, 16, 20), (7, 0, 7)][(trial / 2) % 4];
             let opts = SamplingOptions::new(Sampler::Poisson, reps, 5).with_members(lo..hi);
-            let cs = CellSample { x: &x, s: &s, cell_field, id: 1, j_max: 1.0, density: &density, opts: &opts, clip: crate::sampling::CellClip::Inside, colour: None };
+            let j_max = if hexa { crate::cell::validity_and_det_j_bound::<crate::cell::Hexahedron>(x).1.max(1e-3) } else { 1.0 };
+            let cs = CellSample { x, s: &s[..n], cell_field, id: 1, j_max, density: &density, opts: &opts, clip: crate::sampling::CellClip::Inside, colour: None };
             let groups = Groups::new(&opts);
-            let mut step = tetra::Step::default();
+            let mut step = lanes::Step::default();
             for j in 0..8 {
                 for w in 0..4 {
                     step.words[w][j] = rng.next_u32();
@@ -844,62 +999,111 @@ mod tests {
                 let g = groups.lo + (rng.next_u32() % (groups.hi - groups.lo));
                 (step.k[j], step.first[j]) = (groups.k(g), g * MEMBER_GROUP);
             }
-            // Some points on the faces and corners of the reference tetrahedron.
-            if trial % 7 == 0 {
+            // Some points on the faces, edges and corners of the reference cell.
+            if trial % 7 < 2 {
                 step.words[1] = [0, u32::MAX, 0, 7, 7, u32::MAX, 1 << 31, 0];
                 step.words[2] = [0, u32::MAX, u32::MAX, 7, 8, 0, 1 << 31, 0];
             }
             let rho_hat = density.max_over(-1.0, 2.0) * [1.0, 0.5, 0.05][trial % 3];
-            let mut kept = tetra::Kept::default();
+            let mut kept = lanes::Kept::default();
             // SAFETY: the CPU has the features (checked above).
-            unsafe { tetra::accept_avx512(&cs, rho_hat, opts.members, &step, &mut kept) };
+            unsafe {
+                if hexa {
+                    lanes::accept_hexa_avx512(&cs, rho_hat, opts.members, &step, &mut kept)
+                } else {
+                    lanes::accept_tetra_avx512(&cs, rho_hat, opts.members, &step, &mut kept)
+                }
+            };
             for j in 0..8 {
-                let want = tetra::accept_lane(&cs, rho_hat, opts.members, &step, j);
-                let got = (kept.mask >> j & 1 == 1).then(|| (kept.member[j], [kept.xi[0][j], kept.xi[1][j], kept.xi[2][j]], kept.s[j]));
-                let bits = |v: Option<(u32, [f64; 3], f64)>| v.map(|(m, xi, s)| (m, xi.map(f64::to_bits), s.to_bits()));
+                let want = if hexa {
+                    lanes::accept_lane::<crate::cell::Hexahedron>(&cs, rho_hat, opts.members, &step, j)
+                } else {
+                    lanes::accept_lane::<crate::cell::Tetra>(&cs, rho_hat, opts.members, &step, j)
+                };
+                let got = (kept.mask >> j & 1 == 1).then(|| {
+                    let jg = hexa.then(|| {
+                        let r = |a: usize| [kept.j[3 * a][j], kept.j[3 * a + 1][j], kept.j[3 * a + 2][j]];
+                        ([r(0), r(1), r(2)], [kept.g[0][j], kept.g[1][j], kept.g[2][j]])
+                    });
+                    (kept.member[j], [kept.xi[0][j], kept.xi[1][j], kept.xi[2][j]], kept.s[j], jg)
+                });
+                type Lane = Option<(u32, [f64; 3], f64, Option<(crate::geometry::Mat3, [f64; 3])>)>;
+                let bits = |v: Lane| {
+                    v.map(|(m, xi, s, jg)| (m, xi.map(f64::to_bits), s.to_bits(), jg.map(|(jm, g)| (jm.map(|r| r.map(f64::to_bits)), g.map(f64::to_bits)))))
+                };
                 assert_eq!(bits(got), bits(want), "trial {trial} lane {j}: scalars {s:?}");
-                checked[usize::from(want.is_some())] += 1;
+                checked[usize::from(hexa)][usize::from(want.is_some())] += 1;
             }
         }
-        assert!(checked[0] > 200 && checked[1] > 200, "kept / rejected lanes: {checked:?}");
+        for c in checked {
+            assert!(c[0] > 200 && c[1] > 200, "kept / rejected lanes: {checked:?}");
+        }
     }
 
-    /// Whole passes over a mesh of tetrahedra (the batched path of many groups, member
-    /// ranges, a colour field) give the same particles with the SIMD lanes as without.
+    /// Whole passes over meshes of tetrahedra and of warped hexahedra (the batched path of
+    /// many groups, member ranges, a colour field) give the same particles with the SIMD
+    /// lanes as without.
     #[test]
-    fn tetra_lanes_change_no_particle_of_a_pass() {
+    fn lanes_change_no_particle_of_a_pass() {
+        pass_with_and_without_lanes(false);
+        pass_with_and_without_lanes(true);
+    }
+
+    fn pass_with_and_without_lanes(hexa: bool) {
         let mut rng = crate::random::Stream::new(8, 8, 8);
-        let points: Vec<[f64; 3]> = (0..60).map(|_| [rng.uniform(), rng.uniform(), rng.uniform()]).collect();
-        let s: Vec<f64> = points.iter().map(|p| p[0] + 0.5 * p[1] * p[2]).collect();
-        let n = 300;
-        let mut connectivity = Vec::new();
-        for c in 0..n {
-            let base = (c * 7) % 56;
-            connectivity.extend([base, base + 1, base + 2, base + 3].map(|v| v as i64));
+        let (mut points, mut connectivity, mut types) = (Vec::new(), Vec::new(), Vec::new());
+        if hexa {
+            let q = 7usize; // nodes per side of a warped grid of 6^3 hexahedra
+            for k in 0..q {
+                for j in 0..q {
+                    for i in 0..q {
+                        let h = 1.0 / (q - 1) as f64;
+                        points.push([(i as f64 + 0.3 * (rng.uniform() - 0.5)) * h, (j as f64 + 0.3 * (rng.uniform() - 0.5)) * h, (k as f64 + 0.3 * (rng.uniform() - 0.5)) * h]);
+                    }
+                }
+            }
+            let at = |i: usize, j: usize, k: usize| ((k * q + j) * q + i) as i64;
+            for k in 0..q - 1 {
+                for j in 0..q - 1 {
+                    for i in 0..q - 1 {
+                        connectivity.extend([at(i, j, k), at(i + 1, j, k), at(i + 1, j + 1, k), at(i, j + 1, k), at(i, j, k + 1), at(i + 1, j, k + 1), at(i + 1, j + 1, k + 1), at(i, j + 1, k + 1)]);
+                        types.push(12u8);
+                    }
+                }
+            }
+        } else {
+            points = (0..60).map(|_| [rng.uniform(), rng.uniform(), rng.uniform()]).collect();
+            for c in 0..300 {
+                let base = (c * 7) % 56;
+                connectivity.extend([base, base + 1, base + 2, base + 3].map(|v| v as i64));
+                types.push(10u8);
+            }
         }
-        let types = vec![10u8; n];
-        let offsets: Vec<i64> = (0..=n as i64).map(|c| 4 * c).collect();
+        let s: Vec<f64> = points.iter().map(|p| p[0] + 0.5 * p[1] * p[2]).collect();
+        let n = types.len();
+        let per = if hexa { 8 } else { 4 };
+        let offsets: Vec<i64> = (0..=n as i64).map(|c| per * c).collect();
         let ids: Vec<u64> = (0..n as u64).map(|c| 1000 + c).collect();
         let mesh = crate::Mesh::new(&points, &types, &offsets, &connectivity, &ids, crate::Field::Point(&s)).unwrap();
         let mesh = mesh.with_colour(crate::Field::Point(&s)).unwrap();
         let table = crate::CellTable::new(&mesh);
         let bounds = table.scalar_bounds(&mesh).unwrap();
         let opacity: Vec<f32> = (0..64).map(|i| 0.02 + 0.3 * i as f32 / 63.0).collect();
-        let density = DensityFunction::new(&opacity, 0.0, 1.5, 0.03, 0.05).unwrap();
+        let density = DensityFunction::new(&opacity, 0.0, 1.5, if hexa { 0.05 } else { 0.03 }, 0.05).unwrap();
         let all = [0..table.n_cells() as u32];
         let mut compared = 0;
         for (reps, range) in [(144u32, 0..144u32), (144, 20..70), (50, 0..50)] {
             let opts = SamplingOptions::new(Sampler::Poisson, reps, 3).with_members(range);
             let run = |scalar: bool| {
-                tetra::SCALAR_ONLY.with(|f| f.set(scalar));
+                lanes::SCALAR_ONLY.with(|f| f.set(scalar));
                 let sink = crate::sampling::sample_chunk(&mesh, &table, &bounds, &all, &density, &opts);
-                tetra::SCALAR_ONLY.with(|f| f.set(false));
+                lanes::SCALAR_ONLY.with(|f| f.set(false));
                 let bits: Vec<_> = sink.particles.iter().zip(&sink.members).map(|(p, &m)| (p.position.map(f32::to_bits), p.scalar.to_bits(), p.normal, m)).collect();
                 (bits, sink.colours.clone().map(|c| c.iter().map(|v| v.to_bits()).collect::<Vec<_>>()), sink.stats.particles)
             };
             let (simd, scalar) = (run(false), run(true));
             assert!(simd.0.len() > 1000, "{} particles", simd.0.len());
-            assert!(simd == scalar, "members {reps}: the lanes changed the particles");
+            assert!(simd == scalar, "hexahedra {hexa}, members {reps}: the lanes changed the particles");
             compared += simd.0.len();
         }
         assert!(compared > 5000);
