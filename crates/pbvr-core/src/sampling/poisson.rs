@@ -554,7 +554,7 @@ fn candidate<S: Shape>(c: &CellSample, sink: &mut Sink, m: usize, block: [u32; 4
 /// Jacobian) is most of the cost.
 mod lanes {
     use super::{Groups, Normal, MEMBER_GROUP};
-    use crate::cell::{self, hexahedron::Hexahedron, tetra::Tetra, CellType, Shape};
+    use crate::cell::{self, tetra::Tetra, CellType, Shape};
     use crate::geometry::solve_rows;
     use crate::particles::{encode_normal, NO_NORMAL};
     use crate::random::Lanes;
@@ -575,7 +575,7 @@ mod lanes {
         if SCALAR_ONLY.with(|f| f.get()) {
             return false;
         }
-        if !matches!(S::TYPE, CellType::Tetra | CellType::Hexahedron) {
+        if !matches!(S::TYPE, CellType::Tetra | CellType::Hexahedron | CellType::QuadraticTetra) {
             return false;
         }
         #[cfg(target_arch = "x86_64")]
@@ -644,7 +644,7 @@ mod lanes {
                 if S::TYPE == CellType::Tetra {
                     accept_tetra_avx512(&cs, rho_hat, c.opts.members, &step, &mut kept)
                 } else {
-                    accept_hexa_avx512(&cs, rho_hat, c.opts.members, &step, &mut kept)
+                    accept_mapped_avx512::<S>(&cs, rho_hat, c.opts.members, &step, &mut kept)
                 }
             };
             let mut mask = kept.mask & ((1u16 << n) - 1) as u8;
@@ -654,7 +654,7 @@ mod lanes {
                 if S::TYPE == CellType::Tetra {
                     place_tetra(&cs, sink, &kept, j, &mut normal);
                 } else {
-                    place_hexa(&cs, sink, &kept, j);
+                    place_mapped::<S>(&cs, sink, &kept, j);
                 }
             }
             at += n;
@@ -681,13 +681,13 @@ mod lanes {
         }
     }
 
-    /// The kept candidate of lane `j` of a hexahedron: position, clip test, the normal from
-    /// the lane's Jacobian and gradient, the push (as in [`super::candidate`]).
+    /// The kept candidate of lane `j` of a non-affine cell: position, clip test, the normal
+    /// from the lane's Jacobian and gradient, the push (as in [`super::candidate`]).
     #[inline(always)]
-    fn place_hexa(cs: &CellSample, sink: &mut Sink, kept: &Kept, j: usize) {
+    fn place_mapped<S: Shape>(cs: &CellSample, sink: &mut Sink, kept: &Kept, j: usize) {
         let xi = [kept.xi[0][j], kept.xi[1][j], kept.xi[2][j]];
-        let w = cell::shape_weights::<Hexahedron>(xi);
-        let p = cell::combine_points::<Hexahedron>(&w, cs.x);
+        let w = cell::shape_weights::<S>(xi);
+        let p = cell::combine_points::<S>(&w, cs.x);
         if sink.clipped(cs, p) {
             return;
         }
@@ -701,7 +701,7 @@ mod lanes {
             ];
             encode_normal(solve_rows(&jm, [kept.g[0][j], kept.g[1][j], kept.g[2][j]]))
         };
-        sink.push(kept.member[j] as usize, p, kept.s[j], code, cs.colour::<Hexahedron>(&w));
+        sink.push(kept.member[j] as usize, p, kept.s[j], code, cs.colour::<S>(&w));
     }
 
     /// The scalar acceptance test of one lane (the definition the SIMD lanes reproduce; the
@@ -823,51 +823,78 @@ mod lanes {
         _mm512_storeu_pd(out.s.as_mut_ptr(), s);
     }
 
-    /// The acceptance test of a hexahedron's step in eight f64 lanes: `xi` the three unit
-    /// numbers, the trilinear weights `f(r) f(s) f(t)`, `s` interpolated, the first test
-    /// `u rho_hat < rho(s)`, then the Jacobian rows `J[a][k] = sum_i dN_i/dxi_a x_i[k]` and
-    /// the local gradient (sums from 0.0, as `jacobian_and_local_gradient`), and the second
-    /// test `u rho_hat J_max < rho |det J|`.
+    /// The acceptance test of a step of a non-affine cell (hexahedra, quadratic tetrahedra)
+    /// in eight f64 lanes: `xi` from the three unit numbers (`S::sample_reference`: as they
+    /// are, or sorted as for a tetrahedron), the shape functions, `s` interpolated, the first
+    /// test `u rho_hat < rho(s)`, then the Jacobian rows `J[a][k] = sum_i dN_i/dxi_a x_i[k]`
+    /// and the local gradient (sums from 0.0, as `jacobian_and_local_gradient`), and the
+    /// second test `u rho_hat J_max < rho |det J|`. Each shape's functions are written as in
+    /// its scalar module, operation for operation.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2")] // as simd::level checks
-    pub(super) unsafe fn accept_hexa_avx512(cs: &CellSample, rho_hat: f64, wanted: MemberRange, step: &Step, out: &mut Kept) {
+    pub(super) unsafe fn accept_mapped_avx512<S: Shape>(cs: &CellSample, rho_hat: f64, wanted: MemberRange, step: &Step, out: &mut Kept) {
         use avx512::*;
         use std::arch::x86_64::*;
-        use crate::cell::hexahedron::NODES;
+        let (sub, mul, add) = (_mm512_sub_pd, _mm512_mul_pd, _mm512_add_pd);
         let (m, u) = member_and_u(step);
-        let xi = [unit(load(&step.words[1])), unit(load(&step.words[2])), unit(load(&step.words[3]))];
-        // f(u; 0) = 1 - u, f(u; 1) = u per axis.
-        let f = |a: usize, node: f64| if node == 0.0 { _mm512_sub_pd(pd(1.0), xi[a]) } else { xi[a] };
-        let df = |node: f64| pd(if node == 0.0 { -1.0 } else { 1.0 });
-        let mut w = [pd(0.0); 8];
-        for (i, c) in NODES.iter().enumerate() {
-            w[i] = _mm512_mul_pd(_mm512_mul_pd(f(0, c[0]), f(1, c[1])), f(2, c[2]));
+        let (x0, x1, x2) = (unit(load(&step.words[1])), unit(load(&step.words[2])), unit(load(&step.words[3])));
+        let xi = if S::TYPE == CellType::QuadraticTetra {
+            let (a1, b1) = (_mm512_min_pd(x0, x1), _mm512_max_pd(x0, x1));
+            let (b2, c2) = (_mm512_min_pd(b1, x2), _mm512_max_pd(b1, x2));
+            let (a3, b3) = (_mm512_min_pd(a1, b2), _mm512_max_pd(a1, b2));
+            [a3, sub(b3, a3), sub(c2, b3)]
+        } else {
+            [x0, x1, x2]
+        };
+        let nodes = S::NODES;
+        let mut w = [pd(0.0); 10];
+        let mut d = [[pd(0.0); 3]; 10];
+        match S::TYPE {
+            CellType::Hexahedron => {
+                use crate::cell::hexahedron::NODES;
+                // f(u; 0) = 1 - u, f(u; 1) = u per axis; df = -1 or 1.
+                let f = |a: usize, node: f64| if node == 0.0 { sub(pd(1.0), xi[a]) } else { xi[a] };
+                let df = |node: f64| pd(if node == 0.0 { -1.0 } else { 1.0 });
+                for (i, c) in NODES.iter().enumerate() {
+                    let (fr, fs, ft) = (f(0, c[0]), f(1, c[1]), f(2, c[2]));
+                    w[i] = mul(mul(fr, fs), ft);
+                    d[i] = [mul(mul(df(c[0]), fs), ft), mul(mul(fr, df(c[1])), ft), mul(mul(fr, fs), df(c[2]))];
+                }
+            }
+            _ => {
+                use crate::cell::quadratic_tetra::EDGES;
+                const DL: [[f64; 3]; 4] = [[-1.0, -1.0, -1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+                let l = [sub(sub(sub(pd(1.0), xi[0]), xi[1]), xi[2]), xi[0], xi[1], xi[2]];
+                for i in 0..4 {
+                    w[i] = mul(l[i], sub(mul(pd(2.0), l[i]), pd(1.0)));
+                    let f = sub(mul(pd(4.0), l[i]), pd(1.0));
+                    d[i] = [mul(f, pd(DL[i][0])), mul(f, pd(DL[i][1])), mul(f, pd(DL[i][2]))];
+                }
+                for (e, &(a, b)) in EDGES.iter().enumerate() {
+                    w[4 + e] = mul(mul(pd(4.0), l[a]), l[b]);
+                    let (la, lb) = (mul(pd(4.0), l[a]), mul(pd(4.0), l[b]));
+                    d[4 + e] = [0, 1, 2].map(|k| add(mul(la, pd(DL[b][k])), mul(lb, pd(DL[a][k]))));
+                }
+            }
         }
-        let s = if cs.cell_field { pd(cs.s[0]) } else { combine(&w, cs.s) };
+        let s = if cs.cell_field { pd(cs.s[0]) } else { combine(&w[..nodes], cs.s) };
         let rho = rho(cs.density, s);
-        let bound = _mm512_mul_pd(u, pd(rho_hat));
+        let bound = mul(u, pd(rho_hat));
         let first = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(bound, rho) & wanted_mask(m, wanted);
         let mut j = [[pd(0.0); 3]; 3];
         let mut g = [pd(0.0); 3];
         if first != 0 {
-            for (i, c) in NODES.iter().enumerate() {
-                let (fr, fs, ft) = (f(0, c[0]), f(1, c[1]), f(2, c[2]));
-                let d = [
-                    _mm512_mul_pd(_mm512_mul_pd(df(c[0]), fs), ft),
-                    _mm512_mul_pd(_mm512_mul_pd(fr, df(c[1])), ft),
-                    _mm512_mul_pd(_mm512_mul_pd(fr, fs), df(c[2])),
-                ];
+            for i in 0..nodes {
                 for a in 0..3 {
                     for k in 0..3 {
-                        j[a][k] = _mm512_add_pd(j[a][k], _mm512_mul_pd(d[a], pd(cs.x[i][k])));
+                        j[a][k] = add(j[a][k], mul(d[i][a], pd(cs.x[i][k])));
                     }
-                    g[a] = _mm512_add_pd(g[a], _mm512_mul_pd(d[a], pd(cs.s[i])));
+                    g[a] = add(g[a], mul(d[i][a], pd(cs.s[i])));
                 }
             }
         }
         // det3 = dot(J0, cross(J1, J2)).
         let (r0, r1, r2) = (j[0], j[1], j[2]);
-        let (sub, mul, add) = (_mm512_sub_pd, _mm512_mul_pd, _mm512_add_pd);
         let cx = [sub(mul(r1[1], r2[2]), mul(r1[2], r2[1])), sub(mul(r1[2], r2[0]), mul(r1[0], r2[2])), sub(mul(r1[0], r2[1]), mul(r1[1], r2[0]))];
         let det = add(add(mul(r0[0], cx[0]), mul(r0[1], cx[1])), mul(r0[2], cx[2]));
         let abs_det = _mm512_castsi512_pd(_mm512_and_si512(_mm512_castpd_si512(det), _mm512_set1_epi64(i64::MAX)));
@@ -972,23 +999,29 @@ mod tests {
         let opacity: Vec<f32> = (0..64).map(|i| (0.9 * ((i as f32) * 0.37).sin().abs()).min(0.95)).collect();
         let density = DensityFunction::new(&opacity, -1.0, 2.0, 0.08, 0.5).unwrap();
         let mut rng = crate::random::Stream::new(4, 4, 4);
-        let mut checked = [[0usize; 2]; 2];
+        let mut checked = [[0usize; 2]; 3];
         let special = [f64::NAN, f64::INFINITY, f64::NEG_INFINITY, -1.0, 2.0, -0.0, 0.0, 1e300];
-        for trial in 0..800 {
-            let hexa = trial % 2 == 1;
-            let n = if hexa { 8 } else { 4 };
+        for trial in 0..1200 {
+            // 0: tetrahedron, 1: hexahedron, 2: quadratic tetrahedron.
+            let kind = trial % 3;
+            let n = [4, 8, 10][kind];
             // A unit cube with its nodes moved (strongly in some trials: folded cells).
             let warp = [0.05, 0.3, 0.9][trial % 3];
             let hex: Vec<[f64; 3]> = crate::cell::hexahedron::NODES.iter().map(|c| [c[0] + warp * (rng.uniform() - 0.5), c[1] + warp * (rng.uniform() - 0.5), c[2] + warp * (rng.uniform() - 0.5)]).collect();
-            let x: &[[f64; 3]] = if hexa { &hex } else { &tet };
-            let mut s = [0.0f64; 8];
+            let qtet: Vec<[f64; 3]> = crate::cell::quadratic_tetra::NODES.iter().map(|c| [c[0] + 0.3 * warp * (rng.uniform() - 0.5), c[1] + 0.3 * warp * (rng.uniform() - 0.5), c[2] + 0.3 * warp * (rng.uniform() - 0.5)]).collect();
+            let x: &[[f64; 3]] = [&tet[..], &hex[..], &qtet[..]][kind];
+            let mut s = [0.0f64; 10];
             for v in &mut s[..n] {
                 *v = if rng.uniform() < 0.1 { special[(rng.uniform() * 8.0) as usize % 8] } else { rng.uniform() * 4.0 - 1.5 };
             }
             let cell_field = trial % 5 == 0;
-            let (reps, lo, hi) = [(144u32, 0u32, 144u32), (144, 17, 40), (20, 16, 20), (7, 0, 7)][(trial / 2) % 4];
+            let (reps, lo, hi) = [(144u32, 0u32, 144u32), (144, 17, 40), (20, 16, 20), (7, 0, 7)][(trial / 3) % 4];
             let opts = SamplingOptions::new(Sampler::Poisson, reps, 5).with_members(lo..hi);
-            let j_max = if hexa { crate::cell::validity_and_det_j_bound::<crate::cell::Hexahedron>(x).1.max(1e-3) } else { 1.0 };
+            let j_max = match kind {
+                1 => crate::cell::validity_and_det_j_bound::<crate::cell::Hexahedron>(x).1.max(1e-3),
+                2 => crate::cell::validity_and_det_j_bound::<crate::cell::QuadraticTetra>(x).1.max(1e-3),
+                _ => 1.0,
+            };
             let cs = CellSample { x, s: &s[..n], cell_field, id: 1, j_max, density: &density, opts: &opts, clip: crate::sampling::CellClip::Inside, colour: None };
             let groups = Groups::new(&opts);
             let mut step = lanes::Step::default();
@@ -1008,31 +1041,32 @@ mod tests {
             let mut kept = lanes::Kept::default();
             // SAFETY: the CPU has the features (checked above).
             unsafe {
-                if hexa {
-                    lanes::accept_hexa_avx512(&cs, rho_hat, opts.members, &step, &mut kept)
-                } else {
-                    lanes::accept_tetra_avx512(&cs, rho_hat, opts.members, &step, &mut kept)
+                match kind {
+                    1 => lanes::accept_mapped_avx512::<crate::cell::Hexahedron>(&cs, rho_hat, opts.members, &step, &mut kept),
+                    2 => lanes::accept_mapped_avx512::<crate::cell::QuadraticTetra>(&cs, rho_hat, opts.members, &step, &mut kept),
+                    _ => lanes::accept_tetra_avx512(&cs, rho_hat, opts.members, &step, &mut kept),
                 }
             };
             for j in 0..8 {
-                let want = if hexa {
-                    lanes::accept_lane::<crate::cell::Hexahedron>(&cs, rho_hat, opts.members, &step, j)
-                } else {
-                    lanes::accept_lane::<crate::cell::Tetra>(&cs, rho_hat, opts.members, &step, j)
+                let want = match kind {
+                    1 => lanes::accept_lane::<crate::cell::Hexahedron>(&cs, rho_hat, opts.members, &step, j),
+                    2 => lanes::accept_lane::<crate::cell::QuadraticTetra>(&cs, rho_hat, opts.members, &step, j),
+                    _ => lanes::accept_lane::<crate::cell::Tetra>(&cs, rho_hat, opts.members, &step, j),
                 };
                 let got = (kept.mask >> j & 1 == 1).then(|| {
-                    let jg = hexa.then(|| {
+                    let jg = (kind > 0).then(|| {
                         let r = |a: usize| [kept.j[3 * a][j], kept.j[3 * a + 1][j], kept.j[3 * a + 2][j]];
                         ([r(0), r(1), r(2)], [kept.g[0][j], kept.g[1][j], kept.g[2][j]])
                     });
                     (kept.member[j], [kept.xi[0][j], kept.xi[1][j], kept.xi[2][j]], kept.s[j], jg)
                 });
                 type Lane = Option<(u32, [f64; 3], f64, Option<(crate::geometry::Mat3, [f64; 3])>)>;
-                let bits = |v: Lane| {
-                    v.map(|(m, xi, s, jg)| (m, xi.map(f64::to_bits), s.to_bits(), jg.map(|(jm, g)| (jm.map(|r| r.map(f64::to_bits)), g.map(f64::to_bits)))))
-                };
+                // Bits, with every NaN as one: NaN payloads are not reproducible across
+                // operand orders (and a NaN gradient encodes no normal on either path).
+                let b = |x: f64| if x.is_nan() { f64::NAN.to_bits() } else { x.to_bits() };
+                let bits = |v: Lane| v.map(|(m, xi, s, jg)| (m, xi.map(b), b(s), jg.map(|(jm, g)| (jm.map(|r| r.map(b)), g.map(b)))));
                 assert_eq!(bits(got), bits(want), "trial {trial} lane {j}: scalars {s:?}");
-                checked[usize::from(hexa)][usize::from(want.is_some())] += 1;
+                checked[kind][usize::from(want.is_some())] += 1;
             }
         }
         for c in checked {
@@ -1045,11 +1079,14 @@ mod tests {
     /// lanes as without.
     #[test]
     fn lanes_change_no_particle_of_a_pass() {
-        pass_with_and_without_lanes(false);
-        pass_with_and_without_lanes(true);
+        for kind in 0..3 {
+            pass_with_and_without_lanes(kind);
+        }
     }
 
-    fn pass_with_and_without_lanes(hexa: bool) {
+    /// `kind`: 0 tetrahedra, 1 hexahedra, 2 quadratic tetrahedra.
+    fn pass_with_and_without_lanes(kind: usize) {
+        let hexa = kind == 1;
         let mut rng = crate::random::Stream::new(8, 8, 8);
         let (mut points, mut connectivity, mut types) = (Vec::new(), Vec::new(), Vec::new());
         if hexa {
@@ -1075,13 +1112,22 @@ mod tests {
             points = (0..60).map(|_| [rng.uniform(), rng.uniform(), rng.uniform()]).collect();
             for c in 0..300 {
                 let base = (c * 7) % 56;
-                connectivity.extend([base, base + 1, base + 2, base + 3].map(|v| v as i64));
-                types.push(10u8);
+                let corners = [base, base + 1, base + 2, base + 3];
+                connectivity.extend(corners.map(|v| v as i64));
+                if kind == 2 {
+                    // Edge midpoints of this cell, moved a little: a curved cell.
+                    for (a, b) in crate::cell::quadratic_tetra::EDGES {
+                        let (p, q) = (points[corners[a]], points[corners[b]]);
+                        connectivity.push(points.len() as i64);
+                        points.push([0, 1, 2].map(|k| 0.5 * (p[k] + q[k]) + 0.01 * (rng.uniform() - 0.5)));
+                    }
+                }
+                types.push(if kind == 2 { 24u8 } else { 10u8 });
             }
         }
         let s: Vec<f64> = points.iter().map(|p| p[0] + 0.5 * p[1] * p[2]).collect();
         let n = types.len();
-        let per = if hexa { 8 } else { 4 };
+        let per = [4, 8, 10][kind];
         let offsets: Vec<i64> = (0..=n as i64).map(|c| per * c).collect();
         let ids: Vec<u64> = (0..n as u64).map(|c| 1000 + c).collect();
         let mesh = crate::Mesh::new(&points, &types, &offsets, &connectivity, &ids, crate::Field::Point(&s)).unwrap();
@@ -1103,7 +1149,7 @@ mod tests {
             };
             let (simd, scalar) = (run(false), run(true));
             assert!(simd.0.len() > 1000, "{} particles", simd.0.len());
-            assert!(simd == scalar, "hexahedra {hexa}, members {reps}: the lanes changed the particles");
+            assert!(simd == scalar, "cell kind {kind}, members {reps}: the lanes changed the particles");
             compared += simd.0.len();
         }
         assert!(compared > 5000);
