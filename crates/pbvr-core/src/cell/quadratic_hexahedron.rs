@@ -58,7 +58,7 @@ pub const NODES: [[f64; 3]; 20] = [
 ];
 
 /// Node coordinates in `[-1, 1]^3`.
-const U: [[f64; 3]; 20] = {
+pub(crate) const U: [[f64; 3]; 20] = {
     let mut u = [[0.0; 3]; 20];
     let mut i = 0;
     while i < 20 {

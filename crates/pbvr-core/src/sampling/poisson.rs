@@ -575,7 +575,7 @@ mod lanes {
         if SCALAR_ONLY.with(|f| f.get()) {
             return false;
         }
-        if !matches!(S::TYPE, CellType::Tetra | CellType::Hexahedron | CellType::QuadraticTetra) {
+        if !matches!(S::TYPE, CellType::Tetra | CellType::Hexahedron | CellType::Wedge | CellType::Pyramid | CellType::QuadraticTetra | CellType::QuadraticHexahedron) {
             return false;
         }
         #[cfg(target_arch = "x86_64")]
@@ -838,18 +838,77 @@ mod lanes {
         let (sub, mul, add) = (_mm512_sub_pd, _mm512_mul_pd, _mm512_add_pd);
         let (m, u) = member_and_u(step);
         let (x0, x1, x2) = (unit(load(&step.words[1])), unit(load(&step.words[2])), unit(load(&step.words[3])));
-        let xi = if S::TYPE == CellType::QuadraticTetra {
-            let (a1, b1) = (_mm512_min_pd(x0, x1), _mm512_max_pd(x0, x1));
-            let (b2, c2) = (_mm512_min_pd(b1, x2), _mm512_max_pd(b1, x2));
-            let (a3, b3) = (_mm512_min_pd(a1, b2), _mm512_max_pd(a1, b2));
-            [a3, sub(b3, a3), sub(c2, b3)]
-        } else {
-            [x0, x1, x2]
+        let neg = |v: __m512d| _mm512_xor_pd(v, pd(-0.0));
+        let xi = match S::TYPE {
+            CellType::QuadraticTetra => {
+                let (a1, b1) = (_mm512_min_pd(x0, x1), _mm512_max_pd(x0, x1));
+                let (b2, c2) = (_mm512_min_pd(b1, x2), _mm512_max_pd(b1, x2));
+                let (a3, b3) = (_mm512_min_pd(a1, b2), _mm512_max_pd(a1, b2));
+                [a3, sub(b3, a3), sub(c2, b3)]
+            }
+            CellType::Wedge => {
+                // The unit square folded along r + s = 1.
+                let fold = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(add(x0, x1), pd(1.0));
+                [_mm512_mask_blend_pd(fold, x0, sub(pd(1.0), x0)), _mm512_mask_blend_pd(fold, x1, sub(pd(1.0), x1)), x2]
+            }
+            _ => [x0, x1, x2],
         };
         let nodes = S::NODES;
-        let mut w = [pd(0.0); 10];
-        let mut d = [[pd(0.0); 3]; 10];
+        let mut w = [pd(0.0); 20];
+        let mut d = [[pd(0.0); 3]; 20];
         match S::TYPE {
+            CellType::Wedge => {
+                const DL: [[f64; 2]; 3] = [[-1.0, -1.0], [0.0, 1.0], [1.0, 0.0]];
+                let l = [sub(sub(pd(1.0), xi[0]), xi[1]), xi[1], xi[0]];
+                let (b, t) = (sub(pd(1.0), xi[2]), xi[2]);
+                for i in 0..3 {
+                    w[i] = mul(l[i], b);
+                    w[i + 3] = mul(l[i], t);
+                    d[i] = [mul(pd(DL[i][0]), b), mul(pd(DL[i][1]), b), neg(l[i])];
+                    d[i + 3] = [mul(pd(DL[i][0]), t), mul(pd(DL[i][1]), t), l[i]];
+                }
+            }
+            CellType::Pyramid => {
+                let [r, s, t] = xi;
+                let (rm, sm, tm) = (sub(pd(1.0), r), sub(pd(1.0), s), sub(pd(1.0), t));
+                w[..5].copy_from_slice(&[mul(mul(rm, sm), tm), mul(mul(r, sm), tm), mul(mul(r, s), tm), mul(mul(rm, s), tm), t]);
+                d[0] = [mul(neg(sm), tm), mul(neg(rm), tm), mul(neg(rm), sm)];
+                d[1] = [mul(sm, tm), mul(neg(r), tm), mul(neg(r), sm)];
+                d[2] = [mul(s, tm), mul(r, tm), mul(neg(r), s)];
+                d[3] = [mul(neg(s), tm), mul(rm, tm), mul(neg(rm), s)];
+                d[4] = [pd(0.0), pd(0.0), pd(1.0)];
+            }
+            CellType::QuadraticHexahedron => {
+                use crate::cell::quadratic_hexahedron::U;
+                let u = [0, 1, 2].map(|a| sub(mul(pd(2.0), xi[a]), pd(1.0)));
+                for (i, c) in U.iter().enumerate() {
+                    if i < 8 {
+                        let f = [0, 1, 2].map(|a| add(pd(1.0), mul(u[a], pd(c[a]))));
+                        let g = sub(add(add(mul(u[0], pd(c[0])), mul(u[1], pd(c[1]))), mul(u[2], pd(c[2]))), pd(2.0));
+                        w[i] = mul(mul(mul(mul(pd(0.125), f[0]), f[1]), f[2]), g);
+                        d[i] = [
+                            mul(mul(mul(mul(pd(0.25), pd(c[0])), f[1]), f[2]), add(g, f[0])),
+                            mul(mul(mul(mul(pd(0.25), pd(c[1])), f[0]), f[2]), add(g, f[1])),
+                            mul(mul(mul(mul(pd(0.25), pd(c[2])), f[0]), f[1]), add(g, f[2])),
+                        ];
+                    } else {
+                        let mut v = pd(0.25);
+                        let (mut f, mut df) = ([pd(0.0); 3], [pd(0.0); 3]);
+                        for a in 0..3 {
+                            if c[a] == 0.0 {
+                                f[a] = sub(pd(1.0), mul(u[a], u[a]));
+                                df[a] = mul(pd(-2.0), u[a]);
+                            } else {
+                                f[a] = add(pd(1.0), mul(u[a], pd(c[a])));
+                                df[a] = pd(c[a]);
+                            }
+                            v = mul(v, f[a]);
+                        }
+                        w[i] = v;
+                        d[i] = [mul(mul(mul(pd(0.5), df[0]), f[1]), f[2]), mul(mul(mul(pd(0.5), f[0]), df[1]), f[2]), mul(mul(mul(pd(0.5), f[0]), f[1]), df[2])];
+                    }
+                }
+            }
             CellType::Hexahedron => {
                 use crate::cell::hexahedron::NODES;
                 // f(u; 0) = 1 - u, f(u; 1) = u per axis; df = -1 or 1.
@@ -861,7 +920,7 @@ mod lanes {
                     d[i] = [mul(mul(df(c[0]), fs), ft), mul(mul(fr, df(c[1])), ft), mul(mul(fr, fs), df(c[2]))];
                 }
             }
-            _ => {
+            CellType::QuadraticTetra => {
                 use crate::cell::quadratic_tetra::EDGES;
                 const DL: [[f64; 3]; 4] = [[-1.0, -1.0, -1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
                 let l = [sub(sub(sub(pd(1.0), xi[0]), xi[1]), xi[2]), xi[0], xi[1], xi[2]];
@@ -876,6 +935,8 @@ mod lanes {
                     d[4 + e] = [0, 1, 2].map(|k| add(mul(la, pd(DL[b][k])), mul(lb, pd(DL[a][k]))));
                 }
             }
+            // available() admits no other shape.
+            _ => unreachable!("no SIMD lanes for {:?}", S::TYPE),
         }
         let s = if cs.cell_field { pd(cs.s[0]) } else { combine(&w[..nodes], cs.s) };
         let rho = rho(cs.density, s);
@@ -999,29 +1060,41 @@ mod tests {
         let opacity: Vec<f32> = (0..64).map(|i| (0.9 * ((i as f32) * 0.37).sin().abs()).min(0.95)).collect();
         let density = DensityFunction::new(&opacity, -1.0, 2.0, 0.08, 0.5).unwrap();
         let mut rng = crate::random::Stream::new(4, 4, 4);
-        let mut checked = [[0usize; 2]; 3];
+        let mut checked = [[0usize; 2]; 6];
         let special = [f64::NAN, f64::INFINITY, f64::NEG_INFINITY, -1.0, 2.0, -0.0, 0.0, 1e300];
-        for trial in 0..1200 {
-            // 0: tetrahedron, 1: hexahedron, 2: quadratic tetrahedron.
-            let kind = trial % 3;
-            let n = [4, 8, 10][kind];
+        for trial in 0..3000 {
+            // 0: tetrahedron, 1: hexahedron, 2: quadratic tetrahedron, 3: wedge, 4: pyramid,
+            // 5: quadratic hexahedron.
+            let kind = trial % 6;
+            let n = [4, 8, 10, 6, 5, 20][kind];
             // A unit cube with its nodes moved (strongly in some trials: folded cells).
             let warp = [0.05, 0.3, 0.9][trial % 3];
             let hex: Vec<[f64; 3]> = crate::cell::hexahedron::NODES.iter().map(|c| [c[0] + warp * (rng.uniform() - 0.5), c[1] + warp * (rng.uniform() - 0.5), c[2] + warp * (rng.uniform() - 0.5)]).collect();
             let qtet: Vec<[f64; 3]> = crate::cell::quadratic_tetra::NODES.iter().map(|c| [c[0] + 0.3 * warp * (rng.uniform() - 0.5), c[1] + 0.3 * warp * (rng.uniform() - 0.5), c[2] + 0.3 * warp * (rng.uniform() - 0.5)]).collect();
-            let x: &[[f64; 3]] = [&tet[..], &hex[..], &qtet[..]][kind];
-            let mut s = [0.0f64; 10];
+            let moved = |nodes: &[[f64; 3]], rng: &mut crate::random::Stream| -> Vec<[f64; 3]> {
+                nodes.iter().map(|c| [0, 1, 2].map(|k| c[k] + 0.5 * warp * (rng.uniform() - 0.5))).collect()
+            };
+            let wedge = moved(&crate::cell::wedge::NODES, &mut rng);
+            let pyramid = moved(&crate::cell::pyramid::NODES, &mut rng);
+            let qhex = moved(&crate::cell::quadratic_hexahedron::NODES, &mut rng);
+            let x: &[[f64; 3]] = [&tet[..], &hex[..], &qtet[..], &wedge[..], &pyramid[..], &qhex[..]][kind];
+            let mut s = [0.0f64; 20];
             for v in &mut s[..n] {
                 *v = if rng.uniform() < 0.1 { special[(rng.uniform() * 8.0) as usize % 8] } else { rng.uniform() * 4.0 - 1.5 };
             }
             let cell_field = trial % 5 == 0;
-            let (reps, lo, hi) = [(144u32, 0u32, 144u32), (144, 17, 40), (20, 16, 20), (7, 0, 7)][(trial / 3) % 4];
+            let (reps, lo, hi) = [(144u32, 0u32, 144u32), (144, 17, 40), (20, 16, 20), (7, 0, 7)][(trial / 6) % 4];
             let opts = SamplingOptions::new(Sampler::Poisson, reps, 5).with_members(lo..hi);
+            use crate::cell::{validity_and_det_j_bound as bound, Hexahedron, Pyramid, QuadraticHexahedron, QuadraticTetra, Tetra, Wedge};
             let j_max = match kind {
-                1 => crate::cell::validity_and_det_j_bound::<crate::cell::Hexahedron>(x).1.max(1e-3),
-                2 => crate::cell::validity_and_det_j_bound::<crate::cell::QuadraticTetra>(x).1.max(1e-3),
+                1 => bound::<Hexahedron>(x).1,
+                2 => bound::<QuadraticTetra>(x).1,
+                3 => bound::<Wedge>(x).1,
+                4 => bound::<Pyramid>(x).1,
+                5 => bound::<QuadraticHexahedron>(x).1,
                 _ => 1.0,
-            };
+            }
+            .max(1e-3);
             let cs = CellSample { x, s: &s[..n], cell_field, id: 1, j_max, density: &density, opts: &opts, clip: crate::sampling::CellClip::Inside, colour: None };
             let groups = Groups::new(&opts);
             let mut step = lanes::Step::default();
@@ -1042,16 +1115,23 @@ mod tests {
             // SAFETY: the CPU has the features (checked above).
             unsafe {
                 match kind {
-                    1 => lanes::accept_mapped_avx512::<crate::cell::Hexahedron>(&cs, rho_hat, opts.members, &step, &mut kept),
-                    2 => lanes::accept_mapped_avx512::<crate::cell::QuadraticTetra>(&cs, rho_hat, opts.members, &step, &mut kept),
+                    1 => lanes::accept_mapped_avx512::<Hexahedron>(&cs, rho_hat, opts.members, &step, &mut kept),
+                    2 => lanes::accept_mapped_avx512::<QuadraticTetra>(&cs, rho_hat, opts.members, &step, &mut kept),
+                    3 => lanes::accept_mapped_avx512::<Wedge>(&cs, rho_hat, opts.members, &step, &mut kept),
+                    4 => lanes::accept_mapped_avx512::<Pyramid>(&cs, rho_hat, opts.members, &step, &mut kept),
+                    5 => lanes::accept_mapped_avx512::<QuadraticHexahedron>(&cs, rho_hat, opts.members, &step, &mut kept),
                     _ => lanes::accept_tetra_avx512(&cs, rho_hat, opts.members, &step, &mut kept),
                 }
             };
             for j in 0..8 {
+                let (r, w) = (rho_hat, opts.members);
                 let want = match kind {
-                    1 => lanes::accept_lane::<crate::cell::Hexahedron>(&cs, rho_hat, opts.members, &step, j),
-                    2 => lanes::accept_lane::<crate::cell::QuadraticTetra>(&cs, rho_hat, opts.members, &step, j),
-                    _ => lanes::accept_lane::<crate::cell::Tetra>(&cs, rho_hat, opts.members, &step, j),
+                    1 => lanes::accept_lane::<Hexahedron>(&cs, r, w, &step, j),
+                    2 => lanes::accept_lane::<QuadraticTetra>(&cs, r, w, &step, j),
+                    3 => lanes::accept_lane::<Wedge>(&cs, r, w, &step, j),
+                    4 => lanes::accept_lane::<Pyramid>(&cs, r, w, &step, j),
+                    5 => lanes::accept_lane::<QuadraticHexahedron>(&cs, r, w, &step, j),
+                    _ => lanes::accept_lane::<Tetra>(&cs, r, w, &step, j),
                 };
                 let got = (kept.mask >> j & 1 == 1).then(|| {
                     let jg = (kind > 0).then(|| {
@@ -1079,17 +1159,32 @@ mod tests {
     /// lanes as without.
     #[test]
     fn lanes_change_no_particle_of_a_pass() {
-        for kind in 0..3 {
+        for kind in 0..6 {
             pass_with_and_without_lanes(kind);
         }
     }
 
-    /// `kind`: 0 tetrahedra, 1 hexahedra, 2 quadratic tetrahedra.
+    /// `kind`: 0 tetrahedra, 1 hexahedra, 2 quadratic tetrahedra, and scattered moved copies
+    /// of the reference wedge (3), pyramid (4) and quadratic hexahedron (5).
     fn pass_with_and_without_lanes(kind: usize) {
         let hexa = kind == 1;
         let mut rng = crate::random::Stream::new(8, 8, 8);
         let (mut points, mut connectivity, mut types) = (Vec::new(), Vec::new(), Vec::new());
-        if hexa {
+        if kind >= 3 {
+            let (nodes, vtk): (&[[f64; 3]], u8) = match kind {
+                3 => (&crate::cell::wedge::NODES, 13),
+                4 => (&crate::cell::pyramid::NODES, 14),
+                _ => (&crate::cell::quadratic_hexahedron::NODES, 25),
+            };
+            for _ in 0..150 {
+                let at = [rng.uniform(), rng.uniform(), rng.uniform()];
+                for c in nodes {
+                    connectivity.push(points.len() as i64);
+                    points.push([0, 1, 2].map(|k| at[k] + 0.15 * c[k] + 0.01 * (rng.uniform() - 0.5)));
+                }
+                types.push(vtk);
+            }
+        } else if hexa {
             let q = 7usize; // nodes per side of a warped grid of 6^3 hexahedra
             for k in 0..q {
                 for j in 0..q {
@@ -1127,7 +1222,7 @@ mod tests {
         }
         let s: Vec<f64> = points.iter().map(|p| p[0] + 0.5 * p[1] * p[2]).collect();
         let n = types.len();
-        let per = [4, 8, 10][kind];
+        let per = [4, 8, 10, 6, 5, 20][kind];
         let offsets: Vec<i64> = (0..=n as i64).map(|c| per * c).collect();
         let ids: Vec<u64> = (0..n as u64).map(|c| 1000 + c).collect();
         let mesh = crate::Mesh::new(&points, &types, &offsets, &connectivity, &ids, crate::Field::Point(&s)).unwrap();
@@ -1135,7 +1230,7 @@ mod tests {
         let table = crate::CellTable::new(&mesh);
         let bounds = table.scalar_bounds(&mesh).unwrap();
         let opacity: Vec<f32> = (0..64).map(|i| 0.02 + 0.3 * i as f32 / 63.0).collect();
-        let density = DensityFunction::new(&opacity, 0.0, 1.5, if hexa { 0.05 } else { 0.03 }, 0.05).unwrap();
+        let density = DensityFunction::new(&opacity, 0.0, 1.5, [0.03, 0.05, 0.03, 0.03, 0.03, 0.03][kind], 0.05).unwrap();
         let all = [0..table.n_cells() as u32];
         let mut compared = 0;
         for (reps, range) in [(144u32, 0..144u32), (144, 20..70), (50, 0..50)] {
