@@ -589,13 +589,39 @@ mod lanes {
         }
     }
 
-    /// Up to [`W`] candidates: the words of their blocks, their groups' sizes and first
-    /// members.
+    /// Up to [`W`] candidates: the words of their blocks and their groups, with the
+    /// ensemble's group count and last group size (a group's size and first member follow).
+    /// Filled by whole 8-lane copies where the sources reach that far: the kernels load them
+    /// as vectors, and a vector load of eight separate scalar stores waits for them to retire.
     #[derive(Default)]
     pub(super) struct Step {
         pub(super) words: [[u32; W]; 4],
-        pub(super) k: [u32; W],
-        pub(super) first: [u32; W],
+        pub(super) groups: [u32; W],
+        pub(super) count: u32,
+        pub(super) last_k: u32,
+    }
+
+    impl Step {
+        /// The size and first member of lane `j`'s group.
+        #[cfg(test)]
+        fn group(&self, j: usize) -> (u32, u32) {
+            let g = self.groups[j];
+            (if g + 1 == self.count { self.last_k } else { MEMBER_GROUP }, g * MEMBER_GROUP)
+        }
+    }
+
+    /// `dst` = `src[at..at + W]`, or (near the end of `src`) its first `n` entries and then
+    /// copies of the first.
+    #[inline(always)]
+    fn copy_lanes(dst: &mut [u32; W], src: &[u32], at: usize, n: usize) {
+        match src.get(at..at + W) {
+            Some(window) => dst.copy_from_slice(window),
+            None => {
+                for (j, d) in dst.iter_mut().enumerate() {
+                    *d = src[at + if j < n { j } else { 0 }];
+                }
+            }
+        }
     }
 
     /// What the acceptance test leaves of a step: which lanes are kept (their member
@@ -625,19 +651,16 @@ mod lanes {
         // The caller has found a wanted candidate: the nodes are needed.
         let cs = nodes.sample(c);
         let mut normal = Normal::of::<S>(c.cell_field);
-        let (mut step, mut kept) = (Step::default(), Kept::default());
+        let mut step = Step { count: groups.count, last_k: groups.last_k, ..Step::default() };
+        let mut kept = Kept::default();
         let mut at = range.start;
         while at < range.end {
+            // A short last step reads on (or repeats its first lane): those lanes are masked off.
             let n = (range.end - at).min(W);
-            for j in 0..W {
-                // A short last step repeats its first lane (its results are masked off).
-                let i = at + if j < n { j } else { 0 };
-                let g = groups_of[i];
-                for w in 0..4 {
-                    step.words[w][j] = lanes.c[w][i];
-                }
-                (step.k[j], step.first[j]) = (groups.k(g), g * MEMBER_GROUP);
+            for w in 0..4 {
+                copy_lanes(&mut step.words[w], &lanes.c[w], at, n);
             }
+            copy_lanes(&mut step.groups, groups_of, at, n);
             // SAFETY: available() found the CPU features.
             #[cfg(target_arch = "x86_64")]
             unsafe {
@@ -710,8 +733,9 @@ mod lanes {
     #[cfg(test)]
     #[allow(clippy::type_complexity)]
     pub(super) fn accept_lane<S: Shape>(cs: &CellSample, rho_hat: f64, wanted: MemberRange, step: &Step, j: usize) -> Option<(u32, [f64; 3], f64, Option<(crate::geometry::Mat3, [f64; 3])>)> {
-        let ak = step.words[0][j] as u64 * step.k[j] as u64;
-        let m = step.first[j] + (ak >> 32) as u32;
+        let (k, first) = step.group(j);
+        let ak = step.words[0][j] as u64 * k as u64;
+        let m = first + (ak >> 32) as u32;
         let u = crate::random::unit(ak as u32);
         let unit = crate::random::unit;
         let xi = S::sample_reference([unit(step.words[1][j]), unit(step.words[2][j]), unit(step.words[3][j])]);
@@ -752,8 +776,14 @@ mod lanes {
         /// Member `first + floor(a k / 2^32)` and acceptance number `unit(a k mod 2^32)`.
         #[inline(always)]
         pub(super) unsafe fn member_and_u(step: &super::Step) -> (__m256i, __m512d) {
-            let ak = _mm512_mul_epu32(_mm512_cvtepu32_epi64(load(&step.words[0])), _mm512_cvtepu32_epi64(load(&step.k)));
-            let m = _mm256_add_epi32(load(&step.first), _mm512_cvtepi64_epi32(_mm512_srli_epi64::<32>(ak)));
+            // A group's first member g 16 and size (16, or last_k for the last group).
+            const _: () = assert!(super::MEMBER_GROUP == 16);
+            let g = load(&step.groups);
+            let last = _mm256_cmpeq_epi32_mask(g, _mm256_set1_epi32(step.count as i32 - 1));
+            let k = _mm256_mask_blend_epi32(last, _mm256_set1_epi32(16), _mm256_set1_epi32(step.last_k as i32));
+            let first = _mm256_slli_epi32::<4>(g);
+            let ak = _mm512_mul_epu32(_mm512_cvtepu32_epi64(load(&step.words[0])), _mm512_cvtepu32_epi64(k));
+            let m = _mm256_add_epi32(first, _mm512_cvtepi64_epi32(_mm512_srli_epi64::<32>(ak)));
             (m, unit(_mm512_cvtepi64_epi32(ak)))
         }
 
@@ -1097,13 +1127,12 @@ mod tests {
             .max(1e-3);
             let cs = CellSample { x, s: &s[..n], cell_field, id: 1, j_max, density: &density, opts: &opts, clip: crate::sampling::CellClip::Inside, colour: None };
             let groups = Groups::new(&opts);
-            let mut step = lanes::Step::default();
+            let mut step = lanes::Step { count: groups.count, last_k: groups.last_k, ..Default::default() };
             for j in 0..8 {
                 for w in 0..4 {
                     step.words[w][j] = rng.next_u32();
                 }
-                let g = groups.lo + (rng.next_u32() % (groups.hi - groups.lo));
-                (step.k[j], step.first[j]) = (groups.k(g), g * MEMBER_GROUP);
+                step.groups[j] = groups.lo + (rng.next_u32() % (groups.hi - groups.lo));
             }
             // Some points on the faces, edges and corners of the reference cell.
             if trial % 7 < 2 {
