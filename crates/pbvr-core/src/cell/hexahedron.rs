@@ -37,6 +37,48 @@ const QUAD: [(Vec3, f64); 8] = [
     ([G1, G1, G1], 0.125),
 ];
 
+/// `integral |det J|` by the 2 x 2 x 2 Gauss rule (exact for a valid cell; what
+/// [`super::volume`] computes, in about a fifth of the operations). The Jacobian rows are
+/// bilinear in the other two coordinates,
+///
+/// ```text
+/// dX/dr = (1-s)(1-t) (x1 - x0) + s (1-t) (x2 - x3) + (1-s) t (x5 - x4) + s t (x6 - x7)
+/// dX/ds = (1-r)(1-t) (x3 - x0) + r (1-t) (x2 - x1) + (1-r) t (x7 - x4) + r t (x6 - x5)
+/// dX/dt = (1-r)(1-s) (x4 - x0) + r (1-s) (x5 - x1) + (1-r) s (x7 - x3) + r s (x6 - x2)
+/// ```
+///
+/// so each row takes four values over the Gauss points (one per pair of the other two
+/// coordinates), and the eight determinants combine them.
+pub fn quadrature_volume(x: &[Vec3]) -> f64 {
+    use crate::geometry::{det3, sub};
+    let g = [G0, G1];
+    // Row a at the Gauss pair (p, q) of the other two coordinates (in order), from the edge
+    // vectors e[a][k] along axis a: weights (1-p)(1-q), p(1-q), (1-p)q, pq.
+    let e = [
+        [sub(x[1], x[0]), sub(x[2], x[3]), sub(x[5], x[4]), sub(x[6], x[7])],
+        [sub(x[3], x[0]), sub(x[2], x[1]), sub(x[7], x[4]), sub(x[6], x[5])],
+        [sub(x[4], x[0]), sub(x[5], x[1]), sub(x[7], x[3]), sub(x[6], x[2])],
+    ];
+    let mut rows = [[[[0.0; 3]; 2]; 2]; 3];
+    for (a, ea) in e.iter().enumerate() {
+        for (i, &p) in g.iter().enumerate() {
+            for (j, &q) in g.iter().enumerate() {
+                let w = [(1.0 - p) * (1.0 - q), p * (1.0 - q), (1.0 - p) * q, p * q];
+                rows[a][i][j] = std::array::from_fn(|k| w[0] * ea[0][k] + w[1] * ea[1][k] + w[2] * ea[2][k] + w[3] * ea[3][k]);
+            }
+        }
+    }
+    let mut v = 0.0;
+    for r in 0..2 {
+        for s in 0..2 {
+            for t in 0..2 {
+                v += 0.125 * det3(&[rows[0][s][t], rows[1][r][t], rows[2][r][s]]).abs();
+            }
+        }
+    }
+    v
+}
+
 #[inline(always)]
 fn f(u: f64, node: f64) -> f64 {
     if node == 0.0 {
@@ -260,5 +302,18 @@ mod tests {
         }
         let cube: Vec<Vec3> = NODES.iter().map(|c| [2.0 * c[0], 3.0 * c[1], 0.5 * c[2]]).collect();
         assert!((Hexahedron::det_j_bound(&cube) - 3.0).abs() < 1e-11);
+    }
+
+    /// The Gauss volume from the bilinear rows equals the generic quadrature of |det J| on
+    /// warped and folded cells.
+    #[test]
+    fn quadrature_volume_matches_the_generic_rule() {
+        let mut rng = crate::random::Stream::new(5, 5, 5);
+        for trial in 0..500 {
+            let warp = [0.1, 0.6, 1.5][trial % 3];
+            let x: Vec<Vec3> = NODES.iter().map(|c| [0, 1, 2].map(|k| 2.0 * c[k] + warp * (rng.uniform() - 0.5))).collect();
+            let (fast, generic) = (quadrature_volume(&x), crate::cell::volume::<Hexahedron>(&x));
+            assert!((fast - generic).abs() <= 1e-13 * generic.max(1e-300), "trial {trial}: {fast} vs {generic}");
+        }
     }
 }

@@ -75,6 +75,22 @@ const QUAD: [(Vec3, f64); 14] = [
     ([B3, B3, D3], W3),
 ];
 
+/// `integral |det J|` by the cell's 14-point rule (what [`super::volume`] computes, in
+/// about half the operations): the Jacobian is affine in `xi` (each derivative of a
+/// quadratic shape function is linear), so it is computed at the four corners of the
+/// reference tetrahedron and interpolated to the rule's points by their barycentrics.
+pub fn quadrature_volume(x: &[Vec3]) -> f64 {
+    let zero = [0.0; 10];
+    let corners: [super::super::geometry::Mat3; 4] = std::array::from_fn(|v| super::jacobian_and_local_gradient::<QuadraticTetra>(x, &zero, NODES[v]).0);
+    QUAD.iter()
+        .map(|&(xi, w)| {
+            let l = barycentrics(xi);
+            let j: super::super::geometry::Mat3 = std::array::from_fn(|a| std::array::from_fn(|k| l[0] * corners[0][a][k] + l[1] * corners[1][a][k] + l[2] * corners[2][a][k] + l[3] * corners[3][a][k]));
+            w * det3(&j).abs()
+        })
+        .sum()
+}
+
 #[inline(always)]
 fn barycentrics(xi: Vec3) -> [f64; 4] {
     [1.0 - xi[0] - xi[1] - xi[2], xi[0], xi[1], xi[2]]
@@ -296,5 +312,17 @@ mod tests {
         let (lo, hi) = QuadraticTetra::scalar_bounds(&s);
         assert!(lo == 0.0 && (hi - 1.3).abs() < 1e-15); // 2 (0.9) - (0 + 1) / 2
         assert!(peak > 1.0 && peak <= hi);
+    }
+
+    /// The interpolated-Jacobian volume equals the generic quadrature on curved cells.
+    #[test]
+    fn quadrature_volume_matches_the_generic_rule() {
+        let mut rng = crate::random::Stream::new(6, 6, 6);
+        for trial in 0..500 {
+            let warp = [0.05, 0.2, 0.5][trial % 3];
+            let x: Vec<Vec3> = NODES.iter().map(|c| [0, 1, 2].map(|k| 2.0 * c[k] + warp * (rng.uniform() - 0.5))).collect();
+            let (fast, generic) = (quadrature_volume(&x), crate::cell::volume::<QuadraticTetra>(&x));
+            assert!((fast - generic).abs() <= 1e-12 * generic.max(1e-300), "trial {trial}: {fast} vs {generic}");
+        }
     }
 }

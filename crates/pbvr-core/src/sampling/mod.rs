@@ -584,6 +584,19 @@ unsafe impl<T> Sync for Disjoint<T> {}
 /// Expected number of particles per member, `sum_cells V rho(S(centroid))`: the count the
 /// metropolis and uniform samplers draw on average (plus the invalid cells they skip), and an
 /// estimate for poisson. No sampling.
+/// A cell's expected particles of one member, `V rho(S(centroid))` (the Metropolis sampler's
+/// count before rounding; hexahedra and quadratic tetrahedra take cheaper evaluations of
+/// the same quadrature).
+#[inline]
+fn expected_particles<S: Shape>(x: &[Vec3], s: &[f64], density: &DensityFunction) -> f64 {
+    let volume = match S::TYPE {
+        crate::CellType::Hexahedron => cell::hexahedron::quadrature_volume(x),
+        crate::CellType::QuadraticTetra => cell::quadratic_tetra::quadrature_volume(x),
+        _ => return metropolis::expected_count::<S>(x, s, density),
+    };
+    volume * density.rho(cell::interpolate::<S>(s, S::centroid()))
+}
+
 pub fn estimate_particles_per_member(mesh: &Mesh, density: &DensityFunction) -> f64 {
     let n = mesh.n_cells();
     // Summed per chunk, then in chunk order: the same value for any thread count.
@@ -598,7 +611,7 @@ pub fn estimate_particles_per_member(mesh: &Mesh, density: &DensityFunction) -> 
                 let (x, s) = (&x[..m], &s[..m]);
                 // Invalid cells count too (their |det J| volume): checking them would cost more
                 // than the estimate itself, and they are few.
-                sum += crate::with_shape!(mesh.cell_type(c), S => metropolis::expected_count::<S>(x, s, density));
+                sum += crate::with_shape!(mesh.cell_type(c), S => expected_particles::<S>(x, s, density));
             }
             sum
         })
