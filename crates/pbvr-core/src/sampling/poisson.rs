@@ -637,8 +637,36 @@ mod lanes {
         pub(super) g: [[f64; W]; 3],
     }
 
+    /// The candidates `range` of one cell, through the lanes.
     #[allow(clippy::too_many_arguments)]
     pub(super) fn emit<S: Shape>(
+        c: &CellRef,
+        nodes: &mut Nodes,
+        sink: &mut Sink,
+        rho_hat: f64,
+        lanes: &Lanes,
+        groups_of: &[u32],
+        range: std::ops::Range<usize>,
+        groups: Groups,
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: available() found the CPU features (callers check it first).
+        unsafe {
+            emit_avx512::<S>(c, nodes, sink, rho_hat, lanes, groups_of, range, groups)
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            let _ = (c, nodes, sink, rho_hat, lanes, groups_of, range, groups);
+            unreachable!("available() is false without x86-64")
+        }
+    }
+
+    /// [`emit`] compiled for the lanes' features, so that the kernels and the placement
+    /// (its rounding of normal codes included, a libm call on baseline x86-64) inline into it.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2")] // as simd::level checks
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn emit_avx512<S: Shape>(
         c: &CellRef,
         nodes: &mut Nodes,
         sink: &mut Sink,
@@ -661,15 +689,11 @@ mod lanes {
                 copy_lanes(&mut step.words[w], &lanes.c[w], at, n);
             }
             copy_lanes(&mut step.groups, groups_of, at, n);
-            // SAFETY: available() found the CPU features.
-            #[cfg(target_arch = "x86_64")]
-            unsafe {
-                if S::TYPE == CellType::Tetra {
-                    accept_tetra_avx512(&cs, rho_hat, c.opts.members, &step, &mut kept)
-                } else {
-                    accept_mapped_avx512::<S>(&cs, rho_hat, c.opts.members, &step, &mut kept)
-                }
-            };
+            if S::TYPE == CellType::Tetra {
+                accept_tetra_avx512(&cs, rho_hat, c.opts.members, &step, &mut kept)
+            } else {
+                accept_mapped_avx512::<S>(&cs, rho_hat, c.opts.members, &step, &mut kept)
+            }
             let mut mask = kept.mask & ((1u16 << n) - 1) as u8;
             while mask != 0 {
                 let j = mask.trailing_zeros() as usize;
