@@ -37,9 +37,9 @@ const QUAD: [(Vec3, f64); 8] = [
     ([G1, G1, G1], 0.125),
 ];
 
-/// `integral |det J|` by the 2 x 2 x 2 Gauss rule (exact for a valid cell; what
-/// [`super::volume`] computes, in about a fifth of the operations). The Jacobian rows are
-/// bilinear in the other two coordinates,
+/// `det J` at the eight points of the 2 x 2 x 2 Gauss rule ([`Shape::quadrature`]'s, in the
+/// order `r` fastest), in about a fifth of the operations of [`super::det_j`] at each. The
+/// Jacobian rows are bilinear in the other two coordinates,
 ///
 /// ```text
 /// dX/dr = (1-s)(1-t) (x1 - x0) + s (1-t) (x2 - x3) + (1-s) t (x5 - x4) + s t (x6 - x7)
@@ -49,7 +49,7 @@ const QUAD: [(Vec3, f64); 8] = [
 ///
 /// so each row takes four values over the Gauss points (one per pair of the other two
 /// coordinates), and the eight determinants combine them.
-pub fn quadrature_volume(x: &[Vec3]) -> f64 {
+pub fn gauss_dets(x: &[Vec3]) -> [f64; 8] {
     use crate::geometry::{det3, sub};
     let g = [G0, G1];
     // Row a at the Gauss pair (p, q) of the other two coordinates (in order), from the edge
@@ -68,15 +68,16 @@ pub fn quadrature_volume(x: &[Vec3]) -> f64 {
             }
         }
     }
-    let mut v = 0.0;
-    for r in 0..2 {
-        for s in 0..2 {
-            for t in 0..2 {
-                v += 0.125 * det3(&[rows[0][s][t], rows[1][r][t], rows[2][r][s]]).abs();
-            }
-        }
-    }
-    v
+    std::array::from_fn(|n| {
+        let (r, s, t) = (n & 1, (n >> 1) & 1, n >> 2);
+        det3(&[rows[0][s][t], rows[1][r][t], rows[2][r][s]])
+    })
+}
+
+/// `integral |det J|` by the 2 x 2 x 2 Gauss rule (exact for a valid cell; what
+/// [`super::volume`] computes), from [`gauss_dets`].
+pub fn quadrature_volume(x: &[Vec3]) -> f64 {
+    gauss_dets(x).iter().map(|d| 0.125 * d.abs()).sum()
 }
 
 #[inline(always)]
@@ -304,14 +305,19 @@ mod tests {
         assert!((Hexahedron::det_j_bound(&cube) - 3.0).abs() < 1e-11);
     }
 
-    /// The Gauss volume from the bilinear rows equals the generic quadrature of |det J| on
-    /// warped and folded cells.
+    /// The Gauss determinants from the bilinear rows equal det J at the rule's points, and
+    /// their volume the generic quadrature of |det J|, on warped and folded cells.
     #[test]
-    fn quadrature_volume_matches_the_generic_rule() {
+    fn gauss_determinants_match_the_generic_rule() {
         let mut rng = crate::random::Stream::new(5, 5, 5);
         for trial in 0..500 {
             let warp = [0.1, 0.6, 1.5][trial % 3];
             let x: Vec<Vec3> = NODES.iter().map(|c| [0, 1, 2].map(|k| 2.0 * c[k] + warp * (rng.uniform() - 0.5))).collect();
+            let scale = 8.0; // |det J| of the undisturbed cell of side 2
+            for (d, &(xi, _)) in gauss_dets(&x).iter().zip(QUAD.iter()) {
+                let generic = crate::cell::det_j::<Hexahedron>(&x, xi);
+                assert!((d - generic).abs() <= 1e-13 * scale, "trial {trial} at {xi:?}: {d} vs {generic}");
+            }
             let (fast, generic) = (quadrature_volume(&x), crate::cell::volume::<Hexahedron>(&x));
             assert!((fast - generic).abs() <= 1e-13 * generic.max(1e-300), "trial {trial}: {fast} vs {generic}");
         }

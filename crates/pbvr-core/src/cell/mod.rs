@@ -318,10 +318,18 @@ pub fn validity<S: Shape>(x: &[Vec3]) -> Validity {
     // An affine cell's det J is the same number at every point (the same arithmetic on the
     // same constant derivatives): one evaluation gives what the quadrature points give.
     let points = if S::TYPE == CellType::Tetra { &S::quadrature()[..1] } else { S::quadrature() };
-    for &(xi, _) in points {
-        let d = det_j::<S>(x, xi);
-        min = min.min(d);
-        max = max.max(d);
+    if S::TYPE == CellType::Hexahedron {
+        // The same points, their determinants from the bilinear rows (cheaper).
+        for d in hexahedron::gauss_dets(x) {
+            min = min.min(d);
+            max = max.max(d);
+        }
+    } else {
+        for &(xi, _) in points {
+            let d = det_j::<S>(x, xi);
+            min = min.min(d);
+            max = max.max(d);
+        }
     }
     if max.abs() <= tol && min.abs() <= tol {
         Validity::Degenerate
