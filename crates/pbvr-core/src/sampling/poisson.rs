@@ -545,13 +545,13 @@ fn candidate<S: Shape>(c: &CellSample, sink: &mut Sink, m: usize, block: [u32; 4
     }
 }
 
-/// The candidates of tetrahedra and hexahedra, eight at a time in SIMD lanes: the
-/// acceptance test ([`candidate`]'s numbers, in the same IEEE operations and order: the same
-/// particles) in 512-bit f64 vectors, then the accepted ones placed and pushed in order.
-/// Linear tetrahedra and hexahedra are the cells of most fine meshes (about 20 particles a
-/// cell), and their candidate is short enough that its scalar evaluation (unit numbers, the
-/// local point, the interpolated scalar, the density table and, for a hexahedron, its
-/// Jacobian) is most of the cost.
+/// The candidates of every cell type, eight at a time in SIMD lanes: the acceptance test
+/// ([`candidate`]'s numbers, in the same IEEE operations and order: the same particles) in
+/// 512-bit f64 vectors, then the accepted ones placed and pushed in order. A candidate is
+/// short enough that its scalar evaluation (unit numbers, the local point, the shape
+/// functions, the interpolated scalar, the density table and, for a non-affine cell, its
+/// Jacobian) was most of a pass at the usual 1-20 particles a cell. Only on CPUs with
+/// AVX-512 (the scalar path elsewhere, and the reference the tests compare with).
 mod lanes {
     use super::{Groups, Normal, MEMBER_GROUP};
     use crate::cell::{self, tetra::Tetra, CellType, Shape};
