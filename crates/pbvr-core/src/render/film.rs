@@ -75,15 +75,13 @@ impl Film {
             return Err(Error::Invalid("the noise estimate needs sub-pixel level 1 (ensemble averaging)".into()));
         }
         let grid = Grid::new(width as usize, height as usize, subpixel as usize);
-        let sums = vec![[0; 4]; grid.sum_len()];
-        let squares = track_noise.then(|| vec![0; grid.sum_len()]);
         Ok(Film {
             grid,
             width,
             height,
             subpixel,
-            sums,
-            squares,
+            sums: vec![[0; 4]; grid.sum_len()],
+            squares: track_noise.then(|| vec![0; grid.sum_len()]),
             drawn: vec![false; grid.tiles()],
             held: Vec::new(),
             view: None,
