@@ -641,3 +641,33 @@ pub fn invalid_cells(mesh: &Mesh) -> (u64, u64) {
         .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1))
 }
 
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The pool of sink buffers keeps at most SINK_POOL_BYTES, and a buffer it hands out is
+    /// empty whatever it held.
+    #[test]
+    fn the_sink_pool_is_bounded_and_hands_out_empty_buffers() {
+        let members = MemberRange { start: 0, end: 4 };
+        let big = SINK_POOL_BYTES / std::mem::size_of::<Particle>() / 3;
+        let sinks: Vec<Sink> = (0..5)
+            .map(|_| {
+                let mut s = Sink::new(members, false);
+                s.particles.reserve(big);
+                s.push(1, [0.5, 0.25, 0.125], 0.5, 7, 0.0);
+                s
+            })
+            .collect();
+        recycle(sinks);
+        let held = |pool: &Vec<(Vec<Particle>, Vec<u32>)>| pool.iter().map(|p| p.0.capacity() * std::mem::size_of::<Particle>() + p.1.capacity() * 4).sum::<usize>();
+        {
+            let pool = SINK_POOL.lock().unwrap();
+            assert!(held(&pool) <= SINK_POOL_BYTES, "{} bytes held", held(&pool));
+            assert!(pool.iter().all(|p| p.0.is_empty() && p.1.is_empty()));
+        }
+        let s = Sink::new(members, false);
+        assert!(s.particles.is_empty() && s.members.is_empty());
+    }
+}
