@@ -22,7 +22,7 @@
 
 use super::tetra::Tetra;
 use super::{CellType, Shape};
-use crate::geometry::{det3, Vec3};
+use crate::geometry::{det3, Mat3, Vec3};
 
 pub struct QuadraticTetra;
 
@@ -81,11 +81,11 @@ const QUAD: [(Vec3, f64); 14] = [
 /// reference tetrahedron and interpolated to the rule's points by their barycentrics.
 pub fn quadrature_volume(x: &[Vec3]) -> f64 {
     let zero = [0.0; 10];
-    let corners: [super::super::geometry::Mat3; 4] = std::array::from_fn(|v| super::jacobian_and_local_gradient::<QuadraticTetra>(x, &zero, NODES[v]).0);
+    let corners: [Mat3; 4] = std::array::from_fn(|v| super::jacobian_and_local_gradient::<QuadraticTetra>(x, &zero, NODES[v]).0);
     QUAD.iter()
         .map(|&(xi, w)| {
             let l = barycentrics(xi);
-            let j: super::super::geometry::Mat3 = std::array::from_fn(|a| std::array::from_fn(|k| l[0] * corners[0][a][k] + l[1] * corners[1][a][k] + l[2] * corners[2][a][k] + l[3] * corners[3][a][k]));
+            let j: Mat3 = std::array::from_fn(|a| std::array::from_fn(|k| l[0] * corners[0][a][k] + l[1] * corners[1][a][k] + l[2] * corners[2][a][k] + l[3] * corners[3][a][k]));
             w * det3(&j).abs()
         })
         .sum()

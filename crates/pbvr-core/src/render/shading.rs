@@ -56,25 +56,24 @@ pub(crate) struct Shader {
     view_dir: [f32; 3],
     ambient: f32,
     diffuse: f32,
-    spec: Box<[f32; TABLE + 1]>,
+    /// The specular table at `x = i / TABLE` for `i = 0..TABLE`, each entry with its step to
+    /// the next, `(spec_i, spec_(i+1) - spec_i)`: one 64-bit gather per lane in the 512-bit
+    /// path, and the same two numbers for the one-particle path.
+    spec: Vec<[f32; 2]>,
     /// The colour map, each entry packed like a colour code (three channels of 2^-20 in one
     /// u64: one SIMD gather per entry instead of three), and `t = (s - smin) (N - 1) /
     /// (smax - smin)` as one multiply-add.
     colours: Vec<u64>,
     offset: f32,
     scale: f32,
-    /// The specular table's entries with their steps, `(spec[i], spec[i + 1] - spec[i])`
-    /// (the values [`Shader::factors`] computes), one 64-bit gather per lane in the 512-bit
-    /// path.
-    spec_pairs: Vec<[f32; 2]>,
 }
 
 impl Shader {
     pub(crate) fn new(shading: &Shading, view_dir: [f32; 3], colours: &ColourMap) -> Self {
         let scale = (colours.table.len() - 1) as f64 / (colours.smax - colours.smin);
         let codes: Vec<u64> = colours.table.iter().map(|c| pack(quantise(c[0]), quantise(c[1]), quantise(c[2]))).collect();
-        let spec: Box<[f32; TABLE + 1]> = Box::new(std::array::from_fn(|i| shading.specular * (i as f32 / TABLE as f32).powf(shading.shininess)));
-        let spec_pairs = spec.windows(2).map(|w| [w[0], w[1] - w[0]]).collect();
+        let values: Vec<f32> = (0..=TABLE).map(|i| shading.specular * (i as f32 / TABLE as f32).powf(shading.shininess)).collect();
+        let spec = values.windows(2).map(|w| [w[0], w[1] - w[0]]).collect();
         Shader {
             enabled: shading.enabled,
             view_dir,
@@ -84,7 +83,6 @@ impl Shader {
             ambient: shading.ambient,
             diffuse: shading.diffuse,
             spec,
-            spec_pairs,
         }
     }
 
@@ -119,10 +117,10 @@ impl Shader {
         // SAFETY: t is finite and in [0, TABLE].
         let i = (unsafe { t.to_int_unchecked::<i32>() } as u32).min(TABLE as u32 - 1);
         let f = t - i as f32;
-        // SAFETY: i + 1 <= TABLE, and the table has TABLE + 1 entries.
-        let (s0, s1) = unsafe { (*self.spec.get_unchecked(i as usize), *self.spec.get_unchecked(i as usize + 1)) };
+        // SAFETY: i < TABLE, and the table has TABLE entries.
+        let [s0, step] = unsafe { *self.spec.get_unchecked(i as usize) };
         let lit = self.ambient + self.diffuse * ndv;
-        let spec = s0 + f * (s1 - s0);
+        let spec = s0 + f * step;
         let shaded = self.enabled & (normal != NO_NORMAL);
         (if shaded { lit } else { 1.0 }, if shaded { spec } else { 0.0 })
     }
@@ -165,8 +163,9 @@ impl Shader {
     /// in the same order (no fused multiply-add; `max`/`min` as [`clamp`]'s selects, NaN
     /// included; truncating conversions), so the same bits. LLVM vectorises the portable loop
     /// only 8 lanes wide (the 64-bit codes and table entries set its width) with twice the
-    /// instructions per particle; here the colour map and the specular table are gathered as
-    /// f32 planes (value and step to the next entry) and the codes packed at the end.
+    /// instructions per particle; here the colour map is gathered as packed codes and the
+    /// specular table as (entry, step) pairs, one 64-bit gather per 8 lanes each, and the codes
+    /// packed at the end.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2")] // as simd::level checks
     unsafe fn codes_avx512(&self, scalars: &[f32], normals: &[u32], out: &mut [u64]) {
@@ -238,7 +237,7 @@ impl Shader {
             let j = _mm512_min_epu32(_mm512_cvttps_epi32(tt), table1);
             let fj = _mm512_sub_ps(tt, _mm512_cvtepi32_ps(j));
             // Entry j and its step as one 64-bit pair per lane.
-            let pairs = self.spec_pairs.as_ptr() as *const i64;
+            let pairs = self.spec.as_ptr() as *const i64;
             let (jlo, jhi) = (_mm512_castsi512_si256(j), _mm512_extracti64x4_epi64::<1>(j));
             let (plo, phi) = (_mm512_i32gather_epi64::<8>(jlo, pairs), _mm512_i32gather_epi64::<8>(jhi, pairs));
             let half_of = |shift: bool| {

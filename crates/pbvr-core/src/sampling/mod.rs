@@ -270,7 +270,7 @@ pub(crate) struct Sink {
     /// Scratch of the poisson sampler's random blocks.
     pub(crate) lanes: crate::random::Lanes,
     pub(crate) group_counts: Vec<u32>,
-    /// The group of each of those blocks (the SIMD evaluation of tetrahedra).
+    /// The group of each of those blocks (the SIMD evaluation of the candidates).
     pub(crate) lane_groups: Vec<u32>,
     /// Scratch of the poisson sampler's batches of cells.
     pub(crate) batch: poisson::Batch,
@@ -283,6 +283,11 @@ pub(crate) struct Sink {
 static SINK_POOL: std::sync::Mutex<Vec<(Vec<Particle>, Vec<u32>)>> = std::sync::Mutex::new(Vec::new());
 const SINK_POOL_BYTES: usize = 512 << 20;
 
+/// Bytes a pooled pair of buffers holds.
+fn pooled_bytes(p: &(Vec<Particle>, Vec<u32>)) -> usize {
+    p.0.capacity() * std::mem::size_of::<Particle>() + p.1.capacity() * std::mem::size_of::<u32>()
+}
+
 fn pooled_buffers() -> (Vec<Particle>, Vec<u32>) {
     let mut pool = SINK_POOL.lock().unwrap_or_else(|e| e.into_inner());
     pool.pop().unwrap_or_default()
@@ -291,15 +296,14 @@ fn pooled_buffers() -> (Vec<Particle>, Vec<u32>) {
 /// Return the buffers of `sinks` to the pool, as far as it has room.
 fn recycle(sinks: Vec<Sink>) {
     let mut pool = SINK_POOL.lock().unwrap_or_else(|e| e.into_inner());
-    let bytes = |p: &(Vec<Particle>, Vec<u32>)| p.0.capacity() * std::mem::size_of::<Particle>() + p.1.capacity() * 4;
-    let mut held: usize = pool.iter().map(bytes).sum();
+    let mut held: usize = pool.iter().map(pooled_bytes).sum();
     for sink in sinks {
         let (mut particles, mut members) = (sink.particles, sink.members);
         particles.clear();
         members.clear();
         let pair = (particles, members);
-        if held + bytes(&pair) <= SINK_POOL_BYTES {
-            held += bytes(&pair);
+        if held + pooled_bytes(&pair) <= SINK_POOL_BYTES {
+            held += pooled_bytes(&pair);
             pool.push(pair);
         }
     }
@@ -581,12 +585,10 @@ struct Disjoint<T>(*mut T);
 unsafe impl<T> Send for Disjoint<T> {}
 unsafe impl<T> Sync for Disjoint<T> {}
 
-/// Expected number of particles per member, `sum_cells V rho(S(centroid))`: the count the
-/// metropolis and uniform samplers draw on average (plus the invalid cells they skip), and an
-/// estimate for poisson. No sampling.
 /// A cell's expected particles of one member, `V rho(S(centroid))` (the Metropolis sampler's
 /// count before rounding; hexahedra and quadratic tetrahedra take cheaper evaluations of
-/// the same quadrature).
+/// the same quadrature, which differ from `cell::volume` in the last bits: the Metropolis
+/// sampler keeps `cell::volume`, so that its particles stay as they were).
 #[inline]
 fn expected_particles<S: Shape>(x: &[Vec3], s: &[f64], density: &DensityFunction) -> f64 {
     let volume = match S::TYPE {
@@ -597,6 +599,9 @@ fn expected_particles<S: Shape>(x: &[Vec3], s: &[f64], density: &DensityFunction
     volume * density.rho(cell::interpolate::<S>(s, S::centroid()))
 }
 
+/// Expected number of particles per member, `sum_cells V rho(S(centroid))`: the count the
+/// metropolis and uniform samplers draw on average (plus the invalid cells they skip), and an
+/// estimate for poisson. No sampling.
 pub fn estimate_particles_per_member(mesh: &Mesh, density: &DensityFunction) -> f64 {
     let n = mesh.n_cells();
     // Summed per chunk, then in chunk order: the same value for any thread count.
@@ -661,10 +666,10 @@ mod tests {
             })
             .collect();
         recycle(sinks);
-        let held = |pool: &Vec<(Vec<Particle>, Vec<u32>)>| pool.iter().map(|p| p.0.capacity() * std::mem::size_of::<Particle>() + p.1.capacity() * 4).sum::<usize>();
         {
             let pool = SINK_POOL.lock().unwrap();
-            assert!(held(&pool) <= SINK_POOL_BYTES, "{} bytes held", held(&pool));
+            let held: usize = pool.iter().map(pooled_bytes).sum();
+            assert!(held <= SINK_POOL_BYTES, "{held} bytes held");
             assert!(pool.iter().all(|p| p.0.is_empty() && p.1.is_empty()));
         }
         let s = Sink::new(members, false);

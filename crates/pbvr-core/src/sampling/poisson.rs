@@ -829,6 +829,16 @@ mod lanes {
             _mm512_max_pd(_mm512_add_pd(r0, _mm512_mul_pd(f, _mm512_sub_pd(r1, r0))), pd(0.0))
         }
 
+        /// `Tetra::sample_reference` in lanes: the three numbers sorted by min/max networks
+        /// (its swaps: no NaN comes from `unit`), then their differences.
+        #[inline(always)]
+        pub(super) unsafe fn sorted_barycentric(x0: __m512d, x1: __m512d, x2: __m512d) -> [__m512d; 3] {
+            let (a1, b1) = (_mm512_min_pd(x0, x1), _mm512_max_pd(x0, x1));
+            let (b2, c2) = (_mm512_min_pd(b1, x2), _mm512_max_pd(b1, x2));
+            let (a3, b3) = (_mm512_min_pd(a1, b2), _mm512_max_pd(a1, b2));
+            [a3, _mm512_sub_pd(b3, a3), _mm512_sub_pd(c2, b3)]
+        }
+
         /// Lanes whose member is in `wanted`.
         #[inline(always)]
         pub(super) unsafe fn wanted_mask(m: __m256i, wanted: crate::sampling::MemberRange) -> __mmask8 {
@@ -857,11 +867,7 @@ mod lanes {
         use avx512::*;
         use std::arch::x86_64::*;
         let (m, u) = member_and_u(step);
-        let (x0, x1, x2) = (unit(load(&step.words[1])), unit(load(&step.words[2])), unit(load(&step.words[3])));
-        let (a1, b1) = (_mm512_min_pd(x0, x1), _mm512_max_pd(x0, x1));
-        let (b2, c2) = (_mm512_min_pd(b1, x2), _mm512_max_pd(b1, x2));
-        let (a3, b3) = (_mm512_min_pd(a1, b2), _mm512_max_pd(a1, b2));
-        let xi = [a3, _mm512_sub_pd(b3, a3), _mm512_sub_pd(c2, b3)];
+        let xi = sorted_barycentric(unit(load(&step.words[1])), unit(load(&step.words[2])), unit(load(&step.words[3])));
         let s = if cs.cell_field {
             pd(cs.s[0])
         } else {
@@ -894,12 +900,7 @@ mod lanes {
         let (x0, x1, x2) = (unit(load(&step.words[1])), unit(load(&step.words[2])), unit(load(&step.words[3])));
         let neg = |v: __m512d| _mm512_xor_pd(v, pd(-0.0));
         let xi = match S::TYPE {
-            CellType::QuadraticTetra => {
-                let (a1, b1) = (_mm512_min_pd(x0, x1), _mm512_max_pd(x0, x1));
-                let (b2, c2) = (_mm512_min_pd(b1, x2), _mm512_max_pd(b1, x2));
-                let (a3, b3) = (_mm512_min_pd(a1, b2), _mm512_max_pd(a1, b2));
-                [a3, sub(b3, a3), sub(c2, b3)]
-            }
+            CellType::QuadraticTetra => sorted_barycentric(x0, x1, x2),
             CellType::Wedge => {
                 // The unit square folded along r + s = 1.
                 let fold = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(add(x0, x1), pd(1.0));
