@@ -84,21 +84,28 @@ def decompose(faces, owner, neighbour, patches, a, b):
     return out_faces, out_owner, out_neighbour, out_patches
 
 
+def write_whole_and_decomposed(whole, dec, cuts):
+    """The cells of the test case as one case in ``whole`` and split at the cell numbers
+    ``cuts`` into processor directories of ``dec`` (processor k holds the cells from cut k - 1
+    to cut k)."""
+    points, cells = block_cells()
+    n = len(cells)
+    faces, owner, neighbour, patches = poly_mesh(points, cells)
+    write_poly(whole, points, faces, owner, neighbour, patches, 0, n, n)
+    bounds = [0, *cuts, n]
+    for k, (a, b) in enumerate(zip(bounds, bounds[1:])):
+        parts = decompose(faces, owner, neighbour, patches, a, b)
+        write_poly(dec / f"processor{k}", points, *parts, a, b - a, n)
+
+
 @pytest.fixture
 def cases(tmp_path):
     """(whole, decomposed): the cells of the test case in one case and split in two
     processor directories (cells 0..14, 15..30); the decomposed case also has a .foam file."""
-    points, cells = block_cells()
-    n = len(cells)
-    faces, owner, neighbour, patches = poly_mesh(points, cells)
-    whole = tmp_path / "whole"
-    write_poly(whole, points, faces, owner, neighbour, patches, 0, n, n)
-    dec = tmp_path / "decomposed"
+    whole, dec = tmp_path / "whole", tmp_path / "decomposed"
     (dec / "system").mkdir(parents=True)
     (dec / "case.foam").write_text("")
-    for k, (a, b) in enumerate([(0, 15), (15, n)]):
-        parts = decompose(faces, owner, neighbour, patches, a, b)
-        write_poly(dec / f"processor{k}", points, *parts, a, b - a, n)
+    write_whole_and_decomposed(whole, dec, [15])
     return whole, dec
 
 

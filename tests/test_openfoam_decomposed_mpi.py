@@ -31,17 +31,10 @@ def render(tmp_path, name, ranks, spec):
 
 
 def test_ranks_reading_processor_blocks_give_the_whole_image(tmp_path):
-    from test_openfoam import block_cells, poly_mesh
-    from test_openfoam_decomposed import decompose, write_poly
+    from test_openfoam_decomposed import write_whole_and_decomposed
 
-    points, cells = block_cells()
-    n = len(cells)
-    faces, owner, neighbour, patches = poly_mesh(points, cells)
-    write_poly(tmp_path / "whole", points, faces, owner, neighbour, patches, 0, n, n)
     dec = tmp_path / "dec"
-    for k, (a, b) in enumerate([(0, 9), (9, 15), (15, 24), (24, n)]):
-        write_poly(dec / f"processor{k}", points,
-                   *decompose(faces, owner, neighbour, patches, a, b), a, b - a, n)
+    write_whole_and_decomposed(tmp_path / "whole", dec, [9, 15, 24])
     serial = render(tmp_path, "serial", 0, tmp_path / "whole")
     assert (serial.max(axis=2) > 0.05).mean() > 0.05
     np.testing.assert_array_equal(render(tmp_path, "dec", 0, dec), serial)

@@ -14,7 +14,7 @@ import pbvr
 from pbvr.cli import main
 from pbvr.errors import FieldError
 from pbvr.mesh import CellType, Mesh
-from test_openfoam import block_cells, p_values, u_values, write_case
+from test_openfoam import p_values, u_values, write_case
 from test_openfoam_decomposed import cases  # noqa: F401 (a fixture)
 
 
@@ -192,17 +192,10 @@ def test_decomposed_point_field_render_matches_undecomposed(cases, tmp_path):  #
 def test_four_processors_touching_at_points(tmp_path):
     """Four processor directories; the prism touches cell 20 at points only (no face), and
     they lie in different processors: the points still take the undecomposed values."""
-    from test_openfoam import poly_mesh
-    from test_openfoam_decomposed import decompose, write_poly
+    from test_openfoam_decomposed import write_whole_and_decomposed
 
-    points, cells = block_cells()
-    n = len(cells)
-    faces, owner, neighbour, patches = poly_mesh(points, cells)
-    write_poly(tmp_path / "whole", points, faces, owner, neighbour, patches, 0, n, n)
     dec = tmp_path / "dec"
-    for k, (a, b) in enumerate([(0, 9), (9, 15), (15, 24), (24, n)]):
-        write_poly(dec / f"processor{k}", points,
-                   *decompose(faces, owner, neighbour, patches, a, b), a, b - a, n)
+    write_whole_and_decomposed(tmp_path / "whole", dec, [9, 15, 24])
     want = point_values_by_coordinates(pbvr.read(tmp_path / "whole"), "p")
     got = point_values_by_coordinates(pbvr.read(dec), "p")
     assert max(len(v) for v in got.values()) >= 3  # points held by three processors
