@@ -164,28 +164,20 @@ def test_viewer_under_mpi_shows_the_single_process_image(tmp_path):
     is the image `pbvr render --state` of its saved state renders in one process."""
     pytest.importorskip("trame")
     import json
-    import re
     import time
     import urllib.request
     from io import BytesIO
 
     from PIL import Image
+    from test_viewer import viewer_address
 
     proc = subprocess.Popen([MPIEXEC, "-n", "2", PBVR, "view", "--no-browser", "--port", "0", "-q",
                              "--repetitions", "16", "--size", "128x96"],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             start_new_session=True)
+    deadline = time.monotonic() + 120  # for the address and the full frame together
     try:
-        url, seen = None, []
-        deadline = time.monotonic() + 120
-        while url is None and time.monotonic() < deadline:
-            line = proc.stdout.readline()
-            assert line, f"pbvr view ended without a URL (status {proc.poll()}): {''.join(seen)!r}"
-            seen.append(line)
-            m = re.search(r"(http://\S+)", line)
-            url = m.group(1) if m else None
-        token = re.search(r"token=([^&\s]+)", url).group(1)
-        base = url.split("/?")[0]
+        base, token, _ = viewer_address(proc, timeout=120)
         get = lambda path: urllib.request.urlopen(f"{base}{path}?token={token}", timeout=30).read()  # noqa: E731
         while True:
             s = json.loads(get("/api/state"))

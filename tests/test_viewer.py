@@ -36,17 +36,11 @@ def get(url: str, timeout: float = 10.0) -> tuple:
         return e.code, e.read()
 
 
-@pytest.fixture(scope="module")
-def viewer():
-    """A running `pbvr view` of the built-in sample: (base URL, token, process)."""
-    pbvr_cli = Path(sys.executable).with_name("pbvr")
-    proc = subprocess.Popen([str(pbvr_cli), "view", "--no-browser", "--port", "0", "-q",
-                             "--repetitions", str(REPETITIONS), "--tetrahedra",
-                             "--interactive-members", "2"],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    url = None
-    deadline = time.monotonic() + 120
+def viewer_address(proc, timeout: float = 120.0) -> tuple:
+    """(base URL, token, URL) of a `pbvr view` process, from the line where it prints its
+    address; fails with what it printed if it ends or prints none within ``timeout`` s."""
     lines = []
+    deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         line = proc.stdout.readline()
         if not line:
@@ -55,12 +49,23 @@ def viewer():
         m = re.search(r"(http://\S+)", line)
         if m:
             url = m.group(1)
-            break
-    if url is None:
+            return url.split("/?")[0], re.search(r"token=([^&\s]+)", url).group(1), url
+    pytest.fail(f"pbvr view printed no URL (status {proc.poll()}):\n" + "".join(lines))
+
+
+@pytest.fixture(scope="module")
+def viewer():
+    """A running `pbvr view` of the built-in sample: (base URL, token, process)."""
+    pbvr_cli = Path(sys.executable).with_name("pbvr")
+    proc = subprocess.Popen([str(pbvr_cli), "view", "--no-browser", "--port", "0", "-q",
+                             "--repetitions", str(REPETITIONS), "--tetrahedra",
+                             "--interactive-members", "2"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        base, token, url = viewer_address(proc)
+    except BaseException:
         proc.kill()
-        pytest.fail("pbvr view printed no URL:\n" + "".join(lines))
-    token = re.search(r"token=([^&\s]+)", url).group(1)
-    base = url.split("/?")[0]
+        raise
     yield base, token, url
     proc.terminate()
     try:
@@ -220,15 +225,7 @@ def test_a_token_that_starts_with_a_dash_is_served(tmp_path):
                              "--repetitions", "2", "--size", "64x48"], stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, start_new_session=True)
     try:
-        seen, url = [], None
-        deadline = time.monotonic() + 60
-        while url is None and time.monotonic() < deadline:
-            line = proc.stdout.readline()
-            assert line, f"pbvr view ended (status {proc.poll()}): {''.join(seen)!r}"
-            seen.append(line)
-            m = re.search(r"(http://\S+)", line)
-            url = m.group(1) if m else None
-        base, token = url.split("/?")[0], re.search(r"token=([^&\s]+)", url).group(1)
+        base, token, _ = viewer_address(proc, timeout=60)
         assert token.startswith("-dash")
         s = wait_for(lambda: (lambda s: s if s["members"] == 2 else None)(
             json.loads(get(f"{base}/api/state?token={token}")[1])), what="a full frame")
