@@ -44,6 +44,9 @@ $(STAMP): $(PY) Makefile
 $(BUILT): $(STAMP) $(SOURCES)
 	@command -v $(CARGO) >/dev/null || { echo "pbvr: cargo (Rust) is needed: https://rustup.rs"; exit 1; }
 	VIRTUAL_ENV=$(abspath $(VENV)) PATH=$(abspath $(VENV))/bin:$$PATH $(VENV)/bin/maturin develop --release -q
+	@# The package's bytecode, as an installer writes it: an editable install compiles
+	@# nothing, and where PYTHONDONTWRITEBYTECODE is set every run would compile every module.
+	$(PY) -m compileall -q python/pbvr
 	touch $@
 
 build: $(BUILT)

@@ -456,7 +456,14 @@ fn bin_chunk(
     // Scatter in particle order; `counts` becomes the next free slot of each tile.
     counts.copy_from_slice(&out.starts[..nt]);
     out.splats.clear();
-    out.splats.reserve(acc as usize);
+    if out.splats.capacity() < acc as usize {
+        // A new buffer rather than `reserve`: growing would copy the old records (realloc
+        // does not know they are dead). Room for a quarter more than a full chunk's particles
+        // (or this count) keeps the next batches and frames, whose counts vary, from growing
+        // it again.
+        let room = (acc as usize).max(len);
+        out.splats = Vec::with_capacity(room + room / 4);
+    }
     let dst = out.splats.as_mut_ptr();
     let next = counts.as_mut_ptr();
     let mut next_extra = 0usize;
