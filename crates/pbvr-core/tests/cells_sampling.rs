@@ -183,6 +183,46 @@ fn poisson_is_exact_in_world_space_in_a_curved_quadratic_hexahedron() {
     check_poisson_in_a_curved_cell::<QuadraticHexahedron>(&quadratic_hexahedron(), 8, 64, 21);
 }
 
+/// A pyramid whose base is neither planar nor a parallelogram and whose apex leans off it:
+/// `g(r, s)` of `det J = (1 - t)^2 g` varies, so the sampler's candidates (density
+/// `3 (1 - t)^2` in t) are thinned by `|g| / J_max` as well as by the density. World-space
+/// chi-square against the stratified Monte Carlo, for a constant density and for a steep one
+/// of a field varying along x and z.
+#[test]
+fn poisson_is_exact_in_world_space_in_a_distorted_pyramid() {
+    let x: Vec<Vec3> = vec![[0.0, 0.0, 0.0], [2.0, 0.1, 0.2], [1.7, 1.8, -0.3], [-0.2, 1.2, 0.1], [1.4, 0.3, 1.7]];
+    let g = |r: f64, s: f64| cell::det_j::<cell::Pyramid>(&x, [r, s, 0.0]);
+    assert!(g(0.1, 0.1) > 0.0 && g(0.9, 0.9) > 0.0 && (g(0.1, 0.1) / g(0.9, 0.9) - 1.0).abs() > 0.2, "g barely varies");
+    let bins = Bins::new(&x);
+    let v = cell::volume::<cell::Pyramid>(&x);
+    let d = constant_density();
+    let s = vec![0.5; x.len()];
+    let reps = members_for(40_000.0, d.rho(0.5) * v);
+    let set = run(&one_cell(CellType::Pyramid, &x, &s), &d, Sampler::Poisson, reps, 70);
+    let obs = bins.observed(&set.positions);
+    let total: f64 = obs.iter().sum();
+    let mean = reps as f64 * d.rho(0.5) * v;
+    assert!((total - mean).abs() < 4.0 * mean.sqrt(), "count {total} vs {mean}");
+    let (chi2, p) = chi_square(&obs, &bins.expected::<cell::Pyramid>(&x, |_| 1.0, 170));
+    eprintln!("distorted pyramid, constant density: {total} particles, chi2 {chi2:.1}, p {p:.3}");
+    assert!(p > P_MIN, "not uniform in world space: chi2 {chi2}, p {p}");
+
+    let s: Vec<f64> = x.iter().map(|q| 0.4 * q[0] + 0.5 * q[2]).collect();
+    let d = steep_density(-0.2, 1.7);
+    let rho = |xi: Vec3| d.rho(interpolate::<cell::Pyramid>(&s, xi));
+    let mass = bins.expected::<cell::Pyramid>(&x, rho, 171);
+    let reps = members_for(30_000.0, mass.iter().sum::<f64>());
+    let set = run(&one_cell(CellType::Pyramid, &x, &s), &d, Sampler::Poisson, reps, 71);
+    let obs = bins.observed(&set.positions);
+    let total: f64 = obs.iter().sum();
+    let mean = reps as f64 * mass.iter().sum::<f64>();
+    assert!(total > 5000.0, "{total} particles: too few for the test");
+    assert!((total - mean).abs() < 4.0 * mean.sqrt() + 2e-3 * mean, "count {total} vs {mean}");
+    let (chi2, p) = chi_square(&obs, &mass);
+    eprintln!("distorted pyramid, rho(S(x)): {total} particles ({reps} members), chi2 {chi2:.1}, p {p:.3}");
+    assert!(p > P_MIN, "does not follow rho(S(x)): chi2 {chi2}, p {p}");
+}
+
 /// `uniform` and `metropolis` place particles uniformly in local coordinates (with a constant
 /// density every Metropolis proposal is accepted), so in a curved cell they follow
 /// 1/|det J| relative to world-uniform. Measured here: the chi-square against world-uniform

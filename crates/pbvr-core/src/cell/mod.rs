@@ -130,6 +130,22 @@ pub trait Shape {
     fn derivatives(xi: Vec3, d: &mut [Vec3]);
     /// Map three independent uniform numbers in (0,1) to a uniform point of the reference domain.
     fn sample_reference(u: [f64; 3]) -> Vec3;
+    /// The known factor `w(xi)` in `(0, 1]` of the exact sampler's Jacobian bound,
+    /// `|det J(xi)| <= J_max w(xi)` with `J_max = det_j_bound(x)` (sampling/poisson.rs): the
+    /// candidates follow `w` and are thinned by `|det J| / (J_max w)`. 1 (a constant bound)
+    /// for every type but the pyramid, whose `det J` carries `(1 - t)^2`.
+    #[inline(always)]
+    fn majorant_weight(_xi: Vec3) -> f64 {
+        1.0
+    }
+    /// The integral of [`Shape::majorant_weight`] over the reference domain.
+    const MAJORANT_VOLUME: f64 = Self::REFERENCE_VOLUME;
+    /// Map three independent uniform numbers in (0,1) to a point of the reference domain
+    /// with density `majorant_weight / MAJORANT_VOLUME` (the exact sampler's candidates).
+    #[inline(always)]
+    fn sample_majorant(u: [f64; 3]) -> Vec3 {
+        Self::sample_reference(u)
+    }
     /// Centre of gravity of the reference domain.
     fn centroid() -> Vec3;
     /// Whether `xi` lies in the reference domain, up to `tol`.

@@ -14,8 +14,13 @@
 //! The map is well defined everywhere in the cube, but `det J = (1 - t)^2 g(r, s)` with
 //! `g = B_r . (B_s x (X_4 - B))` vanishes on the face `t = 1` (integrable, and met with
 //! probability zero by samples in the open cube). World-space uniformity is therefore not
-//! uniformity in the cube: the exact sampler weights by `|det J|` (for a right pyramid it keeps
-//! a third of its candidates on average), while local-uniform samplers crowd the apex.
+//! uniformity in the cube: the exact sampler weights by `|det J|`, while local-uniform samplers
+//! crowd the apex. Since `|det J| <= (1 - t)^2 J_max` with `J_max >= max |g|` (the bound below),
+//! the exact sampler draws its candidates with density `3 (1 - t)^2` in `t`
+//! (`t = 1 - v^(1/3)` for a uniform `v`: the inverse of the distribution function
+//! `1 - (1 - t)^3`) and thins them by `|g(r, s)| / J_max`: it keeps every candidate of a
+//! pyramid with a parallelogram base (before the density's thinning), where drawing them
+//! uniformly in the cube kept a third.
 //! `g` has degree 2 in `r` and in `s`, so `det J` has degree (2, 2, 2): the 2x2x2 Gauss rule is
 //! exact.
 //!
@@ -28,6 +33,38 @@ use super::{CellType, Shape};
 use crate::geometry::{det3, sub, Vec3};
 
 pub struct Pyramid;
+
+/// The initial guess of [`cube_root`]: `y^(1/3)` on `[1, 8]` to within 3.7% (a least-squares
+/// fit of the relative error), `C0 + y (C1 + y C2)`.
+pub const CUBE_ROOT_GUESS: [f64; 3] = [0.80169147, 0.24778609, -0.0127262];
+
+/// `v^(1/3)` for a positive normal `v < 2^1022`, from IEEE operations only (the sampler's SIMD
+/// lanes repeat them in the same order for the same bits; libm's `cbrt` is neither
+/// vectorisable nor fast): `v = m 2^e` with `m` in `[1, 2)`, `e = 3 q + r` with `r` in
+/// `0..3`, `y = m 2^r` in `[1, 8)` (exact), the guess above, three Halley steps
+/// `x <- x (x^3 + 2 y) / (2 x^3 + y)` (cubic convergence: relative errors 3e-5, 2e-14, then
+/// about one ulp), times `2^q` (exact).
+#[inline(always)]
+pub fn cube_root(v: f64) -> f64 {
+    let bits = v.to_bits();
+    let e = ((bits >> 52) & 0x7ff) as i32 - 1023;
+    let m = f64::from_bits((bits & ((1u64 << 52) - 1)) | (1023u64 << 52));
+    let q = e.div_euclid(3);
+    let y = m * power_of_two(e - 3 * q);
+    let [c0, c1, c2] = CUBE_ROOT_GUESS;
+    let mut x = c0 + y * (c1 + y * c2);
+    for _ in 0..3 {
+        let x3 = x * x * x;
+        x = x * (x3 + 2.0 * y) / (2.0 * x3 + y);
+    }
+    x * power_of_two(q)
+}
+
+/// `2^k` for `k` in `-1022..=1023`.
+#[inline(always)]
+fn power_of_two(k: i32) -> f64 {
+    f64::from_bits(((k + 1023) as u64) << 52)
+}
 
 /// Local coordinates of the nodes (the apex stands for the whole face `t = 1`).
 pub const NODES: [[f64; 3]; 5] = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
@@ -75,6 +112,21 @@ impl Shape for Pyramid {
     #[inline]
     fn sample_reference(u: [f64; 3]) -> Vec3 {
         u
+    }
+
+    #[inline(always)]
+    fn majorant_weight(xi: Vec3) -> f64 {
+        let tm = 1.0 - xi[2];
+        tm * tm
+    }
+
+    /// `integral (1 - t)^2 dt` over `[0, 1]`.
+    const MAJORANT_VOLUME: f64 = 1.0 / 3.0;
+
+    /// `t = 1 - v^(1/3)`: density `3 (1 - t)^2` (see the module documentation).
+    #[inline(always)]
+    fn sample_majorant(u: [f64; 3]) -> Vec3 {
+        [u[0], u[1], 1.0 - cube_root(u[2])]
     }
 
     fn centroid() -> Vec3 {
@@ -190,6 +242,50 @@ mod tests {
             });
             let (a, b) = (Pyramid::det_j_bound(&x), crate::cell::bernstein::det_j_bound(&map));
             assert!((a - b).abs() <= 1e-12 * b, "{a} vs {b}");
+        }
+    }
+
+    /// The cube root from IEEE operations against libm's, over `random::unit`'s range and
+    /// around powers of two (exponents of every residue mod 3).
+    #[test]
+    fn cube_root_is_within_two_ulps() {
+        let mut rng = Stream::new(32, 0, 0);
+        let mut values: Vec<f64> = (0..100_000).map(|_| rng.uniform()).collect();
+        values.extend([0.5 / 4_294_967_296.0, 1.0 - 0.5 / 4_294_967_296.0, 0.125, 0.25, 0.5, 1.0, 2.0, 27.0, 1e-300, 1e300]);
+        values.extend((-40..0).flat_map(|k| {
+            let p = 2f64.powi(k);
+            [p, p * (1.0 + f64::EPSILON), p * (1.0 - f64::EPSILON / 2.0)]
+        }));
+        for v in values {
+            let (a, b) = (cube_root(v), v.cbrt());
+            assert!((a - b).abs() <= 2.0 * f64::EPSILON * b, "cube_root({v:e}) = {a:e}, libm {b:e}");
+        }
+    }
+
+    /// The exact sampler's majorant: `|det J| <= J_max (1 - t)^2` at random points of random
+    /// pyramids, `MAJORANT_VOLUME` is the weight's integral, and `sample_majorant` draws t
+    /// with density `3 (1 - t)^2` (its distribution function `1 - (1 - t)^3` checked at ten
+    /// points, 200,000 draws, 5 standard errors).
+    #[test]
+    fn the_majorant_bounds_det_j_and_its_samples_follow_it() {
+        let mut rng = Stream::new(31, 0, 0);
+        for _ in 0..200 {
+            let x: Vec<Vec3> = (0..5).map(|_| [rng.uniform(), rng.uniform(), 2.0 * rng.uniform() - 0.5]).collect();
+            let bound = Pyramid::det_j_bound(&x);
+            for _ in 0..50 {
+                let xi = Pyramid::sample_majorant([rng.uniform(), rng.uniform(), rng.uniform()]);
+                assert!(det_j::<Pyramid>(&x, xi).abs() <= bound * Pyramid::majorant_weight(xi) * (1.0 + 1e-12));
+            }
+        }
+        let integral: f64 = QUAD.iter().map(|&(xi, w)| w * Pyramid::majorant_weight(xi)).sum();
+        assert!((integral - Pyramid::MAJORANT_VOLUME).abs() < 1e-15);
+        let n = 200_000;
+        let t: Vec<f64> = (0..n).map(|_| Pyramid::sample_majorant([0.5, 0.5, rng.uniform()])[2]).collect();
+        for k in 1..=10 {
+            let c = k as f64 / 11.0;
+            let f = t.iter().filter(|&&v| v < c).count() as f64 / n as f64;
+            let exact = 1.0 - (1.0 - c).powi(3);
+            assert!((f - exact).abs() < 5.0 * (exact * (1.0 - exact) / n as f64).sqrt(), "F({c}) = {f}, exact {exact}");
         }
     }
 

@@ -1,11 +1,13 @@
 //! The exact sampler: thinning of a homogeneous Poisson process (Lewis and Shedler 1979).
 //!
-//! For a cell with local domain D (reference volume |D|), density bound
-//! `rho_hat >= rho(S(xi))` over the cell and Jacobian bound `J_max >= |det J(xi)|`:
+//! For a cell with local domain D, density bound `rho_hat >= rho(S(xi))` over the cell and
+//! Jacobian bound `J_max w(xi) >= |det J(xi)|` (`w` a known factor in (0, 1],
+//! `Shape::majorant_weight`: 1 but for the pyramid's `(1 - t)^2`; `|w| = integral_D w`,
+//! `Shape::MAJORANT_VOLUME`, the reference volume where `w = 1`):
 //!
 //! ```text
-//! n ~ Poisson(rho_hat J_max |D|)                 candidates, uniform in D
-//! keep xi with probability rho(S(xi)) |det J(xi)| / (rho_hat J_max)
+//! n ~ Poisson(rho_hat J_max |w|)                 candidates, density w / |w| in D
+//! keep xi with probability rho(S(xi)) |det J(xi)| / (rho_hat J_max w(xi))
 //! ```
 //!
 //! The kept points form a Poisson process of intensity `rho(S(xi)) |det J(xi)|` in local
@@ -157,7 +159,7 @@ fn sample_batch(
         if !(rho_hat > 0.0) {
             continue;
         }
-        let volume = crate::with_shape!(ty, S => S::REFERENCE_VOLUME);
+        let volume = crate::with_shape!(ty, S => S::MAJORANT_VOLUME);
         let (full, last) = gr.distributions(rho_hat * j_max * volume);
         let id = table.ids[k];
         let kind = if full.single_part() && last.single_part() { Kind::Fine } else { Kind::Alone };
@@ -317,7 +319,7 @@ fn sample_in<S: Shape>(c: &CellRef, nodes: &mut Nodes, sink: &mut Sink, lanes_ma
     }
     let affine = S::TYPE == crate::CellType::Tetra;
     let j_max = c.j_max;
-    let lambda = rho_hat * j_max * S::REFERENCE_VOLUME;
+    let lambda = rho_hat * j_max * S::MAJORANT_VOLUME;
     let mut normal = Normal::of::<S>(c.cell_field);
     // Only the groups of the members asked for are drawn; a candidate of another member of
     // such a group is dropped before its position is computed (member ranges).
@@ -501,11 +503,11 @@ fn candidate<S: Shape>(c: &CellSample, sink: &mut Sink, m: usize, block: [u32; 4
     let [a, b0, b1, b2] = block;
     let ak = a as u64 * k as u64;
     let u = unit(ak as u32);
-    let xi = S::sample_reference([unit(b0), unit(b1), unit(b2)]);
+    let xi = S::sample_majorant([unit(b0), unit(b1), unit(b2)]);
     // The shape functions at xi serve the scalar and, if kept, the position.
     let w = cell::shape_weights::<S>(xi);
     let s = if c.cell_field { c.s[0] } else { cell::combine_scalars::<S>(&w, c.s) };
-    // Kept with probability rho / rho_hat (times |det J| / J_max <= 1 in non-affine cells),
+    // Kept with probability rho / rho_hat (times |det J| / (J_max w) <= 1 in non-affine cells),
     // compared as u rho_hat < rho (no division): a candidate with u rho_hat >= rho is
     // rejected without computing the Jacobian.
     let rho = c.density.rho(s);
@@ -532,7 +534,7 @@ fn candidate<S: Shape>(c: &CellSample, sink: &mut Sink, m: usize, block: [u32; 4
         None => {
             // One Jacobian serves the acceptance test and the normal.
             let (j, g) = cell::jacobian_and_local_gradient::<S>(c.x, c.s, xi);
-            if !affine && bound * c.j_max >= rho * det3(&j).abs() {
+            if !affine && bound * c.j_max * S::majorant_weight(xi) >= rho * det3(&j).abs() {
                 return;
             }
             let p = cell::combine_points::<S>(&w, c.x);
@@ -762,7 +764,7 @@ mod lanes {
         let m = first + (ak >> 32) as u32;
         let u = crate::random::unit(ak as u32);
         let unit = crate::random::unit;
-        let xi = S::sample_reference([unit(step.words[1][j]), unit(step.words[2][j]), unit(step.words[3][j])]);
+        let xi = S::sample_majorant([unit(step.words[1][j]), unit(step.words[2][j]), unit(step.words[3][j])]);
         let w = cell::shape_weights::<S>(xi);
         let s = if cs.cell_field { cs.s[0] } else { cell::combine_scalars::<S>(&w, cs.s) };
         let rho = cs.density.rho(s);
@@ -774,7 +776,14 @@ mod lanes {
             return Some((m, xi, s, None));
         }
         let (jm, g) = cell::jacobian_and_local_gradient::<S>(cs.x, cs.s, xi);
-        (bound * cs.j_max < rho * crate::geometry::det3(&jm).abs()).then_some((m, xi, s, Some((jm, g))))
+        (bound * cs.j_max * S::majorant_weight(xi) < rho * crate::geometry::det3(&jm).abs()).then_some((m, xi, s, Some((jm, g))))
+    }
+
+    /// [`avx512::cube_root`] for the tests.
+    #[cfg(all(test, target_arch = "x86_64"))]
+    #[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2")]
+    pub(super) unsafe fn avx512_cube_root(v: std::arch::x86_64::__m512d) -> std::arch::x86_64::__m512d {
+        avx512::cube_root(v)
     }
 
     #[cfg(target_arch = "x86_64")]
@@ -795,6 +804,27 @@ mod lanes {
         #[inline(always)]
         pub(super) unsafe fn unit(v: __m256i) -> __m512d {
             _mm512_mul_pd(_mm512_add_pd(_mm512_cvtepu32_pd(v), pd(0.5)), pd(1.0 / 4_294_967_296.0))
+        }
+
+        /// `cell::pyramid::cube_root` in lanes, its operations in its order. `getexp` and
+        /// `getmant` split `v` into `2^e m` exactly; `q = floor((e + 1/2) / 3)` is `e`'s
+        /// Euclidean quotient (the half keeps the product off the integers); the scalings by
+        /// powers of two are exact.
+        #[inline(always)]
+        pub(super) unsafe fn cube_root(v: __m512d) -> __m512d {
+            let (sub, mul, add, div) = (_mm512_sub_pd, _mm512_mul_pd, _mm512_add_pd, _mm512_div_pd);
+            let e = _mm512_getexp_pd(v);
+            let m = _mm512_getmant_pd::<_MM_MANT_NORM_1_2, _MM_MANT_SIGN_SRC>(v);
+            // Round down, exceptions suppressed.
+            let q = _mm512_roundscale_pd::<0x09>(mul(add(e, pd(0.5)), pd(1.0 / 3.0)));
+            let y = _mm512_scalef_pd(m, sub(e, mul(pd(3.0), q)));
+            let [c0, c1, c2] = crate::cell::pyramid::CUBE_ROOT_GUESS;
+            let mut x = add(pd(c0), mul(y, add(pd(c1), mul(y, pd(c2)))));
+            for _ in 0..3 {
+                let x3 = mul(mul(x, x), x);
+                x = div(mul(x, add(x3, mul(pd(2.0), y))), add(mul(pd(2.0), x3), y));
+            }
+            _mm512_scalef_pd(x, q)
         }
 
         /// Member `first + floor(a k / 2^32)` and acceptance number `unit(a k mod 2^32)`.
@@ -906,6 +936,8 @@ mod lanes {
                 let fold = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(add(x0, x1), pd(1.0));
                 [_mm512_mask_blend_pd(fold, x0, sub(pd(1.0), x0)), _mm512_mask_blend_pd(fold, x1, sub(pd(1.0), x1)), x2]
             }
+            // t = 1 - v^(1/3) (Pyramid::sample_majorant).
+            CellType::Pyramid => [x0, x1, sub(pd(1.0), cube_root(x2))],
             _ => [x0, x1, x2],
         };
         let nodes = S::NODES;
@@ -1014,7 +1046,15 @@ mod lanes {
         let cx = [sub(mul(r1[1], r2[2]), mul(r1[2], r2[1])), sub(mul(r1[2], r2[0]), mul(r1[0], r2[2])), sub(mul(r1[0], r2[1]), mul(r1[1], r2[0]))];
         let det = add(add(mul(r0[0], cx[0]), mul(r0[1], cx[1])), mul(r0[2], cx[2]));
         let abs_det = _mm512_castsi512_pd(_mm512_and_si512(_mm512_castpd_si512(det), _mm512_set1_epi64(i64::MAX)));
-        let second = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(mul(bound, pd(cs.j_max)), mul(rho, abs_det));
+        // The Jacobian bound J_max w(xi) (Shape::majorant_weight: (1 - t)^2 for the pyramid).
+        let limit = match S::TYPE {
+            CellType::Pyramid => {
+                let tm = sub(pd(1.0), xi[2]);
+                mul(mul(bound, pd(cs.j_max)), mul(tm, tm))
+            }
+            _ => mul(bound, pd(cs.j_max)),
+        };
+        let second = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(limit, mul(rho, abs_det));
         out.mask = first & second;
         _mm256_storeu_si256(out.member.as_mut_ptr() as *mut __m256i, m);
         for k in 0..3 {
@@ -1106,6 +1146,33 @@ mod tests {
     /// inside, outside and at the ends of the table's range, infinite and NaN ones, a cell
     /// field, and warped and inverted hexahedra (the Jacobian test).
     #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn the_lanes_cube_root_is_the_scalar_one() {
+        if crate::simd::level() != crate::simd::Level::Avx512 {
+            return; // the lanes are not used on this CPU
+        }
+        let mut rng = crate::random::Stream::new(6, 6, 6);
+        let mut values: Vec<f64> = (0..4000).map(|_| crate::random::unit(rng.next_u32())).collect();
+        values.extend([0.5 / 4_294_967_296.0, 1.0 - 0.5 / 4_294_967_296.0, 0.125, 0.25, 0.5, 1e-300, 1e300]);
+        values.extend((-40..0).flat_map(|k| {
+            let p = 2f64.powi(k);
+            [p, p * (1.0 + f64::EPSILON), p * (1.0 - f64::EPSILON / 2.0)]
+        }));
+        for chunk in values.chunks(8) {
+            let mut v = [chunk[0]; 8];
+            v[..chunk.len()].copy_from_slice(chunk);
+            let mut out = [0.0f64; 8];
+            // SAFETY: the CPU has AVX-512 (checked above).
+            unsafe {
+                use std::arch::x86_64::*;
+                _mm512_storeu_pd(out.as_mut_ptr(), lanes::avx512_cube_root(_mm512_loadu_pd(v.as_ptr())));
+            }
+            for (a, b) in v.iter().zip(out) {
+                assert_eq!(crate::cell::pyramid::cube_root(*a).to_bits(), b.to_bits(), "cube root of {a:e}");
+            }
+        }
+    }
+
     #[test]
     fn lanes_equal_the_scalar_test() {
         if crate::simd::level() != crate::simd::Level::Avx512 {
