@@ -557,8 +557,7 @@ fn candidate<S: Shape>(c: &CellSample, sink: &mut Sink, m: usize, block: [u32; 4
 mod lanes {
     use super::{Groups, Normal, MEMBER_GROUP};
     use crate::cell::{self, tetra::Tetra, CellType, Shape};
-    use crate::geometry::solve_rows;
-    use crate::particles::{encode_normal, NO_NORMAL};
+    use crate::particles::encode_normal;
     use crate::random::Lanes;
     use crate::sampling::{CellRef, CellSample, MemberRange, Nodes, Sink};
 
@@ -627,8 +626,9 @@ mod lanes {
     }
 
     /// What the acceptance test leaves of a step: which lanes are kept (their member
-    /// wanted and the test passed), and per lane the member, the local point, the scalar
-    /// and (hexahedra) the Jacobian rows and the local gradient, which the normal needs.
+    /// wanted and the test passed), and per lane the member, the local point, the scalar,
+    /// for non-affine cells the Jacobian rows and the local gradient, and, where a lane was
+    /// kept, its world position and normal code ([`place_mapped`] pushes them).
     #[derive(Default)]
     pub(super) struct Kept {
         pub(super) mask: u8,
@@ -637,6 +637,8 @@ mod lanes {
         pub(super) s: [f64; W],
         pub(super) j: [[f64; W]; 9],
         pub(super) g: [[f64; W]; 3],
+        pub(super) p: [[f64; W]; 3],
+        pub(super) normal: [u32; W],
     }
 
     /// The candidates `range` of one cell, through the lanes.
@@ -710,12 +712,11 @@ mod lanes {
         }
     }
 
-    /// The kept candidate of lane `j` of a tetrahedron: its position, the clip test, the push
-    /// (as in [`super::candidate`]: the cell's normal encoded once).
+    /// The kept candidate of lane `j` of a tetrahedron: the clip test and the push of its
+    /// position, which the kernel computed in lanes (as in [`super::candidate`]: the cell's
+    /// normal encoded once).
     #[inline(always)]
     fn place_tetra(cs: &CellSample, sink: &mut Sink, kept: &Kept, j: usize, normal: &mut Normal) {
-        let xi = [kept.xi[0][j], kept.xi[1][j], kept.xi[2][j]];
-        let w = cell::shape_weights::<Tetra>(xi);
         let code = match *normal {
             Normal::Constant(code) => code,
             _ => {
@@ -724,33 +725,31 @@ mod lanes {
                 code
             }
         };
-        let p = cell::combine_points::<Tetra>(&w, cs.x);
+        let p = [kept.p[0][j], kept.p[1][j], kept.p[2][j]];
         if !sink.clipped(cs, p) {
-            sink.push(kept.member[j] as usize, p, kept.s[j], code, cs.colour::<Tetra>(&w));
+            let colour = match cs.colour {
+                None => 0.0,
+                Some(_) => cs.colour::<Tetra>(&cell::shape_weights::<Tetra>([kept.xi[0][j], kept.xi[1][j], kept.xi[2][j]])),
+            };
+            sink.push(kept.member[j] as usize, p, kept.s[j], code, colour);
         }
     }
 
-    /// The kept candidate of lane `j` of a non-affine cell: position, clip test, the normal
-    /// from the lane's Jacobian and gradient, the push (as in [`super::candidate`]).
+    /// The kept candidate of lane `j` of a non-affine cell: the clip test and the push of its
+    /// position and normal code, which the kernel computed in lanes (as in
+    /// [`super::candidate`]: `combine_points`, and `encode_normal(solve_rows(J, g))` or none
+    /// for a cell field).
     #[inline(always)]
     fn place_mapped<S: Shape>(cs: &CellSample, sink: &mut Sink, kept: &Kept, j: usize) {
-        let xi = [kept.xi[0][j], kept.xi[1][j], kept.xi[2][j]];
-        let w = cell::shape_weights::<S>(xi);
-        let p = cell::combine_points::<S>(&w, cs.x);
+        let p = [kept.p[0][j], kept.p[1][j], kept.p[2][j]];
         if sink.clipped(cs, p) {
             return;
         }
-        let code = if cs.cell_field {
-            NO_NORMAL
-        } else {
-            let jm = [
-                [kept.j[0][j], kept.j[1][j], kept.j[2][j]],
-                [kept.j[3][j], kept.j[4][j], kept.j[5][j]],
-                [kept.j[6][j], kept.j[7][j], kept.j[8][j]],
-            ];
-            encode_normal(solve_rows(&jm, [kept.g[0][j], kept.g[1][j], kept.g[2][j]]))
+        let colour = match cs.colour {
+            None => 0.0,
+            Some(_) => cs.colour::<S>(&cell::shape_weights::<S>([kept.xi[0][j], kept.xi[1][j], kept.xi[2][j]])),
         };
-        sink.push(kept.member[j] as usize, p, kept.s[j], code, cs.colour::<S>(&w));
+        sink.push(kept.member[j] as usize, p, kept.s[j], kept.normal[j], colour);
     }
 
     /// The scalar acceptance test of one lane (the definition the SIMD lanes reproduce; the
@@ -784,6 +783,21 @@ mod lanes {
     #[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2")]
     pub(super) unsafe fn avx512_cube_root(v: std::arch::x86_64::__m512d) -> std::arch::x86_64::__m512d {
         avx512::cube_root(v)
+    }
+
+    /// [`avx512::normal_code`] of eight Jacobians and local gradients, for the tests.
+    #[cfg(all(test, target_arch = "x86_64"))]
+    #[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2")]
+    pub(super) unsafe fn avx512_normal_codes(jm: &[crate::geometry::Mat3; 8], g: &[[f64; 3]; 8]) -> [u32; 8] {
+        use std::arch::x86_64::*;
+        let lane = |f: &dyn Fn(usize) -> f64| _mm512_loadu_pd([0, 1, 2, 3, 4, 5, 6, 7].map(f).as_ptr());
+        let r = [0, 1, 2].map(|a| [0, 1, 2].map(|k| lane(&|l| jm[l][a][k])));
+        let b = [0, 1, 2].map(|k| lane(&|l| g[l][k]));
+        let det = lane(&|l| crate::geometry::det3(&jm[l]));
+        let c0 = [0, 1, 2].map(|k| lane(&|l| crate::geometry::cross(jm[l][1], jm[l][2])[k]));
+        let mut out = [0u32; 8];
+        _mm256_storeu_si256(out.as_mut_ptr() as *mut __m256i, avx512::normal_code(r, c0, det, b));
+        out
     }
 
     #[cfg(target_arch = "x86_64")]
@@ -825,6 +839,65 @@ mod lanes {
                 x = div(mul(x, add(x3, mul(pd(2.0), y))), add(mul(pd(2.0), x3), y));
             }
             _mm512_scalef_pd(x, q)
+        }
+
+        /// `encode_normal(solve_rows(J, g))` in lanes, their operations in their order: the
+        /// rows of J, `cross(J1, J2)` and `det3(J)` as the kernel has them. (No closures or
+        /// array maps here: they would not inherit the caller's target features, and their
+        /// intrinsics would become calls.)
+        #[inline(always)]
+        pub(super) unsafe fn normal_code(r: [[__m512d; 3]; 3], c0: [__m512d; 3], det: __m512d, b: [__m512d; 3]) -> __m256i {
+            let (sub, mul, add, div) = (_mm512_sub_pd, _mm512_mul_pd, _mm512_add_pd, _mm512_div_pd);
+            // solve_rows: zeros unless det is finite and non-zero.
+            let solvable = _mm512_cmp_pd_mask::<_CMP_NEQ_UQ>(det, pd(0.0)) & _mm512_cmp_pd_mask::<_CMP_LT_OQ>(abs(det), pd(f64::INFINITY));
+            let inv = div(pd(1.0), det);
+            let (c1, c2) = (cross(r[2], r[0]), cross(r[0], r[1]));
+            let mut g = [pd(0.0); 3];
+            for k in 0..3 {
+                g[k] = _mm512_maskz_mov_pd(solvable, mul(add(add(mul(b[0], c0[k]), mul(b[1], c1[k])), mul(b[2], c2[k])), inv));
+            }
+            // encode_normal.
+            let l1 = add(add(abs(g[0]), abs(g[1])), abs(g[2]));
+            let valid = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(l1, pd(0.0)) & _mm512_cmp_pd_mask::<_CMP_LT_OQ>(l1, pd(f64::INFINITY));
+            let (x, y) = (div(g[0], l1), div(g[1], l1));
+            let lower = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(g[2], pd(0.0));
+            let fx = mul(sub(pd(1.0), abs(y)), sign(x));
+            let fy = mul(sub(pd(1.0), abs(x)), sign(y));
+            let (x, y) = (_mm512_mask_blend_pd(lower, x, fx), _mm512_mask_blend_pd(lower, y, fy));
+            let code = _mm256_or_si256(unorm16(x), _mm256_slli_epi32::<16>(unorm16(y)));
+            // Code 0 is NO_NORMAL: (0, 0) encodes -z, as (1, 1) does.
+            let zero = _mm256_cmpeq_epi32_mask(code, _mm256_setzero_si256());
+            let code = _mm256_mask_mov_epi32(code, zero, _mm256_set1_epi32(-1));
+            _mm256_maskz_mov_epi32(valid, code)
+        }
+
+        #[inline(always)]
+        unsafe fn abs(v: __m512d) -> __m512d {
+            _mm512_castsi512_pd(_mm512_and_si512(_mm512_castpd_si512(v), _mm512_set1_epi64(i64::MAX)))
+        }
+
+        #[inline(always)]
+        unsafe fn cross(a: [__m512d; 3], b: [__m512d; 3]) -> [__m512d; 3] {
+            let (sub, mul) = (_mm512_sub_pd, _mm512_mul_pd);
+            [sub(mul(a[1], b[2]), mul(a[2], b[1])), sub(mul(a[2], b[0]), mul(a[0], b[2])), sub(mul(a[0], b[1]), mul(a[1], b[0]))]
+        }
+
+        /// 1 where `v >= 0`, else -1.
+        #[inline(always)]
+        unsafe fn sign(v: __m512d) -> __m512d {
+            _mm512_mask_blend_pd(_mm512_cmp_pd_mask::<_CMP_GE_OQ>(v, pd(0.0)), pd(-1.0), pd(1.0))
+        }
+
+        /// `((v 0.5 + 0.5) 65535).round().clamp(0, 65535) as u32` for `v` in [-1, 1]: the
+        /// argument is in [0, 65535] and its fraction exact, so rounding half away from zero
+        /// is the truncation plus one where the fraction is at least one half.
+        #[inline(always)]
+        unsafe fn unorm16(v: __m512d) -> __m256i {
+            let a = _mm512_mul_pd(_mm512_add_pd(_mm512_mul_pd(v, pd(0.5)), pd(0.5)), pd(65535.0));
+            let t = _mm512_roundscale_pd::<0x0B>(a); // truncate, exceptions suppressed
+            let up = _mm512_cmp_pd_mask::<_CMP_GE_OQ>(_mm512_sub_pd(a, t), pd(0.5));
+            let r = _mm512_mask_add_pd(t, up, t, pd(1.0));
+            _mm512_cvttpd_epu32(_mm512_min_pd(_mm512_max_pd(r, pd(0.0)), pd(65535.0)))
         }
 
         /// Member `first + floor(a k / 2^32)` and acceptance number `unit(a k mod 2^32)`.
@@ -898,14 +971,21 @@ mod lanes {
         use std::arch::x86_64::*;
         let (m, u) = member_and_u(step);
         let xi = sorted_barycentric(unit(load(&step.words[1])), unit(load(&step.words[2])), unit(load(&step.words[3])));
-        let s = if cs.cell_field {
-            pd(cs.s[0])
-        } else {
-            let w0 = _mm512_sub_pd(_mm512_sub_pd(_mm512_sub_pd(pd(1.0), xi[0]), xi[1]), xi[2]);
-            combine(&[w0, xi[0], xi[1], xi[2]], cs.s)
-        };
+        // Tetra::weights.
+        let w = [_mm512_sub_pd(_mm512_sub_pd(_mm512_sub_pd(pd(1.0), xi[0]), xi[1]), xi[2]), xi[0], xi[1], xi[2]];
+        let s = if cs.cell_field { pd(cs.s[0]) } else { combine(&w, cs.s) };
         let accept = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(_mm512_mul_pd(u, pd(rho_hat)), rho(cs.density, s));
         out.mask = accept & wanted_mask(m, wanted);
+        if out.mask != 0 {
+            // The kept lanes' positions, `combine_points` (from 0, node by node).
+            for k in 0..3 {
+                let mut p = pd(0.0);
+                for (i, wi) in w.iter().enumerate() {
+                    p = _mm512_add_pd(p, _mm512_mul_pd(*wi, pd(cs.x[i][k])));
+                }
+                _mm512_storeu_pd(out.p[k].as_mut_ptr(), p);
+            }
+        }
         _mm256_storeu_si256(out.member.as_mut_ptr() as *mut __m256i, m);
         for (k, x) in xi.iter().enumerate() {
             _mm512_storeu_pd(out.xi[k].as_mut_ptr(), *x);
@@ -1056,6 +1136,18 @@ mod lanes {
         };
         let second = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(limit, mul(rho, abs_det));
         out.mask = first & second;
+        if out.mask != 0 {
+            // The kept lanes' positions, `combine_points` (from 0, node by node).
+            for k in 0..3 {
+                let mut p = pd(0.0);
+                for i in 0..nodes {
+                    p = add(p, mul(w[i], pd(cs.x[i][k])));
+                }
+                _mm512_storeu_pd(out.p[k].as_mut_ptr(), p);
+            }
+            let code = if cs.cell_field { _mm256_setzero_si256() } else { normal_code([r0, r1, r2], cx, det, g) };
+            _mm256_storeu_si256(out.normal.as_mut_ptr() as *mut __m256i, code);
+        }
         _mm256_storeu_si256(out.member.as_mut_ptr() as *mut __m256i, m);
         for k in 0..3 {
             _mm512_storeu_pd(out.xi[k].as_mut_ptr(), xi[k]);
@@ -1173,6 +1265,47 @@ mod tests {
         }
     }
 
+    /// The lanes' normal codes against `encode_normal(solve_rows(J, g))` where random
+    /// gradients seldom go: near -z (the code that rounds to 0, kept apart from NO_NORMAL),
+    /// the axes, zero, signed zeros, NaN and infinite gradients, singular and non-finite
+    /// Jacobians, tiny and huge magnitudes, half-way roundings.
+    #[test]
+    fn the_lanes_normal_codes_are_the_scalar_ones() {
+        if crate::simd::level() != crate::simd::Level::Avx512 {
+            return; // the lanes are not used on this CPU
+        }
+        let id = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+        let skew = [[2.0, 0.3, -0.1], [0.2, 1.5, 0.4], [-0.3, 0.1, 0.9]];
+        let singular = [[1.0, 2.0, 3.0], [2.0, 4.0, 6.0], [0.0, 1.0, 0.0]];
+        let infinite = [[f64::INFINITY, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+        let h = 0.5 / 65535.0; // a half-way point of the 16-bit grid
+        let gradients = [
+            [-1e-7, -1e-7, -1.0], [-1e-9, -2e-9, -3.0], [0.0, 0.0, -1.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, -1.0, 0.0],
+            [0.0, 0.0, 0.0], [-0.0, -0.0, -0.0], [f64::NAN, 0.0, 1.0], [f64::INFINITY, 1.0, 0.0], [1e-300, 2e-300, -1e-300],
+            [1e300, -1e300, 1e300], [h, 0.0, 1.0 - h], [-h, h, -(1.0 - 2.0 * h)], [0.3, -0.2, -0.5], [-0.0, 0.5, -0.5],
+        ];
+        let mut cases: Vec<(crate::geometry::Mat3, [f64; 3])> = Vec::new();
+        for m in [id, skew, singular, infinite] {
+            for g in gradients {
+                cases.push((m, g));
+            }
+        }
+        for chunk in cases.chunks(8) {
+            let mut jm = [id; 8];
+            let mut g = [[0.0; 3]; 8];
+            for (l, (m, b)) in chunk.iter().enumerate() {
+                jm[l] = *m;
+                g[l] = *b;
+            }
+            // SAFETY: the CPU has AVX-512 (checked above).
+            let got = unsafe { lanes::avx512_normal_codes(&jm, &g) };
+            for l in 0..chunk.len() {
+                assert_eq!(got[l], encode_normal(solve_rows(&jm[l], g[l])), "J {:?}, g {:?}", jm[l], g[l]);
+            }
+        }
+        assert_eq!(encode_normal(solve_rows(&id, [-1e-7, -1e-7, -1.0])), 0xFFFF_FFFF, "the case that rounds to code 0");
+    }
+
     #[test]
     fn lanes_equal_the_scalar_test() {
         if crate::simd::level() != crate::simd::Level::Avx512 {
@@ -1183,6 +1316,7 @@ mod tests {
         let density = DensityFunction::new(&opacity, -1.0, 2.0, 0.08, 0.5).unwrap();
         let mut rng = crate::random::Stream::new(4, 4, 4);
         let mut checked = [[0usize; 2]; 6];
+        let mut normals = [0usize; 2];
         let special = [f64::NAN, f64::INFINITY, f64::NEG_INFINITY, -1.0, 2.0, -0.0, 0.0, 1e300];
         for trial in 0..3000 {
             // 0: tetrahedron, 1: hexahedron, 2: quadratic tetrahedron, 3: wedge, 4: pyramid,
@@ -1267,12 +1401,39 @@ mod tests {
                 let b = |x: f64| if x.is_nan() { f64::NAN.to_bits() } else { x.to_bits() };
                 let bits = |v: Lane| v.map(|(m, xi, s, jg)| (m, xi.map(b), b(s), jg.map(|(jm, g)| (jm.map(|r| r.map(b)), g.map(b)))));
                 assert_eq!(bits(got), bits(want), "trial {trial} lane {j}: scalars {s:?}");
+                // A kept lane of a non-affine cell: its position and normal code as placing
+                // it from the scalar definitions gives them.
+                if let (Some((_, xi, _, None)), 0) = (want, kind) {
+                    let p = crate::cell::combine_points::<Tetra>(&crate::cell::shape_weights::<Tetra>(xi), x);
+                    assert_eq!([kept.p[0][j], kept.p[1][j], kept.p[2][j]].map(f64::to_bits), p.map(f64::to_bits), "trial {trial} lane {j}: position");
+                }
+                if let (Some((_, xi, _, Some((jm, g)))), true) = (want, kind > 0) {
+                    let w = match kind {
+                        1 => crate::cell::shape_weights::<Hexahedron>(xi),
+                        2 => crate::cell::shape_weights::<QuadraticTetra>(xi),
+                        3 => crate::cell::shape_weights::<Wedge>(xi),
+                        4 => crate::cell::shape_weights::<Pyramid>(xi),
+                        _ => crate::cell::shape_weights::<QuadraticHexahedron>(xi),
+                    };
+                    let p = match kind {
+                        1 => crate::cell::combine_points::<Hexahedron>(&w, x),
+                        2 => crate::cell::combine_points::<QuadraticTetra>(&w, x),
+                        3 => crate::cell::combine_points::<Wedge>(&w, x),
+                        4 => crate::cell::combine_points::<Pyramid>(&w, x),
+                        _ => crate::cell::combine_points::<QuadraticHexahedron>(&w, x),
+                    };
+                    let code = if cell_field { NO_NORMAL } else { encode_normal(solve_rows(&jm, g)) };
+                    assert_eq!([kept.p[0][j], kept.p[1][j], kept.p[2][j]].map(f64::to_bits), p.map(f64::to_bits), "trial {trial} lane {j}: position");
+                    assert_eq!(kept.normal[j], code, "trial {trial} lane {j}: normal code");
+                    normals[usize::from(code != NO_NORMAL)] += 1;
+                }
                 checked[kind][usize::from(want.is_some())] += 1;
             }
         }
         for c in checked {
             assert!(c[0] > 200 && c[1] > 200, "kept / rejected lanes: {checked:?}");
         }
+        assert!(normals[0] > 100 && normals[1] > 1000, "kept lanes without / with a normal: {normals:?}");
     }
 
     /// Whole passes over meshes of tetrahedra and of warped hexahedra (the batched path of
