@@ -42,9 +42,8 @@ pub(crate) const TILE_OUT: usize = 32;
 const BATCH_PARTICLES: usize = 1 << 20;
 /// Most members per batch (the member index of a record has 8 bits).
 const BATCH_MEMBERS: usize = 256;
-/// Particles per binning chunk, and the fewest a batch is cut into chunks of.
+/// Most particles per binning chunk.
 const CHUNK: usize = 1 << 15;
-const MIN_CHUNK: usize = 1 << 13;
 
 /// A particle projected into one tile, 16 bytes: the sub-pixels it covers there,
 /// `[x0, x1) x [y0, y1)` relative to the tile's corner, packed as `x0 | (x1 - 1) << 6 |
@@ -325,11 +324,12 @@ fn draw_in(
             end += 1;
         }
         let (first, last) = (offsets[start], offsets[end]);
-        // A small batch (a coarse frame) in chunks of CHUNK would leave threads idle: 161 k
-        // particles are 5 chunks for 2 threads. At least four chunks a thread, down to
-        // MIN_CHUNK particles (below which the per-chunk tile counts start to cost).
+        // Chunks of at most `chunk` particles, as many as a multiple of the threads, so that a
+        // small batch (a coarse frame) keeps every thread busy: 161 k particles in chunks of
+        // 32 k were 5 chunks for 2 threads.
         let threads = rayon::current_num_threads();
-        let chunk = chunk.min((last - first).div_ceil(4 * threads).max(MIN_CHUNK));
+        let per_batch = threads * (last - first).div_ceil(threads * chunk);
+        let chunk = (last - first).div_ceil(per_batch.max(1)).max(1);
         let chunks = (last - first).div_ceil(chunk);
         bins.resize_with(chunks.max(bins.len()), Bins::default);
         bins[..chunks].par_iter_mut().enumerate().for_each(|(c, out)| {
