@@ -378,8 +378,11 @@ impl Film {
             q.copy_from_slice(src);
         }
         let tile = self.grid.out * self.grid.out;
-        for (d, t) in self.drawn.iter_mut().zip(self.sums.chunks(tile)) {
-            *d = t.iter().any(|s| s[3] != 0);
+        // A tile is drawn where any of its sums is non-zero: undrawn tiles hold zeros, which
+        // the renderer relies on (tiles.rs stores into an undrawn tile instead of adding).
+        for (t, d) in self.drawn.iter_mut().enumerate() {
+            let nonzero_squares = self.squares.as_ref().is_some_and(|q| q[t * tile..(t + 1) * tile].iter().any(|&v| v != 0));
+            *d = self.sums[t * tile..(t + 1) * tile].iter().any(|s| *s != [0; 4]) || nonzero_squares;
         }
         Ok(())
     }

@@ -341,11 +341,11 @@ fn draw_in(
         match squares.as_deref_mut() {
             Some(sq) => sums.par_chunks_mut(tile_len).zip(sq.par_chunks_mut(tile_len)).zip(drawn.par_iter_mut()).enumerate().for_each(
                 |(t, ((tile_sums, tile_sq), drawn))| {
-                    *drawn |= worker(workers).tile.draw::<true>(t, batch, grid, &out_of_sub, tile_sums, tile_sq, layers);
+                    *drawn |= worker(workers).tile.draw::<true>(t, batch, grid, &out_of_sub, tile_sums, tile_sq, layers, !*drawn);
                 },
             ),
             None => sums.par_chunks_mut(tile_len).zip(drawn.par_iter_mut()).enumerate().for_each(|(t, (tile_sums, drawn))| {
-                *drawn |= worker(workers).tile.draw::<false>(t, batch, grid, &out_of_sub, tile_sums, &mut [], layers);
+                *drawn |= worker(workers).tile.draw::<false>(t, batch, grid, &out_of_sub, tile_sums, &mut [], layers, !*drawn);
             }),
         }
         start = end;
@@ -547,7 +547,10 @@ struct TileState {
 impl TileState {
     /// Pass 2 for tile `t`: every member of the batch, in order, added to the tile's sums
     /// (and, with `SQ`, the squared sums; sub-pixel level 1). Whether the tile had records
-    /// (else its sums are untouched).
+    /// (else its sums are untouched). `fresh`: the film has not drawn this tile, so its sums
+    /// are zero (the film's invariant for undrawn tiles) and are stored rather than added
+    /// to: a fresh film's pages are then faulted in once, by the stores, instead of twice
+    /// (a read maps the shared zero page, the write after it copies it).
     #[inline(never)]
     #[allow(clippy::too_many_arguments)]
     fn draw<const SQ: bool>(
@@ -559,6 +562,7 @@ impl TileState {
         sums: &mut [[u64; 4]],
         squares: &mut [u64],
         layers: Option<&Layers>,
+        fresh: bool,
     ) -> bool {
         if bins.iter().all(|b| b.starts[t] == b.starts[t + 1]) {
             return false; // No record in this tile: nothing to add.
@@ -630,16 +634,29 @@ impl TileState {
             }
         }
         resolve::<SQ>(zbuf, &touched[..n_touched], out_of_sub, local, local_sq, grid.ls == 1, layers);
-        for (s, l) in sums.iter_mut().zip(local.iter_mut()) {
-            for k in 0..4 {
-                s[k] += l[k] as u64;
+        if fresh {
+            for (s, l) in sums.iter_mut().zip(local.iter_mut()) {
+                *s = l.map(u64::from);
+                *l = [0; 4];
             }
-            *l = [0; 4];
-        }
-        if SQ {
-            for (s, l) in squares.iter_mut().zip(local_sq.iter_mut()) {
-                *s += *l;
-                *l = 0;
+            if SQ {
+                for (s, l) in squares.iter_mut().zip(local_sq.iter_mut()) {
+                    *s = *l;
+                    *l = 0;
+                }
+            }
+        } else {
+            for (s, l) in sums.iter_mut().zip(local.iter_mut()) {
+                for k in 0..4 {
+                    s[k] += l[k] as u64;
+                }
+                *l = [0; 4];
+            }
+            if SQ {
+                for (s, l) in squares.iter_mut().zip(local_sq.iter_mut()) {
+                    *s += *l;
+                    *l = 0;
+                }
             }
         }
         true
