@@ -15,14 +15,17 @@
 //! i.e. about 32 (64) sub-pixels and never more than 64, so the sub-pixel box filter happens
 //! inside the tile and the sums are kept at output resolution (the sub-pixel frame buffer is
 //! never allocated whole). The frame's sums
-//! are stored tile by tile, so each tile owns one contiguous slice of them; within a batch a
-//! tile adds into 32-bit sums in cache (a batch has at most `4095 / L_S^2` members, so they
-//! cannot overflow: a member adds at most `L_S^2 2^20` quanta to an output pixel) and folds
-//! them into the frame's 64-bit sums at the end of the batch.
+//! are stored tile by tile, so each tile owns one contiguous slice of them; a tile adds into
+//! 32-bit sums (at most `4095 / L_S^2` members at a time, so they cannot overflow: a member
+//! adds at most `L_S^2 2^20` quanta to an output pixel) and folds them into the frame's 64-bit
+//! sums: a call of one batch (or with noise tracking) from a per-thread tile in cache at the
+//! end of the batch, a call of several batches from a frame-sized 32-bit staging film once
+//! per call (or every `4095 / L_S^2` members), so that the film is not read and written once
+//! per batch (at 1920 x 1080 batches hold two members: 32 folds of the 66 MB film a frame).
 //!
-//! The records and the binning scratch are kept between frames (a pool and per-thread
-//! scratch), so that a frame does not pay for fresh pages: about 16 bytes per particle of the
-//! largest batch stay allocated.
+//! The records, the binning scratch and the staging film are kept between frames (a pool,
+//! per-thread scratch), so that a frame does not pay for fresh pages: about 16 bytes per
+//! particle of the largest batch and 16 bytes per output pixel stay allocated.
 //!
 //! Compared with drawing whole members into a frame-sized Z-buffer (`direct.rs`), a member's
 //! particles are sparse on the screen (a few percent of the pixels), so a frame-sized buffer
@@ -252,6 +255,11 @@ impl Classify {
 pub(crate) struct Workspace {
     bins: Vec<Bins>,
     workers: Vec<std::sync::Mutex<Worker>>,
+    /// The staging film (without noise tracking): per output pixel, in the film's tile-major
+    /// layout, the 32-bit sums of the members drawn since the last fold into the film's
+    /// 64-bit sums, and per tile whether it holds any.
+    staging: Vec<[u32; 4]>,
+    staged: Vec<bool>,
 }
 
 #[derive(Default)]
@@ -262,7 +270,7 @@ struct Worker {
 
 impl Workspace {
     pub(crate) fn new(threads: usize) -> Self {
-        Workspace { bins: Vec::new(), workers: (0..threads.max(1)).map(|_| Default::default()).collect() }
+        Workspace { bins: Vec::new(), workers: (0..threads.max(1)).map(|_| Default::default()).collect(), staging: Vec::new(), staged: Vec::new() }
     }
 
 }
@@ -314,15 +322,43 @@ fn draw_in(
     let offsets = particles.member_offsets;
     let batch_members = BATCH_MEMBERS.min(4095 / (grid.ls * grid.ls)).max(1);
     let Target { sums, mut squares, drawn, layers } = target;
-    let Workspace { bins: kept, workers } = ws;
+    let Workspace { bins: kept, workers, staging, staged } = ws;
     let workers = &workers[..];
-    let mut bins = std::mem::take(kept);
+    let tile_len = grid.out * grid.out;
+    // Without noise tracking, a call of several batches adds each into the staging film's
+    // 32-bit sums, which are folded into the film's 64-bit sums once per call (or when more
+    // members would overflow them, `batch_members` at most at a time): a fold per batch moved
+    // the whole film each time (at 1920 x 1080, 66 MB for batches of two members). Its
+    // entries are zero between calls.
+    // A call of one batch folds it directly (staging would add a pass over the film).
+    let mut batches = Vec::new();
     let mut start = members.start;
     while start < members.end {
         let mut end = start + 1;
         while end < members.end && end - start < batch_members && offsets[end + 1] - offsets[start] <= batch_particles {
             end += 1;
         }
+        batches.push((start, end));
+        start = end;
+    }
+    let stage = squares.is_none() && batches.len() > 1;
+    if stage && staging.len() != sums.len() {
+        *staging = vec![[0; 4]; sums.len()];
+        *staged = vec![false; grid.tiles()];
+    }
+    let fold = |sums: &mut [[u64; 4]], drawn: &mut [bool], staging: &mut [[u32; 4]], staged: &mut [bool]| {
+        sums.par_chunks_mut(tile_len).zip(staging.par_chunks_mut(tile_len)).zip(drawn.par_iter_mut().zip(staged.par_iter_mut())).for_each(
+            |((tile_sums, tile_stage), (drawn, staged))| {
+                if *staged {
+                    fold_tile(tile_sums, tile_stage, &mut [], &mut [], !*drawn);
+                    (*drawn, *staged) = (true, false);
+                }
+            },
+        );
+    };
+    let mut staged_members = 0usize;
+    let mut bins = std::mem::take(kept);
+    for &(start, end) in &batches {
         let (first, last) = (offsets[start], offsets[end]);
         // Chunks of at most `chunk` particles, as many as a multiple of the threads, so that a
         // small batch (a coarse frame) keeps every thread busy: 161 k particles in chunks of
@@ -336,19 +372,30 @@ fn draw_in(
             let range = first + c * chunk..(first + (c + 1) * chunk).min(last);
             bin_chunk(particles, start, range, grid, &classify, proj, shader, &mut worker(workers).bin, out);
         });
-        let tile_len = grid.out * grid.out;
         let batch = &bins[..chunks];
         match squares.as_deref_mut() {
             Some(sq) => sums.par_chunks_mut(tile_len).zip(sq.par_chunks_mut(tile_len)).zip(drawn.par_iter_mut()).enumerate().for_each(
                 |(t, ((tile_sums, tile_sq), drawn))| {
-                    *drawn |= worker(workers).tile.draw::<true>(t, batch, grid, &out_of_sub, tile_sums, tile_sq, layers, !*drawn);
+                    *drawn |= worker(workers).tile.draw::<true>(t, batch, grid, &out_of_sub, Into::Fold { sums: tile_sums, squares: tile_sq, fresh: !*drawn }, layers);
                 },
             ),
-            None => sums.par_chunks_mut(tile_len).zip(drawn.par_iter_mut()).enumerate().for_each(|(t, (tile_sums, drawn))| {
-                *drawn |= worker(workers).tile.draw::<false>(t, batch, grid, &out_of_sub, tile_sums, &mut [], layers, !*drawn);
+            None if !stage => sums.par_chunks_mut(tile_len).zip(drawn.par_iter_mut()).enumerate().for_each(|(t, (tile_sums, drawn))| {
+                *drawn |= worker(workers).tile.draw::<false>(t, batch, grid, &out_of_sub, Into::Fold { sums: tile_sums, squares: &mut [], fresh: !*drawn }, layers);
             }),
+            None => {
+                if staged_members + (end - start) > batch_members {
+                    fold(sums, drawn, staging, staged);
+                    staged_members = 0;
+                }
+                staging.par_chunks_mut(tile_len).zip(staged.par_iter_mut()).enumerate().for_each(|(t, (tile_stage, staged))| {
+                    *staged |= worker(workers).tile.draw::<false>(t, batch, grid, &out_of_sub, Into::Stage(tile_stage), layers);
+                });
+                staged_members += end - start;
+            }
         }
-        start = end;
+    }
+    if stage {
+        fold(sums, drawn, staging, staged);
     }
     // Records of a one-off huge frame are freed; the usual ones are kept for the next.
     if bins.iter().map(|b| b.splats.capacity()).sum::<usize>() * std::mem::size_of::<Splat>() <= super::POOL_BYTES {
@@ -547,39 +594,37 @@ struct TileState {
 impl TileState {
     /// Pass 2 for tile `t`: every member of the batch, in order, added to the tile's sums
     /// (and, with `SQ`, the squared sums; sub-pixel level 1). Whether the tile had records
-    /// (else its sums are untouched). `fresh`: the film has not drawn this tile, so its sums
-    /// are zero (the film's invariant for undrawn tiles) and are stored rather than added
-    /// to: a fresh film's pages are then faulted in once, by the stores, instead of twice
-    /// (a read maps the shared zero page, the write after it copies it).
+    /// (else its sums are untouched), `into` a staging tile or folded into the film's
+    /// ([`Into`]).
     #[inline(never)]
-    #[allow(clippy::too_many_arguments)]
-    fn draw<const SQ: bool>(
-        &mut self,
-        t: usize,
-        bins: &[Bins],
-        grid: &Grid,
-        out_of_sub: &[u16],
-        sums: &mut [[u64; 4]],
-        squares: &mut [u64],
-        layers: Option<&Layers>,
-        fresh: bool,
-    ) -> bool {
+    fn draw<const SQ: bool>(&mut self, t: usize, bins: &[Bins], grid: &Grid, out_of_sub: &[u16], into: Into, layers: Option<&Layers>) -> bool {
         if bins.iter().all(|b| b.starts[t] == b.starts[t + 1]) {
             return false; // No record in this tile: nothing to add.
         }
         let side = grid.sub;
-        if self.zbuf.len() != side * side || self.local.len() != sums.len() {
+        let tile_len = grid.out * grid.out;
+        if self.zbuf.len() != side * side || self.local.len() != tile_len {
             *self = TileState {
                 zbuf: vec![EMPTY; side * side],
                 touched: vec![0; side * side + 1],
-                local: vec![[0; 4]; sums.len()],
+                local: vec![[0; 4]; tile_len],
                 local_sq: Vec::new(),
             };
         }
-        if SQ && self.local_sq.len() != sums.len() {
-            self.local_sq = vec![0; sums.len()];
+        if SQ && self.local_sq.len() != tile_len {
+            self.local_sq = vec![0; tile_len];
         }
         let TileState { zbuf, touched, local, local_sq } = self;
+        let (local, fold): (&mut [[u32; 4]], _) = match into {
+            Into::Stage(stage) => {
+                // Fetch the staging tile (its lines are added to in the record order).
+                for line in (0..stage.len()).step_by(4) {
+                    prefetch(stage.as_ptr().wrapping_add(line) as *const Splat);
+                }
+                (stage, None)
+            }
+            Into::Fold { sums, squares, fresh } => (&mut local[..], Some((sums, squares, fresh))),
+        };
         // The surfaces of this tile (sub-pixel level 1): its first pixel in their tile-major
         // order, the film's; a tile without steps composites nothing.
         let layers = layers.filter(|l| l.tile_has(t)).map(|l| (l, t * side * side));
@@ -634,32 +679,46 @@ impl TileState {
             }
         }
         resolve::<SQ>(zbuf, &touched[..n_touched], out_of_sub, local, local_sq, grid.ls == 1, layers);
-        if fresh {
-            for (s, l) in sums.iter_mut().zip(local.iter_mut()) {
-                *s = l.map(u64::from);
-                *l = [0; 4];
-            }
-            if SQ {
-                for (s, l) in squares.iter_mut().zip(local_sq.iter_mut()) {
-                    *s = *l;
-                    *l = 0;
-                }
-            }
-        } else {
-            for (s, l) in sums.iter_mut().zip(local.iter_mut()) {
-                for k in 0..4 {
-                    s[k] += l[k] as u64;
-                }
-                *l = [0; 4];
-            }
-            if SQ {
-                for (s, l) in squares.iter_mut().zip(local_sq.iter_mut()) {
-                    *s += *l;
-                    *l = 0;
-                }
-            }
+        if let Some((sums, squares, fresh)) = fold {
+            fold_tile(sums, local, if SQ { squares } else { &mut [] }, if SQ { &mut local_sq[..] } else { &mut [] }, fresh);
         }
         true
+    }
+}
+
+/// Where a tile's members go: added into a staging tile (32-bit sums, folded later), or
+/// into the tile's working sums and folded into the film's tile at the end of the batch.
+enum Into<'a> {
+    Stage(&'a mut [[u32; 4]]),
+    Fold { sums: &'a mut [[u64; 4]], squares: &'a mut [u64], fresh: bool },
+}
+
+/// Add a tile's 32-bit sums (and squared sums) into the film's and clear them. `fresh`: the
+/// film has not drawn this tile, so its sums are zero (the film's invariant for undrawn
+/// tiles) and are stored rather than added to: a fresh film's pages are then faulted in
+/// once, by the stores, instead of twice (a read maps the shared zero page, the write after
+/// it copies it).
+fn fold_tile(sums: &mut [[u64; 4]], local: &mut [[u32; 4]], squares: &mut [u64], local_sq: &mut [u64], fresh: bool) {
+    if fresh {
+        for (s, l) in sums.iter_mut().zip(local.iter_mut()) {
+            *s = l.map(u64::from);
+            *l = [0; 4];
+        }
+        for (s, l) in squares.iter_mut().zip(local_sq.iter_mut()) {
+            *s = *l;
+            *l = 0;
+        }
+    } else {
+        for (s, l) in sums.iter_mut().zip(local.iter_mut()) {
+            for k in 0..4 {
+                s[k] += l[k] as u64;
+            }
+            *l = [0; 4];
+        }
+        for (s, l) in squares.iter_mut().zip(local_sq.iter_mut()) {
+            *s += *l;
+            *l = 0;
+        }
     }
 }
 
@@ -723,6 +782,63 @@ mod tests {
                 assert_eq!(c.div(x), x / side, "{x} / {side}");
             }
         }
+    }
+
+    /// The staging film against independent paths: at sub-pixel level 16 (at most 15 members
+    /// between folds, so a call of 40 members folds between batches) against the sum of the
+    /// films of each member drawn alone; at level 1 against the per-batch fold of the
+    /// noise-tracking path (300 members, two batches), sums and squared sums.
+    #[test]
+    fn the_staging_film_folds_what_per_member_films_add_up_to() {
+        let mut rng = Stream::new(9, 9, 9);
+        let members = 300usize;
+        let n = 6000;
+        let positions: Vec<[f32; 3]> = (0..n).map(|_| [rng.uniform() as f32, rng.uniform() as f32, rng.uniform() as f32]).collect();
+        let scalars: Vec<f32> = (0..n).map(|_| rng.uniform() as f32).collect();
+        let normals: Vec<u32> = (0..n).map(|_| rng.next_u32() | 1).collect();
+        // Members 0..40 of 100 particles each, the others sharing the rest.
+        let offsets: Vec<usize> = (0..=members).map(|m| if m <= 40 { 100 * m } else { 4000 + (m - 40) * (n - 4000) / (members - 40) }).collect();
+        let table = [[0.1f32, 0.2, 0.9], [0.9, 0.5, 0.1], [0.3, 1.0, 0.2]];
+        let colours = ColourMap { table: &table, smin: 0.0, smax: 1.0 };
+        let camera = Camera::framing([0.0; 3], [1.0; 3], false);
+        let (w, h) = (40usize, 30usize);
+        // Footprints of several output pixels: at L_S = 16 a pixel then takes up to 256
+        // sub-pixels of each of many members, more than 32 bits hold over 40 members.
+        let sigma = 0.15;
+        let view = ParticleView { positions: &positions, scalars: &scalars, normals: &normals, member_offsets: &offsets, sigma, first_member: 0 };
+        let draw_members = |grid: &Grid, range: std::ops::Range<usize>, squares: bool, ws: &mut Workspace| {
+            let proj = Projector::new(&camera, (w * grid.ls) as u32, (h * grid.ls) as u32, sigma);
+            let shader = Shader::new(&Shading::default(), proj.forward, &colours);
+            let mut sums = vec![[0u64; 4]; grid.sum_len()];
+            let mut sq = squares.then(|| vec![0u64; grid.sum_len()]);
+            let mut drawn = vec![false; grid.tiles()];
+            let target = Target { sums: &mut sums, squares: sq.as_deref_mut(), drawn: &mut drawn, layers: None };
+            draw(&view, range, grid, &proj, &shader, target, ws);
+            for (t, tile) in sums.chunks(grid.out * grid.out).enumerate() {
+                assert_eq!(drawn[t], tile.iter().any(|s| *s != [0; 4]), "tile {t}: drawn flag");
+            }
+            (sums, sq)
+        };
+        let grid = Grid::new(w, h, 16);
+        let mut ws = Workspace::new(rayon::current_num_threads());
+        let (all, _) = draw_members(&grid, 0..40, false, &mut ws);
+        let mut summed = vec![[0u64; 4]; grid.sum_len()];
+        for m in 0..40 {
+            let (one, _) = draw_members(&grid, m..m + 1, false, &mut ws);
+            for (s, o) in summed.iter_mut().zip(&one) {
+                for k in 0..4 {
+                    s[k] += o[k];
+                }
+            }
+        }
+        assert!(all.iter().any(|s| s[..3].iter().any(|&c| c > u32::MAX as u64)), "no sum beyond 32 bits");
+        assert_eq!(all, summed, "40 members at L_S = 16 against the members drawn one by one");
+        assert!(ws.staging.iter().all(|s| *s == [0; 4]), "the staging film is zero between calls");
+        let grid = Grid::new(w, h, 1);
+        let (staged, _) = draw_members(&grid, 0..members, false, &mut ws);
+        let (folded, squares) = draw_members(&grid, 0..members, true, &mut ws);
+        assert_eq!(staged, folded, "staging against the per-batch fold");
+        assert!(squares.unwrap().iter().any(|&q| q > 0));
     }
 
     /// Random particles of several members, some sizes spanning several tiles, drawn with
