@@ -239,10 +239,11 @@ def render(particles: ParticleSet, transfer: TransferFunction | None = None, *,
     return image
 
 
-#: The film's bytes per pixel (item 14: four 64-bit sums), and the largest film a one-shot
-#: render keeps for the next call.
-_FILM_BYTES_PER_PIXEL = 32
-_KEEP_FILM_BYTES = 64 << 20
+#: The film's bytes per pixel (item 14: four 64-bit sums, and the renderer's staging film of
+#: four 32-bit sums), and the largest film a one-shot render keeps for the next call (128 MB:
+#: up to 2.8 M pixels, 2560 x 1080 and below).
+_FILM_BYTES_PER_PIXEL = 48
+_KEEP_FILM_BYTES = 128 << 20
 
 
 def sample_mesh(tetrahedra: bool = True) -> Mesh:
