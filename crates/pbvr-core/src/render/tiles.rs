@@ -329,8 +329,8 @@ fn draw_in(
     // 32-bit sums, which are folded into the film's 64-bit sums once per call (or when more
     // members would overflow them, `batch_members` at most at a time): a fold per batch moved
     // the whole film each time (at 1920 x 1080, 66 MB for batches of two members). Its
-    // entries are zero between calls.
-    // A call of one batch folds it directly (staging would add a pass over the film).
+    // entries are zero between calls. A call of one batch folds it directly (staging would
+    // add a pass over the film).
     let mut batches = Vec::new();
     let mut start = members.start;
     while start < members.end {
@@ -342,7 +342,9 @@ fn draw_in(
         start = end;
     }
     let stage = squares.is_none() && batches.len() > 1;
-    if stage && staging.len() != sums.len() {
+    // (Two layouts can have the same number of entries and not of tiles: 64 x 64 pixels are
+    // 4 tiles of 32^2 at L_S = 1 and 16 of 16^2 at L_S = 2.)
+    if stage && (staging.len() != sums.len() || staged.len() != grid.tiles()) {
         *staging = vec![[0; 4]; sums.len()];
         *staged = vec![false; grid.tiles()];
     }
@@ -839,6 +841,41 @@ mod tests {
         let (folded, squares) = draw_members(&grid, 0..members, true, &mut ws);
         assert_eq!(staged, folded, "staging against the per-batch fold");
         assert!(squares.unwrap().iter().any(|&q| q > 0));
+    }
+
+    /// A workspace reused across layouts with as many entries and other tiles (64 x 64 pixels
+    /// at L_S = 1 and 2) draws what a fresh one does, through the staging film.
+    #[test]
+    fn the_staging_film_follows_the_tile_layout() {
+        let mut rng = Stream::new(10, 10, 10);
+        let n = 8000;
+        let positions: Vec<[f32; 3]> = (0..n).map(|_| [rng.uniform() as f32, rng.uniform() as f32, rng.uniform() as f32]).collect();
+        let scalars: Vec<f32> = (0..n).map(|_| rng.uniform() as f32).collect();
+        let normals: Vec<u32> = (0..n).map(|_| rng.next_u32() | 1).collect();
+        let offsets: Vec<usize> = (0..=40).map(|m| m * n / 40).collect();
+        let table = [[0.1f32, 0.2, 0.9], [0.9, 0.5, 0.1]];
+        let colours = ColourMap { table: &table, smin: 0.0, smax: 1.0 };
+        let camera = Camera::framing([0.0; 3], [1.0; 3], false);
+        let view = ParticleView { positions: &positions, scalars: &scalars, normals: &normals, member_offsets: &offsets, sigma: 0.03, first_member: 0 };
+        let run = |ls: usize, ws: &mut Workspace| {
+            let grid = Grid::new(64, 64, ls);
+            let proj = Projector::new(&camera, (64 * ls) as u32, (64 * ls) as u32, 0.03);
+            let shader = Shader::new(&Shading::default(), proj.forward, &colours);
+            let mut sums = vec![[0u64; 4]; grid.sum_len()];
+            let mut drawn = vec![false; grid.tiles()];
+            let target = Target { sums: &mut sums, squares: None, drawn: &mut drawn, layers: None };
+            // Batches of 5 members: the staging film.
+            draw_in(&view, 0..40, &grid, &proj, &shader, target, ws, 1000, 1 << 15);
+            (grid.sum_len(), grid.tiles(), sums)
+        };
+        let mut ws = Workspace::new(rayon::current_num_threads());
+        let (len1, tiles1, _) = run(1, &mut ws);
+        let (len2, tiles2, reused) = run(2, &mut ws);
+        assert_eq!(len1, len2);
+        assert_ne!(tiles1, tiles2);
+        let (_, _, fresh) = run(2, &mut Workspace::new(rayon::current_num_threads()));
+        assert!(fresh.iter().any(|s| s[3] > 0));
+        assert_eq!(reused, fresh);
     }
 
     /// Random particles of several members, some sizes spanning several tiles, drawn with
