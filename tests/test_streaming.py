@@ -326,7 +326,10 @@ def test_one_shot_render_of_a_huge_image_does_not_keep_its_film(mesh):
     pbvr.render(p, TF, size=(64, 64))
     shared = pbvr.Renderer.shared(0)
     assert shared._core is not None          # a small film stays for the next call
-    pbvr.render(p, TF, size=(1600, 1600))    # 82 MB of film
+    # Just above the largest film a one-shot render keeps (film and staging film).
+    from pbvr import api
+    side = int((api._KEEP_FILM_BYTES / api._FILM_BYTES_PER_PIXEL) ** 0.5) + 8
+    pbvr.render(p, TF, size=(side, side))
     assert shared._core is None
     small = pbvr.render(p, TF, size=(64, 64))
     np.testing.assert_array_equal(small, pbvr.render(p, TF, size=(64, 64)))
