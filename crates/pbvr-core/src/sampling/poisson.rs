@@ -727,11 +727,17 @@ mod lanes {
         };
         let p = [kept.p[0][j], kept.p[1][j], kept.p[2][j]];
         if !sink.clipped(cs, p) {
-            let colour = match cs.colour {
-                None => 0.0,
-                Some(_) => cs.colour::<Tetra>(&cell::shape_weights::<Tetra>([kept.xi[0][j], kept.xi[1][j], kept.xi[2][j]])),
-            };
-            sink.push(kept.member[j] as usize, p, kept.s[j], code, colour);
+            sink.push(kept.member[j] as usize, p, kept.s[j], code, colour::<Tetra>(cs, kept, j));
+        }
+    }
+
+    /// The colour value of kept lane `j` (0 without a colour field; its shape functions are
+    /// evaluated only with one).
+    #[inline(always)]
+    fn colour<S: Shape>(cs: &CellSample, kept: &Kept, j: usize) -> f64 {
+        match cs.colour {
+            None => 0.0,
+            Some(_) => cs.colour::<S>(&cell::shape_weights::<S>([kept.xi[0][j], kept.xi[1][j], kept.xi[2][j]])),
         }
     }
 
@@ -745,11 +751,7 @@ mod lanes {
         if sink.clipped(cs, p) {
             return;
         }
-        let colour = match cs.colour {
-            None => 0.0,
-            Some(_) => cs.colour::<S>(&cell::shape_weights::<S>([kept.xi[0][j], kept.xi[1][j], kept.xi[2][j]])),
-        };
-        sink.push(kept.member[j] as usize, p, kept.s[j], kept.normal[j], colour);
+        sink.push(kept.member[j] as usize, p, kept.s[j], kept.normal[j], colour::<S>(cs, kept, j));
     }
 
     /// The scalar acceptance test of one lane (the definition the SIMD lanes reproduce; the
@@ -841,6 +843,19 @@ mod lanes {
             _mm512_scalef_pd(x, q)
         }
 
+        /// The lanes' world positions from their shape function values `w` (one per node of
+        /// `x`): `combine_points`, from 0, node by node.
+        #[inline(always)]
+        pub(super) unsafe fn positions(w: &[__m512d], x: &[[f64; 3]], out: &mut super::Kept) {
+            for k in 0..3 {
+                let mut p = pd(0.0);
+                for (wi, xi) in w.iter().zip(x) {
+                    p = _mm512_add_pd(p, _mm512_mul_pd(*wi, pd(xi[k])));
+                }
+                _mm512_storeu_pd(out.p[k].as_mut_ptr(), p);
+            }
+        }
+
         /// `encode_normal(solve_rows(J, g))` in lanes, their operations in their order: the
         /// rows of J, `cross(J1, J2)` and `det3(J)` as the kernel has them. (No closures or
         /// array maps here: they would not inherit the caller's target features, and their
@@ -872,12 +887,12 @@ mod lanes {
         }
 
         #[inline(always)]
-        unsafe fn abs(v: __m512d) -> __m512d {
+        pub(super) unsafe fn abs(v: __m512d) -> __m512d {
             _mm512_castsi512_pd(_mm512_and_si512(_mm512_castpd_si512(v), _mm512_set1_epi64(i64::MAX)))
         }
 
         #[inline(always)]
-        unsafe fn cross(a: [__m512d; 3], b: [__m512d; 3]) -> [__m512d; 3] {
+        pub(super) unsafe fn cross(a: [__m512d; 3], b: [__m512d; 3]) -> [__m512d; 3] {
             let (sub, mul) = (_mm512_sub_pd, _mm512_mul_pd);
             [sub(mul(a[1], b[2]), mul(a[2], b[1])), sub(mul(a[2], b[0]), mul(a[0], b[2])), sub(mul(a[0], b[1]), mul(a[1], b[0]))]
         }
@@ -977,14 +992,7 @@ mod lanes {
         let accept = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(_mm512_mul_pd(u, pd(rho_hat)), rho(cs.density, s));
         out.mask = accept & wanted_mask(m, wanted);
         if out.mask != 0 {
-            // The kept lanes' positions, `combine_points` (from 0, node by node).
-            for k in 0..3 {
-                let mut p = pd(0.0);
-                for (i, wi) in w.iter().enumerate() {
-                    p = _mm512_add_pd(p, _mm512_mul_pd(*wi, pd(cs.x[i][k])));
-                }
-                _mm512_storeu_pd(out.p[k].as_mut_ptr(), p);
-            }
+            positions(&w, cs.x, out);
         }
         _mm256_storeu_si256(out.member.as_mut_ptr() as *mut __m256i, m);
         for (k, x) in xi.iter().enumerate() {
@@ -1123,9 +1131,9 @@ mod lanes {
         }
         // det3 = dot(J0, cross(J1, J2)).
         let (r0, r1, r2) = (j[0], j[1], j[2]);
-        let cx = [sub(mul(r1[1], r2[2]), mul(r1[2], r2[1])), sub(mul(r1[2], r2[0]), mul(r1[0], r2[2])), sub(mul(r1[0], r2[1]), mul(r1[1], r2[0]))];
+        let cx = cross(r1, r2);
         let det = add(add(mul(r0[0], cx[0]), mul(r0[1], cx[1])), mul(r0[2], cx[2]));
-        let abs_det = _mm512_castsi512_pd(_mm512_and_si512(_mm512_castpd_si512(det), _mm512_set1_epi64(i64::MAX)));
+        let abs_det = abs(det);
         // The Jacobian bound J_max w(xi) (Shape::majorant_weight: (1 - t)^2 for the pyramid).
         let limit = match S::TYPE {
             CellType::Pyramid => {
@@ -1137,14 +1145,7 @@ mod lanes {
         let second = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(limit, mul(rho, abs_det));
         out.mask = first & second;
         if out.mask != 0 {
-            // The kept lanes' positions, `combine_points` (from 0, node by node).
-            for k in 0..3 {
-                let mut p = pd(0.0);
-                for i in 0..nodes {
-                    p = add(p, mul(w[i], pd(cs.x[i][k])));
-                }
-                _mm512_storeu_pd(out.p[k].as_mut_ptr(), p);
-            }
+            positions(&w[..nodes], cs.x, out);
             let code = if cs.cell_field { _mm256_setzero_si256() } else { normal_code([r0, r1, r2], cx, det, g) };
             _mm256_storeu_si256(out.normal.as_mut_ptr() as *mut __m256i, code);
         }
