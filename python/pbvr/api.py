@@ -239,9 +239,10 @@ def render(particles: ParticleSet, transfer: TransferFunction | None = None, *,
     return image
 
 
-#: The film's bytes per pixel (item 14: four 64-bit sums, and the renderer's staging film of
-#: four 32-bit sums), and the largest film a one-shot render keeps for the next call (128 MB:
-#: up to 2.8 M pixels, 2560 x 1080 and below).
+#: The film's bytes per pixel at most (item 14: 16 while its sums fit in 32 bits, up to 4095
+#: members at sub-pixel level 1; after that four 64-bit sums and the renderer's staging film
+#: of four 32-bit sums), and the largest film a one-shot render keeps for the next call
+#: (128 MB: up to 2.8 M pixels, 2560 x 1080 and below, at the widest).
 _FILM_BYTES_PER_PIXEL = 48
 _KEEP_FILM_BYTES = 128 << 20
 

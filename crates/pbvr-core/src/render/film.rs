@@ -18,6 +18,13 @@
 //! shows its nearest particle over all cells, a minimum, and minima of disjoint cell sets do
 //! not add up. Members are independent draws, so their sums do. The film records which
 //! (global) members it holds and refuses to take one twice.
+//!
+//! The sums are stored in 32 bits while they cannot overflow ([`Sums::Narrow`]: at most
+//! `4095 / L_S^2` members held, as a member adds at most `L_S^2 2^20` quanta per channel and
+//! `L_S^2` hits to a pixel, and without noise tracking) and in 64 bits beyond
+//! ([`Sums::Wide`]; the film widens once, when a call would pass the bound). The narrow film is
+//! a third of the memory of a wide one with its staging film (16 bytes a pixel against 48)
+//! and the tiled rasteriser adds into it directly, without a fold; both give the same image.
 
 use rayon::prelude::*;
 
@@ -48,6 +55,22 @@ impl ViewKey {
     }
 }
 
+/// The most members times `L_S^2` a narrow film holds: `(4095 + 1) 2^20 = 2^32` would overflow.
+pub(crate) const NARROW_MEMBERS: u64 = 4095;
+
+/// `[S_r, S_g, S_b, h]` per output pixel, tile-major (each tile a contiguous run).
+#[derive(Clone, Debug)]
+pub(crate) enum Sums {
+    Narrow(Vec<[u32; 4]>),
+    Wide(Vec<[u64; 4]>),
+}
+
+/// A film's sums as a rasteriser adds into them.
+pub(crate) enum SumsMut<'a> {
+    Narrow(&'a mut [[u32; 4]]),
+    Wide(&'a mut [[u64; 4]]),
+}
+
 #[derive(Clone, Debug)]
 pub struct Film {
     pub(crate) grid: Grid,
@@ -55,7 +78,7 @@ pub struct Film {
     height: u32,
     subpixel: u32,
     /// `[S_r, S_g, S_b, h]` per output pixel, tile-major (each tile a contiguous run).
-    pub(crate) sums: Vec<[u64; 4]>,
+    pub(crate) sums: Sums,
     /// `Q` per output pixel (same layout), when noise is tracked.
     pub(crate) squares: Option<Vec<u64>>,
     /// Tiles that got particles (the others' sums are zero).
@@ -80,12 +103,50 @@ impl Film {
             width,
             height,
             subpixel,
-            sums: vec![[0; 4]; grid.sum_len()],
+            // Noise tracking reads 64-bit sums beside its squares: wide from the start.
+            sums: if track_noise { Sums::Wide(vec![[0; 4]; grid.sum_len()]) } else { Sums::Narrow(vec![[0; 4]; grid.sum_len()]) },
             squares: track_noise.then(|| vec![0; grid.sum_len()]),
             drawn: vec![false; grid.tiles()],
             held: Vec::new(),
             view: None,
         })
+    }
+
+    /// Whether the sums are narrow and stay so with `more` members than those held.
+    pub(crate) fn narrow_holds(&self, more: u64) -> bool {
+        let ls2 = (self.subpixel * self.subpixel) as u64;
+        matches!(self.sums, Sums::Narrow(_)) && (self.members() + more) * ls2 <= NARROW_MEMBERS
+    }
+
+    /// The sums in 64 bits (a narrow film widens, once), the squared sums and the marks of
+    /// the tiles drawn: what the direct and streaming rasterisers and merges add into.
+    pub(crate) fn wide_targets(&mut self) -> (&mut [[u64; 4]], Option<&mut [u64]>, &mut [bool]) {
+        if let Sums::Narrow(n) = &self.sums {
+            self.sums = Sums::Wide(n.par_iter().map(|v| v.map(u64::from)).collect());
+        }
+        let Film { sums, squares, drawn, .. } = self;
+        let Sums::Wide(wide) = sums else { unreachable!("widened above") };
+        (wide, squares.as_deref_mut(), drawn)
+    }
+
+    /// What a rasteriser adds into: the sums, narrow where `narrow` allows it and they stay
+    /// narrow with `more` members than those held, else widened ([`Film::wide_targets`]).
+    pub(crate) fn targets(&mut self, more: u64, narrow: bool) -> (SumsMut<'_>, Option<&mut [u64]>, &mut [bool]) {
+        if narrow && self.narrow_holds(more) {
+            if let Film { sums: Sums::Narrow(n), squares, drawn, .. } = self {
+                return (SumsMut::Narrow(n), squares.as_deref_mut(), drawn);
+            }
+        }
+        let (wide, squares, drawn) = self.wide_targets();
+        (SumsMut::Wide(wide), squares, drawn)
+    }
+
+    /// The sums of entry `i` (tile-major).
+    fn sum_at(&self, i: usize) -> [u64; 4] {
+        match &self.sums {
+            Sums::Narrow(s) => s[i].map(u64::from),
+            Sums::Wide(s) => s[i],
+        }
     }
 
     pub fn width(&self) -> u32 {
@@ -118,11 +179,12 @@ impl Film {
     pub fn clear(&mut self) {
         let drawn = &self.drawn;
         let tile = self.grid.out * self.grid.out;
-        self.sums.par_chunks_mut(tile).zip(drawn.par_iter()).for_each(|(s, &d)| {
-            if d {
-                s.fill([0; 4]);
-            }
-        });
+        match &mut self.sums {
+            // A film widened by many members goes back to 32 bits.
+            Sums::Wide(_) if self.squares.is_none() => self.sums = Sums::Narrow(vec![[0; 4]; self.grid.sum_len()]),
+            Sums::Wide(sums) => clear_drawn(sums, drawn, tile),
+            Sums::Narrow(sums) => clear_drawn(sums, drawn, tile),
+        }
         if let Some(q) = &mut self.squares {
             q.par_chunks_mut(tile).zip(drawn.par_iter()).for_each(|(s, &d)| {
                 if d {
@@ -188,15 +250,18 @@ impl Film {
         }
         self.view = other.view.clone();
         let tile = self.grid.out * self.grid.out;
-        self.sums.par_chunks_mut(tile).zip(other.sums.par_chunks(tile)).zip(other.drawn.par_iter()).for_each(|((s, o), &d)| {
-            if d {
-                for (s, o) in s.iter_mut().zip(o) {
-                    for k in 0..4 {
-                        s[k] += o[k];
-                    }
+        // Both narrow, and the members held together (held already) still fit in 32 bits.
+        let narrow = self.narrow_holds(0) && matches!(other.sums, Sums::Narrow(_));
+        match (&mut self.sums, &other.sums) {
+            (Sums::Narrow(s), Sums::Narrow(o)) if narrow => add_drawn(s, o, &other.drawn, tile),
+            _ => {
+                let s = self.wide_targets().0;
+                match &other.sums {
+                    Sums::Narrow(o) => add_drawn(s, o, &other.drawn, tile),
+                    Sums::Wide(o) => add_drawn(s, o, &other.drawn, tile),
                 }
             }
-        });
+        }
         if let (Some(q), Some(oq)) = (&mut self.squares, &other.squares) {
             q.par_chunks_mut(tile).zip(oq.par_chunks(tile)).zip(other.drawn.par_iter()).for_each(|((s, o), &d)| {
                 if d {
@@ -224,38 +289,16 @@ impl Film {
         let (ow, oh) = (grid.out_w, grid.out_h);
         let ls = self.subpixel as usize;
         let members = self.members() as usize;
-        // (sum / 2^20 + background (L - hits)) / L, in bands of one tile row, which own
-        // contiguous runs of both the image and the tile-major sums.
+        // (sum / 2^20 + background (L - hits)) / L.
         let total = (members.max(1) * ls * ls) as f64;
         let (scale, bg) = (1.0 / (QUANTUM as f64 * total), background.map(|b| b as f64 / total));
-        let out = grid.out;
         let mut rgb: Vec<f32> = Vec::with_capacity(ow * oh * 3);
         let image = rgb.spare_capacity_mut();
-        let band_tiles = grid.tiles_x;
         let drawn = &self.drawn;
-        image.par_chunks_mut(3 * ow * out).zip(self.sums.par_chunks(band_tiles * out * out)).enumerate().for_each(|(ty, (band, band_sums))| {
-            for (row, line) in band.chunks_exact_mut(3 * ow).enumerate() {
-                for (tx, run) in line.chunks_mut(3 * out).enumerate() {
-                    if !drawn[ty * band_tiles + tx] {
-                        // The formula below with zero sums and hits (the same bits).
-                        for px in run.chunks_exact_mut(3) {
-                            for k in 0..3 {
-                                px[k].write((bg[k] * total) as f32);
-                            }
-                        }
-                        continue;
-                    }
-                    let tile = &band_sums[tx * out * out + row * out..][..run.len() / 3];
-                    for (px, s) in run.chunks_exact_mut(3).zip(tile) {
-                        // Signed conversions (one instruction each; the sums are below 2^63).
-                        let miss = total - s[3] as i64 as f64;
-                        for k in 0..3 {
-                            px[k].write((s[k] as i64 as f64 * scale + bg[k] * miss) as f32);
-                        }
-                    }
-                }
-            }
-        });
+        match &self.sums {
+            Sums::Narrow(sums) => normalise(sums, drawn, grid, total, scale, bg, image),
+            Sums::Wide(sums) => normalise(sums, drawn, grid, total, scale, bg, image),
+        }
         // SAFETY: every pixel of every row was written above (each band covers its rows whole).
         unsafe { rgb.set_len(ow * oh * 3) };
         Image { width: self.width, height: self.height, rgb, members }
@@ -276,7 +319,7 @@ impl Film {
             let (ty, r) = (y / out, y % out);
             for (x, px) in row.chunks_exact_mut(3).enumerate() {
                 let t = ty * grid.tiles_x + x / out;
-                let s = if self.drawn[t] { self.sums[t * out * out + r * out + x % out] } else { [0; 4] };
+                let s = if self.drawn[t] { self.sum_at(t * out * out + r * out + x % out) } else { [0; 4] };
                 let (p, tr) = layers.behind(layers.index(x, y));
                 let miss = if members == 0 { 1.0 } else { (members - s[3]) as f64 };
                 for k in 0..3 {
@@ -310,8 +353,9 @@ impl Film {
         let bg = background.map(|b| b as f64);
         let bg2 = bg[0] * bg[0] + bg[1] * bg[1] + bg[2] * bg[2];
         let tile = self.grid.out * self.grid.out;
-        let (sum, covered) = self
-            .sums
+        // Noise tracking keeps the sums wide (Film::new, Film::clear).
+        let Sums::Wide(sums) = &self.sums else { return None };
+        let (sum, covered) = sums
             .par_chunks(tile)
             .zip(squares.par_chunks(tile))
             .zip(self.drawn.par_iter())
@@ -353,15 +397,19 @@ impl Film {
     /// The sums as they are stored (tile-major `[S_r, S_g, S_b, h]`), and the squared sums if
     /// tracked: what a distributed run reduces (element-wise integer sums of films of disjoint
     /// members, the same view and size, are the film of all their members).
-    pub fn raw(&self) -> (&[[u64; 4]], Option<&[u64]>) {
-        (&self.sums, self.squares.as_deref())
+    pub fn raw(&self) -> (std::borrow::Cow<'_, [[u64; 4]]>, Option<&[u64]>) {
+        let sums = match &self.sums {
+            Sums::Narrow(s) => std::borrow::Cow::Owned(s.par_iter().map(|v| v.map(u64::from)).collect()),
+            Sums::Wide(s) => std::borrow::Cow::Borrowed(&s[..]),
+        };
+        (sums, self.squares.as_deref())
     }
 
     /// Replace the members held by `held` (global member ranges) and the sums by `sums` (and
     /// `squares`), e.g. the reduction of the films of several processes that drew disjoint
     /// members of this film's view. Refuses overlapping ranges and arrays of another layout.
     pub fn set_raw(&mut self, sums: &[[u64; 4]], squares: Option<&[u64]>, held: &[(u64, u64)]) -> Result<()> {
-        if sums.len() != self.sums.len() || squares.map(<[u64]>::len) != self.squares.as_ref().map(Vec::len) {
+        if sums.len() != self.grid.sum_len() || squares.map(<[u64]>::len) != self.squares.as_ref().map(Vec::len) {
             return Err(Error::Invalid("the sums do not have this film's layout (size, sub-pixel level, noise tracking)".into()));
         }
         let mut ranges = held.to_vec();
@@ -373,7 +421,7 @@ impl Film {
         for (a, b) in ranges {
             self.hold(a..b)?;
         }
-        self.sums.copy_from_slice(sums);
+        self.sums = Sums::Wide(sums.to_vec());
         if let (Some(q), Some(src)) = (&mut self.squares, squares) {
             q.copy_from_slice(src);
         }
@@ -382,8 +430,72 @@ impl Film {
         // the renderer relies on (tiles.rs stores into an undrawn tile instead of adding).
         for (t, d) in self.drawn.iter_mut().enumerate() {
             let nonzero_squares = self.squares.as_ref().is_some_and(|q| q[t * tile..(t + 1) * tile].iter().any(|&v| v != 0));
-            *d = self.sums[t * tile..(t + 1) * tile].iter().any(|s| *s != [0; 4]) || nonzero_squares;
+            *d = sums[t * tile..(t + 1) * tile].iter().any(|s| *s != [0; 4]) || nonzero_squares;
         }
         Ok(())
     }
+}
+
+/// Zero the tiles marked drawn.
+fn clear_drawn<T: Copy + Default + Send>(sums: &mut [[T; 4]], drawn: &[bool], tile: usize) {
+    sums.par_chunks_mut(tile).zip(drawn.par_iter()).for_each(|(s, &d)| {
+        if d {
+            s.fill([T::default(); 4]);
+        }
+    });
+}
+
+/// Add the tiles of `other` it marks drawn into `sums` (the caller keeps them from
+/// overflowing: see [`NARROW_MEMBERS`]).
+fn add_drawn<T, O>(sums: &mut [[T; 4]], other: &[[O; 4]], drawn: &[bool], tile: usize)
+where
+    T: Copy + Send + std::ops::AddAssign + From<O>,
+    O: Copy + Sync,
+{
+    sums.par_chunks_mut(tile).zip(other.par_chunks(tile)).zip(drawn.par_iter()).for_each(|((s, o), &d)| {
+        if d {
+            for (s, o) in s.iter_mut().zip(o) {
+                for k in 0..4 {
+                    s[k] += T::from(o[k]);
+                }
+            }
+        }
+    });
+}
+
+/// [`Film::resolve`]'s normalisation into `image`, in bands of one tile row, which own
+/// contiguous runs of both the image and the tile-major sums (32- or 64-bit: the same bits).
+fn normalise<T: Copy + Into<u64> + Sync>(
+    sums: &[[T; 4]],
+    drawn: &[bool],
+    grid: &Grid,
+    total: f64,
+    scale: f64,
+    bg: [f64; 3],
+    image: &mut [std::mem::MaybeUninit<f32>],
+) {
+    let (ow, out, band_tiles) = (grid.out_w, grid.out, grid.tiles_x);
+    image.par_chunks_mut(3 * ow * out).zip(sums.par_chunks(band_tiles * out * out)).enumerate().for_each(|(ty, (band, band_sums))| {
+        for (row, line) in band.chunks_exact_mut(3 * ow).enumerate() {
+            for (tx, run) in line.chunks_mut(3 * out).enumerate() {
+                if !drawn[ty * band_tiles + tx] {
+                    // The formula below with zero sums and hits (the same bits).
+                    for px in run.chunks_exact_mut(3) {
+                        for k in 0..3 {
+                            px[k].write((bg[k] * total) as f32);
+                        }
+                    }
+                    continue;
+                }
+                let tile = &band_sums[tx * out * out + row * out..][..run.len() / 3];
+                for (px, s) in run.chunks_exact_mut(3).zip(tile) {
+                    // Signed conversions (one instruction each; the sums are below 2^63).
+                    let miss = total - s[3].into() as i64 as f64;
+                    for k in 0..3 {
+                        px[k].write((s[k].into() as i64 as f64 * scale + bg[k] * miss) as f32);
+                    }
+                }
+            }
+        }
+    });
 }

@@ -9,7 +9,7 @@
 
 use std::sync::Arc;
 
-use super::film::{Film, ViewKey};
+use super::film::{Film, SumsMut, ViewKey};
 use super::projection::{near_plane, Projector};
 use super::shading::Shader;
 use super::stream::Group;
@@ -259,13 +259,14 @@ impl Renderer {
         let direct = self.raster == Raster::Direct && ls == 1;
         let Renderer { pool, film, workspace, .. } = self;
         let grid = film.grid;
-        let target = Target { sums: &mut film.sums, squares: film.squares.as_deref_mut(), drawn: &mut film.drawn, layers: layers.as_deref() };
-        pool.install(|| {
-            if direct {
-                super::direct::draw(particles, members, &grid, &proj, &shader, target);
-            } else {
-                tiles::draw(particles, members, &grid, &proj, &shader, target, workspace);
-            }
+        // The members are held already: the tiled rasteriser adds into a narrow film while
+        // it stays narrow with them; the direct one into 64-bit sums.
+        let (sums, squares, drawn) = film.targets(0, !direct);
+        let layers = layers.as_deref();
+        pool.install(|| match sums {
+            SumsMut::Wide(sums) if direct => super::direct::draw(particles, members, &grid, &proj, &shader, Target { sums, squares, drawn, layers }),
+            SumsMut::Wide(sums) => tiles::draw(particles, members, &grid, &proj, &shader, Target { sums, squares, drawn, layers }, workspace),
+            SumsMut::Narrow(sums) => tiles::draw_narrow(particles, members, &grid, &proj, &shader, sums, drawn, layers, workspace),
         });
         Ok(())
     }
@@ -355,7 +356,8 @@ impl Renderer {
         }
         let Renderer { pool, film, .. } = self;
         let grid = film.grid;
-        pool.install(|| group.resolve(&grid, &mut film.sums, film.squares.as_deref_mut(), &mut film.drawn, layers.as_deref()));
+        let (sums, squares, drawn) = film.wide_targets();
+        pool.install(|| group.resolve(&grid, sums, squares, drawn, layers.as_deref()));
         Ok(())
     }
 
@@ -398,4 +400,80 @@ fn check_particles(particles: &ParticleView) -> Result<()> {
         return Err(Error::Invalid(format!("a member holds more than {} particles; raise the repetition level", u32::MAX)));
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::random::Stream;
+    use crate::render::film::Sums;
+    use crate::render::tiles::Grid;
+
+    /// The film stays narrow (32-bit sums) while `members L_S^2 <= 4095`, widens once beyond,
+    /// and gives the sums of the 64-bit path throughout: at L_S = 16 (15 members narrow), 10
+    /// members then 30 more (the second call widens), against the tiled rasteriser drawing
+    /// the 40 members into 64-bit sums at once; two narrow films merged within the bound
+    /// stay narrow, beyond it widen, both with the same sums; a cleared film is narrow again.
+    #[test]
+    fn the_narrow_film_widens_with_the_same_sums() {
+        let mut rng = Stream::new(12, 12, 12);
+        let (n, members) = (8000usize, 40usize);
+        let positions: Vec<[f32; 3]> = (0..n).map(|_| [rng.uniform() as f32, rng.uniform() as f32, rng.uniform() as f32]).collect();
+        let scalars: Vec<f32> = (0..n).map(|_| rng.uniform() as f32).collect();
+        let normals: Vec<u32> = (0..n).map(|_| rng.next_u32() | 1).collect();
+        let offsets: Vec<usize> = (0..=members).map(|m| m * n / members).collect();
+        let table = [[0.1f32, 0.2, 0.9], [0.9, 0.5, 0.1], [0.3, 1.0, 0.2]];
+        let colours = ColourMap { table: &table, smin: 0.0, smax: 1.0 };
+        let camera = Camera::framing([0.0; 3], [1.0; 3], false);
+        let (w, h, ls) = (40u32, 30u32, 16u32);
+        // Footprints of several output pixels, so that sums pass 32 bits over 40 members.
+        let sigma = 0.15;
+        let view = ParticleView { positions: &positions, scalars: &scalars, normals: &normals, member_offsets: &offsets, sigma, first_member: 0 };
+        let new = || Renderer::new(2, &camera, (w, h, ls), &colours, Shading::default(), false).unwrap();
+        let narrow = |r: &Renderer| matches!(r.film.sums, Sums::Narrow(_));
+
+        // The reference: the 40 members into 64-bit sums in one call of the tiled rasteriser.
+        let grid = Grid::new(w as usize, h as usize, ls as usize);
+        let proj = Projector::new(&camera, w * ls, h * ls, sigma);
+        let shader = Shader::new(&Shading::default(), proj.forward, &colours);
+        let mut want = vec![[0u64; 4]; grid.sum_len()];
+        let mut drawn = vec![false; grid.tiles()];
+        let mut ws = Workspace::new(2);
+        let target = Target { sums: &mut want, squares: None, drawn: &mut drawn, layers: None };
+        crate::render_pool(2).unwrap().install(|| tiles::draw(&view, 0..members, &grid, &proj, &shader, target, &mut ws));
+        assert!(want.iter().any(|s| s[..3].iter().any(|&c| c > u32::MAX as u64)), "no sum beyond 32 bits");
+
+        let mut r = new();
+        assert!(narrow(&r));
+        r.add(&view, 0..10).unwrap();
+        assert!(narrow(&r), "10 members at L_S = 16 fit in 32 bits");
+        let mut half = new();
+        half.add(&view, 0..10).unwrap();
+        r.add(&view, 10..members).unwrap();
+        assert!(!narrow(&r), "40 members at L_S = 16 do not");
+        assert_eq!(&r.film().raw().0[..], &want[..], "narrow then widened against 64-bit sums");
+
+        // Merges: 5 + 5 members stay narrow (and equal the 10 drawn at once); 10 + 30 widen.
+        let (mut a, mut b) = (new(), new());
+        a.add(&view, 0..5).unwrap();
+        b.add(&view, 5..10).unwrap();
+        a.merge(b.film()).unwrap();
+        assert!(narrow(&a), "5 + 5 members stay narrow");
+        assert_eq!(a.film().raw().0, half.film().raw().0, "merged narrow films against one call");
+        let mut c = new();
+        c.add(&view, 10..members).unwrap();
+        a.merge(c.film()).unwrap();
+        assert!(!narrow(&a), "10 + 30 members widen");
+        assert_eq!(&a.film().raw().0[..], &want[..], "merged beyond the bound against 64-bit sums");
+        assert_eq!(image_bits(&a.image([0.1, 0.2, 0.3])), image_bits(&r.image([0.1, 0.2, 0.3])));
+
+        r.clear();
+        assert!(narrow(&r), "a cleared film is narrow again");
+        r.add(&view, 0..10).unwrap();
+        assert_eq!(r.film().raw().0, half.film().raw().0, "the narrow film after a clear");
+    }
+
+    fn image_bits(img: &Image) -> Vec<u32> {
+        img.rgb.iter().map(|v| v.to_bits()).collect()
+    }
 }

@@ -170,24 +170,33 @@ struct Classify {
     /// every x below 2^26 (the error `x (recip side - 2^32) / 2^32` stays below 1/side).
     side: u32,
     recip: u64,
+    /// `log2 side` where the side is a power of two (sub-pixel levels 1, 2, 4, 8, 16: the
+    /// division is then a shift; the 64-bit multiplies were a fifth of the classification).
+    shift: Option<u32>,
     tiles_x: u32,
 }
 
 impl Classify {
     fn new(grid: &Grid) -> Self {
         let side = grid.sub as u32;
-        Classify { w: grid.w as i32, h: grid.h as i32, side, recip: (1u64 << 32).div_ceil(side as u64), tiles_x: grid.tiles_x as u32 }
+        let shift = side.is_power_of_two().then(|| side.trailing_zeros());
+        Classify { w: grid.w as i32, h: grid.h as i32, side, recip: (1u64 << 32).div_ceil(side as u64), shift, tiles_x: grid.tiles_x as u32 }
     }
 
+    /// `x / side`: a shift (`POW2`, a power-of-two side) or a multiply.
     #[inline(always)]
-    fn div(&self, x: u32) -> u32 {
-        ((x as u64 * self.recip) >> 32) as u32
+    fn div<const POW2: bool>(&self, x: u32) -> u32 {
+        if POW2 {
+            x >> self.shift.unwrap_or(0)
+        } else {
+            ((x as u64 * self.recip) >> 32) as u32
+        }
     }
 
     /// A block of one member's particles: tile, packed rectangle and depth bits of each
     /// (see [`Splat`]). Branch-free, so that it vectorises.
     #[inline(always)]
-    fn block(&self, proj: &Projector, positions: &[[f32; 3]], member_bits: u32, tiles: &mut [u32], rects: &mut [u32], depths: &mut [u32]) {
+    fn block<const POW2: bool>(&self, proj: &Projector, positions: &[[f32; 3]], member_bits: u32, tiles: &mut [u32], rects: &mut [u32], depths: &mut [u32]) {
         // Runs of 64 particles (12 cache lines of positions), each fetching the lines of the
         // run 4 KB ahead: the positions stream from memory, and the loop would otherwise wait
         // on them (perf: the loads were the hottest instructions).
@@ -200,18 +209,18 @@ impl Classify {
             for line in 0..(RUN * 12).div_ceil(64) {
                 prefetch(ahead.wrapping_add(64 * line) as *const Splat);
             }
-            self.run(proj, &positions[at..end], member_bits, &mut tiles[at..end], &mut rects[at..end], &mut depths[at..end]);
+            self.run::<POW2>(proj, &positions[at..end], member_bits, &mut tiles[at..end], &mut rects[at..end], &mut depths[at..end]);
             at = end;
         }
     }
 
     #[inline(always)]
-    fn run(&self, proj: &Projector, positions: &[[f32; 3]], member_bits: u32, tiles: &mut [u32], rects: &mut [u32], depths: &mut [u32]) {
+    fn run<const POW2: bool>(&self, proj: &Projector, positions: &[[f32; 3]], member_bits: u32, tiles: &mut [u32], rects: &mut [u32], depths: &mut [u32]) {
         for (((p, t), r), d) in positions.iter().zip(tiles.iter_mut()).zip(rects.iter_mut()).zip(depths.iter_mut()) {
             let ([x0, x1, y0, y1], depth) = proj.footprint(*p, self.w, self.h);
             let covers = (x0 < x1) & (y0 < y1);
             let (xl, yl) = (x1.wrapping_sub(1), y1.wrapping_sub(1));
-            let (tx0, tx1, ty0, ty1) = (self.div(x0), self.div(xl), self.div(y0), self.div(yl));
+            let (tx0, tx1, ty0, ty1) = (self.div::<POW2>(x0), self.div::<POW2>(xl), self.div::<POW2>(y0), self.div::<POW2>(yl));
             let single = (tx0 == tx1) & (ty0 == ty1);
             let (ox, oy) = (tx0 * self.side, ty0 * self.side);
             *r = (x0.wrapping_sub(ox) & 63)
@@ -226,25 +235,31 @@ impl Classify {
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2")] // as simd::level checks
-    unsafe fn block_avx512(&self, proj: &Projector, positions: &[[f32; 3]], member_bits: u32, tiles: &mut [u32], rects: &mut [u32], depths: &mut [u32]) {
-        self.block(proj, positions, member_bits, tiles, rects, depths)
+    unsafe fn block_avx512<const POW2: bool>(&self, proj: &Projector, positions: &[[f32; 3]], member_bits: u32, tiles: &mut [u32], rects: &mut [u32], depths: &mut [u32]) {
+        self.block::<POW2>(proj, positions, member_bits, tiles, rects, depths)
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")] // as simd::level checks
-    unsafe fn block_avx2(&self, proj: &Projector, positions: &[[f32; 3]], member_bits: u32, tiles: &mut [u32], rects: &mut [u32], depths: &mut [u32]) {
-        self.block(proj, positions, member_bits, tiles, rects, depths)
+    unsafe fn block_avx2<const POW2: bool>(&self, proj: &Projector, positions: &[[f32; 3]], member_bits: u32, tiles: &mut [u32], rects: &mut [u32], depths: &mut [u32]) {
+        self.block::<POW2>(proj, positions, member_bits, tiles, rects, depths)
     }
 
     /// [`Classify::block`] with the widest SIMD the CPU has (same bits on every path).
     fn block_dispatch(&self, proj: &Projector, positions: &[[f32; 3]], member_bits: u32, tiles: &mut [u32], rects: &mut [u32], depths: &mut [u32]) {
+        let pow2 = self.shift.is_some();
         match crate::simd::level() {
             // SAFETY: level() found the features the wrappers are compiled for.
             #[cfg(target_arch = "x86_64")]
-            crate::simd::Level::Avx512 => unsafe { self.block_avx512(proj, positions, member_bits, tiles, rects, depths) },
+            crate::simd::Level::Avx512 if pow2 => unsafe { self.block_avx512::<true>(proj, positions, member_bits, tiles, rects, depths) },
             #[cfg(target_arch = "x86_64")]
-            crate::simd::Level::Avx2 => unsafe { self.block_avx2(proj, positions, member_bits, tiles, rects, depths) },
-            _ => self.block(proj, positions, member_bits, tiles, rects, depths),
+            crate::simd::Level::Avx512 => unsafe { self.block_avx512::<false>(proj, positions, member_bits, tiles, rects, depths) },
+            #[cfg(target_arch = "x86_64")]
+            crate::simd::Level::Avx2 if pow2 => unsafe { self.block_avx2::<true>(proj, positions, member_bits, tiles, rects, depths) },
+            #[cfg(target_arch = "x86_64")]
+            crate::simd::Level::Avx2 => unsafe { self.block_avx2::<false>(proj, positions, member_bits, tiles, rects, depths) },
+            _ if pow2 => self.block::<true>(proj, positions, member_bits, tiles, rects, depths),
+            _ => self.block::<false>(proj, positions, member_bits, tiles, rects, depths),
         }
     }
 }
@@ -304,6 +319,112 @@ pub(crate) fn draw(
     draw_in(particles, members, grid, proj, shader, target, ws, BATCH_PARTICLES, CHUNK)
 }
 
+/// [`draw`] into a narrow film (film.rs): each batch's tiles add into the film's 32-bit
+/// tiles directly (the film stays narrow with these members: the caller checks), without
+/// staging or folds. No noise tracking (a narrow film has no squared sums).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn draw_narrow(
+    particles: &ParticleView,
+    members: std::ops::Range<usize>,
+    grid: &Grid,
+    proj: &Projector,
+    shader: &Shader,
+    sums: &mut [[u32; 4]],
+    drawn: &mut [bool],
+    layers: Option<&Layers>,
+    ws: &mut Workspace,
+) {
+    draw_narrow_in(particles, members, grid, proj, shader, (sums, drawn, layers), ws, BATCH_PARTICLES, CHUNK)
+}
+
+/// A narrow film's sums, its marks of the tiles drawn and the surfaces' steps.
+type NarrowTarget<'a> = (&'a mut [[u32; 4]], &'a mut [bool], Option<&'a Layers>);
+
+/// [`draw_narrow`] with the batch and chunk sizes as parameters (tests use small ones).
+#[allow(clippy::too_many_arguments)]
+fn draw_narrow_in(
+    particles: &ParticleView,
+    members: std::ops::Range<usize>,
+    grid: &Grid,
+    proj: &Projector,
+    shader: &Shader,
+    (sums, drawn, layers): NarrowTarget,
+    ws: &mut Workspace,
+    batch_particles: usize,
+    chunk: usize,
+) {
+    let classify = Classify::new(grid);
+    let out_of_sub = grid.out_of_sub();
+    let tile_len = grid.out * grid.out;
+    let batch_members = BATCH_MEMBERS.min(4095 / (grid.ls * grid.ls)).max(1);
+    let Workspace { bins: kept, workers, .. } = ws;
+    let workers = &workers[..];
+    let mut bins = std::mem::take(kept);
+    for (start, end) in batches(particles.member_offsets, members, batch_members, batch_particles) {
+        let chunks = bin_batch(particles, start, end, grid, &classify, proj, shader, workers, &mut bins, chunk);
+        let batch = &bins[..chunks];
+        sums.par_chunks_mut(tile_len).zip(drawn.par_iter_mut()).enumerate().for_each(|(t, (tile, drawn))| {
+            *drawn |= worker(workers).tile.draw::<false>(t, batch, grid, &out_of_sub, Into::Stage(tile), layers);
+        });
+    }
+    keep_bins(kept, bins);
+}
+
+/// Consecutive members in batches of at most `batch_members` members and `batch_particles`
+/// particles (a larger member is a batch of its own).
+fn batches(offsets: &[usize], members: std::ops::Range<usize>, batch_members: usize, batch_particles: usize) -> Vec<(usize, usize)> {
+    let mut batches = Vec::new();
+    let mut start = members.start;
+    while start < members.end {
+        let mut end = start + 1;
+        while end < members.end && end - start < batch_members && offsets[end + 1] - offsets[start] <= batch_particles {
+            end += 1;
+        }
+        batches.push((start, end));
+        start = end;
+    }
+    batches
+}
+
+/// Pass 1 for the batch of members `start..end`: its particles binned chunk by chunk into
+/// `bins` (grown as needed). Returns the number of chunks.
+#[allow(clippy::too_many_arguments)]
+fn bin_batch(
+    particles: &ParticleView,
+    start: usize,
+    end: usize,
+    grid: &Grid,
+    classify: &Classify,
+    proj: &Projector,
+    shader: &Shader,
+    workers: &[std::sync::Mutex<Worker>],
+    bins: &mut Vec<Bins>,
+    chunk: usize,
+) -> usize {
+    let offsets = particles.member_offsets;
+    let (first, last) = (offsets[start], offsets[end]);
+    // Chunks of at most `chunk` particles, as many as a multiple of the threads, so that a
+    // small batch (a coarse frame) keeps every thread busy: 161 k particles in chunks of
+    // 32 k were 5 chunks for 2 threads.
+    let threads = rayon::current_num_threads();
+    let per_batch = threads * (last - first).div_ceil(threads * chunk);
+    let chunk = (last - first).div_ceil(per_batch.max(1)).max(1);
+    let chunks = (last - first).div_ceil(chunk);
+    bins.resize_with(chunks.max(bins.len()), Bins::default);
+    bins[..chunks].par_iter_mut().enumerate().for_each(|(c, out)| {
+        let range = first + c * chunk..(first + (c + 1) * chunk).min(last);
+        bin_chunk(particles, start, range, grid, classify, proj, shader, &mut worker(workers).bin, out);
+    });
+    chunks
+}
+
+/// Keep the records for the next frame; those of a one-off huge frame are freed.
+fn keep_bins(kept: &mut Vec<Bins>, bins: Vec<Bins>) {
+    if bins.iter().map(|b| b.splats.capacity()).sum::<usize>() * std::mem::size_of::<Splat>() <= super::POOL_BYTES {
+        *kept = bins;
+    }
+}
+
 /// [`draw`] with the batch and chunk sizes as parameters (tests use small ones).
 #[allow(clippy::too_many_arguments)]
 fn draw_in(
@@ -331,16 +452,7 @@ fn draw_in(
     // the whole film each time (at 1920 x 1080, 66 MB for batches of two members). Its
     // entries are zero between calls. A call of one batch folds it directly (staging would
     // add a pass over the film).
-    let mut batches = Vec::new();
-    let mut start = members.start;
-    while start < members.end {
-        let mut end = start + 1;
-        while end < members.end && end - start < batch_members && offsets[end + 1] - offsets[start] <= batch_particles {
-            end += 1;
-        }
-        batches.push((start, end));
-        start = end;
-    }
+    let batches = batches(offsets, members, batch_members, batch_particles);
     let stage = squares.is_none() && batches.len() > 1;
     // (Two layouts can have the same number of entries and not of tiles: 64 x 64 pixels are
     // 4 tiles of 32^2 at L_S = 1 and 16 of 16^2 at L_S = 2.)
@@ -361,19 +473,7 @@ fn draw_in(
     let mut staged_members = 0usize;
     let mut bins = std::mem::take(kept);
     for &(start, end) in &batches {
-        let (first, last) = (offsets[start], offsets[end]);
-        // Chunks of at most `chunk` particles, as many as a multiple of the threads, so that a
-        // small batch (a coarse frame) keeps every thread busy: 161 k particles in chunks of
-        // 32 k were 5 chunks for 2 threads.
-        let threads = rayon::current_num_threads();
-        let per_batch = threads * (last - first).div_ceil(threads * chunk);
-        let chunk = (last - first).div_ceil(per_batch.max(1)).max(1);
-        let chunks = (last - first).div_ceil(chunk);
-        bins.resize_with(chunks.max(bins.len()), Bins::default);
-        bins[..chunks].par_iter_mut().enumerate().for_each(|(c, out)| {
-            let range = first + c * chunk..(first + (c + 1) * chunk).min(last);
-            bin_chunk(particles, start, range, grid, &classify, proj, shader, &mut worker(workers).bin, out);
-        });
+        let chunks = bin_batch(particles, start, end, grid, &classify, proj, shader, workers, &mut bins, chunk);
         let batch = &bins[..chunks];
         match squares.as_deref_mut() {
             Some(sq) => sums.par_chunks_mut(tile_len).zip(sq.par_chunks_mut(tile_len)).zip(drawn.par_iter_mut()).enumerate().for_each(
@@ -399,10 +499,7 @@ fn draw_in(
     if stage {
         fold(sums, drawn, staging, staged);
     }
-    // Records of a one-off huge frame are freed; the usual ones are kept for the next.
-    if bins.iter().map(|b| b.splats.capacity()).sum::<usize>() * std::mem::size_of::<Splat>() <= super::POOL_BYTES {
-        *kept = bins;
-    }
+    keep_bins(kept, bins);
 }
 
 /// Pass 1 for one chunk: project each particle of `range` once, one record per tile it
@@ -779,9 +876,13 @@ mod tests {
     #[test]
     fn tile_division_by_multiply_is_exact() {
         for side in 1..=64u32 {
-            let c = Classify { w: 0, h: 0, side, recip: (1u64 << 32).div_ceil(side as u64), tiles_x: 0 };
+            let shift = side.is_power_of_two().then(|| side.trailing_zeros());
+            let c = Classify { w: 0, h: 0, side, recip: (1u64 << 32).div_ceil(side as u64), shift, tiles_x: 0 };
             for x in (0..1u32 << 20).chain([(1 << 26) - 1, u32::MAX / 64]) {
-                assert_eq!(c.div(x), x / side, "{x} / {side}");
+                assert_eq!(c.div::<false>(x), x / side, "{x} / {side}");
+                if shift.is_some() {
+                    assert_eq!(c.div::<true>(x), x / side, "{x} / {side} as a shift");
+                }
             }
         }
     }
