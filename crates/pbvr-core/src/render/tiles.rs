@@ -629,7 +629,7 @@ fn bin_chunk(
             unsafe {
                 let slot = next.add(t as usize);
                 let at = *slot as usize;
-                dst.add(at).write(Splat { rect, depth, code });
+                store(dst.add(at), Splat { rect, depth, code });
                 // Fetch the tile's run two lines ahead, so that its next stores do not wait
                 // for the line (four records per line).
                 prefetch(dst.wrapping_add(at + 8));
@@ -649,6 +649,21 @@ fn bin_chunk(
     }
     // SAFETY: all acc slots were written above.
     unsafe { out.splats.set_len(acc as usize) };
+}
+
+/// Write a record with one 16-byte store (SSE2, in every x86-64): the compiler's three
+/// stores (4 + 4 + 8 bytes) each held a store-buffer entry while the record's line was
+/// fetched, and the scatter waited on them (perf: a third of the binning pass on one store;
+/// frames 0.97x with one). `dst` must be valid for writing a record.
+#[inline(always)]
+unsafe fn store(dst: *mut Splat, s: Splat) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_mm_set_epi64x, _mm_storeu_si128};
+        _mm_storeu_si128(dst as *mut _, _mm_set_epi64x(s.code as i64, ((s.depth as u64) << 32 | s.rect as u64) as i64));
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    dst.write(s);
 }
 
 /// Hint the CPU to fetch the cache line at `p` (no effect on results).
@@ -729,19 +744,6 @@ impl TileState {
         let layers = layers.filter(|l| l.tile_has(t)).map(|l| (l, t * side * side));
         let mut n_touched = 0usize;
         let mut member = u32::MAX;
-        // The depth test of one entry (a branch-free push of first touches).
-        #[inline(always)]
-        fn test(zbuf: &mut [Entry], touched: &mut [u16], n_touched: &mut usize, i: usize, s: &Splat) {
-            // SAFETY: callers pass i < side^2 = zbuf.len(); n_touched counts distinct entries, so
-            // n_touched <= side^2 < touched.len().
-            unsafe {
-                let e = *zbuf.get_unchecked(i);
-                *touched.get_unchecked_mut(*n_touched) = i as u16;
-                *n_touched += usize::from(e.depth == EMPTY.depth);
-                let closer = s.depth < e.depth || (s.depth == e.depth && s.code < e.code);
-                *zbuf.get_unchecked_mut(i) = if closer { Entry { code: s.code, depth: s.depth } } else { e };
-            }
-        }
         for (c, b) in bins.iter().enumerate() {
             let (lo, hi) = (b.starts[t] as usize, b.starts[t + 1] as usize);
             // The runs of a tile are short and scattered, too short for the hardware prefetcher
@@ -753,28 +755,16 @@ impl TileState {
                     prefetch(base.wrapping_add(4 * line));
                 }
             }
-            for s in &b.splats[lo..hi] {
-                let m = s.rect >> 24;
+            let mut run = &b.splats[lo..hi];
+            while let Some(first) = run.first() {
+                let m = first.rect >> 24;
                 if m != member {
                     resolve::<SQ>(zbuf, &touched[..n_touched], out_of_sub, local, local_sq, grid.ls == 1, layers);
                     n_touched = 0;
                     member = m;
                 }
-                let x0 = (s.rect & 63) as usize;
-                let y0 = ((s.rect >> 12) & 63) as usize;
-                if (s.rect ^ (s.rect >> 6)) & 0x3F03F == 0 {
-                    // One pixel (x1 - 1 == x0, y1 - 1 == y0): the common case at the default
-                    // particle size.
-                    test(zbuf, touched, &mut n_touched, y0 * side + x0, s);
-                } else {
-                    let x1 = ((s.rect >> 6) & 63) as usize + 1;
-                    let y1 = ((s.rect >> 18) & 63) as usize + 1;
-                    for y in y0..y1 {
-                        for i in y * side + x0..y * side + x1 {
-                            test(zbuf, touched, &mut n_touched, i, s);
-                        }
-                    }
-                }
+                let k = depth_test(zbuf, touched, &mut n_touched, run, side);
+                run = &run[k..];
             }
         }
         resolve::<SQ>(zbuf, &touched[..n_touched], out_of_sub, local, local_sq, grid.ls == 1, layers);
@@ -783,6 +773,65 @@ impl TileState {
         }
         true
     }
+}
+
+/// The depth test of one entry (a branch-free push of first touches).
+#[inline(always)]
+fn test(zbuf: &mut [Entry], touched: &mut [u16], n_touched: &mut usize, i: usize, s: &Splat) {
+    // SAFETY: callers pass i < side^2 = zbuf.len(); n_touched counts distinct entries, so
+    // n_touched <= side^2 < touched.len().
+    unsafe {
+        let e = *zbuf.get_unchecked(i);
+        *touched.get_unchecked_mut(*n_touched) = i as u16;
+        *n_touched += usize::from(e.depth == EMPTY.depth);
+        // (depth, code) compared as one 128-bit number: a compare and borrow, no branch (the
+        // outcome is a coin toss a branch would mispredict).
+        let key = |depth: u32, code: u64| (depth as u128) << 64 | code as u128;
+        let closer = key(s.depth, s.code) < key(e.depth, e.code);
+        *zbuf.get_unchecked_mut(i) = if closer { Entry { code: s.code, depth: s.depth } } else { e };
+    }
+}
+
+/// Depth-test the leading records of `run` that belong to its first record's member; returns
+/// how many. Out of line, so that this loop, where a tile's time goes, keeps its few values in
+/// registers: inside the member loop (with the resolve beside it) the compiler kept the record
+/// pointer on the stack, and each record waited on its store and reload (frames 0.96x).
+#[inline(never)]
+fn depth_test(zbuf: &mut [Entry], touched: &mut [u16], n_touched: &mut usize, run: &[Splat], side: usize) -> usize {
+    let member = run[0].rect >> 24;
+    let mut n = *n_touched;
+    for (k, s) in run.iter().enumerate() {
+        if s.rect >> 24 != member {
+            *n_touched = n;
+            return k;
+        }
+        let x0 = (s.rect & 63) as usize;
+        let y0 = ((s.rect >> 12) & 63) as usize;
+        if (s.rect ^ (s.rect >> 6)) & 0x3F03F == 0 {
+            // One pixel (x1 - 1 == x0, y1 - 1 == y0): the common case at the default
+            // particle size.
+            test(zbuf, touched, &mut n, y0 * side + x0, s);
+        } else {
+            n = test_rect(zbuf, touched, n, s, side);
+        }
+    }
+    *n_touched = n;
+    run.len()
+}
+
+/// [`depth_test`] of a record over several pixels, out of line (its loop's registers would
+/// otherwise push the one-pixel loop's onto the stack). Returns the new count of touches.
+#[inline(never)]
+fn test_rect(zbuf: &mut [Entry], touched: &mut [u16], mut n: usize, s: &Splat, side: usize) -> usize {
+    let (x0, y0) = ((s.rect & 63) as usize, ((s.rect >> 12) & 63) as usize);
+    let x1 = ((s.rect >> 6) & 63) as usize + 1;
+    let y1 = ((s.rect >> 18) & 63) as usize + 1;
+    for y in y0..y1 {
+        for i in y * side + x0..y * side + x1 {
+            test(zbuf, touched, &mut n, i, s);
+        }
+    }
+    n
 }
 
 /// Where a tile's members go: added into a staging tile (32-bit sums, folded later), or
