@@ -463,9 +463,38 @@ where
     });
 }
 
+/// A film's sum type (32 or 64 bits) as the normalisation reads it.
+pub(crate) trait FilmSum: Copy + Into<u64> + Send + Sync {
+    /// The eight sums of two pixels at `p` as f64 (exact: below 2^53, or rounded as the
+    /// scalar `as i64 as f64` does for 64-bit sums).
+    #[cfg(target_arch = "x86_64")]
+    unsafe fn two_pixels(p: *const [Self; 4]) -> std::arch::x86_64::__m512d;
+}
+
+impl FilmSum for u32 {
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    unsafe fn two_pixels(p: *const [u32; 4]) -> std::arch::x86_64::__m512d {
+        use std::arch::x86_64::*;
+        _mm512_cvtepu32_pd(_mm256_loadu_si256(p as *const __m256i))
+    }
+}
+
+impl FilmSum for u64 {
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    unsafe fn two_pixels(p: *const [u64; 4]) -> std::arch::x86_64::__m512d {
+        use std::arch::x86_64::*;
+        // Signed: the sums are below 2^63 (as the scalar path's `as i64`).
+        _mm512_cvtepi64_pd(_mm512_loadu_si512(p as *const _))
+    }
+}
+
 /// [`Film::resolve`]'s normalisation into `image`, in bands of one tile row, which own
 /// contiguous runs of both the image and the tile-major sums (32- or 64-bit: the same bits).
-fn normalise<T: Copy + Into<u64> + Sync>(
+/// Undrawn tiles take a row of the background pattern (one copy); drawn ones
+/// [`normalise_run`].
+fn normalise<T: FilmSum>(
     sums: &[[T; 4]],
     drawn: &[bool],
     grid: &Grid,
@@ -475,27 +504,133 @@ fn normalise<T: Copy + Into<u64> + Sync>(
     image: &mut [std::mem::MaybeUninit<f32>],
 ) {
     let (ow, out, band_tiles) = (grid.out_w, grid.out, grid.tiles_x);
+    // The formula below with zero sums and hits (the same bits).
+    let empty: Vec<std::mem::MaybeUninit<f32>> = (0..3 * out).map(|i| std::mem::MaybeUninit::new((bg[i % 3] * total) as f32)).collect();
     image.par_chunks_mut(3 * ow * out).zip(sums.par_chunks(band_tiles * out * out)).enumerate().for_each(|(ty, (band, band_sums))| {
         for (row, line) in band.chunks_exact_mut(3 * ow).enumerate() {
             for (tx, run) in line.chunks_mut(3 * out).enumerate() {
                 if !drawn[ty * band_tiles + tx] {
-                    // The formula below with zero sums and hits (the same bits).
-                    for px in run.chunks_exact_mut(3) {
-                        for k in 0..3 {
-                            px[k].write((bg[k] * total) as f32);
-                        }
-                    }
+                    run.copy_from_slice(&empty[..run.len()]);
                     continue;
                 }
                 let tile = &band_sums[tx * out * out + row * out..][..run.len() / 3];
-                for (px, s) in run.chunks_exact_mut(3).zip(tile) {
-                    // Signed conversions (one instruction each; the sums are below 2^63).
-                    let miss = total - s[3].into() as i64 as f64;
+                normalise_run(run, tile, scale, bg, total);
+            }
+        }
+    });
+}
+
+/// One run of pixels: `B_c = S_c scale + bg_c (L - h)` in f64 (`scale = 2^-20 / L`, `bg_c =
+/// background_c / L`), rounded once to f32; with the widest SIMD the CPU has (the same bits
+/// on every path: the same conversions, one IEEE rounding per operation, no contraction).
+fn normalise_run<T: FilmSum>(out: &mut [std::mem::MaybeUninit<f32>], sums: &[[T; 4]], scale: f64, bg: [f64; 3], total: f64) {
+    match crate::simd::level() {
+        // SAFETY: level() found the features the wrapper is compiled for.
+        #[cfg(target_arch = "x86_64")]
+        crate::simd::Level::Avx512 => unsafe { normalise_run_avx512(out, sums, scale, bg, total) },
+        _ => normalise_run_portable(out, sums, scale, bg, total),
+    }
+}
+
+#[inline(always)]
+fn normalise_run_portable<T: FilmSum>(out: &mut [std::mem::MaybeUninit<f32>], sums: &[[T; 4]], scale: f64, bg: [f64; 3], total: f64) {
+    for (px, s) in out.chunks_exact_mut(3).zip(sums) {
+        // Signed conversions (one instruction each; the sums are below 2^63).
+        let miss = total - s[3].into() as i64 as f64;
+        for k in 0..3 {
+            px[k].write((s[k].into() as i64 as f64 * scale + bg[k] * miss) as f32);
+        }
+    }
+}
+
+/// [`normalise_run_portable`] four pixels at a time: their 16 sums as two vectors of eight
+/// f64 (`[S_r, S_g, S_b, h]` twice), scaled and rounded as there, and the 12 channels
+/// compressed out of the 16 lanes into one masked store.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2")] // as simd::level checks
+unsafe fn normalise_run_avx512<T: FilmSum>(out: &mut [std::mem::MaybeUninit<f32>], sums: &[[T; 4]], scale: f64, bg: [f64; 3], total: f64) {
+    use std::arch::x86_64::*;
+    let n = sums.len().min(out.len() / 3);
+    let quads = n / 4;
+    let scalev = _mm512_set1_pd(scale);
+    // Lanes [r, g, b, h] of two pixels: the background's channels (0 in the hits' lanes,
+    // whose results are dropped).
+    let bgv = _mm512_setr_pd(bg[0], bg[1], bg[2], 0.0, bg[0], bg[1], bg[2], 0.0);
+    let totalv = _mm512_set1_pd(total);
+    // Each pixel's hits (lanes 3 and 7) in its four lanes.
+    let hits = _mm512_setr_epi64(3, 3, 3, 3, 7, 7, 7, 7);
+    let src = sums.as_ptr();
+    let dst = out.as_mut_ptr() as *mut f32;
+    for q in 0..quads {
+        let a = norm_lanes(T::two_pixels(src.add(4 * q)), scalev, bgv, totalv, hits);
+        let b = norm_lanes(T::two_pixels(src.add(4 * q + 2)), scalev, bgv, totalv, hits);
+        let all = _mm512_insertf32x8::<1>(_mm512_castps256_ps512(a), b);
+        // Keep lanes 0-2, 4-6, 8-10, 12-14 (the channels), packed into the first 12.
+        _mm512_mask_storeu_ps(dst.add(12 * q), 0x0FFF, _mm512_maskz_compress_ps(0x7777, all));
+    }
+    let rest = 4 * quads;
+    normalise_run_portable(&mut out[3 * rest..3 * n], &sums[rest..n], scale, bg, total)
+}
+
+/// Two pixels' lanes of [`normalise_run_avx512`]: `s scale + bg (total - h)`, rounded to f32.
+/// A function, not a closure: closures do not inherit the caller's target features.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn norm_lanes(
+    s: std::arch::x86_64::__m512d,
+    scale: std::arch::x86_64::__m512d,
+    bg: std::arch::x86_64::__m512d,
+    total: std::arch::x86_64::__m512d,
+    hits: std::arch::x86_64::__m512i,
+) -> std::arch::x86_64::__m256 {
+    use std::arch::x86_64::*;
+    let miss = _mm512_sub_pd(total, _mm512_permutexvar_pd(hits, s));
+    _mm512_cvtpd_ps(_mm512_add_pd(_mm512_mul_pd(s, scale), _mm512_mul_pd(bg, miss)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::mem::MaybeUninit;
+
+    /// The SIMD normalisation gives the bits of the one-pixel loop and of the formula in f64,
+    /// for 32- and 64-bit sums, every run length (the 4-pixel blocks and the rest), sums up to
+    /// 2^62 and hits up to the total.
+    #[test]
+    fn normalised_runs_equal_the_formula() {
+        let mut rng = crate::random::Stream::new(5, 5, 5);
+        let mut next = move || (rng.next_u32() as u64) << 32 | rng.next_u32() as u64;
+        for (members, ls) in [(1usize, 1usize), (144, 1), (3, 4), (1 << 20, 2)] {
+            let total = (members * ls * ls) as f64;
+            let scale = 1.0 / (QUANTUM as f64 * total);
+            let bg = [0.25 / total, 1.0 / total, 0.0];
+            for len in [0usize, 1, 3, 4, 5, 31, 32, 33] {
+                let wide: Vec<[u64; 4]> = (0..len)
+                    .map(|i| {
+                        let h = next() % (members * ls * ls + 1) as u64;
+                        let big = if i % 7 == 3 { 1u64 << 62 } else { h << 20 };
+                        [next() % (big + 1), big, (next() % (h + 1)) << 20, h]
+                    })
+                    .collect();
+                let narrow: Vec<[u32; 4]> = wide.iter().map(|s| s.map(|v| v as u32)).collect();
+                let want = |s: [u64; 4], k: usize| (s[k] as f64 * scale + bg[k] * (total - s[3] as f64)) as f32;
+                let mut got = vec![MaybeUninit::new(f32::NAN); 3 * len];
+                normalise_run(&mut got, &wide, scale, bg, total);
+                let mut got32 = vec![MaybeUninit::new(f32::NAN); 3 * len];
+                normalise_run(&mut got32, &narrow, scale, bg, total);
+                let mut slow = vec![MaybeUninit::new(f32::NAN); 3 * len];
+                normalise_run_portable(&mut slow, &wide, scale, bg, total);
+                for i in 0..len {
                     for k in 0..3 {
-                        px[k].write((s[k].into() as i64 as f64 * scale + bg[k] * miss) as f32);
+                        // SAFETY: each loop writes every channel of every pixel.
+                        let (g, g32, p) = unsafe { (got[3 * i + k].assume_init(), got32[3 * i + k].assume_init(), slow[3 * i + k].assume_init()) };
+                        assert_eq!(g.to_bits(), want(wide[i], k).to_bits(), "64-bit: pixel {i} of {len}, channel {k}");
+                        assert_eq!(p.to_bits(), want(wide[i], k).to_bits(), "portable: pixel {i} of {len}, channel {k}");
+                        let w32 = narrow[i].map(u64::from);
+                        assert_eq!(g32.to_bits(), want(w32, k).to_bits(), "32-bit: pixel {i} of {len}, channel {k}");
                     }
                 }
             }
         }
-    });
+    }
 }
