@@ -65,9 +65,9 @@ pub(crate) enum Sums {
     Wide(Vec<[u64; 4]>),
 }
 
-/// A film's sums as a rasteriser adds into them.
+/// A film's sums as a rasteriser adds into them (a narrow film's with its stale marks).
 pub(crate) enum SumsMut<'a> {
-    Narrow(&'a mut [[u32; 4]]),
+    Narrow(&'a mut [[u32; 4]], &'a mut [bool]),
     Wide(&'a mut [[u64; 4]]),
 }
 
@@ -81,8 +81,13 @@ pub struct Film {
     pub(crate) sums: Sums,
     /// `Q` per output pixel (same layout), when noise is tracked.
     pub(crate) squares: Option<Vec<u64>>,
-    /// Tiles that got particles (the others' sums are zero).
+    /// Tiles that got particles (the others' sums are zero, or stale).
     pub(crate) drawn: Vec<bool>,
+    /// Tiles of a narrow film whose sums are left over from before a [`Film::clear`] (never
+    /// drawn ones): undrawn, so every reader skips them, and zeroed by the first writer (the
+    /// tiled rasteriser zeroes a tile it draws into, in cache). A clear then costs nothing
+    /// instead of a pass over the film: a coarse frame is a clear, a draw and an image.
+    pub(crate) stale: Vec<bool>,
     /// Global member ids held: sorted, disjoint, non-adjacent half-open ranges.
     held: Vec<(u64, u64)>,
     /// Fixed by the first member drawn; `None` while the film is empty.
@@ -107,6 +112,7 @@ impl Film {
             sums: if track_noise { Sums::Wide(vec![[0; 4]; grid.sum_len()]) } else { Sums::Narrow(vec![[0; 4]; grid.sum_len()]) },
             squares: track_noise.then(|| vec![0; grid.sum_len()]),
             drawn: vec![false; grid.tiles()],
+            stale: vec![false; grid.tiles()],
             held: Vec::new(),
             view: None,
         })
@@ -121,24 +127,59 @@ impl Film {
     /// The sums in 64 bits (a narrow film widens, once), the squared sums and the marks of
     /// the tiles drawn: what the direct and streaming rasterisers and merges add into.
     pub(crate) fn wide_targets(&mut self) -> (&mut [[u64; 4]], Option<&mut [u64]>, &mut [bool]) {
-        if let Sums::Narrow(n) = &self.sums {
-            self.sums = Sums::Wide(n.par_iter().map(|v| v.map(u64::from)).collect());
+        if let Sums::Narrow(_) = &self.sums {
+            self.sums = Sums::Wide(self.wide_copy());
+            self.stale.fill(false);
         }
         let Film { sums, squares, drawn, .. } = self;
         let Sums::Wide(wide) = sums else { unreachable!("widened above") };
         (wide, squares.as_deref_mut(), drawn)
     }
 
+    /// The sums as 64-bit numbers, stale tiles as zeros.
+    fn wide_copy(&self) -> Vec<[u64; 4]> {
+        match &self.sums {
+            Sums::Narrow(n) => {
+                let tile = self.grid.out * self.grid.out;
+                let mut out = vec![[0u64; 4]; n.len()];
+                out.par_chunks_mut(tile).zip(n.par_chunks(tile)).zip(self.stale.par_iter()).for_each(|((o, n), &stale)| {
+                    if !stale {
+                        for (o, n) in o.iter_mut().zip(n) {
+                            *o = n.map(u64::from);
+                        }
+                    }
+                });
+                out
+            }
+            Sums::Wide(w) => w.clone(),
+        }
+    }
+
     /// What a rasteriser adds into: the sums, narrow where `narrow` allows it and they stay
-    /// narrow with `more` members than those held, else widened ([`Film::wide_targets`]).
+    /// narrow with `more` members than those held (with the marks of their stale tiles,
+    /// which the rasteriser zeroes before adding into them), else widened
+    /// ([`Film::wide_targets`]).
     pub(crate) fn targets(&mut self, more: u64, narrow: bool) -> (SumsMut<'_>, Option<&mut [u64]>, &mut [bool]) {
         if narrow && self.narrow_holds(more) {
-            if let Film { sums: Sums::Narrow(n), squares, drawn, .. } = self {
-                return (SumsMut::Narrow(n), squares.as_deref_mut(), drawn);
+            if let Film { sums: Sums::Narrow(n), squares, drawn, stale, .. } = self {
+                return (SumsMut::Narrow(n, stale), squares.as_deref_mut(), drawn);
             }
         }
         let (wide, squares, drawn) = self.wide_targets();
         (SumsMut::Wide(wide), squares, drawn)
+    }
+
+    /// Zero the stale tiles (before adding another film into this one).
+    fn zero_stale(&mut self) {
+        let tile = self.grid.out * self.grid.out;
+        if let Sums::Narrow(n) = &mut self.sums {
+            n.par_chunks_mut(tile).zip(self.stale.par_iter_mut()).for_each(|(n, stale)| {
+                if *stale {
+                    n.fill([0; 4]);
+                    *stale = false;
+                }
+            });
+        }
     }
 
     /// The sums of entry `i` (tile-major).
@@ -181,9 +222,17 @@ impl Film {
         let tile = self.grid.out * self.grid.out;
         match &mut self.sums {
             // A film widened by many members goes back to 32 bits.
-            Sums::Wide(_) if self.squares.is_none() => self.sums = Sums::Narrow(vec![[0; 4]; self.grid.sum_len()]),
+            Sums::Wide(_) if self.squares.is_none() => {
+                self.sums = Sums::Narrow(vec![[0; 4]; self.grid.sum_len()]);
+                self.stale.fill(false);
+            }
             Sums::Wide(sums) => clear_drawn(sums, drawn, tile),
-            Sums::Narrow(sums) => clear_drawn(sums, drawn, tile),
+            // Left as they are: the drawn tiles become stale.
+            Sums::Narrow(_) => {
+                for (s, &d) in self.stale.iter_mut().zip(drawn) {
+                    *s |= d;
+                }
+            }
         }
         if let Some(q) = &mut self.squares {
             q.par_chunks_mut(tile).zip(drawn.par_iter()).for_each(|(s, &d)| {
@@ -252,6 +301,7 @@ impl Film {
         let tile = self.grid.out * self.grid.out;
         // Both narrow, and the members held together (held already) still fit in 32 bits.
         let narrow = self.narrow_holds(0) && matches!(other.sums, Sums::Narrow(_));
+        self.zero_stale();
         match (&mut self.sums, &other.sums) {
             (Sums::Narrow(s), Sums::Narrow(o)) if narrow => add_drawn(s, o, &other.drawn, tile),
             _ => {
@@ -399,7 +449,7 @@ impl Film {
     /// members, the same view and size, are the film of all their members).
     pub fn raw(&self) -> (std::borrow::Cow<'_, [[u64; 4]]>, Option<&[u64]>) {
         let sums = match &self.sums {
-            Sums::Narrow(s) => std::borrow::Cow::Owned(s.par_iter().map(|v| v.map(u64::from)).collect()),
+            Sums::Narrow(_) => std::borrow::Cow::Owned(self.wide_copy()),
             Sums::Wide(s) => std::borrow::Cow::Borrowed(&s[..]),
         };
         (sums, self.squares.as_deref())
@@ -422,6 +472,7 @@ impl Film {
             self.hold(a..b)?;
         }
         self.sums = Sums::Wide(sums.to_vec());
+        self.stale.fill(false);
         if let (Some(q), Some(src)) = (&mut self.squares, squares) {
             q.copy_from_slice(src);
         }

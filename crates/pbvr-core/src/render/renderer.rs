@@ -266,7 +266,7 @@ impl Renderer {
         pool.install(|| match sums {
             SumsMut::Wide(sums) if direct => super::direct::draw(particles, members, &grid, &proj, &shader, Target { sums, squares, drawn, layers }),
             SumsMut::Wide(sums) => tiles::draw(particles, members, &grid, &proj, &shader, Target { sums, squares, drawn, layers }, workspace),
-            SumsMut::Narrow(sums) => tiles::draw_narrow(particles, members, &grid, &proj, &shader, sums, drawn, layers, workspace),
+            SumsMut::Narrow(sums, stale) => tiles::draw_narrow(particles, members, &grid, &proj, &shader, (sums, stale, drawn, layers), workspace),
         });
         Ok(())
     }
@@ -471,6 +471,57 @@ mod tests {
         assert!(narrow(&r), "a cleared film is narrow again");
         r.add(&view, 0..10).unwrap();
         assert_eq!(r.film().raw().0, half.film().raw().0, "the narrow film after a clear");
+    }
+
+    /// A cleared narrow film leaves its tiles as they are (stale, undrawn); a frame of a new
+    /// view that draws fewer tiles, a merge into it and its widening then give the sums and
+    /// image of a fresh renderer of that view.
+    #[test]
+    fn stale_tiles_read_as_zeros() {
+        let mut rng = Stream::new(13, 13, 13);
+        let (n, members) = (8000usize, 40usize);
+        let positions: Vec<[f32; 3]> = (0..n).map(|_| [rng.uniform() as f32, rng.uniform() as f32, rng.uniform() as f32]).collect();
+        let scalars: Vec<f32> = (0..n).map(|_| rng.uniform() as f32).collect();
+        let normals: Vec<u32> = (0..n).map(|_| rng.next_u32() | 1).collect();
+        let offsets: Vec<usize> = (0..=members).map(|m| m * n / members).collect();
+        let table = [[0.1f32, 0.2, 0.9], [0.9, 0.5, 0.1]];
+        let colours = ColourMap { table: &table, smin: 0.0, smax: 1.0 };
+        let near = Camera::framing([0.0; 3], [1.0; 3], false);
+        let mut far = near;
+        far.zoom(0.4);
+        let sigma = 0.05;
+        let view = ParticleView { positions: &positions, scalars: &scalars, normals: &normals, member_offsets: &offsets, sigma, first_member: 0 };
+        let new = |camera: &Camera| Renderer::new(2, camera, (96, 80, 16), &colours, Shading::default(), false).unwrap();
+        let fresh = |range: std::ops::Range<usize>| {
+            let mut r = new(&far);
+            r.add(&view, range).unwrap();
+            r
+        };
+        let mut r = new(&near);
+        r.add(&view, 0..10).unwrap();
+        r.set_camera(&far).unwrap();
+        r.add(&view, 0..5).unwrap();
+        let (stale, drawn) = (&r.film.stale, &r.film.drawn);
+        assert!(stale.iter().any(|&s| s), "no tile left stale");
+        assert!(stale.iter().zip(drawn).all(|(&s, &d)| !(s && d)), "a stale tile marked drawn");
+        let bg = [0.1, 0.2, 0.3];
+        let want = fresh(0..5);
+        assert_eq!(r.film().raw().0, want.film().raw().0, "sums after a clear");
+        assert_eq!(image_bits(&r.image(bg)), image_bits(&want.image(bg)), "image after a clear");
+        let mut other = new(&far);
+        other.add(&view, 5..8).unwrap();
+        r.merge(other.film()).unwrap();
+        assert_eq!(r.film().raw().0, fresh(0..8).film().raw().0, "a merge into a film with stale tiles");
+        r.set_camera(&near).unwrap();
+        r.add(&view, 0..10).unwrap();
+        r.set_camera(&far).unwrap();
+        r.add(&view, 0..3).unwrap();
+        assert!(r.film.stale.iter().any(|&s| s));
+        r.add(&view, 3..members).unwrap();
+        assert!(!matches!(r.film.sums, Sums::Narrow(_)), "40 members at L_S = 16 widen");
+        let want = fresh(0..members);
+        assert_eq!(&r.film().raw().0[..], &want.film().raw().0[..], "widened with stale tiles");
+        assert_eq!(image_bits(&r.image(bg)), image_bits(&want.image(bg)));
     }
 
     fn image_bits(img: &Image) -> Vec<u32> {

@@ -321,24 +321,15 @@ pub(crate) fn draw(
 
 /// [`draw`] into a narrow film (film.rs): each batch's tiles add into the film's 32-bit
 /// tiles directly (the film stays narrow with these members: the caller checks), without
-/// staging or folds. No noise tracking (a narrow film has no squared sums).
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn draw_narrow(
-    particles: &ParticleView,
-    members: std::ops::Range<usize>,
-    grid: &Grid,
-    proj: &Projector,
-    shader: &Shader,
-    sums: &mut [[u32; 4]],
-    drawn: &mut [bool],
-    layers: Option<&Layers>,
-    ws: &mut Workspace,
-) {
-    draw_narrow_in(particles, members, grid, proj, shader, (sums, drawn, layers), ws, BATCH_PARTICLES, CHUNK)
+/// staging or folds; a stale tile is zeroed first. No noise tracking (a narrow film has no
+/// squared sums).
+pub(crate) fn draw_narrow(particles: &ParticleView, members: std::ops::Range<usize>, grid: &Grid, proj: &Projector, shader: &Shader, target: NarrowTarget, ws: &mut Workspace) {
+    draw_narrow_in(particles, members, grid, proj, shader, target, ws, BATCH_PARTICLES, CHUNK)
 }
 
-/// A narrow film's sums, its marks of the tiles drawn and the surfaces' steps.
-type NarrowTarget<'a> = (&'a mut [[u32; 4]], &'a mut [bool], Option<&'a Layers>);
+/// A narrow film's sums, its marks of the stale and of the drawn tiles, and the surfaces'
+/// steps.
+pub(crate) type NarrowTarget<'a> = (&'a mut [[u32; 4]], &'a mut [bool], &'a mut [bool], Option<&'a Layers>);
 
 /// [`draw_narrow`] with the batch and chunk sizes as parameters (tests use small ones).
 #[allow(clippy::too_many_arguments)]
@@ -348,7 +339,7 @@ fn draw_narrow_in(
     grid: &Grid,
     proj: &Projector,
     shader: &Shader,
-    (sums, drawn, layers): NarrowTarget,
+    (sums, stale, drawn, layers): NarrowTarget,
     ws: &mut Workspace,
     batch_particles: usize,
     chunk: usize,
@@ -363,8 +354,14 @@ fn draw_narrow_in(
     for (start, end) in batches(particles.member_offsets, members, batch_members, batch_particles) {
         let chunks = bin_batch(particles, start, end, grid, &classify, proj, shader, workers, &mut bins, chunk);
         let batch = &bins[..chunks];
-        sums.par_chunks_mut(tile_len).zip(drawn.par_iter_mut()).enumerate().for_each(|(t, (tile, drawn))| {
-            *drawn |= worker(workers).tile.draw::<false>(t, batch, grid, &out_of_sub, Into::Stage(tile), layers);
+        sums.par_chunks_mut(tile_len).zip(stale.par_iter_mut().zip(drawn.par_iter_mut())).enumerate().for_each(|(t, (tile, (stale, drawn)))| {
+            if *stale && batch.iter().any(|b| b.starts[t] != b.starts[t + 1]) {
+                tile.fill([0; 4]);
+                *stale = false;
+            }
+            if !*stale {
+                *drawn |= worker(workers).tile.draw::<false>(t, batch, grid, &out_of_sub, Into::Stage(tile), layers);
+            }
         });
     }
     keep_bins(kept, bins);
