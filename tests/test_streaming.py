@@ -89,6 +89,35 @@ def test_batches_and_merged_films_give_the_one_shot_bits(mesh, full):
     np.testing.assert_array_equal(r.image(), expected)
 
 
+def test_uint8_images_have_the_bits_of_to_uint8(mesh, full):
+    """Renderer.image_uint8 against pbvr.output.to_uint8(Renderer.image()): an empty renderer, a
+    narrow film (a few members, a light background), a film widened by a merge past its
+    32-bit bound at sub-pixel level 16, and a frame with a surface."""
+    from pbvr.output import to_uint8
+    from pbvr.surfaces import Surface
+
+    cam = camera(mesh)
+    bg = (0.9, 0.35, 0.1)
+    r = pbvr.Renderer(TF, camera=cam, size=SIZE, background=bg)
+    np.testing.assert_array_equal(r.image_uint8(), to_uint8(r.image()))
+    r.add(full, range(0, 3))
+    got = r.image_uint8()
+    assert got.dtype == np.uint8 and got.shape == (SIZE[1], SIZE[0], 3)
+    np.testing.assert_array_equal(got, to_uint8(r.image()))
+    assert len(np.unique(got)) > 50
+    sub = quiet_sample(mesh, repetitions=20, seed=4, subpixel=16)
+    a = pbvr.Renderer(TF, camera=cam, size=SIZE, background=bg).add(sub, range(0, 10))
+    b = pbvr.Renderer(TF, camera=cam, size=SIZE, background=bg).add(sub, range(10, 20))
+    a.merge(b)
+    np.testing.assert_array_equal(a.image_uint8(), to_uint8(a.image()))
+    lo, hi = (np.asarray(full.options["bounds"], float).reshape(2, 3))
+    z = 0.5 * (lo[2] + hi[2])
+    wall = Surface([[lo[0], lo[1], z], [hi[0], lo[1], z], [hi[0], hi[1], z], [lo[0], hi[1], z]],
+                   [[0, 1, 2], [0, 2, 3]], alpha=0.4, colour=(0.2, 0.8, 0.3))
+    s = pbvr.Renderer(TF, camera=cam, size=SIZE, background=bg, surfaces=[wall]).add(full, range(0, 8))
+    np.testing.assert_array_equal(s.image_uint8(), to_uint8(s.image()))
+
+
 def test_renderer_refuses_members_twice_and_foreign_films(mesh, full):
     cam = camera(mesh)
     r = pbvr.Renderer(TF, camera=cam, size=SIZE).add(full, range(0, 8))

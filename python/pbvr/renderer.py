@@ -357,6 +357,16 @@ class Renderer:
             return np.broadcast_to(np.asarray(self._background, np.float32), (h, w, 3)).copy()
         return self._core.image(self._background)
 
+    def image_uint8(self) -> np.ndarray:
+        """:meth:`image` as 8-bit values, a (height, width, 3) uint8 array with the bits of
+        ``pbvr.to_uint8(self.image())``, computed from the film directly (what a viewer shows:
+        no float image in between)."""
+        if self._core is None:
+            from .output import to_uint8
+
+            return to_uint8(self.image())
+        return self._core.image_u8(self._background)
+
     def noise_estimate(self) -> float | None:
         """The estimated standard error of :meth:`image` against the image of infinitely many
         members: the root mean square over covered pixels of the per-pixel standard error of

@@ -801,6 +801,14 @@ impl PyRenderer {
         PyArray1::from_vec(py, image.rgb).reshape([h, w, 3])
     }
 
+    /// The image as 8-bit values: a (height, width, 3) uint8 array.
+    fn image_u8<'py>(&self, py: Python<'py>, background: [f32; 3]) -> PyResult<Bound<'py, PyArray3<u8>>> {
+        let inner = &self.inner;
+        let rgb = py.detach(|| inner.image_u8(background));
+        let (w, h) = (inner.film().width() as usize, inner.film().height() as usize);
+        PyArray1::from_vec(py, rgb).reshape([h, w, 3])
+    }
+
     fn noise_estimate(&self, py: Python<'_>, background: [f32; 3]) -> Option<f64> {
         let inner = &self.inner;
         py.detach(|| inner.noise_estimate(background))

@@ -25,7 +25,6 @@ import numpy as np
 from .. import api
 from ..camera import Camera
 from ..errors import PbvrError
-from ..output import to_uint8
 from ..progressive import sampling_chunks
 from ..renderer import Renderer
 from ..scene import Scene
@@ -286,7 +285,7 @@ class ViewEngine:
             if self._stop or (not interacting and self._stale(generation)):
                 return
             self._frames += 1
-            self.published = Published(to_uint8(image), done, generation, self._frames,
+            self.published = Published(image, done, generation, self._frames,
                                        r.noise_estimate(), seconds)
             self.on_frame(self.published)
             target = scene.target_noise
@@ -359,13 +358,13 @@ class ViewEngine:
         self._sets.append(part)
 
     def _draw_members(self, done: int, end: int) -> np.ndarray:
-        """Add members ``done..end-1`` to the film; the image of all drawn so far."""
+        """Add members ``done..end-1`` to the film; the image of all drawn so far (uint8)."""
         r = self.renderer
         for part in self._sets:
             lo, hi = max(part.first_member, done), min(part.members.stop, end)
             if lo < hi:
                 r.add(part, range(lo, hi))
-        return r.image()
+        return r.image_uint8()
 
     def still_image(self, scale: int = 1) -> np.ndarray:
         """The current view with all the members held, at ``scale`` times the view size,
@@ -382,7 +381,7 @@ class ViewEngine:
                          surfaces=self.surfaces(scene))
             for part in sets:
                 r.add(part)
-        return to_uint8(r.image())
+        return r.image_uint8()
 
     def sampled_options(self) -> dict | None:
         """The options of the particles held (field, range, particle size, unit distance)."""

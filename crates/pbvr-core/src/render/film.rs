@@ -354,6 +354,25 @@ impl Film {
         Image { width: self.width, height: self.height, rgb, members }
     }
 
+    /// [`Film::resolve`] as 8-bit values, `trunc(clamp(B, 0, 1) 255 + 1/2)` in f32 (the
+    /// rounding `pbvr.to_uint8` does, the same bits), without the f32 image: what a viewer
+    /// shows (at 1920 x 1080 numpy took 24 ms a frame over the 25 MB of floats).
+    pub fn resolve_u8(&self, background: [f32; 3], layers: Option<&Layers>) -> Vec<u8> {
+        if layers.is_some_and(|l| !l.is_empty()) {
+            return self.resolve(background, layers).rgb.iter().map(|&v| to_u8(v)).collect();
+        }
+        let grid = &self.grid;
+        let ls = self.subpixel as usize;
+        let total = (self.members().max(1) as usize * ls * ls) as f64;
+        let (scale, bg) = (1.0 / (QUANTUM as f64 * total), background.map(|b| b as f64 / total));
+        let mut rgb = vec![0u8; grid.out_w * grid.out_h * 3];
+        match &self.sums {
+            Sums::Narrow(sums) => normalise_u8(sums, &self.drawn, grid, total, scale, bg, &mut rgb),
+            Sums::Wide(sums) => normalise_u8(sums, &self.drawn, grid, total, scale, bg, &mut rgb),
+        }
+        rgb
+    }
+
     /// [`Film::resolve`] with surfaces (sub-pixel level 1): per pixel
     /// `(S / 2^20 + (L - h) (P_n + T_n background)) / L`.
     fn resolve_layers(&self, background: [f32; 3], layers: &Layers) -> Image {
@@ -644,6 +663,27 @@ mod tests {
     use super::*;
     use std::mem::MaybeUninit;
 
+    /// The SIMD 8-bit conversion gives the one-value conversion's bytes: every f32 within
+    /// the 256 rounding boundaries' neighbourhoods, ends, NaN and infinities, odd lengths.
+    #[test]
+    fn byte_runs_equal_the_one_value_conversion() {
+        let mut values: Vec<f32> = vec![0.0, -0.0, 1.0, -1.0, 2.0, f32::NAN, f32::INFINITY, f32::NEG_INFINITY, f32::MIN_POSITIVE];
+        for k in 0..=256u32 {
+            // (k - 1/2) / 255: where the byte steps from k - 1 to k.
+            let edge = (k as f32 - 0.5) / 255.0;
+            let bits = edge.to_bits() as i64;
+            values.extend((-40..=40).map(|d| f32::from_bits((bits + d).max(0) as u32)));
+        }
+        for len in [values.len(), values.len() - 7, 15, 16, 17] {
+            let mut fast = vec![7u8; len];
+            let mut slow = vec![9u8; len];
+            to_u8_run(&mut fast, &values[..len]);
+            to_u8_run_portable(&mut slow, &values[..len]);
+            assert_eq!(fast, slow, "length {len}");
+        }
+        assert_eq!([to_u8(0.5 / 255.0 - 1e-6), to_u8(0.5 / 255.0 + 1e-6), to_u8(1.0), to_u8(f32::NAN)], [0, 1, 255, 0]);
+    }
+
     /// The SIMD normalisation gives the bits of the one-pixel loop and of the formula in f64,
     /// for 32- and 64-bit sums, every run length (the 4-pixel blocks and the rest), sums up to
     /// 2^62 and hits up to the total.
@@ -684,4 +724,69 @@ mod tests {
             }
         }
     }
+}
+
+/// An image value as 8 bits: `trunc(clamp(v, 0, 1) 255 + 1/2)`, each step rounded to f32 as
+/// numpy does it in `pbvr.to_uint8` (NaN gives 0).
+#[inline(always)]
+pub(crate) fn to_u8(v: f32) -> u8 {
+    (super::clamp(v, 0.0, 1.0) * 255.0 + 0.5) as u8
+}
+
+/// [`normalise`] into 8-bit values: each tile's run of a row normalised into a buffer of
+/// floats (in cache) and converted.
+fn normalise_u8<T: FilmSum>(sums: &[[T; 4]], drawn: &[bool], grid: &Grid, total: f64, scale: f64, bg: [f64; 3], image: &mut [u8]) {
+    let (ow, out, band_tiles) = (grid.out_w, grid.out, grid.tiles_x);
+    let empty: Vec<u8> = (0..3 * out).map(|i| to_u8((bg[i % 3] * total) as f32)).collect();
+    image.par_chunks_mut(3 * ow * out).zip(sums.par_chunks(band_tiles * out * out)).enumerate().for_each(|(ty, (band, band_sums))| {
+        let mut floats = vec![std::mem::MaybeUninit::new(0f32); 3 * out];
+        for (row, line) in band.chunks_exact_mut(3 * ow).enumerate() {
+            for (tx, run) in line.chunks_mut(3 * out).enumerate() {
+                if !drawn[ty * band_tiles + tx] {
+                    run.copy_from_slice(&empty[..run.len()]);
+                    continue;
+                }
+                let tile = &band_sums[tx * out * out + row * out..][..run.len() / 3];
+                let f = &mut floats[..run.len()];
+                normalise_run(f, tile, scale, bg, total);
+                // SAFETY: normalise_run wrote every value of `f`.
+                to_u8_run(run, unsafe { &*(f as *const [std::mem::MaybeUninit<f32>] as *const [f32]) });
+            }
+        }
+    });
+}
+
+/// [`to_u8`] of each value, with the widest SIMD the CPU has (the same bits on every path).
+fn to_u8_run(out: &mut [u8], values: &[f32]) {
+    match crate::simd::level() {
+        // SAFETY: level() found the features the wrapper is compiled for.
+        #[cfg(target_arch = "x86_64")]
+        crate::simd::Level::Avx512 => unsafe { to_u8_run_avx512(out, values) },
+        _ => to_u8_run_portable(out, values),
+    }
+}
+
+#[inline(always)]
+fn to_u8_run_portable(out: &mut [u8], values: &[f32]) {
+    for (o, &v) in out.iter_mut().zip(values) {
+        *o = to_u8(v);
+    }
+}
+
+/// [`to_u8_run_portable`] 16 values at a time: the clamp as `min(max(v, 0), 1)` (NaN to 0, as
+/// [`super::clamp`]), the multiply and add rounded to f32, truncated and narrowed to bytes.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2")] // as simd::level checks
+unsafe fn to_u8_run_avx512(out: &mut [u8], values: &[f32]) {
+    use std::arch::x86_64::*;
+    let n = out.len().min(values.len());
+    let (zero, one, c255, half) = (_mm512_set1_ps(0.0), _mm512_set1_ps(1.0), _mm512_set1_ps(255.0), _mm512_set1_ps(0.5));
+    for b in 0..n / 16 {
+        let v = _mm512_loadu_ps(values.as_ptr().add(16 * b));
+        let c = _mm512_min_ps(_mm512_max_ps(v, zero), one);
+        let u = _mm512_cvttps_epi32(_mm512_add_ps(_mm512_mul_ps(c, c255), half));
+        _mm_storeu_si128(out.as_mut_ptr().add(16 * b) as *mut __m128i, _mm512_cvtepi32_epi8(u));
+    }
+    let rest = 16 * (n / 16);
+    to_u8_run_portable(&mut out[rest..n], &values[rest..n])
 }

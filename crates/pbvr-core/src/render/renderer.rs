@@ -378,6 +378,12 @@ impl Renderer {
         self.pool.install(|| self.film.resolve(background, layers.as_deref()))
     }
 
+    /// [`Renderer::image`] as 8-bit values (`Film::resolve_u8`): `width x height x 3` bytes.
+    pub fn image_u8(&self, background: [f32; 3]) -> Vec<u8> {
+        let layers = self.read_layers();
+        self.pool.install(|| self.film.resolve_u8(background, layers.as_deref()))
+    }
+
     /// The film's estimated standard error (see [`Film::noise_estimate`]).
     pub fn noise_estimate(&self, background: [f32; 3]) -> Option<f64> {
         let layers = self.read_layers();
