@@ -1,6 +1,6 @@
 //! Tiled rasterisation: a tile's Z-buffer and sums stay in the L1 cache for every member.
 //!
-//! A frame is drawn in batches of consecutive members (at most [`BATCH_PARTICLES`] particles
+//! A frame is drawn in batches of consecutive members (at most [`batch_particles`] particles
 //! and [`BATCH_MEMBERS`] members; a larger member is a batch of its own). Per batch, two
 //! parallel passes:
 //! 1. bin: the batch's particles are cut into chunks of [`CHUNK`]; each chunk projects its
@@ -43,6 +43,19 @@ use crate::particles::ParticleView;
 pub(crate) const TILE_OUT: usize = 32;
 /// Most particles per batch (16 bytes per record: about 16 MB of records).
 const BATCH_PARTICLES: usize = 1 << 20;
+/// Fewest particles per batch (8 MB of records).
+const BATCH_PARTICLES_MIN: usize = 1 << 19;
+
+/// Particles per batch for `grid`: 2048 per tile, within [`BATCH_PARTICLES_MIN`] and
+/// [`BATCH_PARTICLES`]. Smaller batches keep their records nearer in the cache hierarchy;
+/// but each batch visits every tile it has records in, and moves that tile's sums (16 KB) in
+/// and out: at 2048 particles a tile those stay under half the records' bytes. Measured
+/// (paired frames in one process): at 512 x 512 (256 tiles) batches of 512 k particles drew
+/// frames 0.93-0.96x the time of 1 M ones; at 1920 x 1080 (2040 tiles) 0.98-1.03x, and 2 M
+/// ones 1.11x.
+fn batch_particles(grid: &Grid) -> usize {
+    (grid.tiles() * 2048).clamp(BATCH_PARTICLES_MIN, BATCH_PARTICLES)
+}
 /// Most members per batch (the member index of a record has 8 bits).
 const BATCH_MEMBERS: usize = 256;
 /// Most particles per binning chunk.
@@ -316,7 +329,7 @@ pub(crate) fn draw(
     target: Target,
     ws: &mut Workspace,
 ) {
-    draw_in(particles, members, grid, proj, shader, target, ws, BATCH_PARTICLES, CHUNK)
+    draw_in(particles, members, grid, proj, shader, target, ws, batch_particles(grid), CHUNK)
 }
 
 /// [`draw`] into a narrow film (film.rs): each batch's tiles add into the film's 32-bit
@@ -324,7 +337,7 @@ pub(crate) fn draw(
 /// staging or folds; a stale tile is zeroed first. No noise tracking (a narrow film has no
 /// squared sums).
 pub(crate) fn draw_narrow(particles: &ParticleView, members: std::ops::Range<usize>, grid: &Grid, proj: &Projector, shader: &Shader, target: NarrowTarget, ws: &mut Workspace) {
-    draw_narrow_in(particles, members, grid, proj, shader, target, ws, BATCH_PARTICLES, CHUNK)
+    draw_narrow_in(particles, members, grid, proj, shader, target, ws, batch_particles(grid), CHUNK)
 }
 
 /// A narrow film's sums, its marks of the stale and of the drawn tiles, and the surfaces'
