@@ -29,7 +29,7 @@
 use rayon::prelude::*;
 
 use super::surfaces::Layers;
-use super::tiles::Grid;
+use super::tiles::{Grid, TILE_OUT};
 use super::{Image, QUANTUM};
 use crate::camera::Camera;
 use crate::error::{Error, Result};
@@ -560,10 +560,7 @@ impl FilmSum for u64 {
     }
 }
 
-/// [`Film::resolve`]'s normalisation into `image`, in bands of one tile row, which own
-/// contiguous runs of both the image and the tile-major sums (32- or 64-bit: the same bits).
-/// Undrawn tiles take a row of the background pattern (one copy); drawn ones
-/// [`normalise_run`].
+/// [`Film::resolve`]'s normalisation into `image` (32- or 64-bit sums: the same bits).
 fn normalise<T: FilmSum>(
     sums: &[[T; 4]],
     drawn: &[bool],
@@ -573,18 +570,24 @@ fn normalise<T: FilmSum>(
     bg: [f64; 3],
     image: &mut [std::mem::MaybeUninit<f32>],
 ) {
+    // The formula with zero sums and hits (the same bits).
+    let empty: Vec<std::mem::MaybeUninit<f32>> = (0..3 * grid.out).map(|i| std::mem::MaybeUninit::new((bg[i % 3] * total) as f32)).collect();
+    for_each_run(sums, drawn, grid, image, &empty, |run, tile| normalise_run(run, tile, scale, bg, total));
+}
+
+/// The runs of a tile-major film's rows and of a raster image of three values a pixel that
+/// cover them, in parallel over bands of one tile row (which own contiguous runs of both):
+/// an undrawn tile's runs get a copy of `empty` (a row of its value), a drawn one's `fill`.
+fn for_each_run<T: Sync, P: Copy + Send + Sync>(sums: &[[T; 4]], drawn: &[bool], grid: &Grid, image: &mut [P], empty: &[P], fill: impl Fn(&mut [P], &[[T; 4]]) + Sync) {
     let (ow, out, band_tiles) = (grid.out_w, grid.out, grid.tiles_x);
-    // The formula below with zero sums and hits (the same bits).
-    let empty: Vec<std::mem::MaybeUninit<f32>> = (0..3 * out).map(|i| std::mem::MaybeUninit::new((bg[i % 3] * total) as f32)).collect();
     image.par_chunks_mut(3 * ow * out).zip(sums.par_chunks(band_tiles * out * out)).enumerate().for_each(|(ty, (band, band_sums))| {
         for (row, line) in band.chunks_exact_mut(3 * ow).enumerate() {
             for (tx, run) in line.chunks_mut(3 * out).enumerate() {
-                if !drawn[ty * band_tiles + tx] {
+                if drawn[ty * band_tiles + tx] {
+                    fill(run, &band_sums[tx * out * out + row * out..][..run.len() / 3]);
+                } else {
                     run.copy_from_slice(&empty[..run.len()]);
-                    continue;
                 }
-                let tile = &band_sums[tx * out * out + row * out..][..run.len() / 3];
-                normalise_run(run, tile, scale, bg, total);
             }
         }
     });
@@ -733,26 +736,16 @@ pub(crate) fn to_u8(v: f32) -> u8 {
     (super::clamp(v, 0.0, 1.0) * 255.0 + 0.5) as u8
 }
 
-/// [`normalise`] into 8-bit values: each tile's run of a row normalised into a buffer of
-/// floats (in cache) and converted.
+/// [`normalise`] into 8-bit values: each run normalised into floats on the stack (a tile row
+/// holds at most [`TILE_OUT`] pixels) and converted.
 fn normalise_u8<T: FilmSum>(sums: &[[T; 4]], drawn: &[bool], grid: &Grid, total: f64, scale: f64, bg: [f64; 3], image: &mut [u8]) {
-    let (ow, out, band_tiles) = (grid.out_w, grid.out, grid.tiles_x);
-    let empty: Vec<u8> = (0..3 * out).map(|i| to_u8((bg[i % 3] * total) as f32)).collect();
-    image.par_chunks_mut(3 * ow * out).zip(sums.par_chunks(band_tiles * out * out)).enumerate().for_each(|(ty, (band, band_sums))| {
-        let mut floats = vec![std::mem::MaybeUninit::new(0f32); 3 * out];
-        for (row, line) in band.chunks_exact_mut(3 * ow).enumerate() {
-            for (tx, run) in line.chunks_mut(3 * out).enumerate() {
-                if !drawn[ty * band_tiles + tx] {
-                    run.copy_from_slice(&empty[..run.len()]);
-                    continue;
-                }
-                let tile = &band_sums[tx * out * out + row * out..][..run.len() / 3];
-                let f = &mut floats[..run.len()];
-                normalise_run(f, tile, scale, bg, total);
-                // SAFETY: normalise_run wrote every value of `f`.
-                to_u8_run(run, unsafe { &*(f as *const [std::mem::MaybeUninit<f32>] as *const [f32]) });
-            }
-        }
+    let empty: Vec<u8> = (0..3 * grid.out).map(|i| to_u8((bg[i % 3] * total) as f32)).collect();
+    for_each_run(sums, drawn, grid, image, &empty, |run, tile| {
+        let mut floats = [std::mem::MaybeUninit::new(0f32); 3 * TILE_OUT];
+        let f = &mut floats[..run.len()];
+        normalise_run(f, tile, scale, bg, total);
+        // SAFETY: normalise_run wrote every value of `f`.
+        to_u8_run(run, unsafe { &*(f as *const [std::mem::MaybeUninit<f32>] as *const [f32]) });
     });
 }
 

@@ -422,12 +422,8 @@ mod tests {
     /// stay narrow, beyond it widen, both with the same sums; a cleared film is narrow again.
     #[test]
     fn the_narrow_film_widens_with_the_same_sums() {
-        let mut rng = Stream::new(12, 12, 12);
-        let (n, members) = (8000usize, 40usize);
-        let positions: Vec<[f32; 3]> = (0..n).map(|_| [rng.uniform() as f32, rng.uniform() as f32, rng.uniform() as f32]).collect();
-        let scalars: Vec<f32> = (0..n).map(|_| rng.uniform() as f32).collect();
-        let normals: Vec<u32> = (0..n).map(|_| rng.next_u32() | 1).collect();
-        let offsets: Vec<usize> = (0..=members).map(|m| m * n / members).collect();
+        let members = 40usize;
+        let (positions, scalars, normals, offsets) = random_members(12, 8000, members);
         let table = [[0.1f32, 0.2, 0.9], [0.9, 0.5, 0.1], [0.3, 1.0, 0.2]];
         let colours = ColourMap { table: &table, smin: 0.0, smax: 1.0 };
         let camera = Camera::framing([0.0; 3], [1.0; 3], false);
@@ -484,12 +480,8 @@ mod tests {
     /// image of a fresh renderer of that view.
     #[test]
     fn stale_tiles_read_as_zeros() {
-        let mut rng = Stream::new(13, 13, 13);
-        let (n, members) = (8000usize, 40usize);
-        let positions: Vec<[f32; 3]> = (0..n).map(|_| [rng.uniform() as f32, rng.uniform() as f32, rng.uniform() as f32]).collect();
-        let scalars: Vec<f32> = (0..n).map(|_| rng.uniform() as f32).collect();
-        let normals: Vec<u32> = (0..n).map(|_| rng.next_u32() | 1).collect();
-        let offsets: Vec<usize> = (0..=members).map(|m| m * n / members).collect();
+        let members = 40usize;
+        let (positions, scalars, normals, offsets) = random_members(13, 8000, members);
         let table = [[0.1f32, 0.2, 0.9], [0.9, 0.5, 0.1]];
         let colours = ColourMap { table: &table, smin: 0.0, smax: 1.0 };
         let near = Camera::framing([0.0; 3], [1.0; 3], false);
@@ -528,6 +520,16 @@ mod tests {
         let want = fresh(0..members);
         assert_eq!(&r.film().raw().0[..], &want.film().raw().0[..], "widened with stale tiles");
         assert_eq!(image_bits(&r.image(bg)), image_bits(&want.image(bg)));
+    }
+
+    /// `n` particles uniform in the unit cube (random scalars and normal codes) in `members`
+    /// equal members: positions, scalars, normals, member offsets.
+    fn random_members(seed: u64, n: usize, members: usize) -> (Vec<[f32; 3]>, Vec<f32>, Vec<u32>, Vec<usize>) {
+        let mut rng = Stream::new(seed, seed, seed as u32);
+        let positions = (0..n).map(|_| [rng.uniform() as f32, rng.uniform() as f32, rng.uniform() as f32]).collect();
+        let scalars = (0..n).map(|_| rng.uniform() as f32).collect();
+        let normals = (0..n).map(|_| rng.next_u32() | 1).collect();
+        (positions, scalars, normals, (0..=members).map(|m| m * n / members).collect())
     }
 
     fn image_bits(img: &Image) -> Vec<u32> {
