@@ -596,7 +596,7 @@ def distributed_engine(scene, parts, mesh, comm, **engine_options):
             comm.bcast(("draw", self._view, done, end), root=0)
             r = self.renderer.prepare(self._rank.sets[0])
             self._rank.draw(self._view, done, end, target=r)
-            return r.image()
+            return r.image_uint8()
 
         @property
         def particles(self):
