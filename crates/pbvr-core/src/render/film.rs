@@ -81,7 +81,7 @@ pub struct Film {
     pub(crate) sums: Sums,
     /// `Q` per output pixel (same layout), when noise is tracked.
     pub(crate) squares: Option<Vec<u64>>,
-    /// Tiles that got particles (the others' sums are zero, or stale).
+    /// Tiles that got particles (the others' sums are zero, or stale in a narrow film).
     pub(crate) drawn: Vec<bool>,
     /// Tiles of a narrow film whose sums are left over from before a [`Film::clear`] (never
     /// drawn ones): undrawn, so every reader skips them, and zeroed by the first writer (the

@@ -852,8 +852,8 @@ enum Into<'a> {
 }
 
 /// Add a tile's 32-bit sums (and squared sums) into the film's and clear them. `fresh`: the
-/// film has not drawn this tile, so its sums are zero (the film's invariant for undrawn
-/// tiles) and are stored rather than added to: a fresh film's pages are then faulted in
+/// film has not drawn this tile, so its sums are zero (a wide film's invariant for undrawn
+/// tiles: only narrow films leave stale tiles) and are stored rather than added to: a fresh film's pages are then faulted in
 /// once, by the stores, instead of twice (a read maps the shared zero page, the write after
 /// it copies it).
 fn fold_tile(sums: &mut [[u64; 4]], local: &mut [[u32; 4]], squares: &mut [u64], local_sq: &mut [u64], fresh: bool) {
