@@ -118,10 +118,10 @@ impl Film {
         })
     }
 
-    /// Whether the sums are narrow and stay so with `more` members than those held.
-    pub(crate) fn narrow_holds(&self, more: u64) -> bool {
+    /// Whether the sums are narrow and may stay so with the members held.
+    fn narrow_holds(&self) -> bool {
         let ls2 = (self.subpixel * self.subpixel) as u64;
-        matches!(self.sums, Sums::Narrow(_)) && (self.members() + more) * ls2 <= NARROW_MEMBERS
+        matches!(self.sums, Sums::Narrow(_)) && self.members() * ls2 <= NARROW_MEMBERS
     }
 
     /// The sums in 64 bits (a narrow film widens, once), the squared sums and the marks of
@@ -155,12 +155,12 @@ impl Film {
         }
     }
 
-    /// What a rasteriser adds into: the sums, narrow where `narrow` allows it and they stay
-    /// narrow with `more` members than those held (with the marks of their stale tiles,
-    /// which the rasteriser zeroes before adding into them), else widened
+    /// What a rasteriser adds the members just held into: the sums, narrow where `narrow`
+    /// allows it and they stay narrow with those members (with the marks of their stale
+    /// tiles, which the rasteriser zeroes before adding into them), else widened
     /// ([`Film::wide_targets`]).
-    pub(crate) fn targets(&mut self, more: u64, narrow: bool) -> (SumsMut<'_>, Option<&mut [u64]>, &mut [bool]) {
-        if narrow && self.narrow_holds(more) {
+    pub(crate) fn targets(&mut self, narrow: bool) -> (SumsMut<'_>, Option<&mut [u64]>, &mut [bool]) {
+        if narrow && self.narrow_holds() {
             if let Film { sums: Sums::Narrow(n), squares, drawn, stale, .. } = self {
                 return (SumsMut::Narrow(n, stale), squares.as_deref_mut(), drawn);
             }
@@ -300,7 +300,7 @@ impl Film {
         self.view = other.view.clone();
         let tile = self.grid.out * self.grid.out;
         // Both narrow, and the members held together (held already) still fit in 32 bits.
-        let narrow = self.narrow_holds(0) && matches!(other.sums, Sums::Narrow(_));
+        let narrow = self.narrow_holds() && matches!(other.sums, Sums::Narrow(_));
         self.zero_stale();
         match (&mut self.sums, &other.sums) {
             (Sums::Narrow(s), Sums::Narrow(o)) if narrow => add_drawn(s, o, &other.drawn, tile),
@@ -337,21 +337,16 @@ impl Film {
         }
         let grid = &self.grid;
         let (ow, oh) = (grid.out_w, grid.out_h);
-        let ls = self.subpixel as usize;
-        let members = self.members() as usize;
-        // (sum / 2^20 + background (L - hits)) / L.
-        let total = (members.max(1) * ls * ls) as f64;
-        let (scale, bg) = (1.0 / (QUANTUM as f64 * total), background.map(|b| b as f64 / total));
+        let norm = self.norm(background);
         let mut rgb: Vec<f32> = Vec::with_capacity(ow * oh * 3);
         let image = rgb.spare_capacity_mut();
-        let drawn = &self.drawn;
         match &self.sums {
-            Sums::Narrow(sums) => normalise(sums, drawn, grid, total, scale, bg, image),
-            Sums::Wide(sums) => normalise(sums, drawn, grid, total, scale, bg, image),
+            Sums::Narrow(sums) => normalise(sums, &self.drawn, grid, norm, image),
+            Sums::Wide(sums) => normalise(sums, &self.drawn, grid, norm, image),
         }
         // SAFETY: every pixel of every row was written above (each band covers its rows whole).
         unsafe { rgb.set_len(ow * oh * 3) };
-        Image { width: self.width, height: self.height, rgb, members }
+        Image { width: self.width, height: self.height, rgb, members: self.members() as usize }
     }
 
     /// [`Film::resolve`] as 8-bit values, `trunc(clamp(B, 0, 1) 255 + 1/2)` in f32 (the
@@ -362,15 +357,21 @@ impl Film {
             return self.resolve(background, layers).rgb.iter().map(|&v| to_u8(v)).collect();
         }
         let grid = &self.grid;
-        let ls = self.subpixel as usize;
-        let total = (self.members().max(1) as usize * ls * ls) as f64;
-        let (scale, bg) = (1.0 / (QUANTUM as f64 * total), background.map(|b| b as f64 / total));
+        let norm = self.norm(background);
         let mut rgb = vec![0u8; grid.out_w * grid.out_h * 3];
         match &self.sums {
-            Sums::Narrow(sums) => normalise_u8(sums, &self.drawn, grid, total, scale, bg, &mut rgb),
-            Sums::Wide(sums) => normalise_u8(sums, &self.drawn, grid, total, scale, bg, &mut rgb),
+            Sums::Narrow(sums) => normalise_u8(sums, &self.drawn, grid, norm, &mut rgb),
+            Sums::Wide(sums) => normalise_u8(sums, &self.drawn, grid, norm, &mut rgb),
         }
         rgb
+    }
+
+    /// The normalisation of the members held (`L` = members `L_S^2`; an empty film as one
+    /// member, which shows the background).
+    fn norm(&self, background: [f32; 3]) -> Norm {
+        let ls = self.subpixel as f64;
+        let total = self.members().max(1) as f64 * ls * ls;
+        Norm { total, scale: 1.0 / (QUANTUM as f64 * total), bg: background.map(|b| b as f64 / total) }
     }
 
     /// [`Film::resolve`] with surfaces (sub-pixel level 1): per pixel
@@ -533,6 +534,15 @@ where
     });
 }
 
+/// The constants of `B = (S / 2^20 + background (L - h)) / L` computed as `S scale + bg (L -
+/// h)`: `total = L`, `scale = 2^-20 / L`, `bg = background / L`.
+#[derive(Clone, Copy)]
+struct Norm {
+    total: f64,
+    scale: f64,
+    bg: [f64; 3],
+}
+
 /// A film's sum type (32 or 64 bits) as the normalisation reads it.
 pub(crate) trait FilmSum: Copy + Into<u64> + Send + Sync {
     /// The eight sums of two pixels at `p` as f64 (exact: below 2^53, or rounded as the
@@ -561,18 +571,10 @@ impl FilmSum for u64 {
 }
 
 /// [`Film::resolve`]'s normalisation into `image` (32- or 64-bit sums: the same bits).
-fn normalise<T: FilmSum>(
-    sums: &[[T; 4]],
-    drawn: &[bool],
-    grid: &Grid,
-    total: f64,
-    scale: f64,
-    bg: [f64; 3],
-    image: &mut [std::mem::MaybeUninit<f32>],
-) {
+fn normalise<T: FilmSum>(sums: &[[T; 4]], drawn: &[bool], grid: &Grid, norm: Norm, image: &mut [std::mem::MaybeUninit<f32>]) {
     // The formula with zero sums and hits (the same bits).
-    let empty: Vec<std::mem::MaybeUninit<f32>> = (0..3 * grid.out).map(|i| std::mem::MaybeUninit::new((bg[i % 3] * total) as f32)).collect();
-    for_each_run(sums, drawn, grid, image, &empty, |run, tile| normalise_run(run, tile, scale, bg, total));
+    let empty: Vec<std::mem::MaybeUninit<f32>> = (0..3 * grid.out).map(|i| std::mem::MaybeUninit::new((norm.bg[i % 3] * norm.total) as f32)).collect();
+    for_each_run(sums, drawn, grid, image, &empty, |run, tile| normalise_run(run, tile, norm));
 }
 
 /// The runs of a tile-major film's rows and of a raster image of three values a pixel that
@@ -596,17 +598,18 @@ fn for_each_run<T: Sync, P: Copy + Send + Sync>(sums: &[[T; 4]], drawn: &[bool],
 /// One run of pixels: `B_c = S_c scale + bg_c (L - h)` in f64 (`scale = 2^-20 / L`, `bg_c =
 /// background_c / L`), rounded once to f32; with the widest SIMD the CPU has (the same bits
 /// on every path: the same conversions, one IEEE rounding per operation, no contraction).
-fn normalise_run<T: FilmSum>(out: &mut [std::mem::MaybeUninit<f32>], sums: &[[T; 4]], scale: f64, bg: [f64; 3], total: f64) {
+fn normalise_run<T: FilmSum>(out: &mut [std::mem::MaybeUninit<f32>], sums: &[[T; 4]], norm: Norm) {
     match crate::simd::level() {
         // SAFETY: level() found the features the wrapper is compiled for.
         #[cfg(target_arch = "x86_64")]
-        crate::simd::Level::Avx512 => unsafe { normalise_run_avx512(out, sums, scale, bg, total) },
-        _ => normalise_run_portable(out, sums, scale, bg, total),
+        crate::simd::Level::Avx512 => unsafe { normalise_run_avx512(out, sums, norm) },
+        _ => normalise_run_portable(out, sums, norm),
     }
 }
 
 #[inline(always)]
-fn normalise_run_portable<T: FilmSum>(out: &mut [std::mem::MaybeUninit<f32>], sums: &[[T; 4]], scale: f64, bg: [f64; 3], total: f64) {
+fn normalise_run_portable<T: FilmSum>(out: &mut [std::mem::MaybeUninit<f32>], sums: &[[T; 4]], norm: Norm) {
+    let Norm { total, scale, bg } = norm;
     for (px, s) in out.chunks_exact_mut(3).zip(sums) {
         // Signed conversions (one instruction each; the sums are below 2^63).
         let miss = total - s[3].into() as i64 as f64;
@@ -621,8 +624,9 @@ fn normalise_run_portable<T: FilmSum>(out: &mut [std::mem::MaybeUninit<f32>], su
 /// compressed out of the 16 lanes into one masked store.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2")] // as simd::level checks
-unsafe fn normalise_run_avx512<T: FilmSum>(out: &mut [std::mem::MaybeUninit<f32>], sums: &[[T; 4]], scale: f64, bg: [f64; 3], total: f64) {
+unsafe fn normalise_run_avx512<T: FilmSum>(out: &mut [std::mem::MaybeUninit<f32>], sums: &[[T; 4]], norm: Norm) {
     use std::arch::x86_64::*;
+    let Norm { total, scale, bg } = norm;
     let n = sums.len().min(out.len() / 3);
     let quads = n / 4;
     let scalev = _mm512_set1_pd(scale);
@@ -642,7 +646,7 @@ unsafe fn normalise_run_avx512<T: FilmSum>(out: &mut [std::mem::MaybeUninit<f32>
         _mm512_mask_storeu_ps(dst.add(12 * q), 0x0FFF, _mm512_maskz_compress_ps(0x7777, all));
     }
     let rest = 4 * quads;
-    normalise_run_portable(&mut out[3 * rest..3 * n], &sums[rest..n], scale, bg, total)
+    normalise_run_portable(&mut out[3 * rest..3 * n], &sums[rest..n], norm)
 }
 
 /// Two pixels' lanes of [`normalise_run_avx512`]: `s scale + bg (total - h)`, rounded to f32.
@@ -709,11 +713,12 @@ mod tests {
                 let narrow: Vec<[u32; 4]> = wide.iter().map(|s| s.map(|v| v as u32)).collect();
                 let want = |s: [u64; 4], k: usize| (s[k] as f64 * scale + bg[k] * (total - s[3] as f64)) as f32;
                 let mut got = vec![MaybeUninit::new(f32::NAN); 3 * len];
-                normalise_run(&mut got, &wide, scale, bg, total);
+                let norm = Norm { total, scale, bg };
+                normalise_run(&mut got, &wide, norm);
                 let mut got32 = vec![MaybeUninit::new(f32::NAN); 3 * len];
-                normalise_run(&mut got32, &narrow, scale, bg, total);
+                normalise_run(&mut got32, &narrow, norm);
                 let mut slow = vec![MaybeUninit::new(f32::NAN); 3 * len];
-                normalise_run_portable(&mut slow, &wide, scale, bg, total);
+                normalise_run_portable(&mut slow, &wide, norm);
                 for i in 0..len {
                     for k in 0..3 {
                         // SAFETY: each loop writes every channel of every pixel.
@@ -738,12 +743,12 @@ pub(crate) fn to_u8(v: f32) -> u8 {
 
 /// [`normalise`] into 8-bit values: each run normalised into floats on the stack (a tile row
 /// holds at most [`TILE_OUT`] pixels) and converted.
-fn normalise_u8<T: FilmSum>(sums: &[[T; 4]], drawn: &[bool], grid: &Grid, total: f64, scale: f64, bg: [f64; 3], image: &mut [u8]) {
-    let empty: Vec<u8> = (0..3 * grid.out).map(|i| to_u8((bg[i % 3] * total) as f32)).collect();
+fn normalise_u8<T: FilmSum>(sums: &[[T; 4]], drawn: &[bool], grid: &Grid, norm: Norm, image: &mut [u8]) {
+    let empty: Vec<u8> = (0..3 * grid.out).map(|i| to_u8((norm.bg[i % 3] * norm.total) as f32)).collect();
     for_each_run(sums, drawn, grid, image, &empty, |run, tile| {
         let mut floats = [std::mem::MaybeUninit::new(0f32); 3 * TILE_OUT];
         let f = &mut floats[..run.len()];
-        normalise_run(f, tile, scale, bg, total);
+        normalise_run(f, tile, norm);
         // SAFETY: normalise_run wrote every value of `f`.
         to_u8_run(run, unsafe { &*(f as *const [std::mem::MaybeUninit<f32>] as *const [f32]) });
     });

@@ -261,7 +261,7 @@ impl Renderer {
         let grid = film.grid;
         // The members are held already: the tiled rasteriser adds into a narrow film while
         // it stays narrow with them; the direct one into 64-bit sums.
-        let (sums, squares, drawn) = film.targets(0, !direct);
+        let (sums, squares, drawn) = film.targets(!direct);
         let layers = layers.as_deref();
         pool.install(|| match sums {
             SumsMut::Wide(sums) if direct => super::direct::draw(particles, members, &grid, &proj, &shader, Target { sums, squares, drawn, layers }),

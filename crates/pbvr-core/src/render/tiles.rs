@@ -15,17 +15,19 @@
 //! i.e. about 32 (64) sub-pixels and never more than 64, so the sub-pixel box filter happens
 //! inside the tile and the sums are kept at output resolution (the sub-pixel frame buffer is
 //! never allocated whole). The frame's sums
-//! are stored tile by tile, so each tile owns one contiguous slice of them; a tile adds into
+//! are stored tile by tile, so each tile owns one contiguous slice of them. A tile adds into
 //! 32-bit sums (at most `4095 / L_S^2` members at a time, so they cannot overflow: a member
-//! adds at most `L_S^2 2^20` quanta to an output pixel) and folds them into the frame's 64-bit
-//! sums: a call of one batch (or with noise tracking) from a per-thread tile in cache at the
-//! end of the batch, a call of several batches from a frame-sized 32-bit staging film once
-//! per call (or every `4095 / L_S^2` members), so that the film is not read and written once
-//! per batch (at 1920 x 1080 batches hold two members: 32 folds of the 66 MB film a frame).
+//! adds at most `L_S^2 2^20` quanta to an output pixel): those of a narrow film directly
+//! ([`draw_narrow`], the usual case: film.rs); for a wide film's 64-bit sums it folds them,
+//! in a call of one batch (or with noise tracking) from a per-thread tile in cache at the end
+//! of the batch, in a call of several batches from a frame-sized 32-bit staging film once per
+//! call (or every `4095 / L_S^2` members), so that the film is not read and written once per
+//! batch (at 1920 x 1080 batches hold two members: 32 folds of the 66 MB film a frame).
 //!
-//! The records, the binning scratch and the staging film are kept between frames (a pool,
-//! per-thread scratch), so that a frame does not pay for fresh pages: about 16 bytes per
-//! particle of the largest batch and 16 bytes per output pixel stay allocated.
+//! The records, the binning scratch and the staging film (once a wide film needed it) are
+//! kept between frames (a pool, per-thread scratch), so that a frame does not pay for fresh
+//! pages: about 16 bytes per particle of the largest batch stay allocated, and 16 bytes per
+//! output pixel for the staging film.
 //!
 //! Compared with drawing whole members into a frame-sized Z-buffer (`direct.rs`), a member's
 //! particles are sparse on the screen (a few percent of the pixels), so a frame-sized buffer
@@ -58,6 +60,12 @@ fn batch_particles(grid: &Grid) -> usize {
 }
 /// Most members per batch (the member index of a record has 8 bits).
 const BATCH_MEMBERS: usize = 256;
+
+/// Members per batch for `grid`: [`BATCH_MEMBERS`], and at most `4095 / L_S^2` (what a tile's
+/// 32-bit sums hold).
+fn batch_members(grid: &Grid) -> usize {
+    BATCH_MEMBERS.min(4095 / (grid.ls * grid.ls)).max(1)
+}
 /// Most particles per binning chunk.
 const CHUNK: usize = 1 << 15;
 
@@ -360,11 +368,10 @@ fn draw_narrow_in(
     let classify = Classify::new(grid);
     let out_of_sub = grid.out_of_sub();
     let tile_len = grid.out * grid.out;
-    let batch_members = BATCH_MEMBERS.min(4095 / (grid.ls * grid.ls)).max(1);
     let Workspace { bins: kept, workers, .. } = ws;
     let workers = &workers[..];
     let mut bins = std::mem::take(kept);
-    for (start, end) in batches(particles.member_offsets, members, batch_members, batch_particles) {
+    for (start, end) in batches(particles.member_offsets, members, batch_members(grid), batch_particles) {
         let chunks = bin_batch(particles, start, end, grid, &classify, proj, shader, workers, &mut bins, chunk);
         let batch = &bins[..chunks];
         sums.par_chunks_mut(tile_len).zip(stale.par_iter_mut().zip(drawn.par_iter_mut())).enumerate().for_each(|(t, (tile, (stale, drawn)))| {
@@ -451,7 +458,7 @@ fn draw_in(
     let classify = Classify::new(grid);
     let out_of_sub = grid.out_of_sub();
     let offsets = particles.member_offsets;
-    let batch_members = BATCH_MEMBERS.min(4095 / (grid.ls * grid.ls)).max(1);
+    let batch_members = batch_members(grid);
     let Target { sums, mut squares, drawn, layers } = target;
     let Workspace { bins: kept, workers, staging, staged } = ws;
     let workers = &workers[..];
@@ -844,8 +851,9 @@ fn test_rect(zbuf: &mut [Entry], touched: &mut [u16], mut n: usize, s: &Splat, s
     n
 }
 
-/// Where a tile's members go: added into a staging tile (32-bit sums, folded later), or
-/// into the tile's working sums and folded into the film's tile at the end of the batch.
+/// Where a tile's members go: added into 32-bit sums in place (a narrow film's tile, or a
+/// staging tile folded later), or into the tile's working sums and folded into a wide film's
+/// tile at the end of the batch.
 enum Into<'a> {
     Stage(&'a mut [[u32; 4]]),
     Fold { sums: &'a mut [[u64; 4]], squares: &'a mut [u64], fresh: bool },
