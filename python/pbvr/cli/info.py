@@ -146,7 +146,6 @@ def _distributed(args, comm) -> int:
     single file) and counts its cells, invalid cells and expected particles with the whole
     mesh's defaults; sums, bounds and field ranges are reductions; rank 0 prints. The same
     lines as one process, but the fields' ranges (each an Allreduce) and a ranks line."""
-    import sys
 
     from mpi4py import MPI
 
@@ -251,9 +250,7 @@ def _distributed(args, comm) -> int:
             print("\n".join(lines), flush=True)
         return 0
     except (PbvrError, OSError) as e:
-        print(f"pbvr: error: rank {rank}: {e}", file=sys.stderr, flush=True)
-        comm.Abort(1)
-        return 1
+        return options.abort_ranks(comm, e)
 
 
 def run(args) -> int:

@@ -423,7 +423,6 @@ def _run_distributed(args, comm) -> int:
     """`mpiexec -n N pbvr render ...`: every rank samples its share of the cells, the
     particles move to the rank of their member, the films are reduced to rank 0, which writes
     the image (pbvr.distributed). An error on any rank ends every rank."""
-    import sys
 
     from .. import distributed
     from ..errors import PbvrError
@@ -479,6 +478,4 @@ def _run_distributed(args, comm) -> int:
                     "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024})
         return 0
     except (PbvrError, OSError) as e:
-        print(f"pbvr: error: rank {rank}: {e}", file=sys.stderr, flush=True)
-        comm.Abort(1)
-        return 1
+        return options.abort_ranks(comm, e)

@@ -65,7 +65,6 @@ def _run_distributed(args, comm) -> int:
     ranks of their members, and each rank writes its members' particles into the one .pbvr
     file (readable by a single process; rank 0 writes the header)."""
     import os
-    import sys
 
     from .. import distributed
     from ..errors import OptionError, PbvrError
@@ -96,7 +95,5 @@ def _run_distributed(args, comm) -> int:
             options.say(args, f"{source}: {size} ranks, each writing its members; wrote {written}")
         return 0
     except (PbvrError, OSError) as e:
-        print(f"pbvr: error: rank {rank}: {e}", file=sys.stderr, flush=True)
-        comm.Abort(1)
-        return 1
+        return options.abort_ranks(comm, e)
 

@@ -102,9 +102,7 @@ def _view_distributed(args, scene, comm, serve) -> int:
     try:
         parts, source = distributed.scene_parts(scene, comm)
     except PbvrError as e:
-        print(f"pbvr: error: rank {rank}: {e}", file=sys.stderr, flush=True)
-        comm.Abort(1)
-        return 1
+        return options.abort_ranks(comm, e)
     if rank != 0:
         distributed.serve_worker(parts, comm)
         return 0
