@@ -36,7 +36,9 @@ def open_edges(s: surfaces.Surface) -> int:
     return int((counts != 2).sum())
 
 
-def box(n=(2, 2, 2), size=(1.0, 2.0, 3.0), tets=False) -> pbvr.Mesh:
+def box(n=(2, 2, 2), size=(1.0, 2.0, 3.0), tets=False, extra=None) -> pbvr.Mesh:
+    """A box of hexahedra (or their 6-tetrahedron split) with the point fields ``f`` and ``z``,
+    the cell field ``id`` and ``extra(points, cells)`` -> (point fields, cell fields)."""
     axes = [np.linspace(0, s, k + 1) for s, k in zip(size, n)]
     z, y, x = np.meshgrid(axes[2], axes[1], axes[0], indexing="ij")
     points = np.stack([x.ravel(), y.ravel(), z.ravel()], axis=1)
@@ -56,9 +58,11 @@ def box(n=(2, 2, 2), size=(1.0, 2.0, 3.0), tets=False) -> pbvr.Mesh:
     else:
         blocks = [(pbvr.CellType.HEXAHEDRON, hexes)]
     f = points[:, 0] + 0.5 * points[:, 1]
-    return pbvr.Mesh.from_blocks(points, blocks, point_data={"f": f, "z": points[:, 2]},
-                                 cell_data={"id": np.arange(sum(len(b[1]) for b in blocks),
-                                                            dtype=float)})
+    cells = sum(len(b[1]) for b in blocks)
+    more_points, more_cells = extra(points, cells) if extra else ({}, {})
+    return pbvr.Mesh.from_blocks(points, blocks,
+                                 point_data={"f": f, "z": points[:, 2], **more_points},
+                                 cell_data={"id": np.arange(cells, dtype=float), **more_cells})
 
 
 @pytest.mark.parametrize("tets", [False, True])
@@ -389,3 +393,24 @@ def test_shared_mesh_boundaries_are_watertight(name):
     s = surfaces.boundary(m)
     assert open_edges(s) == 0
     assert s.n_triangles == surfaces.surfaces_of(m)["boundary_triangles"]
+
+
+@pytest.mark.parametrize("tets", [False, True])
+def test_an_isosurface_coloured_by_a_second_field_carries_its_values(tets):
+    """``colour_field``: each vertex's scalar is the colour field at the vertex (a linear point
+    field, exact in every cell of the box), while the surface stays the opacity field's."""
+    def extra(p, cells):
+        return {"g": 2.0 * p[:, 0] - p[:, 1] + 3.0 * p[:, 2]}, {"c": np.arange(cells) + 7.0}
+
+    m = box(n=(4, 3, 3), size=(2.0, 1.0, 1.0), tets=tets, extra=extra)
+    plain = surfaces.isosurface(m, "f", 1.0)
+    s = surfaces.isosurface(m, "f", 1.0, colour_field="g")
+    np.testing.assert_array_equal(s.positions, plain.positions)
+    np.testing.assert_array_equal(s.triangles, plain.triangles)
+    x = s.positions.astype(np.float64)
+    np.testing.assert_allclose(s.scalars, 2.0 * x[:, 0] - x[:, 1] + 3.0 * x[:, 2], atol=1e-5)
+    assert np.ptp(s.scalars) > 1.0
+    # A cell field colours each vertex with its cell's value.
+    c = surfaces.isosurface(m, "f", 1.0, colour_field="c")
+    values = np.unique(c.scalars)
+    assert values.size > 1 and np.all(values == np.round(values)) and values.min() >= 7.0

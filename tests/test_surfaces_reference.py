@@ -94,3 +94,23 @@ def test_a_colour_field_matches_the_reference(bluntfin, transfer):
                        colour_field="energy")
     images = {k: pbvr.render(particles, transfer, size=SIZE, members=k) for k in (4, 16, 64)}
     _check_against_reference(ref, images)
+
+
+def test_an_isosurface_coloured_by_the_colour_field_matches_the_reference(bluntfin, transfer):
+    """``--isosurface 1:0.5:field --color-field energy``: the surface of the density,
+    coloured like the particles by the energy, in both renderers."""
+    from pbvr.surfaces import isosurface
+
+    iso = isosurface(bluntfin, "density", 1.0, colour_field="energy").with_style(alpha=0.5, colour=None)
+    plain = isosurface(bluntfin, "density", 1.0).with_style(alpha=0.5, colour=None)
+    ref = _quiet(pbvr.reference, bluntfin, None, transfer, size=SIZE, surfaces=[iso],
+                 colour_field="energy")
+    plain_ref = _quiet(pbvr.reference, bluntfin, None, transfer, size=SIZE, surfaces=[plain],
+                       colour_field="energy")
+    # The surface shows, and its colours are the energy's, not the isovalue's.
+    assert np.abs(ref - plain_ref).mean() > 0.25 * ref.mean()
+    particles = _quiet(pbvr.sample, bluntfin, None, transfer, size=SIZE, repetitions=64,
+                       colour_field="energy")
+    images = {k: pbvr.render(particles, transfer, size=SIZE, members=k, surfaces=[iso])
+              for k in (4, 16, 64)}
+    _check_against_reference(ref, images)

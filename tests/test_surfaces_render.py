@@ -222,7 +222,13 @@ def test_the_command_line_draws_side_sets_files_isosurfaces_and_cut_faces(capfd,
     lo, hi = mesh.field_range(default_field(mesh))
     middle = f"{(lo + hi) / 2:.6g}"
     assert not np.array_equal(render("iso", "--isosurface", f"{middle}:0.5"), plain)
-    # The default sample: a cut face of a clip plane, coloured by the field.
+    # The default sample: an isosurface of the density coloured by --color-field (the
+    # surface's colours change with the colour field), and a cut face of a clip plane,
+    # coloured by the field.
+    iso = ["--field", "density", "--isosurface", "1:0.8"]
+    by_energy = render("iso_energy", *iso, "--color-field", "energy", source="")
+    by_momentum = render("iso_momentum", *iso, "--color-field", "momentum:magnitude", source="")
+    assert not np.array_equal(by_energy, by_momentum)
     cut = render("cut", "--clip-plane", "3,0,0,1,0,0", "--surface", "clip", source="")
     clipped = render("clipped", "--clip-plane", "3,0,0,1,0,0", source="")
     assert not np.array_equal(cut, clipped)

@@ -201,10 +201,9 @@ def build(spec: SurfaceSpec, mesh, field: str, colour_field: str | None = None, 
         make = S.side_set if spec.kind == "sideset" else S.patch
         surf = make(mesh, spec.target, shown if by_field else None)
     elif spec.kind == "isosurface":
-        if by_field and colour_field:
-            raise OptionError(f"--isosurface {spec.target:g}: colouring an isosurface by "
-                              f"--color-field is not supported; give it a colour")
-        surf = S.join_surfaces([S.isosurface(p, field, spec.target) for p in parts()], spec.label)
+        by = colour_field if by_field else None
+        surf = S.join_surfaces([S.isosurface(p, field, spec.target, colour_field=by) for p in parts()],
+                               spec.label)
     elif spec.kind == "clip":
         planes = [] if clip is None else list(clip.planes)
         if not planes:

@@ -237,15 +237,21 @@ def patch(mesh, name: str, field: str | None = None) -> Surface:
                    None, scalars, name=f"patch {name}")
 
 
-def isosurface(mesh, field: str, value: float, *, threads: int = 0) -> Surface:
+def isosurface(mesh, field: str, value: float, *, colour_field: str | None = None,
+               threads: int = 0) -> Surface:
     """The isosurface ``S = value`` of the point field ``field`` (a cell field has none: a
-    :class:`~pbvr.errors.FieldError`), coloured by ``value`` through the colour map."""
+    :class:`~pbvr.errors.FieldError`), coloured by ``value`` through the colour map, or by
+    the field ``colour_field`` (its value at each vertex, interpolated in the cell as the
+    particles' colour values are: ``--color-field``)."""
     key, where = mesh.core(field)
     if where == "cell":
         raise FieldError(f"{mesh.source}: field {field!r} is a cell field, constant in each "
                          f"cell: it has no isosurface (use a point field)")
-    d = _core.isosurface(mesh.core(), field=key, value=float(value), threads=int(threads))
-    return _from_core(d, f"isosurface {field} = {float(value):g}")
+    colour_key = None if colour_field is None else _field_key(mesh, colour_field)
+    d = _core.isosurface(mesh.core(), field=key, value=float(value), threads=int(threads),
+                         colour_field=colour_key)
+    label = f"isosurface {field} = {float(value):g}"
+    return _from_core(d, label if colour_field is None else f"{label} coloured by {colour_field}")
 
 
 def plane_section(mesh, point, normal, field: str | None = None, *,

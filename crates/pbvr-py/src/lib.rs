@@ -240,7 +240,7 @@ fn clip_region(planes: Option<Vec<([f64; 3], [f64; 3])>>) -> PyResult<pbvr_core:
 }
 
 /// The values of the handle's field `name` as a colour field, borrowed for one call.
-fn colour_values<'py>(py: Python<'py>, mesh: &MeshHandle, name: Option<&str>) -> PyResult<Option<(PyReadonlyArray1<'py, f64>, bool)>> {
+pub(crate) fn colour_values<'py>(py: Python<'py>, mesh: &MeshHandle, name: Option<&str>) -> PyResult<Option<(PyReadonlyArray1<'py, f64>, bool)>> {
     name.map(|name| {
         let f = mesh.field(py, name)?;
         Ok((f.values.into_bound(py).readonly(), f.on_cells))
@@ -249,7 +249,7 @@ fn colour_values<'py>(py: Python<'py>, mesh: &MeshHandle, name: Option<&str>) ->
 }
 
 /// `view` with the colour field `colour` (from [`colour_values`]), if any.
-fn with_colour<'a>(view: Mesh<'a>, colour: &'a Option<(PyReadonlyArray1<'_, f64>, bool)>) -> PyResult<Mesh<'a>> {
+pub(crate) fn with_colour<'a>(view: Mesh<'a>, colour: &'a Option<(PyReadonlyArray1<'_, f64>, bool)>) -> PyResult<Mesh<'a>> {
     match colour {
         None => Ok(view),
         Some((values, on_cells)) => {

@@ -148,12 +148,13 @@ pub fn face_surface<'py>(
 }
 
 /// The isosurface `S = value` of the (point) field `field`: vertices on the surface, normals
-/// `grad S / |grad S|`, scalars `value`.
+/// `grad S / |grad S|`, scalars `value`, or the values of the field `colour_field` there.
 #[pyfunction]
-#[pyo3(signature = (mesh, *, field, value, threads=0))]
-pub fn isosurface<'py>(py: Python<'py>, mesh: PyRef<'py, MeshHandle>, field: &str, value: f64, threads: usize) -> PyResult<Bound<'py, PyDict>> {
+#[pyo3(signature = (mesh, *, field, value, threads=0, colour_field=None))]
+pub fn isosurface<'py>(py: Python<'py>, mesh: PyRef<'py, MeshHandle>, field: &str, value: f64, threads: usize, colour_field: Option<&str>) -> PyResult<Bound<'py, PyDict>> {
     let arrays = mesh.borrow(py, field)?;
-    let view = arrays.mesh()?;
+    let colour = crate::colour_values(py, &mesh, colour_field)?;
+    let view = crate::with_colour(arrays.mesh()?, &colour)?;
     let m = py
         .detach(|| pbvr_core::with_threads(threads, || surface::isosurface(&view, value)))
         .map_err(core_error)?

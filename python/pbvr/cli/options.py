@@ -164,7 +164,8 @@ def add_surfaces(p: argparse.ArgumentParser) -> None:
                         "map of the field); repeatable. Example: --surface boundary:0.3:grey")
     g.add_argument("--isosurface", action="append", metavar="VALUE[:ALPHA[:COLOUR]]",
                    help="the surface where the field equals VALUE (default opacity 0.5, "
-                        "coloured by the colour map); repeatable")
+                        "coloured by the colour map: at VALUE, or by --color-field where "
+                        "given); repeatable")
 
 
 def say(args, text: str) -> None:

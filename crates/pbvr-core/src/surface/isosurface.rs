@@ -23,8 +23,11 @@
 //! are chords of the surface, converging with the refinement.
 //!
 //! **Normals and scalars.** An isosurface vertex has the normal `grad S / |grad S|` (world
-//! gradient at `xi`; zero where it vanishes) and the scalar `value`; a plane section the plane's
-//! unit normal and the field's value at `xi` (the cell's value for a cell field). Triangles are
+//! gradient at `xi`; zero where it vanishes) and the scalar `value`, or, where the mesh has a
+//! colour field ([`Mesh::with_colour`]), that field's value at `xi` (interpolated through the
+//! cell's shape functions like the particles' colour values; the cell's value for a cell
+//! field); a plane section the plane's unit normal and the field's value at `xi` (the cell's
+//! value for a cell field). Triangles are
 //! wound counter-clockwise seen from the side the normals point to (`+grad f`).
 //!
 //! Invalid cells (`cell::validity`) are skipped. Cells are processed in parallel; the output is
@@ -154,14 +157,15 @@ fn reference_of(ty: CellType, p: Vec3) -> Vec3 {
 /// What is marched: the level function and what a vertex carries.
 #[derive(Clone, Copy)]
 enum Level {
-    /// `S - value`; vertices carry `grad S / |grad S|` and `value`.
+    /// `S - value`; vertices carry `grad S / |grad S|` and `value` (or the colour field's value).
     Iso(f64),
     /// `(X - point) . normal`; vertices carry `normal` and, when asked, the field's value.
     Plane { point: Vec3, normal: Vec3, scalars: bool },
 }
 
 /// The isosurface `S = value` of the mesh's field (a point field: a cell field is constant per
-/// cell and has no isosurface inside cells).
+/// cell and has no isosurface inside cells), its vertices' scalars the colour field's values
+/// where the mesh has one, else `value`.
 pub fn isosurface(mesh: &Mesh, value: f64) -> Result<SurfaceMesh> {
     if mesh.is_cell_field() {
         return Err(Error::Field(
@@ -230,6 +234,12 @@ fn march_cell<S: Shape>(mesh: &Mesh, c: usize, d: &Decomposition, level: Level, 
     let mut s = [0.0; MAX_NODES];
     let k = mesh.gather(c, &mut x, &mut s);
     let (x, s) = (&x[..k], &s[..k]);
+    // The colour field's values at the nodes (an isosurface coloured by it).
+    let mut colour = [0.0; MAX_NODES];
+    if matches!(level, Level::Iso(_)) && mesh.colour.is_some() {
+        mesh.gather_colour(c, &mut colour);
+    }
+    let colour = &colour[..k];
     if cell::validity::<S>(x) != Validity::Valid {
         return;
     }
@@ -253,7 +263,14 @@ fn march_cell<S: Shape>(mesh: &Mesh, c: usize, d: &Decomposition, level: Level, 
         let xi = reference_of(S::TYPE, p);
         out.positions.push(cell::world_from_local::<S>(x, xi));
         let (normal, scalar) = match level {
-            Level::Iso(v) => (iso_normal::<S>(x, s, xi), v),
+            Level::Iso(v) => {
+                let value = match mesh.colour {
+                    None => v,
+                    Some(Field::Point(_)) => cell::interpolate::<S>(colour, xi),
+                    Some(Field::Cell(values)) => values[c],
+                };
+                (iso_normal::<S>(x, s, xi), value)
+            }
             Level::Plane { normal, scalars, .. } => {
                 let value = if !scalars {
                     0.0
