@@ -114,3 +114,32 @@ def test_an_isosurface_coloured_by_the_colour_field_matches_the_reference(bluntf
     images = {k: pbvr.render(particles, transfer, size=SIZE, members=k, surfaces=[iso])
               for k in (4, 16, 64)}
     _check_against_reference(ref, images)
+
+
+@pytest.mark.parametrize("subpixel", [2, 3])
+def test_surfaces_at_a_sub_pixel_level_match_the_reference(bluntfin, transfer, subpixel):
+    """``--subpixel L_S`` with a surface: each sub-pixel's nearest particle is seen through
+    its output pixel's steps, so the image still converges to the reference (L_S = 3 has
+    tiles of 10 pixels, not a power of two)."""
+    from pbvr.surfaces import boundary
+
+    surf = boundary(bluntfin).with_style(alpha=0.3, colour=(0.9, 0.9, 0.9))
+    ref = _quiet(pbvr.reference, bluntfin, None, transfer, size=SIZE, surfaces=[surf])
+    particles = _quiet(pbvr.sample, bluntfin, None, transfer, size=SIZE, repetitions=16,
+                       subpixel=subpixel)
+    images = {k: pbvr.render(particles, transfer, size=SIZE, members=k, surfaces=[surf])
+              for k in (1, 4, 16)}
+    _check_against_reference(ref, images)
+    # An opaque wall in front of every particle shows only itself, at every sub-pixel: where
+    # the reference's ray meets it, the image is the same for any members and background.
+    wall = boundary(bluntfin).with_style(alpha=1.0, colour=(0.2, 0.4, 0.6))
+    refs = [_quiet(pbvr.reference, bluntfin, None, transfer, size=SIZE, surfaces=[wall],
+                   background=bg) for bg in ((0.0, 0.0, 0.0), (1.0, 0.0, 0.0))]
+    covered = np.all(refs[0] == refs[1], axis=2)
+    assert 0.2 < covered.mean() < 0.9
+    images = [pbvr.render(particles, transfer, size=SIZE, members=k, surfaces=[wall],
+                          background=bg) for k, bg in ((1, (0.0, 0.0, 0.0)), (16, (1.0, 0.0, 0.0)))]
+    same = np.all(images[0] == images[1], axis=2)
+    # (Pixels on the silhouette may differ: the reference's ray test and the rasteriser's
+    # coverage rule meet there.)
+    assert same[covered].mean() > 0.98, same[covered].mean()

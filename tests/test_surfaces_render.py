@@ -120,9 +120,11 @@ def test_bad_surface_options_give_one_line_before_any_sampling(capfd, tmp_path):
     assert status == 1 and err.strip().count("\n") == 0 and "opacity" in err
     status, _, err = run_cli(capfd, "render", "--isosurface", "abc", "-o", out)
     assert status == 1 and "not a number" in err
-    status, _, err = run_cli(capfd, "render", "--surface", "boundary", "--subpixel", "2", "-o", out)
-    assert status == 1 and "sub-pixel" in err
     assert not out.exists()
+    # Surfaces at a sub-pixel level are drawn (each sub-pixel through its pixel's steps).
+    status, _, err = run_cli(capfd, "render", "--surface", "boundary", "--subpixel", "2",
+                             "--size", "48x40", "-q", "-o", out)
+    assert status == 0 and out.exists(), err
 
 
 def test_the_viewer_engine_draws_the_scene_surfaces_and_its_controls_edit_them():

@@ -282,7 +282,11 @@ fn new_surfaces_drop_the_accumulation() {
     assert_eq!(r.members(), 0);
     let bad = Surface { alpha: 1.5, ..square(0.5, 0.9, 0.5, SURFACE) };
     assert!(r.set_surfaces(vec![bad]).is_err());
+    // At sub-pixel level 2 too (each sub-pixel through its pixel's steps): the surface shows.
     let mut fine = Renderer::new(2, &camera(1.0), (PIX, PIX, 2), &colours(), Shading::off(), false).unwrap();
+    let mut bare = Renderer::new(2, &camera(1.0), (PIX, PIX, 2), &colours(), Shading::off(), false).unwrap();
     fine.set_surfaces(vec![square(0.5, 0.9, 0.5, SURFACE)]).unwrap();
-    assert!(fine.add(&particles.view(), 0..4).is_err(), "surfaces need sub-pixel level 1");
+    fine.add(&particles.view(), 0..4).unwrap();
+    bare.add(&particles.view(), 0..4).unwrap();
+    assert!(fine.image(BACKGROUND).rgb != bare.image(BACKGROUND).rgb, "the surface is not drawn at sub-pixel level 2");
 }

@@ -146,9 +146,6 @@ def run(args) -> int:
     if scene.target_noise is not None and args.repetitions is None:
         # The cap of a noise target: the largest default rather than the usual 64.
         scene = scene.replace(repetitions=TARGET_NOISE_CAP)
-    if scene.surfaces and scene.subpixel != 1:
-        raise OptionError("surfaces are drawn with the ensemble average (sub-pixel level 1): "
-                          "--surface/--isosurface do not go with --subpixel")
     if args.stream or scene.target_noise is not None:
         scene.refuse_clip_colour("with --stream or --target-noise")
     if args.stream:

@@ -374,13 +374,15 @@ impl Film {
         Norm { total, scale: 1.0 / (QUANTUM as f64 * total), bg: background.map(|b| b as f64 / total) }
     }
 
-    /// [`Film::resolve`] with surfaces (sub-pixel level 1): per pixel
-    /// `(S / 2^20 + (L - h) (P_n + T_n background)) / L`.
+    /// [`Film::resolve`] with surfaces: per pixel `(S / 2^20 + (L - h) (P_n + T_n
+    /// background)) / L`, `L` = members `L_S^2` (the steps are the output pixel's, for each of
+    /// its sub-pixels; an empty film as one member).
     fn resolve_layers(&self, background: [f32; 3], layers: &Layers) -> Image {
         let grid = &self.grid;
         let (ow, oh) = (grid.out_w, grid.out_h);
         let members = self.members();
-        let total = members.max(1) as f64;
+        let per_member = (self.subpixel as u64).pow(2);
+        let total = (members.max(1) * per_member) as f64;
         let q = QUANTUM as f64;
         let out = grid.out;
         let bg = background.map(|b| b as f64);
@@ -391,7 +393,7 @@ impl Film {
                 let t = ty * grid.tiles_x + x / out;
                 let s = if self.drawn[t] { self.sum_at(t * out * out + r * out + x % out) } else { [0; 4] };
                 let (p, tr) = layers.behind(layers.index(x, y));
-                let miss = if members == 0 { 1.0 } else { (members - s[3]) as f64 };
+                let miss = if members == 0 { per_member as f64 } else { (members * per_member - s[3]) as f64 };
                 for k in 0..3 {
                     px[k] = ((s[k] as f64 / q + miss * (p[k] + tr * bg[k])) / total) as f32;
                 }

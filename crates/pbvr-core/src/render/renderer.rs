@@ -134,8 +134,9 @@ impl Renderer {
         }
     }
 
-    /// Surfaces to draw with the particles (drops the members drawn, if they differ).
-    /// Surfaces are drawn at sub-pixel level 1 (the ensemble average).
+    /// Surfaces to draw with the particles (drops the members drawn, if they differ). At any
+    /// sub-pixel level: each sub-pixel's nearest particle is seen through its output pixel's
+    /// steps.
     pub fn set_surfaces(&mut self, surfaces: Vec<Surface>) -> Result<()> {
         for s in &surfaces {
             s.check()?;
@@ -160,9 +161,6 @@ impl Renderer {
         if self.surfaces.is_empty() {
             return Ok(None);
         }
-        if self.film.subpixel() != 1 {
-            return Err(Error::Invalid("surfaces are drawn with the ensemble average (sub-pixel level 1); drop --subpixel".into()));
-        }
         if let Some((s, l)) = &self.layers {
             if *s == sigma.to_bits() {
                 return Ok(Some(l.clone()));
@@ -174,7 +172,8 @@ impl Renderer {
     }
 
     fn build_layers(&self, sigma: f64) -> Layers {
-        let near = near_plane(&self.camera, self.film.height(), sigma);
+        // The particles' near plane: their projection is at the sub-pixels' resolution.
+        let near = near_plane(&self.camera, self.film.height() * self.film.subpixel(), sigma);
         let grid = self.film.grid;
         self.pool.install(|| Layers::build(&self.surfaces, &self.camera, &grid, &self.shading, &self.colours(), near))
     }
@@ -182,7 +181,7 @@ impl Renderer {
     /// The steps the film is read with: those of the members' particle size, or (an empty
     /// film) those of the view alone.
     fn read_layers(&self) -> Option<Arc<Layers>> {
-        if self.surfaces.is_empty() || self.film.subpixel() != 1 {
+        if self.surfaces.is_empty() {
             return None;
         }
         match (&self.layers, &self.film.view) {

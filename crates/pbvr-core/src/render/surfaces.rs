@@ -90,7 +90,6 @@ impl Layers {
     /// crossings nearer than `near` (view depth) are dropped, as particles there are.
     pub(crate) fn build(surfaces: &[Surface], camera: &Camera, grid: &Grid, shading: &Shading, colours: &ColourMap, near: f64) -> Layers {
         let (width, height) = (grid.out_w, grid.out_h);
-        assert!(grid.out.is_power_of_two(), "surfaces are drawn at sub-pixel level 1 (tiles of 32 pixels)");
         let (right, up, forward) = camera.basis();
         let view = View {
             eye: camera.position,
@@ -474,13 +473,11 @@ impl View {
     }
 }
 
-/// The index of pixel `(x, y)` in the film's tile-major order (tiles of `side` pixels, a
-/// power of two at sub-pixel level 1, so shifts and masks rather than divisions).
+/// The index of output pixel `(x, y)` in the film's tile-major order (tiles of `side` output
+/// pixels: 32 at sub-pixel level 1, `32 / L_S` or `64 / L_S` above, not always a power of two).
 #[inline(always)]
 fn tile_major(x: usize, y: usize, side: usize, tiles_x: usize) -> usize {
-    debug_assert!(side.is_power_of_two());
-    let (shift, mask) = (side.trailing_zeros(), side - 1);
-    (((y >> shift) * tiles_x + (x >> shift)) << (2 * shift)) + ((y & mask) << shift) + (x & mask)
+    ((y / side) * tiles_x + x / side) * side * side + (y % side) * side + x % side
 }
 
 /// Twice the signed area of `(a, b, c)`, exact (coordinates below 2^41 in magnitude, products

@@ -323,7 +323,8 @@ pub(crate) struct Target<'a> {
     pub(crate) sums: &'a mut [[u64; 4]],
     pub(crate) squares: Option<&'a mut [u64]>,
     pub(crate) drawn: &'a mut [bool],
-    /// The surfaces' steps per pixel (sub-pixel level 1), composited with each member's winner.
+    /// The surfaces' steps per output pixel, composited with each member's winner of every
+    /// sub-pixel.
     pub(crate) layers: Option<&'a Layers>,
 }
 
@@ -756,9 +757,9 @@ impl TileState {
             }
             Into::Fold { sums, squares, fresh } => (&mut local[..], Some((sums, squares, fresh))),
         };
-        // The surfaces of this tile (sub-pixel level 1): its first pixel in their tile-major
-        // order, the film's; a tile without steps composites nothing.
-        let layers = layers.filter(|l| l.tile_has(t)).map(|l| (l, t * side * side));
+        // The surfaces of this tile: its first output pixel in their tile-major order, the
+        // film's; a tile without steps composites nothing.
+        let layers = layers.filter(|l| l.tile_has(t)).map(|l| (l, t * tile_len));
         let mut n_touched = 0usize;
         let mut member = u32::MAX;
         for (c, b) in bins.iter().enumerate() {
@@ -893,7 +894,8 @@ type TileLayers<'a> = (&'a Layers, usize);
 
 /// Add a member's nearest records to the sums and clear the entries used (`direct`: the
 /// sub-pixels are the output pixels, sub-pixel level 1), composited with the surfaces in
-/// front of each (surfaces.rs).
+/// front of each: the steps of the output pixel, on its centre's ray, for each of its
+/// `L_S^2` sub-pixels (surfaces.rs).
 #[inline]
 fn resolve<const SQ: bool>(
     zbuf: &mut [Entry],
@@ -908,7 +910,8 @@ fn resolve<const SQ: bool>(
     fn add<const SQ: bool>(zbuf: &mut [Entry], i: usize, o: usize, sums: &mut [[u32; 4]], squares: &mut [u64], layers: Option<TileLayers>) {
         let mut rgb = unpack(zbuf[i].code);
         if let Some((l, base)) = layers {
-            rgb = l.composite(base + i, zbuf[i].depth, rgb);
+            // The steps of the output pixel the sub-pixel lies in.
+            rgb = l.composite(base + o, zbuf[i].depth, rgb);
         }
         let [r, g, b] = rgb;
         zbuf[i] = EMPTY;
@@ -928,7 +931,7 @@ fn resolve<const SQ: bool>(
         }
     } else {
         for &i in touched {
-            add::<SQ>(zbuf, i as usize, out_of_sub[i as usize] as usize, sums, squares, None);
+            add::<SQ>(zbuf, i as usize, out_of_sub[i as usize] as usize, sums, squares, layers);
         }
     }
 }
