@@ -199,3 +199,31 @@ def test_viewer_under_mpi_shows_the_single_process_image(tmp_path):
     assert done.returncode == 0, done.stderr
     np.testing.assert_array_equal(np.asarray(Image.open(out).convert("RGB")), frame)
     assert (frame.max(axis=2) > 20).mean() > 0.02
+
+
+def test_surfaces_under_mpi_give_the_single_process_image(tmp_path):
+    """The boundary (faces matched across the ranks' parts), an isosurface (each rank marches
+    its cells) and a surface file, for a mesh cut into cell ranges and for one in 16 pieces:
+    the bits of the single-process image; side sets and cut faces are refused in one line."""
+    import meshio
+    from test_pieces import split
+
+    import pbvr
+
+    stl = tmp_path / "tri.stl"
+    meshio.write_points_cells(stl, np.array([[-5.0, -5, 0.5], [15, -5, 0.5], [0, 12, 6.0]]),
+                              [("triangle", np.array([[0, 1, 2]]))])
+    shown = ["--surface", "boundary:0.3:grey", "--isosurface", "1:0.5", "--surface", f"{stl}:0.4:blue"]
+    opts = ["--tetrahedra", "--opacity", "0:0,1:0.2", *shown]
+    serial = render(tmp_path, "serial", 0, *opts)
+    plain = render(tmp_path, "plain", 0, "--tetrahedra", "--opacity", "0:0,1:0.2")
+    assert np.abs(serial - plain).mean() > 0.01  # the surfaces show
+    for n in (2, 3):
+        np.testing.assert_array_equal(render(tmp_path, f"n{n}", n, *opts), serial, err_msg=f"{n} ranks")
+    pvtu = split(pbvr.sample_mesh(tetrahedra=True), tmp_path / "pieces")
+    serial = render(tmp_path, "pieces", 0, str(pvtu), *shown)
+    np.testing.assert_array_equal(render(tmp_path, "pieces3", 3, str(pvtu), *shown), serial)
+    done = subprocess.run([MPIEXEC, "-n", "2", PBVR, "render", "--surface", "clip", "--clip-plane",
+                           "3,0,0,1,0,0", *FAST, "-o", str(tmp_path / "x.npy")],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode != 0 and "Traceback" not in done.stderr

@@ -252,7 +252,8 @@ class Session:
     """
 
     def __init__(self, parts, field, transfer, *, comm=None, distribution="members",
-                 size=defaults.DEFAULT_SIZE, projection="perspective", threads=0, **sampling):
+                 size=defaults.DEFAULT_SIZE, projection="perspective", threads=0, surfaces=(),
+                 **sampling):
         import time
 
         self.comm = comm = _comm(comm)
@@ -269,6 +270,12 @@ class Session:
                                                      **sampling)
         self.seconds["sample"] = time.perf_counter() - t0
         self.sampled_particles = sum(len(s) for s in sets)
+        # The surfaces (scene texts), whole on every rank: each draws them into its members.
+        t0 = time.perf_counter()
+        self.surfaces = surfaces_of_parts(surfaces, parts, self.field, comm, threads=threads) \
+            if surfaces else []
+        if surfaces:
+            self.seconds["surfaces"] = time.perf_counter() - t0
         # Every rank needs the set-level options (sigma, range) even without cells of its own.
         template = sets[0] if sets else None
         info = comm.allgather((template.sigma, template.scalar_range, template.options)
@@ -306,7 +313,7 @@ class Session:
                                       projection=self.projection, threads=self.threads)
         r = self._renderer
         r.reset(self.transfer, camera=camera, size=self.size, background=background,
-                shading=shading, projection=self.projection)
+                shading=shading, projection=self.projection, surfaces=self.surfaces)
         r.add(self.mine)
         image = None
         if self.distribution == "members" and comm.Get_size() > 1:
@@ -325,16 +332,19 @@ class Session:
 
 def render(parts, field, transfer, *, comm=None, distribution="members", camera=None,
            size=defaults.DEFAULT_SIZE, background=(0.0, 0.0, 0.0), shading=True,
-           projection="perspective", threads=0, **sampling) -> dict:
+           projection="perspective", threads=0, surfaces=(), **sampling) -> dict:
     """Sample and render a mesh held in parts by the ranks of ``comm``: the image on rank 0
     (None on the others) and what it cost on this rank: ``{"image", "particles" (sampled),
-    "drawn_particles", "members", "sent_bytes", "film_bytes", "seconds": {...}}``."""
+    "drawn_particles", "members", "sent_bytes", "film_bytes", "seconds": {...},
+    "surfaces"}``. ``surfaces``: scene texts (``boundary:0.3``, ``isosurface:2.5``, a file),
+    made across the ranks (:func:`surfaces_of_parts`)."""
     s = Session(parts, field, transfer, comm=comm, distribution=distribution, size=size,
-                projection=projection, threads=threads, **sampling)
+                projection=projection, threads=threads, surfaces=surfaces, **sampling)
     image = s.frame(camera, background=background, shading=shading)
     return {"image": image, "particles": s.sampled_particles, "members": list(s.mine.members),
             "drawn_particles": len(s.mine), "sent_bytes": s.sent_bytes, "film_bytes": s.film_bytes,
-            "seconds": dict(s.seconds), "field": s.field, "particle_size": s.particle_size}
+            "seconds": dict(s.seconds), "field": s.field, "particle_size": s.particle_size,
+            "surfaces": s.surfaces}
 
 
 def _gather(sets, repetitions, comm, template) -> tuple:
@@ -445,6 +455,85 @@ def global_bounds(parts, comm) -> tuple:
     comm.Allreduce(MPI.IN_PLACE, lo, op=MPI.MIN)
     comm.Allreduce(MPI.IN_PLACE, hi, op=MPI.MAX)
     return lo, hi
+
+
+def surfaces_of_parts(texts, parts, field: str, comm, *, threads: int = 0) -> list:
+    """The surfaces of the scene texts ``texts`` (``--surface`` / ``--isosurface`` specs) for a
+    mesh held in ``parts`` by the ranks of ``comm``, whole on every rank (each rank draws all
+    of them into its members; docs/CONVENTIONS.md item 22):
+
+    - ``boundary``: each rank keys the external faces of its parts by their corners; the keys
+      of all ranks are gathered to every rank (96 bytes an external face of every part), the
+      faces no other part has are the mesh's boundary, and each rank tessellates its own (one
+      subdivision count for all, the largest any rank needs);
+    - isosurfaces: each rank marches its cells;
+    - files: read by every rank.
+
+    The triangles each rank made are then gathered to all and joined in rank order. Side sets,
+    patches and cut faces need the mesh read whole (an :class:`OptionError`)."""
+    from . import surfaces as S
+    from .surface_spec import build, parse_surface
+
+    out = []
+    for text in texts:
+        spec = parse_surface(text)
+        if spec.kind == "file":
+            out.append(build(spec, None, field))
+            continue
+        if spec.kind in ("sideset", "patch", "clip"):
+            raise OptionError(f"--surface {spec.text}: under mpiexec, side sets, patches and cut "
+                              f"faces are not drawn (they need the mesh read whole): run in one "
+                              f"process")
+        by_field = spec.colour is None
+        if spec.kind == "boundary":
+            mine = _boundary_of_parts(parts, field if by_field else None, comm, threads)
+        else:  # isosurface
+            mine = S.join_surfaces([S.isosurface(p, field, spec.target, threads=threads)
+                                    for p in parts if p.n_cells], spec.label)
+        pieces = [m for m in comm.allgather(_surface_arrays(mine)) if len(m[0])]
+        whole = S.join_surfaces([S.Surface(*m) for m in pieces], spec.label) if pieces \
+            else mine
+        out.append(whole.with_style(alpha=spec.alpha, colour=spec.colour, name=spec.label))
+    return out
+
+
+def _surface_arrays(surf) -> tuple:
+    """What a rank sends of its share of a surface."""
+    return (surf.positions, surf.triangles, surf.normals, surf.scalars)
+
+
+def _boundary_of_parts(parts, field, comm, threads: int):
+    """This rank's share of the boundary of the mesh held by all ranks (see
+    :func:`surfaces_of_parts`), as :func:`pbvr.surfaces.boundary_of_pieces` finds it for
+    pieces read by one process."""
+    from mpi4py import MPI
+
+    from . import _core
+    from . import surfaces as S
+
+    cells, faces, keys, types = [], [], [], []
+    for p in parts:
+        c, f, key = _core.external_face_keys(p.core(), threads=int(threads))
+        cells.append(c)
+        faces.append(f)
+        keys.append(np.asarray(key, dtype=np.float64).reshape(len(c), 12))
+        types.append(np.asarray(p.cell_types)[c])
+    # Keys: (n, 12) float64, a face's sorted distinct corner coordinates (+inf padded).
+    local = np.concatenate(keys) if keys else np.zeros((0, 12))
+    every = comm.allgather(local)
+    before = sum(len(k) for k in every[:comm.Get_rank()])
+    allkeys = np.ascontiguousarray(np.concatenate(every))
+    rows = allkeys.view(np.dtype((np.void, allkeys.dtype.itemsize * 12))).reshape(-1)
+    _, inverse, counts = np.unique(rows, return_inverse=True, return_counts=True)
+    once = (counts[inverse.reshape(-1)] == 1)[before:before + len(local)]
+    ends = np.cumsum([0] + [len(c) for c in cells])
+    kept = [once[a:b] for a, b in zip(ends[:-1], ends[1:])]
+    need = S.subdivisions_needed(np.concatenate([t[m] for t, m in zip(types, kept)]) if kept else [],
+                                 np.concatenate([f[m] for f, m in zip(faces, kept)]) if kept else [])
+    subdivisions = comm.allreduce(need if any(m.any() for m in kept) else 1, op=MPI.MAX)
+    shares = [S.faces_surface(p, c[m], f[m], field, subdivisions=subdivisions, threads=threads)
+              for p, c, f, m in zip(parts, cells, faces, kept) if m.any()]
+    return S.join_surfaces(shares, "boundary")
 
 
 def member_block(parts, field, transfer, *, comm=None, **sampling) -> tuple:

@@ -144,19 +144,26 @@ def boundary_of_pieces(pieces_of, field: str | None = None, *, subdivisions: int
     ends = np.cumsum([0] + [c.size for c in cells])
     kept = [once[a:b] for a, b in zip(ends[:-1], ends[1:])]
     if subdivisions is None:
-        sel_types = np.concatenate([t[m] for t, m in zip(types, kept)])
-        sel_faces = np.concatenate([f[m] for f, m in zip(faces, kept)])
-        quads = np.zeros(sel_types.size, bool)
-        for code, local in _QUAD_FACES.items():
-            sel = sel_types == code
-            quads[sel] = np.isin(sel_faces[sel], local)
-        subdivisions = 4 if np.isin(sel_types, (24, 25)).any() else 2 if quads.any() else 1
+        subdivisions = subdivisions_needed(np.concatenate([t[m] for t, m in zip(types, kept)]),
+                                           np.concatenate([f[m] for f, m in zip(faces, kept)]))
     parts = []
     for k, piece in enumerate(pieces_of()):
         if kept[k].any():
             parts.append(faces_surface(piece, cells[k][kept[k]], faces[k][kept[k]], field,
                                        subdivisions=subdivisions, threads=threads))
     return join_surfaces(parts, "boundary")
+
+
+def subdivisions_needed(types, faces) -> int:
+    """The subdivisions per face edge that external faces of cell types ``types`` (VTK codes)
+    and local face numbers ``faces`` need, as :func:`boundary` chooses them: 4 for quadratic
+    cells, 2 for bilinear quadrilaterals, 1 for linear triangles only."""
+    types, faces = np.asarray(types), np.asarray(faces)
+    quads = np.zeros(types.size, bool)
+    for code, local in _QUAD_FACES.items():
+        sel = types == code
+        quads[sel] = np.isin(faces[sel], local)
+    return 4 if np.isin(types, (24, 25)).any() else 2 if quads.any() else 1
 
 
 def join_surfaces(parts: list, name: str) -> Surface:

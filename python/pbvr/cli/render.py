@@ -429,10 +429,9 @@ def _run_distributed(args, comm) -> int:
         for dest, value in _SAMPLING_DEFAULTS.items():
             if getattr(args, dest) is None:
                 setattr(args, dest, value)
-        if args.export_ply or args.target_noise is not None or args.subpixel > 1 or args.stream \
-                or args.surface or args.isosurface:
-            raise OptionError("under MPI, --export-ply, --target-noise, --subpixel, --stream "
-                              "and surfaces are not supported yet: run them in one process")
+        if args.export_ply or args.target_noise is not None or args.subpixel > 1 or args.stream:
+            raise OptionError("under MPI, --export-ply, --target-noise, --subpixel and --stream "
+                              "are not supported yet: run them in one process")
         if args.clip_plane or args.clip_box or args.color_field:
             raise OptionError("under MPI, --clip-plane, --clip-box and --color-field are not "
                               "supported yet (the particle exchange carries no colour values): "
@@ -458,7 +457,7 @@ def _run_distributed(args, comm) -> int:
         view = scene.view_kwargs(bounds)
         result = distributed.render(parts, scene.field, scene.transfer, comm=comm,
                                     distribution=args.distribution, projection=scene.projection,
-                                    **view, **kw)
+                                    surfaces=scene.surfaces, **view, **kw)
         result["seconds"]["read"] = t_read
         stats = comm.gather({k: result[k] for k in ("particles", "drawn_particles", "sent_bytes",
                                                     "film_bytes", "seconds")}, root=0)
@@ -472,6 +471,8 @@ def _run_distributed(args, comm) -> int:
                     "repetitions": scene.members, "width": scene.size[0],
                     "height": scene.size[1], "field": result["field"],
                     "particle_size": result["particle_size"], "per_rank": stats,
+                    "surfaces": [{"surface": sf.name, "triangles": sf.n_triangles,
+                                  "alpha": sf.alpha} for sf in result["surfaces"]],
                     "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024})
         return 0
     except (PbvrError, OSError) as e:
