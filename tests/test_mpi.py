@@ -159,9 +159,12 @@ def test_a_new_view_moves_a_film_not_particles(tmp_path):
     assert "ok 2" in done.stdout
 
 
-def test_viewer_under_mpi_shows_the_single_process_image(tmp_path):
-    """`mpiexec -n 2 pbvr view`: rank 0 serves, both ranks draw their members; the still frame
-    is the image `pbvr render --state` of its saved state renders in one process."""
+@pytest.mark.parametrize("surfaces", [(), ("--surface", "boundary:0.3:grey", "--isosurface", "1:0.5")],
+                         ids=["volume", "surfaces"])
+def test_viewer_under_mpi_shows_the_single_process_image(tmp_path, surfaces):
+    """`mpiexec -n 2 pbvr view`: rank 0 serves, both ranks draw their members (and the
+    surfaces, made by the ranks together); the still frame is the image `pbvr render --state`
+    of its saved state renders in one process."""
     pytest.importorskip("trame")
     import json
     import time
@@ -172,7 +175,7 @@ def test_viewer_under_mpi_shows_the_single_process_image(tmp_path):
     from test_viewer import viewer_address
 
     proc = subprocess.Popen([MPIEXEC, "-n", "2", PBVR, "view", "--no-browser", "--port", "0", "-q",
-                             "--repetitions", "16", "--size", "128x96"],
+                             "--repetitions", "16", "--size", "128x96", *surfaces],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             start_new_session=True)
     deadline = time.monotonic() + 120  # for the address and the full frame together
@@ -188,6 +191,7 @@ def test_viewer_under_mpi_shows_the_single_process_image(tmp_path):
         frame = np.asarray(Image.open(BytesIO(get("/api/frame.png"))).convert("RGB"))
         state = tmp_path / "state.json"
         state.write_bytes(get("/api/scene"))
+        assert len(json.loads(state.read_bytes()).get("surfaces") or ()) == len(surfaces) // 2
     finally:
         import os
         import signal

@@ -572,6 +572,20 @@ class _RankState:
         self.sets: list = []
         self.local = None
         self.view = None
+        self.surfaces: list = []
+
+    def make_surfaces(self, scene_dict: dict) -> list:
+        """Collective: the scene's surfaces, whole on every rank (:func:`surfaces_of_parts`),
+        kept for the draws that follow."""
+        from .scene import Scene
+
+        scene = Scene.from_dict(scene_dict)
+        self.surfaces = []
+        if scene.surfaces:
+            field = summary(self.parts, scene.field, self.comm)[0]
+            self.surfaces = surfaces_of_parts(scene.surfaces, self.parts, field, self.comm,
+                                              threads=scene.threads)
+        return self.surfaces
 
     def sample(self, scene_dict: dict, total: int, a: int, b: int) -> int:
         """Collective: members ``a..b-1`` sampled by every rank in its cells and moved to their
@@ -619,7 +633,7 @@ class _RankState:
         if done == 0:
             self.local.reset(scene.transfer, camera=camera, size=tuple(view["size"]),
                              background=scene.background, shading=scene.shading,
-                             projection=scene.projection)
+                             projection=scene.projection, surfaces=self.surfaces)
         for part in self.sets:
             lo, hi = max(part.first_member, done), min(part.members.stop, end)
             self.local.add(part, range(lo, max(lo, hi)))
@@ -640,6 +654,8 @@ def serve_worker(parts, comm) -> None:
             return
         if cmd[0] == "sample":
             state.sample(*cmd[1:])
+        elif cmd[0] == "surfaces":
+            state.make_surfaces(*cmd[1:])
         elif cmd[0] == "draw":
             state.draw(*cmd[1:])
 
@@ -671,6 +687,18 @@ def distributed_engine(scene, parts, mesh, comm, **engine_options):
 
         def _drop_members(self):
             self._held_upto = 0
+
+        _mpi_surface_key = ()
+
+        def surfaces(self, scene):
+            # Made by every rank together (the boundary's faces matched across the parts),
+            # once per set of surface specs and field.
+            key = (scene.surfaces, scene.field)
+            if key != self._mpi_surface_key:
+                comm.bcast(("surfaces", scene.to_dict()), root=0)
+                self._rank.make_surfaces(scene.to_dict())
+                self._mpi_surface_key = key
+            return self._rank.surfaces
 
         def _sample_chunk(self, scene, total, a, b):
             comm.bcast(("sample", scene.to_dict(), total, a, b), root=0)
