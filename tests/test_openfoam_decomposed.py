@@ -197,3 +197,46 @@ def test_render_of_a_time_step_matches_undecomposed(cases, tmp_path, capfd):
     assert main(["render", str(dec), *common[:-2], "-o", str(last)]) == 0
     assert not np.array_equal(np.load(last), images[1]), "another step, another image"
 
+
+
+def test_patches_of_a_decomposed_case_are_the_whole_cases(cases, tmp_path, capfd):
+    """A patch of a decomposed case is the union of the processors' shares: read joined
+    (``mesh.sets``) or in pieces (``--surface patch:NAME``), the same faces and the same image
+    as the undecomposed case's; the faces between processors are no patch of the joined mesh."""
+    from pbvr import surfaces
+
+    whole, dec = cases
+
+    def area(s):
+        p = s.positions[s.triangles.astype(np.int64)]
+        return 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1).sum()
+
+    def key(s):
+        """The triangles as sorted rows of their corners' (x, y, z, value)."""
+        t = s.triangles.astype(np.int64)
+        corners = np.concatenate([s.positions[t], s.scalars[t][..., None].astype(np.float64)], axis=2)
+        rows = np.round(np.sort(corners.view([("", corners.dtype)] * 4).reshape(t.shape), axis=1)
+                        .view(corners.dtype).reshape(len(t), 12), 6)
+        return sorted(map(tuple, rows))
+
+    ref, joined = pbvr.read(whole), pbvr.read(dec)
+    assert set(joined.sets["patches"]) == set(ref.sets["patches"]) == {"inlet", "walls"}
+    for name in ("inlet", "walls"):
+        a, b = surfaces.patch(ref, name, "p"), surfaces.patch(joined, name, "p")
+        assert b.n_triangles == a.n_triangles and area(b) == pytest.approx(area(a), rel=1e-12)
+        assert key(a) == key(b)
+    common = ["--size", "48x40", "--repetitions", "3", "--seed", "5", "-q",
+              "--surface", "patch:walls:0.6", "--surface", "patch:inlet:0.8:red"]
+    images = {}
+    for name, spec in (("whole", whole), ("dir", dec), ("foam", dec / "case.foam")):
+        out = tmp_path / f"{name}.npy"
+        assert main(["render", str(spec), *common, "-o", str(out)]) == 0, capfd.readouterr()
+        images[name] = np.load(out)
+    plain = tmp_path / "plain.npy"
+    assert main(["render", str(whole), *common[:7], "-o", str(plain)]) == 0
+    assert not np.array_equal(images["whole"], np.load(plain))
+    np.testing.assert_array_equal(images["dir"], images["whole"])
+    np.testing.assert_array_equal(images["foam"], images["whole"])
+    assert main(["render", str(dec), *common[:7], "--surface", "patch:nosuch", "-o",
+                 str(tmp_path / "x.png")]) == 1
+    assert "no piece has a patch 'nosuch'" in capfd.readouterr().err

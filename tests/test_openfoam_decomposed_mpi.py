@@ -21,10 +21,10 @@ PBVR = str(BIN / "pbvr")
 FAST = ["--size", "64x48", "--repetitions", "6", "--seed", "3", "-q", "--force"]
 
 
-def render(tmp_path, name, ranks, spec):
+def render(tmp_path, name, ranks, spec, *extra):
     out = tmp_path / f"{name}.npy"
     argv = ([MPIEXEC, "-n", str(ranks)] if ranks else []) + \
-        [PBVR, "render", str(spec), *FAST, "-o", str(out)]
+        [PBVR, "render", str(spec), *FAST, *extra, "-o", str(out)]
     done = subprocess.run(argv, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     return np.load(out)
@@ -40,4 +40,20 @@ def test_ranks_reading_processor_blocks_give_the_whole_image(tmp_path):
     np.testing.assert_array_equal(render(tmp_path, "dec", 0, dec), serial)
     for ranks in (2, 3):
         np.testing.assert_array_equal(render(tmp_path, f"n{ranks}", ranks, dec), serial,
+                                      err_msg=f"{ranks} ranks")
+
+
+def test_patches_and_the_boundary_under_mpi_give_the_whole_image(tmp_path):
+    """Each rank draws its processors' shares of the patches and of the boundary, gathered to
+    all: the image of the undecomposed case in one process."""
+    from test_openfoam_decomposed import write_whole_and_decomposed
+
+    dec = tmp_path / "dec"
+    write_whole_and_decomposed(tmp_path / "whole", dec, [9, 15, 24])
+    shown = ["--surface", "patch:walls:0.5", "--surface", "patch:inlet:0.8:red",
+             "--surface", "boundary:0.2:white"]
+    serial = render(tmp_path, "serial", 0, tmp_path / "whole", *shown)
+    assert not np.array_equal(serial, render(tmp_path, "plain", 0, tmp_path / "whole"))
+    for ranks in (2, 3):
+        np.testing.assert_array_equal(render(tmp_path, f"n{ranks}", ranks, dec, *shown), serial,
                                       err_msg=f"{ranks} ranks")

@@ -469,8 +469,13 @@ def surfaces_of_parts(texts, parts, field: str, comm, *, threads: int = 0) -> li
     - isosurfaces: each rank marches its cells;
     - files: read by every rank.
 
-    The triangles each rank made are then gathered to all and joined in rank order. Side sets,
-    patches and cut faces need the mesh read whole (an :class:`OptionError`)."""
+    - side sets and patches: the shares the ranks' parts have (a decomposed OpenFOAM case's
+      processors each hold their part of a patch).
+
+    The triangles each rank made are then gathered to all and joined in rank order. Cut faces
+    are refused (clipping runs in one process)."""
+    from mpi4py import MPI
+
     from . import surfaces as S
     from .surface_spec import build, parse_surface
 
@@ -480,12 +485,20 @@ def surfaces_of_parts(texts, parts, field: str, comm, *, threads: int = 0) -> li
         if spec.kind == "file":
             out.append(build(spec, None, field))
             continue
-        if spec.kind in ("sideset", "patch", "clip"):
-            raise OptionError(f"--surface {spec.text}: under mpiexec, side sets, patches and cut "
-                              f"faces are not drawn (they need the mesh read whole): run in one "
-                              f"process")
+        if spec.kind == "clip":
+            raise OptionError(f"--surface {spec.text}: under mpiexec, cut faces are not drawn "
+                              f"(clipping runs in one process)")
         by_field = spec.colour is None
-        if spec.kind == "boundary":
+        if spec.kind in ("sideset", "patch"):
+            from .surface_spec import set_of_parts
+
+            mine = set_of_parts(spec, parts, field if by_field else None)
+            if not comm.allreduce(mine is not None, op=MPI.LOR):
+                raise OptionError(f"--surface {spec.text}: no part of the mesh has a "
+                                  f"{'side set' if spec.kind == 'sideset' else 'patch'} "
+                                  f"{spec.target!r}")
+            mine = mine if mine is not None else S.join_surfaces([], spec.label)
+        elif spec.kind == "boundary":
             mine = _boundary_of_parts(parts, field if by_field else None, comm, threads)
         else:  # isosurface
             mine = S.join_surfaces([S.isosurface(p, field, spec.target, threads=threads)

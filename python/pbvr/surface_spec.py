@@ -196,10 +196,14 @@ def build(spec: SurfaceSpec, mesh, field: str, colour_field: str | None = None, 
             else S.boundary(mesh, shown if by_field else None)
     elif spec.kind in ("sideset", "patch"):
         if pieces_of is not None:
-            raise OptionError(f"--surface {spec.text}: side sets and patches of a mesh in pieces "
-                              f"are not drawn; read it whole")
-        make = S.side_set if spec.kind == "sideset" else S.patch
-        surf = make(mesh, spec.target, shown if by_field else None)
+            surf = set_of_parts(spec, list(parts()), shown if by_field else None)
+            if surf is None:
+                raise OptionError(f"--surface {spec.text}: no piece has a "
+                                  f"{'side set' if spec.kind == 'sideset' else 'patch'} "
+                                  f"{spec.target!r}")
+        else:
+            make = S.side_set if spec.kind == "sideset" else S.patch
+            surf = make(mesh, spec.target, shown if by_field else None)
     elif spec.kind == "isosurface":
         by = colour_field if by_field else None
         surf = S.join_surfaces([S.isosurface(p, field, spec.target, colour_field=by) for p in parts()],
@@ -213,6 +217,19 @@ def build(spec: SurfaceSpec, mesh, field: str, colour_field: str | None = None, 
     else:  # pragma: no cover - parse_* make only the kinds above
         raise OptionError(f"unknown surface kind {spec.kind!r}")
     return surf.with_style(alpha=spec.alpha, colour=spec.colour, name=spec.label)
+
+
+def set_of_parts(spec: SurfaceSpec, parts, field: str | None):
+    """The side set or patch ``spec`` of a mesh held in ``parts`` (pieces, a decomposed
+    case's processors): the union of the parts' shares in part order, or None where no part
+    has it."""
+    from . import surfaces as S
+
+    key = "side_sets" if spec.kind == "sideset" else "patches"
+    make = S.side_set if spec.kind == "sideset" else S.patch
+    shares = [make(p, spec.target, field) for p in parts
+              if spec.target in ((getattr(p, "sets", None) or {}).get(key, {}))]
+    return S.join_surfaces(shares, spec.label) if shares else None
 
 
 def _inside(surf, clip, k: int):

@@ -1026,4 +1026,24 @@ def read_decomposed(path, time_step: int | None = None) -> Mesh:
         meta["split_cells"] = (sum(a for a, _ in splits), sum(b for _, b in splits))
     meta["processors"] = len(pieces)
     mesh.metadata = meta
+    mesh.sets = {"patches": joined_patches(pieces)}
     return mesh
+
+
+def joined_patches(pieces) -> dict:
+    """The boundary patches of a decomposed case's processors as patches of their joined mesh
+    (points not merged: piece ``k``'s labels shifted by the points of the pieces before it),
+    each the union of the processors' shares in processor order; the ``processor`` patches
+    (the faces between processors) are left out."""
+    out = {}
+    base = 0
+    for p in pieces:
+        kinds = {name: kind for name, kind, _ in (getattr(p, "metadata", None) or {}).get("patches", [])}
+        for name, (offsets, labels) in ((getattr(p, "sets", None) or {}).get("patches", {})).items():
+            if kinds.get(name) == "processor":
+                continue
+            o, lab = out.get(name, (np.zeros(1, np.int64), np.zeros(0, np.int64)))
+            out[name] = (np.concatenate([o, np.asarray(offsets[1:], np.int64) + lab.size]),
+                         np.concatenate([lab, np.asarray(labels, np.int64) + base]))
+        base += p.n_points
+    return out
