@@ -288,3 +288,160 @@ def test_bad_cgns_files(tmp_path):
     with pytest.raises(FormatError, match=r"bad\.cgns: zone 'mixed': TETRA connectivity "
                                           r"outside vertices 1\.\.\d+"):
         pbvr.read(path)
+
+
+# NGON_n / NFACE_n: polyhedral zones (SIDS: faces as vertex loops, counter-clockwise seen from
+# the side their normal points to; cells as signed face numbers, negative where the face's
+# normal points into the cell).
+NGON_N, NFACE_N = 22, 23
+
+
+def hex_faces(v):
+    """The 6 faces of a hexahedron of SIDS vertices ``v`` (bottom 0-3, top 4-7), each
+    counter-clockwise seen from outside."""
+    return [[v[0], v[3], v[2], v[1]], [v[4], v[5], v[6], v[7]], [v[0], v[1], v[5], v[4]],
+            [v[1], v[2], v[6], v[5]], [v[2], v[3], v[7], v[6]], [v[3], v[0], v[4], v[7]]]
+
+
+def polyhedral_mesh():
+    """A 2 x 2 x 1 grid of unit hexahedra and, apart, a unit cube whose top face is cut into
+    two quadrilaterals (two added points on its top edges, so two side faces are pentagons):
+    a 7-face polyhedron. Returns ``(points, faces, cells)``: faces as vertex loops (0-based,
+    outward from the first cell that has them), cells as lists of ``(face, outward)``."""
+    pts = [(i, j, k) for k in (0, 1) for j in range(3) for i in range(3)]
+    vid = lambda i, j, k: k * 9 + j * 3 + i  # noqa: E731
+    faces, index, cells = [], {}, []
+    for j in range(2):
+        for i in range(2):
+            v = [vid(i, j, 0), vid(i + 1, j, 0), vid(i + 1, j + 1, 0), vid(i, j + 1, 0),
+                 vid(i, j, 1), vid(i + 1, j, 1), vid(i + 1, j + 1, 1), vid(i, j + 1, 1)]
+            cell = []
+            for f in hex_faces(v):
+                key = frozenset(f)
+                if key in index:
+                    cell.append((index[key], False))  # the neighbour's face: points in
+                else:
+                    index[key] = len(faces)
+                    faces.append(f)
+                    cell.append((index[key], True))
+            cells.append(cell)
+    b = len(pts)
+    pts += [(4, 0, 0), (5, 0, 0), (5, 1, 0), (4, 1, 0), (4, 0, 1), (5, 0, 1), (5, 1, 1),
+            (4, 1, 1), (4.5, 0, 1), (4.5, 1, 1)]
+    v = list(range(b, b + 8))
+    m0, m1 = b + 8, b + 9  # the midpoints of the top edges 4-5 and 7-6
+    poly = [[v[0], v[3], v[2], v[1]],               # bottom
+            [v[0], v[1], v[5], m0, v[4]],           # front (a pentagon)
+            [v[1], v[2], v[6], v[5]],               # right
+            [v[2], v[3], v[7], m1, v[6]],           # back (a pentagon)
+            [v[3], v[0], v[4], v[7]],               # left
+            [v[4], m0, m1, v[7]], [m0, v[5], v[6], m1]]  # the top, in two
+    cells.append([(len(faces) + k, True) for k in range(len(poly))])
+    faces += poly
+    return np.array(pts, float), faces, cells
+
+
+def write_polyhedral(path, *, offsets=True, flip_boundary=True):
+    """The mesh above as one NGON_n and one NFACE_n section (with ``ElementStartOffset``, or
+    CGNS 3's counts before each element); ``flip_boundary`` writes every other boundary face
+    reversed and names it negatively in its cell. Vertex field ``Pressure``, cell-centre field
+    ``Density`` (1..5)."""
+    pts, faces, cells = polyhedral_mesh()
+    faces = [list(f) for f in faces]
+    sign = {}
+    shared = {f for c in cells for f, out in c if not out}
+    for c in cells:
+        for f, out in c:
+            if out and f not in shared and flip_boundary and f % 2:
+                faces[f] = faces[f][::-1]
+                sign[f] = -1
+    with cgns_file(path) as h:
+        base = node(h, "Base", "CGNSBase_t", "I4", [3, 3])
+        zone = node(base, "poly", "Zone_t", "I8", np.array([[len(pts)], [len(cells)], [0]]))
+        node(zone, "ZoneType", "ZoneType_t", "C1", "Unstructured")
+        grid = node(zone, "GridCoordinates", "GridCoordinates_t")
+        for k, a in enumerate("XYZ"):
+            node(grid, f"Coordinate{a}", "DataArray_t", "R8", pts[:, k])
+
+        def section(name, code, lo, rows):
+            sec = node(zone, name, "Elements_t", "I4", [code, 0])
+            node(sec, "ElementRange", "IndexRange_t", "I8", [lo, lo + len(rows) - 1])
+            if offsets:
+                node(sec, "ElementConnectivity", "DataArray_t", "I8", np.concatenate(rows))
+                node(sec, "ElementStartOffset", "DataArray_t", "I8",
+                     np.concatenate([[0], np.cumsum([len(x) for x in rows])]))
+            else:
+                node(sec, "ElementConnectivity", "DataArray_t", "I8",
+                     np.concatenate([[len(x), *x] for x in rows]))
+
+        # Cells first (numbers 1..5), then the faces: cell-centre arrays follow the cells.
+        n_cells = len(cells)
+        section("Cells", NFACE_N, 1, [[(n_cells + 1 + f) * (1 if out else -1) * sign.get(f, 1)
+                                       for f, out in c] for c in cells])
+        section("Faces", NGON_N, n_cells + 1, [np.asarray(f) + 1 for f in faces])
+        sol = node(zone, "Solution", "FlowSolution_t")
+        node(sol, "Pressure", "DataArray_t", "R8", pressure(pts))
+        cc = node(zone, "SolutionCells", "FlowSolution_t")
+        node(cc, "GridLocation", "GridLocation_t", "C1", "CellCenter")
+        node(cc, "Density", "DataArray_t", "R8", np.arange(1.0, n_cells + 1))
+    return pts
+
+
+def _volumes(mesh):
+    """Cell volumes of hexahedra, pyramids and tetrahedra (tetrahedral splits)."""
+    splits = {int(pbvr.CellType.HEXAHEDRON): [(0, 1, 3, 4), (1, 2, 3, 6), (1, 3, 4, 6), (1, 4, 5, 6),
+                                               (3, 4, 6, 7)],
+              int(pbvr.CellType.PYRAMID): [(0, 1, 2, 4), (0, 2, 3, 4)],
+              int(pbvr.CellType.TETRA): [(0, 1, 2, 3)]}
+    out = []
+    for c in range(mesh.n_cells):
+        nodes = mesh.connectivity[mesh.offsets[c]:mesh.offsets[c + 1]]
+        x = mesh.points[nodes]
+        out.append(sum(np.linalg.det(np.array([x[b] - x[a], x[c_] - x[a], x[d] - x[a]])) / 6
+                       for a, b, c_, d in splits[int(mesh.cell_types[c])]))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("offsets", [True, False], ids=["cgns4", "cgns3"])
+def test_polyhedral_zones_are_read(tmp_path, offsets):
+    """NGON_n/NFACE_n: the four hexahedra are hexahedra, the 7-face polyhedron is split on
+    its centre into pieces filling its unit volume; every cell has positive volume (faces
+    written reversed and named negatively count as turned); point fields at the added centres
+    are the means of their points, cell fields follow the polyhedron."""
+    path = tmp_path / "poly.cgns"
+    pts = write_polyhedral(path, offsets=offsets)
+    mesh = pbvr.read(path)
+    types = np.asarray(mesh.cell_types)
+    assert (types == int(pbvr.CellType.HEXAHEDRON)).sum() == 4
+    vol = _volumes(mesh)
+    assert np.all(vol > 0), vol
+    dens = mesh.cell_data["Density"]
+    np.testing.assert_allclose([vol[dens == d].sum() for d in range(1, 6)], 1.0, rtol=1e-12)
+    assert np.all(dens[types == int(pbvr.CellType.HEXAHEDRON)] <= 4)
+    assert (dens == 5).sum() >= 7  # the polyhedron's pieces
+    p = mesh.point_data["Pressure"]
+    np.testing.assert_allclose(p[:len(pts)], pressure(pts))
+    centre = mesh.points[len(pts)]
+    assert np.allclose(centre, [4.5, 0.5, 0.6])  # the mean of its 10 points
+    np.testing.assert_allclose(p[len(pts)], pressure(pts[18:]).mean())
+    assert not any(pbvr.api.invalid_cells(mesh).values())
+    # It renders, and the unflipped file is the same mesh.
+    same = tmp_path / "same.cgns"
+    write_polyhedral(same, offsets=offsets, flip_boundary=False)
+    other = pbvr.read(same)
+    np.testing.assert_array_equal(other.cell_types, mesh.cell_types)
+    np.testing.assert_allclose(np.sort(_volumes(other)), np.sort(vol), rtol=1e-12)
+    assert main(["render", str(path), "--size", "48x40", "--repetitions", "2", "-q",
+                 "-o", str(tmp_path / "poly.png")]) == 0
+
+
+def test_bad_polyhedral_zones_are_one_line_errors(tmp_path):
+    path = tmp_path / "poly.cgns"
+    write_polyhedral(path)
+    with h5py.File(path, "r+") as h:
+        conn = h["Base/poly/Cells/ElementConnectivity/ data"]
+        data = conn[...]
+        data[0] = 10_000
+        conn[...] = data
+    with pytest.raises(FormatError, match="NFACE_n cells name faces that no NGON_n section has"):
+        pbvr.read(path)

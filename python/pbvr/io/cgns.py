@@ -13,8 +13,12 @@ SIDS's Fortran order. What is read:
   ``ElementRange`` and ``ElementConnectivity``, 1-based vertex numbers): ``TETRA_4``,
   ``PYRA_5``, ``PENTA_6``, ``HEXA_8``, ``TETRA_10``, ``HEXA_20`` and ``MIXED`` (each element's
   type code before its vertices; ``ElementStartOffset`` where the file has it). Other types
-  (faces, edges, ``PYRA_14``, ``PENTA_15``, ``HEXA_27``, ``NGON_n``, ``NFACE_n``, ...) are
-  skipped and counted. Node orders become VTK's: the CGNS ``PENTA_6`` is gmsh's wedge
+  (faces, edges, ``PYRA_14``, ``PENTA_15``, ``HEXA_27``, ...) are skipped and counted;
+- **polyhedral zones**: ``NGON_n`` faces and ``NFACE_n`` cells (signed face numbers: negative
+  where the face's normal points into the cell), with ``ElementStartOffset`` (CGNS 4) or each
+  element's size before its entries (CGNS 3); the cells are made as an OpenFOAM polyMesh's
+  (hexahedra, prisms, pyramids, tetrahedra recognised, other polyhedra split on their centres:
+  :func:`_polyhedral_zone`). Node orders become VTK's: the CGNS ``PENTA_6`` is gmsh's wedge
   (``[0, 2, 1, 3, 5, 4]``), ``HEXA_20`` lists its vertical mid-edge nodes before the top ones
   like Exodus's; the others are VTK's;
 - **structured zones**: ``NI x NJ x NK`` vertices, i fastest, become hexahedra
@@ -356,6 +360,8 @@ def _zone(r: _Reader, base: _Node, zone: _Node, step, tetrahedra: bool):
     points = _coordinates(r, zone, n_vertices, what)
     blocks, numbers, skipped = [], [], {}
     sections = zone.children("Elements_t")
+    if any(_element_code(r, s, what) == NFACE_N for s in sections):
+        return _polyhedral_zone(r, zone, what, points, n_cells, sections, solutions, info)
     for section in sorted(sections, key=lambda sec: _range_start(sec)):  # by element number
         _section(r, section, n_vertices, blocks, numbers, skipped, what)
     info["skipped"] = skipped
@@ -375,6 +381,141 @@ def _zone(r: _Reader, base: _Node, zone: _Node, step, tetrahedra: bool):
     mesh = mesh_from_vtk(points, types, offsets, conn, pf, cf, source=str(r.path))
     mesh.skipped = skipped
     info.update(type="unstructured", cells=mesh.n_cells)
+    return mesh, info
+
+
+#: The polygon and polyhedron element types.
+NGON_N, NFACE_N = 22, 23
+
+
+def _element_code(r, section: _Node, what: str) -> int:
+    head = np.asarray(section.data(f"{what}: section {section.name!r}"), dtype=np.int64).reshape(-1)
+    if head.size < 1:
+        r.fail(f"{what}: section {section.name!r} has no element type")
+    return int(head[0])
+
+
+def _variable_section(r, section: _Node, what: str) -> tuple:
+    """``(first element number, offsets, entries)`` of a section of elements of varying size
+    (NGON_n, NFACE_n): ``ElementStartOffset`` with the entries (CGNS 4), or, without it, each
+    element's size before its entries (CGNS 3)."""
+    rng = section.child("ElementRange")
+    conn_node = section.child("ElementConnectivity")
+    if rng is None or conn_node is None:
+        r.fail(f"{what}: section {section.name!r} needs ElementRange and ElementConnectivity")
+    lo, hi = (int(x) for x in np.asarray(rng.data(f"{what}: ElementRange"),
+                                         dtype=np.int64).reshape(-1)[:2])
+    n = hi - lo + 1
+    conn = np.asarray(conn_node.data(f"{what}: ElementConnectivity"), dtype=np.int64).reshape(-1)
+    start = section.child("ElementStartOffset")
+    if n < 0:
+        r.fail(f"{what}: section {section.name!r} has ElementRange {lo}..{hi}")
+    if start is not None:
+        offsets = np.asarray(start.data(f"{what}: ElementStartOffset"), np.int64).reshape(-1)
+        if offsets.size != n + 1 or offsets[0] != 0 or offsets[-1] != conn.size or \
+                np.any(np.diff(offsets) < 1):
+            r.fail(f"{what}: section {section.name!r}: ElementStartOffset does not fit its "
+                   f"{conn.size} connectivity entries")
+        return lo, offsets, conn
+    offsets, keep, pos = np.zeros(n + 1, np.int64), np.ones(conn.size, bool), 0
+    for e in range(n):
+        if pos >= conn.size or conn[pos] < 1:
+            r.fail(f"{what}: section {section.name!r} ends or has an empty element at its "
+                   f"element {e + 1} of {n}")
+        keep[pos] = False
+        offsets[e + 1] = offsets[e] + conn[pos]
+        pos += int(conn[pos]) + 1
+    if pos != conn.size:
+        r.fail(f"{what}: section {section.name!r} has {conn.size} entries, its {n} elements use {pos}")
+    return lo, offsets, conn[keep]
+
+
+def _polyhedral_zone(r, zone: _Node, what: str, points, n_cells: int, sections, solutions, info):
+    """An unstructured zone of polyhedra: ``NGON_n`` sections (faces: 1-based vertices,
+    counter-clockwise seen from the side their normal points to) and ``NFACE_n`` sections
+    (cells: their faces' element numbers, negative where the face's normal points into the
+    cell). Each face is given to the cell it points out of (and the other cell as its
+    neighbour, or flipped for a boundary face that points in) and the cells are made as an
+    OpenFOAM polyMesh's are (:func:`pbvr.io.openfoam.polymesh_cells`: hexahedra, prisms,
+    pyramids and tetrahedra recognised, other polyhedra split on their centres). Point fields
+    at the added centres are the means of the points they are the centre of; cell fields
+    follow each piece's polyhedron. Other element sections of the zone are skipped."""
+    from .openfoam import polymesh_cells
+
+    n_vertices = len(points)
+    skipped = {}
+    faces, cells = [], []
+    for s in sections:
+        code = _element_code(r, s, what)
+        if code == NGON_N:
+            faces.append(_variable_section(r, s, what))
+        elif code == NFACE_N:
+            cells.append(_variable_section(r, s, what))
+        else:
+            name = CGNS_TYPES.get(code, (f"element_type_{code}", 0))[0]
+            rng = np.asarray(s.child("ElementRange").data(), np.int64).reshape(-1) \
+                if s.child("ElementRange") is not None else np.zeros(2, np.int64)
+            count(skipped, name.lower(), int(rng[1] - rng[0] + 1))
+    if not faces:
+        r.fail(f"{what}: NFACE_n cells without an NGON_n section of faces")
+    faces.sort(key=lambda f: f[0])
+    cells.sort(key=lambda c: c[0])
+    # Faces in element-number order: number -> row.
+    face_lo = np.array([f[0] for f in faces])
+    face_n = np.array([f[1].size - 1 for f in faces])
+    face_base = np.concatenate([[0], np.cumsum(face_n)[:-1]])
+    f_offsets = np.concatenate([[0]] + [f[1][1:] + sum(g[2].size for g in faces[:k])
+                                        for k, f in enumerate(faces)]).astype(np.int64)
+    f_labels = np.concatenate([f[2] for f in faces]) - 1
+    if f_labels.size and (f_labels.min() < 0 or f_labels.max() >= n_vertices):
+        r.fail(f"{what}: NGON_n faces name vertices outside 1..{n_vertices}")
+    refs = np.concatenate([c[2] for c in cells])
+    sizes = np.concatenate([np.diff(c[1]) for c in cells])
+    cell_of = np.repeat(np.arange(sizes.size), sizes)
+    number = np.abs(refs)
+    sec = np.searchsorted(face_lo, number, side="right") - 1
+    local = number - face_lo[np.maximum(sec, 0)]
+    if np.any(refs == 0) or np.any(sec < 0) or np.any(local >= face_n[np.maximum(sec, 0)]):
+        r.fail(f"{what}: NFACE_n cells name faces that no NGON_n section has")
+    face = face_base[sec] + local
+    n_faces = int(face_n.sum())
+    uses = np.bincount(face, minlength=n_faces)
+    if np.any(uses > 2):
+        r.fail(f"{what}: NGON_n face {int(np.flatnonzero(uses > 2)[0]) + 1} belongs to more than two cells")
+    out = refs > 0
+    # Per used face: the cell it points out of (owner) and the other one (neighbour, or -1).
+    owner = np.full(n_faces, -1, np.int64)
+    inner = np.full(n_faces, -1, np.int64)
+    np.put(owner, face[out], cell_of[out])
+    np.put(inner, face[~out], cell_of[~out])
+    both = (owner >= 0) & (inner >= 0)
+    if np.any((uses == 2) & ~both):
+        r.fail(f"{what}: a face shared by two NFACE_n cells points out of both or into both")
+    flip = (owner < 0) & (inner >= 0)  # a boundary face pointing into its cell
+    owner[flip], inner[flip] = inner[flip], -1
+    internal, boundary = np.flatnonzero(both), np.flatnonzero((uses == 1))
+    order = np.concatenate([internal, boundary])
+    lengths = np.diff(f_offsets)[order]
+    new_offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+    rows = []
+    for f in order:
+        loop = f_labels[f_offsets[f]:f_offsets[f + 1]]
+        rows.append(loop[::-1] if flip[f] else loop)
+    new_labels = np.concatenate(rows) if rows else np.zeros(0, np.int64)
+    pts, types, c_offsets, conn, origin, (split, pieces), sources = polymesh_cells(
+        points, new_offsets, new_labels, owner[order], inner[internal], f"{r.path}: {what}")
+    if sizes.size != n_cells:
+        r.fail(f"{what}: {sizes.size} NFACE_n cells for a zone of {n_cells} cells")
+    numbers = np.concatenate([c[0] + np.arange(np.diff(c[1]).size) for c in cells])
+    pf, cf = _fields(r, solutions, n_vertices, n_cells, what, [numbers])
+    if sources:
+        pf = {k: np.concatenate([v, np.stack([v[list(s)].mean(axis=0) for s in sources])])
+              for k, v in pf.items()}
+    cf = {k: v[origin] for k, v in cf.items()}
+    mesh = mesh_from_vtk(pts, types, c_offsets, conn, pf, cf, source=str(r.path))
+    mesh.skipped = skipped
+    info.update(type="unstructured (polyhedra)", cells=mesh.n_cells, skipped=skipped,
+                polyhedra=int(sizes.size), split=(int(split), int(pieces)))
     return mesh, info
 
 

@@ -581,6 +581,15 @@ def _above(bottom: list, faces: list, top_set: set):
     return top if len(set(top)) == len(top) else None
 
 
+def polymesh_cells(points, offsets, labels, owner, neighbour, where: str):
+    """The cells of a face-based polyhedral mesh (OpenFOAM's polyMesh layout: faces as loops
+    of point labels, the internal ones first, each face's normal pointing out of its owner
+    into its neighbour): see :func:`_build`. CGNS NGON_n/NFACE_n zones are read through it."""
+    return _build(np.asarray(points, np.float64), np.asarray(offsets, np.int64),
+                  np.asarray(labels, np.int64), np.asarray(owner, np.int64),
+                  np.asarray(neighbour, np.int64), where)
+
+
 def _build(points, offsets, labels, owner, neighbour, where: str):
     """The cells of a polyMesh: ``(points, types, cell offsets, connectivity, original
     cell of each mesh cell, (polyhedra split, pieces), sources)``; ``sources[k]``: the case
