@@ -408,8 +408,9 @@ def _variable_section(r, section: _Node, what: str) -> tuple:
     n = hi - lo + 1
     conn = np.asarray(conn_node.data(f"{what}: ElementConnectivity"), dtype=np.int64).reshape(-1)
     start = section.child("ElementStartOffset")
-    if n < 0:
-        r.fail(f"{what}: section {section.name!r} has ElementRange {lo}..{hi}")
+    if n < 0 or n > conn.size:  # (every element has an entry at least)
+        r.fail(f"{what}: section {section.name!r} has ElementRange {lo}..{hi} for "
+               f"{conn.size} connectivity entries")
     if start is not None:
         offsets = np.asarray(start.data(f"{what}: ElementStartOffset"), np.int64).reshape(-1)
         if offsets.size != n + 1 or offsets[0] != 0 or offsets[-1] != conn.size or \
