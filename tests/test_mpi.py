@@ -159,8 +159,10 @@ def test_a_new_view_moves_a_film_not_particles(tmp_path):
     assert "ok 2" in done.stdout
 
 
-@pytest.mark.parametrize("surfaces", [(), ("--surface", "boundary:0.3:grey", "--isosurface", "1:0.5")],
-                         ids=["volume", "surfaces"])
+@pytest.mark.parametrize("surfaces", [(), ("--surface", "boundary:0.3:grey", "--isosurface", "1:0.5"),
+                                      ("--clip-plane", "3,0,0,1,0.2,0", "--color-field", "energy",
+                                       "--surface", "clip")],
+                         ids=["volume", "surfaces", "clip-colour"])
 def test_viewer_under_mpi_shows_the_single_process_image(tmp_path, surfaces):
     """`mpiexec -n 2 pbvr view`: rank 0 serves, both ranks draw their members (and the
     surfaces, made by the ranks together); the still frame is the image `pbvr render --state`
@@ -191,7 +193,8 @@ def test_viewer_under_mpi_shows_the_single_process_image(tmp_path, surfaces):
         frame = np.asarray(Image.open(BytesIO(get("/api/frame.png"))).convert("RGB"))
         state = tmp_path / "state.json"
         state.write_bytes(get("/api/scene"))
-        assert len(json.loads(state.read_bytes()).get("surfaces") or ()) == len(surfaces) // 2
+        shown = sum(a in ("--surface", "--isosurface") for a in surfaces)
+        assert len(json.loads(state.read_bytes()).get("surfaces") or ()) == shown
     finally:
         import os
         import signal
@@ -208,7 +211,7 @@ def test_viewer_under_mpi_shows_the_single_process_image(tmp_path, surfaces):
 def test_surfaces_under_mpi_give_the_single_process_image(tmp_path):
     """The boundary (faces matched across the ranks' parts), an isosurface (each rank marches
     its cells) and a surface file, for a mesh cut into cell ranges and for one in 16 pieces:
-    the bits of the single-process image; side sets and cut faces are refused in one line."""
+    the bits of the single-process image."""
     import meshio
     from test_pieces import split
 
@@ -227,7 +230,18 @@ def test_surfaces_under_mpi_give_the_single_process_image(tmp_path):
     pvtu = split(pbvr.sample_mesh(tetrahedra=True), tmp_path / "pieces")
     serial = render(tmp_path, "pieces", 0, str(pvtu), *shown)
     np.testing.assert_array_equal(render(tmp_path, "pieces3", 3, str(pvtu), *shown), serial)
-    done = subprocess.run([MPIEXEC, "-n", "2", PBVR, "render", "--surface", "clip", "--clip-plane",
-                           "3,0,0,1,0,0", *FAST, "-o", str(tmp_path / "x.npy")],
-                          capture_output=True, text=True, timeout=300)
-    assert done.returncode != 0 and "Traceback" not in done.stderr
+
+
+def test_clipping_and_a_colour_field_under_mpi_give_the_single_process_image(tmp_path):
+    """--clip-plane, --color-field (its range reduced over the ranks, its values moved with the
+    particles), the cut face and an isosurface coloured by the colour field: the bits of one
+    process, for both distributions."""
+    opts = ["--tetrahedra", "--clip-plane", "3,0,0,1,0.2,0", "--color-field", "energy",
+            "--surface", "clip", "--isosurface", "1:0.5", "--opacity", "0:0,1:0.2"]
+    serial = render(tmp_path, "serial", 0, *opts)
+    plain = render(tmp_path, "plain", 0, "--tetrahedra", "--opacity", "0:0,1:0.2")
+    assert np.abs(serial - plain).mean() > 0.01
+    for n in (2, 3):
+        np.testing.assert_array_equal(render(tmp_path, f"n{n}", n, *opts), serial, err_msg=f"{n} ranks")
+    np.testing.assert_array_equal(render(tmp_path, "gather", 3, *opts, "--distribution", "gather"),
+                                  serial)

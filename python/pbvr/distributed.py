@@ -129,12 +129,36 @@ def summary(parts, field, comm) -> tuple:
     return field, (low[:3], high[:3]), (float(low[3]), float(high[3]))
 
 
+def colour_summary(parts, colour_field: str, comm, given=None) -> tuple:
+    """The range a colour field's colour map spans over the whole mesh: ``given``, else its
+    min..max over every rank's parts (an allreduce), as :func:`pbvr.sample` takes it for one
+    mesh."""
+    from mpi4py import MPI
+
+    if given is not None:
+        return tuple(map(float, given))
+    lohi = np.array([np.inf, -np.inf])
+    for p in parts:
+        if p.n_cells:
+            values, _ = p.scalar(colour_field)
+            if values.size:
+                lohi = np.array([min(lohi[0], float(np.min(values))), max(lohi[1], float(np.max(values)))])
+    lo = comm.allreduce(float(lohi[0]), op=MPI.MIN)
+    hi = comm.allreduce(float(lohi[1]), op=MPI.MAX)
+    if not (np.isfinite(lo) and np.isfinite(hi)):
+        raise OptionError(f"colour field {colour_field!r} has no values")
+    return (lo, hi)
+
+
 def sample_parts(parts, field, transfer, *, comm=None, repetitions=defaults.DEFAULT_REPETITIONS,
                  scalar_range=None, particle_size=None, unit_distance=None,
                  size=defaults.DEFAULT_SIZE, projection="perspective", sampler="poisson",
-                 seed=0, subpixel=1, threads=0) -> tuple:
+                 seed=0, subpixel=1, threads=0, clip=None, colour_field=None,
+                 colour_range=None) -> tuple:
     """Every member of this rank's cells (``parts``: its meshes), with the defaults of the
-    whole mesh: ``(particle sets, field, bounds)``."""
+    whole mesh: ``(particle sets, field, bounds)``. ``clip`` and ``colour_field`` (with
+    ``colour_range``, default the colour field's range over the whole mesh) as for
+    :func:`pbvr.sample`."""
     comm = _comm(comm)
     from types import SimpleNamespace
 
@@ -146,10 +170,16 @@ def sample_parts(parts, field, transfer, *, comm=None, repetitions=defaults.DEFA
                                  given, scalar_range)
     sigma, dt, _ = defaults.parameters(bounds, particle_size, unit_distance, size, projection,
                                        subpixel)
+    extra = {}
+    if clip is not None:
+        extra["clip"] = clip
+    if colour_field is not None:
+        extra.update(colour_field=colour_field,
+                     colour_range=colour_summary(parts, colour_field, comm, colour_range))
     sets = [sample(p, field, transfer, repetitions=repetitions, scalar_range=scalar_range,
                    particle_size=sigma, unit_distance=dt, size=size, projection=projection,
                    sampler=sampler, seed=seed, subpixel=subpixel, threads=threads,
-                   warn_skipped=False)
+                   warn_skipped=False, **extra)
             for p in parts if p.n_cells]
     for s in sets:
         s.options["bounds"] = (tuple(map(float, bounds[0])), tuple(map(float, bounds[1])))
@@ -165,10 +195,11 @@ def _counts(sets, repetitions: int) -> np.ndarray:
 
 
 def exchange(sets, repetitions: int, comm, template: ParticleSet | None,
-             window: range | None = None) -> tuple:
+             window: range | None = None, colours: bool = False) -> tuple:
     """Move every particle to the rank that owns its member (one Alltoallv per array): this
     rank's members as one ParticleSet, and the bytes it sent. The sets hold members ``window``
-    (default: all ``repetitions``) of the ensemble."""
+    (default: all ``repetitions``) of the ensemble; with ``colours`` (every rank alike) their
+    colour values move too."""
     from mpi4py import MPI
 
     size, rank = comm.Get_size(), comm.Get_rank()
@@ -207,8 +238,11 @@ def exchange(sets, repetitions: int, comm, template: ParticleSet | None,
     sent = 0
     mine = owned[rank]
     total = int(recv_n.sum())
-    for name, dtype, width in (("positions", np.float32, 3), ("scalars", np.float32, 1),
-                               ("normal_codes", np.uint32, 1)):
+    arrays_moved = [("positions", np.float32, 3), ("scalars", np.float32, 1),
+                    ("normal_codes", np.uint32, 1)]
+    if colours:
+        arrays_moved.append(("colour_scalars", np.float32, 1))
+    for name, dtype, width in arrays_moved:
         buf = pack(name, dtype, width)
         recv = np.empty(total * width, dtype=dtype)
         comm.Alltoallv([buf, send_n * width, MPI._typedict[np.dtype(dtype).char]],
@@ -238,7 +272,9 @@ def exchange(sets, repetitions: int, comm, template: ParticleSet | None,
     scalar_range = t.scalar_range if t is not None else (0.0, 1.0)
     member = ParticleSet(np.ascontiguousarray(arrays["positions"]).reshape(-1, 3),
                          arrays["scalars"], arrays["normal_codes"], offsets, sigma, scalar_range,
-                         {}, options, first_member=mine.start)
+                         {}, options, first_member=mine.start,
+                         colour_scalars=arrays.get("colour_scalars"),
+                         colour_range=t.colour_range if t is not None and colours else None)
     return member, sent
 
 
@@ -272,25 +308,29 @@ class Session:
         self.sampled_particles = sum(len(s) for s in sets)
         # The surfaces (scene texts), whole on every rank: each draws them into its members.
         t0 = time.perf_counter()
-        self.surfaces = surfaces_of_parts(surfaces, parts, self.field, comm, threads=threads) \
-            if surfaces else []
+        self.surfaces = surfaces_of_parts(surfaces, parts, self.field, comm, threads=threads,
+                                          colour_field=sampling.get("colour_field"),
+                                          clip=sampling.get("clip")) if surfaces else []
         if surfaces:
             self.seconds["surfaces"] = time.perf_counter() - t0
         # Every rank needs the set-level options (sigma, range) even without cells of its own.
         template = sets[0] if sets else None
-        info = comm.allgather((template.sigma, template.scalar_range, template.options)
-                              if template else None)
-        self.particle_size, scalar_range, options = next(i for i in info if i is not None)
+        info = comm.allgather((template.sigma, template.scalar_range, template.options,
+                               template.colour_range) if template else None)
+        self.particle_size, scalar_range, options, colour_range = next(i for i in info if i is not None)
+        colours = colour_range is not None
         if template is None:
             template = ParticleSet(np.zeros((0, 3), np.float32), np.zeros(0, np.float32),
                                    np.zeros(0, np.uint32), np.zeros(repetitions + 1, np.int64),
-                                   self.particle_size, scalar_range, {}, dict(options))
+                                   self.particle_size, scalar_range, {}, dict(options),
+                                   colour_scalars=np.zeros(0, np.float32) if colours else None,
+                                   colour_range=colour_range)
             sets = [template]
         t0 = time.perf_counter()
         if distribution == "gather":
-            self.mine, self.sent_bytes = _gather(sets, repetitions, comm, template)
+            self.mine, self.sent_bytes = _gather(sets, repetitions, comm, template, colours)
         else:
-            self.mine, self.sent_bytes = exchange(sets, repetitions, comm, template)
+            self.mine, self.sent_bytes = exchange(sets, repetitions, comm, template, colours=colours)
         self.seconds["exchange"] = time.perf_counter() - t0
         self.film_bytes = 0
         self._renderer = None
@@ -347,11 +387,11 @@ def render(parts, field, transfer, *, comm=None, distribution="members", camera=
             "surfaces": s.surfaces}
 
 
-def _gather(sets, repetitions, comm, template) -> tuple:
+def _gather(sets, repetitions, comm, template, colours: bool = False) -> tuple:
     """The baseline: every particle to rank 0 (members in order), nothing elsewhere."""
     size, rank = comm.Get_size(), comm.Get_rank()
     if size == 1:
-        return exchange(sets, repetitions, comm, template)
+        return exchange(sets, repetitions, comm, template, colours=colours)
     # Rank 0 owns every member: an exchange where the other ranks own none.
     counts = _counts(sets, repetitions)
     local = []
@@ -360,16 +400,19 @@ def _gather(sets, repetitions, comm, template) -> tuple:
             local.append((m, s))
     arrays = {}
     sent = 0
-    for name in ("positions", "scalars", "normal_codes"):
+    for name in ("positions", "scalars", "normal_codes") + (("colour_scalars",) if colours else ()):
         parts = [getattr(s, name)[s.member(m)] for m, s in local]
         buf = np.concatenate(parts) if parts else getattr(sets[0], name)[:0]
         sent += buf.nbytes if rank else 0
         arrays[name] = comm.gather(buf, root=0)
     all_counts = comm.gather(counts, root=0)
+    colour_range = template.colour_range if colours else None
     if rank != 0:
         empty = ParticleSet(template.positions[:0], template.scalars[:0], template.normal_codes[:0],
                             np.zeros(1, np.int64), template.sigma, template.scalar_range, {},
-                            dict(template.options), first_member=0)
+                            dict(template.options), first_member=0,
+                            colour_scalars=np.zeros(0, np.float32) if colours else None,
+                            colour_range=colour_range)
         return empty, sent
     starts = [np.concatenate([[0], np.cumsum(c)]) for c in all_counts]
     pieces = {name: [] for name in arrays}
@@ -383,7 +426,8 @@ def _gather(sets, repetitions, comm, template) -> tuple:
     cat = {name: np.concatenate(v) for name, v in pieces.items()}
     return ParticleSet(cat["positions"].reshape(-1, 3), cat["scalars"], cat["normal_codes"],
                        np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64), template.sigma,
-                       template.scalar_range, {}, dict(template.options), first_member=0), sent
+                       template.scalar_range, {}, dict(template.options), first_member=0,
+                       colour_scalars=cat.get("colour_scalars"), colour_range=colour_range), sent
 
 
 def scene_parts(scene, comm) -> tuple:
@@ -457,52 +501,56 @@ def global_bounds(parts, comm) -> tuple:
     return lo, hi
 
 
-def surfaces_of_parts(texts, parts, field: str, comm, *, threads: int = 0) -> list:
+def surfaces_of_parts(texts, parts, field: str, comm, *, colour_field: str | None = None,
+                      clip=None, threads: int = 0) -> list:
     """The surfaces of the scene texts ``texts`` (``--surface`` / ``--isosurface`` specs) for a
     mesh held in ``parts`` by the ranks of ``comm``, whole on every rank (each rank draws all
-    of them into its members; docs/CONVENTIONS.md item 22):
+    of them into its members; docs/CONVENTIONS.md item 22); coloured by ``colour_field`` (else
+    ``field``) where a spec says ``field``:
 
     - ``boundary``: each rank keys the external faces of its parts by their corners; the keys
       of all ranks are gathered to every rank (96 bytes an external face of every part), the
       faces no other part has are the mesh's boundary, and each rank tessellates its own (one
       subdivision count for all, the largest any rank needs);
-    - isosurfaces: each rank marches its cells;
+    - isosurfaces and the cut faces of ``clip``'s planes: each rank marches its cells;
+    - side sets and patches: the shares the ranks' parts have (a decomposed OpenFOAM case's
+      processors each hold their part of a patch);
     - files: read by every rank.
 
-    - side sets and patches: the shares the ranks' parts have (a decomposed OpenFOAM case's
-      processors each hold their part of a patch).
-
-    The triangles each rank made are then gathered to all and joined in rank order. Cut faces
-    are refused (clipping runs in one process)."""
+    The triangles each rank made are then gathered to all and joined in rank order."""
     from mpi4py import MPI
 
     from . import surfaces as S
-    from .surface_spec import build, parse_surface
+    from .surface_spec import build, kept_by_planes, parse_surface, set_of_parts
 
+    shown = colour_field or field
     out = []
     for text in texts:
         spec = parse_surface(text)
         if spec.kind == "file":
             out.append(build(spec, None, field))
             continue
-        if spec.kind == "clip":
-            raise OptionError(f"--surface {spec.text}: under mpiexec, cut faces are not drawn "
-                              f"(clipping runs in one process)")
         by_field = spec.colour is None
+        own = [p for p in parts if p.n_cells]
         if spec.kind in ("sideset", "patch"):
-            from .surface_spec import set_of_parts
-
-            mine = set_of_parts(spec, parts, field if by_field else None)
+            mine = set_of_parts(spec, parts, shown if by_field else None)
             if not comm.allreduce(mine is not None, op=MPI.LOR):
                 raise OptionError(f"--surface {spec.text}: no part of the mesh has a "
                                   f"{'side set' if spec.kind == 'sideset' else 'patch'} "
                                   f"{spec.target!r}")
             mine = mine if mine is not None else S.join_surfaces([], spec.label)
         elif spec.kind == "boundary":
-            mine = _boundary_of_parts(parts, field if by_field else None, comm, threads)
+            mine = _boundary_of_parts(parts, shown if by_field else None, comm, threads)
+        elif spec.kind == "clip":
+            planes = [] if clip is None else list(clip.planes)
+            if not planes:
+                raise OptionError("--surface clip: there is no --clip-plane or --clip-box to show")
+            mine = S.join_surfaces([kept_by_planes(S.plane_section(p, pt, n, shown, threads=threads), clip, k)
+                                    for p in own for k, (pt, n) in enumerate(planes)], spec.label)
         else:  # isosurface
-            mine = S.join_surfaces([S.isosurface(p, field, spec.target, threads=threads)
-                                    for p in parts if p.n_cells], spec.label)
+            by = colour_field if by_field else None
+            mine = S.join_surfaces([S.isosurface(p, field, spec.target, colour_field=by, threads=threads)
+                                    for p in own], spec.label)
         pieces = [m for m in comm.allgather(_surface_arrays(mine)) if len(m[0])]
         whole = S.join_surfaces([S.Surface(*m) for m in pieces], spec.label) if pieces \
             else mine
@@ -597,7 +645,8 @@ class _RankState:
         if scene.surfaces:
             field = summary(self.parts, scene.field, self.comm)[0]
             self.surfaces = surfaces_of_parts(scene.surfaces, self.parts, field, self.comm,
-                                              threads=scene.threads)
+                                              threads=scene.threads,
+                                              colour_field=scene.colour_field, clip=scene.clip)
         return self.surfaces
 
     def sample(self, scene_dict: dict, total: int, a: int, b: int) -> int:
@@ -613,20 +662,27 @@ class _RankState:
         scalar_range = scene.scalar_range or data_range
         sigma, dt, _ = defaults.parameters(bounds, scene.particle_size, scene.unit_distance,
                                            scene.size, scene.projection, scene.subpixel)
+        extra = scene.clip_colour_kwargs()
+        if "colour_field" in extra:
+            extra["colour_range"] = colour_summary(self.parts, extra["colour_field"], comm,
+                                                   extra.get("colour_range"))
         sets = [sample(p, field, scene.transfer, repetitions=total, members=range(a, b),
                        scalar_range=scalar_range, particle_size=sigma, unit_distance=dt,
                        size=scene.size, projection=scene.projection, sampler=scene.sampler,
                        seed=scene.seed, subpixel=scene.subpixel, threads=scene.threads,
-                       warn_skipped=False)
+                       warn_skipped=False, **extra)
                 for p in self.parts if p.n_cells]
         for st in sets:
             st.options["bounds"] = (tuple(map(float, bounds[0])), tuple(map(float, bounds[1])))
-        info = comm.allgather((sets[0].sigma, sets[0].scalar_range, sets[0].options) if sets else None)
-        s0, r0, o0 = next(i for i in info if i is not None)
+        info = comm.allgather((sets[0].sigma, sets[0].scalar_range, sets[0].options,
+                               sets[0].colour_range) if sets else None)
+        s0, r0, o0, c0 = next(i for i in info if i is not None)
         template = sets[0] if sets else ParticleSet(
             np.zeros((0, 3), np.float32), np.zeros(0, np.float32), np.zeros(0, np.uint32),
-            np.zeros(b - a + 1, np.int64), s0, r0, {}, dict(o0), first_member=a)
-        mine, _ = exchange(sets or [template], total, comm, template, window=range(a, b))
+            np.zeros(b - a + 1, np.int64), s0, r0, {}, dict(o0), first_member=a,
+            colour_scalars=np.zeros(0, np.float32) if c0 is not None else None, colour_range=c0)
+        mine, _ = exchange(sets or [template], total, comm, template, window=range(a, b),
+                           colours=c0 is not None)
         self.sets.append(mine)
         return comm.allreduce(len(mine))
 
@@ -706,7 +762,7 @@ def distributed_engine(scene, parts, mesh, comm, **engine_options):
         def surfaces(self, scene):
             # Made by every rank together (the boundary's faces matched across the parts),
             # once per set of surface specs and field.
-            key = (scene.surfaces, scene.field)
+            key = (scene.surfaces, scene.field, scene.colour_field, repr(scene.clip))
             if key != self._mpi_surface_key:
                 comm.bcast(("surfaces", scene.to_dict()), root=0)
                 self._rank.make_surfaces(scene.to_dict())

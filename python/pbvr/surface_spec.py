@@ -212,7 +212,7 @@ def build(spec: SurfaceSpec, mesh, field: str, colour_field: str | None = None, 
         planes = [] if clip is None else list(clip.planes)
         if not planes:
             raise OptionError("--surface clip: there is no --clip-plane or --clip-box to show")
-        surf = S.join_surfaces([_inside(S.plane_section(p, pt, n, shown), clip, k)
+        surf = S.join_surfaces([kept_by_planes(S.plane_section(p, pt, n, shown), clip, k)
                                 for p in parts() for k, (pt, n) in enumerate(planes)], spec.label)
     else:  # pragma: no cover - parse_* make only the kinds above
         raise OptionError(f"unknown surface kind {spec.kind!r}")
@@ -232,7 +232,7 @@ def set_of_parts(spec: SurfaceSpec, parts, field: str | None):
     return S.join_surfaces(shares, spec.label) if shares else None
 
 
-def _inside(surf, clip, k: int):
+def kept_by_planes(surf, clip, k: int):
     """The part of plane ``k``'s section kept by the other planes (triangles whose centroid
     they keep)."""
     import numpy as np

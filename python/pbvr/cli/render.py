@@ -432,10 +432,6 @@ def _run_distributed(args, comm) -> int:
         if args.export_ply or args.target_noise is not None or args.subpixel > 1 or args.stream:
             raise OptionError("under MPI, --export-ply, --target-noise, --subpixel and --stream "
                               "are not supported yet: run them in one process")
-        if args.clip_plane or args.clip_box or args.color_field:
-            raise OptionError("under MPI, --clip-plane, --clip-box and --color-field are not "
-                              "supported yet (the particle exchange carries no colour values): "
-                              "run them in one process")
         out = Path(args.output)
         if out.suffix.lower() not in (".png", ".npy"):
             raise OptionError(f"{out}: output must end in .png or .npy")
@@ -449,7 +445,7 @@ def _run_distributed(args, comm) -> int:
         t_read = time.perf_counter() - t0
         if rank == 0:
             options.say(args, f"{source}: {size} ranks, {args.distribution} distribution")
-        kw = scene.sampling_kwargs()
+        kw = {**scene.sampling_kwargs(), **scene.clip_colour_kwargs()}
         kw.pop("size")
         kw.pop("projection")
         kw.pop("threads")

@@ -74,9 +74,9 @@ def _run_distributed(args, comm) -> int:
         if args.export_ply:
             raise OptionError("under MPI, --export-ply is not supported yet: run it in one process")
         if args.clip_plane or args.clip_box or args.color_field:
-            raise OptionError("under MPI, --clip-plane, --clip-box and --color-field are not "
-                              "supported yet (the particle exchange carries no colour values): "
-                              "run them in one process")
+            raise OptionError("under MPI, pbvr sample does not take --clip-plane, --clip-box or "
+                              "--color-field yet (its file writer has no colour values): run it "
+                              "in one process (pbvr render and pbvr view take them under MPI)")
         out = particle_file.check_output(args.output, particle_file.SUFFIX, force=args.force) \
             if rank == 0 else None
         scene = options.scene(args)

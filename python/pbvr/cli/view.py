@@ -76,7 +76,6 @@ def run(args) -> int:
 
     comm = distributed.world()
     if comm is not None:
-        scene.refuse_clip_colour("under mpiexec (the particle exchange carries no colour values)")
         return _view_distributed(args, scene, comm, serve)
     options.say(args, f"loading {scene.input or 'the built-in sample'} ...")
     mesh, pieces = scene.load(chunked=False)  # the viewer resamples at will: a mesh held whole
