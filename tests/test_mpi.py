@@ -102,10 +102,15 @@ def test_an_error_ends_every_rank(tmp_path):
     assert lines and all("rank " in l and "no field 'nope'" in l for l in lines)
 
 
-def test_sample_writes_one_file_with_the_serial_particles(tmp_path):
+@pytest.mark.parametrize("extra", [(), ("--clip-plane", "3,0,0,1,0.2,0", "--color-field", "energy")],
+                         ids=["plain", "clip-colour"])
+def test_sample_writes_one_file_with_the_serial_particles(tmp_path, extra):
+    """`mpiexec -n 3 pbvr sample`: one file of the serial particles (member by member, as
+    sets of rows), with clipping and colour values too (a version-2 file)."""
     import pbvr
 
-    args = ["sample", "--tetrahedra", "--size", "96x72", "--repetitions", "20", "-q", "--force"]
+    args = ["sample", "--tetrahedra", "--size", "96x72", "--repetitions", "20", "-q", "--force",
+            *extra]
     serial, parallel = tmp_path / "serial.pbvr", tmp_path / "parallel.pbvr"
     for argv, out in (([], serial), ([MPIEXEC, "-n", "3"], parallel)):
         done = subprocess.run(argv + [PBVR, *args, "-o", str(out)], capture_output=True, text=True,
@@ -113,16 +118,20 @@ def test_sample_writes_one_file_with_the_serial_particles(tmp_path):
         assert done.returncode == 0, done.stderr
     a, b = pbvr.load_particles(serial), pbvr.load_particles(parallel)
     np.testing.assert_array_equal(a.member_offsets, b.member_offsets)
+    assert (a.colour_scalars is None) == (b.colour_scalars is None) == (not extra)
 
     def rows(p, m):
         r = p.member(m)
-        t = np.column_stack([p.positions[r].view(np.uint32), p.scalars[r].view(np.uint32),
-                             p.normal_codes[r]])
+        cols = [p.positions[r].view(np.uint32), p.scalars[r].view(np.uint32), p.normal_codes[r]]
+        if p.colour_scalars is not None:
+            cols.append(p.colour_scalars[r].view(np.uint32))
+        t = np.column_stack(cols)
         return t[np.lexsort(t.T[::-1])]
 
     for m in range(20):
         np.testing.assert_array_equal(rows(b, m), rows(a, m), err_msg=f"member {m}")
     assert b.sigma == a.sigma and b.scalar_range == a.scalar_range
+    assert b.colour_range == a.colour_range
 
 
 SESSION = r'''

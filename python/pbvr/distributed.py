@@ -604,11 +604,14 @@ def member_block(parts, field, transfer, *, comm=None, **sampling) -> tuple:
     comm = _comm(comm)
     repetitions = int(sampling.get("repetitions", defaults.DEFAULT_REPETITIONS))
     sets, _, _ = sample_parts(parts, field, transfer, comm=comm, **sampling)
-    info = comm.allgather((sets[0].sigma, sets[0].scalar_range, sets[0].options) if sets else None)
-    sigma, scalar_range, options = next(i for i in info if i is not None)
+    info = comm.allgather((sets[0].sigma, sets[0].scalar_range, sets[0].options,
+                           sets[0].colour_range) if sets else None)
+    sigma, scalar_range, options, colour_range = next(i for i in info if i is not None)
+    colours = colour_range is not None
     template = sets[0] if sets else ParticleSet(
         np.zeros((0, 3), np.float32), np.zeros(0, np.float32), np.zeros(0, np.uint32),
-        np.zeros(repetitions + 1, np.int64), sigma, scalar_range, {}, dict(options))
+        np.zeros(repetitions + 1, np.int64), sigma, scalar_range, {}, dict(options),
+        colour_scalars=np.zeros(0, np.float32) if colours else None, colour_range=colour_range)
     stats: dict = {}
     for st in sets:
         for k, v in st.stats.items():
@@ -617,7 +620,7 @@ def member_block(parts, field, transfer, *, comm=None, **sampling) -> tuple:
     for st in comm.allgather(stats):
         for k, v in st.items():
             total[k] = total.get(k, 0) + v
-    mine, _ = exchange(sets or [template], repetitions, comm, template)
+    mine, _ = exchange(sets or [template], repetitions, comm, template, colours=colours)
     mine.options = dict(options)
     return mine, total
 

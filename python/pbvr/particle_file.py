@@ -541,18 +541,19 @@ def save_particles_parallel(path, local: ParticleSet, comm, *, repetitions: int,
     of members (``local``: members ``local.first_member ..``, the blocks in rank order cover
     all ``repetitions``) and writes its particles where they go in the file; rank 0 writes the
     header (with ``stats``, summed over the ranks) and the member offsets. The file appears
-    whole (written beside, then renamed) once every rank is done."""
-    if local.colour_scalars is not None:
-        raise OptionError("a set with colour values (--color-field) is not written by several "
-                          "ranks; run pbvr sample in one process")
+    whole (written beside, then renamed) once every rank is done. Colour values (every rank's
+    set has them, or none has) make a version-2 file, as :func:`save_particles` writes it."""
     rank = comm.Get_rank()
+    colours = local.colour_scalars is not None
+    if len(set(comm.allgather(colours))) != 1:
+        raise OptionError("some ranks hold colour values and some do not")
     sizes = np.concatenate(comm.allgather(np.diff(np.asarray(local.member_offsets, dtype=np.int64))))
     if sizes.shape[0] != repetitions:
         raise OptionError(f"the ranks hold {sizes.shape[0]} members of {repetitions}")
     counts = comm.allgather(len(local))
     n, before = int(sum(counts)), int(sum(counts[:rank]))
     offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
-    layout, data_size = _layout(n, repetitions)
+    layout, data_size = _layout(n, repetitions, colours)
     result = None
     if rank == 0:
         try:
@@ -560,9 +561,12 @@ def save_particles_parallel(path, local: ParticleSet, comm, *, repetitions: int,
             # A set of the whole's shape (no arrays behind it) for the header.
             shell = ParticleSet(np.broadcast_to(np.zeros(3, np.float32), (n, 3)),
                                 np.broadcast_to(np.float32(0), (n,)), np.broadcast_to(np.uint32(0), (n,)),
-                                offsets, local.sigma, local.scalar_range, stats, local.options)
-            text = json.dumps(_header(shell, transfer), allow_nan=False).encode("utf-8")
-            preamble = _PREAMBLE.pack(MAGIC, VERSION, len(text))
+                                offsets, local.sigma, local.scalar_range, stats, local.options,
+                                colour_scalars=np.broadcast_to(np.float32(0), (n,)) if colours else None,
+                                colour_range=local.colour_range)
+            header = _header(shell, transfer)
+            text = json.dumps(header, allow_nan=False).encode("utf-8")
+            preamble = _PREAMBLE.pack(MAGIC, header["version"], len(text))
             start = _align(len(preamble) + len(text))
             tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
             with open(tmp, "wb") as f:
@@ -580,8 +584,11 @@ def save_particles_parallel(path, local: ParticleSet, comm, *, repetitions: int,
     where = {name: start + offset for name, _, _, offset in layout}
     try:
         with open(tmp_s, "r+b") as f:
-            for name, arr, width in (("positions", local.positions, 12), ("scalars", local.scalars, 4),
-                                     ("normal_codes", local.normal_codes, 4)):
+            written = [("positions", local.positions, 12), ("scalars", local.scalars, 4),
+                       ("normal_codes", local.normal_codes, 4)]
+            if colours:
+                written.append((COLOUR_ARRAY[0], local.colour_scalars, 4))
+            for name, arr, width in written:
                 f.seek(where[name] + before * width)
                 f.write(np.ascontiguousarray(arr).reshape(-1).view(np.uint8).data)
         failed = None

@@ -73,10 +73,6 @@ def _run_distributed(args, comm) -> int:
     try:
         if args.export_ply:
             raise OptionError("under MPI, --export-ply is not supported yet: run it in one process")
-        if args.clip_plane or args.clip_box or args.color_field:
-            raise OptionError("under MPI, pbvr sample does not take --clip-plane, --clip-box or "
-                              "--color-field yet (its file writer has no colour values): run it "
-                              "in one process (pbvr render and pbvr view take them under MPI)")
         out = particle_file.check_output(args.output, particle_file.SUFFIX, force=args.force) \
             if rank == 0 else None
         scene = options.scene(args)
@@ -84,7 +80,8 @@ def _run_distributed(args, comm) -> int:
             scene = scene.replace(threads=max(1, (os.cpu_count() or 1) // size))
         parts, source = distributed.scene_parts(scene, comm)
         local, stats = distributed.member_block(parts, scene.field, scene.transfer, comm=comm,
-                                                **scene.sampling_kwargs())
+                                                **scene.sampling_kwargs(),
+                                                **scene.clip_colour_kwargs())
         local.options["opacity"] = scene.opacity if scene.opacity is not None else \
             [list(p) for p in scene.transfer.opacity_points]
         local.options["colormap"] = scene.colormap
