@@ -394,3 +394,42 @@ def test_sampling_piece_by_piece_gives_the_particles_of_the_whole(whole, shuffle
     cam = pbvr.Camera.default(whole[1]).orbit(30, 20)
     np.testing.assert_array_equal(pbvr.render(pieces, tf, camera=cam, size=SIZE),
                                   pbvr.render(joined, tf, camera=cam, size=SIZE))
+
+
+def test_clipped_and_coloured_pieces_give_the_particles_of_the_whole(whole, shuffled, capfd, tmp_path):
+    """A clip plane and a colour field (its range taken over every piece) piece by piece: the
+    particles and colour values of the joined mesh, member by member, and the same image
+    through the command line."""
+    field = fields(whole)[0]
+    mesh = whole[1]
+    other = next(n for n in mesh.field_names() if n != field.split(":")[0] and
+                 np.ptp(mesh.scalar(n)[0]) > 0)
+    lo, hi = mesh.bounds()
+    centre = [(a + b) / 2 for a, b in zip(lo, hi)]
+    clip = pbvr.Clip(planes=[(centre, (1.0, 0.2, 0.0))])
+    tf = pbvr.TransferFunction("viridis", "0:0.02,1:0.3")
+    kw = dict(repetitions=4, seed=3, size=SIZE, clip=clip, colour_field=other)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", pbvr.PbvrWarning)
+        joined = pbvr.sample(mesh, field, tf, **kw)
+        pieces = pbvr.api.sample_pieces(lambda: pbvr.read_pieces(shuffled), field, tf, **kw)
+    assert pieces.colour_range == joined.colour_range and pieces.colour_scalars is not None
+    np.testing.assert_array_equal(pieces.member_offsets, joined.member_offsets)
+
+    def rows(p, m):
+        r = p.member(m)
+        t = np.column_stack([p.positions[r].view(np.uint32), p.scalars[r].view(np.uint32),
+                             p.normal_codes[r], p.colour_scalars[r].view(np.uint32)])
+        return t[np.lexsort(t.T[::-1])]
+
+    for m in range(4):
+        np.testing.assert_array_equal(rows(pieces, m), rows(joined, m))
+    opts = ("--size", "64x48", "--repetitions", "4", "--seed", "2", "-q", "--field", field,
+            "--color-field", other, "--clip-plane=" + ",".join(map(str, [*centre, 1, 0.2, 0])))
+    images = []
+    for name, spec in (("whole", whole[0]), ("shuffled", shuffled)):
+        out = tmp_path / f"{name}.npy"
+        status, _, err = run_cli(capfd, "render", spec, *opts, "-o", out)
+        assert status == 0, err
+        images.append(np.load(out))
+    np.testing.assert_array_equal(images[1], images[0])

@@ -147,6 +147,9 @@ def colour_summary(parts, colour_field: str, comm, given=None) -> tuple:
     hi = comm.allreduce(float(lohi[1]), op=MPI.MAX)
     if not (np.isfinite(lo) and np.isfinite(hi)):
         raise OptionError(f"colour field {colour_field!r} has no values")
+    if not hi > lo:
+        raise OptionError(f"colour field {colour_field!r} is constant ({lo:g}); give a range "
+                          f"MIN:MAX to map it (--color-range)")
     return (lo, hi)
 
 

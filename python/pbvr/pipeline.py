@@ -116,7 +116,8 @@ def sample_pieces(pieces, field: str | None = None, transfer: TransferFunction |
                   sampler: str = DEFAULT_SAMPLER, seed: int = 0, particle_size=None,
                   unit_distance=None, size=DEFAULT_SIZE, projection: str = "perspective",
                   threads: int = 0, max_particles: int | None = None,
-                  sink=None, progress=None, warn_invalid: bool = True) -> ParticleSet | dict:
+                  sink=None, progress=None, warn_invalid: bool = True, clip=None,
+                  colour_field: str | None = None, colour_range=None) -> ParticleSet | dict:
     """:func:`pbvr.sample` for a mesh given as pieces, read and sampled one piece at a time.
 
     ``pieces()`` returns a fresh iterator over the pieces (each with its global cell ids, as
@@ -132,6 +133,10 @@ def sample_pieces(pieces, field: str | None = None, transfer: TransferFunction |
 
     ``progress(text)``, when given, is told of each piece: its cells, the seconds to read and
     to sample it, and the rates.
+
+    ``clip`` and ``colour_field`` as for :func:`pbvr.sample`; the colour map spans
+    ``colour_range``, by default the colour field's range over every piece (the pieces are then
+    read once more for it).
     """
     summary = summary or PiecesSummary(pieces(), field)
     scalar_range = summary_range(summary, field, scalar_range)
@@ -141,6 +146,21 @@ def sample_pieces(pieces, field: str | None = None, transfer: TransferFunction |
     sigma, dt, _ = defaults.parameters(bounds, particle_size, unit_distance, size, projection,
                                        subpixel)
     limit = defaults.max_particles() if max_particles is None else int(max_particles)
+    extra = {}
+    if clip is not None:
+        extra["clip"] = clip
+    if colour_field is not None:
+        if colour_range is None:
+            lo, hi = np.inf, -np.inf
+            for piece in pieces():
+                if piece.n_cells:
+                    a, b = piece.field_range(colour_field)
+                    lo, hi = min(lo, a), max(hi, b)
+            if not hi > lo:
+                raise OptionError(f"{summary.source}: colour field {colour_field!r} is constant "
+                                  f"({lo:g}); give a range MIN:MAX to map it (--color-range)")
+            colour_range = (lo, hi)
+        extra.update(colour_field=colour_field, colour_range=defaults.check_range(colour_range))
     kept = 0
     parts = []
     stats: dict = {}
@@ -157,7 +177,7 @@ def sample_pieces(pieces, field: str | None = None, transfer: TransferFunction |
                       sampler=sampler, seed=seed, particle_size=sigma, unit_distance=dt,
                       size=size, projection=projection, threads=threads,
                       max_particles=limit if sink is not None else limit - kept,
-                      warn_skipped=False)
+                      warn_skipped=False, **extra)
         for key, v in part.stats.items():
             stats[key] = stats.get(key, 0) + v
         now = time.perf_counter()
@@ -184,7 +204,8 @@ def sample_pieces(pieces, field: str | None = None, transfer: TransferFunction |
     held = parts[0].repetitions
     # Member m of the whole: member m of every piece, in piece order.
     arrays = {}
-    for name in ("positions", "scalars", "normal_codes"):
+    coloured = colour_field is not None
+    for name in ("positions", "scalars", "normal_codes") + (("colour_scalars",) if coloured else ()):
         arrays[name] = np.concatenate([getattr(p, name)[p.member(m)] for m in range(held)
                                        for p in parts])
     sizes = np.array([[p.member_offsets[m + 1] - p.member_offsets[m] for p in parts]
@@ -197,7 +218,9 @@ def sample_pieces(pieces, field: str | None = None, transfer: TransferFunction |
     options["sample_seconds"] = sum(s for _, s in timings)
     return ParticleSet(arrays["positions"], arrays["scalars"], arrays["normal_codes"], offsets,
                        parts[0].sigma, tuple(scalar_range), stats, options,
-                       first_member=parts[0].first_member)
+                       first_member=parts[0].first_member,
+                       colour_scalars=arrays.get("colour_scalars"),
+                       colour_range=parts[0].colour_range if coloured else None)
 
 
 def stream_group(repetitions: int, size, budget: int | None = None) -> int:

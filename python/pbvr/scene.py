@@ -264,10 +264,9 @@ class Scene:
         if pieces_of is None:
             return sample(mesh, self.field, self.transfer, **self.sampling_kwargs(),
                           **self.clip_colour_kwargs())
-        self.refuse_clip_colour("for a mesh in pieces (or a large .vtu read in ranges): read it "
-                                "whole, e.g. --chunk-cells 0,")
         return sample_pieces(pieces_of, self.field, self.transfer, summary=mesh,
-                             progress=progress, **self.sampling_kwargs())
+                             progress=progress, **self.sampling_kwargs(),
+                             **self.clip_colour_kwargs())
 
     # --- construction -----------------------------------------------------------------
 
