@@ -289,6 +289,28 @@ def test_cli_render_clipped_and_coloured_blunt_fin(capfd, tmp_path, fin_middle):
     assert not np.array_equal(images["clipped"], images["both"])
 
 
+def test_streamed_renders_clip_and_colour_like_the_stored_path(capfd, tmp_path, fin_middle):
+    """--stream with a clip plane, a colour field, the cut face and an isosurface coloured by
+    the colour field: the bits of the stored path, for the mesh read whole and in pieces."""
+    from test_pieces import split
+
+    px, py, pz = fin_middle
+    opts = ("--size", "48x40", "--repetitions", "6", "--field", "density",
+            "--clip-plane", f"{px},{py},{pz},1,0.2,0", "--color-field", "energy",
+            "--surface", "clip", "--isosurface", "1:0.5", "-q")
+    pvtu = split(pbvr.sample_mesh(tetrahedra=True), tmp_path / "pieces")
+    images = {}
+    for name, extra in [("stored", ["--tetrahedra"]), ("stream", ["--tetrahedra", "--stream",
+                                                                  "--stream-members", "4"]),
+                        ("pieces", [pvtu]), ("pieces-stream", [pvtu, "--stream"])]:
+        out = tmp_path / f"{name}.npy"
+        status, _, err = run_cli(capfd, "render", *extra, *opts, "-o", out)
+        assert status == 0, err
+        images[name] = np.load(out)
+    for name in ("stream", "pieces", "pieces-stream"):
+        np.testing.assert_array_equal(images[name], images["stored"], err_msg=name)
+
+
 def test_cli_sample_then_render_keeps_the_colours(capfd, tmp_path, fin_middle):
     px, py, pz = fin_middle
     particles = tmp_path / "fin.pbvr"

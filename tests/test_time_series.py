@@ -83,6 +83,36 @@ def test_frames_share_camera_and_range(tmp_path, capsys):
         assert gif.n_frames == 4 and gif.size == (40, 32)
 
 
+def test_frames_take_clip_colour_field_and_surfaces(tmp_path, capsys):
+    """--time-steps with a clip plane, a colour field (one range over the steps) and the
+    boundary: each frame is the single render of its step with those values and its own
+    boundary."""
+    path = moving_series(tmp_path)
+    out = tmp_path / "frames"
+    stats = tmp_path / "series.json"
+    extra = ["--clip-plane", "3.5,0,0,-1,0,0", "--color-field", "f", "--surface", "boundary:0.3:0.5,0.5,0.5"]
+    assert main(["render", str(path), "--time-steps", "all", *FAST, *extra, "-o", f"{out}/",
+                 "--stats", str(stats), "-q"]) == 0
+    data = json.loads(stats.read_text())
+    from pbvr.camera import Camera
+    from pbvr.output import to_uint8
+    from pbvr.surfaces import boundary
+
+    lo, hi = np.array(data["bounds"][0]), np.array(data["bounds"][1])
+    mesh = pbvr.read(path, time_step=2)
+    tf = pbvr.TransferFunction()
+    p = pbvr.sample(mesh, "f", tf, scalar_range=(0.0, 35.0), repetitions=4,
+                    particle_size=data["particle_size"], unit_distance=data["unit_distance"],
+                    size=(40, 32), clip=pbvr.Clip(planes=[((3.5, 0, 0), (-1, 0, 0))]),
+                    colour_field="f", colour_range=(0.0, 35.0))
+    wall = boundary(mesh).with_style(alpha=0.3, colour=(0.5, 0.5, 0.5))
+    image = pbvr.render(p, tf, camera=Camera.default((lo, hi)), size=(40, 32), surfaces=[wall])
+    got = np.asarray(Image.open(out / "step_0002.png").convert("RGB"))
+    np.testing.assert_array_equal(got, to_uint8(image))
+    plain = pbvr.render(p, tf, camera=Camera.default((lo, hi)), size=(40, 32))
+    assert not np.array_equal(to_uint8(plain), got)  # the surface is drawn
+
+
 def test_a_range_of_steps_and_movie_only(tmp_path, capsys):
     path = moving_series(tmp_path)
     movie = tmp_path / "two.gif"

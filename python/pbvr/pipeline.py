@@ -150,17 +150,9 @@ def sample_pieces(pieces, field: str | None = None, transfer: TransferFunction |
     if clip is not None:
         extra["clip"] = clip
     if colour_field is not None:
-        if colour_range is None:
-            lo, hi = np.inf, -np.inf
-            for piece in pieces():
-                if piece.n_cells:
-                    a, b = piece.field_range(colour_field)
-                    lo, hi = min(lo, a), max(hi, b)
-            if not hi > lo:
-                raise OptionError(f"{summary.source}: colour field {colour_field!r} is constant "
-                                  f"({lo:g}); give a range MIN:MAX to map it (--color-range)")
-            colour_range = (lo, hi)
-        extra.update(colour_field=colour_field, colour_range=defaults.check_range(colour_range))
+        extra.update(colour_field=colour_field,
+                     colour_range=pieces_colour_range(pieces, colour_field, colour_range,
+                                                      summary.source))
     kept = 0
     parts = []
     stats: dict = {}
@@ -223,6 +215,23 @@ def sample_pieces(pieces, field: str | None = None, transfer: TransferFunction |
                        colour_range=parts[0].colour_range if coloured else None)
 
 
+def pieces_colour_range(pieces, colour_field: str, colour_range=None, source="<pieces>") -> tuple:
+    """The range the colour map spans over a colour field of a mesh in pieces: ``colour_range``,
+    else the field's min..max over every piece (one read of them), as :func:`pbvr.sample` takes
+    it for a mesh read whole."""
+    if colour_range is not None:
+        return defaults.check_range(colour_range)
+    lo, hi = np.inf, -np.inf
+    for piece in pieces():
+        if piece.n_cells:
+            a, b = piece.field_range(colour_field)
+            lo, hi = min(lo, a), max(hi, b)
+    if not hi > lo:
+        raise OptionError(f"{source}: colour field {colour_field!r} is constant ({lo:g}); give "
+                          f"a range MIN:MAX to map it (--color-range)")
+    return (lo, hi)
+
+
 def stream_group(repetitions: int, size, budget: int | None = None) -> int:
     """Members drawn per pass of :func:`render_streamed`: as many as fit in ``budget`` bytes of
     Z-buffers (12 bytes per pixel and member; default :data:`defaults.STREAM_BUFFER_BYTES`),
@@ -238,7 +247,8 @@ def render_streamed(pieces, field: str | None = None, transfer: TransferFunction
                     sampler: str = DEFAULT_SAMPLER, seed: int = 0, particle_size=None,
                     unit_distance=None, size=DEFAULT_SIZE, projection: str = "perspective",
                     camera=None, background=(0.0, 0.0, 0.0), shading: bool = True,
-                    threads: int = 0, progress=None, subpixel: int = 1, surfaces=()) -> tuple:
+                    threads: int = 0, progress=None, subpixel: int = 1, surfaces=(), clip=None,
+                    colour_field: str | None = None, colour_range=None) -> tuple:
     """The image of a mesh given as pieces (``pieces()`` a fresh iterator, as for
     :func:`sample_pieces`), rendered without ever holding its particle set: members are
     opened ``group`` at a time (default :func:`stream_group`), every piece is sampled for
@@ -247,8 +257,9 @@ def render_streamed(pieces, field: str | None = None, transfer: TransferFunction
     :func:`sample_pieces` then :func:`pbvr.render` give, bit for bit (docs/CONVENTIONS.md
     item 19). Memory: one piece, its particles for one group, and 12 bytes per pixel and
     member of the group. ``surfaces`` (:class:`pbvr.surfaces.Surface`) are drawn into every
-    member. Returns ``(image, info)`` with the sampling stats, particle count, passes, group
-    and seconds."""
+    member; ``clip`` and ``colour_field`` (``colour_range``) as for :func:`sample_pieces`.
+    Returns ``(image, info)`` with the sampling stats, particle count, passes, group and
+    seconds."""
     from .renderer import Renderer
 
     if int(subpixel) != 1:
@@ -260,6 +271,13 @@ def render_streamed(pieces, field: str | None = None, transfer: TransferFunction
     group = stream_group(repetitions, size) if group is None else int(group)
     if not 1 <= group:
         raise OptionError(f"a streamed group needs at least one member, got {group}")
+    extra = {} if clip is None else {"clip": clip}
+    shown_range = scalar_range
+    if colour_field is not None:
+        # The films and Z-buffers see the colour values, over the colour range.
+        colour_range = pieces_colour_range(pieces, colour_field, colour_range, summary.source)
+        extra.update(colour_field=colour_field, colour_range=colour_range)
+        shown_range = colour_range
     renderer = Renderer(transfer, camera=camera, size=size, background=background,
                         shading=shading, projection=projection, threads=threads,
                         surfaces=surfaces)
@@ -280,14 +298,14 @@ def render_streamed(pieces, field: str | None = None, transfer: TransferFunction
     t_start = time.perf_counter()
     for a in range(0, repetitions, group):
         b = min(repetitions, a + group)
-        renderer.begin_stream(range(a, b), scalar_range=scalar_range, bounds=summary.bounds())
+        renderer.begin_stream(range(a, b), scalar_range=shown_range, bounds=summary.bounds())
         buffers = renderer.stream_bytes
         t0 = time.perf_counter()
         got = sample_pieces(pieces, field, transfer, summary=summary, scalar_range=scalar_range,
                             repetitions=repetitions, members=range(a, b), sampler=sampler,
                             seed=seed, particle_size=particle_size, unit_distance=unit_distance,
                             size=size, projection=projection, threads=threads, sink=sink,
-                            progress=progress, warn_invalid=a == 0)
+                            progress=progress, warn_invalid=a == 0, **extra)
         t_sample += time.perf_counter() - t0
         for key, v in got.items():
             stats[key] = stats.get(key, 0) + v

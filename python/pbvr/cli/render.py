@@ -108,9 +108,6 @@ def run(args) -> int:
         if getattr(args, dest) is None:
             setattr(args, dest, value)
     if series:
-        if args.clip_plane or args.clip_box or args.color_field:
-            raise OptionError("--clip-plane, --clip-box and --color-field are not supported "
-                              "with --time-steps yet")
         from .series import render_series
         if args.time_steps is None:
             raise OptionError("--movie writes the frames of --time-steps; give --time-steps")
@@ -146,8 +143,8 @@ def run(args) -> int:
     if scene.target_noise is not None and args.repetitions is None:
         # The cap of a noise target: the largest default rather than the usual 64.
         scene = scene.replace(repetitions=TARGET_NOISE_CAP)
-    if args.stream or scene.target_noise is not None:
-        scene.refuse_clip_colour("with --stream or --target-noise")
+    if scene.target_noise is not None:
+        scene.refuse_clip_colour("with --target-noise")
     if args.stream:
         return _render_streamed(args, scene, out)
     if args.stream_members is not None:
@@ -227,11 +224,13 @@ def _render_streamed(args, scene, out) -> int:
         from ..defaults import default_field
 
         whole = mesh
-        surfaces = _surfaces(args, scene, whole, scene.field or default_field(whole))
+        surfaces = _surfaces(args, scene, whole, scene.field or default_field(whole),
+                             scene.colour_field)
         pieces = lambda: iter([whole])  # noqa: E731
         mesh = PiecesSummary([whole], scene.field, source=whole.source)
     elif scene.surfaces:
-        surfaces = _surfaces(args, scene, mesh, scene.field or mesh.field, pieces=pieces)
+        surfaces = _surfaces(args, scene, mesh, scene.field or mesh.field, scene.colour_field,
+                             pieces=pieces)
     counts = ", ".join(f"{name} {n:,}" for name, n in mesh.cell_type_counts().items())
     options.say(args, f"{mesh.source}: {mesh.n_cells:,} cells ({counts}), {mesh.n_points:,} "
                       f"points; streamed rendering of {scene.members} member(s)")
@@ -241,7 +240,8 @@ def _render_streamed(args, scene, out) -> int:
         kw.pop(k)
     image, info = render_streamed(pieces, scene.field, scene.transfer, summary=mesh,
                                   group=args.stream_members, surfaces=surfaces,
-                                  progress=lambda text: options.say(args, text), **kw, **view)
+                                  progress=lambda text: options.say(args, text), **kw, **view,
+                                  **scene.clip_colour_kwargs())
     options.say(args, f"{info['particles']:,} particles in {info['passes']} pass(es) of "
                       f"{info['group']} member(s): sampling {info['sampling_seconds']:.2f} s, "
                       f"drawing {info['render_seconds']:.2f} s")

@@ -148,6 +148,7 @@ def render_series(args) -> int:
     lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
     field = scene.field
     smin, smax = np.inf, -np.inf
+    cmin, cmax = np.inf, -np.inf  # a colour field's range over the steps
     for k in steps:
         mesh = scene.replace(time_step=k).load_mesh()
         if mesh.n_cells == 0:
@@ -161,6 +162,9 @@ def render_series(args) -> int:
             options.say(args, f"field {field} ({why}; choose with --field)")
         a, b = mesh.field_range(field)
         smin, smax = min(smin, a), max(smax, b)
+        if scene.colour_field is not None and scene.colour_range is None:
+            a, b = mesh.field_range(scene.colour_field)
+            cmin, cmax = min(cmin, a), max(cmax, b)
         del mesh
     scalar_range = scene.scalar_range
     if scalar_range is None:
@@ -178,9 +182,15 @@ def render_series(args) -> int:
                       f"[{scalar_range[0]:.6g}, {scalar_range[1]:.6g}] and one camera over all "
                       f"({time.perf_counter() - t0:.2f} s)")
 
-    # Pass 2: each step with the same values.
+    # Pass 2: each step with the same values (a colour field over one range as well).
     kw = scene.sampling_kwargs()
-    kw.update(scalar_range=scalar_range, particle_size=sigma, unit_distance=dt)
+    kw.update(scalar_range=scalar_range, particle_size=sigma, unit_distance=dt,
+              **scene.clip_colour_kwargs())
+    if scene.colour_field is not None and scene.colour_range is None:
+        if not cmax > cmin:
+            raise OptionError(f"{path}: colour field {scene.colour_field!r} is constant "
+                              f"({cmin:g}) over the steps; give a range MIN:MAX (--color-range)")
+        kw["colour_range"] = (cmin, cmax)
     if directory is not None:
         directory.mkdir(exist_ok=True)
     frames, per_step = [], []
@@ -188,8 +198,10 @@ def render_series(args) -> int:
         t1 = time.perf_counter()
         mesh = scene.replace(time_step=k).load_mesh()
         particles = api.sample(mesh, field, scene.transfer, **kw)
+        # The step's own surfaces (its boundary, its isosurfaces).
+        surfaces = scene.surface_objects(mesh, field, scene.colour_field, scene.clip)
         t2 = time.perf_counter()
-        image = api.render(particles, scene.transfer, **view)
+        image = api.render(particles, scene.transfer, surfaces=surfaces, **view)
         t3 = time.perf_counter()
         written = None
         if directory is not None:
