@@ -311,6 +311,34 @@ def test_streamed_renders_clip_and_colour_like_the_stored_path(capfd, tmp_path, 
         np.testing.assert_array_equal(images[name], images["stored"], err_msg=name)
 
 
+def test_a_noise_target_takes_clip_colour_and_surfaces(capfd, tmp_path, fin_middle):
+    """--target-noise with a clip plane, a colour field and an isosurface coloured by it: the
+    image of the members it stopped at, drawn from one set sampled with the same options, and
+    --stats lists the surface."""
+    from pbvr.surfaces import isosurface
+
+    px, py, pz = fin_middle
+    out, stats = tmp_path / "n.npy", tmp_path / "n.json"
+    status, _, err = run_cli(capfd, "render", "--tetrahedra", "--size", "48x40", "--field",
+                             "density", "--clip-plane", f"{px},{py},{pz},1,0.2,0",
+                             "--color-field", "energy", "--isosurface", "1:0.5",
+                             "--target-noise", "0.03", "--repetitions", "16", "--stats", stats,
+                             "-o", out, "-q")
+    assert status == 0, err
+    data = json.loads(stats.read_text())
+    k = data["repetitions"]
+    assert 1 < k <= 16 and data["surfaces"][0]["surface"] == "isosurface 1"
+    mesh = pbvr.sample_mesh(tetrahedra=True)
+    tf = pbvr.TransferFunction()
+    clip = pbvr.Clip(planes=[((px, py, pz), (1.0, 0.2, 0.0))])
+    with pytest.warns(PbvrWarning):
+        p = pbvr.sample(mesh, "density", tf, repetitions=16, size=(48, 40), clip=clip,
+                        colour_field="energy")
+    iso = isosurface(mesh, "density", 1.0, colour_field="energy").with_style(alpha=0.5, colour=None)
+    np.testing.assert_array_equal(np.load(out), pbvr.render(p, tf, size=(48, 40), members=k,
+                                                            surfaces=[iso]))
+
+
 def test_cli_sample_then_render_keeps_the_colours(capfd, tmp_path, fin_middle):
     px, py, pz = fin_middle
     particles = tmp_path / "fin.pbvr"

@@ -147,12 +147,6 @@ class Scene:
             kw.update(colour_field=self.colour_field, colour_range=self.colour_range)
         return kw
 
-    def refuse_clip_colour(self, what: str) -> None:
-        """Refuse clipping and a colour field where ``what`` does not take them yet."""
-        if self.clip_colour_kwargs():
-            raise OptionError(f"--clip-plane, --clip-box and --color-field are not supported "
-                              f"{what} yet")
-
     @property
     def members(self) -> int:
         """The repetition level: as given, else the default (1 with a sub-pixel level)."""

@@ -143,8 +143,6 @@ def run(args) -> int:
     if scene.target_noise is not None and args.repetitions is None:
         # The cap of a noise target: the largest default rather than the usual 64.
         scene = scene.replace(repetitions=TARGET_NOISE_CAP)
-    if scene.target_noise is not None:
-        scene.refuse_clip_colour("with --target-noise")
     if args.stream:
         return _render_streamed(args, scene, out)
     if args.stream_members is not None:
@@ -159,7 +157,8 @@ def run(args) -> int:
         if pieces is not None:
             raise OptionError(f"{args.input}: --target-noise samples member by member; it takes a "
                               f"mesh read whole, not one in pieces")
-        particles, t_sample, t_render, image, noise = _render_to_noise(args, scene, mesh, view)
+        particles, t_sample, t_render, image, noise, surfaces = _render_to_noise(args, scene, mesh,
+                                                                                 view)
     else:
         particles, t_sample = options.sample_input(args, scene, mesh, pieces)
         o = particles.options
@@ -266,16 +265,16 @@ def _render_streamed(args, scene, out) -> int:
 def _render_to_noise(args, scene, mesh, view):
     """Members added batch by batch until the noise estimate reaches --target-noise (capped
     at --repetitions): ``(summary of the particles drawn, sampling s, render s, image,
-    estimate)``."""
+    estimate, surfaces)``."""
     options.say(args, f"{mesh.source}: {mesh.n_cells:,} cells, {mesh.n_points:,} points; "
                f"adding members until the noise estimate is at most {scene.target_noise:g} "
                f"(at most {scene.members})")
-    kw = scene.sampling_kwargs()
+    kw = {**scene.sampling_kwargs(), **scene.clip_colour_kwargs()}
     for k in ("repetitions", "size", "projection", "threads"):
         kw.pop(k)
     from ..defaults import default_field
 
-    surfaces = _surfaces(args, scene, mesh, scene.field or default_field(mesh))
+    surfaces = _surfaces(args, scene, mesh, scene.field or default_field(mesh), scene.colour_field)
     last = None
     for last in progressive(mesh, scene.field, scene.transfer, repetitions=scene.members,
                             target_noise=scene.target_noise, projection=scene.projection,
@@ -288,7 +287,8 @@ def _render_to_noise(args, scene, mesh, view):
                       f"{last.members} members (estimate {last.noise_estimate}); raise "
                       f"--repetitions", PbvrWarning, stacklevel=2)
     drawn = _Drawn(last)
-    return drawn, last.sampling_seconds, last.render_seconds, last.image, last.noise_estimate
+    return drawn, last.sampling_seconds, last.render_seconds, last.image, last.noise_estimate, \
+        surfaces
 
 
 class _Drawn:
