@@ -139,8 +139,9 @@ def u_values(n, t):
     return np.column_stack([np.arange(n), -np.arange(n), np.full(n, t)]).astype(float)
 
 
-def write_case(root, binary=False, compress=(), label=32, times=(0, 0.5, 1)):
-    """The case in ``root``; ``compress``: the file names to gzip."""
+def write_case(root, binary=False, compress=(), label=32, times=(0, 0.5, 1), zones=None):
+    """The case in ``root``; ``compress``: the file names to gzip; ``zones``: ``{name: cell
+    labels}`` written as ``polyMesh/cellZones``."""
     points, cells = block_cells()
     faces, owner, neighbour, patches = poly_mesh(points, cells)
     mesh_dir = root / "constant" / "polyMesh"
@@ -178,6 +179,15 @@ def write_case(root, binary=False, compress=(), label=32, times=(0, 0.5, 1)):
                       for name, kind, n, s in patches)
     write(mesh_dir / "boundary", header("ascii", "polyBoundaryMesh", loc, "boundary")
           + f"{len(patches)}\n(\n{entries})\n")
+    if zones:
+        body = b""
+        for name, members in zones.items():
+            labels = binary_list(members, ldt) if binary else \
+                (f"{len(members)}(" + " ".join(map(str, members)) + ")\n").encode()
+            body += (f"{name}\n{{\n    type cellZone;\ncellLabels      List<label> ").encode() + \
+                labels + b";\n}\n"
+        write(mesh_dir / "cellZones", header(fmt, "regIOobject", loc, "cellZones", label).encode()
+              + f"{len(zones)}\n(\n".encode() + body + b")\n", "cellZones" in compress)
     n = len(cells)
     for t in times:
         d = root / (f"{t:g}")
@@ -299,3 +309,57 @@ def test_bad_cases(tmp_path):
     (empty / "x.foam").write_text("")
     with pytest.raises(FormatError, match="not an OpenFOAM case"):
         pbvr.read(empty / "x.foam")
+
+
+@pytest.mark.parametrize("binary", [False, True], ids=["ascii", "binary"])
+def test_cell_zones_are_read(tmp_path, binary):
+    """``polyMesh/cellZones``: each zone's cells as mesh cells (a split polyhedron's pieces in
+    its zone), listed by ``pbvr info``; a zone naming a cell the case lacks is one line."""
+    n = len(block_cells()[1])
+    zones = {"porous": [0, 1, 2, 5], "rest": list(range(6, n))}
+    write_case(tmp_path / "case", binary=binary, zones=zones)
+    mesh = pbvr.read(tmp_path / "case")
+    got = mesh.sets["cell_zones"]
+    assert set(got) == {"porous", "rest"}
+    for name, cells in zones.items():
+        np.testing.assert_array_equal(np.unique(mesh.original_cells[got[name]]), cells)
+        assert np.all(np.isin(mesh.original_cells[got[name]], cells))
+        # Every mesh cell of those case cells is in the zone (split pieces included).
+        assert got[name].size == np.isin(mesh.original_cells, cells).sum()
+    assert [z["name"] for z in mesh.metadata["zones"]] == ["porous", "rest"]
+    bad = tmp_path / "bad"
+    write_case(bad, binary=binary, zones={"x": [0, n + 3]})
+    with pytest.raises(FormatError, match="names cells outside"):
+        pbvr.read(bad)
+
+
+def test_a_cell_zone_is_rendered_alone(tmp_path, capfd):
+    """``--cell-zone NAME``: only the zone's cells (their global ids kept), listed by pbvr
+    info; an unknown zone is one line naming the zones there are."""
+    from pbvr.cli import main
+    from pbvr.scene import select_zones
+
+    n = len(block_cells()[1])
+    write_case(tmp_path / "case", zones={"porous": [0, 1, 2, 5], "rest": list(range(6, n))})
+    mesh = pbvr.read(tmp_path / "case")
+    part = select_zones(mesh, ["porous"])
+    cells = mesh.sets["cell_zones"]["porous"]
+    assert part.n_cells == cells.size
+    np.testing.assert_array_equal(part.cell_ids, mesh.cell_ids[cells])
+    np.testing.assert_array_equal(part.cell_data["p@cells"], mesh.cell_data["p@cells"][cells])
+    both = select_zones(mesh, ["porous", "rest"])
+    assert both.n_cells == cells.size + mesh.sets["cell_zones"]["rest"].size
+    common = ["--size", "40x32", "--repetitions", "2", "-q", "--field", "p@cells"]
+    outs = {}
+    for name, extra in (("whole", []), ("porous", ["--cell-zone", "porous"])):
+        out = tmp_path / f"{name}.npy"
+        assert main(["render", str(tmp_path / "case"), *common, *extra, "-o", str(out)]) == 0
+        outs[name] = np.load(out)
+    assert not np.array_equal(outs["whole"], outs["porous"])
+    assert main(["info", str(tmp_path / "case")]) == 0
+    text = capfd.readouterr().out
+    assert "porous: cellZone" in text and "rest: cellZone" in text
+    assert main(["render", str(tmp_path / "case"), *common, "--cell-zone", "nosuch",
+                 "-o", str(tmp_path / "x.png")]) == 1
+    err = capfd.readouterr().err
+    assert "no cell zone 'nosuch' (cell zones: 'porous', 'rest')" in err and err.count("\n") == 1

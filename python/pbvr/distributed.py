@@ -444,6 +444,9 @@ def scene_parts(scene, comm) -> tuple:
     from .io.pieces import piece_files, read_piece_block
 
     rank, size = comm.Get_rank(), comm.Get_size()
+    if scene.cell_zones and (scene.pieces() is not None or _ranged_vtu(scene) is not None):
+        raise OptionError(f"{scene.input}: --cell-zone selects cells of a mesh read whole, not "
+                          f"of one in pieces or read in ranges")
     if scene.pieces() is not None:
         block = member_range(len(piece_files(scene.input)), rank, size)
         parts = read_piece_block(scene.input, block, time_step=scene.time_step)

@@ -19,6 +19,8 @@ from dataclasses import dataclass, fields, replace
 from dataclasses import field as dataclass_field
 from pathlib import Path
 
+import numpy as np
+
 from .camera import Camera, read_json
 from .defaults import (DEFAULT_REPETITIONS, DEFAULT_SAMPLER, DEFAULT_SIZE, MAX_REPETITIONS,
                        MAX_SUBPIXEL, PROJECTIONS, SAMPLERS, check_range, check_size)
@@ -74,6 +76,8 @@ class Scene:
     #: (None: the field's min..max).
     colour_field: str | None = None
     colour_range: tuple | None = None
+    #: Cell zones to render alone (an OpenFOAM case's ``cellZones``): the cells of any of them.
+    cell_zones: tuple = ()
     _transfer: TransferFunction | None = dataclass_field(default=None, init=False, repr=False, compare=False)
     _clip: object = dataclass_field(default=None, init=False, repr=False, compare=False)
 
@@ -118,6 +122,7 @@ class Scene:
         from .clip import Clip
 
         set_(self, "clip_planes", tuple(str(t) for t in self.clip_planes))
+        set_(self, "cell_zones", tuple(str(t) for t in self.cell_zones))
         set_(self, "_clip", Clip.from_text(self.clip_planes, self.clip_box))
         if self.colour_range is not None:
             if self.colour_field is None:
@@ -221,9 +226,11 @@ class Scene:
         if self.input is None:
             if self.q:
                 raise OptionError("--q needs an INPUT grid")
-            return sample_mesh(tetrahedra=self.tetrahedra)
-        return io.read(Path(self.input), q=self.q, tetrahedra=self.tetrahedra,
-                       time_step=self.time_step)
+            mesh = sample_mesh(tetrahedra=self.tetrahedra)
+        else:
+            mesh = io.read(Path(self.input), q=self.q, tetrahedra=self.tetrahedra,
+                           time_step=self.time_step)
+        return select_zones(mesh, self.cell_zones) if self.cell_zones else mesh
 
     def load(self, chunked: bool = True, all_fields: bool = False, pieces_of=None):
         """``(mesh, pieces)``: the mesh read whole, or for a mesh in pieces (or a large .vtu
@@ -236,6 +243,9 @@ class Scene:
 
         if pieces_of is None:
             pieces_of = self.pieces(chunked)
+        if self.cell_zones and pieces_of is not None:
+            raise OptionError(f"{self.input}: --cell-zone selects cells of a mesh read whole, not "
+                              f"of one in pieces (give the undecomposed case, or --chunk-cells 0)")
         if pieces_of is None:
             mesh = self.load_mesh()
         elif hasattr(pieces_of, "summary"):  # a single file read in ranges of cells
@@ -288,13 +298,15 @@ class Scene:
             target_noise=get("target_noise"), chunk_cells=get("chunk_cells"),
             surfaces=_surface_texts(args), clip_planes=tuple(get("clip_plane") or ()),
             clip_box=get("clip_box"), colour_field=get("color_field"),
-            colour_range=parse_range(args.color_range) if get("color_range") else None)
+            colour_range=parse_range(args.color_range) if get("color_range") else None,
+            cell_zones=tuple(get("cell_zone") or ()))
 
     def to_dict(self) -> dict:
         d = {f.name: getattr(self, f.name) for f in fields(self) if not f.name.startswith("_")}
         if self.camera is not None:
             d["camera"] = json.loads(self.camera.to_json())
-        for k in ("size", "scalar_range", "background", "surfaces", "clip_planes", "colour_range"):
+        for k in ("size", "scalar_range", "background", "surfaces", "clip_planes", "colour_range",
+                  "cell_zones"):
             if d[k] is not None:
                 d[k] = list(d[k])
         return {"pbvr_scene": SCENE_VERSION, **d}
@@ -313,7 +325,8 @@ class Scene:
             raise OptionError(f"{source}: unknown scene keys {unknown}; allowed: {sorted(allowed)}")
         if data.get("camera") is not None:
             data["camera"] = Camera.from_dict(data["camera"], f"{source}: camera")
-        for k in ("size", "scalar_range", "background", "surfaces", "clip_planes", "colour_range"):
+        for k in ("size", "scalar_range", "background", "surfaces", "clip_planes", "colour_range",
+                  "cell_zones"):
             if isinstance(data.get(k), list):
                 data[k] = tuple(data[k])
         try:
@@ -361,3 +374,24 @@ def _threads(n) -> int:
 
 
 __all__ = ["Scene", "SCENE_VERSION", "THREADS_ENV"]
+
+
+def select_zones(mesh, names):
+    """The cells of ``mesh`` in any of the cell zones ``names`` (``mesh.sets["cell_zones"]``), as
+    a mesh of their own with their global ids (which key the random streams: with the whole
+    mesh's sampling values given, its particles are the whole mesh's there) and fields; its
+    source says so."""
+    from .distributed import mesh_part
+
+    zones = (getattr(mesh, "sets", None) or {}).get("cell_zones", {})
+    missing = [n for n in names if n not in zones]
+    if missing:
+        known = ", ".join(repr(n) for n in zones) or "none"
+        raise OptionError(f"{mesh.source}: no cell zone {missing[0]!r} (cell zones: {known})")
+    cells = np.unique(np.concatenate([np.asarray(zones[n], np.int64) for n in names]))
+    if cells.size == 0:
+        raise OptionError(f"{mesh.source}: cell zone(s) {', '.join(names)} hold no cells")
+    part = mesh_part(mesh, cells)
+    part.source = f"{mesh.source} (cell zone{'s' if len(names) > 1 else ''} {', '.join(names)})"
+    part.skipped = getattr(mesh, "skipped", {})
+    return part

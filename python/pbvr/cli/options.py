@@ -92,6 +92,9 @@ def add_sampling(p: argparse.ArgumentParser) -> None:
                    default="perspective", help="default perspective")
     g.add_argument("--threads", type=int, default=None, metavar="N",
                    help=f"worker threads (default: ${THREADS_ENV}, else all cores)")
+    g.add_argument("--cell-zone", action="append", metavar="NAME",
+                   help="render only the cells of this cell zone (an OpenFOAM case's "
+                        "cellZones, listed by pbvr info); repeatable: the cells of any")
     add_clip_colour(p)
 
 

@@ -35,7 +35,7 @@ SAMPLING_ONLY = (("field", "--field"), ("opacity", "--opacity"),
                  ("particle_size", "--particle-size"), ("q", "--q"),
                  ("tetrahedra", "--tetrahedra"), ("target_noise", "--target-noise"),
                  ("clip_plane", "--clip-plane"), ("clip_box", "--clip-box"),
-                 ("color_field", "--color-field"))
+                 ("color_field", "--color-field"), ("cell_zone", "--cell-zone"))
 #: Their defaults where the parser's default is None (to tell a given value from none).
 _SAMPLING_DEFAULTS = {"sampler": DEFAULT_SAMPLER, "seed": 0, "subpixel": 1}
 

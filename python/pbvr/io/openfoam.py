@@ -29,6 +29,11 @@ either with ``--field``; the default field is the point one. A decomposed case i
 over the whole case (the processor boundaries get the values of the undecomposed case). The
 patches' ``boundaryField`` values are not read.
 
+**Cell zones**: ``polyMesh/cellZones`` (each zone's ``cellLabels``, ASCII or binary) become
+``mesh.sets["cell_zones"]`` (``{name: mesh cells}``, a split polyhedron's pieces in its zones;
+a decomposed case's processors' zones joined) and ``mesh.metadata["zones"]``;
+``--cell-zone NAME`` renders only them (:func:`pbvr.scene.select_zones`).
+
 **Time steps**: the directories whose names are numbers (``0``, ``0.5``, ``1e-05``), in
 increasing time; ``time_step`` picks one (default: the last, ``-1`` too). ``mesh.metadata``:
 ``time_steps``, ``time_step``, ``time``, ``times``, ``patches`` (name, type, faces) and
@@ -463,6 +468,45 @@ def _poly_mesh(case: Path, time_dir: Path | None):
     if boundary.is_file() or (mesh_dir / "boundary.gz").is_file():
         patches = _read_foam(_file(boundary), _patches)
     return points, offsets, labels, owner, neighbour, patches
+
+
+def cell_zones(mesh_dir: Path, n_cells: int) -> dict:
+    """``{name: cell labels}`` of ``polyMesh/cellZones`` (empty without the file): each zone's
+    ``cellLabels`` list (ASCII or binary), checked against the case's ``n_cells`` cells."""
+    path = mesh_dir / "cellZones"
+    if not (path.is_file() or (mesh_dir / "cellZones.gz").is_file()):
+        return {}
+
+    def work(f: FoamFile) -> dict:
+        out = {}
+        if f.peek() != b"(":
+            f.count()
+        f.expect(b"(")
+        for _ in range(100000):
+            name = f.token()
+            if name == b")" or not name:
+                break
+            f.expect(b"{")
+            labels = np.zeros(0, np.int64)
+            depth = 1
+            while depth:
+                t = f.token()
+                if not t:
+                    f.fail(f"zone {_text(name)} does not end")
+                if t == b"{":
+                    depth += 1
+                elif t == b"}":
+                    depth -= 1
+                elif depth == 1 and t == b"cellLabels":
+                    if f.peek().startswith(b"List"):
+                        f.token()
+                    labels = np.asarray(f.numbers(1, True), np.int64)
+            if labels.size and (labels.min() < 0 or labels.max() >= n_cells):
+                f.fail(f"zone {_text(name)} names cells outside 0..{n_cells - 1}")
+            out[printable(_text(name.strip(b'"')), 80)] = labels
+        return out
+
+    return _read_foam(_file(path), work)
 
 
 def _patches(f: FoamFile) -> list:
@@ -1012,6 +1056,13 @@ def read_openfoam(path, time_step: int | None = None) -> Mesh:
     mesh.original_cells = origin
     meta["patches"] = patches
     mesh.sets = {"patches": patch_faces(patches, offsets, labels, neighbour.size)}
+    # Cell zones, as mesh cells (a split polyhedron's pieces belong to its zones).
+    zones = cell_zones(case / "constant" / "polyMesh", n_cells)
+    if zones:
+        mesh.sets["cell_zones"] = {name: np.flatnonzero(np.isin(origin, cells))
+                                   for name, cells in zones.items()}
+        meta["zones"] = [{"name": name, "type": "cellZone", "cells": int(c.size)}
+                         for name, c in mesh.sets["cell_zones"].items()]
     if split:
         meta["split_cells"] = (split, pieces)
     mesh.metadata = meta
@@ -1036,6 +1087,17 @@ def read_decomposed(path, time_step: int | None = None) -> Mesh:
     meta["processors"] = len(pieces)
     mesh.metadata = meta
     mesh.sets = {"patches": joined_patches(pieces)}
+    # Cell zones: each processor's, its cells numbered after the processors before it.
+    meta.pop("zones", None)
+    zones, base = {}, 0
+    for p in pieces:
+        for name, cells in ((getattr(p, "sets", None) or {}).get("cell_zones", {})).items():
+            zones[name] = np.concatenate([zones.get(name, np.zeros(0, np.int64)), cells + base])
+        base += p.n_cells
+    if zones:
+        mesh.sets["cell_zones"] = zones
+        meta["zones"] = [{"name": name, "type": "cellZone", "cells": int(c.size)}
+                         for name, c in zones.items()]
     return mesh
 
 
