@@ -407,16 +407,11 @@ def _variable_section(r, section: _Node, what: str) -> tuple:
                                          dtype=np.int64).reshape(-1)[:2])
     n = hi - lo + 1
     conn = np.asarray(conn_node.data(f"{what}: ElementConnectivity"), dtype=np.int64).reshape(-1)
-    start = section.child("ElementStartOffset")
     if n < 0 or n > conn.size:  # (every element has an entry at least)
         r.fail(f"{what}: section {section.name!r} has ElementRange {lo}..{hi} for "
                f"{conn.size} connectivity entries")
-    if start is not None:
-        offsets = np.asarray(start.data(f"{what}: ElementStartOffset"), np.int64).reshape(-1)
-        if offsets.size != n + 1 or offsets[0] != 0 or offsets[-1] != conn.size or \
-                np.any(np.diff(offsets) < 1):
-            r.fail(f"{what}: section {section.name!r}: ElementStartOffset does not fit its "
-                   f"{conn.size} connectivity entries")
+    offsets = _start_offsets(r, section, n, conn, what)
+    if offsets is not None:
         return lo, offsets, conn
     offsets, keep, pos = np.zeros(n + 1, np.int64), np.ones(conn.size, bool), 0
     for e in range(n):
@@ -429,6 +424,20 @@ def _variable_section(r, section: _Node, what: str) -> tuple:
     if pos != conn.size:
         r.fail(f"{what}: section {section.name!r} has {conn.size} entries, its {n} elements use {pos}")
     return lo, offsets, conn[keep]
+
+
+def _start_offsets(r, section: _Node, n: int, conn, what: str):
+    """A section's ``ElementStartOffset`` (``n + 1`` increasing offsets into its ``conn``), or
+    None where it has none."""
+    start = section.child("ElementStartOffset")
+    if start is None:
+        return None
+    offsets = np.asarray(start.data(f"{what}: ElementStartOffset"), np.int64).reshape(-1)
+    if offsets.size != n + 1 or offsets[0] != 0 or offsets[-1] != conn.size or \
+            np.any(np.diff(offsets) < 1):
+        r.fail(f"{what}: section {section.name!r}: ElementStartOffset does not fit its "
+               f"{conn.size} connectivity entries")
+    return offsets
 
 
 def _polyhedral_zone(r, zone: _Node, what: str, points, n_cells: int, sections, solutions, info):
@@ -556,13 +565,8 @@ def _section(r, section, n_vertices, blocks, numbers, skipped, what):
              n_vertices, what)
         return
     # MIXED: [type, nodes..., type, nodes..., ...]
-    start = section.child("ElementStartOffset")
-    if start is not None:
-        offsets = np.asarray(start.data(f"{what}: ElementStartOffset"), np.int64).reshape(-1)
-        if offsets.size != count_ + 1 or offsets[0] != 0 or offsets[-1] != conn.size or \
-                np.any(np.diff(offsets) < 1):
-            r.fail(f"{what}: section {section.name!r}: ElementStartOffset does not fit its "
-                   f"{conn.size} connectivity entries")
+    offsets = _start_offsets(r, section, count_, conn, what)
+    if offsets is not None:
         starts = offsets[:-1]
     else:
         starts = np.empty(count_, np.int64)

@@ -479,25 +479,10 @@ def cell_zones(mesh_dir: Path, n_cells: int) -> dict:
 
     def work(f: FoamFile) -> dict:
         out = {}
-        if f.peek() != b"(":
-            f.count()
-        f.expect(b"(")
-        for _ in range(100000):
-            name = f.token()
-            if name == b")" or not name:
-                break
-            f.expect(b"{")
+        for name, tokens in _entries(f, "zone"):
             labels = np.zeros(0, np.int64)
-            depth = 1
-            while depth:
-                t = f.token()
-                if not t:
-                    f.fail(f"zone {_text(name)} does not end")
-                if t == b"{":
-                    depth += 1
-                elif t == b"}":
-                    depth -= 1
-                elif depth == 1 and t == b"cellLabels":
+            for t, depth in tokens:
+                if depth == 1 and t == b"cellLabels":
                     if f.peek().startswith(b"List"):
                         f.token()
                     labels = np.asarray(f.numbers(1, True), np.int64)
@@ -509,37 +494,58 @@ def cell_zones(mesh_dir: Path, n_cells: int) -> dict:
     return _read_foam(_file(path), work)
 
 
-def _patches(f: FoamFile) -> list:
-    """``[(name, type, nFaces), ...]`` of a boundary file."""
-    out = []
+def _entries(f: FoamFile, what: str):
+    """The ``NAME { ... }`` entries of a list file (``boundary``, ``cellZones``): yields
+    ``(name, tokens)``, ``tokens`` an iterator of ``(token, depth)`` over the entry's body
+    (braces left out, depth 1 at its top level), read from ``f`` as it is consumed (a caller
+    may read a value with ``f`` in between); what the caller leaves of an entry is skipped."""
     if f.peek() != b"(":
         f.count()
     f.expect(b"(")
     for _ in range(100000):
         name = f.token()
         if name == b")" or not name:
-            break
+            return
         f.expect(b"{")
-        entries = {}
-        depth = 1
-        key, value = None, []
-        while depth:
-            t = f.token()
-            if not t:
-                f.fail(f"patch {_text(name)} does not end")
-            if t == b"{":
-                depth += 1
-            elif t == b"}":
-                depth -= 1
-            elif depth == 1:
-                if t == b";":
-                    if key is not None:
-                        entries[key] = b" ".join(value)
-                    key, value = None, []
-                elif key is None:
-                    key = _text(t)
+
+        def body(name=name):
+            depth = 1
+            while True:
+                t = f.token()
+                if not t:
+                    f.fail(f"{what} {_text(name)} does not end")
+                if t == b"{":
+                    depth += 1
+                elif t == b"}":
+                    depth -= 1
+                    if depth == 0:
+                        return
                 else:
-                    value.append(t)
+                    yield t, depth
+
+        tokens = body()
+        yield name, tokens
+        for _ in tokens:
+            pass
+
+
+def _patches(f: FoamFile) -> list:
+    """``[(name, type, nFaces), ...]`` of a boundary file."""
+    out = []
+    for name, tokens in _entries(f, "patch"):
+        entries = {}
+        key, value = None, []
+        for t, depth in tokens:
+            if depth != 1:
+                continue
+            if t == b";":
+                if key is not None:
+                    entries[key] = b" ".join(value)
+                key, value = None, []
+            elif key is None:
+                key = _text(t)
+            else:
+                value.append(t)
         n = entries.get("nFaces", b"0")
         out.append((_text(name.strip(b'"')), _text(entries.get("type", b"")),
                     int(n) if n.isdigit() else 0))
