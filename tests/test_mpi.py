@@ -196,6 +196,8 @@ def test_viewer_under_mpi_shows_the_single_process_image(tmp_path, surfaces):
         while True:
             s = json.loads(get("/api/state"))
             if s["members"] == 16 and not s["interacting"]:
+                # The films' squared sums are reduced too: the noise estimate is there.
+                assert s.get("noise_estimate") is not None and s["noise_estimate"] > 0, s
                 break
             assert time.monotonic() < deadline, s
             time.sleep(0.1)

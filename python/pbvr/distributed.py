@@ -706,8 +706,10 @@ class _RankState:
         scene = Scene.from_dict(view["scene"])
         camera = Camera.from_dict(view["camera"])
         if self.local is None:
+            # Squared sums too: the noise estimate of the reduced film (8 bytes a pixel more
+            # in the reduction).
             self.local = Renderer(scene.transfer, camera=camera, size=tuple(view["size"]),
-                                  threads=scene.threads)
+                                  threads=scene.threads, estimate_noise=True)
         if done == 0:
             self.local.reset(scene.transfer, camera=camera, size=tuple(view["size"]),
                              background=scene.background, shading=scene.shading,
@@ -715,12 +717,17 @@ class _RankState:
         for part in self.sets:
             lo, hi = max(part.first_member, done), min(part.members.stop, end)
             self.local.add(part, range(lo, max(lo, hi)))
-        sums, _, ranges = self.local.film_arrays()
-        total = np.empty_like(sums) if self.comm.Get_rank() == 0 else None
+        sums, squares, ranges = self.local.film_arrays()
+        root = self.comm.Get_rank() == 0
+        total = np.empty_like(sums) if root else None
         self.comm.Reduce(sums, total, op=MPI.SUM, root=0)
+        total_sq = None
+        if squares is not None:
+            total_sq = np.empty_like(squares) if root else None
+            self.comm.Reduce(np.ascontiguousarray(squares), total_sq, op=MPI.SUM, root=0)
         all_ranges = self.comm.gather(ranges, root=0)
         if target is not None:
-            target.set_film_arrays(total, None, [rg for rs in all_ranges for rg in rs])
+            target.set_film_arrays(total, total_sq, [rg for rs in all_ranges for rg in rs])
 
 
 def serve_worker(parts, comm) -> None:
@@ -751,8 +758,6 @@ def distributed_engine(scene, parts, mesh, comm, **engine_options):
             self._particles = 0
             self._view = None
             super().__init__(scene, mesh, **engine_options)
-            # The films are reduced without their squared sums: no noise estimate under MPI.
-            self.renderer.estimate_noise = False
 
         def still_image(self, scale=1):
             from .errors import PbvrError
