@@ -5,7 +5,7 @@ cd /work/main
 for i in $(seq $n); do
   for spec in "$@"; do
     IFS='|' read name path envs <<< "$spec"
-    r=$(env $envs PYTHONPATH=$path .venv/bin/python /tmp/s6/mix.py)
+    r=$(env $envs PYTHONPATH=$path .venv/bin/python bench/results/round6/mix.py)
     echo "$name $r" >> $out
   done
   set -- "${@:2}" "$1"

@@ -6,9 +6,9 @@ for i in $(seq $n); do
   for spec in "$@"; do
     name=${spec%%=*}; path=${spec#*=}
     s=$(date +%s.%N)
-    PYTHONPATH=$path .venv/bin/python -c "import sys; from pbvr.cli import main; sys.exit(main())" render $ARGS --stats /tmp/s6/st.json -o /tmp/s6/os.png --force -q 2>/dev/null
+    PYTHONPATH=$path .venv/bin/python -c "import sys; from pbvr.cli import main; sys.exit(main())" render $ARGS --stats ${TMPDIR:-/tmp}/pbvr-os3.json -o ${TMPDIR:-/tmp}/pbvr-os3.png --force -q 2>/dev/null
     e=$(date +%s.%N)
-    python3 -c "import json;s=json.load(open('/tmp/s6/st.json'));print('$name', round($e-$s,3), round(s['sampling_seconds'],3), round(s['render_seconds'],4))" >> $out
+    python3 -c "import json;s=json.load(open('${TMPDIR:-/tmp}/pbvr-os3.json'));print('$name', round($e-$s,3), round(s['sampling_seconds'],3), round(s['render_seconds'],4))" >> $out
   done
   set -- "${@:2}" "$1"
 done
