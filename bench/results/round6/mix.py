@@ -1,6 +1,6 @@
 # one process: median sampling pass (TETRA box), coarse and full post frames; prints JSON
 import sys, os, time, statistics as st, json, warnings
-sys.path.insert(0, "/work/main/bench")
+sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parents[2]))
 import numpy as np, pbvr, cells
 mesh = cells.build_box("TETRA", 0.04, pbvr, np)
 tf = pbvr.TransferFunction(cells.COLORMAP, cells.OPACITY)
