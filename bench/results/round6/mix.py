@@ -1,5 +1,5 @@
 # one process: median sampling pass (TETRA box), coarse and full post frames; prints JSON
-import sys, os, time, statistics as st, json, warnings
+import sys, time, statistics as st, json
 sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parents[2]))
 import numpy as np, pbvr, cells
 mesh = cells.build_box("TETRA", 0.04, pbvr, np)

@@ -1,5 +1,5 @@
 # probe: TETRA box sampling, in process. usage: tet.py N [AB]
-import sys, time, statistics, warnings, os
+import sys, time, statistics, os
 sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parents[2]))
 import numpy as np, pbvr, cells
 mesh = cells.build_box("TETRA", 0.04, pbvr, np)
