@@ -18,9 +18,10 @@ TIMES = (0, 0.5, 1)
 
 
 def write_poly(root, points, faces, owner, neighbour, patches, first_cell, n_cells, n_total,
-               times=TIMES):
+               times=TIMES, zones=None):
     """A case in ``root`` of the polyMesh given (points renumbered to those the faces use),
-    with the fields p and U of global cells ``first_cell``... at ``times``."""
+    with the fields p and U of global cells ``first_cell``... at ``times``; ``zones``: ``{name:
+    global cells}``, written as this case's cellZones (its own cells of them, local labels)."""
     used = sorted({v for f in faces for v in f})
     renumber = {v: i for i, v in enumerate(used)}
     pts = points[used]
@@ -39,6 +40,14 @@ def write_poly(root, points, faces, owner, neighbour, patches, first_cell, n_cel
                       f"        startFace {s};\n    }}\n" for name, kind, n, s in patches)
     write(mesh_dir / "boundary", header("ascii", "polyBoundaryMesh", loc, "boundary")
           + f"{len(patches)}\n(\n{entries})\n")
+    if zones:
+        body = ""
+        for name, members in zones.items():
+            local = [c - first_cell for c in members if first_cell <= c < first_cell + n_cells]
+            body += (f"{name}\n{{\n    type cellZone;\n    cellLabels List<label> "
+                     f"{len(local)}(" + " ".join(map(str, local)) + ");\n}\n")
+        write(mesh_dir / "cellZones", header("ascii", "regIOobject", loc, "cellZones")
+              + f"{len(zones)}\n(\n{body})\n")
     mine = slice(first_cell, first_cell + n_cells)
     for t in times:
         d = root / f"{t:g}"
@@ -84,18 +93,18 @@ def decompose(faces, owner, neighbour, patches, a, b):
     return out_faces, out_owner, out_neighbour, out_patches
 
 
-def write_whole_and_decomposed(whole, dec, cuts):
+def write_whole_and_decomposed(whole, dec, cuts, zones=None):
     """The cells of the test case as one case in ``whole`` and split at the cell numbers
     ``cuts`` into processor directories of ``dec`` (processor k holds the cells from cut k - 1
-    to cut k)."""
+    to cut k); ``zones`` (``{name: cells}``) as cellZones of each."""
     points, cells = block_cells()
     n = len(cells)
     faces, owner, neighbour, patches = poly_mesh(points, cells)
-    write_poly(whole, points, faces, owner, neighbour, patches, 0, n, n)
+    write_poly(whole, points, faces, owner, neighbour, patches, 0, n, n, zones=zones)
     bounds = [0, *cuts, n]
     for k, (a, b) in enumerate(zip(bounds, bounds[1:])):
         parts = decompose(faces, owner, neighbour, patches, a, b)
-        write_poly(dec / f"processor{k}", points, *parts, a, b - a, n)
+        write_poly(dec / f"processor{k}", points, *parts, a, b - a, n, zones=zones)
 
 
 @pytest.fixture
@@ -240,3 +249,28 @@ def test_patches_of_a_decomposed_case_are_the_whole_cases(cases, tmp_path, capfd
     assert main(["render", str(dec), *common[:7], "--surface", "patch:nosuch", "-o",
                  str(tmp_path / "x.png")]) == 1
     assert "no piece has a patch 'nosuch'" in capfd.readouterr().err
+
+
+def test_a_cell_zone_of_a_decomposed_case_is_the_whole_cases(tmp_path, capfd):
+    """--cell-zone of a decomposed case (the processors' shares of the zone, in pieces, and
+    its joined mesh): the image of the undecomposed case's zone, bit for bit."""
+    from pbvr.scene import select_zones
+
+    whole, dec = tmp_path / "whole", tmp_path / "dec"
+    (dec / "system").mkdir(parents=True)
+    zones = {"band": [3, 4, 5, 12, 13, 14, 16, 17, 20], "none": []}
+    write_whole_and_decomposed(whole, dec, [15], zones=zones)
+    a, b = select_zones(pbvr.read(whole), ["band"]), select_zones(pbvr.read(dec), ["band"])
+    assert a.n_cells == b.n_cells and a.n_cells >= 9
+    np.testing.assert_array_equal(np.sort(a.cell_ids), np.sort(b.cell_ids))
+    common = ["--size", "48x40", "--repetitions", "3", "--seed", "5", "-q", "--cell-zone", "band",
+              "--surface", "boundary:0.3:white"]
+    images = {}
+    for name, spec in (("whole", whole), ("dir", dec)):
+        out = tmp_path / f"{name}.npy"
+        assert main(["render", str(spec), *common, "-o", str(out)]) == 0, capfd.readouterr()
+        images[name] = np.load(out)
+    np.testing.assert_array_equal(images["dir"], images["whole"])
+    assert main(["render", str(dec), *common[:-4], "--cell-zone", "nosuch", "-o",
+                 str(tmp_path / "x.png")]) == 1
+    assert "no cell zone 'nosuch' in its pieces" in capfd.readouterr().err

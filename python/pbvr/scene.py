@@ -216,6 +216,9 @@ class Scene:
             raise OptionError(f"{self.input}: --q, --tetrahedra and --time-step do not apply to "
                               f"a mesh in pieces (--time-step: only to a decomposed OpenFOAM case)")
         step = self.time_step
+        if self.cell_zones:
+            zones, source = self.cell_zones, str(self.input)
+            return lambda: zone_pieces(io.read_pieces(path, time_step=step), zones, source)
         return lambda: io.read_pieces(path, time_step=step)
 
     def load_mesh(self):
@@ -243,11 +246,14 @@ class Scene:
 
         if pieces_of is None:
             pieces_of = self.pieces(chunked)
-        if self.cell_zones and pieces_of is not None:
-            raise OptionError(f"{self.input}: --cell-zone selects cells of a mesh read whole, not "
-                              f"of one in pieces (give the undecomposed case, or --chunk-cells 0)")
+        if self.cell_zones and hasattr(pieces_of, "summary"):
+            raise OptionError(f"{self.input}: --cell-zone selects cells of a mesh with cell zones; "
+                              f"a .vtu read in ranges has none")
         if pieces_of is None:
             mesh = self.load_mesh()
+        elif self.cell_zones:  # the summary of the zones' cells, piece by piece
+            mesh = PiecesSummary(pieces_of(), self.field, source=str(self.input),
+                                 all_fields=all_fields)
         elif hasattr(pieces_of, "summary"):  # a single file read in ranges of cells
             mesh = PiecesSummary([pieces_of.summary()], self.field, source=str(self.input),
                                  all_fields=all_fields)
@@ -395,3 +401,21 @@ def select_zones(mesh, names):
     part.source = f"{mesh.source} (cell zone{'s' if len(names) > 1 else ''} {', '.join(names)})"
     part.skipped = getattr(mesh, "skipped", {})
     return part
+
+
+def zone_pieces(pieces, names, source: str):
+    """The cells in any of the cell zones ``names`` of each piece (a decomposed case's
+    processors hold their shares of its zones), pieces without any left out; an
+    :class:`OptionError` once the pieces are read if a zone is in none of them."""
+    seen, found = set(), set()
+    for piece in pieces:
+        zones = (getattr(piece, "sets", None) or {}).get("cell_zones", {})
+        seen.update(zones)
+        here = [n for n in names if n in zones and len(zones[n])]
+        found.update(n for n in names if n in zones)
+        if here:
+            yield select_zones(piece, here)
+    missing = [n for n in names if n not in found]
+    if missing:
+        known = ", ".join(repr(n) for n in sorted(seen)) or "none"
+        raise OptionError(f"{source}: no cell zone {missing[0]!r} in its pieces (cell zones: {known})")

@@ -32,7 +32,8 @@ patches' ``boundaryField`` values are not read.
 **Cell zones**: ``polyMesh/cellZones`` (each zone's ``cellLabels``, ASCII or binary) become
 ``mesh.sets["cell_zones"]`` (``{name: mesh cells}``, a split polyhedron's pieces in its zones;
 a decomposed case's processors' zones joined) and ``mesh.metadata["zones"]``;
-``--cell-zone NAME`` renders only them (:func:`pbvr.scene.select_zones`).
+``--cell-zone NAME`` renders only them (:func:`pbvr.scene.select_zones`; a decomposed case read
+in pieces, each processor's share: :func:`pbvr.scene.zone_pieces`).
 
 **Time steps**: the directories whose names are numbers (``0``, ``0.5``, ``1e-05``), in
 increasing time; ``time_step`` picks one (default: the last, ``-1`` too). ``mesh.metadata``:
