@@ -173,12 +173,7 @@ def sample_parts(parts, field, transfer, *, comm=None, repetitions=defaults.DEFA
                                  given, scalar_range)
     sigma, dt, _ = defaults.parameters(bounds, particle_size, unit_distance, size, projection,
                                        subpixel)
-    extra = {}
-    if clip is not None:
-        extra["clip"] = clip
-    if colour_field is not None:
-        extra.update(colour_field=colour_field,
-                     colour_range=colour_summary(parts, colour_field, comm, colour_range))
+    extra = _clip_colour(parts, comm, clip, colour_field, colour_range)
     sets = [sample(p, field, transfer, repetitions=repetitions, scalar_range=scalar_range,
                    particle_size=sigma, unit_distance=dt, size=size, projection=projection,
                    sampler=sampler, seed=seed, subpixel=subpixel, threads=threads,
@@ -187,6 +182,35 @@ def sample_parts(parts, field, transfer, *, comm=None, repetitions=defaults.DEFA
     for s in sets:
         s.options["bounds"] = (tuple(map(float, bounds[0])), tuple(map(float, bounds[1])))
     return sets, field, bounds
+
+
+def _clip_colour(parts, comm, clip, colour_field, colour_range) -> dict:
+    """The clip and colour-field keyword arguments of :func:`pbvr.sample` for a rank's parts,
+    the colour range (unless given) the whole mesh's (:func:`colour_summary`)."""
+    extra = {}
+    if clip is not None:
+        extra["clip"] = clip
+    if colour_field is not None:
+        extra.update(colour_field=colour_field,
+                     colour_range=colour_summary(parts, colour_field, comm, colour_range))
+    return extra
+
+
+def _template(sets, comm, members: int, first_member: int = 0) -> tuple:
+    """What every rank needs of the sets, even one without cells of its own: ``(template,
+    colours, sigma, options)``, the template this rank's first set or an empty set of
+    ``members`` members from ``first_member`` with the ranks' particle size, ranges and
+    options, ``colours`` whether the sets carry colour values (every rank alike)."""
+    info = comm.allgather((sets[0].sigma, sets[0].scalar_range, sets[0].options,
+                           sets[0].colour_range) if sets else None)
+    sigma, scalar_range, options, colour_range = next(i for i in info if i is not None)
+    colours = colour_range is not None
+    template = sets[0] if sets else ParticleSet(
+        np.zeros((0, 3), np.float32), np.zeros(0, np.float32), np.zeros(0, np.uint32),
+        np.zeros(members + 1, np.int64), sigma, scalar_range, {}, dict(options),
+        first_member=first_member, colour_scalars=np.zeros(0, np.float32) if colours else None,
+        colour_range=colour_range)
+    return template, colours, sigma, options
 
 
 def _counts(sets, repetitions: int) -> np.ndarray:
@@ -317,18 +341,8 @@ class Session:
         if surfaces:
             self.seconds["surfaces"] = time.perf_counter() - t0
         # Every rank needs the set-level options (sigma, range) even without cells of its own.
-        template = sets[0] if sets else None
-        info = comm.allgather((template.sigma, template.scalar_range, template.options,
-                               template.colour_range) if template else None)
-        self.particle_size, scalar_range, options, colour_range = next(i for i in info if i is not None)
-        colours = colour_range is not None
-        if template is None:
-            template = ParticleSet(np.zeros((0, 3), np.float32), np.zeros(0, np.float32),
-                                   np.zeros(0, np.uint32), np.zeros(repetitions + 1, np.int64),
-                                   self.particle_size, scalar_range, {}, dict(options),
-                                   colour_scalars=np.zeros(0, np.float32) if colours else None,
-                                   colour_range=colour_range)
-            sets = [template]
+        template, colours, self.particle_size, _ = _template(sets, comm, repetitions)
+        sets = sets or [template]
         t0 = time.perf_counter()
         if distribution == "gather":
             self.mine, self.sent_bytes = _gather(sets, repetitions, comm, template, colours)
@@ -610,14 +624,7 @@ def member_block(parts, field, transfer, *, comm=None, **sampling) -> tuple:
     comm = _comm(comm)
     repetitions = int(sampling.get("repetitions", defaults.DEFAULT_REPETITIONS))
     sets, _, _ = sample_parts(parts, field, transfer, comm=comm, **sampling)
-    info = comm.allgather((sets[0].sigma, sets[0].scalar_range, sets[0].options,
-                           sets[0].colour_range) if sets else None)
-    sigma, scalar_range, options, colour_range = next(i for i in info if i is not None)
-    colours = colour_range is not None
-    template = sets[0] if sets else ParticleSet(
-        np.zeros((0, 3), np.float32), np.zeros(0, np.float32), np.zeros(0, np.uint32),
-        np.zeros(repetitions + 1, np.int64), sigma, scalar_range, {}, dict(options),
-        colour_scalars=np.zeros(0, np.float32) if colours else None, colour_range=colour_range)
+    template, colours, _, options = _template(sets, comm, repetitions)
     stats: dict = {}
     for st in sets:
         for k, v in st.stats.items():
@@ -671,10 +678,7 @@ class _RankState:
         scalar_range = scene.scalar_range or data_range
         sigma, dt, _ = defaults.parameters(bounds, scene.particle_size, scene.unit_distance,
                                            scene.size, scene.projection, scene.subpixel)
-        extra = scene.clip_colour_kwargs()
-        if "colour_field" in extra:
-            extra["colour_range"] = colour_summary(self.parts, extra["colour_field"], comm,
-                                                   extra.get("colour_range"))
+        extra = _clip_colour(self.parts, comm, scene.clip, scene.colour_field, scene.colour_range)
         sets = [sample(p, field, scene.transfer, repetitions=total, members=range(a, b),
                        scalar_range=scalar_range, particle_size=sigma, unit_distance=dt,
                        size=scene.size, projection=scene.projection, sampler=scene.sampler,
@@ -683,15 +687,9 @@ class _RankState:
                 for p in self.parts if p.n_cells]
         for st in sets:
             st.options["bounds"] = (tuple(map(float, bounds[0])), tuple(map(float, bounds[1])))
-        info = comm.allgather((sets[0].sigma, sets[0].scalar_range, sets[0].options,
-                               sets[0].colour_range) if sets else None)
-        s0, r0, o0, c0 = next(i for i in info if i is not None)
-        template = sets[0] if sets else ParticleSet(
-            np.zeros((0, 3), np.float32), np.zeros(0, np.float32), np.zeros(0, np.uint32),
-            np.zeros(b - a + 1, np.int64), s0, r0, {}, dict(o0), first_member=a,
-            colour_scalars=np.zeros(0, np.float32) if c0 is not None else None, colour_range=c0)
+        template, colours, _, _ = _template(sets, comm, b - a, first_member=a)
         mine, _ = exchange(sets or [template], total, comm, template, window=range(a, b),
-                           colours=c0 is not None)
+                           colours=colours)
         self.sets.append(mine)
         return comm.allreduce(len(mine))
 
