@@ -271,12 +271,11 @@ def render_streamed(pieces, field: str | None = None, transfer: TransferFunction
     group = stream_group(repetitions, size) if group is None else int(group)
     if not 1 <= group:
         raise OptionError(f"a streamed group needs at least one member, got {group}")
-    extra = {} if clip is None else {"clip": clip}
     shown_range = scalar_range
     if colour_field is not None:
-        # The films and Z-buffers see the colour values, over the colour range.
+        # The films and Z-buffers see the colour values, over the colour range (taken once
+        # here, not by every group's pass).
         colour_range = pieces_colour_range(pieces, colour_field, colour_range, summary.source)
-        extra.update(colour_field=colour_field, colour_range=colour_range)
         shown_range = colour_range
     renderer = Renderer(transfer, camera=camera, size=size, background=background,
                         shading=shading, projection=projection, threads=threads,
@@ -305,7 +304,8 @@ def render_streamed(pieces, field: str | None = None, transfer: TransferFunction
                             repetitions=repetitions, members=range(a, b), sampler=sampler,
                             seed=seed, particle_size=particle_size, unit_distance=unit_distance,
                             size=size, projection=projection, threads=threads, sink=sink,
-                            progress=progress, warn_invalid=a == 0, **extra)
+                            progress=progress, warn_invalid=a == 0, clip=clip,
+                            colour_field=colour_field, colour_range=colour_range)
         t_sample += time.perf_counter() - t0
         for key, v in got.items():
             stats[key] = stats.get(key, 0) + v
