@@ -507,11 +507,11 @@ def _polyhedral_zone(r, zone: _Node, what: str, points, n_cells: int, sections, 
     order = np.concatenate([internal, boundary])
     lengths = np.diff(f_offsets)[order]
     new_offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
-    rows = []
-    for f in order:
-        loop = f_labels[f_offsets[f]:f_offsets[f + 1]]
-        rows.append(loop[::-1] if flip[f] else loop)
-    new_labels = np.concatenate(rows) if rows else np.zeros(0, np.int64)
+    # The faces' loops in that order, the turned ones reversed (index arithmetic, no loop).
+    j = np.arange(int(new_offsets[-1])) - np.repeat(new_offsets[:-1], lengths)
+    n_rep = np.repeat(lengths, lengths)
+    j = np.where(np.repeat(flip[order], lengths), n_rep - 1 - j, j)
+    new_labels = f_labels[np.repeat(f_offsets[order], lengths) + j]
     pts, types, c_offsets, conn, origin, (split, pieces), sources = polymesh_cells(
         points, new_offsets, new_labels, owner[order], inner[internal], f"{r.path}: {what}")
     if sizes.size != n_cells:
