@@ -234,12 +234,6 @@ fn march_cell<S: Shape>(mesh: &Mesh, c: usize, d: &Decomposition, level: Level, 
     let mut s = [0.0; MAX_NODES];
     let k = mesh.gather(c, &mut x, &mut s);
     let (x, s) = (&x[..k], &s[..k]);
-    // The colour field's values at the nodes (an isosurface coloured by it).
-    let mut colour = [0.0; MAX_NODES];
-    if matches!(level, Level::Iso(_)) && mesh.colour.is_some() {
-        mesh.gather_colour(c, &mut colour);
-    }
-    let colour = &colour[..k];
     if cell::validity::<S>(x) != Validity::Valid {
         return;
     }
@@ -256,6 +250,13 @@ fn march_cell<S: Shape>(mesh: &Mesh, c: usize, d: &Decomposition, level: Level, 
     if f.iter().all(|&v| v >= 0.0) || f.iter().all(|&v| v < 0.0) {
         return;
     }
+    // The colour field's values at the nodes (an isosurface coloured by it), for the cells
+    // the surface crosses only.
+    let mut colour = [0.0; MAX_NODES];
+    if matches!(level, Level::Iso(_)) && mesh.colour.is_some() {
+        mesh.gather_colour(c, &mut colour);
+    }
+    let colour = &colour[..k];
     let vertex = |out: &mut SurfaceMesh, a: usize, b: usize| -> u32 {
         // a below, b above: the root of f along the edge, from the linear guess.
         let t = edge_root(|t| level_at(add(d.points[a], scale(sub(d.points[b], d.points[a]), t))), f[a], f[b]);
