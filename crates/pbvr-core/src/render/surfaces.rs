@@ -474,10 +474,16 @@ impl View {
 }
 
 /// The index of output pixel `(x, y)` in the film's tile-major order (tiles of `side` output
-/// pixels: 32 at sub-pixel level 1, `32 / L_S` or `64 / L_S` above, not always a power of two).
+/// pixels: 32 at sub-pixel level 1, `32 / L_S` or `64 / L_S` above, not always a power of two:
+/// shifts and masks where it is one, divisions otherwise).
 #[inline(always)]
 fn tile_major(x: usize, y: usize, side: usize, tiles_x: usize) -> usize {
-    ((y / side) * tiles_x + x / side) * side * side + (y % side) * side + x % side
+    if side.is_power_of_two() {
+        let (shift, mask) = (side.trailing_zeros(), side - 1);
+        (((y >> shift) * tiles_x + (x >> shift)) << (2 * shift)) + ((y & mask) << shift) + (x & mask)
+    } else {
+        ((y / side) * tiles_x + x / side) * side * side + (y % side) * side + x % side
+    }
 }
 
 /// Twice the signed area of `(a, b, c)`, exact (coordinates below 2^41 in magnitude, products
@@ -535,6 +541,24 @@ mod tests {
 
     /// The two evaluations of the edge functions cover the same pixels with the same weights,
     /// for triangles inside, across and beyond the screen.
+    /// The tile-major index: the shift path (power-of-two sides) is the division definition,
+    /// and every pixel of a frame gets its own index.
+    #[test]
+    fn tile_major_indices_are_the_tile_by_tile_order() {
+        for side in [1usize, 2, 3, 4, 5, 8, 10, 16, 32] {
+            let (tiles_x, tiles_y) = (3, 2);
+            let mut seen = vec![false; tiles_x * tiles_y * side * side];
+            for y in 0..tiles_y * side {
+                for x in 0..tiles_x * side {
+                    let i = tile_major(x, y, side, tiles_x);
+                    assert_eq!(i, ((y / side) * tiles_x + x / side) * side * side + (y % side) * side + x % side);
+                    assert!(!seen[i], "side {side}: ({x}, {y}) twice");
+                    seen[i] = true;
+                }
+            }
+        }
+    }
+
     #[test]
     fn stepped_and_wide_edge_functions_agree() {
         let view = View {
