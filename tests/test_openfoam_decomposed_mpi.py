@@ -57,3 +57,29 @@ def test_patches_and_the_boundary_under_mpi_give_the_whole_image(tmp_path):
     for ranks in (2, 3):
         np.testing.assert_array_equal(render(tmp_path, f"n{ranks}", ranks, dec, *shown), serial,
                                       err_msg=f"{ranks} ranks")
+
+
+def test_a_cell_zone_under_mpi_is_the_whole_cases(tmp_path):
+    """--cell-zone of a decomposed case under mpiexec: each rank keeps its processors' shares
+    of the zone (a rank whose processors have none of it holds nothing); the image is the
+    undecomposed case's zone in one process, bit for bit. A zone no processor has is one line
+    on every rank and a non-zero exit."""
+    from test_openfoam_decomposed import write_whole_and_decomposed
+
+    dec = tmp_path / "dec"
+    zones = {"band": [3, 4, 5, 12, 13, 14, 16, 17, 20], "none": []}
+    write_whole_and_decomposed(tmp_path / "whole", dec, [9, 15, 24], zones=zones)
+    shown = ["--cell-zone", "band", "--surface", "boundary:0.3:white"]
+    serial = render(tmp_path, "serial", 0, tmp_path / "whole", *shown)
+    assert not np.array_equal(serial, render(tmp_path, "plain", 0, tmp_path / "whole"))
+    assert (serial.max(axis=2) > 0.05).mean() > 0.02
+    for ranks in (2, 3):  # on 3 ranks, the last holds processor3 alone: no cell of the zone
+        np.testing.assert_array_equal(render(tmp_path, f"n{ranks}", ranks, dec, *shown), serial,
+                                      err_msg=f"{ranks} ranks")
+    done = subprocess.run([MPIEXEC, "-n", "2", PBVR, "render", str(dec), *FAST, "--cell-zone",
+                           "nosuch", "-o", str(tmp_path / "x.png")],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode != 0
+    lines = [l for l in done.stderr.splitlines() if l.startswith("pbvr: error:")]
+    assert len(lines) == 2 and all("no cell zone 'nosuch' in its pieces (cell zones: 'band', 'none')" in l
+                         for l in lines), done.stderr

@@ -458,9 +458,9 @@ def scene_parts(scene, comm) -> tuple:
     from .io.pieces import piece_files, read_piece_block
 
     rank, size = comm.Get_rank(), comm.Get_size()
-    if scene.cell_zones and (scene.pieces() is not None or _ranged_vtu(scene) is not None):
-        raise OptionError(f"{scene.input}: --cell-zone selects cells of a mesh read whole, not "
-                          f"of one in pieces or read in ranges")
+    if scene.cell_zones and scene.pieces() is None and _ranged_vtu(scene) is not None:
+        raise OptionError(f"{scene.input}: --cell-zone selects cells of a mesh with cell zones; "
+                          f"a .vtu read in ranges has none")
     if scene.pieces() is not None:
         block = member_range(len(piece_files(scene.input)), rank, size)
         parts = read_piece_block(scene.input, block, time_step=scene.time_step)
@@ -472,6 +472,16 @@ def scene_parts(scene, comm) -> tuple:
         for p in parts:
             if getattr(p, "numbered", False):
                 p.cell_ids = p.cell_ids + np.uint64(first[0])
+        if scene.cell_zones:
+            # Each rank keeps its pieces' shares of the zones (their cells' global ids, given
+            # above, key the random streams as in one process); a zone no rank's pieces have
+            # is the same one-line error on every rank.
+            from .scene import check_zones_found, zone_shares
+
+            seen, found = set(), set()
+            parts = list(zone_shares(parts, scene.cell_zones, seen, found))
+            check_zones_found(scene.cell_zones, set().union(*comm.allgather(seen)),
+                              set().union(*comm.allgather(found)), str(scene.input))
         return parts, str(scene.input)
     ranged = _ranged_vtu(scene)
     if ranged is not None:
@@ -541,7 +551,7 @@ def surfaces_of_parts(texts, parts, field: str, comm, *, colour_field: str | Non
     from mpi4py import MPI
 
     from . import surfaces as S
-    from .surface_spec import build, kept_by_planes, parse_surface, set_of_parts
+    from .surface_spec import build, kept_by_planes, no_set_error, parse_surface, set_of_parts
 
     shown = colour_field or field
     out = []
@@ -555,9 +565,7 @@ def surfaces_of_parts(texts, parts, field: str, comm, *, colour_field: str | Non
         if spec.kind in ("sideset", "patch"):
             mine = set_of_parts(spec, parts, shown if by_field else None)
             if not comm.allreduce(mine is not None, op=MPI.LOR):
-                raise OptionError(f"--surface {spec.text}: no part of the mesh has a "
-                                  f"{'side set' if spec.kind == 'sideset' else 'patch'} "
-                                  f"{spec.target!r}")
+                raise no_set_error(spec)
             mine = mine if mine is not None else S.join_surfaces([], spec.label)
         elif spec.kind == "boundary":
             mine = _boundary_of_parts(parts, shown if by_field else None, comm, threads)

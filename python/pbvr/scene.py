@@ -408,13 +408,26 @@ def zone_pieces(pieces, names, source: str):
     processors hold their shares of its zones), pieces without any left out; an
     :class:`OptionError` once the pieces are read if a zone is in none of them."""
     seen, found = set(), set()
+    yield from zone_shares(pieces, names, seen, found)
+    check_zones_found(names, seen, found, source)
+
+
+def zone_shares(pieces, names, seen: set, found: set):
+    """The cells of each of ``pieces`` in any of the cell zones ``names`` (pieces without any
+    left out); adds the zone names the pieces have to ``seen``, and those of ``names`` among
+    them to ``found``."""
     for piece in pieces:
         zones = (getattr(piece, "sets", None) or {}).get("cell_zones", {})
         seen.update(zones)
-        here = [n for n in names if n in zones and len(zones[n])]
         found.update(n for n in names if n in zones)
+        here = [n for n in names if n in zones and len(zones[n])]
         if here:
             yield select_zones(piece, here)
+
+
+def check_zones_found(names, seen: set, found: set, source: str) -> None:
+    """An :class:`OptionError` naming the first of ``names`` no piece has (``found``: those
+    some piece has; ``seen``: every zone name of the pieces)."""
     missing = [n for n in names if n not in found]
     if missing:
         known = ", ".join(repr(n) for n in sorted(seen)) or "none"

@@ -198,9 +198,7 @@ def build(spec: SurfaceSpec, mesh, field: str, colour_field: str | None = None, 
         if pieces_of is not None:
             surf = set_of_parts(spec, list(parts()), shown if by_field else None)
             if surf is None:
-                raise OptionError(f"--surface {spec.text}: no piece has a "
-                                  f"{'side set' if spec.kind == 'sideset' else 'patch'} "
-                                  f"{spec.target!r}")
+                raise no_set_error(spec)
         else:
             make = S.side_set if spec.kind == "sideset" else S.patch
             surf = make(mesh, spec.target, shown if by_field else None)
@@ -230,6 +228,12 @@ def set_of_parts(spec: SurfaceSpec, parts, field: str | None):
     shares = [make(p, spec.target, field) for p in parts
               if spec.target in ((getattr(p, "sets", None) or {}).get(key, {}))]
     return S.join_surfaces(shares, spec.label) if shares else None
+
+
+def no_set_error(spec: SurfaceSpec) -> OptionError:
+    """The error for a side set or patch ``spec`` that no piece (or rank's part) has."""
+    kind = "side set" if spec.kind == "sideset" else "patch"
+    return OptionError(f"--surface {spec.text}: no piece has a {kind} {spec.target!r}")
 
 
 def kept_by_planes(surf, clip, k: int):
