@@ -39,6 +39,22 @@ def test_cell_ranges_give_the_single_process_image(tmp_path, sampler):
                                   serial)
 
 
+def test_subpixel_levels_under_mpi_give_the_single_process_image(tmp_path):
+    """--subpixel 2 and 3 (the sub-pixel particles' size and density, the films' tiles of
+    output pixels reduced as at level 1), with a boundary drawn into every sub-pixel."""
+    opts = ["--tetrahedra", "--seed", "6", "--opacity", "0:0,1:0.2",
+            "--surface", "boundary:0.3:white"]
+    images = {}
+    for level in ("2", "3"):
+        serial = render(tmp_path, f"serial{level}", 0, *opts, "--subpixel", level)
+        assert (serial.max(axis=2) > 0.05).mean() > 0.05
+        images[level] = serial
+        for n in (2, 3):
+            np.testing.assert_array_equal(render(tmp_path, f"n{n}-{level}", n, *opts, "--subpixel", level),
+                                          serial, err_msg=f"{n} ranks, level {level}")
+    assert not np.array_equal(images["2"], images["3"])
+
+
 def test_pieces_give_the_single_process_image(tmp_path):
     from test_pieces import N_PIECES, split
 

@@ -429,8 +429,8 @@ def _run_distributed(args, comm) -> int:
         for dest, value in _SAMPLING_DEFAULTS.items():
             if getattr(args, dest) is None:
                 setattr(args, dest, value)
-        if args.export_ply or args.target_noise is not None or args.subpixel > 1 or args.stream:
-            raise OptionError("under MPI, --export-ply, --target-noise, --subpixel and --stream "
+        if args.export_ply or args.target_noise is not None or args.stream:
+            raise OptionError("under MPI, --export-ply, --target-noise and --stream "
                               "are not supported yet: run them in one process")
         out = Path(args.output)
         if out.suffix.lower() not in (".png", ".npy"):
