@@ -272,3 +272,39 @@ def test_clipping_and_a_colour_field_under_mpi_give_the_single_process_image(tmp
         np.testing.assert_array_equal(render(tmp_path, f"n{n}", n, *opts), serial, err_msg=f"{n} ranks")
     np.testing.assert_array_equal(render(tmp_path, "gather", 3, *opts, "--distribution", "gather"),
                                   serial)
+
+
+def test_time_steps_under_mpi_are_the_single_process_frames(tmp_path):
+    """`mpiexec -n N pbvr render --time-steps all -o DIR/ --movie M.gif`: each rank holds its
+    share of each step, the extents over the steps are reduced, rank 0 writes the frames, the
+    movie and the stats: the single process's frames bit for bit, with a clip plane, a colour
+    field (one range over the steps) and each step's boundary."""
+    import json
+
+    from PIL import Image
+    from test_time_series import moving_series
+
+    path = moving_series(tmp_path)
+    extra = ["--size", "40x32", "--repetitions", "5", "--seed", "2", "-q", "--clip-plane",
+             "3.5,0,0,-1,0,0", "--color-field", "f", "--surface", "boundary:0.3:0.5,0.5,0.5"]
+    runs = {}
+    for ranks in (0, 2, 3):
+        out = tmp_path / f"frames{ranks}"
+        argv = ([MPIEXEC, "-n", str(ranks)] if ranks else []) + \
+            [PBVR, "render", str(path), "--time-steps", "all", *extra, "-o", f"{out}/",
+             "--movie", str(tmp_path / f"m{ranks}.gif"), "--stats", str(tmp_path / f"s{ranks}.json")]
+        done = subprocess.run(argv, capture_output=True, text=True, timeout=300)
+        assert done.returncode == 0, done.stderr
+        frames = sorted(out.iterdir())
+        assert [f.name for f in frames] == [f"step_{k:04d}.png" for k in range(4)]
+        runs[ranks] = [np.asarray(Image.open(f).convert("RGB")) for f in frames]
+        stats = json.loads((tmp_path / f"s{ranks}.json").read_text())
+        assert stats["scalar_range"] == [0.0, 35.0] and len(stats["steps"]) == 4
+        runs[ranks, "particles"] = [s["particles"] for s in stats["steps"]]
+        with Image.open(tmp_path / f"m{ranks}.gif") as gif:
+            assert gif.n_frames == 4
+    assert all(f.max() > 0 for f in runs[0]) and not np.array_equal(runs[0][0], runs[0][3])
+    for ranks in (2, 3):
+        for k in range(4):
+            np.testing.assert_array_equal(runs[ranks][k], runs[0][k], err_msg=f"{ranks} ranks, step {k}")
+        assert runs[ranks, "particles"] == runs[0, "particles"]

@@ -81,5 +81,29 @@ def test_a_cell_zone_under_mpi_is_the_whole_cases(tmp_path):
                           capture_output=True, text=True, timeout=300)
     assert done.returncode != 0
     lines = [l for l in done.stderr.splitlines() if l.startswith("pbvr: error:")]
-    assert len(lines) == 2 and all("no cell zone 'nosuch' in its pieces (cell zones: 'band', 'none')" in l
+    # (mpiexec may drop a line of a rank it tears down: every line that came is the error)
+    assert lines and all("no cell zone 'nosuch' in its pieces (cell zones: 'band', 'none')" in l
                          for l in lines), done.stderr
+
+
+def test_time_steps_of_a_decomposed_case_under_mpi(tmp_path):
+    """--time-steps of a decomposed case under mpiexec: each rank reads its processors at
+    each step; the frames are the undecomposed case's in one process."""
+    from PIL import Image
+    from test_openfoam_decomposed import TIMES, write_whole_and_decomposed
+
+    dec = tmp_path / "dec"
+    write_whole_and_decomposed(tmp_path / "whole", dec, [9, 15, 24])
+    frames = {}
+    for name, ranks, spec in (("serial", 0, tmp_path / "whole"), ("n2", 2, dec), ("n3", 3, dec)):
+        out = tmp_path / name
+        argv = ([MPIEXEC, "-n", str(ranks)] if ranks else []) + \
+            [PBVR, "render", str(spec), *FAST, "--time-steps", "all", "-o", f"{out}/"]
+        done = subprocess.run(argv, capture_output=True, text=True, timeout=300)
+        assert done.returncode == 0, done.stderr
+        frames[name] = [np.asarray(Image.open(f)) for f in sorted(out.iterdir())]
+    assert len(frames["serial"]) == len(TIMES) > 1
+    assert not np.array_equal(frames["serial"][0], frames["serial"][-1])
+    for name in ("n2", "n3"):
+        for a, b in zip(frames[name], frames["serial"], strict=True):
+            np.testing.assert_array_equal(a, b, err_msg=name)

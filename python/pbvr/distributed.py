@@ -102,19 +102,23 @@ def summary(parts, field, comm) -> tuple:
     """``(field, (lower, upper), (smin, smax))`` over every rank's parts: one allreduce."""
     from mpi4py import MPI
 
+    from .defaults import choose_field
+
     lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
     smin, smax = np.inf, -np.inf
-    names = None
+    first = None
     for p in parts:
         if p.n_cells == 0:
             continue
         a, b = p.bounds()
         lo, hi = np.minimum(lo, a), np.maximum(hi, b)
-        names = names or p.field_names()
-    # The default field: the first field of the first rank that has cells.
+        first = first or p
+    # The default field: that of the first part with cells in rank order (the first piece, or
+    # the mesh's first cells), by the rule of one process (pbvr.defaults.choose_field), as
+    # the pieces pipeline takes it from the first piece.
     if field is None:
-        gathered = comm.allgather(names[0] if names else None)
-        field = next((f for f in gathered if f is not None), None)
+        mine = choose_field(first, passed_over=False)[0] if first is not None else None
+        field = next((f for f in comm.allgather(mine) if f is not None), None)
         if field is None:
             raise OptionError("the mesh has no fields to render")
     for p in parts:
@@ -133,24 +137,29 @@ def colour_summary(parts, colour_field: str, comm, given=None) -> tuple:
     """The range a colour field's colour map spans over the whole mesh: ``given``, else its
     min..max over every rank's parts (an allreduce), as :func:`pbvr.sample` takes it for one
     mesh."""
-    from mpi4py import MPI
-
     if given is not None:
         return tuple(map(float, given))
-    lohi = np.array([np.inf, -np.inf])
-    for p in parts:
-        if p.n_cells:
-            values, _ = p.scalar(colour_field)
-            if values.size:
-                lohi = np.array([min(lohi[0], float(np.min(values))), max(lohi[1], float(np.max(values)))])
-    lo = comm.allreduce(float(lohi[0]), op=MPI.MIN)
-    hi = comm.allreduce(float(lohi[1]), op=MPI.MAX)
+    lo, hi = field_extent(parts, colour_field, comm)
     if not (np.isfinite(lo) and np.isfinite(hi)):
         raise OptionError(f"colour field {colour_field!r} has no values")
     if not hi > lo:
         raise OptionError(f"colour field {colour_field!r} is constant ({lo:g}); give a range "
                           f"MIN:MAX to map it (--color-range)")
     return (lo, hi)
+
+
+def field_extent(parts, name: str, comm) -> tuple:
+    """``(min, max)`` of field ``name`` over every rank's parts (an allreduce each; infinite
+    where no rank has a value)."""
+    from mpi4py import MPI
+
+    lo, hi = np.inf, -np.inf
+    for p in parts:
+        if p.n_cells:
+            values, _ = p.scalar(name)
+            if values.size:
+                lo, hi = min(lo, float(np.min(values))), max(hi, float(np.max(values)))
+    return comm.allreduce(lo, op=MPI.MIN), comm.allreduce(hi, op=MPI.MAX)
 
 
 def sample_parts(parts, field, transfer, *, comm=None, repetitions=defaults.DEFAULT_REPETITIONS,
@@ -601,6 +610,7 @@ def _boundary_of_parts(parts, field, comm, threads: int):
     from . import surfaces as S
 
     cells, faces, keys, types = [], [], [], []
+    parts = [p for p in parts if p.n_cells]  # (a rank may hold no cells: its keys are none)
     for p in parts:
         c, f, key = _core.external_face_keys(p.core(), threads=int(threads))
         cells.append(c)

@@ -98,10 +98,8 @@ def run(args) -> int:
 
     comm = distributed.world()
     series = args.time_steps is not None or args.movie is not None
-    if comm is not None and series:
-        raise OptionError("--time-steps and --movie run in one process (not under mpiexec)")
     if comm is not None:
-        return _run_distributed(args, comm)
+        return _run_distributed(args, comm, series)
     given = [flag for dest, flag in SAMPLING_ONLY
              if getattr(args, dest) is not None and getattr(args, dest) is not False]
     for dest, value in _SAMPLING_DEFAULTS.items():
@@ -416,10 +414,11 @@ def _render_particle_file(args, out: Path) -> int:
     return 0
 
 
-def _run_distributed(args, comm) -> int:
+def _run_distributed(args, comm, series: bool = False) -> int:
     """`mpiexec -n N pbvr render ...`: every rank samples its share of the cells, the
     particles move to the rank of their member, the films are reduced to rank 0, which writes
-    the image (pbvr.distributed). An error on any rank ends every rank."""
+    the image (pbvr.distributed); with ``series`` (--time-steps, --movie) so for each step.
+    An error on any rank ends every rank."""
 
     from .. import distributed
     from ..errors import PbvrError
@@ -429,6 +428,11 @@ def _run_distributed(args, comm) -> int:
         for dest, value in _SAMPLING_DEFAULTS.items():
             if getattr(args, dest) is None:
                 setattr(args, dest, value)
+        if series:
+            from .series import render_series
+            if args.time_steps is None:
+                raise OptionError("--movie writes the frames of --time-steps; give --time-steps")
+            return render_series(args, comm)
         if args.export_ply or args.target_noise is not None or args.stream:
             raise OptionError("under MPI, --export-ply, --target-noise and --stream "
                               "are not supported yet: run them in one process")

@@ -14,6 +14,7 @@ an animated GIF (Pillow) or an H.264 MP4 (the ffmpeg that the imageio-ffmpeg pac
 from __future__ import annotations
 
 import json
+import os
 import re
 import time
 from pathlib import Path
@@ -110,10 +111,90 @@ def _outputs(args):
     return directory, movie
 
 
-def render_series(args) -> int:
-    """The frames of ``args.time_steps`` (and the movie)."""
-    from .. import api, io
-    from ..defaults import choose_field, constant_range, parameters
+class _Steps:
+    """The steps of one process: each read whole, sampled and rendered here."""
+
+    rank = 0
+
+    def __init__(self, scene):
+        self.scene = scene
+
+    def extent(self, k: int, field, colour_field):
+        """``(cells, (lo, hi), field, why, field range, colour range or None)`` of step ``k``
+        (``field`` None: the step's default field, ``why`` says why)."""
+        from ..defaults import choose_field
+
+        mesh = self.scene.replace(time_step=k).load_mesh()
+        if mesh.n_cells == 0:
+            return 0, None, field, None, None, None
+        why = None
+        if field is None:
+            field, why, _ = choose_field(mesh)
+            if field is None:
+                raise OptionError(f"{self.scene.input}: nothing to render at step {k}: {why}")
+        colour = mesh.field_range(colour_field) if colour_field is not None else None
+        return mesh.n_cells, mesh.bounds(), field, why, mesh.field_range(field), colour
+
+    def frame(self, k: int, field, kw: dict, view: dict):
+        """``(image, cells, particles, sampling seconds, render seconds)`` of step ``k``."""
+        from .. import api
+
+        scene = self.scene
+        t1 = time.perf_counter()
+        mesh = scene.replace(time_step=k).load_mesh()
+        particles = api.sample(mesh, field, scene.transfer, **kw)
+        # The step's own surfaces (its boundary, its isosurfaces).
+        surfaces = scene.surface_objects(mesh, field, scene.colour_field, scene.clip)
+        t2 = time.perf_counter()
+        image = api.render(particles, scene.transfer, surfaces=surfaces, **view)
+        return image, mesh.n_cells, len(particles), t2 - t1, time.perf_counter() - t2
+
+
+class _DistributedSteps:
+    """The steps under ``mpiexec``: each rank reads its share of each step's cells
+    (``distributed.scene_parts``), the extents are allreduced, each frame is
+    ``distributed.render`` (the image on rank 0, None elsewhere)."""
+
+    def __init__(self, scene, comm, distribution: str):
+        self.scene, self.comm, self.distribution = scene, comm, distribution
+        self.rank = comm.Get_rank()
+
+    def extent(self, k: int, field, colour_field):
+        from .. import distributed
+
+        parts, _ = distributed.scene_parts(self.scene.replace(time_step=k), self.comm)
+        cells = self.comm.allreduce(sum(p.n_cells for p in parts))
+        if cells == 0:
+            return 0, None, field, None, None, None
+        given = field
+        field, bounds, data_range = distributed.summary(parts, field, self.comm)
+        why = None if given is not None else "the first varying field that is not an id or " \
+            "tag array, of the first part"
+        colour = distributed.field_extent(parts, colour_field, self.comm) \
+            if colour_field is not None else None
+        return cells, bounds, field, why, data_range, colour
+
+    def frame(self, k: int, field, kw: dict, view: dict):
+        from .. import distributed
+
+        scene = self.scene
+        parts, _ = distributed.scene_parts(scene.replace(time_step=k), self.comm)
+        kw = {key: v for key, v in kw.items() if key not in ("size", "projection", "threads")}
+        result = distributed.render(parts, field, scene.transfer, comm=self.comm,
+                                    distribution=self.distribution, projection=scene.projection,
+                                    surfaces=scene.surfaces, **view, **kw)
+        cells = self.comm.allreduce(sum(p.n_cells for p in parts))
+        particles = self.comm.allreduce(result["particles"])
+        seconds = result["seconds"]
+        return (result["image"], cells, particles, seconds.get("sample", 0.0),
+                seconds.get("frame", 0.0))
+
+
+def render_series(args, comm=None) -> int:
+    """The frames of ``args.time_steps`` (and the movie); under ``mpiexec`` (``comm``) every
+    rank holds its share of each step's cells and rank 0 writes the frames."""
+    from .. import io
+    from ..defaults import constant_range, parameters
     from ..output import save_image, to_uint8
     from . import options
 
@@ -142,6 +223,17 @@ def render_series(args) -> int:
         raise OptionError(f"{path}: the input stores no time steps")
     steps = parse_steps(args.time_steps, len(times))
     scene = options.scene(args)
+    if comm is None:
+        source = _Steps(scene)
+    else:
+        if scene.threads == 0:
+            scene = scene.replace(threads=max(1, (os.cpu_count() or 1) // comm.Get_size()))
+        source = _DistributedSteps(scene, comm, args.distribution)
+    lead = source.rank == 0  # the process that speaks and writes
+
+    def say(text):
+        if lead:
+            options.say(args, text)
 
     # Pass 1: bounds and the field's range over the steps.
     t0 = time.perf_counter()
@@ -149,23 +241,17 @@ def render_series(args) -> int:
     field = scene.field
     smin, smax = np.inf, -np.inf
     cmin, cmax = np.inf, -np.inf  # a colour field's range over the steps
+    wants_colour = scene.colour_field is not None and scene.colour_range is None
     for k in steps:
-        mesh = scene.replace(time_step=k).load_mesh()
-        if mesh.n_cells == 0:
-            raise OptionError(f"{path}: time step {k} has no cells")
-        a, b = mesh.bounds()
+        cells, (a, b), chosen, why, (fa, fb), colour = _nonempty(
+            source.extent(k, field, scene.colour_field if wants_colour else None), path, k)
         lo, hi = np.minimum(lo, a), np.maximum(hi, b)
         if field is None:
-            field, why, _ = choose_field(mesh)
-            if field is None:
-                raise OptionError(f"{path}: nothing to render at step {k}: {why}")
-            options.say(args, f"field {field} ({why}; choose with --field)")
-        a, b = mesh.field_range(field)
-        smin, smax = min(smin, a), max(smax, b)
-        if scene.colour_field is not None and scene.colour_range is None:
-            a, b = mesh.field_range(scene.colour_field)
-            cmin, cmax = min(cmin, a), max(cmax, b)
-        del mesh
+            field = chosen
+            say(f"field {field} ({why}; choose with --field)")
+        smin, smax = min(smin, fa), max(smax, fb)
+        if colour is not None:
+            cmin, cmax = min(cmin, colour[0]), max(cmax, colour[1])
     scalar_range = scene.scalar_range
     if scalar_range is None:
         if not smax > smin:
@@ -178,60 +264,65 @@ def render_series(args) -> int:
     sigma, dt, _ = parameters((lo, hi), scene.particle_size, scene.unit_distance, scene.size,
                               scene.projection, scene.subpixel)
     view = scene.view_kwargs((lo, hi))
-    options.say(args, f"{path}: {len(steps)} of {len(times)} time step(s); field {field} in "
-                      f"[{scalar_range[0]:.6g}, {scalar_range[1]:.6g}] and one camera over all "
-                      f"({time.perf_counter() - t0:.2f} s)")
+    say(f"{path}: {len(steps)} of {len(times)} time step(s); field {field} in "
+        f"[{scalar_range[0]:.6g}, {scalar_range[1]:.6g}] and one camera over all "
+        f"({time.perf_counter() - t0:.2f} s)" +
+        (f"; {comm.Get_size()} ranks, {args.distribution} distribution" if comm is not None else ""))
 
     # Pass 2: each step with the same values (a colour field over one range as well).
     kw = scene.sampling_kwargs()
     kw.update(scalar_range=scalar_range, particle_size=sigma, unit_distance=dt,
               **scene.clip_colour_kwargs())
-    if scene.colour_field is not None and scene.colour_range is None:
+    if wants_colour:
         if not cmax > cmin:
             raise OptionError(f"{path}: colour field {scene.colour_field!r} is constant "
                               f"({cmin:g}) over the steps; give a range MIN:MAX (--color-range)")
         kw["colour_range"] = (cmin, cmax)
-    if directory is not None:
+    if directory is not None and lead:
         directory.mkdir(exist_ok=True)
     frames, per_step = [], []
     for n, k in enumerate(steps):
-        t1 = time.perf_counter()
-        mesh = scene.replace(time_step=k).load_mesh()
-        particles = api.sample(mesh, field, scene.transfer, **kw)
-        # The step's own surfaces (its boundary, its isosurfaces).
-        surfaces = scene.surface_objects(mesh, field, scene.colour_field, scene.clip)
-        t2 = time.perf_counter()
-        image = api.render(particles, scene.transfer, surfaces=surfaces, **view)
-        t3 = time.perf_counter()
+        image, cells, particles, t_sample, t_render = source.frame(k, field, kw, view)
+        if not lead:
+            continue
         written = None
         if directory is not None:
             written = save_image(directory / FRAME_NAME.format(k), image, force=args.force)
         if movie is not None:
             frames.append(to_uint8(image))
-        per_step.append({"step": k, "time": float(times[k]), "cells": mesh.n_cells,
-                         "particles": len(particles), "sampling_seconds": t2 - t1,
-                         "render_seconds": t3 - t2, "image": str(written) if written else None})
-        options.say(args, f"step {k} (t = {times[k]:.6g}, {n + 1}/{len(steps)}): "
-                          f"{len(particles):,} particles, {t3 - t1:.2f} s" +
-                          (f" -> {written}" if written else ""))
-        del mesh, particles
+        per_step.append({"step": k, "time": float(times[k]), "cells": cells,
+                         "particles": particles, "sampling_seconds": t_sample,
+                         "render_seconds": t_render, "image": str(written) if written else None})
+        say(f"step {k} (t = {times[k]:.6g}, {n + 1}/{len(steps)}): {particles:,} particles, "
+            f"{t_sample + t_render:.2f} s" + (f" -> {written}" if written else ""))
+    if not lead:
+        return 0
     if movie is not None:
         if movie.suffix.lower() == ".mp4":
             _write_mp4(movie, frames, args.fps or 10.0)
         else:
             _write_gif(movie, frames, args.fps or 10.0)
-        options.say(args, f"wrote {movie} ({len(frames)} frames)")
+        say(f"wrote {movie} ({len(frames)} frames)")
     if args.stats:
         try:
             Path(args.stats).write_text(json.dumps({
                 "input": str(path), "field": field, "scalar_range": list(scalar_range),
                 "particle_size": sigma, "unit_distance": dt,
                 "bounds": [lo.tolist(), hi.tolist()], "width": scene.size[0],
-                "height": scene.size[1], "repetitions": scene.members, "steps": per_step},
+                "height": scene.size[1], "repetitions": scene.members, "steps": per_step,
+                **({"ranks": comm.Get_size(), "distribution": args.distribution}
+                   if comm is not None else {})},
                 indent=2) + "\n")
         except OSError as e:
             raise OptionError(f"{args.stats}: cannot write ({e.strerror or e})") from None
     return 0
+
+
+def _nonempty(extent, path, k):
+    """``extent`` of step ``k``, or the error for a step without cells."""
+    if extent[0] == 0:
+        raise OptionError(f"{path}: time step {k} has no cells")
+    return extent
 
 
 def _write_gif(path: Path, frames: list, fps: float) -> None:
