@@ -308,3 +308,22 @@ def test_time_steps_under_mpi_are_the_single_process_frames(tmp_path):
         for k in range(4):
             np.testing.assert_array_equal(runs[ranks][k], runs[0][k], err_msg=f"{ranks} ranks, step {k}")
         assert runs[ranks, "particles"] == runs[0, "particles"]
+
+
+def test_the_default_field_under_mpi_is_the_single_process_one(tmp_path):
+    """Without --field, the ranks take the field one process would (pbvr.defaults'
+    rule: the first varying field that is not an id or tag array), not the first array."""
+    import pbvr
+    from pbvr.io.vtu import write_vtu
+
+    mesh = pbvr.sample_mesh(tetrahedra=True)
+    data = dict(mesh.point_data)
+    mesh.point_data.clear()
+    mesh.point_data["node"] = np.arange(mesh.n_points, dtype=np.int32)  # an id array, first
+    mesh.point_data.update(data)
+    path = tmp_path / "ids_first.vtu"
+    write_vtu(path, mesh)
+    assert pbvr.read(path).field_names()[0] == "node"
+    serial = render(tmp_path, "serial", 0, str(path), "--seed", "1")
+    assert not np.array_equal(serial, render(tmp_path, "ids", 0, str(path), "--field", "node"))
+    np.testing.assert_array_equal(render(tmp_path, "n2", 2, str(path), "--seed", "1"), serial)
