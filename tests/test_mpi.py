@@ -218,6 +218,11 @@ def test_viewer_under_mpi_shows_the_single_process_image(tmp_path, surfaces):
             assert time.monotonic() < deadline, s
             time.sleep(0.1)
         frame = np.asarray(Image.open(BytesIO(get("/api/frame.png"))).convert("RGB"))
+        # A PNG at twice the size, drawn by both ranks (its pixels' 2 x 2 means near the frame).
+        big = np.asarray(Image.open(BytesIO(get_scaled(base, token, 2))).convert("RGB"))
+        assert big.shape == (2 * frame.shape[0], 2 * frame.shape[1], 3)
+        means = big.astype(float).reshape(frame.shape[0], 2, frame.shape[1], 2, 3).mean(axis=(1, 3))
+        assert np.abs(means - frame).mean() < 8.0
         state = tmp_path / "state.json"
         state.write_bytes(get("/api/scene"))
         shown = sum(a in ("--surface", "--isosurface") for a in surfaces)
@@ -233,6 +238,11 @@ def test_viewer_under_mpi_shows_the_single_process_image(tmp_path, surfaces):
     assert done.returncode == 0, done.stderr
     np.testing.assert_array_equal(np.asarray(Image.open(out).convert("RGB")), frame)
     assert (frame.max(axis=2) > 20).mean() > 0.02
+
+
+def get_scaled(base, token, scale):
+    import urllib.request
+    return urllib.request.urlopen(f"{base}/api/frame.png?token={token}&scale={scale}", timeout=60).read()
 
 
 def test_surfaces_under_mpi_give_the_single_process_image(tmp_path):
@@ -327,3 +337,80 @@ def test_the_default_field_under_mpi_is_the_single_process_one(tmp_path):
     serial = render(tmp_path, "serial", 0, str(path), "--seed", "1")
     assert not np.array_equal(serial, render(tmp_path, "ids", 0, str(path), "--field", "node"))
     np.testing.assert_array_equal(render(tmp_path, "n2", 2, str(path), "--seed", "1"), serial)
+
+
+VIEWER_STEPS = r'''
+import sys
+import numpy as np
+from mpi4py import MPI
+from pbvr import distributed
+from pbvr.scene import Scene
+
+comm = MPI.COMM_WORLD
+scene = Scene.from_json(sys.argv[1])
+parts, _ = distributed.scene_parts(scene, comm)
+bounds = distributed.global_bounds(parts, comm)
+if comm.rank:
+    distributed.serve_worker(parts, comm)
+    sys.exit(0)
+try:
+    ui = next(p for p in parts if p.n_cells)
+except StopIteration:
+    comm.Abort(3)
+ui.metadata = {"time_steps": 4, "time_step": 0}
+engine = distributed.distributed_engine(scene, parts, ui, comm, bounds)
+try:
+    out = {}
+    engine.request()
+    assert engine.wait_idle(120) and engine.error is None, engine.error
+    out["step0"] = engine.published.image
+    engine.set_scene(scene.replace(time_step=2))
+    assert engine.wait_idle(120) and engine.error is None, engine.error
+    assert engine.mesh.metadata["time_step"] == 2, engine.mesh.metadata
+    out["step2"] = engine.published.image
+    out["members"] = np.array([engine.published.members])
+    out["big"] = engine.still_image(2)
+    np.savez(sys.argv[2], **out)
+finally:
+    engine.close()
+'''
+
+
+def test_the_viewer_under_mpi_reads_time_steps_and_renders_larger_pngs(tmp_path):
+    """The distributed viewer engine: a time step chosen on the page makes every rank read its
+    share of that step (the frame is the single-process engine's, bit for bit), and a PNG at
+    twice the view's size is drawn by the ranks and reduced: the single-process engine's
+    still image."""
+    from test_time_series import moving_series
+
+    from pbvr.scene import Scene
+    from pbvr.viewer.engine import ViewEngine
+
+    path = moving_series(tmp_path, dims=(6, 5, 5))  # 100 cells: some on each rank
+    scene = Scene(input=str(path), field="f", time_step=0, repetitions=6, size=(48, 40),
+                  scalar_range=(0.0, 38.0), seed=3, surfaces=("boundary:0.3:0.5,0.5,0.5",),
+                  threads=1)
+    state = tmp_path / "scene.json"
+    state.write_text(scene.to_json())
+    script = tmp_path / "steps.py"
+    script.write_text(VIEWER_STEPS)
+    got = tmp_path / "got.npz"
+    done = subprocess.run([MPIEXEC, "-n", "2", sys.executable, str(script), str(state), str(got)],
+                          capture_output=True, text=True, timeout=180)
+    assert done.returncode == 0, done.stderr
+    got = np.load(got)
+    engine = ViewEngine(scene)
+    try:
+        engine.request()
+        assert engine.wait_idle(120)
+        np.testing.assert_array_equal(got["step0"], engine.published.image)
+        engine.set_scene(scene.replace(time_step=2))
+        assert engine.wait_idle(120)
+        assert int(got["members"][0]) == engine.published.members == 6
+        np.testing.assert_array_equal(got["step2"], engine.published.image)
+        big = engine.still_image(2)
+    finally:
+        engine.close()
+    assert not np.array_equal(got["step0"], got["step2"])
+    assert got["big"].shape == (80, 96, 3)
+    np.testing.assert_array_equal(got["big"], big)

@@ -20,12 +20,12 @@ from pbvr.io.vtu import write_vtu
 FAST = ["--size", "40x32", "--repetitions", "4"]
 
 
-def moving_series(tmp_path, n=4):
-    """A box that moves +1 in x per step, field f = 10 t + x (t = step)."""
+def moving_series(tmp_path, n=4, dims=(3, 3, 3)):
+    """A box of ``dims`` points that moves +1 in x per step, field f = 10 t + x (t = step)."""
     entries = []
     for s in range(n):
         name = f"m_{s}.vtu"
-        write_vtu(tmp_path / name, box_mesh((s, 0, 0), dims=(3, 3, 3), t=float(s)))
+        write_vtu(tmp_path / name, box_mesh((s, 0, 0), dims=dims, t=float(s)))
         entries.append((float(s), 0, name))
     path = tmp_path / "moving.pvd"
     write_pvd(path, entries)

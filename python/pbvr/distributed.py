@@ -669,6 +669,14 @@ class _RankState:
         self.view = None
         self.surfaces: list = []
 
+    def load(self, scene_dict: dict) -> None:
+        """Collective: this rank's parts of the scene's mesh (another time step), read anew;
+        the particles and surfaces of the old ones are dropped."""
+        from .scene import Scene
+
+        self.parts, _ = scene_parts(Scene.from_dict(scene_dict), self.comm)
+        self.sets, self.surfaces = [], []
+
     def make_surfaces(self, scene_dict: dict) -> list:
         """Collective: the scene's surfaces, whole on every rank (:func:`surfaces_of_parts`),
         kept for the draws that follow."""
@@ -714,8 +722,6 @@ class _RankState:
     def draw(self, view: dict, done: int, end: int, target=None):
         """Collective: each rank adds its members ``done..end-1`` to its film; the films are
         summed into ``target`` (rank 0's display renderer)."""
-        from mpi4py import MPI
-
         from .camera import Camera
         from .scene import Scene
 
@@ -733,7 +739,28 @@ class _RankState:
         for part in self.sets:
             lo, hi = max(part.first_member, done), min(part.members.stop, end)
             self.local.add(part, range(lo, max(lo, hi)))
-        sums, squares, ranges = self.local.film_arrays()
+        self._reduce(self.local, target)
+
+    def still(self, view: dict, target=None) -> None:
+        """Collective: every member held drawn by its rank into a film of ``view``'s size (a
+        PNG larger than the view), summed into ``target`` (rank 0's renderer of that size)."""
+        from .camera import Camera
+        from .scene import Scene
+
+        scene = Scene.from_dict(view["scene"])
+        r = Renderer(scene.transfer, camera=Camera.from_dict(view["camera"]),
+                     size=tuple(view["size"]), background=scene.background, shading=scene.shading,
+                     projection=scene.projection, threads=scene.threads, surfaces=self.surfaces)
+        r.prepare(self.sets[0])
+        for part in self.sets:
+            r.add(part)
+        self._reduce(r, target)
+
+    def _reduce(self, renderer, target) -> None:
+        """The ranks' films (and squared sums) summed into ``target`` on rank 0."""
+        from mpi4py import MPI
+
+        sums, squares, ranges = renderer.film_arrays()
         root = self.comm.Get_rank() == 0
         total = np.empty_like(sums) if root else None
         self.comm.Reduce(sums, total, op=MPI.SUM, root=0)
@@ -759,13 +786,21 @@ def serve_worker(parts, comm) -> None:
             state.make_surfaces(*cmd[1:])
         elif cmd[0] == "draw":
             state.draw(*cmd[1:])
+        elif cmd[0] == "still":
+            state.still(*cmd[1:])
+        elif cmd[0] == "load":
+            state.load(*cmd[1:])
 
 
-def distributed_engine(scene, parts, mesh, comm, **engine_options):
-    """Rank 0's viewer engine whose sampling and drawing run on every rank of ``comm``."""
+def distributed_engine(scene, parts, mesh, comm, bounds, **engine_options):
+    """Rank 0's viewer engine whose sampling and drawing run on every rank of ``comm``;
+    ``bounds``: those of the whole mesh (:func:`global_bounds`, which every rank calls before
+    rank 0 makes the engine), which the default camera frames."""
     import json
 
     from .viewer.engine import ViewEngine
+
+    import threading
 
     class DistributedEngine(ViewEngine):
         def __init__(self):
@@ -773,11 +808,47 @@ def distributed_engine(scene, parts, mesh, comm, **engine_options):
             self._held_upto = 0
             self._particles = 0
             self._view = None
+            # Rank 0's collectives come from the engine's thread and from the server's (a
+            # larger PNG, the close): one at a time, so that every rank sees them in one order.
+            self._mpi = threading.RLock()
             super().__init__(scene, mesh, **engine_options)
+
+        def _view_bounds(self):
+            return bounds
+
+        def _load(self, scene):
+            # Every rank reads its share of the step; the page's field names and histogram
+            # come from rank 0's first part with cells (as at launch).
+            with self._mpi:
+                comm.bcast(("load", scene.to_dict()), root=0)
+                self._rank.load(scene.to_dict())
+                self._mpi_surface_key = ()
+            own = [p for p in self._rank.parts if p.n_cells]
+            if own:
+                meta = getattr(self.mesh, "metadata", None) or {}
+                own[0].metadata = {**meta, "time_step": scene.time_step}
+                self.mesh = own[0]
 
         def still_image(self, scale=1):
             from .errors import PbvrError
-            raise PbvrError("a PNG larger than the view is not available under MPI yet")
+
+            with self._lock:
+                scene, camera, size = self.scene, self.camera, self.size
+            with self._mpi:
+                if not self._rank.sets or self._view is None:
+                    raise PbvrError("no particles yet")
+                view = {**self._view, "size": [size[0] * scale, size[1] * scale],
+                        "camera": json.loads(camera.to_json())}
+                # (The surfaces too: the image composites them over the background where
+                # no particle is.)
+                target = Renderer(scene.transfer, camera=camera, size=tuple(view["size"]),
+                                  background=scene.background, shading=scene.shading,
+                                  projection=scene.projection, threads=scene.threads,
+                                  surfaces=self._rank.surfaces)
+                target.prepare(self._rank.sets[0])
+                comm.bcast(("still", view), root=0)
+                self._rank.still(view, target)
+            return target.image_uint8()
 
         def _begin_view(self, scene, camera, size):
             super()._begin_view(scene, camera, size)
@@ -793,26 +864,29 @@ def distributed_engine(scene, parts, mesh, comm, **engine_options):
             # Made by every rank together (the boundary's faces matched across the parts),
             # once per set of surface specs and field.
             key = (scene.surfaces, scene.field, scene.colour_field, repr(scene.clip))
-            if key != self._mpi_surface_key:
-                comm.bcast(("surfaces", scene.to_dict()), root=0)
-                self._rank.make_surfaces(scene.to_dict())
-                self._mpi_surface_key = key
-            return self._rank.surfaces
+            with self._mpi:
+                if key != self._mpi_surface_key:
+                    comm.bcast(("surfaces", scene.to_dict()), root=0)
+                    self._rank.make_surfaces(scene.to_dict())
+                    self._mpi_surface_key = key
+                return self._rank.surfaces
 
         def _sample_chunk(self, scene, total, a, b):
-            comm.bcast(("sample", scene.to_dict(), total, a, b), root=0)
-            self._particles = self._rank.sample(scene.to_dict(), total, a, b)
-            self._sets = self._rank.sets
-            self._held_upto = b
+            with self._mpi:
+                comm.bcast(("sample", scene.to_dict(), total, a, b), root=0)
+                self._particles = self._rank.sample(scene.to_dict(), total, a, b)
+                self._sets = self._rank.sets
+                self._held_upto = b
 
         def _held(self):
             return self._held_upto
 
         def _draw_members(self, done, end):
-            comm.bcast(("draw", self._view, done, end), root=0)
-            r = self.renderer.prepare(self._rank.sets[0])
-            self._rank.draw(self._view, done, end, target=r)
-            return r.image_uint8()
+            with self._mpi:
+                comm.bcast(("draw", self._view, done, end), root=0)
+                r = self.renderer.prepare(self._rank.sets[0])
+                self._rank.draw(self._view, done, end, target=r)
+                return r.image_uint8()
 
         @property
         def particles(self):
@@ -820,6 +894,7 @@ def distributed_engine(scene, parts, mesh, comm, **engine_options):
 
         def close(self):
             super().close()
-            comm.bcast(("stop",), root=0)
+            with self._mpi:
+                comm.bcast(("stop",), root=0)
 
     return DistributedEngine()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 from ..errors import OptionError
 from . import options
@@ -96,15 +97,28 @@ def _view_distributed(args, scene, comm, serve) -> int:
     rank = comm.Get_rank()
     try:
         parts, source = distributed.scene_parts(scene, comm)
+        bounds = distributed.global_bounds(parts, comm)  # the default camera frames them
     except PbvrError as e:
         return options.abort_ranks(comm, e)
     if rank != 0:
         distributed.serve_worker(parts, comm)
         return 0
-    if scene.time_step is not None:
-        raise OptionError("time steps are not available in the viewer under MPI yet")
+    if not parts:
+        return options.abort_ranks(comm, OptionError(
+            f"{source}: rank 0 holds no cells of the mesh (it has too few for "
+            f"{comm.Get_size()} ranks); run with fewer"))
     ui_mesh = next((p for p in parts if p.n_cells), parts[0])  # field names and histogram
-    factory = lambda sc, mesh, **kw: distributed.distributed_engine(sc, parts, mesh, comm, **kw)  # noqa: E731
+    # The time steps of the input (the page's slider; each rank reads its share of a step).
+    from .. import io
+
+    path = Path(scene.input) if scene.input is not None else None
+    if path is not None and io.takes_time_step(path):
+        times = io.time_steps(path)
+        if len(times) > 1:
+            step = scene.time_step if scene.time_step is not None else len(times) - 1
+            ui_mesh.metadata = {**(getattr(ui_mesh, "metadata", None) or {}),
+                                "time_steps": len(times), "time_step": step % len(times)}
+    factory = lambda sc, mesh, **kw: distributed.distributed_engine(sc, parts, mesh, comm, bounds, **kw)  # noqa: E731
     serve(scene, ui_mesh, host=args.host, port=args.port, open_browser=not args.no_browser,
           on_url=lambda url: print(f"pbvr: viewer at {url} ({comm.Get_size()} ranks)", flush=True),
           interactive_members=args.interactive_members, engine_factory=factory)

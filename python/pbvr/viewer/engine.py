@@ -102,7 +102,7 @@ class ViewEngine:
         self.mesh = mesh if mesh is not None else scene.load_mesh()
         self._loaded = self._mesh_key(scene)
         self.on_frame = on_frame or (lambda frame: None)
-        self.camera = scene.view_camera(self.mesh)
+        self.camera = scene.view_camera(self._view_bounds())
         self.home = self.camera
         self.size = tuple(scene.size)
         self._lock = threading.Condition()
@@ -239,7 +239,7 @@ class ViewEngine:
 
     def _draw(self, generation, interacting, scene: Scene, camera, size) -> None:
         if self._mesh_key(scene) != self._loaded:
-            self.mesh = scene.load_mesh()
+            self._load(scene)
             self._loaded = self._mesh_key(scene)
             self._sets, self._sampled_for, self._reusable = [], None, {}
         if self._fresh_wanted:
@@ -296,6 +296,14 @@ class ViewEngine:
 
     # The steps of a frame, apart so that a distributed engine (pbvr.distributed) can spread
     # them over ranks: set the view, sample a chunk of members, draw members into the film.
+
+    def _view_bounds(self):
+        """What the default camera frames: the mesh (its bounds)."""
+        return self.mesh
+
+    def _load(self, scene: Scene) -> None:
+        """Read the mesh of ``scene`` (another time step)."""
+        self.mesh = scene.load_mesh()
 
     def _begin_view(self, scene: Scene, camera, size) -> None:
         self.renderer.reset(scene.transfer, camera=camera, size=size, background=scene.background,
