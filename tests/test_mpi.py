@@ -414,3 +414,37 @@ def test_the_viewer_under_mpi_reads_time_steps_and_renders_larger_pngs(tmp_path)
     assert not np.array_equal(got["step0"], got["step2"])
     assert got["big"].shape == (80, 96, 3)
     np.testing.assert_array_equal(got["big"], big)
+
+
+def test_a_noise_target_under_mpi_reaches_the_single_process_members_and_image(tmp_path):
+    """--target-noise over the ranks: the batches one process draws, decided by rank 0's
+    estimate of the reduced film (squared sums too): the same members, estimate and image,
+    for cell ranges and for a mesh in pieces (which one process refuses with a noise target),
+    with a boundary drawn into every member."""
+    import json
+
+    from test_pieces import split
+
+    import pbvr
+
+    opts = ["--seed", "5", "--opacity", "0:0,1:0.2", "--surface",
+            "boundary:0.3:grey", "--target-noise", "0.015", "--repetitions", "300"]
+
+    def run(name, ranks, *source):
+        source = source or ("--tetrahedra",)
+        out, stats = tmp_path / f"{name}.npy", tmp_path / f"{name}.json"
+        argv = ([MPIEXEC, "-n", str(ranks)] if ranks else []) + \
+            [PBVR, "render", *source, *opts, "--size", "96x72", "-q", "--force", "-o", str(out),
+             "--stats", str(stats)]
+        done = subprocess.run(argv, capture_output=True, text=True, timeout=300)
+        assert done.returncode == 0, done.stderr
+        return np.load(out), json.loads(stats.read_text())
+
+    serial, s = run("serial", 0)
+    assert 2 < s["repetitions"] < 300 and s["noise_estimate"] <= 0.015
+    pvtu = split(pbvr.sample_mesh(tetrahedra=True), tmp_path / "pieces")
+    for name, ranks, source in (("n2", 2, ()), ("n3", 3, ()), ("pieces", 3, (str(pvtu),))):
+        image, st = run(name, ranks, *source)
+        assert (st["repetitions"], st["noise_estimate"], st["particles"]) == \
+            (s["repetitions"], s["noise_estimate"], s["particles"]), name
+        np.testing.assert_array_equal(image, serial, err_msg=name)

@@ -773,6 +773,65 @@ class _RankState:
             target.set_film_arrays(total, total_sq, [rg for rs in all_ranges for rg in rs])
 
 
+def render_to_noise(scene, parts, comm, bounds, on_frame=None) -> dict:
+    """`--target-noise` over the ranks: members sampled in the chunks of one process
+    (:func:`pbvr.progressive.sampling_chunks`) by every rank in its cells and moved to their
+    owners, drawn batch by batch as :func:`pbvr.progressive.progressive` draws them (the
+    batches of :func:`pbvr.progressive._next_target`), the films and their squared sums
+    reduced to rank 0 after each batch, whose noise estimate (broadcast) decides the next:
+    the members, estimate and image of one process. ``scene``: the
+    :class:`pbvr.scene.Scene` (its ``members`` the cap); ``on_frame(members, particles,
+    estimate)`` is called on rank 0 after each batch. Returns ``{"image" (rank 0, else
+    None), "members", "noise_estimate", "particles" (drawn, all ranks), "seconds"}``."""
+    import json
+    import time
+
+    from .progressive import _next_target, sampling_chunks
+
+    rank = comm.Get_rank()
+    state = _RankState(parts, comm)
+    scene_dict = scene.to_dict()
+    state.make_surfaces(scene_dict)
+    camera = scene.view_camera(bounds)
+    view = {"scene": scene_dict, "camera": json.loads(camera.to_json()), "size": list(scene.size)}
+    cap, goal = scene.members, float(scene.target_noise)
+    chunks = sampling_chunks(cap)
+    target = None
+    held = done = particles = 0
+    end = _next_target(0, None, goal, cap)
+    seconds = {"sample": 0.0, "render": 0.0}
+    while True:
+        t0 = time.perf_counter()
+        while held < end:
+            b = next(c for c in chunks if c > held)
+            state.sample(scene_dict, cap, held, b)
+            held = b
+        t1 = time.perf_counter()
+        if rank == 0 and target is None:
+            target = Renderer(scene.transfer, camera=camera, size=scene.size,
+                              background=scene.background, shading=scene.shading,
+                              projection=scene.projection, threads=scene.threads,
+                              estimate_noise=True, surfaces=state.surfaces)
+            target.prepare(state.sets[0])
+        state.draw(view, done, end, target)
+        mine = sum(int(p.member_offsets[min(p.members.stop, end) - p.first_member]
+                       - p.member_offsets[max(p.first_member, done) - p.first_member])
+                   for p in state.sets if max(p.first_member, done) < min(p.members.stop, end))
+        particles += comm.allreduce(mine)
+        done = end
+        estimate = comm.bcast(target.noise_estimate() if rank == 0 else None, root=0)
+        seconds["sample"] += t1 - t0
+        seconds["render"] += time.perf_counter() - t1
+        if on_frame is not None and rank == 0:
+            on_frame(done, particles, estimate)
+        if done >= cap or (estimate is not None and estimate <= goal):
+            break
+        end = _next_target(done, estimate, goal, cap)
+    return {"image": target.image() if rank == 0 else None, "members": done,
+            "noise_estimate": estimate, "particles": particles, "seconds": seconds,
+            "surfaces": state.surfaces}
+
+
 def serve_worker(parts, comm) -> None:
     """The loop of the ranks other than 0 under `mpiexec pbvr view`: do what rank 0 asks."""
     state = _RankState(parts, comm)

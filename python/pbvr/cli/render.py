@@ -433,9 +433,9 @@ def _run_distributed(args, comm, series: bool = False) -> int:
             if args.time_steps is None:
                 raise OptionError("--movie writes the frames of --time-steps; give --time-steps")
             return render_series(args, comm)
-        if args.export_ply or args.target_noise is not None or args.stream:
-            raise OptionError("under MPI, --export-ply, --target-noise and --stream "
-                              "are not supported yet: run them in one process")
+        if args.export_ply or args.stream:
+            raise OptionError("under MPI, --export-ply and --stream are not supported yet: "
+                              "run them in one process")
         out = Path(args.output)
         if out.suffix.lower() not in (".png", ".npy"):
             raise OptionError(f"{out}: output must end in .png or .npy")
@@ -449,6 +449,8 @@ def _run_distributed(args, comm, series: bool = False) -> int:
         t_read = time.perf_counter() - t0
         if rank == 0:
             options.say(args, f"{source}: {size} ranks, {args.distribution} distribution")
+        if scene.target_noise is not None:
+            return _render_distributed_to_noise(args, scene, parts, source, comm, out, t_read)
         kw = {**scene.sampling_kwargs(), **scene.clip_colour_kwargs()}
         kw.pop("size")
         kw.pop("projection")
@@ -477,3 +479,45 @@ def _run_distributed(args, comm, series: bool = False) -> int:
         return 0
     except (PbvrError, OSError) as e:
         return options.abort_ranks(comm, e)
+
+
+def _render_distributed_to_noise(args, scene, parts, source, comm, out, t_read) -> int:
+    """`mpiexec ... pbvr render --target-noise E`: members added batch by batch over the ranks
+    until rank 0's estimate of the reduced film reaches E (distributed.render_to_noise)."""
+    from .. import distributed
+
+    rank = comm.Get_rank()
+    if args.repetitions is None:
+        scene = scene.replace(repetitions=TARGET_NOISE_CAP)
+    bounds = distributed.global_bounds(parts, comm)
+    if rank == 0:
+        options.say(args, f"{source}: adding members until the noise estimate is at most "
+                          f"{scene.target_noise:g} (at most {scene.members})")
+
+    def said(members, particles, estimate):
+        shown = "-" if estimate is None else f"{estimate:.5f}"
+        options.say(args, f"  {members} member(s), {particles:,} particles: noise estimate "
+                          f"{shown}")
+
+    result = distributed.render_to_noise(scene, parts, comm, bounds, on_frame=said)
+    if rank != 0:
+        return 0
+    estimate = result["noise_estimate"]
+    if estimate is None or estimate > scene.target_noise:
+        warnings.warn(f"the noise target {scene.target_noise:g} was not reached with "
+                      f"{result['members']} members (estimate {estimate}); raise "
+                      f"--repetitions", PbvrWarning, stacklevel=2)
+    save_image(out, result["image"], force=args.force)
+    options.say(args, f"wrote {out}")
+    if args.stats:
+        _write_stats(args.stats, {
+            "input": source, "ranks": comm.Get_size(), "particles": result["particles"],
+            "repetitions": result["members"], "repetitions_cap": scene.members,
+            "target_noise": scene.target_noise, "noise_estimate": estimate,
+            "width": scene.size[0], "height": scene.size[1], "read_seconds": t_read,
+            "sampling_seconds": result["seconds"]["sample"],
+            "render_seconds": result["seconds"]["render"],
+            "surfaces": [{"surface": sf.name, "triangles": sf.n_triangles, "alpha": sf.alpha}
+                         for sf in result["surfaces"]],
+            "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024})
+    return 0
