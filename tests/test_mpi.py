@@ -448,3 +448,38 @@ def test_a_noise_target_under_mpi_reaches_the_single_process_members_and_image(t
         assert (st["repetitions"], st["noise_estimate"], st["particles"]) == \
             (s["repetitions"], s["noise_estimate"], s["particles"]), name
         np.testing.assert_array_equal(image, serial, err_msg=name)
+
+
+def _ply_rows(path):
+    """A PLY's header and its vertices as rows of bits (the member among them), sorted."""
+    data = Path(path).read_bytes()
+    end = data.index(b"end_header\n") + len(b"end_header\n")
+    head = data[:end].decode()
+    names = [l.split()[-1] for l in head.splitlines() if l.startswith("property")]
+    rec = np.frombuffer(data[end:], dtype=np.dtype([(n, "<i4" if n == "member" else "<u4") for n in names]))
+    table = np.column_stack([rec[n].astype(np.int64) for n in names])
+    order = np.lexsort(table.T[::-1])
+    return head, table[order]
+
+
+@pytest.mark.parametrize("command", [["sample"], ["render"], ["render", "--distribution", "gather"]],
+                         ids=["sample", "render", "render-gather"])
+def test_ply_under_mpi_holds_the_single_process_particles(tmp_path, command):
+    """`--export-ply` under mpiexec: every rank writes its block of members into the one PLY
+    (rank 0 the header): the single process's header, and its vertices member by member (the
+    order inside a member follows the ranks), with colour values too."""
+    out = "x.pbvr" if command[0] == "sample" else "x.npy"
+    common = [*command, "--tetrahedra", "--size", "64x48", "--repetitions", "7", "-q", "--force",
+              "--color-field", "energy", "--clip-plane", "3,0,0,1,0.2,0"]
+    plys = {}
+    for name, ranks in (("serial", 0), ("n3", 3)):
+        ply = tmp_path / f"{name}.ply"
+        argv = ([MPIEXEC, "-n", str(ranks)] if ranks else []) + \
+            [PBVR, *common, "-o", str(tmp_path / f"{name}-{out}"), "--export-ply", str(ply)]
+        done = subprocess.run(argv, capture_output=True, text=True, timeout=300)
+        assert done.returncode == 0, done.stderr
+        plys[name] = _ply_rows(ply)
+    (head_a, rows_a), (head_b, rows_b) = plys["serial"], plys["n3"]
+    assert head_b == head_a and "property float colour" in head_a
+    assert len(rows_a) > 1000 and set(rows_a[:, -1]) == set(range(7))
+    np.testing.assert_array_equal(rows_b, rows_a)

@@ -402,7 +402,8 @@ def render(parts, field, transfer, *, comm=None, distribution="members", camera=
     """Sample and render a mesh held in parts by the ranks of ``comm``: the image on rank 0
     (None on the others) and what it cost on this rank: ``{"image", "particles" (sampled),
     "drawn_particles", "members", "sent_bytes", "film_bytes", "seconds": {...},
-    "surfaces"}``. ``surfaces``: scene texts (``boundary:0.3``, ``isosurface:2.5``, a file),
+    "surfaces", "held"}`` (``held``: this rank's particles after the exchange, its block of
+    members). ``surfaces``: scene texts (``boundary:0.3``, ``isosurface:2.5``, a file),
     made across the ranks (:func:`surfaces_of_parts`)."""
     s = Session(parts, field, transfer, comm=comm, distribution=distribution, size=size,
                 projection=projection, threads=threads, surfaces=surfaces, **sampling)
@@ -410,7 +411,7 @@ def render(parts, field, transfer, *, comm=None, distribution="members", camera=
     return {"image": image, "particles": s.sampled_particles, "members": list(s.mine.members),
             "drawn_particles": len(s.mine), "sent_bytes": s.sent_bytes, "film_bytes": s.film_bytes,
             "seconds": dict(s.seconds), "field": s.field, "particle_size": s.particle_size,
-            "surfaces": s.surfaces}
+            "surfaces": s.surfaces, "held": s.mine}
 
 
 def _gather(sets, repetitions, comm, template, colours: bool = False) -> tuple:

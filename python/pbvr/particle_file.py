@@ -510,40 +510,41 @@ def export_ply(path, particles: ParticleSet, *, force: bool = False) -> Path:
     path = check_output(path, PLY_SUFFIX, force=force)
     _check_set(particles)
     offsets = np.asarray(particles.member_offsets, dtype=np.int64)
-    n = len(particles)
 
     def write(f):
         f.write(ply_header(particles))
-        for a in range(0, n, _PLY_CHUNK):
-            b = min(a + _PLY_CHUNK, n)
-            chunk = ParticleSet(particles.positions[a:b], particles.scalars[a:b],
-                                np.asarray(particles.normal_codes[a:b]),
-                                np.array([0, b - a], dtype=np.int64), particles.sigma,
-                                particles.scalar_range)
-            rec = np.empty(b - a, dtype=_ply_vertex(particles))
-            if particles.colour_scalars is not None:
-                rec["colour"] = particles.colour_scalars[a:b]
-            pos = np.asarray(chunk.positions, dtype=np.float32)
-            rec["x"], rec["y"], rec["z"] = pos[:, 0], pos[:, 1], pos[:, 2]
-            rec["scalar"] = chunk.scalars
-            normals = chunk.normals
-            rec["nx"], rec["ny"], rec["nz"] = normals[:, 0], normals[:, 1], normals[:, 2]
-            rec["member"] = np.searchsorted(offsets, np.arange(a, b), side="right") - 1
-            f.write(rec.view(np.uint8).data)
+        _write_ply_records(f, particles, offsets)
 
     _write_atomically(path, write)
     return path
 
 
-def save_particles_parallel(path, local: ParticleSet, comm, *, repetitions: int, stats: dict,
-                            transfer=None, force: bool = False) -> Path:
-    """One ``.pbvr`` file written by every rank of ``comm``: rank ``r`` holds a contiguous block
-    of members (``local``: members ``local.first_member ..``, the blocks in rank order cover
-    all ``repetitions``) and writes its particles where they go in the file; rank 0 writes the
-    header (with ``stats``, summed over the ranks) and the member offsets. The file appears
-    whole (written beside, then renamed) once every rank is done. Colour values (every rank's
-    set has them, or none has) make a version-2 file, as :func:`save_particles` writes it."""
-    rank = comm.Get_rank()
+def _write_ply_records(f, particles: ParticleSet, offsets, first_member: int = 0) -> None:
+    """The PLY vertices of ``particles`` (members numbered from ``first_member``), written in
+    chunks so that memory stays small."""
+    n = len(particles)
+    for a in range(0, n, _PLY_CHUNK):
+        b = min(a + _PLY_CHUNK, n)
+        chunk = ParticleSet(particles.positions[a:b], particles.scalars[a:b],
+                            np.asarray(particles.normal_codes[a:b]),
+                            np.array([0, b - a], dtype=np.int64), particles.sigma,
+                            particles.scalar_range)
+        rec = np.empty(b - a, dtype=_ply_vertex(particles))
+        if particles.colour_scalars is not None:
+            rec["colour"] = particles.colour_scalars[a:b]
+        pos = np.asarray(chunk.positions, dtype=np.float32)
+        rec["x"], rec["y"], rec["z"] = pos[:, 0], pos[:, 1], pos[:, 2]
+        rec["scalar"] = chunk.scalars
+        normals = chunk.normals
+        rec["nx"], rec["ny"], rec["nz"] = normals[:, 0], normals[:, 1], normals[:, 2]
+        rec["member"] = first_member + np.searchsorted(offsets, np.arange(a, b), side="right") - 1
+        f.write(rec.view(np.uint8).data)
+
+
+def _blocks(local: ParticleSet, comm, repetitions: int) -> tuple:
+    """What the ranks' blocks of members make together: ``(member sizes of all, particles in
+    all, particles before this rank's, colours)``, checked (every member once, in rank
+    order; colour values on every rank or none)."""
     colours = local.colour_scalars is not None
     if len(set(comm.allgather(colours))) != 1:
         raise OptionError("some ranks hold colour values and some do not")
@@ -551,29 +552,31 @@ def save_particles_parallel(path, local: ParticleSet, comm, *, repetitions: int,
     if sizes.shape[0] != repetitions:
         raise OptionError(f"the ranks hold {sizes.shape[0]} members of {repetitions}")
     counts = comm.allgather(len(local))
-    n, before = int(sum(counts)), int(sum(counts[:rank]))
-    offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
-    layout, data_size = _layout(n, repetitions, colours)
+    return sizes, int(sum(counts)), int(sum(counts[:comm.Get_rank()])), colours
+
+
+def _shell(local: ParticleSet, n: int, offsets, stats, colours: bool) -> ParticleSet:
+    """A set of the whole's shape (no arrays behind it), for a header."""
+    return ParticleSet(np.broadcast_to(np.zeros(3, np.float32), (n, 3)),
+                       np.broadcast_to(np.float32(0), (n,)), np.broadcast_to(np.uint32(0), (n,)),
+                       offsets, local.sigma, local.scalar_range, stats, local.options,
+                       colour_scalars=np.broadcast_to(np.float32(0), (n,)) if colours else None,
+                       colour_range=local.colour_range)
+
+
+def _write_in_parallel(path, suffix: str, comm, force: bool, head, mine) -> Path:
+    """One file written by every rank of ``comm``: rank 0 checks ``path``, writes
+    ``head(f)`` (which returns ``(where the data start, their size)``) into a file beside it
+    and sizes it; then every rank calls ``mine(f, start)`` to write its part; the file is
+    renamed into place once every rank is done (removed if any failed)."""
+    rank = comm.Get_rank()
     result = None
     if rank == 0:
         try:
-            path = check_output(path, SUFFIX, force=force)
-            # A set of the whole's shape (no arrays behind it) for the header.
-            shell = ParticleSet(np.broadcast_to(np.zeros(3, np.float32), (n, 3)),
-                                np.broadcast_to(np.float32(0), (n,)), np.broadcast_to(np.uint32(0), (n,)),
-                                offsets, local.sigma, local.scalar_range, stats, local.options,
-                                colour_scalars=np.broadcast_to(np.float32(0), (n,)) if colours else None,
-                                colour_range=local.colour_range)
-            header = _header(shell, transfer)
-            text = json.dumps(header, allow_nan=False).encode("utf-8")
-            preamble = _PREAMBLE.pack(MAGIC, header["version"], len(text))
-            start = _align(len(preamble) + len(text))
+            path = check_output(path, suffix, force=force)
             tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
             with open(tmp, "wb") as f:
-                f.write(preamble)
-                f.write(text)
-                f.write(b"\0" * (start - len(preamble) - len(text)))
-                _write_array(f, offsets, "<i8")
+                start, data_size = head(f)
                 f.truncate(start + data_size)
             result = (str(path), str(tmp), start, None)
         except (OptionError, OSError, TypeError, ValueError) as e:
@@ -581,16 +584,9 @@ def save_particles_parallel(path, local: ParticleSet, comm, *, repetitions: int,
     path_s, tmp_s, start, error = comm.bcast(result, root=0)
     if error is not None:
         raise OptionError(error)
-    where = {name: start + offset for name, _, _, offset in layout}
     try:
         with open(tmp_s, "r+b") as f:
-            written = [("positions", local.positions, 12), ("scalars", local.scalars, 4),
-                       ("normal_codes", local.normal_codes, 4)]
-            if colours:
-                written.append((COLOUR_ARRAY[0], local.colour_scalars, 4))
-            for name, arr, width in written:
-                f.seek(where[name] + before * width)
-                f.write(np.ascontiguousarray(arr).reshape(-1).view(np.uint8).data)
+            mine(f, start)
         failed = None
     except OSError as e:
         failed = f"{tmp_s}: cannot write ({e.strerror or e})"
@@ -603,3 +599,61 @@ def save_particles_parallel(path, local: ParticleSet, comm, *, repetitions: int,
     if failures:
         raise OptionError(failures[0])
     return Path(path_s)
+
+
+def save_particles_parallel(path, local: ParticleSet, comm, *, repetitions: int, stats: dict,
+                            transfer=None, force: bool = False) -> Path:
+    """One ``.pbvr`` file written by every rank of ``comm``: rank ``r`` holds a contiguous block
+    of members (``local``: members ``local.first_member ..``, the blocks in rank order cover
+    all ``repetitions``) and writes its particles where they go in the file; rank 0 writes the
+    header (with ``stats``, summed over the ranks) and the member offsets. The file appears
+    whole (written beside, then renamed) once every rank is done. Colour values (every rank's
+    set has them, or none has) make a version-2 file, as :func:`save_particles` writes it."""
+    sizes, n, before, colours = _blocks(local, comm, repetitions)
+    offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+    layout, data_size = _layout(n, repetitions, colours)
+
+    def head(f):
+        header = _header(_shell(local, n, offsets, stats, colours), transfer)
+        text = json.dumps(header, allow_nan=False).encode("utf-8")
+        preamble = _PREAMBLE.pack(MAGIC, header["version"], len(text))
+        start = _align(len(preamble) + len(text))
+        f.write(preamble)
+        f.write(text)
+        f.write(b"\0" * (start - len(preamble) - len(text)))
+        _write_array(f, offsets, "<i8")
+        return start, data_size
+
+    def mine(f, start):
+        where = {name: start + offset for name, _, _, offset in layout}
+        written = [("positions", local.positions, 12), ("scalars", local.scalars, 4),
+                   ("normal_codes", local.normal_codes, 4)]
+        if colours:
+            written.append((COLOUR_ARRAY[0], local.colour_scalars, 4))
+        for name, arr, width in written:
+            f.seek(where[name] + before * width)
+            f.write(np.ascontiguousarray(arr).reshape(-1).view(np.uint8).data)
+
+    return _write_in_parallel(path, SUFFIX, comm, force, head, mine)
+
+
+def export_ply_parallel(path, local: ParticleSet, comm, *, repetitions: int,
+                        force: bool = False) -> Path:
+    """One PLY point cloud (:func:`export_ply`'s) written by every rank of ``comm``, each its
+    contiguous block of members (as :func:`save_particles_parallel` takes them) at its place
+    in the vertices; rank 0 writes the header."""
+    sizes, n, before, colours = _blocks(local, comm, repetitions)
+    offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+    vertex = PLY_VERTEX_COLOUR if colours else PLY_VERTEX
+
+    def head(f):
+        header = ply_header(_shell(local, n, offsets, {}, colours))
+        f.write(header)
+        return len(header), n * vertex.itemsize
+
+    def mine(f, start):
+        f.seek(start + before * vertex.itemsize)
+        _write_ply_records(f, local, np.asarray(local.member_offsets, dtype=np.int64),
+                           first_member=int(local.first_member))
+
+    return _write_in_parallel(path, PLY_SUFFIX, comm, force, head, mine)

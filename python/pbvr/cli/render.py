@@ -433,14 +433,20 @@ def _run_distributed(args, comm, series: bool = False) -> int:
             if args.time_steps is None:
                 raise OptionError("--movie writes the frames of --time-steps; give --time-steps")
             return render_series(args, comm)
-        if args.export_ply or args.stream:
-            raise OptionError("under MPI, --export-ply and --stream are not supported yet: "
-                              "run them in one process")
+        if args.stream:
+            raise OptionError("under MPI, --stream is not supported yet: run it in one process")
         out = Path(args.output)
         if out.suffix.lower() not in (".png", ".npy"):
             raise OptionError(f"{out}: output must end in .png or .npy")
         if args.input is not None and particle_file.is_particle_file(args.input):
             raise OptionError(f"{args.input}: a particle file renders in one process")
+        if args.export_ply:
+            if args.target_noise is not None:
+                raise OptionError("--export-ply writes a fixed particle set; with --target-noise "
+                                  "the members are chosen as it goes: give --repetitions instead")
+            if rank == 0:
+                particle_file.check_output(args.export_ply, particle_file.PLY_SUFFIX,
+                                           force=args.force)
         scene = options.scene(args)
         if scene.threads == 0:
             scene = scene.replace(threads=max(1, (os.cpu_count() or 1) // size))
@@ -466,6 +472,11 @@ def _run_distributed(args, comm, series: bool = False) -> int:
         if rank == 0:
             save_image(out, result["image"], force=args.force)
             options.say(args, f"wrote {out}")
+        if args.export_ply:  # each rank writes its block of members
+            ply = particle_file.export_ply_parallel(args.export_ply, result["held"], comm,
+                                                    repetitions=scene.members, force=args.force)
+            if rank == 0:
+                options.say(args, f"wrote {ply}")
             if args.stats:
                 _write_stats(args.stats, {
                     "input": source, "ranks": size, "distribution": args.distribution,

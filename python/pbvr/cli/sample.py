@@ -67,14 +67,14 @@ def _run_distributed(args, comm) -> int:
     import os
 
     from .. import distributed
-    from ..errors import OptionError, PbvrError
+    from ..errors import PbvrError
 
     rank, size = comm.Get_rank(), comm.Get_size()
     try:
-        if args.export_ply:
-            raise OptionError("under MPI, --export-ply is not supported yet: run it in one process")
         out = particle_file.check_output(args.output, particle_file.SUFFIX, force=args.force) \
             if rank == 0 else None
+        if args.export_ply and rank == 0:
+            particle_file.check_output(args.export_ply, particle_file.PLY_SUFFIX, force=args.force)
         scene = options.scene(args)
         if scene.threads == 0:
             scene = scene.replace(threads=max(1, (os.cpu_count() or 1) // size))
@@ -90,6 +90,11 @@ def _run_distributed(args, comm) -> int:
                                                         force=args.force)
         if rank == 0:
             options.say(args, f"{source}: {size} ranks, each writing its members; wrote {written}")
+        if args.export_ply:
+            ply = particle_file.export_ply_parallel(args.export_ply, local, comm,
+                                                    repetitions=scene.members, force=args.force)
+            if rank == 0:
+                options.say(args, f"wrote {ply}")
         return 0
     except (PbvrError, OSError) as e:
         return options.abort_ranks(comm, e)
