@@ -363,3 +363,118 @@ def test_a_cell_zone_is_rendered_alone(tmp_path, capfd):
                  "-o", str(tmp_path / "x.png")]) == 1
     err = capfd.readouterr().err
     assert "no cell zone 'nosuch' (cell zones: 'porous', 'rest')" in err and err.count("\n") == 1
+
+
+def set_boundary_field(case, time, name, body):
+    """Replace the boundaryField of field ``name`` at ``time`` with ``body`` (the entries)."""
+    path = case / f"{time:g}" / name
+    text = path.read_text()
+    path.write_text(text[:text.index("boundaryField")] + "boundaryField\n{\n" + body + "\n}\n")
+
+
+def points_at(mesh, name):
+    """``{coordinates: value}`` of a point field."""
+    return {tuple(x): v for x, v in zip(mesh.points.tolist(), np.asarray(mesh.point_data[name]).tolist())}
+
+
+def test_boundary_points_take_the_patch_values(tmp_path):
+    """A point on physical patch faces takes the mean of those faces' values (fixedValue's
+    value, zero for noSlip, the face's cell for zeroGradient; ``$internalField``: the uniform
+    internal value), as ParaView's reader does; the points inside keep the mean of their
+    cells; a boundaryField that cannot be read leaves the cells' mean at the boundary."""
+    case_points, _, _ = write_case(tmp_path, times=(0, 1))
+    set_boundary_field(tmp_path, 1, "p", "inlet { type fixedValue; value uniform 1; }\n"
+                       "walls { type fixedValue; value uniform 7; }")
+    set_boundary_field(tmp_path, 1, "U", '"(inlet|outlet)" { type fixedValue; value uniform (1 2 3); }\n'
+                       "walls { type noSlip; }")
+    mesh = pbvr.read(tmp_path, time_step=1)
+    p, u = points_at(mesh, "p"), points_at(mesh, "U")
+    # The corner (0, 0, 0): one inlet face (z = 0) and two wall faces (x = 0, y = 0).
+    assert p[(0.0, 0.0, 0.0)] == pytest.approx((1 + 7 + 7) / 3)
+    np.testing.assert_allclose(u[(0.0, 0.0, 0.0)], np.array([1, 2, 3]) / 3)
+    # (1, 1, 0): three inlet faces and two walls of the pyramid below; (0, 1, 2): walls only.
+    assert p[(1.0, 1.0, 0.0)] == pytest.approx((3 + 14) / 5) and p[(0.0, 1.0, 2.0)] == 7.0
+    np.testing.assert_allclose(u[(1.0, 1.0, 0.0)], np.array([1, 2, 3]) * 3 / 5)
+    np.testing.assert_array_equal(u[(0.0, 1.0, 2.0)], [0, 0, 0])
+    cells_mean = cell_means(mesh, len(case_points))
+    assert p[(1.0, 1.0, 1.0)] == pytest.approx(cells_mean[(1.0, 1.0, 1.0)])  # inside
+    # zeroGradient: each face its cell's value (the corner's cell is case cell 0, p = 100).
+    set_boundary_field(tmp_path, 1, "p", "inlet { type fixedValue; value uniform 1; }\n"
+                       "walls { type zeroGradient; }")
+    assert points_at(pbvr.read(tmp_path, time_step=1), "p")[(0.0, 0.0, 0.0)] == \
+        pytest.approx((1 + 100 + 100) / 3)
+    # $internalField (a uniform internal field at time 0: p = 2.5).
+    set_boundary_field(tmp_path, 0, "p", "inlet { type fixedValue; value $internalField; }\n"
+                       "walls { type fixedValue; value uniform 7; }")
+    p0 = points_at(pbvr.read(tmp_path, time_step=0), "p")
+    assert p0[(1.0, 1.0, 0.0)] == pytest.approx((3 * 2.5 + 14) / 5)
+    assert p0[(0.0, 0.0, 0.0)] == pytest.approx((2.5 + 14) / 3)
+    # A value that does not fit the field: that field keeps the cells' mean at the boundary.
+    set_boundary_field(tmp_path, 1, "p", "inlet { type fixedValue; value uniform (1 2); }")
+    bad = points_at(pbvr.read(tmp_path, time_step=1), "p")
+    for x, v in cells_mean.items():
+        assert bad[x] == pytest.approx(v), x
+
+
+def cell_means(mesh, n_case_points):
+    """``{coordinates: p}`` at the case's points by the plain mean of the case cells that use
+    each (written out here, apart from the reader's bincounts)."""
+    users = {}
+    for c in range(mesh.n_cells):
+        for v in mesh.connectivity[mesh.offsets[c]:mesh.offsets[c + 1]]:
+            if v < n_case_points:
+                users.setdefault(int(v), set()).add(int(mesh.original_cells[c]))
+    per_case_cell = {}
+    for c in range(mesh.n_cells):
+        per_case_cell[int(mesh.original_cells[c])] = float(mesh.cell_data["p@cells"][c])
+    return {tuple(mesh.points[v].tolist()): sum(per_case_cell[c] for c in cs) / len(cs)
+            for v, cs in users.items()}
+
+
+BOUNDARY_CASES = {
+    "fixed-zero-gradient": ("inlet { type fixedValue; value uniform 1; }\nwalls { type zeroGradient; }",
+                            '".*" { type fixedValue; value uniform (1 2 3); }', "wall"),
+    "calculated-noslip": ("inlet { type zeroGradient; }\nwalls { type calculated; value uniform 7; }",
+                          "inlet { type fixedValue; value uniform (0 0 4); }\nwalls { type noSlip; }",
+                          "wall"),
+    "symmetry-plane": ("inlet { type fixedValue; value uniform 1; }\nwalls { type symmetryPlane; }",
+                       "inlet { type fixedValue; value uniform (1 2 3); }\nwalls { type symmetryPlane; }",
+                       "symmetryPlane"),
+    "empty": ("inlet { type fixedValue; value uniform 1; }\nwalls { type empty; }",
+              "inlet { type fixedValue; value uniform (1 2 3); }\nwalls { type empty; }", "empty"),
+}
+
+
+@pytest.mark.parametrize("case", list(BOUNDARY_CASES))
+def test_point_fields_match_vtks_openfoam_reader(tmp_path, case, monkeypatch):
+    """Every point value of p and U, against VTK's vtkOpenFOAMReader (cell-to-point on: what
+    ParaView shows) on the same case: the patch rule, the constraint patches left out."""
+    vtk = pytest.importorskip("vtk", reason="VTK is not installed (pip install pbvr[vtk])")
+    from vtk.util.numpy_support import vtk_to_numpy
+
+    import test_openfoam as here
+
+    p_body, u_body, wall_type = BOUNDARY_CASES[case]
+    plain = here.poly_mesh
+    monkeypatch.setattr(here, "poly_mesh", lambda pts, cells: (
+        lambda f, o, n, pa: (f, o, n, [(a, wall_type if a == "walls" else b, c, d) for a, b, c, d in pa]))(
+        *plain(pts, cells)))
+    write_case(tmp_path, times=(0, 1))
+    set_boundary_field(tmp_path, 1, "p", p_body)
+    set_boundary_field(tmp_path, 1, "U", u_body)
+    mesh = pbvr.read(tmp_path, time_step=1)
+    vtk.vtkObject.GlobalWarningDisplayOff()
+    reader = vtk.vtkOpenFOAMReader()
+    reader.SetFileName(str(tmp_path / "case.foam"))
+    reader.CreateCellToPointOn()
+    reader.UpdateInformation()
+    reader.SetTimeValue(1.0)
+    reader.Update()
+    internal = reader.GetOutput().GetBlock(0)
+    where = {tuple(np.float32(x).tolist()): k for k, x in enumerate(mesh.points)}
+    theirs = vtk_to_numpy(internal.GetPoints().GetData())
+    rows = [where[tuple(x.tolist())] for x in theirs]  # every VTK point is one of ours
+    for name in ("p", "U"):
+        got = np.asarray(mesh.point_data[name])[rows]
+        np.testing.assert_allclose(got, vtk_to_numpy(internal.GetPointData().GetArray(name)),
+                                   rtol=1e-6, atol=1e-6, err_msg=name)

@@ -18,10 +18,11 @@ TIMES = (0, 0.5, 1)
 
 
 def write_poly(root, points, faces, owner, neighbour, patches, first_cell, n_cells, n_total,
-               times=TIMES, zones=None):
+               times=TIMES, zones=None, boundary=None):
     """A case in ``root`` of the polyMesh given (points renumbered to those the faces use),
     with the fields p and U of global cells ``first_cell``... at ``times``; ``zones``: ``{name:
-    global cells}``, written as this case's cellZones (its own cells of them, local labels)."""
+    global cells}``, written as this case's cellZones (its own cells of them, local labels);
+    ``boundary``: ``{field: boundaryField entries}`` (default none)."""
     used = sorted({v for f in faces for v in f})
     renumber = {v: i for i, v in enumerate(used)}
     pts = points[used]
@@ -60,7 +61,7 @@ def write_poly(root, points, faces, owner, neighbour, patches, first_cell, n_cel
                 ("U", "volVectorField", "internalField nonuniform List<vector> "
                  + ascii_list(list(u), vec) + ";\n")):
             write(d / name, header("ascii", cls, f"{t:g}", name) + "dimensions [0 0 0 0 0 0 0];\n"
-                  + body + "boundaryField {}\n")
+                  + body + "boundaryField {\n" + (boundary or {}).get(name, "") + "\n}\n")
 
 
 def decompose(faces, owner, neighbour, patches, a, b):
@@ -93,18 +94,20 @@ def decompose(faces, owner, neighbour, patches, a, b):
     return out_faces, out_owner, out_neighbour, out_patches
 
 
-def write_whole_and_decomposed(whole, dec, cuts, zones=None):
+def write_whole_and_decomposed(whole, dec, cuts, zones=None, boundary=None):
     """The cells of the test case as one case in ``whole`` and split at the cell numbers
     ``cuts`` into processor directories of ``dec`` (processor k holds the cells from cut k - 1
     to cut k); ``zones`` (``{name: cells}``) as cellZones of each."""
     points, cells = block_cells()
     n = len(cells)
     faces, owner, neighbour, patches = poly_mesh(points, cells)
-    write_poly(whole, points, faces, owner, neighbour, patches, 0, n, n, zones=zones)
+    write_poly(whole, points, faces, owner, neighbour, patches, 0, n, n, zones=zones,
+               boundary=boundary)
     bounds = [0, *cuts, n]
     for k, (a, b) in enumerate(zip(bounds, bounds[1:])):
         parts = decompose(faces, owner, neighbour, patches, a, b)
-        write_poly(dec / f"processor{k}", points, *parts, a, b - a, n, zones=zones)
+        write_poly(dec / f"processor{k}", points, *parts, a, b - a, n, zones=zones,
+                   boundary=boundary)
 
 
 @pytest.fixture
@@ -274,3 +277,27 @@ def test_a_cell_zone_of_a_decomposed_case_is_the_whole_cases(tmp_path, capfd):
     assert main(["render", str(dec), *common[:-4], "--cell-zone", "nosuch", "-o",
                  str(tmp_path / "x.png")]) == 1
     assert "no cell zone 'nosuch' in its pieces" in capfd.readouterr().err
+
+
+def test_patch_values_at_boundary_points_of_a_decomposed_case(tmp_path):
+    """The points on the patches take the patch values (pbvr.io.openfoam.point_fields) in a
+    decomposed case as in the undecomposed one, where a patch point lies on the faces of
+    several processors too (read joined and in pieces; the processor patches, also given
+    values, do not count)."""
+    from pbvr.io import read_pieces
+
+    body = {"p": 'inlet { type fixedValue; value uniform 1; }\nwalls { type fixedValue; value uniform 7; }\n'
+                 '"proc.*" { type processor; value uniform 1000; }',
+            "U": "inlet { type fixedValue; value uniform (1 2 3); }\nwalls { type noSlip; }"}
+    whole, dec = tmp_path / "whole", tmp_path / "dec"
+    write_whole_and_decomposed(whole, dec, [9, 15, 24], boundary=body)
+    ref = pbvr.read(whole)
+    at = {name: {tuple(x): v for x, v in zip(ref.points.tolist(), np.asarray(ref.point_data[name]).tolist())}
+          for name in ("p", "U")}
+    assert at["p"][(0.0, 1.0, 2.0)] == 7.0  # a wall point
+    joined = pbvr.read(dec)
+    for mesh in [joined, *read_pieces(dec)]:
+        for name in ("p", "U"):
+            want = np.array([at[name][tuple(x)] for x in mesh.points.tolist()])
+            np.testing.assert_allclose(mesh.point_data[name], want, rtol=1e-12, atol=1e-12,
+                                       err_msg=f"{mesh.source}: {name}")

@@ -23,11 +23,12 @@ case's cell of every mesh cell.
 a time directory, their ``internalField`` ``uniform`` or ``nonuniform List<...>`` (ASCII or
 binary). Each is kept twice, as ParaView's reader does by default ("Create cell-to-point
 filtered data"): as a point field under its own name (``p``: each point the plain mean of the
-cells that use it, :func:`point_fields`; smooth, and shaded by its gradient), and as the cell
-field under ``NAME@cells`` (``p@cells``: one value per cell, blocky, its gradient zero). Name
-either with ``--field``; the default field is the point one. A decomposed case is interpolated
-over the whole case (the processor boundaries get the values of the undecomposed case). The
-patches' ``boundaryField`` values are not read.
+cells that use it, a point on the faces of physical patches the mean of those faces'
+``boundaryField`` values, :func:`point_fields`; smooth, and shaded by its gradient), and as the
+cell field under ``NAME@cells`` (``p@cells``: one value per cell, blocky, its gradient zero).
+Name either with ``--field``; the default field is the point one. A decomposed case is
+interpolated over the whole case (the processor boundaries get the values of the undecomposed
+case).
 
 **Cell zones**: ``polyMesh/cellZones`` (each zone's ``cellLabels``, ASCII or binary) become
 ``mesh.sets["cell_zones"]`` (``{name: mesh cells}``, a split polyhedron's pieces in its zones;
@@ -794,7 +795,9 @@ def _hexahedra(cells, face_of, owned, start, offsets, labels):
 # --- fields ---------------------------------------------------------------------------------
 
 def _field(path: Path, n_cells: int):
-    """``(name, values)`` of a volume field file, or None for another kind of file."""
+    """``(name, values, boundary)`` of a volume field file, or None for another kind of file;
+    ``boundary``: its ``boundaryField`` (:func:`_boundary_field`), None where it cannot be
+    read (the points on the patches then take their cells' mean)."""
     def work(f: FoamFile):
         width = FIELD_CLASSES.get(f.cls)
         if width is None:
@@ -803,21 +806,80 @@ def _field(path: Path, n_cells: int):
         if not f.find(b"internalField"):
             f.fail("no internalField")
         kind = f.token()
+        uniform = None
         if kind == b"uniform":
-            value = f._value(width, False, b";")
-            arr = np.tile(value, (n_cells, 1)) if width > 1 else np.full(n_cells, value[0])
+            uniform = f._value(width, False, b";")
+            arr = np.tile(uniform, (n_cells, 1)) if width > 1 else np.full(n_cells, uniform[0])
         elif kind == b"nonuniform":
             f.token()  # List<scalar>, List<vector>, ...
             arr = f.numbers(width, False)
+            if f.peek() == b";":
+                f.token()
         else:
             f.fail(f"internalField is {_show(kind)}, expected uniform or nonuniform")
         if arr.shape[0] != n_cells:
             f.fail(f"internalField has {arr.shape[0]:,} values for {n_cells:,} cells")
-        return printable(name, 80), np.asarray(arr, dtype=np.float64)
+        try:
+            boundary = _boundary_field(f, width, uniform)
+        except FormatError:
+            boundary = None
+        return printable(name, 80), np.asarray(arr, dtype=np.float64), boundary
     return _read_foam(path, work)
 
 
-def _fields(time_dir: Path, n_cells: int) -> dict:
+def _boundary_field(f: FoamFile, width: int, uniform) -> dict:
+    """The ``boundaryField`` of a field file, from ``f``'s cursor: ``{patch key: (type,
+    value)}``, the key a patch name or a quoted pattern (``"(inlet|outlet)"``), ``value`` the
+    patch's ``value`` entry as rows (one row: uniform) or None without one (a ``$internalField``
+    value is the internal field's uniform value, else None). Other entries are skipped."""
+    if not f.find(b"boundaryField"):
+        return {}
+    f.expect(b"{")
+    out = {}
+    for _ in range(100000):
+        key = f.token()
+        if key in (b"}", b""):
+            return out
+        if key.startswith(b"#"):  # #include "file", #includeEtc ...: not followed
+            f.token()
+            continue
+        at = f.pos
+        if f.token() != b"{":  # e.g. a patch given as `name $other;`: not followed
+            f.pos = at
+            f.skip_entry()
+            continue
+        kind, value = None, None
+        while True:
+            t = f.token()
+            if t == b"}":
+                break
+            if not t:
+                f.fail("boundaryField does not end")
+            if t == b"type":
+                kind = _text(f.token())
+                f.skip_entry()
+            elif t == b"value":
+                how = f.token()
+                if how == b"uniform":
+                    value = f._value(width, False, b";").reshape(1, width)
+                elif how == b"nonuniform":
+                    f.token()  # List<scalar>, ...
+                    value = np.asarray(f.numbers(width, False), np.float64).reshape(-1, width)
+                    f.skip_entry()
+                else:
+                    if how == b"$internalField" and uniform is not None:
+                        value = np.asarray(uniform, np.float64).reshape(1, width)
+                    if how != b";":
+                        f.skip_entry()
+            else:
+                f.skip_entry()
+        out[key] = (kind, value)
+    return out
+
+
+def _fields(time_dir: Path, n_cells: int, boundary: dict | None = None) -> dict:
+    """The volume fields of a time directory, ``{name: values per cell}``; with ``boundary``
+    (a dict) their ``boundaryField`` entries too, ``{name: entries}``."""
     out = {}
     try:
         entries = sorted(time_dir.iterdir(), key=lambda e: (e.name.lower(), e.name))
@@ -832,9 +894,79 @@ def _fields(time_dir: Path, n_cells: int) -> dict:
             continue
         got = _field(entry, n_cells)
         if got is not None:
-            name, arr = got
+            name, arr, bf = got
             out[name] = arr
+            if boundary is not None:
+                boundary[name] = bf
     return out
+
+
+def _physical(kind: str) -> bool:
+    """Whether a patch of this ``boundary`` type gives its points their values (ParaView's
+    reader: ``patch``, ``wall`` and the ``...Wall`` types; not the constraint types ``empty``,
+    ``symmetry``, ``symmetryPlane``, ``wedge``, ``cyclic``, nor ``processor`` or the other
+    ``mapped...`` and coupled types)."""
+    return kind in ("patch", "wall") or kind.endswith("Wall")
+
+
+def _patch_entry(entries: dict, name: str):
+    """The boundaryField entry of patch ``name``: its own, else the last quoted pattern that
+    matches it (as OpenFOAM looks patterns up), else None."""
+    got = entries.get(name.encode())
+    if got is not None:
+        return got
+    for key in reversed(list(entries)):
+        if key.startswith(b'"') and key.endswith(b'"') and len(key) > 1:
+            try:
+                if re.fullmatch(_text(key[1:-1]), name):
+                    return entries[key]
+            except re.error:
+                continue
+    return None
+
+
+def boundary_face_values(patches, entries: dict, cell_values, owner, n_internal: int) -> tuple:
+    """``(faces, values)``: the faces of the physical patches (:func:`_physical`) and one
+    value (row) per face, by the rule of ParaView's OpenFOAM reader: the patch's ``value``
+    entry (one row for every face, or one per face), zero for ``noSlip``, else (no value, a
+    ``zeroGradient`` patch, an entry that does not fit) the value of the face's cell."""
+    faces, values = [], []
+    start = n_internal
+    for name, kind, n in patches:
+        first, start = start, start + n
+        if not n or not _physical(kind) or start > len(owner):  # (a boundary file past the faces)
+            continue
+        idx = np.arange(first, first + n)
+        own = cell_values[owner[idx]]
+        entry = _patch_entry(entries, name)
+        value = None if entry is None else entry[1]
+        if entry is not None and entry[0] == "noSlip":
+            face = np.zeros_like(own)
+        elif value is not None and value.shape[0] in (1, n) and \
+                value.shape[1] == (1 if own.ndim == 1 else own.shape[1]):
+            face = np.broadcast_to(value if own.ndim > 1 else value[:, 0], own.shape).copy()
+        else:
+            face = own
+        faces.append(idx)
+        values.append(face)
+    if not faces:
+        return np.zeros(0, np.int64), cell_values[:0]
+    return np.concatenate(faces), np.concatenate(values)
+
+
+def _boundary_sums(offsets, labels, faces, values, n: int) -> tuple:
+    """``(counts, sums)`` per point of the boundary faces ``faces`` with their ``values``: the
+    number of those faces that use it and the sum of their values."""
+    lengths = offsets[faces + 1] - offsets[faces]
+    at = np.repeat(offsets[faces] - np.concatenate([[0], np.cumsum(lengths)[:-1]]), lengths) + \
+        np.arange(int(lengths.sum()))
+    pts = labels[at]
+    face_of = np.repeat(np.arange(faces.size), lengths)
+    counts = np.bincount(pts, minlength=n).astype(np.float64)
+    if values.ndim == 1:
+        return counts, np.bincount(pts, weights=values[face_of], minlength=n)
+    return counts, np.column_stack([np.bincount(pts, weights=values[face_of, k], minlength=n)
+                                    for k in range(values.shape[1])])
 
 
 def _head(path: Path) -> bytes:
@@ -923,11 +1055,12 @@ def _processor_table(proc: Path, time_name) -> tuple:
         return held
     if time_dir is not None and not time_dir.is_dir():
         raise FormatError(f"{proc}: no time directory {time_name} (the other processors have it)")
-    points, offsets, labels, owner, neighbour, _ = _poly_mesh(proc, time_dir)
+    points, offsets, labels, owner, neighbour, patches = _poly_mesh(proc, time_dir)
     shared = _surface_points(offsets, labels, neighbour.size)
     n_cells = int(max(owner.max() if owner.size else -1,
                       neighbour.max() if neighbour.size else -1)) + 1
-    fields = _fields(time_dir, n_cells) if time_dir is not None else {}
+    boundary: dict = {}
+    fields = _fields(time_dir, n_cells, boundary) if time_dir is not None else {}
     mark = np.zeros(len(points), bool)
     mark[shared] = True
     hit = mark[labels]
@@ -938,7 +1071,12 @@ def _processor_table(proc: Path, time_name) -> tuple:
                                      pts[inner] * n_cells + neighbour[face[inner]]]))
     where = np.searchsorted(shared, pair // n_cells)
     counts, sums = _sums(where, pair % n_cells, shared.size, fields)
-    held = (_coordinate_keys(points[shared]), counts, sums)
+    # Its physical patches' faces at those points (the patch values of boundary points).
+    faced = {name: _boundary_sums(offsets, labels, *boundary_face_values(
+                 patches, boundary[name] or {}, fields[name], owner, neighbour.size), len(points))
+             for name in fields if boundary.get(name) is not None}
+    held = (_coordinate_keys(points[shared]), counts, sums,
+            {name: (c[shared], t[shared]) for name, (c, t) in faced.items()})
     if len(_tables) >= _TABLE_LIMIT:
         _tables.clear()
     _tables[key] = held
@@ -946,17 +1084,18 @@ def _processor_table(proc: Path, time_name) -> tuple:
 
 
 def _add_other_processors(case: Path, time_dir, points, offsets, labels, n_internal: int,
-                          counts, sums) -> None:
+                          counts, sums, faced: dict) -> None:
     """Add to ``counts`` and ``sums`` (in place) the cells of the other processor directories
     of the decomposed case that use the points of this one's boundary faces (matched by their
-    coordinates, bit for bit: decomposePar copies them from the case)."""
+    coordinates, bit for bit: decomposePar copies them from the case), and to ``faced``
+    (``{name: (counts, sums)}`` of the physical patches' faces) their patch faces there."""
     others = [p for p in processor_directories(case.parent) if p.name != case.name]
     shared = _surface_points(offsets, labels, n_internal)
     if not others or not shared.size:
         return
     time_name = time_dir.name if time_dir is not None else None
     tables = [_processor_table(p, time_name) for p in others]
-    for p, (_, _, other) in zip(others, tables):
+    for p, (_, _, other, _) in zip(others, tables):
         missing = [name for name in sums if name not in other]
         if missing:
             raise FormatError(f"{p}: no field {missing[0]} at time {time_name} "
@@ -966,19 +1105,29 @@ def _add_other_processors(case: Path, time_dir, points, offsets, labels, n_inter
     group = group.reshape(-1)
     mine, rest = group[:shared.size], group[shared.size:]
     n = int(group.max()) + 1
-    counts[shared] += np.bincount(rest, weights=np.concatenate([t[1] for t in tables]),
-                                  minlength=n)[mine]
-    for name, total in sums.items():
-        other = np.concatenate([t[2][name] for t in tables])
+
+    def add(total, other):
         if total.ndim == 1:
             total[shared] += np.bincount(rest, weights=other, minlength=n)[mine]
         else:
             for k in range(total.shape[1]):
                 total[shared, k] += np.bincount(rest, weights=other[:, k], minlength=n)[mine]
 
+    add(counts, np.concatenate([t[1] for t in tables]))
+    for name, total in sums.items():
+        add(total, np.concatenate([t[2][name] for t in tables]))
+    for name, (c, total) in faced.items():
+        # (A processor whose field file has no readable boundaryField adds no patch faces.)
+        width = total.shape[1:]
+        add(c, np.concatenate([t[3][name][0] if name in t[3] else np.zeros(len(t[0]))
+                               for t in tables]))
+        add(total, np.concatenate([t[3][name][1] if name in t[3] else np.zeros((len(t[0]),) + width)
+                                   for t in tables]))
+
 
 def point_fields(case: Path, time_dir, mesh: Mesh, origin, n_case_points: int, sources: list,
-                 fields: dict, offsets, labels, n_internal: int) -> dict:
+                 fields: dict, offsets, labels, n_internal: int, patches=(), owner=None,
+                 boundary: dict | None = None) -> dict:
     """The point fields of a case's cell fields (``fields``: one row per case cell), by
     vtkCellDataToPointData's rule, which ParaView's OpenFOAM reader applies by default: each
     case point takes the plain mean of the values of the case cells that use it (each cell
@@ -990,15 +1139,26 @@ def point_fields(case: Path, time_dir, mesh: Mesh, origin, n_case_points: int, s
     directory of a decomposed case the cells of the other processor directories that use the
     points of its boundary faces count too, so the points on the
     processor boundaries take the values of the undecomposed case from both sides (equal up to
-    the rounding of the sums' order). The patches' boundaryField values are not used: a
-    boundary point takes the mean of its cells (ParaView's reader takes the patch values
-    there)."""
+    the rounding of the sums' order).
+
+    A point on the faces of physical patches (``patches``, ``owner``: the case's; ``boundary``:
+    each field's ``boundaryField``, :func:`_boundary_field`) takes instead the plain mean of
+    those faces' values (:func:`boundary_face_values`), as ParaView's reader does: a
+    ``fixedValue`` wall shows its value at the wall, a ``zeroGradient`` outlet the values of
+    its cells' faces. A field whose boundaryField cannot be read keeps the cells' mean there."""
     n = mesh.n_points
     pts, cells = _incidence(mesh.offsets, mesh.connectivity, origin, n_case_points)
     counts, sums = _sums(pts, cells, n_case_points, fields)
+    faced = {}
+    if owner is not None:
+        for name, arr in fields.items():
+            entries = (boundary or {}).get(name)
+            if entries is not None:
+                faced[name] = _boundary_sums(offsets, labels, *boundary_face_values(
+                    patches, entries, arr, owner, n_internal), n_case_points)
     if re.fullmatch(r"processor\d+", case.name):
         _add_other_processors(case, time_dir, mesh.points, offsets, labels, n_internal, counts,
-                              sums)
+                              sums, faced)
     out = {}
     divisor = np.maximum(counts, 1.0)
     flat = np.concatenate([np.asarray(s, np.int64) for s in sources]) if sources else \
@@ -1007,6 +1167,10 @@ def point_fields(case: Path, time_dir, mesh: Mesh, origin, n_case_points: int, s
     added = np.repeat(np.arange(len(sources)), lengths)
     for name, total in sums.items():
         values = total / (divisor if total.ndim == 1 else divisor[:, None])
+        if name in faced:
+            c, t = faced[name]
+            on = c > 0
+            values[on] = t[on] / (c[on] if t.ndim == 1 else c[on, None])
         if n > n_case_points:
             extra = np.empty((n - n_case_points,) + values.shape[1:])
             for k in range(1 if values.ndim == 1 else values.shape[1]):
@@ -1054,12 +1218,14 @@ def read_openfoam(path, time_step: int | None = None) -> Mesh:
     pts, types, cell_offsets, conn, origin, (split, pieces), sources = \
         _build(points, offsets, labels, owner, neighbour, where)
     n_cells = int(origin.max()) + 1 if origin.size else 0
-    fields = _fields(time_dir, n_cells) if time_dir is not None else {}
+    boundary: dict = {}
+    fields = _fields(time_dir, n_cells, boundary) if time_dir is not None else {}
     cell_data = {name + CELL_SUFFIX: arr[origin] for name, arr in fields.items()}
     mesh = mesh_from_vtk(pts, types, cell_offsets, conn, {}, cell_data, source=str(path))
     if fields:
         mesh.point_data.update(point_fields(case, time_dir, mesh, origin, len(points), sources,
-                                            fields, offsets, labels, neighbour.size))
+                                            fields, offsets, labels, neighbour.size, patches,
+                                            owner, boundary))
     mesh.original_cells = origin
     meta["patches"] = patches
     mesh.sets = {"patches": patch_faces(patches, offsets, labels, neighbour.size)}
