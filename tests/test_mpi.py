@@ -483,3 +483,45 @@ def test_ply_under_mpi_holds_the_single_process_particles(tmp_path, command):
     assert head_b == head_a and "property float colour" in head_a
     assert len(rows_a) > 1000 and set(rows_a[:, -1]) == set(range(7))
     np.testing.assert_array_equal(rows_b, rows_a)
+
+
+def test_streamed_rendering_under_mpi_is_the_single_process_image(tmp_path):
+    """`--stream` over the ranks: each rank draws its cells' particles for a group of
+    members into Z-buffers, reduced to rank 0 by the nearest entry: the single process's
+    image (streamed or not), with a boundary, a clip plane and a colour field; for cell
+    ranges on 2 and 3 ranks and 16 pieces on 3."""
+    import json
+
+    from test_pieces import split
+
+    import pbvr
+
+    opts = ["--seed", "3", "--opacity", "0:0,1:0.2", "--surface", "boundary:0.3:white",
+            "--clip-plane", "3,0,0,1,0.2,0", "--color-field", "energy"]
+    serial = render(tmp_path, "serial", 0, "--tetrahedra", *opts)  # 20 members (FAST)
+    assert (serial.max(axis=2) > 0.05).mean() > 0.05
+    pvtu = split(pbvr.sample_mesh(tetrahedra=True), tmp_path / "pieces")
+    for name, ranks, source in (("n2", 2, ["--tetrahedra"]), ("n3", 3, ["--tetrahedra"]),
+                                ("pieces", 3, [str(pvtu)])):
+        stats = tmp_path / f"{name}.json"
+        image = render(tmp_path, name, ranks, *source, *opts, "--stream", "--stream-members", "6",
+                       "--stats", str(stats))
+        np.testing.assert_array_equal(image, serial, err_msg=name)
+        s = json.loads(stats.read_text())
+        assert s["stream"] and s["passes"] == 4 and s["group"] == 6 and s["ranks"] == ranks
+
+
+def test_the_streamed_reduction_keeps_the_nearest_entry_and_its_tie_rule():
+    """distributed._nearest (the MPI.Op of streamed Z-buffers): per entry the smaller depth,
+    an equal depth to the smaller code (the rasterisers' rule), whichever side it is on; an
+    empty entry (depth bits 2^32 - 1) loses to any particle."""
+    from pbvr.distributed import STREAM_KEY, _nearest
+
+    empty = np.iinfo(np.uint32).max
+    a = np.array([(5, 9), (5, 3), (7, 1), (empty, 0), (2, 8)], STREAM_KEY)
+    b = np.array([(6, 1), (5, 4), (5, 9), (3, 6), (2, 2)], STREAM_KEY)
+    want = np.array([(5, 9), (5, 3), (5, 9), (3, 6), (2, 2)], STREAM_KEY)
+    for x, y in ((a, b), (b, a)):
+        out = y.copy()
+        _nearest(memoryview(x.tobytes()), memoryview(out).cast("B"), None)
+        np.testing.assert_array_equal(out, want)

@@ -79,6 +79,22 @@ def case_cells_of_points(points, cells):
     return users
 
 
+def boundary_face_values_of_points(points, cells, value):
+    """``{point: [value(face, cell) of each boundary face holding it]}``, the boundary faces
+    those of one cell only."""
+    count = {}
+    for c, faces in enumerate(cells):
+        for f in faces:
+            count.setdefault(frozenset(f), []).append((f, c))
+    out = {}
+    for key, users in count.items():
+        if len(users) == 1:
+            face, c = users[0]
+            for v in face:
+                out.setdefault(v, []).append(value(face, c))
+    return out
+
+
 def test_openfoam_point_fields(tmp_path):
     points, cells, _ = write_case(tmp_path)
     mesh = pbvr.read(tmp_path / "case.foam")
@@ -90,9 +106,17 @@ def test_openfoam_point_fields(tmp_path):
     assert set(mesh.point_data) == {"p", "U"} and set(mesh.cell_data) == {"p@cells", "U@cells"}
     # The case's points come first: each the mean over the case cells that use it (the
     # polyhedron once, not once per piece).
+    # A point on boundary faces instead takes the mean of their values (the case's p:
+    # fixedValue 1 on the inlet, the faces at z = 0; zeroGradient walls, each face its cell's
+    # value); its U entry `uniform 1` does not fit a vector, so U keeps the cells' mean.
     users = case_cells_of_points(points, cells)
     np.testing.assert_array_equal(mesh.points[:len(points)], points)
     expected = np.array([p[c].mean() for c in users])
+    on_faces = boundary_face_values_of_points(points, cells, lambda face, c: 1.0 if np.allclose(
+        points[face][:, 2], 0) else p[c])
+    for k, values in on_faces.items():
+        expected[k] = np.mean(values)
+    assert len(on_faces) > 20 and (len(points) - len(on_faces)) > 3
     np.testing.assert_allclose(mesh.point_data["p"][:len(points)], expected, rtol=1e-14)
     np.testing.assert_allclose(mesh.point_data["U"][:len(points)],
                                np.array([u[c].mean(axis=0) for c in users]), rtol=1e-14)
@@ -110,9 +134,13 @@ def test_openfoam_point_fields(tmp_path):
     # A point shared by cells of different values takes neither value.
     assert not np.isin(mesh.point_data["p"][:len(points)], p).all()
     assert pbvr.defaults.default_field(mesh) == "p"
-    # The uniform first step: uniform point fields.
+    # The uniform first step: uniform point fields but at the inlet (fixedValue 1).
     first = pbvr.read(tmp_path, time_step=0)
-    np.testing.assert_allclose(first.point_data["p"], 2.5)
+    want = np.full(len(points), 2.5)
+    for k, values in boundary_face_values_of_points(points, cells, lambda face, c: 1.0 if np.allclose(
+            points[face][:, 2], 0) else 2.5).items():
+        want[k] = np.mean(values)
+    np.testing.assert_allclose(first.point_data["p"][:len(points)], want)
     np.testing.assert_allclose(first.point_data["U"], np.tile([1.0, 2.0, 3.0],
                                                               (first.n_points, 1)))
 

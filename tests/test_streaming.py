@@ -362,3 +362,58 @@ def test_one_shot_render_of_a_huge_image_does_not_keep_its_film(mesh):
     assert shared._core is None
     small = pbvr.render(p, TF, size=(64, 64))
     np.testing.assert_array_equal(small, pbvr.render(p, TF, size=(64, 64)))
+
+
+def test_stream_keys_of_two_renderers_composite_into_the_whole(mesh):
+    """Renderer.stream_keys / set_stream_keys: two renderers stream halves of the members'
+    particles; their keys composited by the nearest entry (pbvr.distributed's reduction),
+    set into one and closed, give the film of all particles at once. Keys of the wrong size
+    or particle size are refused in one line."""
+    from pbvr.distributed import STREAM_KEY, _nearest
+
+    cam = camera(mesh)
+    members = range(4, 10)
+    sub = quiet_sample(mesh, repetitions=144, seed=3, members=members)
+    first, second = [], []  # every member cut at its middle
+    for m in range(len(members)):
+        r = sub.member(m)
+        mid = (r.start + r.stop) // 2
+        first.append((r.start, mid))
+        second.append((mid, r.stop))
+
+    def subset(spans):
+        idx = np.concatenate([np.arange(a, b) for a, b in spans])
+        offsets = np.concatenate([[0], np.cumsum([b - a for a, b in spans])]).astype(np.int64)
+        return pbvr.ParticleSet(sub.positions[idx], sub.scalars[idx], sub.normal_codes[idx],
+                                offsets, sub.sigma, sub.scalar_range, {}, dict(sub.options),
+                                first_member=members.start)
+
+    keys = []
+    for spans in (first, second):
+        r = pbvr.Renderer(TF, camera=cam, size=SIZE)
+        r.begin_stream(members, scalar_range=sub.scalar_range)
+        r.stream_add(subset(spans))
+        keys.append(r)
+    depth, code = keys[0].stream_keys()
+    a = np.empty(depth.size, STREAM_KEY)
+    a["depth"], a["code"] = depth, code
+    b = np.empty_like(a)
+    b["depth"], b["code"] = keys[1].stream_keys()
+    _nearest(memoryview(a.tobytes()), memoryview(b).cast("B"), None)
+    whole = keys[1]
+    whole.set_stream_keys(b["depth"], b["code"], sub.sigma)
+    whole.end_stream()
+    want = pbvr.Renderer(TF, camera=cam, size=SIZE).add(sub)
+    np.testing.assert_array_equal(whole.image(), want.image())
+    alone = pbvr.Renderer(TF, camera=cam, size=SIZE)
+    alone.begin_stream(members, scalar_range=sub.scalar_range)
+    alone.stream_add(subset(first))
+    alone.end_stream()
+    assert not np.array_equal(alone.image(), want.image())  # half the particles is not all
+    other = pbvr.Renderer(TF, camera=cam, size=SIZE)
+    other.begin_stream(members, scalar_range=sub.scalar_range)
+    with pytest.raises(pbvr.OptionError, match="keys for a group of"):
+        other.set_stream_keys(depth[:-1], code[:-1], sub.sigma)
+    other.stream_add(subset(first))
+    with pytest.raises(pbvr.OptionError, match="another size"):
+        other.set_stream_keys(depth, code, 2 * sub.sigma)

@@ -172,14 +172,7 @@ def sample_parts(parts, field, transfer, *, comm=None, repetitions=defaults.DEFA
     ``colour_range``, default the colour field's range over the whole mesh) as for
     :func:`pbvr.sample`."""
     comm = _comm(comm)
-    from types import SimpleNamespace
-
-    from .pipeline import summary_range
-
-    given = field
-    field, bounds, data_range = summary(parts, field, comm)
-    scalar_range = summary_range(SimpleNamespace(scalar_range=data_range, field=field, source="the mesh"),
-                                 given, scalar_range)
+    field, bounds, scalar_range = _field_and_range(parts, field, scalar_range, comm)
     sigma, dt, _ = defaults.parameters(bounds, particle_size, unit_distance, size, projection,
                                        subpixel)
     extra = _clip_colour(parts, comm, clip, colour_field, colour_range)
@@ -191,6 +184,20 @@ def sample_parts(parts, field, transfer, *, comm=None, repetitions=defaults.DEFA
     for s in sets:
         s.options["bounds"] = (tuple(map(float, bounds[0])), tuple(map(float, bounds[1])))
     return sets, field, bounds
+
+
+def _field_and_range(parts, field, scalar_range, comm) -> tuple:
+    """``(field, bounds, scalar range)`` of the whole mesh (:func:`summary`): ``field`` or
+    the default one, ``scalar_range`` or the field's range, as :func:`pbvr.sample` takes them
+    for one mesh."""
+    from types import SimpleNamespace
+
+    from .pipeline import summary_range
+
+    chosen, bounds, data_range = summary(parts, field, comm)
+    shown = summary_range(SimpleNamespace(scalar_range=data_range, field=chosen,
+                                          source="the mesh"), field, scalar_range)
+    return chosen, bounds, shown
 
 
 def _clip_colour(parts, comm, clip, colour_field, colour_range) -> dict:
@@ -831,6 +838,98 @@ def render_to_noise(scene, parts, comm, bounds, on_frame=None) -> dict:
     return {"image": target.image() if rank == 0 else None, "members": done,
             "noise_estimate": estimate, "particles": particles, "seconds": seconds,
             "surfaces": state.surfaces}
+
+
+#: A streamed Z-buffer entry as it travels between ranks: depth bits and colour code, packed
+#: (12 bytes), so that a reduction cut into segments never splits an entry.
+STREAM_KEY = np.dtype([("depth", "<u4"), ("code", "<u8")], align=False)
+
+
+def _nearest(inbuf, outbuf, datatype) -> None:
+    """The reduction of streamed Z-buffers (``MPI.Op``): per entry the smaller ``(depth,
+    code)`` pair, the rule of the rasterisers (render/stream.rs); commutative and
+    associative (a minimum over a total order), so any reduction tree gives one result."""
+    a = np.frombuffer(inbuf, STREAM_KEY)
+    b = np.frombuffer(outbuf, STREAM_KEY)
+    take = (a["depth"] < b["depth"]) | ((a["depth"] == b["depth"]) & (a["code"] < b["code"]))
+    b[take] = a[take]
+
+
+def render_streamed(scene, parts, comm, bounds, *, group: int | None = None,
+                    progress=None) -> dict:
+    """`--stream` over the ranks: members opened ``group`` at a time (default
+    :func:`pbvr.pipeline.stream_group`); each rank samples its cells for them and draws each
+    part's particles at once into the group's Z-buffers (12 bytes per pixel and member), the
+    buffers are reduced to rank 0 by the nearest entry (:func:`_nearest`), which closes the
+    group into its film. No rank holds a particle set; the image is the single process's
+    (the minimum does not depend on how the cells are cut). ``scene``: the
+    :class:`pbvr.scene.Scene`; ``bounds``: the whole mesh's. Returns ``{"image" (rank 0, else
+    None), "particles" (all ranks), "passes", "group", "buffer_bytes", "seconds"}``."""
+    import time
+
+    from mpi4py import MPI
+
+    from .pipeline import stream_group
+
+    rank = comm.Get_rank()
+    field, _, scalar_range = _field_and_range(parts, scene.field, scene.scalar_range, comm)
+    sigma, dt, _ = defaults.parameters(bounds, scene.particle_size, scene.unit_distance,
+                                       scene.size, scene.projection, 1)
+    extra = _clip_colour(parts, comm, scene.clip, scene.colour_field, scene.colour_range)
+    shown = extra.get("colour_range", scalar_range)
+    surfaces = surfaces_of_parts(scene.surfaces, parts, field, comm, threads=scene.threads,
+                                 colour_field=scene.colour_field, clip=scene.clip) \
+        if scene.surfaces else []
+    renderer = Renderer(scene.transfer, camera=scene.view_camera(bounds), size=scene.size,
+                        background=scene.background, shading=scene.shading,
+                        projection=scene.projection, threads=scene.threads, surfaces=surfaces)
+    reps = scene.members
+    group = stream_group(reps, scene.size) if group is None else int(group)
+    if group < 1:
+        raise OptionError(f"a streamed group needs at least one member, got {group}")
+    key_type = MPI.BYTE.Create_contiguous(STREAM_KEY.itemsize).Commit()
+    nearest = MPI.Op.Create(_nearest, commute=True)
+    own = [p for p in parts if p.n_cells]
+    particles, passes = 0, 0
+    seconds = {"sample": 0.0, "draw": 0.0, "reduce": 0.0}
+    t_start = time.perf_counter()
+    try:
+        for a in range(0, reps, group):
+            b = min(reps, a + group)
+            renderer.begin_stream(range(a, b), scalar_range=shown, bounds=bounds)
+            for p in own:
+                t0 = time.perf_counter()
+                part = sample(p, field, scene.transfer, repetitions=reps, members=range(a, b),
+                              scalar_range=scalar_range, particle_size=sigma, unit_distance=dt,
+                              size=scene.size, projection=scene.projection,
+                              sampler=scene.sampler, seed=scene.seed, threads=scene.threads,
+                              warn_skipped=False, **extra)
+                t1 = time.perf_counter()
+                renderer.stream_add(part)
+                particles += len(part)
+                seconds["sample"] += t1 - t0
+                seconds["draw"] += time.perf_counter() - t1
+            t0 = time.perf_counter()
+            depth, code = renderer.stream_keys()
+            keys = np.empty(depth.size, STREAM_KEY)
+            keys["depth"], keys["code"] = depth, code
+            total = np.empty_like(keys) if rank == 0 else None
+            comm.Reduce([keys, key_type], [total, key_type] if rank == 0 else None, op=nearest,
+                        root=0)
+            if rank == 0:
+                renderer.set_stream_keys(total["depth"], total["code"], sigma)
+                renderer.end_stream()
+            seconds["reduce"] += time.perf_counter() - t0
+            passes += 1
+            if progress is not None and rank == 0:
+                progress(f"members {a}..{b - 1} of {reps} ({time.perf_counter() - t_start:.1f} s)")
+    finally:
+        nearest.Free()
+        key_type.Free()
+    return {"image": renderer.image() if rank == 0 else None,
+            "particles": comm.allreduce(particles), "passes": passes, "group": group,
+            "buffer_bytes": STREAM_KEY.itemsize * scene.size[0] * scene.size[1] * group,
+            "seconds": seconds, "surfaces": surfaces}
 
 
 def serve_worker(parts, comm) -> None:

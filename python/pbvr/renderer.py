@@ -298,6 +298,25 @@ class Renderer:
             raise OptionError("no streamed group is open (begin_stream)")
         self._core.end_stream()
 
+    def stream_keys(self) -> tuple:
+        """The open members' Z-buffers: ``(depth bits, colour codes)`` (uint32, uint64 arrays),
+        one per open member and pixel (member by member, rows of pixels; depth bits
+        ``2**32 - 1``: no particle). Per entry the smaller ``(depth, code)`` pair wins, so
+        buffers drawn from other parts of the same members composite by that minimum
+        (:func:`pbvr.distributed.render_streamed`)."""
+        if self._core is None:
+            raise OptionError("no streamed group is open (begin_stream)")
+        return self._core.stream_keys()
+
+    def set_stream_keys(self, depth, code, particle_size: float) -> None:
+        """Replace the open members' Z-buffers (as :meth:`stream_keys` gives them) with the
+        winners over more parts, drawn with particles of ``particle_size``; then
+        :meth:`end_stream` adds them to the film."""
+        if self._core is None:
+            raise OptionError("no streamed group is open (begin_stream)")
+        self._core.set_stream_keys(np.ascontiguousarray(depth, np.uint32),
+                                   np.ascontiguousarray(code, np.uint64), float(particle_size))
+
     @property
     def stream_bytes(self) -> int:
         """Bytes held by the open members' Z-buffers."""

@@ -775,6 +775,20 @@ impl PyRenderer {
         py.detach(|| inner.end_stream()).map_err(core_error)
     }
 
+    /// The open group's keys: `(depth bits uint32, colour codes uint64)`, one per open member
+    /// and pixel (copies).
+    fn stream_keys<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyArray1<u32>>, Bound<'py, PyArray1<u64>>)> {
+        let (depth, code) = self.inner.stream_keys().map_err(core_error)?;
+        Ok((PyArray1::from_slice(py, depth), PyArray1::from_slice(py, code)))
+    }
+
+    /// Replace the open group's keys (those of the same members over more parts), drawn with
+    /// particles of size `sigma`.
+    fn set_stream_keys(&mut self, depth: PyReadonlyArray1<'_, u32>, code: PyReadonlyArray1<'_, u64>, sigma: f64) -> PyResult<()> {
+        let (depth, code) = (depth.as_slice().map_err(|e| option_error(e.to_string()))?, code.as_slice().map_err(|e| option_error(e.to_string()))?);
+        self.inner.set_stream_keys(depth, code, sigma).map_err(core_error)
+    }
+
     /// Bytes held by the open group's Z-buffers.
     #[getter]
     fn stream_bytes(&self) -> usize {

@@ -433,8 +433,6 @@ def _run_distributed(args, comm, series: bool = False) -> int:
             if args.time_steps is None:
                 raise OptionError("--movie writes the frames of --time-steps; give --time-steps")
             return render_series(args, comm)
-        if args.stream:
-            raise OptionError("under MPI, --stream is not supported yet: run it in one process")
         out = Path(args.output)
         if out.suffix.lower() not in (".png", ".npy"):
             raise OptionError(f"{out}: output must end in .png or .npy")
@@ -455,6 +453,10 @@ def _run_distributed(args, comm, series: bool = False) -> int:
         t_read = time.perf_counter() - t0
         if rank == 0:
             options.say(args, f"{source}: {size} ranks, {args.distribution} distribution")
+        if args.stream:
+            return _render_distributed_streamed(args, scene, parts, source, comm, out)
+        if args.stream_members is not None:
+            raise OptionError("--stream-members applies with --stream")
         if scene.target_noise is not None:
             return _render_distributed_to_noise(args, scene, parts, source, comm, out, t_read)
         kw = {**scene.sampling_kwargs(), **scene.clip_colour_kwargs()}
@@ -530,5 +532,39 @@ def _render_distributed_to_noise(args, scene, parts, source, comm, out, t_read) 
             "render_seconds": result["seconds"]["render"],
             "surfaces": [{"surface": sf.name, "triangles": sf.n_triangles, "alpha": sf.alpha}
                          for sf in result["surfaces"]],
+            "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024})
+    return 0
+
+
+def _render_distributed_streamed(args, scene, parts, source, comm, out) -> int:
+    """`mpiexec ... pbvr render --stream`: no rank holds particles; each group's Z-buffers
+    are reduced to rank 0 by the nearest entry (distributed.render_streamed)."""
+    from .. import distributed
+
+    if args.export_ply or scene.target_noise is not None or scene.subpixel != 1:
+        raise OptionError("--stream draws members part by part: it does not go with "
+                          "--export-ply, --target-noise or --subpixel")
+    if args.stream_members is not None and args.stream_members < 1:
+        raise OptionError(f"--stream-members must be at least 1, got {args.stream_members}")
+    rank = comm.Get_rank()
+    bounds = distributed.global_bounds(parts, comm)
+    result = distributed.render_streamed(scene, parts, comm, bounds, group=args.stream_members,
+                                         progress=lambda text: options.say(args, text))
+    if rank != 0:
+        return 0
+    s = result["seconds"]
+    options.say(args, f"{result['particles']:,} particles in {result['passes']} pass(es) of "
+                      f"{result['group']} member(s): sampling {s['sample']:.2f} s, drawing "
+                      f"{s['draw']:.2f} s, reducing {s['reduce']:.2f} s (rank 0)")
+    save_image(out, result["image"], force=args.force)
+    options.say(args, f"wrote {out}")
+    if args.stats:
+        _write_stats(args.stats, {
+            "input": source, "ranks": comm.Get_size(), "particles": result["particles"],
+            "repetitions": scene.members, "stream": True, "passes": result["passes"],
+            "group": result["group"], "buffer_bytes": result["buffer_bytes"],
+            "width": scene.size[0], "height": scene.size[1],
+            "sampling_seconds": s["sample"], "render_seconds": s["draw"],
+            "reduce_seconds": s["reduce"],
             "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024})
     return 0

@@ -337,6 +337,30 @@ impl Renderer {
         Ok(())
     }
 
+    /// The open group's keys (stream.rs, `Group::keys`): `(depth bits, colour codes)`, one per
+    /// open member and pixel.
+    pub fn stream_keys(&self) -> Result<(&[u32], &[u64])> {
+        self.stream.as_ref().map(|g| g.keys()).ok_or_else(|| Error::Invalid("no streamed group is open (begin_stream)".into()))
+    }
+
+    /// Replace the open group's keys with those of the same members over more parts (the
+    /// nearest particles of every rank's cells, composited by the rule of `Group::draw`), drawn
+    /// with particles of size `sigma` (the group takes it, if no part of its own gave one).
+    pub fn set_stream_keys(&mut self, depth: &[u32], code: &[u64], sigma: f64) -> Result<()> {
+        let Some(group) = self.stream.as_mut() else {
+            return Err(Error::Invalid("no streamed group is open (begin_stream)".into()));
+        };
+        if !(sigma > 0.0 && sigma.is_finite()) {
+            return Err(Error::Invalid(format!("particle size must be positive, got {sigma}")));
+        }
+        if group.sigma.is_some_and(|s| s != sigma) {
+            return Err(Error::Invalid("these keys come from particles of another size than the parts drawn".into()));
+        }
+        group.set_keys(depth, code).map_err(Error::Invalid)?;
+        group.sigma = Some(sigma);
+        Ok(())
+    }
+
     /// Close the open group: its members' winners go into the film, which then holds them.
     /// A group that got no part adds members with no particles (they show the background).
     pub fn end_stream(&mut self) -> Result<()> {

@@ -50,6 +50,24 @@ impl Group {
         self.depth.len() * 4 + self.code.len() * 8
     }
 
+    /// The buffers' keys: per open member (in order) and pixel (row-major), the depth bits
+    /// and colour code of the nearest particle so far (depth bits `u32::MAX`: none).
+    pub(crate) fn keys(&self) -> (&[u32], &[u64]) {
+        (&self.depth, &self.code)
+    }
+
+    /// Replace the buffers' keys with `depth` and `code` (as [`Group::keys`] gives them):
+    /// the winners of the same members over other parts too, composited elsewhere by the
+    /// same rule (e.g. over the ranks of a distributed run).
+    pub(crate) fn set_keys(&mut self, depth: &[u32], code: &[u64]) -> Result<(), String> {
+        if depth.len() != self.depth.len() || code.len() != self.code.len() {
+            return Err(format!("{} and {} keys for a group of {} entries", depth.len(), code.len(), self.depth.len()));
+        }
+        self.depth.copy_from_slice(depth);
+        self.code.copy_from_slice(code);
+        Ok(())
+    }
+
     /// Draw the members of `particles` (all of them open members of this group) into their
     /// buffers; parallel over members.
     pub(crate) fn draw(&mut self, particles: &ParticleView, proj: &Projector, shader: &Shader) {
