@@ -275,7 +275,7 @@ def test_cgns_on_the_command_line(tmp_path, capsys):
 def test_bad_cgns_files(tmp_path):
     path = tmp_path / "bad.cgns"
     path.write_bytes(b"NOT HDF5" * 100)
-    with pytest.raises(FormatError, match=r"bad\.cgns: not a CGNS file of the HDF5 flavour"):
+    with pytest.raises(FormatError, match=r"bad\.cgns: not a CGNS file \(neither HDF5 nor ADF"):
         pbvr.read(path)
     with cgns_file(path):
         pass

@@ -12,7 +12,7 @@ extension              format                                      reader
 .xdmf .xmf             XDMF                                        meshio
 .e .exo .ex2 .exii     Exodus II (netCDF classic, 64-bit offset,   :mod:`.exodus`
 .gen                   netCDF-4; needs netCDF4)
-.cgns                  CGNS, HDF5 flavour (needs h5py)             :mod:`.cgns`
+.cgns                  CGNS, HDF5 (needs h5py) or ADF              :mod:`.cgns`
 .foam, a case          OpenFOAM case (polyMesh, time directories)  :mod:`.openfoam`
 directory              (decomposed: processor0, ... as pieces)
 .inp .ucd              AVS UCD or Abaqus input, told by content    :mod:`.avs_ucd` / meshio

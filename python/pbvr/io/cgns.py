@@ -1,4 +1,5 @@
-"""CGNS files of the HDF5 flavour (``.cgns``), read through h5py (``pip install pbvr[cgns]``).
+"""CGNS files (``.cgns``): of the HDF5 flavour, read through h5py (``pip install pbvr[cgns]``),
+or of the ADF flavour, read by :mod:`pbvr.io.adf` (the same node tree: :class:`_AdfNode`).
 
 The CGNS/HDF5 mapping (CGNS File Mapping Manual, "SIDS-to-HDF5"): every node is an HDF5 group
 with the attributes ``name``, ``label`` (the SIDS type, ``Zone_t``, ...) and ``type`` (the
@@ -36,7 +37,7 @@ SIDS's Fortran order. What is read:
 
 Zones are joined into one mesh (points not merged; fields that not every zone has are left out
 with a warning); ``mesh.metadata`` has ``zones`` (name, type, cells), ``boundaries`` and the
-time steps. A file that is not HDF5, or whose nodes contradict each other, is a one-line
+time steps. A file that is neither HDF5 nor ADF, or whose nodes contradict each other, is a one-line
 :class:`~pbvr.errors.FormatError`.
 """
 
@@ -147,6 +148,25 @@ class _Node:
                     if d.dtype.kind in "iu" else d)
 
 
+class _AdfNode(_Node):
+    """A CGNS node of an ADF file (:mod:`pbvr.io.adf`): the same view as an HDF5 group's."""
+
+    def __init__(self, reader, node):
+        self.r, self.n = reader, node
+        self.name = printable(node.name, 120)
+        self.label = printable(node.label, 120)
+
+    def children(self, label=None):
+        kids = [_AdfNode(self.r, c) for c in self.n.children()]
+        return [k for k in kids if label is None or k.label == label]
+
+    def data(self, what=None):
+        d = self.n.values()
+        if d is None and what:
+            self.r.fail(f"{what}: node {self.name!r} has no data")
+        return d
+
+
 class _Reader:
     def __init__(self, path: Path, f):
         self.path, self.f = path, f
@@ -155,16 +175,24 @@ class _Reader:
     def fail(self, message: str):
         raise FormatError(f"{self.path}: {message}")
 
+    def root(self) -> _Node:
+        from .adf import AdfFile
+
+        return _AdfNode(self, self.f.root) if isinstance(self.f, AdfFile) else _Node(self, self.f, "")
+
 
 def _open(path: Path):
-    h5py = _h5py(path)
+    from .adf import AdfFile, is_adf
+
     if not path.is_file():
         raise FormatError(f"{path}: no such file")
+    if is_adf(path):
+        return AdfFile(path)
+    h5py = _h5py(path)
     try:
         return h5py.File(str(path), "r")
     except (OSError, ValueError, RuntimeError, KeyError, TypeError) as e:
-        raise FormatError(f"{path}: not a CGNS file of the HDF5 flavour ({one_line(e)}; "
-                          f"convert an ADF file with cgnsconvert)") from None
+        raise FormatError(f"{path}: not a CGNS file (neither HDF5 nor ADF: {one_line(e)})") from None
 
 
 def _guarded(path: Path, work):
@@ -182,7 +210,7 @@ def _guarded(path: Path, work):
 
 
 def _bases(r: _Reader) -> list:
-    root = _Node(r, r.f, "")
+    root = r.root()
     bases = root.children("CGNSBase_t")
     if not bases:
         r.fail("no CGNSBase_t node: not a CGNS file")
@@ -210,7 +238,7 @@ def cgns_times(path) -> list:
 
 
 def read_cgns(path, time_step: int | None = None, *, tetrahedra: bool = False) -> Mesh:
-    """The zones of the CGNS (HDF5) file ``path`` joined into one mesh, with the fields of
+    """The zones of the CGNS file ``path`` (HDF5 or ADF) joined into one mesh, with the fields of
     ``time_step`` where the file has steps (default: the last)."""
     path = Path(path)
     return _guarded(path, lambda r: _read(r, time_step, tetrahedra))

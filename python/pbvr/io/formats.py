@@ -23,7 +23,7 @@ FORMATS = {
     ".e": "Exodus II", ".exo": "Exodus II", ".ex2": "Exodus II", ".exii": "Exodus II",
     ".gen": "Exodus II", ".inp": "AVS UCD / Abaqus",
     ".ucd": "AVS UCD / Abaqus", ".kvsml": "KVSML", ".pvtu": "VTK XML pieces",
-    ".pvd": "ParaView collection", ".vtm": "VTK multiblock", ".cgns": "CGNS (HDF5)",
+    ".pvd": "ParaView collection", ".vtm": "VTK multiblock", ".cgns": "CGNS (HDF5 or ADF)",
     ".foam": "OpenFOAM case",
 }
 

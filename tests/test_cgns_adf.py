@@ -1,0 +1,129 @@
+"""CGNS files of the ADF flavour (pbvr.io.adf): the node tree of files written by the CGNS
+library's ADF core in its three on-disk forms (tests/data/adf/README.md), and CGNS files
+converted by hdf2adf read as their HDF5 originals; damaged files are one-line errors."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import pbvr
+from pbvr.errors import FormatError, PbvrError
+from pbvr.io.adf import AdfFile, is_adf
+
+DATA = Path(__file__).parent / "data" / "adf"
+
+
+def by_name(node):
+    return {c.name: c for c in node.children()}
+
+
+@pytest.mark.parametrize("name", ["little", "big", "legacy"])
+def test_the_node_tree_of_each_adf_form(name):
+    f = AdfFile(DATA / f"{name}.adf")
+    assert f.legacy == (name == "legacy") and f.order == (">" if name == "big" else "<")
+    top = [c.name for c in f.root.children()]
+    assert top == ["Base"] + [f"Child{k:02d}" for k in range(10)] + ["Empty", "LinkExt", "LinkInt"]
+    base = by_name(f.root)["Base"]
+    assert base.label == "CGNSBase_t"
+    np.testing.assert_array_equal(base.values(), [3, 3])
+    kids = by_name(base)
+    assert list(kids) == ["Coords", "Str", "Big", "Grow", "Spacer1", "Spacer2", "Cplx"]
+    coords = kids["Coords"].values()
+    # Dimensions (3, 2) in Fortran order come back reversed, as HDF5 holds them.
+    assert coords.dtype == np.float64 and coords.shape == (2, 3)
+    np.testing.assert_array_equal(coords, [[1, 2, 3], [4, 5, 6]])
+    assert kids["Str"].values().dtype == np.int8
+    assert kids["Str"].values().tobytes() == b"Hello"
+    big = kids["Big"].values()
+    assert big.dtype == np.int64 and big.tolist() == [-1, 1 << 40, 7]
+    grow = kids["Grow"]
+    assert grow.n_chunks > 1  # written three times, larger each time
+    np.testing.assert_array_equal(grow.values(), np.arange(3000, dtype=np.float32))
+    if name != "big":  # (the library stores a big-endian file's complex values swapped whole)
+        np.testing.assert_array_equal(kids["Cplx"].values(), [1.5 - 2.5j, 3 + 4j])
+    assert by_name(f.root)["Empty"].values() is None
+    # A link within the file stands for its target; one to a missing file is one line.
+    np.testing.assert_array_equal(by_name(f.root)["LinkInt"].values(), coords)
+    with pytest.raises(FormatError, match="a link names 'other.cgns', which is not a file"):
+        by_name(f.root)["LinkExt"].values()
+
+
+@pytest.mark.parametrize("name", ["mixed", "steps", "poly"])
+def test_adf_cgns_files_read_as_their_hdf5_originals(tmp_path, name):
+    pytest.importorskip("h5py")
+    import test_cgns as T
+
+    original = tmp_path / f"{name}.cgns"
+    {"mixed": lambda p: T.write_case(p), "steps": lambda p: T.write_case(p, steps=[0.0, 0.5, 1.0]),
+     "poly": lambda p: T.write_polyhedral(p)}[name](original)
+    adf = DATA / f"{name}.cgns"
+    assert is_adf(adf) and not is_adf(original)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", pbvr.PbvrWarning)
+        for step in ([None] if name != "steps" else [0, 1, 2]):
+            a, b = pbvr.read(original, time_step=step), pbvr.read(adf, time_step=step)
+            for attr in ("points", "cell_types", "offsets", "connectivity", "cell_ids"):
+                np.testing.assert_array_equal(getattr(b, attr), getattr(a, attr), err_msg=attr)
+            assert set(b.point_data) == set(a.point_data) and set(b.cell_data) == set(a.cell_data)
+            for k in a.point_data:
+                np.testing.assert_array_equal(b.point_data[k], a.point_data[k], err_msg=k)
+            for k in a.cell_data:
+                np.testing.assert_array_equal(b.cell_data[k], a.cell_data[k], err_msg=k)
+            assert b.metadata == a.metadata
+    assert pbvr.io.time_steps(adf) == pbvr.io.time_steps(original)
+
+
+def test_hdf2adf_conversions_match_the_files_kept(tmp_path):
+    """Where the CGNS tools are installed: today's helpers' files, converted again, read as
+    the kept ADF files do (so those stay what the helpers write)."""
+    tool = shutil.which("hdf2adf")
+    if tool is None:
+        pytest.skip("no hdf2adf (apt-get install cgns-convert)")
+    pytest.importorskip("h5py")
+    import test_cgns as T
+
+    src, out = tmp_path / "mixed.cgns", tmp_path / "mixed_adf.cgns"
+    T.write_case(src)
+    subprocess.run([tool, str(src), str(out)], check=True, capture_output=True, timeout=120)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", pbvr.PbvrWarning)
+        a, b = pbvr.read(out), pbvr.read(DATA / "mixed.cgns")
+    np.testing.assert_array_equal(a.connectivity, b.connectivity)
+    np.testing.assert_array_equal(a.point_data["Pressure"], b.point_data["Pressure"])
+
+
+def test_damaged_adf_files_are_one_line_errors(tmp_path):
+    """Random damage to an ADF CGNS file (bytes changed, the file cut short): a one-line
+    error or a mesh, never a traceback or a hang."""
+    clean = (DATA / "mixed.cgns").read_bytes()
+    rng = np.random.default_rng(7)
+    path = tmp_path / "damaged.cgns"
+    outcomes = {"error": 0, "read": 0}
+    for trial in range(300):
+        data = bytearray(clean)
+        if trial % 10 == 0:
+            data = data[:int(rng.integers(0, len(data)))]
+        else:
+            for _ in range(int(rng.integers(1, 8))):
+                k = int(rng.integers(0, len(data)))
+                data[k] = int(rng.integers(0, 256)) if trial % 2 else \
+                    ord(rng.choice(list("0123456789ABCDEF ")))
+        path.write_bytes(bytes(data))
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", pbvr.PbvrWarning)
+                pbvr.read(path)
+            outcomes["read"] += 1
+        except PbvrError as e:
+            assert "\n" not in str(e), e
+            outcomes["error"] += 1
+    assert outcomes["error"] > 50, outcomes
+    with pytest.raises(FormatError, match="shorter than an ADF file header|not a CGNS file"):
+        path.write_bytes(clean[:100])
+        pbvr.read(path)
