@@ -251,3 +251,62 @@ def test_ensight_case_through_vtk(tmp_path):
     assert volume(mesh) == pytest.approx(1 + 1 / 6)
     (name,) = mesh.point_data  # EnSight's writer names it f_n
     np.testing.assert_allclose(np.sort(mesh.point_data[name]), np.arange(9) * 0.5)
+
+
+def write_fluent_two_hexahedra(path):
+    """An ASCII Fluent case (``.cas``) of two unit hexahedra side by side in x (cell zone
+    ``fluid``; face zones ``default-interior`` and ``walls``) and its data file (``.dat``) with
+    the pressure 10 and 30 in the cells, written after the Fluent file format: node (10),
+    cell (12) and face (13) sections in hexadecimal, each face's nodes followed by its two
+    cells (c0 on the side its nodes turn counter-clockwise around; 0 outside)."""
+    pts = [(x, y, z) for z in (0, 1) for y in (0, 1) for x in (0, 1, 2)]
+    nid = {p: i + 1 for i, p in enumerate(pts)}
+    centre = {1: np.array([0.5, 0.5, 0.5]), 2: np.array([1.5, 0.5, 0.5])}
+
+    def face(quad, c0, c1):
+        q = np.array(quad, float)
+        n = np.cross(q[1] - q[0], q[2] - q[0])
+        if np.dot(n, q.mean(axis=0) - centre[c0]) > 0:  # the nodes turn around c0's side
+            quad = quad[::-1]
+        return " ".join(f"{v:x}" for v in [nid[p] for p in quad] + [c0, c1])
+
+    walls = []
+    for c, (x0, x1) in ((1, (0, 1)), (2, (1, 2))):
+        x = x0 if c == 1 else x1
+        walls += [face([(x, 0, 0), (x, 1, 0), (x, 1, 1), (x, 0, 1)], c, 0),
+                  face([(x0, 0, 0), (x1, 0, 0), (x1, 0, 1), (x0, 0, 1)], c, 0),
+                  face([(x0, 1, 0), (x1, 1, 0), (x1, 1, 1), (x0, 1, 1)], c, 0),
+                  face([(x0, 0, 0), (x1, 0, 0), (x1, 1, 0), (x0, 1, 0)], c, 0),
+                  face([(x0, 0, 1), (x1, 0, 1), (x1, 1, 1), (x0, 1, 1)], c, 0)]
+    n, nf = len(pts), 1 + len(walls)
+    lines = ['(0 "two hexahedra")', "(2 3)", f"(10 (0 1 {n:x} 0 3))", "(12 (0 1 2 0))",
+             f"(13 (0 1 {nf:x} 0))", f"(10 (1 1 {n:x} 1 3)(",
+             *[f"{x} {y} {z}" for x, y, z in pts], "))", "(12 (2 1 2 1 4))",
+             "(13 (3 1 1 2 4)(", face([(1, 0, 0), (1, 1, 0), (1, 1, 1), (1, 0, 1)], 1, 2), "))",
+             f"(13 (4 2 {nf:x} 3 4)(", *walls, "))",
+             "(45 (2 fluid fluid)())", "(45 (3 interior default-interior)())",
+             "(45 (4 wall walls)())"]
+    path.write_text("\n".join(lines) + "\n")
+    path.with_suffix(".dat").write_text('(0 "data")\n(300 (1 2 1 0 0 1 2)(\n10.0\n30.0\n))\n')
+
+
+def test_fluent_case_through_vtk(tmp_path, capfd):
+    """A Fluent case read by VTK's vtkFLUENTReader: its cell zone's cells once (the reader's
+    blocks of face zones, which repeat the cells beside their faces, left out), the data
+    file's pressure as a cell field, the zones listed by pbvr info."""
+    _vtk()
+    path = tmp_path / "two.cas"
+    write_fluent_two_hexahedra(path)
+    mesh = pbvr.read(path)
+    assert mesh.cell_type_counts() == {"HEXAHEDRON": 2} and mesh.n_points == 12
+    centres = np.array([mesh.points[mesh.connectivity[mesh.offsets[c]:mesh.offsets[c + 1]]].mean(axis=0)
+                        for c in range(2)])
+    pressure = np.asarray(mesh.cell_data["PRESSURE"])
+    np.testing.assert_array_equal(pressure[np.argsort(centres[:, 0])], [10.0, 30.0])
+    assert mesh.metadata["format"] == "Fluent case"
+    zones = {z["name"]: z for z in mesh.metadata["zones"]}
+    assert zones["fluid"]["cells"] == 2 and zones["walls"]["read"] is False
+    assert main(["info", str(path)]) == 0
+    out = capfd.readouterr().out
+    assert "cells: 2" in out and "walls: wall, 0 cells (not read: a face zone)" in out
+    assert "0 inverted" in out  # the faces' orientation gave VTK cells of positive volume

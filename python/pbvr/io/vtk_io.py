@@ -245,6 +245,9 @@ def read_vtk(path) -> Mesh:
         if logger is not None:
             logger.SetStderrVerbosity(verbosity)
     output = reader.GetOutputDataObject(0)
+    zones = None
+    if cls == "vtkFLUENTReader":
+        output, zones = _fluent_cell_zones(vtk, output)
     message = _first_error(errors.GetOutput())
     if output is None or (isinstance(output, vtk.vtkDataSet) and not output.GetNumberOfCells()):
         why = f" ({message})" if message else ""
@@ -256,4 +259,41 @@ def read_vtk(path) -> Mesh:
             raise FormatError(f"{e} ({message})") from None
         raise
     mesh.metadata["format"] = name
+    if zones is not None:
+        mesh.metadata["zones"] = zones
     return mesh
+
+
+#: Fluent's cell zone types (the other zones are face zones: interior, wall, inlets, ...).
+FLUENT_CELL_ZONES = ("fluid", "solid")
+
+
+def _fluent_cell_zones(vtk, output) -> tuple:
+    """The cell zones of vtkFLUENTReader's output and the list of all its zones (``name``,
+    ``type``, ``cells``). The reader gives one block per zone, named ``NAME:TYPE``; the blocks
+    of face zones (``interior``, ``wall``, ...) hold copies of the cells beside their faces,
+    which must not be drawn twice: only the blocks of cell zones (``fluid``, ``solid``) are
+    kept (all of them where no block is named so, as older VTK versions name them)."""
+    if not isinstance(output, vtk.vtkMultiBlockDataSet):
+        return output, None
+    blocks = []
+    for i in range(output.GetNumberOfBlocks()):
+        meta = output.GetMetaData(i) if output.HasMetaData(i) else None
+        name = meta.Get(vtk.vtkCompositeDataSet.NAME()) if meta is not None else None
+        zone, _, kind = (name or "").rpartition(":")
+        blocks.append((i, zone or name or f"block {i}", kind.lower() if zone else "",
+                       output.GetBlock(i)))
+    if not any(kind in FLUENT_CELL_ZONES for _, _, kind, _ in blocks):
+        return output, None
+    kept = vtk.vtkMultiBlockDataSet()
+    zones = []
+    for i, zone, kind, block in blocks:
+        cells = int(block.GetNumberOfCells()) if block is not None else 0
+        if kind in FLUENT_CELL_ZONES:
+            zones.append({"name": zone, "type": kind, "cells": cells})
+        else:
+            zones.append({"name": zone, "type": kind, "cells": 0, "read": False,
+                          "why": "a face zone"})
+        if kind in FLUENT_CELL_ZONES and block is not None:
+            kept.SetBlock(kept.GetNumberOfBlocks(), block)
+    return kept, zones
