@@ -159,13 +159,15 @@ class Scene:
             return int(self.repetitions)
         return 1 if self.subpixel > 1 else DEFAULT_REPETITIONS
 
-    def sampling_kwargs(self) -> dict:
+    def sampling_kwargs(self, clip_colour: bool = False) -> dict:
         """The keyword arguments of :func:`pbvr.sample` (and ``sample_pieces``) but the mesh,
-        the field and the transfer function."""
-        return dict(scalar_range=self.scalar_range, repetitions=self.members,
-                    subpixel=self.subpixel, sampler=self.sampler, seed=self.seed,
-                    particle_size=self.particle_size, unit_distance=self.unit_distance,
-                    size=self.size, projection=self.projection, threads=self.threads)
+        the field and the transfer function; with ``clip_colour`` those of
+        :meth:`clip_colour_kwargs` too."""
+        kw = dict(scalar_range=self.scalar_range, repetitions=self.members,
+                  subpixel=self.subpixel, sampler=self.sampler, seed=self.seed,
+                  particle_size=self.particle_size, unit_distance=self.unit_distance,
+                  size=self.size, projection=self.projection, threads=self.threads)
+        return {**kw, **self.clip_colour_kwargs()} if clip_colour else kw
 
     def view_camera(self, mesh_or_bounds) -> Camera:
         """The camera: the scene's, or the default view of the mesh (or bounds), then the
@@ -272,11 +274,9 @@ class Scene:
         from .pipeline import sample_pieces
 
         if pieces_of is None:
-            return sample(mesh, self.field, self.transfer, **self.sampling_kwargs(),
-                          **self.clip_colour_kwargs())
+            return sample(mesh, self.field, self.transfer, **self.sampling_kwargs(True))
         return sample_pieces(pieces_of, self.field, self.transfer, summary=mesh,
-                             progress=progress, **self.sampling_kwargs(),
-                             **self.clip_colour_kwargs())
+                             progress=progress, **self.sampling_kwargs(True))
 
     # --- construction -----------------------------------------------------------------
 

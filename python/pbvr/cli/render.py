@@ -232,13 +232,12 @@ def _render_streamed(args, scene, out) -> int:
     options.say(args, f"{mesh.source}: {mesh.n_cells:,} cells ({counts}), {mesh.n_points:,} "
                       f"points; streamed rendering of {scene.members} member(s)")
     view = scene.view_kwargs(mesh)
-    kw = scene.sampling_kwargs()
+    kw = scene.sampling_kwargs(clip_colour=True)
     for k in ("subpixel", "size", "threads"):
         kw.pop(k)
     image, info = render_streamed(pieces, scene.field, scene.transfer, summary=mesh,
                                   group=args.stream_members, surfaces=surfaces,
-                                  progress=lambda text: options.say(args, text), **kw, **view,
-                                  **scene.clip_colour_kwargs())
+                                  progress=lambda text: options.say(args, text), **kw, **view)
     options.say(args, f"{info['particles']:,} particles in {info['passes']} pass(es) of "
                       f"{info['group']} member(s): sampling {info['sampling_seconds']:.2f} s, "
                       f"drawing {info['render_seconds']:.2f} s")
@@ -267,7 +266,7 @@ def _render_to_noise(args, scene, mesh, view):
     options.say(args, f"{mesh.source}: {mesh.n_cells:,} cells, {mesh.n_points:,} points; "
                f"adding members until the noise estimate is at most {scene.target_noise:g} "
                f"(at most {scene.members})")
-    kw = {**scene.sampling_kwargs(), **scene.clip_colour_kwargs()}
+    kw = scene.sampling_kwargs(clip_colour=True)
     for k in ("repetitions", "size", "projection", "threads"):
         kw.pop(k)
     from ..defaults import default_field
@@ -459,7 +458,7 @@ def _run_distributed(args, comm, series: bool = False) -> int:
             raise OptionError("--stream-members applies with --stream")
         if scene.target_noise is not None:
             return _render_distributed_to_noise(args, scene, parts, source, comm, out, t_read)
-        kw = {**scene.sampling_kwargs(), **scene.clip_colour_kwargs()}
+        kw = scene.sampling_kwargs(clip_colour=True)
         kw.pop("size")
         kw.pop("projection")
         kw.pop("threads")

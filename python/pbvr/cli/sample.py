@@ -80,8 +80,7 @@ def _run_distributed(args, comm) -> int:
             scene = scene.replace(threads=max(1, (os.cpu_count() or 1) // size))
         parts, source = distributed.scene_parts(scene, comm)
         local, stats = distributed.member_block(parts, scene.field, scene.transfer, comm=comm,
-                                                **scene.sampling_kwargs(),
-                                                **scene.clip_colour_kwargs())
+                                                **scene.sampling_kwargs(clip_colour=True))
         local.options["opacity"] = scene.opacity if scene.opacity is not None else \
             [list(p) for p in scene.transfer.opacity_points]
         local.options["colormap"] = scene.colormap

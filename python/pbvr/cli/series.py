@@ -270,9 +270,8 @@ def render_series(args, comm=None) -> int:
         (f"; {comm.Get_size()} ranks, {args.distribution} distribution" if comm is not None else ""))
 
     # Pass 2: each step with the same values (a colour field over one range as well).
-    kw = scene.sampling_kwargs()
-    kw.update(scalar_range=scalar_range, particle_size=sigma, unit_distance=dt,
-              **scene.clip_colour_kwargs())
+    kw = scene.sampling_kwargs(clip_colour=True)
+    kw.update(scalar_range=scalar_range, particle_size=sigma, unit_distance=dt)
     if wants_colour:
         if not cmax > cmin:
             raise OptionError(f"{path}: colour field {scene.colour_field!r} is constant "

@@ -352,8 +352,8 @@ class ViewEngine:
         """Sample members ``a..b-1`` of ``total`` (they join ``_sets``); from the set of
         those members kept from an earlier opacity, if any (edited in place: it is not used
         again)."""
-        kw = {k: v for k, v in scene.sampling_kwargs().items() if k != "repetitions"}
-        kw.update(scene.clip_colour_kwargs())  # clipping and the colour field (items 21, 23)
+        # (with clipping and the colour field: items 21, 23)
+        kw = {k: v for k, v in scene.sampling_kwargs(clip_colour=True).items() if k != "repetitions"}
         old = self._reusable.pop((a, b), None)
         if old is not None and scene.sampler == "poisson":
             with self._particles_lock:
