@@ -301,3 +301,35 @@ def test_dragging_an_opacity_point_changes_the_image(viewer, page):
     assert page.locator("#pbvr-opacity").input_value() != opacity_before
     assert after["particles"] != before["particles"]
     assert not np.array_equal(frame(viewer), image_before)
+
+
+def test_the_viewer_holds_a_mesh_in_pieces_joined(tmp_path):
+    """`pbvr view` of a decomposed OpenFOAM case (pieces): the pieces joined, so the frames
+    are those of the undecomposed case, at every time step chosen."""
+    from test_openfoam_decomposed import write_whole_and_decomposed
+
+    from pbvr.cli.view import viewer_mesh
+    from pbvr.scene import Scene
+    from pbvr.viewer.engine import ViewEngine
+
+    whole, dec = tmp_path / "whole", tmp_path / "dec"
+    write_whole_and_decomposed(whole, dec, [9, 15, 24])
+    said = []
+    frames = {}
+    for name, path in (("whole", whole), ("dec", dec)):
+        scene = Scene(input=str(path), field="p", time_step=1, repetitions=4, size=(48, 40),
+                      scalar_range=(0.0, 150.0), seed=2)
+        engine = ViewEngine(scene, viewer_mesh(scene, said.append))
+        try:
+            engine.request()
+            assert engine.wait_idle() and engine.error is None, engine.error
+            frames[name] = [engine.published.image]
+            engine.set_scene(scene.replace(time_step=2))
+            assert engine.wait_idle() and engine.error is None, engine.error
+            frames[name].append(engine.published.image)
+        finally:
+            engine.close()
+    assert len(said) == 1 and "pieces, joined" in said[0]  # said for the decomposed case only
+    assert not np.array_equal(frames["whole"][0], frames["whole"][1])
+    for a, b in zip(frames["dec"], frames["whole"]):
+        np.testing.assert_array_equal(a, b)

@@ -79,13 +79,24 @@ def run(args) -> int:
     if comm is not None:
         return _view_distributed(args, scene, comm, serve)
     options.say(args, f"loading {scene.input or 'the built-in sample'} ...")
-    mesh, pieces = scene.load(chunked=False)  # the viewer resamples at will: a mesh held whole
-    if pieces is not None:
-        raise OptionError(f"{scene.input}: the viewer reads a mesh whole; give one file")
+    mesh = viewer_mesh(scene, lambda text: options.say(args, text))
     serve(scene, mesh, host=args.host, port=args.port, open_browser=not args.no_browser,
           on_url=lambda url: print(f"pbvr: viewer at {url}", flush=True),
           interactive_members=args.interactive_members)
     return 0
+
+
+def viewer_mesh(scene, say=lambda text: None):
+    """The mesh the viewer holds (it resamples at will): read whole; a mesh in pieces (a
+    ``.pvtu``, a directory or glob of pieces, a decomposed OpenFOAM case) is read with its
+    pieces joined, as :func:`pbvr.read` joins them (global cell ids kept: the particles are
+    those of the pieces), and so are its other time steps."""
+    if scene.pieces(chunked=False) is not None:
+        say(f"{scene.input}: a mesh in pieces, joined (the viewer holds the mesh whole; "
+            f"mpiexec -n N pbvr view spreads it over ranks)")
+        return scene.load_mesh()
+    mesh, _ = scene.load(chunked=False)
+    return mesh
 
 
 def _view_distributed(args, scene, comm, serve) -> int:
