@@ -12,6 +12,9 @@ use std::collections::HashMap;
 use std::sync::{Arc, Mutex, OnceLock};
 
 use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
+
+/// An open streamed group's keys: depth bits and colour codes.
+type StreamKeys<'py> = (Bound<'py, PyArray1<u32>>, Bound<'py, PyArray1<u64>>);
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
@@ -777,7 +780,7 @@ impl PyRenderer {
 
     /// The open group's keys: `(depth bits uint32, colour codes uint64)`, one per open member
     /// and pixel (copies).
-    fn stream_keys<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyArray1<u32>>, Bound<'py, PyArray1<u64>>)> {
+    fn stream_keys<'py>(&self, py: Python<'py>) -> PyResult<StreamKeys<'py>> {
         let (depth, code) = self.inner.stream_keys().map_err(core_error)?;
         Ok((PyArray1::from_slice(py, depth), PyArray1::from_slice(py, code)))
     }
