@@ -708,8 +708,8 @@ class _RankState:
         comm = self.comm
         if a == 0:
             self.sets = []
-        field, bounds, data_range = summary(self.parts, scene.field, comm)
-        scalar_range = scene.scalar_range or data_range
+        field, bounds, scalar_range = _field_and_range(self.parts, scene.field, scene.scalar_range,
+                                                       comm)
         sigma, dt, _ = defaults.parameters(bounds, scene.particle_size, scene.unit_distance,
                                            scene.size, scene.projection, scene.subpixel)
         extra = _clip_colour(self.parts, comm, scene.clip, scene.colour_field, scene.colour_range)
