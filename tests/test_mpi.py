@@ -525,3 +525,28 @@ def test_the_streamed_reduction_keeps_the_nearest_entry_and_its_tie_rule():
         out = y.copy()
         _nearest(memoryview(x.tobytes()), memoryview(out).cast("B"), None)
         np.testing.assert_array_equal(out, want)
+
+
+def test_a_particle_file_under_mpi_is_the_single_process_image(tmp_path):
+    """`mpiexec -n N pbvr render FILE.pbvr`: each rank draws its block of the file's members
+    (a rank without any when there are fewer members than ranks), the films summed on rank 0:
+    the single process's image, colour values and --color-range included."""
+    for reps, extra in ((7, []), (2, ["--color-field", "energy"])):
+        pbvr_file = tmp_path / f"p{reps}.pbvr"
+        done = subprocess.run([PBVR, "sample", "--tetrahedra", "--repetitions", str(reps), "-q",
+                               "--force", *extra, "-o", str(pbvr_file)],
+                              capture_output=True, text=True, timeout=300)
+        assert done.returncode == 0, done.stderr
+        shown = ["--color-range", "0.5:3"] if extra else []
+        images = {}
+        for ranks in (0, 2, 3):
+            out = tmp_path / f"r{reps}-{ranks}.npy"
+            argv = ([MPIEXEC, "-n", str(ranks)] if ranks else []) + \
+                [PBVR, "render", str(pbvr_file), "--size", "96x72", "-q", "--force", *shown,
+                 "-o", str(out)]
+            done = subprocess.run(argv, capture_output=True, text=True, timeout=300)
+            assert done.returncode == 0, done.stderr
+            images[ranks] = np.load(out)
+        assert (images[0].max(axis=2) > 0.05).mean() > 0.05
+        for ranks in (2, 3):
+            np.testing.assert_array_equal(images[ranks], images[0], err_msg=f"{reps} members, {ranks} ranks")

@@ -373,8 +373,6 @@ class Session:
         members, the films are summed to rank 0 (``MPI.SUM`` of integers: exact)."""
         import time
 
-        from mpi4py import MPI
-
         t0 = time.perf_counter()
         comm, rank = self.comm, self.comm.Get_rank()
         if camera is None:
@@ -390,13 +388,7 @@ class Session:
         r.add(self.mine)
         image = None
         if self.distribution == "members" and comm.Get_size() > 1:
-            sums, squares, ranges = r.film_arrays()
-            total = np.empty_like(sums) if rank == 0 else None
-            comm.Reduce(sums, total, op=MPI.SUM, root=0)
-            self.film_bytes += sums.nbytes
-            all_ranges = comm.gather(ranges, root=0)
-            if rank == 0:
-                r.set_film_arrays(total, None, [rg for rs in all_ranges for rg in rs])
+            self.film_bytes += reduce_films(r, comm, r)
         if rank == 0:
             image = r.image()
         self.seconds["frame"] = time.perf_counter() - t0
@@ -765,20 +757,27 @@ class _RankState:
         self._reduce(r, target)
 
     def _reduce(self, renderer, target) -> None:
-        """The ranks' films (and squared sums) summed into ``target`` on rank 0."""
-        from mpi4py import MPI
+        reduce_films(renderer, self.comm, target)
 
-        sums, squares, ranges = renderer.film_arrays()
-        root = self.comm.Get_rank() == 0
-        total = np.empty_like(sums) if root else None
-        self.comm.Reduce(sums, total, op=MPI.SUM, root=0)
-        total_sq = None
-        if squares is not None:
-            total_sq = np.empty_like(squares) if root else None
-            self.comm.Reduce(np.ascontiguousarray(squares), total_sq, op=MPI.SUM, root=0)
-        all_ranges = self.comm.gather(ranges, root=0)
-        if target is not None:
-            target.set_film_arrays(total, total_sq, [rg for rs in all_ranges for rg in rs])
+
+def reduce_films(renderer, comm, target) -> int:
+    """The films of every rank's ``renderer`` (their integer sums, and squared sums where
+    they track noise) summed exactly (``MPI.SUM``) into ``target`` on rank 0 (None on the
+    others), with the member ranges of all. Returns the bytes of this rank's sums."""
+    from mpi4py import MPI
+
+    sums, squares, ranges = renderer.film_arrays()
+    root = comm.Get_rank() == 0
+    total = np.empty_like(sums) if root else None
+    comm.Reduce(sums, total, op=MPI.SUM, root=0)
+    total_sq = None
+    if squares is not None:
+        total_sq = np.empty_like(squares) if root else None
+        comm.Reduce(np.ascontiguousarray(squares), total_sq, op=MPI.SUM, root=0)
+    all_ranges = comm.gather(ranges, root=0)
+    if root and target is not None:
+        target.set_film_arrays(total, total_sq, [rg for rs in all_ranges for rg in rs])
+    return sums.nbytes
 
 
 def render_to_noise(scene, parts, comm, bounds, on_frame=None) -> dict:

@@ -349,8 +349,12 @@ def _colours(args, particles) -> TransferFunction:
                           f"({e}); give --colormap") from None
 
 
-def _render_particle_file(args, out: Path) -> int:
+def _render_particle_file(args, out: Path, comm=None) -> int:
+    """A ``.pbvr`` file drawn (under ``mpiexec``, ``comm``: each rank its block of members)."""
     from argparse import Namespace
+
+    if comm is not None and comm.Get_rank() != 0:
+        args = Namespace(**{**vars(args), "quiet": True})  # rank 0 speaks
 
     from ..surface_spec import check_files
 
@@ -381,7 +385,12 @@ def _render_particle_file(args, out: Path) -> int:
     surfaces = _surfaces(args, scene, None, particles.options.get("field"),
                          particles.options.get("colour_field"))
     t0 = time.perf_counter()
-    image = api.render(shown, tf, surfaces=surfaces, **view)
+    if comm is None:
+        image = api.render(shown, tf, surfaces=surfaces, **view)
+    else:
+        image = _render_members_over_ranks(shown, tf, surfaces, view, comm)
+        if comm.Get_rank() != 0:
+            return 0
     t_render = time.perf_counter() - t0
     options.say(args, f"rendered {scene.size[0]}x{scene.size[1]} in {t_render:.3f} s "
                f"({len(particles) / max(t_render, 1e-9) / 1e6:.1f} M particles/s)")
@@ -413,6 +422,26 @@ def _render_particle_file(args, out: Path) -> int:
     return 0
 
 
+def _render_members_over_ranks(particles, tf, surfaces, view, comm):
+    """A particle file under ``mpiexec``: rank ``r`` draws its block of the file's members
+    (:func:`pbvr.distributed.member_range`; the file is memory-mapped, so a rank reads only
+    the pages of its members), the films are summed on rank 0: its image (None elsewhere),
+    the single process's bits."""
+    from .. import distributed
+    from ..renderer import Renderer
+
+    rank, size = comm.Get_rank(), comm.Get_size()
+    view = {**view, "threads": view.get("threads") or max(1, (os.cpu_count() or 1) // size)}
+    block = distributed.member_range(particles.repetitions, rank, size)
+    first = particles.first_member
+    r = Renderer(tf, surfaces=surfaces, **view)
+    r.prepare(particles)
+    if len(block):
+        r.add(particles, range(first + block.start, first + block.stop))
+    distributed.reduce_films(r, comm, r)
+    return r.image() if rank == 0 else None
+
+
 def _run_distributed(args, comm, series: bool = False) -> int:
     """`mpiexec -n N pbvr render ...`: every rank samples its share of the cells, the
     particles move to the rank of their member, the films are reduced to rank 0, which writes
@@ -436,7 +465,7 @@ def _run_distributed(args, comm, series: bool = False) -> int:
         if out.suffix.lower() not in (".png", ".npy"):
             raise OptionError(f"{out}: output must end in .png or .npy")
         if args.input is not None and particle_file.is_particle_file(args.input):
-            raise OptionError(f"{args.input}: a particle file renders in one process")
+            return _render_particle_file(args, out, comm)
         if args.export_ply:
             if args.target_noise is not None:
                 raise OptionError("--export-ply writes a fixed particle set; with --target-noise "
