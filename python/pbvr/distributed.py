@@ -17,6 +17,13 @@ disjoint members add up exactly (docs/CONVENTIONS.md item 14). So:
 ``distribution="gather"`` is the baseline (JAEA's in-situ PBVR): every particle to rank 0,
 which draws them all. Both give the bits of a single-process ``pbvr render``. Functions take a
 ``comm`` (default ``MPI.COMM_WORLD``), so they run serially with ``COMM_SELF``.
+
+Variations on the same steps: :func:`render_to_noise` (members added in batches until rank 0's
+estimate of the reduced film reaches a target), :func:`render_streamed` (no particle set held:
+each group of members' Z-buffers reduced by the nearest entry, :func:`_nearest`),
+:func:`surfaces_of_parts` (the surfaces made by all ranks, whole on each), the viewer's
+:func:`serve_worker` / :func:`distributed_engine`, and :func:`reduce_films`, the one reduction
+of films they share.
 """
 
 from __future__ import annotations
