@@ -30,11 +30,20 @@ def render(tmp_path, name, ranks, *args):
 
 @pytest.mark.parametrize("sampler", ["poisson", "metropolis"])
 def test_cell_ranges_give_the_single_process_image(tmp_path, sampler):
+    import json
+
     opts = ["--tetrahedra", "--sampler", sampler, "--seed", "4", "--opacity", "0:0,1:0.2"]
-    serial = render(tmp_path, "serial", 0, *opts)
+    serial = render(tmp_path, "serial", 0, *opts, "--stats", str(tmp_path / "serial.json"))
     assert (serial.max(axis=2) > 0.05).mean() > 0.05
     for n in (1, 2, 3):
-        np.testing.assert_array_equal(render(tmp_path, f"n{n}", n, *opts), serial, err_msg=f"{n} ranks")
+        stats = tmp_path / f"n{n}.json"
+        np.testing.assert_array_equal(render(tmp_path, f"n{n}", n, *opts, "--stats", str(stats)),
+                                      serial, err_msg=f"{n} ranks")
+        # rank 0 writes the stats: the particles of all ranks, one entry per rank
+        s = json.loads(stats.read_text())
+        if n > 1:  # (one rank runs as one process)
+            assert s["ranks"] == n and len(s["per_rank"]) == n
+        assert s["particles"] == json.loads((tmp_path / "serial.json").read_text())["particles"]
     np.testing.assert_array_equal(render(tmp_path, "gather", 3, *opts, "--distribution", "gather"),
                                   serial)
 

@@ -499,14 +499,14 @@ def _run_distributed(args, comm, series: bool = False) -> int:
         result["seconds"]["read"] = t_read
         stats = comm.gather({k: result[k] for k in ("particles", "drawn_particles", "sent_bytes",
                                                     "film_bytes", "seconds")}, root=0)
-        if rank == 0:
-            save_image(out, result["image"], force=args.force)
-            options.say(args, f"wrote {out}")
         if args.export_ply:  # each rank writes its block of members
             ply = particle_file.export_ply_parallel(args.export_ply, result["held"], comm,
                                                     repetitions=scene.members, force=args.force)
             if rank == 0:
                 options.say(args, f"wrote {ply}")
+        if rank == 0:
+            save_image(out, result["image"], force=args.force)
+            options.say(args, f"wrote {out}")
             if args.stats:
                 _write_stats(args.stats, {
                     "input": source, "ranks": size, "distribution": args.distribution,
