@@ -403,6 +403,13 @@ def test_boundary_points_take_the_patch_values(tmp_path):
                        "walls { type zeroGradient; }")
     assert points_at(pbvr.read(tmp_path, time_step=1), "p")[(0.0, 0.0, 0.0)] == \
         pytest.approx((1 + 100 + 100) / 3)
+    # A coded patch (its C++ between #{ and #} holds braces and semicolons) and a directive
+    # inside a patch do not hide the patches after them.
+    set_boundary_field(tmp_path, 1, "p", "inlet { type codedFixedValue; value uniform 1; "
+                       "code #{ if (t > 0) { operator==(t); }; #}; #include \"x\" }\n"
+                       "walls { type fixedValue; value uniform 7; }")
+    coded = points_at(pbvr.read(tmp_path, time_step=1), "p")
+    assert coded[(0.0, 1.0, 2.0)] == 7.0 and coded[(0.0, 0.0, 0.0)] == pytest.approx(5.0)
     # $internalField (a uniform internal field at time 0: p = 2.5).
     set_boundary_field(tmp_path, 0, "p", "inlet { type fixedValue; value $internalField; }\n"
                        "walls { type fixedValue; value uniform 7; }")

@@ -855,6 +855,9 @@ def _boundary_field(f: FoamFile, width: int, uniform) -> dict:
                 break
             if not t:
                 f.fail("boundaryField does not end")
+            if t.startswith(b"#"):  # a directive (#include "file", #remove x): its argument
+                f.token()
+                continue
             if t == b"type":
                 kind = _text(f.token())
                 f.skip_entry()
@@ -872,9 +875,24 @@ def _boundary_field(f: FoamFile, width: int, uniform) -> dict:
                     if how != b";":
                         f.skip_entry()
             else:
-                f.skip_entry()
+                _skip_value(f)
         out[key] = (kind, value)
     return out
+
+
+def _skip_value(f: FoamFile) -> None:
+    """Skip an entry's value, a verbatim block (``code #{ ... #};``, whose C++ may hold any
+    braces and semicolons) as one."""
+    f.skip()
+    if f.data.startswith(b"#{", f.pos):
+        end = f.data.find(b"#}", f.pos + 2)
+        if end < 0:
+            f.fail("a #{ block does not end")
+        f.pos = end + 2
+        if f.peek() == b";":
+            f.token()
+        return
+    f.skip_entry()
 
 
 def _fields(time_dir: Path, n_cells: int, boundary: dict | None = None) -> dict:
