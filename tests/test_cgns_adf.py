@@ -127,3 +127,72 @@ def test_damaged_adf_files_are_one_line_errors(tmp_path):
     with pytest.raises(FormatError, match="shorter than an ADF file header|not a CGNS file"):
         path.write_bytes(clean[:100])
         pbvr.read(path)
+
+
+def _links_file(path, texts):
+    """A B-version ADF file whose root holds the link nodes ``L0, L1, ...`` with the link
+    texts ``texts`` (``FILE>PATH``), laid out as the ADF core lays out nodes, tables and data
+    chunks (pbvr.io.adf's docstring)."""
+    import struct
+
+    def ptr(pos):
+        return struct.pack("<QI", pos // 4096, pos % 4096)
+
+    head = bytearray(186)
+    head[4:24], head[24:28] = b"ADF Database Version", b" B02"
+    for tag, at in ((b"AdF0", 32), (b"AdF1", 64), (b"AdF2", 96), (b"AdF3", 102), (b"AdF4", 130),
+                    (b"AdF5", 182)):
+        head[at:at + 4] = tag
+    head[100:101] = b"L"
+    head[106:130] = b"010204080408080808080808"
+    blank = struct.pack("<QI", 0, 4096)
+
+    def node(name, label, children, table, kind, dims, chunks, data):
+        raw = bytearray(246)
+        raw[0:4], raw[242:246] = b"NoDe", b"TaiL"
+        raw[4:36], raw[36:68] = name.ljust(32).encode(), label.ljust(32).encode()
+        raw[68:76] = raw[76:84] = b"%08X" % children
+        raw[84:96], raw[96:128] = table, kind.ljust(32).encode()
+        raw[128:130] = b"%02X" % len(dims)
+        raw[130:226] = np.array(dims + [0] * (12 - len(dims)), "<u8").tobytes()
+        raw[226:230], raw[230:242] = b"%04X" % chunks, data
+        return raw
+
+    out = bytearray(head) + bytearray(4096 - len(head))
+
+    def put(b):
+        at = len(out)
+        out.extend(b)
+        return at
+
+    kids = []
+    for i, text in enumerate(texts):
+        raw = text.encode()
+        at = len(out)
+        put(b"DaTa" + ptr(at + 16 + len(raw)) + raw + b"dEnD")
+        kids.append((f"L{i}", put(node(f"L{i}", "", 0, blank, "LK", [len(raw)], 1, ptr(at)))))
+    table_at = len(out)
+    put(b"SNTb" + ptr(table_at + 16 + 44 * len(kids))
+        + b"".join(n.ljust(32).encode() + ptr(a) for n, a in kids) + b"snTE")
+    root = put(node("ADF MotherNode", "Root Node of ADF File", len(kids), ptr(table_at), "MT", [],
+                    0, blank))
+    out[134:146] = ptr(root)
+    path.write_bytes(bytes(out))
+
+
+def test_links_are_followed_once_and_cycles_end(tmp_path):
+    """Links naming links twice over (L_i -> /L_{i+1}/L_{i+1}, 40 deep) resolve in one walk
+    (each link followed once: walked path by path they would take 2^40 steps); a link to
+    itself is a one-line error; a link's label is its target's (the ADF core writes links
+    unlabelled)."""
+    n = 40
+    path = tmp_path / "dag.adf"
+    _links_file(path, [f">/L{i + 1}/L{i + 1}" for i in range(n)] + [">"])
+    f = AdfFile(path)
+    assert by_name(f.root)["L0"]._resolved().name == "ADF MotherNode"
+    _links_file(path, [">/L0"])
+    with pytest.raises(FormatError, match="leads back to itself"):
+        by_name(AdfFile(path).root)["L0"].values()
+    little = AdfFile(DATA / "little.adf")
+    link = by_name(little.root)["LinkInt"]
+    assert link.label == "" and link.target_label == "DataArray_t"

@@ -75,6 +75,10 @@ class AdfFile:
         self.path = Path(path)
         self.depth = depth
         self._others: dict = {}
+        #: The targets of the links resolved so far, by the link node's byte position: each
+        #: link is followed once (a tree of links naming links would otherwise be walked
+        #: once per path through it, exponentially often).
+        self._targets: dict = {}
         try:
             size = self.path.stat().st_size
             if size < HEADER_SIZE:
@@ -162,7 +166,7 @@ class AdfFile:
         raw = self._bytes(at, NODE_SIZE)
         if raw[242:246] != b"TaiL":
             self.fail(f"malformed ADF file (node {where} at byte {at:,} has no end tag)")
-        return AdfNode(self, raw, where)
+        return AdfNode(self, raw, where, at)
 
     def chunk(self, ptr: tuple, where: str) -> tuple:
         """``(first byte, bytes)`` of the values of the data chunk at ``ptr``."""
@@ -192,8 +196,8 @@ class AdfFile:
 class AdfNode:
     """One node of an ADF file: its name, label, children and data (links followed)."""
 
-    def __init__(self, file: AdfFile, raw: bytes, where: str):
-        self.file, self.where = file, where
+    def __init__(self, file: AdfFile, raw: bytes, where: str, at: int = -1):
+        self.file, self.where, self.at = file, where, at
         f = file
         self.name = _text(raw[4:36])
         self.label = _text(raw[36:68])
@@ -210,28 +214,40 @@ class AdfNode:
         self.dims = [int(d) for d in dims]
         self.n_chunks = f._hex(raw[226:230], "a chunk count")
         self._data = f._pointer_of(raw[230:242])
-        self._target = None
 
     def _resolved(self, depth: int = 0) -> "AdfNode":
-        """The node a link stands for (itself if it is no link)."""
+        """The node a link stands for (itself if it is no link); at most
+        :data:`MAX_LINK_DEPTH` links deep, each link followed once per file."""
         if self.type != "LK":
             return self
-        if self._target is None:
-            if depth >= MAX_LINK_DEPTH:
-                self.file.fail(f"links more than {MAX_LINK_DEPTH} deep at {self.where}")
-            text = bytes(self._raw_values()).decode("latin-1")
-            name, sep, path = text.partition(">")
-            if not sep:
-                self.file.fail(f"malformed link at {self.where} ({text!r})")
-            file = self.file.other(name) if name else self.file
-            node = file.root
-            for part in [p for p in path.split("/") if p]:
-                node = node._resolved(depth + 1)
-                node = next((c for c in node._children() if c.name == part), None)
-                if node is None:
-                    self.file.fail(f"the link at {self.where} names {text!r}, which does not exist")
-            self._target = node._resolved(depth + 1)
-        return self._target
+        targets = self.file._targets
+        if self.at in targets:
+            got = targets[self.at]
+            if got is None:
+                self.file.fail(f"the link at {self.where} leads back to itself")
+            return got
+        if depth >= MAX_LINK_DEPTH:
+            self.file.fail(f"links more than {MAX_LINK_DEPTH} deep at {self.where}")
+        targets[self.at] = None  # (being resolved: a cycle meets it)
+        text = bytes(self._raw_values()).decode("latin-1")
+        name, sep, path = text.partition(">")
+        if not sep:
+            self.file.fail(f"malformed link at {self.where} ({text!r})")
+        file = self.file.other(name) if name else self.file
+        node = file.root
+        for part in [p for p in path.split("/") if p]:
+            node = node._resolved(depth + 1)
+            node = next((c for c in node._children() if c.name == part), None)
+            if node is None:
+                self.file.fail(f"the link at {self.where} names {text!r}, which does not exist")
+        targets[self.at] = node = node._resolved(depth + 1)
+        return node
+
+    @property
+    def target_label(self) -> str:
+        """The label of the node a link stands for (the ADF library writes links unlabelled);
+        a node's own label otherwise."""
+        return self._resolved().label if self.type == "LK" else self.label
 
     def _children(self) -> list:
         """The node's own children (a link's are its target's: :meth:`children`)."""
@@ -263,6 +279,8 @@ class AdfNode:
         nbytes = size * count
         if nbytes > f.data.size:
             f.fail(f"node {self.where} declares {nbytes:,} bytes of data, more than the file holds")
+        if nbytes == 0:  # a dimension of 0: an empty array (as HDF5 holds one)
+            return np.zeros(0, np.uint8)
         if self.n_chunks == 0 or tuple(self._data) == _BLANK:
             f.fail(f"node {self.where} has no data")
         if self.n_chunks == 1:

@@ -151,13 +151,19 @@ class _Node:
 class _AdfNode(_Node):
     """A CGNS node of an ADF file (:mod:`pbvr.io.adf`): the same view as an HDF5 group's."""
 
-    def __init__(self, reader, node):
+    def __init__(self, reader, node, label=None):
         self.r, self.n = reader, node
         self.name = printable(node.name, 120)
-        self.label = printable(node.label, 120)
+        self.label = printable(node.label if label is None else label, 120)
 
     def children(self, label=None):
-        kids = [_AdfNode(self.r, c) for c in self.n.children()]
+        kids = []
+        for c in self.n.children():
+            try:
+                kind = c.target_label  # a link's is its target's
+            except FormatError:
+                continue  # a dangling link, skipped as h5py skips one
+            kids.append(_AdfNode(self.r, c, kind))
         return [k for k in kids if label is None or k.label == label]
 
     def data(self, what=None):
