@@ -559,3 +559,46 @@ def test_a_particle_file_under_mpi_is_the_single_process_image(tmp_path):
         assert (images[0].max(axis=2) > 0.05).mean() > 0.05
         for ranks in (2, 3):
             np.testing.assert_array_equal(images[ranks], images[0], err_msg=f"{reps} members, {ranks} ranks")
+
+
+WORKER_ERROR = r'''
+import sys
+import numpy as np
+from mpi4py import MPI
+from pbvr import distributed as D
+from pbvr.api import sample_mesh
+from pbvr.errors import PbvrError
+from pbvr.scene import Scene
+comm = MPI.COMM_WORLD
+m = sample_mesh(tetrahedra=True)
+m.cell_data = {"c": np.ones(m.n_cells)}
+parts = [D.mesh_part(m, D.cell_range(m.n_cells, comm.rank, comm.size))]
+if comm.rank:
+    D.serve_worker(parts, comm)
+    sys.exit(0)
+state = D._RankState(parts, comm)
+bad = Scene().replace(field="c", repetitions=4)  # a constant field without a range
+try:
+    comm.bcast(("sample", bad.to_dict(), 4, 0, 4), root=0)
+    state.sample(bad.to_dict(), 4, 0, 4)
+    raise SystemExit("the constant field was not refused")
+except PbvrError as e:
+    print("refused:", e, flush=True)
+good = bad.replace(field="density")
+comm.bcast(("sample", good.to_dict(), 4, 0, 4), root=0)  # the workers are still there
+print("particles", state.sample(good.to_dict(), 4, 0, 4), flush=True)
+comm.bcast(("stop",), root=0)
+'''
+
+
+def test_a_refused_step_leaves_the_viewers_ranks_in_step(tmp_path):
+    """Under `mpiexec pbvr view`, a step that every rank refuses (a constant field without a
+    range, chosen on the page) leaves the workers waiting for the next step, as rank 0's
+    engine shows the error and goes on (they had left their loop: the next step hung)."""
+    script = tmp_path / "worker_error.py"
+    script.write_text(WORKER_ERROR)
+    done = subprocess.run([MPIEXEC, "-n", "3", sys.executable, str(script)], capture_output=True,
+                          text=True, timeout=120)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "refused:" in done.stdout and "is constant" in done.stdout
+    assert int(done.stdout.split("particles")[1].split()[0]) > 1000

@@ -34,7 +34,7 @@ import numpy as np
 
 from . import defaults
 from .api import sample
-from .errors import OptionError
+from .errors import FormatError, OptionError
 from .mesh import Mesh
 from .particles import ParticleSet
 from .renderer import Renderer
@@ -479,7 +479,7 @@ def scene_parts(scene, comm) -> tuple:
                           f"a .vtu read in ranges has none")
     if scene.pieces() is not None:
         block = member_range(len(piece_files(scene.input)), rank, size)
-        parts = read_piece_block(scene.input, block, time_step=scene.time_step)
+        parts = _agreed(comm, lambda: read_piece_block(scene.input, block, time_step=scene.time_step))
         cells = np.array([sum(p.n_cells for p in parts)], dtype=np.int64)
         first = np.zeros(1, dtype=np.int64)
         comm.Exscan(cells, first, op=MPI.SUM)
@@ -508,15 +508,34 @@ def scene_parts(scene, comm) -> tuple:
         n = ranged.n_cells
         edges = [i * n // k for i in range(k + 1)]
         mine = [(edges[i], edges[i + 1]) for i in range(rank, k, size) if edges[i + 1] > edges[i]]
-        if not mine:
+        part = _agreed(comm, lambda: ranged.read_cells(mine) if mine else None)
+        if part is None:
             return [], str(ranged.path)
-        part = ranged.read_cells(mine)
         if any(e.get("Name") in GLOBAL_ID_ARRAYS for e in ranged.pieces[0].iter("DataArray")):
             part = adopt_global_ids(part)
         part.source = f"{ranged.path} ({part.n_cells:,} of its cells)"
         return [part], str(ranged.path)
-    mesh = scene.load_mesh()
+    mesh = _agreed(comm, scene.load_mesh)
     return [mesh_part(mesh, cell_range(mesh.n_cells, rank, size))], mesh.source
+
+
+def _agreed(comm, work):
+    """``work()`` (no collective inside) on every rank; if it fails on any rank, the error is
+    raised on every rank (the first failing rank's message), so that no rank goes on into a
+    collective that a failed one never joins (the viewer's ranks then stay in step)."""
+    from .errors import PbvrError
+
+    try:
+        out, error = work(), None
+    except PbvrError as e:
+        out, error = None, e
+    reports = comm.allgather(None if error is None else (isinstance(error, FormatError), str(error)))
+    first = next((r for r in reports if r is not None), None)
+    if first is None:
+        return out
+    if error is not None:
+        raise error
+    raise (FormatError if first[0] else OptionError)(first[1])
 
 
 def _ranged_vtu(scene):
@@ -939,22 +958,24 @@ def render_streamed(scene, parts, comm, bounds, *, group: int | None = None,
 
 
 def serve_worker(parts, comm) -> None:
-    """The loop of the ranks other than 0 under `mpiexec pbvr view`: do what rank 0 asks."""
+    """The loop of the ranks other than 0 under `mpiexec pbvr view`: do what rank 0 asks. A
+    pbvr error in a step (a bad setting on the page: a constant field without a range, say)
+    is the same on every rank, decided by the reduced values or agreed (:func:`_agreed`):
+    rank 0 shows it on the page and the ranks wait for the next step; any other error ends
+    every rank."""
+    from .errors import PbvrError
+
     state = _RankState(parts, comm)
+    steps = {"sample": state.sample, "surfaces": state.make_surfaces, "draw": state.draw,
+             "still": state.still, "load": state.load}
     while True:
         cmd = comm.bcast(None, root=0)
         if cmd[0] == "stop":
             return
-        if cmd[0] == "sample":
-            state.sample(*cmd[1:])
-        elif cmd[0] == "surfaces":
-            state.make_surfaces(*cmd[1:])
-        elif cmd[0] == "draw":
-            state.draw(*cmd[1:])
-        elif cmd[0] == "still":
-            state.still(*cmd[1:])
-        elif cmd[0] == "load":
-            state.load(*cmd[1:])
+        try:
+            steps[cmd[0]](*cmd[1:])
+        except PbvrError:
+            continue
 
 
 def distributed_engine(scene, parts, mesh, comm, bounds, **engine_options):

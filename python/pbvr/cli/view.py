@@ -112,7 +112,10 @@ def _view_distributed(args, scene, comm, serve) -> int:
     except PbvrError as e:
         return options.abort_ranks(comm, e)
     if rank != 0:
-        distributed.serve_worker(parts, comm)
+        try:
+            distributed.serve_worker(parts, comm)
+        except Exception as e:  # noqa: BLE001 - whatever ends a worker must end every rank
+            return options.abort_ranks(comm, e)
         return 0
     if not parts:
         return options.abort_ranks(comm, OptionError(
