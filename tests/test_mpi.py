@@ -559,6 +559,10 @@ def test_a_particle_file_under_mpi_is_the_single_process_image(tmp_path):
         assert (images[0].max(axis=2) > 0.05).mean() > 0.05
         for ranks in (2, 3):
             np.testing.assert_array_equal(images[ranks], images[0], err_msg=f"{reps} members, {ranks} ranks")
+    # What applies only when sampling is refused as in one process.
+    done = subprocess.run([MPIEXEC, "-n", "2", PBVR, "render", str(pbvr_file), "--field", "energy",
+                           "-o", str(tmp_path / "x.png")], capture_output=True, text=True, timeout=120)
+    assert done.returncode != 0 and "--field applies when sampling" in done.stderr
 
 
 WORKER_ERROR = r'''

@@ -100,8 +100,7 @@ def run(args) -> int:
     series = args.time_steps is not None or args.movie is not None
     if comm is not None:
         return _run_distributed(args, comm, series)
-    given = [flag for dest, flag in SAMPLING_ONLY
-             if getattr(args, dest) is not None and getattr(args, dest) is not False]
+    given = _given_sampling_options(args)
     for dest, value in _SAMPLING_DEFAULTS.items():
         if getattr(args, dest) is None:
             setattr(args, dest, value)
@@ -124,13 +123,7 @@ def run(args) -> int:
                               "the members are chosen as it goes: give --repetitions instead")
         particle_file.check_output(args.export_ply, particle_file.PLY_SUFFIX, force=args.force)
     if args.input is not None and particle_file.is_particle_file(args.input):
-        if given:
-            raise OptionError(f"{args.input}: {', '.join(given)} appl"
-                              f"{'ies' if len(given) == 1 else 'y'} when sampling; a .pbvr "
-                              f"file carries its particles (sample again with pbvr sample)")
-        if args.stream or args.stream_members is not None or args.chunk_cells is not None:
-            raise OptionError(f"{args.input}: --stream, --stream-members and --chunk-cells "
-                              f"apply when sampling a mesh; a .pbvr file is drawn whole")
+        _check_particle_file_options(args, given)
         return _render_particle_file(args, out)
     # Check the cheap options (one scene description of them all) before the expensive work.
     t_setup = time.perf_counter()
@@ -349,6 +342,25 @@ def _colours(args, particles) -> TransferFunction:
                           f"({e}); give --colormap") from None
 
 
+def _given_sampling_options(args) -> list:
+    """The sampling options given on the command line (before their defaults are set)."""
+    return [flag for dest, flag in SAMPLING_ONLY
+            if getattr(args, dest) is not None and getattr(args, dest) is not False]
+
+
+def _check_particle_file_options(args, given: list) -> None:
+    """Refuse what applies only when sampling a mesh, for a ``.pbvr`` input."""
+    if given:
+        raise OptionError(f"{args.input}: {', '.join(given)} appl"
+                          f"{'ies' if len(given) == 1 else 'y'} when sampling; a .pbvr "
+                          f"file carries its particles (sample again with pbvr sample)")
+    if args.stream or args.stream_members is not None or args.chunk_cells is not None:
+        raise OptionError(f"{args.input}: --stream, --stream-members and --chunk-cells "
+                          f"apply when sampling a mesh; a .pbvr file is drawn whole")
+    if args.stats and Path(args.stats).suffix.lower() != ".json":
+        raise OptionError(f"{args.stats}: --stats must name a .json file")
+
+
 def _render_particle_file(args, out: Path, comm=None) -> int:
     """A ``.pbvr`` file drawn (under ``mpiexec``, ``comm``: each rank its block of members)."""
     from argparse import Namespace
@@ -453,6 +465,7 @@ def _run_distributed(args, comm, series: bool = False) -> int:
 
     rank, size = comm.Get_rank(), comm.Get_size()
     try:
+        given = _given_sampling_options(args)
         for dest, value in _SAMPLING_DEFAULTS.items():
             if getattr(args, dest) is None:
                 setattr(args, dest, value)
@@ -465,6 +478,7 @@ def _run_distributed(args, comm, series: bool = False) -> int:
         if out.suffix.lower() not in (".png", ".npy"):
             raise OptionError(f"{out}: output must end in .png or .npy")
         if args.input is not None and particle_file.is_particle_file(args.input):
+            _check_particle_file_options(args, given)
             return _render_particle_file(args, out, comm)
         if args.export_ply:
             if args.target_noise is not None:
