@@ -606,3 +606,34 @@ def test_a_refused_step_leaves_the_viewers_ranks_in_step(tmp_path):
     assert done.returncode == 0, done.stdout + done.stderr
     assert "refused:" in done.stdout and "is constant" in done.stdout
     assert int(done.stdout.split("particles")[1].split()[0]) > 1000
+
+
+DEFAULT_FIELD = r'''
+import numpy as np
+from mpi4py import MPI
+from pbvr import distributed as D
+from pbvr.api import sample_mesh
+from pbvr.defaults import choose_field
+comm = MPI.COMM_WORLD
+m = sample_mesh()
+n = m.n_cells
+a = np.zeros(n)
+a[D.cell_range(n, comm.size - 1, comm.size)[:5]] = 1.0  # varies only on the last rank's cells
+m.cell_data = {"a": a, "b": np.linspace(0, 1, n), "ids": np.arange(n, dtype=np.int32)}
+m.point_data = {}
+parts = [D.mesh_part(m, D.cell_range(n, comm.rank, comm.size))]
+got = D.summary(parts, None, comm)[0]
+assert got == choose_field(m, passed_over=False)[0] == "a", got
+print("ok", comm.rank)
+'''
+
+
+def test_the_default_field_follows_the_whole_meshs_extents(tmp_path):
+    """The default field under MPI: a field constant on rank 0's cells but varying on another
+    rank's is the whole mesh's default (its extent is reduced over the ranks)."""
+    script = tmp_path / "default_field.py"
+    script.write_text(DEFAULT_FIELD)
+    done = subprocess.run([MPIEXEC, "-n", "3", sys.executable, str(script)], capture_output=True,
+                          text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert sorted(done.stdout.split()) == sorted("ok 0 ok 1 ok 2".split())

@@ -170,10 +170,18 @@ def choose_field(mesh, passed_over: bool = True) -> tuple:
     (:func:`field_role`); without one, the first tag array that varies (a region colouring),
     then the first field that can be read (a constant one is drawn with one colour). ``name``
     is None for a mesh without fields."""
-    names = mesh.field_names()
+    return choose_from_roles(mesh.field_names(), lambda name: field_role(mesh, name),
+                             lambda name: _varies(mesh, name), passed_over)
+
+
+def choose_from_roles(names, role_of, varies, passed_over: bool = True) -> tuple:
+    """:func:`choose_field`'s rule over the field ``names`` given each one's role
+    (``role_of(name)``, as :func:`field_role` gives it) and whether it varies (``varies(name)``):
+    what a mesh held in parts (pbvr.distributed) decides from its parts' roles and its
+    extents over all of them."""
     roles, passed, chosen = {}, {}, None
     for name in names:
-        roles[name] = role = field_role(mesh, name)
+        roles[name] = role = role_of(name)
         if role != "data":
             passed.setdefault(role, []).append(name)
         elif chosen is None:
@@ -183,7 +191,7 @@ def choose_field(mesh, passed_over: bool = True) -> tuple:
     if chosen is not None:
         return chosen, "the first varying field that is not an id or tag array", passed
     for name, role in roles.items():
-        if role == "tag" and _varies(mesh, name):
+        if role == "tag" and varies(name):
             return name, "no varying data field: the first varying tag array", passed
     for name, role in roles.items():
         if role in ("constant", "tag", "id"):

@@ -109,8 +109,6 @@ def summary(parts, field, comm) -> tuple:
     """``(field, (lower, upper), (smin, smax))`` over every rank's parts: one allreduce."""
     from mpi4py import MPI
 
-    from .defaults import choose_field
-
     lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
     smin, smax = np.inf, -np.inf
     first = None
@@ -120,14 +118,8 @@ def summary(parts, field, comm) -> tuple:
         a, b = p.bounds()
         lo, hi = np.minimum(lo, a), np.maximum(hi, b)
         first = first or p
-    # The default field: that of the first part with cells in rank order (the first piece, or
-    # the mesh's first cells), by the rule of one process (pbvr.defaults.choose_field), as
-    # the pieces pipeline takes it from the first piece.
     if field is None:
-        mine = choose_field(first, passed_over=False)[0] if first is not None else None
-        field = next((f for f in comm.allgather(mine) if f is not None), None)
-        if field is None:
-            raise OptionError("the mesh has no fields to render")
+        field = _default_field(parts, first, comm)
     for p in parts:
         if p.n_cells:
             values, _ = p.scalar(field)
@@ -138,6 +130,53 @@ def summary(parts, field, comm) -> tuple:
     comm.Allreduce(MPI.IN_PLACE, low, op=MPI.MIN)
     comm.Allreduce(MPI.IN_PLACE, high, op=MPI.MAX)
     return field, (low[:3], high[:3]), (float(low[3]), float(high[3]))
+
+
+def _default_field(parts, first, comm) -> str:
+    """The default field of the mesh the ranks hold, by one process's rule
+    (:func:`pbvr.defaults.choose_from_roles`): each field's role (id, tag arrays) as the first
+    part with cells in rank order shows it (the first piece, or the mesh's first cells), and
+    whether it varies from its extent over every rank's parts (a field constant on one rank's
+    cells may vary on another's)."""
+    from mpi4py import MPI
+
+    from .defaults import _value_range, choose_from_roles, field_role
+
+    names = next((n for n in comm.allgather(first.field_names() if first is not None else None)
+                  if n is not None), None)
+    if not names:
+        raise OptionError("the mesh has no fields to render")
+    lo, hi = np.full(len(names), np.inf), np.full(len(names), -np.inf)
+    odd = np.zeros(len(names))  # NaN or infinite values somewhere
+    for p in parts:
+        if not p.n_cells:
+            continue
+        for k, name in enumerate(names):
+            arr = p.point_data.get(name)
+            a, b = _value_range(arr if arr is not None else p.cell_data.get(name))
+            if a == np.inf and b == -np.inf:
+                continue  # no values here
+            if not (np.isfinite(a) and np.isfinite(b)):
+                odd[k] = 1.0  # NaN or infinite values: a "data" field (its error when chosen)
+                continue
+            lo[k], hi[k] = min(lo[k], a), max(hi[k], b)
+    comm.Allreduce(MPI.IN_PLACE, lo, op=MPI.MIN)
+    comm.Allreduce(MPI.IN_PLACE, hi, op=MPI.MAX)
+    comm.Allreduce(MPI.IN_PLACE, odd, op=MPI.MAX)
+    roles = next(r for r in comm.allgather(
+        {n: field_role(first, n) for n in names} if first is not None else None) if r is not None)
+    at = {n: k for k, n in enumerate(names)}
+
+    def role_of(name):
+        k = at[name]
+        if roles[name] in ("constant", "data"):
+            return "data" if odd[k] or hi[k] > lo[k] else "constant"
+        return roles[name]
+
+    chosen, why, _ = choose_from_roles(names, role_of, lambda name: bool(hi[at[name]] > lo[at[name]]))
+    if chosen is None:
+        raise OptionError(f"nothing to render: {why}")
+    return chosen
 
 
 def colour_summary(parts, colour_field: str, comm, given=None) -> tuple:
