@@ -175,7 +175,8 @@ def test_info_streams_with_the_same_summary(tmp_path, mixed, capsys):
 
 
 class FakeComm:
-    """The two calls of the ranged branch of ``scene_parts``."""
+    """The calls of the ranged branch of ``scene_parts``: this rank's place, and the
+    agreement on the read (every other rank read without an error)."""
 
     def __init__(self, rank, size):
         self.rank, self.size = rank, size
@@ -185,6 +186,9 @@ class FakeComm:
 
     def Get_size(self):
         return self.size
+
+    def allgather(self, value):
+        return [value if r == self.rank else None for r in range(self.size)]
 
 
 def test_ranks_read_only_their_ranges(mixed):

@@ -1025,6 +1025,7 @@ def distributed_engine(scene, parts, mesh, comm, bounds, **engine_options):
 
     from .viewer.engine import ViewEngine
 
+    import contextlib
     import threading
 
     class DistributedEngine(ViewEngine):
@@ -1036,7 +1037,19 @@ def distributed_engine(scene, parts, mesh, comm, bounds, **engine_options):
             # Rank 0's collectives come from the engine's thread and from the server's (a
             # larger PNG, the close): one at a time, so that every rank sees them in one order.
             self._mpi = threading.RLock()
+            self._stopped = False
             super().__init__(scene, mesh, **engine_options)
+
+        @contextlib.contextmanager
+        def _collective(self):
+            """Rank 0's side of a step of all ranks: one at a time, none after the stop (the
+            other ranks have left their loop)."""
+            from .errors import PbvrError
+
+            with self._mpi:
+                if self._stopped:
+                    raise PbvrError("the viewer is closing")
+                yield
 
         def _view_bounds(self):
             return bounds
@@ -1044,7 +1057,7 @@ def distributed_engine(scene, parts, mesh, comm, bounds, **engine_options):
         def _load(self, scene):
             # Every rank reads its share of the step; the page's field names and histogram
             # come from rank 0's first part with cells (as at launch).
-            with self._mpi:
+            with self._collective():
                 comm.bcast(("load", scene.to_dict()), root=0)
                 self._rank.load(scene.to_dict())
                 self._mpi_surface_key = ()
@@ -1059,7 +1072,7 @@ def distributed_engine(scene, parts, mesh, comm, bounds, **engine_options):
 
             with self._lock:
                 scene, camera, size = self.scene, self.camera, self.size
-            with self._mpi:
+            with self._collective():
                 if not self._rank.sets or self._view is None:
                     raise PbvrError("no particles yet")
                 view = {**self._view, "size": [size[0] * scale, size[1] * scale],
@@ -1089,7 +1102,7 @@ def distributed_engine(scene, parts, mesh, comm, bounds, **engine_options):
             # Made by every rank together (the boundary's faces matched across the parts),
             # once per set of surface specs and field.
             key = (scene.surfaces, scene.field, scene.colour_field, repr(scene.clip))
-            with self._mpi:
+            with self._collective():
                 if key != self._mpi_surface_key:
                     comm.bcast(("surfaces", scene.to_dict()), root=0)
                     self._rank.make_surfaces(scene.to_dict())
@@ -1097,7 +1110,7 @@ def distributed_engine(scene, parts, mesh, comm, bounds, **engine_options):
                 return self._rank.surfaces
 
         def _sample_chunk(self, scene, total, a, b):
-            with self._mpi:
+            with self._collective():
                 comm.bcast(("sample", scene.to_dict(), total, a, b), root=0)
                 self._particles = self._rank.sample(scene.to_dict(), total, a, b)
                 self._sets = self._rank.sets
@@ -1107,7 +1120,7 @@ def distributed_engine(scene, parts, mesh, comm, bounds, **engine_options):
             return self._held_upto
 
         def _draw_members(self, done, end):
-            with self._mpi:
+            with self._collective():
                 comm.bcast(("draw", self._view, done, end), root=0)
                 r = self.renderer.prepare(self._rank.sets[0])
                 self._rank.draw(self._view, done, end, target=r)
@@ -1119,7 +1132,9 @@ def distributed_engine(scene, parts, mesh, comm, bounds, **engine_options):
 
         def close(self):
             super().close()
-            with self._mpi:
-                comm.bcast(("stop",), root=0)
+            with self._mpi:  # (once: a second close sends nothing)
+                if not self._stopped:
+                    comm.bcast(("stop",), root=0)
+                    self._stopped = True
 
     return DistributedEngine()
