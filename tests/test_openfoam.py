@@ -485,3 +485,18 @@ def test_point_fields_match_vtks_openfoam_reader(tmp_path, case, monkeypatch):
         got = np.asarray(mesh.point_data[name])[rows]
         np.testing.assert_allclose(got, vtk_to_numpy(internal.GetPointData().GetArray(name)),
                                    rtol=1e-6, atol=1e-6, err_msg=name)
+
+
+def test_a_patch_takes_the_entry_of_its_group(tmp_path):
+    """A boundaryField entry named after a patch group (the boundary file's ``inGroups``, here
+    ``wall``) gives the patch its value, after the patch's own name and before patterns."""
+    write_case(tmp_path, times=(0, 1))
+    set_boundary_field(tmp_path, 1, "p", 'inlet { type fixedValue; value uniform 1; }\n'
+                       'wall { type fixedValue; value uniform 7; }\n'
+                       '".*" { type fixedValue; value uniform 99; }')
+    p = points_at(pbvr.read(tmp_path, time_step=1), "p")
+    assert p[(0.0, 1.0, 2.0)] == 7.0 and p[(0.0, 0.0, 0.0)] == pytest.approx(5.0)
+    set_boundary_field(tmp_path, 1, "p", 'inlet { type fixedValue; value uniform 1; }\n'
+                       'wall { type fixedValue; value uniform 7; }\n'
+                       'walls { type fixedValue; value uniform 3; }')
+    assert points_at(pbvr.read(tmp_path, time_step=1), "p")[(0.0, 1.0, 2.0)] == 3.0  # own name first

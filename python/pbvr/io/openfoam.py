@@ -531,8 +531,15 @@ def _entries(f: FoamFile, what: str):
             pass
 
 
+class Patch(tuple):
+    """A boundary patch, ``(name, type, nFaces)``, with its ``groups`` (``inGroups``: the
+    names a field's boundaryField may give its entry under, such as ``wall``)."""
+
+    groups: tuple = ()
+
+
 def _patches(f: FoamFile) -> list:
-    """``[(name, type, nFaces), ...]`` of a boundary file."""
+    """``[Patch((name, type, nFaces)), ...]`` of a boundary file."""
     out = []
     for name, tokens in _entries(f, "patch"):
         entries = {}
@@ -549,8 +556,12 @@ def _patches(f: FoamFile) -> list:
             else:
                 value.append(t)
         n = entries.get("nFaces", b"0")
-        out.append((_text(name.strip(b'"')), _text(entries.get("type", b"")),
-                    int(n) if n.isdigit() else 0))
+        patch = Patch((_text(name.strip(b'"')), _text(entries.get("type", b"")),
+                       int(n) if n.isdigit() else 0))
+        # inGroups List<word> 2(wall walls) (its parentheses at depth 1 too).
+        words = re.sub(rb"^\s*(List<word>)?\s*\d*\s*", b"", entries.get("inGroups", b""))
+        patch.groups = tuple(_text(w) for w in words.replace(b"(", b" ").replace(b")", b" ").split())
+        out.append(patch)
     return out
 
 
@@ -927,12 +938,17 @@ def _physical(kind: str) -> bool:
     return kind in ("patch", "wall") or kind.endswith("Wall")
 
 
-def _patch_entry(entries: dict, name: str):
-    """The boundaryField entry of patch ``name``: its own, else the last quoted pattern that
-    matches it (as OpenFOAM looks patterns up), else None."""
+def _patch_entry(entries: dict, name: str, groups=()):
+    """The boundaryField entry of patch ``name``: its own, else that of one of its ``groups``
+    (``inGroups``), else the last quoted pattern that matches it (OpenFOAM's order), else
+    None."""
     got = entries.get(name.encode())
     if got is not None:
         return got
+    for group in groups:
+        got = entries.get(group.encode())
+        if got is not None:
+            return got
     for key in reversed(list(entries)):
         if key.startswith(b'"') and key.endswith(b'"') and len(key) > 1:
             try:
@@ -950,13 +966,14 @@ def boundary_face_values(patches, entries: dict, cell_values, owner, n_internal:
     ``zeroGradient`` patch, an entry that does not fit) the value of the face's cell."""
     faces, values = [], []
     start = n_internal
-    for name, kind, n in patches:
+    for patch in patches:
+        name, kind, n = patch
         first, start = start, start + n
         if not n or not _physical(kind) or start > len(owner):  # (a boundary file past the faces)
             continue
         idx = np.arange(first, first + n)
         own = cell_values[owner[idx]]
-        entry = _patch_entry(entries, name)
+        entry = _patch_entry(entries, name, getattr(patch, "groups", ()))
         value = None if entry is None else entry[1]
         if entry is not None and entry[0] == "noSlip":
             face = np.zeros_like(own)
