@@ -129,10 +129,17 @@ def full(viewer):
 
 
 def test_first_frame_shows_the_sample(viewer, page):
-    s = wait_for(lambda: full(viewer), what="the first full frame")
+    def settled():
+        # (The page may resize the view between the state and the frame: wait for a full
+        # frame of the view's size.)
+        s = full(viewer)
+        if s is None:
+            return None
+        img = frame(viewer)
+        return (s, img) if img.shape[:2] == (s["size"][1], s["size"][0]) else None
+
+    s, img = wait_for(settled, what="the first full frame at the view's size")
     assert s["frame"] >= 1 and s["particles"] > 0
-    img = frame(viewer)
-    assert img.shape[:2] == (s["size"][1], s["size"][0])
     lit = (img.max(axis=2) > 20).mean()
     assert lit > 0.05, f"only {lit:.1%} of the frame is lit"
     # The page shows an image in the view element.
