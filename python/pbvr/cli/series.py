@@ -169,7 +169,7 @@ class _DistributedSteps:
         given = field
         field, bounds, data_range = distributed.summary(parts, field, self.comm)
         why = None if given is not None else "the first varying field that is not an id or " \
-            "tag array, of the first part"
+            "tag array"
         colour = distributed.field_extent(parts, colour_field, self.comm) \
             if colour_field is not None else None
         return cells, bounds, field, why, data_range, colour
