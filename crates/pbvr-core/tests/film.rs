@@ -386,3 +386,46 @@ fn streamed_groups_give_the_bits_of_whole_members() {
     let mut fine = Renderer::new(2, &camera(), (WIDTH, HEIGHT, 2), &colours(), Shading::default(), false).unwrap();
     assert!(fine.begin_stream(0..2).is_err(), "sub-pixel level 2");
 }
+
+/// The open group's keys of two renderers, each given half the parts, composited entry by
+/// entry by the rasterisers' rule (the smaller (depth, code)) and set into a renderer that
+/// drew nothing itself (it takes the particle size with them): the film of all the parts at
+/// once, bit for bit (as a distributed run's ranks reduce them). Keys of another size of
+/// group or of particles are refused.
+#[test]
+fn stream_keys_composited_elsewhere_give_the_whole_film() {
+    let tet = split_to_tetrahedra(&hexahedra());
+    let set = run(&tet, SamplingOptions::new(Sampler::Poisson, 8, 5));
+    let mut whole = renderer(true);
+    whole.add(&set.view(), 0..8).unwrap();
+    let pieces = cut(&set, 0..8, 2);
+    let mut halves: Vec<Renderer> = (0..2).map(|_| renderer(true)).collect();
+    for (r, p) in halves.iter_mut().zip(&pieces) {
+        r.begin_stream(0..8).unwrap();
+        r.stream_add(&p.view()).unwrap();
+    }
+    let (d0, c0) = halves[0].stream_keys().unwrap();
+    let (d1, c1) = halves[1].stream_keys().unwrap();
+    let (mut depth, mut code) = (d0.to_vec(), c0.to_vec());
+    for i in 0..depth.len() {
+        if (d1[i], c1[i]) < (depth[i], code[i]) {
+            (depth[i], code[i]) = (d1[i], c1[i]);
+        }
+    }
+    let mut closer = renderer(true);
+    closer.begin_stream(0..8).unwrap();
+    assert!(closer.set_stream_keys(&depth[1..], &code[1..], set.sigma).is_err(), "keys of another group size");
+    assert!(closer.set_stream_keys(&depth, &code, -1.0).is_err(), "no particle size");
+    closer.set_stream_keys(&depth, &code, set.sigma).unwrap();
+    closer.end_stream().unwrap();
+    let (a, b) = (whole.film().raw(), closer.film().raw());
+    assert!(a.0 == b.0 && a.1 == b.1, "composited keys: sums differ");
+    assert_eq!(image_bits(&whole.image(BACKGROUND)), image_bits(&closer.image(BACKGROUND)));
+    // One half alone is not the whole (the test can fail).
+    halves[0].end_stream().unwrap();
+    assert!(halves[0].film().raw().0 != a.0);
+    let mut other = renderer(true);
+    other.begin_stream(0..8).unwrap();
+    other.stream_add(&pieces[0].view()).unwrap();
+    assert!(other.set_stream_keys(&depth, &code, 2.0 * set.sigma).is_err(), "another particle size");
+}
