@@ -372,6 +372,13 @@ def set_boundary_field(case, time, name, body):
     path.write_text(text[:text.index("boundaryField")] + "boundaryField\n{\n" + body + "\n}\n")
 
 
+def p_with(case, time, body):
+    """The point values of p at ``time`` (``{coordinates: value}``) with ``body`` as its
+    boundaryField."""
+    set_boundary_field(case, time, "p", body)
+    return points_at(pbvr.read(case, time_step=time), "p")
+
+
 def points_at(mesh, name):
     """``{coordinates: value}`` of a point field."""
     return {tuple(x): v for x, v in zip(mesh.points.tolist(), np.asarray(mesh.point_data[name]).tolist())}
@@ -399,26 +406,21 @@ def test_boundary_points_take_the_patch_values(tmp_path):
     cells_mean = cell_means(mesh, len(case_points))
     assert p[(1.0, 1.0, 1.0)] == pytest.approx(cells_mean[(1.0, 1.0, 1.0)])  # inside
     # zeroGradient: each face its cell's value (the corner's cell is case cell 0, p = 100).
-    set_boundary_field(tmp_path, 1, "p", "inlet { type fixedValue; value uniform 1; }\n"
-                       "walls { type zeroGradient; }")
-    assert points_at(pbvr.read(tmp_path, time_step=1), "p")[(0.0, 0.0, 0.0)] == \
-        pytest.approx((1 + 100 + 100) / 3)
+    assert p_with(tmp_path, 1, "inlet { type fixedValue; value uniform 1; }\n"
+                  "walls { type zeroGradient; }")[(0.0, 0.0, 0.0)] == pytest.approx((1 + 100 + 100) / 3)
     # A coded patch (its C++ between #{ and #} holds braces and semicolons) and a directive
     # inside a patch do not hide the patches after them.
-    set_boundary_field(tmp_path, 1, "p", "inlet { type codedFixedValue; value uniform 1; "
-                       "code #{ if (t > 0) { operator==(t); }; #}; #include \"x\" }\n"
-                       "walls { type fixedValue; value uniform 7; }")
-    coded = points_at(pbvr.read(tmp_path, time_step=1), "p")
+    coded = p_with(tmp_path, 1, "inlet { type codedFixedValue; value uniform 1; "
+                   "code #{ if (t > 0) { operator==(t); }; #}; #include \"x\" }\n"
+                   "walls { type fixedValue; value uniform 7; }")
     assert coded[(0.0, 1.0, 2.0)] == 7.0 and coded[(0.0, 0.0, 0.0)] == pytest.approx(5.0)
     # $internalField (a uniform internal field at time 0: p = 2.5).
-    set_boundary_field(tmp_path, 0, "p", "inlet { type fixedValue; value $internalField; }\n"
-                       "walls { type fixedValue; value uniform 7; }")
-    p0 = points_at(pbvr.read(tmp_path, time_step=0), "p")
+    p0 = p_with(tmp_path, 0, "inlet { type fixedValue; value $internalField; }\n"
+                "walls { type fixedValue; value uniform 7; }")
     assert p0[(1.0, 1.0, 0.0)] == pytest.approx((3 * 2.5 + 14) / 5)
     assert p0[(0.0, 0.0, 0.0)] == pytest.approx((2.5 + 14) / 3)
     # A value that does not fit the field: that field keeps the cells' mean at the boundary.
-    set_boundary_field(tmp_path, 1, "p", "inlet { type fixedValue; value uniform (1 2); }")
-    bad = points_at(pbvr.read(tmp_path, time_step=1), "p")
+    bad = p_with(tmp_path, 1, "inlet { type fixedValue; value uniform (1 2); }")
     for x, v in cells_mean.items():
         assert bad[x] == pytest.approx(v), x
 
@@ -491,12 +493,11 @@ def test_a_patch_takes_the_entry_of_its_group(tmp_path):
     """A boundaryField entry named after a patch group (the boundary file's ``inGroups``, here
     ``wall``) gives the patch its value, after the patch's own name and before patterns."""
     write_case(tmp_path, times=(0, 1))
-    set_boundary_field(tmp_path, 1, "p", 'inlet { type fixedValue; value uniform 1; }\n'
-                       'wall { type fixedValue; value uniform 7; }\n'
-                       '".*" { type fixedValue; value uniform 99; }')
-    p = points_at(pbvr.read(tmp_path, time_step=1), "p")
+    p = p_with(tmp_path, 1, 'inlet { type fixedValue; value uniform 1; }\n'
+               'wall { type fixedValue; value uniform 7; }\n'
+               '".*" { type fixedValue; value uniform 99; }')
     assert p[(0.0, 1.0, 2.0)] == 7.0 and p[(0.0, 0.0, 0.0)] == pytest.approx(5.0)
-    set_boundary_field(tmp_path, 1, "p", 'inlet { type fixedValue; value uniform 1; }\n'
-                       'wall { type fixedValue; value uniform 7; }\n'
-                       'walls { type fixedValue; value uniform 3; }')
-    assert points_at(pbvr.read(tmp_path, time_step=1), "p")[(0.0, 1.0, 2.0)] == 3.0  # own name first
+    p = p_with(tmp_path, 1, 'inlet { type fixedValue; value uniform 1; }\n'
+               'wall { type fixedValue; value uniform 7; }\n'
+               'walls { type fixedValue; value uniform 3; }')
+    assert p[(0.0, 1.0, 2.0)] == 3.0  # the patch's own name first

@@ -513,9 +513,6 @@ def scene_parts(scene, comm) -> tuple:
     from .io.pieces import piece_files, read_piece_block
 
     rank, size = comm.Get_rank(), comm.Get_size()
-    if scene.cell_zones and scene.pieces() is None and _ranged_vtu(scene) is not None:
-        raise OptionError(f"{scene.input}: --cell-zone selects cells of a mesh with cell zones; "
-                          f"a .vtu read in ranges has none")
     if scene.pieces() is not None:
         block = member_range(len(piece_files(scene.input)), rank, size)
         parts = _agreed(comm, lambda: read_piece_block(scene.input, block, time_step=scene.time_step))
@@ -540,6 +537,9 @@ def scene_parts(scene, comm) -> tuple:
         return parts, str(scene.input)
     ranged = _ranged_vtu(scene)
     if ranged is not None:
+        if scene.cell_zones:
+            raise OptionError(f"{scene.input}: --cell-zone selects cells of a mesh with cell "
+                              f"zones; a .vtu read in ranges has none")
         # Each rank maps the file and reads only its ranges of cells and the points they use.
         from .io.pieces import GLOBAL_ID_ARRAYS, adopt_global_ids
 

@@ -357,8 +357,6 @@ def _check_particle_file_options(args, given: list) -> None:
     if args.stream or args.stream_members is not None or args.chunk_cells is not None:
         raise OptionError(f"{args.input}: --stream, --stream-members and --chunk-cells "
                           f"apply when sampling a mesh; a .pbvr file is drawn whole")
-    if args.stats and Path(args.stats).suffix.lower() != ".json":
-        raise OptionError(f"{args.stats}: --stats must name a .json file")
 
 
 def _render_particle_file(args, out: Path, comm=None) -> int:
@@ -454,6 +452,12 @@ def _render_members_over_ranks(particles, tf, surfaces, view, comm):
     return r.image() if rank == 0 else None
 
 
+def distributed_sampling(kw: dict) -> dict:
+    """The sampling keywords of :func:`pbvr.distributed.render`: those of :func:`pbvr.sample`
+    but the size, projection and threads, which it takes with the view."""
+    return {k: v for k, v in kw.items() if k not in ("size", "projection", "threads")}
+
+
 def _run_distributed(args, comm, series: bool = False) -> int:
     """`mpiexec -n N pbvr render ...`: every rank samples its share of the cells, the
     particles move to the rank of their member, the films are reduced to rank 0, which writes
@@ -477,6 +481,8 @@ def _run_distributed(args, comm, series: bool = False) -> int:
         out = Path(args.output)
         if out.suffix.lower() not in (".png", ".npy"):
             raise OptionError(f"{out}: output must end in .png or .npy")
+        if args.stats and Path(args.stats).suffix.lower() != ".json":
+            raise OptionError(f"{args.stats}: --stats must name a .json file")
         if args.input is not None and particle_file.is_particle_file(args.input):
             _check_particle_file_options(args, given)
             return _render_particle_file(args, out, comm)
@@ -501,10 +507,7 @@ def _run_distributed(args, comm, series: bool = False) -> int:
             raise OptionError("--stream-members applies with --stream")
         if scene.target_noise is not None:
             return _render_distributed_to_noise(args, scene, parts, source, comm, out, t_read)
-        kw = scene.sampling_kwargs(clip_colour=True)
-        kw.pop("size")
-        kw.pop("projection")
-        kw.pop("threads")
+        kw = distributed_sampling(scene.sampling_kwargs(clip_colour=True))
         bounds = distributed.global_bounds(parts, comm)
         view = scene.view_kwargs(bounds)
         result = distributed.render(parts, scene.field, scene.transfer, comm=comm,

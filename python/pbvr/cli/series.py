@@ -179,10 +179,11 @@ class _DistributedSteps:
 
         scene = self.scene
         parts, _ = distributed.scene_parts(scene.replace(time_step=k), self.comm)
-        kw = {key: v for key, v in kw.items() if key not in ("size", "projection", "threads")}
+        from .render import distributed_sampling
+
         result = distributed.render(parts, field, scene.transfer, comm=self.comm,
                                     distribution=self.distribution, projection=scene.projection,
-                                    surfaces=scene.surfaces, **view, **kw)
+                                    surfaces=scene.surfaces, **view, **distributed_sampling(kw))
         cells = self.comm.allreduce(sum(p.n_cells for p in parts))
         particles = self.comm.allreduce(result["particles"])
         seconds = result["seconds"]
