@@ -501,3 +501,34 @@ def test_a_patch_takes_the_entry_of_its_group(tmp_path):
                'wall { type fixedValue; value uniform 7; }\n'
                'walls { type fixedValue; value uniform 3; }')
     assert p[(0.0, 1.0, 2.0)] == 3.0  # the patch's own name first
+
+
+def test_damaged_boundary_fields_read_or_fail_in_one_line(tmp_path):
+    """Random damage to a field's boundaryField (characters changed, removed, added): the case
+    reads (that field's boundary then falls back to its cells' mean where it cannot be
+    parsed) or fails with a one-line error, never a traceback."""
+    from pbvr.errors import PbvrError
+
+    write_case(tmp_path, times=(0, 1))
+    field = tmp_path / "1" / "p"
+    clean = field.read_bytes()
+    at = clean.index(b"boundaryField")
+    rng = np.random.default_rng(11)
+    alphabet = b' ;{}()"$#.*0123456789uniformnonuniformvalueList<scalar>type'
+    for _ in range(150):
+        tail = bytearray(clean[at:] + b"inlet { type fixedValue; value nonuniform List<scalar> 2(1 2); }\n")
+        for _ in range(int(rng.integers(1, 7))):
+            k = int(rng.integers(0, len(tail)))
+            op = rng.random()
+            if op < 0.4:
+                tail[k] = alphabet[int(rng.integers(0, len(alphabet)))]
+            elif op < 0.7:
+                del tail[k]
+            else:
+                tail.insert(k, alphabet[int(rng.integers(0, len(alphabet)))])
+        field.write_bytes(clean[:at] + bytes(tail))
+        try:
+            mesh = pbvr.read(tmp_path, time_step=1)
+            assert np.all(np.isfinite(mesh.point_data["p"]))
+        except PbvrError as e:
+            assert "\n" not in str(e)
