@@ -197,8 +197,10 @@ def frame(pbvr, particles, tf, cam, threads, repeats, members=None, shading=True
                                             threads=threads, shading=shading), repeats)
 
 
-def vtk_run(args, mesh, tf, cam, lohi, dt, work: Path, timeout: float) -> dict:
-    """VTK's two mappers on ``mesh`` in a child interpreter; their images land in ``work``."""
+def vtk_run(args, mesh, tf, cam, lohi, dt, work: Path, timeout: float,
+            mappers=("raycast", "projected_tetrahedra")) -> dict:
+    """VTK's ``mappers`` (by default both) on ``mesh`` in a child interpreter; their images land
+    in ``work``."""
     tets = mesh.connectivity.reshape(-1, 4)
     np.save(work / "points.npy", np.ascontiguousarray(mesh.points, dtype=np.float64))
     np.save(work / "tets.npy", tets)
@@ -212,7 +214,7 @@ def vtk_run(args, mesh, tf, cam, lohi, dt, work: Path, timeout: float) -> dict:
     (work / "config.json").write_text(json.dumps(cfg))
     (work / "child.py").write_text(VTK_CHILD)
     res = {"mappers": {}}
-    for label in ("raycast", "projected_tetrahedra"):
+    for label in mappers:
         # One child per mapper, each with its own time limit.
         t0 = time.perf_counter()
         try:

@@ -398,9 +398,11 @@ class Renderer:
 
 def _check_surfaces(surfaces) -> list:
     """``surfaces`` as a list of :class:`pbvr.surfaces.Surface` (None: none)."""
+    out = list(surfaces or ())
+    if not out:
+        return out  # (no import of the surfaces module: 2 ms of a one-shot render without any)
     from .surfaces import Surface
 
-    out = list(surfaces or ())
     for s in out:
         if not isinstance(s, Surface):
             raise OptionError(f"surfaces must be pbvr.surfaces.Surface objects, got {type(s).__name__}")
