@@ -98,9 +98,9 @@ inner = int(sys.argv[2])
 out = {}
 for c in cases:
     mesh = pbvr.read(c["mesh"], tetrahedra=True) if c["mesh"] else pbvr.sample_mesh(tetrahedra=True)
-    tf = pbvr.TransferFunction("viridis", c["opacity"]) if c["opacity"] else pbvr.TransferFunction()
-    kw = dict(repetitions=144, threads=2, **c["view"])
-    res = {s: {"seconds": []} for s in ("poisson", "metropolis")}
+    tf = pbvr.TransferFunction(c.get("colormap", "viridis"), c["opacity"]) if c["opacity"] else pbvr.TransferFunction()
+    kw = dict(repetitions=144, threads=2, scalar_range=c.get("scalar_range"), **c["view"])
+    res = {s: {"seconds": []} for s in c["samplers"]}
     for s in res:
         p = pbvr.sample(mesh, c["field"], tf, sampler=s, **kw)
         res[s]["particles"] = len(p)
@@ -119,10 +119,14 @@ print(json.dumps(out))
 #: default particle size) and the post with the speed suite's particle size.
 SAMPLER_CASES = [
     {"key": "Blunt Fin, opacity 0:0,1:0.25 (dense case)", "mesh": None, "field": "density", "opacity": "0:0,1:0.25",
-     "view": {}},
+     "view": {}, "samplers": ["poisson", "metropolis"]},
     {"key": "LOx post, default transfer function", "mesh": POST_GRID, "field": "energy", "opacity": None,
-     "view": {"size": [512, 512], "projection": "orthographic"}},
+     "view": {"size": [512, 512], "projection": "orthographic"}, "samplers": ["poisson", "metropolis"]},
 ]
+#: The demo's sampling (its command's options): warm, against the one-shot run's sampling stage.
+DEMO_SAMPLING = {"key": "demo", "mesh": None, "field": "density", "colormap": "turbo",
+                 "opacity": "0:0,0.06:0,0.12:0.05,0.4:0.15,1:0.6", "scalar_range": [0.9, 3.0], "view": {},
+                 "samplers": ["poisson"]}
 
 #: Issue 16's targets: key -> (direction, value, what).
 TARGETS = {
@@ -132,6 +136,7 @@ TARGETS = {
     "copy_limit_post_512": (">=", 0.25, "rendering, post 512 x 512, / streaming-copy limit"),
     "coarse_post_ms": ("<=", 1.0, "2-member frame of the post, 512 x 512, ms"),
     "demo_one_shot_over_warm": ("<=", 1.3, "the demo's one-shot render / its warm render"),
+    "demo_sampling_one_shot_over_warm": ("<=", 1.3, "the demo's one-shot sampling / its warm sampling"),
     "demo_wall_s": ("<=", 1.0, "`make demo`'s render command, wall seconds"),
     "poisson_over_metropolis": (">=", 5.0, "exact sampler / Metropolis, dense case, same run"),
     "post_vs_vtk": (">=", 10.0, "post 512 x 512 frame, times faster than VTK's fastest"),
@@ -151,6 +156,7 @@ def targets(data) -> dict:
         "copy_limit_post_512": w["LOx post 512x512 all"]["copy_limit_ratio"],
         "coarse_post_ms": w["LOx post 512x512 2"]["median_seconds"] * 1e3,
         "demo_one_shot_over_warm": o["demo"]["one_shot_over_warm"],
+        "demo_sampling_one_shot_over_warm": o["demo"]["sampling_one_shot_over_warm"],
         "demo_wall_s": o["demo"]["wall_seconds"],
         "poisson_over_metropolis": samplers["poisson"]["rate"] / samplers["metropolis"]["rate"] if samplers else None,
         "post_vs_vtk": vtk["frame_median_s"] / w["LOx post 512x512 all"]["median_seconds"] if vtk else None,
@@ -166,7 +172,7 @@ def targets(data) -> dict:
 
 
 def samplers(inner: int, package_dir) -> dict:
-    r = subprocess.run([sys.executable, "-c", SAMPLER_CHILD, json.dumps(SAMPLER_CASES), str(inner)],
+    r = subprocess.run([sys.executable, "-c", SAMPLER_CHILD, json.dumps(SAMPLER_CASES + [DEMO_SAMPLING]), str(inner)],
                        check=True, env=env_for(package_dir), capture_output=True, text=True)
     return json.loads(r.stdout.strip().splitlines()[-1])
 
@@ -308,10 +314,10 @@ def main(argv=None) -> int:
         sampler_runs.append(samplers(1, None))
         say(f"run {r + 1}/{args.repeats} done, load {os.getloadavg()[0]:.2f}")
     data["samplers"] = {}
-    for c in SAMPLER_CASES:
+    for c in SAMPLER_CASES + [DEMO_SAMPLING]:
         k = c["key"]
         data["samplers"][k] = {}
-        for s in ("poisson", "metropolis"):
+        for s in c["samplers"]:
             secs = [x for run in sampler_runs for x in run[k][s]["seconds"]]
             n = sampler_runs[0][k][s]["particles"]
             data["samplers"][k][s] = {"particles": n, "seconds": secs, "median_seconds": med(secs), "rate": n / med(secs)}
@@ -339,6 +345,9 @@ def main(argv=None) -> int:
             o[name]["runs"] = runs
         o["demo"]["warm_render_seconds"] = w["demo 512x512 all"]["median_seconds"]
         o["demo"]["one_shot_over_warm"] = o["demo"]["render_seconds"] / o["demo"]["warm_render_seconds"]
+        if t == "after":  # (the warm sampling is this tree's)
+            o["demo"]["warm_sampling_seconds"] = data["samplers"]["demo"]["poisson"]["median_seconds"]
+            o["demo"]["sampling_one_shot_over_warm"] = o["demo"]["sampling_seconds"] / o["demo"]["warm_sampling_seconds"]
         results[t] = {"warm": w, "one_shot": o}
     data.update(results=results, copy_limit_rate=limit, load_average_end=os.getloadavg(),
                 wall_s=time.perf_counter() - t_start)
@@ -371,7 +380,7 @@ def markdown(data) -> str:
         lines += ["## Samplers on the same sets (warm, alternated), M particles/s", ""]
         rows = [[k, f"{v['poisson']['particles']:,}", common.fmt(v["poisson"]["rate"] / 1e6),
                  common.fmt(v["metropolis"]["rate"] / 1e6), common.fmt(v["poisson"]["rate"] / v["metropolis"]["rate"])]
-                for k, v in data["samplers"].items()]
+                for k, v in data["samplers"].items() if "metropolis" in v]
         lines += [common.markdown_table(["set (L_R = 144)", "particles", "poisson", "metropolis", "ratio"], rows), ""]
     if "vtk" in data:
         v = data["vtk"]
@@ -400,6 +409,10 @@ def markdown(data) -> str:
         d = res[t]["one_shot"]["demo"]
         lines.append(f"- {t}: the demo's one-shot render {d['render_seconds'] * 1e3:.1f} ms against "
                      f"{d['warm_render_seconds'] * 1e3:.1f} ms warm: {d['one_shot_over_warm']:.2f}x")
+        if "warm_sampling_seconds" in d:
+            lines.append(f"- {t}: the demo's one-shot sampling {d['sampling_seconds'] * 1e3:.0f} ms against "
+                         f"{d['warm_sampling_seconds'] * 1e3:.0f} ms warm: "
+                         f"{d['sampling_one_shot_over_warm']:.2f}x")
     return "\n".join(lines) + "\n"
 
 
