@@ -2,6 +2,8 @@
 
 import json
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -493,3 +495,15 @@ def test_sample_mesh():
     assert mesh.n_points == 40 * 32 * 32
     assert mesh.field_names()[0] == "density"
     assert pbvr.sample_mesh(tetrahedra=False).cell_type_counts() == {"HEXAHEDRON": 37479}
+
+
+def test_submodules_the_readme_names_are_attributes_of_a_plain_import():
+    # `import pbvr` alone, in a fresh interpreter: pbvr.surfaces, pbvr.scene and
+    # pbvr.distributed load on first use; an unknown name is still an AttributeError.
+    code = ("import pbvr, sys; assert 'pbvr.distributed' not in sys.modules; "
+            "print(pbvr.surfaces.boundary.__name__, pbvr.scene.Scene.__name__, "
+            "pbvr.distributed.Session.__name__)\n"
+            "try:\n    pbvr.no_such_thing\nexcept AttributeError:\n    print('missing')")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["boundary", "Scene", "Session", "missing"]

@@ -390,6 +390,18 @@ def assert_one_line_error(status, out, err, *needles):
     return lines[0]
 
 
+def assert_usage_error(status, out, err, option, *needles):
+    """A malformed option value: one line naming the option, exit 2, before any input is read."""
+    assert status == 2, err
+    assert "Traceback" not in out and "Traceback" not in err
+    lines = err.splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith("pbvr render: error: argument " + option), err
+    for needle in needles:
+        assert str(needle) in lines[0], (needle, err)
+    return lines[0]
+
+
 def render_error(capfd, tmp_path, *args, output="bad.png"):
     out = tmp_path / output
     status, stdout, stderr = run_cli(capfd, "render", *args, *FAST, "-q", "-o", out)
@@ -435,24 +447,24 @@ def test_missing_preset_file(capfd, tmp_path):
 @pytest.mark.parametrize("spec, why", [("0:2", "< 1"), ("abc", "T:ALPHA"),
                                        ("0.5:0.1,0.2:0.1", "increasing")])
 def test_malformed_opacity(capfd, tmp_path, spec, why):
-    assert_one_line_error(*render_error(capfd, tmp_path, "--opacity", spec),
-                          "opacity", repr(spec), why)
+    assert_usage_error(*render_error(capfd, tmp_path, "--opacity", spec), "--opacity",
+                       "opacity", repr(spec), why)
 
 
 @pytest.mark.parametrize("spec", ["12", "0x5", "axb"])
 def test_malformed_size(capfd, tmp_path, spec):
     out = tmp_path / "bad.png"
     status, stdout, stderr = run_cli(capfd, "render", "--size", spec, "-q", "-o", out)
-    assert_one_line_error(status, stdout, stderr, "size", repr(spec))
+    assert_usage_error(status, stdout, stderr, "--size", "size", repr(spec))
     assert not out.exists()
 
 
 def test_malformed_range(capfd, tmp_path):
-    assert_one_line_error(*render_error(capfd, tmp_path, "--range", "5:1"), "range", "'5:1'")
+    assert_usage_error(*render_error(capfd, tmp_path, "--range", "5:1"), "--range", "range", "'5:1'")
 
 
 def test_malformed_background(capfd, tmp_path):
-    assert_one_line_error(*render_error(capfd, tmp_path, "--background", "1,1"), "'1,1'")
+    assert_usage_error(*render_error(capfd, tmp_path, "--background", "1,1"), "--background", "'1,1'")
 
 
 @pytest.mark.parametrize("point", [(1.0, 0.0, 0.0), (1.0, 2.0, 3.0)])
@@ -589,3 +601,61 @@ def test_errors_without_quiet_still_end_in_one_error_line(capfd, tmp_path, small
     errors = [line for line in err.splitlines() if line.startswith("pbvr: error:")]
     assert len(errors) == 1 and "temp" in errors[0]
     assert err.splitlines()[-1] == errors[0]
+
+
+def test_values_starting_with_a_minus_need_no_equals_sign(capfd, tmp_path):
+    # argparse takes "-1:2" for an option; the command line joins it to its option, so a
+    # range, a clip plane and a clip box with a negative first number read as with "=".
+    for option, value, extra in [("--range", "-1:2.5", ()), ("--clip-plane", "-1,0,0,1,0,0", ()),
+                                 ("--clip-box", "-5:10,-2:8,0:5", ()),
+                                 ("--color-range", "-.5:3", ("--color-field", "energy"))]:
+        spaced = render(capfd, tmp_path, option, value, *extra, output="spaced.png")
+        joined = render(capfd, tmp_path, f"{option}={value}", *extra, output="joined.png")
+        assert np.array_equal(np.asarray(Image.open(spaced)), np.asarray(Image.open(joined))), option
+    # A plain negative number was always a value, and still is.
+    status, _, err = run_cli(capfd, "render", "--azimuth", "-30", "--elevation", "-.5", "--size", "16x16",
+                             "--repetitions", "1", "-q", "-o", tmp_path / "a.png")
+    assert status == 0, err
+    # Only an option that takes a value takes it: a flag before "-1:2" leaves it a (bad) input.
+    status, _, err = run_cli(capfd, "render", "--tetrahedra", "-1:2", "-o", tmp_path / "b.png")
+    assert status != 0 and "Traceback" not in err
+
+
+def test_a_closed_output_pipe_stops_quietly(tmp_path):
+    # `pbvr info ... | head -1`: the reader closes the pipe; pbvr stops with the shell's SIGPIPE
+    # status and no "internal error".
+    r, w = os.pipe()
+    os.close(r)
+    try:
+        proc = subprocess.run([sys.executable, "-c", "import sys; from pbvr.cli import main; sys.exit(main())",
+                               "info", "--tetrahedra"], stdout=w, stderr=subprocess.PIPE, text=True, timeout=120)
+    finally:
+        os.close(w)
+    assert proc.returncode == 141, proc.stderr
+    assert "internal error" not in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_a_state_file_refuses_the_options_it_replaces_and_lends_its_camera(capfd, tmp_path):
+    from types import SimpleNamespace
+
+    from pbvr.scene import Scene
+
+    base = Scene.from_args(SimpleNamespace(input=None, size="40x32", repetitions=2))
+    cam = pbvr.Camera.default(pbvr.sample_mesh(), "perspective").orbit(35.0, 10.0, 1.2)
+    state = tmp_path / "state.json"
+    state.write_text(json.dumps(base.replace(camera=cam).to_dict()))
+    from_state = render(capfd, tmp_path, "--state", state, output="state.png", fast=False)
+    for extra in (["--azimuth", "10"], ["--size", "64x64"], ["--colormap", "turbo"], ["--field", "energy"],
+                  ["--no-shading"]):
+        status, out, err = run_cli(capfd, "render", "--state", state, *extra, "-o", tmp_path / "x.png")
+        assert_one_line_error(status, out, err, str(state), extra[0])
+        assert not (tmp_path / "x.png").exists()
+    # --camera takes the camera of a state file: the same image as the state's own render.
+    with_camera = render(capfd, tmp_path, "--camera", state, "--size", "40x32", "--repetitions", "2",
+                         output="camera.png", fast=False)
+    assert np.array_equal(pixels(from_state), pixels(with_camera))
+    # A scene without a camera says so.
+    bare = tmp_path / "bare.json"
+    bare.write_text(json.dumps(base.to_dict()))
+    assert_one_line_error(*run_cli(capfd, "render", "--camera", bare, "-o", tmp_path / "y.png"),
+                          str(bare), "without a camera")

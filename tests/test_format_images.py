@@ -74,3 +74,53 @@ def test_images_are_small():
     for p in images:
         assert p.stat().st_size < 60_000, p
         assert p.read_bytes()[16:24] == (256).to_bytes(4, "big") + (192).to_bytes(4, "big")
+
+
+def readme_image_commands() -> dict:
+    """``{family: argv}`` of README.md's reader table: ``pbvr render ... -o docs/formats/X.png``,
+    ``$O`` expanded, the input directory ``/tmp/fmt`` left to the caller."""
+    import re
+    import shlex
+
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    o = re.search(r'`O="([^"]+)"`', text).group(1)
+    out = {}
+    for cmd in re.findall(r"`(pbvr render /tmp/fmt/[^`]+ -o docs/formats/\w+\.png)`", text):
+        argv = shlex.split(cmd.replace("$O", o))[1:]
+        out[Path(argv[-1]).stem] = argv
+    return out
+
+
+@pytest.mark.filterwarnings("ignore:.*skipped 3 cells of types:pbvr.PbvrWarning")
+def test_the_images_are_what_the_readme_commands_make(tmp_path, capfd):
+    # Each image of docs/formats/ is the one its README command renders, bit for bit (those of
+    # the can-crush mesh where the shared data is there).
+    pytest.importorskip("meshio", reason="meshio writes the Exodus and gmsh inputs")
+    pytest.importorskip("h5py", reason="the CGNS input needs h5py")
+    from PIL import Image
+
+    from pbvr.cli import main
+
+    commands = readme_image_commands()
+    assert set(commands) == {"exodus", "gmsh", "cgns", "pvd", "vtm", "openfoam"}
+    if CAN.is_file():
+        write_inputs(tmp_path / "fmt")
+    else:
+        sys.path.insert(0, str(Path(__file__).parent))
+        from test_cgns import write_case as write_cgns
+        from test_openfoam import write_case as write_foam
+
+        (tmp_path / "fmt" / "foam").mkdir(parents=True)
+        write_cgns(tmp_path / "fmt" / "case.cgns")
+        write_foam(tmp_path / "fmt" / "foam")
+    docs = Path(__file__).resolve().parents[1] / "docs" / "formats"
+    checked = 0
+    for name, argv in commands.items():
+        argv = [a.replace("/tmp/fmt", str(tmp_path / "fmt")) for a in argv[:-1]] + [str(tmp_path / f"{name}.png")]
+        if not Path(argv[1]).exists():
+            continue  # (the can-crush inputs, without the shared data)
+        assert main(argv + ["-q"]) == 0, capfd.readouterr().err
+        made = np.asarray(Image.open(tmp_path / f"{name}.png"))
+        assert np.array_equal(made, np.asarray(Image.open(docs / f"{name}.png"))), name
+        checked += 1
+    assert checked >= 2

@@ -117,9 +117,9 @@ def test_bad_surface_options_give_one_line_before_any_sampling(capfd, tmp_path):
     assert status != 0 and "missing.stl" in err and "Traceback" not in err
     assert "sampl" not in err.lower()
     status, _, err = run_cli(capfd, "render", "--surface", "boundary:1.5", "-o", out)
-    assert status == 1 and err.strip().count("\n") == 0 and "opacity" in err
+    assert status == 2 and err.strip().count("\n") == 0 and "opacity" in err
     status, _, err = run_cli(capfd, "render", "--isosurface", "abc", "-o", out)
-    assert status == 1 and "not a number" in err
+    assert status == 2 and "not a number" in err
     assert not out.exists()
     # Surfaces at a sub-pixel level are drawn (each sub-pixel through its pixel's steps).
     status, _, err = run_cli(capfd, "render", "--surface", "boundary", "--subpixel", "2",

@@ -39,6 +39,20 @@ def show(source=None, field=None, **options):
     return _show(source, field, **options)
 
 
+#: Submodules imported on first use as attributes (``pbvr.surfaces.boundary(mesh)`` after a
+#: plain ``import pbvr``): they bring imports (mpi4py, the viewer's trame) or start-up work
+#: that a render does not need.
+_LAZY = frozenset({"distributed", "scene", "surfaces", "surface_spec", "viewer", "io", "memory"})
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        import importlib
+
+        return importlib.import_module(f"{__name__}.{name}")
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
 __version__ = "0.1.0"
 
 __all__ = [

@@ -59,8 +59,16 @@ class Camera:
     @classmethod
     def from_json(cls, path) -> "Camera":
         """Read a VTK-style camera: ``position``, ``focal_point``, ``view_up``, and
-        ``view_angle`` or ``parallel_scale`` with ``parallel_projection``. Unknown keys are errors."""
-        return cls.from_dict(read_json(path, "camera"), str(path))
+        ``view_angle`` or ``parallel_scale`` with ``parallel_projection``. Unknown keys are errors.
+        A scene or viewer state file (``pbvr_scene``: the viewer's State download) gives its
+        camera."""
+        data = read_json(path, "camera")
+        if isinstance(data, dict) and "pbvr_scene" in data:
+            if not isinstance(data.get("camera"), dict):
+                raise OptionError(f"{path}: a scene file without a camera (the default view is "
+                                  f"then used: leave --camera out)")
+            data = data["camera"]
+        return cls.from_dict(data, str(path))
 
     @classmethod
     def from_dict(cls, data, source: str = "camera") -> "Camera":

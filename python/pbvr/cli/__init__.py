@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import sys
 import warnings
 
@@ -19,6 +20,8 @@ from . import info, render, sample
 EXIT_ERROR = 1
 EXIT_USAGE = 2
 EXIT_INTERNAL = 70
+#: 128 + SIGPIPE, what a shell reports for a program stopped by a closed pipe.
+EXIT_PIPE = 141
 
 
 class _Parser(argparse.ArgumentParser):
@@ -26,6 +29,43 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message):  # noqa: D401 - argparse API
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+#: A value that starts like a negative number: ``-1:2``, ``-.5,0,0,1,0,0``, ``-5:10,0:8,0:5``.
+_NEGATIVE = re.compile(r"-\.?\d")
+
+
+def _value_options(parser: argparse.ArgumentParser) -> set:
+    """The option strings (of ``parser`` and its subcommands) that take one value."""
+    out = set()
+    for a in parser._actions:
+        if isinstance(a, argparse._SubParsersAction):
+            for sub in a.choices.values():
+                out |= _value_options(sub)
+        elif a.option_strings and a.nargs is None:
+            out.update(a.option_strings)
+    return out
+
+
+def join_negative_values(parser: argparse.ArgumentParser, argv) -> list:
+    """``--range -1:2`` as ``--range=-1:2``: argparse takes a value that starts with ``-``
+    for an option unless it is a plain number, so ranges, clip planes and boxes with a
+    negative first number could only be given with ``=``."""
+    argv = list(argv)
+    takes_value = _value_options(parser)
+    out, i = [], 0
+    while i < len(argv):
+        tok = argv[i]
+        if tok == "--":
+            out.extend(argv[i:])
+            break
+        if tok in takes_value and i + 1 < len(argv) and _NEGATIVE.match(argv[i + 1]):
+            out.append(f"{tok}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(tok)
+        i += 1
+    return out
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -50,7 +90,7 @@ def main(argv=None) -> int:
 
     keep_freed_memory()  # the process's own choice (pbvr.memory)
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(join_negative_values(parser, sys.argv[1:] if argv is None else argv))
     if args.command is None:
         parser.print_help()
         return EXIT_USAGE
@@ -67,6 +107,14 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("pbvr: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # The reader of the output went away (``pbvr info ... | head``): stop quietly, as
+        # command-line tools do on SIGPIPE, and keep the interpreter's last flush from failing.
+        try:
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        except (OSError, ValueError):
+            pass
+        return EXIT_PIPE
     except MemoryError:
         print("pbvr: error: out of memory; lower --repetitions, --size or the opacity",
               file=sys.stderr)

@@ -61,10 +61,10 @@ def add_transfer(p: argparse.ArgumentParser) -> None:
                    help=f"viridis, coolwarm, rainbow, grayscale, plasma, inferno, magma, "
                         f"cividis, turbo, jet, or a ParaView preset FILE.json[:NAME] "
                         f"(default {DEFAULT_COLORMAP})")
-    g.add_argument("--opacity", default=None, metavar="SPEC",
+    g.add_argument("--opacity", default=None, metavar="SPEC", type=_checked(_parse_opacity),
                    help=f"piecewise-linear opacity on the normalised scalar, T:ALPHA,... "
                         f"(default {DEFAULT_OPACITY}, or the preset's opacity points)")
-    g.add_argument("--range", dest="scalar_range", metavar="MIN:MAX",
+    g.add_argument("--range", dest="scalar_range", metavar="MIN:MAX", type=_checked(_parse_range),
                    help="scalar range mapped to [0, 1] (default: the field's range)")
     g.add_argument("--opacity-unit-distance", type=float, metavar="DT",
                    help="length over which a segment has the opacity ALPHA, world units "
@@ -86,7 +86,7 @@ def add_sampling(p: argparse.ArgumentParser) -> None:
     g.add_argument("--particle-size", type=float, metavar="SIGMA",
                    help="particle side length, world units (default: one pixel at the mesh "
                         "centre in the default view)")
-    g.add_argument("--size", default="512x512", metavar="WxH",
+    g.add_argument("--size", default="512x512", metavar="WxH", type=_checked(_parse_size),
                    help="image size in pixels (default 512x512)")
     g.add_argument("--projection", choices=("perspective", "orthographic"),
                    default="perspective", help="default perspective")
@@ -96,6 +96,38 @@ def add_sampling(p: argparse.ArgumentParser) -> None:
                    help="render only the cells of this cell zone (an OpenFOAM case's "
                         "cellZones, listed by pbvr info); repeatable: the cells of any")
     add_clip_colour(p)
+
+
+# The checks of the values above at parse time (usage errors, exit 2, before any input is
+# read); the scene parses the same texts again (pbvr.scene.Scene.from_args).
+def _parse_opacity(text):
+    from ..transfer import parse_opacity
+    return parse_opacity(text)
+
+
+def _parse_range(text):
+    from ..transfer import parse_range
+    return parse_range(text)
+
+
+def _parse_size(text):
+    from ..transfer import parse_size
+    return parse_size(text)
+
+
+def _parse_rgb(text):
+    from ..transfer import parse_rgb
+    return parse_rgb(text)
+
+
+def _parse_surface(text):
+    from ..surface_spec import parse_surface
+    return parse_surface(text)
+
+
+def _parse_isosurface(text):
+    from ..surface_spec import parse_isosurface
+    return parse_isosurface(text)
 
 
 def _checked(parse):
@@ -150,7 +182,7 @@ def add_view(p: argparse.ArgumentParser) -> None:
     g.add_argument("--zoom", type=float, default=1.0,
                    help="magnify by this factor (particles keep their size; >1 gives larger "
                         "footprints)")
-    g.add_argument("--background", default="0,0,0", metavar="R,G,B",
+    g.add_argument("--background", default="0,0,0", metavar="R,G,B", type=_checked(_parse_rgb),
                    help="background colour, each in [0, 1] (default 0,0,0)")
     g.add_argument("--no-shading", action="store_true", help="unlit colours")
 
@@ -158,6 +190,7 @@ def add_view(p: argparse.ArgumentParser) -> None:
 def add_surfaces(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("surfaces (drawn into every member with the volume)")
     g.add_argument("--surface", action="append", metavar="SOURCE[:ALPHA[:COLOUR]]",
+                   type=_checked(_parse_surface),
                    help="a surface: boundary (the mesh's external faces, quadratic faces "
                         "curved), sideset:NAME (Exodus), patch:NAME (OpenFOAM), clip (the "
                         "faces cut by --clip-plane/"
@@ -166,6 +199,7 @@ def add_surfaces(p: argparse.ArgumentParser) -> None:
                         "files, 1 for clip), COLOUR a name, #rrggbb, R,G,B or field (the colour "
                         "map of the field); repeatable. Example: --surface boundary:0.3:grey")
     g.add_argument("--isosurface", action="append", metavar="VALUE[:ALPHA[:COLOUR]]",
+                   type=_checked(_parse_isosurface),
                    help="the surface where the field equals VALUE (default opacity 0.5, "
                         "coloured by the colour map: at VALUE, or by --color-field where "
                         "given); repeatable")

@@ -109,9 +109,10 @@ def run(args) -> int:
         if args.time_steps is None:
             raise OptionError("--movie writes the frames of --time-steps; give --time-steps")
         return render_series(args)
-    if args.state and (given or args.input is not None):
-        raise OptionError(f"{args.state}: a state file names the input and the sampling; give "
-                          f"it without INPUT and without {', '.join(given) or 'them'}")
+    if args.state and (given or args.input is not None or _given_scene_options(args)):
+        given = given + _given_scene_options(args)
+        raise OptionError(f"{args.state}: a state file names the input, the sampling and the "
+                          f"view; give it without INPUT and without {', '.join(given) or 'them'}")
     out = Path(args.output)
     if out.suffix.lower() not in (".png", ".npy"):
         raise OptionError(f"{out}: output must end in .png or .npy")
@@ -340,6 +341,23 @@ def _colours(args, particles) -> TransferFunction:
     except OptionError as e:
         raise OptionError(f"{args.input}: the colour map it was sampled with cannot be loaded "
                           f"({e}); give --colormap") from None
+
+
+#: The options besides the sampling ones that a state file replaces, with their parser
+#: defaults (None: absent unless given).
+_SCENE_OPTIONS = (("colormap", "--colormap", None), ("scalar_range", "--range", None),
+                  ("camera", "--camera", None), ("azimuth", "--azimuth", 0.0),
+                  ("elevation", "--elevation", 0.0), ("zoom", "--zoom", 1.0),
+                  ("size", "--size", "512x512"), ("projection", "--projection", "perspective"),
+                  ("background", "--background", "0,0,0"), ("no_shading", "--no-shading", False),
+                  ("surface", "--surface", None), ("isosurface", "--isosurface", None),
+                  ("color_range", "--color-range", None), ("time_step", "--time-step", None),
+                  ("chunk_cells", "--chunk-cells", None))
+
+
+def _given_scene_options(args) -> list:
+    """The options of :data:`_SCENE_OPTIONS` given on the command line."""
+    return [flag for dest, flag, default in _SCENE_OPTIONS if getattr(args, dest, default) != default]
 
 
 def _given_sampling_options(args) -> list:

@@ -1,4 +1,6 @@
-//! Deferred shading of a pixel's nearest particle (docs/CONVENTIONS.md item 8).
+//! Shading (docs/CONVENTIONS.md item 7): a pixel shows its nearest particle's colour, shaded from
+//! that particle's scalar and normal. The renderer computes each particle's shaded colour code
+//! once, before the depth test (tiles.rs): the same pixel, and codes order the depth ties.
 //!
 //! Two-sided Lambert plus Blinn-Phong with a headlight: the light and the eye both lie along
 //! the view direction v, so the half vector is v and
