@@ -30,7 +30,10 @@ def add_parser(sub) -> None:
                                    "stops. Prints one line with the URL; its random token is "
                                    "required for every request. Binds to 127.0.0.1 unless "
                                    "--host says otherwise (over SSH: ssh -L PORT:127.0.0.1:PORT). "
-                                   "Stop it with Ctrl-C.")
+                                   "Stop it with Ctrl-C. Without INPUT: the built-in NASA Blunt "
+                                   "Fin sample, in the view of make demo (tetrahedra, turbo, its "
+                                   "range and opacity, azimuth -50, elevation 35) unless a field, "
+                                   "colour-map, opacity, range or view option is given.")
     options.add_input(p)
     options.add_transfer(p)
     options.add_sampling(p)
