@@ -507,3 +507,125 @@ def test_submodules_the_readme_names_are_attributes_of_a_plain_import():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.split() == ["boundary", "Scene", "Session", "missing"]
+
+
+@pytest.mark.parametrize("sampler", ["poisson", "metropolis", "uniform"])
+def test_constant_cells_have_no_normal_and_their_exact_value(sampler):
+    # A point field constant over a hexahedron has no gradient: its particles carry no normal
+    # (shown unshaded, docs/CONVENTIONS.md item 7) and the cell's value, although the
+    # interpolated gradient rounds to about 1e-16 of the value there. Here the field is 0.1
+    # at the nodes of x < 0.4 (the two layers of cells below x = 1/3) and varies beyond.
+    mesh = build_box_mesh(point_data={"k": lambda p: np.where(p[:, 0] < 0.4, 0.1, 0.1 + p[:, 0] ** 2)})
+    tf = pbvr.TransferFunction("viridis", "0:0.4,1:0.4")
+    p = pbvr.sample(mesh, "k", tf, repetitions=4, size=(48, 48), scalar_range=(0.0, 1.5),
+                    sampler=sampler, threads=2)
+    x = p.positions[:, 0]
+    lo, hi = BOX_LOWER[0], BOX_UPPER[0]
+    layer = lo + 2 * (hi - lo) / 3  # the top of the second layer of the 3 x 3 x 3 cells
+    flat = x < layer - 1e-6
+    assert flat.sum() > 50 and (~flat).sum() > 50
+    assert (p.normal_codes[flat] == 0).all()
+    assert (p.scalars[flat] == np.float32(0.1)).all()
+    assert (p.normal_codes[x > layer + 1e-6] != 0).mean() > 0.99
+
+
+@pytest.fixture(scope="module")
+def small_set():
+    mesh = build_box_mesh()
+    tf = pbvr.TransferFunction("viridis", "0:0.2,1:0.5")
+    return mesh, tf, pbvr.sample(mesh, "f", tf, repetitions=4, size=(40, 32), threads=2)
+
+
+def test_particle_arrays_in_column_order_or_of_other_types_are_converted(small_set):
+    mesh, tf, p = small_set
+    cam = pbvr.Camera.default(mesh)
+    fortran = ParticleSet(np.asfortranarray(p.positions), p.scalars.astype(np.float64),
+                          p.normal_codes, p.member_offsets.astype(np.int32), p.sigma, p.scalar_range,
+                          {}, dict(p.options))
+    assert fortran.positions.flags.c_contiguous and fortran.positions.dtype == np.float32
+    assert np.array_equal(pbvr.render(fortran, tf, camera=cam, size=(40, 32)),
+                          pbvr.render(p, tf, camera=cam, size=(40, 32)))
+    # The core itself refuses an array in column order rather than reading its columns as rows.
+    strided = ParticleSet(p.positions[::2], p.scalars[::2], p.normal_codes[::2],
+                          np.array([0, len(p.positions[::2])]), p.sigma, p.scalar_range, {}, {})
+    with pytest.raises(OptionError, match="C-contiguous"):
+        pbvr.render(strided, tf, camera=cam, size=(40, 32))
+
+
+def test_render_members_and_size_are_checked_not_bent(small_set):
+    mesh, tf, p = small_set
+    cam = pbvr.Camera.default(mesh)
+    for k in (0, -1, 5, 2.5, True, "2"):
+        with pytest.raises(OptionError, match="members must be an integer in 1..4"):
+            pbvr.render(p, tf, camera=cam, size=(40, 32), members=k)
+    assert np.array_equal(pbvr.render(p, tf, camera=cam, size=(40, 32), members=np.int64(2)),
+                          pbvr.render(p, tf, camera=cam, size=(40, 32), members=2))
+    # A "WxH" string is the size it says (it was read character by character).
+    assert pbvr.render(p, tf, camera=cam, size="40x32").shape == (32, 40, 3)
+    with pytest.raises(OptionError, match="size"):
+        pbvr.render(p, tf, camera=cam, size="40by32")
+    # The background is a colour in [0, 1]: images stay in [0, 1].
+    for bad in ((2, -1, 0.5), (0, 0), "black", (0, 0, float("nan"))):
+        with pytest.raises(OptionError, match="background"):
+            pbvr.render(p, tf, camera=cam, size=(40, 32), background=bad)
+
+
+def test_a_render_without_camera_does_not_inherit_the_last_one(small_set):
+    mesh, tf, p = small_set
+    pbvr.render(p, tf, camera=pbvr.Camera.default(mesh).orbit(90, 0, 3), size=(40, 32), threads=2)
+    bare = ParticleSet(p.positions, p.scalars, p.normal_codes, p.member_offsets, p.sigma,
+                       p.scalar_range, {}, {})
+    with pytest.raises(OptionError, match="no bounds"):
+        pbvr.render(bare, tf, size=(40, 32), threads=2)
+
+
+def test_sampling_counts_seeds_and_threads_are_integers_in_range(small_set):
+    mesh, tf, _ = small_set
+    for kw, what in [({"repetitions": 2.5}, "repetition level"), ({"repetitions": 0}, "repetition level"),
+                     ({"seed": 1.5}, "seed"), ({"seed": -1}, "seed"), ({"seed": 2**64}, "seed"),
+                     ({"threads": -1}, "threads"), ({"threads": 10**6}, "threads"), ({"threads": "2"}, "threads")]:
+        with pytest.raises(OptionError, match=what):
+            pbvr.sample(mesh, "f", tf, size=(40, 32), **kw)
+    with pytest.raises(OptionError, match="threads"):
+        pbvr.estimate_particles(mesh, "f", tf, threads=-2)
+    with pytest.raises(OptionError, match="repetition level"):
+        pbvr.estimate_particles(mesh, "f", tf, repetitions=-3)
+    with pytest.raises(OptionError, match="threads"):
+        pbvr.invalid_cells(mesh, threads=5000)
+    a = pbvr.sample(mesh, "f", tf, repetitions=2, seed=2**64 - 1, size=(40, 32))
+    b = pbvr.sample(mesh, "f", tf, repetitions=2, seed=0, size=(40, 32))
+    assert not np.array_equal(a.positions[:10], b.positions[:10])
+
+
+def test_ranges_beyond_float32_are_refused_in_one_line(small_set):
+    mesh, tf, _ = small_set
+    huge = build_box_mesh(point_data={"g": lambda q: q[:, 0] * 1e39})
+    with pytest.raises(OptionError, match="float32"):
+        pbvr.sample(huge, "g", tf, size=(40, 32))
+    tiny = build_box_mesh(point_data={"g": lambda q: 1.0 + q[:, 0] * 1e-12})
+    with pytest.raises(OptionError, match="float32"):
+        pbvr.sample(tiny, "g", tf, size=(40, 32))
+    for bad in [(0, 1, 2), "0:1", (-1e39, 1.0)]:
+        with pytest.raises(OptionError, match="range"):
+            pbvr.sample(mesh, "f", tf, size=(40, 32), scalar_range=bad)
+    # A large but float32-sized field samples as its rescaled self does.
+    scaled = build_box_mesh(point_data={"g": lambda q: np.sin(q[:, 0]) * 1e30})
+    unit = build_box_mesh(point_data={"g": lambda q: np.sin(q[:, 0])})
+    a = pbvr.sample(scaled, "g", tf, repetitions=2, size=(40, 32))
+    b = pbvr.sample(unit, "g", tf, repetitions=2, size=(40, 32))
+    assert abs(len(a) - len(b)) <= 0.01 * len(b)
+
+
+def test_camera_values_of_the_wrong_kind_are_refused():
+    cam = Camera.default(build_box_mesh())
+    for bad in (dict(azimuth=float("nan")), dict(elevation=float("inf"))):
+        with pytest.raises(OptionError, match="finite"):
+            cam.orbit(**bad)
+    with pytest.raises(OptionError, match="projection"):
+        cam.with_projection("bogus")
+    data = json.loads(cam.to_json())
+    data["parallel_projection"] = "false"
+    with pytest.raises(OptionError, match="parallel_projection"):
+        Camera.from_dict(data)
+    data["parallel_projection"] = False
+    assert Camera.from_dict(data) == cam

@@ -107,6 +107,38 @@ def test_layout_as_documented(saved, particles):
     assert pos == len(data)
 
 
+def test_a_member_range_keeps_its_place_in_the_ensemble(tmp_path, mesh, transfer, particles):
+    # Members 2..3 of a 4-member ensemble: the file records which members and of what
+    # ensemble, so the loaded set joins a renderer holding members 0..1 and is edited (reuse)
+    # as the set in memory is.
+    sub = pbvr.sample(mesh, "density", transfer, repetitions=4, members=range(2, 4), size=SIZE, seed=7)
+    loaded = load_particles(save_particles(tmp_path / "sub.pbvr", sub, transfer))
+    header = read_header(tmp_path / "sub.pbvr")[0]
+    assert (header["first_member"], header["ensemble_repetitions"], header["repetitions"]) == (2, 4, 2)
+    assert loaded.first_member == 2 and loaded.members == range(2, 4)
+    assert loaded.options["repetitions"] == 4
+    for name in ("positions", "scalars", "normal_codes", "member_offsets"):
+        assert bits(getattr(loaded, name)) == bits(getattr(sub, name))
+    cam = pbvr.Camera.default(mesh)
+    r = pbvr.Renderer(transfer, camera=cam, size=SIZE, threads=2)
+    r.add(particles, range(0, 2))
+    r.add(loaded)
+    whole = pbvr.render(particles, transfer, camera=cam, size=SIZE, threads=2)
+    assert np.array_equal(r.image(), whole)
+    edited = pbvr.TransferFunction("coolwarm", "0:0,0.4:0.03,1:0.2")
+    a = pbvr.sample(mesh, "density", edited, reuse=sub, size=SIZE)
+    b = pbvr.sample(mesh, "density", edited, reuse=loaded, size=SIZE)
+    assert a.first_member == b.first_member == 2
+    assert bits(a.positions) == bits(b.positions) and bits(a.member_offsets) == bits(b.member_offsets)
+    # A header that puts the members beyond its ensemble is refused in one line.
+    data = bytearray((tmp_path / "sub.pbvr").read_bytes())
+    at = data.index(b'"ensemble_repetitions": 4')
+    data[at:at + len(b'"ensemble_repetitions": 4')] = b'"ensemble_repetitions": 3'
+    (tmp_path / "bad.pbvr").write_bytes(bytes(data))
+    with pytest.raises(FormatError, match="ensemble_repetitions 3"):
+        load_particles(tmp_path / "bad.pbvr")
+
+
 def test_empty_set_round_trip(tmp_path, mesh):
     tf = pbvr.TransferFunction("viridis", "0:0")
     empty = pbvr.sample(mesh, "density", tf, repetitions=3, size=SIZE)

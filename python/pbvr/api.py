@@ -118,9 +118,9 @@ def sample(mesh: Mesh, field: str | None = None, transfer: TransferFunction | No
         members = range(reuse.first_member, reuse.first_member + reuse.repetitions)
     if sampler not in SAMPLERS:
         raise OptionError(f"unknown sampler {sampler!r}: use one of {', '.join(SAMPLERS)}")
-    repetitions = int(repetitions)
-    if not 1 <= repetitions <= MAX_REPETITIONS:
-        raise OptionError(f"repetition level must be in 1..{MAX_REPETITIONS}, got {repetitions}")
+    repetitions = defaults.check_integer(repetitions, "the repetition level", 1, MAX_REPETITIONS)
+    seed = defaults.check_integer(seed, "the seed", 0, 2**64 - 1)
+    threads = defaults.check_threads(threads)
     first, end = member_range(members, repetitions)
     name, _, where, (lo, hi) = scalar_and_range(mesh, field, scalar_range)
     sigma, dt, subpixel = parameters(mesh, particle_size, unit_distance, size, projection, subpixel)
@@ -175,7 +175,7 @@ def sample(mesh: Mesh, field: str | None = None, transfer: TransferFunction | No
         warnings.warn(f"{mesh.source}: resampling instead of editing the particles given: "
                       f"{reason}", PbvrWarning, stacklevel=2)
     out = _core.sample(handle, field=key, density=density, repetitions=repetitions,
-                       sampler=sampler, seed=int(seed) & (2**64 - 1), threads=int(threads),
+                       sampler=sampler, seed=seed, threads=threads,
                        members=(first, end), clip=None if clip is None else clip.core_planes(),
                        colour_field=colour_key)
     stats = out["stats"]
@@ -190,7 +190,7 @@ def invalid_cells(mesh: Mesh, threads: int = 0) -> dict:
     """Counts of the cells sampling skips: ``{"degenerate": n, "inverted": m}`` (zero volume,
     or det J negative or changing sign; docs/CONVENTIONS.md item 10)."""
     check_mesh(mesh)
-    degenerate, inverted = _core.invalid_cells(mesh.core(), threads=int(threads))
+    degenerate, inverted = _core.invalid_cells(mesh.core(), threads=defaults.check_threads(threads))
     return {"degenerate": degenerate, "inverted": inverted}
 
 
@@ -203,13 +203,14 @@ def estimate_particles(mesh: Mesh, field: str | None = None,
     the density at the centroid, times the members), computed without sampling."""
     check_mesh(mesh)
     transfer = transfer or TransferFunction()
+    repetitions = defaults.check_integer(repetitions, "the repetition level", 1, MAX_REPETITIONS)
     name, _, _, (lo, hi) = scalar_and_range(mesh, field, scalar_range)
     sigma, dt, subpixel = parameters(mesh, particle_size, unit_distance, size, projection, subpixel)
     key, _ = mesh.core(name)
     per_member = _core.estimate_particles(mesh.core(), field=key,
                                           density=transfer.core_density((lo, hi), sigma / subpixel, dt),
-                                          threads=int(threads))
-    return per_member * int(repetitions)
+                                          threads=defaults.check_threads(threads))
+    return per_member * repetitions
 
 
 def render(particles: ParticleSet, transfer: TransferFunction | None = None, *,
@@ -227,7 +228,7 @@ def render(particles: ParticleSet, transfer: TransferFunction | None = None, *,
     from .renderer import Renderer
 
     held = particles.repetitions
-    k = held if members is None else max(1, min(int(members), held))
+    k = held if members is None else _member_count(members, held)
     renderer = Renderer.shared(threads)
     renderer.reset(transfer or TransferFunction(), camera=camera, size=size,
                    background=background, shading=shading, projection=projection,
@@ -237,6 +238,14 @@ def render(particles: ParticleSet, transfer: TransferFunction | None = None, *,
     if image.shape[0] * image.shape[1] * _FILM_BYTES_PER_PIXEL > _KEEP_FILM_BYTES:
         renderer.release()  # a one-off huge image: do not keep its film for the next call
     return image
+
+
+def _member_count(members, held: int) -> int:
+    """``members`` of :func:`render`: an integer in 1..held."""
+    if isinstance(members, bool) or not isinstance(members, (int, np.integer)) or not 1 <= members <= held:
+        raise OptionError(f"members must be an integer in 1..{held} (the members the set holds), "
+                          f"got {members!r}")
+    return int(members)
 
 
 #: The film's bytes per pixel at most (item 14: 16 while its sums fit in 32 bits, up to 4095

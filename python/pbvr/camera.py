@@ -46,10 +46,14 @@ class Camera:
 
     def orbit(self, azimuth: float = 0.0, elevation: float = 0.0, zoom: float = 1.0) -> "Camera":
         """VTK's Azimuth(azimuth) and Elevation(elevation), then magnify by ``zoom``."""
-        return Camera._from_core(_core.camera_orbit(self, azimuth=float(azimuth),
-                                                    elevation=float(elevation), zoom=float(zoom)))
+        a, e, z = float(azimuth), float(elevation), float(zoom)
+        if not (np.isfinite(a) and np.isfinite(e)):
+            raise OptionError(f"azimuth and elevation must be finite degrees, got {azimuth!r}, {elevation!r}")
+        return Camera._from_core(_core.camera_orbit(self, azimuth=a, elevation=e, zoom=z))
 
     def with_projection(self, projection: str) -> "Camera":
+        if projection not in ("perspective", "orthographic"):
+            raise OptionError(f"unknown projection {projection!r}: use perspective or orthographic")
         return replace(self, parallel_projection=(projection == "orthographic"))
 
     def pixel_width(self, point, height: int) -> float:
@@ -84,6 +88,9 @@ class Camera:
         for key in ("position", "focal_point"):
             if key not in data:
                 raise OptionError(f"{source}: camera needs {key!r}")
+        if not isinstance(data.get("parallel_projection", False), bool):
+            raise OptionError(f"{source}: parallel_projection must be true or false, got "
+                              f"{data['parallel_projection']!r}")
         try:
             vec = {k: tuple(float(v) for v in data[k]) for k in ("position", "focal_point", "view_up")
                    if k in data}

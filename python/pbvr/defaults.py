@@ -228,11 +228,31 @@ def default_particle_size(mesh_or_bounds, size=DEFAULT_SIZE, projection: str = "
     return cam.pixel_width(0.5 * (lo + hi), int(size[1]))
 
 
-def check_range(scalar_range) -> tuple:
-    lo, hi = map(float, scalar_range)
+#: The largest magnitude of a float32: particles hold their scalars in float32.
+F32_MAX = float(np.finfo(np.float32).max)
+
+
+def check_range(scalar_range, what: str = "range") -> tuple:
+    try:
+        lo, hi = map(float, scalar_range)
+    except (TypeError, ValueError):
+        raise OptionError(f"bad {what} {scalar_range!r}: need two numbers MIN < MAX") from None
     if not (np.isfinite(lo) and np.isfinite(hi) and hi > lo):
-        raise OptionError(f"bad range {lo:g}:{hi:g}: need finite MIN < MAX")
+        raise OptionError(f"bad {what} {lo:g}:{hi:g}: need finite MIN < MAX")
+    check_float32_range(lo, hi, what)
     return lo, hi
+
+
+def check_float32_range(lo: float, hi: float, what: str = "range") -> None:
+    """A scalar range the particles' float32 scalars can resolve: both ends within float32 and
+    apart once rounded to it (beyond, the colours and the density would be those of infinite
+    or merged values)."""
+    if not (abs(lo) <= F32_MAX and abs(hi) <= F32_MAX):
+        raise OptionError(f"{what} {lo:g}:{hi:g} is beyond float32 (|x| <= {F32_MAX:.3g}), in "
+                          f"which particles hold their scalars: rescale the field")
+    if not np.float32(lo) < np.float32(hi) or not np.isfinite(np.float32(hi) - np.float32(lo)):
+        raise OptionError(f"{what} {lo:.17g}:{hi:.17g} is narrower than float32 resolves, or "
+                          f"wider than it holds: rescale the field or give a range")
 
 
 def scalar_and_range(mesh, field, scalar_range):
@@ -251,6 +271,8 @@ def scalar_and_range(mesh, field, scalar_range):
             # The default field of a mesh without a varying one (a plain gmsh mesh's tags):
             # the value in the middle of a unit range, one colour and opacity everywhere.
             lo, hi = constant_range(lo)
+        else:
+            check_float32_range(lo, hi, f"{mesh.source}: the range of field {name!r}")
     else:
         lo, hi = check_range(scalar_range)
     return name, scalar, where, (lo, hi)
@@ -284,7 +306,31 @@ def parameters(mesh_or_bounds, particle_size, unit_distance, size, projection, s
     return sigma, dt, subpixel
 
 
+def check_integer(value, what: str, lo: int, hi: int) -> int:
+    """``value`` as an int in ``lo..hi`` (an integral number; a bool, a string, a fraction or a
+    value out of range is an :class:`OptionError` naming ``what``)."""
+    ok = not isinstance(value, (bool, str, bytes))
+    if ok and not isinstance(value, (int, np.integer)):
+        try:
+            ok = float(value).is_integer()
+        except (TypeError, ValueError, OverflowError):
+            ok = False
+    if not ok or not lo <= int(value) <= hi:
+        raise OptionError(f"{what} must be an integer in {lo}..{hi}, got {value!r}")
+    return int(value)
+
+
+def check_threads(threads) -> int:
+    """A thread count: 0 (all cores) to 4096."""
+    return check_integer(threads, "threads (0: all cores)", 0, 4096)
+
+
 def check_size(size) -> tuple:
+    """``(width, height)`` of an image size: a pair of integers, or a ``"WxH"`` string."""
+    if isinstance(size, str):
+        from .transfer import parse_size
+
+        return parse_size(size)
     try:
         width, height = (int(size[0]), int(size[1]))
     except (TypeError, ValueError, IndexError):

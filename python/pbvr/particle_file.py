@@ -43,7 +43,11 @@ long. ``n`` is the particle count, ``L_R`` the number of ensemble members.
 The header object has:
 
 - ``"format": "pbvr particles"``, ``"version": 1``, ``"byte_order": "little"``;
-- ``"count"`` (n), ``"repetitions"`` (L_R), ``"member_offsets_length"`` (L_R + 1);
+- ``"count"`` (n), ``"repetitions"`` (L_R, the members held), ``"member_offsets_length"``
+  (L_R + 1);
+- ``"first_member"`` and ``"ensemble_repetitions"`` (optional, 0 and L_R when absent): a set of
+  members ``a..b-1`` of a larger ensemble holds ``a`` and the ensemble's size (the particles
+  are those members' of the whole ensemble: ``pbvr.sample(..., members=range(a, b))``);
 - ``"sigma"``: the particles' side length, world units (with sub-pixel sampling, the nominal
   size divided by the sub-pixel level);
 - ``"scalar_range"``: ``[min, max]`` the transfer function was applied over;
@@ -271,6 +275,8 @@ def _header(particles: ParticleSet, transfer=None) -> dict:
         "count": n,
         "repetitions": repetitions,
         "member_offsets_length": repetitions + 1,
+        "first_member": int(particles.first_member),
+        "ensemble_repetitions": int(options.get("repetitions") or particles.first_member + repetitions),
         "sigma": float(particles.sigma),
         "scalar_range": [lo, hi],
         "field": options.get("field"),
@@ -445,7 +451,15 @@ def load_particles(path) -> ParticleSet:
         options["field"] = header["field"]
     options.update((k, v) for k, v in sampling.items()
                    if not (k in ("opacity", "colormap") and v is None))
-    options["repetitions"] = header["repetitions"]
+    # A set of members a..b-1 of a larger ensemble (pbvr.sample(members=range(a, b))): which
+    # they are, and the ensemble's size (files without the keys hold members 0.. of their own).
+    first = _number(header.get("first_member", 0), "first_member", path, integer=True)
+    ensemble = _number(header.get("ensemble_repetitions", first + header["repetitions"]),
+                       "ensemble_repetitions", path, integer=True)
+    if ensemble < first + header["repetitions"]:
+        _fail(path, f"header ensemble_repetitions {ensemble} is below first_member + repetitions "
+                    f"({first} + {header['repetitions']})")
+    options["repetitions"] = ensemble
     lo, hi = (float(v) for v in header["scalar_range"])
     options["scalar_range"] = (lo, hi)
     bounds = header.get("bounds")
@@ -465,7 +479,7 @@ def load_particles(path) -> ParticleSet:
         colour_range = tuple(float(v) for v in header["colour_range"])
         options["colour_range"] = colour_range
     return ParticleSet(arrays["positions"], arrays["scalars"], arrays["normal_codes"], offsets,
-                       float(header["sigma"]), (lo, hi), stats, options,
+                       float(header["sigma"]), (lo, hi), stats, options, first_member=first,
                        colour_scalars=arrays.get("colour_scalars"), colour_range=colour_range)
 
 

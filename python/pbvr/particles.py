@@ -21,6 +21,16 @@ import numpy as np
 from . import _core
 
 
+def _row_major(arr, dtype) -> np.ndarray:
+    """``arr`` as an array of ``dtype`` in row-major order: converted where its type differs or
+    it lies in column order; otherwise itself (a strided or broadcast view too: the core
+    refuses those in one line rather than a copy being made here)."""
+    a = np.asanyarray(arr)  # (a memory-mapped array stays one)
+    if a.dtype != dtype or (a.flags.f_contiguous and not a.flags.c_contiguous):
+        return np.ascontiguousarray(a, dtype=dtype)
+    return a
+
+
 @dataclass
 class ParticleSet:
     positions: np.ndarray
@@ -47,6 +57,18 @@ class ParticleSet:
     BYTES_PER_PARTICLE = _core.BYTES_PER_PARTICLE
     #: Bytes a particle's colour value adds.
     BYTES_PER_COLOUR = 4
+
+    def __post_init__(self):
+        # The core reads the arrays' memory as it lies: row-major (n, 3) positions, float32
+        # scalars, uint32 normal codes, int64 offsets. Arrays already so (the sampler's, a
+        # memory-mapped file's) are kept as they are; those of another type or in column order
+        # (a transposed array) are converted once here instead of being refused or misread.
+        self.positions = _row_major(self.positions, np.float32)
+        self.scalars = _row_major(self.scalars, np.float32)
+        self.normal_codes = _row_major(self.normal_codes, np.uint32)
+        self.member_offsets = _row_major(self.member_offsets, np.int64)
+        if self.colour_scalars is not None:
+            self.colour_scalars = _row_major(self.colour_scalars, np.float32)
 
     def __len__(self) -> int:
         return int(self.positions.shape[0])

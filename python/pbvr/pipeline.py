@@ -102,6 +102,8 @@ def summary_range(summary, field, scalar_range, source=None) -> tuple:
         return defaults.check_range(scalar_range)
     lo, hi = summary.scalar_range
     if hi > lo:
+        defaults.check_float32_range(lo, hi, f"{source or summary.source}: the range of field "
+                                             f"{field or summary.field!r}")
         return lo, hi
     name = field or summary.field
     if field is not None:

@@ -91,6 +91,7 @@ class Renderer:
         self._projection = projection
         self.background = background
         self._scalar_range = None
+        self._view_camera = None  # (a default view comes from the next particles' bounds)
         self._surfaces = _check_surfaces(surfaces)
         if self._core is not None:
             self._core.clear()
@@ -144,9 +145,12 @@ class Renderer:
 
     @background.setter
     def background(self, rgb) -> None:
-        bg = tuple(float(c) for c in rgb)
-        if len(bg) != 3 or not all(np.isfinite(bg)):
-            raise OptionError(f"background must be three finite numbers, got {rgb!r}")
+        try:
+            bg = tuple(float(c) for c in rgb)
+        except (TypeError, ValueError):
+            bg = ()
+        if len(bg) != 3 or not all(0.0 <= c <= 1.0 for c in bg):
+            raise OptionError(f"background must be three numbers in [0, 1], got {rgb!r}")
         self._background = bg
 
     @property

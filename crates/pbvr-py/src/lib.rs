@@ -29,6 +29,10 @@ fn rows3<'a, T: numpy::Element>(a: &'a PyReadonlyArray2<'_, T>, what: &str) -> P
     if a.shape()[1] != 3 {
         return Err(option_error(format!("{what} must have shape (n, 3)")));
     }
+    // (`as_slice` takes a Fortran-ordered array too, whose memory holds the columns.)
+    if !a.is_c_contiguous() {
+        return Err(option_error(format!("{what} must be C-contiguous")));
+    }
     let flat = a.as_slice().map_err(|_| option_error(format!("{what} must be C-contiguous")))?;
     Ok(flat.as_chunks::<3>().0)
 }
@@ -486,6 +490,9 @@ fn thin_in_place<'py>(
     if p.shape()[1] != 3 {
         return Err(option_error("positions must have shape (n, 3)".into()));
     }
+    if !p.is_c_contiguous() {
+        return Err(option_error("the particle arrays must be C-contiguous".into()));
+    }
     let contiguous = |_| option_error("the particle arrays must be C-contiguous".into());
     let (p, s, q) = (p.as_slice_mut().map_err(contiguous)?, s.as_slice_mut().map_err(contiguous)?, q.as_slice_mut().map_err(contiguous)?);
     let p = p.as_chunks_mut::<3>().0;
@@ -847,6 +854,9 @@ impl PyRenderer {
         if sums.shape()[1] != 4 {
             return Err(option_error("film sums must have shape (pixels, 4)".into()));
         }
+        if !sums.is_c_contiguous() {
+            return Err(option_error("film sums must be C-contiguous".into()));
+        }
         let flat = sums.as_slice().map_err(|_| option_error("film sums must be C-contiguous".into()))?;
         let rows = flat.as_chunks::<4>().0;
         let sq = match &squares {
@@ -915,6 +925,9 @@ fn reference_render<'py>(
     if let Some(rows) = &clip_planes {
         if rows.ndim() != 2 || rows.shape()[1] != 6 {
             return Err(option_error("clip planes must have shape (k, 6): a point and a normal per row".into()));
+        }
+        if !rows.is_c_contiguous() {
+            return Err(option_error("clip planes must be C-contiguous".into()));
         }
         let flat = rows.as_slice().map_err(|_| option_error("clip planes must be C-contiguous".into()))?;
         for r in flat.as_chunks::<6>().0 {

@@ -367,7 +367,9 @@ pub fn evaluate<S: Shape>(
     let xi = cell::local_from_world::<S>(x, p)?;
     let scalar = cell::interpolate::<S>(s, xi);
     let colour = colour.map_or(scalar, |c| cell::interpolate::<S>(c, xi));
-    let light = if cell_field { Light::UNSHADED } else { lighting.of_gradient(cell::world_gradient::<S>(x, s, xi)) };
+    // A constant cell has no gradient (the sampler's rule: sampling::no_gradient).
+    let flat = s.iter().all(|&v| v == s[0]);
+    let light = if cell_field || flat { Light::UNSHADED } else { lighting.of_gradient(cell::world_gradient::<S>(x, s, xi)) };
     Some((scalar, colour, light))
 }
 

@@ -209,6 +209,16 @@ pub(crate) struct CellRef<'a> {
     pub clip: CellClip,
 }
 
+/// Whether a cell's field has no gradient, so that its particles have no normal and its
+/// scalar is its nodes' one value (docs/CONVENTIONS.md item 7): a cell field, or a point field
+/// whose bounds over the cell are one value (a constant cell: the interpolation is then that
+/// value everywhere, and the gradient zero, which rounding would otherwise leave at about
+/// 1e-16 times the value, a random normal).
+#[inline]
+pub(crate) fn no_gradient(mesh: &Mesh, lo: f64, hi: f64) -> bool {
+    mesh.is_cell_field() || lo == hi
+}
+
 /// The nodes of the current cell, gathered from the mesh at the first need (a cell without a
 /// candidate of a member being sampled is never read).
 pub(crate) struct Nodes<'m> {
@@ -418,7 +428,6 @@ fn sample_chunk(mesh: &Mesh, table: &CellTable, bounds: &ScalarBounds, cells: &[
         poisson::sample_cells(mesh, table, bounds, cells, density, opts, &mut nodes, &mut sink);
         return sink;
     }
-    let cell_field = mesh.is_cell_field();
     for k in cells.iter().flat_map(|r| r.start as usize..r.end as usize) {
         let c = table.order[k] as usize;
         sink.stats.cells += 1;
@@ -432,7 +441,7 @@ fn sample_chunk(mesh: &Mesh, table: &CellTable, bounds: &ScalarBounds, cells: &[
             continue;
         }
         let [lo, hi] = bounds.bounds[k];
-        let cr = CellRef { id: table.ids[k], j_max, lo, hi, cell_field, density, opts, clip };
+        let cr = CellRef { id: table.ids[k], j_max, lo, hi, cell_field: no_gradient(mesh, lo, hi), density, opts, clip };
         nodes.reset(c);
         crate::with_shape!(table.types[k], S => sample_cell::<S>(&cr, &mut nodes, &mut sink));
     }

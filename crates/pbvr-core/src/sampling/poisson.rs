@@ -198,7 +198,7 @@ fn sample_batch(
     while first < plans.len() {
         if plans[first].kind == Kind::Alone {
             let p = &plans[first];
-            let cell = CellRef { id: p.id, j_max: p.j_max, lo: p.lo, hi: p.hi, cell_field: mesh.is_cell_field(), density, opts, clip: p.clip };
+            let cell = CellRef { id: p.id, j_max: p.j_max, lo: p.lo, hi: p.hi, cell_field: super::no_gradient(mesh, p.lo, p.hi), density, opts, clip: p.clip };
             nodes.reset(p.cell);
             crate::with_shape!(p.ty, S => sample_in::<S>(&cell, nodes, sink, LANES));
             first += 1;
@@ -228,7 +228,7 @@ fn sample_batch(
         for p in &plans[first..end] {
             let n = p.candidates as usize;
             if (at..at + n).any(|i| member(blocks.get(i), lane_groups[i] * MEMBER_GROUP, gr.k(lane_groups[i]), wanted).is_some()) {
-                let cell = CellRef { id: p.id, j_max: p.j_max, lo: p.lo, hi: p.hi, cell_field: mesh.is_cell_field(), density, opts, clip: p.clip };
+                let cell = CellRef { id: p.id, j_max: p.j_max, lo: p.lo, hi: p.hi, cell_field: super::no_gradient(mesh, p.lo, p.hi), density, opts, clip: p.clip };
                 nodes.reset(p.cell);
                 crate::with_shape!(p.ty, S => emit::<S>(&cell, nodes, sink, p.rho_hat, blocks, &lane_groups[..], at..at + n, gr));
             }
