@@ -659,3 +659,28 @@ def test_a_state_file_refuses_the_options_it_replaces_and_lends_its_camera(capfd
     bare.write_text(json.dumps(base.to_dict()))
     assert_one_line_error(*run_cli(capfd, "render", "--camera", bare, "-o", tmp_path / "y.png"),
                           str(bare), "without a camera")
+
+
+def test_stats_files_follow_the_output_rule_and_never_replace_an_input(capfd, tmp_path):
+    # --stats replaces only a statistics file pbvr wrote (or with --force), and never a file the
+    # run reads (a camera, a state), whatever --force says; checked before any work.
+    cam = pbvr.Camera.default(pbvr.sample_mesh(tetrahedra=False)).orbit(20.0, 10.0)
+    camera = tmp_path / "camera.json"
+    camera.write_text(cam.to_json())
+    kept = camera.read_text()
+    for extra in ([], ["--force"]):
+        status, out, err = run_cli(capfd, "render", *FAST, "--camera", camera, "--stats", camera,
+                                   *extra, "-o", tmp_path / "a.png", "-q")
+        assert_one_line_error(status, out, err, str(camera))
+        assert camera.read_text() == kept and not (tmp_path / "a.png").exists()
+    foreign = tmp_path / "notes.json"
+    foreign.write_text('{"mine": true}\n')
+    status, out, err = run_cli(capfd, "render", *FAST, "--stats", foreign, "-o", tmp_path / "b.png", "-q")
+    assert_one_line_error(status, out, err, str(foreign), "--force")
+    assert foreign.read_text() == '{"mine": true}\n' and not (tmp_path / "b.png").exists()
+    stats = tmp_path / "stats.json"
+    for _ in range(2):  # the second run replaces the first's file
+        render(capfd, tmp_path, "--stats", stats, output="c.png")
+        assert json.loads(stats.read_text())["pbvr_stats"] == 1
+    render(capfd, tmp_path, "--stats", foreign, "--force", output="d.png")
+    assert "particles" in json.loads(foreign.read_text())

@@ -33,6 +33,49 @@ def check_output(path, suffixes: tuple, written_by_pbvr: Callable[[Path], bool],
     return path
 
 
+#: The first key of every statistics file pbvr writes (``--stats``): how it knows it may
+#: replace one.
+STATS_KEY = "pbvr_stats"
+
+
+def _stats_written_by_pbvr(path: Path) -> bool:
+    try:
+        with open(path, "rb") as f:
+            head = f.read(64)
+    except OSError:
+        return False
+    return head.lstrip().startswith(b"{") and f'"{STATS_KEY}"'.encode() in head
+
+
+def _same_file(a: Path, b) -> bool:
+    try:
+        return Path(b).exists() and a.exists() and a.samefile(b)
+    except OSError:
+        return False
+
+
+def check_stats_output(path, *, force: bool = False, inputs=()) -> Path:
+    """``path`` checked as a ``--stats`` file: a ``.json`` in an existing directory, an
+    existing file only one pbvr wrote (or ``force``), and never a file the run reads
+    (``inputs``: a camera, a state file, a colour-map preset, the input...), even with
+    ``force``."""
+    path = check_output(path, (".json",), _stats_written_by_pbvr, what="--stats", force=force)
+    for given in inputs:
+        if given is not None and _same_file(path, given):
+            raise OptionError(f"{path}: is an input of this run; name another file for --stats")
+    return path
+
+
+def write_stats(path, stats: dict) -> None:
+    """Write ``stats`` as the JSON of a ``--stats`` file (with :data:`STATS_KEY` first)."""
+    import json
+
+    try:
+        Path(path).write_text(json.dumps({STATS_KEY: 1, **stats}, indent=2) + "\n")
+    except OSError as e:
+        raise OptionError(f"{path}: cannot write ({e.strerror or e})") from None
+
+
 def to_uint8(image: np.ndarray) -> np.ndarray:
     return (np.clip(image, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
 

@@ -229,6 +229,20 @@ def abort_ranks(comm, error) -> int:
     return 1
 
 
+def check_stats(args) -> None:
+    """``--stats`` checked before the work: a ``.json`` file pbvr may write (output.py's rule),
+    and not one of the files the command reads."""
+    if not getattr(args, "stats", None):
+        return
+    from ..output import check_stats_output
+
+    colormap = getattr(args, "colormap", None)
+    preset = colormap.split(":", 1)[0] if colormap and ".json" in colormap.lower() else None
+    surfaces = [text.split(":", 1)[0] for text in (getattr(args, "surface", None) or [])]
+    inputs = [getattr(args, k, None) for k in ("input", "camera", "state", "q")] + [preset, *surfaces]
+    check_stats_output(args.stats, force=getattr(args, "force", False), inputs=inputs)
+
+
 def scene(args) -> Scene:
     """The one scene description of the command's arguments (pbvr.scene), or of the state
     file that ``--state`` names (the viewer's Save; its input, transfer function, sampling,

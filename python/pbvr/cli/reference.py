@@ -3,7 +3,6 @@ integral that ``pbvr render`` with the same options converges to (pbvr.reference
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
@@ -50,8 +49,7 @@ def run(args) -> int:
     out = Path(args.output)
     if out.suffix.lower() not in (".png", ".npy"):
         raise OptionError(f"{out}: output must end in .png or .npy")
-    if args.stats and Path(args.stats).suffix.lower() != ".json":
-        raise OptionError(f"{args.stats}: --stats must name a .json file")
+    options.check_stats(args)
     if args.input is not None and is_particle_file(args.input):
         raise OptionError(f"{args.input}: a particle file; the reference integrates a mesh")
     if not 1 <= args.supersample <= MAX_SUPERSAMPLE:
@@ -86,8 +84,7 @@ def run(args) -> int:
     if args.stats:
         record = {"input": mesh.source, "width": size[0], "height": size[1], "seconds": seconds,
                   **{k: (list(v) if isinstance(v, tuple) else v) for k, v in stats.items()}}
-        try:
-            Path(args.stats).write_text(json.dumps(record, indent=2) + "\n")
-        except OSError as e:
-            raise OptionError(f"{args.stats}: cannot write ({e.strerror or e})") from None
+        from ..output import write_stats
+
+        write_stats(args.stats, record)
     return 0

@@ -7,7 +7,6 @@ refused for it.
 
 from __future__ import annotations
 
-import json
 import os
 import resource
 import time
@@ -116,8 +115,7 @@ def run(args) -> int:
     out = Path(args.output)
     if out.suffix.lower() not in (".png", ".npy"):
         raise OptionError(f"{out}: output must end in .png or .npy")
-    if args.stats and Path(args.stats).suffix.lower() != ".json":
-        raise OptionError(f"{args.stats}: --stats must name a .json file")
+    options.check_stats(args)
     if args.export_ply:
         if args.target_noise is not None:
             raise OptionError("--export-ply writes a fixed particle set; with --target-noise "
@@ -319,10 +317,9 @@ def _bytes_per_particle(particles) -> int:
 
 
 def _write_stats(path, stats: dict) -> None:
-    try:
-        Path(path).write_text(json.dumps(stats, indent=2) + "\n")
-    except OSError as e:
-        raise OptionError(f"{path}: cannot write ({e.strerror or e})") from None
+    from ..output import write_stats
+
+    write_stats(path, stats)
 
 
 def _export_ply(args, particles) -> None:
@@ -499,8 +496,7 @@ def _run_distributed(args, comm, series: bool = False) -> int:
         out = Path(args.output)
         if out.suffix.lower() not in (".png", ".npy"):
             raise OptionError(f"{out}: output must end in .png or .npy")
-        if args.stats and Path(args.stats).suffix.lower() != ".json":
-            raise OptionError(f"{args.stats}: --stats must name a .json file")
+        options.check_stats(args)
         if args.input is not None and particle_file.is_particle_file(args.input):
             _check_particle_file_options(args, given)
             return _render_particle_file(args, out, comm)

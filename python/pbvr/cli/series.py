@@ -13,7 +13,6 @@ an animated GIF (Pillow) or an H.264 MP4 (the ffmpeg that the imageio-ffmpeg pac
 
 from __future__ import annotations
 
-import json
 import os
 import re
 import time
@@ -212,8 +211,7 @@ def render_series(args, comm=None) -> int:
                               f"{flag}")
     if args.fps is not None and not 0 < args.fps <= 100:
         raise OptionError(f"--fps must be in (0, 100], got {args.fps:g}")
-    if args.stats and Path(args.stats).suffix.lower() != ".json":
-        raise OptionError(f"{args.stats}: --stats must name a .json file")
+    options.check_stats(args)
     directory, movie = _outputs(args)
     path = Path(args.input)
     if not io.takes_time_step(path):
@@ -304,17 +302,15 @@ def render_series(args, comm=None) -> int:
             _write_gif(movie, frames, args.fps or 10.0)
         say(f"wrote {movie} ({len(frames)} frames)")
     if args.stats:
-        try:
-            Path(args.stats).write_text(json.dumps({
+        from ..output import write_stats
+
+        write_stats(args.stats, {
                 "input": str(path), "field": field, "scalar_range": list(scalar_range),
                 "particle_size": sigma, "unit_distance": dt,
                 "bounds": [lo.tolist(), hi.tolist()], "width": scene.size[0],
                 "height": scene.size[1], "repetitions": scene.members, "steps": per_step,
                 **({"ranks": comm.Get_size(), "distribution": args.distribution}
-                   if comm is not None else {})},
-                indent=2) + "\n")
-        except OSError as e:
-            raise OptionError(f"{args.stats}: cannot write ({e.strerror or e})") from None
+                   if comm is not None else {})})
     return 0
 
 
