@@ -684,3 +684,100 @@ def test_stats_files_follow_the_output_rule_and_never_replace_an_input(capfd, tm
         assert json.loads(stats.read_text())["pbvr_stats"] == 1
     render(capfd, tmp_path, "--stats", foreign, "--force", output="d.png")
     assert "particles" in json.loads(foreign.read_text())
+
+
+def test_collections_that_name_themselves_or_each_other_fail_in_one_line(capfd, tmp_path):
+    head = '<?xml version="1.0"?>\n'
+    (tmp_path / "self.pvd").write_text(head + '<VTKFile type="Collection" version="0.1"><Collection>'
+                                       '<DataSet timestep="0" file="self.pvd"/></Collection></VTKFile>\n')
+    (tmp_path / "self.pvtu").write_text(head + '<VTKFile type="PUnstructuredGrid" version="0.1">'
+                                        '<PUnstructuredGrid GhostLevel="0"><PPoints><PDataArray '
+                                        'type="Float32" NumberOfComponents="3"/></PPoints>'
+                                        '<Piece Source="self.pvtu"/></PUnstructuredGrid></VTKFile>\n')
+    (tmp_path / "ping.vtm").write_text(head + '<VTKFile type="vtkMultiBlockDataSet" version="1.0">'
+                                       '<vtkMultiBlockDataSet><DataSet index="0" file="pong.pvd"/>'
+                                       '</vtkMultiBlockDataSet></VTKFile>\n')
+    (tmp_path / "pong.pvd").write_text(head + '<VTKFile type="Collection" version="0.1"><Collection>'
+                                       '<DataSet timestep="0" file="ping.vtm"/></Collection></VTKFile>\n')
+    for name in ("self.pvd", "self.pvtu", "ping.vtm", "pong.pvd"):
+        path = tmp_path / name
+        assert_one_line_error(*run_cli(capfd, "info", path), str(path), "a cycle of collections")
+
+
+def test_json_that_nests_too_deep_is_one_line_for_every_json_option(capfd, tmp_path):
+    deep = tmp_path / "deep.json"
+    deep.write_text("[" * 100_000 + "]" * 100_000)
+    for option in ("--camera", "--state", "--colormap"):
+        status, out, err = run_cli(capfd, "render", option, deep, "-o", tmp_path / "x.png")
+        assert_one_line_error(status, out, err, "deep.json", "nests too deep")
+
+
+def test_compare_refuses_empty_nan_and_out_of_range_arrays(capfd, tmp_path):
+    good = tmp_path / "good.npy"
+    np.save(good, np.full((4, 5, 3), 0.5, np.float32))
+    (tmp_path / "empty.npy").write_bytes(b"")
+    bad = {"empty.npy": None, "nan.npy": np.where(np.arange(60).reshape(4, 5, 3) == 7, np.nan, 0.5),
+           "big.npy": np.full((4, 5, 3), 300.0), "none.npy": np.zeros((0, 0, 3))}
+    for name, arr in bad.items():
+        if arr is not None:
+            np.save(tmp_path / name, arr)
+        assert_one_line_error(*run_cli(capfd, "compare", good, tmp_path / name), name)
+    status, out, err = run_cli(capfd, "compare", good, good)
+    assert status == 0 and "mean_rgb_distance 0 " in out, err
+
+
+def test_an_unreadable_surface_file_is_one_line_and_prints_nothing_else(capfd, tmp_path):
+    for name, data in (("empty.ply", b""), ("text.ply", b"hello\n"), ("empty.vtk", b"")):
+        path = tmp_path / name
+        path.write_bytes(data)
+        status, out, err = run_cli(capfd, "render", *FAST, "-q", "--surface", path, "-o", tmp_path / "s.png")
+        assert out == ""
+        assert_one_line_error(status, out, err, name, "not a readable surface file")
+
+
+def test_meshes_of_nan_points_or_no_extent_are_named_in_one_line(capfd, tmp_path):
+    import meshio
+
+    points = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float)
+    cells = [("tetra", np.array([[0, 1, 2, 3]]))]
+    for name, pts, needle in (("nan.vtu", np.where(points == 1, np.nan, points), "NaN"),
+                              ("point.vtu", np.zeros_like(points), "no extent")):
+        path = tmp_path / name
+        meshio.write(path, meshio.Mesh(pts, cells, point_data={"f": np.arange(4.0)}))
+        for command in ("info", "render"):
+            extra = ["-o", tmp_path / "x.png"] if command == "render" else []
+            assert_one_line_error(*run_cli(capfd, command, path, *extra), str(path), needle)
+
+
+@pytest.mark.parametrize("extra, needle", [(["--field", "nope"], "no field 'nope'"),
+                                           (["--color-field", "nope"], "no field 'nope'"),
+                                           (["--surface", "patch:inlet"], "patch 'inlet'"),
+                                           (["--particle-size", "1e-6"], "fit in memory")])
+def test_the_viewer_refuses_before_serving_what_its_first_frame_would(extra, needle):
+    # One line and a non-zero exit, not a server whose page shows the error (a server would
+    # run until the time limit: the test fails instead of hanging).
+    pytest.importorskip("trame", reason="the viewer needs trame")
+    proc = subprocess.run([sys.executable, "-c", "import sys; from pbvr.cli import main; sys.exit(main())",
+                           "view", "--no-browser", "-q", "--port", "0", *extra],
+                          capture_output=True, text=True, timeout=120)
+    assert_one_line_error(proc.returncode, proc.stdout, proc.stderr, needle)
+
+
+def test_a_pipe_as_input_is_refused_not_waited_on(tmp_path):
+    # (in a child with a time limit: a read of the pipe would wait for a writer forever)
+    fifo = tmp_path / "mesh.vtu"
+    os.mkfifo(fifo)
+    proc = subprocess.run([sys.executable, "-c", "import sys; from pbvr.cli import main; sys.exit(main())",
+                           "info", str(fifo)], capture_output=True, text=True, timeout=120)
+    assert_one_line_error(proc.returncode, proc.stdout, proc.stderr, str(fifo), "not a regular file")
+
+
+def test_options_that_would_be_ignored_are_refused(capfd, tmp_path):
+    out = tmp_path / "x.png"
+    for extra, needle in ((["--subpixel", "0"], "sub-pixel level"), (["--field", ""], "field name"),
+                          (["--time-step", "3"], "built-in sample")):
+        assert_one_line_error(*run_cli(capfd, "render", *FAST, *extra, "-o", out), needle)
+    particles = tmp_path / "p.pbvr"
+    assert run_cli(capfd, "sample", *FAST, "-q", "-o", particles)[0] == 0
+    assert_one_line_error(*run_cli(capfd, "render", particles, "--time-step", "0", "-o", out), "--time-step")
+    assert not out.exists()

@@ -451,3 +451,31 @@ def test_info_summarises_a_particle_file(tmp_path, capsys):
     text = capsys.readouterr().out
     assert f"{len(saved):,} particles in 3 members" in text
     assert "field density" in text
+
+
+def _edit_header(path, edit):
+    """Rewrite the header JSON of ``path`` in place (same length: padded with blanks)."""
+    data = bytearray(path.read_bytes())
+    length = struct.unpack("<I", data[12:16])[0]
+    header = json.loads(data[16:16 + length])
+    edit(header)
+    text = json.dumps(header, separators=(",", ":")).encode()
+    assert len(text) <= length
+    data[16:16 + length] = text + b" " * (length - len(text))
+    path.write_bytes(bytes(data))
+
+
+@pytest.mark.parametrize("edit, needle", [
+    (lambda h: h.update(scalar_range=[5.0, 1.0]), "scalar_range"),
+    (lambda h: h.update(scalar_range=[1.0, 1.0]), "scalar_range"),
+    (lambda h: h["bounds"][0].__setitem__(1, float("nan")), "bounds"),
+    (lambda h: h["sampling"].update(subpixel=1000), "subpixel"),
+    (lambda h: h.update(first_member=-1), "first_member"),
+])
+def test_headers_whose_values_make_no_image_are_refused(capfd, saved, tmp_path, edit, needle):
+    _edit_header(saved, edit)
+    with pytest.raises(FormatError, match=needle):
+        load_particles(saved)
+    status = main(["render", str(saved), "-o", str(tmp_path / "x.png"), "-q"])
+    err = capfd.readouterr().err
+    assert status == 1 and err.startswith(f"pbvr: error: {saved}: ") and err.count("\n") == 1, err

@@ -124,6 +124,8 @@ def read_json(path, what: str):
         raise OptionError(f"{path}: no such {what} file") from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
         raise OptionError(f"{path}: not a JSON {what} file ({e})") from None
+    except RecursionError:
+        raise OptionError(f"{path}: not a {what} file (its JSON nests too deep)") from None
 
 
 def bounds_centre(mesh) -> np.ndarray:

@@ -20,7 +20,7 @@ from enum import IntEnum
 
 import numpy as np
 
-from .errors import FieldError, MeshError
+from .errors import FieldError, MeshError, PbvrError
 
 
 class CellType(IntEnum):
@@ -172,7 +172,10 @@ class Mesh:
         if cached is None or cached[0] != key:
             for a in arrays:
                 a.flags.writeable = False
-            cached = (key, _core.MeshHandle(*arrays), {})
+            try:
+                cached = (key, _core.MeshHandle(*arrays), {})
+            except PbvrError as e:
+                raise type(e)(f"{self.source}: {e}") from None
             self.__dict__["_core_handle"] = cached
         _, handle, fields = cached
         if field is None:
@@ -205,6 +208,12 @@ class Mesh:
         cached = self.__dict__.get("_bounds")
         if cached is None or cached[0] != key:
             cached = (key, self._bounds())
+            lo, hi = cached[1]
+            if not (np.isfinite(lo).all() and np.isfinite(hi).all()):
+                raise MeshError(f"{self.source}: points hold NaN or Inf coordinates")
+            if self.n_cells and not (hi > lo).any():  # (a mesh of no cells says so elsewhere)
+                raise MeshError(f"{self.source}: the cells' points all coincide (a mesh of no "
+                                f"extent)")
             self.__dict__["_bounds"] = cached
         lo, hi = cached[1]
         return lo.copy(), hi.copy()

@@ -80,12 +80,20 @@ def load_image(path) -> np.ndarray:
             image = np.load(path, allow_pickle=False)
         except FileNotFoundError:
             raise OptionError(f"{path}: no such file") from None
-        except (OSError, ValueError) as e:
-            raise OptionError(f"{path}: not a .npy array ({e})") from None
+        except (OSError, ValueError, EOFError) as e:
+            raise OptionError(f"{path}: not a .npy array ({e or 'empty file'})") from None
         if image.ndim != 3 or image.shape[2] != 3 or image.dtype.kind not in "fiu":
             raise OptionError(f"{path}: expected an (H, W, 3) numeric array, got "
                               f"{image.shape} {image.dtype}")
-        return image.astype(np.float64)
+        if image.size == 0:
+            raise OptionError(f"{path}: an image of no pixels ({image.shape})")
+        image = image.astype(np.float64)
+        if not np.isfinite(image).all():
+            raise OptionError(f"{path}: holds NaN or infinite values")
+        if image.min() < 0.0 or image.max() > 1.0:
+            raise OptionError(f"{path}: values outside [0, 1] ({image.min():g} to "
+                              f"{image.max():g}); an image's RGB lies in [0, 1]")
+        return image
     if suffix != ".png":
         raise OptionError(f"{path}: images must be .png or .npy")
     from PIL import Image, UnidentifiedImageError

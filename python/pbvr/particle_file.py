@@ -461,15 +461,20 @@ def load_particles(path) -> ParticleSet:
                     f"({first} + {header['repetitions']})")
     options["repetitions"] = ensemble
     lo, hi = (float(v) for v in header["scalar_range"])
+    if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+        _fail(path, f"header scalar_range [{lo:g}, {hi:g}] is not a finite MIN < MAX")
     options["scalar_range"] = (lo, hi)
+    level = sampling.get("subpixel", 1)
+    if isinstance(level, bool) or not isinstance(level, int) or not 1 <= level <= 32:
+        _fail(path, f"header sampling subpixel {level!r} is not a sub-pixel level in 1..32")
     bounds = header.get("bounds")
     if bounds is not None:
         try:
             lower, upper = (tuple(float(v) for v in b) for b in bounds)
-            if len(lower) != 3 or len(upper) != 3:
+            if len(lower) != 3 or len(upper) != 3 or not all(map(math.isfinite, lower + upper)):
                 raise ValueError
         except (TypeError, ValueError):
-            _fail(path, "header bounds are not [[x, y, z], [x, y, z]]")
+            _fail(path, "header bounds are not [[x, y, z], [x, y, z]] of finite numbers")
         options["bounds"] = (lower, upper)
     stats = header.get("stats") or {}
     if not isinstance(stats, dict):

@@ -90,6 +90,12 @@ class Scene:
             raise OptionError(f"unknown sampler {self.sampler!r}: use one of {', '.join(SAMPLERS)}")
         if not 1 <= int(self.subpixel) <= MAX_SUBPIXEL:
             raise OptionError(f"sub-pixel level must be in 1..{MAX_SUBPIXEL}, got {self.subpixel}")
+        if self.field is not None and not str(self.field).strip():
+            raise OptionError("--field needs a field name (pbvr info lists them); leave it out "
+                              "for the default field")
+        if self.input is None and self.time_step is not None:
+            raise OptionError("--time-step picks a step of an input with time steps; the "
+                              "built-in sample has one")
         if self.repetitions is not None and not 1 <= int(self.repetitions) <= MAX_REPETITIONS:
             raise OptionError(f"repetition level must be in 1..{MAX_REPETITIONS}, got {self.repetitions}")
         if not 0 <= int(self.threads) <= 4096:
@@ -295,7 +301,8 @@ class Scene:
             opacity=get("opacity"),
             scalar_range=parse_range(args.scalar_range) if get("scalar_range") else None,
             unit_distance=get("opacity_unit_distance"), repetitions=get("repetitions"),
-            subpixel=get("subpixel") or 1, sampler=get("sampler") or DEFAULT_SAMPLER,
+            subpixel=1 if get("subpixel") is None else get("subpixel"),
+            sampler=get("sampler") or DEFAULT_SAMPLER,
             seed=get("seed") or 0, particle_size=get("particle_size"),
             size=parse_size(get("size") or "512x512"), projection=get("projection") or "perspective",
             camera=camera, azimuth=get("azimuth", 0.0), elevation=get("elevation", 0.0),

@@ -353,14 +353,27 @@ def read_surface(path, field: str | None = None) -> Surface:
 def _read_meshio(path: Path):
     import meshio
 
+    import contextlib
+    import io as _io
+    import warnings as _warnings
+
     if not path.is_file():
         raise FormatError(f"{path}: no such file")
+    # meshio prints its complaints about a bad file (and exits): they become the one line.
+    captured = _io.StringIO()
     try:
-        m = meshio.read(path)
+        with contextlib.redirect_stdout(captured), contextlib.redirect_stderr(captured), \
+                _warnings.catch_warnings():
+            _warnings.simplefilter("ignore")
+            m = meshio.read(path)
     except (Exception, SystemExit) as e:  # meshio raises anything (or exits) on bad files
         from .io.cells import one_line
 
-        raise FormatError(f"{path}: not a readable surface file ({one_line(e)})") from None
+        said = " ".join(captured.getvalue().split())[-200:]
+        why = one_line(e) if not isinstance(e, SystemExit) else (said or "not readable")
+        if isinstance(e, SystemExit) or why in ("", "1"):
+            why = said or "not readable"
+        raise FormatError(f"{path}: not a readable surface file ({why})") from None
     polys = [np.asarray(b.data, dtype=np.int64) for b in m.cells
              if b.type in ("triangle", "quad") or b.type.startswith("polygon")]
     # meshio may hold polygons as lists of rows of different lengths

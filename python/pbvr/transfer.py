@@ -222,6 +222,9 @@ def _read_preset(path: str, name: Optional[str]) -> Tuple[list, Optional[list]]:
         ) from None
     except (ValueError, UnicodeDecodeError) as exc:
         raise OptionError(f"colour-map preset {path!r} is not valid JSON: {exc}") from None
+    except RecursionError:
+        raise OptionError(f"colour-map preset {path!r} is not a preset (its JSON nests too "
+                          f"deep)") from None
 
     presets = doc if isinstance(doc, list) else [doc]
     if not presets or not all(isinstance(p, dict) for p in presets):

@@ -34,7 +34,8 @@ SAMPLING_ONLY = (("field", "--field"), ("opacity", "--opacity"),
                  ("particle_size", "--particle-size"), ("q", "--q"),
                  ("tetrahedra", "--tetrahedra"), ("target_noise", "--target-noise"),
                  ("clip_plane", "--clip-plane"), ("clip_box", "--clip-box"),
-                 ("color_field", "--color-field"), ("cell_zone", "--cell-zone"))
+                 ("color_field", "--color-field"), ("cell_zone", "--cell-zone"),
+                 ("time_step", "--time-step"))
 #: Their defaults where the parser's default is None (to tell a given value from none).
 _SAMPLING_DEFAULTS = {"sampler": DEFAULT_SAMPLER, "seed": 0, "subpixel": 1}
 
@@ -348,8 +349,7 @@ _SCENE_OPTIONS = (("colormap", "--colormap", None), ("scalar_range", "--range", 
                   ("size", "--size", "512x512"), ("projection", "--projection", "perspective"),
                   ("background", "--background", "0,0,0"), ("no_shading", "--no-shading", False),
                   ("surface", "--surface", None), ("isosurface", "--isosurface", None),
-                  ("color_range", "--color-range", None), ("time_step", "--time-step", None),
-                  ("chunk_cells", "--chunk-cells", None))
+                  ("color_range", "--color-range", None), ("chunk_cells", "--chunk-cells", None))
 
 
 def _given_scene_options(args) -> list:

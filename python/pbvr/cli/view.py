@@ -83,10 +83,41 @@ def run(args) -> int:
         return _view_distributed(args, scene, comm, serve)
     options.say(args, f"loading {scene.input or 'the built-in sample'} ...")
     mesh = viewer_mesh(scene, lambda text: options.say(args, text))
+    check_before_serving(scene, mesh)
     serve(scene, mesh, host=args.host, port=args.port, open_browser=not args.no_browser,
           on_url=lambda url: print(f"pbvr: viewer at {url}", flush=True),
           interactive_members=args.interactive_members)
     return 0
+
+
+def check_before_serving(scene, mesh) -> None:
+    """What the first frame would refuse, refused before the server starts (one line, a
+    non-zero exit) instead of only in the page's overlay: the field and its range, the colour
+    field, side sets and patches the mesh lacks, and a particle count beyond memory (the
+    expected count of every member, as :func:`pbvr.sample` bounds it)."""
+    from .. import api, defaults
+    from ..particles import ParticleSet
+    from ..surface_spec import no_set_error, parse_surface
+
+    name, _, _, (lo, hi) = defaults.scalar_and_range(mesh, scene.field, scene.scalar_range)
+    if scene.colour_field is not None:
+        mesh.scalar(scene.colour_field)
+    for text in scene.surfaces:
+        spec = parse_surface(text)
+        if spec.kind in ("sideset", "patch"):
+            key = "side_sets" if spec.kind == "sideset" else "patches"
+            if spec.target not in ((getattr(mesh, "sets", None) or {}).get(key, {})):
+                raise no_set_error(spec)
+    kw = {k: v for k, v in scene.sampling_kwargs().items() if k in (
+        "repetitions", "subpixel", "particle_size", "unit_distance", "size", "projection", "threads")}
+    expected = api.estimate_particles(mesh, name, scene.transfer, scalar_range=(lo, hi), **kw)
+    limit = defaults.max_particles()
+    if expected > limit:
+        raise OptionError(
+            f"{mesh.source}: these options would generate about {expected:.3g} particles "
+            f"({expected * ParticleSet.BYTES_PER_PARTICLE / 1e9:.3g} GB), more than the "
+            f"{limit:.3g} that fit in memory; raise the particle size, lower the repetitions, "
+            f"the opacity or the sub-pixel level")
 
 
 def viewer_mesh(scene, say=lambda text: None):

@@ -98,6 +98,8 @@ def read(path, *, q=None, tetrahedra: bool = False, time_step: int | None = None
         raise FormatError(f"{path}: no such file")
     if path.is_dir():
         raise FormatError(f"{path}: is a directory, not a mesh file")
+    if not path.is_file():  # a pipe would block the read until a writer comes
+        raise FormatError(f"{path}: not a regular file (a pipe, socket or device)")
     ext = path.suffix.lower()
     if ext not in PLOT3D_GRID_EXTENSIONS:
         if ext not in FORMATS and ext in VTK_READERS:

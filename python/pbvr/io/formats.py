@@ -3,6 +3,7 @@ single files (:func:`pbvr.io.read`) and the pieces of a mesh (:mod:`.pieces`) sh
 
 from __future__ import annotations
 
+import threading
 from pathlib import Path
 
 from ..errors import FormatError
@@ -100,10 +101,42 @@ def _read_inp(path: Path) -> Mesh:
                       f"nor an Abaqus input file ('*' keywords)")
 
 
+#: The files being read by this thread, outermost first: a collection (``.pvd``, ``.vtm``,
+#: ``.pvtu``) that names itself, or two that name each other, would otherwise be read until
+#: the interpreter's recursion limit.
+_READING = threading.local()
+#: Collections nested in one another beyond which reading stops.
+MAX_NESTING = 32
+
+
 def read_unstructured_format(path: Path, *, tetrahedra: bool = False,
                              time_step: int | None = None) -> Mesh:
     """The reader of one file of the formats in :data:`FORMATS`, chosen by its extension (the
-    one dispatch that single files and pieces share)."""
+    one dispatch that single files and pieces share). A file that is being read already
+    further out (a cycle of collections) is a :class:`FormatError` naming the cycle."""
+    path = Path(path)
+    stack = getattr(_READING, "stack", None)
+    if stack is None:
+        stack = _READING.stack = []
+    try:
+        key = path.resolve()
+    except (OSError, RuntimeError):
+        key = path.absolute()
+    if key in (k for k, _ in stack) or len(stack) >= MAX_NESTING:
+        chain = " -> ".join(str(p) for _, p in stack) + f" -> {path}"
+        what = "a cycle of collections" if key in (k for k, _ in stack) else \
+            f"collections nested more than {MAX_NESTING} deep"
+        raise FormatError(f"{what} ({chain})")
+    if path.exists() and not path.is_file() and not path.is_dir():
+        raise FormatError(f"{path}: not a regular file (a pipe, socket or device)")
+    stack.append((key, path))
+    try:
+        return _read_format(path, tetrahedra=tetrahedra, time_step=time_step)
+    finally:
+        stack.pop()
+
+
+def _read_format(path: Path, *, tetrahedra: bool, time_step: int | None) -> Mesh:
     ext = path.suffix.lower()
     if ext == ".vtu":
         return read_vtu(path)
