@@ -629,3 +629,38 @@ def test_camera_values_of_the_wrong_kind_are_refused():
         Camera.from_dict(data)
     data["parallel_projection"] = False
     assert Camera.from_dict(data) == cam
+
+
+def test_a_perspective_view_too_close_for_any_particle_is_refused(small_set):
+    # Zoomed so far that even the particles at the far side of the mesh would cover more than
+    # the largest footprint: the image would be the background alone. Refused, as the
+    # orthographic view of such particles is; a nearer zoom draws.
+    mesh, tf, p = small_set
+    cam = pbvr.Camera.default(mesh)
+    with pytest.raises(OptionError, match="far side of the mesh"):
+        pbvr.render(p, tf, camera=cam.orbit(zoom=400), size=(40, 32))
+    assert pbvr.render(p, tf, camera=cam.orbit(zoom=4), size=(40, 32)).max() > 0
+
+
+def test_arguments_of_the_wrong_type_are_pbvr_errors(small_set):
+    mesh, tf, p = small_set
+    with pytest.raises(OptionError, match="ParticleSet"):
+        pbvr.render(mesh, tf)
+    with pytest.raises(OptionError, match="pbvr.Mesh"):
+        pbvr.sample("mesh.vtu", "f", tf)
+    with pytest.raises(OptionError, match="TransferFunction"):
+        pbvr.render(p, "viridis")
+    with pytest.raises(OptionError, match="TransferFunction"):
+        pbvr.sample(mesh, "f", "viridis")
+    for kw in ({"particle_size": "a"}, {"unit_distance": "0.1"}):
+        with pytest.raises(OptionError, match="must be a number"):
+            pbvr.sample(mesh, "f", tf, **kw)
+    texts = build_box_mesh(point_data={"s": lambda q: np.array(["a"] * len(q))})
+    with pytest.raises(FieldError, match="does not hold numbers"):
+        pbvr.sample(texts, "s", tf)
+    tet = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float)
+    with pytest.raises(MeshError, match="0..255"):
+        pbvr.Mesh(tet, np.array([266]), np.array([0, 4]), np.arange(4))
+    with pytest.raises(MeshError, match="integers"):
+        pbvr.Mesh(tet, np.array([10]), np.array([0, 4]), np.array([0, 1, 2, 2.7]))
+    assert pbvr.Mesh(tet, np.array([10]), np.array([0, 4]), np.arange(4.0)).n_cells == 1

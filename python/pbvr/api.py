@@ -104,6 +104,8 @@ def sample(mesh: Mesh, field: str | None = None, transfer: TransferFunction | No
     from .clip import check_clip
 
     clip = check_clip(clip)
+    if transfer is not None and not isinstance(transfer, TransferFunction):
+        raise OptionError(f"transfer must be a pbvr.TransferFunction, got {type(transfer).__name__}")
     transfer = transfer or TransferFunction()
     if reuse is not None and not isinstance(reuse, ParticleSet):
         raise OptionError(f"reuse must be a ParticleSet, got {type(reuse).__name__}")
@@ -227,6 +229,11 @@ def render(particles: ParticleSet, transfer: TransferFunction | None = None, *,
     repeated calls reuse its buffers and pool)."""
     from .renderer import Renderer
 
+    if not isinstance(particles, ParticleSet):
+        raise OptionError(f"render draws a pbvr.ParticleSet (pbvr.sample makes one), got "
+                          f"{type(particles).__name__}")
+    if transfer is not None and not isinstance(transfer, TransferFunction):
+        raise OptionError(f"transfer must be a pbvr.TransferFunction, got {type(transfer).__name__}")
     held = particles.repetitions
     k = held if members is None else _member_count(members, held)
     renderer = Renderer.shared(threads)

@@ -284,7 +284,20 @@ def constant_range(value: float) -> tuple:
     return float(value) - 0.5, float(value) + 0.5
 
 
+def _is_real(value) -> bool:
+    try:
+        float(value)
+    except (TypeError, ValueError):
+        return False
+    return True
+
+
 def check_mesh(mesh) -> None:
+    from .mesh import Mesh
+
+    if not isinstance(mesh, Mesh):
+        raise OptionError(f"expected a pbvr.Mesh (pbvr.read(path) reads one), got "
+                          f"{type(mesh).__name__}")
     if mesh.n_cells == 0:
         raise MeshError(f"{mesh.source}: the mesh has no cells")
 
@@ -293,6 +306,9 @@ def parameters(mesh_or_bounds, particle_size, unit_distance, size, projection, s
     """``(sigma, dt, subpixel)`` with their defaults, checked."""
     if projection not in PROJECTIONS:
         raise OptionError(f"unknown projection {projection!r}: use perspective or orthographic")
+    for value, what in ((particle_size, "particle size"), (unit_distance, "opacity unit distance")):
+        if value is not None and (isinstance(value, (str, bytes, bool)) or not _is_real(value)):
+            raise OptionError(f"{what} must be a number, got {value!r}")
     sigma = float(particle_size) if particle_size is not None else \
         default_particle_size(mesh_or_bounds, size, projection)
     dt = float(unit_distance) if unit_distance is not None else default_unit_distance(mesh_or_bounds)

@@ -69,7 +69,20 @@ class Mesh:
     source: str = "<mesh>"
 
     def __post_init__(self) -> None:
-        self.points = np.ascontiguousarray(self.points, dtype=np.float64)
+        # Integer arrays must hold integers in their type's range: a cast would wrap a cell
+        # type of 266 to 10 (a tetrahedron) or truncate a connectivity of 2.7 to 2.
+        for name, dtype in (("cell_types", np.uint8), ("offsets", np.int64), ("connectivity", np.int64)):
+            arr = np.asarray(getattr(self, name))
+            if arr.size and arr.dtype.kind not in "iu":
+                if arr.dtype.kind != "f" or not np.all(np.isfinite(arr)) or np.any(arr != np.round(arr)):
+                    raise MeshError(f"{self.source}: {name} must hold integers, got {arr.dtype}")
+            if name == "cell_types" and arr.size and (arr.min() < 0 or arr.max() > 255):
+                raise MeshError(f"{self.source}: cell types are VTK codes in 0..255, got "
+                                f"{arr.min()}..{arr.max()}")
+        try:
+            self.points = np.ascontiguousarray(self.points, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise MeshError(f"{self.source}: points must be numbers") from None
         self.cell_types = np.ascontiguousarray(self.cell_types, dtype=np.uint8)
         self.offsets = np.ascontiguousarray(self.offsets, dtype=np.int64)
         self.connectivity = np.ascontiguousarray(self.connectivity, dtype=np.int64)
@@ -351,7 +364,10 @@ def scalar_values(arr, spec: str, source: str, *, name: str | None = None,
     NaN/Inf values: the whole array for a scalar field, the magnitude of a vector field (or
     its ``component``: ``magnitude``, ``x|y|z`` or an index). Without ``name``, the spec is
     split as :func:`split_field_spec` would for a field of ``arr``'s shape."""
-    arr = np.asarray(arr, dtype=np.float64)
+    try:
+        arr = np.asarray(arr, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise FieldError(f"{source}: field {name or spec!r} does not hold numbers") from None
     if name is None:
         base, sep, suffix = spec.rpartition(":")
         if sep and arr.ndim == 2 and arr.shape[1] > 1 and _is_component(suffix):

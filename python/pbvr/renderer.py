@@ -246,6 +246,29 @@ class Renderer:
                       particles.options.get("bounds"))
         return self
 
+    def _check_footprint(self, particles: ParticleSet) -> None:
+        """A perspective view so close that every particle of the mesh's bounds would cover
+        more than the core's largest footprint (docs/CONVENTIONS.md item 3: those in front of
+        that plane are not drawn) would draw nothing at all: refused, as an orthographic view
+        of such particles is (by the core)."""
+        cam, bounds = self.camera, particles.options.get("bounds")
+        if cam is None or cam.parallel_projection or bounds is None or not len(particles):
+            return
+        # (plain floats: a numpy dot or norm is a BLAS call, whose threads then spin)
+        eye = [float(v) for v in cam.position]
+        axis = [float(f) - e for f, e in zip(cam.focal_point, eye)]
+        (lo, hi) = ([float(v) for v in b] for b in bounds)
+        corners = [(x, y, z) for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
+        ahead = [c for c in corners if sum((ci - e) * a for ci, e, a in zip(c, eye, axis)) > 0.0]
+        if not ahead:
+            return
+        height = self._size[1] * self._subpixel
+        smallest = particles.sigma / max(cam.pixel_width(c, height) for c in ahead)
+        if smallest > _core.MAX_FOOTPRINT:
+            raise OptionError(f"particles would cover at least {smallest:.0f} pixels each, even "
+                              f"at the far side of the mesh (at most {_core.MAX_FOOTPRINT:g}); "
+                              f"lower the zoom or the particle size")
+
     def add(self, particles: ParticleSet, members=None) -> "Renderer":
         """Draw members of ``particles`` into the film: ``members`` is a range of ensemble
         indices within ``particles.members`` (default: all of them). Members the film already
@@ -259,6 +282,7 @@ class Renderer:
             raise OptionError(f"members {members.start}..{members.stop - 1} are not in this "
                               f"set, which holds {held.start}..{held.stop - 1}")
         self.prepare(particles)
+        self._check_footprint(particles)
         if len(members) == 0:
             return self
         self._core.add(positions=particles.positions, scalars=particles.display_scalars,

@@ -999,6 +999,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(surfaces::plane_section, m)?)?;
     m.add("BYTES_PER_PARTICLE", pbvr_core::particles::BYTES_PER_PARTICLE)?;
     m.add("MAX_SUBPIXEL", pbvr_core::render::MAX_SUBPIXEL)?;
+    m.add("MAX_FOOTPRINT", pbvr_core::render::MAX_FOOTPRINT)?;
     m.add("MEMBER_GROUP", pbvr_core::sampling::MEMBER_GROUP)?;
     Ok(())
 }
