@@ -143,11 +143,7 @@ def sample(mesh: Mesh, field: str | None = None, transfer: TransferFunction | No
     expected = bound if bound <= limit else count * _core.estimate_particles(
         handle, field=key, density=density, threads=int(threads))
     if expected > limit:
-        raise OptionError(
-            f"{mesh.source}: these options would generate about {expected:.3g} particles "
-            f"({expected * ParticleSet.BYTES_PER_PARTICLE / 1e9:.3g} GB), more than the "
-            f"{limit:.3g} that fit in memory; raise the particle size, lower the repetitions, "
-            f"the opacity or the sub-pixel level")
+        raise defaults.too_many_particles(mesh.source, expected, limit)
     options = {"field": name, "field_location": where, "sampler": sampler, "seed": int(seed),
                "repetitions": repetitions, "subpixel": subpixel, "particle_size": sigma * subpixel,
                "unit_distance": dt, "scalar_range": (lo, hi),

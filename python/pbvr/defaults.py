@@ -322,6 +322,17 @@ def parameters(mesh_or_bounds, particle_size, unit_distance, size, projection, s
     return sigma, dt, subpixel
 
 
+def too_many_particles(source: str, expected: float, limit: float):
+    """The error for options that would generate ``expected`` particles, beyond ``limit``."""
+    from .particles import ParticleSet
+
+    return OptionError(
+        f"{source}: these options would generate about {expected:.3g} particles "
+        f"({expected * ParticleSet.BYTES_PER_PARTICLE / 1e9:.3g} GB), more than the "
+        f"{limit:.3g} that fit in memory; raise the particle size, lower the repetitions, "
+        f"the opacity or the sub-pixel level")
+
+
 def check_integer(value, what: str, lo: int, hi: int) -> int:
     """``value`` as an int in ``lo..hi`` (an integral number; a bool, a string, a fraction or a
     value out of range is an :class:`OptionError` naming ``what``)."""

@@ -100,34 +100,23 @@ def add_sampling(p: argparse.ArgumentParser) -> None:
 
 # The checks of the values above at parse time (usage errors, exit 2, before any input is
 # read); the scene parses the same texts again (pbvr.scene.Scene.from_args).
-def _parse_opacity(text):
-    from ..transfer import parse_opacity
-    return parse_opacity(text)
+def _late(module: str, name: str):
+    """``pbvr.<module>.<name>``, imported at its first call (the parser is built at start-up)."""
+    def parse(text):
+        import importlib
+
+        return getattr(importlib.import_module(f"pbvr.{module}"), name)(text)
+
+    parse.__name__ = name
+    return parse
 
 
-def _parse_range(text):
-    from ..transfer import parse_range
-    return parse_range(text)
-
-
-def _parse_size(text):
-    from ..transfer import parse_size
-    return parse_size(text)
-
-
-def _parse_rgb(text):
-    from ..transfer import parse_rgb
-    return parse_rgb(text)
-
-
-def _parse_surface(text):
-    from ..surface_spec import parse_surface
-    return parse_surface(text)
-
-
-def _parse_isosurface(text):
-    from ..surface_spec import parse_isosurface
-    return parse_isosurface(text)
+_parse_opacity = _late("transfer", "parse_opacity")
+_parse_range = _late("transfer", "parse_range")
+_parse_size = _late("transfer", "parse_size")
+_parse_rgb = _late("transfer", "parse_rgb")
+_parse_surface = _late("surface_spec", "parse_surface")
+_parse_isosurface = _late("surface_spec", "parse_isosurface")
 
 
 def _checked(parse):

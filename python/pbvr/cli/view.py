@@ -96,7 +96,6 @@ def check_before_serving(scene, mesh) -> None:
     field, side sets and patches the mesh lacks, and a particle count beyond memory (the
     expected count of every member, as :func:`pbvr.sample` bounds it)."""
     from .. import api, defaults
-    from ..particles import ParticleSet
     from ..surface_spec import no_set_error, parse_surface
 
     name, _, _, (lo, hi) = defaults.scalar_and_range(mesh, scene.field, scene.scalar_range)
@@ -113,11 +112,7 @@ def check_before_serving(scene, mesh) -> None:
     expected = api.estimate_particles(mesh, name, scene.transfer, scalar_range=(lo, hi), **kw)
     limit = defaults.max_particles()
     if expected > limit:
-        raise OptionError(
-            f"{mesh.source}: these options would generate about {expected:.3g} particles "
-            f"({expected * ParticleSet.BYTES_PER_PARTICLE / 1e9:.3g} GB), more than the "
-            f"{limit:.3g} that fit in memory; raise the particle size, lower the repetitions, "
-            f"the opacity or the sub-pixel level")
+        raise defaults.too_many_particles(mesh.source, expected, limit)
 
 
 def viewer_mesh(scene, say=lambda text: None):
