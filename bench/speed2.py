@@ -234,7 +234,7 @@ def env_for(package_dir):
 def one_shot(args_list, package_dir, work: Path, tag: str) -> dict:
     stats = work / f"{tag}.json"
     cmd = [sys.executable, "-c", "import sys; from pbvr.cli import main; sys.exit(main())",
-                                     "render", *args_list, "--stats", str(stats), "-o",
+                                     "render", *args_list, "--threads", "2", "--stats", str(stats), "-o",
            str(work / f"{tag}.png"), "--force", "-q"]
     t0 = time.perf_counter()
     subprocess.run(cmd, check=True, env=env_for(package_dir), stderr=subprocess.DEVNULL)

@@ -582,7 +582,7 @@ def test_a_render_without_camera_does_not_inherit_the_last_one(small_set):
 def test_sampling_counts_seeds_and_threads_are_integers_in_range(small_set):
     mesh, tf, _ = small_set
     for kw, what in [({"repetitions": 2.5}, "repetition level"), ({"repetitions": 0}, "repetition level"),
-                     ({"seed": 1.5}, "seed"), ({"seed": -1}, "seed"), ({"seed": 2**64}, "seed"),
+                     ({"seed": 1.5}, "seed"), ({"seed": -(2**63) - 1}, "seed"), ({"seed": 2**64}, "seed"),
                      ({"threads": -1}, "threads"), ({"threads": 10**6}, "threads"), ({"threads": "2"}, "threads")]:
         with pytest.raises(OptionError, match=what):
             pbvr.sample(mesh, "f", tf, size=(40, 32), **kw)
@@ -595,6 +595,9 @@ def test_sampling_counts_seeds_and_threads_are_integers_in_range(small_set):
     a = pbvr.sample(mesh, "f", tf, repetitions=2, seed=2**64 - 1, size=(40, 32))
     b = pbvr.sample(mesh, "f", tf, repetitions=2, seed=0, size=(40, 32))
     assert not np.array_equal(a.positions[:10], b.positions[:10])
+    # A negative seed is its 64-bit two's complement, as it always was.
+    c = pbvr.sample(mesh, "f", tf, repetitions=2, seed=-1, size=(40, 32))
+    assert np.array_equal(a.positions, c.positions)
 
 
 def test_ranges_beyond_float32_are_refused_in_one_line(small_set):
@@ -664,3 +667,29 @@ def test_arguments_of_the_wrong_type_are_pbvr_errors(small_set):
     with pytest.raises(MeshError, match="integers"):
         pbvr.Mesh(tet, np.array([10]), np.array([0, 4]), np.array([0, 1, 2, 2.7]))
     assert pbvr.Mesh(tet, np.array([10]), np.array([0, 4]), np.arange(4.0)).n_cells == 1
+
+
+def test_constant_quadratic_hexahedra_have_no_normal_for_any_value():
+    # Bernstein bounds of a quadratic hexahedron round most constants into an interval; the
+    # cell table keeps a cell of one nodal value as that value, so every sampler and the
+    # reference see it flat (0.1 rounds exactly: random constants are the test).
+    rng = np.random.default_rng(5)
+    corners = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]], float)
+    edges = [(0, 1), (1, 2), (2, 3), (3, 0), (4, 5), (5, 6), (6, 7), (7, 4), (0, 4), (1, 5), (2, 6), (3, 7)]
+    points, values = [], []
+    for i in range(8):
+        base = corners * [1.1, 0.9, 1.3] + [i * 1.5, 0, 0] + rng.normal(0, 0.05, (8, 3))
+        mids = [(base[a] + base[b]) / 2 + rng.normal(0, 0.03, 3) for a, b in edges]
+        points.extend(np.vstack([base, mids]))
+        values.extend([rng.uniform(0.05, 0.95)] * 20)
+    mesh = pbvr.Mesh(np.array(points), np.full(8, CellType.QUADRATIC_HEXAHEDRON), np.arange(0, 161, 20),
+                     np.arange(160), point_data={"k": np.array(values)})
+    tf = pbvr.TransferFunction("viridis", "0:0.3,1:0.3")
+    for sampler in ("poisson", "metropolis", "uniform"):
+        p = pbvr.sample(mesh, "k", tf, scalar_range=(0, 1), repetitions=2, size=(48, 48), sampler=sampler)
+        assert len(p) > 500 and (p.normal_codes == 0).all(), sampler
+        assert set(np.unique(p.scalars)) <= set(np.float32(values))
+    cam = pbvr.Camera.default(mesh)
+    shaded = pbvr.reference(mesh, "k", tf, scalar_range=(0, 1), camera=cam, size=(32, 32))
+    flat = pbvr.reference(mesh, "k", tf, scalar_range=(0, 1), camera=cam, size=(32, 32), shading=False)
+    assert np.array_equal(shaded, flat)

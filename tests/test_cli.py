@@ -781,3 +781,24 @@ def test_options_that_would_be_ignored_are_refused(capfd, tmp_path):
     assert run_cli(capfd, "sample", *FAST, "-q", "-o", particles)[0] == 0
     assert_one_line_error(*run_cli(capfd, "render", particles, "--time-step", "0", "-o", out), "--time-step")
     assert not out.exists()
+
+
+def test_a_vtk_camera_with_an_integer_projection_flag_and_a_state_with_an_orbit(capfd, tmp_path):
+    # VTK writes parallel_projection as 0 or 1; a state's camera comes with its orbit and zoom.
+    cam = pbvr.Camera.default(pbvr.sample_mesh(tetrahedra=False))
+    data = json.loads(cam.to_json())
+    data["parallel_projection"] = 0
+    assert pbvr.Camera.from_dict(data) == cam
+    data["parallel_projection"] = 1
+    assert pbvr.Camera.from_dict(data).parallel_projection
+    from types import SimpleNamespace
+
+    from pbvr.scene import Scene
+
+    scene = Scene.from_args(SimpleNamespace(input=None)).replace(camera=cam, azimuth=30.0, zoom=1.5)
+    state = tmp_path / "state.json"
+    state.write_text(json.dumps(scene.to_dict()))
+    assert pbvr.Camera.from_json(state) == cam.orbit(30.0, 0.0, 1.5)
+    # An explicit range beyond float32 is a usage error at once.
+    status, out, err = run_cli(capfd, "render", "--range", "-3e39:1", "-o", tmp_path / "x.png")
+    assert status == 2 and "float32" in err and len(err.strip().splitlines()) == 1

@@ -121,7 +121,8 @@ def sample(mesh: Mesh, field: str | None = None, transfer: TransferFunction | No
     if sampler not in SAMPLERS:
         raise OptionError(f"unknown sampler {sampler!r}: use one of {', '.join(SAMPLERS)}")
     repetitions = defaults.check_integer(repetitions, "the repetition level", 1, MAX_REPETITIONS)
-    seed = defaults.check_integer(seed, "the seed", 0, 2**64 - 1)
+    # Any 64-bit seed: a negative one is its two's complement (as it always was).
+    seed = defaults.check_integer(seed, "the seed", -(2**63), 2**64 - 1) & (2**64 - 1)
     threads = defaults.check_threads(threads)
     first, end = member_range(members, repetitions)
     name, _, where, (lo, hi) = scalar_and_range(mesh, field, scalar_range)
@@ -236,6 +237,7 @@ def render(particles: ParticleSet, transfer: TransferFunction | None = None, *,
     renderer.reset(transfer or TransferFunction(), camera=camera, size=size,
                    background=background, shading=shading, projection=projection,
                    surfaces=surfaces)
+    renderer.prepare(particles)._check_footprint(particles)
     renderer.add(particles, particles.members[:k])
     image = renderer.image()
     if image.shape[0] * image.shape[1] * _FILM_BYTES_PER_PIXEL > _KEEP_FILM_BYTES:
@@ -244,11 +246,8 @@ def render(particles: ParticleSet, transfer: TransferFunction | None = None, *,
 
 
 def _member_count(members, held: int) -> int:
-    """``members`` of :func:`render`: an integer in 1..held."""
-    if isinstance(members, bool) or not isinstance(members, (int, np.integer)) or not 1 <= members <= held:
-        raise OptionError(f"members must be an integer in 1..{held} (the members the set holds), "
-                          f"got {members!r}")
-    return int(members)
+    """``members`` of :func:`render`: an integer in 1..held (the members the set holds)."""
+    return defaults.check_integer(members, "members", 1, held)
 
 
 #: The film's bytes per pixel at most (item 14: 16 while its sums fit in 32 bits, up to 4095

@@ -69,9 +69,16 @@ class Camera:
         data = read_json(path, "camera")
         if isinstance(data, dict) and "pbvr_scene" in data:
             if not isinstance(data.get("camera"), dict):
-                raise OptionError(f"{path}: a scene file without a camera (the default view is "
-                                  f"then used: leave --camera out)")
-            data = data["camera"]
+                raise OptionError(f"{path}: a scene file without a camera (its view is the "
+                                  f"default view of its mesh): render it with --state instead")
+            # The scene's view: its camera, then its orbit and zoom (Scene.view_camera).
+            cam = cls.from_dict(data["camera"], str(path))
+            try:
+                return cam.orbit(float(data.get("azimuth", 0.0)), float(data.get("elevation", 0.0)),
+                                 float(data.get("zoom", 1.0)))
+            except (TypeError, ValueError):
+                raise OptionError(f"{path}: the scene's azimuth, elevation and zoom must be "
+                                  f"numbers") from None
         return cls.from_dict(data, str(path))
 
     @classmethod
@@ -88,9 +95,12 @@ class Camera:
         for key in ("position", "focal_point"):
             if key not in data:
                 raise OptionError(f"{source}: camera needs {key!r}")
-        if not isinstance(data.get("parallel_projection", False), bool):
-            raise OptionError(f"{source}: parallel_projection must be true or false, got "
-                              f"{data['parallel_projection']!r}")
+        flag = data.get("parallel_projection", False)
+        if not (isinstance(flag, bool) or (isinstance(flag, int) and flag in (0, 1))):
+            # (VTK's GetParallelProjection() gives 0 or 1; a string "false" is refused, as
+            # bool() would have made it true)
+            raise OptionError(f"{source}: parallel_projection must be true or false (or 0 or 1), "
+                              f"got {flag!r}")
         try:
             vec = {k: tuple(float(v) for v in data[k]) for k in ("position", "focal_point", "view_up")
                    if k in data}

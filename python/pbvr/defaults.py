@@ -250,9 +250,13 @@ def check_float32_range(lo: float, hi: float, what: str = "range") -> None:
     if not (abs(lo) <= F32_MAX and abs(hi) <= F32_MAX):
         raise OptionError(f"{what} {lo:g}:{hi:g} is beyond float32 (|x| <= {F32_MAX:.3g}), in "
                           f"which particles hold their scalars: rescale the field")
-    if not np.float32(lo) < np.float32(hi) or not np.isfinite(np.float32(hi) - np.float32(lo)):
-        raise OptionError(f"{what} {lo:.17g}:{hi:.17g} is narrower than float32 resolves, or "
-                          f"wider than it holds: rescale the field or give a range")
+    lo32, hi32 = float(np.float32(lo)), float(np.float32(hi))
+    if not lo32 < hi32:
+        raise OptionError(f"{what} {lo:.17g}:{hi:.17g} is narrower than float32 resolves "
+                          f"(particles hold their scalars in float32): rescale the field")
+    if hi32 - lo32 > F32_MAX:
+        raise OptionError(f"{what} {lo:g}:{hi:g} is wider than float32 holds (particles hold "
+                          f"their scalars in float32): rescale the field")
 
 
 def scalar_and_range(mesh, field, scalar_range):

@@ -250,7 +250,9 @@ class Renderer:
         """A perspective view so close that every particle of the mesh's bounds would cover
         more than the core's largest footprint (docs/CONVENTIONS.md item 3: those in front of
         that plane are not drawn) would draw nothing at all: refused, as an orthographic view
-        of such particles is (by the core)."""
+        of such particles is (by the core). Checked by :func:`pbvr.render` (a one-shot image);
+        a renderer a program drives (the viewer, the ranks of a distributed run, which must
+        agree on every call) draws such a view as the background."""
         cam, bounds = self.camera, particles.options.get("bounds")
         if cam is None or cam.parallel_projection or bounds is None or not len(particles):
             return
@@ -282,7 +284,6 @@ class Renderer:
             raise OptionError(f"members {members.start}..{members.stop - 1} are not in this "
                               f"set, which holds {held.start}..{held.stop - 1}")
         self.prepare(particles)
-        self._check_footprint(particles)
         if len(members) == 0:
             return self
         self._core.add(positions=particles.positions, scalars=particles.display_scalars,

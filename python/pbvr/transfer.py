@@ -514,6 +514,9 @@ def parse_range(spec: str) -> tuple[float, float]:
     lo, hi = _parse_float(parts[0]), _parse_float(parts[1])
     if lo is None or hi is None or not lo < hi:
         raise OptionError(f"bad range {shown}: {form}")
+    from .defaults import check_float32_range
+
+    check_float32_range(lo, hi, f"range {shown}")
     return lo, hi
 
 

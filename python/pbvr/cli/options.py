@@ -163,7 +163,8 @@ def add_view(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("view")
     g.add_argument("--camera", metavar="FILE.json",
                    help="VTK-style camera: position, focal_point, view_up, view_angle or "
-                        "parallel_scale, parallel_projection")
+                        "parallel_scale, parallel_projection; or a scene or viewer state file "
+                        "(pbvr view's State), whose view it takes")
     g.add_argument("--azimuth", type=float, default=0.0, metavar="DEG",
                    help="rotate the camera about the view-up axis through the focal point")
     g.add_argument("--elevation", type=float, default=0.0, metavar="DEG",

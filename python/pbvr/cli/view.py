@@ -96,7 +96,7 @@ def check_before_serving(scene, mesh) -> None:
     field, side sets and patches the mesh lacks, and a particle count beyond memory (the
     expected count of every member, as :func:`pbvr.sample` bounds it)."""
     from .. import api, defaults
-    from ..surface_spec import no_set_error, parse_surface
+    from ..surface_spec import parse_surface
 
     name, _, _, (lo, hi) = defaults.scalar_and_range(mesh, scene.field, scene.scalar_range)
     if scene.colour_field is not None:
@@ -106,7 +106,9 @@ def check_before_serving(scene, mesh) -> None:
         if spec.kind in ("sideset", "patch"):
             key = "side_sets" if spec.kind == "sideset" else "patches"
             if spec.target not in ((getattr(mesh, "sets", None) or {}).get(key, {})):
-                raise no_set_error(spec)
+                kind = "side set" if spec.kind == "sideset" else "patch"
+                raise OptionError(f"--surface {spec.text}: {mesh.source} has no {kind} "
+                                  f"{spec.target!r} (pbvr info lists them)")
     kw = {k: v for k, v in scene.sampling_kwargs().items() if k in (
         "repetitions", "subpixel", "particle_size", "unit_distance", "size", "projection", "threads")}
     expected = api.estimate_particles(mesh, name, scene.transfer, scalar_range=(lo, hi), **kw)

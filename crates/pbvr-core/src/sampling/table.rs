@@ -99,7 +99,11 @@ impl CellTable {
     pub fn scalar_bounds(&self, mesh: &Mesh) -> Result<ScalarBounds> {
         self.check(mesh)?;
         let bounds = map_gathered(mesh, &self.order, |c, _, s| {
-            if mesh.is_cell_field() {
+            if mesh.is_cell_field() || s.iter().all(|&v| v == s[0]) {
+                // A cell field, or nodes of one value: the field is that value over the cell
+                // (exactly: a quadratic cell's Bernstein bounds would round it into an
+                // interval, and the cell would then pass for one with a gradient:
+                // sampling::no_gradient).
                 [s[0], s[0]]
             } else {
                 let (lo, hi) = crate::with_shape!(mesh.cell_type(c), S => S::scalar_bounds(s));
