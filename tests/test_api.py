@@ -693,3 +693,14 @@ def test_constant_quadratic_hexahedra_have_no_normal_for_any_value():
     shaded = pbvr.reference(mesh, "k", tf, scalar_range=(0, 1), camera=cam, size=(32, 32))
     flat = pbvr.reference(mesh, "k", tf, scalar_range=(0, 1), camera=cam, size=(32, 32), shading=False)
     assert np.array_equal(shaded, flat)
+
+
+def test_an_image_whose_film_exceeds_the_memory_is_refused(small_set, monkeypatch):
+    # Under a memory limit (ulimit -v, a cgroup) a film that cannot fit is a one-line error,
+    # not an aborted allocation; the limit here is what pbvr.defaults reads, set small.
+    mesh, tf, p = small_set
+    monkeypatch.setattr(pbvr.defaults, "memory_limit", lambda: 64 << 20)
+    cam = pbvr.Camera.default(mesh)
+    with pytest.raises(OptionError, match="needs about .* GB of film"):
+        pbvr.render(p, tf, camera=cam, size=(2048, 2048))
+    assert pbvr.render(p, tf, camera=cam, size=(64, 64)).shape == (64, 64, 3)

@@ -223,6 +223,9 @@ class Renderer:
                 raise OptionError("the particles record no bounds for a default view; "
                                   "give the renderer a camera")
         self._view_camera = camera
+        if getattr(self, "_film_checked", None) != (self._size, self._estimate_noise):
+            _check_film_memory(self._size, self._estimate_noise)  # (once per size: 26 us)
+            self._film_checked = (self._size, self._estimate_noise)
         if self._core is None:
             self._core = _core.Renderer(
                 camera=camera, width=self._size[0], height=self._size[1], subpixel=subpixel,
@@ -423,6 +426,25 @@ class Renderer:
         if self._core is None:
             return None
         return self._core.noise_estimate(self._background)
+
+
+#: A frame's bytes per output pixel at most: the film (16 while its sums fit in 32 bits, up
+#: to 48 with 64-bit sums and the staging film: docs/CONVENTIONS.md item 14), 8 more for the
+#: noise estimate's squared sums, and the float image read from it (12).
+FRAME_BYTES_PER_PIXEL = 48 + 12
+
+
+def _check_film_memory(size, noise: bool) -> None:
+    """An image whose film would not fit in memory: a one-line error instead of an aborted
+    allocation (under a ``ulimit -v`` or a cgroup limit)."""
+    from .defaults import MEMORY_FRACTION, memory_limit
+
+    need = size[0] * size[1] * (FRAME_BYTES_PER_PIXEL + (8 if noise else 0))
+    have = memory_limit() * MEMORY_FRACTION
+    if need > have:
+        raise OptionError(f"an image of {size[0]}x{size[1]} needs about {need / 1e9:.3g} GB of film "
+                          f"and image, more than the {have / 1e9:.3g} GB at hand; render a smaller "
+                          f"image")
 
 
 def _check_surfaces(surfaces) -> list:

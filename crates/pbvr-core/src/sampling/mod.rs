@@ -320,6 +320,17 @@ fn recycle(sinks: Vec<Sink>) {
 }
 
 impl Sink {
+    /// Free the sampler's scratch once the chunk is sampled: the sinks of a pass wait for the
+    /// gather together, and a batch's count lanes grow with the member groups (cells of a
+    /// batch times groups, 20 bytes each): the built-in sample at 80,000 members peaked at
+    /// 1.03 GB with them kept, 0.17 GB without (12 against 1.3 KB a member).
+    fn drop_scratch(&mut self) {
+        self.lanes = Default::default();
+        self.group_counts = Vec::new();
+        self.lane_groups = Vec::new();
+        self.batch = Default::default();
+    }
+
     fn new(members: MemberRange, colour: bool) -> Self {
         let (particles, member_of) = pooled_buffers();
         Sink {
@@ -426,6 +437,7 @@ fn sample_chunk(mesh: &Mesh, table: &CellTable, bounds: &ScalarBounds, cells: &[
     let groups = opts.members.end.div_ceil(poisson::MEMBER_GROUP) - opts.members.start / poisson::MEMBER_GROUP;
     if opts.sampler == Sampler::Poisson && !opts.unbatched && groups as usize > poisson::SCALAR_GROUPS {
         poisson::sample_cells(mesh, table, bounds, cells, density, opts, &mut nodes, &mut sink);
+        sink.drop_scratch();
         return sink;
     }
     for k in cells.iter().flat_map(|r| r.start as usize..r.end as usize) {
@@ -445,6 +457,7 @@ fn sample_chunk(mesh: &Mesh, table: &CellTable, bounds: &ScalarBounds, cells: &[
         nodes.reset(c);
         crate::with_shape!(table.types[k], S => sample_cell::<S>(&cr, &mut nodes, &mut sink));
     }
+    sink.drop_scratch();
     sink
 }
 
