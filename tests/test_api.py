@@ -697,10 +697,35 @@ def test_constant_quadratic_hexahedra_have_no_normal_for_any_value():
 
 def test_an_image_whose_film_exceeds_the_memory_is_refused(small_set, monkeypatch):
     # Under a memory limit (ulimit -v, a cgroup) a film that cannot fit is a one-line error,
-    # not an aborted allocation; the limit here is what pbvr.defaults reads, set small.
+    # not an aborted allocation; the limit here is what pbvr.defaults reads, set small. The
+    # estimate is the film the frame uses: 28 bytes a pixel narrow (16 + the image's 12).
+    from pbvr.renderer import film_bytes
+
     mesh, tf, p = small_set
+    assert film_bytes((100, 10), 4, 1, False) == 1000 * 28
+    assert film_bytes((100, 10), 4096, 1, False) == film_bytes((100, 10), 4, 1, True) - 8000 == 1000 * 60
     monkeypatch.setattr(pbvr.defaults, "memory_limit", lambda: 64 << 20)
     cam = pbvr.Camera.default(mesh)
     with pytest.raises(OptionError, match="needs about .* GB of film"):
         pbvr.render(p, tf, camera=cam, size=(2048, 2048))
-    assert pbvr.render(p, tf, camera=cam, size=(64, 64)).shape == (64, 64, 3)
+    with pytest.raises(OptionError, match="needs about .* GB of film"):
+        list(pbvr.progressive(p, None, tf, camera=cam, size=(2048, 2048)))
+    assert pbvr.render(p, tf, camera=cam, size=(1400, 1400)).shape == (1400, 1400, 3)  # 55 MB
+
+
+def test_the_memory_limit_of_a_nested_cgroup_is_found(tmp_path):
+    # v2: the process's group and its parents under the cgroup root; v1 likewise under memory/.
+    from pbvr.defaults import _cgroup_limits
+
+    (tmp_path / "slice.slice" / "app").mkdir(parents=True)
+    (tmp_path / "slice.slice" / "memory.max").write_text("3000000000\n")
+    (tmp_path / "slice.slice" / "app" / "memory.max").write_text("max\n")
+    (tmp_path / "memory" / "box").mkdir(parents=True)
+    (tmp_path / "memory" / "box" / "memory.limit_in_bytes").write_text("2000000000\n")
+    table = tmp_path / "cgroup"
+    table.write_text("0::/slice.slice/app\n")
+    assert _cgroup_limits(tmp_path, table) == [3000000000]
+    table.write_text("4:memory:/box\n1:cpu:/elsewhere\n")
+    assert _cgroup_limits(tmp_path, table) == [2000000000]
+    table.write_text("")
+    assert _cgroup_limits(tmp_path, table) == []

@@ -802,3 +802,12 @@ def test_a_vtk_camera_with_an_integer_projection_flag_and_a_state_with_an_orbit(
     # An explicit range beyond float32 is a usage error at once.
     status, out, err = run_cli(capfd, "render", "--range", "-3e39:1", "-o", tmp_path / "x.png")
     assert status == 2 and "float32" in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_view_too_close_is_refused_with_a_noise_target_too(capfd, tmp_path):
+    # (pbvr.progressive draws the noise target's members: it checks the view as render does)
+    for extra in ([], ["--target-noise", "0.01"]):
+        status, out, err = run_cli(capfd, "render", "-q", "--size", "40x32", "--repetitions", "4", "--zoom", "400",
+                                   *extra, "-o", tmp_path / "z.png")
+        assert_one_line_error(status, out, err, "far side of the mesh")
+        assert not (tmp_path / "z.png").exists()

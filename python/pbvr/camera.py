@@ -74,11 +74,14 @@ class Camera:
             # The scene's view: its camera, then its orbit and zoom (Scene.view_camera).
             cam = cls.from_dict(data["camera"], str(path))
             try:
-                return cam.orbit(float(data.get("azimuth", 0.0)), float(data.get("elevation", 0.0)),
-                                 float(data.get("zoom", 1.0)))
+                orbit = [float(data.get(k, d)) for k, d in (("azimuth", 0.0), ("elevation", 0.0), ("zoom", 1.0))]
             except (TypeError, ValueError):
                 raise OptionError(f"{path}: the scene's azimuth, elevation and zoom must be "
                                   f"numbers") from None
+            try:
+                return cam.orbit(*orbit)
+            except OptionError as e:
+                raise OptionError(f"{path}: {e}") from None
         return cls.from_dict(data, str(path))
 
     @classmethod

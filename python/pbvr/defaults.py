@@ -43,6 +43,39 @@ MEMBER_GROUP = int(_core.MEMBER_GROUP)
 BYTES_PER_PARTICLE = int(_core.BYTES_PER_PARTICLE)
 
 
+def _cgroup_limits(root: Path = Path("/sys/fs/cgroup"), table: Path = Path("/proc/self/cgroup")) -> list:
+    """The memory limits of this process's cgroup and of every cgroup above it (v2
+    ``memory.max``, v1 ``memory.limit_in_bytes``), found through ``/proc/self/cgroup``: a
+    limit set on a parent (a systemd slice, a container's group) binds its children."""
+    try:
+        lines = table.read_text().splitlines()
+    except OSError:
+        lines = []
+    places = [(root, "memory.max"), (root / "memory", "memory.limit_in_bytes")]  # (no table)
+    for line in lines:
+        parts = line.split(":", 2)
+        if len(parts) != 3:
+            continue
+        if parts[0] == "0" and parts[1] == "":
+            places.append((root / parts[2].lstrip("/"), "memory.max"))
+        elif "memory" in parts[1].split(","):
+            places.append((root / "memory" / parts[2].lstrip("/"), "memory.limit_in_bytes"))
+    out = []
+    for where, name in places:
+        top = root if name == "memory.max" else root / "memory"
+        while True:
+            try:
+                text = (where / name).read_text().strip()
+            except OSError:
+                text = ""
+            if text.isdigit():
+                out.append(int(text))
+            if where == top or top not in where.parents:
+                break
+            where = where.parent
+    return out
+
+
 def memory_limit() -> int:
     """The memory this process may use: the smallest of the physical memory, the cgroup limit
     and the address-space limit (ulimit -v)."""
@@ -53,13 +86,7 @@ def memory_limit() -> int:
         limits.append(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
     except (ValueError, OSError, AttributeError):
         pass
-    for path in ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory/memory.limit_in_bytes"):
-        try:
-            text = Path(path).read_text().strip()
-        except OSError:
-            continue
-        if text.isdigit():
-            limits.append(int(text))
+    limits.extend(_cgroup_limits())
     soft, _ = resource.getrlimit(resource.RLIMIT_AS)
     if soft not in (resource.RLIM_INFINITY, -1) and soft > 0:
         try:  # what is left of the address space

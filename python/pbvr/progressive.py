@@ -271,10 +271,14 @@ def _run(source, is_set, field, transfer, cap, counts, target_noise, renderer, t
         try:
             done, step = 0, 0
             end = counts[0] if counts is not None else _next_target(0, None, target_noise, cap)
+            checked = False
             while True:
                 batches = members.take(done, end)
                 t0 = time.perf_counter()
                 for part, rng in batches:
+                    if not checked:  # (the view and the film, once: Renderer.check_view)
+                        renderer.prepare(part).check_view(part, cap)
+                        checked = True
                     renderer.add(part, rng)
                     n_particles += int(part.member_offsets[rng.stop - part.first_member]
                                        - part.member_offsets[rng.start - part.first_member])

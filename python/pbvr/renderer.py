@@ -223,9 +223,6 @@ class Renderer:
                 raise OptionError("the particles record no bounds for a default view; "
                                   "give the renderer a camera")
         self._view_camera = camera
-        if getattr(self, "_film_checked", None) != (self._size, self._estimate_noise):
-            _check_film_memory(self._size, self._estimate_noise)  # (once per size: 26 us)
-            self._film_checked = (self._size, self._estimate_noise)
         if self._core is None:
             self._core = _core.Renderer(
                 camera=camera, width=self._size[0], height=self._size[1], subpixel=subpixel,
@@ -249,13 +246,30 @@ class Renderer:
                       particles.options.get("bounds"))
         return self
 
+    def check_view(self, particles: ParticleSet, members: int) -> "Renderer":
+        """Refuse, in one line, a frame of ``members`` members of ``particles`` that could only
+        fail or come out empty: a film beyond the memory at hand (an aborted allocation
+        otherwise, under a ``ulimit -v`` or a cgroup limit), or a perspective view so close
+        that every particle would cover more than the largest footprint (none drawn). Called
+        by :func:`pbvr.render` and :func:`pbvr.progressive` before they draw (after
+        :meth:`prepare`); a renderer a program drives call by call (the viewer, the ranks of a
+        distributed run, which must agree on every call) is not checked."""
+        from .defaults import memory_limit
+
+        need = film_bytes(self._size, members, self._subpixel, self._estimate_noise)
+        have = memory_limit()
+        if need > have:
+            raise OptionError(f"an image of {self._size[0]}x{self._size[1]} needs about "
+                              f"{need / 1e9:.3g} GB of film and image, more than the "
+                              f"{have / 1e9:.3g} GB at hand; render a smaller image")
+        self._check_footprint(particles)
+        return self
+
     def _check_footprint(self, particles: ParticleSet) -> None:
         """A perspective view so close that every particle of the mesh's bounds would cover
         more than the core's largest footprint (docs/CONVENTIONS.md item 3: those in front of
         that plane are not drawn) would draw nothing at all: refused, as an orthographic view
-        of such particles is (by the core). Checked by :func:`pbvr.render` (a one-shot image);
-        a renderer a program drives (the viewer, the ranks of a distributed run, which must
-        agree on every call) draws such a view as the background."""
+        of such particles is (by the core)."""
         cam, bounds = self.camera, particles.options.get("bounds")
         if cam is None or cam.parallel_projection or bounds is None or not len(particles):
             return
@@ -428,23 +442,12 @@ class Renderer:
         return self._core.noise_estimate(self._background)
 
 
-#: A frame's bytes per output pixel at most: the film (16 while its sums fit in 32 bits, up
-#: to 48 with 64-bit sums and the staging film: docs/CONVENTIONS.md item 14), 8 more for the
-#: noise estimate's squared sums, and the float image read from it (12).
-FRAME_BYTES_PER_PIXEL = 48 + 12
-
-
-def _check_film_memory(size, noise: bool) -> None:
-    """An image whose film would not fit in memory: a one-line error instead of an aborted
-    allocation (under a ``ulimit -v`` or a cgroup limit)."""
-    from .defaults import MEMORY_FRACTION, memory_limit
-
-    need = size[0] * size[1] * (FRAME_BYTES_PER_PIXEL + (8 if noise else 0))
-    have = memory_limit() * MEMORY_FRACTION
-    if need > have:
-        raise OptionError(f"an image of {size[0]}x{size[1]} needs about {need / 1e9:.3g} GB of film "
-                          f"and image, more than the {have / 1e9:.3g} GB at hand; render a smaller "
-                          f"image")
+def film_bytes(size, members: int, subpixel: int, noise: bool) -> int:
+    """A frame's memory (docs/CONVENTIONS.md item 14): the film's sums, 16 bytes a pixel while
+    they fit in 32 bits (``members L_S^2 <= 4095``, no noise estimate), else 64-bit sums and a
+    32-bit staging film (48) and the squared sums (8); and the float image read from it (12)."""
+    narrow = not noise and members * subpixel * subpixel <= 4095
+    return size[0] * size[1] * ((16 if narrow else 48 + (8 if noise else 0)) + 12)
 
 
 def _check_surfaces(surfaces) -> list:
