@@ -256,13 +256,20 @@ class Renderer:
         distributed run, which must agree on every call) is not checked."""
         from .defaults import memory_limit
 
+        # Checked once per film and view (the memory limit reads /proc and the cgroup files,
+        # some 100 us: a coarse frame is 1-2 ms).
         need = film_bytes(self._size, members, self._subpixel, self._estimate_noise)
+        key = (need, self._size, self._subpixel, self.camera, particles.sigma,
+               repr(particles.options.get("bounds")))
+        if key == getattr(self, "_checked_view", None):
+            return self
         have = memory_limit()
         if need > have:
             raise OptionError(f"an image of {self._size[0]}x{self._size[1]} needs about "
                               f"{need / 1e9:.3g} GB of film and image, more than the "
                               f"{have / 1e9:.3g} GB at hand; render a smaller image")
         self._check_footprint(particles)
+        self._checked_view = key
         return self
 
     def _check_footprint(self, particles: ParticleSet) -> None:
