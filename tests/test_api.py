@@ -711,6 +711,11 @@ def test_an_image_whose_film_exceeds_the_memory_is_refused(small_set, monkeypatc
     with pytest.raises(OptionError, match="needs about .* GB of film"):
         list(pbvr.progressive(p, None, tf, camera=cam, size=(2048, 2048)))
     assert pbvr.render(p, tf, camera=cam, size=(1400, 1400)).shape == (1400, 1400, 3)  # 55 MB
+    # Refused before the film is made (the allocation is what would abort).
+    r = pbvr.Renderer(tf, camera=cam, size=(2048, 2048))
+    with pytest.raises(OptionError, match="GB of film"):
+        r.check_view(p, 4)
+    assert r._core is None
 
 
 def test_the_memory_limit_of_a_nested_cgroup_is_found(tmp_path):

@@ -237,7 +237,7 @@ def render(particles: ParticleSet, transfer: TransferFunction | None = None, *,
     renderer.reset(transfer or TransferFunction(), camera=camera, size=size,
                    background=background, shading=shading, projection=projection,
                    surfaces=surfaces)
-    renderer.prepare(particles).check_view(particles, k)
+    renderer.check_view(particles, k)
     renderer.add(particles, particles.members[:k])
     image = renderer.image()
     if image.shape[0] * image.shape[1] * _FILM_BYTES_PER_PIXEL > _KEEP_FILM_BYTES:

@@ -277,7 +277,7 @@ def _run(source, is_set, field, transfer, cap, counts, target_noise, renderer, t
                 t0 = time.perf_counter()
                 for part, rng in batches:
                     if not checked:  # (the view and the film, once: Renderer.check_view)
-                        renderer.prepare(part).check_view(part, cap)
+                        renderer.check_view(part, cap)
                         checked = True
                     renderer.add(part, rng)
                     n_particles += int(part.member_offsets[rng.stop - part.first_member]

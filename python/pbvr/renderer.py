@@ -251,16 +251,21 @@ class Renderer:
         fail or come out empty: a film beyond the memory at hand (an aborted allocation
         otherwise, under a ``ulimit -v`` or a cgroup limit), or a perspective view so close
         that every particle would cover more than the largest footprint (none drawn). Called
-        by :func:`pbvr.render` and :func:`pbvr.progressive` before they draw (after
-        :meth:`prepare`); a renderer a program drives call by call (the viewer, the ranks of a
+        by :func:`pbvr.render` and :func:`pbvr.progressive` before they draw (before the film
+        is made); a renderer a program drives call by call (the viewer, the ranks of a
         distributed run, which must agree on every call) is not checked."""
         from .defaults import memory_limit
 
+        subpixel = int(particles.options.get("subpixel", 1))
+        bounds = particles.options.get("bounds")
+        camera = self._camera
+        if camera is None and bounds is not None:  # the view add() will take (_prepare)
+            held = self._core is not None and self._core.members
+            camera = self._view_camera if held else Camera.default(bounds, self._projection)
         # Checked once per film and view (the memory limit reads /proc and the cgroup files,
         # some 100 us: a coarse frame is 1-2 ms).
-        need = film_bytes(self._size, members, self._subpixel, self._estimate_noise)
-        key = (need, self._size, self._subpixel, self.camera, particles.sigma,
-               repr(particles.options.get("bounds")))
+        need = film_bytes(self._size, members, subpixel, self._estimate_noise)
+        key = (need, self._size, subpixel, camera, particles.sigma, repr(bounds))
         if key == getattr(self, "_checked_view", None):
             return self
         have = memory_limit()
@@ -268,17 +273,18 @@ class Renderer:
             raise OptionError(f"an image of {self._size[0]}x{self._size[1]} needs about "
                               f"{need / 1e9:.3g} GB of film and image, more than the "
                               f"{have / 1e9:.3g} GB at hand; render a smaller image")
-        self._check_footprint(particles)
+        if camera is not None:
+            self._check_footprint(particles, camera, subpixel)
         self._checked_view = key
         return self
 
-    def _check_footprint(self, particles: ParticleSet) -> None:
+    def _check_footprint(self, particles: ParticleSet, cam: Camera, subpixel: int) -> None:
         """A perspective view so close that every particle of the mesh's bounds would cover
         more than the core's largest footprint (docs/CONVENTIONS.md item 3: those in front of
         that plane are not drawn) would draw nothing at all: refused, as an orthographic view
         of such particles is (by the core)."""
-        cam, bounds = self.camera, particles.options.get("bounds")
-        if cam is None or cam.parallel_projection or bounds is None or not len(particles):
+        bounds = particles.options.get("bounds")
+        if cam.parallel_projection or bounds is None or not len(particles):
             return
         # (plain floats: a numpy dot or norm is a BLAS call, whose threads then spin)
         eye = [float(v) for v in cam.position]
@@ -288,7 +294,7 @@ class Renderer:
         ahead = [c for c in corners if sum((ci - e) * a for ci, e, a in zip(c, eye, axis)) > 0.0]
         if not ahead:
             return
-        height = self._size[1] * self._subpixel
+        height = self._size[1] * subpixel
         smallest = particles.sigma / max(cam.pixel_width(c, height) for c in ahead)
         if smallest > _core.MAX_FOOTPRINT:
             raise OptionError(f"particles would cover at least {smallest:.0f} pixels each, even "
