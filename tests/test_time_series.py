@@ -178,3 +178,16 @@ def test_input_without_steps(tmp_path, capsys):
     write_vtu(path, box_mesh((0, 0, 0)))
     assert main(["render", str(path), "--time-steps", "all", "-o", f"{tmp_path}/d/", "-q"]) == 1
     assert "applies to inputs with time steps" in capsys.readouterr().err
+
+
+def test_a_users_file_among_the_frames_stops_the_run_before_any_step(tmp_path, capsys):
+    # DIR/step_0002.png not written by pbvr: refused before step 0 is drawn, nothing written.
+    path = moving_series(tmp_path)
+    out = tmp_path / "frames"
+    out.mkdir()
+    (out / "step_0002.png").write_bytes(b"mine")
+    assert main(["render", str(path), "--time-steps", "all", *FAST, "-o", f"{out}/"]) == 1
+    err = capsys.readouterr().err
+    assert "step_0002.png" in err and "--force" in err
+    assert sorted(p.name for p in out.iterdir()) == ["step_0002.png"]
+    assert (out / "step_0002.png").read_bytes() == b"mine"
