@@ -612,6 +612,10 @@ def test_values_starting_with_a_minus_need_no_equals_sign(capfd, tmp_path):
         spaced = render(capfd, tmp_path, option, value, *extra, output="spaced.png")
         joined = render(capfd, tmp_path, f"{option}={value}", *extra, output="joined.png")
         assert np.array_equal(np.asarray(Image.open(spaced)), np.asarray(Image.open(joined))), option
+    # An abbreviation argparse takes (--ran for --range) takes it too.
+    spaced = render(capfd, tmp_path, "--ran", "-1:2.5", output="abbreviated.png")
+    joined = render(capfd, tmp_path, "--range=-1:2.5", output="joined.png")
+    assert np.array_equal(np.asarray(Image.open(spaced)), np.asarray(Image.open(joined)))
     # A plain negative number was always a value, and still is.
     status, _, err = run_cli(capfd, "render", "--azimuth", "-30", "--elevation", "-.5", "--size", "16x16",
                              "--repetitions", "1", "-q", "-o", tmp_path / "a.png")

@@ -35,14 +35,15 @@ class _Parser(argparse.ArgumentParser):
 _NEGATIVE = re.compile(r"-\.?\d")
 
 
-def _value_options(parser: argparse.ArgumentParser) -> set:
-    """The option strings (of ``parser`` and its subcommands) that take one value."""
+def _value_options(parser: argparse.ArgumentParser, every: bool = False) -> set:
+    """The option strings (of ``parser`` and its subcommands) that take one value (``every``:
+    all of them)."""
     out = set()
     for a in parser._actions:
         if isinstance(a, argparse._SubParsersAction):
             for sub in a.choices.values():
-                out |= _value_options(sub)
-        elif a.option_strings and a.nargs is None:
+                out |= _value_options(sub, every)
+        elif a.option_strings and (every or a.nargs is None):
             out.update(a.option_strings)
     return out
 
@@ -53,12 +54,18 @@ def join_negative_values(parser: argparse.ArgumentParser, argv) -> list:
     negative first number could only be given with ``=``."""
     argv = list(argv)
     takes_value = _value_options(parser)
+    every = _value_options(parser, every=True)
     out, i = [], 0
     while i < len(argv):
         tok = argv[i]
         if tok == "--":
             out.extend(argv[i:])
             break
+        if tok.startswith("--") and tok not in takes_value and "=" not in tok:
+            # An abbreviation argparse would take (--ran for --range), if it names one option.
+            matches = [o for o in every if o.startswith(tok)]
+            tok = matches[0] if len(matches) == 1 and i + 1 < len(argv) and \
+                _NEGATIVE.match(argv[i + 1]) else tok
         if tok in takes_value and i + 1 < len(argv) and _NEGATIVE.match(argv[i + 1]):
             out.append(f"{tok}={argv[i + 1]}")
             i += 2
