@@ -815,3 +815,20 @@ def test_a_view_too_close_is_refused_with_a_noise_target_too(capfd, tmp_path):
                                    *extra, "-o", tmp_path / "z.png")
         assert_one_line_error(status, out, err, "far side of the mesh")
         assert not (tmp_path / "z.png").exists()
+
+
+def test_a_foreign_surface_file_fails_before_the_sampling(capfd, tmp_path):
+    import meshio
+
+    good = tmp_path / "tri.stl"
+    meshio.write(good, meshio.Mesh(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], float), [("triangle", np.array([[0, 1, 2]]))]))
+    for name, data in (("empty.stl", b""), ("text.ply", b"hello\n"), ("bad.stl", b"\0" * 90),
+                       ("page.vtp", b"not xml"), ("bad.off", b"3 1 0\n")):
+        path = tmp_path / name
+        path.write_bytes(data)
+        status, out, err = run_cli(capfd, "render", *FAST, "--surface", path, "-o", tmp_path / "s.png")
+        assert_one_line_error(status, out, err, name, "not a readable surface file")  # (no sampling line)
+    for binary in (False, True):
+        meshio.write(good, meshio.Mesh(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], float),
+                                       [("triangle", np.array([[0, 1, 2]]))]), binary=binary)
+        render(capfd, tmp_path, "--surface", good, output="ok.png")

@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .errors import OptionError
+from .errors import FormatError, OptionError
 
 #: Defaults per kind: (opacity, colour; None = coloured by the field).
 DEFAULTS = {
@@ -161,13 +161,51 @@ def parse_isosurface(text: str) -> SurfaceSpec:
 
 
 def check_files(texts) -> None:
-    """Refuse, before any work, a surface file that is not there."""
+    """Refuse, before any work, a surface file that is not there, or that does not start as its
+    format does (its first bytes: an empty or foreign file fails now rather than after the
+    sampling; the file is read whole when the surfaces are made)."""
     from pathlib import Path
 
     for t in texts:
         spec = parse_surface(t)
-        if spec.kind == "file" and not Path(spec.target).is_file():
+        if spec.kind != "file":
+            continue
+        path = Path(spec.target)
+        if not path.is_file():
             raise OptionError(f"{spec.target}: no such surface file (--surface FILE[:ALPHA[:COLOUR]])")
+        why = _foreign_surface(path)
+        if why:
+            raise FormatError(f"{path}: not a readable surface file ({why})")
+
+
+#: How each surface format's files start (STL: ASCII ``solid`` or an 80-byte binary header).
+_SURFACE_STARTS = {".ply": (b"ply",), ".vtk": (b"# vtk DataFile",)}
+
+
+def _foreign_surface(path) -> str | None:
+    """Why ``path`` cannot be a surface file of its suffix, judged by its first bytes (None:
+    it may be)."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(512)
+            size = f.seek(0, 2)
+    except OSError as e:
+        return e.strerror or str(e)
+    if not head.strip():
+        return "an empty file"
+    suffix = path.suffix.lower()
+    starts = _SURFACE_STARTS.get(suffix)
+    body = head.lstrip(b"\xef\xbb\xbf \t\r\n")
+    if suffix == ".vtp":
+        return None if body.startswith(b"<") else "not XML"
+    if suffix == ".off":  # OFF, or a variant (COFF, NOFF, 4OFF, ...) on the first line
+        return None if b"OFF" in body.split(b"\n", 1)[0] else "does not start as an .off file"
+    if starts is not None and not body.startswith(starts):
+        return f"does not start as a {suffix} file"
+    if suffix == ".stl" and not body.startswith(b"solid") and (
+            size < 84 or size != 84 + 50 * int.from_bytes(head[80:84], "little")):
+        return "neither ASCII STL nor a binary STL of the size its triangle count gives"
+    return None
 
 
 def build(spec: SurfaceSpec, mesh, field: str, colour_field: str | None = None, clip=None,
