@@ -236,13 +236,15 @@ def machine_markdown(info: dict) -> str:
 
 
 def evaluate_targets(targets: dict, got: dict) -> dict:
-    """``{key: {direction, target, what, measured, met}}`` for ``targets`` (key ->
-    (direction "<=" or ">=", value, what)) and the measured ``got`` (a missing key: not
-    measured, ``met`` None)."""
+    """``{key: {direction, target, what, measured, ratio, met}}`` for ``targets`` (key ->
+    (direction "<=" or ">=", value, what)) and the measured ``got`` (a missing key or None: not
+    measured, ``ratio`` and ``met`` None); ``ratio`` is the measured value over the target, or
+    the target over it for "<=" (at least 1: met)."""
     out = {}
     for k, (d, v, w) in targets.items():
         m = got.get(k)
-        out[k] = {"direction": d, "target": v, "what": w, "measured": m,
+        ratio = None if m is None or (d == "<=" and m == 0) else (v / m if d == "<=" else m / v)
+        out[k] = {"direction": d, "target": v, "what": w, "measured": m, "ratio": ratio,
                   "met": None if m is None else (m <= v if d == "<=" else m >= v)}
     return out
 

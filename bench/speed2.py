@@ -161,14 +161,7 @@ def targets(data) -> dict:
         "poisson_over_metropolis": samplers["poisson"]["rate"] / samplers["metropolis"]["rate"] if samplers else None,
         "post_vs_vtk": vtk["frame_median_s"] / w["LOx post 512x512 all"]["median_seconds"] if vtk else None,
     }
-    out = {}
-    for key, (direction, value, what) in TARGETS.items():
-        m = measured[key]
-        met = None if m is None else (m >= value if direction == ">=" else m <= value)
-        ratio = None if m is None else (m / value if direction == ">=" else value / m)
-        out[key] = {"what": what, "direction": direction, "target": value, "measured": m,
-                    "ratio": ratio, "met": met}
-    return out
+    return common.evaluate_targets(TARGETS, measured)
 
 
 def samplers(inner: int, package_dir) -> dict:
