@@ -68,20 +68,13 @@ class Camera:
         camera."""
         data = read_json(path, "camera")
         if isinstance(data, dict) and "pbvr_scene" in data:
-            if not isinstance(data.get("camera"), dict):
+            from .scene import Scene
+
+            scene = Scene.from_dict(data, str(path))
+            if scene.camera is None:
                 raise OptionError(f"{path}: a scene file without a camera (its view is the "
                                   f"default view of its mesh): render it with --state instead")
-            # The scene's view: its camera, then its orbit and zoom (Scene.view_camera).
-            cam = cls.from_dict(data["camera"], str(path))
-            try:
-                orbit = [float(data.get(k, d)) for k, d in (("azimuth", 0.0), ("elevation", 0.0), ("zoom", 1.0))]
-            except (TypeError, ValueError):
-                raise OptionError(f"{path}: the scene's azimuth, elevation and zoom must be "
-                                  f"numbers") from None
-            try:
-                return cam.orbit(*orbit)
-            except OptionError as e:
-                raise OptionError(f"{path}: {e}") from None
+            return scene.view_camera(None)  # its camera, then its orbit and zoom
         return cls.from_dict(data, str(path))
 
     @classmethod
