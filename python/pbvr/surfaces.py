@@ -353,26 +353,20 @@ def read_surface(path, field: str | None = None) -> Surface:
 def _read_meshio(path: Path):
     import meshio
 
-    import contextlib
-    import io as _io
-    import warnings as _warnings
+    from .io.meshio_io import captured_output
 
     if not path.is_file():
         raise FormatError(f"{path}: no such file")
     # meshio prints its complaints about a bad file (and exits): they become the one line.
-    captured = _io.StringIO()
     try:
-        with contextlib.redirect_stdout(captured), contextlib.redirect_stderr(captured), \
-                _warnings.catch_warnings():
-            _warnings.simplefilter("ignore")
+        with captured_output() as captured:
             m = meshio.read(path)
     except (Exception, SystemExit) as e:  # meshio raises anything (or exits) on bad files
         from .io.cells import one_line
 
-        said = " ".join(captured.getvalue().split())[-200:]
-        why = one_line(e) if not isinstance(e, SystemExit) else (said or "not readable")
-        if isinstance(e, SystemExit) or why in ("", "1"):
-            why = said or "not readable"
+        why = "" if isinstance(e, SystemExit) else one_line(e)
+        if why in ("", "1"):  # (an exit, or an exception that says nothing)
+            why = " ".join(captured.getvalue().split())[-200:] or "not readable"
         raise FormatError(f"{path}: not a readable surface file ({why})") from None
     polys = [np.asarray(b.data, dtype=np.int64) for b in m.cells
              if b.type in ("triangle", "quad") or b.type.startswith("polygon")]

@@ -111,6 +111,18 @@ def _patch_meshio(meshio) -> None:
                            "polygon": 2}.get(base, 3)
 
 
+
+@contextlib.contextmanager
+def captured_output():
+    """What meshio prints and warns while reading (it reports bad files so, and may exit),
+    gathered in a ``StringIO`` for pbvr's one line instead of the terminal."""
+    captured = io.StringIO()
+    with contextlib.redirect_stdout(captured), contextlib.redirect_stderr(captured), \
+            warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        yield captured
+
+
 def read_meshio(path, file_format: str | None = None) -> Mesh:
     """Read ``path`` with meshio (``file_format`` defaults to the one of its extension)."""
     path = Path(path)
@@ -129,11 +141,8 @@ def read_meshio(path, file_format: str | None = None) -> Mesh:
     _patch_meshio(meshio)
     if not path.is_file():
         raise FormatError(f"{path}: no such file")
-    captured = io.StringIO()
     try:
-        with contextlib.redirect_stdout(captured), contextlib.redirect_stderr(captured), \
-                warnings.catch_warnings():
-            warnings.simplefilter("ignore")
+        with captured_output() as captured:
             m = meshio.read(path, file_format=fmt)
     except ModuleNotFoundError as e:
         need = f" ({_OPTIONAL[e.name]})" if e.name in _OPTIONAL else ""
