@@ -131,20 +131,9 @@ def sample(mesh: Mesh, field: str | None = None, transfer: TransferFunction | No
     handle = mesh.core()
     key, _ = mesh.core(name)
     density = transfer.core_density((lo, hi), sigma, dt)
-    limit = defaults.max_particles() if max_particles is None else int(max_particles)
-    # A bound without a pass over the cells first: the bounding box full at the densest
-    # opacity (docs/CONVENTIONS.md item 2: rho = -ln(1 - alpha) / (dt sigma^2), capped at
-    # 1/sigma^3); cells that do not overlap fill at most the box. Only when it exceeds the
-    # limit is the estimate computed.
+    check_particle_budget(mesh, name, transfer, (lo, hi), sigma, dt, end - first, threads,
+                          max_particles)
     lo_b, hi_b = mesh.bounds()
-    alpha = float(np.max(transfer.opacity_table))
-    rho_max = 1.0 / sigma**3 if alpha >= 1.0 else min(-np.log1p(-alpha) / (dt * sigma**2), 1.0 / sigma**3)
-    count = end - first
-    bound = count * float(np.prod(np.asarray(hi_b) - np.asarray(lo_b))) * rho_max
-    expected = bound if bound <= limit else count * _core.estimate_particles(
-        handle, field=key, density=density, threads=int(threads))
-    if expected > limit:
-        raise defaults.too_many_particles(mesh.source, expected, limit)
     options = {"field": name, "field_location": where, "sampler": sampler, "seed": int(seed),
                "repetitions": repetitions, "subpixel": subpixel, "particle_size": sigma * subpixel,
                "unit_distance": dt, "scalar_range": (lo, hi),
@@ -183,6 +172,30 @@ def sample(mesh: Mesh, field: str | None = None, transfer: TransferFunction | No
     return ParticleSet(out["positions"], out["scalars"], out["normals"], out["member_offsets"],
                        out["sigma"], (lo, hi), stats, options, first_member=int(out["first_member"]),
                        colour_scalars=out.get("colours"), colour_range=colour_lohi)
+
+
+def check_particle_budget(mesh: Mesh, name: str, transfer: TransferFunction, scalar_range,
+                          sigma: float, dt: float, members: int, threads: int = 0,
+                          max_particles: int | None = None) -> None:
+    """Refuse ``members`` members of ``mesh``'s field ``name`` (particle size ``sigma``, unit
+    distance ``dt``) whose particles would pass ``max_particles`` (default: what fits in
+    memory). A bound without a pass over the cells first: the bounding box full at the
+    densest opacity (docs/CONVENTIONS.md item 2: rho = -ln(1 - alpha) / (dt sigma^2), capped
+    at 1/sigma^3); cells that do not overlap fill at most the box. Only when it exceeds the
+    limit is the estimate computed."""
+    limit = defaults.max_particles() if max_particles is None else int(max_particles)
+    lo_b, hi_b = mesh.bounds()
+    alpha = float(np.max(transfer.opacity_table))
+    rho_max = 1.0 / sigma**3 if alpha >= 1.0 else min(-np.log1p(-alpha) / (dt * sigma**2), 1.0 / sigma**3)
+    bound = members * float(np.prod(np.asarray(hi_b) - np.asarray(lo_b))) * rho_max
+    if bound <= limit:
+        return
+    key, _ = mesh.core(name)
+    density = transfer.core_density(tuple(scalar_range), sigma, dt)
+    expected = members * _core.estimate_particles(mesh.core(), field=key, density=density,
+                                                  threads=int(threads))
+    if expected > limit:
+        raise defaults.too_many_particles(mesh.source, expected, limit)
 
 
 def invalid_cells(mesh: Mesh, threads: int = 0) -> dict:

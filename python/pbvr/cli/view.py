@@ -93,8 +93,8 @@ def run(args) -> int:
 def check_before_serving(scene, mesh) -> None:
     """What the first frame would refuse, refused before the server starts (one line, a
     non-zero exit) instead of only in the page's overlay: the field and its range, the colour
-    field, side sets and patches the mesh lacks, and a particle count beyond memory (the
-    expected count of every member, as :func:`pbvr.sample` bounds it)."""
+    field, side sets and patches the mesh lacks, and a particle count beyond memory (every
+    member's, as :func:`pbvr.sample` bounds it: :func:`pbvr.api.check_particle_budget`)."""
     from .. import api, defaults
     from ..surface_spec import parse_surface
 
@@ -109,12 +109,10 @@ def check_before_serving(scene, mesh) -> None:
                 kind = "side set" if spec.kind == "sideset" else "patch"
                 raise OptionError(f"--surface {spec.text}: {mesh.source} has no {kind} "
                                   f"{spec.target!r} (pbvr info lists them)")
-    kw = {k: v for k, v in scene.sampling_kwargs().items() if k in (
-        "repetitions", "subpixel", "particle_size", "unit_distance", "size", "projection", "threads")}
-    expected = api.estimate_particles(mesh, name, scene.transfer, scalar_range=(lo, hi), **kw)
-    limit = defaults.max_particles()
-    if expected > limit:
-        raise defaults.too_many_particles(mesh.source, expected, limit)
+    sigma, dt, subpixel = defaults.parameters(mesh, scene.particle_size, scene.unit_distance,
+                                              scene.size, scene.projection, scene.subpixel)
+    api.check_particle_budget(mesh, name, scene.transfer, (lo, hi), sigma / subpixel, dt,
+                              scene.members, scene.threads)
 
 
 def viewer_mesh(scene, say=lambda text: None):
