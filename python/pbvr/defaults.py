@@ -14,7 +14,6 @@ pipeline, the reference renderer and the command line take them from here.
 from __future__ import annotations
 
 import os
-import re
 from pathlib import Path
 
 import math
@@ -23,6 +22,8 @@ import numpy as np
 
 from . import _core
 from .errors import FieldError, MeshError, OptionError
+from .field_roles import (CAMEL_IDS, ID_ARRAYS, TAG_DISTINCT, TAG_NAMES, FieldStats,  # noqa: F401
+                          choose_from_roles, is_tag_name)
 
 DEFAULT_REPETITIONS = 64
 DEFAULT_SIZE = (512, 512)
@@ -108,128 +109,36 @@ def bounds_of(mesh_or_bounds):
     return np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
 
 
-#: Arrays that number points or cells (never the default field).
-ID_ARRAYS = frozenset(n.lower() for n in (
-    "GlobalNodeId", "GlobalNodeIds", "GlobalCellId", "GlobalCellIds", "GlobalElementId",
-    "GlobalElementIds", "PedigreeNodeId", "PedigreeNodeIds", "PedigreeCellId",
-    "PedigreeCellIds", "PedigreeElementId", "PedigreeElementIds", "vtkOriginalPointIds",
-    "vtkOriginalCellIds", "vtkGhostType", "vtkValidPointMask", "ObjectId", "BlockId",
-    "ElementBlockIds", "node_num_map", "elem_num_map", "node_id", "node_ids", "cell_id",
-    "cell_ids", "element_id", "element_ids", "elem_id", "point_id", "point_ids", "ids", "id"))
-
-#: Names of material, region and tag arrays, matched whole and case-insensitively
-#: (``gmsh:*``, ``medit:*`` and the like by their prefix; ``*_id``, ``*_ids``) ...
-TAG_NAMES = re.compile(
-    r"(?i)((gmsh|medit|tetgen|flac3d|abaqus|avs|cgns|foam|exodus):.*|materials?|"
-    r"material_?ids?|mat(_?ids?)?|regions?|region_?ids?|zones?|zone_?ids?|blocks?|"
-    r"block_?ids?|parts?|part_?ids?|cell_?tags?|entity_?ids?|physical(_?ids?)?|"
-    r"geometrical|tags?|(element|elem|cell|node|point)_?(ids?|numbers?|tags?|types?)|"
-    r".+_ids?)")
-#: ... and camel-case id arrays (``MaterialIds``, ``CellEntityIds``), case-sensitively.
-CAMEL_IDS = re.compile(r"[A-Za-z0-9]*[a-z0-9]Ids?")
-
-
-def is_tag_name(name: str) -> bool:
-    """Whether ``name`` is that of an id, material, region or tag array."""
-    return name.lower() in ID_ARRAYS or bool(TAG_NAMES.fullmatch(name)) or \
-        bool(CAMEL_IDS.fullmatch(name))
-
-
-#: An integer field with at most this many distinct values is taken for a tag array.
-TAG_DISTINCT = 32
-#: Rows looked at to tell an integer id or tag array by its values.
-_TAG_SAMPLE = 1 << 20
-
-
 def field_role(mesh, name: str) -> str:
-    """What a field is for the default choice: ``"id"`` (numbers points or cells: a known id
-    array, or integers all distinct), ``"tag"`` (a material, region or gmsh tag array, or
-    integers of at most :data:`TAG_DISTINCT` values), ``"constant"`` (one value; vectors by
-    their magnitude), ``"empty"`` or ``"data"`` (a field with NaN/Inf values too: choosing
-    it gives the error that names them)."""
-    arr = mesh.point_data.get(name)
-    if arr is None:
-        arr = mesh.cell_data.get(name)
-    arr = np.asarray(arr)
-    if name.lower() in ID_ARRAYS:
-        return "id"
-    if is_tag_name(name):
-        return "tag"
-    if arr.shape[0] == 0:
-        return "empty"
-    if arr.dtype.kind in "iub" and arr.ndim == 1:
-        head = arr[:_TAG_SAMPLE]
-        distinct = np.unique(head)
-        if distinct.size == head.size and head.size > 1:
-            return "id"
-        if distinct.size <= TAG_DISTINCT and distinct.size > 1:
-            return "tag"
-    lo, hi = _value_range(arr)
-    if not (np.isfinite(lo) and np.isfinite(hi)):
-        return "data"  # NaN/Inf values: chosen all the same, and refused with its reason
-    if not hi > lo:
-        return "constant"
-    return "data"
+    """What a field of ``mesh`` is for the default choice (:attr:`pbvr.field_roles.FieldStats.role`):
+    ``"id"``, ``"tag"``, ``"constant"``, ``"empty"`` or ``"data"``."""
+    return _field_stats(mesh, {})(name).role
 
 
-def _value_range(arr) -> tuple:
-    """``(min, max)`` of a field's values (of the magnitude of a vector), in blocks of rows and
-    without keeping a converted copy; NaN where a value is NaN."""
-    arr = np.asarray(arr)
-    if arr.shape[0] == 0:
-        return np.inf, -np.inf
-    if arr.ndim == 1:
-        return float(arr.min()), float(arr.max())
-    lo, hi = np.inf, -np.inf
-    for a in range(0, arr.shape[0], 1 << 20):
-        block = np.asarray(arr[a:a + (1 << 20)], dtype=np.float64)
-        norm = np.sqrt(np.einsum("ij,ij->i", block, block)) if block.shape[1] > 1 else block[:, 0]
-        lo, hi = min(lo, float(norm.min())), max(hi, float(norm.max()))
-    return lo, hi
+def _field_stats(mesh, cache: dict):
+    """``stats(name)``: the :class:`~pbvr.field_roles.FieldStats` of a field of ``mesh``,
+    taken once per name into ``cache``."""
+    names = mesh.field_names()
+
+    def stats(name):
+        if name not in cache:
+            where = "point" if name in mesh.point_data else "cell"
+            arr = mesh.point_data[name] if where == "point" else mesh.cell_data[name]
+            cache[name] = FieldStats.of_array(name, arr, where, names.index(name),
+                                              str(getattr(mesh, "source", "<mesh>")))
+        return cache[name]
+    return stats
 
 
 def choose_field(mesh, passed_over: bool = True) -> tuple:
     """``(name, why, passed)``: the default field of ``mesh`` (docs/CONVENTIONS.md item 6) and
     why, with the fields passed over for it (``{role: [names]}``; with ``passed_over`` false,
-    only those looked at before the choice).
-
-    The first point field, then cell field, that varies and is not an id or tag array
-    (:func:`field_role`); without one, the first tag array that varies (a region colouring),
-    then the first field that can be read (a constant one is drawn with one colour). ``name``
-    is None for a mesh without fields."""
-    return choose_from_roles(mesh.field_names(), lambda name: field_role(mesh, name),
-                             lambda name: _varies(mesh, name), passed_over)
-
-
-def choose_from_roles(names, role_of, varies, passed_over: bool = True) -> tuple:
-    """:func:`choose_field`'s rule over the field ``names`` given each one's role
-    (``role_of(name)``, as :func:`field_role` gives it) and whether it varies (``varies(name)``):
-    what a mesh held in parts (pbvr.distributed) decides from its parts' roles and its
-    extents over all of them."""
-    roles, passed, chosen = {}, {}, None
-    for name in names:
-        roles[name] = role = role_of(name)
-        if role != "data":
-            passed.setdefault(role, []).append(name)
-        elif chosen is None:
-            chosen = name
-            if not passed_over:
-                break
-    if chosen is not None:
-        return chosen, "the first varying field that is not an id or tag array", passed
-    for name, role in roles.items():
-        if role == "tag" and varies(name):
-            return name, "no varying data field: the first varying tag array", passed
-    for name, role in roles.items():
-        if role in ("constant", "tag", "id"):
-            return name, "no varying field: every cell gets one colour", passed
-    return None, "the mesh has no fields" if not names else "no field can be read", passed
-
-
-def _varies(mesh, name: str) -> bool:
-    arr = mesh.point_data.get(name)
-    lo, hi = _value_range(arr if arr is not None else mesh.cell_data.get(name))
-    return bool(hi > lo)
+    only those looked at before the choice): :func:`pbvr.field_roles.choose_from_roles` over
+    the fields' statistics, the rule an extent merged over pieces and ranks applies too
+    (:meth:`pbvr.plan.Extent.choose_field`). ``name`` is None for a mesh without fields."""
+    stats = _field_stats(mesh, {})
+    return choose_from_roles(mesh.field_names(), lambda n: stats(n).role,
+                             lambda n: stats(n).varies, passed_over)
 
 
 def default_field(mesh) -> str:
@@ -293,20 +202,31 @@ def scalar_and_range(mesh, field, scalar_range):
     scalar, where = mesh.scalar(name)
     if scalar.size == 0:
         raise FieldError(f"{mesh.source}: field {name!r} is empty")
-    if scalar_range is None:
-        lo, hi = float(scalar.min()), float(scalar.max())
-        if not hi > lo:
-            if field is not None:
-                raise OptionError(f"{mesh.source}: field {name!r} is constant ({lo:g}); give a "
-                                  f"range MIN:MAX to map it")
-            # The default field of a mesh without a varying one (a plain gmsh mesh's tags):
-            # the value in the middle of a unit range, one colour and opacity everywhere.
-            lo, hi = constant_range(lo)
-        else:
-            check_float32_range(lo, hi, f"{mesh.source}: the range of field {name!r}")
-    else:
-        lo, hi = check_range(scalar_range)
+    if scalar_range is not None:
+        return name, scalar, where, check_range(scalar_range)
+    lo, hi = range_rule(float(scalar.min()), float(scalar.max()), mesh.source, name,
+                        named=field is not None)
     return name, scalar, where, (lo, hi)
+
+
+def range_rule(lo: float, hi: float, source: str, name: str, given=None,
+               named: bool = True) -> tuple:
+    """The scalar-range rule, the one every path applies to the data range ``lo..hi`` of
+    field ``name`` over the whole mesh: ``given`` (checked) if there is one; else the data
+    range, which float32 must resolve; a constant field the user ``named`` needs a range, a
+    constant default field (a mesh without a varying one: a plain gmsh mesh's tags) maps to
+    the middle of a unit range (:func:`constant_range`), one colour and opacity everywhere."""
+    if given is not None:
+        return check_range(given)
+    if lo > hi:
+        raise FieldError(f"{source}: field {name!r} is empty")
+    if hi > lo:
+        check_float32_range(lo, hi, f"{source}: the range of field {name!r}")
+        return lo, hi
+    if named:
+        raise OptionError(f"{source}: field {name!r} is constant ({lo:g}); give a range "
+                          f"MIN:MAX to map it")
+    return constant_range(lo)
 
 
 def constant_range(value: float) -> tuple:

@@ -37,6 +37,7 @@ from .api import sample
 from .errors import FormatError, OptionError
 from .mesh import Mesh
 from .particles import ParticleSet
+from .plan.extent import Extent
 from .renderer import Renderer
 
 DISTRIBUTIONS = ("members", "gather")
@@ -105,107 +106,41 @@ def mesh_part(mesh: Mesh, cells) -> Mesh:
                 source=f"{mesh.source} ({len(cells):,} of its cells)")
 
 
+def extent_of_parts(parts, comm, specs=()) -> Extent:
+    """The :class:`~pbvr.plan.Extent` of the mesh every rank's ``parts`` make up: each rank's
+    merged, then allreduced (one allgather of the small records), with the exact ranges of the
+    field ``specs``. Every rank gets the same extent, the one one process gets of the whole
+    mesh."""
+    return Extent.of_parts(parts, specs, source="the mesh").allreduce(comm)
+
+
 def summary(parts, field, comm) -> tuple:
-    """``(field, (lower, upper), (smin, smax))`` over every rank's parts: one allreduce."""
-    from mpi4py import MPI
-
-    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
-    smin, smax = np.inf, -np.inf
-    first = None
-    for p in parts:
-        if p.n_cells == 0:
-            continue
-        a, b = p.bounds()
-        lo, hi = np.minimum(lo, a), np.maximum(hi, b)
-        first = first or p
-    if field is None:
-        field = _default_field(parts, first, comm)
-    for p in parts:
-        if p.n_cells:
-            values, _ = p.scalar(field)
-            if values.size:
-                smin, smax = min(smin, float(values.min())), max(smax, float(values.max()))
-    low = np.concatenate([lo, [smin]])
-    high = np.concatenate([hi, [smax]])
-    comm.Allreduce(MPI.IN_PLACE, low, op=MPI.MIN)
-    comm.Allreduce(MPI.IN_PLACE, high, op=MPI.MAX)
-    return field, (low[:3], high[:3]), (float(low[3]), float(high[3]))
-
-
-def _default_field(parts, first, comm) -> str:
-    """The default field of the mesh the ranks hold, by one process's rule
-    (:func:`pbvr.defaults.choose_from_roles`): each field's role (id, tag arrays) as the first
-    part with cells in rank order shows it (the first piece, or the mesh's first cells), and
-    whether it varies from its extent over every rank's parts (a field constant on one rank's
-    cells may vary on another's)."""
-    from mpi4py import MPI
-
-    from .defaults import _value_range, choose_from_roles, field_role
-
-    names = next((n for n in comm.allgather(first.field_names() if first is not None else None)
-                  if n is not None), None)
-    if not names:
-        raise OptionError("the mesh has no fields to render")
-    lo, hi = np.full(len(names), np.inf), np.full(len(names), -np.inf)
-    odd = np.zeros(len(names))  # NaN or infinite values somewhere
-    for p in parts:
-        if not p.n_cells:
-            continue
-        for k, name in enumerate(names):
-            arr = p.point_data.get(name)
-            a, b = _value_range(arr if arr is not None else p.cell_data.get(name))
-            if a == np.inf and b == -np.inf:
-                continue  # no values here
-            if not (np.isfinite(a) and np.isfinite(b)):
-                odd[k] = 1.0  # NaN or infinite values: a "data" field (its error when chosen)
-                continue
-            lo[k], hi[k] = min(lo[k], a), max(hi[k], b)
-    comm.Allreduce(MPI.IN_PLACE, lo, op=MPI.MIN)
-    comm.Allreduce(MPI.IN_PLACE, hi, op=MPI.MAX)
-    comm.Allreduce(MPI.IN_PLACE, odd, op=MPI.MAX)
-    roles = next(r for r in comm.allgather(
-        {n: field_role(first, n) for n in names} if first is not None else None) if r is not None)
-    at = {n: k for k, n in enumerate(names)}
-
-    def role_of(name):
-        k = at[name]
-        if roles[name] in ("constant", "data"):
-            return "data" if odd[k] or hi[k] > lo[k] else "constant"
-        return roles[name]
-
-    chosen, why, _ = choose_from_roles(names, role_of, lambda name: bool(hi[at[name]] > lo[at[name]]))
-    if chosen is None:
-        raise OptionError(f"nothing to render: {why}")
-    return chosen
+    """``(field, (lower, upper), (smin, smax))`` over every rank's parts: the default field
+    (decided over the whole mesh's extent, :meth:`pbvr.plan.Extent.default_field`), the bounds
+    and the field's data range."""
+    extent = extent_of_parts(parts, comm, (field,))
+    if extent.n_cells == 0:
+        raise OptionError("the mesh has no cells")
+    field = field if field is not None else extent.default_field()
+    lo, hi = extent.field_range(field)
+    return field, extent.bounds(), (float(lo), float(hi))
 
 
 def colour_summary(parts, colour_field: str, comm, given=None) -> tuple:
     """The range a colour field's colour map spans over the whole mesh: ``given``, else its
-    min..max over every rank's parts (an allreduce), as :func:`pbvr.sample` takes it for one
-    mesh."""
+    min..max over every rank's parts (:func:`pbvr.plan.colour_range`), as :func:`pbvr.sample`
+    takes it for one mesh."""
+    from .plan.resolve import colour_range
+
     if given is not None:
         return tuple(map(float, given))
-    lo, hi = field_extent(parts, colour_field, comm)
-    if not (np.isfinite(lo) and np.isfinite(hi)):
-        raise OptionError(f"colour field {colour_field!r} has no values")
-    if not hi > lo:
-        raise OptionError(f"colour field {colour_field!r} is constant ({lo:g}); give a range "
-                          f"MIN:MAX to map it (--color-range)")
-    return (lo, hi)
+    return colour_range(extent_of_parts(parts, comm, (colour_field,)), colour_field)
 
 
 def field_extent(parts, name: str, comm) -> tuple:
-    """``(min, max)`` of field ``name`` over every rank's parts (an allreduce each; infinite
-    where no rank has a value)."""
-    from mpi4py import MPI
-
-    lo, hi = np.inf, -np.inf
-    for p in parts:
-        if p.n_cells:
-            values, _ = p.scalar(name)
-            if values.size:
-                lo, hi = min(lo, float(np.min(values))), max(hi, float(np.max(values)))
-    return comm.allreduce(lo, op=MPI.MIN), comm.allreduce(hi, op=MPI.MAX)
+    """``(min, max)`` of field ``name`` over every rank's parts (infinite where no rank has a
+    value)."""
+    return extent_of_parts(parts, comm, (name,)).field_range(name)
 
 
 def sample_parts(parts, field, transfer, *, comm=None, repetitions=defaults.DEFAULT_REPETITIONS,
@@ -234,15 +169,11 @@ def sample_parts(parts, field, transfer, *, comm=None, repetitions=defaults.DEFA
 
 def _field_and_range(parts, field, scalar_range, comm) -> tuple:
     """``(field, bounds, scalar range)`` of the whole mesh (:func:`summary`): ``field`` or
-    the default one, ``scalar_range`` or the field's range, as :func:`pbvr.sample` takes them
-    for one mesh."""
-    from types import SimpleNamespace
-
-    from .pipeline import summary_range
-
-    chosen, bounds, data_range = summary(parts, field, comm)
-    shown = summary_range(SimpleNamespace(scalar_range=data_range, field=chosen,
-                                          source="the mesh"), field, scalar_range)
+    the default one, ``scalar_range`` or the field's range by :func:`pbvr.defaults.range_rule`,
+    as :func:`pbvr.sample` takes them for one mesh."""
+    chosen, bounds, (lo, hi) = summary(parts, field, comm)
+    shown = defaults.range_rule(lo, hi, "the mesh", chosen, scalar_range,
+                                named=field is not None)
     return chosen, bounds, shown
 
 

@@ -18,98 +18,61 @@ import numpy as np
 
 from . import defaults
 from .api import sample
-from .defaults import DEFAULT_REPETITIONS, DEFAULT_SAMPLER, DEFAULT_SIZE, default_field
+from .defaults import DEFAULT_REPETITIONS, DEFAULT_SAMPLER, DEFAULT_SIZE
 from .errors import MeshError, OptionError, warn_invalid_cells
 from .particles import ParticleSet
+from .plan.extent import Extent
 from .transfer import TransferFunction
 
 
 class PiecesSummary:
-    """One pass over the pieces of a mesh (holding one piece at a time): cell and point counts,
-    bounds and the range of a field, which fix the defaults (particle size, unit distance,
-    scalar range, camera) for sampling the pieces one by one."""
+    """One pass over the pieces of a mesh (holding one piece at a time): their
+    :class:`~pbvr.plan.Extent` merged (cell and point counts, bounds, every field's role and
+    range), which fixes the defaults (field, particle size, unit distance, scalar range,
+    camera) for sampling the pieces one by one. The default field is the whole mesh's
+    (decided over every piece, as on N ranks), not the first piece's."""
 
     def __init__(self, pieces, field: str | None = None, source: str = "<pieces>",
-                 all_fields: bool = False):
+                 all_fields: bool = False, specs=()):
         self.source = source
-        self.n_cells = self.n_points = self.pieces = 0
-        self._counts: dict = {}
-        self.field = field
-        #: ``[(kind, name, components)]`` of the first piece with cells.
-        self.fields: list | None = None
-        #: With ``all_fields``: name -> (min, max) of every field (vectors: the magnitude),
-        #: or None where it holds NaN/Inf.
-        self.field_ranges: dict = {}
-        lo = np.full(3, np.inf)
-        hi = np.full(3, -np.inf)
-        smin, smax = np.inf, -np.inf
+        self.pieces = 0
         #: Cells of types pbvr does not read, by type name (summed over the pieces).
         self.skipped: dict = {}
+        extent = Extent()
+        want = tuple(s for s in (field, *specs) if s)
         for piece in pieces:
             self.pieces += 1
             for name, n in (getattr(piece, "skipped", None) or {}).items():
                 self.skipped[name] = self.skipped.get(name, 0) + n
-            self.n_cells += piece.n_cells
-            self.n_points += piece.n_points
-            for name, n in piece.cell_type_counts().items():
-                self._counts[name] = self._counts.get(name, 0) + n
-            if piece.n_cells:
-                a, b = piece.bounds()
-                lo, hi = np.minimum(lo, a), np.maximum(hi, b)
-                if self.field is None:
-                    self.field = default_field(piece)
-                if self.fields is None:
-                    self.fields = [(kind, name, 1 if np.ndim(arr) == 1 else np.shape(arr)[1])
-                                   for kind, data in (("point", piece.point_data),
-                                                      ("cell", piece.cell_data))
-                                   for name, arr in data.items()]
-                if all_fields:
-                    self._all_ranges(piece)
-                a, b = piece.field_range(self.field)
-                smin, smax = min(smin, a), max(smax, b)
+            extent = extent.merge(Extent.of_mesh(piece, want))
+        self.extent = extent.with_source(source)
+        self.n_cells, self.n_points = self.extent.n_cells, self.extent.n_points
         if self.n_cells == 0:
             raise MeshError(f"{source}: the pieces hold no cells")
-        self._bounds = (lo, hi)
-        self.scalar_range = (smin, smax)
-
-    def _all_ranges(self, piece) -> None:
-        from .errors import FieldError
-
-        for _, name, _ in self.fields:
-            if name in self.field_ranges and self.field_ranges[name] is None:
-                continue
-            try:
-                a, b = piece.field_range(name)
-            except FieldError:
-                self.field_ranges[name] = None
-                continue
-            old = self.field_ranges.get(name, (np.inf, -np.inf))
-            self.field_ranges[name] = (min(old[0], a), max(old[1], b))
+        self.field = field if field is not None else self.extent.default_field()
+        #: ``[(kind, name, components)]`` of the fields every piece with cells holds.
+        self.fields = [(f.location, f.name, f.components) for f in self.extent.fields]
+        #: With ``all_fields``: name -> (min, max) of every field (vectors: the magnitude),
+        #: or None where it holds NaN/Inf.
+        self.field_ranges: dict = {}
+        if all_fields:
+            for f in self.extent.fields:
+                self.field_ranges[f.name] = None if f.nonfinite else (f.lo, f.hi)
+        self.scalar_range = self.extent.field_range(self.field)
 
     def bounds(self):
-        return self._bounds
+        return self.extent.bounds()
 
     def cell_type_counts(self) -> dict:
-        return dict(self._counts)
+        return self.extent.cell_type_counts()
 
 
 def summary_range(summary, field, scalar_range, source=None) -> tuple:
-    """The scalar range of sampling the pieces: ``scalar_range`` if given, else the field's
-    over the pieces; a constant field named by the caller needs a range, a constant default
-    field (a mesh without a varying one) takes the middle of a unit range, as for a mesh read
-    whole (:func:`pbvr.defaults.scalar_and_range`)."""
-    if scalar_range is not None:
-        return defaults.check_range(scalar_range)
+    """The scalar range of sampling the pieces: :func:`pbvr.defaults.range_rule` over the
+    field's range over every piece (the rule of a mesh read whole)."""
     lo, hi = summary.scalar_range
-    if hi > lo:
-        defaults.check_float32_range(lo, hi, f"{source or summary.source}: the range of field "
-                                             f"{field or summary.field!r}")
-        return lo, hi
-    name = field or summary.field
-    if field is not None:
-        raise OptionError(f"{source or summary.source}: field {name!r} is constant ({lo:g}); "
-                          f"give a range MIN:MAX to map it")
-    return defaults.constant_range(lo)
+    return defaults.range_rule(lo, hi, source or summary.source, field or summary.field,
+                               scalar_range, named=field is not None)
 
 
 def sample_pieces(pieces, field: str | None = None, transfer: TransferFunction | None = None, *,
@@ -140,7 +103,7 @@ def sample_pieces(pieces, field: str | None = None, transfer: TransferFunction |
     ``colour_range``, by default the colour field's range over every piece (the pieces are then
     read once more for it).
     """
-    summary = summary or PiecesSummary(pieces(), field)
+    summary = summary or PiecesSummary(pieces(), field, specs=(colour_field,))
     scalar_range = summary_range(summary, field, scalar_range)
     field = field or summary.field
     bounds = summary.bounds()
@@ -154,7 +117,7 @@ def sample_pieces(pieces, field: str | None = None, transfer: TransferFunction |
     if colour_field is not None:
         extra.update(colour_field=colour_field,
                      colour_range=pieces_colour_range(pieces, colour_field, colour_range,
-                                                      summary.source))
+                                                      summary.source, summary))
     kept = 0
     parts = []
     stats: dict = {}
@@ -217,21 +180,20 @@ def sample_pieces(pieces, field: str | None = None, transfer: TransferFunction |
                        colour_range=parts[0].colour_range if coloured else None)
 
 
-def pieces_colour_range(pieces, colour_field: str, colour_range=None, source="<pieces>") -> tuple:
+def pieces_colour_range(pieces, colour_field: str, colour_range=None, source="<pieces>",
+                        summary: PiecesSummary | None = None) -> tuple:
     """The range the colour map spans over a colour field of a mesh in pieces: ``colour_range``,
-    else the field's min..max over every piece (one read of them), as :func:`pbvr.sample` takes
-    it for a mesh read whole."""
+    else the field's min..max over every piece (:func:`pbvr.plan.colour_range`: from
+    ``summary``'s extent where it took the colour field's range, else one more read of the
+    pieces), as :func:`pbvr.sample` takes it for a mesh read whole."""
+    from .plan.resolve import colour_range as rule
+
     if colour_range is not None:
         return defaults.check_range(colour_range)
-    lo, hi = np.inf, -np.inf
-    for piece in pieces():
-        if piece.n_cells:
-            a, b = piece.field_range(colour_field)
-            lo, hi = min(lo, a), max(hi, b)
-    if not hi > lo:
-        raise OptionError(f"{source}: colour field {colour_field!r} is constant ({lo:g}); give "
-                          f"a range MIN:MAX to map it (--color-range)")
-    return (lo, hi)
+    extent = summary.extent if summary is not None else None
+    if extent is None or not extent.has_range(colour_field):
+        extent = Extent.of_parts((p for p in pieces()), (colour_field,), source=source)
+    return rule(extent, colour_field)
 
 
 def stream_group(repetitions: int, size, budget: int | None = None) -> int:
@@ -266,7 +228,7 @@ def render_streamed(pieces, field: str | None = None, transfer: TransferFunction
 
     if int(subpixel) != 1:
         raise OptionError("streamed rendering draws at sub-pixel level 1 (ensemble averaging)")
-    summary = summary or PiecesSummary(pieces(), field)
+    summary = summary or PiecesSummary(pieces(), field, specs=(colour_field,))
     scalar_range = summary_range(summary, field, scalar_range)
     field = field or summary.field
     repetitions = int(repetitions)
@@ -277,7 +239,8 @@ def render_streamed(pieces, field: str | None = None, transfer: TransferFunction
     if colour_field is not None:
         # The films and Z-buffers see the colour values, over the colour range (taken once
         # here, not by every group's pass).
-        colour_range = pieces_colour_range(pieces, colour_field, colour_range, summary.source)
+        colour_range = pieces_colour_range(pieces, colour_field, colour_range, summary.source,
+                                           summary)
         shown_range = colour_range
     renderer = Renderer(transfer, camera=camera, size=size, background=background,
                         shading=shading, projection=projection, threads=threads,

@@ -261,14 +261,15 @@ class Scene:
             mesh = self.load_mesh()
         elif self.cell_zones:  # the summary of the zones' cells, piece by piece
             mesh = PiecesSummary(pieces_of(), self.field, source=str(self.input),
-                                 all_fields=all_fields)
+                                 all_fields=all_fields, specs=(self.colour_field,))
         elif hasattr(pieces_of, "summary"):  # a single file read in ranges of cells
             mesh = PiecesSummary([pieces_of.summary()], self.field, source=str(self.input),
-                                 all_fields=all_fields)
+                                 all_fields=all_fields, specs=(self.colour_field,))
             mesh.pieces, mesh.chunked = pieces_of.count, True
         else:
             mesh = PiecesSummary(summarize_pieces(self.input, self.time_step), self.field,
-                                 source=str(self.input), all_fields=all_fields)
+                                 source=str(self.input), all_fields=all_fields,
+                                 specs=(self.colour_field,))
         if mesh.n_cells == 0:
             raise MeshError(f"{mesh.source}: the mesh has no cells")
         return mesh, pieces_of

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import api
+from .. import api, defaults
 from ..particles import ParticleSet
 from . import options
 
@@ -89,11 +89,8 @@ def _streamed(args, scene, pieces_of) -> int:
     lo, hi = summary.bounds()
     sigma, dt, _ = parameters((lo, hi), kw.pop("particle_size"), kw.pop("unit_distance"),
                               kw["size"], kw["projection"], kw["subpixel"])
-    if kw.get("scalar_range") is None:
-        kw["scalar_range"] = summary.scalar_range
-        if not summary.scalar_range[1] > summary.scalar_range[0]:
-            from ..defaults import constant_range
-            kw["scalar_range"] = constant_range(summary.scalar_range[0])
+    from ..pipeline import summary_range
+    kw["scalar_range"] = summary_range(summary, scene.field, kw.get("scalar_range"))
     bad = {"degenerate": 0, "inverted": 0}
     estimate = 0.0
     t1 = time.perf_counter()
@@ -130,11 +127,8 @@ def _streamed(args, scene, pieces_of) -> int:
         return (np.inf, -np.inf, "some") if rng is None else (rng[0], rng[1], 0)
 
     lines += _field_lines(summary.fields or [], streamed_range)
-    if scene.field is None:
-        from ..defaults import choose_field
-        from ..io.pieces import summarize_pieces
-        first = pieces_of.summary() if chunked else next(iter(summarize_pieces(scene.input)))
-        lines.append(_default_field_line(*choose_field(first)))
+    if scene.field is None:  # decided over every piece, as sampling decides it
+        lines.append(_default_field_line(*summary.extent.choose_field()))
     lines.append(f"  particles (estimate, field {field}, {scene.members} members): "
                  f"{estimate:,.0f}  ({estimate * ParticleSet.BYTES_PER_PARTICLE / 1e6:,.1f} MB)")
     print("\n".join(lines))
@@ -160,19 +154,23 @@ def _distributed(args, comm) -> int:
             import os
             scene = scene.replace(threads=max(1, (os.cpu_count() or 1) // size))
         parts, source = distributed.scene_parts(scene, comm)
-        field, (lo, hi), srange = distributed.summary(parts, scene.field, comm)
+        # The whole mesh's extent over every rank: its default field and the range rule of
+        # one process (a constant default field maps to the middle of a unit range).
+        extent = distributed.extent_of_parts(parts, comm, (scene.field,)).with_source(source)
+        field = scene.field if scene.field is not None else extent.default_field()
+        lo, hi = extent.bounds()
         kw = scene.sampling_kwargs()
         for k in ("sampler", "seed"):
             kw.pop(k)
         sigma, dt, _ = parameters((lo, hi), kw.pop("particle_size"), kw.pop("unit_distance"),
                                   kw["size"], kw["projection"], kw["subpixel"])
-        if kw.get("scalar_range") is None:
-            kw["scalar_range"] = srange
+        kw["scalar_range"] = defaults.range_rule(*extent.field_range(field), source, field,
+                                                 kw.get("scalar_range"),
+                                                 named=scene.field is not None)
         counts: dict = {}
         skipped: dict = {}
         mine = np.zeros(4)  # cells, points, degenerate, inverted
         estimate = 0.0
-        names = None
         for p in parts:
             for name, n in p.cell_type_counts().items():
                 counts[name] = counts.get(name, 0) + n
@@ -189,34 +187,14 @@ def _distributed(args, comm) -> int:
                     estimate += api.estimate_particles(valid, field, scene.transfer,
                                                        particle_size=sigma, unit_distance=dt,
                                                        **kw)
-                names = names or [(kind, name, 1 if np.ndim(a) == 1 else np.shape(a)[1])
-                                  for kind, data in (("point", p.point_data),
-                                                     ("cell", p.cell_data))
-                                  for name, a in data.items()]
         comm.Allreduce(MPI.IN_PLACE, mine, op=MPI.SUM)
         total = comm.allreduce(estimate, op=MPI.SUM)
         default_line = None
-        if scene.field is None and rank == 0:
-            from ..defaults import choose_field
-            first = next((p for p in parts if p.n_cells), None)
-            if first is not None:
-                default_line = _default_field_line(*choose_field(first))
+        if scene.field is None:  # decided over every rank's parts, as sampling decides it
+            default_line = _default_field_line(*extent.choose_field())
         all_counts = comm.gather((counts, skipped), root=0)
-        names = next((n for n in comm.allgather(names) if n), [])
-        ranges = {}
-        for _, name, _ in names:
-            r = np.array([np.inf, -np.inf, 0.0])
-            for p in parts:
-                if p.n_cells:
-                    try:
-                        a, b = p.field_range(name)
-                        r[0], r[1] = min(r[0], a), max(r[1], b)
-                    except FieldError:
-                        r[2] = 1
-            low = np.array([r[0], -r[1], r[2]])
-            comm.Allreduce(MPI.IN_PLACE, low, op=MPI.MIN)
-            flag = comm.allreduce(r[2], op=MPI.MAX)
-            ranges[name] = None if flag else (low[0], -low[1])
+        names = [(f.location, f.name, f.components) for f in extent.fields]
+        ranges = {f.name: None if f.nonfinite else (f.lo, f.hi) for f in extent.fields}
         if rank == 0:
             types: dict = {}
             not_read: dict = {}

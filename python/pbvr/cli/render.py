@@ -217,7 +217,8 @@ def _render_streamed(args, scene, out) -> int:
         surfaces = _surfaces(args, scene, whole, scene.field or default_field(whole),
                              scene.colour_field)
         pieces = lambda: iter([whole])  # noqa: E731
-        mesh = PiecesSummary([whole], scene.field, source=whole.source)
+        mesh = PiecesSummary([whole], scene.field, source=whole.source,
+                             specs=(scene.colour_field,))
     elif scene.surfaces:
         surfaces = _surfaces(args, scene, mesh, scene.field or mesh.field, scene.colour_field,
                              pieces=pieces)

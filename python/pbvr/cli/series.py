@@ -118,21 +118,12 @@ class _Steps:
     def __init__(self, scene):
         self.scene = scene
 
-    def extent(self, k: int, field, colour_field):
-        """``(cells, (lo, hi), field, why, field range, colour range or None)`` of step ``k``
-        (``field`` None: the step's default field, ``why`` says why)."""
-        from ..defaults import choose_field
+    def extent(self, k: int, specs):
+        """The :class:`~pbvr.plan.Extent` of step ``k`` (with the ranges of ``specs``)."""
+        from ..plan import Extent
 
         mesh = self.scene.replace(time_step=k).load_mesh()
-        if mesh.n_cells == 0:
-            return 0, None, field, None, None, None
-        why = None
-        if field is None:
-            field, why, _ = choose_field(mesh)
-            if field is None:
-                raise OptionError(f"{self.scene.input}: nothing to render at step {k}: {why}")
-        colour = mesh.field_range(colour_field) if colour_field is not None else None
-        return mesh.n_cells, mesh.bounds(), field, why, mesh.field_range(field), colour
+        return Extent.of_mesh(mesh, specs)
 
     def frame(self, k: int, field, kw: dict, view: dict):
         """``(image, cells, particles, sampling seconds, render seconds)`` of step ``k``."""
@@ -158,20 +149,12 @@ class _DistributedSteps:
         self.scene, self.comm, self.distribution = scene, comm, distribution
         self.rank = comm.Get_rank()
 
-    def extent(self, k: int, field, colour_field):
+    def extent(self, k: int, specs):
+        """The extent of step ``k`` over every rank's share of its cells."""
         from .. import distributed
 
         parts, _ = distributed.scene_parts(self.scene.replace(time_step=k), self.comm)
-        cells = self.comm.allreduce(sum(p.n_cells for p in parts))
-        if cells == 0:
-            return 0, None, field, None, None, None
-        given = field
-        field, bounds, data_range = distributed.summary(parts, field, self.comm)
-        why = None if given is not None else "the first varying field that is not an id or " \
-            "tag array"
-        colour = distributed.field_extent(parts, colour_field, self.comm) \
-            if colour_field is not None else None
-        return cells, bounds, field, why, data_range, colour
+        return distributed.extent_of_parts(parts, self.comm, specs)
 
     def frame(self, k: int, field, kw: dict, view: dict):
         from .. import distributed
@@ -194,7 +177,9 @@ def render_series(args, comm=None) -> int:
     """The frames of ``args.time_steps`` (and the movie); under ``mpiexec`` (``comm``) every
     rank holds its share of each step's cells and rank 0 writes the frames."""
     from .. import io
-    from ..defaults import constant_range, parameters
+    from .. import plan
+    from ..defaults import parameters
+    from ..plan import Extent
     from ..output import save_image, to_uint8
     from . import options
 
@@ -243,32 +228,26 @@ def render_series(args, comm=None) -> int:
         if lead:
             options.say(args, text)
 
-    # Pass 1: bounds and the field's range over the steps.
+    # Pass 1: the extent of every step, merged: bounds, the default field and the ranges
+    # over all of them (one plan for every frame).
     t0 = time.perf_counter()
-    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
-    field = scene.field
-    smin, smax = np.inf, -np.inf
-    cmin, cmax = np.inf, -np.inf  # a colour field's range over the steps
-    wants_colour = scene.colour_field is not None and scene.colour_range is None
+    specs = (scene.field, scene.colour_field)
+    extent = Extent()
     for k in steps:
-        cells, (a, b), chosen, why, (fa, fb), colour = _nonempty(
-            source.extent(k, field, scene.colour_field if wants_colour else None), path, k)
-        lo, hi = np.minimum(lo, a), np.maximum(hi, b)
+        step = source.extent(k, specs)
+        if step.n_cells == 0:
+            raise OptionError(f"{path}: time step {k} has no cells")
+        extent = extent.merge(step)
+    extent = extent.with_source(f"{path} over the steps")
+    field = scene.field
+    if field is None:
+        field, why, _ = extent.choose_field(passed_over=False)
         if field is None:
-            field = chosen
-            say(f"field {field} ({why}; choose with --field)")
-        smin, smax = min(smin, fa), max(smax, fb)
-        if colour is not None:
-            cmin, cmax = min(cmin, colour[0]), max(cmax, colour[1])
-    scalar_range = scene.scalar_range
-    if scalar_range is None:
-        if not smax > smin:
-            if scene.field is not None:
-                raise OptionError(f"{path}: field {field!r} is constant ({smin:g}) over the "
-                                  f"steps; give a range MIN:MAX to map it")
-            scalar_range = constant_range(smin)
-        else:
-            scalar_range = (smin, smax)
+            raise OptionError(f"{path}: nothing to render: {why}")
+        say(f"field {field} ({why}; choose with --field)")
+    lo, hi = extent.bounds()
+    scalar_range = plan.scalar_range(extent, field, scene.scalar_range,
+                                     named=scene.field is not None)
     sigma, dt, _ = parameters((lo, hi), scene.particle_size, scene.unit_distance, scene.size,
                               scene.projection, scene.subpixel)
     view = scene.view_kwargs((lo, hi))
@@ -280,11 +259,8 @@ def render_series(args, comm=None) -> int:
     # Pass 2: each step with the same values (a colour field over one range as well).
     kw = scene.sampling_kwargs(clip_colour=True)
     kw.update(scalar_range=scalar_range, particle_size=sigma, unit_distance=dt)
-    if wants_colour:
-        if not cmax > cmin:
-            raise OptionError(f"{path}: colour field {scene.colour_field!r} is constant "
-                              f"({cmin:g}) over the steps; give a range MIN:MAX (--color-range)")
-        kw["colour_range"] = (cmin, cmax)
+    if scene.colour_field is not None:
+        kw["colour_range"] = plan.colour_range(extent, scene.colour_field, scene.colour_range)
     if directory is not None and lead:
         directory.mkdir(exist_ok=True)
     frames, per_step = [], []
@@ -321,13 +297,6 @@ def render_series(args, comm=None) -> int:
                 **({"ranks": comm.Get_size(), "distribution": args.distribution}
                    if comm is not None else {})})
     return 0
-
-
-def _nonempty(extent, path, k):
-    """``extent`` of step ``k``, or the error for a step without cells."""
-    if extent[0] == 0:
-        raise OptionError(f"{path}: time step {k} has no cells")
-    return extent
 
 
 def _write_gif(path: Path, frames: list, fps: float) -> None:
