@@ -274,6 +274,17 @@ class Scene:
             raise MeshError(f"{mesh.source}: the mesh has no cells")
         return mesh, pieces_of
 
+    def plan(self, mesh):
+        """The :class:`pbvr.plan.Plan` of this scene over ``mesh`` (a mesh read whole, or the
+        summary of one in pieces that :meth:`load` gives): every default decided once, from
+        the whole mesh's extent."""
+        from .plan import Extent, resolve
+
+        extent = getattr(mesh, "extent", None)
+        if extent is None:
+            extent = Extent.of_mesh(mesh, (self.field, self.colour_field))
+        return resolve(self, extent)
+
     def sample(self, mesh, pieces_of=None, progress=None):
         """The particles of the scene: ``pbvr.sample`` of the mesh, or ``sample_pieces`` of
         its pieces (``progress(text)`` told of each piece)."""

@@ -151,9 +151,9 @@ def run(args) -> int:
         particles, t_sample, t_render, image, noise, surfaces = _render_to_noise(args, scene, mesh,
                                                                                  view)
     else:
+        plan = scene.plan(mesh)
         particles, t_sample = options.sample_input(args, scene, mesh, pieces)
-        o = particles.options
-        surfaces = _surfaces(args, scene, mesh, o.get("field"), o.get("colour_field"), pieces)
+        surfaces = _surfaces(args, scene, mesh, plan.field, plan.colour_field, pieces)
         t0 = time.perf_counter()
         image = api.render(particles, scene.transfer, surfaces=surfaces, **view)
         t_render = time.perf_counter() - t0
@@ -192,6 +192,8 @@ def run(args) -> int:
         if scene.target_noise is not None:
             stats.update(target_noise=scene.target_noise, noise_estimate=noise,
                          repetitions_cap=scene.members)
+        else:
+            stats["plan"] = plan.to_dict()
         if scene.surfaces:
             stats["surfaces"] = [{"surface": s.name, "triangles": s.n_triangles,
                                   "alpha": s.alpha} for s in surfaces]

@@ -20,7 +20,8 @@ The result is a frozen :class:`Plan`; :meth:`Plan.to_dict` is what ``--stats`` r
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+import json
+from dataclasses import dataclass, fields
 
 from .. import defaults
 from ..errors import FieldError, OptionError
@@ -107,8 +108,8 @@ class Plan:
 
     def to_dict(self) -> dict:
         """The plan as JSON values, named as the scene JSON names them."""
-        out = asdict(self)
-        out["camera"] = self.camera.to_dict() if self.camera is not None else None
+        out = {f.name: getattr(self, f.name) for f in fields(self)}
+        out["camera"] = json.loads(self.camera.to_json()) if self.camera is not None else None
         out["clip"] = self.clip.to_options() if self.clip is not None else None
         out["bounds"] = [list(map(float, b)) for b in self.bounds]
         for key in ("scalar_range", "colour_range", "size", "background", "surfaces"):
