@@ -56,6 +56,7 @@ CASES = {
 def child(args) -> int:
     import pbvr
     from pbvr.memory import keep_freed_memory
+    from pbvr.plan import inputs
     from pbvr.scene import Scene
 
     keep_freed_memory()  # as the command line does
@@ -71,7 +72,7 @@ def child(args) -> int:
         warnings.simplefilter("ignore", pbvr.PbvrWarning)
         if args.stream:
             from pbvr.pipeline import render_streamed
-            summary, pieces = scene.load()
+            summary, pieces = inputs.load(scene)
             row["summary_s"] = time.perf_counter() - t0
             kw = scene.sampling_kwargs()
             for k in ("subpixel", "size", "threads"):
@@ -86,9 +87,9 @@ def child(args) -> int:
                        sample_s=info["sampling_seconds"] - info["stats"].get("read_seconds", 0),
                        draw_s=info["render_seconds"])
         else:
-            summary, pieces = scene.load()
+            summary, pieces = inputs.load(scene)
             row["summary_s"] = time.perf_counter() - t0
-            particles = scene.sample(summary, pieces)
+            particles = inputs.sample(scene, summary, pieces)
             row["read_sample_s"] = time.perf_counter() - t0
             row.update(particles=len(particles), particle_bytes=particles.nbytes,
                        read_s=particles.options["read_seconds"],

@@ -367,7 +367,8 @@ try:
 except StopIteration:
     comm.Abort(3)
 ui.metadata = {"time_steps": 4, "time_step": 0}
-engine = distributed.distributed_engine(scene, parts, ui, comm, bounds)
+from pbvr.viewer.distributed_engine import DistributedEngine
+engine = DistributedEngine(scene, parts, ui, comm, bounds)
 try:
     out = {}
     engine.request()
@@ -570,7 +571,7 @@ import sys
 import numpy as np
 from mpi4py import MPI
 from pbvr import distributed as D
-from pbvr.api import sample_mesh
+from pbvr.io import sample_mesh
 from pbvr.errors import PbvrError
 from pbvr.scene import Scene
 comm = MPI.COMM_WORLD
@@ -580,7 +581,7 @@ parts = [D.mesh_part(m, D.cell_range(m.n_cells, comm.rank, comm.size))]
 if comm.rank:
     D.serve_worker(parts, comm)
     sys.exit(0)
-state = D._RankState(parts, comm)
+state = D.RankState(parts, comm)
 bad = Scene().replace(field="c", repetitions=4)  # a constant field without a range
 try:
     comm.bcast(("sample", bad.to_dict(), 4, 0, 4), root=0)
@@ -612,7 +613,7 @@ DEFAULT_FIELD = r'''
 import numpy as np
 from mpi4py import MPI
 from pbvr import distributed as D
-from pbvr.api import sample_mesh
+from pbvr.io import sample_mesh
 from pbvr.defaults import choose_field
 comm = MPI.COMM_WORLD
 m = sample_mesh()

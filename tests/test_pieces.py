@@ -378,7 +378,7 @@ def test_sampling_piece_by_piece_gives_the_particles_of_the_whole(whole, shuffle
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", pbvr.PbvrWarning)
         joined = pbvr.sample(whole[1], field, tf, **kw)
-        pieces = pbvr.api.sample_pieces(lambda: pbvr.read_pieces(shuffled), field, tf, **kw)
+        pieces = pbvr.sample_pieces(lambda: pbvr.read_pieces(shuffled), field, tf, **kw)
     assert pieces.options["pieces"] == N_PIECES
     np.testing.assert_array_equal(pieces.member_offsets, joined.member_offsets)
     assert pieces.sigma == joined.sigma and pieces.scalar_range == joined.scalar_range
@@ -412,7 +412,7 @@ def test_clipped_and_coloured_pieces_give_the_particles_of_the_whole(whole, shuf
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", pbvr.PbvrWarning)
         joined = pbvr.sample(mesh, field, tf, **kw)
-        pieces = pbvr.api.sample_pieces(lambda: pbvr.read_pieces(shuffled), field, tf, **kw)
+        pieces = pbvr.sample_pieces(lambda: pbvr.read_pieces(shuffled), field, tf, **kw)
     assert pieces.colour_range == joined.colour_range and pieces.colour_scalars is not None
     np.testing.assert_array_equal(pieces.member_offsets, joined.member_offsets)
 

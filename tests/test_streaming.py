@@ -10,6 +10,7 @@ import pytest
 
 import pbvr
 from pbvr.cli import main
+from pbvr.plan import inputs
 from pbvr.scene import Scene
 
 SIZE = (96, 72)
@@ -295,11 +296,11 @@ def test_scene_from_the_command_line_renders_the_cli_image(capfd, tmp_path):
             "--opacity", "0:0,1:0.2", "--colormap", "coolwarm", "--seed", "2"]
     scene = Scene.from_args(build_parser().parse_args(argv))
     assert scene.members == 4 and scene.size == (64, 48) and scene.colormap == "coolwarm"
-    mesh, pieces = scene.load()
+    mesh, pieces = inputs.load(scene)
     assert pieces is None
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", pbvr.PbvrWarning)
-        image = pbvr.render(scene.sample(mesh), scene.transfer, **scene.view_kwargs(mesh))
+        image = pbvr.render(inputs.sample(scene, mesh), scene.transfer, **scene.view_kwargs(mesh))
     out = tmp_path / "cli.npy"
     status, _, err = run_cli(capfd, *argv, "-o", out, "-q")
     assert status == 0, err

@@ -30,6 +30,7 @@ from .pipeline import PiecesSummary, sample_pieces
 from .progressive import Frame, progressive
 from .reference import reference
 from .renderer import Renderer
+from .scene import Scene
 from .transfer import TransferFunction
 
 def show(source=None, field=None, **options):
@@ -42,7 +43,7 @@ def show(source=None, field=None, **options):
 #: Submodules imported on first use as attributes (``pbvr.surfaces.boundary(mesh)`` after a
 #: plain ``import pbvr``): they bring imports (mpi4py, the viewer's trame) or start-up work
 #: that a render does not need.
-_LAZY = frozenset({"distributed", "scene", "surfaces", "surface_spec", "viewer", "io", "memory"})
+_LAZY = frozenset({"distributed", "surfaces", "surface_spec", "viewer", "io", "memory"})
 
 
 def __getattr__(name):
@@ -62,7 +63,7 @@ __version__ = "0.1.0"
 __all__ = [
     "Camera", "CellType", "Clip", "DEFAULT_REPETITIONS", "DEFAULT_SIZE", "FieldError", "FormatError",
     "Frame", "Mesh", "MeshError", "OptionError", "ParticleSet", "PbvrError", "PbvrWarning",
-    "PiecesSummary", "Renderer", "TransferFunction", "default_particle_size",
+    "PiecesSummary", "Renderer", "Scene", "TransferFunction", "default_particle_size",
     "default_unit_distance", "estimate_particles", "export_ply", "invalid_cells",
     "load_particles", "metrics", "progressive", "read", "read_pieces", "reference", "render",
     "sample", "sample_mesh", "sample_pieces", "save_image", "save_particles", "show",

@@ -14,7 +14,6 @@ by :mod:`pbvr.pipeline`; an image that grows member by member comes from
 from __future__ import annotations
 
 import warnings
-from pathlib import Path
 
 import numpy as np
 
@@ -25,6 +24,7 @@ from .defaults import (DEFAULT_REPETITIONS, DEFAULT_SAMPLER, DEFAULT_SIZE, MAX_R
                        SAMPLERS, check_mesh, default_field, default_particle_size,
                        default_unit_distance, parameters, scalar_and_range)
 from .errors import OptionError, PbvrWarning, warn_invalid_cells
+from .io import sample_mesh  # noqa: F401 (pbvr.sample_mesh)
 from .mesh import Mesh
 from .output import save_image, to_uint8
 from .particles import ParticleSet
@@ -269,23 +269,3 @@ def _member_count(members, held: int) -> int:
 #: (128 MB: up to 2.8 M pixels, 2560 x 1080 and below, at the widest).
 _FILM_BYTES_PER_PIXEL = 48
 _KEEP_FILM_BYTES = 128 << 20
-
-
-def sample_mesh(tetrahedra: bool = True) -> Mesh:
-    """The built-in sample: NASA Blunt Fin (40 x 32 x 32 PLOT3D grid). ``tetrahedra=True``
-    splits each of its 37,479 hexahedra into 6 tetrahedra (224,874 tets)."""
-    from .io import read_plot3d
-
-    here = Path(__file__).parent / "data" / "bluntfin"
-    mesh = read_plot3d(here / "bluntfinxyz.bin", here / "bluntfinq.bin", tetrahedra=tetrahedra)
-    mesh.source = "bluntfin (built-in sample)"
-    return mesh
-
-
-def __getattr__(name):
-    # The pieces pipeline moved to pbvr.pipeline; keep its old names here.
-    if name in ("PiecesSummary", "sample_pieces"):
-        from . import pipeline
-
-        return getattr(pipeline, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -19,6 +19,12 @@ from . import _core
 from .errors import OptionError
 
 
+#: How a scene file (a viewer state, ``pbvr_scene``) gives its camera: a reader ``(data,
+#: source) -> Camera`` that :mod:`pbvr.scene`, a layer above, registers when it is imported
+#: (``import pbvr`` does), so that this module never imports it.
+SCENE_CAMERA_READERS: list = []
+
+
 @dataclass(frozen=True)
 class Camera:
     position: tuple
@@ -67,14 +73,8 @@ class Camera:
         A scene or viewer state file (``pbvr_scene``: the viewer's State download) gives its
         camera."""
         data = read_json(path, "camera")
-        if isinstance(data, dict) and "pbvr_scene" in data:
-            from .scene import Scene
-
-            scene = Scene.from_dict(data, str(path))
-            if scene.camera is None:
-                raise OptionError(f"{path}: a scene file without a camera (its view is the "
-                                  f"default view of its mesh): render it with --state instead")
-            return scene.view_camera(None)  # its camera, then its orbit and zoom
+        if isinstance(data, dict) and "pbvr_scene" in data and SCENE_CAMERA_READERS:
+            return SCENE_CAMERA_READERS[0](data, str(path))
         return cls.from_dict(data, str(path))
 
     @classmethod

@@ -22,6 +22,8 @@ import numpy as np
 
 from . import _core
 from .errors import FieldError, MeshError, OptionError
+from .validation import (F32_MAX, check_float32_range, check_integer, check_range,  # noqa: F401
+                         check_size, check_threads, parse_size)
 from .field_roles import (CAMEL_IDS, ID_ARRAYS, TAG_DISTINCT, TAG_NAMES, FieldStats,  # noqa: F401
                           choose_from_roles, is_tag_name)
 
@@ -164,37 +166,6 @@ def default_particle_size(mesh_or_bounds, size=DEFAULT_SIZE, projection: str = "
     return cam.pixel_width(0.5 * (lo + hi), int(size[1]))
 
 
-#: The largest magnitude of a float32: particles hold their scalars in float32.
-F32_MAX = float(np.finfo(np.float32).max)
-
-
-def check_range(scalar_range, what: str = "range") -> tuple:
-    try:
-        lo, hi = map(float, scalar_range)
-    except (TypeError, ValueError):
-        raise OptionError(f"bad {what} {scalar_range!r}: need two numbers MIN < MAX") from None
-    if not (np.isfinite(lo) and np.isfinite(hi) and hi > lo):
-        raise OptionError(f"bad {what} {lo:g}:{hi:g}: need finite MIN < MAX")
-    check_float32_range(lo, hi, what)
-    return lo, hi
-
-
-def check_float32_range(lo: float, hi: float, what: str = "range") -> None:
-    """A scalar range the particles' float32 scalars can resolve: both ends within float32 and
-    apart once rounded to it (beyond, the colours and the density would be those of infinite
-    or merged values)."""
-    if not (abs(lo) <= F32_MAX and abs(hi) <= F32_MAX):
-        raise OptionError(f"{what} {lo:g}:{hi:g} is beyond float32 (|x| <= {F32_MAX:.3g}), in "
-                          f"which particles hold their scalars: rescale the field")
-    lo32, hi32 = float(np.float32(lo)), float(np.float32(hi))
-    if not lo32 < hi32:
-        raise OptionError(f"{what} {lo:.17g}:{hi:.17g} is narrower than float32 resolves "
-                          f"(particles hold their scalars in float32): rescale the field")
-    if hi32 - lo32 > F32_MAX:
-        raise OptionError(f"{what} {lo:g}:{hi:g} is wider than float32 holds (particles hold "
-                          f"their scalars in float32): rescale the field")
-
-
 def scalar_and_range(mesh, field, scalar_range):
     """``(name, values, where, (lo, hi))``: the field (default: the first), its values, where
     it lives, and the range (default: the field's)."""
@@ -275,47 +246,11 @@ def parameters(mesh_or_bounds, particle_size, unit_distance, size, projection, s
 
 def too_many_particles(source: str, expected: float, limit: float):
     """The error for options that would generate ``expected`` particles, beyond ``limit``."""
-    from .particles import ParticleSet
-
     return OptionError(
         f"{source}: these options would generate about {expected:.3g} particles "
-        f"({expected * ParticleSet.BYTES_PER_PARTICLE / 1e9:.3g} GB), more than the "
+        f"({expected * BYTES_PER_PARTICLE / 1e9:.3g} GB), more than the "
         f"{limit:.3g} that fit in memory; raise the particle size, lower the repetitions, "
         f"the opacity or the sub-pixel level")
-
-
-def check_integer(value, what: str, lo: int, hi: int) -> int:
-    """``value`` as an int in ``lo..hi`` (an integral number; a bool, a string, a fraction or a
-    value out of range is an :class:`OptionError` naming ``what``)."""
-    ok = not isinstance(value, (bool, str, bytes))
-    if ok and not isinstance(value, (int, np.integer)):
-        try:
-            ok = float(value).is_integer()
-        except (TypeError, ValueError, OverflowError):
-            ok = False
-    if not ok or not lo <= int(value) <= hi:
-        raise OptionError(f"{what} must be an integer in {lo}..{hi}, got {value!r}")
-    return int(value)
-
-
-def check_threads(threads) -> int:
-    """A thread count: 0 (all cores) to 4096."""
-    return check_integer(threads, "threads (0: all cores)", 0, 4096)
-
-
-def check_size(size) -> tuple:
-    """``(width, height)`` of an image size: a pair of integers, or a ``"WxH"`` string."""
-    if isinstance(size, str):
-        from .transfer import parse_size
-
-        return parse_size(size)
-    try:
-        width, height = (int(size[0]), int(size[1]))
-    except (TypeError, ValueError, IndexError):
-        raise OptionError(f"image size must be (width, height), got {size!r}") from None
-    if not (1 <= width <= 16384 and 1 <= height <= 16384):
-        raise OptionError(f"image size {width}x{height} is outside 1..16384")
-    return width, height
 
 
 #: A single .vtu of more cells than this (one piece of raw appended arrays) is read and sampled

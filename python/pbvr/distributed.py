@@ -35,7 +35,7 @@ import numpy as np
 from . import defaults
 from .api import sample
 from .errors import FormatError, OptionError
-from .mesh import Mesh
+from .mesh import mesh_part  # noqa: F401 (re-exported: pbvr.distributed.mesh_part)
 from .particles import ParticleSet
 from .plan.extent import Extent
 from .renderer import Renderer
@@ -85,25 +85,6 @@ def cell_range(n_cells: int, rank: int, size: int) -> np.ndarray:
 def member_range(repetitions: int, rank: int, size: int) -> range:
     """The members ``rank`` of ``size`` owns and draws."""
     return range(rank * repetitions // size, (rank + 1) * repetitions // size)
-
-
-def mesh_part(mesh: Mesh, cells) -> Mesh:
-    """The cells ``cells`` (increasing indices) of ``mesh`` as a mesh of their own: the points
-    they use, their global ids and fields."""
-    cells = np.asarray(cells, dtype=np.int64)
-    starts, ends = mesh.offsets[cells], mesh.offsets[cells + 1]
-    lengths = ends - starts
-    # The connectivity of the cells, in order.
-    index = np.repeat(starts - np.concatenate([[0], np.cumsum(lengths)[:-1]]), lengths) + \
-        np.arange(int(lengths.sum()))
-    conn = mesh.connectivity[index]
-    used, inverse = np.unique(conn, return_inverse=True)
-    point_data = {k: np.asarray(v)[used] for k, v in mesh.point_data.items()}
-    cell_data = {k: np.asarray(v)[cells] for k, v in mesh.cell_data.items()}
-    offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
-    return Mesh(mesh.points[used], mesh.cell_types[cells], offsets, inverse.astype(np.int64),
-                point_data, cell_data, cell_ids=mesh.cell_ids[cells],
-                source=f"{mesh.source} ({len(cells):,} of its cells)")
 
 
 def extent_of_parts(parts, comm, specs=()) -> Extent:
@@ -472,7 +453,7 @@ def scene_parts(scene, comm) -> tuple:
             raise OptionError(f"{scene.input}: --cell-zone selects cells of a mesh with cell "
                               f"zones; a .vtu read in ranges has none")
         # Each rank maps the file and reads only its ranges of cells and the points they use.
-        from .io.pieces import GLOBAL_ID_ARRAYS, adopt_global_ids
+        from .io.joining import GLOBAL_ID_ARRAYS, adopt_global_ids
 
         k = RANGES_PER_RANK * size
         n = ranged.n_cells
@@ -654,7 +635,7 @@ def member_block(parts, field, transfer, *, comm=None, **sampling) -> tuple:
 
 # --- the viewer over MPI: rank 0 serves the page, every rank draws its members --------------
 
-class _RankState:
+class RankState:
     """What each rank keeps for the viewer: its parts of the mesh, its members' particles and
     a renderer of its own members."""
 
@@ -792,7 +773,7 @@ def render_to_noise(scene, parts, comm, bounds, on_frame=None) -> dict:
     from .progressive import _next_target, sampling_chunks
 
     rank = comm.Get_rank()
-    state = _RankState(parts, comm)
+    state = RankState(parts, comm)
     scene_dict = scene.to_dict()
     state.make_surfaces(scene_dict)
     camera = scene.view_camera(bounds)
@@ -935,7 +916,7 @@ def serve_worker(parts, comm) -> None:
     every rank."""
     from .errors import PbvrError
 
-    state = _RankState(parts, comm)
+    state = RankState(parts, comm)
     steps = {"sample": state.sample, "surfaces": state.make_surfaces, "draw": state.draw,
              "still": state.still, "load": state.load}
     while True:
@@ -946,126 +927,3 @@ def serve_worker(parts, comm) -> None:
             steps[cmd[0]](*cmd[1:])
         except PbvrError:
             continue
-
-
-def distributed_engine(scene, parts, mesh, comm, bounds, **engine_options):
-    """Rank 0's viewer engine whose sampling and drawing run on every rank of ``comm``;
-    ``bounds``: those of the whole mesh (:func:`global_bounds`, which every rank calls before
-    rank 0 makes the engine), which the default camera frames."""
-    import json
-
-    from .viewer.engine import ViewEngine
-
-    import contextlib
-    import threading
-
-    class DistributedEngine(ViewEngine):
-        def __init__(self):
-            self._rank = _RankState(parts, comm)
-            self._held_upto = 0
-            self._particles = 0
-            self._view = None
-            # Rank 0's collectives come from the engine's thread and from the server's (a
-            # larger PNG, the close): one at a time, so that every rank sees them in one order.
-            self._mpi = threading.RLock()
-            self._stopped = False
-            super().__init__(scene, mesh, **engine_options)
-
-        @contextlib.contextmanager
-        def _collective(self):
-            """Rank 0's side of a step of all ranks: one at a time, none after the stop (the
-            other ranks have left their loop)."""
-            from .errors import PbvrError
-
-            with self._mpi:
-                if self._stopped:
-                    raise PbvrError("the viewer is closing")
-                yield
-
-        def _view_bounds(self):
-            return bounds
-
-        def _load(self, scene):
-            # Every rank reads its share of the step; the page's field names and histogram
-            # come from rank 0's first part with cells (as at launch).
-            with self._collective():
-                comm.bcast(("load", scene.to_dict()), root=0)
-                self._rank.load(scene.to_dict())
-                self._mpi_surface_key = ()
-            own = [p for p in self._rank.parts if p.n_cells]
-            if own:
-                meta = getattr(self.mesh, "metadata", None) or {}
-                own[0].metadata = {**meta, "time_step": scene.time_step}
-                self.mesh = own[0]
-
-        def still_image(self, scale=1):
-            from .errors import PbvrError
-
-            with self._lock:
-                scene, camera, size = self.scene, self.camera, self.size
-            with self._collective():
-                if not self._rank.sets or self._view is None:
-                    raise PbvrError("no particles yet")
-                view = {**self._view, "size": [size[0] * scale, size[1] * scale],
-                        "camera": json.loads(camera.to_json())}
-                # (The surfaces too: the image composites them over the background where
-                # no particle is.)
-                target = Renderer(scene.transfer, camera=camera, size=tuple(view["size"]),
-                                  background=scene.background, shading=scene.shading,
-                                  projection=scene.projection, threads=scene.threads,
-                                  surfaces=self._rank.surfaces)
-                target.prepare(self._rank.sets[0])
-                comm.bcast(("still", view), root=0)
-                self._rank.still(view, target)
-            return target.image_uint8()
-
-        def _begin_view(self, scene, camera, size):
-            super()._begin_view(scene, camera, size)
-            self._view = {"scene": scene.to_dict(), "camera": json.loads(camera.to_json()),
-                          "size": list(size)}
-
-        def _drop_members(self):
-            self._held_upto = 0
-
-        _mpi_surface_key = ()
-
-        def surfaces(self, scene):
-            # Made by every rank together (the boundary's faces matched across the parts),
-            # once per set of surface specs and field.
-            key = (scene.surfaces, scene.field, scene.colour_field, repr(scene.clip))
-            with self._collective():
-                if key != self._mpi_surface_key:
-                    comm.bcast(("surfaces", scene.to_dict()), root=0)
-                    self._rank.make_surfaces(scene.to_dict())
-                    self._mpi_surface_key = key
-                return self._rank.surfaces
-
-        def _sample_chunk(self, scene, total, a, b):
-            with self._collective():
-                comm.bcast(("sample", scene.to_dict(), total, a, b), root=0)
-                self._particles = self._rank.sample(scene.to_dict(), total, a, b)
-                self._sets = self._rank.sets
-                self._held_upto = b
-
-        def _held(self):
-            return self._held_upto
-
-        def _draw_members(self, done, end):
-            with self._collective():
-                comm.bcast(("draw", self._view, done, end), root=0)
-                r = self.renderer.prepare(self._rank.sets[0])
-                self._rank.draw(self._view, done, end, target=r)
-                return r.image_uint8()
-
-        @property
-        def particles(self):
-            return self._particles
-
-        def close(self):
-            super().close()
-            with self._mpi:  # (once: a second close sends nothing)
-                if not self._stopped:
-                    comm.bcast(("stop",), root=0)
-                    self._stopped = True
-
-    return DistributedEngine()

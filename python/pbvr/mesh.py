@@ -54,6 +54,11 @@ for _t, _k in _NODES.items():
     _EXPECTED_NODES[int(_t)] = _k
 
 
+#: Conversions of other libraries' datasets into meshes, by name (``"vtk"``): registered by
+#: :mod:`pbvr.io`, the layer above, so that this module never imports it.
+CONVERTERS: dict = {}
+
+
 @dataclass
 class Mesh:
     points: np.ndarray
@@ -136,12 +141,10 @@ class Mesh:
         ``vtkImageData``, ``vtkRectilinearGrid``, a multiblock, or a PyVista dataset): see
         :func:`pbvr.io.vtk_io.from_vtk` (needs VTK: ``pip install pbvr[vtk]``). Cells of types
         pbvr does not read are counted in ``mesh.skipped`` and reported in one warning."""
-        from .io.meshio_io import warn_skipped
-        from .io.vtk_io import from_vtk
-
-        mesh = from_vtk(obj, source)
-        warn_skipped(mesh)
-        return mesh
+        convert = CONVERTERS.get("vtk")
+        if convert is None:  # (registered by pbvr.io, which ``import pbvr`` imports)
+            raise MeshError("no VTK conversion is registered: import pbvr.io")
+        return convert(obj, source)
 
     @classmethod
     def from_blocks(cls, points, blocks, point_data=None, cell_data=None, source="<mesh>") -> "Mesh":
@@ -391,3 +394,22 @@ def scalar_values(arr, spec: str, source: str, *, name: str | None = None,
     elif comp:
         raise FieldError(f"{source}: field {name!r} is a scalar; drop ':{comp}'")
     return arr, int(np.count_nonzero(~np.isfinite(arr)))
+
+
+def mesh_part(mesh: Mesh, cells) -> Mesh:
+    """The cells ``cells`` (increasing indices) of ``mesh`` as a mesh of their own: the points
+    they use, their global ids and fields."""
+    cells = np.asarray(cells, dtype=np.int64)
+    starts, ends = mesh.offsets[cells], mesh.offsets[cells + 1]
+    lengths = ends - starts
+    # The connectivity of the cells, in order.
+    index = np.repeat(starts - np.concatenate([[0], np.cumsum(lengths)[:-1]]), lengths) + \
+        np.arange(int(lengths.sum()))
+    conn = mesh.connectivity[index]
+    used, inverse = np.unique(conn, return_inverse=True)
+    point_data = {k: np.asarray(v)[used] for k, v in mesh.point_data.items()}
+    cell_data = {k: np.asarray(v)[cells] for k, v in mesh.cell_data.items()}
+    offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+    return Mesh(mesh.points[used], mesh.cell_types[cells], offsets, inverse.astype(np.int64),
+                point_data, cell_data, cell_ids=mesh.cell_ids[cells],
+                source=f"{mesh.source} ({len(cells):,} of its cells)")

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .camera import Camera, read_json
+from .camera import SCENE_CAMERA_READERS, Camera, read_json
 from .defaults import (DEFAULT_REPETITIONS, DEFAULT_SAMPLER, DEFAULT_SIZE, MAX_REPETITIONS,
                        MAX_SUBPIXEL, PROJECTIONS, SAMPLERS, check_range, check_size)
 from .errors import OptionError
@@ -232,69 +232,15 @@ class Scene:
     def load_mesh(self):
         """The mesh read whole (the built-in sample without an input)."""
         from . import io
-        from .api import sample_mesh
 
         if self.input is None:
             if self.q:
                 raise OptionError("--q needs an INPUT grid")
-            mesh = sample_mesh(tetrahedra=self.tetrahedra)
+            mesh = io.sample_mesh(tetrahedra=self.tetrahedra)
         else:
             mesh = io.read(Path(self.input), q=self.q, tetrahedra=self.tetrahedra,
                            time_step=self.time_step)
         return select_zones(mesh, self.cell_zones) if self.cell_zones else mesh
-
-    def load(self, chunked: bool = True, all_fields: bool = False, pieces_of=None):
-        """``(mesh, pieces)``: the mesh read whole, or for a mesh in pieces (or a large .vtu
-        read in ranges of cells, with ``chunked``) a summary pass over them (``pieces`` then
-        returns a fresh iterator over the pieces, else it is None). ``pieces_of``: what
-        :meth:`pieces` returned, when the caller has asked already."""
-        from .errors import MeshError
-        from .io.pieces import summarize_pieces
-        from .pipeline import PiecesSummary
-
-        if pieces_of is None:
-            pieces_of = self.pieces(chunked)
-        if self.cell_zones and hasattr(pieces_of, "summary"):
-            raise OptionError(f"{self.input}: --cell-zone selects cells of a mesh with cell zones; "
-                              f"a .vtu read in ranges has none")
-        if pieces_of is None:
-            mesh = self.load_mesh()
-        elif self.cell_zones:  # the summary of the zones' cells, piece by piece
-            mesh = PiecesSummary(pieces_of(), self.field, source=str(self.input),
-                                 all_fields=all_fields, specs=(self.colour_field,))
-        elif hasattr(pieces_of, "summary"):  # a single file read in ranges of cells
-            mesh = PiecesSummary([pieces_of.summary()], self.field, source=str(self.input),
-                                 all_fields=all_fields, specs=(self.colour_field,))
-            mesh.pieces, mesh.chunked = pieces_of.count, True
-        else:
-            mesh = PiecesSummary(summarize_pieces(self.input, self.time_step), self.field,
-                                 source=str(self.input), all_fields=all_fields,
-                                 specs=(self.colour_field,))
-        if mesh.n_cells == 0:
-            raise MeshError(f"{mesh.source}: the mesh has no cells")
-        return mesh, pieces_of
-
-    def plan(self, mesh):
-        """The :class:`pbvr.plan.Plan` of this scene over ``mesh`` (a mesh read whole, or the
-        summary of one in pieces that :meth:`load` gives): every default decided once, from
-        the whole mesh's extent."""
-        from .plan import Extent, resolve
-
-        extent = getattr(mesh, "extent", None)
-        if extent is None:
-            extent = Extent.of_mesh(mesh, (self.field, self.colour_field))
-        return resolve(self, extent)
-
-    def sample(self, mesh, pieces_of=None, progress=None):
-        """The particles of the scene: ``pbvr.sample`` of the mesh, or ``sample_pieces`` of
-        its pieces (``progress(text)`` told of each piece)."""
-        from .api import sample
-        from .pipeline import sample_pieces
-
-        if pieces_of is None:
-            return sample(mesh, self.field, self.transfer, **self.sampling_kwargs(True))
-        return sample_pieces(pieces_of, self.field, self.transfer, summary=mesh,
-                             progress=progress, **self.sampling_kwargs(True))
 
     # --- construction -----------------------------------------------------------------
 
@@ -398,7 +344,19 @@ def _threads(n) -> int:
     return int(n)
 
 
-__all__ = ["Scene", "SCENE_VERSION", "THREADS_ENV"]
+def camera_of_scene_file(data: dict, source: str) -> Camera:
+    """The camera of a scene file (its camera, then its orbit and zoom, validated as a
+    scene's): what :meth:`pbvr.Camera.from_json` gives for one."""
+    scene = Scene.from_dict(data, source)
+    if scene.camera is None:
+        raise OptionError(f"{source}: a scene file without a camera (its view is the "
+                          f"default view of its mesh): render it with --state instead")
+    return scene.view_camera(None)
+
+
+SCENE_CAMERA_READERS.append(camera_of_scene_file)
+
+__all__ = ["Scene", "SCENE_VERSION", "THREADS_ENV", "camera_of_scene_file"]
 
 
 def select_zones(mesh, names):
@@ -406,7 +364,7 @@ def select_zones(mesh, names):
     a mesh of their own with their global ids (which key the random streams: with the whole
     mesh's sampling values given, its particles are the whole mesh's there) and fields; its
     source says so."""
-    from .distributed import mesh_part
+    from .mesh import mesh_part
 
     zones = (getattr(mesh, "sets", None) or {}).get("cell_zones", {})
     missing = [n for n in names if n not in zones]

@@ -33,6 +33,7 @@ from typing import Optional, Sequence, Tuple, Union
 import numpy as np
 
 from .errors import OptionError
+from .validation import check_float32_range, parse_size  # noqa: F401 (parse_size: re-exported)
 
 #: Linear opacity ramp from 0 at the minimum to 0.1 at the maximum of the scalar range.
 DEFAULT_OPACITY = "0:0,1:0.1"
@@ -63,9 +64,7 @@ _ALPHA_CEIL32 = np.nextafter(np.float32(1.0), np.float32(0.0))
 
 _OPACITY_FORM = "expected T:ALPHA,T:ALPHA,... e.g. 0:0,1:0.1"
 _FLOAT = re.compile(r"[+-]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?")
-_SIZE = re.compile(r"\s*(\d+)\s*[xX]\s*(\d+)\s*")
 _PRESET_NAME = re.compile(r"(.*?\.json):(.*)", re.IGNORECASE | re.DOTALL)
-_MAX_SIZE = 16384
 
 
 def _parse_float(text: str) -> Optional[float]:
@@ -514,22 +513,8 @@ def parse_range(spec: str) -> tuple[float, float]:
     lo, hi = _parse_float(parts[0]), _parse_float(parts[1])
     if lo is None or hi is None or not lo < hi:
         raise OptionError(f"bad range {shown}: {form}")
-    from .defaults import check_float32_range
-
     check_float32_range(lo, hi, f"range {shown}")
     return lo, hi
-
-
-def parse_size(spec: str) -> tuple[int, int]:
-    """Parse ``"WxH"`` (e.g. ``512x512``) into integers, each in 1..16384."""
-    form = f"expected WxH with integers in 1..{_MAX_SIZE}, e.g. 512x512"
-    match = _SIZE.fullmatch(spec) if isinstance(spec, str) else None
-    if not match:
-        raise OptionError(f"bad size {spec!r}: {form}")
-    w, h = int(match.group(1)), int(match.group(2))
-    if not (1 <= w <= _MAX_SIZE and 1 <= h <= _MAX_SIZE):
-        raise OptionError(f"bad size {spec!r}: {form}")
-    return w, h
 
 
 def parse_rgb(spec: str) -> tuple[float, float, float]:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import api, defaults
+from ..plan import inputs
 from ..particles import ParticleSet
 from . import options
 
@@ -77,7 +78,7 @@ def _streamed(args, scene, pieces_of) -> int:
 
     from ..defaults import parameters
     t0 = time.perf_counter()
-    summary, _ = scene.load(all_fields=True, pieces_of=pieces_of)
+    summary, _ = inputs.load(scene, all_fields=True, pieces_of=pieces_of)
     field = scene.field or summary.field
     chunked = getattr(summary, "chunked", False)
     options.say(args, f"summary pass over {summary.pieces} "

@@ -9,6 +9,7 @@ import argparse
 import sys
 
 from .. import defaults
+from ..plan import inputs
 from ..scene import THREADS_ENV, Scene
 from ..transfer import DEFAULT_COLORMAP, DEFAULT_OPACITY
 
@@ -255,7 +256,7 @@ def sample_input(args, scene: Scene, mesh, pieces_of):
               f"points{in_pieces}")
     say(args, f"sampling {scene.members} member(s) with {scene.sampler} ...")
     t0 = time.perf_counter()
-    particles = scene.sample(mesh, pieces_of, progress=lambda text: say(args, text))
+    particles = inputs.sample(scene, mesh, pieces_of, progress=lambda text: say(args, text))
     seconds = time.perf_counter() - t0
     rate = len(particles) / seconds / 1e6 if seconds > 0 else 0.0
     say(args, f"sampled {len(particles):,} particles ({particles.nbytes / 1e6:,.1f} MB, field "

@@ -7,19 +7,15 @@ refused for it.
 
 from __future__ import annotations
 
-import os
-import resource
 import time
-import warnings
 from dataclasses import replace
 from pathlib import Path
 
-from .. import api, defaults, particle_file
+from .. import defaults, particle_file
 from ..defaults import DEFAULT_SAMPLER
-from ..errors import OptionError, PbvrWarning
+from ..errors import OptionError
 from ..output import save_image
-from ..particles import ParticleSet
-from ..progressive import progressive
+from ..plan.executor import execute, execute_particles, strategy_of
 from ..transfer import DEFAULT_COLORMAP, TransferFunction
 from . import options
 
@@ -98,18 +94,32 @@ def run(args) -> int:
 
     comm = distributed.world()
     series = args.time_steps is not None or args.movie is not None
-    if comm is not None:
-        return _run_distributed(args, comm, series)
     given = _given_sampling_options(args)
     for dest, value in _SAMPLING_DEFAULTS.items():
         if getattr(args, dest) is None:
             setattr(args, dest, value)
+    if comm is None:
+        return _run(args, None, series, given)
+    from ..errors import PbvrError
+
+    try:
+        return _run(args, comm, series, given)
+    except (PbvrError, OSError) as e:
+        return options.abort_ranks(comm, e)
+
+
+def _run(args, comm, series: bool, given: list) -> int:
+    """One render, in this process (``comm`` None) or over the ranks of ``comm``: the options
+    checked, the scene built, :func:`pbvr.plan.executor.execute` run, the image, the PLY and
+    the statistics written (by rank 0)."""
+    rank = 0 if comm is None else comm.Get_rank()
     if series:
         from .series import render_series
         if args.time_steps is None:
             raise OptionError("--movie writes the frames of --time-steps; give --time-steps")
-        return render_series(args)
-    if args.state and (given or args.input is not None or _given_scene_options(args)):
+        return render_series(args, comm)
+    if comm is None and args.state and (given or args.input is not None or
+                                        _given_scene_options(args)):
         given = given + _given_scene_options(args)
         raise OptionError(f"{args.state}: a state file names the input, the sampling and the "
                           f"view; give it without INPUT and without {', '.join(given) or 'them'}")
@@ -117,187 +127,55 @@ def run(args) -> int:
     if out.suffix.lower() not in (".png", ".npy"):
         raise OptionError(f"{out}: output must end in .png or .npy")
     options.check_stats(args)
+    if args.input is not None and particle_file.is_particle_file(args.input):
+        _check_particle_file_options(args, given)
+        if args.export_ply and rank == 0:
+            particle_file.check_output(args.export_ply, particle_file.PLY_SUFFIX, force=args.force)
+        return _render_particle_file(args, out, comm)
     if args.export_ply:
         if args.target_noise is not None:
             raise OptionError("--export-ply writes a fixed particle set; with --target-noise "
                               "the members are chosen as it goes: give --repetitions instead")
-        particle_file.check_output(args.export_ply, particle_file.PLY_SUFFIX, force=args.force)
-    if args.input is not None and particle_file.is_particle_file(args.input):
-        _check_particle_file_options(args, given)
-        return _render_particle_file(args, out)
+        if args.stream:
+            raise OptionError("--stream draws members part by part: it does not go with "
+                              "--export-ply, --target-noise or --subpixel")
+        if rank == 0:
+            particle_file.check_output(args.export_ply, particle_file.PLY_SUFFIX,
+                                       force=args.force)
     # Check the cheap options (one scene description of them all) before the expensive work.
     t_setup = time.perf_counter()
     scene = options.scene(args)
     t_setup = time.perf_counter() - t_setup
-    from ..surface_spec import check_files
-    check_files(scene.surfaces)
+    if comm is None:
+        from ..surface_spec import check_files
+        check_files(scene.surfaces)
     if scene.target_noise is not None and args.repetitions is None:
         # The cap of a noise target: the largest default rather than the usual 64.
         scene = scene.replace(repetitions=TARGET_NOISE_CAP)
-    if args.stream:
-        return _render_streamed(args, scene, out)
-    if args.stream_members is not None:
+    strategy = strategy_of(scene, stream=args.stream)
+    if args.stream_members is not None and strategy != "stream":
         raise OptionError("--stream-members applies with --stream")
-    # A noise target samples member by member: the mesh read whole, even a large single file.
-    t_load = time.perf_counter()
-    mesh, pieces = scene.load(chunked=scene.target_noise is None)
-    t_load = time.perf_counter() - t_load
-    view = scene.view_kwargs(mesh)
-    noise = None
-    if scene.target_noise is not None:
-        if pieces is not None:
-            raise OptionError(f"{args.input}: --target-noise samples member by member; it takes a "
-                              f"mesh read whole, not one in pieces")
-        particles, t_sample, t_render, image, noise, surfaces = _render_to_noise(args, scene, mesh,
-                                                                                 view)
-    else:
-        plan = scene.plan(mesh)
-        particles, t_sample = options.sample_input(args, scene, mesh, pieces)
-        surfaces = _surfaces(args, scene, mesh, plan.field, plan.colour_field, pieces)
-        t0 = time.perf_counter()
-        image = api.render(particles, scene.transfer, surfaces=surfaces, **view)
-        t_render = time.perf_counter() - t0
-    options.say(args, f"rendered {scene.size[0]}x{scene.size[1]} in {t_render:.3f} s "
-               f"({len(particles) / max(t_render, 1e-9) / 1e6:.1f} M particles/s)")
+    say = (lambda text: options.say(args, text)) if rank == 0 else (lambda text: None)
+    result = execute(scene, strategy=strategy, comm=comm, distribution=args.distribution,
+                     group=args.stream_members, say=say,
+                     make_surfaces=lambda mesh, field, colour, pieces: _surfaces(
+                         args, scene, mesh, field, colour, pieces))
+    if args.export_ply and comm is not None:  # each rank writes its block of members
+        ply = particle_file.export_ply_parallel(args.export_ply, result.held, comm,
+                                                repetitions=scene.members, force=args.force)
+        say(f"wrote {ply}")
+    if rank != 0:
+        return 0
     t_png = time.perf_counter()
-    save_image(out, image, force=args.force)
+    save_image(out, result.image, force=args.force)
     t_png = time.perf_counter() - t_png
-    options.say(args, f"wrote {out}")
-    _export_ply(args, particles)
+    say(f"wrote {out}")
+    if comm is None:
+        _export_ply(args, result.held)
     if args.stats:
-        stats = {
-            "input": mesh.source,
-            "cells": mesh.n_cells,
-            "points": mesh.n_points,
-            "particles": len(particles),
-            "particle_bytes": particles.nbytes,
-            "bytes_per_particle": _bytes_per_particle(particles),
-            "repetitions": particles.repetitions,
-            "subpixel": scene.subpixel,
-            "sampler": scene.sampler,
-            "particle_size": particles.options["particle_size"],
-            "unit_distance": particles.options["unit_distance"],
-            "scalar_range": list(particles.scalar_range),
-            "width": scene.size[0],
-            "height": scene.size[1],
-            "setup_seconds": t_setup,
-            "load_seconds": t_load,
-            "sampling_seconds": t_sample,
-            "render_seconds": t_render,
-            "png_seconds": t_png,
-            "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
-            "skipped_cells": {k: particles.stats[k] for k in
-                              ("degenerate_cells", "inverted_cells")},
-        }
-        if scene.target_noise is not None:
-            stats.update(target_noise=scene.target_noise, noise_estimate=noise,
-                         repetitions_cap=scene.members)
-        else:
-            stats["plan"] = plan.to_dict()
-        if scene.surfaces:
-            stats["surfaces"] = [{"surface": s.name, "triangles": s.n_triangles,
-                                  "alpha": s.alpha} for s in surfaces]
-        _write_stats(args.stats, stats)
+        extra = {} if comm is not None else {"setup_seconds": t_setup, "png_seconds": t_png}
+        _write_stats(args.stats, result.to_stats(**extra))
     return 0
-
-
-def _render_streamed(args, scene, out) -> int:
-    """``--stream``: the image without holding the particle set (pipeline.render_streamed)."""
-    from ..pipeline import PiecesSummary, render_streamed
-
-    if args.export_ply or scene.target_noise is not None or scene.subpixel != 1:
-        raise OptionError("--stream draws members part by part: it does not go with "
-                          "--export-ply, --target-noise or --subpixel")
-    if args.stream_members is not None and args.stream_members < 1:
-        raise OptionError(f"--stream-members must be at least 1, got {args.stream_members}")
-    mesh, pieces = scene.load()
-    surfaces = []
-    if pieces is None:  # a mesh read whole: one piece
-        from ..defaults import default_field
-
-        whole = mesh
-        surfaces = _surfaces(args, scene, whole, scene.field or default_field(whole),
-                             scene.colour_field)
-        pieces = lambda: iter([whole])  # noqa: E731
-        mesh = PiecesSummary([whole], scene.field, source=whole.source,
-                             specs=(scene.colour_field,))
-    elif scene.surfaces:
-        surfaces = _surfaces(args, scene, mesh, scene.field or mesh.field, scene.colour_field,
-                             pieces=pieces)
-    counts = ", ".join(f"{name} {n:,}" for name, n in mesh.cell_type_counts().items())
-    options.say(args, f"{mesh.source}: {mesh.n_cells:,} cells ({counts}), {mesh.n_points:,} "
-                      f"points; streamed rendering of {scene.members} member(s)")
-    view = scene.view_kwargs(mesh)
-    kw = scene.sampling_kwargs(clip_colour=True)
-    for k in ("subpixel", "size", "threads"):
-        kw.pop(k)
-    image, info = render_streamed(pieces, scene.field, scene.transfer, summary=mesh,
-                                  group=args.stream_members, surfaces=surfaces,
-                                  progress=lambda text: options.say(args, text), **kw, **view)
-    options.say(args, f"{info['particles']:,} particles in {info['passes']} pass(es) of "
-                      f"{info['group']} member(s): sampling {info['sampling_seconds']:.2f} s, "
-                      f"drawing {info['render_seconds']:.2f} s")
-    save_image(out, image, force=args.force)
-    options.say(args, f"wrote {out}")
-    if args.stats:
-        _write_stats(args.stats, {
-            "input": mesh.source, "cells": mesh.n_cells, "points": mesh.n_points,
-            "particles": info["particles"], "repetitions": scene.members, "stream": True,
-            "passes": info["passes"], "group": info["group"],
-            "buffer_bytes": info["buffer_bytes"], "largest_part_bytes": info["largest_part_bytes"],
-            "sampler": scene.sampler, "particle_size": info["particle_size"],
-            "unit_distance": info["unit_distance"], "scalar_range": list(info["scalar_range"]),
-            "width": scene.size[0], "height": scene.size[1],
-            "sampling_seconds": info["sampling_seconds"], "render_seconds": info["render_seconds"],
-            "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
-            "skipped_cells": {k: info["stats"].get(k, 0) for k in
-                              ("degenerate_cells", "inverted_cells")}})
-    return 0
-
-
-def _render_to_noise(args, scene, mesh, view):
-    """Members added batch by batch until the noise estimate reaches --target-noise (capped
-    at --repetitions): ``(summary of the particles drawn, sampling s, render s, image,
-    estimate, surfaces)``."""
-    options.say(args, f"{mesh.source}: {mesh.n_cells:,} cells, {mesh.n_points:,} points; "
-               f"adding members until the noise estimate is at most {scene.target_noise:g} "
-               f"(at most {scene.members})")
-    kw = scene.sampling_kwargs(clip_colour=True)
-    for k in ("repetitions", "size", "projection", "threads"):
-        kw.pop(k)
-    from ..defaults import default_field
-
-    surfaces = _surfaces(args, scene, mesh, scene.field or default_field(mesh), scene.colour_field)
-    last = None
-    for last in progressive(mesh, scene.field, scene.transfer, repetitions=scene.members,
-                            target_noise=scene.target_noise, projection=scene.projection,
-                            surfaces=surfaces, **view, **kw):
-        estimate = "-" if last.noise_estimate is None else f"{last.noise_estimate:.5f}"
-        options.say(args, f"  {last.members} member(s), {last.particles:,} particles: noise "
-                   f"estimate {estimate} ({last.seconds:.2f} s)")
-    if last.noise_estimate is None or last.noise_estimate > scene.target_noise:
-        warnings.warn(f"the noise target {scene.target_noise:g} was not reached with "
-                      f"{last.members} members (estimate {last.noise_estimate}); raise "
-                      f"--repetitions", PbvrWarning, stacklevel=2)
-    drawn = _Drawn(last)
-    return drawn, last.sampling_seconds, last.render_seconds, last.image, last.noise_estimate, \
-        surfaces
-
-
-class _Drawn:
-    """What the stats report of the particles a progressive run drew (it keeps none)."""
-    BYTES_PER_PARTICLE = ParticleSet.BYTES_PER_PARTICLE
-
-    def __init__(self, frame):
-        self._n = frame.particles
-        self.repetitions = frame.members
-        self.options = frame.options
-        self.scalar_range = frame.options["scalar_range"]
-        self.stats = frame.sampling_stats
-        self.nbytes = self._n * self.BYTES_PER_PARTICLE
-
-    def __len__(self) -> int:
-        return self._n
 
 
 def _surfaces(args, scene, mesh, field, colour_field=None, pieces=None) -> list:
@@ -312,12 +190,6 @@ def _surfaces(args, scene, mesh, field, colour_field=None, pieces=None) -> list:
         options.say(args, f"surface {s.name}: {s.n_triangles:,} triangles, opacity {s.alpha:g}")
     options.say(args, f"surfaces made in {time.perf_counter() - t0:.3f} s")
     return surfaces
-
-
-def _bytes_per_particle(particles) -> int:
-    """20 bytes, 24 with the colour values of a colour field (docs/CONVENTIONS.md item 9)."""
-    coloured = getattr(particles, "colour_scalars", None) is not None
-    return particles.BYTES_PER_PARTICLE + (4 if coloured else 0)
 
 
 def _write_stats(path, stats: dict) -> None:
@@ -381,7 +253,8 @@ def _render_particle_file(args, out: Path, comm=None) -> int:
     """A ``.pbvr`` file drawn (under ``mpiexec``, ``comm``: each rank its block of members)."""
     from argparse import Namespace
 
-    if comm is not None and comm.Get_rank() != 0:
+    rank = 0 if comm is None else comm.Get_rank()
+    if rank != 0:
         args = Namespace(**{**vars(args), "quiet": True})  # rank 0 speaks
 
     from ..surface_spec import check_files
@@ -395,7 +268,6 @@ def _render_particle_file(args, out: Path, comm=None) -> int:
     tf = _colours(args, particles)
     if "bounds" not in particles.options and scene.camera is None:
         raise OptionError(f"{args.input}: the file records no bounds; give --camera")
-    view = scene.view_kwargs(particles.options.get("bounds"))
     o = particles.options
     options.say(args, f"{args.input}: {len(particles):,} particles ({particles.nbytes / 1e6:,.1f} MB), "
                f"{particles.repetitions} member(s), field {o.get('field')} in "
@@ -412,221 +284,15 @@ def _render_particle_file(args, out: Path, comm=None) -> int:
         shown = replace(shown, colour_range=parse_range(args.color_range))
     surfaces = _surfaces(args, scene, None, particles.options.get("field"),
                          particles.options.get("colour_field"))
-    t0 = time.perf_counter()
-    if comm is None:
-        image = api.render(shown, tf, surfaces=surfaces, **view)
-    else:
-        image = _render_members_over_ranks(shown, tf, surfaces, view, comm)
-        if comm.Get_rank() != 0:
-            return 0
-    t_render = time.perf_counter() - t0
-    options.say(args, f"rendered {scene.size[0]}x{scene.size[1]} in {t_render:.3f} s "
-               f"({len(particles) / max(t_render, 1e-9) / 1e6:.1f} M particles/s)")
+    result = execute_particles(scene, shown, tf, source=args.input, comm=comm, surfaces=surfaces,
+                               load_seconds=t_load, say=lambda text: options.say(args, text))
+    if rank != 0:
+        return 0
     t_png = time.perf_counter()
-    save_image(out, image, force=args.force)
+    save_image(out, result.image, force=args.force)
     t_png = time.perf_counter() - t_png
     options.say(args, f"wrote {out}")
     _export_ply(args, particles)
     if args.stats:
-        _write_stats(args.stats, {
-            "input": str(args.input),
-            "cells": particles.stats.get("cells"),
-            "particles": len(particles),
-            "particle_bytes": particles.nbytes,
-            "bytes_per_particle": _bytes_per_particle(particles),
-            "repetitions": particles.repetitions,
-            "subpixel": o.get("subpixel", 1),
-            "sampler": o.get("sampler"),
-            "particle_size": o.get("particle_size", particles.sigma),
-            "unit_distance": o.get("unit_distance"),
-            "scalar_range": list(shown.scalar_range),
-            "width": scene.size[0],
-            "height": scene.size[1],
-            "load_seconds": t_load,
-            "render_seconds": t_render,
-            "png_seconds": t_png,
-            "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
-        })
-    return 0
-
-
-def _render_members_over_ranks(particles, tf, surfaces, view, comm):
-    """A particle file under ``mpiexec``: rank ``r`` draws its block of the file's members
-    (:func:`pbvr.distributed.member_range`; the file is memory-mapped, so a rank reads only
-    the pages of its members), the films are summed on rank 0: its image (None elsewhere),
-    the single process's bits."""
-    from .. import distributed
-    from ..renderer import Renderer
-
-    rank, size = comm.Get_rank(), comm.Get_size()
-    view = {**view, "threads": view.get("threads") or max(1, (os.cpu_count() or 1) // size)}
-    block = distributed.member_range(particles.repetitions, rank, size)
-    first = particles.first_member
-    r = Renderer(tf, surfaces=surfaces, **view)
-    r.prepare(particles)
-    if len(block):
-        r.add(particles, range(first + block.start, first + block.stop))
-    distributed.reduce_films(r, comm, r)
-    return r.image() if rank == 0 else None
-
-
-def distributed_sampling(kw: dict) -> dict:
-    """The sampling keywords of :func:`pbvr.distributed.render`: those of :func:`pbvr.sample`
-    but the size, projection and threads, which it takes with the view."""
-    return {k: v for k, v in kw.items() if k not in ("size", "projection", "threads")}
-
-
-def _run_distributed(args, comm, series: bool = False) -> int:
-    """`mpiexec -n N pbvr render ...`: every rank samples its share of the cells, the
-    particles move to the rank of their member, the films are reduced to rank 0, which writes
-    the image (pbvr.distributed); with ``series`` (--time-steps, --movie) so for each step.
-    An error on any rank ends every rank."""
-
-    from .. import distributed
-    from ..errors import PbvrError
-
-    rank, size = comm.Get_rank(), comm.Get_size()
-    try:
-        given = _given_sampling_options(args)
-        for dest, value in _SAMPLING_DEFAULTS.items():
-            if getattr(args, dest) is None:
-                setattr(args, dest, value)
-        if series:
-            from .series import render_series
-            if args.time_steps is None:
-                raise OptionError("--movie writes the frames of --time-steps; give --time-steps")
-            return render_series(args, comm)
-        out = Path(args.output)
-        if out.suffix.lower() not in (".png", ".npy"):
-            raise OptionError(f"{out}: output must end in .png or .npy")
-        options.check_stats(args)
-        if args.input is not None and particle_file.is_particle_file(args.input):
-            _check_particle_file_options(args, given)
-            return _render_particle_file(args, out, comm)
-        if args.export_ply:
-            if args.target_noise is not None:
-                raise OptionError("--export-ply writes a fixed particle set; with --target-noise "
-                                  "the members are chosen as it goes: give --repetitions instead")
-            if rank == 0:
-                particle_file.check_output(args.export_ply, particle_file.PLY_SUFFIX,
-                                           force=args.force)
-        scene = options.scene(args)
-        if scene.threads == 0:
-            scene = scene.replace(threads=max(1, (os.cpu_count() or 1) // size))
-        t0 = time.perf_counter()
-        parts, source = distributed.scene_parts(scene, comm)
-        t_read = time.perf_counter() - t0
-        if rank == 0:
-            options.say(args, f"{source}: {size} ranks, {args.distribution} distribution")
-        if args.stream:
-            return _render_distributed_streamed(args, scene, parts, source, comm, out)
-        if args.stream_members is not None:
-            raise OptionError("--stream-members applies with --stream")
-        if scene.target_noise is not None:
-            return _render_distributed_to_noise(args, scene, parts, source, comm, out, t_read)
-        kw = distributed_sampling(scene.sampling_kwargs(clip_colour=True))
-        bounds = distributed.global_bounds(parts, comm)
-        view = scene.view_kwargs(bounds)
-        result = distributed.render(parts, scene.field, scene.transfer, comm=comm,
-                                    distribution=args.distribution, projection=scene.projection,
-                                    surfaces=scene.surfaces, **view, **kw)
-        result["seconds"]["read"] = t_read
-        stats = comm.gather({k: result[k] for k in ("particles", "drawn_particles", "sent_bytes",
-                                                    "film_bytes", "seconds")}, root=0)
-        if args.export_ply:  # each rank writes its block of members
-            ply = particle_file.export_ply_parallel(args.export_ply, result["held"], comm,
-                                                    repetitions=scene.members, force=args.force)
-            if rank == 0:
-                options.say(args, f"wrote {ply}")
-        if rank == 0:
-            save_image(out, result["image"], force=args.force)
-            options.say(args, f"wrote {out}")
-            if args.stats:
-                _write_stats(args.stats, {
-                    "input": source, "ranks": size, "distribution": args.distribution,
-                    "particles": sum(s["particles"] for s in stats),
-                    "repetitions": scene.members, "width": scene.size[0],
-                    "height": scene.size[1], "field": result["field"],
-                    "particle_size": result["particle_size"], "per_rank": stats,
-                    "surfaces": [{"surface": sf.name, "triangles": sf.n_triangles,
-                                  "alpha": sf.alpha} for sf in result["surfaces"]],
-                    "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024})
-        return 0
-    except (PbvrError, OSError) as e:
-        return options.abort_ranks(comm, e)
-
-
-def _render_distributed_to_noise(args, scene, parts, source, comm, out, t_read) -> int:
-    """`mpiexec ... pbvr render --target-noise E`: members added batch by batch over the ranks
-    until rank 0's estimate of the reduced film reaches E (distributed.render_to_noise)."""
-    from .. import distributed
-
-    rank = comm.Get_rank()
-    if args.repetitions is None:
-        scene = scene.replace(repetitions=TARGET_NOISE_CAP)
-    bounds = distributed.global_bounds(parts, comm)
-    if rank == 0:
-        options.say(args, f"{source}: adding members until the noise estimate is at most "
-                          f"{scene.target_noise:g} (at most {scene.members})")
-
-    def said(members, particles, estimate):
-        shown = "-" if estimate is None else f"{estimate:.5f}"
-        options.say(args, f"  {members} member(s), {particles:,} particles: noise estimate "
-                          f"{shown}")
-
-    result = distributed.render_to_noise(scene, parts, comm, bounds, on_frame=said)
-    if rank != 0:
-        return 0
-    estimate = result["noise_estimate"]
-    if estimate is None or estimate > scene.target_noise:
-        warnings.warn(f"the noise target {scene.target_noise:g} was not reached with "
-                      f"{result['members']} members (estimate {estimate}); raise "
-                      f"--repetitions", PbvrWarning, stacklevel=2)
-    save_image(out, result["image"], force=args.force)
-    options.say(args, f"wrote {out}")
-    if args.stats:
-        _write_stats(args.stats, {
-            "input": source, "ranks": comm.Get_size(), "particles": result["particles"],
-            "repetitions": result["members"], "repetitions_cap": scene.members,
-            "target_noise": scene.target_noise, "noise_estimate": estimate,
-            "width": scene.size[0], "height": scene.size[1], "read_seconds": t_read,
-            "sampling_seconds": result["seconds"]["sample"],
-            "render_seconds": result["seconds"]["render"],
-            "surfaces": [{"surface": sf.name, "triangles": sf.n_triangles, "alpha": sf.alpha}
-                         for sf in result["surfaces"]],
-            "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024})
-    return 0
-
-
-def _render_distributed_streamed(args, scene, parts, source, comm, out) -> int:
-    """`mpiexec ... pbvr render --stream`: no rank holds particles; each group's Z-buffers
-    are reduced to rank 0 by the nearest entry (distributed.render_streamed)."""
-    from .. import distributed
-
-    if args.export_ply or scene.target_noise is not None or scene.subpixel != 1:
-        raise OptionError("--stream draws members part by part: it does not go with "
-                          "--export-ply, --target-noise or --subpixel")
-    if args.stream_members is not None and args.stream_members < 1:
-        raise OptionError(f"--stream-members must be at least 1, got {args.stream_members}")
-    rank = comm.Get_rank()
-    bounds = distributed.global_bounds(parts, comm)
-    result = distributed.render_streamed(scene, parts, comm, bounds, group=args.stream_members,
-                                         progress=lambda text: options.say(args, text))
-    if rank != 0:
-        return 0
-    s = result["seconds"]
-    options.say(args, f"{result['particles']:,} particles in {result['passes']} pass(es) of "
-                      f"{result['group']} member(s): sampling {s['sample']:.2f} s, drawing "
-                      f"{s['draw']:.2f} s, reducing {s['reduce']:.2f} s (rank 0)")
-    save_image(out, result["image"], force=args.force)
-    options.say(args, f"wrote {out}")
-    if args.stats:
-        _write_stats(args.stats, {
-            "input": source, "ranks": comm.Get_size(), "particles": result["particles"],
-            "repetitions": scene.members, "stream": True, "passes": result["passes"],
-            "group": result["group"], "buffer_bytes": result["buffer_bytes"],
-            "width": scene.size[0], "height": scene.size[1],
-            "sampling_seconds": s["sample"], "render_seconds": s["draw"],
-            "reduce_seconds": s["reduce"],
-            "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024})
+        _write_stats(args.stats, result.to_stats(png_seconds=t_png))
     return 0

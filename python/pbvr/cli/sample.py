@@ -8,6 +8,7 @@ size, and gives the image ``pbvr render INPUT`` gives with the same options.
 from __future__ import annotations
 
 from .. import particle_file
+from ..plan import inputs
 from . import options
 
 
@@ -47,7 +48,7 @@ def run(args) -> int:
         ply = particle_file.check_output(args.export_ply, particle_file.PLY_SUFFIX,
                                          force=args.force)
     scene = options.scene(args)
-    mesh, pieces = scene.load()
+    mesh, pieces = inputs.load(scene)
     particles, _ = options.sample_input(args, scene, mesh, pieces)
     particles.options["opacity"] = scene.opacity if scene.opacity is not None else \
         [list(p) for p in scene.transfer.opacity_points]

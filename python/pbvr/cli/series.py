@@ -161,7 +161,7 @@ class _DistributedSteps:
 
         scene = self.scene
         parts, _ = distributed.scene_parts(scene.replace(time_step=k), self.comm)
-        from .render import distributed_sampling
+        from ..plan.executor import distributed_sampling
 
         result = distributed.render(parts, field, scene.transfer, comm=self.comm,
                                     distribution=self.distribution, projection=scene.projection,

@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 from ..errors import OptionError
+from ..plan import inputs
 from . import options
 
 
@@ -124,7 +125,7 @@ def viewer_mesh(scene, say=lambda text: None):
         say(f"{scene.input}: a mesh in pieces, joined (the viewer holds the mesh whole; "
             f"mpiexec -n N pbvr view spreads it over ranks)")
         return scene.load_mesh()
-    mesh, _ = scene.load(chunked=False)
+    mesh, _ = inputs.load(scene, chunked=False)
     return mesh
 
 
@@ -161,7 +162,9 @@ def _view_distributed(args, scene, comm, serve) -> int:
             step = scene.time_step if scene.time_step is not None else len(times) - 1
             ui_mesh.metadata = {**(getattr(ui_mesh, "metadata", None) or {}),
                                 "time_steps": len(times), "time_step": step % len(times)}
-    factory = lambda sc, mesh, **kw: distributed.distributed_engine(sc, parts, mesh, comm, bounds, **kw)  # noqa: E731
+    from ..viewer.distributed_engine import DistributedEngine
+
+    factory = lambda sc, mesh, **kw: DistributedEngine(sc, parts, mesh, comm, bounds, **kw)  # noqa: E731
     serve(scene, ui_mesh, host=args.host, port=args.port, open_browser=not args.no_browser,
           on_url=lambda url: print(f"pbvr: viewer at {url} ({comm.Get_size()} ranks)", flush=True),
           interactive_members=args.interactive_members, engine_factory=factory)

@@ -45,7 +45,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import FormatError, OptionError
-from ..mesh import Mesh
+from ..mesh import CONVERTERS, Mesh
 from .avs_ucd import read_avs_ucd
 from .formats import (FORMATS, PLOT3D_GRID_EXTENSIONS, STRUCTURED_EXTENSIONS, is_openfoam_case,
                       read_unstructured_format, supported, takes_time_step, time_steps)
@@ -53,12 +53,13 @@ from .kvsml import read_kvsml
 from .meshio_io import from_meshio, from_pyvista, read_meshio, warn_skipped
 from .pieces import adopt_global_ids, is_multi_piece, read_multi, read_pieces
 from .plot3d import read_plot3d
+from .sample_data import sample_mesh
 from .vtk_legacy import read_vtk_legacy
 from .vts import read_vts
 from .vtk_io import SURFACE_EXTENSIONS, VTK_READERS, from_vtk
 from .vtu import read_vtu
 
-__all__ = ["FORMATS", "PLOT3D_GRID_EXTENSIONS", "VTK_READERS", "from_meshio", "from_pyvista",
+__all__ = ["sample_mesh", "FORMATS", "PLOT3D_GRID_EXTENSIONS", "VTK_READERS", "from_meshio", "from_pyvista",
            "from_vtk", "read",
            "read_avs_ucd", "read_kvsml", "read_meshio", "read_pieces", "read_plot3d",
            "read_vtk_legacy", "read_vts", "read_vtu", "time_steps"]
@@ -130,3 +131,13 @@ def read(path, *, q=None, tetrahedra: bool = False, time_step: int | None = None
         if sibling.is_file():
             q = sibling
     return read_plot3d(path, q, tetrahedra=tetrahedra)
+
+
+def _from_vtk_warned(obj, source: str = "<vtk dataset>") -> Mesh:
+    """:func:`from_vtk`, its skipped cells reported in one warning (:meth:`pbvr.Mesh.from_vtk`)."""
+    mesh = from_vtk(obj, source)
+    warn_skipped(mesh)
+    return mesh
+
+
+CONVERTERS["vtk"] = _from_vtk_warned

@@ -251,7 +251,7 @@ def read_cgns(path, time_step: int | None = None, *, tetrahedra: bool = False) -
 
 
 def _read(r: _Reader, time_step, tetrahedra: bool) -> Mesh:
-    from .pieces import join_pieces
+    from .joining import join_pieces
 
     meshes, zones, boundaries = [], [], []
     times = None

@@ -49,13 +49,10 @@ from ..mesh import Mesh
 from .cells import vtk_xml_body
 from .formats import FORMATS, read_unstructured_format
 from .meshio_io import warn_skipped
+from .joining import (GHOST_ARRAY, GHOST_DUPLICATE_CELL, GLOBAL_ID_ARRAYS, adopt_global_ids,  # noqa: F401
+                      compare_fields, field_signature, global_ids, join_pieces, keep_cells)
 
 #: Cell arrays that hold global cell ids, in the order they are looked for.
-GLOBAL_ID_ARRAYS = ("GlobalCellIds", "vtkGlobalCellIds", "GlobalElementIds")
-#: VTK's ghost-cell marker array and its duplicate-cell bit.
-GHOST_ARRAY = "vtkGhostType"
-GHOST_DUPLICATE_CELL = 1
-
 _GLOB_CHARACTERS = set("*?[")
 
 
@@ -147,75 +144,6 @@ def _is_piece(path: Path) -> bool:
     return path.is_file() or (path.is_dir() and is_openfoam_case(path))
 
 
-def _keep_cells(mesh: Mesh, keep: np.ndarray) -> Mesh:
-    """``mesh`` with only the cells where ``keep`` is true (points unchanged)."""
-    sizes = np.diff(mesh.offsets)[keep]
-    offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
-    starts = mesh.offsets[:-1][keep]
-    index = np.repeat(starts - offsets[:-1], sizes) + np.arange(int(offsets[-1]))
-    out = Mesh(mesh.points, mesh.cell_types[keep], offsets, mesh.connectivity[index],
-               dict(mesh.point_data), {k: v[keep] for k, v in mesh.cell_data.items()},
-               source=mesh.source)
-    out.skipped = getattr(mesh, "skipped", {})
-    return out
-
-
-def _global_ids(arr: np.ndarray, what: str) -> np.ndarray:
-    arr = np.asarray(arr)
-    if arr.ndim != 1:
-        raise FormatError(f"{what} has {arr.shape[1]} components, expected 1")
-    if arr.dtype.kind == "f":
-        if not np.all(np.isfinite(arr)) or np.any(arr != np.floor(arr)):
-            raise FormatError(f"{what} holds values that are not integers")
-        if arr.size and (arr.min() < 0 or arr.max() >= 2.0 ** 64):
-            raise FormatError(f"{what} holds ids outside 0..2^64-1")
-    elif arr.dtype.kind == "i":
-        if arr.size and arr.min() < 0:
-            raise FormatError(f"{what} holds negative ids (smallest {int(arr.min())})")
-    elif arr.dtype.kind != "u":
-        raise FormatError(f"{what} is not numeric")
-    return np.ascontiguousarray(arr.astype(np.uint64))
-
-
-def adopt_global_ids(mesh: Mesh) -> Mesh:
-    """Take a single file's global cell ids from its id array (as for pieces), so that a file
-    renders the same whether it is read alone or as one piece of several."""
-    names = [n for n in GLOBAL_ID_ARRAYS if n in mesh.cell_data]
-    if names:
-        ids = _global_ids(mesh.cell_data.pop(names[0]), f"{mesh.source}: cell array {names[0]!r}")
-        for other in names[1:]:
-            mesh.cell_data.pop(other)
-        if np.unique(ids).size != ids.size:
-            raise FormatError(f"{mesh.source}: cell array {names[0]!r} repeats ids")
-        mesh.cell_ids = ids
-    return mesh
-
-
-def _signature(mesh: Mesh) -> dict:
-    return {(kind, name): np.shape(arr)[1:]
-            for kind, data in (("point", mesh.point_data), ("cell", mesh.cell_data))
-            for name, arr in data.items()}
-
-
-def _describe(kind_name, shape) -> str:
-    kind, name = kind_name
-    comps = f", {shape[0]} components" if shape else ""
-    return f"{kind} field {name!r}{comps}"
-
-
-def _compare_fields(first: dict, this: dict, where: str) -> None:
-    if this == first:
-        return
-    missing = [_describe(k, first[k]) for k in first if k not in this]
-    extra = [_describe(k, this[k]) for k in this if k not in first]
-    changed = [f"{_describe(k, this[k])} (the first piece: {first[k][0] if first[k] else 1})"
-               for k in this if k in first and this[k] != first[k]]
-    parts = ([f"lacks {', '.join(missing)}"] if missing else []) + \
-            ([f"has the extra {', '.join(extra)}"] if extra else []) + \
-            ([f"has {', '.join(changed)}"] if changed else [])
-    raise FormatError(f"{where}: other fields than the first piece: {'; '.join(parts)}")
-
-
 def read_pieces(spec, *, warn: bool = True, time_step: int | None = None) -> Iterator[Mesh]:
     """The pieces of ``spec`` (a ``.pvtu``, a directory or a glob pattern), one at a time.
 
@@ -276,7 +204,7 @@ def _iter_pieces(label: str, paths: list, from_pvtu: bool, warn: bool,
             duplicate = (ghost.astype(np.int64) & GHOST_DUPLICATE_CELL) != 0 \
                 if ghost.ndim == 1 and ghost.dtype.kind in "iu" else None
             if duplicate is not None and duplicate.any():
-                mesh = _keep_cells(mesh, ~duplicate)
+                mesh = keep_cells(mesh, ~duplicate)
         names = [n for n in GLOBAL_ID_ARRAYS if n in mesh.cell_data]
         ids_array = mesh.cell_data.pop(names[0]) if names else None
         for other in names[1:]:
@@ -288,13 +216,13 @@ def _iter_pieces(label: str, paths: list, from_pvtu: bool, warn: bool,
                   f"piece has {id_name!r}" if ids_array is None else \
                   f"has a global cell id array {names[0]!r} but the first piece has none"
             raise FormatError(f"{where}: {has}")
-        fields = _signature(mesh)
+        fields = field_signature(mesh)
         if first_fields is None:
             first_fields = fields
         elif same_fields:
-            _compare_fields(first_fields, fields, where)
+            compare_fields(first_fields, fields, where)
         if ids_array is not None:
-            mesh.cell_ids = _global_ids(ids_array, f"{where}: cell array {names[0]!r}")
+            mesh.cell_ids = global_ids(ids_array, f"{where}: cell array {names[0]!r}")
         else:
             mesh.cell_ids = np.arange(next_id, next_id + mesh.n_cells, dtype=np.uint64)
             mesh.numbered = True
@@ -418,62 +346,3 @@ def read_piece_files(label: str, paths: list, *, names=None, tetrahedra: bool = 
     pieces = list(_iter_pieces(label, list(paths), True, False, tetrahedra=tetrahedra,
                                same_fields=same_fields, labels=names))
     return join_pieces(pieces, label, common_fields=not same_fields)
-
-
-def join_pieces(pieces: list, label: str, *, common_fields: bool = False) -> Mesh:
-    """Pieces (meshes with their global cell ids) joined into one mesh: points not merged,
-    cells, fields and global cell ids in piece order, ``skipped`` summed. With
-    ``common_fields`` only the fields every piece has (with the same components) are kept, and
-    a warning names the others; else every piece must have the first's."""
-    import warnings
-
-    from ..errors import PbvrWarning
-
-    if not pieces:
-        raise FormatError(f"{label}: no pieces")
-    n_points = np.cumsum([0] + [p.n_points for p in pieces])
-    n_conn = np.cumsum([0] + [p.connectivity.shape[0] for p in pieces])
-    points = np.concatenate([p.points for p in pieces])
-    cell_types = np.concatenate([p.cell_types for p in pieces])
-    offsets = np.concatenate([[0]] + [p.offsets[1:] + n_conn[k] for k, p in enumerate(pieces)])
-    connectivity = np.concatenate([p.connectivity + n_points[k] for k, p in enumerate(pieces)])
-    first = pieces[0]
-    dropped = set()
-
-    def common(kind):
-        names = {}
-        for name, arr in getattr(first, kind).items():
-            if all(name in getattr(p, kind) and
-                   np.shape(getattr(p, kind)[name])[1:] == np.shape(arr)[1:] for p in pieces):
-                names[name] = None
-        for p in pieces:
-            dropped.update(n for n in getattr(p, kind) if n not in names)
-        return names
-
-    point_names = common("point_data") if common_fields else first.point_data
-    cell_names = common("cell_data") if common_fields else first.cell_data
-    if dropped:
-        warnings.warn(f"{label}: fields not on every piece, left out: "
-                      f"{', '.join(sorted(dropped))}", PbvrWarning, stacklevel=3)
-    point_data = {name: np.concatenate([p.point_data[name] for p in pieces])
-                  for name in point_names}
-    cell_data = {name: np.concatenate([p.cell_data[name] for p in pieces])
-                 for name in cell_names}
-    cell_ids = np.concatenate([p.cell_ids for p in pieces])
-    if cell_ids.size > 1:
-        ordered = np.sort(cell_ids)
-        repeated = ordered[1:] == ordered[:-1]
-        if repeated.any():
-            example = int(ordered[1:][repeated][0])
-            raise FormatError(f"{label}: {int(repeated.sum())} cells repeat the global cell id of "
-                              f"another cell (e.g. id {example}); global cell ids must be unique")
-    skipped: dict = {}
-    for p in pieces:
-        for name, n in p.skipped.items():
-            skipped[name] = skipped.get(name, 0) + n
-    mesh = Mesh(points, cell_types, offsets, connectivity, point_data, cell_data,
-                cell_ids=cell_ids, source=label)
-    mesh.skipped = skipped
-    mesh.pieces = len(pieces)
-    mesh.piece_cells = [p.n_cells for p in pieces]
-    return mesh

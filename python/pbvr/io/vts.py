@@ -85,7 +85,7 @@ def structured_mesh(path, blocks, *, tetrahedra: bool = False) -> Mesh:
     mesh.metadata = {"dims": dims_list, "left_handed": left_handed}
     if not tetrahedra:
         return mesh
-    from .pieces import adopt_global_ids  # the ids name hexahedra; adopt them before splitting
+    from .joining import adopt_global_ids  # the ids name hexahedra; adopt them before splitting
     out = split_hexahedra_to_tetrahedra(adopt_global_ids(mesh))
     out.skipped = dict(mesh.skipped)
     return out

@@ -487,7 +487,7 @@ class VtuSummary:
     cells use, field names and the range of a field. The same numbers as the read mesh's."""
 
     def __init__(self, vtu: VtuFile):
-        from .pieces import GHOST_ARRAY, GLOBAL_ID_ARRAYS
+        from .joining import GHOST_ARRAY, GLOBAL_ID_ARRAYS
 
         vtu._one_piece("a summary")
         self.vtu, self.source = vtu, str(vtu.path)

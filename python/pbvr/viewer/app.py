@@ -117,7 +117,7 @@ class ViewerApp:
         self.loop = None
         self.adapter = None
         self.window = _Window(self)
-        # The engine (a distributed one under MPI: pbvr.distributed.distributed_engine).
+        # The engine (a distributed one under MPI: pbvr.viewer.distributed_engine).
         self.engine = (engine_factory or ViewEngine)(scene, mesh, on_frame=self._on_frame,
                                                      interactive_members=interactive_members)
         self._build_state()
