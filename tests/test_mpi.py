@@ -525,7 +525,7 @@ def test_the_streamed_reduction_keeps_the_nearest_entry_and_its_tie_rule():
     """distributed._nearest (the MPI.Op of streamed Z-buffers): per entry the smaller depth,
     an equal depth to the smaller code (the rasterisers' rule), whichever side it is on; an
     empty entry (depth bits 2^32 - 1) loses to any particle."""
-    from pbvr.distributed import STREAM_KEY, _nearest
+    from pbvr.distributed import STREAM_KEY, nearest as _nearest
 
     empty = np.iinfo(np.uint32).max
     a = np.array([(5, 9), (5, 3), (7, 1), (empty, 0), (2, 8)], STREAM_KEY)

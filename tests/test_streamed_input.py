@@ -13,6 +13,7 @@ import pytest
 
 import pbvr
 from pbvr.cli import main
+from pbvr.plan import inputs
 from pbvr.distributed import RANGES_PER_RANK, mesh_part, scene_parts
 from pbvr.errors import FormatError
 from pbvr.io.pieces import chunked_vtu, read_pieces, summarize_pieces
@@ -297,6 +298,6 @@ def test_noise_target_and_viewer_read_a_large_file_whole(tmp_path, mixed):
                         "--chunk-cells", "50000", "--target-noise", "0.05", "--repetitions",
                         "8", "-q", "--force", "-o", str(out)]) == 0
     scene = Scene(input=str(path), chunk_cells=50_000)
-    mesh, pieces = quiet(scene.load, chunked=False)
+    mesh, pieces = quiet(inputs.load, scene, chunked=False)
     assert pieces is None and mesh.n_cells == open_vtu(path).kept().sum()
     assert scene.pieces() is not None

@@ -370,7 +370,7 @@ def test_stream_keys_of_two_renderers_composite_into_the_whole(mesh):
     particles; their keys composited by the nearest entry (pbvr.distributed's reduction),
     set into one and closed, give the film of all particles at once. Keys of the wrong size
     or particle size are refused in one line."""
-    from pbvr.distributed import STREAM_KEY, _nearest
+    from pbvr.distributed import STREAM_KEY, nearest as _nearest
 
     cam = camera(mesh)
     members = range(4, 10)
