@@ -5,6 +5,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import shared_data
+
 import pbvr
 from pbvr.io.structured import split_hexahedra_to_tetrahedra, structured_hexahedra
 from pbvr.mesh import CellType
@@ -120,3 +122,27 @@ def small_plot3d_arrays():
 def small_plot3d(tmp_path):
     """A 5x4x3 PLOT3D grid ``boxxyz.bin`` and its Q file ``boxq.bin``; returns the grid path."""
     return write_plot3d(tmp_path)
+
+
+# --- the shared datasets ------------------------------------------------------------------
+
+
+def pytest_collection_modifyitems(config, items):
+    """Tests of modules that read the shared datasets carry the ``shared_data`` mark."""
+    for item in items:
+        if getattr(item.module, "DATA", None) is shared_data.DATA:
+            item.add_marker(pytest.mark.shared_data)
+
+
+def pytest_terminal_summary(terminalreporter):
+    """How many tests read the shared datasets, and how many were skipped without them."""
+    marked = [r for key in ("passed", "failed", "skipped")
+              for r in terminalreporter.stats.get(key, [])
+              if "shared_data" in getattr(r, "keywords", {}) and r.when in ("call", "setup")]
+    if not marked:
+        return
+    skipped = sum(1 for r in marked if r.skipped)
+    where = shared_data.DATA
+    state = "present" if where.is_dir() else "absent"
+    terminalreporter.write_line(f"shared data ({where}, {state}): {len(marked)} test(s) of "
+                                f"modules that read it, {skipped} skipped")

@@ -14,7 +14,9 @@ import pytest
 
 import pbvr
 
-CAN = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "can_crush" / "can.vtu"
+from shared_data import DATA  # noqa: E402 (the shared datasets)
+
+CAN = DATA / "can_crush" / "can.vtu"
 
 
 def write_inputs(out) -> dict:

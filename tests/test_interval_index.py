@@ -3,9 +3,7 @@ a pass visits only the cells whose scalar interval meets a non-zero density, and
 particles of a pass over every cell, bit for bit, for every sampler and thread count."""
 
 import hashlib
-import os
 import warnings
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,7 +11,7 @@ import pytest
 import pbvr
 from pbvr import _core
 
-DATA = Path(os.environ.get("PBVR_DATA", "/work/shared/data"))
+from shared_data import DATA  # noqa: E402 (the shared datasets)
 POST = DATA / "plot3d_lox_post"
 
 #: Opacities over the whole range (the default ramp), on 5% of it, on its lowest 3% (cells of

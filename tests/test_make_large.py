@@ -5,7 +5,6 @@ Each mesh is generated once (module fixture) into a temporary directory and read
 """
 
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -18,7 +17,7 @@ from pbvr.io.pieces import piece_files, read_pieces
 from pbvr.io.plot3d import read_plot3d
 from pbvr.mesh import CellType
 
-DATA = Path(os.environ.get("PBVR_DATA", "/work/shared/data"))
+from shared_data import DATA  # noqa: E402 (the shared datasets)
 SCRIPT = Path(__file__).resolve().parents[1] / "bench" / "make_large.py"
 SOURCES = {"oral": DATA / "plot3d_bluntfin" / "bluntfinxyz.bin",
            "pump": DATA / "plot3d_lox_post" / "postxyz.bin",

@@ -5,7 +5,6 @@ GlobalCellIds arrays)."""
 from __future__ import annotations
 
 import warnings
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,9 +17,7 @@ from pbvr.mesh import CellType
 
 meshio = pytest.importorskip("meshio")
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
-if not DATA.is_dir():
-    DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+from shared_data import DATA  # noqa: E402 (the shared datasets)
 CAN = DATA / "can_crush" / "can.vtu"
 
 N_PIECES = 16

@@ -1,7 +1,6 @@
 """PLOT3D reader and structured-grid helpers, against the NASA files and a writer of its own."""
 
 import itertools
-import os
 import time
 from pathlib import Path
 
@@ -14,7 +13,7 @@ from pbvr.io.plot3d import read_plot3d
 from pbvr.io.structured import split_hexahedra_to_tetrahedra, structured_hexahedra
 from pbvr.mesh import CellType, Mesh
 
-DATA = Path(os.environ.get("PBVR_DATA", "/work/shared/data"))
+from shared_data import DATA  # noqa: E402 (the shared datasets)
 BLUNTFIN = DATA / "plot3d_bluntfin"
 LOX = DATA / "plot3d_lox_post"
 needs_data = pytest.mark.skipif(not (BLUNTFIN / "bluntfinxyz.bin").exists()

@@ -1,7 +1,6 @@
 """Mesh readers: the real data sets, round trips through meshio's writers, node orders against
 the formats' reference cells, and bad input (truncated, garbage and fuzzed files)."""
 
-import os
 import shutil
 import signal
 import warnings
@@ -17,7 +16,7 @@ from pbvr.io import from_meshio, read
 from pbvr.io.avs_ucd import sniff
 from pbvr.mesh import CellType
 
-DATA = Path(os.environ.get("PBVR_DATA", "/work/shared/data"))
+from shared_data import DATA  # noqa: E402 (the shared datasets)
 needs_data = pytest.mark.skipif(not (DATA / "spx" / "spx.inp").exists(),
                                 reason="shared data sets not present")
 

@@ -11,7 +11,7 @@ import pytest
 import pbvr
 
 #: The shared datasets beside the repository (../shared/data from its root).
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+from shared_data import DATA  # noqa: E402 (the shared datasets)
 needs_data = pytest.mark.skipif(not DATA.is_dir(), reason=f"{DATA} is not here")
 
 CASES = [

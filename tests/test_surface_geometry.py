@@ -12,7 +12,7 @@ import pbvr
 from pbvr import surfaces
 from pbvr.errors import FieldError, FormatError, OptionError
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+from shared_data import DATA  # noqa: E402 (the shared datasets)
 BUNDLED = Path(pbvr.__file__).resolve().parent / "data" / "bluntfin" / "bluntfinxyz.bin"
 
 

@@ -89,7 +89,7 @@ def _check_schedule(schedule, repetitions: int) -> list:
     return counts
 
 
-def _next_target(members: int, estimate: float | None, target: float, cap: int) -> int:
+def next_target(members: int, estimate: float | None, target: float, cap: int) -> int:
     if estimate is None:
         return min(cap, max(members + 1, NOISE_FIRST_BATCH))
     needed = members * (estimate / target) ** 2 * NOISE_MARGIN
@@ -270,7 +270,7 @@ def _run(source, is_set, field, transfer, cap, counts, target_noise, renderer, t
                            prefetch=counts is not None, pool=pool)
         try:
             done, step = 0, 0
-            end = counts[0] if counts is not None else _next_target(0, None, target_noise, cap)
+            end = counts[0] if counts is not None else next_target(0, None, target_noise, cap)
             checked = False
             while True:
                 batches = members.take(done, end)
@@ -301,6 +301,6 @@ def _run(source, is_set, field, transfer, cap, counts, target_noise, renderer, t
                 else:
                     if estimate is not None and estimate <= target_noise:
                         return
-                    end = _next_target(done, estimate, target_noise, cap)
+                    end = next_target(done, estimate, target_noise, cap)
         finally:
             members.wait()

@@ -146,7 +146,7 @@ def _distributed(args, comm) -> int:
 
     from .. import distributed
     from ..defaults import parameters
-    from ..errors import FieldError, PbvrError
+    from ..errors import PbvrError
 
     rank, size = comm.Get_rank(), comm.Get_size()
     try:

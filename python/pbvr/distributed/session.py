@@ -158,7 +158,7 @@ def render_to_noise(scene, parts, comm, bounds, on_frame=None) -> dict:
     """`--target-noise` over the ranks: members sampled in the chunks of one process
     (:func:`pbvr.progressive.sampling_chunks`) by every rank in its cells and moved to their
     owners, drawn batch by batch as :func:`pbvr.progressive.progressive` draws them (the
-    batches of :func:`pbvr.progressive._next_target`), the films and their squared sums
+    batches of :func:`pbvr.progressive.next_target`), the films and their squared sums
     reduced to rank 0 after each batch, whose noise estimate (broadcast) decides the next:
     the members, estimate and image of one process. ``scene``: the
     :class:`pbvr.scene.Scene` (its ``members`` the cap); ``on_frame(members, particles,
@@ -167,7 +167,7 @@ def render_to_noise(scene, parts, comm, bounds, on_frame=None) -> dict:
     import json
     import time
 
-    from ..progressive import _next_target, sampling_chunks
+    from ..progressive import next_target, sampling_chunks
 
     rank = comm.Get_rank()
     state = RankState(parts, comm)
@@ -179,7 +179,7 @@ def render_to_noise(scene, parts, comm, bounds, on_frame=None) -> dict:
     chunks = sampling_chunks(cap)
     target = None
     held = done = particles = 0
-    end = _next_target(0, None, goal, cap)
+    end = next_target(0, None, goal, cap)
     seconds = {"sample": 0.0, "render": 0.0}
     while True:
         t0 = time.perf_counter()
@@ -207,7 +207,7 @@ def render_to_noise(scene, parts, comm, bounds, on_frame=None) -> dict:
             on_frame(done, particles, estimate)
         if done >= cap or (estimate is not None and estimate <= goal):
             break
-        end = _next_target(done, estimate, goal, cap)
+        end = next_target(done, estimate, goal, cap)
     return {"image": target.image() if rank == 0 else None, "members": done,
             "noise_estimate": estimate, "particles": particles, "seconds": seconds,
             "surfaces": state.surfaces}

@@ -37,7 +37,6 @@ class DistributedEngine(ViewEngine):
     def _collective(self):
         """Rank 0's side of a step of all ranks: one at a time, none after the stop (the
         other ranks have left their loop)."""
-        from ..errors import PbvrError
 
         with self._mpi:
             if self._stopped:
@@ -61,7 +60,6 @@ class DistributedEngine(ViewEngine):
             self.mesh = own[0]
 
     def still_image(self, scale=1):
-        from ..errors import PbvrError
 
         with self._lock:
             scene, camera, size = self.scene, self.camera, self.size
