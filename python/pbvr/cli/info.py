@@ -60,12 +60,13 @@ def _field_lines(fields, range_of) -> list:
 
 
 def _in_memory(mesh):
-    def range_of(name):
-        arr = np.asarray(mesh.point_data.get(name, mesh.cell_data.get(name)))
-        values = arr if arr.ndim == 1 else np.linalg.norm(arr, axis=1)
-        finite = values[np.isfinite(values)]
-        lo, hi = (finite.min(), finite.max()) if finite.size else (np.inf, -np.inf)
-        return lo, hi, values.size - finite.size
+    """``range_of(name)`` of a mesh read whole: :func:`pbvr.field_roles.value_range`, the rule
+    of every extent (a vector's magnitude; NaN/Inf values counted, not ranged)."""
+    from ..field_roles import value_range
+
+    def range_of(name, kind="point"):
+        data = mesh.point_data if name in mesh.point_data else mesh.cell_data
+        return value_range(data[name], name, mesh.source)
     return range_of
 
 
