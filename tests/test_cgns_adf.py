@@ -196,3 +196,91 @@ def test_links_are_followed_once_and_cycles_end(tmp_path):
     little = AdfFile(DATA / "little.adf")
     link = by_name(little.root)["LinkInt"]
     assert link.label == "" and link.target_label == "DataArray_t"
+
+
+def adf_copy(src, dst):
+    """The CGNS/HDF5 file ``src`` (as tests/test_cgns.py writes them) written to ``dst`` in the
+    ADF form ``B02`` IEEE little-endian, laid out as the ADF core lays out nodes, sub-node
+    tables and data chunks (pbvr.io.adf's docstring): each node's children first, then its
+    table, then the node; dimensions in Fortran order (the HDF5 shape reversed)."""
+    import struct
+
+    import h5py
+
+    def ptr(pos):
+        return struct.pack("<QI", pos // 4096, pos % 4096)
+
+    blank = struct.pack("<QI", 0, 4096)
+    head = bytearray(186)
+    head[4:24], head[24:28] = b"ADF Database Version", b" B02"
+    for tag, at in ((b"AdF0", 32), (b"AdF1", 64), (b"AdF2", 96), (b"AdF3", 102), (b"AdF4", 130),
+                    (b"AdF5", 182)):
+        head[at:at + 4] = tag
+    head[100:101] = b"L"
+    head[106:130] = b"010204080408080808080808"
+    out = bytearray(head) + bytearray(4096 - len(head))
+    kinds = {"C1": "<i1", "I4": "<i4", "I8": "<i8", "R4": "<f4", "R8": "<f8"}
+
+    def text(attrs, key, default):
+        v = attrs.get(key)
+        return bytes(v).split(b"\0", 1)[0].decode() if v is not None else default
+
+    def write(group, name, label):
+        kids = [(text(group[k].attrs, "name", k), write(group[k], text(group[k].attrs, "name", k),
+                                                        text(group[k].attrs, "label", "")))
+                for k in group if not k.startswith(" ") and hasattr(group[k], "keys")]
+        table = blank
+        if kids:
+            at = len(out)
+            out.extend(b"SNTb" + ptr(at + 16 + 44 * len(kids))
+                       + b"".join(n.ljust(32).encode() + ptr(a) for n, a in kids) + b"snTE")
+            table = ptr(at)
+        kind, dims, data = "MT", [], blank
+        ds = group.get(" data")
+        if ds is not None:
+            kind = text(group.attrs, "type", "MT")
+            arr = np.asarray(ds[()]).astype(kinds[kind])
+            dims = list(arr.shape[::-1])
+            raw = arr.tobytes()
+            at = len(out)
+            out.extend(b"DaTa" + ptr(at + 16 + len(raw)) + raw + b"dEnD")
+            data = ptr(at)
+        node = bytearray(246)
+        node[0:4], node[242:246] = b"NoDe", b"TaiL"
+        node[4:36], node[36:68] = name.ljust(32).encode(), label.ljust(32).encode()
+        node[68:76] = node[76:84] = b"%08X" % len(kids)
+        node[84:96], node[96:128] = table, kind.ljust(32).encode()
+        node[128:130] = b"%02X" % len(dims)
+        node[130:226] = np.array(dims + [0] * (12 - len(dims)), "<u8").tobytes()
+        node[226:230], node[230:242] = (b"0001", data) if ds is not None else (b"0000", blank)
+        at = len(out)
+        out.extend(node)
+        return at
+
+    with h5py.File(src, "r") as f:
+        root = write(f, "ADF MotherNode", "Root Node of ADF File")
+    out[134:146] = ptr(root)
+    Path(dst).write_bytes(bytes(out))
+
+
+def test_the_adf_copy_of_a_case_reads_as_the_case(tmp_path):
+    """The writer above against the files the CGNS library converted: its copy of the
+    helpers' case reads as the kept ADF file does."""
+    pytest.importorskip("h5py")
+    import test_cgns as T
+
+    src, dst = tmp_path / "steps.cgns", tmp_path / "steps_adf.cgns"
+    T.write_case(src, steps=[0.0, 0.5, 1.0])
+    adf_copy(src, dst)
+    assert is_adf(dst)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", pbvr.PbvrWarning)
+        for step in (0, 2):
+            a, b = pbvr.read(DATA / "steps.cgns", time_step=step), pbvr.read(dst, time_step=step)
+            np.testing.assert_array_equal(a.connectivity, b.connectivity)
+            np.testing.assert_array_equal(a.points, b.points)
+            for k in a.point_data:
+                np.testing.assert_array_equal(b.point_data[k], a.point_data[k], err_msg=k)
+            for k in a.cell_data:
+                np.testing.assert_array_equal(b.cell_data[k], a.cell_data[k], err_msg=k)
+            assert b.metadata == a.metadata

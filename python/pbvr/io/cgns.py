@@ -27,7 +27,12 @@ SIDS's Fortran order. What is read:
 - ``FlowSolution_t`` nodes at ``Vertex`` (the default) or ``CellCenter`` (``GridLocation``):
   their ``DataArray_t`` children become point or cell fields (cell centres of an unstructured
   zone are the rows of its volume elements by element number); ``NAMEX/NAMEY/NAMEZ`` (or
-  ``VelocityX``... ) are joined into vectors. Other locations and rind planes are skipped;
+  ``VelocityX``... ) are joined into vectors. Other locations are skipped;
+- **rind planes** (``Rind_t`` under a ``FlowSolution_t`` or ``GridCoordinates_t``: ghost layers
+  that structured solvers write around each zone, ``RindPlanes`` = ``[i_low, i_high, j_low,
+  j_high, k_low, k_high]``, or ``[low, high]`` elements before and after an unstructured
+  zone's): the arrays are read with their rind and the core of each kept
+  (:func:`_strip_rind`), at the vertices and at the cell centres;
 - **time steps**: ``BaseIterativeData_t`` (``TimeValues``) with each zone's
   ``ZoneIterativeData_t`` ``FlowSolutionPointers`` (and any other ``FlowSolution*Pointers``
   array, such as one for the cell-centre solutions) naming its solutions per step; ``time_step``
@@ -36,8 +41,10 @@ SIDS's Fortran order. What is read:
 - ``ZoneBC_t`` boundary conditions: names and types, listed by ``pbvr info``.
 
 Zones are joined into one mesh (points not merged; fields that not every zone has are left out
-with a warning); ``mesh.metadata`` has ``zones`` (name, type, cells), ``boundaries`` and the
-time steps. A file that is neither HDF5 nor ADF, or whose nodes contradict each other, is a one-line
+with a warning); ``mesh.metadata`` has ``zones`` (name, type, cells; ``BASE/ZONE`` where the
+file has several bases), ``bases`` (name, zones, cells), ``boundaries`` and the time steps
+(those of the first base that has them). Each zone's cells, and each base's, are a cell zone
+(``mesh.sets["cell_zones"]``, by the names above): ``--cell-zone`` picks zones or bases. A file that is neither HDF5 nor ADF, or whose nodes contradict each other, is a one-line
 :class:`~pbvr.errors.FormatError`.
 """
 
@@ -256,7 +263,11 @@ def _read(r: _Reader, time_step, tetrahedra: bool) -> Mesh:
     meshes, zones, boundaries = [], [], []
     times = None
     step = None
-    for base in _bases(r):
+    bases = _bases(r)
+    several = len(bases) > 1
+    base_info, zone_cells = [], {}
+    for base in bases:
+        first_zone = len(zones)
         base_times = _steps(r, base)
         if base_times is not None and times is None:
             times = base_times
@@ -269,12 +280,19 @@ def _read(r: _Reader, time_step, tetrahedra: bool) -> Mesh:
                 step = s % n
         for zone in base.children("Zone_t"):
             mesh, info = _zone(r, base, zone, step, tetrahedra)
+            if several:
+                info["name"] = f"{base.name}/{info['name']}"
             zones.append(info)
             for bc in zone.children("ZoneBC_t"):
                 for b in bc.children("BC_t"):
                     boundaries.append((b.name, b.text(), _bc_size(b)))
             if mesh is not None and mesh.n_cells:
+                zone_cells.setdefault(info["name"], []).append(len(meshes))
                 meshes.append(mesh)
+        base_info.append({"name": base.name, "zones": len(zones) - first_zone,
+                          "cells": sum(z["cells"] for z in zones[first_zone:]),
+                          "meshes": [k for z in zones[first_zone:]
+                                     for k in zone_cells.get(z["name"], [])]})
     if times is None and time_step is not None and int(time_step) not in (0, -1):
         raise OptionError(f"{r.path}: time step {time_step} out of range; the file stores no "
                           f"time steps")
@@ -306,7 +324,18 @@ def _read(r: _Reader, time_step, tetrahedra: bool) -> Mesh:
                 count(skipped, k, n)
         mesh.skipped = skipped
     meta = {"format": "CGNS", "zones": [{k: v for k, v in z.items() if k != "skipped"}
-                                        for z in zones]}
+                                        for z in zones],
+            "bases": [{k: v for k, v in b.items() if k != "meshes"} for b in base_info]}
+    if meshes:
+        # Each zone's cells and each base's: the zones pbvr's --cell-zone picks.
+        starts = np.cumsum([0] + [m.n_cells for m in meshes])
+        span = lambda ks: np.concatenate([np.arange(starts[k], starts[k + 1]) for k in ks]) \
+            if ks else np.zeros(0, np.int64)  # noqa: E731
+        sets = {name: span(ks) for name, ks in zone_cells.items()}
+        if several:
+            sets.update({b["name"]: span(b["meshes"]) for b in base_info
+                         if b["name"] not in sets})
+        mesh.sets = {**(getattr(mesh, "sets", None) or {}), "cell_zones": sets}
     if boundaries:
         meta["boundaries"] = boundaries
     if times:
@@ -339,11 +368,50 @@ def _zone_type(zone: _Node) -> str:
     return node.text() if node is not None else "Unstructured"
 
 
-def _coordinates(r: _Reader, zone: _Node, n: int, what: str) -> np.ndarray:
+def _rind(r, node: _Node, index_dim: int, what: str) -> np.ndarray:
+    """The rind planes of a ``FlowSolution_t`` or ``GridCoordinates_t`` (SIDS ``Rind_t``:
+    ``RindPlanes``, a low and a high count per index direction, i first), as an
+    ``(index_dim, 2)`` array; zeros without a ``Rind_t``."""
+    for rind in node.children("Rind_t"):
+        d = rind.data()
+        if d is None:
+            continue
+        d = np.asarray(d).reshape(-1)
+        if d.dtype.kind not in "iu" or d.size != 2 * index_dim or np.any(d < 0) or \
+                np.any(d > 1 << 20):
+            r.fail(f"{what}: {node.name}/{rind.name}: RindPlanes {printable(str(d.tolist()), 60)} "
+                   f"(expected {2 * index_dim} counts >= 0)")
+        return d.astype(np.int64).reshape(index_dim, 2)
+    return np.zeros((index_dim, 2), np.int64)
+
+
+def _strip_rind(r, d: np.ndarray, core: tuple, rind: np.ndarray, what: str, unit: str):
+    """The values of ``d`` inside its rind: ``core`` is the array's extent without rind in C
+    order (``(nk, nj, ni)`` or ``(n,)``), ``rind`` the planes in SIDS order (i first), so the
+    array holds ``(nk + k_low + k_high, nj + ..., ni + ...)`` values, i fastest."""
+    planes = rind[::-1]  # C order: k, j, i
+    padded = tuple(int(n + lo + hi) for n, (lo, hi) in zip(core, planes))
+    total = int(np.prod(padded, dtype=np.int64))
+    n = int(np.prod(core, dtype=np.int64))
+    if d.size != total:
+        with_rind = f" with rind planes {rind.reshape(-1).tolist()} ({total} values)" \
+            if rind.any() else ""
+        r.fail(f"{what} has {d.size} values for {n} {unit}{with_rind}")
+    if not rind.any():
+        return d.reshape(-1)
+    inner = tuple(slice(int(lo), int(lo + c)) for c, (lo, _) in zip(core, planes))
+    return np.ascontiguousarray(d.reshape(padded)[inner]).reshape(-1)
+
+
+def _coordinates(r: _Reader, zone: _Node, n: int, what: str, core=None) -> np.ndarray:
+    """The zone's vertices; ``core``: a structured zone's vertex extent in C order (its
+    coordinates may carry rind planes), else None."""
     grids = zone.children("GridCoordinates_t")
     grid = next((g for g in grids if g.name == "GridCoordinates"), grids[0] if grids else None)
     if grid is None:
         r.fail(f"{what}: no GridCoordinates")
+    core = (n,) if core is None else tuple(core)
+    rind = _rind(r, grid, len(core), what)
     axes = []
     for a in "XYZ":
         node = grid.child(f"Coordinate{a}")
@@ -351,9 +419,7 @@ def _coordinates(r: _Reader, zone: _Node, n: int, what: str) -> np.ndarray:
             axes.append(None)
             continue
         d = np.asarray(node.data(f"{what}: Coordinate{a}"), dtype=np.float64).reshape(-1)
-        if d.size != n:
-            r.fail(f"{what}: Coordinate{a} has {d.size} values for {n} vertices")
-        axes.append(d)
+        axes.append(_strip_rind(r, d, core, rind, f"{what}: Coordinate{a}", "vertices"))
     if axes[0] is None:
         r.fail(f"{what}: no CoordinateX")
     return np.column_stack([a if a is not None else np.zeros(n) for a in axes])
@@ -379,9 +445,9 @@ def _zone(r: _Reader, base: _Node, zone: _Node, step, tetrahedra: bool):
             return None, info
         dims = check_dims(r.path, dims)
         n = dims[0] * dims[1] * dims[2]
-        points = _coordinates(r, zone, n, what)
+        points = _coordinates(r, zone, n, what, dims[::-1])
         cells = (dims[0] - 1) * (dims[1] - 1) * (dims[2] - 1)
-        pf, cf = _fields(r, solutions, n, cells, what)
+        pf, cf = _fields(r, solutions, n, cells, what, extent=dims[::-1])
         mesh = structured_mesh(r.path, [(dims, points, pf, cf)], tetrahedra=tetrahedra)
         info.update(type=f"structured {dims[0]}x{dims[1]}x{dims[2]}", cells=mesh.n_cells)
         return mesh, info
@@ -679,9 +745,10 @@ def _location(sol: _Node) -> str:
     return node.text() if node is not None else "Vertex"
 
 
-def _fields(r, solutions, n_vertices, n_cells, what, numbers=None):
-    """Point and cell fields of ``solutions``; ``numbers`` (unstructured): the element numbers
-    of the kept cells, block by block, whose rows a cell-centre array gives."""
+def _fields(r, solutions, n_vertices, n_cells, what, numbers=None, extent=None):
+    """Point and cell fields of ``solutions`` (their rind planes stripped); ``numbers``
+    (unstructured): the element numbers of the kept cells, block by block, whose rows a
+    cell-centre array gives; ``extent``: a structured zone's vertex extent in C order."""
     pf, cf = {}, {}
     rows = None if numbers is None else (np.concatenate(numbers) - 1 if numbers
                                          else np.zeros(0, np.int64))
@@ -689,19 +756,20 @@ def _fields(r, solutions, n_vertices, n_cells, what, numbers=None):
         loc = _location(sol)
         if loc not in ("Vertex", "CellCenter"):
             continue
-        if sol.children("Rind_t") and any(np.any(np.asarray(x.data()) != 0)
-                                          for x in sol.children("Rind_t") if x.data() is not None):
-            continue
         target = pf if loc == "Vertex" else cf
         expected = n_vertices if loc == "Vertex" else n_cells
+        if extent is None:
+            core = (expected,)
+        else:
+            core = tuple(extent) if loc == "Vertex" else tuple(e - 1 for e in extent)
+        rind = _rind(r, sol, len(core), what)
         for arr in sol.children("DataArray_t"):
             d = arr.data()
             if d is None or d.dtype.kind not in "iuf":
                 continue
-            d = np.asarray(d).reshape(-1)
-            if d.size != expected:
-                r.fail(f"{what}: {sol.name}/{arr.name} has {d.size} values for {expected} "
-                       f"{'vertices' if loc == 'Vertex' else 'cells'}")
+            d = _strip_rind(r, np.asarray(d).reshape(-1), core, rind,
+                            f"{what}: {sol.name}/{arr.name}",
+                            "vertices" if loc == "Vertex" else "cells")
             if loc == "CellCenter" and rows is not None:
                 d = d[_cell_rows(r, rows, d.size, f"{what}: {sol.name}/{arr.name}")]
             name = arr.name if arr.name not in target else f"{sol.name}/{arr.name}"
