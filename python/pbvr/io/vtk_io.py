@@ -4,11 +4,14 @@
 :func:`from_vtk` converts a ``vtkUnstructuredGrid``, ``vtkStructuredGrid``, ``vtkImageData``,
 ``vtkRectilinearGrid`` (any ``vtkDataSet``; a PyVista dataset is one) or a
 ``vtkMultiBlockDataSet`` (its leaves appended) into a :class:`~pbvr.mesh.Mesh`: VTK cell types
-mapped to pbvr's (voxels as hexahedra), polyhedra (``VTK_POLYHEDRON``) split into tetrahedra and
+mapped to pbvr's (voxels as hexahedra; a multiblock's leaves without volume cells left out and
+their cells counted as skipped), polyhedra (``VTK_POLYHEDRON``) split into tetrahedra and
 pyramids on their cell and face centres as the OpenFOAM reader splits them
 (:func:`pbvr.io.openfoam.split_polyhedron`; the pieces carry the cell's fields,
 ``mesh.original_cells`` gives the VTK cell of each mesh cell), other types counted in
-``mesh.skipped``. Numeric point and cell arrays become fields.
+``mesh.skipped``. Numeric point and cell arrays become fields (cell arrays carried to the
+pieces of a split polyhedron; an array that not every leaf with volume cells has is left out,
+with a warning).
 
 :func:`read_vtk` reads the files of :data:`VTK_READERS` (EnSight ``.case``, Fluent ``.cas``, VTK
 XML image data and rectilinear grids and their parallel forms) with the matching VTK reader,
@@ -81,30 +84,68 @@ def _cell_types(vtk, ug):
     return ug.GetCellTypesArray()
 
 
-def _unstructured(vtk, obj, source: str):
-    """``obj`` as one vtkUnstructuredGrid (a multiblock's leaves appended)."""
+def _leaf_types(vtk, ns, leaf) -> np.ndarray:
+    """The VTK cell types of a dataset's cells."""
+    if isinstance(leaf, vtk.vtkUnstructuredGrid):
+        return np.asarray(ns.vtk_to_numpy(_cell_types(vtk, leaf)), np.int64)
+    n = leaf.GetNumberOfCells()
+    if isinstance(leaf, (vtk.vtkStructuredGrid, vtk.vtkImageData, vtk.vtkRectilinearGrid)):
+        return np.full(n, leaf.GetCellType(0) if n else 0, np.int64)  # (one type throughout)
+    return np.array([leaf.GetCellType(c) for c in range(n)], np.int64)
+
+
+def _array_names(data) -> set:
+    return {data.GetArrayName(i) for i in range(data.GetNumberOfArrays())
+            if data.GetArray(i) is not None}
+
+
+def _unstructured(vtk, ns, obj, source: str):
+    """``(grid, skipped, dropped)``: ``obj`` as one vtkUnstructuredGrid (a multiblock's leaves
+    appended), the cells of the leaves left out by type name, and the fields left out.
+
+    Leaves without a volume cell (the surface parts of an EnSight case, which carry none of
+    the per-element variables of its volume parts) are left out, their cells counted as
+    skipped: appended, they would make VTK drop every array the volume parts have and they
+    lack. Arrays that some volume leaves lack are dropped by the append (``dropped``)."""
     if isinstance(obj, vtk.vtkUnstructuredGrid):
-        return obj
+        return obj, {}, []
     if isinstance(obj, vtk.vtkCompositeDataSet):
-        append = vtk.vtkAppendFilter()
+        from .cells import count, vtk_type_name
+
+        volume_types = np.array(sorted(set(VTK_KEPT) | {VTK_VOXEL, VTK_POLYHEDRON}))
+        leaves = []
         it = obj.NewIterator()
         it.InitTraversal()
-        leaves = 0
         while not it.IsDoneWithTraversal():
             leaf = it.GetCurrentDataObject()
             if isinstance(leaf, vtk.vtkDataSet) and leaf.GetNumberOfCells():
-                append.AddInputData(leaf)
-                leaves += 1
+                types = _leaf_types(vtk, ns, leaf)
+                leaves.append((leaf, types, bool(np.isin(types, volume_types).any())))
             it.GoToNextItem()
         if not leaves:
             raise FormatError(f"{source}: no cells in any block")
+        skipped: dict = {}
+        if any(volume for _, _, volume in leaves):
+            for _, types, volume in leaves:
+                if not volume:
+                    codes, counts = np.unique(types, return_counts=True)
+                    for code, k in zip(codes, counts):
+                        count(skipped, vtk_type_name(code), k)
+            leaves = [leaf for leaf in leaves if leaf[2]]
+        dropped = []
+        for kind in ("GetPointData", "GetCellData"):
+            names = [_array_names(getattr(leaf, kind)()) for leaf, _, _ in leaves]
+            dropped += sorted(set().union(*names) - set.intersection(*names))
+        append = vtk.vtkAppendFilter()
+        for leaf, _, _ in leaves:
+            append.AddInputData(leaf)
         append.Update()
-        return append.GetOutput()
+        return append.GetOutput(), skipped, dropped
     if isinstance(obj, vtk.vtkDataSet):
         append = vtk.vtkAppendFilter()
         append.AddInputData(obj)
         append.Update()
-        return append.GetOutput()
+        return append.GetOutput(), {}, []
     raise FormatError(f"{source}: not a VTK dataset ({type(obj).__name__})")
 
 
@@ -113,7 +154,13 @@ def from_vtk(obj, source: str = "<vtk dataset>") -> Mesh:
     the module's description. Skipped cells are in ``mesh.skipped`` (not warned of here:
     :func:`pbvr.io.read` and :meth:`pbvr.Mesh.from_vtk` report them)."""
     vtk, ns = _vtk("from_vtk")
-    ug = _unstructured(vtk, obj, source)
+    ug, skipped_leaves, dropped = _unstructured(vtk, ns, obj, source)
+    if dropped:
+        import warnings
+
+        from ..errors import PbvrWarning
+        warnings.warn(f"{source}: fields not on every block with volume cells left out: "
+                      f"{', '.join(map(str, dropped))}", PbvrWarning, stacklevel=3)
     n_cells = ug.GetNumberOfCells()
     pts = ug.GetPoints()
     points = np.asarray(ns.vtk_to_numpy(pts.GetData()), dtype=np.float64) if pts is not None \
@@ -169,6 +216,8 @@ def from_vtk(obj, source: str = "<vtk dataset>") -> Mesh:
         if point_data:
             point_data = _extend_point_data(point_data, ug, poly, len(points), vtk, ns)
     mesh = mesh_from_vtk(points, types, offsets, conn, point_data, cell_data, source=source)
+    for name, k in skipped_leaves.items():
+        mesh.skipped[name] = mesh.skipped.get(name, 0) + k
     mesh.original_cells = origin[np.isin(types, list(VTK_KEPT) + [VTK_VOXEL])]
     mesh.metadata = {"format": "VTK"}
     if split:
@@ -220,13 +269,23 @@ def _first_error(text: str) -> str:
 
 
 def read_vtk(path) -> Mesh:
-    """The volume cells of ``path`` (an extension of :data:`VTK_READERS`) read through VTK."""
+    """The volume cells of ``path`` (an extension of :data:`VTK_READERS`) read through VTK, in
+    a child process (:func:`pbvr.io.isolated.isolated`: VTK's readers of these formats crash
+    on some damaged files)."""
+    from .isolated import isolated
+
     path = Path(path)
     ext = path.suffix.lower()
     name, cls, setter = VTK_READERS[ext]
-    vtk, _ = _vtk(f"{path}: reading {name} files")
+    _vtk(f"{path}: reading {name} files")
     if not path.is_file():
         raise FormatError(f"{path}: no such file")
+    return isolated(lambda: _read_vtk(path), path, f"VTK's {cls}")
+
+
+def _read_vtk(path: Path) -> Mesh:
+    name, cls, setter = VTK_READERS[path.suffix.lower()]
+    vtk, _ = _vtk(f"{path}: reading {name} files")
     reader = getattr(vtk, cls)()
     errors = vtk.vtkStringOutputWindow()
     previous = vtk.vtkOutputWindow.GetInstance()
