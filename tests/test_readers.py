@@ -536,7 +536,31 @@ def test_round_trip_xdmf(tmp_path, types, data_format):
     m = sample_meshio(types)
     path = tmp_path / "mesh.xdmf"
     meshio.write(path, m, file_format="xdmf", data_format=data_format)
-    assert_same(quiet_read(path), from_meshio_quiet(m))
+    # pbvr reads an XDMF Wedge in VTK's node order, as VTK's XDMF reader does (meshio writes
+    # its own wedges, oriented as gmsh's, unchanged; these random ones have no orientation):
+    # the reference takes the wedges' nodes as written.
+    as_written = meshio.Mesh(m.points, [meshio.CellBlock(b.type, b.data[:, [0, 2, 1, 3, 5, 4]]
+                                                         if b.type == "wedge" else b.data)
+                                        for b in m.cells],
+                             point_data=m.point_data, cell_data=m.cell_data)
+    assert_same(quiet_read(path), from_meshio_quiet(as_written))
+
+
+def test_xdmf_wedges_of_meshio_are_turned_to_vtk_order(tmp_path):
+    """Valid wedges written by meshio (its order: the normal of the triangle (0, 1, 2) points
+    into the cell) are inverted as VTK takes XDMF wedges; pbvr turns a grid whose wedges are
+    all so, and gives the cells their VTK orientation."""
+    pytest.importorskip("h5py")
+    wedge = np.array([(0, 0, 0), (1, 0, 0), (0, 1, 0), (0, 0, 1), (1, 0, 1), (0, 1, 1)], float)
+    pts = np.vstack([wedge, wedge + (2, 0, 0)])
+    m = meshio.Mesh(pts, [meshio.CellBlock("wedge", np.array([[0, 1, 2, 3, 4, 5],
+                                                                [6, 7, 8, 9, 10, 11]]))])
+    path = tmp_path / "wedges.xdmf"
+    meshio.write(path, m, file_format="xdmf")
+    got = quiet_read(path)
+    assert_same(got, from_meshio_quiet(m), fields=False)
+    for c in range(2):
+        assert vtk_cell_ok(CellType.WEDGE, got.points[got.connectivity[6 * c:6 * c + 6]])
 
 
 def test_xdmf_without_h5py_says_so(tmp_path):
@@ -549,8 +573,9 @@ def test_xdmf_without_h5py_says_so(tmp_path):
     path.write_text('<?xml version="1.0"?><Xdmf Version="3.0"><Domain><Grid Name="g">'
                     '<Topology TopologyType="Tetrahedron" NumberOfElements="1">'
                     '<DataItem Dimensions="1 4" Format="XML">0 1 2 3</DataItem></Topology>'
-                    '<Geometry GeometryType="XYZ"><DataItem Dimensions="4 3" Format="XML">'
-                    '0 0 0 1 0 0 0 1 0 0 0 1</DataItem></Geometry></Grid></Domain></Xdmf>')
+                    '<Geometry GeometryType="XYZ"><DataItem Dimensions="4 3" Format="HDF">'
+                    'mesh.h5:/geometry</DataItem></Geometry></Grid></Domain></Xdmf>')
+    (tmp_path / "mesh.h5").write_bytes(b"")
     with pytest.raises(FormatError, match=r"mesh\.xdmf: reading this file needs the h5py"):
         read(path)
 

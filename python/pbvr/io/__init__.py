@@ -9,7 +9,7 @@ extension              format                                      reader
 .pvd                   ParaView collection (time steps, parts)     :mod:`.paraview`
 .vtm                   VTK multiblock (nested blocks, joined)      :mod:`.paraview`
 .msh                   gmsh (2.2, 4.x; ASCII or binary)            meshio
-.xdmf .xmf             XDMF                                        meshio
+.xdmf .xmf             XDMF 2 and 3 (HDF5 data needs h5py)         :mod:`.xdmf`
 .e .exo .ex2 .exii     Exodus II (netCDF classic, 64-bit offset,   :mod:`.exodus`
 .gen                   netCDF-4; needs netCDF4)
 .cgns                  CGNS, HDF5 (needs h5py) or ADF              :mod:`.cgns`
@@ -28,11 +28,11 @@ Structured grids (PLOT3D, ``.vts``, legacy ``STRUCTURED_GRID`` / ``RECTILINEAR_G
 ``STRUCTURED_POINTS``, structured blocks of ``.vtm`` and CGNS files) become hexahedra, or
 tetrahedra with ``tetrahedra=True``.
 
-Time steps: Exodus II files, ``.pvd`` collections, CGNS files with iterative data and OpenFOAM
-cases; :func:`time_steps` lists their times and ``read(..., time_step=k)`` reads step ``k``
+Time steps: Exodus II files, ``.pvd`` collections, CGNS files with iterative data, XDMF files
+with a temporal collection and OpenFOAM cases; :func:`time_steps` lists their times and ``read(..., time_step=k)`` reads step ``k``
 (default: the last). The readers record what they found in ``mesh.metadata``: ``time_steps``,
 ``time_step``, ``time``, ``times``, and where the format has them ``blocks`` (Exodus element
-blocks, ``.vtm`` blocks), ``zones`` and ``boundaries`` (CGNS), ``patches`` (OpenFOAM),
+blocks, ``.vtm`` blocks, XDMF grids), ``zones`` and ``boundaries`` (CGNS), ``patches`` (OpenFOAM),
 ``node_sets`` and ``side_sets`` (Exodus; their members in ``mesh.sets``); ``pbvr info`` lists
 them.
 
@@ -71,8 +71,8 @@ def read(path, *, q=None, tetrahedra: bool = False, time_step: int | None = None
     not given, from the sibling file named like the grid with ``xyz`` replaced by ``q``
     (``bluntfinxyz.bin`` -> ``bluntfinq.bin``) if it exists.
 
-    ``time_step`` picks a step of an Exodus II file, a ``.pvd`` collection, a CGNS file or an
-    OpenFOAM case (default: the last; :func:`time_steps` lists them).
+    ``time_step`` picks a step of an Exodus II file, a ``.pvd`` collection, a CGNS or XDMF file
+    or an OpenFOAM case (default: the last; :func:`time_steps` lists them).
 
     A ``.pvtu`` file, a directory of piece files or a glob pattern (``"out_*.vtu"``) gives the
     pieces joined into one mesh, with their global cell ids (:mod:`.pieces`).
@@ -80,7 +80,7 @@ def read(path, *, q=None, tetrahedra: bool = False, time_step: int | None = None
     path = Path(path)
     if time_step is not None and not takes_time_step(path):
         raise OptionError(f"{path}: a time step applies to Exodus II files, .pvd collections, "
-                          f"CGNS files and OpenFOAM cases only")
+                          f"CGNS and XDMF files and OpenFOAM cases only")
     if is_openfoam_case(path) and path.is_dir():
         if q is not None or tetrahedra:
             raise OptionError(f"{path}: a Q solution file and splitting into tetrahedra apply "

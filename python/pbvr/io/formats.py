@@ -32,13 +32,13 @@ FORMATS = {
 EXODUS_EXTENSIONS = (".e", ".exo", ".ex2", ".exii", ".gen")
 
 #: Formats that store time steps (``time_step`` picks one; an OpenFOAM case directory too).
-TIME_STEP_EXTENSIONS = EXODUS_EXTENSIONS + (".pvd", ".foam", ".cgns")
+TIME_STEP_EXTENSIONS = EXODUS_EXTENSIONS + (".pvd", ".foam", ".cgns", ".xdmf", ".xmf")
 
 #: Files that name other files or a case (not pieces of a directory of mesh files).
 COLLECTION_EXTENSIONS = (".pvtu", ".pvd", ".vtm", ".foam")
 
 #: Formats whose structured grids ``tetrahedra=True`` splits.
-STRUCTURED_EXTENSIONS = (".vts", ".vtk", ".vtm", ".cgns")
+STRUCTURED_EXTENSIONS = (".vts", ".vtk", ".vtm", ".cgns", ".xdmf", ".xmf")
 
 
 def is_openfoam_case(path) -> bool:
@@ -77,6 +77,9 @@ def time_steps(path) -> list:
     if ext == ".cgns":
         from .cgns import cgns_times
         return cgns_times(path)
+    if ext in (".xdmf", ".xmf"):
+        from .xdmf import xdmf_times
+        return xdmf_times(path)
     return []
 
 
@@ -160,6 +163,9 @@ def _read_format(path: Path, *, tetrahedra: bool, time_step: int | None) -> Mesh
     if ext == ".cgns":
         from .cgns import read_cgns
         return read_cgns(path, time_step, tetrahedra=tetrahedra)
+    if ext in (".xdmf", ".xmf"):
+        from .xdmf import read_xdmf
+        return read_xdmf(path, time_step, tetrahedra=tetrahedra)
     if ext == ".foam":
         from .openfoam import read_openfoam
         return read_openfoam(path, time_step)
