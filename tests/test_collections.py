@@ -223,3 +223,36 @@ def test_vtm_errors(tmp_path):
                     '</vtkMultiBlockDataSet></VTKFile>')
     with pytest.raises(FormatError, match=r"self\.vtm: b/x \(.*gone\.vtu\): no such file"):
         pbvr.read(path)
+
+
+def _write_vtp(path):
+    """A VTK XML PolyData file of one triangle (ASCII), after the VTK file formats."""
+    path.write_text('<?xml version="1.0"?>\n<VTKFile type="PolyData" version="0.1">'
+                    '<PolyData><Piece NumberOfPoints="3" NumberOfPolys="1"><Points>'
+                    '<DataArray type="Float32" NumberOfComponents="3" format="ascii">'
+                    '0 0 0 1 0 0 0 1 0</DataArray></Points><Polys>'
+                    '<DataArray type="Int32" Name="connectivity" format="ascii">0 1 2</DataArray>'
+                    '<DataArray type="Int32" Name="offsets" format="ascii">3</DataArray>'
+                    '</Polys></Piece></PolyData></VTKFile>\n')
+
+
+def test_a_collection_of_surfaces_says_so(tmp_path, capsys):
+    """A .pvd of .vtp parts: one line saying its parts are surfaces (PolyData); with a volume
+    part beside them, the surfaces are left out with a warning and the volume is read."""
+    for name in ("wall.vtp", "inlet.vtp"):
+        _write_vtp(tmp_path / name)
+    path = tmp_path / "surfaces.pvd"
+    write_pvd(path, [(0, 0, "wall.vtp"), (0, 1, "inlet.vtp")])
+    with pytest.raises(FormatError, match=r"surfaces\.pvd: its parts are surfaces \(PolyData: "
+                                          r"wall\.vtp, inlet\.vtp\), not volume cells; pbvr "
+                                          r"renders volume meshes$"):
+        pbvr.read(path)
+    assert main(["info", str(path)]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "its parts are surfaces" in err
+    write_vtu(tmp_path / "box.vtu", box_mesh((0, 0, 0)))
+    write_pvd(path, [(0, 0, "wall.vtp"), (0, 1, "box.vtu")])
+    with pytest.warns(pbvr.PbvrWarning, match=r"skipped 1 part\(s\) of time step 0 that are "
+                                               r"surfaces \(PolyData\): wall\.vtp"):
+        mesh = pbvr.read(path)
+    assert mesh.n_cells == box_mesh((0, 0, 0)).n_cells

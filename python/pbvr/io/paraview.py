@@ -6,7 +6,9 @@ The steps are the distinct ``timestep`` values in increasing order (a file witho
 time 0); ``time_step`` picks one (default: the last, ``-1`` too), and the files of that step,
 in the order of their ``part`` numbers (then file order), are read and joined as the pieces
 of a ``.pvtu`` are (:func:`pbvr.io.pieces.read_piece_files`: global cell ids, ghost cells
-dropped; fields not on every part are left out with a warning). A file may be of any format
+dropped; fields not on every part are left out with a warning). Surface parts (``.vtp``
+polygonal data, ``.stl``, ...) are left out with a warning; a step of surfaces only is a
+one-line error saying so. A file may be of any format
 pbvr reads (``.vtu``, ``.vts``, ``.pvtu``, ``.vtm``, legacy ``.vtk``, ...).
 
 **.vtm** (``<VTKFile type="vtkMultiBlockDataSet">``, also ``vtkMultiPieceDataSet``,
@@ -41,6 +43,9 @@ MAX_DEPTH = 16
 #: Multiblock root types read like vtkMultiBlockDataSet.
 MULTIBLOCK_TYPES = ("vtkMultiBlockDataSet", "vtkMultiPieceDataSet", "vtkPartitionedDataSet",
                     "vtkPartitionedDataSetCollection")
+
+#: Surface files (polygonal data and the surface formats): parts without volume cells.
+SURFACE_TYPES = (".vtp", ".pvtp", ".stl", ".ply", ".obj")
 
 #: Leaf file types pbvr does not read, and what they hold.
 OTHER_TYPES = {".vtp": "polygonal data", ".pvtp": "polygonal data", ".vti": "image data",
@@ -103,6 +108,18 @@ def read_pvd(path, time_step: int | None = None, *, tetrahedra: bool = False) ->
     steps = pvd_steps(path)
     k = pick_step(path, len(steps), time_step)
     t, files = steps[k]
+    surfaces = [f for _, f in files if f.suffix.lower() in SURFACE_TYPES]
+    if surfaces and len(surfaces) == len(files):
+        shown = ", ".join(printable(f.name, 60) for f in surfaces[:4])
+        raise FormatError(f"{path}: its parts are surfaces (PolyData: {shown}"
+                          f"{' ...' if len(surfaces) > 4 else ''}), not volume cells; pbvr "
+                          f"renders volume meshes")
+    if surfaces:
+        warnings.warn(f"{path}: skipped {len(surfaces)} part(s) of time step {k} that are "
+                      f"surfaces (PolyData): " + ", ".join(printable(f.name, 60)
+                                                           for f in surfaces[:8]),
+                      PbvrWarning, stacklevel=4)
+        files = [(p, f) for p, f in files if f.suffix.lower() not in SURFACE_TYPES]
     names = [f"time step {k} part {p:g}" for p, _ in files]
     if len(files) == 1:
         mesh = _read_leaf(path, files[0][1], names[0], tetrahedra)
