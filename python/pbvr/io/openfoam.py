@@ -1273,6 +1273,7 @@ def read_openfoam(path, time_step: int | None = None) -> Mesh:
                          for name, c in mesh.sets["cell_zones"].items()]
     if split:
         meta["split_cells"] = (split, pieces)
+        meta["centre_points"] = int(len(pts) - len(points))
     mesh.metadata = meta
     return mesh
 

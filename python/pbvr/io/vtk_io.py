@@ -222,6 +222,7 @@ def from_vtk(obj, source: str = "<vtk dataset>") -> Mesh:
     mesh.metadata = {"format": "VTK"}
     if split:
         mesh.metadata["split_cells"] = (split, pieces)
+        mesh.metadata["centre_points"] = int(len(points) - ug.GetNumberOfPoints())
     return mesh
 
 
