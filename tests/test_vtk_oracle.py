@@ -423,6 +423,15 @@ def case_fluent(tmp):
     _check(path, _read(path), kept)
 
 
+def case_fluent_cff(tmp):
+    if not hasattr(vtk, "vtkFLUENTCFFReader"):
+        pytest.skip("this VTK has no vtkFLUENTCFFReader")
+    import test_fluent_cff as C
+
+    path = C.write_cff(tmp / "pipe.cas.h5")
+    _check(path, _read(path), _vtk_read("vtkFLUENTCFFReader", path).GetOutput())
+
+
 def case_plot3d(tmp):
     import test_plot3d as P
 

@@ -20,8 +20,9 @@ directory              (decomposed: processor0, ... as pieces)
 .xyz .bin .x .g .p3d   PLOT3D grid (+ Q solution)                  :mod:`.plot3d`
 .pvtu, a directory,    several pieces, joined into one mesh        :mod:`.pieces`
 a glob pattern
-.case .cas .vti .vtr   EnSight, Fluent, VTK XML image data and     :mod:`.vtk_io` (needs
-.pvti .pvtr .pvts      rectilinear grids, through VTK              VTK: pbvr[vtk])
+.case .cas .cas.h5     EnSight, Fluent (and its CFF with the       :mod:`.vtk_io` (needs
+.vti .vtr              .dat.h5 beside it), VTK XML image data and  VTK: pbvr[vtk])
+.pvti .pvtr .pvts      rectilinear grids, through VTK
 =====================  ==========================================  =========================
 
 Structured grids (PLOT3D, ``.vts``, legacy ``STRUCTURED_GRID`` / ``RECTILINEAR_GRID`` /
@@ -55,7 +56,7 @@ from .pieces import adopt_global_ids, is_multi_piece, read_multi, read_pieces
 from .plot3d import read_plot3d
 from .vtk_legacy import read_vtk_legacy
 from .vts import read_vts
-from .vtk_io import SURFACE_EXTENSIONS, VTK_READERS, from_vtk
+from .vtk_io import SURFACE_EXTENSIONS, VTK_READERS, extension, from_vtk
 from .vtu import read_vtu
 
 __all__ = ["FORMATS", "PLOT3D_GRID_EXTENSIONS", "VTK_READERS", "from_meshio", "from_pyvista",
@@ -100,7 +101,10 @@ def read(path, *, q=None, tetrahedra: bool = False, time_step: int | None = None
         raise FormatError(f"{path}: is a directory, not a mesh file")
     if not path.is_file():  # a pipe would block the read until a writer comes
         raise FormatError(f"{path}: not a regular file (a pipe, socket or device)")
-    ext = path.suffix.lower()
+    ext = extension(path)
+    if ext == ".dat.h5":
+        raise FormatError(f"{path}: a Fluent CFF data file; read its case file "
+                          f"({path.name[:-len('.dat.h5')]}.cas.h5), which takes the data from it")
     if ext not in PLOT3D_GRID_EXTENSIONS:
         if ext not in FORMATS and ext in VTK_READERS:
             if q is not None or tetrahedra:

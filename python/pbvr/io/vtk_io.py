@@ -13,7 +13,8 @@ pyramids on their cell and face centres as the OpenFOAM reader splits them
 pieces of a split polyhedron; an array that not every leaf with volume cells has is left out,
 with a warning).
 
-:func:`read_vtk` reads the files of :data:`VTK_READERS` (EnSight ``.case``, Fluent ``.cas``, VTK
+:func:`read_vtk` reads the files of :data:`VTK_READERS` (EnSight ``.case``, Fluent ``.cas`` and
+CFF ``.cas.h5`` with its ``.dat.h5`` beside it (cell zones and their cell fields), VTK
 XML image data and rectilinear grids and their parallel forms) with the matching VTK reader,
 for :func:`pbvr.io.read`. Surface files (``.vtp``, ``.stl``, ...) are not volumes and are not
 read.
@@ -27,12 +28,13 @@ import numpy as np
 
 from ..errors import FormatError
 from ..mesh import Mesh
-from .cells import VTK_KEPT, VTK_VOXEL, mesh_from_vtk
+from .cells import VTK_KEPT, VTK_VOXEL, mesh_from_vtk, one_line, printable
 
 #: Extension -> (format name, VTK reader class, how the reader is given the file).
 VTK_READERS = {
     ".case": ("EnSight Gold case", "vtkGenericEnSightReader", "SetCaseFileName"),
     ".cas": ("Fluent case", "vtkFLUENTReader", "SetFileName"),
+    ".cas.h5": ("Fluent CFF case", "vtkFLUENTCFFReader", "SetFileName"),
     ".vti": ("VTK XML image data", "vtkXMLImageDataReader", "SetFileName"),
     ".vtr": ("VTK XML rectilinear grid", "vtkXMLRectilinearGridReader", "SetFileName"),
     ".pvti": ("VTK XML image data pieces", "vtkXMLPImageDataReader", "SetFileName"),
@@ -40,6 +42,17 @@ VTK_READERS = {
               "SetFileName"),
     ".pvts": ("VTK XML structured grid pieces", "vtkXMLPStructuredGridReader", "SetFileName"),
 }
+
+#: Extensions of two parts (the Fluent CFF files ``NAME.cas.h5`` and ``NAME.dat.h5``).
+DOUBLE_EXTENSIONS = (".cas.h5", ".dat.h5")
+
+
+def extension(path) -> str:
+    """The extension that names a file's format: ``.cas.h5`` and ``.dat.h5`` whole, else the
+    suffix, in lower case."""
+    name = Path(path).name.lower()
+    return next((e for e in DOUBLE_EXTENSIONS if name.endswith(e)), Path(path).suffix.lower())
+
 
 #: Surface formats: not volumes, so not read.
 SURFACE_EXTENSIONS = (".vtp", ".pvtp", ".stl", ".ply", ".obj")
@@ -276,16 +289,56 @@ def read_vtk(path) -> Mesh:
     from .isolated import isolated
 
     path = Path(path)
-    ext = path.suffix.lower()
-    name, cls, setter = VTK_READERS[ext]
-    _vtk(f"{path}: reading {name} files")
+    name, cls, setter = VTK_READERS[extension(path)]
+    vtk, _ = _vtk(f"{path}: reading {name} files")
+    if not hasattr(vtk, cls):
+        raise FormatError(f"{path}: this VTK ({vtk.vtkVersion.GetVTKVersion()}) has no {cls} "
+                          f"for {name} files; a newer one has (pip install -U vtk)")
     if not path.is_file():
         raise FormatError(f"{path}: no such file")
+    if cls == "vtkFLUENTCFFReader":
+        _check_cff_data(path)
     return isolated(lambda: _read_vtk(path), path, f"VTK's {cls}")
 
 
+def _check_cff_data(path: Path) -> None:
+    """What VTK's CFF reader does not check and would not come back from: the field lists
+    (``/results/1/phase-N/cells/fields``) of the data file beside the case must end with ';'
+    (the reader's loop over the names never ends otherwise). Read with h5py where it is
+    installed; a data file that h5py cannot open is left to VTK's reader."""
+    dat = path.with_name(path.name[:-len(".cas.h5")] + ".dat.h5")
+    try:
+        import h5py
+    except ImportError:
+        return
+    if not dat.is_file():
+        return
+    try:
+        f = h5py.File(str(dat), "r")
+    except (OSError, ValueError):
+        return
+    try:
+        results = f.get("results/1")
+        for phase in range(1, 1 + (len(results) if results is not None else 0)):
+            fields = f.get(f"results/1/phase-{phase}/cells/fields")
+            if fields is None or not hasattr(fields, "shape"):
+                continue
+            raw = fields[()]
+            text = raw.tobytes() if hasattr(raw, "tobytes") else bytes(raw)
+            text = text.split(b"\0", 1)[0]
+            if text and not text.endswith(b";"):
+                raise FormatError(f"{path}: its data file {dat.name}: the field list of phase "
+                                  f"{phase} ({printable(text.decode('latin-1'), 60)!r}) does "
+                                  f"not end with ';': damaged")
+    except (OSError, ValueError, KeyError, TypeError, RuntimeError) as e:
+        raise FormatError(f"{path}: its data file {dat.name} is damaged ({one_line(e)})") \
+            from None
+    finally:
+        f.close()
+
+
 def _read_vtk(path: Path) -> Mesh:
-    name, cls, setter = VTK_READERS[path.suffix.lower()]
+    name, cls, setter = VTK_READERS[extension(path)]
     vtk, _ = _vtk(f"{path}: reading {name} files")
     reader = getattr(vtk, cls)()
     errors = vtk.vtkStringOutputWindow()
@@ -306,7 +359,7 @@ def _read_vtk(path: Path) -> Mesh:
             logger.SetStderrVerbosity(verbosity)
     output = reader.GetOutputDataObject(0)
     zones = None
-    if cls == "vtkFLUENTReader":
+    if cls in ("vtkFLUENTReader", "vtkFLUENTCFFReader"):
         output, zones = _fluent_cell_zones(vtk, output)
     message = _first_error(errors.GetOutput())
     if output is None or (isinstance(output, vtk.vtkDataSet) and not output.GetNumberOfCells()):
