@@ -9,7 +9,7 @@ extension              format                                      reader
 .pvd                   ParaView collection (time steps, parts)     :mod:`.paraview`
 .vtm                   VTK multiblock (nested blocks, joined)      :mod:`.paraview`
 .msh                   gmsh (2.2, 4.x; ASCII or binary)            meshio
-.xdmf .xmf             XDMF                                        meshio
+.xdmf .xmf             XDMF 2 and 3 (HDF5 data needs h5py)         :mod:`.xdmf`
 .e .exo .ex2 .exii     Exodus II (netCDF classic, 64-bit offset,   :mod:`.exodus`
 .gen                   netCDF-4; needs netCDF4)
 .cgns                  CGNS, HDF5 (needs h5py) or ADF              :mod:`.cgns`
@@ -20,19 +20,20 @@ directory              (decomposed: processor0, ... as pieces)
 .xyz .bin .x .g .p3d   PLOT3D grid (+ Q solution)                  :mod:`.plot3d`
 .pvtu, a directory,    several pieces, joined into one mesh        :mod:`.pieces`
 a glob pattern
-.case .cas .vti .vtr   EnSight, Fluent, VTK XML image data and     :mod:`.vtk_io` (needs
-.pvti .pvtr .pvts      rectilinear grids, through VTK              VTK: pbvr[vtk])
+.case .cas .cas.h5     EnSight, Fluent (and its CFF with the       :mod:`.vtk_io` (needs
+.vti .vtr              .dat.h5 beside it), VTK XML image data and  VTK: pbvr[vtk])
+.pvti .pvtr .pvts      rectilinear grids, through VTK
 =====================  ==========================================  =========================
 
 Structured grids (PLOT3D, ``.vts``, legacy ``STRUCTURED_GRID`` / ``RECTILINEAR_GRID`` /
 ``STRUCTURED_POINTS``, structured blocks of ``.vtm`` and CGNS files) become hexahedra, or
 tetrahedra with ``tetrahedra=True``.
 
-Time steps: Exodus II files, ``.pvd`` collections, CGNS files with iterative data and OpenFOAM
-cases; :func:`time_steps` lists their times and ``read(..., time_step=k)`` reads step ``k``
+Time steps: Exodus II files, ``.pvd`` collections, CGNS files with iterative data, XDMF files
+with a temporal collection and OpenFOAM cases; :func:`time_steps` lists their times and ``read(..., time_step=k)`` reads step ``k``
 (default: the last). The readers record what they found in ``mesh.metadata``: ``time_steps``,
 ``time_step``, ``time``, ``times``, and where the format has them ``blocks`` (Exodus element
-blocks, ``.vtm`` blocks), ``zones`` and ``boundaries`` (CGNS), ``patches`` (OpenFOAM),
+blocks, ``.vtm`` blocks, XDMF grids), ``zones`` and ``boundaries`` (CGNS), ``patches`` (OpenFOAM),
 ``node_sets`` and ``side_sets`` (Exodus; their members in ``mesh.sets``); ``pbvr info`` lists
 them.
 
@@ -56,7 +57,7 @@ from .plot3d import read_plot3d
 from .sample_data import sample_mesh
 from .vtk_legacy import read_vtk_legacy
 from .vts import read_vts
-from .vtk_io import SURFACE_EXTENSIONS, VTK_READERS, from_vtk
+from .vtk_io import SURFACE_EXTENSIONS, VTK_READERS, extension, from_vtk
 from .vtu import read_vtu
 
 __all__ = ["sample_mesh", "FORMATS", "PLOT3D_GRID_EXTENSIONS", "VTK_READERS", "from_meshio", "from_pyvista",
@@ -72,8 +73,8 @@ def read(path, *, q=None, tetrahedra: bool = False, time_step: int | None = None
     not given, from the sibling file named like the grid with ``xyz`` replaced by ``q``
     (``bluntfinxyz.bin`` -> ``bluntfinq.bin``) if it exists.
 
-    ``time_step`` picks a step of an Exodus II file, a ``.pvd`` collection, a CGNS file or an
-    OpenFOAM case (default: the last; :func:`time_steps` lists them).
+    ``time_step`` picks a step of an Exodus II file, a ``.pvd`` collection, a CGNS or XDMF file
+    or an OpenFOAM case (default: the last; :func:`time_steps` lists them).
 
     A ``.pvtu`` file, a directory of piece files or a glob pattern (``"out_*.vtu"``) gives the
     pieces joined into one mesh, with their global cell ids (:mod:`.pieces`).
@@ -81,7 +82,7 @@ def read(path, *, q=None, tetrahedra: bool = False, time_step: int | None = None
     path = Path(path)
     if time_step is not None and not takes_time_step(path):
         raise OptionError(f"{path}: a time step applies to Exodus II files, .pvd collections, "
-                          f"CGNS files and OpenFOAM cases only")
+                          f"CGNS and XDMF files and OpenFOAM cases only")
     if is_openfoam_case(path) and path.is_dir():
         if q is not None or tetrahedra:
             raise OptionError(f"{path}: a Q solution file and splitting into tetrahedra apply "
@@ -101,7 +102,10 @@ def read(path, *, q=None, tetrahedra: bool = False, time_step: int | None = None
         raise FormatError(f"{path}: is a directory, not a mesh file")
     if not path.is_file():  # a pipe would block the read until a writer comes
         raise FormatError(f"{path}: not a regular file (a pipe, socket or device)")
-    ext = path.suffix.lower()
+    ext = extension(path)
+    if ext == ".dat.h5":
+        raise FormatError(f"{path}: a Fluent CFF data file; read its case file "
+                          f"({path.name[:-len('.dat.h5')]}.cas.h5), which takes the data from it")
     if ext not in PLOT3D_GRID_EXTENSIONS:
         if ext not in FORMATS and ext in VTK_READERS:
             if q is not None or tetrahedra:
