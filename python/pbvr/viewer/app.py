@@ -21,20 +21,79 @@ import io
 import json
 import secrets
 import sys
+import math
 import threading
+from types import SimpleNamespace
+
+import numpy as np
 
 from ..errors import OptionError, PbvrError
 from ..scene import Scene
-from ..transfer import BUILTIN_COLORMAPS, parse_range, parse_rgb
-from .engine import ViewEngine, axis_view, dolly, orbit, pan
+from ..transfer import BUILTIN_COLORMAPS
+from . import controls
+from .controls import NO_COLOUR_FIELD
+from .engine import AXES, ViewEngine, axis_view, dolly, orbit, pan
 from .opacity_editor import OpacityEditor, histogram_path
 from .opacity_editor import spec as opacity_spec
 
 COOKIE = "pbvr_token"
 
 
+#: The largest view the page may ask for (a side, and pixels: a 4096 x 4096 film is 0.8 GB),
+#: and the largest still image (``/api/frame.png?scale=``: 16384 a side, as ``--size``).
+MAX_VIEW_SIDE = 8192
+MAX_VIEW_PIXELS = 4096 * 4096
+MAX_STILL_SIDE = 16384
+MAX_STILL_PIXELS = 8192 * 8192
+#: The wheel's steps one event may zoom by (1.1 per step).
+MAX_WHEEL_STEPS = 20.0
+
+
+def _finite(value) -> float | None:
+    """``value`` as a finite float, or None (a string, NaN, a list, ...)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return None
+    x = float(value)
+    return x if math.isfinite(x) else None
+
+
+def view_size(width, height) -> tuple | None:
+    """The view size the page asks for, within :data:`MAX_VIEW_SIDE` and
+    :data:`MAX_VIEW_PIXELS` (scaled down to fit, as trame-rca's pixel cap does), or None for
+    values that are not finite numbers."""
+    w, h = _finite(width), _finite(height)
+    if w is None or h is None:
+        return None
+    w, h = min(max(16.0, w), MAX_VIEW_SIDE), min(max(16.0, h), MAX_VIEW_SIDE)
+    if w * h > MAX_VIEW_PIXELS:
+        f = math.sqrt(MAX_VIEW_PIXELS / (w * h))
+        w, h = max(16.0, w * f), max(16.0, h * f)
+    return int(w), int(h)
+
+
+def usable_camera(camera, home) -> bool:
+    """Whether ``camera`` (after a page's drag or wheel) can be drawn: finite, its focal point
+    at a distance from it, its view neither closed nor past 180 degrees, within 1e9 of the
+    home view's distance and scale either way."""
+    try:
+        vectors = np.array([camera.position, camera.focal_point, camera.view_up], np.float64)
+        angle, scale = float(camera.view_angle), float(camera.parallel_scale)
+        home_d = float(np.linalg.norm(np.subtract(home.focal_point, home.position)))
+    except (TypeError, ValueError):
+        return False
+    if vectors.shape != (3, 3) or not (np.isfinite(vectors).all() and math.isfinite(angle)
+                                       and math.isfinite(scale)):
+        return False
+    d = float(np.linalg.norm(vectors[1] - vectors[0]))
+    up = float(np.linalg.norm(np.cross(vectors[1] - vectors[0], vectors[2])))
+    lo, hi = 1e-9, 1e9
+    return (lo * home_d <= d <= hi * home_d and up > 0.0 and 1e-7 < angle < 179.9
+            and lo * home.parallel_scale <= scale <= hi * home.parallel_scale)
+
+
 class _Window:
-    """The RCA window (duck-typed): the engine's last frame, and the page's events."""
+    """The RCA window (duck-typed): the engine's last frame, and the page's events (checked:
+    a size is bounded, an event of other types or values than a browser sends is ignored)."""
 
     def __init__(self, app: "ViewerApp"):
         self.app = app
@@ -44,40 +103,53 @@ class _Window:
     def img_cols_rows(self):
         frame = self.app.engine.published
         if frame is None:
-            import numpy as np
             w, h = self.app.engine.size
             image = np.zeros((h, w, 3), np.uint8)
         else:
             image = frame.image
         return image, image.shape[1], image.shape[0]
 
-    def process_resize_event(self, width: int, height: int) -> None:
-        if (int(width), int(height)) != tuple(self.app.engine.size):
-            self.app.engine.set_size(width, height)
+    def process_resize_event(self, width, height) -> None:
+        size = view_size(width, height)
+        if size is not None and size != tuple(self.app.engine.size):
+            self.app.engine.set_size(*size)
 
-    def process_interaction_event(self, event: dict) -> None:
+    def _move(self, camera, interacting=True) -> None:
+        engine = self.app.engine
+        if usable_camera(camera, engine.home):
+            engine.set_camera(camera, interacting=interacting)
+
+    def process_interaction_event(self, event) -> None:
+        if not isinstance(event, dict) or not isinstance(event.get("type", ""), str):
+            return
         kind = event.get("type", "")
         engine = self.app.engine
         h = max(1, engine.size[1])
-        x, y = float(event.get("x", 0.0)), float(event.get("y", 0.0))
-        if kind in ("LeftButtonPress", "RightButtonPress", "MiddleButtonPress"):
-            mode = "orbit" if kind == "LeftButtonPress" and not event.get("shiftKey") else "pan"
-            self._drag = (mode, x, y, engine.camera)
-            engine.set_camera(engine.camera, interacting=True)
-        elif kind == "MouseMove" and self._drag is not None:
-            mode, x0, y0, cam = self._drag
-            dx, dy = (x - x0) / h, (y - y0) / h
-            moved = orbit(cam, dx, dy) if mode == "orbit" else pan(cam, dx, dy)
-            engine.set_camera(moved, interacting=True)
-        elif kind.endswith("ButtonRelease"):
-            if self._drag is not None:
-                self._drag = None
+        x, y = _finite(event.get("x", 0.0)), _finite(event.get("y", 0.0))
+        if x is None or y is None:
+            return
+        try:
+            if kind in ("LeftButtonPress", "RightButtonPress", "MiddleButtonPress"):
+                mode = "orbit" if kind == "LeftButtonPress" and not event.get("shiftKey") else "pan"
+                self._drag = (mode, x, y, engine.camera)
+                engine.set_camera(engine.camera, interacting=True)
+            elif kind == "MouseMove" and self._drag is not None:
+                mode, x0, y0, cam = self._drag
+                dx, dy = (x - x0) / h, (y - y0) / h
+                self._move(orbit(cam, dx, dy) if mode == "orbit" else pan(cam, dx, dy))
+            elif kind.endswith("ButtonRelease"):
+                if self._drag is not None:
+                    self._drag = None
+                    engine.request(interacting=False)
+            elif kind == "MouseWheel":
+                spin = _finite(event.get("spinY", 0.0))
+                if spin is not None:
+                    spin = min(MAX_WHEEL_STEPS, max(-MAX_WHEEL_STEPS, spin))
+                    self._move(dolly(engine.camera, 1.1 ** (-spin)))
+            elif kind == "EndMouseWheel":
                 engine.request(interacting=False)
-        elif kind == "MouseWheel":
-            spin = float(event.get("spinY", 0.0))
-            engine.set_camera(dolly(engine.camera, 1.1 ** (-spin)), interacting=True)
-        elif kind == "EndMouseWheel":
-            engine.request(interacting=False)
+        except (PbvrError, ValueError, ZeroDivisionError, OverflowError, FloatingPointError):
+            return  # a camera the core refuses: the view stays
 
 
 #: The pointer's position in the element's box, as the page sends it: [x, y] in [0, 1].
@@ -100,8 +172,12 @@ def _element(tag, children=None, props=(), events=(), **kwargs):
     return _Element()
 
 
-#: The colour-field choice meaning "colour by the field itself".
-NO_COLOUR_FIELD = "(the field)"
+def _count(value) -> int:
+    """A non-negative count from a mesh's metadata (0 for anything else)."""
+    try:
+        return max(0, int(value or 0))
+    except (TypeError, ValueError, OverflowError):
+        return 0
 
 
 class ViewerApp:
@@ -149,70 +225,94 @@ class ViewerApp:
 
     def _build_state(self) -> None:
         s, sc = self.server.state, self.scene
-        names = self.engine.mesh.field_names()
-        s.fields = names
-        s.field = sc.field or (names[0] if names else None)
-        # The browser chooses among these only (a preset file is named at launch, never by
-        # the page).
-        s.colormaps = list(BUILTIN_COLORMAPS) + ([sc.colormap] if sc.colormap not in BUILTIN_COLORMAPS else [])
-        s.colormap = sc.colormap
-        s.opacity = sc.opacity or ",".join(f"{t:g}:{a:g}" for t, a in sc.transfer.opacity_points)
-        s.scalar_range = "" if sc.scalar_range is None else f"{sc.scalar_range[0]:g}:{sc.scalar_range[1]:g}"
-        s.repetitions = sc.members
-        s.target_noise = "" if sc.target_noise is None else f"{sc.target_noise:g}"
-        s.sampler = sc.sampler
-        s.seed = sc.seed
-        s.shading = sc.shading
-        s.background = ",".join(f"{c:g}" for c in sc.background)
-        s.projection = sc.projection
-        s.unit_distance = "" if sc.unit_distance is None else f"{sc.unit_distance:g}"
-        s.particle_size = "" if sc.particle_size is None else f"{sc.particle_size:g}"
-        boundary = [t for t in sc.surfaces if t.startswith("boundary:")]
-        s.boundary = bool(boundary)
-        s.boundary_alpha = float(boundary[0].split(":")[1]) if boundary else 0.3
-        s.isosurfaces = "; ".join(t[len("isosurface:"):] for t in sc.surfaces
-                                  if t.startswith("isosurface:"))
-        s.colour_fields = [NO_COLOUR_FIELD] + list(names)
-        s.colour_field = sc.colour_field or NO_COLOUR_FIELD
-        s.clip_planes = "; ".join(sc.clip_planes)
+        names = tuple(self.engine.mesh.field_names())
+        meta = getattr(self.engine.mesh, "metadata", None) or {}
+        # What the page chooses among, held here: the page's copies are for showing only (a
+        # preset file is named at launch, never by the page; the page names an entry).
+        self.choices = controls.Choices(
+            fields=names,
+            colormaps=tuple(BUILTIN_COLORMAPS) + ((sc.colormap,) if sc.colormap not in BUILTIN_COLORMAPS else ()),
+            colour_fields=(NO_COLOUR_FIELD,) + names,
+            time_steps=max(1, _count(meta.get("time_steps", 1))))
+        self._time_step = min(self.choices.time_steps - 1, _count(meta.get("time_step", 0)))
+        self._restoring = False
+        self._shown_lists()
+        for key, value in self._control_values(sc).items():
+            s[key] = value
         s.frame = s.members = s.particles = 0
         s.noise, s.frame_ms, s.sampling_ms, s.error = "-", 0, 0, ""
-        meta = getattr(self.engine.mesh, "metadata", None) or {}
-        s.time_steps = int(meta.get("time_steps", 1) or 1)
-        s.time_step = int(meta.get("time_step", 0) or 0)
         self.editor = OpacityEditor(sc.transfer.opacity_points)
         s.opacity_points = self.editor.screen()
         s.histogram = self._histogram(sc)
         s.token = self.token
-        for key in ("field", "colormap", "opacity", "scalar_range", "repetitions", "target_noise",
-                    "sampler", "seed", "shading", "background", "projection", "unit_distance",
-                    "particle_size", "time_step", "boundary", "boundary_alpha", "isosurfaces",
-                    "colour_field", "clip_planes"):
+        for key in controls.CONTROLS:
             s.change(key)(self._on_control)
+        for key in ("fields", "colormaps", "colour_fields", "time_steps"):
+            s.change(key)(self._shown_lists)
+
+    def _shown_lists(self, **_) -> None:
+        """The page's copies of the server's lists (put back when the page writes them)."""
+        s, c = self.server.state, self.choices
+        s.fields, s.colormaps, s.colour_fields = list(c.fields), list(c.colormaps), list(c.colour_fields)
+        s.time_steps = c.time_steps
+
+    def _control_values(self, sc: Scene) -> dict:
+        """The page's control values of the scene ``sc``."""
+        boundary = [t for t in sc.surfaces if t.startswith("boundary:")]
+        return dict(
+            field=sc.field or (self.choices.fields[0] if self.choices.fields else None),
+            colormap=sc.colormap,
+            opacity=sc.opacity or ",".join(f"{t:g}:{a:g}" for t, a in sc.transfer.opacity_points),
+            scalar_range="" if sc.scalar_range is None else f"{sc.scalar_range[0]:g}:{sc.scalar_range[1]:g}",
+            repetitions=sc.members,
+            target_noise="" if sc.target_noise is None else f"{sc.target_noise:g}",
+            sampler=sc.sampler, seed=sc.seed, shading=sc.shading,
+            background=",".join(f"{c:g}" for c in sc.background), projection=sc.projection,
+            unit_distance="" if sc.unit_distance is None else f"{sc.unit_distance:g}",
+            particle_size="" if sc.particle_size is None else f"{sc.particle_size:g}",
+            boundary=bool(boundary),
+            boundary_alpha=float(boundary[0].split(":")[1]) if boundary else 0.3,
+            isosurfaces="; ".join(t[len("isosurface:"):] for t in sc.surfaces
+                                  if t.startswith("isosurface:")),
+            colour_field=sc.colour_field or NO_COLOUR_FIELD,
+            clip_planes="; ".join(sc.clip_planes),
+            time_step=self._time_step if sc.time_step is None else int(sc.time_step))
 
     def _on_control(self, **_) -> None:
         s = self.server.state
-        if s.colormap not in s.colormaps:
-            s.error = f"unknown colour map {s.colormap!r}"
-            return
         try:
+            v = controls.read(s, self.choices)
             scene = self.scene.replace(
-                field=s.field, colormap=s.colormap, opacity=s.opacity or None,
-                scalar_range=parse_range(s.scalar_range) if s.scalar_range else None,
-                repetitions=int(s.repetitions), sampler=s.sampler, seed=int(s.seed),
-                target_noise=float(s.target_noise) if s.target_noise not in ("", None) else None,
-                shading=bool(s.shading), background=parse_rgb(s.background),
-                projection=s.projection,
-                unit_distance=float(s.unit_distance) if s.unit_distance not in ("", None) else None,
-                particle_size=float(s.particle_size) if s.particle_size not in ("", None) else None,
-                time_step=int(s.time_step) if s.time_steps > 1 else self.scene.time_step,
-                surfaces=self._surfaces(s),
-                colour_field=None if s.colour_field in (None, "", NO_COLOUR_FIELD) else s.colour_field,
-                colour_range=self.scene.colour_range if s.colour_field == self.scene.colour_field else None,
-                clip_planes=tuple(t.strip() for t in str(s.clip_planes or "").split(";") if t.strip()))
-        except (PbvrError, ValueError, TypeError) as e:
+                field=v["field"], colormap=v["colormap"], opacity=v["opacity"],
+                scalar_range=v["scalar_range"], repetitions=v["repetitions"],
+                sampler=v["sampler"], seed=v["seed"], target_noise=v["target_noise"],
+                shading=v["shading"], background=v["background"], projection=v["projection"],
+                unit_distance=v["unit_distance"], particle_size=v["particle_size"],
+                time_step=v["time_step"] if self.choices.time_steps > 1 else self.scene.time_step,
+                surfaces=self._surfaces(SimpleNamespace(boundary=v["boundary"],
+                                                        boundary_alpha=v["boundary_alpha"],
+                                                        isosurfaces="; ".join(v["isosurfaces"]))),
+                colour_field=v["colour_field"],
+                colour_range=self.scene.colour_range if v["colour_field"] == self.scene.colour_field else None,
+                clip_planes=v["clip_planes"])
+            if self.engine._sampling_key(scene) != self.engine._sampling_key(self.scene):
+                # Particles beyond memory are refused here, as at launch (every member's).
+                from ..cli.view import check_before_serving
+
+                check_before_serving(scene, self.engine.mesh)
+        except controls.ControlError as e:
+            s.error = str(e)
+            if e.restore:  # a value no widget gives: the server's own is put back
+                self._restoring = True
+                s[e.key] = self._control_values(self.scene)[e.key]
+            return
+        except (PbvrError, ValueError, TypeError, OverflowError) as e:
             s.error = str(e)
             return
+        if scene == self.scene and self._restoring:
+            self._restoring = False  # the pass after a value was put back: its error stays
+            return
+        self._restoring = False
         s.error = ""
         if (scene.field, scene.scalar_range) != (self.scene.field, self.scene.scalar_range):
             s.histogram = self._histogram(scene)
@@ -246,25 +346,34 @@ class ViewerApp:
 
     # The opacity editor's events (the pointer in the editor's unit box).
 
-    def editor_press(self, x, y) -> None:
-        self.editor.press(float(x), float(y))
-        self.server.state.opacity_points = self.editor.screen()
+    def editor_press(self, x=None, y=None, *_) -> None:
+        x, y = _finite(x), _finite(y)
+        if x is not None and y is not None:
+            self.editor.press(x, y)
+            self.server.state.opacity_points = self.editor.screen()
 
-    def editor_move(self, x, y) -> None:
-        if self.editor.move(float(x), float(y)):
+    def editor_move(self, x=None, y=None, *_) -> None:
+        x, y = _finite(x), _finite(y)
+        if x is not None and y is not None and self.editor.move(x, y):
             self.server.state.opacity_points = self.editor.screen()
 
     def editor_release(self, *_) -> None:
         if self.editor.release():
             self.server.state.opacity = opacity_spec(self.editor.points)
 
-    def editor_remove(self, x, y) -> None:
-        if self.editor.remove(float(x), float(y)):
+    def editor_remove(self, x=None, y=None, *_) -> None:
+        x, y = _finite(x), _finite(y)
+        if x is not None and y is not None and self.editor.remove(x, y):
             self.server.state.opacity_points = self.editor.screen()
             self.server.state.opacity = opacity_spec(self.editor.points)
 
-    def camera_action(self, action: str) -> None:
+    #: The camera buttons' actions.
+    CAMERA_ACTIONS = ("reset",) + tuple(AXES)
+
+    def camera_action(self, action=None, *_) -> None:
         e = self.engine
+        if not isinstance(action, str) or action not in self.CAMERA_ACTIONS:
+            return
         if action == "reset":
             e.reset_camera()
         else:
@@ -366,6 +475,11 @@ class ViewerApp:
         from aiohttp import web
 
         token = self.token
+        # The websocket's secret is the token whatever trame made of the command line (it
+        # ignores sys.argv where pytest is loaded, and would take wslink's well-known key).
+        protocol = self.server.protocol
+        if protocol is not None and hasattr(protocol, "updateSecret"):
+            protocol.updateSecret(token)
 
         @web.middleware
         async def check_token(request, handler):
@@ -435,6 +549,10 @@ class ViewerApp:
             scale = 0
         if not 1 <= scale <= 8:
             return web.Response(status=400, text="scale must be 1..8\n")
+        w, h = (scale * n for n in self.engine.size)
+        if max(w, h) > MAX_STILL_SIDE or w * h > MAX_STILL_PIXELS:
+            return web.Response(status=400, text=f"{w}x{h} is larger than a still image may be "
+                                                 f"({MAX_STILL_SIDE} a side, {MAX_STILL_PIXELS} pixels)\n")
         if scale == 1:
             image = frame.image
         else:

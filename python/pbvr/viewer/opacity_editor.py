@@ -21,6 +21,9 @@ PICK = 0.06
 #: The opacity of a point at the top of the box (the largest the table takes).
 ALPHA_MAX = 0.999
 BINS = 128
+#: The most control points a press adds up to (the editor's own bound: presses come from the
+#: page, which may send any number).
+MAX_POINTS = 64
 
 
 def alpha_of(y: float) -> float:
@@ -52,6 +55,12 @@ def histogram_path(values: np.ndarray, lo: float, hi: float) -> str:
     return " ".join(parts)
 
 
+def _unit(v: float) -> float:
+    """``v`` clamped to [0, 1] (NaN: 0)."""
+    v = float(v)
+    return min(1.0, max(0.0, v)) if v == v else 0.0
+
+
 class OpacityEditor:
     """The points being edited: ``[[t, alpha], ...]`` sorted by t, first at 0 and last at 1."""
 
@@ -72,11 +81,16 @@ class OpacityEditor:
         return where
 
     def press(self, x: float, y: float) -> None:
-        """Pick the point near ``(x, y)``, or add one there (between its neighbours in t)."""
-        x, y = min(1.0, max(0.0, x)), min(1.0, max(0.0, y))
+        """Pick the point near ``(x, y)``, or add one there (between its neighbours in t; none
+        beyond :data:`MAX_POINTS`). Coordinates outside the box are clamped to it."""
+        x, y = _unit(x), _unit(y)
         i = self._nearest(x, y)
+        if i is None and len(self.points) >= MAX_POINTS:
+            self._drag = None
+            return
         if i is None:
-            i = next(k for k, (t, _) in enumerate(self.points) if t > x) if x < 1.0 else len(self.points) - 1
+            i = next((k for k, (t, _) in enumerate(self.points) if t > x), len(self.points)) \
+                if x < 1.0 else len(self.points) - 1
             if 0 < i and self.points[i - 1][0] < x:
                 self.points.insert(i, [x, alpha_of(y)])
             else:
@@ -94,8 +108,8 @@ class OpacityEditor:
             t = 1.0
         else:
             eps = 1e-3
-            t = min(self.points[i + 1][0] - eps, max(self.points[i - 1][0] + eps, x))
-        self.points[i] = [t, alpha_of(min(1.0, max(0.0, y)))]
+            t = min(self.points[i + 1][0] - eps, max(self.points[i - 1][0] + eps, _unit(x)))
+        self.points[i] = [t, alpha_of(_unit(y))]
         return True
 
     def release(self) -> bool:
