@@ -47,6 +47,7 @@ import numpy as np
 
 from ..errors import FormatError, OptionError, PbvrError
 from ..mesh import CellType, Mesh
+from . import netcdf_classic
 from .cells import EXODUS_TO_VTK, MALFORMED, count, mesh_from_blocks, one_line, printable
 
 #: Exodus element type (upper case, letters) and node count -> pbvr cell type.
@@ -81,6 +82,13 @@ def _open(path: Path):
     netCDF4 = _netcdf4(path)
     if not path.is_file():
         raise FormatError(f"{path}: no such file")
+    try:
+        # (the netCDF library reads what a classic file lacks as zeros)
+        short = netcdf_classic.check_size(path)
+    except OSError as e:
+        raise FormatError(f"{path}: cannot read ({e.strerror or e})") from None
+    if short:
+        raise FormatError(f"{path}: {short}")
     try:
         nc = netCDF4.Dataset(str(path), "r")
     except (OSError, RuntimeError, ValueError, IndexError, KeyError, TypeError) as e:
