@@ -113,6 +113,11 @@ class AdfFile:
             self.sizes = [int(h[106 + 2 * k:108 + 2 * k], 16) for k in range(12)]
         except ValueError:
             self.fail("bad file header (the type sizes are not hex digits)")
+        # The end-of-file pointer (146) names the file's last byte in use: a file cut before
+        # it has lost nodes or data.
+        end = self._position(self._pointer(146)) + 1
+        if size < end:
+            self.fail(f"truncated: {size:,} bytes, its header's end-of-file pointer needs {end:,}")
         self.root = self.node(self._pointer(134), "/")
 
     def fail(self, message: str):

@@ -209,6 +209,10 @@ def _attributes(arrays: _Arrays, parent, rows: int, kind: str, out: list) -> Non
             out.append((name, arr.reshape(rows, comps) if comps > 1 else arr))
 
 
+#: How far from the end of a file the closing tags of its appended data are looked for.
+_TAIL = 1 << 16
+
+
 def _split_appended(path: Path, data: bytes):
     """The XML without its AppendedData payload, the payload, and whether it is base64."""
     tag = data.find(b"<AppendedData")
@@ -222,9 +226,14 @@ def _split_appended(path: Path, data: bytes):
     under = data.find(b"_", close)
     if under < 0:
         raise FormatError(f"{path}: AppendedData without its '_' marker")
-    end = data.rfind(b"</AppendedData>")
+    # The section's closing tags end the file (looked for near its end): without them the
+    # file was cut, and an array of it may be short.
+    end = data.rfind(b"</AppendedData>", max(under, len(data) - _TAIL))
+    if end < 0 or data.find(b"</VTKFile>", end) < 0:
+        raise FormatError(f"{path}: truncated (it ends before its closing "
+                          f"</AppendedData></VTKFile> tags)")
     # A view of the payload, not a copy (``data`` may be a mapped file of many gigabytes).
-    payload = memoryview(data)[under + 1:end if end > under else len(data)]
+    payload = memoryview(data)[under + 1:end]
     return data[:tag] + b"</VTKFile>", payload, base64_encoded
 
 
