@@ -186,8 +186,13 @@ def check_particle_budget(mesh: Mesh, name: str, transfer: TransferFunction, sca
     limit = defaults.max_particles() if max_particles is None else int(max_particles)
     lo_b, hi_b = mesh.bounds()
     alpha = float(np.max(transfer.opacity_table))
-    rho_max = 1.0 / sigma**3 if alpha >= 1.0 else min(-np.log1p(-alpha) / (dt * sigma**2), 1.0 / sigma**3)
-    bound = members * float(np.prod(np.asarray(hi_b) - np.asarray(lo_b))) * rho_max
+    # volume * rho_max = prod(extent / sigma) * min(-ln(1 - alpha) sigma / dt, 1), in float64
+    # where any extent or size overflows (inf, or NaN: then the estimate decides).
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        sigma64 = np.float64(sigma)
+        cells = np.prod((np.asarray(hi_b, np.float64) - np.asarray(lo_b, np.float64)) / sigma64)
+        fill = 1.0 if alpha >= 1.0 else min(float(-np.log1p(-alpha) * sigma64 / np.float64(dt)), 1.0)
+        bound = float(members * cells * fill)
     if bound <= limit:
         return
     key, _ = mesh.core(name)
