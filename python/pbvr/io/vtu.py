@@ -317,9 +317,10 @@ class VtuFile:
             self.fail(f"points of type {elem.get('type')!r}")
         return pts.reshape(npts, 3)
 
-    def _cells(self, p: int, *, connectivity: bool = True) -> tuple:
+    def _cells(self, p: int, *, connectivity: bool = True, span=None) -> tuple:
         """``(ends, connectivity, types)`` of piece ``p`` as the file holds them (VTK XML
-        offsets are the cells' ends)."""
+        offsets are the cells' ends); ``span``: the cells ``(a, b)`` whose offsets are read
+        (and checked), all by default."""
         piece, (_, ncells) = self.pieces[p], self._sizes[p]
         if not ncells:
             empty = np.zeros(0, np.int64)
@@ -328,7 +329,17 @@ class VtuFile:
         if cells is None:
             self.fail(f"piece {p} has {ncells} cells but no <Cells>")
         ends = _named(self.arrays, cells, "offsets", ncells, "cell offsets")
-        if ends[0] < 0 or (not self.arrays.compressor and ends[-1] > self.size):
+        # The one check of the offsets, for every path that reads cells (whole, in ranges, a
+        # summary, a piece of many): from 0, never decreasing (block by block: the offsets
+        # may be a view of a file of billions of cells).
+        bad = ends[0] < 0 or (not self.arrays.compressor and ends[-1] > self.size)
+        lo, hi = (0, ncells) if span is None else (max(0, span[0] - 1), min(ncells, span[1]))
+        for a in range(lo, hi - 1, _BLOCK * 8):
+            if bad:
+                break
+            block = np.asarray(ends[a:min(hi, a + _BLOCK * 8 + 1)])
+            bad = bool(np.any(block[1:] < block[:-1]))
+        if bad:
             self.fail(f"piece {p}: cell offsets are not non-decreasing")
         conn = _named(self.arrays, cells, "connectivity", int(ends[-1]), "connectivity") \
             if connectivity else None
@@ -353,8 +364,6 @@ class VtuFile:
             pts = self._points(p)
             ends, conn, types = self._cells(p)
             ends = ends.astype(np.int64)
-            if np.any(np.diff(ends) < 0):
-                self.fail(f"piece {p}: cell offsets are not non-decreasing")
             pf, cf = self._attributes(p)
             all_points.append(pts)
             all_types.append(types.astype(np.int64))
@@ -410,7 +419,7 @@ class VtuFile:
         if any(not 0 <= a < b <= ncells for a, b in ranges) or \
                 any(b > c for (_, b), (c, _) in zip(ranges, ranges[1:])):
             raise ValueError(f"cell ranges must be increasing and within 0..{ncells}")
-        ends, conn, types = self._cells(0)
+        ends, conn, types = self._cells(0, span=(ranges[0][0], ranges[-1][1]) if ranges else (0, 0))
         pts = self._points(0)
         pf, cf = self._attributes(0)
         keep = self.kept()
@@ -420,9 +429,8 @@ class VtuFile:
             start = int(ends[a - 1]) if a else 0
             e = ends[a:b].astype(np.int64)
             sizes = np.diff(e, prepend=start)
-            if np.any(sizes < 0) or e[-1] > len(conn):
-                self.fail(f"cell offsets are not non-decreasing within the connectivity "
-                          f"(cells {a}..{b - 1})")
+            if e[-1] > len(conn):  # (non-decreasing: _cells)
+                self.fail(f"cell offsets run past the connectivity (cells {a}..{b - 1})")
             kept = keep[a:b]
             if kept.all():
                 sel_types.append(types[a:b])
