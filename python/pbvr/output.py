@@ -1,7 +1,9 @@
 """Where pbvr writes: the one rule that keeps users' files safe.
 
 An output path must have the expected suffix and an existing directory; an existing file is
-replaced only if pbvr wrote it (``written_by_pbvr(path)``) or the user said ``--force``.
+replaced only if pbvr wrote it (``written_by_pbvr(path)``) or the user said ``--force``. Every
+output is written beside its target and renamed into place (:mod:`pbvr.atomic`); checking a
+target removes what a killed pbvr process left of it.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ from typing import Callable
 
 import numpy as np
 
+from .atomic import remove_stale, replacing, write_file
 from .errors import OptionError
 
 #: The Software tag of the PNG files pbvr writes (how it knows it may replace them).
@@ -30,6 +33,7 @@ def check_output(path, suffixes: tuple, written_by_pbvr: Callable[[Path], bool],
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.is_dir():
         raise OptionError(f"{path}: directory {parent} does not exist")
+    remove_stale(path)
     return path
 
 
@@ -70,10 +74,8 @@ def write_stats(path, stats: dict) -> None:
     """Write ``stats`` as the JSON of a ``--stats`` file (with :data:`STATS_KEY` first)."""
     import json
 
-    try:
-        Path(path).write_text(json.dumps({STATS_KEY: 1, **stats}, indent=2) + "\n")
-    except OSError as e:
-        raise OptionError(f"{path}: cannot write ({e.strerror or e})") from None
+    text = (json.dumps({STATS_KEY: 1, **stats}, indent=2) + "\n").encode()
+    write_file(path, lambda f: f.write(text))
 
 
 def to_uint8(image: np.ndarray) -> np.ndarray:
@@ -89,17 +91,13 @@ def save_image(path, image: np.ndarray, *, force: bool = False) -> Path:
     from PIL import Image, PngImagePlugin
 
     path = check_output(path, (".png", ".npy"), _image_written_by_pbvr, what="output", force=force)
-    suffix = path.suffix.lower()
-    try:
-        if suffix == ".npy":
-            np.save(path, np.asarray(image, dtype=np.float32))
-        else:
-            info = PngImagePlugin.PngInfo()
-            info.add_text("Software", PNG_SOFTWARE)
-            Image.fromarray(to_uint8(image), "RGB").save(path, pnginfo=info)
-    except OSError as e:
-        raise OptionError(f"{path}: cannot write ({e.strerror or e})") from None
-    return path
+    if path.suffix.lower() == ".npy":
+        array = np.asarray(image, dtype=np.float32)
+        return write_file(path, lambda f: np.save(f, array))
+    info = PngImagePlugin.PngInfo()
+    info.add_text("Software", PNG_SOFTWARE)
+    picture = Image.fromarray(to_uint8(image), "RGB")
+    return write_file(path, lambda f: picture.save(f, format="PNG", pnginfo=info))
 
 
 def _image_written_by_pbvr(path: Path) -> bool:

@@ -106,6 +106,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import FormatError, OptionError
+from .atomic import discard, temporary_name, write_file
 from .output import check_output as check_output_rule
 from .particles import ParticleSet
 
@@ -190,24 +191,9 @@ def check_output(path, suffix: str, *, force: bool = False) -> Path:
 
 def _write_atomically(path: Path, write) -> None:
     """Write through ``write(file)`` to a temporary file beside ``path``, then rename it over
-    ``path`` (a reader, or a memory map of the old file, never sees a partial file)."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        with open(tmp, "wb") as f:
-            write(f)
-        os.replace(tmp, path)
-    except OSError as e:
-        try:
-            tmp.unlink()
-        except OSError:
-            pass
-        raise OptionError(f"{path}: cannot write ({e.strerror or e})") from None
-    except BaseException:
-        try:
-            tmp.unlink()
-        except OSError:
-            pass
-        raise
+    ``path`` (a reader, or a memory map of the old file, never sees a partial file; a failed
+    write leaves nothing: :mod:`pbvr.atomic`)."""
+    write_file(path, write)
 
 
 def _write_array(f, arr: np.ndarray, dtype: str) -> None:
@@ -593,10 +579,14 @@ def _write_in_parallel(path, suffix: str, comm, force: bool, head, mine) -> Path
     if rank == 0:
         try:
             path = check_output(path, suffix, force=force)
-            tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-            with open(tmp, "wb") as f:
-                start, data_size = head(f)
-                f.truncate(start + data_size)
+            tmp = temporary_name(path)
+            try:
+                with open(tmp, "wb") as f:
+                    start, data_size = head(f)
+                    f.truncate(start + data_size)
+            except BaseException:
+                discard(tmp)
+                raise
             result = (str(path), str(tmp), start, None)
         except (OptionError, OSError, TypeError, ValueError) as e:
             result = (None, None, 0, str(e))
@@ -611,10 +601,14 @@ def _write_in_parallel(path, suffix: str, comm, force: bool, head, mine) -> Path
         failed = f"{tmp_s}: cannot write ({e.strerror or e})"
     failures = [f for f in comm.allgather(failed) if f]
     if rank == 0:
+        if not failures:
+            try:
+                os.replace(tmp_s, path_s)
+            except OSError as e:
+                failures = [f"{path_s}: cannot write ({e.strerror or e})"]
         if failures:
-            os.unlink(tmp_s)
-        else:
-            os.replace(tmp_s, path_s)
+            discard(Path(tmp_s))
+    failures = comm.bcast(failures, root=0)  # (the rename's outcome too)
     if failures:
         raise OptionError(failures[0])
     return Path(path_s)

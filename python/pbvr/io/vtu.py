@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..atomic import write_file
 from ..errors import FormatError
 from ..mesh import Mesh
 from ..mesh import CellType
@@ -654,11 +655,11 @@ def write_vtu(path, mesh: Mesh, *, point_fields=None, cell_fields=None) -> None:
             f'<PointData>{"".join(pdata)}</PointData>\n<CellData>{"".join(cdata)}</CellData>\n'
             f'<Points>{pts}</Points>\n<Cells>{"".join(cells)}</Cells>\n</Piece>\n'
             f'</UnstructuredGrid>\n<AppendedData encoding="raw">\n_')
-    tmp = path.with_name(f".{path.name}.part")
-    with open(tmp, "wb") as f:
+    def write(f):
         f.write(head.encode())
         for arr in blocks:
             f.write(np.uint64(arr.nbytes).tobytes())
             f.write(arr.tobytes())
         f.write(b"\n</AppendedData>\n</VTKFile>\n")
-    tmp.replace(path)
+
+    write_file(path, write)
