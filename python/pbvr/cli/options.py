@@ -201,22 +201,14 @@ def say(args, text: str) -> None:
         print(f"pbvr: {text}", file=sys.stderr, flush=True)
 
 
-#: Seconds a failing rank waits between writing its error and aborting the job: mpiexec
-#: tears every rank down on an abort and can drop what it has not forwarded yet (seen on a
-#: loaded machine: the job failed with none of the ranks' error lines).
-ABORT_GRACE_SECONDS = 0.2
-
-
 def abort_ranks(comm, error) -> int:
-    """Under MPI: write ``pbvr: error: rank R: ...`` for this rank, give mpiexec a moment to
-    forward it, and abort every rank (an error on one rank must not leave the others waiting
-    in a collective). Returns 1, for a caller that gets control back."""
-    import time
+    """Under MPI: end every rank after ``error`` with one line, ``pbvr: error: rank R: ...``
+    naming the rank where it arose, printed once (:mod:`.rank_error`): an error on one rank
+    must not leave the others waiting in a collective. Returns 1, for a caller that gets
+    control back."""
+    from .rank_error import end_ranks
 
-    print(f"pbvr: error: rank {comm.Get_rank()}: {error}", file=sys.stderr, flush=True)
-    time.sleep(ABORT_GRACE_SECONDS)
-    comm.Abort(1)
-    return 1
+    return end_ranks(comm, error)
 
 
 def check_stats(args) -> None:
