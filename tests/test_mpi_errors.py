@@ -83,3 +83,11 @@ def test_an_error_of_rank_0_alone_is_one_line(tmp_path):
     lines = errors(["sample", "-o", str(tmp_path / "x.png"), "--repetitions", "3", "-q"])
     assert len(lines) == 1 and lines[0].startswith("pbvr: error: rank 0: ")
     assert "must end in .pbvr" in lines[0]
+
+
+def test_a_malformed_command_line_is_said_once():
+    done = subprocess.run([MPIEXEC, "-n", "3", PBVR, "info", "--bogus"], capture_output=True,
+                          text=True, timeout=120)
+    assert done.returncode == 2
+    assert [l for l in done.stderr.splitlines() if l.startswith("pbvr:")] == \
+        ["pbvr: error: unrecognized arguments: --bogus (see pbvr --help)"]

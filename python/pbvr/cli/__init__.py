@@ -28,7 +28,20 @@ class _Parser(argparse.ArgumentParser):
     """argparse with one-line errors."""
 
     def error(self, message):  # noqa: D401 - argparse API
-        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+        # Under mpiexec every rank parses the same command line: rank 0 says what is wrong.
+        quiet = _launcher_rank() not in (None, 0)
+        self.exit(EXIT_USAGE, None if quiet else
+                  f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _launcher_rank() -> int | None:
+    """This process's rank as mpiexec's environment gives it (MPICH/Hydra, Open MPI, PMIx),
+    before MPI is started; None outside mpiexec."""
+    for name in ("PMI_RANK", "OMPI_COMM_WORLD_RANK", "PMIX_RANK"):
+        value = os.environ.get(name, "")
+        if value.isdigit():
+            return int(value)
+    return None
 
 
 #: A value that starts like a negative number: ``-1:2``, ``-.5,0,0,1,0,0``, ``-5:10,0:8,0:5``.
