@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..atomic import write_file
 from ..errors import FormatError
 from ..mesh import Mesh
 from ..mesh import CellType
@@ -209,6 +210,10 @@ def _attributes(arrays: _Arrays, parent, rows: int, kind: str, out: list) -> Non
             out.append((name, arr.reshape(rows, comps) if comps > 1 else arr))
 
 
+#: How far from the end of a file the closing tags of its appended data are looked for.
+_TAIL = 1 << 16
+
+
 def _split_appended(path: Path, data: bytes):
     """The XML without its AppendedData payload, the payload, and whether it is base64."""
     tag = data.find(b"<AppendedData")
@@ -222,9 +227,14 @@ def _split_appended(path: Path, data: bytes):
     under = data.find(b"_", close)
     if under < 0:
         raise FormatError(f"{path}: AppendedData without its '_' marker")
-    end = data.rfind(b"</AppendedData>")
+    # The section's closing tags end the file (looked for near its end): without them the
+    # file was cut, and an array of it may be short.
+    end = data.rfind(b"</AppendedData>", max(under, len(data) - _TAIL))
+    if end < 0 or data.find(b"</VTKFile>", end) < 0:
+        raise FormatError(f"{path}: truncated (it ends before its closing "
+                          f"</AppendedData></VTKFile> tags)")
     # A view of the payload, not a copy (``data`` may be a mapped file of many gigabytes).
-    payload = memoryview(data)[under + 1:end if end > under else len(data)]
+    payload = memoryview(data)[under + 1:end]
     return data[:tag] + b"</VTKFile>", payload, base64_encoded
 
 
@@ -308,9 +318,10 @@ class VtuFile:
             self.fail(f"points of type {elem.get('type')!r}")
         return pts.reshape(npts, 3)
 
-    def _cells(self, p: int, *, connectivity: bool = True) -> tuple:
+    def _cells(self, p: int, *, connectivity: bool = True, span=None) -> tuple:
         """``(ends, connectivity, types)`` of piece ``p`` as the file holds them (VTK XML
-        offsets are the cells' ends)."""
+        offsets are the cells' ends); ``span``: the cells ``(a, b)`` whose offsets are read
+        (and checked), all by default."""
         piece, (_, ncells) = self.pieces[p], self._sizes[p]
         if not ncells:
             empty = np.zeros(0, np.int64)
@@ -319,7 +330,17 @@ class VtuFile:
         if cells is None:
             self.fail(f"piece {p} has {ncells} cells but no <Cells>")
         ends = _named(self.arrays, cells, "offsets", ncells, "cell offsets")
-        if ends[0] < 0 or (not self.arrays.compressor and ends[-1] > self.size):
+        # The one check of the offsets, for every path that reads cells (whole, in ranges, a
+        # summary, a piece of many): from 0, never decreasing (block by block: the offsets
+        # may be a view of a file of billions of cells).
+        bad = ends[0] < 0 or (not self.arrays.compressor and ends[-1] > self.size)
+        lo, hi = (0, ncells) if span is None else (max(0, span[0] - 1), min(ncells, span[1]))
+        for a in range(lo, hi - 1, _BLOCK * 8):
+            if bad:
+                break
+            block = np.asarray(ends[a:min(hi, a + _BLOCK * 8 + 1)])
+            bad = bool(np.any(block[1:] < block[:-1]))
+        if bad:
             self.fail(f"piece {p}: cell offsets are not non-decreasing")
         conn = _named(self.arrays, cells, "connectivity", int(ends[-1]), "connectivity") \
             if connectivity else None
@@ -344,8 +365,6 @@ class VtuFile:
             pts = self._points(p)
             ends, conn, types = self._cells(p)
             ends = ends.astype(np.int64)
-            if np.any(np.diff(ends) < 0):
-                self.fail(f"piece {p}: cell offsets are not non-decreasing")
             pf, cf = self._attributes(p)
             all_points.append(pts)
             all_types.append(types.astype(np.int64))
@@ -401,7 +420,7 @@ class VtuFile:
         if any(not 0 <= a < b <= ncells for a, b in ranges) or \
                 any(b > c for (_, b), (c, _) in zip(ranges, ranges[1:])):
             raise ValueError(f"cell ranges must be increasing and within 0..{ncells}")
-        ends, conn, types = self._cells(0)
+        ends, conn, types = self._cells(0, span=(ranges[0][0], ranges[-1][1]) if ranges else (0, 0))
         pts = self._points(0)
         pf, cf = self._attributes(0)
         keep = self.kept()
@@ -411,9 +430,8 @@ class VtuFile:
             start = int(ends[a - 1]) if a else 0
             e = ends[a:b].astype(np.int64)
             sizes = np.diff(e, prepend=start)
-            if np.any(sizes < 0) or e[-1] > len(conn):
-                self.fail(f"cell offsets are not non-decreasing within the connectivity "
-                          f"(cells {a}..{b - 1})")
+            if e[-1] > len(conn):  # (non-decreasing: _cells)
+                self.fail(f"cell offsets run past the connectivity (cells {a}..{b - 1})")
             kept = keep[a:b]
             if kept.all():
                 sel_types.append(types[a:b])
@@ -637,11 +655,11 @@ def write_vtu(path, mesh: Mesh, *, point_fields=None, cell_fields=None) -> None:
             f'<PointData>{"".join(pdata)}</PointData>\n<CellData>{"".join(cdata)}</CellData>\n'
             f'<Points>{pts}</Points>\n<Cells>{"".join(cells)}</Cells>\n</Piece>\n'
             f'</UnstructuredGrid>\n<AppendedData encoding="raw">\n_')
-    tmp = path.with_name(f".{path.name}.part")
-    with open(tmp, "wb") as f:
+    def write(f):
         f.write(head.encode())
         for arr in blocks:
             f.write(np.uint64(arr.nbytes).tobytes())
             f.write(arr.tobytes())
         f.write(b"\n</AppendedData>\n</VTKFile>\n")
-    tmp.replace(path)
+
+    write_file(path, write)
