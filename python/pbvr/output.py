@@ -13,7 +13,7 @@ from typing import Callable
 
 import numpy as np
 
-from .atomic import remove_stale, replacing, write_file
+from .atomic import remove_stale, write_file
 from .errors import OptionError
 
 #: The Software tag of the PNG files pbvr writes (how it knows it may replace them).
@@ -90,7 +90,7 @@ def save_image(path, image: np.ndarray, *, force: bool = False) -> Path:
     """
     from PIL import Image, PngImagePlugin
 
-    path = check_output(path, (".png", ".npy"), _image_written_by_pbvr, what="output", force=force)
+    path = check_output(path, (".png", ".npy"), image_written_by_pbvr, what="output", force=force)
     if path.suffix.lower() == ".npy":
         array = np.asarray(image, dtype=np.float32)
         return write_file(path, lambda f: np.save(f, array))
@@ -100,7 +100,7 @@ def save_image(path, image: np.ndarray, *, force: bool = False) -> Path:
     return write_file(path, lambda f: picture.save(f, format="PNG", pnginfo=info))
 
 
-def _image_written_by_pbvr(path: Path) -> bool:
+def image_written_by_pbvr(path: Path) -> bool:
     if path.suffix.lower() == ".npy":
         try:
             np.load(path, allow_pickle=False)

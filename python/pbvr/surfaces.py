@@ -332,11 +332,11 @@ def read_surface(path, field: str | None = None) -> Surface:
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix == ".vtp":
-        from .io.vtu import _ERRORS
+        from .io.vtk_xml import DECODE_ERRORS
         from .io.cells import read_guarded
 
         points, polys, point_data, normals = read_guarded(path, _read_vtp, "VTK XML PolyData",
-                                                          errors=_ERRORS)
+                                                          errors=DECODE_ERRORS)
     elif suffix == ".vtk" and _legacy_dataset(path) == "POLYDATA":
         from .io.cells import read_guarded
 
@@ -393,9 +393,10 @@ def _read_vtk_polydata(path: Path, data: bytes):
     """A legacy VTK ``DATASET POLYDATA`` (ASCII or BINARY; ``POLYGONS``/``TRIANGLE_STRIPS`` in
     the count-per-cell layout or 5.x's ``OFFSETS``/``CONNECTIVITY``; ``VERTICES`` and
     ``LINES`` skipped), with the parsing of :mod:`pbvr.io.vtk_legacy`."""
-    from .io.vtk_legacy import _attributes, _Cursor, _dataset_keyword, _int, read_cell_lists, read_points
+    from .io.vtk_legacy import (Cursor, dataset_keyword, read_attributes, read_cell_lists, read_int,
+                                 read_points)
 
-    cur = _Cursor(path, data, False, 0)
+    cur = Cursor(path, data, False, 0)
     cur.line()
     nl = data.find(b"\n", cur.pos)
     cur.pos = len(data) if nl < 0 else nl + 1  # the title line, may be blank
@@ -419,16 +420,16 @@ def _read_vtk_polydata(path: Path, data: bytes):
         elif key in ("POINT_DATA", "CELL_DATA"):
             if len(words) != 2:
                 cur.fail(f"malformed line {text!r}")
-            rows = _int(cur, words[1], key)
+            rows = read_int(cur, words[1], key)
             expected = (len(points) if points is not None else -1) if key == "POINT_DATA" \
                 else n_cells
             if rows != expected:
                 cur.fail(f"{key} {rows} does not match the {expected} "
                          f"{'points' if key == 'POINT_DATA' else 'cells'}")
-            text = _attributes(cur, rows, point_data if key == "POINT_DATA" else {})
+            text = read_attributes(cur, rows, point_data if key == "POINT_DATA" else {})
             continue
         else:
-            _dataset_keyword(cur, key, words, text, " in a POLYDATA file")
+            dataset_keyword(cur, key, words, text, " in a POLYDATA file")
         text = cur.line(required=False)
     if points is None:
         cur.fail("no POINTS section")
@@ -459,11 +460,11 @@ def _polygons(offsets, conn, strips: bool) -> list:
 
 def _read_vtp(path: Path, data: bytes):
     from .io.cells import vtk_xml_root
-    from .io.vtu import _Arrays, _attributes, _components, _named, _split_appended
+    from .io.vtk_xml import DataArrays, read_attributes, components, named_array, split_appended
 
-    xml, appended, appended_base64 = _split_appended(path, data)
+    xml, appended, appended_base64 = split_appended(path, data)
     root, body = vtk_xml_root(path, ("PolyData",), xml)
-    arrays = _Arrays(path, root, appended, appended_base64)
+    arrays = DataArrays(path, root, appended, appended_base64)
     pieces = body.findall("Piece")
     if not pieces:
         raise FormatError(f"{path}: no <Piece> element")
@@ -479,7 +480,7 @@ def _read_vtp(path: Path, data: bytes):
         elem = None if pts is None else pts.find("DataArray")
         if elem is None:
             raise FormatError(f"{path}: piece {p} has no <Points>")
-        if _components(arrays, elem, "points") != 3:
+        if components(arrays, elem, "points") != 3:
             raise FormatError(f"{path}: piece {p}: points need 3 components")
         xyz = arrays.read(elem, 3 * npts, "points")
         if xyz is None:
@@ -493,10 +494,10 @@ def _read_vtp(path: Path, data: bytes):
                 raise FormatError(f"{path}: piece {p}: bad NumberOf{tag}") from None
             if section is None or n == 0:
                 continue
-            offsets = np.array(_named(arrays, section, "offsets", n, f"{tag} offsets"),
+            offsets = np.array(named_array(arrays, section, "offsets", n, f"{tag} offsets"),
                                dtype=np.int64)
             total = int(offsets[-1]) if n else 0
-            conn = np.array(_named(arrays, section, "connectivity", total, f"{tag} connectivity"),
+            conn = np.array(named_array(arrays, section, "connectivity", total, f"{tag} connectivity"),
                             dtype=np.int64)
             if conn.size and (conn.min() < 0 or conn.max() >= npts):
                 raise FormatError(f"{path}: piece {p}: {tag} connectivity outside 0..{npts - 1}")
@@ -506,7 +507,7 @@ def _read_vtp(path: Path, data: bytes):
                 raise FormatError(f"{path}: piece {p}: {tag}: {e}") from None
         found = []
         attributes = piece.find("PointData")
-        _attributes(arrays, attributes, npts, "point", found)
+        read_attributes(arrays, attributes, npts, "point", found)
         if attributes is not None and attributes.get("Normals"):
             normals_names.append(attributes.get("Normals"))
         all_data.append(dict((name, np.array(arr)) for name, arr in found))

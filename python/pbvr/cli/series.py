@@ -207,13 +207,13 @@ def render_series(args, comm=None) -> int:
         raise OptionError(f"{path}: the input stores no time steps")
     steps = parse_steps(args.time_steps, len(times))
     if directory is not None:
-        from ..output import _image_written_by_pbvr, check_output
+        from ..output import image_written_by_pbvr, check_output
 
         # Every frame's file follows the output rule before any step is read (a user's
         # DIR/step_0003.png stops the run now, not after three steps).
         for k in steps:
             if (directory / FRAME_NAME.format(k)).exists():
-                check_output(directory / FRAME_NAME.format(k), (".png",), _image_written_by_pbvr,
+                check_output(directory / FRAME_NAME.format(k), (".png",), image_written_by_pbvr,
                              what="a frame", force=args.force)
     scene = options.scene(args)
     if comm is None:

@@ -84,36 +84,11 @@ def run(args) -> int:
         return _view_distributed(args, scene, comm, serve)
     options.say(args, f"loading {scene.input or 'the built-in sample'} ...")
     mesh = viewer_mesh(scene, lambda text: options.say(args, text))
-    check_before_serving(scene, mesh)
+    inputs.check_before_serving(scene, mesh)
     serve(scene, mesh, host=args.host, port=args.port, open_browser=not args.no_browser,
           on_url=lambda url: print(f"pbvr: viewer at {url}", flush=True),
           interactive_members=args.interactive_members)
     return 0
-
-
-def check_before_serving(scene, mesh) -> None:
-    """What the first frame would refuse, refused before the server starts (one line, a
-    non-zero exit) instead of only in the page's overlay: the field and its range, the colour
-    field, side sets and patches the mesh lacks, and a particle count beyond memory (every
-    member's, as :func:`pbvr.sample` bounds it: :func:`pbvr.api.check_particle_budget`)."""
-    from .. import api, defaults
-    from ..surface_spec import parse_surface
-
-    name, _, _, (lo, hi) = defaults.scalar_and_range(mesh, scene.field, scene.scalar_range)
-    if scene.colour_field is not None:
-        mesh.scalar(scene.colour_field)
-    for text in scene.surfaces:
-        spec = parse_surface(text)
-        if spec.kind in ("sideset", "patch"):
-            key = "side_sets" if spec.kind == "sideset" else "patches"
-            if spec.target not in ((getattr(mesh, "sets", None) or {}).get(key, {})):
-                kind = "side set" if spec.kind == "sideset" else "patch"
-                raise OptionError(f"--surface {spec.text}: {mesh.source} has no {kind} "
-                                  f"{spec.target!r} (pbvr info lists them)")
-    sigma, dt, subpixel = defaults.parameters(mesh, scene.particle_size, scene.unit_distance,
-                                              scene.size, scene.projection, scene.subpixel)
-    api.check_particle_budget(mesh, name, scene.transfer, (lo, hi), sigma / subpixel, dt,
-                              scene.members, scene.threads)
 
 
 def viewer_mesh(scene, say=lambda text: None):

@@ -550,7 +550,7 @@ def _polyhedral_zone(r, zone: _Node, what: str, points, n_cells: int, sections, 
     pyramids and tetrahedra recognised, other polyhedra split on their centres). Point fields
     at the added centres are the means of the points they are the centre of; cell fields
     follow each piece's polyhedron. Other element sections of the zone are skipped."""
-    from .openfoam import polymesh_cells
+    from .polyhedra import polymesh_cells
 
     n_vertices = len(points)
     skipped = {}

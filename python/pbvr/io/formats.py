@@ -15,39 +15,10 @@ from .vtk_legacy import read_vtk_legacy
 from .vts import read_vts
 from .vtu import read_vtu
 
-PLOT3D_GRID_EXTENSIONS = (".xyz", ".bin", ".x", ".g", ".p3d")
-
-#: Extension -> format name, for the formats other than PLOT3D.
-FORMATS = {
-    ".vtu": "VTK XML", ".vts": "VTK XML structured grid", ".vtk": "legacy VTK", ".msh": "gmsh",
-    ".xdmf": "XDMF", ".xmf": "XDMF",
-    ".e": "Exodus II", ".exo": "Exodus II", ".ex2": "Exodus II", ".exii": "Exodus II",
-    ".gen": "Exodus II", ".inp": "AVS UCD / Abaqus",
-    ".ucd": "AVS UCD / Abaqus", ".kvsml": "KVSML", ".pvtu": "VTK XML pieces",
-    ".pvd": "ParaView collection", ".vtm": "VTK multiblock", ".cgns": "CGNS (HDF5 or ADF)",
-    ".foam": "OpenFOAM case",
-}
-
-#: Exodus II extensions.
-EXODUS_EXTENSIONS = (".e", ".exo", ".ex2", ".exii", ".gen")
-
-#: Formats that store time steps (``time_step`` picks one; an OpenFOAM case directory too).
-TIME_STEP_EXTENSIONS = EXODUS_EXTENSIONS + (".pvd", ".foam", ".cgns", ".xdmf", ".xmf")
-
-#: Files that name other files or a case (not pieces of a directory of mesh files).
-COLLECTION_EXTENSIONS = (".pvtu", ".pvd", ".vtm", ".foam")
-
-#: Formats whose structured grids ``tetrahedra=True`` splits.
-STRUCTURED_EXTENSIONS = (".vts", ".vtk", ".vtm", ".cgns", ".xdmf", ".xmf")
-
-
-def is_openfoam_case(path) -> bool:
-    """Whether ``path`` is an OpenFOAM case: a ``.foam`` file, or a directory holding
-    ``constant/polyMesh``."""
-    path = Path(path)
-    if path.suffix.lower() == ".foam":
-        return True
-    return path.is_dir() and (path / "constant" / "polyMesh").is_dir()
+# The tables of extensions (in .extensions, below the readers), re-exported.
+from .extensions import (COLLECTION_EXTENSIONS, DISPATCH, EXODUS_EXTENSIONS,  # noqa: E402,F401
+                         FORMATS, PLOT3D_GRID_EXTENSIONS, STRUCTURED_EXTENSIONS,
+                         TIME_STEP_EXTENSIONS, is_openfoam_case)
 
 
 def takes_time_step(path) -> bool:
@@ -167,9 +138,17 @@ def _read_format(path: Path, *, tetrahedra: bool, time_step: int | None) -> Mesh
         from .xdmf import read_xdmf
         return read_xdmf(path, time_step, tetrahedra=tetrahedra)
     if ext == ".foam":
-        from .openfoam import read_openfoam
+        from .openfoam import case_directory, processor_directories, read_openfoam
+        case = case_directory(path)
+        if not (case / "constant" / "polyMesh").is_dir() and processor_directories(case):
+            from .pieces import read_decomposed
+            return read_decomposed(path, time_step)
         return read_openfoam(path, time_step)
     if ext == ".pvtu":
         from .pieces import read_multi
         return read_multi(path)
     return read_meshio(path)
+
+
+# Collections and pieces read their members through this dispatch (.extensions.read_format).
+DISPATCH.append(read_unstructured_format)

@@ -141,7 +141,7 @@ def read_pvd(path, time_step: int | None = None, *, tetrahedra: bool = False) ->
 def _read_leaf(label: Path, file: Path, name: str, tetrahedra: bool) -> Mesh:
     """One file of a collection, its errors naming the collection and the block."""
     from ..errors import MeshError
-    from .formats import read_unstructured_format
+    from .extensions import read_format as read_unstructured_format
 
     where = f"{label}: {name} ({printable(str(file))})"
     if not file.is_file():
@@ -162,7 +162,7 @@ def _read_leaf(label: Path, file: Path, name: str, tetrahedra: bool) -> Mesh:
 def vtm_leaves(path, depth: int = 0, prefix: str = "", seen=None) -> list:
     """``[(block name, file or None, why not read or None), ...]`` of a multiblock file, depth
     first; a nested ``.vtm`` is expanded in place."""
-    from .formats import FORMATS
+    from .extensions import FORMATS
 
     path = Path(path)
     seen = set() if seen is None else seen

@@ -47,7 +47,8 @@ import numpy as np
 from ..errors import FormatError, MeshError, OptionError
 from ..mesh import Mesh
 from .cells import vtk_xml_body
-from .formats import FORMATS, read_unstructured_format
+from .extensions import FORMATS
+from .extensions import read_format as read_unstructured_format
 from .meshio_io import warn_skipped
 from .joining import (GHOST_ARRAY, GHOST_DUPLICATE_CELL, GLOBAL_ID_ARRAYS, adopt_global_ids,  # noqa: F401
                       compare_fields, field_signature, global_ids, join_pieces, keep_cells)
@@ -59,7 +60,7 @@ _GLOB_CHARACTERS = set("*?[")
 def is_multi_piece(path) -> bool:
     """Whether ``path`` names several pieces: a ``.pvtu`` file, a directory, or a glob pattern
     that is not the name of an existing file."""
-    from .formats import is_openfoam_case
+    from .extensions import is_openfoam_case
 
     from .openfoam import processor_directories
 
@@ -79,7 +80,7 @@ def _natural_key(path: Path):
 
 
 def _piece_extensions() -> set:
-    from .formats import COLLECTION_EXTENSIONS
+    from .extensions import COLLECTION_EXTENSIONS
     return {ext for ext in FORMATS if ext not in COLLECTION_EXTENSIONS}
 
 
@@ -140,7 +141,7 @@ def _read_piece(path: Path, tetrahedra: bool = False, time_step: int | None = No
 
 
 def _is_piece(path: Path) -> bool:
-    from .formats import is_openfoam_case
+    from .extensions import is_openfoam_case
     return path.is_file() or (path.is_dir() and is_openfoam_case(path))
 
 
@@ -325,7 +326,7 @@ def read_multi(spec, time_step: int | None = None) -> Mesh:
     global cell ids in piece order). Its ``skipped`` sums the pieces', reported in one warning.
     """
 
-    from .openfoam import processor_directories, read_decomposed
+    from .openfoam import processor_directories
 
     if processor_directories(spec):
         mesh = read_decomposed(spec, time_step)
@@ -346,3 +347,35 @@ def read_piece_files(label: str, paths: list, *, names=None, tetrahedra: bool = 
     pieces = list(_iter_pieces(label, list(paths), True, False, tetrahedra=tetrahedra,
                                same_fields=same_fields, labels=names))
     return join_pieces(pieces, label, common_fields=not same_fields)
+
+
+def read_decomposed(path, time_step: int | None = None) -> Mesh:
+    """A decomposed case (``processor0``, ``processor1``, ... each a case of its own) read as
+    pieces, one per processor directory in numeric order, joined: cells numbered consecutively
+    across the processors, the fields of the same time (``time_step``) in every processor."""
+    from .openfoam import decomposed_times, joined_patches
+
+    decomposed_times(path)
+    pieces = list(read_pieces(path, warn=False, time_step=time_step))
+    mesh = join_pieces(pieces, str(path))
+    meta = dict(getattr(pieces[0], "metadata", {}) or {})
+    meta.pop("patches", None)
+    splits = [p.metadata["split_cells"] for p in pieces if "split_cells" in p.metadata]
+    meta.pop("split_cells", None)
+    if splits:
+        meta["split_cells"] = (sum(a for a, _ in splits), sum(b for _, b in splits))
+    meta["processors"] = len(pieces)
+    mesh.metadata = meta
+    mesh.sets = {"patches": joined_patches(pieces)}
+    # Cell zones: each processor's, its cells numbered after the processors before it.
+    meta.pop("zones", None)
+    zones, base = {}, 0
+    for p in pieces:
+        for name, cells in ((getattr(p, "sets", None) or {}).get("cell_zones", {})).items():
+            zones[name] = np.concatenate([zones.get(name, np.zeros(0, np.int64)), cells + base])
+        base += p.n_cells
+    if zones:
+        mesh.sets["cell_zones"] = zones
+        meta["zones"] = [{"name": name, "type": "cellZone", "cells": int(c.size)}
+                         for name, c in zones.items()]
+    return mesh

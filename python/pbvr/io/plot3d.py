@@ -237,7 +237,7 @@ def _q_blocks(h: _Header, layout: _Layout):
     return blocks
 
 
-def _hexahedra(xyz: np.ndarray, iblank, dims) -> tuple[np.ndarray, bool]:
+def structured_hexahedra_of(xyz: np.ndarray, iblank, dims) -> tuple[np.ndarray, bool]:
     conn = structured_hexahedra(*dims)
     if iblank is not None:
         conn = conn[(iblank[conn] != 0).all(axis=1)]
@@ -264,7 +264,7 @@ def read_plot3d(xyz_path, q_path=None, *, tetrahedra: bool = False) -> Mesh:
     grid, layout, blocks = _detect_grid(xyz_path, _load(xyz_path))
     points, conns, iblanks, left_handed, base = [], [], [], [], 0
     for (xyz, iblank), dims in zip(blocks, grid.dims):
-        conn, left = _hexahedra(xyz, iblank, dims)
+        conn, left = structured_hexahedra_of(xyz, iblank, dims)
         points.append(xyz)
         conns.append(conn + base)
         iblanks.append(iblank)

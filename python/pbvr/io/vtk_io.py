@@ -193,7 +193,7 @@ def from_vtk(obj, source: str = "<vtk dataset>") -> Mesh:
     split = pieces = 0
     poly = np.flatnonzero(types == VTK_POLYHEDRON)
     if poly.size:
-        from .openfoam import split_polyhedron
+        from .polyhedra import split_polyhedron
 
         new_points: list = []
         next_point = len(points)

@@ -42,7 +42,7 @@ _DTYPES = {
 _WHITESPACE = np.frombuffer(b" \t\n\r\v\f", np.uint8)
 
 
-class _Cursor:
+class Cursor:
     """A position in the file's bytes, reading keyword lines, binary blocks and ASCII numbers."""
 
     def __init__(self, path: Path, data: bytes, binary: bool, pos: int):
@@ -137,14 +137,14 @@ class _Cursor:
                 return
 
 
-def _dtype(cur: _Cursor, name: str, what: str) -> str:
+def _dtype(cur: Cursor, name: str, what: str) -> str:
     dt = _DTYPES.get(name.lower(), "?")
     if dt is None or dt == "?":
         cur.fail(f"unsupported data type {name!r} for {what}")
     return dt
 
 
-def _int(cur: _Cursor, word: str, what: str) -> int:
+def read_int(cur: Cursor, word: str, what: str) -> int:
     try:
         value = int(word)
     except ValueError:
@@ -154,7 +154,7 @@ def _int(cur: _Cursor, word: str, what: str) -> int:
     return value
 
 
-def _fields(cur: _Cursor, n_arrays: int, rows: int, out: dict | None) -> None:
+def _fields(cur: Cursor, n_arrays: int, rows: int, out: dict | None) -> None:
     """The arrays of a ``FIELD name n`` block; those with ``rows`` tuples go into ``out``."""
     for _ in range(n_arrays):
         head = cur.line().split()
@@ -163,7 +163,7 @@ def _fields(cur: _Cursor, n_arrays: int, rows: int, out: dict | None) -> None:
             head = cur.line().split()
         if len(head) != 4:
             cur.fail(f"malformed FIELD array header {' '.join(head)!r}")
-        name, comps, tuples = unquote(head[0]), _int(cur, head[1], "FIELD"), _int(cur, head[2],
+        name, comps, tuples = unquote(head[0]), read_int(cur, head[1], "FIELD"), read_int(cur, head[2],
                                                                                   "FIELD")
         if head[3].lower() == "string":
             cur.fail(f"string array {name!r} is not supported in legacy VTK files")
@@ -173,7 +173,7 @@ def _fields(cur: _Cursor, n_arrays: int, rows: int, out: dict | None) -> None:
             out[name] = arr.reshape(tuples, comps) if comps > 1 else arr
 
 
-def _attributes(cur: _Cursor, rows: int, out: dict) -> str | None:
+def read_attributes(cur: Cursor, rows: int, out: dict) -> str | None:
     """The attribute arrays of a POINT_DATA / CELL_DATA section; the keyword that ends it."""
     while True:
         text = cur.line(required=False)
@@ -187,7 +187,7 @@ def _attributes(cur: _Cursor, rows: int, out: dict) -> str | None:
             if len(words) < 3:
                 cur.fail(f"malformed line {text!r}")
             name, dt = unquote(words[1]), _dtype(cur, words[2], words[1])
-            comps = _int(cur, words[3], "SCALARS") if len(words) > 3 else 1
+            comps = read_int(cur, words[3], "SCALARS") if len(words) > 3 else 1
             if cur.peek().upper().startswith("LOOKUP_TABLE"):
                 cur.line()
             arr = cur.values(rows * comps, dt, f"scalars {name!r}")
@@ -195,13 +195,13 @@ def _attributes(cur: _Cursor, rows: int, out: dict) -> str | None:
         elif key == "COLOR_SCALARS":
             if len(words) != 3:
                 cur.fail(f"malformed line {text!r}")
-            comps = _int(cur, words[2], "COLOR_SCALARS")
+            comps = read_int(cur, words[2], "COLOR_SCALARS")
             arr = cur.values(rows * comps, "u1" if cur.binary else "f4", words[1])
             out[unquote(words[1])] = arr.reshape(rows, comps)
         elif key == "LOOKUP_TABLE":
             if len(words) != 3:
                 cur.fail(f"malformed line {text!r}")
-            cur.values(4 * _int(cur, words[2], "LOOKUP_TABLE"), "u1" if cur.binary else "f4",
+            cur.values(4 * read_int(cur, words[2], "LOOKUP_TABLE"), "u1" if cur.binary else "f4",
                        "lookup table")
         elif key in ("VECTORS", "NORMALS", "TENSORS", "TENSORS6"):
             if len(words) != 3:
@@ -213,7 +213,7 @@ def _attributes(cur: _Cursor, rows: int, out: dict) -> str | None:
         elif key == "TEXTURE_COORDINATES":
             if len(words) != 4:
                 cur.fail(f"malformed line {text!r}")
-            comps, name = _int(cur, words[2], key), unquote(words[1])
+            comps, name = read_int(cur, words[2], key), unquote(words[1])
             arr = cur.values(rows * comps, _dtype(cur, words[3], name), f"texture {name!r}")
             out[name] = arr.reshape(rows, comps) if comps > 1 else arr
         elif key in ("GLOBAL_IDS", "PEDIGREE_IDS"):
@@ -224,7 +224,7 @@ def _attributes(cur: _Cursor, rows: int, out: dict) -> str | None:
         elif key == "FIELD":
             if len(words) != 3:
                 cur.fail(f"malformed line {text!r}")
-            _fields(cur, _int(cur, words[2], "FIELD"), rows, out)
+            _fields(cur, read_int(cur, words[2], "FIELD"), rows, out)
         elif key == "METADATA":
             cur.skip_to_blank_line()
         else:
@@ -237,7 +237,7 @@ def read_points(cur, text: str) -> np.ndarray:
     words = text.split()
     if len(words) != 3:
         cur.fail(f"malformed line {text!r}")
-    n = _int(cur, words[1], "POINTS")
+    n = read_int(cur, words[1], "POINTS")
     points = cur.values(3 * n, _dtype(cur, words[2], "POINTS"), "POINTS").reshape(n, 3)
     cur.skip_metadata()
     return points
@@ -251,7 +251,7 @@ def read_cell_lists(cur, text: str) -> tuple:
     key = words[0].upper()
     if len(words) != 3:
         cur.fail(f"malformed line {text!r}")
-    a, b = _int(cur, words[1], key), _int(cur, words[2], key)
+    a, b = read_int(cur, words[1], key), read_int(cur, words[2], key)
     if cur.peek().upper().startswith("OFFSETS"):
         head = cur.line().split()
         offsets = cur.values(a, _dtype(cur, head[1] if len(head) > 1 else "?", "OFFSETS"),
@@ -270,7 +270,7 @@ def read_cell_lists(cur, text: str) -> tuple:
     return offsets, conn
 
 
-def _cells_v4(cur: _Cursor, n: int, size: int):
+def _cells_v4(cur: Cursor, n: int, size: int):
     flat = cur.values(size, "i4", "CELLS")
     if n == 0:
         return np.zeros(1, np.int64), np.zeros(0, np.int64)
@@ -306,7 +306,7 @@ def read_vtk_legacy(path, *, tetrahedra: bool = False) -> Mesh:
     return read_guarded(path, lambda p, d: _read(p, d, tetrahedra), "legacy VTK")
 
 
-def _three(cur: _Cursor, words: list, text: str, kind: str) -> list:
+def _three(cur: Cursor, words: list, text: str, kind: str) -> list:
     if len(words) != 4:
         cur.fail(f"malformed line {text!r}")
     try:
@@ -315,20 +315,20 @@ def _three(cur: _Cursor, words: list, text: str, kind: str) -> list:
         cur.fail(f"malformed line {text!r}")
 
 
-def _dataset_keyword(cur, key: str, words: list, text: str, where: str) -> None:
+def dataset_keyword(cur, key: str, words: list, text: str, where: str) -> None:
     """The dataset-level sections every layout shares: a FIELD block outside the attributes
     (read and dropped), METADATA (skipped); anything else is an error naming ``where``."""
     if key == "FIELD":
         if len(words) != 3:
             cur.fail(f"malformed line {text!r}")
-        _fields(cur, _int(cur, words[2], "FIELD"), -1, None)
+        _fields(cur, read_int(cur, words[2], "FIELD"), -1, None)
     elif key == "METADATA":
         cur.skip_to_blank_line()
     else:
         cur.fail(f"unknown keyword {words[0][:40]!r}{where}")
 
 
-def _read_structured(cur: _Cursor, dataset: str, tetrahedra: bool) -> Mesh:
+def _read_structured(cur: Cursor, dataset: str, tetrahedra: bool) -> Mesh:
     """The rest of a structured dataset, after its DATASET line."""
     dims = points = origin = spacing = None
     coords: dict = {}
@@ -343,7 +343,7 @@ def _read_structured(cur: _Cursor, dataset: str, tetrahedra: bool) -> Mesh:
         elif key == "POINTS" and dataset == "STRUCTURED_GRID":
             if len(words) != 3:
                 cur.fail(f"malformed line {text!r}")
-            n = _int(cur, words[1], "POINTS")
+            n = read_int(cur, words[1], "POINTS")
             if dims is not None and n != dims[0] * dims[1] * dims[2]:
                 cur.fail(f"POINTS {n} does not match DIMENSIONS {' '.join(map(str, dims))}")
             points = cur.values(3 * n, _dtype(cur, words[2], "POINTS"), "POINTS").reshape(n, 3)
@@ -352,7 +352,7 @@ def _read_structured(cur: _Cursor, dataset: str, tetrahedra: bool) -> Mesh:
                 and dataset == "RECTILINEAR_GRID":
             if len(words) != 3:
                 cur.fail(f"malformed line {text!r}")
-            n = _int(cur, words[1], key)
+            n = read_int(cur, words[1], key)
             axis = "XYZ".index(key[0])
             if dims is not None and n != dims[axis]:
                 cur.fail(f"{key} {n} does not match DIMENSIONS {' '.join(map(str, dims))}")
@@ -367,17 +367,17 @@ def _read_structured(cur: _Cursor, dataset: str, tetrahedra: bool) -> Mesh:
                 cur.fail(f"malformed line {text!r}")
             if dims is None:
                 cur.fail(f"{key} before DIMENSIONS")
-            rows = _int(cur, words[1], key)
+            rows = read_int(cur, words[1], key)
             expected = dims[0] * dims[1] * dims[2] if key == "POINT_DATA" else \
                 (dims[0] - 1) * (dims[1] - 1) * (dims[2] - 1)
             if rows != expected:
                 cur.fail(f"{key} {rows} does not match the {expected} "
                          f"{'points' if key == 'POINT_DATA' else 'cells'} of a "
                          f"{'x'.join(map(str, dims))} grid")
-            text = _attributes(cur, rows, point_data if key == "POINT_DATA" else cell_data)
+            text = read_attributes(cur, rows, point_data if key == "POINT_DATA" else cell_data)
             continue
         else:
-            _dataset_keyword(cur, key, words, text, f" in a {dataset} dataset")
+            dataset_keyword(cur, key, words, text, f" in a {dataset} dataset")
         text = cur.line(required=False)
 
     if dims is None:
@@ -414,7 +414,7 @@ def _lattice(x, y, z) -> np.ndarray:
 def _read(path: Path, data: bytes, tetrahedra: bool = False) -> Mesh:
     if not data.startswith(b"# vtk DataFile"):
         raise FormatError(f"{path}: not a legacy VTK file (no '# vtk DataFile' header)")
-    cur = _Cursor(path, data, False, 0)
+    cur = Cursor(path, data, False, 0)
     cur.line()  # version line
     nl = data.find(b"\n", cur.pos)
     cur.pos = len(data) if nl < 0 else nl + 1  # title line, may be blank
@@ -449,23 +449,23 @@ def _read(path: Path, data: bytes, tetrahedra: bool = False) -> Mesh:
         elif key == "CELL_TYPES":
             if len(words) != 2:
                 cur.fail(f"malformed line {text!r}")
-            types = cur.values(_int(cur, words[1], "CELL_TYPES"), "i4", "CELL_TYPES")
+            types = cur.values(read_int(cur, words[1], "CELL_TYPES"), "i4", "CELL_TYPES")
             if offsets is not None and len(types) != len(offsets) - 1:
                 cur.fail(f"CELL_TYPES has {len(types)} entries for {len(offsets) - 1} cells")
             cur.skip_metadata()
         elif key in ("POINT_DATA", "CELL_DATA"):
             if len(words) != 2:
                 cur.fail(f"malformed line {text!r}")
-            rows = _int(cur, words[1], key)
+            rows = read_int(cur, words[1], key)
             expected = (len(points) if points is not None else -1) if key == "POINT_DATA" else \
                 (len(types) if types is not None else -1)
             if rows != expected:
                 cur.fail(f"{key} {rows} does not match the {expected} "
                          f"{'points' if key == 'POINT_DATA' else 'cells'}")
-            text = _attributes(cur, rows, point_data if key == "POINT_DATA" else cell_data)
+            text = read_attributes(cur, rows, point_data if key == "POINT_DATA" else cell_data)
             continue
         else:
-            _dataset_keyword(cur, key, words, text, "")
+            dataset_keyword(cur, key, words, text, "")
         text = cur.line(required=False)
 
     if points is None:

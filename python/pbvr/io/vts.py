@@ -34,9 +34,9 @@ import numpy as np
 from ..errors import FormatError
 from ..mesh import CellType, Mesh
 from .cells import mesh_from_blocks, read_guarded
-from .plot3d import _hexahedra
+from .plot3d import structured_hexahedra_of
 from .structured import split_hexahedra_to_tetrahedra
-from .vtu import _Arrays, _attributes, _components, _split_appended
+from .vtk_xml import DataArrays, read_attributes, components, split_appended
 
 
 def check_dims(path, dims) -> tuple[int, int, int]:
@@ -65,7 +65,7 @@ def structured_mesh(path, blocks, *, tetrahedra: bool = False) -> Mesh:
         if len(pts) != dims[0] * dims[1] * dims[2]:
             raise FormatError(f"{path}: {len(pts)} points for a structured grid of "
                               f"{'x'.join(map(str, dims))} points")
-        conn, left = _hexahedra(pts, None, dims)
+        conn, left = structured_hexahedra_of(pts, None, dims)
         points.append(pts)
         conns.append(conn + base)
         pfs.append(pf)
@@ -111,13 +111,13 @@ def _extent(path: Path, text, what: str) -> tuple[int, int, int]:
 
 
 def _read(path: Path, data: bytes, tetrahedra: bool) -> Mesh:
-    xml, appended, appended_base64 = _split_appended(path, data)
+    xml, appended, appended_base64 = split_appended(path, data)
     root = ET.fromstring(xml)
     if root.tag != "VTKFile":
         raise FormatError(f"{path}: not a VTK XML file (root element <{root.tag[:40]}>)")
     if root.get("type") != "StructuredGrid":
         raise FormatError(f"{path}: VTK XML type {root.get('type')!r} is not a StructuredGrid")
-    arrays = _Arrays(path, root, appended, appended_base64)
+    arrays = DataArrays(path, root, appended, appended_base64)
     grid = root.find("StructuredGrid")
     if grid is None:
         raise FormatError(f"{path}: no <StructuredGrid> element")
@@ -143,14 +143,14 @@ def _read(path: Path, data: bytes, tetrahedra: bool) -> Mesh:
         elem = None if pts_elem is None else pts_elem.find("DataArray")
         if elem is None:
             raise FormatError(f"{path}: piece {p} has no <Points>")
-        comps = _components(arrays, elem, "Points")
+        comps = components(arrays, elem, "Points")
         if comps != 3:
             raise FormatError(f"{path}: points have {comps} components, expected 3")
         pts = arrays.read(elem, 3 * npts, "Points")
         if pts is None:
             raise FormatError(f"{path}: points of type {elem.get('type')!r}")
         pf, cf = [], []
-        _attributes(arrays, piece.find("PointData"), npts, "point", pf)
-        _attributes(arrays, piece.find("CellData"), ncells, "cell", cf)
+        read_attributes(arrays, piece.find("PointData"), npts, "point", pf)
+        read_attributes(arrays, piece.find("CellData"), ncells, "cell", cf)
         blocks.append((dims, pts.reshape(npts, 3), dict(pf), dict(cf)))
     return structured_mesh(path, blocks, tetrahedra=tetrahedra)

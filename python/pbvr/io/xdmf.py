@@ -717,7 +717,7 @@ def _wedges_turned(types, offsets, conn, points) -> np.ndarray:
 def _step_mesh(doc: _Doc, grids: list, tetrahedra: bool):
     """One mesh of a step's grids: grids on the same topology and geometry read as one (with
     the attributes of all), the others joined."""
-    from .pieces import join_pieces
+    from .joining import join_pieces
 
     groups: dict = {}
     for grid in [u for g in grids for u in _uniforms(doc, g)]:

@@ -4,6 +4,8 @@
 - :func:`load`: the mesh read whole, or for a mesh in pieces (or a large ``.vtu`` read in
   ranges of cells) the summary pass over them (:class:`PiecesSummary`: their extent merged);
 - :func:`plan_of`: the scene's plan over what :func:`load` gave;
+- :func:`check_before_serving`: what the first frame would refuse, refused first (the
+  viewer's check before it serves, and on each new scene);
 - :func:`sample`: its particles (:func:`pbvr.sample`, or :func:`pbvr.pipeline.sample_pieces`
   piece by piece).
 """
@@ -66,3 +68,28 @@ def sample(scene, mesh, pieces_of=None, progress=None):
         return sample_mesh(mesh, scene.field, scene.transfer, **scene.sampling_kwargs(True))
     return sample_pieces(pieces_of, scene.field, scene.transfer, summary=mesh,
                          progress=progress, **scene.sampling_kwargs(True))
+
+
+def check_before_serving(scene, mesh) -> None:
+    """What the first frame would refuse, refused before the server starts (one line, a
+    non-zero exit) instead of only in the page's overlay: the field and its range, the colour
+    field, side sets and patches the mesh lacks, and a particle count beyond memory (every
+    member's, as :func:`pbvr.sample` bounds it: :func:`pbvr.api.check_particle_budget`)."""
+    from .. import api, defaults
+    from ..surface_spec import parse_surface
+
+    name, _, _, (lo, hi) = defaults.scalar_and_range(mesh, scene.field, scene.scalar_range)
+    if scene.colour_field is not None:
+        mesh.scalar(scene.colour_field)
+    for text in scene.surfaces:
+        spec = parse_surface(text)
+        if spec.kind in ("sideset", "patch"):
+            key = "side_sets" if spec.kind == "sideset" else "patches"
+            if spec.target not in ((getattr(mesh, "sets", None) or {}).get(key, {})):
+                kind = "side set" if spec.kind == "sideset" else "patch"
+                raise OptionError(f"--surface {spec.text}: {mesh.source} has no {kind} "
+                                  f"{spec.target!r} (pbvr info lists them)")
+    sigma, dt, subpixel = defaults.parameters(mesh, scene.particle_size, scene.unit_distance,
+                                              scene.size, scene.projection, scene.subpixel)
+    api.check_particle_budget(mesh, name, scene.transfer, (lo, hi), sigma / subpixel, dt,
+                              scene.members, scene.threads)

@@ -297,7 +297,7 @@ class ViewerApp:
                 clip_planes=v["clip_planes"])
             if self.engine._sampling_key(scene) != self.engine._sampling_key(self.scene):
                 # Particles beyond memory are refused here, as at launch (every member's).
-                from ..cli.view import check_before_serving
+                from ..plan.inputs import check_before_serving
 
                 check_before_serving(scene, self.engine.mesh)
         except controls.ControlError as e:
