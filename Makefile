@@ -21,15 +21,16 @@ MPIDEPS := "mpi4py>=4" "mpich>=4"
 # with apt-get where it is missing), the VTK fallback and cross-checks (VTK's wheel; for
 # users an optional extra, pip install pbvr[vtk]) and the PyVista conversions (for users an
 # optional extra, pip install pbvr[pyvista]).
-TESTDEPS := "playwright>=1.40" "vtk>=9.3" "pyvista>=0.43"
+TESTDEPS := "playwright>=1.40" "vtk>=9.3" "pyvista>=0.43" "ruff>=0.6"
 SOURCES := $(shell find crates python -name '*.rs' -o -name '*.py' -o -name Cargo.toml 2>/dev/null) Cargo.toml pyproject.toml
 BUILT   := $(VENV)/.built
 
-.PHONY: demo test test-rust test-python build bench clean help browser
+.PHONY: demo test test-rust test-python lint build bench clean help browser
 
 help:
 	@echo "make demo   build into .venv/ and render the built-in sample to pbvr-demo.png"
-	@echo "make test   run the Rust and Python test suites"
+	@echo "make test   run the linters and the Rust and Python test suites"
+	@echo "make lint   ruff (Python) and clippy (Rust)"
 	@echo "make bench  run the benchmarks (bench/README.md)"
 
 $(PY):
@@ -71,7 +72,15 @@ browser:
 test-python: $(BUILT) browser
 	$(PY) -m pytest -q
 
-test: test-rust test-python
+# The linters: ruff over the package, the tests and the benchmarks (pyproject.toml), clippy
+# over the Rust crates with warnings as errors.
+lint: $(STAMP)
+	$(VENV)/bin/ruff check python tests bench
+	@if $(CARGO) clippy --version >/dev/null 2>&1; then \
+	  $(CARGO) clippy -q -p pbvr-core -p pbvr-py --release -- -D warnings; \
+	else echo "pbvr: no clippy (rustup component add clippy): the Rust lint is skipped"; fi
+
+test: lint test-rust test-python
 
 bench: $(BUILT)
 	$(PY) bench/foundation.py

@@ -21,7 +21,7 @@ impl Plane {
     /// A plane through `point` keeping the side `normal` points to (any non-zero length).
     pub fn new(point: Vec3, normal: Vec3) -> Result<Self> {
         let l = norm(normal);
-        if !(l > 0.0 && l.is_finite()) || !point.iter().all(|v| v.is_finite()) {
+        if !(l > 0.0 && l.is_finite() && point.iter().all(|v| v.is_finite())) {
             return Err(Error::Invalid(format!("a clip plane needs a finite point and a non-zero normal, got {point:?}, {normal:?}")));
         }
         Ok(Plane { point, normal: scale(normal, 1.0 / l) })

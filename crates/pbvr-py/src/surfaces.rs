@@ -44,6 +44,9 @@ fn arrays<'py>(py: Python<'py>, mesh: &MeshHandle, field: Option<&str>) -> PyRes
     }
 }
 
+/// The boundary faces' cells and their local face numbers.
+type FaceArrays<'py> = (Bound<'py, PyArray1<i64>>, Bound<'py, PyArray1<u8>>);
+
 /// The mesh's external faces `(cells int64, local faces uint8)` in cell order (local face `k`
 /// is Exodus side `k + 1`).
 #[pyfunction]
@@ -52,7 +55,7 @@ pub fn external_faces<'py>(
     py: Python<'py>,
     mesh: PyRef<'py, MeshHandle>,
     threads: usize,
-) -> PyResult<(Bound<'py, PyArray1<i64>>, Bound<'py, PyArray1<u8>>)> {
+) -> PyResult<FaceArrays<'py>> {
     let arrays = mesh.borrow_geometry(py)?;
     let view = arrays.mesh()?;
     let faces = py.detach(|| pbvr_core::with_threads(threads, || surface::external_faces(&view))).map_err(core_error)?;

@@ -29,7 +29,7 @@ ABORT_GRACE_SECONDS = 0.2
 
 def arose_here(error) -> bool:
     """Whether ``error`` arose on this rank: not a copy of another rank's failure (an error
-    with a ``rank`` attribute names where it arose; :func:`pbvr.distributed._agreed` raises
+    with a ``rank`` attribute names where it arose; :func:`pbvr.distributed.agreed` raises
     a fresh error with the first failing rank's message on the ranks that did not fail)."""
     if getattr(error, "rank", None) is not None:
         return False  # (where it arose is named)
@@ -40,7 +40,7 @@ def arose_here(error) -> bool:
         tb = tb.tb_next
     from .. import distributed
 
-    return tb.tb_frame.f_code is not getattr(distributed._agreed, "__code__", None)
+    return tb.tb_frame.f_code is not getattr(distributed.agreed, "__code__", None)
 
 
 def line(rank: int, text: str) -> str:

@@ -7,6 +7,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 
 def serve(scene, mesh=None, *, host: str = "127.0.0.1", port: int = 0, open_browser: bool = True,
           token: str | None = None, on_url=None, interactive_members: int | None = None,
@@ -18,8 +20,6 @@ def serve(scene, mesh=None, *, host: str = "127.0.0.1", port: int = 0, open_brow
               engine_factory=engine_factory).start(host=host, port=port, open_browser=open_browser,
                                               on_url=on_url)
 
-
-import itertools
 
 _SHOWN = []
 _COUNTER = itertools.count()

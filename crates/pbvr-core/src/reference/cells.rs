@@ -118,8 +118,10 @@ impl Lighting {
     }
 }
 
-/// What the integrator keeps of a valid cell.
+/// What the integrator keeps of a valid cell (by value, in one vector of cells: boxing the
+/// large tetrahedron variant would cost an allocation per cell).
 #[derive(Clone, Copy, Debug)]
+#[allow(clippy::large_enum_variant)]
 pub enum Geometry {
     /// A linear tetrahedron: inward face planes `n.x + d >= 0` as `[n, d]`, the scalar
     /// `S(x) = s_centre + gradient . (x - centre)`, the colour scalar `C(x) = c_centre +

@@ -151,6 +151,9 @@ impl<'a> Surfaces<'a> {
 /// Moller-Trumbore: `(z, u, v)` where the line `o + z d` meets the triangle `v` (barycentric
 /// `u` on `v1`, `v` on `v2`), or `None` (parallel, degenerate, or outside).
 #[inline]
+// The bounds tests are the published test's comparisons, which let a NaN through; a range's
+// `contains` would not (this keeps the reference's results as they are).
+#[allow(clippy::manual_range_contains)]
 pub fn intersect(o: Vec3, d: Vec3, v: &[Vec3; 3]) -> Option<(f64, f64, f64)> {
     let e1 = sub(v[1], v[0]);
     let e2 = sub(v[2], v[0]);
