@@ -203,3 +203,25 @@ def test_the_plan_in_stats_is_what_sampling_did(tmp_path):
         assert plan["repetitions"] == got["repetitions"] == 3
         assert plan["field"] == ("late" if inp else "density")
         assert plan["cells"] == got["cells"]
+
+
+def test_sampling_with_the_plans_values_is_sampling_with_the_defaults():
+    """The plan's values given explicitly (``Plan.sampling_kwargs``) sample the same particles
+    as the defaults do, and its view draws the same image (the plan decides what sampling and
+    drawing would have decided)."""
+    mesh = pbvr.sample_mesh(tetrahedra=True)
+    scene = Scene(tetrahedra=True, size=(48, 40), repetitions=3, opacity="0:0,1:0.2",
+                  azimuth=20, colour_field="energy")
+    plan = resolve(scene, Extent.of_mesh(mesh, ("energy",)))
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", pbvr.PbvrWarning)
+        implicit = pbvr.sample(mesh, None, scene.transfer, **scene.sampling_kwargs(True))
+        explicit = pbvr.sample(mesh, plan.field, scene.transfer, **plan.sampling_kwargs())
+    for name in ("positions", "scalars", "normal_codes", "member_offsets", "colour_scalars"):
+        np.testing.assert_array_equal(getattr(explicit, name), getattr(implicit, name))
+    assert explicit.options["particle_size"] == implicit.options["particle_size"]
+    a = pbvr.render(implicit, scene.transfer, **scene.view_kwargs(mesh))
+    b = pbvr.render(explicit, scene.transfer, **plan.view_kwargs())
+    np.testing.assert_array_equal(a, b)
