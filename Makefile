@@ -72,10 +72,10 @@ browser:
 test-python: $(BUILT) browser
 	$(PY) -m pytest -q
 
-# The linters: ruff over the package, the tests and the benchmarks (pyproject.toml), clippy
+# The linters: ruff over the package, the tests, the benchmarks and the tools (pyproject.toml), clippy
 # over the Rust crates with warnings as errors.
 lint: $(STAMP)
-	$(VENV)/bin/ruff check python tests bench
+	$(VENV)/bin/ruff check python tests bench tools
 	@if $(CARGO) clippy --version >/dev/null 2>&1; then \
 	  $(CARGO) clippy -q -p pbvr-core -p pbvr-py --release -- -D warnings; \
 	else echo "pbvr: no clippy (rustup component add clippy): the Rust lint is skipped"; fi

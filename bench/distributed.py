@@ -8,7 +8,7 @@ exchange, a first frame and a new view (a second camera: a film reduction, no pa
 transfer), bytes moved, peak RSS.
 
     .venv/bin/python bench/distributed.py        # runs mpiexec itself; writes bench/results/distributed.{json,md}
-    .venv/bin/python bench/make_large.py post /work/large
+    .venv/bin/python tools/make_large.py post /work/large
     .venv/bin/python bench/distributed.py --input /work/large/post.pvtu --name distributed-post39m
 """
 

@@ -1,4 +1,4 @@
-"""The paper's scale on one machine: the Oral- and Pump-sized meshes of bench/make_large.py.
+"""The paper's scale on one machine: the Oral- and Pump-sized meshes of tools/make_large.py.
 
 Per case, in a fresh process (so that its peak RSS is the case's): the summary pass, then the
 mesh read and sampled piece by piece (a single .vtu range by range) at L_R = 100, 512 x 512,
@@ -8,8 +8,8 @@ medians of repeated draws; the peak RSS; and, for the streamed case, ``pbvr rend
 (no particle set held). The transfer functions are chosen to give about the paper's particle
 counts (Oral 31.89 M, Pump 13.10 M at L_R = 100); they are stated in the table.
 
-    .venv/bin/python bench/make_large.py oral /work/large --single
-    .venv/bin/python bench/make_large.py pump /work/large
+    .venv/bin/python tools/make_large.py oral /work/large --single
+    .venv/bin/python tools/make_large.py pump /work/large
     .venv/bin/python bench/large.py --data /work/large      # writes bench/results/large.{json,md}
 """
 
@@ -114,7 +114,7 @@ def child(args) -> int:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--data", default="/work/large", help="where bench/make_large.py wrote")
+    ap.add_argument("--data", default="/work/large", help="where tools/make_large.py wrote")
     ap.add_argument("--cases", default="oral,oral-single,pump,pump-stream",
                     help="comma-separated: " + ", ".join(CASES) + ", and NAME-stream for "
                          "streamed rendering")
@@ -131,7 +131,7 @@ def main(argv=None) -> int:
         base, stream = (name[:-7], True) if name.endswith("-stream") else (name, False)
         if base not in CASES or not (Path(args.data) / CASES[base]["input"]).exists():
             print(f"large: skipping {name}: no {Path(args.data) / CASES.get(base, {}).get('input', '?')} "
-                  f"(bench/make_large.py)", file=sys.stderr)
+                  f"(tools/make_large.py)", file=sys.stderr)
             continue
         with tempfile.TemporaryDirectory() as tmp:
             out = Path(tmp) / "row.json"

@@ -1,6 +1,6 @@
 """Reading and sampling piece after piece, with and without reusing freed memory.
 
-Five pieces of the Oral-size mesh (bench/make_large.py oral DIR), each read (``read_vtu``) and
+Five pieces of the Oral-size mesh (tools/make_large.py oral DIR), each read (``read_vtu``) and
 sampled at L_R = 100 and dropped, in a fresh process per mode: ``keep`` (what the command line
 does: ``pbvr.memory.keep_freed_memory``) and ``fresh`` (``PBVR_KEEP_FREED_MEMORY=0``: every
 large block a fresh mapping). Medians over the pieces, modes interleaved over two rounds.
@@ -61,7 +61,7 @@ def main(argv=None) -> int:
         return child(args)
     common.import_pbvr(NAME)
     if not all((Path(args.data) / f"oral_{i:02d}.vtu").is_file() for i in PIECES):
-        print(f"pieces: needs {args.data}/oral_*.vtu (bench/make_large.py oral)", file=sys.stderr)
+        print(f"pieces: needs {args.data}/oral_*.vtu (tools/make_large.py oral)", file=sys.stderr)
         return 1
     runs = {"keep": [], "fresh": []}
     for _ in range(2):

@@ -1,4 +1,4 @@
-"""bench/make_large.py at small --scale: the paper-sized meshes' structure, read back with pbvr.
+"""tools/make_large.py at small --scale: the paper-sized meshes' structure, read back with pbvr.
 
 Each mesh is generated once (module fixture) into a temporary directory and read through its
 .pvtu (pieces joined) and, for oral and pump, through the single-piece file as well.
@@ -18,7 +18,7 @@ from pbvr.io.plot3d import read_plot3d
 from pbvr.mesh import CellType
 
 from shared_data import DATA  # noqa: E402 (the shared datasets)
-SCRIPT = Path(__file__).resolve().parents[1] / "bench" / "make_large.py"
+SCRIPT = Path(__file__).resolve().parents[1] / "tools" / "make_large.py"
 SOURCES = {"oral": DATA / "plot3d_bluntfin" / "bluntfinxyz.bin",
            "pump": DATA / "plot3d_lox_post" / "postxyz.bin",
            "post": DATA / "plot3d_lox_post" / "postxyz.bin"}
