@@ -84,7 +84,7 @@ test: lint test-rust test-python
 
 bench: $(BUILT)
 	$(PY) bench/foundation.py
-	$(PY) bench/speed.py
+	$(PY) bench/paper_tables.py
 
 clean:
 	rm -rf $(VENV) target pbvr-demo.png pbvr-demo.json

@@ -1,12 +1,12 @@
 """The interval index and transfer-function edits without resampling (docs/CONVENTIONS.md
-item 18), on the LOx post as 616,050 tetrahedra (field ``energy``, 512 x 512, the speed
-suite's orthographic view, L_R = 144).
+item 18), on the LOx post as 616,050 tetrahedra (field ``energy``, 512 x 512,
+bench/paper_tables.py's orthographic view, L_R = 144).
 
 - index: a narrow transfer function (opacity non-zero on 5% of the range, 0.50..0.55) against
   the full-range one (the default ramp), warm (the cell tables built), with the index and
   without it (a pass over every cell, the same particles), on the post and on its 39 M-tet
   refinement (``/work/large/post.pvtu`` read joined if it is there, else the post refined x8
-  twice in memory as bench/speed.py does; ``--large skip`` leaves it out);
+  twice in memory as bench/paper_tables.py does; ``--large skip`` leaves it out);
 - edits: from the set of the default ramp, edits that lower the opacity (pure thinning) or
   raise it (pure top-up) on one band of 10% of the range, 0.45..0.55, and, for comparison, on
   the band where most of the post's volume is (0.62..0.72) and everywhere (halved); each
@@ -131,14 +131,14 @@ def large_mesh(pbvr, post, how):
         return m, f"{LARGE} read joined ({time.perf_counter() - t0:.0f} s)"
     if how == "file":
         return None, f"{LARGE} is not there"
-    import speed
+    import paper_tables
 
-    say(f"{LARGE} is not there: refining the post x8 twice in memory (bench/speed.py)")
+    say(f"{LARGE} is not there: refining the post x8 twice in memory (bench/paper_tables.py)")
     t0 = time.perf_counter()
     m = post
     for _ in range(2):
-        m = speed.refine_tetrahedra(pbvr, m, FIELD)
-    return m, f"the post refined x8 twice in memory, as bench/speed.py does ({LARGE} was not there; {time.perf_counter() - t0:.0f} s)"
+        m = paper_tables.refine_tetrahedra(pbvr, m, FIELD)
+    return m, f"the post refined x8 twice in memory, as bench/paper_tables.py does ({LARGE} was not there; {time.perf_counter() - t0:.0f} s)"
 
 
 def copy_of(pbvr, p):

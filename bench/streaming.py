@@ -1,7 +1,7 @@
 """Streaming-engine benchmark: progressive rendering of the LOx post against one-shot rendering.
 
 The LOx post as 616,050 tetrahedra (field ``energy``, the default transfer function, 512 x 512,
-the speed suite's orthographic view), L_R = 144 (about 11.6 M particles). In one process and
+bench/paper_tables.py's orthographic view), L_R = 144 (about 11.6 M particles). In one process and
 interleaved, ``--repeats`` times each (medians):
 
 - one-shot: ``pbvr.sample`` of all 144 members, then ``pbvr.render`` (what ``pbvr render``

@@ -1,5 +1,5 @@
 """The VTK side of the benchmarks that compare against VTK (bench/vtk_crosscheck.py,
-bench/speed.py): the transfer function and camera as VTK takes them, and one offscreen render.
+bench/paper_tables.py): the transfer function and camera as VTK takes them, and one offscreen render.
 
 This module is imported by the child scripts those benchmarks run in a separate interpreter
 that has ``vtk`` (VTK is not a pbvr dependency); pbvr's own interpreter never imports it.

@@ -1,15 +1,15 @@
-"""Speed, round two: warm rendering rates against the streaming-copy limit, one-shot
+"""Frame costs: warm rendering rates against the streaming-copy limit, one-shot
 ``pbvr render`` stage by stage, and the cost of a coarse (2-member) frame, in one run.
 
 - copy bandwidth: ``np.copyto`` of a 256 MiB float64 array (read plus write counted), median of
   7; the rendering limit is that bandwidth over the 20 bytes a particle occupies (a frame reads
   every particle once, and nothing can be faster than streaming them).
 - warm rendering: ``pbvr.render`` of the Blunt Fin and the LOx post at L_R = 144 (particles
-  sampled for 512 x 512, the speed suite's orthographic view and transfer function), at
+  sampled for 512 x 512, bench/paper_tables.py's orthographic view and transfer function), at
   512 x 512 and at 1920 x 1080 (the same particles, so footprints of about 2.1 pixels a side
   there), and 2-member frames (``members=2``) of both; the cases interleaved, medians.
 - one-shot: ``pbvr render`` in a fresh process (the demo's command of the Makefile, and the
-  post with the speed suite's view), wall time and its ``--stats`` stage times, interleaved;
+  post with bench/paper_tables.py's view), wall time and its ``--stats`` stage times, interleaved;
   the warm render of the same particles (a ``pbvr sample`` file) in-process gives the ratio.
 - the issue's 1080p set: the post sampled for 1920 x 1080 at L_R = 64 (about 23 M particles,
   one-pixel footprints), drawn whole at 1920 x 1080.
@@ -17,17 +17,17 @@
   the dense case of the samplers' benchmark (the Blunt Fin's tetrahedra, opacity ``0:0,1:0.25``,
   L_R = 144, 10.3 M particles) and the post at L_R = 144 (``sampler_child``).
 - pbvr's full frame of the post (512 x 512, L_R = 144) against VTK's fastest mapper on it
-  (``vtkProjectedTetrahedraMapper``; the ray caster takes seconds a frame there: bench/speed.py)
-  in the same run, through bench/speed.py's VTK child; ``--vtk-python`` names an interpreter
+  (``vtkProjectedTetrahedraMapper``; the ray caster takes seconds a frame there: bench/paper_tables.py)
+  in the same run, through bench/paper_tables.py's VTK child; ``--vtk-python`` names an interpreter
   with ``vtk`` (default: this one if it has it), ``--no-vtk`` skips it.
 - ``--before DIR``: also run the one-shot commands and the warm cases with the pbvr package in
   DIR (a copy of ``python/pbvr`` with its built ``_core``), interleaved with this tree's.
 
 The markdown's first table holds the issue's targets, each with its verdict.
 
-    .venv/bin/python bench/speed2.py [--repeats 7] [--before /tmp/pbvr-before/python]
+    .venv/bin/python bench/frame_costs.py [--repeats 7] [--before /tmp/pbvr-before/python]
 
-Writes bench/results/speed2.json and bench/results/speed2.md.
+Writes bench/results/frame_costs.json and bench/results/frame_costs.md.
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import common  # noqa: E402
 
-NAME = "speed2"
+NAME = "frame_costs"
 ROOT = Path(__file__).resolve().parent.parent
 POST_GRID = "/work/shared/data/plot3d_lox_post/postxyz.bin"
 PBVR = str(ROOT / ".venv" / "bin" / "pbvr")
@@ -116,7 +116,7 @@ print(json.dumps(out))
 '''
 
 #: The samplers' cases: the dense case of bench/paper_samplers.py (its sampling call: the
-#: default particle size) and the post with the speed suite's particle size.
+#: default particle size) and the post with bench/paper_tables.py's particle size.
 SAMPLER_CASES = [
     {"key": "Blunt Fin, opacity 0:0,1:0.25 (dense case)", "mesh": None, "field": "density", "opacity": "0:0,1:0.25",
      "view": {}, "samplers": ["poisson", "metropolis"]},
@@ -171,21 +171,21 @@ def samplers(inner: int, package_dir) -> dict:
 
 
 def vtk_frame(vtk_python: str, work: Path, timeout: float) -> dict:
-    """VTK's projected tetrahedra on the post, the speed suite's view and transfer function
-    (bench/speed.py's child), in a child interpreter."""
+    """VTK's projected tetrahedra on the post, bench/paper_tables.py's view and transfer function
+    (bench/paper_tables.py's child), in a child interpreter."""
     import warnings
 
     import pbvr
-    import speed
+    import paper_tables
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         mesh = pbvr.read(POST_GRID, tetrahedra=True)
     field = mesh.point_data["energy"]
-    cam = speed.camera_for(pbvr, mesh)
+    cam = paper_tables.camera_for(pbvr, mesh)
     args = argparse.Namespace(vtk_python=vtk_python)
     vwork = work / "vtk"
     vwork.mkdir(exist_ok=True)
-    res = speed.vtk_run(args, mesh, pbvr.TransferFunction(), cam, (float(field.min()), float(field.max())),
+    res = paper_tables.vtk_run(args, mesh, pbvr.TransferFunction(), cam, (float(field.min()), float(field.max())),
                         pbvr.api.default_unit_distance(mesh), vwork, timeout, mappers=("projected_tetrahedra",))
     for big in vwork.glob("*.npy"):
         big.unlink()
@@ -193,10 +193,10 @@ def vtk_frame(vtk_python: str, work: Path, timeout: float) -> dict:
 
 
 def default_vtk_python() -> str:
-    """This interpreter if it has ``vtk``, else bench/speed.py's default."""
+    """This interpreter if it has ``vtk``, else bench/paper_tables.py's default."""
     import importlib.util
-    import speed
-    return sys.executable if importlib.util.find_spec("vtk") else speed.DEFAULT_VTK_PYTHON
+    import paper_tables
+    return sys.executable if importlib.util.find_spec("vtk") else paper_tables.DEFAULT_VTK_PYTHON
 
 
 def say(*a):
@@ -263,8 +263,8 @@ def main(argv=None) -> int:
             "load_average_start": os.getloadavg()}
     data["copy"] = copy_bandwidth()
     say(f"copy bandwidth {data['copy']['bandwidth'] / 1e9:.1f} GB/s")
-    work = Path(tempfile.mkdtemp(prefix="pbvr-speed2-"))
-    # The particle sets: the speed suite's (default transfer function, orthographic 512^2), and
+    work = Path(tempfile.mkdtemp(prefix="pbvr-frame-costs-"))
+    # The particle sets: bench/paper_tables.py's (default transfer function, orthographic 512^2), and
     # the demo's (its own options).
     files = {"Blunt Fin": work / "fin.pbvr", "LOx post": work / "post.pbvr", "demo": work / "demo.pbvr",
              "LOx post for 1080p": work / "post1080.pbvr"}
@@ -354,7 +354,7 @@ def markdown(data) -> str:
     res = data["results"]
     trees = list(res)
     lim = data["copy_limit_rate"]
-    lines = [f"# Speed, round two ({data['date']})", "", common.machine_markdown(data["machine"]), "",
+    lines = [f"# Frame costs ({data['date']})", "", common.machine_markdown(data["machine"]), "",
              f"Command: `{data['command']['line']}`; 2 threads; {data['repeats']} interleaved runs"
              f" ({', '.join(trees)}), medians. Load average at the start "
              f"{data['load_average_start'][0]:.2f}, at the end {data['load_average_end'][0]:.2f} "

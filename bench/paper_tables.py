@@ -1,4 +1,4 @@
-"""Speed suite: the paper's Tables 1, 2 and 5 on this machine, frame cost against mesh size next
+"""The paper's tables: the paper's Tables 1, 2 and 5 on this machine, frame cost against mesh size next
 to VTK's unstructured volume mappers, and pbvr's error to the reference beside VTK's.
 
 Workload (the speed issue's): 512 x 512, transfer function viridis with the opacity ramp
@@ -32,11 +32,11 @@ Sections:
   (shading off, the same camera) of pbvr at L_R = 2, 4, 16, 64, 144 and of VTK's two mappers,
   beside their frame times, on the Blunt Fin and the post.
 
-    .venv/bin/python bench/speed.py                  # everything (about 20 minutes)
-    .venv/bin/python bench/speed.py --quick          # small: no refinement, fewer repeats
-    .venv/bin/python bench/speed.py --refine 1       # refine the post once only
+    .venv/bin/python bench/paper_tables.py           # everything (about 20 minutes)
+    .venv/bin/python bench/paper_tables.py --quick   # small: no refinement, fewer repeats
+    .venv/bin/python bench/paper_tables.py --refine 1 # refine the post once only
 
-Writes bench/results/speed.json and bench/results/speed.md.
+Writes bench/results/paper_tables.json and bench/results/paper_tables.md.
 """
 
 from __future__ import annotations
@@ -56,7 +56,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import common  # noqa: E402
 
-NAME = "speed"
+NAME = "paper_tables"
 POST_GRID = "/work/shared/data/plot3d_lox_post/postxyz.bin"
 DEFAULT_VTK_PYTHON = "/tmp/vtkenv/bin/python"
 AZIMUTH, ELEVATION = 30.0, 20.0
@@ -284,7 +284,7 @@ def main(argv=None) -> int:
     ap.add_argument("--vtk-timeout", type=float, default=900.0, help="seconds per VTK mapper run")
     ap.add_argument("--no-vtk", action="store_true")
     ap.add_argument("--table2-only", action="store_true",
-                    help="only Table 2, written to bench/results/speed-table2.json and .md")
+                    help="only Table 2, written to bench/results/paper_tables-table2.json and .md")
     args = ap.parse_args(argv)
     pbvr = common.import_pbvr(NAME)
     from pbvr import metrics
@@ -300,7 +300,7 @@ def main(argv=None) -> int:
                 "command": common.command(), "size": SIZE, "threads": th, "repeats": max(2, reps // 2),
                 "table2": table2(pbvr, mesh, pbvr.TransferFunction(), th, reps, args.quick)}
         data["wall_s"] = time.perf_counter() - t0
-        md = "\n".join([f"# Speed suite, Table 2 only ({data['date']})", "", common.machine_markdown(data["machine"]),
+        md = "\n".join([f"# The paper's tables, Table 2 only ({data['date']})", "", common.machine_markdown(data["machine"]),
                          "", f"Command: `{data['command']['line']}`; {th} threads, 512 x 512, medians of "
                          f"{data['repeats']} timed calls after a warm-up.", "", table2_markdown(data["table2"])])
         common.write_results(f"{NAME}-table2", data, md)
@@ -367,7 +367,7 @@ def main(argv=None) -> int:
     data["table2"] = table2(pbvr, meshes["Blunt Fin"], tf, th, reps, args.quick)
 
     # Scaling with the mesh, and VTK in the same run.
-    work_root = Path(tempfile.mkdtemp(prefix="pbvr-speed-"))
+    work_root = Path(tempfile.mkdtemp(prefix="pbvr-paper-tables-"))
     post = meshes["LOx post"]
     levels = [post]
     for _ in range(args.refine):
@@ -489,7 +489,7 @@ def table2_markdown(table) -> str:
 
 def markdown(data) -> str:
     f = common.fmt
-    lines = [f"# Speed suite ({data['date']})", "", common.machine_markdown(data["machine"]), "",
+    lines = [f"# The paper's tables ({data['date']})", "", common.machine_markdown(data["machine"]), "",
              f"Command: `{data['command']['line']}`; {data['threads']} threads, 512 x 512, "
              f"{data['camera']}; medians of {data['repeats']} timed calls after a warm-up; "
              f"VTK {data['vtk_version'] or 'not run'}.", "", "## Targets", ""]
