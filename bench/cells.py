@@ -19,7 +19,7 @@ not parallelepipeds and the quadratic cells are curved. Every box mesh is checke
 ``pbvr.api.invalid_cells``: a degenerate or inverted cell stops the benchmark.
 
 Real meshes: the built-in Blunt Fin split into tetrahedra (field ``density``) and the cylinder
-pair in /work/shared/data/cylinder_quadratic_tets, the same geometry as 1,522 linear and 1,522
+pair in the shared data's cylinder_quadratic_tets, the same geometry as 1,522 linear and 1,522
 quadratic tetrahedra (field ``velocity:magnitude``, a common scalar range), sampled at a higher
 repetition level because the meshes are small.
 
@@ -68,7 +68,7 @@ BOX_PARTICLES = 3.0e6
 BLUNTFIN_FIELD = "density"
 BLUNTFIN_REPETITIONS = 16
 BLUNTFIN_PARTICLES = 3.0e6
-CYLINDER_DIR = Path("/work/shared/data/cylinder_quadratic_tets")
+CYLINDER_DIR = common.DATA / "cylinder_quadratic_tets"
 CYLINDER_FIELD = "velocity:magnitude"
 CYLINDER_REPETITIONS = 256
 CYLINDER_PARTICLES = 1.0e6

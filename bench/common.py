@@ -22,7 +22,15 @@ from typing import Any, Callable, List, Optional, Sequence
 
 BENCH_DIR = Path(__file__).resolve().parent
 REPO = BENCH_DIR.parent
-RESULTS_DIR = BENCH_DIR / "results"
+#: Where the results go: ``$PBVR_BENCH_RESULTS``, else ``bench/results`` (bench/run.py points
+#: its quick runs elsewhere, so that they do not replace the full runs' results).
+RESULTS_DIR = Path(os.environ.get("PBVR_BENCH_RESULTS") or BENCH_DIR / "results")
+#: The real datasets: ``$PBVR_DATA``, else ``../shared/data`` beside the repository (as the tests).
+DATA = Path(os.environ.get("PBVR_DATA") or REPO.parent / "shared" / "data")
+#: The LOx post's PLOT3D grid (its solution file lies beside it).
+POST_GRID = str(DATA / "plot3d_lox_post" / "postxyz.bin")
+#: The paper-scale meshes that tools/make_large.py writes: ``$PBVR_LARGE_DATA``, else /work/large.
+LARGE_DATA = Path(os.environ.get("PBVR_LARGE_DATA") or "/work/large")
 
 
 # --------------------------------------------------------------------------------------------

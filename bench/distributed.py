@@ -30,7 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import common  # noqa: E402
 
 NAME = "distributed"
-POST_GRID = "/work/shared/data/plot3d_lox_post/postxyz.bin"
+POST_GRID = common.POST_GRID
 SIZE = (512, 512)
 REPETITIONS = 144
 #: Assumed interconnect for the model (stated, not measured): bandwidth and latency per message.

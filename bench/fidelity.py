@@ -67,7 +67,7 @@ SUBPIXEL_LEVELS = (1, 2, 4, 8, 16)
 FLUCT_LEVELS = (1, 4, 16, 64)
 AZIMUTH, ELEVATION = 30.0, 20.0
 FLUCT_SEED0 = 1000
-POST_GRID = "/work/shared/data/plot3d_lox_post/postxyz.bin"
+POST_GRID = common.POST_GRID
 
 
 def load_dataset(name: str):

@@ -50,7 +50,7 @@ import common  # noqa: E402
 
 NAME = "frame_costs"
 ROOT = Path(__file__).resolve().parent.parent
-POST_GRID = "/work/shared/data/plot3d_lox_post/postxyz.bin"
+POST_GRID = common.POST_GRID
 PBVR = str(ROOT / ".venv" / "bin" / "pbvr")
 DEMO_ARGS = ["--tetrahedra", "--field", "density", "--azimuth", "-50", "--elevation", "35",
              "--zoom", "1.1", "--range", "0.9:3.0", "--opacity",

@@ -114,7 +114,7 @@ def child(args) -> int:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--data", default="/work/large", help="where tools/make_large.py wrote")
+    ap.add_argument("--data", default=str(common.LARGE_DATA), help="where tools/make_large.py wrote")
     ap.add_argument("--cases", default="oral,oral-single,pump,pump-stream",
                     help="comma-separated: " + ", ".join(CASES) + ", and NAME-stream for "
                          "streamed rendering")

@@ -5,7 +5,7 @@ bench/paper_tables.py's orthographic view, L_R = 144).
 - index: a narrow transfer function (opacity non-zero on 5% of the range, 0.50..0.55) against
   the full-range one (the default ramp), warm (the cell tables built), with the index and
   without it (a pass over every cell, the same particles), on the post and on its 39 M-tet
-  refinement (``/work/large/post.pvtu`` read joined if it is there, else the post refined x8
+  refinement (``post.pvtu`` of tools/make_large.py in ``$PBVR_LARGE_DATA`` or /work/large, read joined if it is there, else the post refined x8
   twice in memory as bench/paper_tables.py does; ``--large skip`` leaves it out);
 - edits: from the set of the default ramp, edits that lower the opacity (pure thinning) or
   raise it (pure top-up) on one band of 10% of the range, 0.45..0.55, and, for comparison, on
@@ -40,8 +40,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import common  # noqa: E402
 
 NAME = "reuse"
-POST_GRID = "/work/shared/data/plot3d_lox_post/postxyz.bin"
-LARGE = Path("/work/large/post.pvtu")
+POST_GRID = common.POST_GRID
+LARGE = common.LARGE_DATA / "post.pvtu"
 FIELD = "energy"
 SIZE = (512, 512)
 AZIMUTH, ELEVATION = 30.0, 20.0
@@ -217,7 +217,7 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--large", choices=("auto", "file", "refine", "skip"), default="auto",
-                    help="the 39 M-tet mesh: /work/large/post.pvtu if there (auto), only that "
+                    help=f"the 39 M-tet mesh: {LARGE} if there (auto), only that "
                          "(file), the in-memory refinement (refine), or none (skip)")
     ap.add_argument("--reference-members", type=int, default=1024)
     ap.add_argument("--keep-freed-memory", action="store_true",

@@ -32,7 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import common  # noqa: E402
 
 NAME = "streaming"
-POST_GRID = "/work/shared/data/plot3d_lox_post/postxyz.bin"
+POST_GRID = common.POST_GRID
 AZIMUTH, ELEVATION = 30.0, 20.0
 SIZE = (512, 512)
 REPETITIONS = 144

@@ -33,7 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import common  # noqa: E402
 
 NAME = "surfaces"
-DATA = Path("/work/shared/data")
+DATA = common.DATA
 SIZE = (512, 512)
 REPETITIONS = 144
 TARGETS = {

@@ -33,7 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import common  # noqa: E402
 
 NAME = "viewer"
-POST_GRID = "/work/shared/data/plot3d_lox_post/postxyz.bin"
+POST_GRID = common.POST_GRID
 REPETITIONS = 144
 DRAWER, TOOLBAR = 256, 64   # the layout around the view, in CSS pixels
 TARGETS = {
