@@ -31,7 +31,7 @@ help:
 	@echo "make demo   build into .venv/ and render the built-in sample to pbvr-demo.png"
 	@echo "make test   run the linters and the Rust and Python test suites"
 	@echo "make lint   ruff (Python) and clippy (Rust)"
-	@echo "make bench  run the benchmarks (bench/README.md)"
+	@echo "make bench  run the benchmarks (bench/README.md; QUICK=1 for the small cases)"
 
 $(PY):
 	@command -v python3 >/dev/null || { echo "pbvr: python3 (3.9+) is needed"; exit 1; }
@@ -82,9 +82,13 @@ lint: $(STAMP)
 
 test: lint test-rust test-python
 
+# The benchmarks (bench/README.md): every suite of bench/run.py, then the generated index
+# bench/results/README.md. QUICK=1: the small cases, written to bench/results/quick/;
+# SUITES=a,b: only those; OTHER=DIR: the checkout bench/front_ends.py compares with;
+# LARGE=DIR: the paper-scale meshes of tools/make_large.py (default /work/large).
 bench: $(BUILT)
-	$(PY) bench/foundation.py
-	$(PY) bench/paper_tables.py
+	$(PY) bench/run.py $(if $(QUICK),--quick) $(if $(SUITES),--suites $(SUITES)) \
+		$(if $(OTHER),--other $(OTHER)) $(if $(LARGE),--large $(LARGE))
 
 clean:
 	rm -rf $(VENV) target pbvr-demo.png pbvr-demo.json
