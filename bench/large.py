@@ -92,9 +92,11 @@ def child(args) -> int:
             particles = inputs.sample(scene, summary, pieces)
             row["read_sample_s"] = time.perf_counter() - t0
             row.update(particles=len(particles), particle_bytes=particles.nbytes,
-                       read_s=particles.options["read_seconds"],
-                       sample_s=particles.options["sample_seconds"],
-                       cells=summary.n_cells, points=summary.n_points, pieces=summary.pieces)
+                       # (not split where a single .vtu is small enough to be read whole)
+                       read_s=particles.options.get("read_seconds"),
+                       sample_s=particles.options.get("sample_seconds"),
+                       cells=summary.n_cells, points=summary.n_points,
+                       pieces=getattr(summary, "pieces", 1))  # a Mesh where read whole
             row["rss_after_sampling_bytes"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
             cam = scene.view_camera(summary)
             tf = scene.transfer
