@@ -6,7 +6,7 @@ folder's ``README.md``, and ``run.json`` records which suites ran, failed or wer
 (a suite whose inputs are absent is skipped, not failed: VTK, ``mpiexec``, Chromium, the
 shared datasets, the paper-scale meshes of tools/make_large.py, another checkout to compare).
 
-    python bench/run.py                      # every suite at full size (bench/README.md: hours)
+    python bench/run.py                      # every suite at full size (about 45 minutes: bench/README.md)
     python bench/run.py --quick              # small cases; results in bench/results/quick/
     python bench/run.py --suites foundation,cells --quick
     python bench/run.py --list               # the suites, what each needs, and their commands
