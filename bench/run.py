@@ -77,7 +77,8 @@ SUITES = (
           needs=("vtk",), time="15 s"),
     Suite("paper_tables", "paper_tables.py", "the paper's Tables 1, 2 and 5; frame cost against "
           "mesh size (the post refined to 4.9 M and 39.4 M tets) beside VTK's mappers; error "
-          "beside VTK's", args=("{vtk}",), quick=("--quick", "--no-vtk"), needs=("post",),
+          "beside VTK's", args=("{vtk}", "--vtk-timeout", "600"), quick=("--quick", "--no-vtk"),
+          needs=("post",),
           time="20 min (quick 1 min)"),
     Suite("frame_costs", "frame_costs.py", "warm frames against the streaming-copy limit, "
           "one-shot `pbvr render` stage by stage, 2-member frames, the 1080p set, the exact "
@@ -162,7 +163,8 @@ def missing(need: str, ctx: dict) -> Optional[str]:
 
 def suite_args(suite: Suite, quick: bool, ctx: dict) -> list:
     args = list(suite.quick if quick else suite.args)
-    if suite.optional and quick and "--quick" in help_text(suite):
+    if suite.optional and quick and (common.BENCH_DIR / suite.script).exists() \
+            and "--quick" in help_text(suite):
         args.append("--quick")
     vtk = (["--vtk-python", ctx["vtk_python"]] if ctx["vtk_python"] else ["--no-vtk"])
     out = []
@@ -224,11 +226,18 @@ def main(argv=None) -> int:
     env = dict(os.environ, PBVR_BENCH_RESULTS=str(results))
 
     if args.list:
-        for s in SUITES:
-            a = s.quick if args.quick else s.args
-            cmd = "(full runs only)" if a is None else f"bench/{s.script} {' '.join(a)}".strip()
-            print(f"{s.name:20s} {s.time:28s} needs: {', '.join(s.needs) or '-'}\n"
-                  f"{'':20s} {cmd}\n{'':20s} {s.what}")
+        for s in suites:
+            if args.quick and s.quick is None:
+                cmd = "(full runs only)"
+            elif s.optional and not (common.BENCH_DIR / s.script).exists():
+                cmd = f"(bench/{s.script} is not in this tree)"
+            else:
+                cmd = shlex.join([f"bench/{s.script}", *suite_args(s, args.quick, ctx)])
+            needs = s.needs + (s.quick_needs if args.quick else ())
+            absent = [r for r in (missing(n, ctx) for n in needs) if r]
+            print(f"{s.name}: {s.what}\n    {cmd}\n    time: {s.time}; needs: "
+                  f"{', '.join(needs) or 'nothing'}" + (f" (absent: {'; '.join(absent)})"
+                                                       if absent else ""))
         return 0
 
     results.mkdir(parents=True, exist_ok=True)
