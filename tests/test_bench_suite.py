@@ -87,7 +87,7 @@ def test_run_skips_suites_whose_inputs_are_absent(tmp_path):
 def test_suite_arguments():
     by = {s.name: s for s in run.SUITES}
     ctx = {"large": Path("/data/large"), "vtk_python": None, "other": "/src/old"}
-    assert run.suite_args(by["paper_tables"], False, ctx) == ["--no-vtk"]
+    assert run.suite_args(by["paper_tables"], False, ctx) == ["--no-vtk", "--vtk-timeout", "600"]
     assert run.suite_args(by["frame_costs"], False, dict(ctx, vtk_python="/v/python")) == \
         ["--vtk-python", "/v/python"]
     assert run.suite_args(by["large"], True, ctx) == ["--data", "/data/large"]
