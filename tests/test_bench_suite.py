@@ -3,6 +3,7 @@ whose inputs are absent are skipped with their reason, and the index reports eac
 targets with the right verdicts. Nothing here times anything."""
 
 import json
+import subprocess
 import sys
 from pathlib import Path
 
@@ -100,3 +101,13 @@ def test_unknown_suite_is_refused(capsys):
         run.main(["--suites", "nonesuch", "--list"])
     assert e.value.code == 2
     assert "unknown suite 'nonesuch'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("script", sorted({s.script for s in run.SUITES}))
+def test_every_suite_answers_help(script):
+    if not (BENCH / script).exists():
+        pytest.skip(f"bench/{script} is not in this tree")
+    p = subprocess.run([sys.executable, str(BENCH / script), "--help"], capture_output=True,
+                       text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.startswith("usage:")
