@@ -31,7 +31,7 @@ help:
 	@echo "make demo   build into .venv/ and render the built-in sample to pbvr-demo.png"
 	@echo "make test   run the linters and the Rust and Python test suites"
 	@echo "make lint   ruff (Python) and clippy (Rust)"
-	@echo "make bench  run the benchmarks (bench/README.md)"
+	@echo "make bench  run the benchmarks (bench/README.md; QUICK=1 for the small cases)"
 
 $(PY):
 	@command -v python3 >/dev/null || { echo "pbvr: python3 (3.9+) is needed"; exit 1; }
@@ -72,19 +72,23 @@ browser:
 test-python: $(BUILT) browser
 	$(PY) -m pytest -q
 
-# The linters: ruff over the package, the tests and the benchmarks (pyproject.toml), clippy
+# The linters: ruff over the package, the tests, the benchmarks and the tools (pyproject.toml), clippy
 # over the Rust crates with warnings as errors.
 lint: $(STAMP)
-	$(VENV)/bin/ruff check python tests bench
+	$(VENV)/bin/ruff check python tests bench tools
 	@if $(CARGO) clippy --version >/dev/null 2>&1; then \
 	  $(CARGO) clippy -q -p pbvr-core -p pbvr-py --release -- -D warnings; \
 	else echo "pbvr: no clippy (rustup component add clippy): the Rust lint is skipped"; fi
 
 test: lint test-rust test-python
 
+# The benchmarks (bench/README.md): every suite of bench/run.py, then the generated index
+# bench/results/README.md. QUICK=1: the small cases, written to bench/results/quick/;
+# SUITES=a,b: only those; OTHER=DIR: the checkout bench/front_ends.py compares with;
+# LARGE=DIR: the paper-scale meshes of tools/make_large.py (default /work/large).
 bench: $(BUILT)
-	$(PY) bench/foundation.py
-	$(PY) bench/speed.py
+	$(PY) bench/run.py $(if $(QUICK),--quick) $(if $(SUITES),--suites $(SUITES)) \
+		$(if $(OTHER),--other $(OTHER)) $(if $(LARGE),--large $(LARGE))
 
 clean:
 	rm -rf $(VENV) target pbvr-demo.png pbvr-demo.json

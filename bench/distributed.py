@@ -8,7 +8,7 @@ exchange, a first frame and a new view (a second camera: a film reduction, no pa
 transfer), bytes moved, peak RSS.
 
     .venv/bin/python bench/distributed.py        # runs mpiexec itself; writes bench/results/distributed.{json,md}
-    .venv/bin/python bench/make_large.py post /work/large
+    .venv/bin/python tools/make_large.py post /work/large
     .venv/bin/python bench/distributed.py --input /work/large/post.pvtu --name distributed-post39m
 """
 
@@ -30,7 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import common  # noqa: E402
 
 NAME = "distributed"
-POST_GRID = "/work/shared/data/plot3d_lox_post/postxyz.bin"
+POST_GRID = common.POST_GRID
 SIZE = (512, 512)
 REPETITIONS = 144
 #: Assumed interconnect for the model (stated, not measured): bandwidth and latency per message.

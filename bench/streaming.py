@@ -1,7 +1,7 @@
 """Streaming-engine benchmark: progressive rendering of the LOx post against one-shot rendering.
 
 The LOx post as 616,050 tetrahedra (field ``energy``, the default transfer function, 512 x 512,
-the speed suite's orthographic view), L_R = 144 (about 11.6 M particles). In one process and
+bench/paper_tables.py's orthographic view), L_R = 144 (about 11.6 M particles). In one process and
 interleaved, ``--repeats`` times each (medians):
 
 - one-shot: ``pbvr.sample`` of all 144 members, then ``pbvr.render`` (what ``pbvr render``
@@ -32,7 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import common  # noqa: E402
 
 NAME = "streaming"
-POST_GRID = "/work/shared/data/plot3d_lox_post/postxyz.bin"
+POST_GRID = common.POST_GRID
 AZIMUTH, ELEVATION = 30.0, 20.0
 SIZE = (512, 512)
 REPETITIONS = 144
