@@ -22,10 +22,13 @@ h5py = pytest.importorskip("h5py")
 from test_cgns import HEXA_8, cgns_file, node  # noqa: E402
 from test_cgns_adf import adf_copy  # noqa: E402
 
-#: Structured zones: name -> (vertex dims NI NJ NK, origin, coordinate rind, cell rind, vertex rind).
+#: Structured zones: name -> (vertex dims NI NJ NK, origin, coordinate rind, cell rind,
+#: vertex rind).
 STRUCTURED = {
-    "blk1": ((4, 3, 3), (0.0, 0.0, 0.0), (1, 1, 1, 1, 1, 1), (1, 1, 1, 1, 1, 1), (1, 1, 1, 1, 1, 1)),
-    "blk2": ((3, 4, 2), (10.0, 0.0, 0.0), (0, 0, 0, 0, 0, 0), (2, 0, 0, 1, 1, 2), (0, 1, 2, 0, 0, 1)),
+    "blk1": ((4, 3, 3), (0.0, 0.0, 0.0), (1, 1, 1, 1, 1, 1), (1, 1, 1, 1, 1, 1),
+             (1, 1, 1, 1, 1, 1)),
+    "blk2": ((3, 4, 2), (10.0, 0.0, 0.0), (0, 0, 0, 0, 0, 0), (2, 0, 0, 1, 1, 2),
+             (0, 1, 2, 0, 0, 1)),
 }
 
 
@@ -130,7 +133,8 @@ def _unstructured_zone(base, name, steps, origin=(30.0, 0.0, 0.0)):
 
 def _pointers(zone, steps):
     zit = node(zone, "ZoneIterativeData", "ZoneIterativeData_t")
-    for kind, prefix in (("FlowSolutionPointers", "Cells"), ("FlowSolutionVertexPointers", "Nodes")):
+    for kind, prefix in (("FlowSolutionPointers", "Cells"),
+                         ("FlowSolutionVertexPointers", "Nodes")):
         names = b"".join(f"{prefix}{s}".encode().ljust(32) for s in range(len(steps)))
         node(zit, kind, "DataArray_t", "C1", np.frombuffer(names, np.int8).reshape(len(steps), 32))
 

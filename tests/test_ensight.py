@@ -307,3 +307,23 @@ def test_a_reader_run_apart_gives_its_result_warnings_errors_and_crashes():
         isolated(lambda: os.kill(os.getpid(), signal.SIGSEGV), "f.case", "the reader")
     with pytest.raises(FormatError, match=r"f\.case: the reader failed \(ZeroDivisionError"):
         isolated(lambda: 1 / 0, "f.case", "the reader")
+
+
+def test_a_reader_that_does_not_return_is_stopped(monkeypatch):
+    """A child past its time is killed and named in one line (VTK's EnSight reader loops
+    for ever on some damaged files); PBVR_READ_TIMEOUT sets the time."""
+    import time
+
+    from pbvr.errors import FormatError
+    from pbvr.io.isolated import isolated
+
+    start = time.monotonic()
+    with pytest.raises(FormatError, match=r"^f\.case: the reader did not finish in 0\.5 s: it "
+                                          r"loops on a damaged file"):
+        isolated(lambda: time.sleep(30), "f.case", "the reader", timeout=0.5)
+    assert time.monotonic() - start < 10
+    monkeypatch.setenv("PBVR_READ_TIMEOUT", "0.3")
+    with pytest.raises(FormatError, match=r"did not finish in 0\.3 s"):
+        isolated(lambda: time.sleep(30), "f.case", "the reader", timeout=100)
+    monkeypatch.setenv("PBVR_READ_TIMEOUT", "5")
+    assert isolated(lambda: 7, "f.case", "the reader") == 7

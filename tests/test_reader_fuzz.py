@@ -1,8 +1,9 @@
 """The fuzz test of tests/test_readers.py (seeded byte flips, truncations and duplicated
 chunks) over the readers of Exodus II (netCDF classic, 64-bit offset, netCDF-4), .pvd and .vtm
-collections, CGNS (HDF5) and OpenFOAM cases (each of their files mutated in turn, ASCII,
-binary and gzip-compressed): every mutated input gives a mesh or a one-line pbvr error naming
-the file, within 20 s."""
+collections, CGNS (HDF5, with rind planes too), XDMF (its XML and HDF5 files), EnSight Gold
+and Fluent CFF cases through VTK, and OpenFOAM cases (each of their files mutated in turn,
+ASCII, binary and gzip-compressed): every mutated input gives a mesh or a one-line pbvr error
+naming the file, within 20 s."""
 
 from __future__ import annotations
 
@@ -108,3 +109,54 @@ def test_fuzzed_openfoam(tmp_path, variant):
                        read=lambda: _clean_read(case / "case.foam"))["error"]
     assert errors > 0
     shutil.rmtree(case)
+
+
+def test_fuzzed_cgns_with_rind_planes(tmp_path):
+    pytest.importorskip("h5py")
+    from test_cgns_rind import write_rind_case
+    src = tmp_path / "src.cgns"
+    write_rind_case(src, steps=(0.0, 1.0), bases=("A", "B"))
+    assert fuzz(tmp_path / "fuzz.cgns", src.read_bytes(), seed=50)["error"] > 0
+
+
+def test_fuzzed_xdmf(tmp_path):
+    """The XML and the HDF5 heavy data of a dolfinx-style file, each mutated in turn."""
+    pytest.importorskip("h5py")
+    from test_xdmf import write_dolfinx
+    path = tmp_path / "solution.xdmf"
+    write_dolfinx(path)
+    errors = 0
+    for i, part in enumerate((path, path.with_suffix(".h5"))):
+        errors += fuzz(part, part.read_bytes(), seed=60 + i,
+                       read=lambda: _clean_read(path))["error"]
+    assert errors > 0
+
+
+@pytest.mark.parametrize("binary", [False, True], ids=["ascii", "binary"])
+def test_fuzzed_ensight(tmp_path, binary, monkeypatch):
+    """Each file of an EnSight Gold case (read by VTK's reader in a child process, which
+    crashes on some of these and loops for ever on others: one line each; the loops are
+    stopped after PBVR_READ_TIMEOUT seconds)."""
+    pytest.importorskip("vtk")
+    monkeypatch.setenv("PBVR_READ_TIMEOUT", "2")
+    from test_ensight import write_case
+    case = write_case(tmp_path / "case", binary)
+    errors = 0
+    for i, part in enumerate(sorted(case.parent.glob("flow.*"))):
+        errors += fuzz(part, part.read_bytes(), seed=70 + i,
+                       read=lambda: _clean_read(case))["error"]
+    assert errors > 0
+
+
+def test_fuzzed_fluent_cff(tmp_path):
+    vtk = pytest.importorskip("vtk")
+    pytest.importorskip("h5py")
+    if not hasattr(vtk, "vtkFLUENTCFFReader"):
+        pytest.skip("this VTK has no vtkFLUENTCFFReader")
+    from test_fluent_cff import write_cff
+    case = write_cff(tmp_path / "pipe.cas.h5")
+    errors = 0
+    for i, part in enumerate((case, tmp_path / "pipe.dat.h5")):
+        errors += fuzz(part, part.read_bytes(), seed=80 + i,
+                       read=lambda: _clean_read(case))["error"]
+    assert errors > 0

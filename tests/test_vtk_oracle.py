@@ -395,9 +395,9 @@ def case_avs_ucd(tmp):
         ctype = CellType(int(m.cell_types[c]))
         if ctype == CellType.WEDGE:
             nodes = nodes[[0, 2, 1, 3, 5, 4]]
-        blocks.append(meshio.CellBlock({CellType.TETRA: "tetra", CellType.HEXAHEDRON: "hexahedron",
-                                        CellType.WEDGE: "wedge", CellType.PYRAMID: "pyramid"}[ctype],
-                                       nodes[None]))
+        name = {CellType.TETRA: "tetra", CellType.HEXAHEDRON: "hexahedron",
+                CellType.WEDGE: "wedge", CellType.PYRAMID: "pyramid"}[ctype]
+        blocks.append(meshio.CellBlock(name, nodes[None]))
     used = np.unique(np.concatenate([b.data.ravel() for b in blocks]))
     assert used.max() < len(used) + 1
     pts = m.points[:used.max() + 1]

@@ -210,7 +210,8 @@ def test_spatial_collection_and_structured_grids(tmp_path):
     path.write_text(
         f'<?xml version="1.0"?><Xdmf Version="3.0"><Domain>'
         f'<Grid Name="all" GridType="Collection" CollectionType="Spatial">'
-        f'<Grid Name="cells" GridType="Uniform"><Topology TopologyType="Mixed" NumberOfElements="3">'
+        f'<Grid Name="cells" GridType="Uniform">'
+        f'<Topology TopologyType="Mixed" NumberOfElements="3">'
         f'<DataItem Dimensions="{len(stream)}" NumberType="Int">{fmt(stream)}</DataItem></Topology>'
         f'<Geometry GeometryType="X_Y_Z">' + "".join(
             f'<DataItem Dimensions="{len(pts)}">{fmt(pts[:, a])}</DataItem>' for a in range(3)) +
@@ -303,7 +304,8 @@ def test_bad_xdmf_files_are_one_line_errors(tmp_path):
         pbvr.read(path)
     write_dolfinx(path)
     path.write_text(text.replace('Dimensions="48 4"', 'Dimensions="47 4"'))
-    with pytest.raises(FormatError, match=r"holds 192 values, its DataItem's Dimensions 47 4 say 188"):
+    with pytest.raises(FormatError, match=r"holds 192 values, its DataItem's Dimensions 47 4 "
+                                          r"say 188"):
         pbvr.read(path)
     path.write_text(text.replace("[@GridType='Uniform'][1]", "[@GridType='Uniform'][2]"))
     with pytest.raises(FormatError, match=r"grid 'u': no Topology"):

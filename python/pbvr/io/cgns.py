@@ -44,7 +44,8 @@ Zones are joined into one mesh (points not merged; fields that not every zone ha
 with a warning); ``mesh.metadata`` has ``zones`` (name, type, cells; ``BASE/ZONE`` where the
 file has several bases), ``bases`` (name, zones, cells), ``boundaries`` and the time steps
 (those of the first base that has them). Each zone's cells, and each base's, are a cell zone
-(``mesh.sets["cell_zones"]``, by the names above): ``--cell-zone`` picks zones or bases. A file that is neither HDF5 nor ADF, or whose nodes contradict each other, is a one-line
+(``mesh.sets["cell_zones"]``, by the names above): ``--cell-zone`` picks zones or bases. A
+file that is neither HDF5 nor ADF, or whose nodes contradict each other, is a one-line
 :class:`~pbvr.errors.FormatError`.
 """
 

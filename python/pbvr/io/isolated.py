@@ -7,15 +7,21 @@ libraries do not survive a fork, the work runs in this process), runs ``work()``
 child and sends its result back through a pipe, pickled (protocol 5: arrays are streamed, not
 copied twice); warnings the child raised are raised again here, and its errors of pbvr's kinds
 come back as themselves. A child that dies of a signal, or exits without a result, is a
-:class:`~pbvr.errors.FormatError` naming the file.
+:class:`~pbvr.errors.FormatError` naming the file; so is one that has not given its result
+within its time (some readers loop for ever on a damaged file: VTK's EnSight reader on a
+geometry file cut inside an ``nfaced`` section, or on a case file with a broken section name):
+``timeout`` seconds, or ``PBVR_READ_TIMEOUT`` where it is set.
 """
 
 from __future__ import annotations
 
+import io
 import os
 import pickle
+import select
 import signal
 import sys
+import time
 import warnings
 
 from ..errors import FormatError, PbvrError
@@ -31,11 +37,40 @@ def _can_fork() -> bool:
         return False
 
 
-def isolated(work, path, what: str):
+class _Deadline(io.RawIOBase):
+    """The read end of a pipe, read until a deadline (``time.monotonic()``)."""
+
+    def __init__(self, fd: int, deadline: float):
+        self.fd, self.deadline = fd, deadline
+
+    def readable(self) -> bool:
+        return True
+
+    def readinto(self, buffer) -> int:
+        left = self.deadline - time.monotonic()
+        if left <= 0 or not select.select([self.fd], [], [], left)[0]:
+            raise TimeoutError
+        data = os.read(self.fd, len(buffer))
+        buffer[:len(data)] = data
+        return len(data)
+
+
+def read_timeout(default: float) -> float:
+    """``PBVR_READ_TIMEOUT`` (seconds) where it is set, else ``default``."""
+    text = os.environ.get("PBVR_READ_TIMEOUT")
+    try:
+        value = float(text) if text else default
+    except ValueError:
+        value = default
+    return value if value > 0 else default
+
+
+def isolated(work, path, what: str, timeout: float = 600.0):
     """``work()`` run in a child process (see the module's description); ``what`` names the
-    reader in the error of a child that crashed."""
+    reader in the error of a child that crashed; ``timeout``: the seconds it has."""
     if not _can_fork():
         return work()
+    timeout = read_timeout(timeout)
     sys.stdout.flush()
     sys.stderr.flush()
     read_end, write_end = os.pipe()
@@ -65,13 +100,26 @@ def isolated(work, path, what: str):
             os._exit(code)
     os.close(write_end)
     try:
-        with os.fdopen(read_end, "rb") as inp:
+        with io.BufferedReader(_Deadline(read_end, time.monotonic() + timeout), 1 << 20) as inp:
             try:
                 payload = pickle.load(inp)
             except (EOFError, pickle.UnpicklingError, ValueError):
                 payload = None
+    except TimeoutError:
+        os.kill(pid, signal.SIGKILL)
+        os.waitpid(pid, 0)
+        raise FormatError(f"{path}: {what} did not finish in {timeout:g} s: it loops on a "
+                          f"damaged file (PBVR_READ_TIMEOUT=SECONDS gives it longer)") from None
+    except BaseException:  # interrupted here (Ctrl-C, an alarm): the child goes too
+        os.kill(pid, signal.SIGKILL)
+        os.waitpid(pid, 0)
+        raise
     finally:
-        _, status = os.waitpid(pid, 0)
+        try:
+            os.close(read_end)
+        except OSError:
+            pass
+    _, status = os.waitpid(pid, 0)
     if payload is None:
         if os.WIFSIGNALED(status):
             sig = os.WTERMSIG(status)

@@ -22,6 +22,7 @@ read.
 
 from __future__ import annotations
 
+import glob
 from pathlib import Path
 
 import numpy as np
@@ -298,7 +299,11 @@ def read_vtk(path) -> Mesh:
         raise FormatError(f"{path}: no such file")
     if cls == "vtkFLUENTCFFReader":
         _check_cff_data(path)
-    return isolated(lambda: _read_vtk(path), path, f"VTK's {cls}")
+    # Ten minutes, and a second more per megabyte of the files of the case (NAME.*).
+    stem = path.name.split(".", 1)[0]
+    size = sum(p.stat().st_size for p in path.parent.glob(glob.escape(stem) + "*")
+               if p.is_file())
+    return isolated(lambda: _read_vtk(path), path, f"VTK's {cls}", timeout=600 + size / 1e6)
 
 
 def _check_cff_data(path: Path) -> None:

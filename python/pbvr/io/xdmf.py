@@ -382,7 +382,8 @@ def _select(doc: _Doc, root, expr: str) -> list:
                     try:
                         pool = [e for e in pool if _matches(e, p)]
                     except ValueError:
-                        doc.fail(f"xpointer predicate {printable(p, 60)!r} is not of the forms read")
+                        doc.fail(f"xpointer predicate {printable(p, 60)!r} is not of the "
+                                 f"forms read")
             found += [e for e in pool if not any(e is f for f in found)]
         context = found
     top.remove(root)
