@@ -376,6 +376,14 @@ def case_xdmf(tmp):
             pytest.fail(diff, pytrace=False)
 
 
+def case_xdmf_polyhedra(tmp):
+    import test_xdmf as X
+
+    path = tmp / "poly.xdmf"
+    X.write_polyhedral_xdmf(path)
+    _check(path, _read(path), _vtk_read("vtkXdmfReader", path).GetOutputDataObject(0))
+
+
 def case_ensight(tmp):
     import test_ensight as S
 

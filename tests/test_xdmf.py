@@ -348,3 +348,44 @@ def test_damaged_xdmf_files_are_one_line_errors(tmp_path):
             assert "\n" not in str(e), e
             errors += 1
     assert errors > 40
+
+
+def write_polyhedral_xdmf(path):
+    """A Mixed topology with a hexahedron and a polyhedron (code 16: a unit cube whose top is
+    cut in two, 7 faces, every other one listed clockwise), cell values 4 and 9, point values
+    x + 2z. Returns the points."""
+    import test_cgns as C
+
+    pts, faces, cells = C.polyhedral_mesh()
+    hexa = [0, 1, 4, 3, 9, 10, 13, 12]  # cell (0, 0) of the 2 x 2 grid, VTK order
+    poly = [faces[f] for f, _ in cells[4]]
+    poly = [f if k % 2 else f[::-1] for k, f in enumerate(poly)]  # half of them turned
+    stream = [9, *hexa, 16, len(poly)] + [v for f in poly for v in (len(f), *f)]
+    fmt = lambda a: " ".join(str(v) for v in np.asarray(a).ravel())  # noqa: E731
+    path.write_text(
+        f'<?xml version="1.0"?><Xdmf Version="3.0"><Domain><Grid Name="g">'
+        f'<Topology TopologyType="Mixed" NumberOfElements="2"><DataItem Dimensions="{len(stream)}"'
+        f' NumberType="Int">{fmt(stream)}</DataItem></Topology>'
+        f'<Geometry GeometryType="XYZ"><DataItem Dimensions="{len(pts)} 3">{fmt(pts)}</DataItem>'
+        f'</Geometry><Attribute Name="d" Center="Cell"><DataItem Dimensions="2">4 9</DataItem>'
+        f'</Attribute><Attribute Name="x" Center="Node"><DataItem Dimensions="{len(pts)}">'
+        f'{fmt(pts[:, 0] + 2 * pts[:, 2])}</DataItem></Attribute></Grid></Domain></Xdmf>')
+    return pts
+
+
+def test_polyhedra_of_a_mixed_topology_are_split(tmp_path):
+    """The polyhedron is split into pieces that fill its volume and carry its cell value;
+    point values at the added centres are means."""
+    import test_cgns as C
+
+    path = tmp_path / "poly.xdmf"
+    pts = write_polyhedral_xdmf(path)
+    mesh = pbvr.read(path)
+    vol = C._volumes(mesh)
+    assert np.all(vol > 0), vol
+    d = mesh.cell_data["d"]
+    np.testing.assert_allclose([vol[d == 4].sum(), vol[d == 9].sum()], [1.0, 1.0], rtol=1e-12)
+    assert (d == 9).sum() >= 7 and mesh.metadata["split_cells"][0] == 1
+    np.testing.assert_allclose(mesh.point_data["x"], mesh.points[:, 0] + 2 * mesh.points[:, 2])
+    assert mesh.n_points == len(pts) + mesh.metadata["centre_points"]
+    np.testing.assert_array_equal(np.unique(mesh.original_cells), [0, 1])

@@ -19,8 +19,10 @@ What is read (the XDMF model, xdmf.org "XDMF Model and Format"):
   ``DataItem`` with ``Reference`` stands for the one its text names;
 - ``Topology`` (``TopologyType``, or ``Type``): ``Tetrahedron``, ``Pyramid``, ``Wedge``,
   ``Hexahedron``, ``Tetrahedron_10``, ``Hexahedron_20`` and ``Mixed`` (each cell's type code
-  before its nodes; polygons and polylines with their node count, polyhedra with their faces),
-  ``BaseOffset`` subtracted; other types (triangles, ``Hexahedron_27``, ...) counted as skipped.
+  before its nodes; polygons and polylines with their node count, polyhedra with their faces:
+  split on their centres as the OpenFOAM reader splits them, the pieces with the cell's
+  values), ``BaseOffset`` subtracted; other types (triangles, ``Hexahedron_27``, ...) counted
+  as skipped.
   Node orders are VTK's (as VTK's XDMF reader takes them); a grid whose linear wedges are all
   inverted in VTK's orientation (meshio writes its wedges, which are oriented as gmsh's, as they
   are) has them turned. ``3DSMesh``, ``3DRectMesh`` and ``3DCoRectMesh`` (``Dimensions`` "NZ NY NX")
@@ -515,9 +517,11 @@ def _attributes(doc: _Doc, grids: list, what: str) -> tuple:
 
 
 def _mixed(doc: _Doc, flat: np.ndarray, n: int, what: str) -> tuple:
-    """``(VTK types, offsets, connectivity)`` of a Mixed topology's stream of ``n`` cells (or
-    as many as it holds where ``n`` is None)."""
-    types, starts, sizes = [], [], []
+    """``(VTK types, offsets, connectivity, polyhedra)`` of a Mixed topology's stream of ``n``
+    cells (or as many as it holds where ``n`` is None); ``polyhedra``: ``{cell: [face loop,
+    ...]}`` of its polyhedra (code 16: the number of faces, then each face's node count and
+    nodes), whose connectivity is empty."""
+    types, starts, sizes, polyhedra = [], [], [], {}
     pos, size = 0, flat.size
     while pos < size and (n is None or len(types) < n):
         code = int(flat[pos])
@@ -527,11 +531,14 @@ def _mixed(doc: _Doc, flat: np.ndarray, n: int, what: str) -> tuple:
         if name == "polyhedron":
             if pos + 1 >= size:
                 break
-            faces, p = int(flat[pos + 1]), pos + 2
+            faces, p, loops = int(flat[pos + 1]), pos + 2, []
             for _ in range(max(faces, 0)):
-                if p >= size:
+                k = int(flat[p]) if p < size else -1
+                if k < 0 or p + 1 + k > size:
                     doc.fail(f"{what}: a Mixed topology ends inside a polyhedron")
-                p += int(flat[p]) + 1
+                loops.append(flat[p + 1:p + 1 + k])
+                p += k + 1
+            polyhedra[len(types)] = loops
             types.append(VTK_POLYHEDRON)
             starts.append(pos + 2)
             sizes.append(0)
@@ -553,7 +560,55 @@ def _mixed(doc: _Doc, flat: np.ndarray, n: int, what: str) -> tuple:
     sizes = np.asarray(sizes, np.int64)
     offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
     idx = np.repeat(np.asarray(starts, np.int64) - offsets[:-1], sizes) + np.arange(offsets[-1])
-    return np.asarray(types, np.int64), offsets, flat[idx]
+    return np.asarray(types, np.int64), offsets, flat[idx], polyhedra
+
+
+def _split_polyhedra(doc: _Doc, types, offsets, conn, polyhedra: dict, points, pf, cf,
+                     what: str) -> tuple:
+    """The polyhedra split on their centres as the OpenFOAM reader splits them
+    (:func:`pbvr.io.openfoam.split_polyhedron`; each face turned, where it is not, to run
+    counter-clockwise seen from outside: its Newell normal pointing away from the cell's
+    centre): ``(types, offsets, conn, points, point fields, cell fields, origin, added
+    points)``, the pieces with their polyhedron's cell values and the added points with the
+    means of the points they are the centre of."""
+    from .openfoam import split_polyhedron
+
+    new_points, sources, next_point = [], [], len(points)
+    out_types, out_conn, origin = [], [], []
+    for c in range(len(types)):
+        if c not in polyhedra:
+            out_types.append(int(types[c]))
+            out_conn.append(conn[offsets[c]:offsets[c + 1]])
+            origin.append(c)
+            continue
+        loops = polyhedra[c]
+        if len(loops) < 4 or any(len(f) < 3 for f in loops):
+            doc.fail(f"{what}: polyhedron cell {c} has {len(loops)} faces (at least 4 of 3 or "
+                     f"more points needed)")
+        if any(f.min() < 0 or f.max() >= len(points) for f in loops):
+            doc.fail(f"{what}: polyhedron cell {c} names points outside 0..{len(points) - 1}")
+        centre = points[np.unique(np.concatenate(loops))].mean(axis=0)
+        faces = []
+        for f in loops:
+            x = points[f]
+            normal = np.cross(x, np.roll(x, -1, axis=0)).sum(axis=0)
+            faces.append([int(v) for v in (f if np.dot(normal, x.mean(axis=0) - centre) >= 0
+                                           else f[::-1])])
+        parts, next_point = split_polyhedron(points, faces, new_points, next_point, sources)
+        for t, nodes in parts:
+            out_types.append(int(t))
+            out_conn.append(np.asarray(nodes, np.int64))
+            origin.append(c)
+    added = len(new_points)
+    if added:
+        points = np.vstack([points, np.asarray(new_points).reshape(-1, 3)])
+        pf = {k: np.concatenate([v, np.stack([v[list(src)].mean(axis=0) for src in sources])
+                                 .astype(v.dtype, copy=False)]) for k, v in pf.items()}
+    origin = np.asarray(origin, np.int64)
+    offsets = np.concatenate([[0], np.cumsum([len(x) for x in out_conn])]).astype(np.int64)
+    conn = np.concatenate(out_conn).astype(np.int64) if out_conn else np.zeros(0, np.int64)
+    return (np.asarray(out_types, np.int64), offsets, conn, points, pf,
+            {k: v[origin] for k, v in cf.items()}, origin, added)
 
 
 def _points(doc: _Doc, geometry, what: str) -> np.ndarray:
@@ -653,8 +708,10 @@ def _uniform(doc: _Doc, grids: list, tetrahedra: bool):
             doc.fail(f"{what}: Topology values are not integers")
     flat = flat.astype(np.int64).reshape(-1)
     base = int(_attr(topology, "BaseOffset", default="0") or 0)
+    polyhedra: dict = {}
     if kind == "mixed":
-        types, offsets, conn = _mixed(doc, flat, n if n >= 0 else None, what)
+        types, offsets, conn, polyhedra = _mixed(doc, flat, n if n >= 0 else None, what)
+        polyhedra = {c: [loop - base for loop in fs] for c, fs in polyhedra.items()}
     else:
         vtk, k = TOPOLOGIES[kind]
         k = int(_attr(topology, "NodesPerElement", default=str(k)) or k) if k == 0 else k
@@ -671,10 +728,6 @@ def _uniform(doc: _Doc, grids: list, tetrahedra: bool):
     points = _points(doc, geometry, what)
     if conn.size and (conn.min() < 0 or conn.max() >= len(points)):
         doc.fail(f"{what}: Topology names points outside 0..{len(points) - 1}")
-    if np.any(types == VTK_POLYHEDRON):
-        skipped = {"polyhedron": int(np.sum(types == VTK_POLYHEDRON))}
-    else:
-        skipped = {}
     pf, cf = _attributes(doc, grids, what)
     for key, v in pf.items():
         if len(v) != len(points):
@@ -682,18 +735,17 @@ def _uniform(doc: _Doc, grids: list, tetrahedra: bool):
     for key, v in cf.items():
         if len(v) != len(types):
             doc.fail(f"{what}: attribute {key!r} has {len(v)} rows for {len(types)} cells")
-    keep_poly = types != VTK_POLYHEDRON
-    if not keep_poly.all():  # (counted above; their stream is not VTK's)
-        sizes = np.diff(offsets)[keep_poly]
-        starts = offsets[:-1][keep_poly]
-        offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
-        conn = conn[np.repeat(starts - offsets[:-1], sizes) + np.arange(offsets[-1])]
-        types = types[keep_poly]
-        cf = {k: v[keep_poly] for k, v in cf.items()}
+    origin, added = np.arange(len(types)), 0
+    if polyhedra:
+        types, offsets, conn, points, pf, cf, origin, added = _split_polyhedra(
+            doc, types, offsets, conn, polyhedra, points, pf, cf, what)
+        info.update(split=(len(polyhedra), int(np.sum(np.isin(origin, list(polyhedra))))),
+                    centre_points=added)
     conn = _wedges_turned(types, offsets, conn, points)
     mesh = mesh_from_vtk(points, types, offsets, conn, pf, cf, source=str(doc.path))
-    for k, c in skipped.items():
-        count(mesh.skipped, k, c)
+    if polyhedra:
+        from .cells import VTK_KEPT
+        mesh.original_cells = origin[np.isin(types, list(VTK_KEPT))]
     info.update(cells=mesh.n_cells)
     return mesh, info
 
@@ -794,7 +846,12 @@ def _read(doc: _Doc, time_step, tetrahedra: bool) -> Mesh:
                               f"(0..{n - 1}, or -1 for the last)")
         step = s % n
     mesh, infos = _step_mesh(doc, steps[step], tetrahedra)
+    splits = [b.pop("split") for b in infos if "split" in b]
+    added = sum(b.pop("centre_points", 0) for b in infos)
     meta = {"format": "XDMF", "blocks": infos}
+    if splits:
+        meta.update(split_cells=(sum(a for a, _ in splits), sum(b for _, b in splits)),
+                    centre_points=added)
     if times is not None:
         meta.update(time_steps=len(times), time_step=step, time=times[step], times=times)
     mesh.metadata = meta
