@@ -389,3 +389,41 @@ def test_polyhedra_of_a_mixed_topology_are_split(tmp_path):
     np.testing.assert_allclose(mesh.point_data["x"], mesh.points[:, 0] + 2 * mesh.points[:, 2])
     assert mesh.n_points == len(pts) + mesh.metadata["centre_points"]
     np.testing.assert_array_equal(np.unique(mesh.original_cells), [0, 1])
+
+
+def test_dolfinx_meshtags_are_the_mesh_cells_tags(tmp_path):
+    """dolfinx's write_mesh then write_meshtags: a second grid on the mesh's geometry whose
+    topology is the mesh's cells again (another order) with a cell attribute: one mesh, the
+    tags on the right cells; tags of some cells only are not read (no cell drawn twice)."""
+    path = tmp_path / "tags.xdmf"
+    points, tets = write_dolfinx(path)
+    rng = np.random.default_rng(2)
+    order = rng.permutation(len(tets))
+    h5 = path.with_suffix(".h5")
+    with h5py.File(h5, "a") as f:
+        f["MeshTags/cell_tags/topology"] = tets[order][:, [1, 0, 2, 3]]  # (any node order)
+        f["MeshTags/cell_tags/Values"] = (order % 5).astype(np.int32)
+        f["MeshTags/some/topology"] = tets[order[:10]]
+        f["MeshTags/some/Values"] = np.arange(10, dtype=np.int32)
+    text = path.read_text()
+    include = ('<xi:include xpointer="xpointer(/Xdmf/Domain/Grid[@Name=\'mesh\']/Geometry)" />')
+
+    def tags(name, n):
+        return (f'<Grid Name="{name}" GridType="Uniform"><Topology TopologyType="Tetrahedron" '
+                f'NumberOfElements="{n}" NodesPerElement="4"><DataItem Dimensions="{n} 4" '
+                f'NumberType="Int" Format="HDF">{h5.name}:/MeshTags/{name}/topology</DataItem>'
+                f'</Topology>{include}<Attribute Name="{name}" AttributeType="Scalar" '
+                f'Center="Cell"><DataItem Dimensions="{n}" NumberType="Int" Format="HDF">'
+                f'{h5.name}:/MeshTags/{name}/Values</DataItem></Attribute></Grid>')
+
+    # Without the functions' collections: the mesh and its tags.
+    head, tail = text.split('<Grid Name="u"')[0], "</Domain></Xdmf>\n"
+    path.write_text(head + tags("cell_tags", len(tets)) + tags("some", 10) + tail)
+    mesh = pbvr.read(path)
+    assert mesh.cell_type_counts() == {"TETRA": len(tets)}
+    expected = np.empty(len(tets), np.int64)
+    expected[order] = order % 5
+    np.testing.assert_array_equal(mesh.cell_data["cell_tags"], expected)
+    blocks = {b["name"]: b for b in mesh.metadata["blocks"]}
+    assert blocks["cell_tags"]["read"] is False and "grid 'mesh'" in blocks["cell_tags"]["why"]
+    assert blocks["some"]["why"] == "tags of some cells of grid 'mesh'"

@@ -10,8 +10,10 @@ What is read (the XDMF model, xdmf.org "XDMF Model and Format"):
   collection's ``<Time TimeType="List">`` (or ``HyperSlab``: start, stride, count) values, else
   their index. Several temporal collections (dolfinx writes one per function) are merged by
   time value; grids of one step on the same topology and geometry (the mesh written once and
-  included in every step) become one mesh with the attributes of all. Without a temporal
-  collection the domain's grids are joined;
+  included in every step) become one mesh with the attributes of all, and so does a grid on the
+  same geometry whose cells are the mesh's again (dolfinx's ``write_meshtags``: its tags, in
+  its order, go to the mesh's cells; one of some of the cells only is not read). Without a
+  temporal collection the domain's grids are joined;
 - ``xi:include`` (XInclude) elements with an ``xpointer(...)`` expression (dolfinx and FEniCS
   include the mesh written once into each step): the XPath subset those writers use, absolute
   and ``//`` paths of element names or ``*`` with predicates ``[@Name='...']``, ``[N]`` and
@@ -775,16 +777,24 @@ def _step_mesh(doc: _Doc, grids: list, tetrahedra: bool):
     groups: dict = {}
     for grid in [u for g in grids for u in _uniforms(doc, g)]:
         groups.setdefault(_key(doc, grid), []).append(grid)
-    meshes, infos, skipped = [], [], {}
-    for group in groups.values():
+    meshes, infos, skipped, geometries, names = [], [], {}, [], []
+    for key, group in groups.items():
         mesh, info = _uniform(doc, group, tetrahedra)
         infos.append(info)
         if mesh is None:
             continue
         for k, c in mesh.skipped.items():
             count(skipped, k, c)
-        if mesh.n_cells:
-            meshes.append(mesh)
+        if not mesh.n_cells:
+            continue
+        geometry = key[1] if len(key) == 2 and key[0] != "grid" else None
+        earlier = next((k for k, g in enumerate(geometries)
+                        if geometry is not None and g == geometry), None)
+        if earlier is not None and _tags_of(meshes[earlier], names[earlier], mesh, info):
+            continue
+        meshes.append(mesh)
+        geometries.append(geometry)
+        names.append(info["name"])
     if not meshes:
         from .cells import mesh_from_blocks
         return mesh_from_blocks(np.zeros((0, 3)), [], source=str(doc.path), skipped=skipped), infos
@@ -798,6 +808,48 @@ def _step_mesh(doc: _Doc, grids: list, tetrahedra: bool):
         mesh = join_pieces(meshes, str(doc.path), common_fields=True)
     mesh.skipped = skipped
     return mesh, infos
+
+
+def _tags_of(mesh, name: str, other, info: dict) -> bool:
+    """Whether ``other`` (a grid on the same geometry as ``mesh``'s) holds cells of ``mesh``
+    only: the grid of dolfinx's ``write_meshtags`` (the mesh's cells again, in another order,
+    with their tags), which joined would draw them twice. Its attributes go to ``mesh`` where
+    it has every cell of it; one of some cells only is not read."""
+    if other.n_points != mesh.n_points:
+        return False
+    rows = _cell_rows(mesh, other)
+    if rows is None:
+        return False
+    if np.unique(rows).size != mesh.n_cells or rows.size != mesh.n_cells:
+        info.update(read=False, cells=0, why=f"tags of some cells of grid {name!r}")
+        return True
+    for key, v in other.cell_data.items():
+        values = np.empty_like(v)
+        values[rows] = v
+        mesh.cell_data[key if key not in mesh.cell_data else f"{info['name']}/{key}"] = values
+    for key, v in other.point_data.items():
+        mesh.point_data[key if key not in mesh.point_data else f"{info['name']}/{key}"] = v
+    info.update(read=False, cells=0, why=f"its attributes are on the cells of grid {name!r}")
+    return True
+
+
+def _cell_rows(mesh, other):
+    """For each cell of ``other`` the row of the cell of ``mesh`` on the same points (any
+    order), or None where one has none or the cells are not of one size."""
+    sizes, other_sizes = np.diff(mesh.offsets), np.diff(other.offsets)
+    if not sizes.size or np.any(sizes != sizes[0]) or np.any(other_sizes != sizes[0]):
+        return None
+    k = int(sizes[0])
+    a = np.sort(mesh.connectivity.reshape(-1, k), axis=1)
+    b = np.sort(other.connectivity.reshape(-1, k), axis=1)
+    both = np.unique(np.concatenate([a, b]), axis=0, return_inverse=True)[1].reshape(-1)
+    code_a, code_b = both[:len(a)], both[len(a):]
+    order = np.argsort(code_a, kind="stable")
+    at = np.searchsorted(code_a[order], code_b)
+    at = np.minimum(at, len(a) - 1)
+    if np.any(code_a[order][at] != code_b):
+        return None
+    return order[at]
 
 
 def _guarded(path: Path, work):
