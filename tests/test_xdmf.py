@@ -135,8 +135,8 @@ def write_moving(path):
             f[f"step{k}/xyz"] = points + [t, 0, 0]
             f[f"step{k}/cells"] = tets.astype(np.int32)
             f[f"step{k}/v"] = (points + [t, 0, 0]) * 2
-            topo = (f'<DataItem Reference="XML">/Xdmf/Domain/Grid/Grid[1]/Topology/DataItem'
-                    f'</DataItem>' if k == 1 else
+            topo = ('<DataItem Reference="XML">/Xdmf/Domain/Grid/Grid[1]/Topology/DataItem'
+                    '</DataItem>' if k == 1 else
                     f'<DataItem Dimensions="{len(tets)} 4" NumberType="Int" Precision="4" '
                     f'Format="HDF">{h5.name}:/step{k}/cells</DataItem>')
             grids.append(
