@@ -332,3 +332,18 @@ def test_damaged_rind_files_are_one_line_errors(tmp_path):
             assert "\n" not in str(e), e
             errors += 1
     assert errors > 30
+
+
+def test_a_null_pointer_is_a_step_without_that_solution(tmp_path):
+    """SIDS: a FlowSolutionPointers entry 'Null' names no solution at that step."""
+    path = tmp_path / "null.cgns"
+    write_rind_case(path, steps=(0.0, 1.0))
+    with h5py.File(path, "r+") as f:
+        for zone in ("blk1", "blk2", "hexes"):
+            ds = f[f"Fluid/{zone}/ZoneIterativeData/FlowSolutionVertexPointers/ data"]
+            rows = ds[...]
+            rows[0] = np.frombuffer(b"Null".ljust(32), np.int8)
+            ds[...] = rows
+    first = pbvr.read(path, time_step=0)
+    assert "Pressure" not in first.point_data and "Density" in first.cell_data
+    check_fields(pbvr.read(path, time_step=1), 1)

@@ -733,6 +733,7 @@ def _solutions(r: _Reader, zone: _Node, step) -> list:
                               else row.tobytes()).strip())
     if not names:
         return sols
+    names = [n for n in names if n.lower() != "null"]  # (SIDS: no solution at this step)
     chosen = [s for s in sols if s.name in names]
     missing = [n for n in names if n and n not in {s.name for s in sols}]
     if missing:
