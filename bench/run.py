@@ -123,6 +123,9 @@ SUITES = (
           "tree and another checkout over the same core", args=("--other", "{other}"),
           quick=("--other", "{other}", "--repeats", "1", "--cases", "default"),
           needs=("other",), time="2 min"),
+    Suite("vtk_read", "vtk_read.py", "reading through VTK in a child process (pbvr.io.isolated) "
+          "against in this process, an EnSight case of N^3 hexahedra",
+          quick=("--n", "30", "--repeats", "1"), needs=("vtk-here",), time="20 s"),
     Suite("simd", "simd.py", "the SIMD kernels (bench/simd.py: its --help)", time="-",
           optional=True),
 )

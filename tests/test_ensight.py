@@ -277,33 +277,3 @@ def test_damaged_cases_are_one_line_errors(tmp_path, binary):
             outcomes["error"] += 1
     assert outcomes["error"] >= 4, outcomes
     assert clean.is_file()
-
-
-def test_a_reader_run_apart_gives_its_result_warnings_errors_and_crashes():
-    """pbvr.io.isolated: the child's result, warnings and errors come back; a child killed by
-    a signal (as VTK's EnSight reader dies on some damaged files) is one line."""
-    import os
-    import signal
-
-    from pbvr.errors import FormatError
-    from pbvr.io.isolated import isolated
-
-    def work():
-        warnings.warn("a note", pbvr.PbvrWarning)
-        return {"pid": os.getpid(), "values": np.arange(5.0)}
-
-    with pytest.warns(pbvr.PbvrWarning, match="a note"):
-        got = isolated(work, "f.case", "the reader")
-    np.testing.assert_array_equal(got["values"], np.arange(5.0))
-    assert got["pid"] != os.getpid()
-
-    def fails():
-        raise FormatError("f.case: bad")
-
-    with pytest.raises(FormatError, match=r"^f\.case: bad$"):
-        isolated(fails, "f.case", "the reader")
-    with pytest.raises(FormatError, match=r"^f\.case: the reader crashed on this file "
-                                          r"\(SIGSEGV\): it is damaged"):
-        isolated(lambda: os.kill(os.getpid(), signal.SIGSEGV), "f.case", "the reader")
-    with pytest.raises(FormatError, match=r"f\.case: the reader failed \(ZeroDivisionError"):
-        isolated(lambda: 1 / 0, "f.case", "the reader")

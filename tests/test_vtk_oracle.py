@@ -376,6 +376,14 @@ def case_xdmf(tmp):
             pytest.fail(diff, pytrace=False)
 
 
+def case_xdmf_polyhedra(tmp):
+    import test_xdmf as X
+
+    path = tmp / "poly.xdmf"
+    X.write_polyhedral_xdmf(path)
+    _check(path, _read(path), _vtk_read("vtkXdmfReader", path).GetOutputDataObject(0))
+
+
 def case_ensight(tmp):
     import test_ensight as S
 
@@ -395,9 +403,9 @@ def case_avs_ucd(tmp):
         ctype = CellType(int(m.cell_types[c]))
         if ctype == CellType.WEDGE:
             nodes = nodes[[0, 2, 1, 3, 5, 4]]
-        blocks.append(meshio.CellBlock({CellType.TETRA: "tetra", CellType.HEXAHEDRON: "hexahedron",
-                                        CellType.WEDGE: "wedge", CellType.PYRAMID: "pyramid"}[ctype],
-                                       nodes[None]))
+        name = {CellType.TETRA: "tetra", CellType.HEXAHEDRON: "hexahedron",
+                CellType.WEDGE: "wedge", CellType.PYRAMID: "pyramid"}[ctype]
+        blocks.append(meshio.CellBlock(name, nodes[None]))
     used = np.unique(np.concatenate([b.data.ravel() for b in blocks]))
     assert used.max() < len(used) + 1
     pts = m.points[:used.max() + 1]

@@ -210,7 +210,8 @@ def test_spatial_collection_and_structured_grids(tmp_path):
     path.write_text(
         f'<?xml version="1.0"?><Xdmf Version="3.0"><Domain>'
         f'<Grid Name="all" GridType="Collection" CollectionType="Spatial">'
-        f'<Grid Name="cells" GridType="Uniform"><Topology TopologyType="Mixed" NumberOfElements="3">'
+        f'<Grid Name="cells" GridType="Uniform">'
+        f'<Topology TopologyType="Mixed" NumberOfElements="3">'
         f'<DataItem Dimensions="{len(stream)}" NumberType="Int">{fmt(stream)}</DataItem></Topology>'
         f'<Geometry GeometryType="X_Y_Z">' + "".join(
             f'<DataItem Dimensions="{len(pts)}">{fmt(pts[:, a])}</DataItem>' for a in range(3)) +
@@ -303,7 +304,8 @@ def test_bad_xdmf_files_are_one_line_errors(tmp_path):
         pbvr.read(path)
     write_dolfinx(path)
     path.write_text(text.replace('Dimensions="48 4"', 'Dimensions="47 4"'))
-    with pytest.raises(FormatError, match=r"holds 192 values, its DataItem's Dimensions 47 4 say 188"):
+    with pytest.raises(FormatError, match=r"holds 192 values, its DataItem's Dimensions 47 4 "
+                                          r"say 188"):
         pbvr.read(path)
     path.write_text(text.replace("[@GridType='Uniform'][1]", "[@GridType='Uniform'][2]"))
     with pytest.raises(FormatError, match=r"grid 'u': no Topology"):
@@ -346,3 +348,82 @@ def test_damaged_xdmf_files_are_one_line_errors(tmp_path):
             assert "\n" not in str(e), e
             errors += 1
     assert errors > 40
+
+
+def write_polyhedral_xdmf(path):
+    """A Mixed topology with a hexahedron and a polyhedron (code 16: a unit cube whose top is
+    cut in two, 7 faces, every other one listed clockwise), cell values 4 and 9, point values
+    x + 2z. Returns the points."""
+    import test_cgns as C
+
+    pts, faces, cells = C.polyhedral_mesh()
+    hexa = [0, 1, 4, 3, 9, 10, 13, 12]  # cell (0, 0) of the 2 x 2 grid, VTK order
+    poly = [faces[f] for f, _ in cells[4]]
+    poly = [f if k % 2 else f[::-1] for k, f in enumerate(poly)]  # half of them turned
+    stream = [9, *hexa, 16, len(poly)] + [v for f in poly for v in (len(f), *f)]
+    fmt = lambda a: " ".join(str(v) for v in np.asarray(a).ravel())  # noqa: E731
+    path.write_text(
+        f'<?xml version="1.0"?><Xdmf Version="3.0"><Domain><Grid Name="g">'
+        f'<Topology TopologyType="Mixed" NumberOfElements="2"><DataItem Dimensions="{len(stream)}"'
+        f' NumberType="Int">{fmt(stream)}</DataItem></Topology>'
+        f'<Geometry GeometryType="XYZ"><DataItem Dimensions="{len(pts)} 3">{fmt(pts)}</DataItem>'
+        f'</Geometry><Attribute Name="d" Center="Cell"><DataItem Dimensions="2">4 9</DataItem>'
+        f'</Attribute><Attribute Name="x" Center="Node"><DataItem Dimensions="{len(pts)}">'
+        f'{fmt(pts[:, 0] + 2 * pts[:, 2])}</DataItem></Attribute></Grid></Domain></Xdmf>')
+    return pts
+
+
+def test_polyhedra_of_a_mixed_topology_are_split(tmp_path):
+    """The polyhedron is split into pieces that fill its volume and carry its cell value;
+    point values at the added centres are means."""
+    import test_cgns as C
+
+    path = tmp_path / "poly.xdmf"
+    pts = write_polyhedral_xdmf(path)
+    mesh = pbvr.read(path)
+    vol = C._volumes(mesh)
+    assert np.all(vol > 0), vol
+    d = mesh.cell_data["d"]
+    np.testing.assert_allclose([vol[d == 4].sum(), vol[d == 9].sum()], [1.0, 1.0], rtol=1e-12)
+    assert (d == 9).sum() >= 7 and mesh.metadata["split_cells"][0] == 1
+    np.testing.assert_allclose(mesh.point_data["x"], mesh.points[:, 0] + 2 * mesh.points[:, 2])
+    assert mesh.n_points == len(pts) + mesh.metadata["centre_points"]
+    np.testing.assert_array_equal(np.unique(mesh.original_cells), [0, 1])
+
+
+def test_dolfinx_meshtags_are_the_mesh_cells_tags(tmp_path):
+    """dolfinx's write_mesh then write_meshtags: a second grid on the mesh's geometry whose
+    topology is the mesh's cells again (another order) with a cell attribute: one mesh, the
+    tags on the right cells; tags of some cells only are not read (no cell drawn twice)."""
+    path = tmp_path / "tags.xdmf"
+    points, tets = write_dolfinx(path)
+    rng = np.random.default_rng(2)
+    order = rng.permutation(len(tets))
+    h5 = path.with_suffix(".h5")
+    with h5py.File(h5, "a") as f:
+        f["MeshTags/cell_tags/topology"] = tets[order][:, [1, 0, 2, 3]]  # (any node order)
+        f["MeshTags/cell_tags/Values"] = (order % 5).astype(np.int32)
+        f["MeshTags/some/topology"] = tets[order[:10]]
+        f["MeshTags/some/Values"] = np.arange(10, dtype=np.int32)
+    text = path.read_text()
+    include = ('<xi:include xpointer="xpointer(/Xdmf/Domain/Grid[@Name=\'mesh\']/Geometry)" />')
+
+    def tags(name, n):
+        return (f'<Grid Name="{name}" GridType="Uniform"><Topology TopologyType="Tetrahedron" '
+                f'NumberOfElements="{n}" NodesPerElement="4"><DataItem Dimensions="{n} 4" '
+                f'NumberType="Int" Format="HDF">{h5.name}:/MeshTags/{name}/topology</DataItem>'
+                f'</Topology>{include}<Attribute Name="{name}" AttributeType="Scalar" '
+                f'Center="Cell"><DataItem Dimensions="{n}" NumberType="Int" Format="HDF">'
+                f'{h5.name}:/MeshTags/{name}/Values</DataItem></Attribute></Grid>')
+
+    # Without the functions' collections: the mesh and its tags.
+    head, tail = text.split('<Grid Name="u"')[0], "</Domain></Xdmf>\n"
+    path.write_text(head + tags("cell_tags", len(tets)) + tags("some", 10) + tail)
+    mesh = pbvr.read(path)
+    assert mesh.cell_type_counts() == {"TETRA": len(tets)}
+    expected = np.empty(len(tets), np.int64)
+    expected[order] = order % 5
+    np.testing.assert_array_equal(mesh.cell_data["cell_tags"], expected)
+    blocks = {b["name"]: b for b in mesh.metadata["blocks"]}
+    assert blocks["cell_tags"]["read"] is False and "grid 'mesh'" in blocks["cell_tags"]["why"]
+    assert blocks["some"]["why"] == "tags of some cells of grid 'mesh'"

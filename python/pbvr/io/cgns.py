@@ -44,7 +44,8 @@ Zones are joined into one mesh (points not merged; fields that not every zone ha
 with a warning); ``mesh.metadata`` has ``zones`` (name, type, cells; ``BASE/ZONE`` where the
 file has several bases), ``bases`` (name, zones, cells), ``boundaries`` and the time steps
 (those of the first base that has them). Each zone's cells, and each base's, are a cell zone
-(``mesh.sets["cell_zones"]``, by the names above): ``--cell-zone`` picks zones or bases. A file that is neither HDF5 nor ADF, or whose nodes contradict each other, is a one-line
+(``mesh.sets["cell_zones"]``, by the names above): ``--cell-zone`` picks zones or bases. A
+file that is neither HDF5 nor ADF, or whose nodes contradict each other, is a one-line
 :class:`~pbvr.errors.FormatError`.
 """
 
@@ -732,6 +733,7 @@ def _solutions(r: _Reader, zone: _Node, step) -> list:
                               else row.tobytes()).strip())
     if not names:
         return sols
+    names = [n for n in names if n.lower() != "null"]  # (SIDS: no solution at this step)
     chosen = [s for s in sols if s.name in names]
     missing = [n for n in names if n and n not in {s.name for s in sols}]
     if missing:
