@@ -183,6 +183,13 @@ def test_every_key_written_with_hostile_values(served, monkeypatch):
                     await client.call("trame.rca.event", "view", "fuzz", event)
                     writes += 1
                     assert usable_camera(app.engine.camera, app.engine.home)
+                # trame's own RPCs a page may call: the life-cycle hooks run once.
+                adapter = app.adapter
+                for hook in ("server_ready", "server_bind", "server_start", "error", "exception"):
+                    reply = await client.call("trame.lifecycle.update", hook)
+                    assert "id" in reply
+                    writes += 1
+                assert app.adapter is adapter
                 # Everything back to the launch values: the launch scene, drawn.
                 await client.call("trame.state.update", [{"key": k, "value": v} for k, v in good.items()])
 

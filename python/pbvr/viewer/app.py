@@ -470,9 +470,13 @@ class ViewerApp:
 
     # --- server hooks ----------------------------------------------------------------------
 
-    def _bind(self, wslink_server) -> None:
+    def _bind(self, wslink_server=None) -> None:
         """Before the web server starts: the token check on every request, and the API."""
         from aiohttp import web
+
+        if wslink_server is None or getattr(self, "_bound", False):
+            return  # (a page may call the life-cycle hooks: the server binds once)
+        self._bound = True
 
         token = self.token
         # The websocket's secret is the token whatever trame made of the command line (it
@@ -502,6 +506,8 @@ class ViewerApp:
         from trame_rca.schedulers import RcaImageRenderScheduler
         from trame_rca.utils import RcaViewAdapter
 
+        if self.adapter is not None:  # once (a page may call the life-cycle hooks again)
+            return
         self.loop = asyncio.get_event_loop()
         scheduler = RcaImageRenderScheduler(self.window, **self._scheduler_args)
         self.adapter = RcaViewAdapter(self.window, "view", scheduler=scheduler,
@@ -608,7 +614,12 @@ class ViewerApp:
     def start(self, *, host: str = "127.0.0.1", port: int = 0, open_browser: bool = True,
               on_url=None, thread: bool = False) -> None:
         """Serve until interrupted; ``on_url(url)`` is called once the server listens."""
+        announced = []
+
         def announce(**_):
+            if announced:  # once (a page may call the life-cycle hooks again)
+                return
+            announced.append(True)
             url = f"http://{host}:{self.server.port}/?token={self.token}&secret={self.token}"
             (on_url or print)(url)
             if open_browser:
