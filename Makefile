@@ -25,11 +25,12 @@ TESTDEPS := "playwright>=1.40" "vtk>=9.3" "pyvista>=0.43"
 SOURCES := $(shell find crates python -name '*.rs' -o -name '*.py' -o -name Cargo.toml 2>/dev/null) Cargo.toml pyproject.toml
 BUILT   := $(VENV)/.built
 
-.PHONY: demo test test-rust test-python build bench clean help browser
+.PHONY: demo test test-rust test-python build bench clean help browser stress
 
 help:
 	@echo "make demo   build into .venv/ and render the built-in sample to pbvr-demo.png"
 	@echo "make test   run the Rust and Python test suites"
+	@echo "make stress the slow fault matrix (every reader's files truncated, bit-flipped, zeroed)"
 	@echo "make bench  run the benchmarks (bench/README.md)"
 
 $(PY):
@@ -72,6 +73,10 @@ test-python: $(BUILT) browser
 	$(PY) -m pytest -q
 
 test: test-rust test-python
+
+# The slow fault matrix (stress/): its counts are printed per source.
+stress: $(BUILT)
+	$(PY) -m pytest -q -s stress
 
 bench: $(BUILT)
 	$(PY) bench/foundation.py
