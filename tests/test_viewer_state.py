@@ -12,6 +12,7 @@ import math
 import os
 import sys
 import urllib.request
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -98,8 +99,10 @@ def watch_opens(monkeypatch, forbidden):
     return seen
 
 
-def check_held(app, initial):
-    """The server's scene and lists are its own, every restored choice is the server's."""
+def check_held(app, initial, strict=True):
+    """The server's scene and lists are its own, every restored choice is the server's (not
+    ``strict``: where no error is shown; while a text control's error is, the page's other
+    choices wait for it to be corrected)."""
     c, s, sc = app.choices, app.server.state, app.scene
     assert c.colormaps == initial["colormaps"] and c.fields == initial["fields"]
     assert sc.colormap in c.colormaps and (sc.field in c.fields)
@@ -109,7 +112,7 @@ def check_held(app, initial):
     assert list(s.colormaps) == list(c.colormaps) and list(s.fields) == list(c.fields)
     assert list(s.colour_fields) == list(c.colour_fields) and s.time_steps == c.time_steps
     for key in ("field", "colormap", "sampler", "projection", "colour_field", "shading", "boundary"):
-        assert s[key] == app._control_values(sc)[key], key
+        assert s[key] == app._control_values(sc)[key] or (not strict and s.error), key
 
 
 def test_every_key_written_with_hostile_values(served, monkeypatch):
@@ -231,6 +234,12 @@ def test_a_preset_path_from_the_page_is_refused_and_put_back():
         s.flush()
         assert s.error.startswith("bad opacity spec") and s.opacity == "0:0,1:"
         assert app.scene.opacity != "0:0,1:"
+        # ... and stays shown when frames arrive.
+        app.engine.wait_idle(60)
+        app.adapter = SimpleNamespace(schedule_render=lambda: None)
+        app._push()
+        assert s.error.startswith("bad opacity spec")
+        app.adapter = None
         # Particles beyond memory (a particle size of 1e-9) are refused before sampling.
         s.opacity, s.particle_size = "0:0.5,1:0.5", "1e-9"
         s.flush()

@@ -219,7 +219,8 @@ class ViewerApp:
             s.noise = "-" if f is None or f.noise_estimate is None else f"{f.noise_estimate:.4f}"
             s.frame_ms = round(f.seconds * 1e3, 1) if f else 0
             s.sampling_ms = round(e.sampling_seconds * 1e3, 1)
-            s.error = e.error or ""
+            # (a control's refusal stays shown until the controls are corrected)
+            s.error = self._control_error or e.error or ""
 
     # --- state and controls ----------------------------------------------------------------
 
@@ -241,6 +242,7 @@ class ViewerApp:
             s[key] = value
         s.frame = s.members = s.particles = 0
         s.noise, s.frame_ms, s.sampling_ms, s.error = "-", 0, 0, ""
+        self._control_error = ""
         self.editor = OpacityEditor(sc.transfer.opacity_points)
         s.opacity_points = self.editor.screen()
         s.histogram = self._histogram(sc)
@@ -301,19 +303,19 @@ class ViewerApp:
 
                 check_before_serving(scene, self.engine.mesh)
         except controls.ControlError as e:
-            s.error = str(e)
+            s.error = self._control_error = str(e)
             if e.restore:  # a value no widget gives: the server's own is put back
                 self._restoring = True
                 s[e.key] = self._control_values(self.scene)[e.key]
             return
         except (PbvrError, ValueError, TypeError, OverflowError) as e:
-            s.error = str(e)
+            s.error = self._control_error = str(e) or type(e).__name__
             return
         if scene == self.scene and self._restoring:
             self._restoring = False  # the pass after a value was put back: its error stays
             return
         self._restoring = False
-        s.error = ""
+        s.error = self._control_error = ""
         if (scene.field, scene.scalar_range) != (self.scene.field, self.scene.scalar_range):
             s.histogram = self._histogram(scene)
         if scene.opacity != self.scene.opacity:
