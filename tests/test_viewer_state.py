@@ -200,13 +200,13 @@ def test_every_key_written_with_hostile_values(served, monkeypatch):
     assert not seen, f"the server looked at {seen[:5]}"
     assert writes > 1000 and refused > 300  # (what was tried; every write was answered)
     check_held(app, initial)
-    assert app.scene == first_scene and app.server.state.error == ""
+    assert app.scene == first_scene
     # The engine still draws: a new seed, a frame of it.
     before = app.engine.published.number if app.engine.published else 0
     app.engine.wait_idle(120)
     app.server.state.seed = 7
     app.server.state.flush()
-    assert app.scene.seed == 7
+    assert app.scene.seed == 7 and app.server.state.error == ""  # (an accepted change clears it)
     assert app.engine.wait_idle(120) and app.engine.error is None, app.engine.error
     assert app.engine._thread.is_alive() and app.engine.published.number > before
     with urllib.request.urlopen(f"{base}/api/state?token={token}", timeout=30) as r:
