@@ -25,12 +25,13 @@ TESTDEPS := "playwright>=1.40" "vtk>=9.3" "pyvista>=0.43" "ruff>=0.6"
 SOURCES := $(shell find crates python -name '*.rs' -o -name '*.py' -o -name Cargo.toml 2>/dev/null) Cargo.toml pyproject.toml
 BUILT   := $(VENV)/.built
 
-.PHONY: demo test test-rust test-python lint build bench clean help browser
+.PHONY: demo test test-rust test-python lint build bench clean help browser stress
 
 help:
 	@echo "make demo   build into .venv/ and render the built-in sample to pbvr-demo.png"
 	@echo "make test   run the linters and the Rust and Python test suites"
 	@echo "make lint   ruff (Python) and clippy (Rust)"
+	@echo "make stress the slow fault matrix (every reader's files truncated, bit-flipped, zeroed)"
 	@echo "make bench  run the benchmarks (bench/README.md; QUICK=1 for the small cases)"
 
 $(PY):
@@ -75,12 +76,16 @@ test-python: $(BUILT) browser
 # The linters: ruff over the package, the tests, the benchmarks and the tools (pyproject.toml), clippy
 # over the Rust crates with warnings as errors.
 lint: $(STAMP)
-	$(VENV)/bin/ruff check python tests bench tools
+	$(VENV)/bin/ruff check python tests bench tools stress
 	@if $(CARGO) clippy --version >/dev/null 2>&1; then \
 	  $(CARGO) clippy -q -p pbvr-core -p pbvr-py --release -- -D warnings; \
 	else echo "pbvr: no clippy (rustup component add clippy): the Rust lint is skipped"; fi
 
 test: lint test-rust test-python
+
+# The slow fault matrix (stress/): its counts are printed per source.
+stress: $(BUILT)
+	$(PY) -m pytest -q -s stress
 
 # The benchmarks (bench/README.md): every suite of bench/run.py, then the generated index
 # bench/results/README.md. QUICK=1: the small cases, written to bench/results/quick/;
