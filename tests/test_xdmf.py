@@ -427,3 +427,39 @@ def test_dolfinx_meshtags_are_the_mesh_cells_tags(tmp_path):
     blocks = {b["name"]: b for b in mesh.metadata["blocks"]}
     assert blocks["cell_tags"]["read"] is False and "grid 'mesh'" in blocks["cell_tags"]["why"]
     assert blocks["some"]["why"] == "tags of some cells of grid 'mesh'"
+
+
+def test_a_spatial_collection_of_temporal_ones(tmp_path):
+    """One temporal collection per partition inside a spatial collection: a step is the
+    partitions at its time joined (not every step of every partition at once)."""
+    path = tmp_path / "parts.xdmf"
+    points, tets = box_tetrahedra(1)
+    h5 = path.with_suffix(".h5")
+    parts = []
+    with h5py.File(h5, "w") as f:
+        for r in range(2):
+            f[f"p{r}/xyz"] = points + [2.0 * r, 0, 0]
+            f[f"p{r}/cells"] = tets
+            steps = []
+            for k, t in enumerate(TIMES):
+                f[f"p{r}/u{k}"] = u_field(points + [2.0 * r, 0, 0], t)
+                steps.append(
+                    f'<Grid Name="r{r}s{k}"><Time Value="{t}"/><Topology TopologyType="Tetrahedron"'
+                    f' NumberOfElements="{len(tets)}"><DataItem Dimensions="{len(tets)} 4" '
+                    f'NumberType="Int" Precision="8" Format="HDF">{h5.name}:/p{r}/cells'
+                    f'</DataItem></Topology><Geometry GeometryType="XYZ">'
+                    f'<DataItem Dimensions="{len(points)} 3" Precision="8" Format="HDF">{h5.name}:/p{r}/xyz</DataItem></Geometry>'
+                    f'<Attribute Name="u" Center="Node"><DataItem Dimensions="{len(points)}" '
+                    f'Precision="8" Format="HDF">{h5.name}:/p{r}/u{k}</DataItem></Attribute></Grid>')
+            parts.append(f'<Grid Name="rank{r}" GridType="Collection" CollectionType="Temporal">'
+                         f'{"".join(steps)}</Grid>')
+    path.write_text(f'<?xml version="1.0"?><Xdmf Version="3.0"><Domain><Grid Name="all" '
+                    f'GridType="Collection" CollectionType="Spatial">{"".join(parts)}</Grid>'
+                    f'</Domain></Xdmf>')
+    assert pbvr.io.time_steps(path) == TIMES
+    for k, t in enumerate(TIMES):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", pbvr.PbvrWarning)
+            mesh = pbvr.read(path, time_step=k)
+        assert mesh.n_cells == 2 * len(tets)
+        np.testing.assert_allclose(mesh.point_data["u"], u_field(mesh.points, t), atol=1e-12)

@@ -4,9 +4,10 @@ segmentation fault on a cut or altered file) costs a one-line error, not the pro
 
 :func:`isolated` forks (POSIX; where there is no ``fork``, or inside an MPI run, whose
 libraries do not survive a fork, the work runs in this process), runs ``work()`` in the
-child and sends its result back through a pipe, pickled (protocol 5); warnings the child raised are raised again here, and its errors of pbvr's kinds
-come back as themselves. The arrays travel out of band: written by the child into a file in memory
-(Linux's memfd) that this process maps (no copy here), or, without one, through the pipe
+child and sends its result back through a pipe, pickled (protocol 5); warnings the child
+raised are raised again here, and its errors of pbvr's kinds come back as themselves. The
+arrays travel out of band: written by the child into a file in memory (Linux's memfd) that
+this process maps (no copy here), or, without one, through the pipe
 into buffers of their sizes. A child that dies of a signal, or exits without a result, is a
 :class:`~pbvr.errors.FormatError` naming the file; so is one that has not given its result
 within its time (some readers loop for ever on a damaged file: VTK's EnSight reader on a

@@ -8,9 +8,10 @@ What is read (the XDMF model, xdmf.org "XDMF Model and Format"):
   ``Temporal``: time steps; ``Spatial``: parts joined) or ``Tree`` (as Spatial). A temporal
   collection's steps are its child grids, their time a ``<Time Value=...>`` of their own or the
   collection's ``<Time TimeType="List">`` (or ``HyperSlab``: start, stride, count) values, else
-  their index. Several temporal collections (dolfinx writes one per function) are merged by
-  time value; grids of one step on the same topology and geometry (the mesh written once and
-  included in every step) become one mesh with the attributes of all, and so does a grid on the
+  their index. Several temporal collections (dolfinx writes one per function; a spatial
+  collection may hold one per partition) are merged by time value; grids of one step on the
+  same topology and geometry (the mesh written once and included in every step) become one
+  mesh with the attributes of all, and so does a grid on the
   same geometry whose cells are the mesh's again (dolfinx's ``write_meshtags``: its tags, in
   its order, go to the mesh's cells; one of some of the cells only is not read). Without a
   temporal collection the domain's grids are joined;
@@ -446,7 +447,7 @@ def _steps_of(doc: _Doc):
     grids = [g for g in doc.children(domain) if _tag(g) == "Grid"]
     if not grids:
         doc.fail("no Grid in its Domain")
-    temporal = [g for g in grids if _grid_kind(g) == "temporal"]
+    temporal = _temporal_collections(doc, grids)
     if not temporal:
         return None, [grids]
     by_time: dict = {}
@@ -462,6 +463,23 @@ def _steps_of(doc: _Doc):
     if not times:
         doc.fail("its temporal collection has no grids")
     return times, [by_time[t] for t in times]
+
+
+def _temporal_collections(doc: _Doc, grids: list, depth: int = 0) -> list:
+    """The temporal collections among ``grids`` and inside their spatial collections (a
+    spatial collection of one temporal collection per partition: their steps are merged by
+    time and the partitions of a step joined)."""
+    if depth > MAX_DEPTH:
+        doc.fail(f"grids nested more than {MAX_DEPTH} deep")
+    out = []
+    for g in grids:
+        kind = _grid_kind(g)
+        if kind == "temporal":
+            out.append(g)
+        elif kind == "spatial":
+            out += _temporal_collections(doc, [c for c in doc.children(g) if _tag(c) == "Grid"],
+                                         depth + 1)
+    return out
 
 
 def _uniforms(doc: _Doc, grid, depth=0) -> list:
