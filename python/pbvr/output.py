@@ -82,11 +82,13 @@ def to_uint8(image: np.ndarray) -> np.ndarray:
     return (np.clip(image, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
 
 
-def save_image(path, image: np.ndarray, *, force: bool = False) -> Path:
+def save_image(path, image: np.ndarray, *, force: bool = False, text=None) -> Path:
     """Write ``image`` as PNG (8-bit sRGB-encoded values as given) or ``.npy`` (float32).
 
     An existing file is replaced only if pbvr wrote it (a PNG tagged Software=pbvr, or a .npy)
-    or ``force`` is set, so a user's file is never lost by a typo.
+    or ``force`` is set, so a user's file is never lost by a typo. ``text``: ``{keyword:
+    value}`` written into a PNG as tEXt chunks after ``Software`` (:func:`png_text`: the
+    field and range of a render); a ``.npy`` has none.
     """
     from PIL import Image, PngImagePlugin
 
@@ -96,8 +98,32 @@ def save_image(path, image: np.ndarray, *, force: bool = False) -> Path:
         return write_file(path, lambda f: np.save(f, array))
     info = PngImagePlugin.PngInfo()
     info.add_text("Software", PNG_SOFTWARE)
+    for key, value in (text or {}).items():
+        if key != "Software":
+            info.add_text(str(key), str(value))
     picture = Image.fromarray(to_uint8(image), "RGB")
     return write_file(path, lambda f: picture.save(f, format="PNG", pnginfo=info))
+
+
+def png_text(field=None, scalar_range=None, *, colour_field=None, colour_range=None,
+              title=None, time=None) -> dict:
+    """The PNG text chunks of a render: ``Field``, ``Scalar range`` (``MIN:MAX`` as
+    ``--range`` takes it, each number as Python's ``repr`` gives it), ``Colour field``,
+    ``Colour range``, ``Title`` and ``Time``, where given."""
+    out = {}
+    if field is not None:
+        out["Field"] = str(field)
+    if scalar_range is not None:
+        out["Scalar range"] = f"{float(scalar_range[0])!r}:{float(scalar_range[1])!r}"
+    if colour_field is not None:
+        out["Colour field"] = str(colour_field)
+    if colour_range is not None:
+        out["Colour range"] = f"{float(colour_range[0])!r}:{float(colour_range[1])!r}"
+    if title:
+        out["Title"] = str(title)
+    if time is not None:
+        out["Time"] = repr(float(time))
+    return out
 
 
 def image_written_by_pbvr(path: Path) -> bool:

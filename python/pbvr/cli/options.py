@@ -178,6 +178,24 @@ def add_view(p: argparse.ArgumentParser) -> None:
     g.add_argument("--no-shading", action="store_true", help="unlit colours")
 
 
+def add_annotations(p: argparse.ArgumentParser, *, series: bool = False) -> None:
+    """The annotations drawn onto the image after it is rendered (:mod:`pbvr.annotate`)."""
+    g = p.add_argument_group("annotations (drawn onto the image; without them its pixels are "
+                             "the render's)")
+    g.add_argument("--colorbar", nargs="?", const="right", default=None,
+                   choices=("right", "left", "top", "bottom"), metavar="POSITION",
+                   help="a scalar bar: the colour field's name, its range and ticks, the "
+                        "colour map with the opacity ramp drawn over it; POSITION right "
+                        "(default), left, top or bottom")
+    g.add_argument("--axes", action="store_true",
+                   help="an orientation triad (x red, y green, z blue) in the lower-left corner")
+    g.add_argument("--title", metavar="TEXT", help="TEXT centred at the top of the image")
+    if series:
+        g.add_argument("--time-label", action="store_true",
+                       help="with --time-steps, each frame's time (t = ...) in its top-left "
+                            "corner")
+
+
 def add_surfaces(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("surfaces (drawn into every member with the volume)")
     g.add_argument("--surface", action="append", metavar="SOURCE[:ALPHA[:COLOUR]]",

@@ -17,7 +17,7 @@ from ..errors import OptionError
 from ..output import save_image
 from ..plan.executor import execute, execute_particles, strategy_of
 from ..transfer import DEFAULT_COLORMAP, TransferFunction
-from . import options
+from . import options, overlays
 
 #: The repetition cap of --target-noise when --repetitions is not given.
 TARGET_NOISE_CAP = 1024
@@ -57,6 +57,7 @@ def add_parser(sub) -> None:
     options.add_sampling(p)
     p.set_defaults(**{dest: None for dest in _SAMPLING_DEFAULTS})
     options.add_view(p)
+    options.add_annotations(p, series=True)
     options.add_surfaces(p)
     p.add_argument("--state", metavar="FILE.json",
                    help="render a viewer state (pbvr view's Save, or a scene JSON): its input, "
@@ -123,6 +124,8 @@ def _run(args, comm, series: bool, given: list) -> int:
         given = given + _given_scene_options(args)
         raise OptionError(f"{args.state}: a state file names the input, the sampling and the "
                           f"view; give it without INPUT and without {', '.join(given) or 'them'}")
+    if args.time_label:
+        raise OptionError("--time-label labels the frames of --time-steps; give --time-steps")
     out = Path(args.output)
     if out.suffix.lower() not in (".png", ".npy"):
         raise OptionError(f"{out}: output must end in .png or .npy")
@@ -149,6 +152,8 @@ def _run(args, comm, series: bool, given: list) -> int:
     if comm is None:
         from ..surface_spec import check_files
         check_files(scene.surfaces)
+    else:
+        overlays.check_distributed(args, scene)
     if scene.target_noise is not None and args.repetitions is None:
         # The cap of a noise target: the largest default rather than the usual 64.
         scene = scene.replace(repetitions=TARGET_NOISE_CAP)
@@ -166,8 +171,9 @@ def _run(args, comm, series: bool, given: list) -> int:
         say(f"wrote {ply}")
     if rank != 0:
         return 0
+    image, text = _annotated(args, scene, result)
     t_png = time.perf_counter()
-    save_image(out, result.image, force=args.force)
+    save_image(out, image, force=args.force, text=text)
     t_png = time.perf_counter() - t_png
     say(f"wrote {out}")
     if comm is None:
@@ -176,6 +182,23 @@ def _run(args, comm, series: bool, given: list) -> int:
         extra = {} if comm is not None else {"setup_seconds": t_setup, "png_seconds": t_png}
         _write_stats(args.stats, result.to_stats(**extra))
     return 0
+
+
+def _annotated(args, scene, result) -> tuple:
+    """``(image, PNG text)`` of a run on a mesh: its image with the annotations asked for,
+    drawn with the plan's field, ranges and camera (under ``mpiexec``, where the ranks hold
+    no plan here, the scene's: :func:`overlays.check_distributed` made sure they are
+    given)."""
+    plan = result.plan
+    if plan is not None:
+        values = dict(field=plan.field, scalar_range=plan.scalar_range,
+                      colour_field=plan.colour_field, colour_range=plan.colour_range,
+                      camera=plan.camera)
+    else:
+        values = dict(field=result.field or scene.field, scalar_range=scene.scalar_range,
+                      colour_field=scene.colour_field, colour_range=scene.colour_range,
+                      camera=scene.view_camera(None) if scene.camera is not None else None)
+    return overlays.decorate(args, result.image, transfer=scene.transfer, **values)
 
 
 def _surfaces(args, scene, mesh, field, colour_field=None, pieces=None) -> list:
@@ -288,8 +311,13 @@ def _render_particle_file(args, out: Path, comm=None) -> int:
                                load_seconds=t_load, say=lambda text: options.say(args, text))
     if rank != 0:
         return 0
+    image, text = overlays.decorate(
+        args, result.image, transfer=tf, field=o.get("field") or "scalar",
+        scalar_range=shown.scalar_range, colour_field=o.get("colour_field"),
+        colour_range=shown.colour_range if o.get("colour_field") else None,
+        camera=scene.view_camera(o.get("bounds")))
     t_png = time.perf_counter()
-    save_image(out, result.image, force=args.force)
+    save_image(out, image, force=args.force, text=text)
     t_png = time.perf_counter() - t_png
     options.say(args, f"wrote {out}")
     _export_ply(args, particles)

@@ -182,6 +182,7 @@ def render_series(args, comm=None) -> int:
     from ..plan import Extent
     from ..output import save_image, to_uint8
     from . import options
+    from .overlays import decorate
 
     if args.input is None:
         raise OptionError("--time-steps needs an INPUT with time steps (Exodus II, .pvd, CGNS, "
@@ -268,9 +269,14 @@ def render_series(args, comm=None) -> int:
         image, cells, particles, t_sample, t_render = source.frame(k, field, kw, view)
         if not lead:
             continue
+        image, text = decorate(args, image, transfer=scene.transfer, field=field,
+                               scalar_range=scalar_range, camera=view["camera"],
+                               colour_field=scene.colour_field,
+                               colour_range=kw.get("colour_range"), time=float(times[k]))
         written = None
         if directory is not None:
-            written = save_image(directory / FRAME_NAME.format(k), image, force=args.force)
+            written = save_image(directory / FRAME_NAME.format(k), image, force=args.force,
+                                 text=text)
         if movie is not None:
             frames.append(to_uint8(image))
         per_step.append({"step": k, "time": float(times[k]), "cells": cells,
