@@ -20,8 +20,9 @@ MPIDEPS := "mpi4py>=4" "mpich>=4"
 # Only for the tests: the browser tests (Playwright drives the system's Chromium, installed
 # with apt-get where it is missing), the VTK fallback and cross-checks (VTK's wheel; for
 # users an optional extra, pip install pbvr[vtk]) and the PyVista conversions (for users an
-# optional extra, pip install pbvr[pyvista]).
-TESTDEPS := "playwright>=1.40" "vtk>=9.3" "pyvista>=0.43" "ruff>=0.6"
+# optional extra, pip install pbvr[pyvista]), and a Jupyter kernel for the notebook test
+# (nbclient, ipykernel).
+TESTDEPS := "playwright>=1.40" "vtk>=9.3" "pyvista>=0.43" "ruff>=0.6" "nbclient>=0.7" "nbformat>=5" "ipykernel>=6"
 SOURCES := $(shell find crates python -name '*.rs' -o -name '*.py' -o -name Cargo.toml 2>/dev/null) Cargo.toml pyproject.toml
 BUILT   := $(VENV)/.built
 

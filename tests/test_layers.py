@@ -28,7 +28,7 @@ ROOT = Path(__file__).resolve().parents[1] / "python"
 #: Each layer's modules (a package by its name: every module in it), bottom first.
 LAYERS = [
     {"pbvr.errors", "pbvr._core", "pbvr.validation"},
-    {"pbvr.camera", "pbvr.transfer", "pbvr.clip", "pbvr.mesh", "pbvr.particles",
+    {"pbvr.camera", "pbvr.transfer", "pbvr.clip", "pbvr.mesh", "pbvr.particles", "pbvr.display",
      "pbvr.field_roles", "pbvr.memory", "pbvr.metrics", "pbvr.atomic", "pbvr.output",
      "pbvr.defaults"},
     {"pbvr.io", "pbvr.surfaces", "pbvr.surface_spec", "pbvr.particle_file", "pbvr.scene",

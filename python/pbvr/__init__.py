@@ -43,7 +43,8 @@ def show(source=None, field=None, **options):
 #: Submodules imported on first use as attributes (``pbvr.surfaces.boundary(mesh)`` after a
 #: plain ``import pbvr``): they bring imports (mpi4py, the viewer's trame) or start-up work
 #: that a render does not need.
-_LAZY = frozenset({"distributed", "surfaces", "surface_spec", "viewer", "io", "memory"})
+_LAZY = frozenset({"distributed", "surfaces", "surface_spec", "viewer", "io", "memory",
+                   "annotate", "display"})
 
 
 def __getattr__(name):

@@ -20,6 +20,7 @@ from enum import IntEnum
 
 import numpy as np
 
+from . import display
 from .errors import FieldError, MeshError, PbvrError
 
 
@@ -242,6 +243,30 @@ class Mesh:
         mask[self.connectivity] = True
         used = self.points if mask.all() else self.points[mask]
         return used.min(axis=0), used.max(axis=0)
+
+    def summary(self) -> list:
+        """``(name, value)`` rows that describe the mesh: source, cells by type, points,
+        bounds, fields (where they live and their components)."""
+        counts = ", ".join(f"{name.lower()} {n:,}" for name, n in self.cell_type_counts().items())
+        rows = [("cells", f"{self.n_cells:,}" + (f" ({counts})" if counts else "")),
+                ("points", f"{self.n_points:,}")]
+        try:
+            rows.append(("bounds", display.bounds_text(*self.bounds())))
+        except MeshError as e:
+            rows.append(("bounds", str(e)))
+        fields = []
+        for kind, data in (("point", self.point_data), ("cell", self.cell_data)):
+            for name, arr in data.items():
+                comps = 1 if np.ndim(arr) < 2 else int(np.shape(arr)[1])
+                fields.append(f"{name} ({kind}" + (f", {comps} components)" if comps > 1 else ")"))
+        rows.append(("fields", ", ".join(fields) or "none"))
+        return rows
+
+    def __repr__(self) -> str:
+        return display.text_table(f"pbvr.Mesh {self.source}", self.summary())
+
+    def _repr_html_(self) -> str:
+        return display.html_table(f"pbvr.Mesh {self.source}", self.summary())
 
     def cell_type_counts(self) -> dict[str, int]:
         codes, counts = np.unique(self.cell_types, return_counts=True)

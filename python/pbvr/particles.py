@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import _core
+from . import _core, display
 
 
 def _row_major(arr, dtype) -> np.ndarray:
@@ -100,6 +100,30 @@ class ParticleSet:
         if self.colour_scalars is None:
             return self.scalar_range
         return self.colour_range if self.colour_range is not None else self.scalar_range
+
+    def summary(self) -> list:
+        """``(name, value)`` rows that describe the set: particles, members, bytes, field and
+        range, particle size, the sampler (and the colour field)."""
+        o = self.options
+        rows = [("particles", f"{len(self):,} ({self.nbytes / 1e6:,.1f} MB)"),
+                ("members", f"{self.repetitions}" + (f" (from {self.first_member})"
+                                                     if self.first_member else "")),
+                ("field", f"{o.get('field', '?')} in [{display.number(self.scalar_range[0])}, "
+                          f"{display.number(self.scalar_range[1])}]")]
+        if self.colour_scalars is not None:
+            lo, hi = self.display_range
+            rows.append(("colour field", f"{o.get('colour_field', '?')} in "
+                                         f"[{display.number(lo)}, {display.number(hi)}]"))
+        rows.append(("particle size", display.number(self.sigma)))
+        if "sampler" in o:
+            rows.append(("sampler", f"{o['sampler']} (seed {o.get('seed', '?')})"))
+        return rows
+
+    def __repr__(self) -> str:
+        return display.text_table("pbvr.ParticleSet", self.summary())
+
+    def _repr_html_(self) -> str:
+        return display.html_table("pbvr.ParticleSet", self.summary())
 
     def member(self, m: int) -> slice:
         return slice(int(self.member_offsets[m]), int(self.member_offsets[m + 1]))

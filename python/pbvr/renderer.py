@@ -24,7 +24,7 @@ import threading
 
 import numpy as np
 
-from . import _core
+from . import _core, display
 from .camera import Camera
 from .defaults import DEFAULT_SIZE, PROJECTIONS, check_size
 from .errors import OptionError
@@ -444,6 +444,33 @@ class Renderer:
 
             return to_uint8(self.image())
         return self._core.image_u8(self._background)
+
+    def summary(self) -> list:
+        """``(name, value)`` rows that describe the renderer: size, members drawn, camera,
+        colour map, shading and background."""
+        cam = self.camera
+        view = "the default view of the first particles" if cam is None else (
+            f"from ({', '.join(display.number(v) for v in cam.position)}) to "
+            f"({', '.join(display.number(v) for v in cam.focal_point)}), " +
+            ("orthographic" if cam.parallel_projection else f"{display.number(cam.view_angle)} deg"))
+        tf = self._transfer
+        return [("size", f"{self._size[0]}x{self._size[1]}"), ("members drawn", self.members),
+                ("camera", view),
+                ("colour map", tf.colormap_name or "tables"),
+                ("shading", "on" if self._shading else "off"),
+                ("background", ", ".join(display.number(v) for v in self._background))]
+
+    def __repr__(self) -> str:
+        return display.text_table("pbvr.Renderer", self.summary())
+
+    def _repr_html_(self) -> str:
+        """The summary, with the image where members are drawn."""
+        return display.html_table("pbvr.Renderer", self.summary(),
+                                  image=self.image() if self.members else None)
+
+    def _repr_png_(self) -> bytes | None:
+        """The image as PNG (None before any member: the summary alone then)."""
+        return display.png_bytes(self.image()) if self.members else None
 
     def noise_estimate(self) -> float | None:
         """The estimated standard error of :meth:`image` against the image of infinitely many
