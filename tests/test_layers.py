@@ -32,6 +32,7 @@ LAYERS = [
      "pbvr.field_roles", "pbvr.memory", "pbvr.metrics", "pbvr.atomic", "pbvr.output",
      "pbvr.defaults"},
     {"pbvr.io", "pbvr.surfaces", "pbvr.surface_spec", "pbvr.particle_file", "pbvr.scene",
+     "pbvr.foreign",
      "pbvr.annotate"},
     {"pbvr.renderer", "pbvr.reuse", "pbvr.api", "pbvr.reference", "pbvr.plan", "pbvr.pipeline",
      "pbvr.progressive"},

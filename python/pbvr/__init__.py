@@ -20,7 +20,8 @@ from .clip import Clip
 from .defaults import (DEFAULT_REPETITIONS, DEFAULT_SIZE, default_particle_size,
                        default_unit_distance)
 from .errors import FieldError, FormatError, MeshError, OptionError, PbvrError, PbvrWarning
-from .io import read, read_pieces
+from .foreign import read, to_pyvista
+from .io import read_pieces
 from .mesh import CellType, Mesh
 from .output import save_image
 from .particle_file import export_ply, load_particles, save_particles
@@ -34,10 +35,13 @@ from .scene import Scene
 from .transfer import TransferFunction
 
 def show(source=None, field=None, **options):
-    """The viewer inline in a Jupyter notebook (:func:`pbvr.viewer.show`; needs pbvr[view])."""
+    """The viewer inline in a Jupyter notebook (:func:`pbvr.viewer.show`; needs pbvr[view]).
+    ``source``: a :class:`pbvr.Mesh`, a path, a scene, None (the built-in sample), or a
+    PyVista, VTK or meshio mesh (converted: :func:`pbvr.foreign.as_mesh`)."""
+    from .foreign import as_mesh
     from .viewer import show as _show
 
-    return _show(source, field, **options)
+    return _show(as_mesh(source), field, **options)
 
 
 #: Submodules imported on first use as attributes (``pbvr.surfaces.boundary(mesh)`` after a
@@ -68,4 +72,5 @@ __all__ = [
     "default_unit_distance", "estimate_particles", "export_ply", "invalid_cells",
     "load_particles", "metrics", "progressive", "read", "read_pieces", "reference", "render",
     "sample", "sample_mesh", "sample_pieces", "save_image", "save_particles", "show",
+    "to_pyvista",
 ]

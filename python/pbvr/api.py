@@ -25,6 +25,7 @@ from .defaults import (DEFAULT_REPETITIONS, DEFAULT_SAMPLER, DEFAULT_SIZE, MAX_R
                        default_unit_distance, parameters, scalar_and_range)
 from .errors import OptionError, PbvrWarning, warn_invalid_cells
 from .io import sample_mesh  # noqa: F401 (pbvr.sample_mesh)
+from .foreign import as_mesh
 from .mesh import Mesh
 from .output import save_image, to_uint8
 from .particles import ParticleSet
@@ -100,6 +101,7 @@ def sample(mesh: Mesh, field: str | None = None, transfer: TransferFunction | No
     Degenerate and inverted cells are skipped with a :class:`pbvr.PbvrWarning` (unless
     ``warn_skipped`` is false: callers sampling a mesh in parts warn once for the whole).
     """
+    mesh = as_mesh(mesh)
     check_mesh(mesh)
     from .clip import check_clip
 

@@ -218,8 +218,8 @@ def check_mesh(mesh) -> None:
     from .mesh import Mesh
 
     if not isinstance(mesh, Mesh):
-        raise OptionError(f"expected a pbvr.Mesh (pbvr.read(path) reads one), got "
-                          f"{type(mesh).__name__}")
+        raise OptionError(f"expected a pbvr.Mesh (pbvr.read(path) reads one; PyVista, VTK "
+                          f"and meshio meshes convert), got {type(mesh).__name__}")
     if mesh.n_cells == 0:
         raise MeshError(f"{mesh.source}: the mesh has no cells")
 
