@@ -23,16 +23,19 @@ MPIDEPS := "mpi4py>=4" "mpich>=4"
 # optional extra, pip install pbvr[pyvista]), and a Jupyter kernel for the notebook test
 # (nbclient, ipykernel).
 TESTDEPS := "playwright>=1.40" "vtk>=9.3" "pyvista>=0.43" "ruff>=0.6" "nbclient>=0.7" "nbformat>=5" "ipykernel>=6"
+# The documentation site (`make docs`, pip install pbvr[docs]); make test checks that it builds.
+DOCSDEPS := "mkdocs>=1.5" "mkdocs-material>=9" "mkdocstrings[python]>=0.24"
 SOURCES := $(shell find crates python -name '*.rs' -o -name '*.py' -o -name Cargo.toml 2>/dev/null) Cargo.toml pyproject.toml
 BUILT   := $(VENV)/.built
 
-.PHONY: demo test test-rust test-python lint build bench clean help browser
+.PHONY: demo test test-rust test-python lint build bench clean help browser docs
 
 help:
 	@echo "make demo   build into .venv/ and render the built-in sample to pbvr-demo.png"
 	@echo "make test   run the linters and the Rust and Python test suites"
 	@echo "make lint   ruff (Python) and clippy (Rust)"
 	@echo "make bench  run the benchmarks (bench/README.md)"
+	@echo "make docs   build the documentation site into site/ (warnings are errors)"
 
 $(PY):
 	@command -v python3 >/dev/null || { echo "pbvr: python3 (3.9+) is needed"; exit 1; }
@@ -40,7 +43,7 @@ $(PY):
 
 $(STAMP): $(PY) Makefile
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q $(PYDEPS) $(CGNSDEPS) $(MOVIEDEPS) $(VIEWDEPS) $(MPIDEPS) $(TESTDEPS)
+	$(PY) -m pip install -q $(PYDEPS) $(CGNSDEPS) $(MOVIEDEPS) $(VIEWDEPS) $(MPIDEPS) $(TESTDEPS) $(DOCSDEPS)
 	touch $@
 
 $(BUILT): $(STAMP) $(SOURCES)
@@ -83,9 +86,13 @@ lint: $(STAMP)
 
 test: lint test-rust test-python
 
+# The site: mkdocs.yml; the gallery's scripts (docs/gallery/) run as it is built.
+docs: $(BUILT)
+	NO_MKDOCS_2_WARNING=1 $(PY) -m mkdocs build --strict
+
 bench: $(BUILT)
 	$(PY) bench/foundation.py
 	$(PY) bench/speed.py
 
 clean:
-	rm -rf $(VENV) target pbvr-demo.png pbvr-demo.json
+	rm -rf $(VENV) target site pbvr-demo.png pbvr-demo.json
