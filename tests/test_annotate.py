@@ -246,3 +246,34 @@ def test_under_mpiexec_the_annotations_are_the_single_process_ones(tmp_path):
                            "-q", "-o", str(tmp_path / "x.png")], capture_output=True, text=True,
                           timeout=120)
     assert done.returncode != 0 and "--colorbar under mpiexec needs --field and --range" in done.stderr
+
+
+def test_colorbar_before_the_input_takes_its_default_position(tmp_path):
+    from pbvr.cli import default_colorbar_position
+    from pbvr.io.vtu import write_vtu
+
+    from conftest import build_box_mesh
+
+    assert default_colorbar_position(["render", "--colorbar", "m.vtu"]) == \
+        ["render", "--colorbar=right", "m.vtu"]
+    assert default_colorbar_position(["render", "--colorbar", "top", "m.vtu"]) == \
+        ["render", "--colorbar", "top", "m.vtu"]
+    assert default_colorbar_position(["render", "--colorbar", "-q"]) == \
+        ["render", "--colorbar", "-q"]
+    mesh = tmp_path / "box.vtu"
+    write_vtu(mesh, build_box_mesh())
+    out = tmp_path / "box.png"
+    assert main(["render", "--colorbar", str(mesh), "--size", "320x240", "--repetitions", "2",
+                 "--field", "f", "-o", str(out), "-q"]) == 0
+    with Image.open(out) as im:
+        assert im.text["Field"] == "f"
+        lo, hi = map(float, im.text["Scalar range"].split(":"))
+        pixels = np.asarray(im, dtype=np.float32) / 255
+    x0, y0, x1, y1 = annotate.colorbar_box(pixels.shape, "f", (lo, hi), "right")
+    assert x0 > 0.6 * pixels.shape[1]
+    # The colour map from the bar's bottom (t near 0, the opacity line at its left edge) to
+    # its top (the line at its right edge).
+    viridis, length = colormaps["viridis"], y1 - y0
+    t_low, t_high = 2.5 / length, 1 - 2.5 / length  # rows y1 - 3 and y0 + 2
+    assert np.abs(pixels[y1 - 3, x1 - 2] - viridis(t_low)[:3]).max() < 0.02
+    assert np.abs(pixels[y0 + 2, x0 + 1] - viridis(t_high)[:3]).max() < 0.02

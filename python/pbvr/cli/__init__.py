@@ -15,7 +15,7 @@ import sys
 import warnings
 
 from ..errors import PbvrError
-from . import info, render, sample
+from . import info, options, render, sample
 
 EXIT_ERROR = 1
 EXIT_USAGE = 2
@@ -88,6 +88,19 @@ def join_negative_values(parser: argparse.ArgumentParser, argv) -> list:
     return out
 
 
+def default_colorbar_position(argv) -> list:
+    """``--colorbar INPUT`` as ``--colorbar=right INPUT``: the option's value is optional, and
+    argparse would take the next word (the input) for it."""
+    out = list(argv)
+    for i, tok in enumerate(out[:-1]):
+        if tok == "--":
+            break
+        if tok == "--colorbar" and out[i + 1] not in options.COLORBAR_POSITIONS and \
+                not out[i + 1].startswith("-"):
+            out[i] = "--colorbar=right"
+    return out
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="pbvr", description="Particle-based volume rendering of irregular "
                      "volume meshes (tetrahedra, hexahedra, wedges, pyramids, quadratic "
@@ -110,7 +123,8 @@ def main(argv=None) -> int:
 
     keep_freed_memory()  # the process's own choice (pbvr.memory)
     parser = build_parser()
-    args = parser.parse_args(join_negative_values(parser, sys.argv[1:] if argv is None else argv))
+    given = sys.argv[1:] if argv is None else argv
+    args = parser.parse_args(join_negative_values(parser, default_colorbar_position(given)))
     if args.command is None:
         parser.print_help()
         return EXIT_USAGE

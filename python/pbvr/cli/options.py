@@ -9,6 +9,7 @@ import argparse
 import sys
 
 from .. import defaults
+from ..annotate import POSITIONS as COLORBAR_POSITIONS
 from ..plan import inputs
 from ..scene import THREADS_ENV, Scene
 from ..transfer import DEFAULT_COLORMAP, DEFAULT_OPACITY
@@ -183,7 +184,7 @@ def add_annotations(p: argparse.ArgumentParser, *, series: bool = False) -> None
     g = p.add_argument_group("annotations (drawn onto the image; without them its pixels are "
                              "the render's)")
     g.add_argument("--colorbar", nargs="?", const="right", default=None,
-                   choices=("right", "left", "top", "bottom"), metavar="POSITION",
+                   choices=COLORBAR_POSITIONS, metavar="POSITION",
                    help="a scalar bar: the colour field's name, its range and ticks, the "
                         "colour map with the opacity ramp drawn over it; POSITION right "
                         "(default), left, top or bottom")
