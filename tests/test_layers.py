@@ -6,8 +6,9 @@ The layers, bottom to top (docs/CONVENTIONS.md, "The package's layers"):
 
 1. errors, ``_core``, validation;
 2. camera, transfer, clip, mesh, particles, field roles, memory, metrics, atomic writes,
-   output, defaults;
-3. io (a package of readers), surfaces, particle files, scene (plain data);
+   output, defaults, display;
+3. io (a package of readers), surfaces, particle files, scene (plain data), annotate,
+   foreign;
 4. renderer, reuse, api, reference, plan (extent, resolve, inputs, executor), pipeline,
    progressive;
 5. distributed;
@@ -32,8 +33,7 @@ LAYERS = [
      "pbvr.field_roles", "pbvr.memory", "pbvr.metrics", "pbvr.atomic", "pbvr.output",
      "pbvr.defaults"},
     {"pbvr.io", "pbvr.surfaces", "pbvr.surface_spec", "pbvr.particle_file", "pbvr.scene",
-     "pbvr.foreign",
-     "pbvr.annotate"},
+     "pbvr.foreign", "pbvr.annotate"},
     {"pbvr.renderer", "pbvr.reuse", "pbvr.api", "pbvr.reference", "pbvr.plan", "pbvr.pipeline",
      "pbvr.progressive"},
     {"pbvr.distributed"},
