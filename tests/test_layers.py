@@ -6,9 +6,8 @@ The layers, bottom to top (docs/CONVENTIONS.md, "The package's layers"):
 
 1. errors, ``_core``, validation;
 2. camera, transfer, clip, mesh, particles, field roles, memory, metrics, atomic writes,
-   output, defaults, display;
-3. io (a package of readers), surfaces, particle files, scene (plain data), annotate,
-   foreign;
+   output, defaults;
+3. io (a package of readers), surfaces, particle files, scene (plain data);
 4. renderer, reuse, api, reference, plan (extent, resolve, inputs, executor), pipeline,
    progressive;
 5. distributed;
