@@ -277,3 +277,16 @@ def test_colorbar_before_the_input_takes_its_default_position(tmp_path):
     t_low, t_high = 2.5 / length, 1 - 2.5 / length  # rows y1 - 3 and y0 + 2
     assert np.abs(pixels[y1 - 3, x1 - 2] - viridis(t_low)[:3]).max() < 0.02
     assert np.abs(pixels[y0 + 2, x0 + 1] - viridis(t_high)[:3]).max() < 0.02
+
+
+@pytest.mark.parametrize("shape", [(1, 1), (12, 9), (30, 200), (200, 30)])
+def test_small_and_narrow_images_are_annotated_without_error(shape):
+    """What does not fit is cut at the image's edges."""
+    image = black(*shape)
+    tf = pbvr.TransferFunction()
+    for position in annotate.POSITIONS:
+        assert annotate.colorbar(image, tf, "field", RANGE, position).shape == image.shape
+    camera = pbvr.Camera((0.0, 0.0, 5.0), (0.0, 0.0, 0.0))
+    assert annotate.axes(image, camera).shape == image.shape
+    assert annotate.title(image, "A title").shape == image.shape
+    assert annotate.label(image, "t = 1", "bottom-right").shape == image.shape

@@ -93,6 +93,15 @@ def _blend(out: np.ndarray, mask: np.ndarray, x: int, y: int, colour) -> None:
     region[...] = region * (1.0 - a) + np.asarray(colour, dtype=np.float32) * a
 
 
+def _paste(out: np.ndarray, block: np.ndarray, x: int, y: int) -> None:
+    """``block`` copied into ``out`` at ``(x, y)``, clipped to the image."""
+    h, w = block.shape[:2]
+    H, W = out.shape[:2]
+    x0, y0, x1, y1 = max(x, 0), max(y, 0), min(x + w, W), min(y + h, H)
+    if x0 < x1 and y0 < y1:
+        out[y0:y1, x0:x1] = block[y0 - y:y1 - y, x0 - x:x1 - x]
+
+
 def luminance(rgb) -> np.ndarray:
     rgb = np.asarray(rgb, dtype=np.float64)
     return rgb[..., 0] * 0.2126 + rgb[..., 1] * 0.7152 + rgb[..., 2] * 0.0722
@@ -232,10 +241,9 @@ def colorbar(image, transfer, field_name: str, scalar_range, position: str = "ri
     # The ramp.
     t = (np.arange(length, dtype=np.float64) + 0.5) / length
     rgb = transfer.colour(t).astype(np.float32)
-    if vertical:
-        out[y0:y1, x0:x1] = rgb[::-1, None, :]
-    else:
-        out[y0:y1, x0:x1] = rgb[None, :, :]
+    ramp = np.broadcast_to(rgb[::-1, None, :] if vertical else rgb[None, :, :],
+                           (y1 - y0, x1 - x0, 3))
+    _paste(out, ramp, x0, y0)
     # Its frame, one line outside the ramp.
     for box in ((x0 - lw, y0 - lw, x1 + lw, y0), (x0 - lw, y1, x1 + lw, y1 + lw),
                 (x0 - lw, y0, x0, y1), (x1, y0, x1 + lw, y1)):
