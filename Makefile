@@ -25,10 +25,13 @@ MPIDEPS := "mpi4py>=4" "mpich>=4"
 TESTDEPS := "playwright>=1.40" "vtk>=9.3" "pyvista>=0.43" "ruff>=0.6" "nbclient>=0.7" "nbformat>=5" "ipykernel>=6"
 # The documentation site (`make docs`, pip install pbvr[docs]); make test checks that it builds.
 DOCSDEPS := "mkdocs>=1.5" "mkdocs-material>=9" "mkdocstrings[python]>=0.24"
+# `make wheel`: zig (the ziglang wheel) links the core against glibc 2.28's symbols, so the
+# wheel is manylinux_2_28 on any Linux host, without a manylinux container.
+WHEELDEPS := "ziglang>=0.11"
 SOURCES := $(shell find crates python -name '*.rs' -o -name '*.py' -o -name Cargo.toml 2>/dev/null) Cargo.toml pyproject.toml
 BUILT   := $(VENV)/.built
 
-.PHONY: demo test test-rust test-python lint build bench clean help browser docs
+.PHONY: demo test test-rust test-python lint build bench clean help browser docs wheel
 
 help:
 	@echo "make demo   build into .venv/ and render the built-in sample to pbvr-demo.png"
@@ -36,6 +39,7 @@ help:
 	@echo "make lint   ruff (Python) and clippy (Rust)"
 	@echo "make bench  run the benchmarks (bench/README.md)"
 	@echo "make docs   build the documentation site into site/ (warnings are errors)"
+	@echo "make wheel  build a manylinux_2_28 abi3 wheel into dist/"
 
 $(PY):
 	@command -v python3 >/dev/null || { echo "pbvr: python3 (3.9+) is needed"; exit 1; }
@@ -90,9 +94,15 @@ test: lint test-rust test-python
 docs: $(BUILT)
 	NO_MKDOCS_2_WARNING=1 $(PY) -m mkdocs build --strict
 
+wheel: $(STAMP)
+	@command -v $(CARGO) >/dev/null || { echo "pbvr: cargo (Rust) is needed: https://rustup.rs"; exit 1; }
+	$(PY) -m pip install -q $(WHEELDEPS)
+	VIRTUAL_ENV=$(abspath $(VENV)) PATH=$(abspath $(VENV))/bin:$$PATH $(VENV)/bin/maturin build \
+		--release --zig --compatibility manylinux_2_28 -i $(PY) --out dist
+
 bench: $(BUILT)
 	$(PY) bench/foundation.py
 	$(PY) bench/speed.py
 
 clean:
-	rm -rf $(VENV) target site pbvr-demo.png pbvr-demo.json
+	rm -rf $(VENV) target site dist pbvr-demo.png pbvr-demo.json
