@@ -20,12 +20,18 @@ MPIDEPS := "mpi4py>=4" "mpich>=4"
 # Only for the tests: the browser tests (Playwright drives the system's Chromium, installed
 # with apt-get where it is missing), the VTK fallback and cross-checks (VTK's wheel; for
 # users an optional extra, pip install pbvr[vtk]) and the PyVista conversions (for users an
-# optional extra, pip install pbvr[pyvista]).
-TESTDEPS := "playwright>=1.40" "vtk>=9.3" "pyvista>=0.43" "ruff>=0.6"
+# optional extra, pip install pbvr[pyvista]), and a Jupyter kernel for the notebook test
+# (nbclient, ipykernel).
+TESTDEPS := "playwright>=1.40" "vtk>=9.3" "pyvista>=0.43" "ruff>=0.6" "nbclient>=0.7" "nbformat>=5" "ipykernel>=6"
+# The documentation site (`make docs`, pip install pbvr[docs]); make test checks that it builds.
+DOCSDEPS := "mkdocs>=1.5" "mkdocs-material>=9" "mkdocstrings[python]>=0.24"
+# `make wheel`: zig (the ziglang wheel) links the core against glibc 2.28's symbols, so the
+# wheel is manylinux_2_28 on any Linux host, without a manylinux container.
+WHEELDEPS := "ziglang>=0.11"
 SOURCES := $(shell find crates python -name '*.rs' -o -name '*.py' -o -name Cargo.toml 2>/dev/null) Cargo.toml pyproject.toml
 BUILT   := $(VENV)/.built
 
-.PHONY: demo test test-rust test-python lint build bench clean help browser stress
+.PHONY: demo test test-rust test-python lint build bench clean help browser stress docs wheel
 
 help:
 	@echo "make demo   build into .venv/ and render the built-in sample to pbvr-demo.png"
@@ -33,6 +39,8 @@ help:
 	@echo "make lint   ruff (Python) and clippy (Rust)"
 	@echo "make stress the slow fault matrix (every reader's files truncated, bit-flipped, zeroed)"
 	@echo "make bench  run the benchmarks (bench/README.md; QUICK=1 for the small cases)"
+	@echo "make docs   build the documentation site into site/ (warnings are errors)"
+	@echo "make wheel  build a manylinux_2_28 abi3 wheel into dist/"
 
 $(PY):
 	@command -v python3 >/dev/null || { echo "pbvr: python3 (3.9+) is needed"; exit 1; }
@@ -40,7 +48,7 @@ $(PY):
 
 $(STAMP): $(PY) Makefile
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q $(PYDEPS) $(CGNSDEPS) $(MOVIEDEPS) $(VIEWDEPS) $(MPIDEPS) $(TESTDEPS)
+	$(PY) -m pip install -q $(PYDEPS) $(CGNSDEPS) $(MOVIEDEPS) $(VIEWDEPS) $(MPIDEPS) $(TESTDEPS) $(DOCSDEPS)
 	touch $@
 
 $(BUILT): $(STAMP) $(SOURCES)
@@ -83,6 +91,16 @@ lint: $(STAMP)
 
 test: lint test-rust test-python
 
+# The site: mkdocs.yml; the gallery's scripts (docs/gallery/) run as it is built.
+docs: $(BUILT)
+	NO_MKDOCS_2_WARNING=1 $(PY) -m mkdocs build --strict
+
+wheel: $(STAMP)
+	@command -v $(CARGO) >/dev/null || { echo "pbvr: cargo (Rust) is needed: https://rustup.rs"; exit 1; }
+	$(PY) -m pip install -q $(WHEELDEPS)
+	VIRTUAL_ENV=$(abspath $(VENV)) PATH=$(abspath $(VENV))/bin:$$PATH $(VENV)/bin/maturin build \
+		--release --zig --compatibility manylinux_2_28 -i $(PY) --out dist
+
 # The slow fault matrix (stress/): its counts are printed per source.
 stress: $(BUILT)
 	$(PY) -m pytest -q -s stress
@@ -96,4 +114,4 @@ bench: $(BUILT)
 		$(if $(OTHER),--other $(OTHER)) $(if $(LARGE),--large $(LARGE))
 
 clean:
-	rm -rf $(VENV) target pbvr-demo.png pbvr-demo.json
+	rm -rf $(VENV) target site dist pbvr-demo.png pbvr-demo.json

@@ -9,6 +9,7 @@ import argparse
 import sys
 
 from .. import defaults
+from ..annotate import POSITIONS as COLORBAR_POSITIONS
 from ..plan import inputs
 from ..scene import THREADS_ENV, Scene
 from ..transfer import DEFAULT_COLORMAP, DEFAULT_OPACITY
@@ -176,6 +177,24 @@ def add_view(p: argparse.ArgumentParser) -> None:
     g.add_argument("--background", default="0,0,0", metavar="R,G,B", type=_checked(_parse_rgb),
                    help="background colour, each in [0, 1] (default 0,0,0)")
     g.add_argument("--no-shading", action="store_true", help="unlit colours")
+
+
+def add_annotations(p: argparse.ArgumentParser, *, series: bool = False) -> None:
+    """The annotations drawn onto the image after it is rendered (:mod:`pbvr.annotate`)."""
+    g = p.add_argument_group("annotations (drawn onto the image; without them its pixels are "
+                             "the render's)")
+    g.add_argument("--colorbar", nargs="?", const="right", default=None,
+                   choices=COLORBAR_POSITIONS, metavar="POSITION",
+                   help="a scalar bar: the colour field's name, its range and ticks, the "
+                        "colour map with the opacity ramp drawn over it; POSITION right "
+                        "(default), left, top or bottom")
+    g.add_argument("--axes", action="store_true",
+                   help="an orientation triad (x red, y green, z blue) in the lower-left corner")
+    g.add_argument("--title", metavar="TEXT", help="TEXT centred at the top of the image")
+    if series:
+        g.add_argument("--time-label", action="store_true",
+                       help="with --time-steps, each frame's time (t = ...) in its top-left "
+                            "corner")
 
 
 def add_surfaces(p: argparse.ArgumentParser) -> None:
