@@ -213,8 +213,9 @@ def test_time_series_frames_carry_their_time(tmp_path):
 
 
 def test_under_mpiexec_the_annotations_are_the_single_process_ones(tmp_path):
-    """With --range, --field and --camera given, 2 ranks write the serial annotated PNG;
-    without them --colorbar and --axes are refused in one line before any work."""
+    """2 ranks write the serial annotated PNG: with the field, range and camera given, and with
+    the defaults (the ranks resolve the one plan of the whole mesh: its default field, range
+    and view)."""
     import json
     import shutil
     import subprocess
@@ -229,23 +230,20 @@ def test_under_mpiexec_the_annotations_are_the_single_process_ones(tmp_path):
     camera = tmp_path / "camera.json"
     camera.write_text(json.dumps({"position": [3.0, 4.0, 40.0], "focal_point": [3.0, 4.0, 3.0],
                                   "view_up": [0.0, 1.0, 0.0]}))
-    common = [str(bin_dir / "pbvr"), "render", "--size", "96x72", "--repetitions", "4", "-q",
-              "--field", "density", "--range", "0.9:3", "--camera", str(camera),
-              "--colorbar", "--axes"]
-    images = []
-    for name, prefix in (("serial", []), ("ranks", [mpiexec, "-n", "2"])):
-        out = tmp_path / f"{name}.png"
-        done = subprocess.run(prefix + common + ["-o", str(out)], capture_output=True,
-                              text=True, timeout=300)
-        assert done.returncode == 0, done.stderr
-        with Image.open(out) as im:
-            images.append((np.asarray(im).copy(), dict(im.text)))
-    np.testing.assert_array_equal(images[0][0], images[1][0])
-    assert images[0][1] == images[1][1]
-    done = subprocess.run([mpiexec, "-n", "2", str(bin_dir / "pbvr"), "render", "--colorbar",
-                           "-q", "-o", str(tmp_path / "x.png")], capture_output=True, text=True,
-                          timeout=120)
-    assert done.returncode != 0 and "--colorbar under mpiexec needs --field and --range" in done.stderr
+    base = [str(bin_dir / "pbvr"), "render", "--size", "96x72", "--repetitions", "4", "-q",
+            "--colorbar", "--axes"]
+    for given in (["--field", "density", "--range", "0.9:3", "--camera", str(camera)], []):
+        images = []
+        for name, prefix in (("serial", []), ("ranks", [mpiexec, "-n", "2"])):
+            out = tmp_path / f"{name}.png"
+            done = subprocess.run(prefix + base + given + ["-o", str(out)], capture_output=True,
+                                  text=True, timeout=300)
+            assert done.returncode == 0, done.stderr
+            with Image.open(out) as im:
+                images.append((np.asarray(im).copy(), dict(im.text)))
+        np.testing.assert_array_equal(images[0][0], images[1][0], err_msg=str(given))
+        assert images[0][1] == images[1][1]
+        assert images[0][1].get("Field") == "density"
 
 
 def test_colorbar_before_the_input_takes_its_default_position(tmp_path):

@@ -5,7 +5,6 @@ camera the run used; and the text chunks of its PNG."""
 from __future__ import annotations
 
 from .. import annotate
-from ..errors import OptionError
 from ..output import png_text
 
 
@@ -13,19 +12,6 @@ def wanted(args) -> bool:
     """Whether any annotation is asked for."""
     return bool(getattr(args, "colorbar", None) or getattr(args, "axes", False) or
                 getattr(args, "title", None) or getattr(args, "time_label", False))
-
-
-def check_distributed(args, scene) -> None:
-    """Under ``mpiexec`` the ranks decide the range and the default view among themselves:
-    a colour bar needs ``--range`` (``--color-range`` with a colour field), the triad
-    ``--camera``; said before any work."""
-    if getattr(args, "colorbar", None):
-        if scene.colour_field is not None and scene.colour_range is None:
-            raise OptionError("--colorbar under mpiexec with --color-field needs --color-range")
-        if scene.colour_field is None and (scene.scalar_range is None or scene.field is None):
-            raise OptionError("--colorbar under mpiexec needs --field and --range")
-    if getattr(args, "axes", False) and scene.camera is None:
-        raise OptionError("--axes under mpiexec needs --camera")
 
 
 def shown(field, scalar_range, colour_field=None, colour_range=None) -> tuple:

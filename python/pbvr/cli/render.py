@@ -152,8 +152,6 @@ def _run(args, comm, series: bool, given: list) -> int:
     if comm is None:
         from ..surface_spec import check_files
         check_files(scene.surfaces)
-    else:
-        overlays.check_distributed(args, scene)
     if scene.target_noise is not None and args.repetitions is None:
         # The cap of a noise target: the largest default rather than the usual 64.
         scene = scene.replace(repetitions=TARGET_NOISE_CAP)
@@ -186,19 +184,12 @@ def _run(args, comm, series: bool, given: list) -> int:
 
 def _annotated(args, scene, result) -> tuple:
     """``(image, PNG text)`` of a run on a mesh: its image with the annotations asked for,
-    drawn with the plan's field, ranges and camera (under ``mpiexec``, where the ranks hold
-    no plan here, the scene's: :func:`overlays.check_distributed` made sure they are
-    given)."""
+    drawn with the plan's field, ranges and camera (the one plan of the whole mesh, under
+    ``mpiexec`` too)."""
     plan = result.plan
-    if plan is not None:
-        values = dict(field=plan.field, scalar_range=plan.scalar_range,
-                      colour_field=plan.colour_field, colour_range=plan.colour_range,
-                      camera=plan.camera)
-    else:
-        values = dict(field=result.field or scene.field, scalar_range=scene.scalar_range,
-                      colour_field=scene.colour_field, colour_range=scene.colour_range,
-                      camera=scene.view_camera(None) if scene.camera is not None else None)
-    return overlays.decorate(args, result.image, transfer=scene.transfer, **values)
+    return overlays.decorate(args, result.image, transfer=scene.transfer, field=plan.field,
+                             scalar_range=plan.scalar_range, colour_field=plan.colour_field,
+                             colour_range=plan.colour_range, camera=plan.camera)
 
 
 def _surfaces(args, scene, mesh, field, colour_field=None, pieces=None) -> list:

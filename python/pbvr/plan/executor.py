@@ -32,6 +32,7 @@ from .. import api
 from ..errors import OptionError, PbvrWarning
 from ..particles import ParticleSet
 from . import inputs
+from .resolve import resolve
 
 STRATEGIES = ("members", "noise", "stream")
 
@@ -288,7 +289,12 @@ def _execute_ranks(scene, strategy, comm, distribution, group, say) -> RunResult
     t_read = time.perf_counter() - t0
     say(f"{source}: {size} ranks, {distribution} distribution")
     bounds = distributed.global_bounds(parts, comm)
-    common = dict(input=source, ranks=size, width=scene.size[0], height=scene.size[1])
+    # The plan of the whole mesh, the same on every rank (its extent is allreduced): what the
+    # strategies below decide among the ranks, for the result (annotations, --stats).
+    extent = distributed.extent_of_parts(parts, comm, (scene.field, scene.colour_field))
+    plan = resolve(scene, extent.with_source(source))
+    common = dict(input=source, ranks=size, width=scene.size[0], height=scene.size[1],
+                  plan=plan, scalar_range=plan.scalar_range)
     if strategy == "stream":
         if group is not None and group < 1:
             raise OptionError(f"--stream-members must be at least 1, got {group}")
