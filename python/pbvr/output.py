@@ -13,7 +13,7 @@ from typing import Callable
 
 import numpy as np
 
-from .atomic import remove_stale, replacing, write_file
+from .atomic import remove_stale, write_file
 from .errors import OptionError
 
 #: The Software tag of the PNG files pbvr writes (how it knows it may replace them).
