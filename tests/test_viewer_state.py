@@ -75,7 +75,9 @@ def served(tmp_path_factory):
     canary = tmp / "canary_preset.json"
     canary.write_text(json.dumps([{"Name": "Canary", "RGBPoints": [0, 1, 0, 0, 1, 0, 1, 0]}]))
     app = ViewerApp(Scene(repetitions=2, size=(32, 24)), name="pbvr-state-fuzz")
+    argv = list(sys.argv)
     url = app.start_in_thread()
+    assert sys.argv == argv  # (the process's own while a thread serves)
     try:
         yield app, url, str(canary)
     finally:
@@ -186,6 +188,12 @@ def test_every_key_written_with_hostile_values(served, monkeypatch):
                     await client.call("trame.rca.event", "view", "fuzz", event)
                     writes += 1
                     assert usable_camera(app.engine.camera, app.engine.home)
+                # trame-rca's frame-dropping limit: a number, else ignored (frames still go).
+                for limit in (5, "x", None, [1], math.nan):
+                    await client.call("trame.rca.drop", "view", limit)
+                    writes += 1
+                limits = app.adapter.streamer.drop_frame_beyond
+                assert all(isinstance(v, (int, float)) for v in limits.values()) and limits["view"] == 5
                 # trame's own RPCs a page may call: the life-cycle hooks run once.
                 adapter = app.adapter
                 for hook in ("server_ready", "server_bind", "server_start", "error", "exception"):

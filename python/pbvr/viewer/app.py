@@ -91,6 +91,14 @@ def usable_camera(camera, home) -> bool:
             and lo * home.parallel_scale <= scale <= hi * home.parallel_scale)
 
 
+class _Limits(dict):
+    """trame-rca's frame-dropping limits, by view: only numbers are taken."""
+
+    def __setitem__(self, key, value):
+        if _finite(value) is not None:
+            super().__setitem__(key, value)
+
+
 class _Window:
     """The RCA window (duck-typed): the engine's last frame, and the page's events (checked:
     a size is bounded, an event of other types or values than a browser sends is ignored)."""
@@ -479,6 +487,8 @@ class ViewerApp:
         if wslink_server is None or getattr(self, "_bound", False):
             return  # (a page may call the life-cycle hooks: the server binds once)
         self._bound = True
+        if getattr(self, "_argv", None) is not None:
+            sys.argv = self._argv  # trame has read its options: the process's own again
 
         token = self.token
         # The websocket's secret is the token whatever trame made of the command line (it
@@ -515,6 +525,11 @@ class ViewerApp:
         self.adapter = RcaViewAdapter(self.window, "view", scheduler=scheduler,
                                       do_schedule_render_on_interaction=False)
         self._area.add_view_handler(self.adapter)
+        streamer = getattr(self.adapter, "streamer", None)
+        if isinstance(getattr(streamer, "drop_frame_beyond", None), dict):
+            # The page sets trame-rca's frame-dropping limit (trame.rca.drop): a limit that is
+            # not a number would fail every frame's push, for every page.
+            streamer.drop_frame_beyond = _Limits(streamer.drop_frame_beyond)
         self.engine.request(False)
 
     def state_scene(self) -> Scene:
@@ -633,6 +648,7 @@ class ViewerApp:
         # websocket secret), never pbvr's own arguments; joined by '=', since a URL-safe
         # token may start with '-' (argparse would take it for an option).
         argv, sys.argv = sys.argv, [sys.argv[0], f"--authKey={self.token}"]
+        self._argv = argv  # (given back once trame has read it: a thread serves on)
         try:
             self.server.start(host=host, port=port, open_browser=False, show_connection_info=False,
                               timeout=0, disable_logging=True, thread=thread)
