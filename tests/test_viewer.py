@@ -303,9 +303,13 @@ def test_dragging_an_opacity_point_changes_the_image(viewer, page):
         page.mouse.move(x, box["y"] + box["height"] * (last_y * (1 - k / 6)))
         time.sleep(0.02)
     page.mouse.up()
+    # (mouse.up returns before the server has the release: a frame of another cause, such
+    # as the page's first resize, may come first; wait for the opacity's own)
+    wait_for(lambda: page.locator("#pbvr-opacity").input_value() != opacity_before,
+             what="the dragged opacity in its field")
     after = wait_for(lambda: (lambda s: s if s["frame"] > before["frame"] and s["members"] == REPETITIONS
-                              else None)(state(viewer)), what="a frame of the dragged opacity")
-    assert page.locator("#pbvr-opacity").input_value() != opacity_before
+                              and s["particles"] != before["particles"] else None)(state(viewer)),
+                     what="a full frame of the dragged opacity")
     assert after["particles"] != before["particles"]
     assert not np.array_equal(frame(viewer), image_before)
 
