@@ -122,3 +122,19 @@ def test_flipped_cell_offsets_are_one_message_in_every_path(tmp_path, capfd):
             assert status not in (0, 70) and len(lines) == 1, err
             assert "cell offsets are not non-decreasing" in lines[0] and str(vtu) in lines[0], err
     assert not (tmp_path / "o.png").exists() and not (tmp_path / "o.pbvr").exists()
+
+
+def test_a_reference_image_beyond_memory_is_refused_in_one_line(tmp_path):
+    """`pbvr reference --size 16000x16000` under `ulimit -v 2000000` had ended with the core's
+    allocation abort (exit 134): the image alone (held twice, 24 bytes a pixel) is refused."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "r.png"
+    code = (f"import resource, sys; resource.setrlimit(resource.RLIMIT_AS, ({2_000_000 * 1024}, "
+            f"{2_000_000 * 1024})); from pbvr.cli import main; "
+            f"sys.exit(main(['reference', '--size', '16000x16000', '-o', {str(out)!r}, '-q']))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 1, done.stderr[-500:]
+    assert done.stderr.count("\n") == 1 and "16000x16000 reference image needs" in done.stderr
+    assert not out.exists()

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import _core
+from . import _core, defaults
 from .camera import Camera
 from .defaults import DEFAULT_SIZE, check_mesh, check_size, parameters, scalar_and_range
 from .errors import OptionError, warn_invalid_cells
@@ -66,6 +66,13 @@ def reference(mesh: Mesh, field: str | None = None, transfer: TransferFunction |
     name, _, _, (lo, hi) = scalar_and_range(mesh, field, scalar_range)
     sigma, dt, _ = parameters(mesh, particle_size, unit_distance, size, projection, 1)
     width, height = check_size(size)
+    # The image is held twice (the core's float RGB, then the array given back): refused
+    # here, in one line, where that alone does not fit (the core's allocation would abort).
+    need, limit = 2 * 12 * width * height, defaults.memory_limit()
+    if need > limit:
+        raise OptionError(f"a {width}x{height} reference image needs {need / 2**30:.3g} GiB, "
+                          f"more than the {limit / 2**30:.3g} GiB this process may use; "
+                          f"lower --size")
     if camera is None:
         camera = Camera.default(mesh, projection)
     supersample = int(supersample)
