@@ -19,9 +19,9 @@ from __future__ import annotations
 import asyncio
 import io
 import json
+import math
 import secrets
 import sys
-import math
 import threading
 from types import SimpleNamespace
 
