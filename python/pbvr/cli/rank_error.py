@@ -28,19 +28,9 @@ ABORT_GRACE_SECONDS = 0.2
 
 
 def arose_here(error) -> bool:
-    """Whether ``error`` arose on this rank: not a copy of another rank's failure (an error
-    with a ``rank`` attribute names where it arose; :func:`pbvr.distributed.agreed` raises
-    a fresh error with the first failing rank's message on the ranks that did not fail)."""
-    if getattr(error, "rank", None) is not None:
-        return False  # (where it arose is named)
-    tb = error.__traceback__
-    if tb is None:
-        return True
-    while tb.tb_next is not None:
-        tb = tb.tb_next
-    from .. import distributed
-
-    return tb.tb_frame.f_code is not getattr(distributed.agreed, "__code__", None)
+    """Whether ``error`` arose on this rank: an error with a ``rank`` attribute names where it
+    arose (:func:`pbvr.distributed.agreed` sets it on every rank), any other arose here."""
+    return getattr(error, "rank", None) is None
 
 
 def line(rank: int, text: str) -> str:

@@ -118,8 +118,9 @@ def scene_parts(scene, comm) -> tuple:
 
 def agreed(comm, work):
     """``work()`` (no collective inside) on every rank; if it fails on any rank, the error is
-    raised on every rank (the first failing rank's message), so that no rank goes on into a
-    collective that a failed one never joins (the viewer's ranks then stay in step)."""
+    raised on every rank (the first failing rank's message, its ``rank`` attribute naming that
+    rank), so that no rank goes on into a collective that a failed one never joins (the
+    viewer's ranks then stay in step)."""
     from ..errors import PbvrError
 
     try:
@@ -127,12 +128,14 @@ def agreed(comm, work):
     except PbvrError as e:
         out, error = None, e
     reports = comm.allgather(None if error is None else (isinstance(error, FormatError), str(error)))
-    first = next((r for r in reports if r is not None), None)
-    if first is None:
+    failed = [(r, got) for r, got in enumerate(reports) if got is not None]
+    if not failed:
         return out
-    if error is not None:
-        raise error
-    raise (FormatError if first[0] else OptionError)(first[1])
+    where, (is_format, text) = failed[0]
+    if error is None:  # another rank's failure: its message, naming where it arose
+        error = (FormatError if is_format else OptionError)(text)
+    error.rank = where  # (the first failing rank: the one line rank 0 prints names it)
+    raise error
 
 
 def ranged_vtu(scene):
