@@ -310,11 +310,11 @@ def _write_gif(path: Path, frames: list, fps: float) -> None:
 
     images = [Image.fromarray(f, "RGB").quantize(colors=256, method=Image.Quantize.MEDIANCUT)
               for f in frames]
-    try:
-        images[0].save(path, save_all=True, append_images=images[1:], loop=0,
+    from ..atomic import replacing
+
+    with replacing(path) as tmp:  # beside the target, renamed into place
+        images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], loop=0,
                        duration=max(int(round(1000.0 / fps)), 10), comment=GIF_COMMENT)
-    except OSError as e:
-        raise OptionError(f"{path}: cannot write ({e.strerror or e})") from None
 
 
 def _ffmpeg():
@@ -335,16 +335,21 @@ def _write_mp4(path: Path, frames: list, fps: float) -> None:
     ffmpeg = _ffmpeg()
     h, w = frames[0].shape[:2]
     ph, pw = h + h % 2, w + w % 2
-    try:
-        writer = ffmpeg.write_frames(str(path), (pw, ph), fps=float(fps), codec="libx264",
-                                     quality=8, macro_block_size=2, pix_fmt_out="yuv420p",
-                                     output_params=["-metadata", f"comment={MP4_COMMENT}"],
-                                     ffmpeg_log_level="error")
-        writer.send(None)
-        for f in frames:
-            if (ph, pw) != (h, w):
-                f = np.pad(f, ((0, ph - h), (0, pw - w), (0, 0)), mode="edge")
-            writer.send(np.ascontiguousarray(f))
-        writer.close()
-    except (OSError, RuntimeError) as e:
-        raise OptionError(f"{path}: cannot write the movie ({e})") from None
+    from ..atomic import replacing
+
+    with replacing(path) as tmp:  # beside the target, renamed into place
+        try:
+            # (the temporary's name does not end in .mp4: the container is named)
+            writer = ffmpeg.write_frames(str(tmp), (pw, ph), fps=float(fps), codec="libx264",
+                                         quality=8, macro_block_size=2, pix_fmt_out="yuv420p",
+                                         output_params=["-metadata", f"comment={MP4_COMMENT}",
+                                                        "-f", "mp4"],
+                                         ffmpeg_log_level="error")
+            writer.send(None)
+            for f in frames:
+                if (ph, pw) != (h, w):
+                    f = np.pad(f, ((0, ph - h), (0, pw - w), (0, 0)), mode="edge")
+                writer.send(np.ascontiguousarray(f))
+            writer.close()
+        except (OSError, RuntimeError) as e:
+            raise OptionError(f"{path}: cannot write the movie ({e})") from None
