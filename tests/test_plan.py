@@ -225,3 +225,26 @@ def test_sampling_with_the_plans_values_is_sampling_with_the_defaults():
     a = pbvr.render(implicit, scene.transfer, **scene.view_kwargs(mesh))
     b = pbvr.render(explicit, scene.transfer, **plan.view_kwargs())
     np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("ranks", [0, 2])
+def test_a_streamed_image_beyond_memory_is_one_line(tmp_path, ranks):
+    """``--stream`` at 16000 x 16000 under a 2 GB address space: refused in one line before
+    any work (the core's allocation would abort the process), on one process and on ranks."""
+    import resource
+
+    if ranks and MPIEXEC is None:
+        pytest.skip("no mpiexec (pip install mpich)")
+
+    def limit():
+        resource.setrlimit(resource.RLIMIT_AS, (3 << 30, 3 << 30))
+
+    argv = [str(BIN / "pbvr"), "render", "--stream", "--size", "16000x16000",
+            "--repetitions", "4", "-q", "-o", str(tmp_path / "big.png")]
+    if ranks:
+        argv = [MPIEXEC, "-n", str(ranks)] + argv
+    done = subprocess.run(argv, capture_output=True, text=True, timeout=300, preexec_fn=limit)
+    assert done.returncode == 1, done.stderr
+    lines = [line for line in done.stderr.splitlines() if line.startswith("pbvr:")]
+    assert len(lines) == 1 and "Z-buffers" in lines[0], done.stderr
+    assert not (tmp_path / "big.png").exists()

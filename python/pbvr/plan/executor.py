@@ -235,6 +235,7 @@ def _streamed(scene, plan, mesh, pieces, group, say, make_surfaces) -> RunResult
 
     if group is not None and group < 1:
         raise OptionError(f"--stream-members must be at least 1, got {group}")
+    check_stream_memory(scene.size, scene.members, group)
     surfaces = []
     if pieces is None:  # a mesh read whole: one piece
         whole = mesh
@@ -268,6 +269,23 @@ def _streamed(scene, plan, mesh, pieces, group, say, make_surfaces) -> RunResult
                             "render": info["render_seconds"]})
 
 
+def check_stream_memory(size, members: int, group: int | None) -> None:
+    """Refuse, in one line and before any work, a streamed run whose film and Z-buffers (12
+    bytes a pixel and member of a group: :func:`pbvr.pipeline.stream_group`) pass the memory
+    at hand (an aborted allocation in the core otherwise)."""
+    from ..defaults import memory_limit
+    from ..pipeline import stream_group
+    from ..renderer import film_bytes
+
+    group = stream_group(members, size) if group is None else int(group)
+    need = film_bytes(size, members, 1, False) + 12 * int(size[0]) * int(size[1]) * group
+    have = memory_limit()
+    if need > have:
+        raise OptionError(f"a streamed image of {size[0]}x{size[1]} with {group} member(s) a "
+                          f"pass needs about {need / 1e9:.3g} GB of film and Z-buffers, more "
+                          f"than the {have / 1e9:.3g} GB at hand; render a smaller image")
+
+
 def distributed_sampling(kw: dict) -> dict:
     """The sampling keywords of :func:`pbvr.distributed.render`: those of :func:`pbvr.sample`
     but the size, projection and threads, which it takes with the view."""
@@ -298,6 +316,7 @@ def _execute_ranks(scene, strategy, comm, distribution, group, say) -> RunResult
     if strategy == "stream":
         if group is not None and group < 1:
             raise OptionError(f"--stream-members must be at least 1, got {group}")
+        check_stream_memory(scene.size, scene.members, group)  # (the same on every rank)
         result = distributed.render_streamed(scene, parts, comm, bounds, group=group,
                                              progress=say)
         s = result["seconds"]
