@@ -25,7 +25,7 @@ use rayon::prelude::*;
 use super::projection::Projector;
 use super::shading::{unpack, Shader};
 use super::surfaces::Layers;
-use super::tiles::{Grid, Target};
+use super::grid::{Grid, Target};
 
 use crate::particles::ParticleView;
 

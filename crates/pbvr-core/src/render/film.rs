@@ -29,7 +29,7 @@
 use rayon::prelude::*;
 
 use super::surfaces::Layers;
-use super::tiles::{Grid, TILE_OUT};
+use super::grid::{Grid, TILE_OUT};
 use super::{Image, QUANTUM};
 use crate::camera::Camera;
 use crate::error::{Error, Result};

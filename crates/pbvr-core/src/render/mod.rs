@@ -19,6 +19,7 @@
 
 mod direct;
 mod film;
+mod grid;
 mod projection;
 mod renderer;
 mod shading;

@@ -14,7 +14,8 @@ use super::projection::{near_plane, Projector};
 use super::shading::Shader;
 use super::stream::Group;
 use super::surfaces::Layers;
-use super::tiles::{self, Target, Workspace};
+use super::grid::Target;
+use super::tiles::{self, Workspace};
 use super::{ColourMap, Image, Raster, Shading, MAX_FOOTPRINT};
 use crate::camera::Camera;
 use crate::error::{Error, Result};
@@ -436,7 +437,7 @@ mod tests {
     use super::*;
     use crate::random::Stream;
     use crate::render::film::Sums;
-    use crate::render::tiles::Grid;
+    use crate::render::grid::Grid;
 
     /// The film stays narrow (32-bit sums) while `members L_S^2 <= 4095`, widens once beyond,
     /// and gives the sums of the 64-bit path throughout: at L_S = 16 (15 members narrow), 10

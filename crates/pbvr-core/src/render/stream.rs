@@ -20,7 +20,7 @@ use rayon::prelude::*;
 use super::projection::Projector;
 use super::shading::{unpack, Shader};
 use super::surfaces::Layers;
-use super::tiles::Grid;
+use super::grid::Grid;
 use crate::particles::ParticleView;
 
 /// The depth bits of an empty entry (no finite depth has them).

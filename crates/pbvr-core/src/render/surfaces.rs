@@ -37,7 +37,7 @@
 use rayon::prelude::*;
 
 use super::shading::Shader;
-use super::tiles::Grid;
+use super::grid::Grid;
 use super::{ColourMap, Shading};
 use crate::camera::Camera;
 use crate::geometry::{add, cross, dot, norm, scale, sub, Vec3};
