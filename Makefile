@@ -58,6 +58,8 @@ demo: $(BUILT)
 
 test-rust:
 	$(CARGO) test -p pbvr-core --release
+	# Every test again on the portable SIMD path (the unit tests compare each path too).
+	PBVR_SIMD=portable $(CARGO) test -p pbvr-core --release
 
 # Chromium for the browser tests: Debian's package, where it is missing and apt-get may run;
 # elsewhere the browser tests are skipped and say why.

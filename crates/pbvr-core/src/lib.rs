@@ -16,6 +16,7 @@ pub mod clip;
 pub mod density;
 pub mod error;
 pub mod geometry;
+pub mod machine;
 pub mod mesh;
 pub mod particles;
 pub mod random;
@@ -23,7 +24,7 @@ pub mod reference;
 pub mod render;
 pub mod sampling;
 pub mod surface;
-mod simd;
+pub mod simd;
 
 pub use camera::Camera;
 pub use cell::CellType;

@@ -605,8 +605,17 @@ fn normalise_run<T: FilmSum>(out: &mut [std::mem::MaybeUninit<f32>], sums: &[[T;
         // SAFETY: level() found the features the wrapper is compiled for.
         #[cfg(target_arch = "x86_64")]
         crate::simd::Level::Avx512 => unsafe { normalise_run_avx512(out, sums, norm) },
+        #[cfg(target_arch = "x86_64")]
+        crate::simd::Level::Avx2 => unsafe { normalise_run_avx2(out, sums, norm) },
         _ => normalise_run_portable(out, sums, norm),
     }
+}
+
+/// [`normalise_run_portable`] compiled for AVX2 (vectorised by the compiler).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")] // as simd::supported checks
+unsafe fn normalise_run_avx2<T: FilmSum>(out: &mut [std::mem::MaybeUninit<f32>], sums: &[[T; 4]], norm: Norm) {
+    normalise_run_portable(out, sums, norm)
 }
 
 #[inline(always)]
@@ -684,11 +693,14 @@ mod tests {
             values.extend((-40..=40).map(|d| f32::from_bits((bits + d).max(0) as u32)));
         }
         for len in [values.len(), values.len() - 7, 15, 16, 17] {
-            let mut fast = vec![7u8; len];
             let mut slow = vec![9u8; len];
-            to_u8_run(&mut fast, &values[..len]);
             to_u8_run_portable(&mut slow, &values[..len]);
-            assert_eq!(fast, slow, "length {len}");
+            for level in crate::simd::supported() {
+                let mut fast = vec![7u8; len];
+                crate::simd::on_level(level, || to_u8_run(&mut fast, &values[..len]));
+                assert_eq!(fast, slow, "{level:?}: length {len}");
+            }
+            assert_eq!(slow, values[..len].iter().map(|&v| to_u8(v)).collect::<Vec<_>>());
         }
         assert_eq!([to_u8(0.5 / 255.0 - 1e-6), to_u8(0.5 / 255.0 + 1e-6), to_u8(1.0), to_u8(f32::NAN)], [0, 1, 255, 0]);
     }
@@ -714,21 +726,23 @@ mod tests {
                     .collect();
                 let narrow: Vec<[u32; 4]> = wide.iter().map(|s| s.map(|v| v as u32)).collect();
                 let want = |s: [u64; 4], k: usize| (s[k] as f64 * scale + bg[k] * (total - s[3] as f64)) as f32;
-                let mut got = vec![MaybeUninit::new(f32::NAN); 3 * len];
                 let norm = Norm { total, scale, bg };
-                normalise_run(&mut got, &wide, norm);
-                let mut got32 = vec![MaybeUninit::new(f32::NAN); 3 * len];
-                normalise_run(&mut got32, &narrow, norm);
-                let mut slow = vec![MaybeUninit::new(f32::NAN); 3 * len];
-                normalise_run_portable(&mut slow, &wide, norm);
-                for i in 0..len {
-                    for k in 0..3 {
-                        // SAFETY: each loop writes every channel of every pixel.
-                        let (g, g32, p) = unsafe { (got[3 * i + k].assume_init(), got32[3 * i + k].assume_init(), slow[3 * i + k].assume_init()) };
-                        assert_eq!(g.to_bits(), want(wide[i], k).to_bits(), "64-bit: pixel {i} of {len}, channel {k}");
-                        assert_eq!(p.to_bits(), want(wide[i], k).to_bits(), "portable: pixel {i} of {len}, channel {k}");
-                        let w32 = narrow[i].map(u64::from);
-                        assert_eq!(g32.to_bits(), want(w32, k).to_bits(), "32-bit: pixel {i} of {len}, channel {k}");
+                for level in crate::simd::supported() {
+                    let mut got = vec![MaybeUninit::new(f32::NAN); 3 * len];
+                    crate::simd::on_level(level, || normalise_run(&mut got, &wide, norm));
+                    let mut got32 = vec![MaybeUninit::new(f32::NAN); 3 * len];
+                    crate::simd::on_level(level, || normalise_run(&mut got32, &narrow, norm));
+                    let mut slow = vec![MaybeUninit::new(f32::NAN); 3 * len];
+                    normalise_run_portable(&mut slow, &wide, norm);
+                    for i in 0..len {
+                        for k in 0..3 {
+                            // SAFETY: each loop writes every channel of every pixel.
+                            let (g, g32, p) = unsafe { (got[3 * i + k].assume_init(), got32[3 * i + k].assume_init(), slow[3 * i + k].assume_init()) };
+                            assert_eq!(g.to_bits(), want(wide[i], k).to_bits(), "{level:?} 64-bit: pixel {i} of {len}, channel {k}");
+                            assert_eq!(p.to_bits(), want(wide[i], k).to_bits(), "portable: pixel {i} of {len}, channel {k}");
+                            let w32 = narrow[i].map(u64::from);
+                            assert_eq!(g32.to_bits(), want(w32, k).to_bits(), "{level:?} 32-bit: pixel {i} of {len}, channel {k}");
+                        }
                     }
                 }
             }
@@ -762,8 +776,17 @@ fn to_u8_run(out: &mut [u8], values: &[f32]) {
         // SAFETY: level() found the features the wrapper is compiled for.
         #[cfg(target_arch = "x86_64")]
         crate::simd::Level::Avx512 => unsafe { to_u8_run_avx512(out, values) },
+        #[cfg(target_arch = "x86_64")]
+        crate::simd::Level::Avx2 => unsafe { to_u8_run_avx2(out, values) },
         _ => to_u8_run_portable(out, values),
     }
+}
+
+/// [`to_u8_run_portable`] compiled for AVX2 (vectorised by the compiler).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")] // as simd::supported checks
+unsafe fn to_u8_run_avx2(out: &mut [u8], values: &[f32]) {
+    to_u8_run_portable(out, values)
 }
 
 #[inline(always)]

@@ -3,7 +3,7 @@
 //! A frame is drawn in batches of consecutive members (at most [`batch_particles`] particles
 //! and [`BATCH_MEMBERS`] members; a larger member is a batch of its own). Per batch, two
 //! parallel passes:
-//! 1. bin: the batch's particles are cut into chunks of [`CHUNK`]; each chunk projects its
+//! 1. bin: the batch's particles are cut into chunks of [`chunk`] particles (sized by the L2 cache); each chunk projects its
 //!    particles once into [`Splat`] records (one per screen tile a footprint overlaps) and
 //!    sorts them by tile (a counting sort, which keeps the particle order within a tile);
 //! 2. draw: each tile (in parallel) reads its records chunk by chunk. Chunks are in particle
@@ -65,8 +65,10 @@ const BATCH_MEMBERS: usize = 256;
 fn batch_members(grid: &Grid) -> usize {
     BATCH_MEMBERS.min(4095 / (grid.ls * grid.ls)).max(1)
 }
-/// Most particles per binning chunk.
-const CHUNK: usize = 1 << 15;
+/// Most particles per binning chunk: sized by the L2 cache (`machine::render_chunk`).
+fn chunk() -> usize {
+    crate::machine::render_chunk()
+}
 
 /// A particle projected into one tile, 16 bytes: the sub-pixels it covers there,
 /// `[x0, x1) x [y0, y1)` relative to the tile's corner, packed as `x0 | (x1 - 1) << 6 |
@@ -252,7 +254,7 @@ pub(crate) fn draw(
     target: Target,
     ws: &mut Workspace,
 ) {
-    draw_in(particles, members, grid, proj, shader, target, ws, batch_particles(grid), CHUNK)
+    draw_in(particles, members, grid, proj, shader, target, ws, batch_particles(grid), chunk())
 }
 
 /// [`draw`] into a narrow film (film.rs): each batch's tiles add into the film's 32-bit
@@ -260,7 +262,7 @@ pub(crate) fn draw(
 /// staging or folds; a stale tile is zeroed first. No noise tracking (a narrow film has no
 /// squared sums).
 pub(crate) fn draw_narrow(particles: &ParticleView, members: std::ops::Range<usize>, grid: &Grid, proj: &Projector, shader: &Shader, target: NarrowTarget, ws: &mut Workspace) {
-    draw_narrow_in(particles, members, grid, proj, shader, target, ws, batch_particles(grid), CHUNK)
+    draw_narrow_in(particles, members, grid, proj, shader, target, ws, batch_particles(grid), chunk())
 }
 
 /// A narrow film's sums, its marks of the stale and of the drawn tiles, and the surfaces'

@@ -1,19 +1,19 @@
 //! The candidates of every cell type, eight at a time in SIMD lanes: the acceptance test
-//! ([`super::candidate`]'s numbers, in the same IEEE operations and order: the same particles) in
-//! 512-bit f64 vectors, then the accepted ones placed and pushed in order. A candidate is
-//! short enough that its scalar evaluation (unit numbers, the local point, the shape
-//! functions, the interpolated scalar, the density table and, for a non-affine cell, its
-//! Jacobian) was most of a pass at the usual 1-20 particles a cell. Only on CPUs with
-//! AVX-512 (the scalar path elsewhere, and the reference the tests compare with).
+//! ([`super::candidate`]'s numbers, in the same IEEE operations and order: the same
+//! particles) in lanes of eight f64 ([`crate::simd::Simd`]: AVX-512, AVX2 or portable, one
+//! source), then the accepted ones placed and pushed in order. A candidate is short enough
+//! that its scalar evaluation (unit numbers, the local point, the shape functions, the
+//! interpolated scalar, the density table and, for a non-affine cell, its Jacobian) was most
+//! of a pass at the usual 1-20 particles a cell. [`super::candidate`] stays the definition
+//! the tests compare every path with.
 
 use super::{Groups, Normal, MEMBER_GROUP};
 use crate::cell::{self, tetra::Tetra, CellType, Shape};
 use crate::particles::encode_normal;
 use crate::random::Lanes;
 use crate::sampling::{CellRef, CellSample, MemberRange, Nodes, Sink};
-
-/// Lanes per step.
-const W: usize = 8;
+use crate::simd::lanes::{Portable, W};
+use crate::simd::{Level, Simd};
 
 #[cfg(test)]
 thread_local! {
@@ -21,24 +21,15 @@ thread_local! {
     pub(super) static SCALAR_ONLY: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
 }
 
-/// Whether the SIMD lanes serve cells of shape `S` with this density on this CPU.
+/// Whether the SIMD lanes serve cells of shape `S` with this density (on every path: the
+/// six shapes with lane kernels, and a density table of at least two entries).
 pub(super) fn available<S: Shape>(density: &crate::DensityFunction) -> bool {
     #[cfg(test)]
     if SCALAR_ONLY.with(|f| f.get()) {
         return false;
     }
-    if !matches!(S::TYPE, CellType::Tetra | CellType::Hexahedron | CellType::Wedge | CellType::Pyramid | CellType::QuadraticTetra | CellType::QuadraticHexahedron) {
-        return false;
-    }
-    #[cfg(target_arch = "x86_64")]
-    {
-        crate::simd::level() == crate::simd::Level::Avx512 && density.table_parts().0.len() >= 2
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        let _ = density;
-        false
-    }
+    matches!(S::TYPE, CellType::Tetra | CellType::Hexahedron | CellType::Wedge | CellType::Pyramid | CellType::QuadraticTetra | CellType::QuadraticHexahedron)
+        && density.table_parts().0.len() >= 2
 }
 
 /// Up to [`W`] candidates: the words of their blocks and their groups, with the
@@ -92,7 +83,7 @@ pub(super) struct Kept {
     pub(super) normal: [u32; W],
 }
 
-/// The candidates `range` of one cell, through the lanes.
+/// The candidates `range` of one cell, through the lanes of the process's SIMD path.
 #[allow(clippy::too_many_arguments)]
 pub(super) fn emit<S: Shape>(
     c: &CellRef,
@@ -104,24 +95,39 @@ pub(super) fn emit<S: Shape>(
     range: std::ops::Range<usize>,
     groups: Groups,
 ) {
-    #[cfg(target_arch = "x86_64")]
-    // SAFETY: available() found the CPU features (callers check it first).
-    unsafe {
-        emit_avx512::<S>(c, nodes, sink, rho_hat, lanes, groups_of, range, groups)
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        let _ = (c, nodes, sink, rho_hat, lanes, groups_of, range, groups);
-        unreachable!("available() is false without x86-64")
+    match crate::simd::level() {
+        // SAFETY: level() takes a path only where the CPU has its features.
+        #[cfg(target_arch = "x86_64")]
+        Level::Avx512 => unsafe { emit_avx512::<S>(c, nodes, sink, rho_hat, lanes, groups_of, range, groups) },
+        #[cfg(target_arch = "x86_64")]
+        Level::Avx2 => unsafe { emit_avx2::<S>(c, nodes, sink, rho_hat, lanes, groups_of, range, groups) },
+        _ => emit_in::<S, Portable>(Portable, c, nodes, sink, rho_hat, lanes, groups_of, range, groups),
     }
 }
 
-/// [`emit`] compiled for the lanes' features, so that the kernels and the placement
-/// (its rounding of normal codes included, a libm call on baseline x86-64) inline into it.
+/// [`emit_in`] compiled for AVX-512, so that the kernels and the placement (its rounding of
+/// normal codes included, a libm call on baseline x86-64) inline into it.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2")] // as simd::level checks
+#[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2")] // as simd::supported checks
 #[allow(clippy::too_many_arguments)]
-unsafe fn emit_avx512<S: Shape>(
+unsafe fn emit_avx512<S: Shape>(c: &CellRef, nodes: &mut Nodes, sink: &mut Sink, rho_hat: f64, lanes: &Lanes, groups_of: &[u32], range: std::ops::Range<usize>, groups: Groups) {
+    // SAFETY: the caller found the features.
+    let t = unsafe { crate::simd::avx512::Avx512::new() };
+    emit_in::<S, _>(t, c, nodes, sink, rho_hat, lanes, groups_of, range, groups)
+}
+
+/// [`emit_in`] of the portable lanes compiled for AVX2 and FMA (vectorised by the compiler).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")] // as simd::supported checks
+#[allow(clippy::too_many_arguments)]
+unsafe fn emit_avx2<S: Shape>(c: &CellRef, nodes: &mut Nodes, sink: &mut Sink, rho_hat: f64, lanes: &Lanes, groups_of: &[u32], range: std::ops::Range<usize>, groups: Groups) {
+    emit_in::<S, Portable>(Portable, c, nodes, sink, rho_hat, lanes, groups_of, range, groups)
+}
+
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn emit_in<S: Shape, T: Simd>(
+    t: T,
     c: &CellRef,
     nodes: &mut Nodes,
     sink: &mut Sink,
@@ -144,11 +150,7 @@ unsafe fn emit_avx512<S: Shape>(
             copy_lanes(&mut step.words[w], &lanes.c[w], at, n);
         }
         copy_lanes(&mut step.groups, groups_of, at, n);
-        if S::TYPE == CellType::Tetra {
-            accept_tetra_avx512(&cs, rho_hat, c.opts.members, &step, &mut kept)
-        } else {
-            accept_mapped_avx512::<S>(&cs, rho_hat, c.opts.members, &step, &mut kept)
-        }
+        accept::<S, T>(t, &cs, rho_hat, c.opts.members, &step, &mut kept);
         let mut mask = kept.mask & ((1u16 << n) - 1) as u8;
         while mask != 0 {
             let j = mask.trailing_zeros() as usize;
@@ -230,383 +232,355 @@ pub(super) fn accept_lane<S: Shape>(cs: &CellSample, rho_hat: f64, wanted: Membe
     let (jm, g) = cell::jacobian_and_local_gradient::<S>(cs.x, cs.s, xi);
     (bound * cs.j_max * S::majorant_weight(xi) < rho * crate::geometry::det3(&jm).abs()).then_some((m, xi, s, Some((jm, g))))
 }
-
-/// [`avx512::cube_root`] for the tests.
-#[cfg(all(test, target_arch = "x86_64"))]
-#[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2")]
-pub(super) unsafe fn avx512_cube_root(v: std::arch::x86_64::__m512d) -> std::arch::x86_64::__m512d {
-    avx512::cube_root(v)
+/// The acceptance test of a step on the lanes of `t`: [`accept_tetra`] or [`accept_mapped`].
+#[inline(always)]
+pub(super) fn accept<S: Shape, T: Simd>(t: T, cs: &CellSample, rho_hat: f64, wanted: MemberRange, step: &Step, out: &mut Kept) {
+    if S::TYPE == CellType::Tetra {
+        accept_tetra(t, cs, rho_hat, wanted, step, out)
+    } else {
+        accept_mapped::<S, T>(t, cs, rho_hat, wanted, step, out)
+    }
 }
 
-/// [`avx512::normal_code`] of eight Jacobians and local gradients, for the tests.
-#[cfg(all(test, target_arch = "x86_64"))]
-#[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2")]
-pub(super) unsafe fn avx512_normal_codes(jm: &[crate::geometry::Mat3; 8], g: &[[f64; 3]; 8]) -> [u32; 8] {
-    use std::arch::x86_64::*;
-    let lane = |f: &dyn Fn(usize) -> f64| _mm512_loadu_pd([0, 1, 2, 3, 4, 5, 6, 7].map(f).as_ptr());
-    let r = [0, 1, 2].map(|a| [0, 1, 2].map(|k| lane(&|l| jm[l][a][k])));
-    let b = [0, 1, 2].map(|k| lane(&|l| g[l][k]));
-    let det = lane(&|l| crate::geometry::det3(&jm[l]));
-    let c0 = [0, 1, 2].map(|k| lane(&|l| crate::geometry::cross(jm[l][1], jm[l][2])[k]));
-    let mut out = [0u32; 8];
-    _mm256_storeu_si256(out.as_mut_ptr() as *mut __m256i, avx512::normal_code(r, c0, det, b));
-    out
+/// [`accept`] on the path `level` (tests: every path against the scalar definition).
+#[cfg(test)]
+pub(super) fn accept_on<S: Shape>(level: Level, cs: &CellSample, rho_hat: f64, wanted: MemberRange, step: &Step, out: &mut Kept) {
+    assert!(crate::simd::supported().contains(&level));
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2")]
+    unsafe fn avx512<S: Shape>(cs: &CellSample, rho_hat: f64, wanted: MemberRange, step: &Step, out: &mut Kept) {
+        accept::<S, _>(unsafe { crate::simd::avx512::Avx512::new() }, cs, rho_hat, wanted, step, out)
+    }
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn avx2<S: Shape>(cs: &CellSample, rho_hat: f64, wanted: MemberRange, step: &Step, out: &mut Kept) {
+        accept::<S, Portable>(Portable, cs, rho_hat, wanted, step, out)
+    }
+    match level {
+        // SAFETY: the CPU has the features (asserted above).
+        #[cfg(target_arch = "x86_64")]
+        Level::Avx512 => unsafe { avx512::<S>(cs, rho_hat, wanted, step, out) },
+        #[cfg(target_arch = "x86_64")]
+        Level::Avx2 => unsafe { avx2::<S>(cs, rho_hat, wanted, step, out) },
+        _ => accept::<S, Portable>(Portable, cs, rho_hat, wanted, step, out),
+    }
 }
 
-#[cfg(target_arch = "x86_64")]
-mod avx512 {
-    use std::arch::x86_64::*;
-
+/// `encode_normal(solve_rows(J, g))` of eight Jacobians and gradients on the path `level`,
+/// and `cube_root` of eight values (tests).
+#[cfg(test)]
+pub(super) fn normal_codes_and_cube_roots_on(level: Level, jm: &[crate::geometry::Mat3; W], g: &[[f64; 3]; W], v: &[f64; W]) -> ([u32; W], [f64; W]) {
+    assert!(crate::simd::supported().contains(&level));
     #[inline(always)]
-    pub(super) unsafe fn pd(v: f64) -> __m512d {
-        _mm512_set1_pd(v)
+    fn run<T: Simd>(t: T, jm: &[crate::geometry::Mat3; W], g: &[[f64; 3]; W], v: &[f64; W]) -> ([u32; W], [f64; W]) {
+        let lane = |f: &dyn Fn(usize) -> f64| t.load(&[0, 1, 2, 3, 4, 5, 6, 7].map(f));
+        let r = [0, 1, 2].map(|a| [0, 1, 2].map(|k| lane(&|l| jm[l][a][k])));
+        let b = [0, 1, 2].map(|k| lane(&|l| g[l][k]));
+        let det = lane(&|l| crate::geometry::det3(&jm[l]));
+        let c0 = [0, 1, 2].map(|k| lane(&|l| crate::geometry::cross(jm[l][1], jm[l][2])[k]));
+        let (mut codes, mut roots) = ([0u32; W], [0.0; W]);
+        t.store_u(normal_code(t, r, c0, det, b), &mut codes);
+        t.store(t.cube_root(t.load(v)), &mut roots);
+        (codes, roots)
     }
-
-    #[inline(always)]
-    pub(super) unsafe fn load(v: &[u32; 8]) -> __m256i {
-        _mm256_loadu_si256(v.as_ptr() as *const __m256i)
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2")]
+    unsafe fn avx512(jm: &[crate::geometry::Mat3; W], g: &[[f64; 3]; W], v: &[f64; W]) -> ([u32; W], [f64; W]) {
+        run(unsafe { crate::simd::avx512::Avx512::new() }, jm, g, v)
     }
-
-    /// `random::unit` in lanes: `(w + 1/2) 2^-32`.
-    #[inline(always)]
-    pub(super) unsafe fn unit(v: __m256i) -> __m512d {
-        _mm512_mul_pd(_mm512_add_pd(_mm512_cvtepu32_pd(v), pd(0.5)), pd(1.0 / 4_294_967_296.0))
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn avx2(jm: &[crate::geometry::Mat3; W], g: &[[f64; 3]; W], v: &[f64; W]) -> ([u32; W], [f64; W]) {
+        run(Portable, jm, g, v)
     }
+    match level {
+        // SAFETY: the CPU has the features (asserted above).
+        #[cfg(target_arch = "x86_64")]
+        Level::Avx512 => unsafe { avx512(jm, g, v) },
+        #[cfg(target_arch = "x86_64")]
+        Level::Avx2 => unsafe { avx2(jm, g, v) },
+        _ => run(Portable, jm, g, v),
+    }
+}
 
-    /// `cell::pyramid::cube_root` in lanes, its operations in its order. `getexp` and
-    /// `getmant` split `v` into `2^e m` exactly; `q = floor((e + 1/2) / 3)` is `e`'s
-    /// Euclidean quotient (the half keeps the product off the integers); the scalings by
-    /// powers of two are exact.
-    #[inline(always)]
-    pub(super) unsafe fn cube_root(v: __m512d) -> __m512d {
-        let (sub, mul, add, div) = (_mm512_sub_pd, _mm512_mul_pd, _mm512_add_pd, _mm512_div_pd);
-        let e = _mm512_getexp_pd(v);
-        let m = _mm512_getmant_pd::<_MM_MANT_NORM_1_2, _MM_MANT_SIGN_SRC>(v);
-        // Round down, exceptions suppressed.
-        let q = _mm512_roundscale_pd::<0x09>(mul(add(e, pd(0.5)), pd(1.0 / 3.0)));
-        let y = _mm512_scalef_pd(m, sub(e, mul(pd(3.0), q)));
-        let [c0, c1, c2] = crate::cell::pyramid::CUBE_ROOT_GUESS;
-        let mut x = add(pd(c0), mul(y, add(pd(c1), mul(y, pd(c2)))));
-        for _ in 0..3 {
-            let x3 = mul(mul(x, x), x);
-            x = div(mul(x, add(x3, mul(pd(2.0), y))), add(mul(pd(2.0), x3), y));
+/// The lanes' world positions from their shape function values `w` (one per node of `x`):
+/// `combine_points`, from 0, node by node.
+#[inline(always)]
+fn positions<T: Simd>(t: T, w: &[T::F], x: &[[f64; 3]], out: &mut Kept) {
+    for k in 0..3 {
+        let mut p = t.splat(0.0);
+        for (wi, xi) in w.iter().zip(x) {
+            p = p + *wi * t.splat(xi[k]);
         }
-        _mm512_scalef_pd(x, q)
+        t.store(p, &mut out.p[k]);
     }
+}
 
-    /// The lanes' world positions from their shape function values `w` (one per node of
-    /// `x`): `combine_points`, from 0, node by node.
-    #[inline(always)]
-    pub(super) unsafe fn positions(w: &[__m512d], x: &[[f64; 3]], out: &mut super::Kept) {
-        for k in 0..3 {
-            let mut p = pd(0.0);
-            for (wi, xi) in w.iter().zip(x) {
-                p = _mm512_add_pd(p, _mm512_mul_pd(*wi, pd(xi[k])));
-            }
-            _mm512_storeu_pd(out.p[k].as_mut_ptr(), p);
-        }
+/// `encode_normal(solve_rows(J, g))` in lanes, their operations in their order: the rows of
+/// J, `cross(J1, J2)` and `det3(J)` as the kernel has them.
+#[inline(always)]
+fn normal_code<T: Simd>(t: T, r: [[T::F; 3]; 3], c0: [T::F; 3], det: T::F, b: [T::F; 3]) -> T::U {
+    let (zero, one) = (t.splat(0.0), t.splat(1.0));
+    // solve_rows: zeros unless det is finite and non-zero.
+    let solvable = t.ne(det, zero) & t.lt(t.abs(det), t.splat(f64::INFINITY));
+    let inv = one / det;
+    let (c1, c2) = (cross(r[2], r[0]), cross(r[0], r[1]));
+    let mut g = [zero; 3];
+    for k in 0..3 {
+        g[k] = t.select(solvable, (b[0] * c0[k] + b[1] * c1[k] + b[2] * c2[k]) * inv, zero);
     }
+    // encode_normal.
+    let l1 = t.abs(g[0]) + t.abs(g[1]) + t.abs(g[2]);
+    let valid = t.gt(l1, zero) & t.lt(l1, t.splat(f64::INFINITY));
+    let (x, y) = (g[0] / l1, g[1] / l1);
+    let lower = t.lt(g[2], zero);
+    let fx = (one - t.abs(y)) * sign(t, x);
+    let fy = (one - t.abs(x)) * sign(t, y);
+    let (x, y) = (t.select(lower, fx, x), t.select(lower, fy, y));
+    let code = t.or_u(unorm16(t, x), t.shl16_u(unorm16(t, y)));
+    // Code 0 is NO_NORMAL: (0, 0) encodes -z, as (1, 1) does.
+    let code = t.select_eq_u(code, 0, t.splat_u(u32::MAX), code);
+    t.maskz_u(valid, code)
+}
 
-    /// `encode_normal(solve_rows(J, g))` in lanes, their operations in their order: the
-    /// rows of J, `cross(J1, J2)` and `det3(J)` as the kernel has them. (No closures or
-    /// array maps here: they would not inherit the caller's target features, and their
-    /// intrinsics would become calls.)
-    #[inline(always)]
-    pub(super) unsafe fn normal_code(r: [[__m512d; 3]; 3], c0: [__m512d; 3], det: __m512d, b: [__m512d; 3]) -> __m256i {
-        let (sub, mul, add, div) = (_mm512_sub_pd, _mm512_mul_pd, _mm512_add_pd, _mm512_div_pd);
-        // solve_rows: zeros unless det is finite and non-zero.
-        let solvable = _mm512_cmp_pd_mask::<_CMP_NEQ_UQ>(det, pd(0.0)) & _mm512_cmp_pd_mask::<_CMP_LT_OQ>(abs(det), pd(f64::INFINITY));
-        let inv = div(pd(1.0), det);
-        let (c1, c2) = (cross(r[2], r[0]), cross(r[0], r[1]));
-        let mut g = [pd(0.0); 3];
-        for k in 0..3 {
-            g[k] = _mm512_maskz_mov_pd(solvable, mul(add(add(mul(b[0], c0[k]), mul(b[1], c1[k])), mul(b[2], c2[k])), inv));
-        }
-        // encode_normal.
-        let l1 = add(add(abs(g[0]), abs(g[1])), abs(g[2]));
-        let valid = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(l1, pd(0.0)) & _mm512_cmp_pd_mask::<_CMP_LT_OQ>(l1, pd(f64::INFINITY));
-        let (x, y) = (div(g[0], l1), div(g[1], l1));
-        let lower = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(g[2], pd(0.0));
-        let fx = mul(sub(pd(1.0), abs(y)), sign(x));
-        let fy = mul(sub(pd(1.0), abs(x)), sign(y));
-        let (x, y) = (_mm512_mask_blend_pd(lower, x, fx), _mm512_mask_blend_pd(lower, y, fy));
-        let code = _mm256_or_si256(unorm16(x), _mm256_slli_epi32::<16>(unorm16(y)));
-        // Code 0 is NO_NORMAL: (0, 0) encodes -z, as (1, 1) does.
-        let zero = _mm256_cmpeq_epi32_mask(code, _mm256_setzero_si256());
-        let code = _mm256_mask_mov_epi32(code, zero, _mm256_set1_epi32(-1));
-        _mm256_maskz_mov_epi32(valid, code)
-    }
+#[inline(always)]
+fn cross<F: Copy + std::ops::Sub<Output = F> + std::ops::Mul<Output = F>>(a: [F; 3], b: [F; 3]) -> [F; 3] {
+    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+}
 
-    #[inline(always)]
-    pub(super) unsafe fn abs(v: __m512d) -> __m512d {
-        _mm512_castsi512_pd(_mm512_and_si512(_mm512_castpd_si512(v), _mm512_set1_epi64(i64::MAX)))
-    }
+/// 1 where `v >= 0`, else -1.
+#[inline(always)]
+fn sign<T: Simd>(t: T, v: T::F) -> T::F {
+    t.select(t.ge(v, t.splat(0.0)), t.splat(1.0), t.splat(-1.0))
+}
 
-    #[inline(always)]
-    pub(super) unsafe fn cross(a: [__m512d; 3], b: [__m512d; 3]) -> [__m512d; 3] {
-        let (sub, mul) = (_mm512_sub_pd, _mm512_mul_pd);
-        [sub(mul(a[1], b[2]), mul(a[2], b[1])), sub(mul(a[2], b[0]), mul(a[0], b[2])), sub(mul(a[0], b[1]), mul(a[1], b[0]))]
-    }
+/// `((v 0.5 + 0.5) 65535).round().clamp(0, 65535) as u32` for `v` in [-1, 1]: the argument
+/// is in [0, 65535] and its fraction exact, so rounding half away from zero is the
+/// truncation plus one where the fraction is at least one half.
+#[inline(always)]
+fn unorm16<T: Simd>(t: T, v: T::F) -> T::U {
+    let a = (v * t.splat(0.5) + t.splat(0.5)) * t.splat(65535.0);
+    let r = t.trunc(a);
+    let up = t.ge(a - r, t.splat(0.5));
+    let r = t.select(up, r + t.splat(1.0), r);
+    t.to_u32(t.min(t.max(r, t.splat(0.0)), t.splat(65535.0)))
+}
 
-    /// 1 where `v >= 0`, else -1.
-    #[inline(always)]
-    unsafe fn sign(v: __m512d) -> __m512d {
-        _mm512_mask_blend_pd(_mm512_cmp_pd_mask::<_CMP_GE_OQ>(v, pd(0.0)), pd(-1.0), pd(1.0))
-    }
+/// Member `first + floor(a k / 2^32)` and acceptance number `unit(a k mod 2^32)`.
+#[inline(always)]
+fn member_and_u<T: Simd>(t: T, step: &Step) -> (T::U, T::F) {
+    // A group's first member g 16 and size (16, or last_k for the last group).
+    const _: () = assert!(MEMBER_GROUP == 16);
+    let g = t.load_u(&step.groups);
+    let k = t.select_eq_u(g, step.count.wrapping_sub(1), t.splat_u(step.last_k), t.splat_u(16));
+    let (hi, lo) = t.mul_wide_u(t.load_u(&step.words[0]), k);
+    (t.add_u(t.shl4_u(g), hi), t.unit(lo))
+}
 
-    /// `((v 0.5 + 0.5) 65535).round().clamp(0, 65535) as u32` for `v` in [-1, 1]: the
-    /// argument is in [0, 65535] and its fraction exact, so rounding half away from zero
-    /// is the truncation plus one where the fraction is at least one half.
-    #[inline(always)]
-    unsafe fn unorm16(v: __m512d) -> __m256i {
-        let a = _mm512_mul_pd(_mm512_add_pd(_mm512_mul_pd(v, pd(0.5)), pd(0.5)), pd(65535.0));
-        let t = _mm512_roundscale_pd::<0x0B>(a); // truncate, exceptions suppressed
-        let up = _mm512_cmp_pd_mask::<_CMP_GE_OQ>(_mm512_sub_pd(a, t), pd(0.5));
-        let r = _mm512_mask_add_pd(t, up, t, pd(1.0));
-        _mm512_cvttpd_epu32(_mm512_min_pd(_mm512_max_pd(r, pd(0.0)), pd(65535.0)))
-    }
+/// `rho(s)` (DensityFunction::rho): the table position clamped to [0, N - 1] (NaN stays
+/// NaN), interpolated (its entry capped at N - 2, NaN as entry 0), positive part.
+#[inline(always)]
+fn rho<T: Simd>(t: T, density: &crate::DensityFunction, s: T::F) -> T::F {
+    let (table, smin, per_unit) = density.table_parts();
+    let (zero, last) = (t.splat(0.0), t.splat((table.len() - 1) as f64));
+    let p = (s - t.splat(smin)) * t.splat(per_unit);
+    let p = t.select(t.lt(p, zero), zero, p);
+    let p = t.select(t.gt(p, last), last, p);
+    t.max(t.interpolate(table, p), zero)
+}
 
-    /// Member `first + floor(a k / 2^32)` and acceptance number `unit(a k mod 2^32)`.
-    #[inline(always)]
-    pub(super) unsafe fn member_and_u(step: &super::Step) -> (__m256i, __m512d) {
-        // A group's first member g 16 and size (16, or last_k for the last group).
-        const _: () = assert!(super::MEMBER_GROUP == 16);
-        let g = load(&step.groups);
-        let last = _mm256_cmpeq_epi32_mask(g, _mm256_set1_epi32(step.count as i32 - 1));
-        let k = _mm256_mask_blend_epi32(last, _mm256_set1_epi32(16), _mm256_set1_epi32(step.last_k as i32));
-        let first = _mm256_slli_epi32::<4>(g);
-        let ak = _mm512_mul_epu32(_mm512_cvtepu32_epi64(load(&step.words[0])), _mm512_cvtepu32_epi64(k));
-        let m = _mm256_add_epi32(first, _mm512_cvtepi64_epi32(_mm512_srli_epi64::<32>(ak)));
-        (m, unit(_mm512_cvtepi64_epi32(ak)))
-    }
+/// `Tetra::sample_reference` in lanes: the three numbers sorted by min/max networks (its
+/// swaps: no NaN comes from `unit`), then their differences.
+#[inline(always)]
+fn sorted_barycentric<T: Simd>(t: T, x0: T::F, x1: T::F, x2: T::F) -> [T::F; 3] {
+    let (a1, b1) = (t.min(x0, x1), t.max(x0, x1));
+    let (b2, c2) = (t.min(b1, x2), t.max(b1, x2));
+    let (a3, b3) = (t.min(a1, b2), t.max(a1, b2));
+    [a3, b3 - a3, c2 - b3]
+}
 
-    /// `rho(s)` (DensityFunction::rho): the table position clamped to [0, N - 1] (NaN
-    /// stays NaN), its entry (NaN converts to 0, as `as usize` does) capped at N - 2,
-    /// linear, positive part.
-    #[inline(always)]
-    pub(super) unsafe fn rho(density: &crate::DensityFunction, s: __m512d) -> __m512d {
-        let (table, smin, per_unit) = density.table_parts();
-        let last = (table.len() - 1) as f64;
-        let mut p = _mm512_mul_pd(_mm512_sub_pd(s, pd(smin)), pd(per_unit));
-        p = _mm512_mask_mov_pd(p, _mm512_cmp_pd_mask::<_CMP_LT_OQ>(p, pd(0.0)), pd(0.0));
-        p = _mm512_mask_mov_pd(p, _mm512_cmp_pd_mask::<_CMP_GT_OQ>(p, pd(last)), pd(last));
-        let ordered = _mm512_cmp_pd_mask::<_CMP_ORD_Q>(p, p);
-        let i = _mm512_min_epu64(_mm512_maskz_mov_epi64(ordered, _mm512_cvttpd_epu64(p)), _mm512_set1_epi64(table.len() as i64 - 2));
-        let f = _mm512_sub_pd(p, _mm512_cvtepu64_pd(i));
-        let r0 = _mm512_i64gather_pd::<8>(i, table.as_ptr());
-        let r1 = _mm512_i64gather_pd::<8>(i, table.as_ptr().add(1));
-        _mm512_max_pd(_mm512_add_pd(r0, _mm512_mul_pd(f, _mm512_sub_pd(r1, r0))), pd(0.0))
+/// `sum_i w_i v_i` in node order, from the first product (as `Iterator::sum`, whose -0.0
+/// start changes no value).
+#[inline(always)]
+fn combine<T: Simd>(t: T, w: &[T::F], v: &[f64]) -> T::F {
+    let mut acc = w[0] * t.splat(v[0]);
+    for (wi, vi) in w.iter().zip(v).skip(1) {
+        acc = acc + *wi * t.splat(*vi);
     }
-
-    /// `Tetra::sample_reference` in lanes: the three numbers sorted by min/max networks
-    /// (its swaps: no NaN comes from `unit`), then their differences.
-    #[inline(always)]
-    pub(super) unsafe fn sorted_barycentric(x0: __m512d, x1: __m512d, x2: __m512d) -> [__m512d; 3] {
-        let (a1, b1) = (_mm512_min_pd(x0, x1), _mm512_max_pd(x0, x1));
-        let (b2, c2) = (_mm512_min_pd(b1, x2), _mm512_max_pd(b1, x2));
-        let (a3, b3) = (_mm512_min_pd(a1, b2), _mm512_max_pd(a1, b2));
-        [a3, _mm512_sub_pd(b3, a3), _mm512_sub_pd(c2, b3)]
-    }
-
-    /// Lanes whose member is in `wanted`.
-    #[inline(always)]
-    pub(super) unsafe fn wanted_mask(m: __m256i, wanted: crate::sampling::MemberRange) -> __mmask8 {
-        _mm256_cmpge_epu32_mask(m, _mm256_set1_epi32(wanted.start as i32)) & _mm256_cmplt_epu32_mask(m, _mm256_set1_epi32(wanted.end as i32))
-    }
-
-    /// `sum_i w_i v_i` in node order, from the first product (as `Iterator::sum`, whose
-    /// -0.0 start changes no value).
-    #[inline(always)]
-    pub(super) unsafe fn combine(w: &[__m512d], v: &[f64]) -> __m512d {
-        let mut acc = _mm512_mul_pd(w[0], pd(v[0]));
-        for (wi, vi) in w.iter().zip(v).skip(1) {
-            acc = _mm512_add_pd(acc, _mm512_mul_pd(*wi, pd(*vi)));
-        }
-        acc
-    }
+    acc
 }
 
 /// The acceptance test of a tetrahedron's step in eight f64 lanes: `xi` the sorted
 /// barycentric point of the three unit numbers (min/max networks: the swaps of
 /// `Tetra::sample_reference`), `s` interpolated, kept where `u rho_hat < rho(s)` and the
 /// member is wanted.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2")] // as simd::level checks
-pub(super) unsafe fn accept_tetra_avx512(cs: &CellSample, rho_hat: f64, wanted: MemberRange, step: &Step, out: &mut Kept) {
-    use avx512::*;
-    use std::arch::x86_64::*;
-    let (m, u) = member_and_u(step);
-    let xi = sorted_barycentric(unit(load(&step.words[1])), unit(load(&step.words[2])), unit(load(&step.words[3])));
+#[inline(always)]
+fn accept_tetra<T: Simd>(t: T, cs: &CellSample, rho_hat: f64, wanted: MemberRange, step: &Step, out: &mut Kept) {
+    let (m, u) = member_and_u(t, step);
+    let xi = sorted_barycentric(t, t.unit(t.load_u(&step.words[1])), t.unit(t.load_u(&step.words[2])), t.unit(t.load_u(&step.words[3])));
     // Tetra::weights.
-    let w = [_mm512_sub_pd(_mm512_sub_pd(_mm512_sub_pd(pd(1.0), xi[0]), xi[1]), xi[2]), xi[0], xi[1], xi[2]];
-    let s = if cs.cell_field { pd(cs.s[0]) } else { combine(&w, cs.s) };
-    let accept = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(_mm512_mul_pd(u, pd(rho_hat)), rho(cs.density, s));
-    out.mask = accept & wanted_mask(m, wanted);
+    let w = [t.splat(1.0) - xi[0] - xi[1] - xi[2], xi[0], xi[1], xi[2]];
+    let s = if cs.cell_field { t.splat(cs.s[0]) } else { combine(t, &w, cs.s) };
+    let accept = t.lt(u * t.splat(rho_hat), rho(t, cs.density, s));
+    out.mask = t.bits(accept & t.in_range_u(m, wanted.start, wanted.end));
     if out.mask != 0 {
-        positions(&w, cs.x, out);
+        positions(t, &w, cs.x, out);
     }
-    _mm256_storeu_si256(out.member.as_mut_ptr() as *mut __m256i, m);
+    t.store_u(m, &mut out.member);
     for (k, x) in xi.iter().enumerate() {
-        _mm512_storeu_pd(out.xi[k].as_mut_ptr(), *x);
+        t.store(*x, &mut out.xi[k]);
     }
-    _mm512_storeu_pd(out.s.as_mut_ptr(), s);
+    t.store(s, &mut out.s);
 }
 
-/// The acceptance test of a step of a non-affine cell (hexahedra, quadratic tetrahedra)
-/// in eight f64 lanes: `xi` from the three unit numbers (`S::sample_reference`: as they
-/// are, or sorted as for a tetrahedron), the shape functions, `s` interpolated, the first
-/// test `u rho_hat < rho(s)`, then the Jacobian rows `J[a][k] = sum_i dN_i/dxi_a x_i[k]`
-/// and the local gradient (sums from 0.0, as `jacobian_and_local_gradient`), and the
-/// second test `u rho_hat J_max < rho |det J|`. Each shape's functions are written as in
-/// its scalar module, operation for operation.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512dq,avx512vl,avx2")] // as simd::level checks
-pub(super) unsafe fn accept_mapped_avx512<S: Shape>(cs: &CellSample, rho_hat: f64, wanted: MemberRange, step: &Step, out: &mut Kept) {
-    use avx512::*;
-    use std::arch::x86_64::*;
-    let (sub, mul, add) = (_mm512_sub_pd, _mm512_mul_pd, _mm512_add_pd);
-    let (m, u) = member_and_u(step);
-    let (x0, x1, x2) = (unit(load(&step.words[1])), unit(load(&step.words[2])), unit(load(&step.words[3])));
-    let neg = |v: __m512d| _mm512_xor_pd(v, pd(-0.0));
+/// The acceptance test of a step of a non-affine cell in eight f64 lanes: `xi` from the
+/// three unit numbers (`S::sample_majorant`: as they are, sorted as for a tetrahedron,
+/// folded for the wedge, `t = 1 - v^(1/3)` for the pyramid), the shape functions, `s`
+/// interpolated, the first test `u rho_hat < rho(s)`, then the Jacobian rows
+/// `J[a][k] = sum_i dN_i/dxi_a x_i[k]` and the local gradient (sums from 0.0, as
+/// `jacobian_and_local_gradient`), and the second test `u rho_hat J_max w(xi) < rho |det J|`.
+/// Each shape's functions are written as in its scalar module, operation for operation.
+#[inline(always)]
+fn accept_mapped<S: Shape, T: Simd>(t: T, cs: &CellSample, rho_hat: f64, wanted: MemberRange, step: &Step, out: &mut Kept) {
+    let (zero, one) = (t.splat(0.0), t.splat(1.0));
+    let (m, u) = member_and_u(t, step);
+    let (x0, x1, x2) = (t.unit(t.load_u(&step.words[1])), t.unit(t.load_u(&step.words[2])), t.unit(t.load_u(&step.words[3])));
     let xi = match S::TYPE {
-        CellType::QuadraticTetra => sorted_barycentric(x0, x1, x2),
+        CellType::QuadraticTetra => sorted_barycentric(t, x0, x1, x2),
         CellType::Wedge => {
             // The unit square folded along r + s = 1.
-            let fold = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(add(x0, x1), pd(1.0));
-            [_mm512_mask_blend_pd(fold, x0, sub(pd(1.0), x0)), _mm512_mask_blend_pd(fold, x1, sub(pd(1.0), x1)), x2]
+            let fold = t.gt(x0 + x1, one);
+            [t.select(fold, one - x0, x0), t.select(fold, one - x1, x1), x2]
         }
         // t = 1 - v^(1/3) (Pyramid::sample_majorant).
-        CellType::Pyramid => [x0, x1, sub(pd(1.0), cube_root(x2))],
+        CellType::Pyramid => [x0, x1, one - t.cube_root(x2)],
         _ => [x0, x1, x2],
     };
     let nodes = S::NODES;
-    let mut w = [pd(0.0); 20];
-    let mut d = [[pd(0.0); 3]; 20];
+    let mut w = [zero; 20];
+    let mut d = [[zero; 3]; 20];
     match S::TYPE {
         CellType::Wedge => {
             const DL: [[f64; 2]; 3] = [[-1.0, -1.0], [0.0, 1.0], [1.0, 0.0]];
-            let l = [sub(sub(pd(1.0), xi[0]), xi[1]), xi[1], xi[0]];
-            let (b, t) = (sub(pd(1.0), xi[2]), xi[2]);
+            let l = [one - xi[0] - xi[1], xi[1], xi[0]];
+            let (b, tt) = (one - xi[2], xi[2]);
             for i in 0..3 {
-                w[i] = mul(l[i], b);
-                w[i + 3] = mul(l[i], t);
-                d[i] = [mul(pd(DL[i][0]), b), mul(pd(DL[i][1]), b), neg(l[i])];
-                d[i + 3] = [mul(pd(DL[i][0]), t), mul(pd(DL[i][1]), t), l[i]];
+                w[i] = l[i] * b;
+                w[i + 3] = l[i] * tt;
+                d[i] = [t.splat(DL[i][0]) * b, t.splat(DL[i][1]) * b, t.neg(l[i])];
+                d[i + 3] = [t.splat(DL[i][0]) * tt, t.splat(DL[i][1]) * tt, l[i]];
             }
         }
         CellType::Pyramid => {
-            let [r, s, t] = xi;
-            let (rm, sm, tm) = (sub(pd(1.0), r), sub(pd(1.0), s), sub(pd(1.0), t));
-            w[..5].copy_from_slice(&[mul(mul(rm, sm), tm), mul(mul(r, sm), tm), mul(mul(r, s), tm), mul(mul(rm, s), tm), t]);
-            d[0] = [mul(neg(sm), tm), mul(neg(rm), tm), mul(neg(rm), sm)];
-            d[1] = [mul(sm, tm), mul(neg(r), tm), mul(neg(r), sm)];
-            d[2] = [mul(s, tm), mul(r, tm), mul(neg(r), s)];
-            d[3] = [mul(neg(s), tm), mul(rm, tm), mul(neg(rm), s)];
-            d[4] = [pd(0.0), pd(0.0), pd(1.0)];
+            let [r, s, tt] = xi;
+            let (rm, sm, tm) = (one - r, one - s, one - tt);
+            w[..5].copy_from_slice(&[rm * sm * tm, r * sm * tm, r * s * tm, rm * s * tm, tt]);
+            d[0] = [t.neg(sm) * tm, t.neg(rm) * tm, t.neg(rm) * sm];
+            d[1] = [sm * tm, t.neg(r) * tm, t.neg(r) * sm];
+            d[2] = [s * tm, r * tm, t.neg(r) * s];
+            d[3] = [t.neg(s) * tm, rm * tm, t.neg(rm) * s];
+            d[4] = [zero, zero, one];
         }
         CellType::QuadraticHexahedron => {
             use crate::cell::quadratic_hexahedron::U;
-            let u = [0, 1, 2].map(|a| sub(mul(pd(2.0), xi[a]), pd(1.0)));
-            for (i, c) in U.iter().enumerate() {
+            let u = [t.splat(2.0) * xi[0] - one, t.splat(2.0) * xi[1] - one, t.splat(2.0) * xi[2] - one];
+            for (i, cc) in U.iter().enumerate() {
                 if i < 8 {
-                    let f = [0, 1, 2].map(|a| add(pd(1.0), mul(u[a], pd(c[a]))));
-                    let g = sub(add(add(mul(u[0], pd(c[0])), mul(u[1], pd(c[1]))), mul(u[2], pd(c[2]))), pd(2.0));
-                    w[i] = mul(mul(mul(mul(pd(0.125), f[0]), f[1]), f[2]), g);
-                    d[i] = [
-                        mul(mul(mul(mul(pd(0.25), pd(c[0])), f[1]), f[2]), add(g, f[0])),
-                        mul(mul(mul(mul(pd(0.25), pd(c[1])), f[0]), f[2]), add(g, f[1])),
-                        mul(mul(mul(mul(pd(0.25), pd(c[2])), f[0]), f[1]), add(g, f[2])),
-                    ];
+                    let f = [one + u[0] * t.splat(cc[0]), one + u[1] * t.splat(cc[1]), one + u[2] * t.splat(cc[2])];
+                    let g = u[0] * t.splat(cc[0]) + u[1] * t.splat(cc[1]) + u[2] * t.splat(cc[2]) - t.splat(2.0);
+                    w[i] = t.splat(0.125) * f[0] * f[1] * f[2] * g;
+                    d[i] = [t.splat(0.25) * t.splat(cc[0]) * f[1] * f[2] * (g + f[0]), t.splat(0.25) * t.splat(cc[1]) * f[0] * f[2] * (g + f[1]), t.splat(0.25) * t.splat(cc[2]) * f[0] * f[1] * (g + f[2])];
                 } else {
-                    let mut v = pd(0.25);
-                    let (mut f, mut df) = ([pd(0.0); 3], [pd(0.0); 3]);
+                    let mut v = t.splat(0.25);
+                    let (mut f, mut df) = ([zero; 3], [zero; 3]);
                     for a in 0..3 {
-                        if c[a] == 0.0 {
-                            f[a] = sub(pd(1.0), mul(u[a], u[a]));
-                            df[a] = mul(pd(-2.0), u[a]);
+                        if cc[a] == 0.0 {
+                            f[a] = one - u[a] * u[a];
+                            df[a] = t.splat(-2.0) * u[a];
                         } else {
-                            f[a] = add(pd(1.0), mul(u[a], pd(c[a])));
-                            df[a] = pd(c[a]);
+                            f[a] = one + u[a] * t.splat(cc[a]);
+                            df[a] = t.splat(cc[a]);
                         }
-                        v = mul(v, f[a]);
+                        v = v * f[a];
                     }
                     w[i] = v;
-                    d[i] = [mul(mul(mul(pd(0.5), df[0]), f[1]), f[2]), mul(mul(mul(pd(0.5), f[0]), df[1]), f[2]), mul(mul(mul(pd(0.5), f[0]), f[1]), df[2])];
+                    d[i] = [t.splat(0.5) * df[0] * f[1] * f[2], t.splat(0.5) * f[0] * df[1] * f[2], t.splat(0.5) * f[0] * f[1] * df[2]];
                 }
             }
         }
         CellType::Hexahedron => {
             use crate::cell::hexahedron::NODES;
             // f(u; 0) = 1 - u, f(u; 1) = u per axis; df = -1 or 1.
-            let f = |a: usize, node: f64| if node == 0.0 { sub(pd(1.0), xi[a]) } else { xi[a] };
-            let df = |node: f64| pd(if node == 0.0 { -1.0 } else { 1.0 });
-            for (i, c) in NODES.iter().enumerate() {
-                let (fr, fs, ft) = (f(0, c[0]), f(1, c[1]), f(2, c[2]));
-                w[i] = mul(mul(fr, fs), ft);
-                d[i] = [mul(mul(df(c[0]), fs), ft), mul(mul(fr, df(c[1])), ft), mul(mul(fr, fs), df(c[2]))];
+            for (i, n) in NODES.iter().enumerate() {
+                let mut f = [zero; 3];
+                let mut df = [zero; 3];
+                for a in 0..3 {
+                    (f[a], df[a]) = if n[a] == 0.0 { (one - xi[a], t.splat(-1.0)) } else { (xi[a], one) };
+                }
+                w[i] = f[0] * f[1] * f[2];
+                d[i] = [df[0] * f[1] * f[2], f[0] * df[1] * f[2], f[0] * f[1] * df[2]];
             }
         }
         CellType::QuadraticTetra => {
             use crate::cell::quadratic_tetra::EDGES;
             const DL: [[f64; 3]; 4] = [[-1.0, -1.0, -1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
-            let l = [sub(sub(sub(pd(1.0), xi[0]), xi[1]), xi[2]), xi[0], xi[1], xi[2]];
+            let l = [one - xi[0] - xi[1] - xi[2], xi[0], xi[1], xi[2]];
             for i in 0..4 {
-                w[i] = mul(l[i], sub(mul(pd(2.0), l[i]), pd(1.0)));
-                let f = sub(mul(pd(4.0), l[i]), pd(1.0));
-                d[i] = [mul(f, pd(DL[i][0])), mul(f, pd(DL[i][1])), mul(f, pd(DL[i][2]))];
+                w[i] = l[i] * (t.splat(2.0) * l[i] - one);
+                let f = t.splat(4.0) * l[i] - one;
+                d[i] = [f * t.splat(DL[i][0]), f * t.splat(DL[i][1]), f * t.splat(DL[i][2])];
             }
             for (e, &(a, b)) in EDGES.iter().enumerate() {
-                w[4 + e] = mul(mul(pd(4.0), l[a]), l[b]);
-                let (la, lb) = (mul(pd(4.0), l[a]), mul(pd(4.0), l[b]));
-                d[4 + e] = [0, 1, 2].map(|k| add(mul(la, pd(DL[b][k])), mul(lb, pd(DL[a][k]))));
+                w[4 + e] = t.splat(4.0) * l[a] * l[b];
+                let (la, lb) = (t.splat(4.0) * l[a], t.splat(4.0) * l[b]);
+                d[4 + e] = [la * t.splat(DL[b][0]) + lb * t.splat(DL[a][0]), la * t.splat(DL[b][1]) + lb * t.splat(DL[a][1]), la * t.splat(DL[b][2]) + lb * t.splat(DL[a][2])];
             }
         }
         // available() admits no other shape.
         _ => unreachable!("no SIMD lanes for {:?}", S::TYPE),
     }
-    let s = if cs.cell_field { pd(cs.s[0]) } else { combine(&w[..nodes], cs.s) };
-    let rho = rho(cs.density, s);
-    let bound = mul(u, pd(rho_hat));
-    let first = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(bound, rho) & wanted_mask(m, wanted);
-    let mut j = [[pd(0.0); 3]; 3];
-    let mut g = [pd(0.0); 3];
-    if first != 0 {
+    let s = if cs.cell_field { t.splat(cs.s[0]) } else { combine(t, &w[..nodes], cs.s) };
+    let rho = rho(t, cs.density, s);
+    let bound = u * t.splat(rho_hat);
+    let first = t.lt(bound, rho) & t.in_range_u(m, wanted.start, wanted.end);
+    let mut j = [[zero; 3]; 3];
+    let mut g = [zero; 3];
+    if t.bits(first) != 0 {
         for i in 0..nodes {
             for a in 0..3 {
                 for k in 0..3 {
-                    j[a][k] = add(j[a][k], mul(d[i][a], pd(cs.x[i][k])));
+                    j[a][k] = j[a][k] + d[i][a] * t.splat(cs.x[i][k]);
                 }
-                g[a] = add(g[a], mul(d[i][a], pd(cs.s[i])));
+                g[a] = g[a] + d[i][a] * t.splat(cs.s[i]);
             }
         }
     }
     // det3 = dot(J0, cross(J1, J2)).
     let (r0, r1, r2) = (j[0], j[1], j[2]);
     let cx = cross(r1, r2);
-    let det = add(add(mul(r0[0], cx[0]), mul(r0[1], cx[1])), mul(r0[2], cx[2]));
-    let abs_det = abs(det);
+    let det = r0[0] * cx[0] + r0[1] * cx[1] + r0[2] * cx[2];
     // The Jacobian bound J_max w(xi) (Shape::majorant_weight: (1 - t)^2 for the pyramid).
     let limit = match S::TYPE {
         CellType::Pyramid => {
-            let tm = sub(pd(1.0), xi[2]);
-            mul(mul(bound, pd(cs.j_max)), mul(tm, tm))
+            let tm = one - xi[2];
+            bound * t.splat(cs.j_max) * (tm * tm)
         }
-        _ => mul(bound, pd(cs.j_max)),
+        _ => bound * t.splat(cs.j_max),
     };
-    let second = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(limit, mul(rho, abs_det));
-    out.mask = first & second;
+    let second = t.lt(limit, rho * t.abs(det));
+    out.mask = t.bits(first & second);
     if out.mask != 0 {
-        positions(&w[..nodes], cs.x, out);
-        let code = if cs.cell_field { _mm256_setzero_si256() } else { normal_code([r0, r1, r2], cx, det, g) };
-        _mm256_storeu_si256(out.normal.as_mut_ptr() as *mut __m256i, code);
+        positions(t, &w[..nodes], cs.x, out);
+        let code = if cs.cell_field { t.splat_u(0) } else { normal_code(t, [r0, r1, r2], cx, det, g) };
+        t.store_u(code, &mut out.normal);
     }
-    _mm256_storeu_si256(out.member.as_mut_ptr() as *mut __m256i, m);
+    t.store_u(m, &mut out.member);
     for k in 0..3 {
-        _mm512_storeu_pd(out.xi[k].as_mut_ptr(), xi[k]);
-        _mm512_storeu_pd(out.g[k].as_mut_ptr(), g[k]);
+        t.store(xi[k], &mut out.xi[k]);
+        t.store(g[k], &mut out.g[k]);
         for a in 0..3 {
-            _mm512_storeu_pd(out.j[3 * a + k].as_mut_ptr(), j[a][k]);
+            t.store(j[a][k], &mut out.j[3 * a + k]);
         }
     }
-    _mm512_storeu_pd(out.s.as_mut_ptr(), s);
+    t.store(s, &mut out.s);
 }

@@ -41,11 +41,13 @@ pub const MEMBER_GROUP: u32 = 16;
 const GROUP_STREAM: u32 = 1 << 31;
 
 pub(super) fn sample<S: Shape>(c: &CellRef, nodes: &mut Nodes, sink: &mut Sink) {
-    sample_in::<S>(c, nodes, sink, LANES)
+    sample_in::<S>(c, nodes, sink, lanes())
 }
 
-/// Cells sampled together by [`sample_cells`].
-const BATCH_CELLS: usize = 512;
+/// Cells sampled together by [`sample_cells`] (sized by the L2 cache: `machine`).
+fn batch_cells() -> usize {
+    crate::machine::sampler_batch_cells()
+}
 
 /// The plan of one cell of a batch.
 #[derive(Clone, Copy)]
@@ -91,7 +93,7 @@ pub(crate) struct Batch {
 }
 
 /// Sample the cells at the table positions `cells` (runs, in order), batched: the count blocks of
-/// [`BATCH_CELLS`] cells, then the candidate blocks of as many cells as [`LANES`] holds, are
+/// [`batch_cells`] cells, then the candidate blocks of as many cells as [`lanes`] holds, are
 /// computed together in SIMD lanes (the same numbers as each cell's streams, used in the same
 /// order: each cell's candidates group by group, block by block, cells in order). A cell's
 /// nodes are gathered only when one of its candidates belongs to a member being sampled.
@@ -111,7 +113,7 @@ pub(super) fn sample_cells(
     let mut all = cells.iter().flat_map(|r| r.clone());
     loop {
         positions.clear();
-        positions.extend(all.by_ref().take(BATCH_CELLS));
+        positions.extend(all.by_ref().take(batch_cells()));
         if positions.is_empty() {
             break;
         }
@@ -134,6 +136,7 @@ fn sample_batch(
     batch: &mut Batch,
 ) {
     let gr = Groups::new(opts);
+    let lanes_max = lanes();
     let (g_lo, g_hi, wanted) = (gr.lo, gr.hi, opts.members);
     let per_cell = (g_hi - g_lo) as usize;
     let Batch { plans, counts, blocks, groups: lane_groups, drawn, .. } = batch;
@@ -186,13 +189,13 @@ fn sample_batch(
             total += n;
         }
         p.candidates = total;
-        if total as usize > LANES / 4 {
+        if total as usize > lanes_max / 4 {
             p.kind = Kind::Alone;
         } else {
             sink.count_candidates(total as u64);
         }
     }
-    // 3. Candidate blocks of consecutive cells in windows of at most LANES, then each cell's
+    // 3. Candidate blocks of consecutive cells in windows of at most `lanes_max`, then each cell's
     //    candidates in order.
     let mut first = 0usize;
     while first < plans.len() {
@@ -200,14 +203,14 @@ fn sample_batch(
             let p = &plans[first];
             let cell = CellRef { id: p.id, j_max: p.j_max, lo: p.lo, hi: p.hi, cell_field: super::no_gradient(mesh, p.lo, p.hi), density, opts, clip: p.clip };
             nodes.reset(p.cell);
-            crate::with_shape!(p.ty, S => sample_in::<S>(&cell, nodes, sink, LANES));
+            crate::with_shape!(p.ty, S => sample_in::<S>(&cell, nodes, sink, lanes_max));
             first += 1;
             continue;
         }
         // The window: Fine cells from `first` whose candidates fit.
         let mut end = first;
         let mut n = 0usize;
-        while end < plans.len() && plans[end].kind == Kind::Fine && n + plans[end].candidates as usize <= LANES {
+        while end < plans.len() && plans[end].kind == Kind::Fine && n + plans[end].candidates as usize <= lanes_max {
             n += plans[end].candidates as usize;
             end += 1;
         }
@@ -481,8 +484,11 @@ fn candidates_in_lanes<S: Shape>(
     sink.lanes = lanes;
 }
 
-/// Most random blocks computed at once for one cell (16 bytes each).
-const LANES: usize = 4096;
+/// Most random blocks computed at once (16 bytes each, and their groups): sized by the L2
+/// cache (`machine`).
+fn lanes() -> usize {
+    crate::machine::sampler_lanes()
+}
 
 /// The member of a candidate of the group whose first member is `first` (of `k`), if it is
 /// one of `wanted`. Poisson splitting: each candidate of the group's process goes to one of

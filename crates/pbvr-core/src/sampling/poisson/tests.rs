@@ -32,29 +32,22 @@ fn block_batches_change_nothing() {
             .collect();
         (bits, sink.stats.candidates)
     };
-    let (whole, candidates) = run(LANES);
+    let (whole, candidates) = run(lanes());
     assert!(candidates > 3 * 7 && whole.len() > 100, "{candidates} candidates, {} particles", whole.len());
     assert_eq!(run(7), (whole.clone(), candidates));
     assert_eq!(run(1), (whole.clone(), candidates));
     // The scalar candidates give the same particles as the SIMD lanes of tetrahedra.
     lanes::SCALAR_ONLY.with(|f| f.set(true));
-    let scalar = (run(LANES), run(7));
+    let scalar = (run(lanes()), run(7));
     lanes::SCALAR_ONLY.with(|f| f.set(false));
     assert_eq!(scalar.0, (whole.clone(), candidates));
     assert_eq!(scalar.1, (whole, candidates));
 }
 
-/// The SIMD acceptance tests of tetrahedra and hexahedra keep exactly the candidates of
-/// the scalar definition, with the same member, local point, scalar (and Jacobian and
-/// gradient) bits: random blocks, full and partial groups, member ranges, node scalars
-/// inside, outside and at the ends of the table's range, infinite and NaN ones, a cell
-/// field, and warped and inverted hexahedra (the Jacobian test).
-#[cfg(target_arch = "x86_64")]
+/// The lanes' cube root (the pyramid's sampling) is the scalar one, bit for bit, on every
+/// path this CPU has: unit numbers, their ends, powers of two and their neighbours.
 #[test]
 fn the_lanes_cube_root_is_the_scalar_one() {
-    if crate::simd::level() != crate::simd::Level::Avx512 {
-        return; // the lanes are not used on this CPU
-    }
     let mut rng = crate::random::Stream::new(6, 6, 6);
     let mut values: Vec<f64> = (0..4000).map(|_| crate::random::unit(rng.next_u32())).collect();
     values.extend([0.5 / 4_294_967_296.0, 1.0 - 0.5 / 4_294_967_296.0, 0.125, 0.25, 0.5, 1e-300, 1e300]);
@@ -65,14 +58,12 @@ fn the_lanes_cube_root_is_the_scalar_one() {
     for chunk in values.chunks(8) {
         let mut v = [chunk[0]; 8];
         v[..chunk.len()].copy_from_slice(chunk);
-        let mut out = [0.0f64; 8];
-        // SAFETY: the CPU has AVX-512 (checked above).
-        unsafe {
-            use std::arch::x86_64::*;
-            _mm512_storeu_pd(out.as_mut_ptr(), lanes::avx512_cube_root(_mm512_loadu_pd(v.as_ptr())));
-        }
-        for (a, b) in v.iter().zip(out) {
-            assert_eq!(crate::cell::pyramid::cube_root(*a).to_bits(), b.to_bits(), "cube root of {a:e}");
+        let id = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+        for level in crate::simd::supported() {
+            let (_, out) = lanes::normal_codes_and_cube_roots_on(level, &[id; 8], &[[1.0, 0.0, 0.0]; 8], &v);
+            for (a, b) in v.iter().zip(out) {
+                assert_eq!(crate::cell::pyramid::cube_root(*a).to_bits(), b.to_bits(), "{level:?}: cube root of {a:e}");
+            }
         }
     }
 }
@@ -83,9 +74,6 @@ fn the_lanes_cube_root_is_the_scalar_one() {
 /// Jacobians, tiny and huge magnitudes, half-way roundings.
 #[test]
 fn the_lanes_normal_codes_are_the_scalar_ones() {
-    if crate::simd::level() != crate::simd::Level::Avx512 {
-        return; // the lanes are not used on this CPU
-    }
     let id = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
     let skew = [[2.0, 0.3, -0.1], [0.2, 1.5, 0.4], [-0.3, 0.1, 0.9]];
     let singular = [[1.0, 2.0, 3.0], [2.0, 4.0, 6.0], [0.0, 1.0, 0.0]];
@@ -109,20 +97,30 @@ fn the_lanes_normal_codes_are_the_scalar_ones() {
             jm[l] = *m;
             g[l] = *b;
         }
-        // SAFETY: the CPU has AVX-512 (checked above).
-        let got = unsafe { lanes::avx512_normal_codes(&jm, &g) };
-        for l in 0..chunk.len() {
-            assert_eq!(got[l], encode_normal(solve_rows(&jm[l], g[l])), "J {:?}, g {:?}", jm[l], g[l]);
+        for level in crate::simd::supported() {
+            let (got, _) = lanes::normal_codes_and_cube_roots_on(level, &jm, &g, &[1.0; 8]);
+            for l in 0..chunk.len() {
+                assert_eq!(got[l], encode_normal(solve_rows(&jm[l], g[l])), "{level:?}: J {:?}, g {:?}", jm[l], g[l]);
+            }
         }
     }
     assert_eq!(encode_normal(solve_rows(&id, [-1e-7, -1e-7, -1.0])), 0xFFFF_FFFF, "the case that rounds to code 0");
 }
 
+/// The SIMD acceptance tests of tetrahedra and hexahedra keep exactly the candidates of
+/// the scalar definition, with the same member, local point, scalar (and Jacobian and
+/// gradient) bits: random blocks, full and partial groups, member ranges, node scalars
+/// inside, outside and at the ends of the table's range, infinite and NaN ones, a cell
+/// field, and warped and inverted hexahedra (the Jacobian test).
+#[cfg(target_arch = "x86_64")]
 #[test]
 fn lanes_equal_the_scalar_test() {
-    if crate::simd::level() != crate::simd::Level::Avx512 {
-        return; // the lanes are not used on this CPU
+    for level in crate::simd::supported() {
+        lanes_equal_the_scalar_test_on(level);
     }
+}
+
+fn lanes_equal_the_scalar_test_on(level: crate::simd::Level) {
     let tet = [[0.0, 0.0, 0.0], [1.0, 0.1, 0.0], [0.2, 1.0, 0.1], [0.1, 0.3, 1.2]];
     let opacity: Vec<f32> = (0..64).map(|i| (0.9 * ((i as f32) * 0.37).sin().abs()).min(0.95)).collect();
     let density = DensityFunction::new(&opacity, -1.0, 2.0, 0.08, 0.5).unwrap();
@@ -179,17 +177,15 @@ fn lanes_equal_the_scalar_test() {
         }
         let rho_hat = density.max_over(-1.0, 2.0) * [1.0, 0.5, 0.05][trial % 3];
         let mut kept = lanes::Kept::default();
-        // SAFETY: the CPU has the features (checked above).
-        unsafe {
-            match kind {
-                1 => lanes::accept_mapped_avx512::<Hexahedron>(&cs, rho_hat, opts.members, &step, &mut kept),
-                2 => lanes::accept_mapped_avx512::<QuadraticTetra>(&cs, rho_hat, opts.members, &step, &mut kept),
-                3 => lanes::accept_mapped_avx512::<Wedge>(&cs, rho_hat, opts.members, &step, &mut kept),
-                4 => lanes::accept_mapped_avx512::<Pyramid>(&cs, rho_hat, opts.members, &step, &mut kept),
-                5 => lanes::accept_mapped_avx512::<QuadraticHexahedron>(&cs, rho_hat, opts.members, &step, &mut kept),
-                _ => lanes::accept_tetra_avx512(&cs, rho_hat, opts.members, &step, &mut kept),
-            }
-        };
+        let (r, w, l) = (rho_hat, opts.members, level);
+        match kind {
+            1 => lanes::accept_on::<Hexahedron>(l, &cs, r, w, &step, &mut kept),
+            2 => lanes::accept_on::<QuadraticTetra>(l, &cs, r, w, &step, &mut kept),
+            3 => lanes::accept_on::<Wedge>(l, &cs, r, w, &step, &mut kept),
+            4 => lanes::accept_on::<Pyramid>(l, &cs, r, w, &step, &mut kept),
+            5 => lanes::accept_on::<QuadraticHexahedron>(l, &cs, r, w, &step, &mut kept),
+            _ => lanes::accept_on::<Tetra>(l, &cs, r, w, &step, &mut kept),
+        }
         for j in 0..8 {
             let (r, w) = (rho_hat, opts.members);
             let want = match kind {
@@ -212,7 +208,7 @@ fn lanes_equal_the_scalar_test() {
             // operand orders (and a NaN gradient encodes no normal on either path).
             let b = |x: f64| if x.is_nan() { f64::NAN.to_bits() } else { x.to_bits() };
             let bits = |v: Lane| v.map(|(m, xi, s, jg)| (m, xi.map(b), b(s), jg.map(|(jm, g)| (jm.map(|r| r.map(b)), g.map(b)))));
-            assert_eq!(bits(got), bits(want), "trial {trial} lane {j}: scalars {s:?}");
+            assert_eq!(bits(got), bits(want), "{level:?} trial {trial} lane {j}: scalars {s:?}");
             // A kept lane of a non-affine cell: its position and normal code as placing
             // it from the scalar definitions gives them.
             if let (Some((_, xi, _, None)), 0) = (want, kind) {
@@ -248,9 +244,9 @@ fn lanes_equal_the_scalar_test() {
     assert!(normals[0] > 100 && normals[1] > 1000, "kept lanes without / with a normal: {normals:?}");
 }
 
-/// Whole passes over meshes of tetrahedra and of warped hexahedra (the batched path of
-/// many groups, member ranges, a colour field) give the same particles with the SIMD
-/// lanes as without.
+/// Whole passes over meshes of every shape with lanes (the batched path of many groups,
+/// member ranges, a colour field) give the same particles with the SIMD lanes, on every
+/// path this CPU has, as without.
 #[test]
 fn lanes_change_no_particle_of_a_pass() {
     for kind in 0..6 {
@@ -329,17 +325,20 @@ fn pass_with_and_without_lanes(kind: usize) {
     let mut compared = 0;
     for (reps, range) in [(144u32, 0..144u32), (144, 20..70), (50, 0..50)] {
         let opts = SamplingOptions::new(Sampler::Poisson, reps, 3).with_members(range);
-        let run = |scalar: bool| {
+        let run = |scalar: bool, level: crate::simd::Level| {
             lanes::SCALAR_ONLY.with(|f| f.set(scalar));
-            let sink = crate::sampling::sample_chunk(&mesh, &table, &bounds, &all, &density, &opts);
+            let sink = crate::simd::on_level(level, || crate::sampling::sample_chunk(&mesh, &table, &bounds, &all, &density, &opts));
             lanes::SCALAR_ONLY.with(|f| f.set(false));
             let bits: Vec<_> = sink.particles.iter().zip(&sink.members).map(|(p, &m)| (p.position.map(f32::to_bits), p.scalar.to_bits(), p.normal, m)).collect();
             (bits, sink.colours.clone().map(|c| c.iter().map(|v| v.to_bits()).collect::<Vec<_>>()), sink.stats.particles)
         };
-        let (simd, scalar) = (run(false), run(true));
-        assert!(simd.0.len() > 1000, "{} particles", simd.0.len());
-        assert!(simd == scalar, "cell kind {kind}, members {reps}: the lanes changed the particles");
-        compared += simd.0.len();
+        let scalar = run(true, crate::simd::Level::Portable);
+        assert!(scalar.0.len() > 1000, "{} particles", scalar.0.len());
+        for level in crate::simd::supported() {
+            let simd = run(false, level);
+            assert!(simd == scalar, "cell kind {kind}, members {reps}, {level:?}: the lanes changed the particles");
+            compared += simd.0.len();
+        }
     }
     assert!(compared > 5000);
 }
