@@ -133,24 +133,29 @@ fn pow2_floor(n: usize) -> usize {
     }
 }
 
+// The sizes below grow with the L2 budget from floors measured on a 512 KiB-L2 AMD EPYC
+// (Zen 3) against the values tuned on a 2 MiB-L2 Xeon: smaller chunks and batches for the
+// smaller cache gave no gain there (single-thread CPU time of examples/sample_pass.rs and
+// render_synthetic.rs with PBVR_CACHE_L2 = 128K, 512K, 2M, 8M: the 2M sizes 3-8% faster,
+// about the noise), so the floors are the 2 MiB values and only larger caches raise them.
+
 /// Particles per binning chunk of the tiled renderer: a chunk's particles, its records and
-/// their sorted copy (about 64 bytes a particle) fill the L2 budget: a power of two within
-/// `2^12..=2^16` (`2^15` with 2 MiB of L2).
+/// their sorted copy (about 64 bytes a particle) in the L2 budget: a power of two within
+/// `2^15..=2^16`.
 pub fn render_chunk() -> usize {
-    pow2_floor(l2_budget() / 64).clamp(1 << 12, 1 << 16)
+    pow2_floor(l2_budget() / 64).clamp(1 << 15, 1 << 16)
 }
 
-/// Cells whose count blocks the exact sampler draws together: their plans and count blocks
-/// (one cell per 4 KiB of the L2 budget: 512 with 2 MiB), a power of two within
-/// `128..=2048`.
+/// Cells whose count blocks the exact sampler draws together (their plans and count
+/// blocks): one per 4 KiB of the L2 budget, a power of two within `512..=2048`.
 pub fn sampler_batch_cells() -> usize {
-    pow2_floor(l2_budget() / 4096).clamp(128, 2048)
+    pow2_floor(l2_budget() / 4096).clamp(512, 2048)
 }
 
-/// Random blocks the exact sampler computes at once (20 bytes each with their groups): a
-/// power of two within `1024..=16384` (4096 with 2 MiB of L2).
+/// Random blocks the exact sampler computes at once (20 bytes each with their groups): one
+/// per 512 bytes of the L2 budget, a power of two within `4096..=16384`.
 pub fn sampler_lanes() -> usize {
-    pow2_floor(l2_budget() / 512).clamp(1024, 16384)
+    pow2_floor(l2_budget() / 512).clamp(4096, 16384)
 }
 
 /// The sizes derived from the caches, by name.
@@ -209,9 +214,9 @@ mod tests {
         for (name, v) in sizes() {
             assert!(v.is_power_of_two(), "{name} {v}");
         }
-        assert!((1 << 12..=1 << 16).contains(&render_chunk()));
-        assert!((128..=2048).contains(&sampler_batch_cells()));
-        assert!((1024..=16384).contains(&sampler_lanes()));
+        assert!((1 << 15..=1 << 16).contains(&render_chunk()));
+        assert!((512..=2048).contains(&sampler_batch_cells()));
+        assert!((4096..=16384).contains(&sampler_lanes()));
     }
 
     #[test]

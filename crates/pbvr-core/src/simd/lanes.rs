@@ -14,6 +14,9 @@
 //! `max`), and the portable lanes spell that rule out, so that every path gives the same
 //! bits.
 
+// Lanes are indexed in lockstep over several arrays (the form the compiler vectorises).
+#![allow(clippy::needless_range_loop)]
+
 use std::ops::{Add, BitAnd, BitOr, Div, Mul, Sub};
 
 /// Lanes of every vector.

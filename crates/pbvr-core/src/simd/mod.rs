@@ -74,6 +74,7 @@ pub struct Choice {
 
 /// The paths this CPU supports (with this build), narrowest first: the portable one always.
 pub fn supported() -> Vec<Level> {
+    #[allow(unused_mut)]
     let mut out = vec![Level::Portable];
     #[cfg(target_arch = "x86_64")]
     {

@@ -7,13 +7,18 @@
 //! of a pass at the usual 1-20 particles a cell. [`super::candidate`] stays the definition
 //! the tests compare every path with.
 
+// The Jacobian's rows, nodes and components are indexed as the scalar definitions index them.
+#![allow(clippy::needless_range_loop)]
+
 use super::{Groups, Normal, MEMBER_GROUP};
 use crate::cell::{self, tetra::Tetra, CellType, Shape};
 use crate::particles::encode_normal;
 use crate::random::Lanes;
 use crate::sampling::{CellRef, CellSample, MemberRange, Nodes, Sink};
 use crate::simd::lanes::{Portable, W};
-use crate::simd::{Level, Simd};
+#[cfg(any(test, target_arch = "x86_64"))]
+use crate::simd::Level;
+use crate::simd::Simd;
 
 #[cfg(test)]
 thread_local! {

@@ -554,8 +554,6 @@ fn candidate<S: Shape>(c: &CellSample, sink: &mut Sink, m: usize, block: [u32; 4
 }
 
 mod lanes;
-#[cfg(test)]
-mod tests;
 
 /// A cell's normal code: per particle (non-affine cells), or one for the whole cell (affine
 /// cells, whose linear field has a constant gradient; cell fields have none), computed at
@@ -581,3 +579,5 @@ impl Normal {
     }
 }
 
+#[cfg(test)]
+mod tests;

@@ -112,7 +112,6 @@ fn the_lanes_normal_codes_are_the_scalar_ones() {
 /// gradient) bits: random blocks, full and partial groups, member ranges, node scalars
 /// inside, outside and at the ends of the table's range, infinite and NaN ones, a cell
 /// field, and warped and inverted hexahedra (the Jacobian test).
-#[cfg(target_arch = "x86_64")]
 #[test]
 fn lanes_equal_the_scalar_test() {
     for level in crate::simd::supported() {
