@@ -7,6 +7,7 @@
 mod errors;
 mod surfaces;
 mod surface_arg;
+mod system;
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex, OnceLock};
@@ -991,6 +992,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(camera_orbit, m)?)?;
     m.add_function(wrap_pyfunction!(pixel_width, m)?)?;
     m.add_function(wrap_pyfunction!(decode_normals, m)?)?;
+    m.add_function(wrap_pyfunction!(system::system_info, m)?)?;
     m.add_function(wrap_pyfunction!(surfaces::external_faces, m)?)?;
     m.add_function(wrap_pyfunction!(surfaces::external_face_keys, m)?)?;
     m.add_function(wrap_pyfunction!(surfaces::boundary_surface, m)?)?;
