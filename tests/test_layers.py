@@ -30,6 +30,7 @@ LAYERS = [
     {"pbvr.errors", "pbvr._core", "pbvr.validation"},
     {"pbvr.camera", "pbvr.transfer", "pbvr.clip", "pbvr.mesh", "pbvr.particles", "pbvr.display",
      "pbvr.field_roles", "pbvr.memory", "pbvr.metrics", "pbvr.atomic", "pbvr.output",
+     "pbvr.system",
      "pbvr.defaults"},
     {"pbvr.io", "pbvr.surfaces", "pbvr.surface_spec", "pbvr.particle_file", "pbvr.scene",
      "pbvr.foreign", "pbvr.annotate"},

@@ -119,3 +119,18 @@ def test_every_path_gives_the_same_particles_and_image():
     n = int(next(iter(got.values()))[0])
     assert n > 10_000, got
     assert len({tuple(v) for v in got.values()}) == 1, got
+
+
+def test_pbvr_info_system_says_the_path_caches_and_threads(capsys):
+    """``pbvr info --system``: the path taken, the caches and the threads, as pbvr.system
+    describes them; with an INPUT it is a usage line."""
+    import pbvr.system
+    from pbvr.cli import main
+
+    assert main(["info", "--system"]) == 0
+    out = capsys.readouterr().out
+    d = pbvr.system.describe()
+    assert out.strip() == pbvr.system.text().strip()
+    assert d["simd"] in out and str(d["threads"]) in out
+    assert main(["info", "--system", "mesh.vtu"]) != 0
+    assert "without INPUT" in capsys.readouterr().err

@@ -21,6 +21,10 @@ def add_parser(sub) -> None:
     options.add_sampling(p)
     p.add_argument("-q", "--quiet", action="store_true",
                    help="no progress lines (a mesh in pieces is summarised piece by piece)")
+    p.add_argument("--system", action="store_true",
+                   help="print the machine as pbvr's core sees it instead (no INPUT): the SIMD "
+                        "path (PBVR_SIMD forces a narrower one), CPU features, cache sizes and "
+                        "the sizes derived from them, threads")
     p.set_defaults(run=run)
 
 
@@ -234,6 +238,14 @@ def _distributed(args, comm) -> int:
 
 
 def run(args) -> int:
+    if getattr(args, "system", False):
+        if args.input is not None:
+            from ..errors import OptionError
+            raise OptionError("--system describes this machine; give it without INPUT")
+        from .. import system
+
+        print(system.text())
+        return 0
     if args.input and str(args.input).lower().endswith(".pbvr"):
         return _particle_file(args.input)
     from .. import distributed
