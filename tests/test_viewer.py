@@ -178,8 +178,12 @@ def test_opacity_edit_changes_the_image(viewer, page):
     field = page.locator("#pbvr-opacity")
     field.fill("0:0,0.5:0.02,1:0.4")
     field.press("Enter")
-    after = wait_for(lambda: (lambda s: s if s["frame"] > before["frame"] and s["members"] == REPETITIONS
-                              else None)(state(viewer)), what="a frame of the new opacity")
+    # A full frame of the new opacity's particles (a frame of another cause may come first).
+    after = wait_for(lambda: (lambda s: s if s["frame"] > before["frame"] and
+                              s["members"] == REPETITIONS and
+                              s["particles"] != before["particles"] else None)(state(viewer)),
+                     what="a full frame of the new opacity")
+    assert after["members"] == REPETITIONS
     assert not np.array_equal(frame(viewer), image_before)
 
 
