@@ -206,23 +206,13 @@ fn marks(rates: &Rates, key: u64, positions: &[[f32; 3]], scalars: &[f32], s: &m
         old.resize(n, 0.0);
         match level {
             #[cfg(target_arch = "x86_64")]
-            crate::simd::Level::Avx512 => unsafe {
-                cells_avx512(rates, scalars, cell, new);
-                lookups_avx512(rates, cell, old, new);
-                counters_avx512(positions, scalars, lanes);
-            },
+            crate::simd::Level::Avx512 => unsafe { cells_avx512(rates, scalars, cell, new) },
             #[cfg(target_arch = "x86_64")]
-            crate::simd::Level::Avx2 => unsafe {
-                cells_avx2(rates, scalars, cell, new);
-                lookups(rates, cell, old, new);
-                counters(positions, scalars, lanes);
-            },
-            _ => {
-                cells(rates, scalars, cell, new);
-                lookups(rates, cell, old, new);
-                counters(positions, scalars, lanes);
-            }
+            crate::simd::Level::Avx2 => unsafe { cells_avx2(rates, scalars, cell, new) },
+            _ => cells(rates, scalars, cell, new),
         }
+        lookups_on(level, rates, cell, old, new);
+        counters_on(level, positions, scalars, lanes);
         lanes.philox(key);
         let words = &lanes.c[0][..n];
         match level {
@@ -353,6 +343,44 @@ unsafe fn cells_avx512(rates: &Rates, scalars: &[f32], cell: &mut [u32], frac: &
 #[target_feature(enable = "avx2")] // as simd::level checks
 unsafe fn cells_avx2(rates: &Rates, scalars: &[f32], cell: &mut [u32], frac: &mut [f64]) {
     cells(rates, scalars, cell, frac)
+}
+
+/// [`lookups`] on the path `level` (the same bits on each).
+fn lookups_on(level: crate::simd::Level, rates: &Rates, cell: &[u32], old: &mut [f64], new: &mut [f64]) {
+    match level {
+        // SAFETY: level() takes a path only where the CPU has its features.
+        #[cfg(target_arch = "x86_64")]
+        crate::simd::Level::Avx512 => unsafe { lookups_avx512(rates, cell, old, new) },
+        #[cfg(target_arch = "x86_64")]
+        crate::simd::Level::Avx2 => unsafe { lookups_avx2(rates, cell, old, new) },
+        _ => lookups(rates, cell, old, new),
+    }
+}
+
+/// [`counters`] on the path `level` (the same words on each).
+fn counters_on(level: crate::simd::Level, positions: &[[f32; 3]], scalars: &[f32], lanes: &mut Lanes) {
+    match level {
+        // SAFETY: level() takes a path only where the CPU has its features.
+        #[cfg(target_arch = "x86_64")]
+        crate::simd::Level::Avx512 => unsafe { counters_avx512(positions, scalars, lanes) },
+        #[cfg(target_arch = "x86_64")]
+        crate::simd::Level::Avx2 => unsafe { counters_avx2(positions, scalars, lanes) },
+        _ => counters(positions, scalars, lanes),
+    }
+}
+
+/// [`lookups`] compiled for AVX2 (the compiler's gathers).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")] // as simd::supported checks
+unsafe fn lookups_avx2(rates: &Rates, cell: &[u32], old: &mut [f64], new: &mut [f64]) {
+    lookups(rates, cell, old, new)
+}
+
+/// [`counters`] compiled for AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")] // as simd::supported checks
+unsafe fn counters_avx2(positions: &[[f32; 3]], scalars: &[f32], lanes: &mut Lanes) {
+    counters(positions, scalars, lanes)
 }
 
 /// [`lookups`] as AVX-512 gathers, 8 lanes at a time (multiplications and additions apart, as
@@ -1091,25 +1119,20 @@ mod tests {
         s.cell.resize(scalars.len(), 0);
         s.new.resize(scalars.len(), 0.0);
         s.old.resize(scalars.len(), 0.0);
-        cells(&rates, &scalars, &mut s.cell, &mut s.new);
-        match crate::simd::level() {
-            #[cfg(target_arch = "x86_64")]
-            crate::simd::Level::Avx512 => unsafe { lookups_avx512(&rates, &s.cell, &mut s.old, &mut s.new) },
-            _ => lookups(&rates, &s.cell, &mut s.old, &mut s.new),
-        }
-        for (k, &v) in scalars.iter().enumerate() {
-            assert_eq!(s.old[k].to_bits(), old.rho(v as f64).to_bits(), "{v}");
-            assert_eq!(s.new[k].to_bits(), new.rho(v as f64).to_bits(), "{v}");
-        }
-        let mut lanes = Lanes::default();
         let positions: Vec<[f32; 3]> = (0..scalars.len()).map(|i| [i as f32, 0.5 * i as f32, -(i as f32)]).collect();
-        match crate::simd::level() {
-            #[cfg(target_arch = "x86_64")]
-            crate::simd::Level::Avx512 => unsafe { counters_avx512(&positions, &scalars, &mut lanes) },
-            _ => counters(&positions, &scalars, &mut lanes),
-        }
-        for (k, p) in positions.iter().enumerate() {
-            assert_eq!(lanes.get(k), [p[0].to_bits(), p[1].to_bits(), p[2].to_bits(), scalars[k].to_bits()]);
+        for level in crate::simd::supported() {
+            cells(&rates, &scalars, &mut s.cell, &mut s.new);
+            s.old.fill(f64::NAN);
+            lookups_on(level, &rates, &s.cell, &mut s.old, &mut s.new);
+            for (k, &v) in scalars.iter().enumerate() {
+                assert_eq!(s.old[k].to_bits(), old.rho(v as f64).to_bits(), "{level:?}: {v}");
+                assert_eq!(s.new[k].to_bits(), new.rho(v as f64).to_bits(), "{level:?}: {v}");
+            }
+            let mut lanes = Lanes::default();
+            counters_on(level, &positions, &scalars, &mut lanes);
+            for (k, p) in positions.iter().enumerate() {
+                assert_eq!(lanes.get(k), [p[0].to_bits(), p[1].to_bits(), p[2].to_bits(), scalars[k].to_bits()], "{level:?}");
+            }
         }
     }
 
