@@ -25,7 +25,7 @@ TESTDEPS := "playwright>=1.40" "vtk>=9.3" "pyvista>=0.43"
 SOURCES := $(shell find crates python -name '*.rs' -o -name '*.py' -o -name Cargo.toml 2>/dev/null) Cargo.toml pyproject.toml
 BUILT   := $(VENV)/.built
 
-.PHONY: demo test test-rust test-python build bench clean help browser
+.PHONY: demo test test-rust test-python test-aarch64 build bench clean help browser
 
 help:
 	@echo "make demo   build into .venv/ and render the built-in sample to pbvr-demo.png"
@@ -60,6 +60,18 @@ test-rust:
 	$(CARGO) test -p pbvr-core --release
 	# Every test again on the portable SIMD path (the unit tests compare each path too).
 	PBVR_SIMD=portable $(CARGO) test -p pbvr-core --release
+
+# The core built for aarch64 and its unit tests run under qemu-user (not part of `make test`):
+# the Rust target through rustup, Debian's cross compiler and qemu where apt-get may run.
+A64_ENV = CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_LINKER=aarch64-linux-gnu-gcc \
+	CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_RUNNER="qemu-aarch64 -L /usr/aarch64-linux-gnu"
+test-aarch64:
+	rustup target add aarch64-unknown-linux-gnu
+	@command -v aarch64-linux-gnu-gcc >/dev/null 2>&1 && command -v qemu-aarch64 >/dev/null 2>&1 || \
+	  { [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1 && \
+	    apt-get install -y -q gcc-aarch64-linux-gnu libc6-dev-arm64-cross qemu-user >/dev/null; } || \
+	  { echo "pbvr: no aarch64 cross compiler or qemu-aarch64 (apt-get install gcc-aarch64-linux-gnu libc6-dev-arm64-cross qemu-user)"; exit 1; }
+	$(A64_ENV) $(CARGO) test -p pbvr-core --target aarch64-unknown-linux-gnu --lib
 
 # Chromium for the browser tests: Debian's package, where it is missing and apt-get may run;
 # elsewhere the browser tests are skipped and say why.

@@ -3,7 +3,8 @@ looked at, the cache sizes read at run time and the sizes derived from them, and
 
 ``PBVR_SIMD=avx512|avx2|neon|portable`` (read once, when the core first needs it) forces a
 path; a path the CPU lacks is never taken (the widest one below the request is, and an
-unknown value is ignored), and ``simd_note`` says why. ``PBVR_CACHE_L2`` (bytes, or with a
+unknown value is ignored), and ``simd_note`` says why. On aarch64, ``neon`` names the
+portable path, which the compiler vectorises with NEON there. ``PBVR_CACHE_L2`` (bytes, or with a
 ``K`` or ``M`` suffix) replaces the L2 size the derived sizes use.
 
     >>> import pbvr.system

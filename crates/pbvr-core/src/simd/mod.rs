@@ -32,9 +32,10 @@
 //! one machine runs each path it supports. A path the CPU lacks is never taken: a request
 //! above what the CPU has gets the widest path it has below the request (`neon` off aarch64
 //! gets the portable one), and an unknown value is ignored; either way [`choice`] says so in
-//! its note, and the note is written once to standard error. On aarch64 the portable path
-//! is the NEON path: NEON is part of the baseline target there, so the compiler vectorises
-//! the portable lanes with it (`neon` and `portable` name the same code).
+//! its note, and the note is written once to standard error. On aarch64 there is no
+//! hand-written NEON code: `neon` names the portable path, which there is NEON code (NEON is
+//! part of the aarch64 baseline, and a release build vectorises the portable lanes with it:
+//! two f64 a vector, selections rather than `fmin`/`fmax`, whose NaN rule differs).
 
 #[cfg(target_arch = "x86_64")]
 pub(crate) mod avx512;
@@ -100,8 +101,8 @@ pub fn choose(request: Option<&str>, supported: &[Level]) -> Choice {
     let wanted = match name.as_str() {
         "avx512" => Level::Avx512,
         "avx2" => Level::Avx2,
-        // On aarch64 the portable lanes are NEON code (the baseline target has NEON); there
-        // is no NEON path elsewhere.
+        // On aarch64 the portable lanes are NEON code (the baseline target has NEON); off
+        // aarch64 there is no NEON path.
         "neon" | "portable" => Level::Portable,
         _ => {
             let note = format!("PBVR_SIMD={r:?} is not one of avx512, avx2, neon, portable: using {}", best.name());
