@@ -38,7 +38,7 @@ import common  # noqa: E402
 
 NAME = "simd"
 ROOT = Path(__file__).resolve().parent.parent
-POST_GRID = "/work/shared/data/plot3d_lox_post/postxyz.bin"
+POST_GRID = str(common.DATA / "plot3d_lox_post" / "postxyz.bin")
 
 #: The worker: one variant's warm passes (run with the variant's PYTHONPATH and environment).
 CHILD = r'''
