@@ -89,6 +89,8 @@ def _open(path: Path):
         raise FormatError(f"{path}: cannot read ({e.strerror or e})") from None
     if short:
         raise FormatError(f"{path}: {short}")
+    if _is_hdf5(path):
+        _probe_in_child(path, netCDF4)
     try:
         nc = netCDF4.Dataset(str(path), "r")
     except (OSError, RuntimeError, ValueError, IndexError, KeyError, TypeError) as e:
@@ -96,6 +98,46 @@ def _open(path: Path):
                           f"({one_line(e)})") from None
     nc.set_auto_mask(False)
     return nc
+
+
+#: Seconds a netCDF-4 file's header may take to open in the probe (:func:`_probe_in_child`);
+#: ``PBVR_READ_TIMEOUT`` replaces it.
+PROBE_SECONDS = 20.0
+
+
+def _is_hdf5(path: Path) -> bool:
+    """Whether ``path`` is an HDF5 file (netCDF-4): its signature at offset 0."""
+    try:
+        with open(path, "rb") as f:
+            return f.read(8) == b"\x89HDF\r\n\x1a\n"
+    except OSError:
+        return False
+
+
+def _probe_in_child(path: Path, netCDF4) -> None:
+    """Open a netCDF-4 file's header (its dimensions, variables and attributes) in a child
+    process first: on some damaged files HDF5 loops for ever inside the open, where no signal
+    reaches it, and a child that does not answer within :data:`PROBE_SECONDS` is one line
+    (:func:`pbvr.io.isolated.isolated`) instead of a hung run."""
+    from .isolated import isolated, read_timeout
+
+    def header():
+        try:
+            nc = netCDF4.Dataset(str(path), "r")
+            try:
+                for v in nc.variables.values():
+                    v.ncattrs()
+                nc.ncattrs()
+            finally:
+                nc.close()
+        except (OSError, RuntimeError, ValueError, IndexError, KeyError, TypeError) as e:
+            return one_line(e)  # (said by the parent as its own open would say it)
+        return None
+
+    problem = isolated(header, path, "the netCDF-4 library",
+                       timeout=read_timeout(PROBE_SECONDS))
+    if problem is not None:
+        raise FormatError(f"{path}: not a readable netCDF (Exodus II) file ({problem})")
 
 
 class _File:
