@@ -275,3 +275,32 @@ def test_usable_camera_refuses_what_cannot_be_drawn():
     assert not usable_camera(Camera((0.0, 0.0, 1e12), (0.0, 0.0, 0.0)), home)
     assert not usable_camera(Camera((0.0, 0.0, 10.0), (0.0, 0.0, 0.0), view_angle=1e-9), home)
     assert np.isfinite(home.position).all()
+
+
+@pytest.mark.parametrize("failure", [MemoryError, RuntimeError])
+def test_the_engine_stays_up_after_a_step_fails(monkeypatch, failure):
+    """A step that fails with anything (memory the core could not get, a bug) is said as the
+    engine's error, and the next step draws: the viewer stays up."""
+    from pbvr.scene import Scene
+    from pbvr.viewer.engine import ViewEngine
+
+    engine = ViewEngine(Scene(tetrahedra=True, repetitions=2, size=(40, 32)))
+    try:
+        real = ViewEngine._draw
+        calls = []
+
+        def failing(self, *args):
+            calls.append(1)
+            if len(calls) == 1:
+                raise failure("no room")
+            return real(self, *args)
+
+        monkeypatch.setattr(ViewEngine, "_draw", failing)
+        engine.request()
+        assert engine.wait_idle(120)
+        assert engine.error and ("memory" in engine.error or "RuntimeError" in engine.error)
+        engine.request()
+        assert engine.wait_idle(120) and engine.error is None, engine.error
+        assert engine.published is not None and engine.published.members == 2
+    finally:
+        engine.close()

@@ -229,6 +229,11 @@ class ViewEngine:
                 self.error = None
             except PbvrError as e:  # a bad option from the page: shown there, the view stays
                 self.error = str(e)
+            except MemoryError:  # a step beyond memory: refused, the viewer stays up
+                self.error = ("out of memory for this step: lower the repetitions, the size "
+                              "or the opacity")
+            except Exception as e:  # noqa: BLE001 - a bug: said in one line, the viewer stays
+                self.error = f"internal error: {type(e).__name__}: {e}"
             finally:
                 with self._lock:
                     self._busy = False
