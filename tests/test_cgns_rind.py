@@ -243,6 +243,10 @@ def test_time_steps_and_bases(tmp_path, flavour):
 def test_a_base_is_chosen_on_the_command_line(tmp_path, capsys):
     path = tmp_path / "bases.cgns"
     write_rind_case(path, bases=("Fluid", "Solid"))
+    assert main(["info", str(path), "-q"]) == 0
+    out = capsys.readouterr().out
+    assert "bases: 2" in out and "Fluid: 3 zone(s), 20 cells" in out, out
+    assert "Solid: 1 zone(s), 12 cells" in out
     assert main(["info", str(path), "--cell-zone", "Solid", "-q"]) == 0
     out = capsys.readouterr().out
     assert "cell zone Solid" in out and "cells: 12" in out.replace(",", ""), out

@@ -310,6 +310,12 @@ def _structure_lines(mesh, meta: dict) -> list:
         span = f": t = {_fmt(times[0])} .. {_fmt(times[-1])}" if len(times) > 1 else ""
         lines.append(f"  time steps: {meta['time_steps']} (fields of step {meta['time_step']}, "
                      f"t = {meta['time']:.6g}; choose with --time-step){span}")
+    bases = meta.get("bases") or []
+    if len(bases) > 1 or (bases and meta.get("format") == "CGNS"):
+        lines.append(f"  bases: {len(bases)} (each a cell zone for --cell-zone)")
+        for b in bases:
+            lines.append(f"    {b.get('name')}: {b.get('zones', 0)} zone(s), "
+                         f"{b.get('cells', 0):,} cells")
     for key, title in (("blocks", "blocks"), ("zones", "zones")):
         items = meta.get(key) or []
         if items:

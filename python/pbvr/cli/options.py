@@ -26,8 +26,8 @@ def add_input(p: argparse.ArgumentParser) -> None:
                         "particle file. Default: the built-in NASA Blunt Fin sample")
     p.add_argument("--q", metavar="QFILE", help="PLOT3D Q (solution) file for INPUT")
     p.add_argument("--time-step", type=int, metavar="N",
-                   help="time step of an Exodus II file, a .pvd collection, a CGNS file or an "
-                        "OpenFOAM case, from 0 (default: the last; -1 too)")
+                   help="time step of an Exodus II file, a .pvd collection, a CGNS or XDMF file "
+                        "or an OpenFOAM case, from 0 (default: the last; -1 too)")
     p.add_argument("--chunk-cells", type=int, default=None, metavar="N",
                    help=f"read and sample a single .vtu of more than N cells (raw appended "
                         f"arrays) in ranges of about N cells, holding one range in memory "
@@ -96,7 +96,8 @@ def add_sampling(p: argparse.ArgumentParser) -> None:
                    help=f"worker threads (default: ${THREADS_ENV}, else all cores)")
     g.add_argument("--cell-zone", action="append", metavar="NAME",
                    help="render only the cells of this cell zone (an OpenFOAM case's "
-                        "cellZones, listed by pbvr info); repeatable: the cells of any")
+                        "cellZones; a CGNS file's zones as BASE/ZONE and its bases; listed by "
+                        "pbvr info); repeatable: the cells of any")
     add_clip_colour(p)
 
 
