@@ -100,9 +100,12 @@ def _open(path: Path):
     return nc
 
 
-#: Seconds a netCDF-4 file's header may take to open in the probe (:func:`_probe_in_child`);
-#: ``PBVR_READ_TIMEOUT`` replaces it.
-PROBE_SECONDS = 20.0
+#: Seconds a netCDF-4 file's header may take to open in the probe (:func:`_probe_in_child`;
+#: a sound header opens in well under a second); ``PBVR_READ_TIMEOUT`` replaces it.
+PROBE_SECONDS = 10.0
+#: Files whose probe failed (path, size, modification time) -> the error: a file is opened
+#: more than once by one command (its time steps, its mesh), and fails once.
+_PROBE_FAILED: dict = {}
 
 
 def _is_hdf5(path: Path) -> bool:
@@ -134,10 +137,18 @@ def _probe_in_child(path: Path, netCDF4) -> None:
             return one_line(e)  # (said by the parent as its own open would say it)
         return None
 
-    problem = isolated(header, path, "the netCDF-4 library",
-                       timeout=read_timeout(PROBE_SECONDS))
-    if problem is not None:
-        raise FormatError(f"{path}: not a readable netCDF (Exodus II) file ({problem})")
+    st = path.stat()
+    key = (str(path.resolve()), st.st_size, st.st_mtime_ns)
+    if key in _PROBE_FAILED:
+        raise FormatError(_PROBE_FAILED[key])
+    try:
+        problem = isolated(header, path, "the netCDF-4 library",
+                           timeout=read_timeout(PROBE_SECONDS))
+        if problem is not None:
+            raise FormatError(f"{path}: not a readable netCDF (Exodus II) file ({problem})")
+    except FormatError as e:
+        _PROBE_FAILED[key] = str(e)
+        raise
 
 
 class _File:
