@@ -178,31 +178,38 @@ def test_a_truncated_exodus_file_is_one_line_and_a_failing_exit(tmp_path, capfd)
         assert not (tmp_path / "x.png").exists()
 
 
-def test_a_netcdf4_header_that_never_opens_is_one_line(tmp_path, monkeypatch):
+def test_a_netcdf4_header_that_never_opens_is_one_line(tmp_path):
     """A netCDF-4 (HDF5) Exodus file is opened first in a child process: where the library
     loops inside the open (HDF5 does on some damaged files, out of reach of any signal), the
-    read is refused in one line after PBVR_READ_TIMEOUT seconds instead of hanging."""
-    import time
+    read is refused in one line after PBVR_READ_TIMEOUT seconds instead of hanging. (Run in a
+    fresh interpreter: one that has started MPI reads in process, as it cannot fork.)"""
+    import os
+    import subprocess
+    import sys
 
     import netCDF4
-
-    import pbvr
-    from pbvr.errors import FormatError
 
     path = tmp_path / "nc4.exo"
     with netCDF4.Dataset(str(path), "w", format="NETCDF4") as nc:
         nc.createDimension("num_dim", 3)
-    real = netCDF4.Dataset
-
-    def hanging(name, *a, **kw):
-        if str(name) == str(path):
-            while True:
-                time.sleep(1)
-        return real(name, *a, **kw)
-
-    monkeypatch.setattr(netCDF4, "Dataset", hanging)
-    monkeypatch.setenv("PBVR_READ_TIMEOUT", "2")
-    t0 = time.monotonic()
-    with pytest.raises(FormatError, match="did not finish in 2 s"):
-        pbvr.read(path)
-    assert time.monotonic() - t0 < 30
+    code = f"""
+import time, netCDF4, pbvr
+real = netCDF4.Dataset
+def hanging(name, *a, **kw):
+    if str(name) == {str(path)!r}:
+        while True:
+            time.sleep(1)
+    return real(name, *a, **kw)
+netCDF4.Dataset = hanging
+t0 = time.monotonic()
+try:
+    pbvr.read({str(path)!r})
+except pbvr.FormatError as e:
+    print("refused", round(time.monotonic() - t0), e)
+"""
+    env = dict(os.environ, PBVR_READ_TIMEOUT="2")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120, env=env)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.startswith("refused") and "did not finish in 2 s" in done.stdout
+    assert int(done.stdout.split()[1]) < 30
