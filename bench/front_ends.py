@@ -81,6 +81,8 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as d:
         work = Path(d)
         other = work / "other"
+        other_commit = subprocess.run(["git", "-C", str(args.other), "rev-parse", "--short",
+                                       "HEAD"], capture_output=True, text=True).stdout.strip()
         shutil.copytree(Path(args.other) / "python", other,
                         ignore=shutil.ignore_patterns("__pycache__", "_core*.so"))
         shutil.copy(core, other / "pbvr" / core.name)
@@ -108,9 +110,10 @@ def main(argv=None) -> int:
             a, b = med["this"][stage], med["other"][stage]
             rows.append([case, stage, f"{b:.3f}", f"{a:.3f}", f"{a / b:.3f}" if b else "-"])
     info = common.machine()
+    label = f"commit {other_commit}" if other_commit else "another checkout"
     data = {"machine": info, "command": common.command(), "date": common.utc_now(),
-            "other": str(args.other), "repeats": args.repeats, "median": summary, "raw": raw}
-    md = (f"# Front ends: this tree against {args.other}\n\n{common.machine_markdown(info)}\n\n"
+            "other": label, "repeats": args.repeats, "median": summary, "raw": raw}
+    md = (f"# Front ends: this tree against {label}\n\n{common.machine_markdown(info)}\n\n"
           f"Medians of {args.repeats} alternated one-shot runs each (seconds), the same "
           f"compiled core under both; ratio = this / other.\n\n" +
           common.markdown_table(["case", "stage", "other", "this", "ratio"], rows) + "\n")
