@@ -257,21 +257,5 @@ def scene(args) -> Scene:
 
 def sample_input(args, scene: Scene, mesh, pieces_of):
     """Sample ``mesh`` (or its pieces, one at a time) as ``scene`` says, printing what it
-    does; ``(particles, seconds)``."""
-    import time
-
-    counts = ", ".join(f"{name} {n:,}" for name, n in mesh.cell_type_counts().items())
-    in_pieces = "" if pieces_of is None else \
-        f" read in {mesh.pieces} ranges of cells" if getattr(mesh, "chunked", False) else \
-        f" in {mesh.pieces} pieces"
-    say(args, f"{mesh.source}: {mesh.n_cells:,} cells ({counts}), {mesh.n_points:,} "
-              f"points{in_pieces}")
-    say(args, f"sampling {scene.members} member(s) with {scene.sampler} ...")
-    t0 = time.perf_counter()
-    particles = inputs.sample(scene, mesh, pieces_of, progress=lambda text: say(args, text))
-    seconds = time.perf_counter() - t0
-    rate = len(particles) / seconds / 1e6 if seconds > 0 else 0.0
-    say(args, f"sampled {len(particles):,} particles ({particles.nbytes / 1e6:,.1f} MB, field "
-              f"{particles.options['field']} in [{particles.scalar_range[0]:.6g}, "
-              f"{particles.scalar_range[1]:.6g}]) in {seconds:.3f} s ({rate:.1f} M/s)")
-    return particles, seconds
+    does (:func:`pbvr.plan.inputs.sample_saying`); ``(particles, seconds)``."""
+    return inputs.sample_saying(scene, mesh, pieces_of, say=lambda text: say(args, text))

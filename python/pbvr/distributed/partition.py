@@ -174,11 +174,13 @@ def extent_of_parts(parts, comm, specs=()) -> Extent:
     return Extent.of_parts(parts, specs, source="the mesh").allreduce(comm)
 
 
-def summary(parts, field, comm) -> tuple:
+def summary(parts, field, comm, extent: Extent | None = None) -> tuple:
     """``(field, (lower, upper), (smin, smax))`` over every rank's parts: the default field
     (decided over the whole mesh's extent, :meth:`pbvr.plan.Extent.default_field`), the bounds
-    and the field's data range."""
-    extent = extent_of_parts(parts, comm, (field,))
+    and the field's data range. ``extent``: that of :func:`extent_of_parts` where the caller
+    has it (with ``field``'s range), else taken here."""
+    if extent is None:
+        extent = extent_of_parts(parts, comm, (field,))
     if extent.n_cells == 0:
         raise OptionError("the mesh has no cells")
     field = field if field is not None else extent.default_field()
@@ -186,7 +188,8 @@ def summary(parts, field, comm) -> tuple:
     return field, extent.bounds(), (float(lo), float(hi))
 
 
-def colour_summary(parts, colour_field: str, comm, given=None) -> tuple:
+def colour_summary(parts, colour_field: str, comm, given=None,
+                   extent: Extent | None = None) -> tuple:
     """The range a colour field's colour map spans over the whole mesh: ``given``, else its
     min..max over every rank's parts (:func:`pbvr.plan.colour_range`), as :func:`pbvr.sample`
     takes it for one mesh."""
@@ -194,7 +197,9 @@ def colour_summary(parts, colour_field: str, comm, given=None) -> tuple:
 
     if given is not None:
         return tuple(map(float, given))
-    return colour_range(extent_of_parts(parts, comm, (colour_field,)), colour_field)
+    if extent is None:
+        extent = extent_of_parts(parts, comm, (colour_field,))
+    return colour_range(extent, colour_field)
 
 
 def field_extent(parts, name: str, comm) -> tuple:
@@ -203,17 +208,18 @@ def field_extent(parts, name: str, comm) -> tuple:
     return extent_of_parts(parts, comm, (name,)).field_range(name)
 
 
-def field_and_range(parts, field, scalar_range, comm) -> tuple:
+def field_and_range(parts, field, scalar_range, comm, extent: Extent | None = None) -> tuple:
     """``(field, bounds, scalar range)`` of the whole mesh (:func:`summary`): ``field`` or
     the default one, ``scalar_range`` or the field's range by :func:`pbvr.defaults.range_rule`,
     as :func:`pbvr.sample` takes them for one mesh."""
-    chosen, bounds, (lo, hi) = summary(parts, field, comm)
+    chosen, bounds, (lo, hi) = summary(parts, field, comm, extent)
     shown = defaults.range_rule(lo, hi, "the mesh", chosen, scalar_range,
                                 named=field is not None)
     return chosen, bounds, shown
 
 
-def clip_colour(parts, comm, clip, colour_field, colour_range) -> dict:
+def clip_colour(parts, comm, clip, colour_field, colour_range,
+                extent: Extent | None = None) -> dict:
     """The clip and colour-field keyword arguments of :func:`pbvr.sample` for a rank's parts,
     the colour range (unless given) the whole mesh's (:func:`colour_summary`)."""
     extra = {}
@@ -221,5 +227,6 @@ def clip_colour(parts, comm, clip, colour_field, colour_range) -> dict:
         extra["clip"] = clip
     if colour_field is not None:
         extra.update(colour_field=colour_field,
-                     colour_range=colour_summary(parts, colour_field, comm, colour_range))
+                     colour_range=colour_summary(parts, colour_field, comm, colour_range,
+                                                 extent))
     return extra

@@ -11,7 +11,7 @@ from ..api import sample
 from ..errors import OptionError
 from ..renderer import Renderer
 from .exchange import exchange, gather_particles, member_template
-from .partition import DISTRIBUTIONS, clip_colour, comm_of, field_and_range
+from .partition import DISTRIBUTIONS, clip_colour, comm_of, extent_of_parts, field_and_range
 from .ranks import RankState
 from .reduce import STREAM_KEY, nearest, reduce_films
 from .surfaces import surfaces_of_parts
@@ -27,10 +27,12 @@ def sample_parts(parts, field, transfer, *, comm=None, repetitions=defaults.DEFA
     ``colour_range``, default the colour field's range over the whole mesh) as for
     :func:`pbvr.sample`."""
     comm = comm_of(comm)
-    field, bounds, scalar_range = field_and_range(parts, field, scalar_range, comm)
+    # The whole mesh's extent, once: the field's and the colour field's ranges from it.
+    extent = extent_of_parts(parts, comm, (field, colour_field))
+    field, bounds, scalar_range = field_and_range(parts, field, scalar_range, comm, extent)
     sigma, dt, _ = defaults.parameters(bounds, particle_size, unit_distance, size, projection,
                                        subpixel)
-    extra = clip_colour(parts, comm, clip, colour_field, colour_range)
+    extra = clip_colour(parts, comm, clip, colour_field, colour_range, extent)
     sets = [sample(p, field, transfer, repetitions=repetitions, scalar_range=scalar_range,
                    particle_size=sigma, unit_distance=dt, size=size, projection=projection,
                    sampler=sampler, seed=seed, subpixel=subpixel, threads=threads,

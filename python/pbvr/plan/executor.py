@@ -158,19 +158,7 @@ def _common(scene, plan, mesh, strategy: str, **kw) -> RunResult:
 
 def _members(scene, plan, mesh, pieces, group, say, make_surfaces) -> RunResult:
     """Every member sampled (whole, or piece by piece and joined), then drawn."""
-    counts = ", ".join(f"{name} {n:,}" for name, n in mesh.cell_type_counts().items())
-    in_pieces = "" if pieces is None else \
-        f" read in {mesh.pieces} ranges of cells" if getattr(mesh, "chunked", False) else \
-        f" in {mesh.pieces} pieces"
-    say(f"{mesh.source}: {mesh.n_cells:,} cells ({counts}), {mesh.n_points:,} points{in_pieces}")
-    say(f"sampling {scene.members} member(s) with {scene.sampler} ...")
-    t0 = time.perf_counter()
-    particles = inputs.sample(scene, mesh, pieces, progress=say)
-    t_sample = time.perf_counter() - t0
-    rate = len(particles) / t_sample / 1e6 if t_sample > 0 else 0.0
-    say(f"sampled {len(particles):,} particles ({particles.nbytes / 1e6:,.1f} MB, field "
-        f"{particles.options['field']} in [{particles.scalar_range[0]:.6g}, "
-        f"{particles.scalar_range[1]:.6g}]) in {t_sample:.3f} s ({rate:.1f} M/s)")
+    particles, t_sample = inputs.sample_saying(scene, mesh, pieces, say)
     surfaces = make_surfaces(mesh, plan.field, plan.colour_field, pieces)
     t0 = time.perf_counter()
     image = api.render(particles, scene.transfer, surfaces=surfaces, **scene.view_kwargs(mesh))

@@ -58,6 +58,28 @@ def plan_of(scene, mesh) -> Plan:
     return resolve(scene, extent)
 
 
+def sample_saying(scene, mesh, pieces_of=None, say=lambda text: None) -> tuple:
+    """:func:`sample`, telling ``say(text)`` what it samples (cells, members, sampler), each
+    piece, and what came of it (particles, field, range, seconds, rate):
+    ``(particles, seconds)``."""
+    import time
+
+    counts = ", ".join(f"{name} {n:,}" for name, n in mesh.cell_type_counts().items())
+    in_pieces = "" if pieces_of is None else \
+        f" read in {mesh.pieces} ranges of cells" if getattr(mesh, "chunked", False) else \
+        f" in {mesh.pieces} pieces"
+    say(f"{mesh.source}: {mesh.n_cells:,} cells ({counts}), {mesh.n_points:,} points{in_pieces}")
+    say(f"sampling {scene.members} member(s) with {scene.sampler} ...")
+    t0 = time.perf_counter()
+    particles = sample(scene, mesh, pieces_of, progress=say)
+    seconds = time.perf_counter() - t0
+    rate = len(particles) / seconds / 1e6 if seconds > 0 else 0.0
+    say(f"sampled {len(particles):,} particles ({particles.nbytes / 1e6:,.1f} MB, field "
+        f"{particles.options['field']} in [{particles.scalar_range[0]:.6g}, "
+        f"{particles.scalar_range[1]:.6g}]) in {seconds:.3f} s ({rate:.1f} M/s)")
+    return particles, seconds
+
+
 def sample(scene, mesh, pieces_of=None, progress=None):
     """The particles of ``scene``: :func:`pbvr.sample` of the mesh, or ``sample_pieces`` of its
     pieces (``progress(text)`` told of each piece)."""
